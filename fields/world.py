@@ -1,0 +1,633 @@
+"""The DEM state in Taichi fields and the kernels that advance it.
+
+A `World` holds rigid clusters of circular elements (the ICA paper's Glued
+Particle Method) in a container of straight walls, and advances them by
+velocity Verlet with Hertz contacts found through a Verlet neighbour list
+built on a uniform cell grid. Python drives small kernels, one verb each;
+protocols change the world only through the `set_*` methods, and read it only
+through the reductions and `state()`.
+
+Equations: PHYSICS.md (shared) and the ICA paper (Wang, Huang & Xuan,
+Powders 2023), cited inline. Sign conventions: n points from j to i,
+v_r = v_i - v_j, v_n = v_r . n < 0 while approaching.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+
+@dataclass(frozen=True)
+class EngineOptions:
+    precision: str = "f64"             # "f64" or "f32": float type of every field
+    damping: str = "tsuji"             # "tsuji" (delta^1/4 damping) or "kuwabara_kono" (delta^1/2)
+    tangential: str = "coulomb"        # "coulomb" (regularised sliding) or "mindlin" (history spring)
+    clip_tensile: bool = False         # clip the normal force at zero
+    max_neighbours: int = 24           # neighbour-list slots per element (j > i)
+    skin: float = 1e-4                 # Verlet skin, m
+    slip_velocity: float = 1e-4        # Coulomb regularisation speed, m/s
+    max_contact_radius: float = 0.0    # largest element radius + coat the grid must serve, m
+    serial_below: int = 1024           # beds with at most this many elements step in one serial kernel
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Clusters and elements built in NumPy (workbench.bed), uploaded once."""
+    cluster_start: np.ndarray     # (n,) first element of each cluster
+    cluster_end: np.ndarray       # (n,) one past the last element (half-open)
+    cluster_mass: np.ndarray      # (n,) kg
+    cluster_inertia: np.ndarray   # (n,) kg m^2
+    element_cluster: np.ndarray   # (m,) owning cluster
+    element_offset: np.ndarray    # (m, 2) body-frame offset from the mass centre, m
+    element_radius: np.ndarray    # (m,) real radius, m
+
+    @property
+    def n_clusters(self) -> int:
+        return int(self.cluster_start.shape[0])
+
+    @property
+    def n_elements(self) -> int:
+        return int(self.element_cluster.shape[0])
+
+
+class NeighbourOverflow(RuntimeError):
+    """The neighbour list ran out of slots; raise `neighbour.max_per_element`."""
+
+
+@ti.func
+def _cross(a, b):
+    """z component of a x b for 2-vectors."""
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@ti.func
+def _perp(r):
+    """omega_z x r divided by omega: (-r_y, r_x)."""
+    return ti.Vector([-r[1], r[0]])
+
+
+@ti.data_oriented
+class World:
+    def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
+                 options: EngineOptions):
+        self.opts = options
+        self.n = topo.n_clusters
+        self.m = topo.n_elements
+        self.n_walls = int(len(walls))
+        real = ti.f64 if options.precision == "f64" else ti.f32
+        self.real = real
+        vec = ti.types.vector(2, real)
+        K = options.max_neighbours
+
+        # --- cluster state (dynamic) and info (static) ---
+        self.x = ti.field(vec, self.n)          # mass centre, m
+        self.theta = ti.field(real, self.n)     # angle, rad
+        self.v = ti.field(vec, self.n)          # velocity, m/s
+        self.omega = ti.field(real, self.n)     # angular velocity, rad/s
+        self.acc = ti.field(vec, self.n)        # acceleration from the last force pass, m/s^2
+        self.alpha = ti.field(real, self.n)     # angular acceleration, rad/s^2
+        self.v_pred = ti.field(vec, self.n)     # predicted full-step velocity, m/s
+        self.w_pred = ti.field(real, self.n)    # predicted full-step angular velocity, rad/s
+        self.force = ti.field(vec, self.n)      # total force, N
+        self.torque = ti.field(real, self.n)    # total torque about the mass centre, N m
+        self.mass = ti.field(real, self.n)      # kg
+        self.inertia = ti.field(real, self.n)   # kg m^2
+        self.start = ti.field(ti.i32, self.n)   # first element
+        self.end = ti.field(ti.i32, self.n)     # one past the last element
+
+        # --- element state and info ---
+        self.pos = ti.field(vec, self.m)        # centre, m
+        self.pos_build = ti.field(vec, self.m)  # centre at the last neighbour build, m
+        self.offset = ti.field(vec, self.m)     # body-frame offset, m
+        self.radius = ti.field(real, self.m)    # real radius, m
+        self.coat = ti.field(real, self.m)      # imaginary coat d_c, m
+        self.cluster = ti.field(ti.i32, self.m) # owning cluster
+        self.f_el = ti.field(vec, self.m)       # contact force on the element, N
+        self.t_el = ti.field(real, self.m)      # moment of contact forces about the element centre, N m
+
+        # --- neighbour list (j > i) with per-contact tangential history ---
+        self.nbr_count = ti.field(ti.i32, self.m)
+        self.nbr = ti.field(ti.i32, (self.m, K))
+        self.hist = ti.field(vec, (self.m, K))          # Mindlin tangential displacement, m
+        self.nbr_count_old = ti.field(ti.i32, self.m)
+        self.nbr_old = ti.field(ti.i32, (self.m, K))
+        self.hist_old = ti.field(vec, (self.m, K))
+        self.wall_hist = ti.field(vec, (self.m, max(self.n_walls, 1)))
+
+        # --- walls and contact parameters (changed by protocols, no recompilation) ---
+        self.wall_p0 = ti.field(vec, max(self.n_walls, 1))
+        self.wall_p1 = ti.field(vec, max(self.n_walls, 1))
+        self.wall_y = ti.field(real, max(self.n_walls, 1))     # Y* grain-wall, Pa
+        self.wall_g = ti.field(real, max(self.n_walls, 1))     # G* grain-wall, Pa
+        self.wall_beta = ti.field(real, max(self.n_walls, 1))  # damping beta, 1
+        self.wall_mu = ti.field(real, max(self.n_walls, 1))    # friction coefficient, 1
+        self.pp = ti.field(real, 4)          # grain-grain Y*, G*, beta, mu
+        self.gravity = ti.field(vec, ())     # m/s^2
+        self.dt = ti.field(real, ())         # s
+        self.skin = ti.field(real, ())       # m
+
+        # --- cell grid: count, scan, scatter ---
+        r_c = max(options.max_contact_radius, float(np.max(topo.element_radius)))
+        self.cell_size = 2.0 * r_c + options.skin
+        x0, y0, x1, y1 = bounds
+        self.grid_origin = (float(x0), float(y0))
+        self.ncx = max(1, int(math.ceil((x1 - x0) / self.cell_size)))
+        self.ncy = max(1, int(math.ceil((y1 - y0) / self.cell_size)))
+        self.cell_count = ti.field(ti.i32, self.ncx * self.ncy)
+        self.cell_first = ti.field(ti.i32, self.ncx * self.ncy)
+        self.cell_fill = ti.field(ti.i32, self.ncx * self.ncy)
+        self.cell_elems = ti.field(ti.i32, self.m)
+
+        # --- flags and reduction results ---
+        self.flags = ti.field(ti.i32, 3)     # [0] neighbour overflow, [1] rebuild needed, [2] rebuilds
+        self.red = ti.field(real, 4)         # reductions: E_trans, E_rot, max overlap ratio, -
+        self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
+        self.pair_n = ti.field(ti.i32, ())
+
+        self._upload(topo, walls)
+        self.steps_done = 0
+        self._primed = False
+
+    # ------------------------------------------------------------------ set-up
+    def _upload(self, topo: Topology, walls: np.ndarray) -> None:
+        self.mass.from_numpy(topo.cluster_mass.astype(np.float64))
+        self.inertia.from_numpy(topo.cluster_inertia.astype(np.float64))
+        self.start.from_numpy(topo.cluster_start.astype(np.int32))
+        self.end.from_numpy(topo.cluster_end.astype(np.int32))
+        self.cluster.from_numpy(topo.element_cluster.astype(np.int32))
+        self.offset.from_numpy(topo.element_offset.astype(np.float64))
+        self.radius.from_numpy(topo.element_radius.astype(np.float64))
+        if self.n_walls:
+            self.wall_p0.from_numpy(np.ascontiguousarray(walls[:, 0, :], dtype=np.float64))
+            self.wall_p1.from_numpy(np.ascontiguousarray(walls[:, 1, :], dtype=np.float64))
+        self.skin[None] = self.opts.skin
+        self.flags[1] = 1
+
+    def set_state(self, position, angle, velocity, omega) -> None:
+        """Cluster poses (m, rad) and velocities (m/s, rad/s); the next step rebuilds everything."""
+        self.x.from_numpy(np.asarray(position, dtype=np.float64))
+        self.theta.from_numpy(np.asarray(angle, dtype=np.float64))
+        self.v.from_numpy(np.asarray(velocity, dtype=np.float64))
+        self.omega.from_numpy(np.asarray(omega, dtype=np.float64))
+        self._primed = False
+
+    def set_gravity(self, gx: float, gy: float) -> None:
+        self.gravity[None] = [gx, gy]
+
+    def set_dt(self, dt: float) -> None:
+        self.dt[None] = dt
+
+    def set_pair_params(self, y_eff: float, g_eff: float, beta: float, mu: float) -> None:
+        """Grain-grain Y* (Pa), G* (Pa), damping beta (<= 0) and friction mu."""
+        for k, val in enumerate((y_eff, g_eff, beta, mu)):
+            self.pp[k] = val
+
+    def set_wall_params(self, k: int, y_eff: float, g_eff: float, beta: float, mu: float) -> None:
+        """Grain-wall Y*, G*, beta and mu of wall k."""
+        self.wall_y[k], self.wall_g[k], self.wall_beta[k], self.wall_mu[k] = y_eff, g_eff, beta, mu
+
+    def set_coats(self, coat: np.ndarray) -> None:
+        """Per-element imaginary coat d_c, m; contact radius becomes r + d_c (ICA paper Sec. 4)."""
+        coat = np.asarray(coat, dtype=np.float64)
+        r_c = float(np.max(self.radius.to_numpy() + coat))
+        if 2.0 * r_c + 1e-12 > self.cell_size - self.opts.skin * 0.999:
+            raise ValueError(f"contact radius {r_c:.4g} m exceeds the grid's {0.5 * (self.cell_size - self.opts.skin):.4g} m")
+        self.coat.from_numpy(coat)
+        self.flags[1] = 1
+
+    # ------------------------------------------------------------------ kernels
+    @ti.func
+    def _place_body(self):
+        for e in range(self.m):
+            c = self.cluster[e]
+            ca, sa = ti.cos(self.theta[c]), ti.sin(self.theta[c])
+            o = self.offset[e]
+            self.pos[e] = self.x[c] + ti.Vector([ca * o[0] - sa * o[1], sa * o[0] + ca * o[1]])
+
+    @ti.func
+    def _kick_drift_body(self):
+        """Velocity Verlet first half: v += dt/2 a, x += dt v; predicted v_{n+1} = v + dt/2 a."""
+        dt = self.dt[None]
+        for c in range(self.n):
+            self.v[c] += 0.5 * dt * self.acc[c]
+            self.omega[c] += 0.5 * dt * self.alpha[c]
+            self.x[c] += dt * self.v[c]
+            self.theta[c] += dt * self.omega[c]
+            self.v_pred[c] = self.v[c] + 0.5 * dt * self.acc[c]
+            self.w_pred[c] = self.omega[c] + 0.5 * dt * self.alpha[c]
+        half_skin2 = (0.5 * self.skin[None]) ** 2
+        for e in range(self.m):
+            c = self.cluster[e]
+            ca, sa = ti.cos(self.theta[c]), ti.sin(self.theta[c])
+            o = self.offset[e]
+            p = self.x[c] + ti.Vector([ca * o[0] - sa * o[1], sa * o[0] + ca * o[1]])
+            self.pos[e] = p
+            if (p - self.pos_build[e]).norm_sqr() > half_skin2:
+                self.flags[1] = 1
+
+    @ti.func
+    def _cell_of(self, p):
+        cx = ti.cast(ti.floor((p[0] - self.grid_origin[0]) / self.cell_size), ti.i32)
+        cy = ti.cast(ti.floor((p[1] - self.grid_origin[1]) / self.cell_size), ti.i32)
+        # Clamping is monotone, so neighbours within one cell stay within one cell.
+        return ti.Vector([ti.min(ti.max(cx, 0), self.ncx - 1), ti.min(ti.max(cy, 0), self.ncy - 1)])
+
+    @ti.func
+    def _grid_count_body(self):
+        for k in range(self.ncx * self.ncy):
+            self.cell_count[k] = 0
+        for e in range(self.m):
+            c = self._cell_of(self.pos[e])
+            ti.atomic_add(self.cell_count[c[0] * self.ncy + c[1]], 1)
+        for e in range(self.m):   # keep the old list for the history lookup
+            self.nbr_count_old[e] = self.nbr_count[e]
+            for k in range(self.nbr_count[e]):
+                self.nbr_old[e, k] = self.nbr[e, k]
+                self.hist_old[e, k] = self.hist[e, k]
+
+    @ti.func
+    def _grid_scan_body(self):
+        # One outer iteration, so the scan is serial on every backend (PrefixSumExecutor
+        # does not run on ti.cpu); cheap next to the force pass.
+        for _ in range(1):
+            acc = 0
+            for k in range(self.ncx * self.ncy):
+                self.cell_first[k] = acc
+                acc += self.cell_count[k]
+                self.cell_fill[k] = 0
+
+    @ti.func
+    def _grid_scatter_body(self):
+        for e in range(self.m):
+            c = self._cell_of(self.pos[e])
+            k = c[0] * self.ncy + c[1]
+            slot = ti.atomic_add(self.cell_fill[k], 1)
+            self.cell_elems[self.cell_first[k] + slot] = e
+
+    @ti.func
+    def _build_lists_body(self):
+        K = ti.static(self.opts.max_neighbours)
+        skin = self.skin[None]
+        for i in range(self.m):
+            pi = self.pos[i]
+            ri = self.radius[i] + self.coat[i]
+            ci = self.cluster[i]
+            c = self._cell_of(pi)
+            cnt = 0
+            for dx, dy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+                cx, cy = c[0] + dx, c[1] + dy
+                if 0 <= cx < self.ncx and 0 <= cy < self.ncy:
+                    k = cx * self.ncy + cy
+                    for p in range(self.cell_first[k], self.cell_first[k] + self.cell_count[k]):
+                        j = self.cell_elems[p]
+                        if j > i and self.cluster[j] != ci:   # same-cluster pairs never interact
+                            cut = ri + self.radius[j] + self.coat[j] + skin
+                            if (pi - self.pos[j]).norm_sqr() < cut * cut:
+                                if cnt < K:
+                                    self.nbr[i, cnt] = j
+                                    h = ti.Vector([0.0, 0.0])
+                                    if ti.static(self.opts.tangential == "mindlin"):
+                                        for q in range(self.nbr_count_old[i]):
+                                            if self.nbr_old[i, q] == j:
+                                                h = self.hist_old[i, q]
+                                    self.hist[i, cnt] = h
+                                    cnt += 1
+                                else:
+                                    self.flags[0] = 1
+            self.nbr_count[i] = cnt
+            self.pos_build[i] = pi
+
+    @ti.func
+    def _contact(self, delta, n, r_eff, m_eff, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
+        """Force on body i at one contact, and the updated tangential history.
+
+        Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
+            F_n = 4/3 Y* sqrt(R*) delta^{3/2} - eta delta^{p} v_n,
+            eta = -2 sqrt(5/6) beta sqrt(2 Y* sqrt(R*) m*),
+        p = 1/4 (tsuji: S_n = 2 Y* sqrt(R* delta) inside the square root) or
+        p = 1/2 (kuwabara_kono, as the paper's code). Tangential: coulomb,
+        |F_t| = mu F_n (ICA paper Eq. (5)) ramped linearly below a slip speed;
+        mindlin, k_t = 8 G* sqrt(R* delta) history spring, capped at mu F_n on
+        its elastic part (LIGGGHTS tangential_history).
+        """
+        vn = vr.dot(n)
+        sqrt_rd = ti.sqrt(r_eff * delta)
+        fn = 4.0 / 3.0 * y_eff * sqrt_rd * delta
+        eta0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff * ti.sqrt(r_eff) * m_eff)
+        if ti.static(self.opts.damping == "tsuji"):
+            fn -= eta0 * ti.pow(delta, 0.25) * vn
+        else:
+            fn -= eta0 * ti.sqrt(delta) * vn
+        if ti.static(self.opts.clip_tensile):
+            fn = ti.max(fn, 0.0)
+        f = fn * n
+        fn_pos = ti.max(fn, 0.0)
+        vt = vr - vn * n
+        h_new = hist
+        if ti.static(self.opts.tangential == "coulomb"):
+            vt_mag = vt.norm()
+            if vt_mag > 0.0:
+                # the ramp's slope never exceeds m*/dt, so a step cannot reverse the slip
+                v_reg = ti.max(self.opts.slip_velocity, mu * fn_pos * dt / m_eff)
+                f -= mu * fn_pos * ti.min(1.0, vt_mag / v_reg) / vt_mag * vt
+        else:
+            h_mag = hist.norm()
+            h_new = hist - hist.dot(n) * n          # rotate into the current tangent line
+            hn_mag = h_new.norm()
+            if hn_mag > 0.0:
+                h_new *= h_mag / hn_mag
+            vt_half = vr_half - vr_half.dot(n) * n
+            h_new += vt_half * dt
+            kt = 8.0 * g_eff * sqrt_rd
+            ft_el = -kt * h_new
+            cap = mu * fn_pos
+            ft_mag = ft_el.norm()
+            if ft_mag > cap:
+                if ft_mag > 0.0:
+                    h_new *= cap / ft_mag
+                f += -kt * h_new
+            else:
+                gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt * m_eff)
+                f += ft_el - gt * vt
+        return f, h_new
+
+    @ti.func
+    def _velocity_at(self, c, p):
+        """Predicted and half-step velocities of cluster c at point p."""
+        r = p - self.x[c]
+        return self.v_pred[c] + self.w_pred[c] * _perp(r), self.v[c] + self.omega[c] * _perp(r)
+
+    @ti.func
+    def _pair_forces_body(self):
+        y_eff, g_eff, beta, mu = self.pp[0], self.pp[1], self.pp[2], self.pp[3]
+        dt = self.dt[None]
+        for i in range(self.m):
+            for k in range(self.nbr_count[i]):
+                j = self.nbr[i, k]
+                d = self.pos[i] - self.pos[j]
+                l = d.norm()
+                ri = self.radius[i] + self.coat[i]
+                rj = self.radius[j] + self.coat[j]
+                delta = ri + rj - l
+                if delta > 0.0 and l > 0.0:
+                    n = d / l
+                    ci, cj = self.cluster[i], self.cluster[j]
+                    cp = self.pos[i] - (ri - 0.5 * delta) * n      # one contact point for both bodies
+                    vi, vi_h = self._velocity_at(ci, cp)
+                    vj, vj_h = self._velocity_at(cj, cp)
+                    mi, mj = self.mass[ci], self.mass[cj]
+                    f, h = self._contact(delta, n, ri * rj / (ri + rj), mi * mj / (mi + mj),
+                                         vi - vj, vi_h - vj_h, self.hist[i, k],
+                                         y_eff, g_eff, beta, mu, dt)
+                    self.hist[i, k] = h
+                    self.f_el[i] += f
+                    self.f_el[j] -= f
+                    self.t_el[i] += _cross(cp - self.pos[i], f)
+                    self.t_el[j] -= _cross(cp - self.pos[j], f)
+                else:
+                    self.hist[i, k] = ti.Vector([0.0, 0.0])
+
+    @ti.func
+    def _wall_forces_body(self):
+        dt = self.dt[None]
+        for i in range(self.m):
+            for w in range(self.n_walls):
+                a, b = self.wall_p0[w], self.wall_p1[w]
+                ab = b - a
+                s = ti.min(ti.max((self.pos[i] - a).dot(ab) / ab.norm_sqr(), 0.0), 1.0)
+                d = self.pos[i] - (a + s * ab)
+                l = d.norm()
+                ri = self.radius[i] + self.coat[i]
+                delta = ri - l
+                if delta > 0.0 and l > 0.0:
+                    n = d / l
+                    c = self.cluster[i]
+                    cp = self.pos[i] - (ri - 0.5 * delta) * n
+                    vi, vi_h = self._velocity_at(c, cp)
+                    # the wall: infinite radius and mass, R* = r, m* = m (PHYSICS.md)
+                    f, h = self._contact(delta, n, ri, self.mass[c], vi, vi_h, self.wall_hist[i, w],
+                                         self.wall_y[w], self.wall_g[w], self.wall_beta[w],
+                                         self.wall_mu[w], dt)
+                    self.wall_hist[i, w] = h
+                    self.f_el[i] += f
+                    self.t_el[i] += _cross(cp - self.pos[i], f)
+                else:
+                    self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+
+    @ti.func
+    def _gather_body(self, kick):
+        """Sum element forces into cluster force and torque, then v += dt/2 a (second half kick)."""
+        dt = self.dt[None]
+        g = self.gravity[None]
+        for c in range(self.n):
+            f = ti.Vector([0.0, 0.0])
+            t = 0.0
+            for e in range(self.start[c], self.end[c]):
+                f += self.f_el[e]
+                t += _cross(self.pos[e] - self.x[c], self.f_el[e]) + self.t_el[e]
+                self.f_el[e] = ti.Vector([0.0, 0.0])
+                self.t_el[e] = 0.0
+            self.force[c] = f
+            self.torque[c] = t
+            self.acc[c] = f / self.mass[c] + g
+            self.alpha[c] = t / self.inertia[c]
+            if kick:
+                self.v[c] += 0.5 * dt * self.acc[c]
+                self.omega[c] += 0.5 * dt * self.alpha[c]
+
+    @ti.kernel
+    def _kinetic_energy(self):
+        self.red[0] = 0.0
+        self.red[1] = 0.0
+        for c in range(self.n):
+            self.red[0] += 0.5 * self.mass[c] * self.v[c].norm_sqr()
+            self.red[1] += 0.5 * self.inertia[c] * self.omega[c] ** 2
+
+    @ti.kernel
+    def _max_overlap(self):
+        """Largest overlap of the real radii relative to the smaller real radius (>= 0)."""
+        self.red[2] = 0.0
+        for i in range(self.m):
+            for k in range(self.nbr_count[i]):
+                j = self.nbr[i, k]
+                ov = self.radius[i] + self.radius[j] - (self.pos[i] - self.pos[j]).norm()
+                ti.atomic_max(self.red[2], ov / ti.min(self.radius[i], self.radius[j]))
+            for w in range(self.n_walls):
+                a, b = self.wall_p0[w], self.wall_p1[w]
+                ab = b - a
+                s = ti.min(ti.max((self.pos[i] - a).dot(ab) / ab.norm_sqr(), 0.0), 1.0)
+                ov = self.radius[i] - (self.pos[i] - (a + s * ab)).norm()
+                ti.atomic_max(self.red[2], ov / self.radius[i])
+
+    @ti.kernel
+    def _collect_contacts(self):
+        """Touching pairs (contact radii) into pair_buf; walls as (i, -1 - w)."""
+        self.pair_n[None] = 0
+        for i in range(self.m):
+            ri = self.radius[i] + self.coat[i]
+            for k in range(self.nbr_count[i]):
+                j = self.nbr[i, k]
+                if ri + self.radius[j] + self.coat[j] > (self.pos[i] - self.pos[j]).norm():
+                    slot = ti.atomic_add(self.pair_n[None], 1)
+                    self.pair_buf[slot, 0] = i
+                    self.pair_buf[slot, 1] = j
+            for w in range(self.n_walls):
+                a, b = self.wall_p0[w], self.wall_p1[w]
+                ab = b - a
+                s = ti.min(ti.max((self.pos[i] - a).dot(ab) / ab.norm_sqr(), 0.0), 1.0)
+                if ri > (self.pos[i] - (a + s * ab)).norm():
+                    slot = ti.atomic_add(self.pair_n[None], 1)
+                    self.pair_buf[slot, 0] = i
+                    self.pair_buf[slot, 1] = -1 - w
+
+    @ti.func
+    def _rebuild_body(self):
+        self._grid_count_body()
+        self._grid_scan_body()
+        self._grid_scatter_body()
+        self._build_lists_body()
+        self.flags[1] = 0
+        self.flags[2] += 1
+
+    @ti.func
+    def _forces_body(self):
+        self._pair_forces_body()
+        if ti.static(self.n_walls > 0):
+            self._wall_forces_body()
+
+    # Parallel path: one kernel per stage, driven from Python (large beds).
+    @ti.kernel
+    def _place_elements(self):
+        self._place_body()
+
+    @ti.kernel
+    def _kick_drift(self):
+        self._kick_drift_body()
+
+    @ti.kernel
+    def _rebuild(self):
+        self._rebuild_body()
+
+    @ti.kernel
+    def _forces(self):
+        self._forces_body()
+
+    @ti.kernel
+    def _gather(self, kick: ti.i32):
+        self._gather_body(kick)
+
+    # Serial path: a whole chunk of steps in one launch (small beds, where launch
+    # overhead would dominate; also bit-reproducible).
+    @ti.kernel
+    def _steps_serial(self, n: ti.i32):
+        ti.loop_config(serialize=True)
+        for _ in range(n):
+            self._kick_drift_body()
+            if self.flags[1] != 0:
+                self._rebuild_body()
+            self._forces_body()
+            self._gather_body(1)
+
+    # ------------------------------------------------------------------ driving
+    def _check_overflow(self) -> None:
+        if self.flags[0]:
+            raise NeighbourOverflow(
+                f"an element has more than {self.opts.max_neighbours} neighbours within its "
+                "contact radius plus the skin; raise neighbour.max_per_element")
+
+    @property
+    def rebuilds(self) -> int:
+        return int(self.flags[2])
+
+    def rebuild(self) -> None:
+        """Rebuild the cell grid and the neighbour list (count, scan, scatter, list)."""
+        self._rebuild()
+        self._check_overflow()
+
+    def prime(self) -> None:
+        """Place elements, build the neighbour list and compute the accelerations at t."""
+        self._place_elements()
+        self.rebuild()
+        self._forces()
+        self._gather(0)
+        self._primed = True
+
+    @property
+    def serial(self) -> bool:
+        return self.m <= self.opts.serial_below
+
+    def step(self, n_steps: int = 1) -> None:
+        """Advance n_steps of velocity Verlet, rebuilding the neighbour list when needed."""
+        if not self._primed:
+            self.prime()
+        if self.serial:
+            self._steps_serial(n_steps)
+        else:
+            for _ in range(n_steps):
+                self._kick_drift()
+                if self.flags[1]:
+                    self._rebuild()
+                self._forces()
+                self._gather(1)
+        self._check_overflow()
+        self.steps_done += n_steps
+
+    # ------------------------------------------------------------------ reductions
+    def kinetic_energy(self) -> tuple[float, float]:
+        """Translational and rotational kinetic energy, J."""
+        self._kinetic_energy()
+        r = self.red.to_numpy()
+        return float(r[0]), float(r[1])
+
+    def max_overlap_ratio(self) -> float:
+        """max over contacts of (r_i + r_j - l) / min(r_i, r_j), real radii; walls (r - l)/r."""
+        if not self._primed:
+            self.prime()
+        self._max_overlap()
+        return float(self.red.to_numpy()[2])
+
+    def contacts(self) -> np.ndarray:
+        """(k, 2) touching pairs by contact radii: (i, j) elements, or (i, -1 - w) for wall w."""
+        if not self._primed:
+            self.prime()
+        self._collect_contacts()
+        k = int(self.pair_n[None])
+        return self.pair_buf.to_numpy()[:k]
+
+    def neighbour_pairs(self) -> set[tuple[int, int]]:
+        """The neighbour list as a set of (i, j), i < j (for tests against brute force)."""
+        cnt = self.nbr_count.to_numpy()
+        nbr = self.nbr.to_numpy()
+        return {(i, int(nbr[i, k])) for i in range(self.m) for k in range(cnt[i])}
+
+    def state(self) -> dict:
+        """Cluster and element state as NumPy arrays (float64), SI units."""
+        return {
+            "cluster_position": self.x.to_numpy().astype(np.float64),
+            "cluster_angle": self.theta.to_numpy().astype(np.float64),
+            "cluster_velocity": self.v.to_numpy().astype(np.float64),
+            "cluster_omega": self.omega.to_numpy().astype(np.float64),
+            "element_position": self.pos.to_numpy().astype(np.float64),
+            "element_coat": self.coat.to_numpy().astype(np.float64),
+        }
+
+    def history(self) -> dict:
+        """Neighbour list and tangential history, for checkpoints."""
+        return {"nbr_count": self.nbr_count.to_numpy(), "nbr": self.nbr.to_numpy(),
+                "hist": self.hist.to_numpy(), "wall_hist": self.wall_hist.to_numpy(),
+                "pos_build": self.pos_build.to_numpy()}
+
+    def set_history(self, h: dict) -> None:
+        """Restore a checkpoint's neighbour list and history (after set_state)."""
+        self._place_elements()
+        self.nbr_count.from_numpy(h["nbr_count"])
+        self.nbr.from_numpy(h["nbr"])
+        self.hist.from_numpy(h["hist"])
+        self.wall_hist.from_numpy(h["wall_hist"])
+        self.pos_build.from_numpy(h["pos_build"])
+        self.flags[1] = 0
+        self._forces()
+        self._gather(0)
+        self._primed = True

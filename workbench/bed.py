@@ -1,0 +1,246 @@
+"""From a preset's grain groups to a bed: shapes, placement, topology and initial state (NumPy).
+
+The bed is built once, on the host, then uploaded to the engine
+(`fields.world.World`). Everything random draws from one generator seeded by
+`preset.seed`, in a fixed order, so a preset and seed give the same bed.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fields.world import Topology
+
+from .errors import PresetError
+from .preset import Grains, Preset
+from .shapes import GrainShape, make_disk, make_ellipse
+
+_UNIT_CIRCLE = make_disk(1.0, 1.0).outline()
+
+
+@dataclass(frozen=True)
+class Bed:
+    topology: Topology
+    position: np.ndarray          # (n, 2) initial mass centres, m
+    angle: np.ndarray             # (n,) rad
+    velocity: np.ndarray          # (n, 2) m/s
+    omega: np.ndarray             # (n,) rad/s
+    cluster_group: np.ndarray     # (n,) grain group index
+    cluster_shape: np.ndarray     # (n,) 0 disk, 1 ellipse
+    cluster_semi_axes: np.ndarray # (n, 2) [a, b] (disks: [r, r]), m
+    cluster_area: np.ndarray      # (n,) area counted by the packing fraction, m^2
+    outlines: list                # per group: (k, 2) outline polygon of unit scale (body frame)
+    outline_scale: np.ndarray     # (n,) scale of the group's outline for each cluster
+    walls: np.ndarray             # (k, 2, 2) wall segments, m
+    container: tuple              # (width, height), m
+    shapes: list                  # per group: a representative GrainShape (summary)
+
+    @property
+    def n_clusters(self) -> int:
+        return self.topology.n_clusters
+
+    @property
+    def n_elements(self) -> int:
+        return self.topology.n_elements
+
+    def equivalent_diameter(self) -> np.ndarray:
+        """2 sqrt(A / pi) per cluster, m."""
+        return 2.0 * np.sqrt(self.cluster_area / math.pi)
+
+    def grain_outline(self, c: int) -> np.ndarray:
+        """Outline polygon (body frame, m) of cluster c."""
+        return self.outlines[self.cluster_group[c]] * self.outline_scale[c]
+
+
+def box_walls(p: Preset) -> np.ndarray:
+    """Wall segments of the open-top box and any extra segments, (k, 2, 2), m."""
+    W, H = p.container.width, p.container.height
+    box = {"left": [[0, 0], [0, H]], "right": [[W, 0], [W, H]],
+           "floor": [[0, 0], [W, 0]], "top": [[0, H], [W, H]]}
+    segs = [box[w] for w in p.container.walls]
+    for s in p.container.segments or ():
+        segs.append([[s[0], s[1]], [s[2], s[3]]])
+    return np.array(segs, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def _group_shapes(g: Grains, p: Preset, rng: np.random.Generator) -> list[GrainShape]:
+    mat = p.material
+    if g.shape == "ellipse":
+        a, b = g.semi_axes
+        return [make_ellipse(a, b, g.elements, mat.density, mat.mass_model, g.shape_model, mat.thickness)] * g.count
+    if g.radii is not None:
+        radii = np.array(g.radii)
+    elif isinstance(g.radius, tuple):
+        radii = rng.uniform(g.radius[0], g.radius[1], g.count)
+    else:
+        radii = np.full(g.count, float(g.radius))
+    return [make_disk(float(r), mat.density, mat.mass_model, mat.thickness) for r in radii]
+
+
+def _extent(shape: GrainShape, angle) -> tuple[float, float]:
+    """Width and height of the grain's bounding box at a fixed angle (random: a circle), m."""
+    if angle == "random":
+        return 2 * shape.bounding_radius, 2 * shape.bounding_radius
+    c, s = abs(math.cos(angle)), abs(math.sin(angle))
+    a, b = shape.a, shape.b
+    return 2 * math.hypot(a * c, b * s), 2 * math.hypot(a * s, b * c)
+
+
+def _angles(g: Grains, rng, n) -> np.ndarray:
+    if g.placement == "explicit":
+        return np.array(g.angles if g.angles is not None else np.zeros(n), dtype=np.float64)
+    if g.angle == "random":
+        return rng.uniform(0.0, 2 * math.pi, n)
+    return np.full(n, float(g.angle))
+
+
+def _lattice(g: Grains, i: int, shapes, p: Preset, y_base: float) -> np.ndarray:
+    W, H = p.container.width, p.container.height
+    ex = max(_extent(s, g.angle)[0] for s in shapes)
+    ey = max(_extent(s, g.angle)[1] for s in shapes)
+    gap = 0.1 * min(ex, ey)
+    sx, sy = g.spacing if g.spacing is not None else (ex + gap, ey + gap)
+    if sx < ex or sy < ey:
+        raise PresetError(p.source, f"grains[{i}].spacing", [sx, sy],
+                          f"grains would overlap: the pitch must be at least [{ex:.4g}, {ey:.4g}] m")
+    per_row = int(W // sx)
+    if per_row < 1:
+        raise PresetError(p.source, "container.width", W, f"must hold at least one grain of width {sx:.4g} m")
+    rows = -(-g.count // per_row)
+    top = y_base + rows * sy
+    if top > H * (1 + 1e-9):
+        fit = per_row * int(max(0.0, H - y_base) // sy)
+        raise PresetError(p.source, f"grains[{i}].count", g.count,
+                          f"only {fit} fit on the lattice in the container (height {H} m); "
+                          "raise container.height or lower the count")
+    margin = 0.5 * (W - per_row * sx)
+    k = np.arange(g.count)
+    x = margin + (k % per_row + 0.5) * sx
+    y = y_base + (k // per_row + 0.5) * sy
+    return np.stack([x, y], axis=1)
+
+
+def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng) -> np.ndarray:
+    """Non-overlapping random centres by rejection on bounding circles (conservative)."""
+    W, H = p.container.width, p.container.height
+    radii = np.array([s.bounding_radius for s in shapes])
+    cell = 2 * radii.max()
+    grid: dict = {}
+    out = np.zeros((g.count, 2))
+    for k, r in enumerate(radii):
+        for _attempt in range(2000):
+            x = rng.uniform(r, W - r)
+            y = rng.uniform(y_base + r, H - r) if H - r > y_base + r else -1.0
+            if y < 0:
+                break
+            cx, cy = int(x // cell), int(y // cell)
+            ok = True
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    for (qx, qy, qr) in grid.get((cx + dx, cy + dy), ()):
+                        if (x - qx) ** 2 + (y - qy) ** 2 < (r + qr) ** 2:
+                            ok = False
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if ok:
+                grid.setdefault((cx, cy), []).append((x, y, r))
+                out[k] = (x, y)
+                break
+        else:
+            raise PresetError(p.source, f"grains[{i}].count", g.count,
+                              f"only {k} fit at random without overlap; raise container.height or use placement: lattice")
+        if y < 0:
+            raise PresetError(p.source, f"grains[{i}].count", g.count,
+                              f"only {k} fit at random without overlap in the container")
+    return out
+
+
+def _explicit(g: Grains, i: int, shapes, angles, p: Preset) -> np.ndarray:
+    pos = np.array(g.positions, dtype=np.float64)
+    W = p.container.width
+    for k, (s, (x, y)) in enumerate(zip(shapes, pos)):
+        ex, ey = _extent(s, float(angles[k]))
+        if x - ex / 2 < -1e-12 or x + ex / 2 > W + 1e-12 or y - ey / 2 < -1e-12:
+            raise PresetError(p.source, f"grains[{i}].positions[{k}]", [float(x), float(y)],
+                              f"the grain must lie inside the box [0, {W}] x [0, ...) (its size is {ex:.4g} x {ey:.4g} m)")
+    return pos
+
+
+def build_bed(p: Preset) -> Bed:
+    """Shapes, positions, topology and initial velocities for every grain group of the preset."""
+    rng = np.random.default_rng(p.seed)
+    pos_l, ang_l, vel_l, om_l, grp_l, shapes_all, outlines, scales = [], [], [], [], [], [], [], []
+    y_base = 0.0
+    for i, g in enumerate(p.grains):
+        shapes = _group_shapes(g, p, rng)
+        angles = _angles(g, rng, g.count)
+        if g.placement == "lattice":
+            pos = _lattice(g, i, shapes, p, y_base)
+        elif g.placement == "random":
+            pos = _random(g, i, shapes, p, y_base, rng)
+        else:
+            pos = _explicit(g, i, shapes, angles, p)
+        if g.placement != "explicit":
+            y_base = float(np.max(pos[:, 1] + [s.bounding_radius for s in shapes]))
+        jitter = g.jitter if g.jitter is not None else (0.0 if g.placement == "explicit" else 0.01)
+        vel = np.array(g.velocities, dtype=np.float64) if g.velocities is not None else np.zeros((g.count, 2))
+        vel = vel + rng.normal(0.0, jitter, (g.count, 2)) if jitter > 0 else vel
+        om = np.array(g.omegas, dtype=np.float64) if g.omegas is not None else np.zeros(g.count)
+        pos_l.append(pos), ang_l.append(angles), vel_l.append(vel), om_l.append(om)
+        grp_l.append(np.full(g.count, i))
+        shapes_all += shapes
+        if g.shape == "disk":
+            outlines.append(_UNIT_CIRCLE)
+            scales.append(np.array([s.a for s in shapes]))
+        else:
+            outlines.append(shapes[0].outline())
+            scales.append(np.ones(g.count))
+
+    counts = np.array([s.n_elements for s in shapes_all])
+    end = np.cumsum(counts)
+    start = end - counts
+    offsets = np.concatenate([np.stack([s.offsets, np.zeros_like(s.offsets)], axis=1) for s in shapes_all])
+    topo = Topology(
+        cluster_start=start, cluster_end=end,
+        cluster_mass=np.array([s.mass for s in shapes_all]),
+        cluster_inertia=np.array([s.inertia for s in shapes_all]),
+        element_cluster=np.repeat(np.arange(len(shapes_all)), counts),
+        element_offset=offsets,
+        element_radius=np.concatenate([s.radii for s in shapes_all]),
+    )
+    return Bed(
+        topology=topo, position=np.concatenate(pos_l), angle=np.concatenate(ang_l),
+        velocity=np.concatenate(vel_l), omega=np.concatenate(om_l),
+        cluster_group=np.concatenate(grp_l),
+        cluster_shape=np.array([0 if s.kind == "disk" else 1 for s in shapes_all]),
+        cluster_semi_axes=np.array([[s.a, s.b] for s in shapes_all]),
+        cluster_area=np.array([s.area for s in shapes_all]),
+        outlines=outlines, outline_scale=np.concatenate(scales),
+        walls=box_walls(p), container=(p.container.width, p.container.height),
+        shapes=[shapes_all[int(np.argmax(np.concatenate(grp_l) == i))] for i in range(len(p.grains))],
+    )
+
+
+def estimated_depth(bed: Bed, expected_packing: float) -> float:
+    """Bed depth D = total grain area / (container width x expected packing fraction), m."""
+    return float(np.sum(bed.cluster_area)) / (bed.container[0] * expected_packing)
+
+
+def auto_window(bed: Bed, expected_packing: float = 0.82) -> tuple[float, float, float, float]:
+    """The largest square far from walls and the free surface (3 grain sizes clear), m.
+
+    The paper (Sec. 5) measures in a 100 mm square "far away from the free
+    surface"; for beds too small for a clear square, the whole expected bed.
+    """
+    W = bed.container[0]
+    depth = estimated_depth(bed, expected_packing)
+    margin = 3.0 * float(np.max(2 * bed.cluster_semi_axes[:, 0]))
+    side = min(W - 2 * margin, depth - 2 * margin)
+    if side <= 0:
+        return (0.0, 0.0, W, min(depth, bed.container[1]))
+    return (0.5 * (W - side), margin, side, side)

@@ -1,0 +1,87 @@
+"""Writers for a run directory. They only read what they are given; every file is written atomically."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import atomic
+from .bed import Bed
+from .preset import Preset, to_tree
+
+TIMESERIES_COLUMNS = [
+    "t", "stage", "gravity_factor", "dt", "kinetic_energy", "kinetic_energy_trans", "kinetic_energy_rot",
+    "e_star", "packing_fraction", "packing_fraction_paper", "void_fraction", "coordination",
+    "max_overlap_ratio", "restitution", "young", "coat_max", "steps", "wall_s",
+]
+
+
+def write_timeseries(path: Path, rows: list[dict]) -> None:
+    """timeseries.csv: one row per measurement, header first (columns TIMESERIES_COLUMNS)."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=TIMESERIES_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    atomic.write_text(path, buf.getvalue())
+
+
+def read_timeseries(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [{k: (v if k == "stage" else float(v)) for k, v in r.items()} for r in rows]
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, (np.floating, np.integer)):
+        return _clean(v.item())
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return v
+
+
+def write_summary(path: Path, summary: dict) -> None:
+    atomic.write_text(path, json.dumps(_clean(summary), indent=2) + "\n")
+
+
+def write_config(path: Path, preset: Preset) -> None:
+    """config.resolved.yaml: the preset after defaults and overrides (loadable as a preset)."""
+    header = f"# resolved from {preset.source}: every default filled in, every override applied\n"
+    atomic.write_text(path, header + yaml.safe_dump(to_tree(preset), sort_keys=False))
+
+
+def final_arrays(bed: Bed, state: dict, t: float, preset: Preset) -> dict:
+    """Everything needed to reload the packing or export it (final.npz's arrays)."""
+    topo = bed.topology
+    ang = state["cluster_angle"]
+    e_cl = topo.element_cluster
+    rel = state["element_position"] - state["cluster_position"][e_cl]
+    om = state["cluster_omega"][e_cl]
+    element_velocity = state["cluster_velocity"][e_cl] + om[:, None] * np.stack([-rel[:, 1], rel[:, 0]], axis=1)
+    return {
+        "cluster_position": state["cluster_position"], "cluster_angle": ang,
+        "cluster_velocity": state["cluster_velocity"], "cluster_omega": state["cluster_omega"],
+        "cluster_mass": topo.cluster_mass, "cluster_inertia": topo.cluster_inertia,
+        "cluster_shape": bed.cluster_shape, "cluster_semi_axes": bed.cluster_semi_axes,
+        "cluster_area": bed.cluster_area, "cluster_group": bed.cluster_group,
+        "cluster_start": topo.cluster_start, "cluster_end": topo.cluster_end,
+        "element_position": state["element_position"], "element_radius": topo.element_radius,
+        "element_cluster": e_cl, "element_offset": topo.element_offset,
+        "element_coat": state["element_coat"], "element_velocity": element_velocity,
+        "container": np.array(bed.container, dtype=np.float64), "walls": bed.walls,
+        "t": np.float64(t), "density": np.float64(preset.material.density),
+        "mass_model": np.array(preset.material.mass_model), "thickness": np.float64(preset.material.thickness),
+    }
+
+
+def write_final(path: Path, arrays: dict) -> None:
+    atomic.write_npz(path, **arrays)

@@ -1,0 +1,195 @@
+"""Closed-form contact mechanics: effective moduli, damping, time step and the imaginary coat.
+
+Pure NumPy/math, no Taichi: the engine reads the scalars computed here, the
+protocols call them when they change stiffness or radii, and the tests use
+them as oracles. References: PHYSICS.md (shared), the ICA paper (Wang, Huang &
+Xuan, Powders 2023, 2, 205-215), Tsuji et al. (Powder Technol. 1992),
+LIGGGHTS `model hertz`, Johnson, *Contact Mechanics* (1985).
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+
+# --- moduli -----------------------------------------------------------------
+
+def shear_modulus(young: float, poisson: float) -> float:
+    """G = Y / (2 (1 + nu)), Pa."""
+    return young / (2.0 * (1.0 + poisson))
+
+
+def effective_young(y1: float, nu1: float, y2: float, nu2: float) -> float:
+    """Y* = [(1 - nu1^2)/Y1 + (1 - nu2^2)/Y2]^-1; like materials: Y / (2 (1 - nu^2)), Pa."""
+    return 1.0 / ((1.0 - nu1 ** 2) / y1 + (1.0 - nu2 ** 2) / y2)
+
+
+def effective_shear(y1: float, nu1: float, y2: float, nu2: float) -> float:
+    """G* = [(2 - nu1)/G1 + (2 - nu2)/G2]^-1; like materials: G / (2 (2 - nu)) (Mindlin), Pa."""
+    g1, g2 = shear_modulus(y1, nu1), shear_modulus(y2, nu2)
+    return 1.0 / ((2.0 - nu1) / g1 + (2.0 - nu2) / g2)
+
+
+def beta_of_restitution(e: float) -> float:
+    """beta = ln e / sqrt(ln^2 e + pi^2) (<= 0); the paper's kappa (Section 3)."""
+    if e >= 1.0:
+        return 0.0
+    le = math.log(e)
+    return le / math.sqrt(le * le + math.pi ** 2)
+
+
+def restitution_of_beta(beta: float) -> float:
+    """Inverse of :func:`beta_of_restitution`: e = exp(pi beta / sqrt(1 - beta^2))."""
+    return math.exp(math.pi * beta / math.sqrt(1.0 - beta * beta))
+
+
+# --- the clipped (non-tensile) Hertz-Tsuji collision ---------------------------
+#
+# In units m* = 1, k_h = 4/3 Y* sqrt(R*) = 1, v0 = 1 the Tsuji-damped Hertz
+# collision is  x'' = -(x^1.5 + sqrt(5)|beta| x^0.25 x')  (eta = 2 sqrt(5/6)|beta|
+# sqrt(2 Y* sqrt(R*) m*) = sqrt(5)|beta| in these units), independent of Y, R, m
+# and v: the realised restitution is a function of beta alone. Unclipped it is
+# exactly e(beta); with the force clipped at zero it is higher (PHYSICS.md).
+
+ELASTIC_CONTACT_TIME_UNITS = 2.8683 * (16.0 / 9.0) ** 0.2  # t_c with m* = k_h = v0 = 1
+
+
+def _clipped_rhs(x: float, v: float, c: float) -> float:
+    f = x ** 1.5 + c * x ** 0.25 * v if x > 0.0 else 0.0
+    return -max(f, 0.0)
+
+
+@lru_cache(maxsize=256)
+def clipped_restitution(beta: float, n_steps: int = 2000) -> float:
+    """Realised COR of a Hertz-Tsuji collision whose normal force is clipped at 0.
+
+    Integrates the dimensionless collision with RK4 in the clock s = sqrt(t)
+    near contact onset (smooth start) and stops when the force first vanishes
+    during restitution (afterwards the bodies separate at constant speed).
+    """
+    c = math.sqrt(5.0) * abs(beta)
+    dt = ELASTIC_CONTACT_TIME_UNITS / n_steps
+
+    def acc(xx, vv):
+        return _clipped_rhs(xx, vv, c)
+
+    # x ~ t for small t: take the first step analytically to avoid x^0.25 at 0.
+    x, v = dt, 1.0 - c * (dt ** 1.25) / 1.25
+    for _ in range(n_steps * 4):  # a clipped contact lasts less than 2.3 elastic ones
+        k1x, k1v = v, acc(x, v)
+        k2x, k2v = v + 0.5 * dt * k1v, acc(x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
+        k3x, k3v = v + 0.5 * dt * k2v, acc(x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
+        k4x, k4v = v + dt * k3v, acc(x + dt * k3x, v + dt * k3v)
+        x += dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        v += dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        if v < 0.0 and (x <= 0.0 or x ** 1.5 + c * x ** 0.25 * v <= 0.0):
+            return -v
+    return -v
+
+
+CLIPPED_COR_FLOOR = 0.145  # realised COR of a clipped collision as beta -> -1 (PHYSICS.md)
+
+
+@lru_cache(maxsize=256)
+def calibrated_beta_clipped(e_target: float) -> float:
+    """beta that makes a clipped Hertz-Tsuji collision rebound with COR e_target.
+
+    Bisection on the monotone map beta -> clipped_restitution(beta). Raises
+    ValueError below the floor (about 0.145) that no clipped damping reaches.
+    """
+    if e_target >= 1.0:
+        return 0.0
+    lo, hi = -0.999, 0.0          # COR(lo) ~ floor, COR(hi) = 1
+    if clipped_restitution(lo) > e_target:
+        raise ValueError(
+            f"restitution {e_target} is below {clipped_restitution(lo):.3f}, the lowest a "
+            "clipped (non-tensile) Hertz contact can realise; set contact.clip_tensile: false")
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if clipped_restitution(mid) > e_target:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+def contact_beta(e: float, clip_tensile: bool) -> float:
+    """The damping parameter beta the engine uses so that the realised COR equals e."""
+    return calibrated_beta_clipped(e) if clip_tensile else beta_of_restitution(e)
+
+
+# --- elastic Hertz collision (PHYSICS.md) ------------------------------------------
+
+def hertz_contact_time(m_eff: float, r_eff: float, y_eff: float, v: float) -> float:
+    """Elastic Hertz contact duration t_c = 2.8683 (m*^2 / (R* Y*^2 v))^(1/5), s."""
+    return 2.8683 * (m_eff ** 2 / (r_eff * y_eff ** 2 * v)) ** 0.2
+
+
+def hertz_max_overlap(m_eff: float, r_eff: float, y_eff: float, v: float) -> float:
+    """Elastic Hertz peak overlap (15 m* v^2 / (16 Y* sqrt(R*)))^(2/5), m."""
+    return (15.0 * m_eff * v ** 2 / (16.0 * y_eff * math.sqrt(r_eff))) ** 0.4
+
+
+def hertz_static_overlap(force: float, r_eff: float, y_eff: float) -> float:
+    """Overlap under a static normal load: F = 4/3 Y* sqrt(R*) delta^(3/2) inverted, m."""
+    return (3.0 * force / (4.0 * y_eff * math.sqrt(r_eff))) ** (2.0 / 3.0)
+
+
+# --- time step ---------------------------------------------------------------------
+
+def rayleigh_time(r_min: float, density: float, young: float, poisson: float) -> float:
+    """dt_R = pi r_min sqrt(rho / G) / (0.1631 nu + 0.8766), s.
+
+    The ICA paper (Section 4) prints 0.8677 + 0.163 nu, a typo (PHYSICS.md).
+    """
+    g = shear_modulus(young, poisson)
+    return math.pi * r_min * math.sqrt(density / g) / (0.1631 * poisson + 0.8766)
+
+
+def stable_time_step(r_min: float, m_min: float, density: float, young: float,
+                     poisson: float, v_max: float, rayleigh_fraction: float = 0.2,
+                     steps_per_contact: float = 50.0) -> dict:
+    """dt = min(0.2 dt_R, t_c,el(r_min, v_max) / 50) (SPEC.md "Time step").
+
+    The collision time is that of the two lightest grains meeting head-on at
+    v_max through their smallest elements (R* = r_min / 2, m* = m_min / 2), the
+    shortest contact the bed can produce. Returns dt and both limits, s.
+    """
+    y_eff = effective_young(young, poisson, young, poisson)
+    t_r = rayleigh_time(r_min, density, young, poisson)
+    t_c = hertz_contact_time(0.5 * m_min, 0.5 * r_min, y_eff, max(v_max, 1e-6))
+    dt = min(rayleigh_fraction * t_r, t_c / steps_per_contact)
+    return {"dt": dt, "rayleigh_time": t_r, "contact_time": t_c,
+            "limit": "rayleigh" if rayleigh_fraction * t_r <= t_c / steps_per_contact else "contact"}
+
+
+# --- the imaginary coat (ICA paper Eq. (6)-(7), corrected) -------------------------
+
+def column_force(radius: float, density: float, depth: float, g: float, c: float = 2.0 / 3.0) -> float:
+    """ICA paper Eq. (7): |F_n| = C pi r^2 rho D g, C = 2/3 for a 1-D column, N."""
+    return c * math.pi * radius ** 2 * density * depth * g
+
+
+def column_overlap(radius: float, density: float, depth: float, g: float,
+                   young: float, poisson: float) -> float:
+    """ICA paper Eq. (6) corrected: delta = (3F / (4 Y*))^(2/3) (r/2)^(-1/3), m.
+
+    Hertz between two like spheres of radius r (R* = r/2) under the column load
+    of Eq. (7). The paper's printed exponent of (r/2) is a typo; delta / r is
+    independent of r.
+    """
+    y_eff = effective_young(young, poisson, young, poisson)
+    return hertz_static_overlap(column_force(radius, density, depth, g), 0.5 * radius, y_eff)
+
+
+def coat_thickness(radii: np.ndarray, coat_factor: float, density: float, depth: float,
+                   g: float, young: float, poisson: float) -> np.ndarray:
+    """d_c = coat_factor x delta_max(r) for every element radius (paper: 3x), m.
+
+    delta_max is linear in r, so elements of one ellipse carry coats of
+    different thickness, as the paper's Section 5 says.
+    """
+    ratio = column_overlap(1.0, density, depth, g, young, poisson)  # delta / r
+    return coat_factor * ratio * np.asarray(radii, dtype=np.float64)

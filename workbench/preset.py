@@ -1,0 +1,507 @@
+"""Presets: YAML parsed once, at the edge, into frozen dataclasses with every value checked.
+
+Every default lives in the dataclass fields below (one place); `docs()` lists
+them. Unknown keys and bad values raise :class:`PresetError` naming the file,
+the dotted key, the value and what is allowed. After `load()` nothing reads
+dicts. `--set key=value` overrides are applied to the raw YAML tree before
+validation, so they are checked exactly like the file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from .errors import PresetError
+
+
+# --------------------------------------------------------------------- checks
+class _Bad(Exception):
+    """A value failed a check; the text says what is allowed."""
+
+
+def _num(v, what="a number"):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        if isinstance(v, str):
+            try:
+                return float(v)
+            except ValueError:
+                pass
+        raise _Bad(f"must be {what}")
+    if not math.isfinite(float(v)):
+        raise _Bad(f"must be {what} (finite)")
+    return float(v)
+
+
+def positive(v):
+    v = _num(v, "a positive number")
+    if v <= 0:
+        raise _Bad("must be a positive number")
+    return v
+
+
+def non_negative(v):
+    v = _num(v, "a number >= 0")
+    if v < 0:
+        raise _Bad("must be a number >= 0")
+    return v
+
+
+def interval(lo, hi, lo_open=False, hi_open=False):
+    desc = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+
+    def check(v):
+        v = _num(v, f"a number in {desc}")
+        if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
+            raise _Bad(f"must be in {desc}")
+        return v
+    return check
+
+
+def integer(lo=None, hi=None):
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise _Bad("must be an integer" + (f" >= {lo}" if lo is not None else ""))
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise _Bad(f"must be an integer in [{lo}, {hi}]" if hi is not None else f"must be an integer >= {lo}")
+        return v
+    return check
+
+
+def choice(*options):
+    def check(v):
+        if v not in options:
+            raise _Bad("must be one of " + ", ".join(map(str, options)))
+        return v
+    return check
+
+
+def boolean(v):
+    if not isinstance(v, bool):
+        raise _Bad("must be true or false")
+    return v
+
+
+def text(v):
+    if not isinstance(v, str) or not v:
+        raise _Bad("must be a non-empty string")
+    return v
+
+
+def optional(check):
+    def wrapped(v):
+        return None if v is None else check(v)
+    return wrapped
+
+
+def vector(length, item=_num, what="numbers"):
+    def check(v):
+        if not isinstance(v, (list, tuple)) or len(v) != length:
+            raise _Bad(f"must be a list of {length} {what}")
+        return tuple(item(x) for x in v)
+    return check
+
+
+def points(v):
+    if not isinstance(v, (list, tuple)) or not v:
+        raise _Bad("must be a list of [x, y] pairs")
+    return tuple(vector(2)(p) for p in v)
+
+
+def numbers(v):
+    if not isinstance(v, (list, tuple)) or not v:
+        raise _Bad("must be a list of numbers")
+    return tuple(_num(x) for x in v)
+
+
+def opt(default, check, doc):
+    """A preset key: default value, validator, one-line documentation with units."""
+    return field(default=default, metadata={"check": check, "doc": doc})
+
+
+def section(cls, doc):
+    return field(default_factory=cls, metadata={"section": cls, "doc": doc})
+
+
+# --------------------------------------------------------------------- schema
+@dataclass(frozen=True)
+class Material:
+    density: float = opt(2600.0, positive, "grain density, kg/m^3")
+    young: float = opt(6.5e10, positive, "Young's modulus Y, Pa")
+    poisson: float = opt(0.25, interval(-1.0, 0.5, True, True), "Poisson's ratio nu")
+    restitution: float = opt(0.2, interval(0.0, 1.0, True, False), "normal coefficient of restitution e")
+    friction: float = opt(0.5, non_negative, "Coulomb friction coefficient mu")
+    mass_model: str = opt("spheres", choice("spheres", "lamina"),
+                          "spheres: grains are bodies of revolution (m = rho 4/3 pi a b^2); lamina: per thickness")
+    thickness: float = opt(1.0, positive, "lamina thickness t, m (mass_model: lamina only)")
+
+
+@dataclass(frozen=True)
+class WallMaterial:
+    young: float | None = opt(None, optional(positive), "wall Young's modulus, Pa (default: the grains')")
+    poisson: float | None = opt(None, optional(interval(-1.0, 0.5, True, True)), "wall Poisson's ratio")
+    restitution: float | None = opt(None, optional(interval(0.0, 1.0, True, False)),
+                                    "grain-wall restitution (default: the grains')")
+    friction: float | None = opt(None, optional(non_negative), "grain-wall friction (default: the grains')")
+
+
+@dataclass(frozen=True)
+class Container:
+    width: float = opt(0.1, positive, "box width, m (the box spans [0, width] x [0, height])")
+    height: float = opt(0.2, positive, "wall height, m (open top)")
+    walls: tuple = opt(("left", "right", "floor"), lambda v: tuple(choice("left", "right", "floor", "top")(w) for w in (v if isinstance(v, (list, tuple)) else [v])),
+                       "which box walls exist: left, right, floor, top")
+    segments: tuple | None = opt(None, optional(lambda v: tuple(vector(4)(s) for s in v)),
+                                 "extra wall segments [[x0, y0, x1, y1], ...], m (hoppers, slopes)")
+    material: WallMaterial = section(WallMaterial, "wall material (each unset value: the grains')")
+
+
+@dataclass(frozen=True)
+class Contact:
+    damping: str = opt("tsuji", choice("tsuji", "kuwabara_kono"), "normal damping law")
+    tangential: str = opt("coulomb", choice("coulomb", "mindlin"), "tangential law")
+    clip_tensile: bool = opt(False, boolean, "clip F_n at 0 (damping recalibrated so the COR stays e)")
+    slip_velocity: float = opt(1e-4, positive, "coulomb: slip speed below which friction ramps to 0, m/s")
+
+
+@dataclass(frozen=True)
+class Grains:
+    shape: str = opt("disk", choice("disk", "ellipse"), "grain shape")
+    count: int = opt(1, integer(1), "number of grains in this group")
+    radius: tuple | float | None = opt(None, optional(lambda v: vector(2)(v) if isinstance(v, (list, tuple)) else positive(v)),
+                                       "disk radius, m: a value or [min, max] (uniform)")
+    semi_axes: tuple | None = opt(None, optional(vector(2)), "ellipse semi-axes [a, b], a > b, m")
+    elements: int = opt(9, integer(3, 99), "ellipse: number of circular elements (odd: a host at the centre)")
+    shape_model: str = opt("target", choice("target", "union"),
+                           "area, mass and inertia from the target ellipse/spheroid or the union of elements")
+    placement: str = opt("lattice", choice("lattice", "random", "explicit"), "how grains are placed")
+    spacing: tuple | None = opt(None, optional(lambda v: vector(2)(v) if isinstance(v, (list, tuple)) else (positive(v), positive(v))),
+                                "lattice pitch [sx, sy] or one value, m (default: grain size + 10 %)")
+    angle: float | str = opt(0.0, lambda v: v if v == "random" else _num(v, "a number (rad) or 'random'"),
+                             "lattice/random: orientation, rad, or 'random'")
+    jitter: float | None = opt(None, optional(non_negative),
+                               "std of the random initial velocity components, m/s (default 0.01; explicit: 0)")
+    positions: tuple | None = opt(None, optional(points), "explicit: grain centres [[x, y], ...], m")
+    velocities: tuple | None = opt(None, optional(points), "explicit: velocities [[vx, vy], ...], m/s")
+    angles: tuple | None = opt(None, optional(numbers), "explicit: angles, rad")
+    omegas: tuple | None = opt(None, optional(numbers), "explicit: angular velocities, rad/s")
+    radii: tuple | None = opt(None, optional(numbers), "explicit disks: radii, m")
+
+
+@dataclass(frozen=True)
+class SAA:
+    variant: str = opt("gravity", choice("gravity", "stiffness"),
+                       "gravity: g x k0 -> 1 (Huang); stiffness: Y soft -> real (Pickett et al.)")
+    gravity_factor: float = opt(10.0, interval(1.0, 1000.0), "k0: initial gravity factor (paper: 10)")
+    ramp_time: float = opt(36.0, non_negative, "duration of the uniform ramp to the real value, s (paper: 36)")
+    young_start: float | None = opt(None, optional(positive), "stiffness variant: initial Young's modulus, Pa")
+
+
+@dataclass(frozen=True)
+class Release:
+    time: float | None = opt(None, optional(positive), "release at this simulated time, s (paper: 20); unset: criterion")
+    energy_ratio: float = opt(1e-4, positive, "criterion: E_k / E_ref below this (E_ref = sum m g d)")
+    drift: float = opt(2e-3, positive, "criterion: packing-fraction range over the window below this")
+    window: float = opt(0.2, positive, "criterion: window over which both must hold, s")
+    max_time: float | None = opt(None, optional(positive), "release at the latest at this time, s")
+
+
+@dataclass(frozen=True)
+class ICA:
+    coat_factor: float = opt(3.0, positive, "d_c = coat_factor x delta_max (paper: 3)")
+    restitution: float = opt(0.02, interval(0.0, 1.0, True, False), "coated-stage restitution (paper: 0.02)")
+    young: float | None = opt(None, optional(positive), "coated-stage Young's modulus, Pa (unset: real)")
+    bed_depth: float | None = opt(None, optional(positive), "bed depth D for Eq. (7), m (unset: estimated)")
+    expected_packing: float = opt(0.82, interval(0.3, 0.95), "packing fraction used to estimate D")
+    removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")
+    shrink_time: float = opt(0.1, positive, "removal: shrink: duration of the linear shrink, s")
+    release: Release = section(Release, "when the coated stage ends")
+
+
+@dataclass(frozen=True)
+class Protocol:
+    kind: str = opt("pour", choice("pour", "saa", "ica", "ica+saa"), "packing protocol")
+    saa: SAA = section(SAA, "simulated annealing parameters (kinds saa, ica+saa)")
+    ica: ICA = section(ICA, "imaginary coating parameters (kinds ica, ica+saa)")
+
+
+@dataclass(frozen=True)
+class Packed:
+    energy_ratio: float = opt(1e-5, positive, "E_k / E_ref below this (E_ref = sum m g d, d = equivalent diameter)")
+    drift: float = opt(1e-3, positive, "packing-fraction range over the window below this")
+    window: float = opt(0.1, positive, "both must hold over this simulated time, s")
+
+
+@dataclass(frozen=True)
+class Stop:
+    max_time: float = opt(5.0, positive, "hard bound on simulated time, s")
+    when_packed: bool = opt(True, boolean, "stop as soon as the bed is packed")
+    packed: Packed = section(Packed, "the packed criterion, the same for every protocol")
+
+
+@dataclass(frozen=True)
+class Measure:
+    window: tuple | None = opt(None, optional(vector(4)),
+                               "[x0, y0, width, height], m (unset: a square far from walls and surface)")
+    every: float = opt(0.01, positive, "measurement interval, s")
+
+
+@dataclass(frozen=True)
+class Render:
+    enabled: bool = opt(False, boolean, "write frames, a movie and plots")
+    every: float = opt(0.05, positive, "frame interval, s of simulated time")
+    size: tuple = opt((1280, 720), vector(2, integer(16, 8192), "integers"), "frame size [w, h], px")
+    coats: bool = opt(True, boolean, "draw imaginary coats")
+    color: str = opt("cluster", choice("cluster", "speed", "contacts", "stage"), "colour mode")
+    max_frames: int = opt(600, integer(1), "frame budget: the interval grows to keep within it")
+    fps: int = opt(30, integer(1, 240), "movie frame rate")
+    gif: bool = opt(False, boolean, "also write movie.gif")
+
+
+@dataclass(frozen=True)
+class Timestep:
+    dt: float | None = opt(None, optional(positive), "fixed time step, s (unset: computed; warned when unsafe)")
+    rayleigh_fraction: float = opt(0.2, interval(0.0, 1.0, True, False), "dt <= this x the Rayleigh time")
+    steps_per_contact: float = opt(50.0, interval(5.0, 1e6), "dt <= elastic contact time / this")
+    v_max: float | None = opt(None, optional(positive), "largest expected impact speed, m/s (unset: free fall)")
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    skin: float | None = opt(None, optional(positive), "Verlet skin, m (unset: 0.1 x smallest radius)")
+    max_per_element: int | None = opt(None, optional(integer(4, 512)), "neighbour slots per element")
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    every: float = opt(300.0, positive, "wall seconds between checkpoints")
+    enabled: bool = opt(True, boolean, "write checkpoints")
+
+
+@dataclass(frozen=True)
+class Output:
+    exports: tuple = opt((), lambda v: tuple(choice("lammps", "vtk", "csv")(x) for x in v),
+                         "formats written at the end of a run: lammps, vtk, csv")
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str = opt("run", text, "run name")
+    seed: int = opt(0, integer(0), "random seed (placement, initial velocities)")
+    precision: str = opt("f64", choice("f64", "f32"), "float type of the engine")
+    threads: int | None = opt(None, optional(integer(1, 1024)), "CPU threads (unset: all)")
+    gravity: tuple = opt((0.0, -9.81), lambda v: (0.0, -positive(v)) if not isinstance(v, (list, tuple)) else vector(2)(v),
+                         "m/s^2: a magnitude (downward) or [gx, gy]")
+    container: Container = section(Container, "the open-top box")
+    material: Material = section(Material, "grain material")
+    contact: Contact = section(Contact, "contact laws")
+    grains: tuple = field(default=(), metadata={"list": Grains, "doc": "grain groups"})
+    protocol: Protocol = section(Protocol, "packing protocol")
+    stop: Stop = section(Stop, "when the run ends")
+    measure: Measure = section(Measure, "measurements")
+    render: Render = section(Render, "rendering")
+    timestep: Timestep = section(Timestep, "time step")
+    neighbour: Neighbour = section(Neighbour, "neighbour list")
+    checkpoint: Checkpoint = section(Checkpoint, "checkpoints")
+    output: Output = section(Output, "exports")
+    source: str = field(default="<preset>", metadata={"internal": True})
+
+
+# --------------------------------------------------------------------- loading
+def _build(cls, data, key: str, source: str):
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise PresetError(source, key or "(top level)", data, "must be a mapping of keys to values")
+    names = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        k = unknown[0]
+        raise PresetError(source, f"{key}.{k}" if key else str(k), data[k],
+                          "unknown key; allowed here: " + ", ".join(names))
+    values = {}
+    for name, f in names.items():
+        dotted = f"{key}.{name}" if key else name
+        if name not in data:
+            continue
+        raw = data[name]
+        if "section" in f.metadata:
+            values[name] = _build(f.metadata["section"], raw, dotted, source)
+        elif "list" in f.metadata:
+            if not isinstance(raw, list) or not raw:
+                raise PresetError(source, dotted, raw, "must be a non-empty list of groups")
+            values[name] = tuple(_build(f.metadata["list"], g, f"{dotted}[{i}]", source)
+                                 for i, g in enumerate(raw))
+        else:
+            try:
+                values[name] = f.metadata["check"](raw)
+            except _Bad as exc:
+                raise PresetError(source, dotted, raw, str(exc)) from None
+    return cls(**values)
+
+
+def _coerce_scalar(text_value: str):
+    """A --set value: parsed as YAML (numbers, lists, true/false, null), else a string."""
+    try:
+        return yaml.safe_load(text_value)
+    except yaml.YAMLError:
+        return text_value
+
+
+def apply_overrides(tree: dict, overrides: list[str], source: str) -> dict:
+    """Apply `dotted.key=value` strings to a raw preset tree (list items as grains.0.count)."""
+    for item in overrides or []:
+        if "=" not in item:
+            raise PresetError(source, item, item, "--set takes KEY=VALUE, e.g. material.restitution=0.3")
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = tree
+        for i, part in enumerate(parts[:-1]):
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise PresetError(source, key, value, f"'{part}' must be a group index below {len(node)}")
+                node = node[int(part)]
+            else:
+                node = node.setdefault(part, {})
+                if not isinstance(node, (dict, list)):
+                    raise PresetError(source, key, value, f"'{'.'.join(parts[:i + 1])}' is not a section")
+        last = parts[-1]
+        if isinstance(node, list):
+            if not last.isdigit() or int(last) >= len(node):
+                raise PresetError(source, key, value, f"'{last}' must be a group index below {len(node)}")
+            node[int(last)] = _coerce_scalar(value)
+        else:
+            node[last] = _coerce_scalar(value)
+    return tree
+
+
+def read_tree(path: str | Path) -> dict:
+    """The raw YAML mapping of a preset file, with clear errors for unreadable or non-YAML files."""
+    path = Path(path)
+    source = str(path)
+    try:
+        content = path.read_text()
+    except FileNotFoundError:
+        raise PresetError(source, "(file)", source, "no such preset file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PresetError(source, "(file)", source, f"cannot be read ({exc.__class__.__name__})") from None
+    try:
+        tree = yaml.safe_load(content)
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
+        raise PresetError(source, "(file)", source, f"is not valid YAML{at}") from None
+    if tree is None:
+        tree = {}
+    if not isinstance(tree, dict):
+        raise PresetError(source, "(top level)", tree, "a preset must be a mapping of keys to values")
+    return tree
+
+
+def load(path: str | Path, overrides: list[str] | None = None) -> Preset:
+    """Read, override, validate: the one way a preset enters the program."""
+    source = str(path)
+    tree = apply_overrides(read_tree(path), overrides or [], source)
+    return from_tree(tree, source)
+
+
+def from_tree(tree: dict, source: str = "<preset>") -> Preset:
+    preset = _build(Preset, tree, "", source)
+    preset = dataclasses.replace(preset, source=source)
+    _cross_checks(preset)
+    return preset
+
+
+def to_tree(obj) -> typing.Any:
+    """A preset (or section) back to plain YAML-able data: the resolved configuration."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_tree(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if not f.metadata.get("internal")}
+    if isinstance(obj, tuple):
+        return [to_tree(x) for x in obj]
+    return obj
+
+
+def docs(cls=Preset, prefix: str = "") -> list[str]:
+    """One line per key: dotted name, default and documentation (for `workbench validate --keys`)."""
+    lines = []
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue
+        name = f"{prefix}{f.name}"
+        if "section" in f.metadata:
+            lines += docs(f.metadata["section"], name + ".")
+        elif "list" in f.metadata:
+            lines += docs(f.metadata["list"], name + "[].")
+        else:
+            lines.append(f"{name} = {f.default!r}: {f.metadata['doc']}")
+    return lines
+
+
+# --------------------------------------------------------------------- cross-field checks
+def _cross_checks(p: Preset) -> None:
+    s = p.source
+    if not p.grains:
+        raise PresetError(s, "grains", None, "at least one grain group is required")
+    for i, g in enumerate(p.grains):
+        k = f"grains[{i}]"
+        if g.shape == "disk":
+            if g.radius is None and g.radii is None:
+                raise PresetError(s, f"{k}.radius", None, "a disk group needs radius (a value or [min, max]) or radii")
+            if isinstance(g.radius, tuple):
+                lo, hi = g.radius
+                if not 0 < lo <= hi:
+                    raise PresetError(s, f"{k}.radius", list(g.radius), "must be [min, max] with 0 < min <= max")
+            if g.semi_axes is not None:
+                raise PresetError(s, f"{k}.semi_axes", list(g.semi_axes), "only for shape: ellipse")
+            if g.radii is not None:
+                if g.placement != "explicit":
+                    raise PresetError(s, f"{k}.radii", list(g.radii), "only with placement: explicit")
+                if len(g.radii) != g.count or min(g.radii) <= 0:
+                    raise PresetError(s, f"{k}.radii", list(g.radii), f"must be {g.count} positive radii (count)")
+        else:
+            if g.semi_axes is None:
+                raise PresetError(s, f"{k}.semi_axes", None, "an ellipse group needs semi_axes [a, b]")
+            a, b = g.semi_axes
+            if not (a > b > 0):
+                raise PresetError(s, f"{k}.semi_axes", list(g.semi_axes), "must be [a, b] with a > b > 0 (a = b: use shape: disk)")
+            if g.elements % 2 == 0:
+                raise PresetError(s, f"{k}.elements", g.elements, "must be odd (a host element at the mass centre)")
+            if g.radius is not None or g.radii is not None:
+                raise PresetError(s, f"{k}.radius", g.radius, "only for shape: disk")
+        if g.placement == "explicit":
+            if g.positions is None:
+                raise PresetError(s, f"{k}.positions", None, "placement: explicit needs positions [[x, y], ...]")
+            for name in ("positions", "velocities", "angles", "omegas"):
+                val = getattr(g, name)
+                if val is not None and len(val) != g.count:
+                    raise PresetError(s, f"{k}.{name}", list(val), f"must have {g.count} entries (count)")
+        else:
+            for name in ("positions", "velocities", "angles", "omegas", "radii"):
+                if getattr(g, name) is not None:
+                    raise PresetError(s, f"{k}.{name}", list(getattr(g, name)), "only with placement: explicit")
+    if p.measure.window is not None:
+        x0, y0, w, h = p.measure.window
+        W, H = p.container.width, p.container.height
+        if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > W * (1 + 1e-9) or y0 + h > H * (1 + 1e-9):
+            raise PresetError(s, "measure.window", list(p.measure.window),
+                              f"must be [x0, y0, width, height] inside the container [0, {W}] x [0, {H}]")
+    kind = p.protocol.kind
+    if kind in ("saa", "ica+saa") and p.protocol.saa.variant == "stiffness":
+        if p.protocol.saa.young_start is None:
+            raise PresetError(s, "protocol.saa.young_start", None, "the stiffness variant needs a starting Young's modulus")
+    if p.contact.clip_tensile:
+        from .physics import calibrated_beta_clipped
+        for key, e in (("material.restitution", p.material.restitution),
+                       ("protocol.ica.restitution", p.protocol.ica.restitution if "ica" in kind else None),
+                       ("container.material.restitution", p.container.material.restitution)):
+            if e is None:
+                continue
+            try:
+                calibrated_beta_clipped(e)
+            except ValueError as exc:
+                raise PresetError(s, key, e, str(exc)) from None

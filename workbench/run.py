@@ -1,0 +1,350 @@
+"""The run loop: build the bed, let the protocol drive the world, measure, write.
+
+Data moves one way: preset -> bed -> world <- protocol (through Controls);
+world -> measurements -> writers and renderers, which only read.
+Taichi must already be initialised (by the CLI or a test fixture) with the
+preset's precision as the default float type.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fields.world import EngineOptions, NeighbourOverflow, World
+
+from . import output, physics
+from .bed import Bed, auto_window, build_bed, estimated_depth
+from .errors import SimulationError, WorkbenchError
+from .measure import SteadyCriterion, coordination, packing_fraction, reference_energy
+from .preset import Preset
+from .protocols import drop_speed, make_protocol
+from .snapshot import Snapshot
+
+CHUNK_STEPS = 200   # steps between protocol updates (ramps are applied per chunk)
+
+
+class Controls:
+    """The protocols' only handle on the world: physical setters that keep dt consistent."""
+
+    def __init__(self, world: World, preset: Preset, bed: Bed, depth: float):
+        self.world, self.p, self.bed, self.depth = world, preset, bed, depth
+        self.g0 = np.array(preset.gravity, dtype=np.float64)
+        self.g = float(np.hypot(*self.g0))
+        self.young = preset.material.young
+        self.restitution = preset.material.restitution
+        self.gravity_factor = 1.0
+        self.coat = np.zeros(bed.n_elements)
+        self.timestep: dict = {}
+        top = bed.position[:, 1] + bed.cluster_semi_axes[:, 0]
+        self._fall_height = float(np.max(top)) if len(top) else 0.0
+        self._v0 = float(np.max(np.hypot(bed.velocity[:, 0], bed.velocity[:, 1]))) if len(top) else 0.0
+        self.warnings: list[str] = []
+
+    def set_material(self, young: float, restitution: float) -> None:
+        """Grain Young's modulus (Pa) and restitution; walls follow unless their own are set."""
+        m, w, c = self.p.material, self.p.container.material, self.p.contact
+        self.young, self.restitution = young, restitution
+        beta = physics.contact_beta(restitution, c.clip_tensile)
+        self.world.set_pair_params(physics.effective_young(young, m.poisson, young, m.poisson),
+                                   physics.effective_shear(young, m.poisson, young, m.poisson),
+                                   beta, m.friction)
+        wy = w.young if w.young is not None else young
+        wn = w.poisson if w.poisson is not None else m.poisson
+        we = w.restitution if w.restitution is not None else restitution
+        wmu = w.friction if w.friction is not None else m.friction
+        for k in range(len(self.bed.walls)):
+            self.world.set_wall_params(k, physics.effective_young(young, m.poisson, wy, wn),
+                                       physics.effective_shear(young, m.poisson, wy, wn),
+                                       physics.contact_beta(we, c.clip_tensile), wmu)
+
+    def set_gravity_factor(self, k: float) -> None:
+        self.gravity_factor = k
+        self.world.set_gravity(*(k * self.g0))
+
+    def set_coats(self, coat: np.ndarray) -> None:
+        self.coat = np.asarray(coat, dtype=np.float64)
+        self.world.set_coats(self.coat)
+
+    def retime(self, gravity_factor: float = 1.0, settle_drop: bool = False) -> float:
+        """Recompute dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md)."""
+        ts, m, topo = self.p.timestep, self.p.material, self.bed.topology
+        if ts.v_max is not None:
+            v_max = ts.v_max
+        elif settle_drop:
+            ratio = float(np.max(self.coat / topo.element_radius)) if np.any(self.coat) else \
+                float(np.max(self.world.coat.to_numpy() / topo.element_radius))
+            v_max = max(drop_speed(self.depth, ratio, self.g), 0.01)
+        else:
+            v_max = self._v0 + math.sqrt(2.0 * self.g * gravity_factor * max(self._fall_height, 0.0))
+        info = physics.stable_time_step(float(np.min(topo.element_radius)), float(np.min(topo.cluster_mass)),
+                                        m.density, self.young, m.poisson, v_max,
+                                        ts.rayleigh_fraction, ts.steps_per_contact)
+        info["v_max"] = v_max
+        dt = info["dt"]
+        if ts.dt is not None:
+            if ts.dt > dt * (1 + 1e-9):
+                msg = (f"timestep.dt = {ts.dt:.4g} s exceeds the safe {dt:.4g} s "
+                       f"(0.2 x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
+                       f"{info['contact_time']:.4g} s / 50 at {v_max:.3g} m/s)")
+                if msg not in self.warnings:
+                    self.warnings.append(msg)
+                    warnings.warn(msg, stacklevel=2)
+            dt = ts.dt
+        info["dt"] = dt
+        self.timestep = info
+        self.world.set_dt(dt)
+        return dt
+
+
+@dataclass
+class RunState:
+    """What the loop carries between chunks (and what a checkpoint stores)."""
+    t: float = 0.0
+    steps: int = 0
+    next_measure: float = 0.0
+    next_frame: float = 0.0
+    frame_index: int = 0
+    rows: list = field(default_factory=list)
+    ek0: float = float("nan")
+    packed_time: float | None = None
+    packed_wall: float | None = None
+    wall_start: float = 0.0
+    wall_offset: float = 0.0   # wall seconds spent before a resume
+
+
+class Run:
+    """One preset's run: world, protocol, measurements and writers in one place."""
+
+    def __init__(self, preset: Preset, out_dir: Path | None = None, renderer=None,
+                 progress=None, arch: str = "cpu"):
+        self.p = preset
+        self.out = Path(out_dir) if out_dir is not None else None
+        self.renderer = renderer
+        self.progress = progress
+        self.arch = arch
+        self.bed = build_bed(preset)
+        self.protocol = make_protocol(preset)
+        g = float(np.hypot(*preset.gravity))
+        ica = preset.protocol.ica
+        self.depth = ica.bed_depth if ica.bed_depth is not None else estimated_depth(self.bed, ica.expected_packing)
+        radii = self.bed.topology.element_radius
+        coats = self.protocol.coats(radii, g, self.depth)
+        self.window = preset.measure.window or auto_window(self.bed, ica.expected_packing)
+        self.world = World(self.bed.topology, self.bed.walls, self._grid_bounds(coats),
+                           self._engine_options(coats))
+        self.world.set_state(self.bed.position, self.bed.angle, self.bed.velocity, self.bed.omega)
+        self.ctl = Controls(self.world, preset, self.bed, self.depth)
+        self.e_ref = reference_energy(self.bed, g) if g > 0 else 1.0
+        sp = preset.stop.packed
+        self.packed = SteadyCriterion(sp.energy_ratio, sp.drift, sp.window)
+        self.s = RunState()
+        self._last_write = 0.0
+        self._last_progress = 0.0
+
+    # ----------------------------------------------------------- set-up helpers
+    def _engine_options(self, coats: np.ndarray) -> EngineOptions:
+        p, r = self.p, self.bed.topology.element_radius
+        skin = p.neighbour.skin if p.neighbour.skin is not None else 0.25 * float(np.mean(r))
+        multi = bool(np.any(self.bed.cluster_shape == 1))
+        slots = p.neighbour.max_per_element or (48 if multi else 16)
+        return EngineOptions(precision=p.precision, damping=p.contact.damping,
+                             tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
+                             max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,
+                             max_contact_radius=float(np.max(r + coats)))
+
+    def _grid_bounds(self, coats) -> tuple:
+        W, H = self.bed.container
+        top = max(H, float(np.max(self.bed.position[:, 1] + self.bed.cluster_semi_axes[:, 0])))
+        pad = 2.0 * float(np.max(self.bed.topology.element_radius + coats))
+        x_lo = min(0.0, float(np.min(self.bed.walls[..., 0]))) - pad
+        x_hi = max(W, float(np.max(self.bed.walls[..., 0]))) + pad
+        return (x_lo, -pad, x_hi, top + pad)
+
+    # ----------------------------------------------------------- measurement
+    def measure(self) -> dict:
+        st = self.world.state()
+        ek_t, ek_r = self.world.kinetic_energy()
+        ek = ek_t + ek_r
+        if not math.isfinite(ek) or not np.all(np.isfinite(st["cluster_position"])):
+            self._blow_up("non-finite state")
+        phi, phi_paper = packing_fraction(self.bed, st["cluster_position"], st["cluster_angle"], self.window)
+        contacts = self.world.contacts()
+        if math.isnan(self.s.ek0):
+            self.s.ek0 = ek
+        row = {
+            "t": self.s.t, "stage": self.protocol.stage, "gravity_factor": self.ctl.gravity_factor,
+            "dt": float(self.ctl.timestep.get("dt", float("nan"))),
+            "kinetic_energy": ek, "kinetic_energy_trans": ek_t, "kinetic_energy_rot": ek_r,
+            "e_star": ek / self.s.ek0 if self.s.ek0 > 0 else float("nan"),
+            "packing_fraction": phi, "packing_fraction_paper": phi_paper, "void_fraction": 1.0 - phi,
+            "coordination": coordination(contacts, self.bed.topology.element_cluster, self.bed.n_clusters),
+            "max_overlap_ratio": self.world.max_overlap_ratio(),
+            "restitution": self.ctl.restitution, "young": self.ctl.young,
+            "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
+            "steps": self.s.steps, "wall_s": self.wall(),
+        }
+        self.s.rows.append(row)
+        return row
+
+    def _blow_up(self, what: str) -> None:
+        ts = self.ctl.timestep
+        raise SimulationError(
+            f"the simulation became unphysical at t = {self.s.t:.6g} s ({what}). Time step "
+            f"{ts.get('dt', float('nan')):.4g} s; safe limits: 0.2 x Rayleigh time "
+            f"{0.2 * ts.get('rayleigh_time', float('nan')):.4g} s, contact time / 50 = "
+            f"{ts.get('contact_time', float('nan')) / 50:.4g} s at v_max {ts.get('v_max', float('nan')):.3g} m/s. "
+            "Lower timestep.dt (or unset it), or raise timestep.steps_per_contact.")
+
+    def wall(self) -> float:
+        return self.s.wall_offset + (time.perf_counter() - self.s.wall_start)
+
+    def snapshot(self) -> Snapshot:
+        st = self.world.state()
+        contacts = self.world.contacts()
+        from .measure import contacts_per_cluster
+        last = self.s.rows[-1] if self.s.rows else {}
+        hist = {k: np.array([r[k] for r in self.s.rows]) for k in ("t", "packing_fraction", "e_star")}
+        return Snapshot(
+            t=self.s.t, stage=self.protocol.stage, gravity_factor=self.ctl.gravity_factor,
+            element_position=st["element_position"], element_radius=self.bed.topology.element_radius,
+            element_coat=st["element_coat"], element_cluster=self.bed.topology.element_cluster,
+            cluster_position=st["cluster_position"], cluster_angle=st["cluster_angle"],
+            cluster_velocity=st["cluster_velocity"], cluster_omega=st["cluster_omega"],
+            cluster_contacts=contacts_per_cluster(contacts, self.bed.topology.element_cluster, self.bed.n_clusters),
+            walls=self.bed.walls, container=self.bed.container, window=tuple(self.window),
+            packing_fraction=last.get("packing_fraction", float("nan")),
+            e_star=last.get("e_star", float("nan")), history=hist)
+
+    # ----------------------------------------------------------- the loop
+    def start(self) -> None:
+        self.protocol.start(self.ctl)
+        self.s.wall_start = time.perf_counter()
+        try:
+            self.world.prime()
+        except NeighbourOverflow as exc:
+            raise WorkbenchError(str(exc)) from None
+
+    def advance(self, max_steps: int = CHUNK_STEPS) -> None:
+        """One chunk: protocol update, steps up to the next event, then measure/render if due."""
+        p = self.p
+        self.protocol.update(self.s.t, self.ctl)
+        dt = float(self.world.dt[None])
+        to_event = min(self.s.next_measure, self.s.next_frame if self.renderer else math.inf) - self.s.t
+        n = int(min(max_steps, max(1, math.ceil(to_event / dt - 1e-9))))
+        try:
+            self.world.step(n)
+        except NeighbourOverflow as exc:
+            raise WorkbenchError(str(exc)) from None
+        self.s.t += n * dt
+        self.s.steps += n
+        if self.s.t >= self.s.next_measure - 1e-12:
+            self._on_measure()
+            self.s.next_measure += p.measure.every
+        if self.renderer is not None and self.s.t >= self.s.next_frame - 1e-12:
+            self._on_frame()
+
+    def _on_measure(self) -> None:
+        row = self.measure()
+        ratio = row["kinetic_energy"] / self.e_ref
+        self.protocol.observe(self.s.t, ratio, row["packing_fraction"], self.ctl)
+        if row["max_overlap_ratio"] > 0.5:
+            self._blow_up(f"an overlap of {row['max_overlap_ratio']:.2f} x the radius")
+        if self.protocol.final:
+            if self.packed.feed(self.s.t, ratio, row["packing_fraction"]) and self.s.packed_time is None:
+                self.s.packed_time, self.s.packed_wall = self.s.t, self.wall()
+        if self.out is not None and self.wall() - self._last_write > 2.0:
+            self._write_partial()
+        if self.progress is not None and time.perf_counter() - self._last_progress > 2.0:
+            self._last_progress = time.perf_counter()
+            self.progress(self._progress_line(row))
+
+    def _on_frame(self) -> None:
+        self.renderer.save(self.snapshot(), self.out / "frames" / f"frame_{self.s.frame_index:06d}.png")
+        self.s.frame_index += 1
+        every = max(self.p.render.every, self.p.stop.max_time / self.p.render.max_frames)
+        self.s.next_frame += every
+
+    def _progress_line(self, row: dict) -> str:
+        wall = self.wall()
+        rate = self.s.steps / wall if wall > 0 else 0.0
+        frac = self.s.t / self.p.stop.max_time
+        eta = wall * (1 - frac) / frac if frac > 0 else float("nan")
+        return (f"[{self.protocol.name} {row['stage']}] t = {self.s.t:.4g}/{self.p.stop.max_time:g} s  "
+                f"E* = {row['e_star']:.3g}  phi = {row['packing_fraction']:.4f}  "
+                f"{rate:.0f} steps/s  ETA <= {eta:.0f} s")
+
+    @property
+    def done(self) -> bool:
+        if self.s.packed_time is not None and self.p.stop.when_packed:
+            return True
+        return self.s.t >= self.p.stop.max_time - 1e-12
+
+    def run(self) -> dict:
+        """Run to packed or max_time; write every output; return the summary."""
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            output.write_config(self.out / "config.resolved.yaml", self.p)
+        self.start()
+        self._on_measure()
+        self.s.next_measure = self.p.measure.every
+        if self.renderer is not None:
+            self._on_frame()
+        try:
+            while not self.done:
+                self.advance()
+        except BaseException:
+            if self.out is not None:
+                self._write_partial()
+            raise
+        return self.finish()
+
+    def _write_partial(self) -> None:
+        self._last_write = self.wall()
+        output.write_timeseries(self.out / "timeseries.csv", self.s.rows)
+
+    def summary(self) -> dict:
+        last = self.s.rows[-1] if self.s.rows else {}
+        wall = self.wall()
+        shapes = [{"group": i, "kind": s.kind, "semi_axes": [s.a, s.b], "elements": s.n_elements,
+                   "area_model": s.shape_model, "mass_model": s.mass_model,
+                   "union_area_over_target": s.union_area / s.target_area}
+                  for i, s in enumerate(self.bed.shapes)]
+        return {
+            "preset": self.p.name, "preset_file": self.p.source, "protocol": self.p.protocol.kind,
+            "n_clusters": self.bed.n_clusters, "n_elements": self.bed.n_elements,
+            "steps": self.s.steps, "sim_time_s": self.s.t, "wall_time_s": wall,
+            "cpu_time_s": time.process_time(),
+            "packed": self.s.packed_time is not None,
+            "time_to_packed_s": self.s.packed_time, "wall_to_packed_s": self.s.packed_wall,
+            "packing_fraction": last.get("packing_fraction"),
+            "packing_fraction_paper": last.get("packing_fraction_paper"),
+            "void_fraction": last.get("void_fraction"),
+            "fraction_note": "packing_fraction is the solid fraction phi (the paper's 'void fraction' alpha); "
+                             "void_fraction is 1 - phi",
+            "max_overlap_ratio": last.get("max_overlap_ratio"), "coordination": last.get("coordination"),
+            "kinetic_energy": last.get("kinetic_energy"), "e_star": last.get("e_star"),
+            "reference_energy": self.e_ref, "window": list(self.window), "bed_depth": self.depth,
+            "shapes": shapes, "timestep": self.ctl.timestep, "warnings": self.ctl.warnings,
+            "release_time_s": getattr(self.protocol, "release_time", None),
+            "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
+            "neighbour_rebuilds": self.world.rebuilds, "precision": self.p.precision, "arch": self.arch,
+        }
+
+    def finish(self) -> dict:
+        summary = self.summary()
+        if self.out is not None:
+            output.write_timeseries(self.out / "timeseries.csv", self.s.rows)
+            output.write_final(self.out / "final.npz",
+                               output.final_arrays(self.bed, self.world.state(), self.s.t, self.p))
+            output.write_summary(self.out / "summary.json", summary)
+        return summary
+
+
+def stderr_progress(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
