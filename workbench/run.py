@@ -162,8 +162,9 @@ class Run:
         W, H = self.bed.container
         top = max(H, float(np.max(self.bed.position[:, 1] + self.bed.cluster_semi_axes[:, 0])))
         pad = 2.0 * float(np.max(self.bed.topology.element_radius + coats))
-        x_lo = min(0.0, float(np.min(self.bed.walls[..., 0]))) - pad
-        x_hi = max(W, float(np.max(self.bed.walls[..., 0]))) + pad
+        wx = self.bed.walls[..., 0].ravel()
+        x_lo = min([0.0, *wx, *(self.bed.position[:, 0] - self.bed.cluster_semi_axes[:, 0])]) - pad
+        x_hi = max([W, *wx, *(self.bed.position[:, 0] + self.bed.cluster_semi_axes[:, 0])]) + pad
         return (x_lo, -pad, x_hi, top + pad)
 
     # ----------------------------------------------------------- measurement

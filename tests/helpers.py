@@ -1,0 +1,73 @@
+"""Shared test helpers: explicit-grain presets and a high-accuracy collision reference."""
+import math
+
+from workbench import preset
+from workbench.run import Run
+
+
+def explicit_tree(positions, velocities=None, radius=2.5e-3, shape="disk", semi_axes=None,
+                  elements=3, angles=None, omegas=None, gravity=(0.0, 0.0), walls=(),
+                  width=0.1, height=0.1, young=6.5e6, restitution=0.2, friction=0.0,
+                  density=2600.0, poisson=0.25, max_time=0.01, **sections):
+    """A preset tree with one explicit grain group; `sections` override whole sections."""
+    g = {"shape": shape, "count": len(positions), "placement": "explicit",
+         "positions": [list(p) for p in positions]}
+    if shape == "disk":
+        g["radius"] = radius
+    else:
+        g["semi_axes"] = list(semi_axes)
+        g["elements"] = elements
+    if velocities is not None:
+        g["velocities"] = [list(v) for v in velocities]
+    if angles is not None:
+        g["angles"] = list(angles)
+    if omegas is not None:
+        g["omegas"] = list(omegas)
+    tree = {"name": "test", "gravity": list(gravity),
+            "container": {"width": width, "height": height, "walls": list(walls)},
+            "material": {"density": density, "young": young, "poisson": poisson,
+                         "restitution": restitution, "friction": friction},
+            "grains": [g],
+            "stop": {"max_time": max_time, "when_packed": False},
+            "measure": {"every": max_time / 4}}
+    tree.update(sections)
+    return tree
+
+
+def make_run(tree, **kw) -> Run:
+    return Run(preset.from_tree(tree, "<test>"), None, **kw)
+
+
+def collision_reference(m_eff, r_eff, y_eff, beta, v0, damping="tsuji", clip=False, n=40000):
+    """Realised COR and contact duration of a head-on Hertz collision, by RK4 on the ODE.
+
+    m* delta'' = -F(delta, delta'), F = 4/3 Y* sqrt(R*) delta^1.5 + eta delta^p delta',
+    eta = -2 sqrt(5/6) beta sqrt(2 Y* sqrt(R*) m*), p = 1/4 (tsuji) or 1/2 (kuwabara_kono);
+    the contact ends when delta returns to 0.
+    """
+    k = 4.0 / 3.0 * y_eff * math.sqrt(r_eff)
+    eta = -2.0 * math.sqrt(5.0 / 6.0) * beta * math.sqrt(2.0 * y_eff * math.sqrt(r_eff) * m_eff)
+    p = 0.25 if damping == "tsuji" else 0.5
+    t_el = 2.8683 * (m_eff ** 2 / (r_eff * y_eff ** 2 * v0)) ** 0.2
+    h = t_el / n
+
+    def acc(x, v):
+        if x <= 0.0:
+            return 0.0
+        f = k * x ** 1.5 + eta * x ** p * v
+        if clip:
+            f = max(f, 0.0)
+        return -f / m_eff
+
+    x, v, t = v0 * h, v0 - eta * (v0 * h) ** p * h / m_eff / (p + 1.0), h
+    while True:
+        k1x, k1v = v, acc(x, v)
+        k2x, k2v = v + 0.5 * h * k1v, acc(x + 0.5 * h * k1x, v + 0.5 * h * k1v)
+        k3x, k3v = v + 0.5 * h * k2v, acc(x + 0.5 * h * k2x, v + 0.5 * h * k2v)
+        k4x, k4v = v + h * k3v, acc(x + h * k3x, v + h * k3v)
+        xn = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        vn = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        if xn <= 0.0:
+            frac = x / (x - xn)
+            return -(v + frac * (vn - v)) / v0, t + frac * h
+        x, v, t = xn, vn, t + h

@@ -1,0 +1,452 @@
+"""Exports of a run's final packing: LAMMPS (read back by the real ``lmp``), VTK XML, CSV.
+
+The packing is synthetic and made here: three disks and two 3-element ellipses
+(a host element at the mass centre plus two slaves on the major axis), element
+positions and velocities consistent with each grain's pose and motion.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+from functools import partial
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+
+from workbench.export import ExportError, export_run, load_final
+
+RHO = 2600.0                     # kg/m^3
+CONTAINER = (0.1, 0.08)          # m
+GRAVITY = 9.81                   # m/s^2, the placeholder of in.packing.lammps
+REL = 1e-9                       # relative tolerance for values read back from LAMMPS
+
+# (centre m, radius m, angle rad, velocity m/s, omega rad/s)
+DISKS = [((0.01, 0.01), 0.003, 0.1, (0.02, -0.01), 1.5),
+         ((0.03, 0.012), 0.0025, 0.0, (0.0, 0.0), 0.0),
+         ((0.05, 0.02), 0.004, -0.4, (-0.01, 0.03), -2.0)]
+# (centre m, semi-axes [a, b] m, angle rad, velocity m/s, omega rad/s)
+ELLIPSES = [((0.07, 0.03), (0.0075, 0.0025), 0.3, (0.005, -0.002), 0.7),
+            ((0.04, 0.05), (0.006, 0.002), -1.1, (0.0, 0.01), -3.0)]
+
+
+class Grain(NamedTuple):
+    """One synthetic grain; lengths m, angle rad, velocity m/s, omega rad/s, SI otherwise."""
+    shape: int                   # 0 disk, 1 ellipse
+    semi_axes: tuple             # (a, b)
+    centre: tuple
+    angle: float
+    velocity: tuple
+    omega: float
+    offsets: list                # element offsets in the body frame
+    radii: list                  # element radii
+    mass: float
+    inertia: float
+    area: float
+
+    def elements(self) -> tuple[np.ndarray, np.ndarray]:
+        """Element positions x_c + R(angle) d and velocities v + omega e_z x R(angle) d."""
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        d = np.asarray(self.offsets, float) @ np.array([[c, -s], [s, c]]).T
+        return (np.asarray(self.centre) + d,
+                np.asarray(self.velocity) + self.omega * np.column_stack([-d[:, 1], d[:, 0]]))
+
+
+def _grains(disks, ellipses, mass_model: str) -> list[Grain]:
+    """Disks (one element) and 3-element ellipses with the run's mass convention."""
+    spheres = mass_model == "spheres"
+    grains = []
+    for centre, r, angle, v, w in disks:
+        m = RHO * 4 / 3 * math.pi * r**3 if spheres else RHO * math.pi * r**2
+        grains.append(Grain(0, (r, r), centre, angle, v, w, [(0.0, 0.0)], [r], m,
+                            (0.4 if spheres else 0.5) * m * r**2, math.pi * r**2))
+    for centre, (a, b), angle, v, w in ellipses:
+        m = RHO * 4 / 3 * math.pi * a * b**2 if spheres else RHO * math.pi * a * b
+        slave = a - 0.6 * b
+        grains.append(Grain(1, (a, b), centre, angle, v, w,
+                            [(0.0, 0.0), (slave, 0.0), (-slave, 0.0)], [b, 0.6 * b, 0.6 * b],
+                            m, m * (a**2 + b**2) / (5 if spheres else 4), math.pi * a * b))
+    return grains
+
+
+def _field(grains: list[Grain], name: str, dtype=float) -> np.ndarray:
+    """One field of every grain as an array."""
+    return np.array([getattr(g, name) for g in grains], dtype)
+
+
+def make_final(path: Path, disks=DISKS, ellipses=ELLIPSES, mass_model="spheres",
+               walls=None) -> dict:
+    """Write a consistent final.npz at ``path`` and return its arrays.
+
+    ``walls`` defaults to the open-top box of CONTAINER.
+    """
+    grains = _grains(disks, ellipses, mass_model)
+    column = partial(_field, grains)
+    counts = np.array([len(g.radii) for g in grains])
+    end = np.cumsum(counts)
+    positions, velocities = zip(*(g.elements() for g in grains))
+    width, height = CONTAINER
+    box = [[[0, 0], [width, 0]], [[0, 0], [0, height]], [[width, 0], [width, height]]]
+    arrays = dict(
+        cluster_position=column("centre"), cluster_angle=column("angle"),
+        cluster_velocity=column("velocity"), cluster_omega=column("omega"),
+        cluster_mass=column("mass"), cluster_inertia=column("inertia"),
+        cluster_shape=column("shape", np.int64), cluster_semi_axes=column("semi_axes"),
+        cluster_area=column("area"), cluster_start=end - counts, cluster_end=end,
+        element_position=np.concatenate(positions),
+        element_radius=np.concatenate([g.radii for g in grains]).astype(float),
+        element_cluster=np.repeat(np.arange(len(grains)), counts),
+        element_offset=np.concatenate([g.offsets for g in grains]).astype(float),
+        element_coat=np.linspace(0.0, 1e-5, int(end[-1])),
+        element_velocity=np.concatenate(velocities),
+        container=np.array(CONTAINER), walls=np.array(box if walls is None else walls, float),
+        t=np.array(1.25), density=np.array(RHO), mass_model=np.array(mass_model),
+        thickness=np.array(0.0 if mass_model == "spheres" else 0.001))
+    np.savez(path, **arrays)
+    return arrays
+
+
+@pytest.fixture
+def run_dir(tmp_path: Path) -> Path:
+    """A run directory holding only the synthetic final.npz."""
+    make_final(tmp_path / "final.npz")
+    return tmp_path
+
+
+@pytest.fixture
+def final(run_dir: Path) -> dict:
+    """The arrays of the run's final.npz."""
+    with np.load(run_dir / "final.npz") as npz:
+        return dict(npz)
+
+
+# --------------------------------------------------------------------------- errors
+
+def test_unknown_format_names_it_and_the_allowed_ones(run_dir):
+    with pytest.raises(ExportError, match=r"'xyz'.*lammps, vtk, csv"):
+        export_run(run_dir, "xyz")
+
+
+def test_missing_final_names_the_path(tmp_path):
+    with pytest.raises(ExportError, match="no such file") as info:
+        export_run(tmp_path / "nowhere", "csv")
+    assert str(tmp_path / "nowhere" / "final.npz") in str(info.value)
+
+
+def test_unreadable_final_names_the_path(tmp_path):
+    (tmp_path / "final.npz").write_text("not an archive")
+    with pytest.raises(ExportError, match="cannot read") as info:
+        export_run(tmp_path, "vtk")
+    assert str(tmp_path / "final.npz") in str(info.value)
+
+
+def test_missing_array_and_broken_ranges_are_named(tmp_path, final):
+    path = tmp_path / "bad.npz"
+    np.savez(path, **{k: v for k, v in final.items() if k != "element_coat"})
+    with pytest.raises(ExportError, match="missing arrays element_coat"):
+        load_final(path)
+    np.savez(path, **{**final, "cluster_end": final["cluster_end"] + 1})
+    with pytest.raises(ExportError, match="cluster_start/cluster_end/element_cluster"):
+        load_final(path)
+    np.savez(path, **{**final, "cluster_shape": final["cluster_shape"] + 2})
+    with pytest.raises(ExportError, match="cluster_shape codes"):
+        load_final(path)
+    np.savez(path, **{**final, "element_radius": final["element_radius"][:-1]})
+    with pytest.raises(ExportError, match=r"element_radius has shape \(8,\), expected \(9,\)"):
+        load_final(path)
+
+
+def test_load_final_returns_arrays_and_scalars(run_dir, final):
+    loaded = load_final(run_dir / "final.npz")
+    assert loaded["mass_model"] == "spheres" and loaded["t"] == 1.25
+    assert loaded["cluster_shape"].dtype == np.int64
+    assert np.array_equal(loaded["element_position"], final["element_position"])
+
+
+# --------------------------------------------------------------------------- CSV
+
+def _read_csv(path: Path) -> tuple[list[str], dict[str, np.ndarray]]:
+    """Header and columns (as text) of a CSV file."""
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], {name: np.array([row[i] for row in rows[1:]])
+                     for i, name in enumerate(rows[0])}
+
+
+def _floats(columns: dict[str, np.ndarray], *names: str) -> np.ndarray:
+    """The named text columns parsed as float64, stacked as columns when several."""
+    values = [columns[name].astype(float) for name in names]
+    return values[0] if len(values) == 1 else np.column_stack(values)
+
+
+def test_csv_round_trips_exactly(run_dir, final):
+    paths = export_run(run_dir, "csv")
+    assert [p.name for p in paths] == ["clusters.csv", "elements.csv"]
+    assert all(p.parent == run_dir / "export" / "csv" for p in paths)
+    header, c = _read_csv(paths[0])
+    assert header == ["id", "shape", "x", "y", "angle", "vx", "vy", "omega", "mass",
+                      "inertia", "a", "b", "area"]
+    assert np.array_equal(c["id"].astype(int), np.arange(5))
+    assert c["shape"].tolist() == ["disk"] * 3 + ["ellipse"] * 2
+    for names, key in [(("x", "y"), "cluster_position"), (("vx", "vy"), "cluster_velocity"),
+                       (("a", "b"), "cluster_semi_axes"), (("angle",), "cluster_angle"),
+                       (("omega",), "cluster_omega"), (("mass",), "cluster_mass"),
+                       (("inertia",), "cluster_inertia"), (("area",), "cluster_area")]:
+        assert np.array_equal(_floats(c, *names), final[key]), names
+    header, e = _read_csv(paths[1])
+    assert header == ["id", "cluster", "x", "y", "radius", "coat", "offset_x", "offset_y"]
+    assert np.array_equal(e["id"].astype(int), np.arange(9))
+    assert np.array_equal(e["cluster"].astype(int), final["element_cluster"])
+    for names, key in [(("x", "y"), "element_position"), (("radius",), "element_radius"),
+                       (("coat",), "element_coat"),
+                       (("offset_x", "offset_y"), "element_offset")]:
+        assert np.array_equal(_floats(e, *names), final[key]), names
+
+
+def test_out_dir_is_honoured_and_no_temporary_files_remain(run_dir, tmp_path):
+    out = tmp_path / "elsewhere"
+    paths = export_run(run_dir, "csv", out_dir=out)
+    assert sorted(p.name for p in out.iterdir()) == ["clusters.csv", "elements.csv"]
+    assert all(p.is_file() for p in paths)
+
+
+# --------------------------------------------------------------------------- VTK
+
+def _vtp(path: Path) -> tuple[ET.Element, dict[str, np.ndarray]]:
+    """The Piece of a VTK XML PolyData file and its point-data arrays, shaped by components."""
+    root = ET.parse(path).getroot()
+    assert root.tag == "VTKFile"
+    assert root.attrib == {"type": "PolyData", "version": "0.1", "byte_order": "LittleEndian"}
+    assert float(root.find("PolyData/FieldData/DataArray[@Name='TIME']").text) == 1.25
+    piece = root.find("PolyData/Piece")
+    arrays = {}
+    for el in piece.iter("DataArray"):
+        dtype = int if el.attrib["type"] == "Int64" else float
+        values = np.array(el.text.split(), dtype=dtype)
+        ncomp = int(el.attrib["NumberOfComponents"])
+        arrays[el.attrib["Name"]] = values.reshape(-1, ncomp) if ncomp > 1 else values
+    return piece, arrays
+
+
+def test_vtk_elements_clusters_and_walls(run_dir, final):
+    paths = export_run(run_dir, "vtk")
+    assert [p.name for p in paths] == ["packing.vtp", "clusters.vtp", "walls.vtp"]
+    m, n = len(final["element_radius"]), len(final["cluster_mass"])
+
+    piece, a = _vtp(paths[0])
+    assert piece.attrib["NumberOfPoints"] == str(m) and piece.attrib["NumberOfVerts"] == str(m)
+    assert [el.attrib["Name"] for el in piece.find("PointData")] == [
+        "radius", "coat", "cluster_id", "velocity"]
+    assert np.array_equal(a["Points"], np.column_stack([final["element_position"], np.zeros(m)]))
+    assert np.array_equal(a["radius"], final["element_radius"])
+    assert np.array_equal(a["coat"], final["element_coat"])
+    assert np.array_equal(a["cluster_id"], final["element_cluster"])
+    assert np.array_equal(a["velocity"], np.column_stack([final["element_velocity"], np.zeros(m)]))
+    assert np.array_equal(a["connectivity"], np.arange(m))
+    assert np.array_equal(a["offsets"], np.arange(1, m + 1))
+
+    piece, a = _vtp(paths[1])
+    assert piece.attrib["NumberOfPoints"] == str(n) and piece.attrib["NumberOfVerts"] == str(n)
+    assert np.array_equal(a["Points"][:, :2], final["cluster_position"])
+    assert np.array_equal(a["velocity"][:, :2], final["cluster_velocity"])
+    assert a["velocity"].shape == (n, 3) and a["semi_axes"].shape == (n, 2)
+    for name, key in [("angle", "cluster_angle"), ("omega", "cluster_omega"),
+                      ("mass", "cluster_mass"), ("semi_axes", "cluster_semi_axes"),
+                      ("shape", "cluster_shape"), ("inertia", "cluster_inertia")]:
+        assert np.array_equal(a[name], final[key]), name
+
+    piece, a = _vtp(paths[2])
+    assert piece.attrib["NumberOfLines"] == "3" and piece.attrib["NumberOfVerts"] == "0"
+    assert np.array_equal(a["Points"][:, :2], final["walls"].reshape(-1, 2))
+    assert np.array_equal(a["offsets"], [2, 4, 6])
+
+
+# --------------------------------------------------------------------------- LAMMPS
+
+LMP = shutil.which("lmp")
+needs_lmp = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) is not on PATH")
+
+READ_BACK = """\
+units si
+dimension 2
+atom_style sphere
+atom_modify map array
+boundary f f p
+fix mol all property/atom mol ghost yes
+read_data packing.data fix mol NULL Molecules
+run 0
+write_dump all custom atoms.dump id type mol mass radius x y z vx vy omegaz &
+    modify sort id format float %.17g
+"""
+
+# Runs in.packing.lammps for ${nsteps} steps, then dumps the rigid bodies and the atoms.
+AFTER_RUN = """\
+include in.packing.lammps
+print "TIME $(time:%.17g)"
+compute bodies all rigid/local move_rigid mol mass x y vx vy inertiax inertiay inertiaz &
+    angmomz omegaz quatw quati quatj quatk
+dump bodies all local 1 bodies.dump c_bodies[*]
+dump_modify bodies format float %.17g
+dump atoms all custom 1 atoms.dump id mass x y vx vy omegaz
+dump_modify atoms sort id format float %.17g
+run 0
+"""
+
+
+def _lmp(cwd: Path, script: str, *args: str) -> str:
+    """Run LAMMPS serially on ``script`` in ``cwd``; return its screen output, fail on error."""
+    (cwd / "in.test").write_text(script)
+    done = subprocess.run([LMP, "-in", "in.test", "-log", "none", "-echo", "none", *args],
+                          cwd=cwd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "ERROR" not in done.stdout, done.stdout + done.stderr
+    return done.stdout
+
+
+def _dump_rows(path: Path) -> np.ndarray:
+    """The rows after the last 'ITEM: ATOMS'/'ITEM: ENTRIES' line of a LAMMPS text dump."""
+    lines = path.read_text().splitlines()
+    start = max(i for i, line in enumerate(lines) if line.startswith(("ITEM: ATOMS",
+                                                                      "ITEM: ENTRIES")))
+    return np.array([line.split() for line in lines[start + 1:]], dtype=float)
+
+
+def _close(actual, expected, scale=None) -> bool:
+    """Equal within REL relative to |expected| (or to ``scale`` where given)."""
+    expected = np.asarray(expected, float)
+    atol = 0.0 if scale is None else REL * scale
+    return np.allclose(actual, expected, rtol=REL, atol=atol)
+
+
+@needs_lmp
+def test_lammps_reads_the_data_file_back(run_dir, final):
+    paths = export_run(run_dir, "lammps")
+    assert [p.name for p in paths] == ["packing.data", "packing.rigid", "in.packing.lammps"]
+    out = paths[0].parent
+    _lmp(out, READ_BACK)
+    atoms = _dump_rows(out / "atoms.dump")
+    m = len(final["element_radius"])
+    owner = final["element_cluster"]
+    assert atoms.shape == (m, 11), "one atom per element"
+    assert np.array_equal(atoms[:, 0], np.arange(1, m + 1))
+    assert np.array_equal(atoms[:, 1], np.where(owner >= 3, 2, 1)), "type 1 disks, 2 ellipses"
+    assert np.array_equal(atoms[:, 2], owner + 1), "molecule ID = grain + 1"
+    assert _close(atoms[:, 4], final["element_radius"])
+    assert _close(atoms[:, 5:7], final["element_position"])
+    assert np.all(atoms[:, 7] == 0.0)
+    assert _close(atoms[:, 8:10], final["element_velocity"], scale=0.03)
+    assert _close(atoms[:, 10], final["cluster_omega"][owner], scale=3.0)
+    # LAMMPS's own mass of each atom: a disk atom weighs its grain, an ellipse's sum to it
+    grain_mass = np.bincount(owner, weights=atoms[:, 3])
+    assert _close(grain_mass, final["cluster_mass"])
+    assert _close(atoms[:3, 3], final["cluster_mass"][:3])
+
+
+@needs_lmp
+@pytest.mark.parametrize("mass_model", ["spheres", "lamina"])
+def test_lammps_rigid_bodies_carry_the_grains_state(tmp_path, mass_model):
+    final = make_final(tmp_path / "final.npz", mass_model=mass_model)
+    out = export_run(tmp_path, "lammps")[0].parent
+    disk_fix = "nve/sphere disc" if mass_model == "lamina" else "nve/sphere   #"
+    assert f"move_single single {disk_fix}" in (out / "in.packing.lammps").read_text(), (
+        "disk inertia m r^2/2 (lamina) needs nve/sphere disc, 2/5 m r^2 (spheres) plain")
+    _lmp(out, AFTER_RUN, "-var", "nsteps", "0")
+    bodies = _dump_rows(out / "bodies.dump")
+    rigid = final["cluster_shape"] == 1
+    assert np.array_equal(bodies[:, 0], np.flatnonzero(rigid) + 1)
+    assert _close(bodies[:, 1], final["cluster_mass"][rigid])
+    assert _close(bodies[:, 2:4], final["cluster_position"][rigid])
+    assert _close(bodies[:, 4:6], final["cluster_velocity"][rigid], scale=0.01)
+    izz = final["cluster_inertia"][rigid]
+    principal = np.sort(bodies[:, 6:9], axis=1)
+    assert _close(principal[:, 2], izz), "z is the largest principal axis, I_zz the grain's"
+    assert _close(principal[:, 0] + principal[:, 1], izz), "perpendicular-axis theorem"
+    assert _close(bodies[:, 9], izz * final["cluster_omega"][rigid])
+    assert _close(bodies[:, 10], final["cluster_omega"][rigid])
+    # The body axis of least inertia (LAMMPS's quaternion) is the grain's major axis.
+    for moments, (w, x, y, z), angle in zip(bodies[:, 6:9], bodies[:, 11:15],
+                                            final["cluster_angle"][rigid]):
+        rot = np.array([[1 - 2 * (y*y + z*z), 2 * (x*y - w*z), 2 * (x*z + w*y)],
+                        [2 * (x*y + w*z), 1 - 2 * (x*x + z*z), 2 * (y*z - w*x)],
+                        [2 * (x*z - w*y), 2 * (y*z + w*x), 1 - 2 * (x*x + y*y)]])
+        major = rot[:, np.argmin(moments)]
+        assert abs(major @ [math.cos(angle), math.sin(angle), 0.0]) == pytest.approx(1.0)
+    atoms = _dump_rows(out / "atoms.dump")
+    assert _close(atoms[:, 2:4], final["element_position"], scale=0.1), "bodies keep their pose"
+    assert _close(atoms[:, 4:6], final["element_velocity"], scale=0.03)
+    assert _close(atoms[:, 6], final["cluster_omega"][final["element_cluster"]], scale=3.0)
+
+
+@needs_lmp
+def test_lammps_input_runs_and_grains_fall_freely(run_dir, final):
+    out = export_run(run_dir, "lammps")[0].parent
+    script = (out / "in.packing.lammps").read_text()
+    assert "dimension       2" in script and "rigid/small molecule infile packing.rigid" in script
+    steps = 50
+    screen = _lmp(out, AFTER_RUN, "-var", "nsteps", str(steps))
+    assert f"for {steps} steps with 9 atoms" in screen
+    assert "WARNING" not in screen, screen
+    t = float(screen.split("TIME ")[-1].split()[0])
+    dt = t / steps
+    assert 0 < dt < 1e-6, "0.2 x the Rayleigh time of a 1.2 mm glass element is ~2.6e-7 s"
+    fall = np.array([0.0, -GRAVITY * t])
+    # The disks touch nothing: velocity Verlet under gravity alone is exact.
+    atoms = _dump_rows(out / "atoms.dump")
+    assert _close(atoms[:3, 4:6], final["cluster_velocity"][:3] + fall, scale=0.03)
+    assert _close(atoms[:3, 6], final["cluster_omega"][:3], scale=3.0)
+    # The ellipses fall as bodies and keep spinning; LAMMPS 29 Sep 2021 leaves gravity
+    # out of a body's first half-step, so its velocity lags by g dt / 2.
+    bodies = _dump_rows(out / "bodies.dump")
+    rigid = final["cluster_shape"] == 1
+    lag = np.array([0.0, GRAVITY * dt / 2])
+    assert np.allclose(bodies[:, 4:6], final["cluster_velocity"][rigid] + fall + lag,
+                       rtol=0, atol=1e-3 * GRAVITY * dt)
+    assert _close(bodies[:, 10], final["cluster_omega"][rigid])
+
+
+NO_LEFT_WALL = [[[0, 0], [CONTAINER[0], 0]], [[CONTAINER[0], 0], list(CONTAINER)],
+                [[0, 0.06], [0.04, 0.07]]]
+
+
+@needs_lmp
+@pytest.mark.parametrize("disks, ellipses, walls", [(DISKS, [], None), ([], ELLIPSES, None),
+                                                    (DISKS, ELLIPSES, NO_LEFT_WALL)],
+                         ids=["disks only", "ellipses only", "no left wall"])
+def test_lammps_input_runs_for_other_beds(tmp_path, disks, ellipses, walls):
+    make_final(tmp_path / "final.npz", disks=disks, ellipses=ellipses, walls=walls)
+    paths = export_run(tmp_path, "lammps")
+    assert ("packing.rigid" in [p.name for p in paths]) == bool(ellipses)
+    screen = _lmp(paths[0].parent, "include in.packing.lammps\n", "-var", "nsteps", "20")
+    n_atoms = len(disks) + 3 * len(ellipses)
+    assert f"for 20 steps with {n_atoms} atoms" in screen
+
+
+def test_lammps_material_comes_from_the_resolved_config(run_dir):
+    (run_dir / "config.resolved.yaml").write_text(
+        "gravity: [0.0, -3.5]\n"
+        "material: {density: 2600, young: 1.0e+9, poisson: 0.3, restitution: 0.4, "
+        "friction: 0.25}\n")
+    script = next(p for p in export_run(run_dir, "lammps") if p.suffix == ".lammps").read_text()
+    for line in ["variable E       equal 1000000000.0", "variable nu      equal 0.3",
+                 "variable e       equal 0.4", "variable mu      equal 0.25",
+                 "gravity 3.5 vector 0.0 -3.5 0"]:
+        assert line in script, line
+    assert "placeholders" not in script
+
+
+def test_lammps_bad_config_value_is_named(run_dir):
+    (run_dir / "config.resolved.yaml").write_text(
+        "gravity: 9.81\nmaterial: {young: stiff, poisson: 0.3, restitution: 0.4, friction: 0.2}\n")
+    with pytest.raises(ExportError, match=r"config\.resolved\.yaml: material\.young = 'stiff'"):
+        export_run(run_dir, "lammps")
+
+
+def test_lammps_walls_follow_the_runs_segments(tmp_path):
+    make_final(tmp_path / "final.npz", walls=NO_LEFT_WALL)
+    script = next(p for p in export_run(tmp_path, "lammps") if p.suffix == ".lammps").read_text()
+    assert f"xplane NULL {CONTAINER[0]}" in script, "a right wall only"
+    assert "yplane 0 NULL" in script, "the floor"
+    assert "# 1 wall segments of the run off the box sides are not represented" in script
