@@ -1,0 +1,213 @@
+"""Plots of a run's time series (packing fraction, kinetic energy) and of several runs side by
+side in the style of the paper's Figure 6.
+
+Figures are built with matplotlib's object-oriented API on the Agg canvas (no pyplot, no
+global figure state, no display needed) and written atomically as PNG.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from workbench.atomic import write_bytes
+
+TEXT_COLUMNS = ("stage",)
+DPI = 120
+
+
+def read_timeseries(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Columns of a time-series CSV: text columns as str arrays, the rest as float arrays.
+
+    Empty or unparsable numeric cells become nan; a file with only a header gives empty arrays.
+    """
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        rows = list(reader)
+        names = reader.fieldnames or []
+    columns = {}
+    for name in names:
+        cells = [row.get(name) or "" for row in rows]
+        columns[name] = np.array(cells, dtype=str) if name in TEXT_COLUMNS else np.array(
+            [_number(cell) for cell in cells], dtype=np.float64)
+    return columns
+
+
+def _number(cell: str) -> float:
+    try:
+        return float(cell)
+    except ValueError:
+        return math.nan
+
+
+def _column(series: dict[str, np.ndarray], name: str) -> np.ndarray:
+    """A float column, all nan when the CSV lacks it."""
+    t = series.get("t", np.empty(0))
+    return series.get(name, np.full(t.shape, np.nan))
+
+
+def stage_changes(t: np.ndarray, stage: np.ndarray) -> list[tuple[float, str]]:
+    """(time, new stage) wherever the stage label differs from the previous row's."""
+    return [(float(t[i]), str(stage[i])) for i in range(1, min(t.size, stage.size))
+            if stage[i] != stage[i - 1] and math.isfinite(t[i])]
+
+
+def _mark_stages(ax, series: dict[str, np.ndarray]) -> None:
+    """Dashed vertical lines at stage changes, each labelled with the stage that begins."""
+    t, stage = series.get("t", np.empty(0)), series.get("stage", np.empty(0, dtype=str))
+    if stage.size and t.size and math.isfinite(t[0]):
+        ax.text(t[0], 0.98, f" {stage[0]}", transform=ax.get_xaxis_transform(), va="top", ha="left",
+                fontsize=8, color="0.35")
+    for when, name in stage_changes(t, stage):
+        ax.axvline(when, color="0.45", linestyle="--", linewidth=0.9)
+        ax.text(when, 0.98, f" {name}", transform=ax.get_xaxis_transform(), rotation=90, va="top",
+                ha="left", fontsize=8, color="0.35")
+
+
+def _time_axis(ax, *times: np.ndarray) -> None:
+    """Label the x axis as time and span it over the finite times of every series given."""
+    finite = np.concatenate([t[np.isfinite(t)] for t in times]) if times else np.empty(0)
+    if finite.size and finite.max() > finite.min():
+        ax.set_xlim(finite.min(), finite.max())
+    ax.set_xlabel("simulated time t (s)")
+
+
+def _grid(ax) -> None:
+    ax.grid(True, which="major", alpha=0.3)
+    ax.grid(True, which="minor", alpha=0.08)
+
+
+def _no_data(ax, what: str) -> None:
+    ax.text(0.5, 0.5, f"no {what} to plot", transform=ax.transAxes, ha="center", va="center", color="0.4")
+
+
+def _plot_lines(ax, t: np.ndarray, y: np.ndarray, **style) -> bool:
+    """Plot the finite points of y(t); False (and nothing drawn) when there are none."""
+    keep = np.isfinite(t) & np.isfinite(y)
+    if not keep.any():
+        return False
+    ax.plot(t[keep], y[keep], **style)
+    return True
+
+
+def _plot_log(ax, t: np.ndarray, y: np.ndarray, **style) -> bool:
+    """Plot the finite, positive points of y(t) on a log y axis; False when there are none."""
+    with np.errstate(invalid="ignore"):
+        positive = np.where(y > 0, y, np.nan)
+    drawn = _plot_lines(ax, t, positive, **style)
+    if drawn:
+        ax.set_yscale("log")
+    return drawn
+
+
+def _figure(rows: int, cols: int, size: tuple[float, float]):
+    figure = Figure(figsize=size, dpi=DPI)
+    FigureCanvasAgg(figure)
+    return figure, figure.subplots(rows, cols, squeeze=False)
+
+
+def _save(figure: Figure, path: Path) -> Path:
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI)
+    return write_bytes(path, buffer.getvalue())
+
+
+def _packing_figure(series: dict[str, np.ndarray]) -> Figure:
+    figure, axes = _figure(1, 1, (8.0, 4.8))
+    ax = axes[0, 0]
+    t = _column(series, "t")
+    phi, phi_paper = _column(series, "packing_fraction"), _column(series, "packing_fraction_paper")
+    drawn = [
+        _plot_lines(ax, t, phi, color="C0", label="φ exact (areas clipped to the window)"),
+        _plot_lines(ax, t, phi_paper, color="C0", linestyle=":", label="φ paper (whole grains, centre in window)"),
+        _plot_lines(ax, t, 1.0 - phi, color="C3", label="1 − φ exact (void fraction)"),
+        _plot_lines(ax, t, 1.0 - phi_paper, color="C3", linestyle=":", label="1 − φ paper"),
+    ]
+    if any(drawn):
+        ax.legend(loc="center right", fontsize=8)
+    else:
+        _no_data(ax, "packing fraction")
+    _mark_stages(ax, series)
+    _time_axis(ax, t)
+    ax.set_ylabel("area fraction of the window (1)")
+    ax.set_title("Packing fraction φ (solid fraction; the paper calls it the \"void fraction\")", fontsize=10)
+    _grid(ax)
+    return figure
+
+
+def _energy_figure(series: dict[str, np.ndarray]) -> Figure:
+    figure, axes = _figure(2, 1, (8.0, 6.0))
+    top, bottom = axes[0, 0], axes[1, 0]
+    t = _column(series, "t")
+    if not _plot_log(top, t, _column(series, "kinetic_energy"), color="C1", label="E_k"):
+        _no_data(top, "positive kinetic energy")
+    if not _plot_log(bottom, t, _column(series, "e_star"), color="C2", label="E*"):
+        _no_data(bottom, "positive E*")
+    top.set_ylabel("kinetic energy E_k (J)")
+    top.set_title("Kinetic energy (translational + rotational)", fontsize=10)
+    bottom.set_ylabel("E* = E_k(t) / E_k(0) (1)")
+    for ax in (top, bottom):
+        _mark_stages(ax, series)
+        _time_axis(ax, t)
+        _grid(ax)
+    return figure
+
+
+def plot_run(timeseries_csv: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:
+    """Write ``packing_fraction.png`` and ``kinetic_energy.png`` for one run into ``out_dir``.
+
+    The CSV has a header row with at least ``t``, ``stage``, ``kinetic_energy``, ``e_star``,
+    ``packing_fraction`` and ``packing_fraction_paper``; missing columns, empty cells, nan and
+    non-positive energies (on log axes) are left out of the plots rather than failing.
+    Returns the two paths.
+    """
+    series = read_timeseries(timeseries_csv)
+    out_dir = Path(out_dir)
+    return [_save(_packing_figure(series), out_dir / "packing_fraction.png"),
+            _save(_energy_figure(series), out_dir / "kinetic_energy.png")]
+
+
+def _timeseries_path(path: str | os.PathLike) -> Path:
+    """A time-series CSV, or the ``timeseries.csv`` in a run directory."""
+    path = Path(path)
+    return path / "timeseries.csv" if path.is_dir() else path
+
+
+def plot_comparison(runs: list[tuple[str, Path]], out_path: str | os.PathLike) -> Path:
+    """Compare runs in one figure like the paper's Figure 6 and write it to ``out_path``.
+
+    ``runs`` are (label, path) pairs; a path is a time-series CSV or a run directory holding
+    ``timeseries.csv``. Panel (a): exact packing fraction against time; panel (b): kinetic
+    energy (log axis) against time, one line per run. Returns ``out_path``.
+    """
+    if not runs:
+        raise ValueError("plot_comparison needs at least one (label, path) run")
+    figure, axes = _figure(1, 2, (12.0, 4.8))
+    phi_ax, energy_ax = axes[0, 0], axes[0, 1]
+    phi_drawn = energy_drawn = False
+    times = []
+    for index, (label, path) in enumerate(runs):
+        series = read_timeseries(_timeseries_path(path))
+        t, style = _column(series, "t"), {"color": f"C{index % 10}", "label": label}
+        times.append(t)
+        phi_drawn |= _plot_lines(phi_ax, t, _column(series, "packing_fraction"), **style)
+        energy_drawn |= _plot_log(energy_ax, t, _column(series, "kinetic_energy"), **style)
+    for ax, drawn, what in ((phi_ax, phi_drawn, "packing fraction"), (energy_ax, energy_drawn, "positive energy")):
+        if drawn:
+            ax.legend(fontsize=8)
+        else:
+            _no_data(ax, what)
+        _time_axis(ax, *times)
+        _grid(ax)
+    phi_ax.set_ylabel("packing fraction φ (1)")
+    phi_ax.set_title("(a) Packing fraction φ (the paper's \"void fraction\")", fontsize=10)
+    energy_ax.set_ylabel("kinetic energy E_k (J)")
+    energy_ax.set_title("(b) Kinetic energy", fontsize=10)
+    return _save(figure, Path(out_path))
