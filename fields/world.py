@@ -73,11 +73,13 @@ class World:
     def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
                  options: EngineOptions):
         self.opts = options
+        self._history = options.tangential == "mindlin"   # per-contact tangential history kept
         self.n = topo.n_clusters
         self.m = topo.n_elements
         self.n_walls = int(len(walls))
         real = ti.f64 if options.precision == "f64" else ti.f32
         self.real = real
+        self.np_real = np.float64 if options.precision == "f64" else np.float32
         vec = ti.types.vector(2, real)
         K = options.max_neighbours
 
@@ -90,6 +92,7 @@ class World:
         self.alpha = ti.field(real, self.n)     # angular acceleration, rad/s^2
         self.v_pred = ti.field(vec, self.n)     # predicted full-step velocity, m/s
         self.w_pred = ti.field(real, self.n)    # predicted full-step angular velocity, rad/s
+        self.rot = ti.field(vec, self.n)        # (cos theta, sin theta), multi-element clusters only
         self.force = ti.field(vec, self.n)      # total force, N
         self.torque = ti.field(real, self.n)    # total torque about the mass centre, N m
         self.mass = ti.field(real, self.n)      # kg
@@ -119,6 +122,8 @@ class World:
         # --- walls and contact parameters (changed by protocols, no recompilation) ---
         self.wall_p0 = ti.field(vec, max(self.n_walls, 1))
         self.wall_p1 = ti.field(vec, max(self.n_walls, 1))
+        self.wall_u = ti.field(vec, max(self.n_walls, 1))      # unit vector p0 -> p1
+        self.wall_len = ti.field(real, max(self.n_walls, 1))   # segment length, m
         self.wall_y = ti.field(real, max(self.n_walls, 1))     # Y* grain-wall, Pa
         self.wall_g = ti.field(real, max(self.n_walls, 1))     # G* grain-wall, Pa
         self.wall_beta = ti.field(real, max(self.n_walls, 1))  # damping beta, 1
@@ -152,25 +157,31 @@ class World:
 
     # ------------------------------------------------------------------ set-up
     def _upload(self, topo: Topology, walls: np.ndarray) -> None:
-        self.mass.from_numpy(topo.cluster_mass.astype(np.float64))
-        self.inertia.from_numpy(topo.cluster_inertia.astype(np.float64))
+        self.mass.from_numpy(topo.cluster_mass.astype(self.np_real))
+        self.inertia.from_numpy(topo.cluster_inertia.astype(self.np_real))
         self.start.from_numpy(topo.cluster_start.astype(np.int32))
         self.end.from_numpy(topo.cluster_end.astype(np.int32))
         self.cluster.from_numpy(topo.element_cluster.astype(np.int32))
-        self.offset.from_numpy(topo.element_offset.astype(np.float64))
-        self.radius.from_numpy(topo.element_radius.astype(np.float64))
+        self.offset.from_numpy(topo.element_offset.astype(self.np_real))
+        self.radius.from_numpy(topo.element_radius.astype(self.np_real))
         if self.n_walls:
-            self.wall_p0.from_numpy(np.ascontiguousarray(walls[:, 0, :], dtype=np.float64))
-            self.wall_p1.from_numpy(np.ascontiguousarray(walls[:, 1, :], dtype=np.float64))
+            self.wall_p0.from_numpy(np.ascontiguousarray(walls[:, 0, :], dtype=self.np_real))
+            self.wall_p1.from_numpy(np.ascontiguousarray(walls[:, 1, :], dtype=self.np_real))
+            seg = walls[:, 1, :] - walls[:, 0, :]
+            length = np.hypot(seg[:, 0], seg[:, 1])
+            if np.any(length <= 0):
+                raise ValueError("a wall segment has zero length")
+            self.wall_u.from_numpy(np.ascontiguousarray(seg / length[:, None], dtype=self.np_real))
+            self.wall_len.from_numpy(length.astype(self.np_real))
         self.skin[None] = self.opts.skin
         self.flags[1] = 1
 
     def set_state(self, position, angle, velocity, omega) -> None:
         """Cluster poses (m, rad) and velocities (m/s, rad/s); the next step rebuilds everything."""
-        self.x.from_numpy(np.asarray(position, dtype=np.float64))
-        self.theta.from_numpy(np.asarray(angle, dtype=np.float64))
-        self.v.from_numpy(np.asarray(velocity, dtype=np.float64))
-        self.omega.from_numpy(np.asarray(omega, dtype=np.float64))
+        self.x.from_numpy(np.asarray(position, dtype=self.np_real))
+        self.theta.from_numpy(np.asarray(angle, dtype=self.np_real))
+        self.v.from_numpy(np.asarray(velocity, dtype=self.np_real))
+        self.omega.from_numpy(np.asarray(omega, dtype=self.np_real))
         self._primed = False
 
     def set_gravity(self, gx: float, gy: float) -> None:
@@ -190,21 +201,37 @@ class World:
 
     def set_coats(self, coat: np.ndarray) -> None:
         """Per-element imaginary coat d_c, m; contact radius becomes r + d_c (ICA paper Sec. 4)."""
-        coat = np.asarray(coat, dtype=np.float64)
+        coat = np.asarray(coat, dtype=self.np_real)
         r_c = float(np.max(self.radius.to_numpy() + coat))
         if 2.0 * r_c + 1e-12 > self.cell_size - self.opts.skin * 0.999:
             raise ValueError(f"contact radius {r_c:.4g} m exceeds the grid's {0.5 * (self.cell_size - self.opts.skin):.4g} m")
-        self.coat.from_numpy(coat)
+        self.coat.from_numpy(coat.astype(self.np_real))
         self.flags[1] = 1
 
     # ------------------------------------------------------------------ kernels
     @ti.func
+    def _update_rotation(self, c):
+        """cos and sin of cluster c's angle, kept only for clusters of several elements."""
+        if self.end[c] - self.start[c] > 1:
+            self.rot[c] = ti.Vector([ti.cos(self.theta[c]), ti.sin(self.theta[c])])
+
+    @ti.func
+    def _element_position(self, e):
+        """Element centre from its cluster's pose: x_c + R(theta) offset."""
+        c = self.cluster[e]
+        o = self.offset[e]
+        p = self.x[c]
+        if o[0] != 0.0 or o[1] != 0.0:
+            r = self.rot[c]
+            p += ti.Vector([r[0] * o[0] - r[1] * o[1], r[1] * o[0] + r[0] * o[1]])
+        return p
+
+    @ti.func
     def _place_body(self):
+        for c in range(self.n):
+            self._update_rotation(c)
         for e in range(self.m):
-            c = self.cluster[e]
-            ca, sa = ti.cos(self.theta[c]), ti.sin(self.theta[c])
-            o = self.offset[e]
-            self.pos[e] = self.x[c] + ti.Vector([ca * o[0] - sa * o[1], sa * o[0] + ca * o[1]])
+            self.pos[e] = self._element_position(e)
 
     @ti.func
     def _kick_drift_body(self):
@@ -217,12 +244,10 @@ class World:
             self.theta[c] += dt * self.omega[c]
             self.v_pred[c] = self.v[c] + 0.5 * dt * self.acc[c]
             self.w_pred[c] = self.omega[c] + 0.5 * dt * self.alpha[c]
+            self._update_rotation(c)
         half_skin2 = (0.5 * self.skin[None]) ** 2
         for e in range(self.m):
-            c = self.cluster[e]
-            ca, sa = ti.cos(self.theta[c]), ti.sin(self.theta[c])
-            o = self.offset[e]
-            p = self.x[c] + ti.Vector([ca * o[0] - sa * o[1], sa * o[0] + ca * o[1]])
+            p = self._element_position(e)
             self.pos[e] = p
             if (p - self.pos_build[e]).norm_sqr() > half_skin2:
                 self.flags[1] = 1
@@ -241,11 +266,12 @@ class World:
         for e in range(self.m):
             c = self._cell_of(self.pos[e])
             ti.atomic_add(self.cell_count[c[0] * self.ncy + c[1]], 1)
-        for e in range(self.m):   # keep the old list for the history lookup
-            self.nbr_count_old[e] = self.nbr_count[e]
-            for k in range(self.nbr_count[e]):
-                self.nbr_old[e, k] = self.nbr[e, k]
-                self.hist_old[e, k] = self.hist[e, k]
+        if ti.static(self._history):
+            for e in range(self.m):   # keep the old list for the history lookup
+                self.nbr_count_old[e] = self.nbr_count[e]
+                for k in range(self.nbr_count[e]):
+                    self.nbr_old[e, k] = self.nbr[e, k]
+                    self.hist_old[e, k] = self.hist[e, k]
 
     @ti.func
     def _grid_scan_body(self):
@@ -288,7 +314,7 @@ class World:
                                 if cnt < K:
                                     self.nbr[i, cnt] = j
                                     h = ti.Vector([0.0, 0.0])
-                                    if ti.static(self.opts.tangential == "mindlin"):
+                                    if ti.static(self._history):
                                         for q in range(self.nbr_count_old[i]):
                                             if self.nbr_old[i, q] == j:
                                                 h = self.hist_old[i, q]
@@ -354,6 +380,13 @@ class World:
         return f, h_new
 
     @ti.func
+    def _wall_vector(self, w, p):
+        """Vector from the closest point of wall segment w to p, m."""
+        rel = p - self.wall_p0[w]
+        s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
+        return rel - s * self.wall_u[w]
+
+    @ti.func
     def _velocity_at(self, c, p):
         """Predicted and half-step velocities of cluster c at point p."""
         r = p - self.x[c]
@@ -381,27 +414,26 @@ class World:
                     f, h = self._contact(delta, n, ri * rj / (ri + rj), mi * mj / (mi + mj),
                                          vi - vj, vi_h - vj_h, self.hist[i, k],
                                          y_eff, g_eff, beta, mu, dt)
-                    self.hist[i, k] = h
                     self.f_el[i] += f
                     self.f_el[j] -= f
                     self.t_el[i] += _cross(cp - self.pos[i], f)
                     self.t_el[j] -= _cross(cp - self.pos[j], f)
-                else:
+                    if ti.static(self._history):
+                        self.hist[i, k] = h
+                elif ti.static(self._history):
                     self.hist[i, k] = ti.Vector([0.0, 0.0])
 
     @ti.func
     def _wall_forces_body(self):
         dt = self.dt[None]
         for i in range(self.m):
+            ri = self.radius[i] + self.coat[i]
             for w in range(self.n_walls):
-                a, b = self.wall_p0[w], self.wall_p1[w]
-                ab = b - a
-                s = ti.min(ti.max((self.pos[i] - a).dot(ab) / ab.norm_sqr(), 0.0), 1.0)
-                d = self.pos[i] - (a + s * ab)
-                l = d.norm()
-                ri = self.radius[i] + self.coat[i]
-                delta = ri - l
-                if delta > 0.0 and l > 0.0:
+                d = self._wall_vector(w, self.pos[i])
+                l2 = d.norm_sqr()
+                if l2 < ri * ri and l2 > 0.0:
+                    l = ti.sqrt(l2)
+                    delta = ri - l
                     n = d / l
                     c = self.cluster[i]
                     cp = self.pos[i] - (ri - 0.5 * delta) * n
@@ -410,10 +442,11 @@ class World:
                     f, h = self._contact(delta, n, ri, self.mass[c], vi, vi_h, self.wall_hist[i, w],
                                          self.wall_y[w], self.wall_g[w], self.wall_beta[w],
                                          self.wall_mu[w], dt)
-                    self.wall_hist[i, w] = h
                     self.f_el[i] += f
                     self.t_el[i] += _cross(cp - self.pos[i], f)
-                else:
+                    if ti.static(self._history):
+                        self.wall_hist[i, w] = h
+                elif ti.static(self._history):
                     self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
 
     @ti.func
@@ -455,10 +488,7 @@ class World:
                 ov = self.radius[i] + self.radius[j] - (self.pos[i] - self.pos[j]).norm()
                 ti.atomic_max(self.red[2], ov / ti.min(self.radius[i], self.radius[j]))
             for w in range(self.n_walls):
-                a, b = self.wall_p0[w], self.wall_p1[w]
-                ab = b - a
-                s = ti.min(ti.max((self.pos[i] - a).dot(ab) / ab.norm_sqr(), 0.0), 1.0)
-                ov = self.radius[i] - (self.pos[i] - (a + s * ab)).norm()
+                ov = self.radius[i] - self._wall_vector(w, self.pos[i]).norm()
                 ti.atomic_max(self.red[2], ov / self.radius[i])
 
     @ti.kernel
@@ -474,10 +504,7 @@ class World:
                     self.pair_buf[slot, 0] = i
                     self.pair_buf[slot, 1] = j
             for w in range(self.n_walls):
-                a, b = self.wall_p0[w], self.wall_p1[w]
-                ab = b - a
-                s = ti.min(ti.max((self.pos[i] - a).dot(ab) / ab.norm_sqr(), 0.0), 1.0)
-                if ri > (self.pos[i] - (a + s * ab)).norm():
+                if ri > self._wall_vector(w, self.pos[i]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     self.pair_buf[slot, 0] = i
                     self.pair_buf[slot, 1] = -1 - w

@@ -52,13 +52,11 @@ def make_renderer(p, enabled: bool):
     """A headless renderer when rendering is on and possible, else None (with a clear error if impossible)."""
     if not enabled:
         return None
-    from .render import Renderer, RenderUnavailable, vulkan_available
+    from .render import VULKAN_HELP, Renderer, vulkan_available
     from .errors import WorkbenchError
     if not vulkan_available():
-        raise WorkbenchError(str(RenderUnavailable()))
-    W, H = p.container.width, p.container.height
-    return Renderer(size=tuple(p.render.size), bounds=None, color_mode=p.render.color,
-                    show_coats=p.render.coats, container=(W, H))
+        raise WorkbenchError(VULKAN_HELP)
+    return Renderer(size=tuple(p.render.size), color_mode=p.render.color, show_coats=p.render.coats)
 
 
 def run_one(p, out: Path, arch: str, render: bool, resume: bool = False) -> dict:

@@ -165,13 +165,15 @@ class ICA(Pour):
     def _release(self, t: float, ctl) -> None:
         """Real restitution, stiffness and time step; coats off or shrinking."""
         self.release_time = t
+        ratio = float(np.max(self.full_coat / ctl.bed.topology.element_radius))
+        v_drop = max(drop_speed(ctl.depth, ratio, ctl.g), 0.01)
         ctl.set_material(self.p.material.young, self.p.material.restitution)
         if self.c.removal == "instant":
             ctl.set_coats(np.zeros_like(self.full_coat))
             self.stage, self.final = "released", True
         else:
             self.stage = "shrinking"
-        ctl.retime(settle_drop=True)
+        ctl.retime(v_expected=v_drop)
 
     def update(self, t: float, ctl) -> None:
         if self.stage == "shrinking":

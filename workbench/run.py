@@ -23,7 +23,7 @@ from .bed import Bed, auto_window, build_bed, estimated_depth
 from .errors import SimulationError, WorkbenchError
 from .measure import SteadyCriterion, coordination, packing_fraction, reference_energy
 from .preset import Preset
-from .protocols import drop_speed, make_protocol
+from .protocols import make_protocol
 from .snapshot import Snapshot
 
 CHUNK_STEPS = 200   # steps between protocol updates (ramps are applied per chunk)
@@ -71,15 +71,17 @@ class Controls:
         self.coat = np.asarray(coat, dtype=np.float64)
         self.world.set_coats(self.coat)
 
-    def retime(self, gravity_factor: float = 1.0, settle_drop: bool = False) -> float:
-        """Recompute dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md)."""
+    def retime(self, gravity_factor: float = 1.0, v_expected: float | None = None) -> float:
+        """Recompute dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md).
+
+        v_max: timestep.v_max if set, else `v_expected` (a protocol's estimate),
+        else free fall from the highest grain under gravity_factor x g.
+        """
         ts, m, topo = self.p.timestep, self.p.material, self.bed.topology
         if ts.v_max is not None:
             v_max = ts.v_max
-        elif settle_drop:
-            ratio = float(np.max(self.coat / topo.element_radius)) if np.any(self.coat) else \
-                float(np.max(self.world.coat.to_numpy() / topo.element_radius))
-            v_max = max(drop_speed(self.depth, ratio, self.g), 0.01)
+        elif v_expected is not None:
+            v_max = v_expected
         else:
             v_max = self._v0 + math.sqrt(2.0 * self.g * gravity_factor * max(self._fall_height, 0.0))
         info = physics.stable_time_step(float(np.min(topo.element_radius)), float(np.min(topo.cluster_mass)),
@@ -281,6 +283,17 @@ class Run:
                 f"{rate:.0f} steps/s  ETA <= {eta:.0f} s")
 
     @property
+    def out_dir(self) -> Path | None:
+        return self.out
+
+    def begin(self) -> None:
+        """The t = 0 measurement (defines E_k(0)) and the first frame."""
+        self._on_measure()
+        self.s.next_measure = self.p.measure.every
+        if self.renderer is not None:
+            self._on_frame()
+
+    @property
     def done(self) -> bool:
         if self.s.packed_time is not None and self.p.stop.when_packed:
             return True
@@ -292,10 +305,7 @@ class Run:
             self.out.mkdir(parents=True, exist_ok=True)
             output.write_config(self.out / "config.resolved.yaml", self.p)
         self.start()
-        self._on_measure()
-        self.s.next_measure = self.p.measure.every
-        if self.renderer is not None:
-            self._on_frame()
+        self.begin()
         try:
             while not self.done:
                 self.advance()
