@@ -93,6 +93,8 @@ class World:
         self.v_pred = ti.field(vec, self.n)     # predicted full-step velocity, m/s
         self.w_pred = ti.field(real, self.n)    # predicted full-step angular velocity, rad/s
         self.rot = ti.field(vec, self.n)        # (cos theta, sin theta), multi-element clusters only
+        self.ncont = ti.field(ti.i32, self.n)   # contacts of the cluster in this force pass
+        self.ncont_prev = ti.field(ti.i32, self.n)  # ... in the previous one (damping caps)
         self.force = ti.field(vec, self.n)      # total force, N
         self.torque = ti.field(real, self.n)    # total torque about the mass centre, N m
         self.mass = ti.field(real, self.n)      # kg
@@ -146,7 +148,8 @@ class World:
         self.cell_elems = ti.field(ti.i32, self.m)
 
         # --- flags and reduction results ---
-        self.flags = ti.field(ti.i32, 3)     # [0] neighbour overflow, [1] rebuild needed, [2] rebuilds
+        self.flags = ti.field(ti.i32, 4)     # [0] neighbour overflow, [1] rebuild needed, [2] rebuilds,
+                                             # [3] contact-steps whose damping hit the explicit-step cap
         self.red = ti.field(real, 4)         # reductions: E_trans, E_rot, max overlap ratio, -
         self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
         self.pair_n = ti.field(ti.i32, ())
@@ -326,7 +329,8 @@ class World:
             self.pos_build[i] = pi
 
     @ti.func
-    def _contact(self, delta, n, r_eff, m_eff, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
+    def _contact(self, delta, n, r_eff, m_eff, m_n, m_t, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
+        # m_n, m_t: already divided by the contact count of the busier body (see below)
         """Force on body i at one contact, and the updated tangential history.
 
         Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
@@ -337,15 +341,30 @@ class World:
         |F_t| = mu F_n (ICA paper Eq. (5)) ramped linearly below a slip speed;
         mindlin, k_t = 8 G* sqrt(R* delta) history spring, capped at mu F_n on
         its elastic part (LIGGGHTS tangential_history).
+
+        Explicit-step limits: m_n and m_t are the effective masses of the
+        contact point along n and t (translation and rotation of both bodies;
+        at an ellipse's tip about m / 4.5), shared among the contacts of the
+        busier body. Dashpots whose sum exceeds ~2 m / dt on one body make the
+        explicit step diverge (a period-2 oscillation seen on ellipses at
+        e = 0.02 with Coulomb friction); so the normal and tangential damping
+        coefficients and the Coulomb ramp's slope are each capped at
+        m_{n,t} / (2 dt). Head-on disk collisions at the default time step
+        never reach the cap (c dt / m* is ~0.1 even at e = 0.02); the
+        `capped` counter reports how often it binds.
         """
         vn = vr.dot(n)
         sqrt_rd = ti.sqrt(r_eff * delta)
         fn = 4.0 / 3.0 * y_eff * sqrt_rd * delta
         eta0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff * ti.sqrt(r_eff) * m_eff)
+        eta = eta0 * ti.sqrt(delta)
         if ti.static(self.opts.damping == "tsuji"):
-            fn -= eta0 * ti.pow(delta, 0.25) * vn
-        else:
-            fn -= eta0 * ti.sqrt(delta) * vn
+            eta = eta0 * ti.pow(delta, 0.25)
+        cap_n = 0.5 * m_n / dt
+        if eta > cap_n:
+            eta = cap_n
+            self.flags[3] += 1
+        fn -= eta * vn
         if ti.static(self.opts.clip_tensile):
             fn = ti.max(fn, 0.0)
         f = fn * n
@@ -355,8 +374,7 @@ class World:
         if ti.static(self.opts.tangential == "coulomb"):
             vt_mag = vt.norm()
             if vt_mag > 0.0:
-                # the ramp's slope never exceeds m*/dt, so a step cannot reverse the slip
-                v_reg = ti.max(self.opts.slip_velocity, mu * fn_pos * dt / m_eff)
+                v_reg = ti.max(self.opts.slip_velocity, 2.0 * mu * fn_pos * dt / m_t)
                 f -= mu * fn_pos * ti.min(1.0, vt_mag / v_reg) / vt_mag * vt
         else:
             h_mag = hist.norm()
@@ -376,7 +394,7 @@ class World:
                 f += -kt * h_new
             else:
                 gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt * m_eff)
-                f += ft_el - gt * vt
+                f += ft_el - ti.min(gt, 0.5 * m_t / dt) * vt
         return f, h_new
 
     @ti.func
@@ -385,6 +403,12 @@ class World:
         rel = p - self.wall_p0[w]
         s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
         return rel - s * self.wall_u[w]
+
+    @ti.func
+    def _inv_point_mass(self, c, cp, d):
+        """1/m + (r x d)^2 / I: inverse mass of body c for motion of its point cp along unit d."""
+        rd = _cross(cp - self.x[c], d)
+        return 1.0 / self.mass[c] + rd * rd / self.inertia[c]
 
     @ti.func
     def _velocity_at(self, c, p):
@@ -411,7 +435,13 @@ class World:
                     vi, vi_h = self._velocity_at(ci, cp)
                     vj, vj_h = self._velocity_at(cj, cp)
                     mi, mj = self.mass[ci], self.mass[cj]
-                    f, h = self._contact(delta, n, ri * rj / (ri + rj), mi * mj / (mi + mj),
+                    t = _perp(n)
+                    share = 1.0 / ti.max(1, ti.max(self.ncont_prev[ci], self.ncont_prev[cj]))
+                    m_n = share / (self._inv_point_mass(ci, cp, n) + self._inv_point_mass(cj, cp, n))
+                    m_t = share / (self._inv_point_mass(ci, cp, t) + self._inv_point_mass(cj, cp, t))
+                    self.ncont[ci] += 1
+                    self.ncont[cj] += 1
+                    f, h = self._contact(delta, n, ri * rj / (ri + rj), mi * mj / (mi + mj), m_n, m_t,
                                          vi - vj, vi_h - vj_h, self.hist[i, k],
                                          y_eff, g_eff, beta, mu, dt)
                     self.f_el[i] += f
@@ -439,7 +469,11 @@ class World:
                     cp = self.pos[i] - (ri - 0.5 * delta) * n
                     vi, vi_h = self._velocity_at(c, cp)
                     # the wall: infinite radius and mass, R* = r, m* = m (PHYSICS.md)
-                    f, h = self._contact(delta, n, ri, self.mass[c], vi, vi_h, self.wall_hist[i, w],
+                    share = 1.0 / ti.max(1, self.ncont_prev[c])
+                    m_n = share / self._inv_point_mass(c, cp, n)
+                    m_t = share / self._inv_point_mass(c, cp, _perp(n))
+                    self.ncont[c] += 1
+                    f, h = self._contact(delta, n, ri, self.mass[c], m_n, m_t, vi, vi_h, self.wall_hist[i, w],
                                          self.wall_y[w], self.wall_g[w], self.wall_beta[w],
                                          self.wall_mu[w], dt)
                     self.f_el[i] += f
@@ -464,6 +498,8 @@ class World:
                 self.t_el[e] = 0.0
             self.force[c] = f
             self.torque[c] = t
+            self.ncont_prev[c] = self.ncont[c]
+            self.ncont[c] = 0
             self.acc[c] = f / self.mass[c] + g
             self.alpha[c] = t / self.inertia[c]
             if kick:
@@ -568,6 +604,11 @@ class World:
     def rebuilds(self) -> int:
         return int(self.flags[2])
 
+    @property
+    def damping_capped(self) -> int:
+        """Contact-steps so far whose normal damping was capped for explicit-step stability."""
+        return int(self.flags[3])
+
     def rebuild(self) -> None:
         """Rebuild the cell grid and the neighbour list (count, scan, scatter, list)."""
         self._rebuild()
@@ -640,21 +681,22 @@ class World:
             "element_coat": self.coat.to_numpy().astype(np.float64),
         }
 
-    def history(self) -> dict:
-        """Neighbour list and tangential history, for checkpoints."""
-        return {"nbr_count": self.nbr_count.to_numpy(), "nbr": self.nbr.to_numpy(),
-                "hist": self.hist.to_numpy(), "wall_hist": self.wall_hist.to_numpy(),
-                "pos_build": self.pos_build.to_numpy()}
+    _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
+                          "ncont_prev",
+                          "pos_build", "nbr_count", "nbr", "hist", "wall_hist", "flags")
 
-    def set_history(self, h: dict) -> None:
-        """Restore a checkpoint's neighbour list and history (after set_state)."""
+    def checkpoint(self) -> dict:
+        """Everything the integrator carries between steps (with the contact history), as arrays.
+
+        Restoring it continues the run exactly (bit-identical on one thread).
+        """
+        if not self._primed:
+            self.prime()
+        return {f"world_{k}": getattr(self, k).to_numpy() for k in self._CHECKPOINT_FIELDS}
+
+    def restore(self, data: dict) -> None:
+        """Load a `checkpoint()`; the next step continues where it was taken."""
+        for k in self._CHECKPOINT_FIELDS:
+            getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
         self._place_elements()
-        self.nbr_count.from_numpy(h["nbr_count"])
-        self.nbr.from_numpy(h["nbr"])
-        self.hist.from_numpy(h["hist"])
-        self.wall_hist.from_numpy(h["wall_hist"])
-        self.pos_build.from_numpy(h["pos_build"])
-        self.flags[1] = 0
-        self._forces()
-        self._gather(0)
         self._primed = True

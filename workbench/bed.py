@@ -96,10 +96,10 @@ def _angles(g: Grains, rng, n) -> np.ndarray:
     return np.full(n, float(g.angle))
 
 
-def _lattice(g: Grains, i: int, shapes, p: Preset, y_base: float) -> np.ndarray:
+def _lattice(g: Grains, i: int, shapes, p: Preset, y_base: float, clearance: float) -> np.ndarray:
     W, H = p.container.width, p.container.height
-    ex = max(_extent(s, g.angle)[0] for s in shapes)
-    ey = max(_extent(s, g.angle)[1] for s in shapes)
+    ex = max(_extent(s, g.angle)[0] for s in shapes) + clearance
+    ey = max(_extent(s, g.angle)[1] for s in shapes) + clearance
     gap = 0.1 * min(ex, ey)
     sx, sy = g.spacing if g.spacing is not None else (ex + gap, ey + gap)
     if sx < ex or sy < ey:
@@ -122,10 +122,10 @@ def _lattice(g: Grains, i: int, shapes, p: Preset, y_base: float) -> np.ndarray:
     return np.stack([x, y], axis=1)
 
 
-def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng) -> np.ndarray:
+def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng, clearance: float) -> np.ndarray:
     """Non-overlapping random centres by rejection on bounding circles (conservative)."""
     W, H = p.container.width, p.container.height
-    radii = np.array([s.bounding_radius for s in shapes])
+    radii = np.array([s.bounding_radius for s in shapes]) + 0.5 * clearance
     cell = 2 * radii.max()
     grid: dict = {}
     out = np.zeros((g.count, 2))
@@ -171,18 +171,25 @@ def _explicit(g: Grains, i: int, shapes, angles, p: Preset) -> np.ndarray:
     return pos
 
 
-def build_bed(p: Preset) -> Bed:
-    """Shapes, positions, topology and initial velocities for every grain group of the preset."""
+def build_bed(p: Preset, coat_ratio=None) -> Bed:
+    """Shapes, positions, topology and initial velocities for every grain group of the preset.
+
+    coat_ratio: optional callable, total grain area (m^2) -> d_c / r of the
+    protocol's coats; lattice and random placements then keep coated grains
+    apart too (a coat is at most d_c/r times the grain's largest element radius).
+    """
     rng = np.random.default_rng(p.seed)
+    group_shapes = [_group_shapes(g, p, rng) for g in p.grains]
+    ratio = coat_ratio(sum(s.area for shapes in group_shapes for s in shapes)) if coat_ratio else 0.0
     pos_l, ang_l, vel_l, om_l, grp_l, shapes_all, outlines, scales = [], [], [], [], [], [], [], []
     y_base = 0.0
-    for i, g in enumerate(p.grains):
-        shapes = _group_shapes(g, p, rng)
+    for i, (g, shapes) in enumerate(zip(p.grains, group_shapes)):
+        clearance = 2.0 * ratio * max(float(np.max(s.radii)) for s in shapes)
         angles = _angles(g, rng, g.count)
         if g.placement == "lattice":
-            pos = _lattice(g, i, shapes, p, y_base)
+            pos = _lattice(g, i, shapes, p, y_base, clearance)
         elif g.placement == "random":
-            pos = _random(g, i, shapes, p, y_base, rng)
+            pos = _random(g, i, shapes, p, y_base, rng, clearance)
         else:
             pos = _explicit(g, i, shapes, angles, p)
         if g.placement != "explicit":

@@ -65,7 +65,7 @@ def run_one(p, out: Path, arch: str, render: bool, resume: bool = False) -> dict
     start_taichi(arch, p.precision, p.threads)
     renderer = make_renderer(p, render and p.render.enabled)
     run = Run(p, out, renderer=renderer, progress=stderr_progress, arch=arch)
-    summary = run.run()
+    summary = run.run(resume=resume)
     if renderer is not None:
         from .movie import write_movie, write_gif
         write_movie(out / "frames", out / "movie.mp4", fps=p.render.fps)

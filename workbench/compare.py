@@ -11,14 +11,9 @@ import itertools
 import json
 from pathlib import Path
 
-import yaml
-
 from . import atomic, preset
+from .output import resolved_text
 from .errors import PresetError
-
-
-def _resolved_text(p) -> str:
-    return yaml.safe_dump(preset.to_tree(p), sort_keys=False)
 
 
 def _finished(run_dir: Path, p) -> dict | None:
@@ -27,7 +22,7 @@ def _finished(run_dir: Path, p) -> dict | None:
     if not (cfg.exists() and summ.exists()):
         return None
     stored = cfg.read_text().split("\n", 1)[1] if cfg.read_text().startswith("#") else cfg.read_text()
-    if stored != _resolved_text(p):
+    if stored != resolved_text(p):
         return None
     return json.loads(summ.read_text())
 

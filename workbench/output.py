@@ -53,10 +53,15 @@ def write_summary(path: Path, summary: dict) -> None:
     atomic.write_text(path, json.dumps(_clean(summary), indent=2) + "\n")
 
 
+def resolved_text(preset: Preset) -> str:
+    """The preset after defaults and overrides, as YAML (loadable as a preset)."""
+    return yaml.safe_dump(to_tree(preset), sort_keys=False)
+
+
 def write_config(path: Path, preset: Preset) -> None:
-    """config.resolved.yaml: the preset after defaults and overrides (loadable as a preset)."""
+    """config.resolved.yaml: the resolved preset, with a header naming its source."""
     header = f"# resolved from {preset.source}: every default filled in, every override applied\n"
-    atomic.write_text(path, header + yaml.safe_dump(to_tree(preset), sort_keys=False))
+    atomic.write_text(path, header + resolved_text(preset))
 
 
 def final_arrays(bed: Bed, state: dict, t: float, preset: Preset) -> dict:

@@ -38,7 +38,12 @@ class Pour:
         self.final = True
 
     def coats(self, radii: np.ndarray, g: float, depth: float) -> np.ndarray:
+        """Imaginary coat d_c of every element, m (none)."""
         return np.zeros_like(radii)
+
+    def coat_ratio(self, g: float, depth: float) -> float:
+        """d_c / r of the coats (none)."""
+        return 0.0
 
     def start(self, ctl) -> None:
         ctl.set_material(self.p.material.young, self.p.material.restitution)
@@ -136,10 +141,13 @@ class ICA(Pour):
 
     def coats(self, radii: np.ndarray, g: float, depth: float) -> np.ndarray:
         """d_c per element, sized for the coated stage's Young's modulus (ICA paper Eq. (6)-(7))."""
-        m = self.p.material
-        self.full_coat = physics.coat_thickness(radii, self.c.coat_factor, m.density, depth, g,
-                                                self.stage_young(), m.poisson)
+        self.full_coat = self.coat_ratio(g, depth) * np.asarray(radii, dtype=np.float64)
         return self.full_coat
+
+    def coat_ratio(self, g: float, depth: float) -> float:
+        m = self.p.material
+        return float(physics.coat_thickness(np.array([1.0]), self.c.coat_factor, m.density, depth, g,
+                                            self.stage_young(), m.poisson)[0])
 
     def start(self, ctl) -> None:
         ctl.set_material(self.stage_young(), self.c.restitution)

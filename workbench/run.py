@@ -7,7 +7,10 @@ preset's precision as the default float type.
 """
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import signal
 import sys
 import time
 import warnings
@@ -18,8 +21,8 @@ import numpy as np
 
 from fields.world import EngineOptions, NeighbourOverflow, World
 
-from . import output, physics
-from .bed import Bed, auto_window, build_bed, estimated_depth
+from . import atomic, output, physics
+from .bed import Bed, auto_window, build_bed
 from .errors import SimulationError, WorkbenchError
 from .measure import SteadyCriterion, coordination, packing_fraction, reference_energy
 from .preset import Preset
@@ -130,11 +133,16 @@ class Run:
         self.renderer = renderer
         self.progress = progress
         self.arch = arch
-        self.bed = build_bed(preset)
         self.protocol = make_protocol(preset)
         g = float(np.hypot(*preset.gravity))
         ica = preset.protocol.ica
-        self.depth = ica.bed_depth if ica.bed_depth is not None else estimated_depth(self.bed, ica.expected_packing)
+        width = preset.container.width
+
+        def depth_of(area: float) -> float:
+            return ica.bed_depth if ica.bed_depth is not None else area / (width * ica.expected_packing)
+
+        self.bed = build_bed(preset, lambda area: self.protocol.coat_ratio(g, depth_of(area)))
+        self.depth = depth_of(float(np.sum(self.bed.cluster_area)))
         radii = self.bed.topology.element_radius
         coats = self.protocol.coats(radii, g, self.depth)
         self.window = preset.measure.window or auto_window(self.bed, ica.expected_packing)
@@ -148,6 +156,8 @@ class Run:
         self.s = RunState()
         self._last_write = 0.0
         self._last_progress = 0.0
+        self._last_checkpoint = 0.0
+        self._stop_signal: int | None = None
 
     # ----------------------------------------------------------- set-up helpers
     def _engine_options(self, coats: np.ndarray) -> EngineOptions:
@@ -299,21 +309,98 @@ class Run:
             return True
         return self.s.t >= self.p.stop.max_time - 1e-12
 
-    def run(self) -> dict:
-        """Run to packed or max_time; write every output; return the summary."""
+    def run(self, resume: bool = False) -> dict:
+        """Run to packed or max_time; write every output; return the summary.
+
+        With an output directory: checkpoints every `checkpoint.every` wall
+        seconds and at each stage change; SIGINT/SIGTERM write a checkpoint and
+        the partial outputs, then raise KeyboardInterrupt.
+        """
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             output.write_config(self.out / "config.resolved.yaml", self.p)
-        self.start()
-        self.begin()
+        if resume:
+            self.resume()
+        else:
+            self.start()
+            self.begin()
+        keep = self.out is not None and self.p.checkpoint.enabled
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)} \
+            if keep else {}
         try:
+            stage = self.protocol.stage
             while not self.done:
                 self.advance()
+                if keep and (self.protocol.stage != stage or
+                             self.wall() - self._last_checkpoint > self.p.checkpoint.every):
+                    stage = self.protocol.stage
+                    self.write_checkpoint()
+                if self._stop_signal is not None:
+                    self.write_checkpoint()
+                    self._write_partial()
+                    raise KeyboardInterrupt(f"signal {self._stop_signal}")
         except BaseException:
             if self.out is not None:
-                self._write_partial()
+                self._write_partial()   # the time series so far; the last good checkpoint stays
             raise
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
         return self.finish()
+
+    # ----------------------------------------------------------- checkpoints
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / "checkpoint.npz"
+
+    def _criteria(self) -> dict:
+        out = {"packed": self.packed}
+        if hasattr(self.protocol, "criterion"):
+            out["release"] = self.protocol.criterion
+        return out
+
+    def write_checkpoint(self) -> None:
+        """State, contact history, protocol stage and clock, time series so far (atomic)."""
+        self._last_checkpoint = self.wall()
+        meta = {
+            "config": output.resolved_text(self.p),
+            "run": dataclasses.asdict(self.s) | {"wall_offset": self.wall()},
+            "protocol": self.protocol.state(),
+            "controls": {"young": self.ctl.young, "restitution": self.ctl.restitution,
+                         "gravity_factor": self.ctl.gravity_factor, "timestep": self.ctl.timestep},
+            "criteria": {k: {"samples": c.samples, "reached": c.reached} for k, c in self._criteria().items()},
+        }
+        atomic.write_npz(self.checkpoint_path, meta=np.array(json.dumps(meta)),
+                         coat=self.ctl.coat, **self.world.checkpoint())
+
+    def resume(self) -> None:
+        """Continue from the run directory's checkpoint (instead of start() and begin())."""
+        path = self.checkpoint_path
+        try:
+            data = dict(np.load(path, allow_pickle=False))
+            meta = json.loads(str(data.pop("meta")))
+        except FileNotFoundError:
+            raise WorkbenchError(f"--resume: no checkpoint at {path}; run without --resume to start afresh") from None
+        except (OSError, ValueError, KeyError) as exc:
+            raise WorkbenchError(f"--resume: the checkpoint {path} cannot be read ({exc})") from None
+        if meta["config"] != output.resolved_text(self.p):
+            raise WorkbenchError(f"--resume: {path} was written for another configuration; "
+                                 f"compare {self.out / 'config.resolved.yaml'} with the preset and --set values")
+        c = meta["controls"]
+        self.ctl.set_material(c["young"], c["restitution"])
+        self.ctl.set_gravity_factor(c["gravity_factor"])
+        self.ctl.set_coats(data.pop("coat"))
+        self.ctl.timestep = c["timestep"]
+        self.protocol.restore(meta["protocol"], self.ctl)
+        for k, crit in self._criteria().items():
+            crit.samples = [tuple(x) for x in meta["criteria"][k]["samples"]]
+            crit.reached = meta["criteria"][k]["reached"]
+        self.world.restore(data)
+        self.s = RunState(**meta["run"])
+        self.s.wall_start = time.perf_counter()
+
+    def _on_signal(self, signum, frame) -> None:
+        self._stop_signal = signum
 
     def _write_partial(self) -> None:
         self._last_write = self.wall()
