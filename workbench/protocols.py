@@ -162,12 +162,12 @@ class ICA(Pour):
         if self.stage != "coated":
             return
         rel = self.c.release
-        settled = self.criterion.feed(t, energy_ratio, phi) and self._ready(t)
+        settled = self.criterion.feed(t, energy_ratio, phi)
         if rel.time is not None:
             due = t >= rel.time
         else:
             due = settled or (rel.max_time is not None and t >= rel.max_time)
-        if due:
+        if due and self._ready(t):
             self._release(t, ctl)
 
     def _release(self, t: float, ctl) -> None:

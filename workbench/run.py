@@ -244,9 +244,8 @@ class Run:
             raise WorkbenchError(str(exc)) from None
 
     def advance(self, max_steps: int = CHUNK_STEPS) -> None:
-        """One chunk: protocol update, steps up to the next event, then measure/render if due."""
+        """One chunk: steps up to the next event, protocol update at the new t, measure/render if due."""
         p = self.p
-        self.protocol.update(self.s.t, self.ctl)
         dt = float(self.world.dt[None])
         to_event = min(self.s.next_measure, self.s.next_frame if self.renderer else math.inf) - self.s.t
         n = int(min(max_steps, max(1, math.ceil(to_event / dt - 1e-9))))
@@ -256,6 +255,7 @@ class Run:
             raise WorkbenchError(str(exc)) from None
         self.s.t += n * dt
         self.s.steps += n
+        self.protocol.update(self.s.t, self.ctl)   # ramps and switches for the next chunk, at t
         if self.s.t >= self.s.next_measure - 1e-12:
             self._on_measure()
             self.s.next_measure += p.measure.every

@@ -1,0 +1,30 @@
+# glass_ica: the bed of glass_pour.yaml packed by the ICA, finished at real stiffness.
+#
+# Coated stage: Y softened to 6.5e6 Pa (a ~100x longer time step), e = 0.02,
+# coats of 3 x delta_max sized for the softened overlap at the estimated bed
+# depth (corrected Eq. (6)-(7)). Release when settled: real Y = 6.5e10 Pa,
+# e = 0.2 and time step, coats removed at once; the run goes on at real
+# stiffness until the same packed criterion as glass_pour holds.
+name: glass_ica
+seed: 11
+gravity: 9.81
+container: {width: 0.3, height: 0.35}
+material: {density: 2600, young: 6.5e10, poisson: 0.25, restitution: 0.2, friction: 0.5}
+contact: {damping: tsuji, tangential: mindlin}
+grains:
+  - shape: disk
+    count: 3000
+    radius: [0.0015, 0.0025]
+    placement: lattice
+    spacing: 0.0055
+protocol:
+  kind: ica
+  ica:
+    coat_factor: 3.0
+    restitution: 0.02
+    young: 6.5e6
+    release: {energy_ratio: 1.0e-4, drift: 1.0e-3, window: 0.1, max_time: 2.5}
+stop:
+  max_time: 3.0
+  packed: {energy_ratio: 1.0e-5, drift: 1.0e-3, window: 0.05}
+measure: {every: 0.005}

@@ -1,0 +1,175 @@
+"""The installed `workbench` command end to end, its files, and its errors for bad input."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from workbench import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+WORKBENCH = [sys.executable, "-m", "workbench"]
+
+
+def _run(args, **kw):
+    return subprocess.run(WORKBENCH + args, cwd=ROOT, capture_output=True, text=True, timeout=300, **kw)
+
+
+def test_run_writes_what_the_spec_names(tmp_path):
+    out = tmp_path / "run"
+    r = _run(["run", "presets/tiny_disks.yaml", "--no-render", "--out", str(out), "--set", "stop.max_time=0.15"])
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for k in ("preset", "protocol", "n_clusters", "n_elements", "steps", "sim_time_s", "wall_time_s", "packed",
+              "time_to_packed_s", "wall_to_packed_s", "packing_fraction", "packing_fraction_paper",
+              "max_overlap_ratio", "coordination"):
+        assert k in s, k
+    assert s["n_clusters"] == 60 and s["protocol"] == "pour" and s["sim_time_s"] >= 0.15 - 1e-9
+    assert 0.3 < s["packing_fraction"] < 0.95
+    with open(out / "timeseries.csv") as f:
+        rows = list(csv.DictReader(f))
+    for k in ("t", "stage", "gravity_factor", "dt", "kinetic_energy", "e_star", "packing_fraction",
+              "packing_fraction_paper", "coordination", "max_overlap_ratio", "wall_s"):
+        assert k in rows[0], k
+    assert float(rows[0]["t"]) == 0.0 and float(rows[0]["e_star"]) == 1.0
+    assert len(rows) == 16, "one row every measure.every = 0.01 s from t = 0 to 0.15 s"
+    f = np.load(out / "final.npz")
+    n, m = s["n_clusters"], s["n_elements"]
+    for k, shape in (("cluster_position", (n, 2)), ("cluster_angle", (n,)), ("cluster_velocity", (n, 2)),
+                     ("cluster_omega", (n,)), ("cluster_mass", (n,)), ("cluster_inertia", (n,)),
+                     ("element_position", (m, 2)), ("element_radius", (m,)), ("element_cluster", (m,))):
+        assert f[k].shape == shape, k
+    r_el = f["element_radius"]
+    assert np.allclose(f["cluster_mass"], 2600 * 4 / 3 * np.pi * r_el ** 3), "sphere-convention disk mass"
+    resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
+    assert resolved["stop"]["max_time"] == 0.15 and resolved["material"]["restitution"] == 0.2
+
+
+def test_validate_and_keys():
+    assert cli.main(["validate", "presets/demo.yaml"]) == 0
+    assert cli.main(["validate", "--keys"]) == 0
+
+
+BAD = [
+    # (description, preset edit as a --set list or a YAML text, key that must be named)
+    ("unknown top-level key", ["colour=red"], "colour"),
+    ("unknown nested key", ["material.densty=2600"], "material.densty"),
+    ("negative density", ["material.density=-1"], "material.density"),
+    ("zero Young's modulus", ["material.young=0"], "material.young"),
+    ("restitution above 1", ["material.restitution=1.5"], "material.restitution"),
+    ("restitution zero", ["material.restitution=0"], "material.restitution"),
+    ("negative friction", ["material.friction=-0.1"], "material.friction"),
+    ("Poisson's ratio 0.5", ["material.poisson=0.5"], "material.poisson"),
+    ("Poisson's ratio -1", ["material.poisson=-1"], "material.poisson"),
+    ("text for a number", ["container.width=wide"], "container.width"),
+    ("zero container width", ["container.width=0"], "container.width"),
+    ("unknown wall", ["container.walls=[left,roof]"], "container.walls"),
+    ("unknown shape", ["grains.0.shape=cube"], "grains[0].shape"),
+    ("zero count", ["grains.0.count=0"], "grains[0].count"),
+    ("fractional count", ["grains.0.count=2.5"], "grains[0].count"),
+    ("radius range reversed", ["grains.0.radius=[0.003,0.001]"], "grains[0].radius"),
+    ("disk without radius", ["grains.0.radius=null"], "grains[0].radius"),
+    ("ellipse with a <= b", ["grains.0.shape=ellipse", "grains.0.radius=null", "grains.0.semi_axes=[0.002,0.003]"],
+     "grains[0].semi_axes"),
+    ("even element count", ["grains.0.shape=ellipse", "grains.0.radius=null", "grains.0.semi_axes=[0.004,0.002]",
+                            "grains.0.elements=4"], "grains[0].elements"),
+    ("unknown placement", ["grains.0.placement=heap"], "grains[0].placement"),
+    ("explicit without positions", ["grains.0.placement=explicit"], "grains[0].positions"),
+    ("too many grains for the box", ["grains.0.count=5000"], "grains[0].count"),
+    ("unknown protocol", ["protocol.kind=shake"], "protocol.kind"),
+    ("negative coat factor", ["protocol.ica.coat_factor=-3"], "protocol.ica.coat_factor"),
+    ("gravity factor below 1", ["protocol.saa.gravity_factor=0.5"], "protocol.saa.gravity_factor"),
+    ("stiffness SAA without a start", ["protocol.kind=saa", "protocol.saa.variant=stiffness"], "protocol.saa.young_start"),
+    ("window outside the box", ["measure.window=[0.0,0.0,1.0,1.0]"], "measure.window"),
+    ("window of 3 numbers", ["measure.window=[0.0,0.0,1.0]"], "measure.window"),
+    ("negative max time", ["stop.max_time=-1"], "stop.max_time"),
+    ("unknown precision", ["precision=f16"], "precision"),
+    ("unknown damping law", ["contact.damping=linear"], "contact.damping"),
+    ("clipped contact below its floor", ["contact.clip_tensile=true", "material.restitution=0.1"], "material.restitution"),
+    ("non-boolean flag", ["contact.clip_tensile=maybe"], "contact.clip_tensile"),
+    ("negative time step", ["timestep.dt=-1e-6"], "timestep.dt"),
+    ("render size of text", ["render.size=big"], "render.size"),
+    ("unknown export format", ["output.exports=[stl]"], "output.exports"),
+    ("--set without =", ["material.density"], "material.density"),
+]
+
+
+@pytest.mark.parametrize("what,sets,key", BAD, ids=[b[0] for b in BAD])
+def test_bad_preset_gets_one_clear_error(capsys, what, sets, key):
+    argv = ["validate", "presets/tiny_disks.yaml"]
+    for s in sets:
+        argv += ["--set", s]
+    assert cli.main(argv) == 2, what
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert key in err, f"the message must name {key}: {err}"
+    assert "presets/tiny_disks.yaml" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("name: [unclosed", "not valid YAML"),
+    ("- just\n- a list\n", "mapping"),
+])
+def test_unreadable_presets(tmp_path, capsys, text, needle):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    assert cli.main(["validate", str(path)]) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_missing_preset_and_unwritable_output(tmp_path):
+    r = _run(["run", "presets/no_such.yaml"])
+    assert r.returncode == 2 and "no such preset file" in r.stderr and "Traceback" not in r.stderr
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    r = _run(["run", "presets/tiny_disks.yaml", "--no-render", "--out", str(blocker / "sub")])
+    assert r.returncode == 2 and "cannot be written" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_killed_run_resumes_to_the_same_packing(tmp_path):
+    """SIGKILL mid-run, --resume: same phi as an uninterrupted run; no file truncated."""
+    sets = ["--set", "checkpoint.every=0.2", "--set", "stop.max_time=0.6", "--set", "stop.when_packed=false"]
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    assert _run(["run", "presets/tiny_disks.yaml", "--no-render", "--out", str(ref)] + sets).returncode == 0
+    proc = subprocess.Popen(WORKBENCH + ["run", "presets/tiny_disks.yaml", "--no-render", "--out", str(cut)] + sets,
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (cut / "checkpoint.npz").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (cut / "summary.json").exists(), "the run must have been killed before it finished"
+    for f in cut.iterdir():      # every file complete: atomic writes
+        if f.suffix == ".npz":
+            np.load(f)["meta"]
+        elif f.suffix == ".csv":
+            lines = f.read_text().splitlines()
+            assert all(len(l.split(",")) == len(lines[0].split(",")) for l in lines)
+    r = _run(["run", "presets/tiny_disks.yaml", "--no-render", "--out", str(cut), "--resume"] + sets)
+    assert r.returncode == 0, r.stderr
+    a = json.loads((ref / "summary.json").read_text())
+    b = json.loads((cut / "summary.json").read_text())
+    assert b["sim_time_s"] == pytest.approx(a["sim_time_s"])
+    assert abs(a["packing_fraction"] - b["packing_fraction"]) < 1e-3
+
+
+def test_batch_sweep_table_matches_run_folders(tmp_path):
+    out = tmp_path / "batch"
+    r = _run(["batch", "presets/tiny_ica.yaml", "--out", str(out), "--sweep", "protocol.ica.coat_factor=1,3",
+              "--set", "stop.max_time=0.25", "--set", "protocol.ica.release.time=0.15"])
+    assert r.returncode == 0, r.stderr
+    with open(out / "batch.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["protocol.ica.coat_factor"] for row in rows] == ["1", "3"]
+    for row in rows:
+        s = json.loads((Path(row["run_dir"]) / "summary.json").read_text())
+        assert float(row["packing_fraction"]) == s["packing_fraction"]
+        assert float(row["sim_time_s"]) == s["sim_time_s"]
