@@ -1,10 +1,11 @@
 # paper_ica_fast: the paper's ICA bed (paper_ica.yaml) made to finish on 2 cores.
 #
 # What differs from paper_ica.yaml, and why:
-# - Y = 6.5e6 Pa instead of 6.5e10 (throughout): the time step is limited by
-#   the 0.83 mm tip elements' Rayleigh time, 1.8e-5 s instead of 1.8e-7 s.
-#   Bottom overlaps stay near 1 % of r (corrected Eq. (6)); the coat is sized
-#   for this stiffness.
+# - Y = 6.5e7 Pa instead of 6.5e10 (throughout): the time step is limited by
+#   the 0.83 mm tip elements' Rayleigh time, 5.7e-6 s instead of 1.8e-7 s.
+#   Static bottom overlaps are ~1 % of r (corrected Eq. (6)); the coat is
+#   sized for this stiffness. (At 6.5e6 Pa the SAA's 10 g impact crushes the
+#   bed: overlaps beyond the radius; the blow-up guard stops that run.)
 # - Release on the settle criterion (E_k/E_ref < 1e-3 and phi steady over
 #   0.1 s) instead of at t = 20 s: the coated bed settles within ~1-2 s here.
 # Everything else (grains, friction, e = 0.2 / 0.02, 3 x delta_max, packed
@@ -14,7 +15,7 @@ name: paper_ica_fast
 seed: 2023
 gravity: 9.81
 container: {width: 0.5, height: 0.6}
-material: {density: 2600, young: 6.5e6, poisson: 0.25, restitution: 0.2, friction: 0.5}
+material: {density: 2600, young: 6.5e7, poisson: 0.25, restitution: 0.2, friction: 0.5}
 contact: {damping: tsuji, tangential: coulomb}
 grains:
   - shape: ellipse

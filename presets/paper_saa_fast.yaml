@@ -1,7 +1,8 @@
 # paper_saa_fast: the paper's SAA bed (paper_saa.yaml) made to finish on 2 cores.
 #
 # What differs from paper_saa.yaml, and why:
-# - Y = 6.5e6 Pa instead of 6.5e10: a 100x longer time step (see paper_ica_fast).
+# - Y = 6.5e7 Pa instead of 6.5e10: a 32x longer time step (see paper_ica_fast);
+#   at 6.5e6 Pa the 10 g impact crushes the bed (overlaps beyond the radius).
 # - The gravity ramp 10 g -> 1 g takes 3.6 s instead of 36 s (ten times the
 #   paper's annealing rate), so the ramp fits the 2-core budget; the slower
 #   the ramp, the longer SAA takes, so this favours SAA over ICA.
@@ -10,7 +11,7 @@ name: paper_saa_fast
 seed: 2023
 gravity: 9.81
 container: {width: 0.5, height: 0.6}
-material: {density: 2600, young: 6.5e6, poisson: 0.25, restitution: 0.2, friction: 0.5}
+material: {density: 2600, young: 6.5e7, poisson: 0.25, restitution: 0.2, friction: 0.5}
 contact: {damping: tsuji, tangential: coulomb}
 grains:
   - shape: ellipse

@@ -129,16 +129,26 @@ def union_integrals(x: np.ndarray, r: np.ndarray) -> dict:
 
 
 def _union_outline(x: np.ndarray, r: np.ndarray, n: int) -> np.ndarray:
+    """Counter-clockwise outline of the union: each piece sampled with both its ends.
+
+    Where elements do not touch, the outline runs along the axis (height 0)
+    across the gap, so the polygon never bridges it with a chord.
+    """
     top = []
     pieces = list(_pieces(x, r))
-    per = max(4, n // (2 * len(pieces)))
-    for lo, hi, k in pieces:
-        xs = np.linspace(lo, hi, per, endpoint=False)
-        top.append(np.stack([xs, np.sqrt(np.clip(r[k] ** 2 - (xs - x[k]) ** 2, 0.0, None))], axis=1))
-    top = np.concatenate(top + [np.array([[float(np.max(x + r)), 0.0]])])
+    per = max(32, n // len(pieces))
+    for lo, hi, k in pieces:       # uniform in the arc's angle: chords short where the arc turns
+        p0 = math.asin(np.clip((lo - x[k]) / r[k], -1.0, 1.0))
+        p1 = math.asin(np.clip((hi - x[k]) / r[k], -1.0, 1.0))
+        phi = np.linspace(p0, p1, per)
+        top.append(np.stack([x[k] + r[k] * np.sin(phi), r[k] * np.cos(phi)], axis=1))
+    top = np.concatenate(top)
+    keep = np.ones(len(top), dtype=bool)
+    keep[1:] = np.any(np.diff(top, axis=0) != 0.0, axis=1)   # drop repeated piece ends
+    top = top[keep]
     bottom = top[::-1].copy()
     bottom[:, 1] *= -1.0
-    return np.concatenate([top, bottom[1:-1]])[::-1]  # counter-clockwise
+    return np.concatenate([top, bottom[1:-1]])[::-1]
 
 
 def polygon_area(poly: np.ndarray) -> float:
