@@ -173,3 +173,13 @@ def test_batch_sweep_table_matches_run_folders(tmp_path):
         s = json.loads((Path(row["run_dir"]) / "summary.json").read_text())
         assert float(row["packing_fraction"]) == s["packing_fraction"]
         assert float(row["sim_time_s"]) == s["sim_time_s"]
+
+
+def test_unsafe_time_step_is_caught_with_a_diagnosis(capsys, tmp_path):
+    code = cli.main(["run", "presets/tiny_disks.yaml", "--no-render", "--out", str(tmp_path / "r"),
+                     "--set", "timestep.dt=2e-4", "--set", "stop.max_time=0.5"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "unphysical" in err and "timestep.dt" in err and "Rayleigh" in err
+    assert "exceeds the safe" in err, "the unsafe override is warned about"
+    assert (tmp_path / "r" / "timeseries.csv").exists(), "the partial time series is kept"

@@ -233,19 +233,13 @@ def build_bed(p: Preset, coat_ratio=None) -> Bed:
     )
 
 
-def estimated_depth(bed: Bed, expected_packing: float) -> float:
-    """Bed depth D = total grain area / (container width x expected packing fraction), m."""
-    return float(np.sum(bed.cluster_area)) / (bed.container[0] * expected_packing)
-
-
-def auto_window(bed: Bed, expected_packing: float = 0.82) -> tuple[float, float, float, float]:
-    """The largest square far from walls and the free surface (3 grain sizes clear), m.
+def auto_window(bed: Bed, depth: float) -> tuple[float, float, float, float]:
+    """The largest square far from walls and the free surface (3 grain sizes clear) of a bed of depth D, m.
 
     The paper (Sec. 5) measures in a 100 mm square "far away from the free
     surface"; for beds too small for a clear square, the whole expected bed.
     """
     W = bed.container[0]
-    depth = estimated_depth(bed, expected_packing)
     margin = 3.0 * float(np.max(2 * bed.cluster_semi_axes[:, 0]))
     side = min(W - 2 * margin, depth - 2 * margin)
     if side <= 0:

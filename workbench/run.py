@@ -13,7 +13,6 @@ import math
 import signal
 import sys
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +23,7 @@ from fields.world import EngineOptions, NeighbourOverflow, World
 from . import atomic, output, physics
 from .bed import Bed, auto_window, build_bed
 from .errors import SimulationError, WorkbenchError
-from .measure import SteadyCriterion, coordination, packing_fraction, reference_energy
+from .measure import SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy
 from .preset import Preset
 from .protocols import make_protocol
 from .snapshot import Snapshot
@@ -99,7 +98,7 @@ class Controls:
                        f"{info['contact_time']:.4g} s / 50 at {v_max:.3g} m/s)")
                 if msg not in self.warnings:
                     self.warnings.append(msg)
-                    warnings.warn(msg, stacklevel=2)
+                    print(f"warning: {msg}", file=sys.stderr, flush=True)
             dt = ts.dt
         info["dt"] = dt
         self.timestep = info
@@ -145,12 +144,16 @@ class Run:
         self.depth = depth_of(float(np.sum(self.bed.cluster_area)))
         radii = self.bed.topology.element_radius
         coats = self.protocol.coats(radii, g, self.depth)
-        self.window = preset.measure.window or auto_window(self.bed, ica.expected_packing)
+        self.window = preset.measure.window or auto_window(self.bed, self.depth)
         self.world = World(self.bed.topology, self.bed.walls, self._grid_bounds(coats),
                            self._engine_options(coats))
         self.world.set_state(self.bed.position, self.bed.angle, self.bed.velocity, self.bed.omega)
         self.ctl = Controls(self.world, preset, self.bed, self.depth)
         self.e_ref = reference_energy(self.bed, g) if g > 0 else 1.0
+        k_max = preset.protocol.saa.gravity_factor if preset.protocol.kind in ("saa", "ica+saa") else 1.0
+        # all the energy the bed can ever gain: kinetic at t = 0 plus the work gravity can do
+        self.e_budget = k_max * g * float(np.sum(self.bed.topology.cluster_mass *
+                                                 np.maximum(self.bed.position[:, 1], 0.0)))
         sp = preset.stop.packed
         self.packed = SteadyCriterion(sp.energy_ratio, sp.drift, sp.window)
         self.s = RunState()
@@ -190,6 +193,9 @@ class Run:
         contacts = self.world.contacts()
         if math.isnan(self.s.ek0):
             self.s.ek0 = ek
+        if ek > 2.0 * (self.s.ek0 + self.e_budget) + 1e-300:
+            self._blow_up(f"kinetic energy {ek:.3g} J exceeds twice all the bed could gain, "
+                          f"{self.s.ek0 + self.e_budget:.3g} J")
         row = {
             "t": self.s.t, "stage": self.protocol.stage, "gravity_factor": self.ctl.gravity_factor,
             "dt": float(self.ctl.timestep.get("dt", float("nan"))),
@@ -220,7 +226,6 @@ class Run:
     def snapshot(self) -> Snapshot:
         st = self.world.state()
         contacts = self.world.contacts()
-        from .measure import contacts_per_cluster
         last = self.s.rows[-1] if self.s.rows else {}
         hist = {k: np.array([r[k] for r in self.s.rows]) for k in ("t", "packing_fraction", "e_star")}
         return Snapshot(
