@@ -183,3 +183,27 @@ def test_unsafe_time_step_is_caught_with_a_diagnosis(capsys, tmp_path):
     assert "unphysical" in err and "timestep.dt" in err and "Rayleigh" in err
     assert "exceeds the safe" in err, "the unsafe override is warned about"
     assert (tmp_path / "r" / "timeseries.csv").exists(), "the partial time series is kept"
+
+
+def test_a_finished_run_seeds_a_new_one_exactly(tmp_path, ti_cpu):
+    """placement: file reloads a final.npz: the new run starts from exactly that state."""
+    from workbench import preset
+    from workbench.bed import build_bed
+    from workbench.run import Run
+    src = tmp_path / "src"
+    Run(preset.load("presets/tiny_ica.yaml", ["stop.max_time=0.1"]), src).run()
+    tree = preset.read_tree("presets/tiny_ica.yaml")
+    tree["grains"] = [{"placement": "file", "from_run": str(src), "shape": "ellipse"}]
+    tree["protocol"] = {"kind": "pour"}
+    bed = build_bed(preset.from_tree(tree, "<reload>"))
+    f = np.load(src / "final.npz")
+    for ours, theirs in ((bed.position, "cluster_position"), (bed.angle, "cluster_angle"),
+                         (bed.velocity, "cluster_velocity"), (bed.omega, "cluster_omega"),
+                         (bed.topology.cluster_mass, "cluster_mass"), (bed.topology.element_radius, "element_radius")):
+        assert np.array_equal(ours, f[theirs]), theirs
+    run = Run(preset.from_tree(tree, "<reload>"), None)
+    run.start()
+    assert np.array_equal(run.world.state()["element_position"], f["element_position"])
+    tree["grains"][0]["from_run"] = str(tmp_path / "nowhere")
+    with pytest.raises(Exception, match="from_run"):
+        build_bed(preset.from_tree(tree, "<reload>"))

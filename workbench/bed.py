@@ -171,6 +171,39 @@ def _explicit(g: Grains, i: int, shapes, angles, p: Preset) -> np.ndarray:
     return pos
 
 
+def _final_file(g: Grains, i: int, p: Preset) -> dict:
+    """The arrays of a finished run's final.npz for a `placement: file` group."""
+    from pathlib import Path
+    path = Path(g.from_run)
+    if path.is_dir():
+        path = path / "final.npz"
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except (OSError, ValueError) as exc:
+        raise PresetError(p.source, f"grains[{i}].from_run", g.from_run,
+                          f"cannot read a run's final.npz there ({exc.__class__.__name__})") from None
+    sel = data.get("cluster_group", np.zeros(len(data["cluster_position"]), dtype=int)) == g.from_group
+    if not np.any(sel):
+        raise PresetError(p.source, f"grains[{i}].from_group", g.from_group, f"{path} has no grains in that group")
+    n_el = (data["cluster_end"] - data["cluster_start"])[sel]
+    return {"shape": data["cluster_shape"][sel], "semi_axes": data["cluster_semi_axes"][sel], "elements": n_el,
+            "position": data["cluster_position"][sel], "angle": data["cluster_angle"][sel],
+            "velocity": data["cluster_velocity"][sel], "omega": data["cluster_omega"][sel]}
+
+
+def _file_shapes(g: Grains, i: int, p: Preset, f: dict) -> list[GrainShape]:
+    mat = p.material
+    kinds = set(f["shape"].tolist())
+    if kinds == {0}:
+        return [make_disk(float(r), mat.density, mat.mass_model, mat.thickness) for r in f["semi_axes"][:, 0]]
+    if kinds == {1} and len({(a, b, n) for (a, b), n in zip(f["semi_axes"].tolist(), f["elements"].tolist())}) == 1:
+        (a, b), n = f["semi_axes"][0], int(f["elements"][0])
+        return [make_ellipse(float(a), float(b), n, mat.density, mat.mass_model, g.shape_model, mat.thickness)] * len(f["shape"])
+    raise PresetError(p.source, f"grains[{i}].from_group", g.from_group,
+                      "that group mixes shapes; a file group must be disks or one ellipse shape")
+
+
 def build_bed(p: Preset, coat_ratio=None) -> Bed:
     """Shapes, positions, topology and initial velocities for every grain group of the preset.
 
@@ -179,12 +212,23 @@ def build_bed(p: Preset, coat_ratio=None) -> Bed:
     apart too (a coat is at most d_c/r times the grain's largest element radius).
     """
     rng = np.random.default_rng(p.seed)
-    group_shapes = [_group_shapes(g, p, rng) for g in p.grains]
+    files = {i: _final_file(g, i, p) for i, g in enumerate(p.grains) if g.placement == "file"}
+    group_shapes = [_file_shapes(g, i, p, files[i]) if i in files else _group_shapes(g, p, rng)
+                    for i, g in enumerate(p.grains)]
     ratio = coat_ratio(sum(s.area for shapes in group_shapes for s in shapes)) if coat_ratio else 0.0
     pos_l, ang_l, vel_l, om_l, grp_l, shapes_all, outlines, scales = [], [], [], [], [], [], [], []
     y_base = 0.0
     for i, (g, shapes) in enumerate(zip(p.grains, group_shapes)):
         clearance = 2.0 * ratio * max(float(np.max(s.radii)) for s in shapes)
+        if i in files:    # the finished run's state, exactly
+            f = files[i]
+            pos_l.append(f["position"]), ang_l.append(f["angle"]), vel_l.append(f["velocity"])
+            om_l.append(f["omega"]), grp_l.append(np.full(len(shapes), i))
+            shapes_all += shapes
+            outlines.append(_UNIT_CIRCLE if shapes[0].kind == "disk" else shapes[0].outline())
+            scales.append(np.array([s.a for s in shapes]) if shapes[0].kind == "disk" else np.ones(len(shapes)))
+            y_base = max(y_base, float(np.max(f["position"][:, 1] + [s.bounding_radius for s in shapes])))
+            continue
         angles = _angles(g, rng, g.count)
         if g.placement == "lattice":
             pos = _lattice(g, i, shapes, p, y_base, clearance)

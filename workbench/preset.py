@@ -178,7 +178,10 @@ class Grains:
     elements: int = opt(9, integer(3, 99), "ellipse: number of circular elements (odd: a host at the centre)")
     shape_model: str = opt("target", choice("target", "union"),
                            "area, mass and inertia from the target ellipse/spheroid or the union of elements")
-    placement: str = opt("lattice", choice("lattice", "random", "explicit"), "how grains are placed")
+    placement: str = opt("lattice", choice("lattice", "random", "explicit", "file"),
+                         "how grains are placed; file: the state of a finished run (from_run)")
+    from_run: str | None = opt(None, optional(text), "placement: file: a run directory or its final.npz")
+    from_group: int = opt(0, integer(0), "placement: file: which grain group of that run")
     spacing: tuple | None = opt(None, optional(lambda v: vector(2)(v) if isinstance(v, (list, tuple)) else (positive(v), positive(v))),
                                 "lattice pitch [sx, sy] or one value, m (default: grain size + 10 %)")
     angle: float | str = opt(0.0, lambda v: v if v == "random" else _num(v, "a number (rad) or 'random'"),
@@ -449,6 +452,12 @@ def _cross_checks(p: Preset) -> None:
         raise PresetError(s, "grains", None, "at least one grain group is required")
     for i, g in enumerate(p.grains):
         k = f"grains[{i}]"
+        if g.placement == "file":
+            if g.from_run is None:
+                raise PresetError(s, f"{k}.from_run", None, "placement: file needs from_run: a run directory or final.npz")
+            continue
+        if g.from_run is not None:
+            raise PresetError(s, f"{k}.from_run", g.from_run, "only with placement: file")
         if g.shape == "disk":
             if g.radius is None and g.radii is None:
                 raise PresetError(s, f"{k}.radius", None, "a disk group needs radius (a value or [min, max]) or radii")
