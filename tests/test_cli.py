@@ -207,3 +207,31 @@ def test_a_finished_run_seeds_a_new_one_exactly(tmp_path, ti_cpu):
     tree["grains"][0]["from_run"] = str(tmp_path / "nowhere")
     with pytest.raises(Exception, match="from_run"):
         build_bed(preset.from_tree(tree, "<reload>"))
+
+
+def test_same_preset_and_seed_give_the_same_result(tmp_path, ti_cpu):
+    """Small beds step serially: two runs of one preset are bit-identical."""
+    from workbench import preset
+    from workbench.run import Run
+    finals = []
+    for k in range(2):
+        Run(preset.load("presets/tiny_ica.yaml", ["stop.max_time=0.2"]), tmp_path / str(k)).run()
+        finals.append(np.load(tmp_path / str(k) / "final.npz"))
+    for key in ("cluster_position", "cluster_angle", "cluster_velocity", "cluster_omega"):
+        assert np.array_equal(finals[0][key], finals[1][key]), key
+
+
+def test_compare_writes_the_figure_6_comparison(tmp_path):
+    out = tmp_path / "cmp"
+    r = _run(["compare", "presets/tiny_disks.yaml", "presets/tiny_saa.yaml", "--out", str(out), "--no-render",
+              "--set", "stop.max_time=0.2"])
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "comparison.json").read_text())
+    assert [row["protocol"] for row in doc["runs"]] == ["pour", "saa"]
+    for row in doc["runs"]:
+        s = json.loads((Path(row["run_dir"]) / "summary.json").read_text())
+        assert row["packing_fraction"] == s["packing_fraction"]
+    assert (out / "comparison.png").stat().st_size > 10_000
+    r2 = _run(["compare", "presets/tiny_disks.yaml", "presets/tiny_saa.yaml", "--out", str(out), "--no-render",
+               "--set", "stop.max_time=0.2"])
+    assert r2.returncode == 0 and r2.stdout.count("reusing the finished run") == 2
