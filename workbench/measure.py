@@ -91,10 +91,6 @@ class SteadyCriterion:
         self.samples: list[tuple[float, float, float]] = []
         self.reached: float | None = None
 
-    def reset(self) -> None:
-        self.samples.clear()
-        self.reached = None
-
     def feed(self, t: float, energy_ratio: float, phi: float) -> bool:
         if self.reached is not None:
             return True

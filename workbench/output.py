@@ -31,12 +31,6 @@ def write_timeseries(path: Path, rows: list[dict]) -> None:
     atomic.write_text(path, buf.getvalue())
 
 
-def read_timeseries(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return [{k: (v if k == "stage" else float(v)) for k, v in r.items()} for r in rows]
-
-
 def _clean(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None

@@ -40,11 +40,6 @@ def beta_of_restitution(e: float) -> float:
     return le / math.sqrt(le * le + math.pi ** 2)
 
 
-def restitution_of_beta(beta: float) -> float:
-    """Inverse of :func:`beta_of_restitution`: e = exp(pi beta / sqrt(1 - beta^2))."""
-    return math.exp(math.pi * beta / math.sqrt(1.0 - beta * beta))
-
-
 # --- the clipped (non-tensile) Hertz-Tsuji collision ---------------------------
 #
 # In units m* = 1, k_h = 4/3 Y* sqrt(R*) = 1, v0 = 1 the Tsuji-damped Hertz
