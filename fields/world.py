@@ -30,6 +30,7 @@ class EngineOptions:
     slip_velocity: float = 1e-4        # Coulomb regularisation speed, m/s
     max_contact_radius: float = 0.0    # largest element radius + coat the grid must serve, m
     serial_below: int = 1024           # beds with at most this many elements step in one serial kernel
+                                       # per chunk (no launch overhead, no atomics; one thread)
 
 
 @dataclass(frozen=True)

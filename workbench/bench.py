@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+
+import numpy as np
 import os
 import platform
 import time
@@ -18,9 +20,9 @@ from pathlib import Path
 from . import atomic, preset
 
 
-def reference_tree(shape: str, elements: int, precision: str, threads: int | None) -> dict:
+def reference_tree(shape: str, elements: int, precision: str, threads: int | None,
+                   width: float = 0.3) -> dict:
     """The reference bed as a preset tree: `elements` elements of disks or 9-element ellipses."""
-    width = 0.3
     if shape == "disk":
         count, pitch = elements, (5.5e-3, 5.5e-3)
         group = {"shape": "disk", "count": count, "radius": [1.5e-3, 2.5e-3]}
@@ -35,6 +37,18 @@ def reference_tree(shape: str, elements: int, precision: str, threads: int | Non
             "material": {"density": 2600, "young": 6.5e6, "poisson": 0.25, "restitution": 0.2, "friction": 0.5},
             "contact": {"tangential": "mindlin"},
             "grains": [group], "stop": {"max_time": 10.0}, "measure": {"every": 1.0}}
+
+
+def field_bytes(world) -> int:
+    """Bytes held by the world's Taichi fields (elements x components x dtype size)."""
+    import taichi as ti
+    sizes = {ti.f64: 8, ti.f32: 4, ti.i32: 4, ti.i64: 8}
+    total = 0
+    for value in vars(world).values():
+        if isinstance(value, ti.Field):
+            comps = (getattr(value, "n", None) or 1) * (getattr(value, "m", None) or 1)
+            total += int(np.prod(value.shape)) * comps * sizes[value.dtype]
+    return total
 
 
 def time_steps(run, steps: int, warmup: int = 50) -> dict:
@@ -72,6 +86,7 @@ def run_bench(elements: int, steps: int, out: Path, arch: str = "cpu", precision
             setup = time.perf_counter() - t0
             r = time_steps(run, steps)
             r.update({"shape": shape, "precision": prec, "arch": arch, "elements": run.world.m,
+                      "field_bytes_per_element": field_bytes(run.world) / run.world.m,
                       "clusters": run.world.n, "dt": float(run.world.dt[None]), "setup_s": setup,
                       "threads": threads or os.cpu_count()})
             results.append(r)

@@ -280,6 +280,13 @@ class Neighbour:
 
 
 @dataclass(frozen=True)
+class Engine:
+    serial_below: int = opt(100_000, integer(0),
+                            "CPU: beds of at most this many elements step in one serial kernel per chunk "
+                            "(faster than the parallel path below ~1e5 elements on 2 cores); GPUs always parallel")
+
+
+@dataclass(frozen=True)
 class Checkpoint:
     every: float = opt(300.0, positive, "wall seconds between checkpoints")
     enabled: bool = opt(True, boolean, "write checkpoints")
@@ -309,6 +316,7 @@ class Preset:
     render: Render = section(Render, "rendering")
     timestep: Timestep = section(Timestep, "time step")
     neighbour: Neighbour = section(Neighbour, "neighbour list")
+    engine: Engine = section(Engine, "how the engine steps")
     checkpoint: Checkpoint = section(Checkpoint, "checkpoints")
     output: Output = section(Output, "exports")
     source: str = field(default="<preset>", metadata={"internal": True})

@@ -171,7 +171,8 @@ class Run:
         return EngineOptions(precision=p.precision, damping=p.contact.damping,
                              tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
                              max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,
-                             max_contact_radius=float(np.max(r + coats)))
+                             max_contact_radius=float(np.max(r + coats)),
+                             serial_below=p.engine.serial_below if self.arch == "cpu" else 0)
 
     def _grid_bounds(self, coats) -> tuple:
         W, H = self.bed.container
@@ -206,6 +207,7 @@ class Run:
             "max_overlap_ratio": self.world.max_overlap_ratio(),
             "restitution": self.ctl.restitution, "young": self.ctl.young,
             "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
+            "damping_capped": self.world.damping_capped,
             "steps": self.s.steps, "wall_s": self.wall(),
         }
         self.s.rows.append(row)
@@ -437,6 +439,7 @@ class Run:
             "release_time_s": getattr(self.protocol, "release_time", None),
             "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
             "neighbour_rebuilds": self.world.rebuilds, "precision": self.p.precision, "arch": self.arch,
+            "damping_capped_contact_steps": self.world.damping_capped,
         }
 
     def finish(self) -> dict:
