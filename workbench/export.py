@@ -11,6 +11,10 @@ default):
 - ``vtk``: VTK XML PolyData for ParaView: ``packing.vtp`` (elements), ``clusters.vtp``
   (grains) and ``walls.vtp`` (wall segments).
 - ``csv``: ``clusters.csv`` and ``elements.csv``, floats in shortest round-trip form.
+- ``lammps-deck``: ``in.deck.lammps``, ``deck.data`` (and ``deck.rigid`` for ellipses): the
+  run's whole *protocol* (pour, SAA by gravity, ICA, ICA+SAA) from the bed's initial state,
+  for LAMMPS on a cluster; it prints ``PACKING_FRACTION <phi>`` at the end (see
+  :func:`_deck_files`).  Needs the run's ``config.resolved.yaml``, not its ``final.npz``.
 
 All quantities are SI (m, s, kg, rad).  Exporters only read the run; they never
 change it.
@@ -29,7 +33,7 @@ import yaml
 from workbench.atomic import write_text
 from workbench.errors import WorkbenchError
 
-FORMATS = ("lammps", "vtk", "csv")
+FORMATS = ("lammps", "vtk", "csv", "lammps-deck")
 SHAPE_NAMES = ("disk", "ellipse")          # index = the cluster_shape code
 MASS_MODELS = ("spheres", "lamina")
 
@@ -155,13 +159,17 @@ def export_run(run_dir: str | Path, fmt: str, out_dir: str | Path | None = None)
     Files go to ``out_dir`` (default ``run_dir/export/fmt``), created if needed, each
     written atomically.  Returns the written paths.  Raises :class:`ExportError` for an
     unknown format or a missing/unreadable/malformed ``final.npz`` (and, for
-    ``lammps``, a malformed ``config.resolved.yaml``).
+    ``lammps``, a malformed ``config.resolved.yaml``).  ``lammps-deck`` reads only
+    ``run_dir/config.resolved.yaml`` (and ``summary.json`` if present): it rebuilds the
+    bed's initial state and writes the whole protocol (:func:`_deck_files`).
     """
     run_dir = Path(run_dir)
-    if fmt not in EXPORTERS:
+    if fmt not in FORMATS:
         raise ExportError(f"unknown export format {fmt!r}: allowed are {', '.join(FORMATS)}")
-    final = load_final(run_dir / "final.npz")
     out = Path(out_dir) if out_dir is not None else run_dir / "export" / fmt
+    if fmt == DECK_FORMAT:     # the protocol from the initial bed: config.resolved.yaml only
+        return [write_text(out / name, text) for name, text in _deck_files(run_dir)]
+    final = load_final(run_dir / "final.npz")
     return [write_text(out / name, text) for name, text in EXPORTERS[fmt](final, run_dir)]
 
 
