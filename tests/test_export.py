@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import shutil
 import subprocess
+import time
 import xml.etree.ElementTree as ET
 from functools import partial
 from pathlib import Path
@@ -18,7 +20,11 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from workbench.export import ExportError, export_run, load_final
+from workbench import output as wb_output
+from workbench import physics
+from workbench import preset as wb_preset
+from workbench.export import (TSUJI_POLYNOMIAL, ExportError, export_run, lammps_damping_coefficient,
+                              lammps_tsuji_coefficient, load_final, tsuji_polynomial)
 
 RHO = 2600.0                     # kg/m^3
 CONTAINER = (0.1, 0.08)          # m
@@ -450,3 +456,238 @@ def test_lammps_walls_follow_the_runs_segments(tmp_path):
     assert f"xplane NULL {CONTAINER[0]}" in script, "a right wall only"
     assert "yplane 0 NULL" in script, "the floor"
     assert "# 1 wall segments of the run off the box sides are not represented" in script
+
+
+# --------------------------------------------------------------------------- LAMMPS deck
+#
+# The lammps-deck export writes the run's whole protocol for LAMMPS.  The end-to-end
+# tests run the workbench on a small disk bed, export the deck, run it with the real lmp
+# and compare packing fractions; the others check the LAMMPS quirks it corrects for and
+# its refusals.
+
+# 300 soft disks (Y = 6.5e6 Pa, r uniform in [1.5, 2.5] mm, polydisperse so that the
+# bed does not crystallise) poured from a lattice into a 0.08 m wide box: the bed is
+# ~0.058 m deep.  The window lies 4 grain diameters from the side walls, 3 above the
+# floor and 4 below the free surface ("far from walls and free surface", as the paper's).
+DECK_WINDOW = [0.016, 0.012, 0.048, 0.030]
+
+
+def deck_tree(kind: str, **protocol) -> dict:
+    """A small disk-bed preset tree for the deck tests (Mindlin friction: LAMMPS's own law)."""
+    return {"name": f"deck_{kind}", "seed": 1, "gravity": 9.81,
+            "container": {"width": 0.08, "height": 0.2},
+            "material": {"density": 2600.0, "young": 6.5e6, "poisson": 0.25,
+                         "restitution": 0.2, "friction": 0.3},
+            "contact": {"tangential": "mindlin"},
+            "grains": [{"shape": "disk", "count": 300, "radius": [0.0015, 0.0025],
+                        "placement": "lattice"}],
+            "protocol": {"kind": kind, **protocol},
+            "stop": {"max_time": 0.5, "when_packed": False},
+            "measure": {"every": 0.02, "window": DECK_WINDOW},
+            "checkpoint": {"enabled": False}}
+
+
+def config_only_run(path: Path, tree: dict) -> Path:
+    """A run directory holding only the resolved preset (all the deck export needs)."""
+    path.mkdir(parents=True, exist_ok=True)
+    wb_output.write_config(path / "config.resolved.yaml", wb_preset.from_tree(tree, "<test>"))
+    return path
+
+
+def run_deck(deck_dir: Path, *args: str, timeout: float = 120) -> tuple[str, float]:
+    """Run in.deck.lammps in its folder; its screen output and wall seconds."""
+    start = time.perf_counter()
+    done = subprocess.run([LMP, "-in", "in.deck.lammps", "-log", "none", "-echo", "none", *args],
+                          cwd=deck_dir, capture_output=True, text=True, timeout=timeout)
+    wall = time.perf_counter() - start
+    assert done.returncode == 0 and "ERROR" not in done.stdout, done.stdout[-3000:] + done.stderr
+    assert "WARNING" not in done.stdout, done.stdout[-3000:]
+    return done.stdout, wall
+
+
+def printed(screen: str, key: str, tail: str = "") -> float:
+    """The value of the deck's last ``KEY value[tail]`` line."""
+    return float(re.findall(rf"^{re.escape(key)} (\S+){re.escape(tail)}$", screen, re.M)[-1])
+
+
+def test_tsuji_coefficient_inverts_lammps_polynomial():
+    assert tsuji_polynomial(0.0) == TSUJI_POLYNOMIAL[0]
+    for e in (0.9, 0.5, 0.2, 0.05, 0.02, 0.01):
+        c = lammps_damping_coefficient(e)
+        assert tsuji_polynomial(c) == pytest.approx(
+            math.sqrt(5.0) * abs(physics.beta_of_restitution(e)), rel=1e-12)
+    # the colleague's measurement: 0.0704 realises 0.2; e = 0.02 needs a coefficient < 0
+    assert lammps_damping_coefficient(0.2) == pytest.approx(0.0704, abs=1e-3)
+    assert lammps_damping_coefficient(0.02) == pytest.approx(-0.0867, abs=1e-3)
+    assert lammps_tsuji_coefficient(0.0) == 1.0
+    with pytest.raises(ExportError, match="beyond LAMMPS's tsuji polynomial"):
+        lammps_tsuji_coefficient(100.0)
+
+
+HEAD_ON = """\
+units si
+dimension 2
+atom_style sphere
+atom_modify map array
+boundary f f p
+comm_modify vel yes
+region box block -0.02 0.02 -0.001 0.03 -0.005 0.005
+create_box 1 box
+create_atoms 1 single -0.003 0.01 0
+create_atoms 1 single 0.003 0.01 0
+create_atoms 1 single 0.012 0.0026 0
+set atom * diameter 0.005
+set atom * density 2600
+velocity all set 0 0 0
+set atom 1 vx 0.5
+set atom 2 vx -0.5
+set atom 3 vy -0.5
+pair_style granular
+pair_coeff * * hertz/material 6.5e6 ${c} 0.25 tangential mindlin NULL 1.0 0.5 damping tsuji ${lim}
+neighbor 0.001 bin
+fix 1 all nve/sphere
+fix 2 all enforce2d
+fix floor all wall/gran granular hertz/material $(6.5e6/1.25) ${c} 0.25 &
+    tangential mindlin NULL 1.0 0.5 damping tsuji ${lim} yplane 0 NULL
+timestep 1e-7
+run 60000
+print "PAIR $(vx[2]/0.5:%.6f) WALL $(vy[3]/0.5:%.6f)"
+set atom 3 y 0.0026 vy -0.5
+unfix floor
+fix floor all wall/gran granular hertz/material $(6.5e6/1.25) ${c} 0.25 &
+    tangential mindlin NULL 1.0 0.5 damping tsuji ${lim} yplane 0 NULL
+run 60000
+print "WALL2 $(vy[3]/0.5:%.6f)"
+"""
+
+
+@needs_lmp
+@pytest.mark.parametrize("e, clip", [(0.2, False), (0.02, False), (0.3, True)])
+def test_lammps_realises_the_restitution_the_deck_asks_for(tmp_path, e, clip):
+    """Head-on disk-disk and disk-floor collisions with the deck's tsuji coefficient.
+
+    The realised COR is e within 0.3 % (a time step of ~1/250 of the contact); a wall
+    fix re-created before the second run (as the deck does before every run) realises
+    it again (a wall fix kept across runs would not: LAMMPS re-converts its damping).
+    """
+    c = lammps_damping_coefficient(e, clip)
+    screen = _lmp(tmp_path, HEAD_ON, "-var", "c", repr(c),
+                  "-var", "lim", "limit_damping" if clip else "")
+    pair, wall = (float(v) for v in re.findall(r"^PAIR (\S+) WALL (\S+)$", screen, re.M)[0])
+    wall2 = float(re.findall(r"^WALL2 (\S+)$", screen, re.M)[0])
+    assert pair == pytest.approx(e, rel=3e-3)
+    assert wall == pytest.approx(e, rel=3e-3)
+    assert wall2 == pytest.approx(e, rel=3e-3)
+
+
+@needs_lmp
+@pytest.mark.parametrize("kind, protocol", [
+    ("pour", {}),
+    ("ica", {"ica": {"restitution": 0.02, "release": {"time": 0.3}}}),
+])
+def test_lammps_deck_packs_as_the_workbench_does(tmp_path, ti_cpu, kind, protocol):
+    """The workbench run and its exported deck: the same protocol, two realisations.
+
+    Tolerances: the paper's centre rule counts whole grains, each 0.3-0.9 % of the
+    window, so it moves in steps; shifting the window of one and the same packing by
+    up to a grain radius changes it by sd 0.013-0.019 (measured on these beds), so
+    two realisations of the same protocol agree to about 0.02 by that rule: we allow
+    0.03.  The clipped (exact) fraction has no such steps: 0.01.  Measured (LAMMPS 29
+    Sep 2021, this window): pour 0.0023 (paper) and 0.0052 (exact), ica 0.0104 and 0.0038.
+    """
+    from workbench.run import Run
+    run_dir = tmp_path / kind
+    start = time.perf_counter()
+    summary = Run(wb_preset.from_tree(deck_tree(kind, **protocol), "<test>"), run_dir).run()
+    wb_wall = time.perf_counter() - start
+    paths = export_run(run_dir, "lammps-deck")
+    assert [p.name for p in paths] == ["deck.data", "in.deck.lammps"]
+    deck = paths[-1].read_text()
+    if kind == "ica":
+        assert summary["release_time_s"] == pytest.approx(0.3, abs=0.021)
+        assert "fix             coat all adapt 0 atom diameter v_coat_scale scale yes mass no " \
+               "reset yes" in deck
+        assert "variable t_release index 0.3   # release time: protocol.ica.release.time" in deck
+    screen, lmp_wall = run_deck(paths[0].parent)
+    phi, phi_exact = printed(screen, "PACKING_FRACTION"), printed(screen, "PACKING_FRACTION_EXACT")
+    print(f"{kind}: workbench {wb_wall:.1f} s phi_paper {summary['packing_fraction_paper']:.4f} "
+          f"exact {summary['packing_fraction']:.4f}; LAMMPS {lmp_wall:.1f} s phi_paper "
+          f"{phi:.4f} exact {phi_exact:.4f}")
+    assert phi == pytest.approx(summary["packing_fraction_paper"], abs=0.03)
+    assert phi_exact == pytest.approx(summary["packing_fraction"], abs=0.01)
+    if kind == "ica":
+        assert printed(screen, "RELEASE at t =", " s") == pytest.approx(0.3, abs=1e-4)
+    # the end state: every atom has its real radius and stays in the box
+    atoms = _dump_rows(paths[0].parent / "final.dump")
+    assert atoms.shape[0] == summary["n_elements"]
+    assert np.allclose(math.pi * atoms[:, 7] ** 2, atoms[:, 8], rtol=1e-12), "radius is real"
+    assert np.all((atoms[:, 3] > 0) & (atoms[:, 3] < 0.08) & (atoms[:, 4] > 0))
+
+
+@needs_lmp
+def test_lammps_deck_ramps_gravity_for_saa(tmp_path):
+    """SAA: fix gravity follows v_ramp = k0 + (1 - k0) t / T, then 1 (checked at t_end)."""
+    tree = deck_tree("saa", saa={"variant": "gravity", "gravity_factor": 5.0, "ramp_time": 0.3})
+    out = export_run(config_only_run(tmp_path / "saa", tree), "lammps-deck")[0].parent
+    deck = (out / "in.deck.lammps").read_text()
+    assert "variable ramp    equal (time<0.3)*(5.0+(-4.0)*time/0.3)+(time>=0.3)" in deck
+    assert "fix             weight single gravity v_g_mag vector 0.0 -9.81 0" in deck
+    screen, _ = run_deck(out, "-var", "t_end", "0.06")
+    header = next(line.split() for line in screen.splitlines() if line.startswith("Step Time"))
+    last = [line.split() for line in screen.splitlines()
+            if re.match(r"^\s+\d+ ", line) and len(line.split()) == len(header)][-1]
+    t, ramp = float(last[header.index("Time")]), float(last[header.index("v_ramp")])
+    assert t == pytest.approx(0.06, abs=1e-4)
+    assert ramp == pytest.approx(5.0 - 4.0 * t / 0.3, rel=1e-9)
+
+
+@needs_lmp
+@pytest.mark.parametrize("removal", ["instant", "shrink"])
+def test_lammps_deck_runs_ica_on_ellipses(tmp_path, removal):
+    """ICA on 40 five-element ellipses (rigid/small) through both stages, shortened."""
+    tree = wb_preset.read_tree(Path(__file__).parents[1] / "presets" / "tiny_ica.yaml")
+    tree["protocol"]["ica"]["removal"] = removal
+    tree["protocol"]["ica"]["shrink_time"] = 0.005
+    paths = export_run(config_only_run(tmp_path / "ell", tree), "lammps-deck")
+    assert [p.name for p in paths] == ["deck.data", "deck.rigid", "in.deck.lammps"]
+    deck = paths[-1].read_text()
+    assert "release time: protocol.ica.release.max_time" in deck
+    assert "rigid/small molecule infile deck.rigid gravity weight" in deck
+    screen, _ = run_deck(paths[0].parent, "-var", "t_release", "0.004", "-var", "t_end", "0.012")
+    assert printed(screen, "RELEASE at t =", " s") == pytest.approx(0.004, abs=1e-5)
+    assert ("STAGE shrinking" in screen) == (removal == "shrink")
+    assert 0.5 < printed(screen, "PACKING_FRACTION") < 0.9
+    radii = _dump_rows(paths[0].parent / "final.dump")[:, 7]
+    assert radii.max() <= 0.0015 * (1 + 1e-12), "coats are off at the end"
+
+
+def test_lammps_deck_refuses_what_it_cannot_reproduce(tmp_path):
+    with pytest.raises(ExportError, match="config.resolved.yaml: no such file"):
+        export_run(tmp_path / "empty", "lammps-deck")
+    for name, change, message in [
+            ("kk", {"contact": {"damping": "kuwabara_kono", "tangential": "mindlin"}},
+             "contact.damping = 'kuwabara_kono'"),
+            ("stiff", {"protocol": {"kind": "saa", "saa": {"variant": "stiffness",
+                                                           "young_start": 1e6}}},
+             "protocol.saa.variant = 'stiffness'"),
+            ("hopper", {"container": {"width": 0.08, "height": 0.2,
+                                      "segments": [[0.0, 0.1, 0.03, 0.08]]}},
+             "container.segments")]:
+        run_dir = config_only_run(tmp_path / name, {**deck_tree("pour"), **change})
+        with pytest.raises(ExportError, match=re.escape(message)):
+            export_run(run_dir, "lammps-deck")
+
+
+def test_lammps_deck_release_time_fallbacks(tmp_path):
+    """release.time, else the run's own release (summary.json), else max_time, else half."""
+    tree = deck_tree("ica", ica={"release": {"max_time": 0.25}})
+    run_dir = config_only_run(tmp_path / "r", tree)
+    deck = export_run(run_dir, "lammps-deck")[-1].read_text()
+    assert "variable t_release index 0.25   # release time: protocol.ica.release.max_time" in deck
+    (run_dir / "summary.json").write_text('{"release_time_s": 0.18}')
+    deck = export_run(run_dir, "lammps-deck")[-1].read_text()
+    assert "variable t_release index 0.18   # release time: the run's own release" in deck
+    (run_dir / "summary.json").unlink()
+    run_dir = config_only_run(tmp_path / "h", deck_tree("ica"))
+    deck = export_run(run_dir, "lammps-deck")[-1].read_text()
+    assert "variable t_release index 0.25   # release time: half of stop.max_time" in deck

@@ -8,6 +8,7 @@ Timed after a warm-up (JIT) from the same state; prints and writes JSON.
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -72,27 +73,30 @@ def time_steps(run, steps: int, warmup: int = 50) -> dict:
 
 
 def run_bench(elements: int, steps: int, out: Path, arch: str = "cpu", precisions=("f64", "f32"),
-              shapes=("disk", "ellipse"), threads: int | None = None) -> list[dict]:
+              shapes=("disk", "ellipse"), threads: int | None = None,
+              stepping=("serial", "parallel")) -> list[dict]:
+    """Time every shape x precision x stepping mode (serial: one kernel per chunk; parallel: per stage)."""
     from .cli import start_taichi
     from .run import Run
     results = []
-    for shape in shapes:
-        for prec in precisions:
-            p = preset.from_tree(reference_tree(shape, elements, prec, threads), f"<bench {shape}>")
-            start_taichi(arch, prec, threads)
-            t0 = time.perf_counter()
-            run = Run(p, None, arch=arch)
-            run.start()
-            setup = time.perf_counter() - t0
-            r = time_steps(run, steps)
-            r.update({"shape": shape, "precision": prec, "arch": arch, "elements": run.world.m,
-                      "field_bytes_per_element": field_bytes(run.world) / run.world.m,
-                      "clusters": run.world.n, "dt": float(run.world.dt[None]), "setup_s": setup,
-                      "threads": threads or os.cpu_count()})
-            results.append(r)
-            print(f"{shape:>8} {prec}: {r['element_steps_per_s']:.3e} element-steps/s "
-                  f"({r['us_per_step']:.0f} us/step, {r['elements']} elements, {r['rebuilds']} rebuilds, "
-                  f"set-up {setup:.1f} s)", flush=True)
+    for shape, prec, mode in itertools.product(shapes, precisions, stepping if arch == "cpu" else ("parallel",)):
+        tree = reference_tree(shape, elements, prec, threads)
+        tree["engine"] = {"serial_below": 10 ** 9 if mode == "serial" else 0}
+        p = preset.from_tree(tree, f"<bench {shape}>")
+        start_taichi(arch, prec, threads)
+        t0 = time.perf_counter()
+        run = Run(p, None, arch=arch)
+        run.start()
+        setup = time.perf_counter() - t0
+        r = time_steps(run, steps)
+        r.update({"shape": shape, "precision": prec, "stepping": mode, "arch": arch, "elements": run.world.m,
+                  "field_bytes_per_element": field_bytes(run.world) / run.world.m,
+                  "clusters": run.world.n, "dt": float(run.world.dt[None]), "setup_s": setup,
+                  "threads": threads or os.cpu_count()})
+        results.append(r)
+        print(f"{shape:>8} {prec} {mode:>8}: {r['element_steps_per_s']:.3e} element-steps/s "
+              f"({r['us_per_step']:.0f} us/step, {r['elements']} elements, {r['rebuilds']} rebuilds, "
+              f"set-up {setup:.1f} s)", flush=True)
     doc = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}",
            "command": f"workbench bench --elements {elements} --steps {steps}", "results": results}
     atomic.write_text(out, json.dumps(doc, indent=2) + "\n")

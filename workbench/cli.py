@@ -109,7 +109,7 @@ def cmd_validate(a) -> int:
 def cmd_bench(a) -> int:
     from .bench import run_bench
     run_bench(elements=a.elements, steps=a.steps, out=Path(a.out), arch=a.arch,
-              precisions=a.precision, shapes=a.shape, threads=a.threads)
+              precisions=a.precision, shapes=a.shape, threads=a.threads, stepping=a.stepping)
     return 0
 
 
@@ -195,13 +195,15 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--precision", nargs="+", default=["f64", "f32"], choices=["f64", "f32"])
     be.add_argument("--shape", nargs="+", default=["disk", "ellipse"], choices=["disk", "ellipse"])
     be.add_argument("--threads", type=int, default=None)
+    be.add_argument("--stepping", nargs="+", default=["serial", "parallel"], choices=["serial", "parallel"],
+                    help="CPU stepping modes to time (engine.serial_below picks one per run)")
     be.add_argument("--out", default="outputs/bench/bench.json")
     be.add_argument("--arch", choices=["cpu", "cuda", "vulkan"], default="cpu")
     be.set_defaults(fn=cmd_bench)
 
     e = sub.add_parser("export", help="export a finished run for other simulators")
     e.add_argument("run_dir")
-    e.add_argument("--format", required=True, choices=["lammps", "vtk", "csv"])
+    e.add_argument("--format", required=True, choices=["lammps", "vtk", "csv", "lammps-deck"])
     e.set_defaults(fn=cmd_export)
 
     m = sub.add_parser("movie", help="rebuild movie.mp4 from a run's frames")

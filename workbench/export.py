@@ -615,3 +615,598 @@ def _lammps_files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
 
 EXPORTERS: dict[str, Callable[[dict, Path], list[tuple[str, str]]]] = {
     "lammps": _lammps_files, "vtk": _vtk_files, "csv": _csv_files}
+
+
+# --------------------------------------------------------------------------- LAMMPS deck
+#
+# The run's protocol, not its end state: the bed the run started from (rebuilt from
+# config.resolved.yaml exactly as workbench.run.Run builds it) and every stage of the
+# protocol as LAMMPS commands.  Facts about LAMMPS 29 Sep 2021 (Debian's lmp) relied on
+# here, each checked with that binary:
+#  - pair granular `damping tsuji` does not take the restitution e: it takes a number c
+#    and uses alpha = P(c) (Tsuji's polynomial, TSUJI_POLYNOMIAL) in
+#    F_d = -alpha sqrt(m* k_n) v_n with k_n = 4/3 Y* sqrt(R* delta).  The workbench's
+#    tsuji law (exact COR e, unclipped) is alpha = sqrt(5) |beta(e)|, so the deck passes
+#    c = P^-1(sqrt(5) |beta(e)|): e = 0.2 gives c = 0.0704 (c = 0.2 would realise 0.343),
+#    e = 0.02 gives c = -0.0867 (P is monotone on [-1, 1] and LAMMPS accepts c < 0; no
+#    c >= 0 reaches a COR below 0.114).  Head-on disks realise 0.2000 and 0.0200.
+#  - fix wall/gran applies that polynomial in its init(), i.e. again at EVERY `run`: a
+#    wall fix that lives through two runs realises e = 0.51 on the second when asked
+#    0.2.  The deck therefore re-creates the wall fixes before every run (their contact
+#    history restarts then; pair contacts keep theirs).
+#  - fix wall/gran hertz/material takes E/(2(1-nu)) as Y*, pairs take E/(2(1-nu^2)): the
+#    wall gets E_wall = 2 (1-nu) Y*_wall (like materials: E/(1+nu)).  Its Mindlin `NULL`
+#    stiffness is not 8 G* (a compliance, 4(2-nu)(1+nu)/E, is used), so every Mindlin
+#    stiffness is given explicitly: k_t = 8 G* a.
+#  - changing diameters during a run needs `atom_style sphere 1`; `fix adapt N atom
+#    diameter v_s scale yes mass no reset yes` scales every diameter by v_s from the
+#    value the atom had when the fix was defined, keeps each mass, and restores the
+#    original diameters at the end of the run.
+#  - read_data takes one `fix` section here: molecule ID and grain area share one
+#    fix property/atom (mol d_parea) and one "Properties" section.
+
+DECK_FORMAT = "lammps-deck"
+DECK_INPUT, DECK_DATA, DECK_RIGID = "in.deck.lammps", "deck.data", "deck.rigid"
+TSUJI_POLYNOMIAL = (1.2728, -4.2783, 11.087, -22.348, 27.467, -18.022, 4.8218)
+
+
+def tsuji_polynomial(c: float) -> float:
+    """LAMMPS's damping prefactor alpha for a `damping tsuji` coefficient c (pair granular)."""
+    return sum(k * c**i for i, k in enumerate(TSUJI_POLYNOMIAL))
+
+
+def lammps_tsuji_coefficient(alpha: float) -> float:
+    """The c in [-1, 1] with tsuji_polynomial(c) = alpha (bisection; P falls monotonically).
+
+    alpha <= P(1) (about 3e-4: no damping) gives 1.  Raises ExportError above P(-1).
+    """
+    lo, hi = -1.0, 1.0
+    if alpha <= tsuji_polynomial(hi):
+        return hi
+    if alpha > tsuji_polynomial(lo):
+        raise ExportError(f"damping prefactor {alpha:.4g} is beyond LAMMPS's tsuji "
+                          f"polynomial on [-1, 1] (at most {tsuji_polynomial(lo):.4g})")
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if tsuji_polynomial(mid) > alpha:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def lammps_damping_coefficient(restitution: float, clip_tensile: bool = False) -> float:
+    """The `damping tsuji` coefficient that makes LAMMPS 29 Sep 2021 realise ``restitution``.
+
+    The workbench's damping is alpha = sqrt(5) |beta| with beta = contact_beta(e, clip)
+    (clip: calibrated for a force clipped at 0, LAMMPS's `limit_damping`).
+    """
+    from workbench import physics
+    return lammps_tsuji_coefficient(math.sqrt(5.0) * abs(physics.contact_beta(restitution,
+                                                                              clip_tensile)))
+
+
+@dataclass(frozen=True)
+class _DeckContact:
+    """One Hertz-Mindlin-Tsuji law in LAMMPS's terms (a pair_coeff or a fix wall/gran)."""
+    modulus: float        # E given to hertz/material, Pa (a wall: 2 (1-nu) Y*)
+    poisson: float        # nu given to hertz/material
+    restitution: float    # the COR asked for (realised), 1
+    damping: float        # the `damping tsuji` coefficient that realises it
+    kt: float             # Mindlin 8 G*, Pa (k_t = kt a)
+    xt: float             # tangential damping / normal damping prefactor
+    mu: float             # friction coefficient
+
+    def args(self, tangential: str, clip: bool) -> str:
+        law = (f"tangential mindlin {_num(self.kt)} {_num(self.xt)} {_num(self.mu)}"
+               if tangential == "mindlin" else
+               f"tangential linear_nohistory {_num(self.xt)} {_num(self.mu)}")
+        return (f"hertz/material {_num(self.modulus)} {_num(self.damping)} {_num(self.poisson)} "
+                f"{law} damping tsuji" + (" limit_damping" if clip else ""))
+
+
+@dataclass(frozen=True)
+class _DeckStage:
+    """One stage of the protocol: its contact parameters, time step and end."""
+    name: str             # pour, saa, coated, shrinking, released
+    young: float          # grains' Young's modulus, Pa
+    restitution: float    # grain-grain COR, 1
+    dt: float             # s
+    end: str              # LAMMPS expression of the stage's end time, s
+    note: str             # one comment line
+
+
+def _deck_preset(run_dir: Path):
+    """The run's resolved preset; ExportError when it is missing or invalid."""
+    from workbench import preset as presets
+    from workbench.errors import PresetError
+    path = run_dir / "config.resolved.yaml"
+    if not path.is_file():
+        raise ExportError(f"{path}: no such file: the lammps-deck export needs the run's "
+                          "resolved preset (config.resolved.yaml, written when a run starts)")
+    try:
+        return presets.load(path)
+    except PresetError as exc:
+        raise ExportError(f"{path}: not a valid resolved preset: {exc}") from None
+
+
+def _deck_unsupported(p, path: Path) -> None:
+    """ExportError for what the deck cannot run as the workbench does."""
+    if p.contact.damping != "tsuji":
+        raise ExportError(
+            f"{path}: contact.damping = {p.contact.damping!r}: the lammps-deck export needs "
+            "tsuji (LAMMPS's delta^1/2 `viscoelastic` damping takes one coefficient per "
+            "type pair, the workbench's depends on every contact's R* and m*)")
+    if p.protocol.kind in ("saa", "ica+saa") and p.protocol.saa.variant != "gravity":
+        raise ExportError(
+            f"{path}: protocol.saa.variant = {p.protocol.saa.variant!r}: the lammps-deck "
+            "export runs the gravity variant only (a stiffness ramp would need the pair "
+            "coefficients redefined in steps)")
+    if p.container.segments:
+        raise ExportError(
+            f"{path}: container.segments: the lammps-deck export represents the box walls "
+            "(left, right, floor, top) only, as fix wall/gran planes")
+
+
+def _deck_bed(p):
+    """The run's initial bed, protocol, bed depth D (m), coat ratio d_c/r and window.
+
+    Exactly as workbench.run.Run builds them (same coat-aware placement clearance).
+    """
+    from workbench.bed import auto_window, build_bed
+    from workbench.protocols import make_protocol
+    protocol = make_protocol(p)
+    g = float(np.hypot(*p.gravity))
+    ica = p.protocol.ica
+
+    def depth_of(area: float) -> float:
+        return ica.bed_depth if ica.bed_depth is not None else area / (p.container.width
+                                                                       * ica.expected_packing)
+
+    bed = build_bed(p, lambda area: protocol.coat_ratio(g, depth_of(area)))
+    depth = depth_of(float(np.sum(bed.cluster_area)))
+    ratio = protocol.coat_ratio(g, depth)
+    window = tuple(p.measure.window or auto_window(bed, depth))
+    return bed, protocol, depth, ratio, window
+
+
+def _deck_state(bed, p) -> dict:
+    """The bed at t = 0 in the layout of final.npz (FINAL_LAYOUT), for the data writers."""
+    topo = bed.topology
+    owner = topo.element_cluster
+    ang = bed.angle[owner]
+    off = topo.element_offset
+    d = np.column_stack([np.cos(ang) * off[:, 0] - np.sin(ang) * off[:, 1],
+                         np.sin(ang) * off[:, 0] + np.cos(ang) * off[:, 1]])
+    w = bed.omega[owner]
+    return {
+        "cluster_position": bed.position, "cluster_angle": bed.angle,
+        "cluster_velocity": bed.velocity, "cluster_omega": bed.omega,
+        "cluster_mass": topo.cluster_mass, "cluster_inertia": topo.cluster_inertia,
+        "cluster_shape": bed.cluster_shape, "cluster_semi_axes": bed.cluster_semi_axes,
+        "cluster_area": bed.cluster_area, "cluster_start": topo.cluster_start,
+        "cluster_end": topo.cluster_end,
+        "element_position": bed.position[owner] + d, "element_radius": topo.element_radius,
+        "element_cluster": owner, "element_offset": off,
+        "element_coat": np.zeros(topo.n_elements),
+        "element_velocity": bed.velocity[owner] + w[:, None] * np.column_stack([-d[:, 1], d[:, 0]]),
+        "container": np.array(bed.container, float), "walls": bed.walls, "t": 0.0,
+        "density": p.material.density, "mass_model": p.material.mass_model,
+        "thickness": p.material.thickness,
+    }
+
+
+def _host_area(state: dict) -> np.ndarray:
+    """(m,) each grain's area on its host element (the one at the mass centre), 0 elsewhere.
+
+    The paper's packing fraction counts a grain's whole area when its centre lies in the
+    window; the host element's position is that centre (disks: the only element).
+    """
+    out = np.zeros(state["element_radius"].size)
+    dist = np.hypot(*state["element_offset"].T)
+    for c, (a, b) in enumerate(zip(state["cluster_start"], state["cluster_end"])):
+        out[a + int(np.argmin(dist[a:b]))] = state["cluster_area"][c]
+    return out
+
+
+def _deck_timestep(p, bed, young: float, gravity_factor: float = 1.0,
+                   v_expected: float | None = None) -> float:
+    """The time step workbench.run.Controls.retime gives for this Y and speed estimate, s."""
+    from workbench import physics
+    ts, m, topo = p.timestep, p.material, bed.topology
+    if ts.v_max is not None:
+        v_max = ts.v_max
+    elif v_expected is not None:
+        v_max = v_expected
+    else:
+        top = float(np.max(bed.position[:, 1] + bed.cluster_semi_axes[:, 0]))
+        v0 = float(np.max(np.hypot(bed.velocity[:, 0], bed.velocity[:, 1])))
+        v_max = v0 + math.sqrt(2.0 * float(np.hypot(*p.gravity)) * gravity_factor * max(top, 0.0))
+    info = physics.stable_time_step(float(np.min(topo.element_radius)),
+                                    float(np.min(topo.cluster_mass)), m.density, young,
+                                    m.poisson, v_max, ts.rayleigh_fraction, ts.steps_per_contact)
+    return ts.dt if ts.dt is not None else info["dt"]
+
+
+def _coulomb_xt(p, radius: float, depth: float, y_eff: float, alpha: float, m_eff: float,
+                r_eff: float, m_t: float, mu: float, dt: float) -> float:
+    """x_gamma,t of LAMMPS's `linear_nohistory` standing in for the workbench's `coulomb`.
+
+    The workbench ramps |F_t| = mu F_n min(1, v_t / v_reg) with a slope capped at
+    m_t / (2 dt); LAMMPS gives min(mu F_n, x_t eta_n v_t).  x_t is set so that both
+    slopes agree at the bed's bottom contact (the column load of the ICA paper's Eq. (7)
+    on an element of mean ``radius``; R*, m*, m_t of that contact): an approximation,
+    the two regularisations of Coulomb's law differ.
+    """
+    from workbench import physics
+    if mu <= 0.0:
+        return 0.0
+    force = physics.column_force(radius, p.material.density, depth, float(np.hypot(*p.gravity)))
+    delta = physics.hertz_static_overlap(force, r_eff, y_eff)
+    eta_n = alpha * math.sqrt(m_eff * 4.0 / 3.0 * y_eff * math.sqrt(r_eff * delta))
+    slope = min(mu * force / p.contact.slip_velocity, 0.5 * m_t / dt)
+    return slope / eta_n if eta_n > 0 else 0.0
+
+
+def _deck_contacts(p, bed, depth: float, young: float, restitution: float,
+                   dt: float) -> tuple[_DeckContact, _DeckContact]:
+    """(grain-grain, grain-wall) laws of one stage, as workbench.run.Controls.set_material."""
+    from workbench import physics
+    m, w, clip = p.material, p.container.material, p.contact.clip_tensile
+    topo = bed.topology
+    mass, inertia = float(np.mean(topo.cluster_mass)), float(np.mean(topo.cluster_inertia))
+    r = float(np.mean(topo.element_radius))
+    laws = []
+    for wall in (False, True):
+        wy = (w.young if w.young is not None else young) if wall else young
+        wn = (w.poisson if w.poisson is not None else m.poisson) if wall else m.poisson
+        e = (w.restitution if w.restitution is not None else restitution) if wall else restitution
+        mu = (w.friction if w.friction is not None else m.friction) if wall else m.friction
+        y_eff = physics.effective_young(young, m.poisson, wy, wn)
+        g_eff = physics.effective_shear(young, m.poisson, wy, wn)
+        alpha = math.sqrt(5.0) * abs(physics.contact_beta(e, clip))
+        m_eff, r_eff = (mass, r) if wall else (0.5 * mass, 0.5 * r)
+        m_t = 1.0 / ((1 if wall else 2) * (1.0 / mass + r * r / inertia))
+        xt = (math.sqrt(4.0 * g_eff / y_eff) if p.contact.tangential == "mindlin" else
+              _coulomb_xt(p, r, depth, y_eff, alpha, m_eff, r_eff, m_t, mu, dt))
+        laws.append(_DeckContact(2.0 * (1.0 - m.poisson) * y_eff if wall else young, m.poisson,
+                                 e, lammps_tsuji_coefficient(alpha), 8.0 * g_eff, xt, mu))
+    return laws[0], laws[1]
+
+
+def _lmp_min(a: str, b: str) -> str:
+    """A LAMMPS formula for min(a, b) (the 2021 formulas have no min())."""
+    return f"(({a})<({b}))*({a})+(({a})>=({b}))*({b})"
+
+
+def _deck_release(p, run_dir: Path) -> tuple[float, str]:
+    """When the deck releases the coats, s, and where that time comes from."""
+    import json
+    rel, kind = p.protocol.ica.release, p.protocol.kind
+    summary = run_dir / "summary.json"
+    ran = None
+    if summary.is_file():
+        try:
+            ran = json.loads(summary.read_text(encoding="utf-8")).get("release_time_s")
+        except (OSError, ValueError):
+            ran = None
+    if rel.time is not None:
+        t, why = rel.time, "protocol.ica.release.time"
+    elif isinstance(ran, (int, float)) and ran > 0:
+        t, why = float(ran), ("the run's own release (summary.json release_time_s: its "
+                              "settling criterion fired then; the deck does not evaluate it)")
+    elif rel.max_time is not None:
+        t, why = rel.max_time, ("protocol.ica.release.max_time (release.time unset; the "
+                                "settling criterion is not evaluated by the deck)")
+    else:
+        t, why = 0.5 * p.stop.max_time, ("half of stop.max_time (release.time and "
+                                         "release.max_time unset; the settling criterion "
+                                         "is not evaluated by the deck)")
+    if kind == "ica+saa" and t < p.protocol.saa.ramp_time:
+        t, why = p.protocol.saa.ramp_time, why + "; ica+saa waits for the ramp's end"
+    return t, why
+
+
+def _deck_stages(p, bed, depth: float, ratio: float, release: float) -> list[_DeckStage]:
+    """The protocol's stages, in order, as the workbench's protocols drive its world."""
+    from workbench.protocols import drop_speed
+    m, kind, ica = p.material, p.protocol.kind, p.protocol.ica
+    k0 = p.protocol.saa.gravity_factor if kind in ("saa", "ica+saa") else 1.0
+    g = float(np.hypot(*p.gravity))
+    if kind in ("pour", "saa"):
+        dt = _deck_timestep(p, bed, m.young, gravity_factor=k0)
+        note = ("real parameters throughout" if kind == "pour" else
+                f"gravity {_num(k0)} g -> 1 g over {_num(p.protocol.saa.ramp_time)} s, then held")
+        return [_DeckStage(kind, m.young, m.restitution, dt, "v_t_end", note)]
+    y_stage = ica.young if ica.young is not None else m.young
+    dt_coated = _deck_timestep(p, bed, y_stage, gravity_factor=k0)
+    dt_real = _deck_timestep(p, bed, m.young,
+                             v_expected=max(drop_speed(depth, ratio, g), 0.01))
+    stages = [_DeckStage("coated", y_stage, ica.restitution, dt_coated,
+                         _lmp_min("v_t_release", "v_t_end"),
+                         f"coats d_c = {_num(ratio)} r, e = {_num(ica.restitution)}, "
+                         f"Y = {_num(y_stage)} Pa")]
+    if ica.removal == "shrink":
+        stages.append(_DeckStage("shrinking", m.young, m.restitution, dt_real,
+                                 _lmp_min(f"v_t_released+{_num(ica.shrink_time)}", "v_t_end"),
+                                 f"coats shrink linearly to 0 over {_num(ica.shrink_time)} s, "
+                                 "real e and Y"))
+    stages.append(_DeckStage("released", m.young, m.restitution, dt_real, "v_t_end",
+                             "coats off, real e and Y"))
+    return stages
+
+
+def _deck_walls(p, bed, wall: _DeckContact) -> list[tuple[str, str]]:
+    """(fix ID, fix wall/gran arguments) for each box side of the run."""
+    names = set(p.container.walls)
+    W, H = bed.container
+    law = f"wall/gran granular {wall.args(p.contact.tangential, p.contact.clip_tensile)}"
+    fixes = []
+    if names & {"left", "right"}:
+        lo = "0" if "left" in names else "NULL"
+        hi = _num(W) if "right" in names else "NULL"
+        fixes.append(("wall_x", f"all {law} xplane {lo} {hi}"))
+    if names & {"floor", "top"}:
+        lo = "0" if "floor" in names else "NULL"
+        hi = _num(H) if "top" in names else "NULL"
+        fixes.append(("wall_y", f"all {law} yplane {lo} {hi}"))
+    return fixes
+
+
+def _deck_data(state: dict, run_dir: Path, area: np.ndarray) -> str:
+    """deck.data: the initial bed, one atom per element, with molecule IDs and grain areas."""
+    m = state["element_radius"].size
+    owner = state["element_cluster"]
+    types = np.where(_rigid_mask(state)[owner], TYPE_RIGID, TYPE_SINGLE)
+    ids, zeros = np.arange(1, m + 1), np.zeros(m)
+    return (f"LAMMPS data file: initial bed of {run_dir.name}, {owner.max() + 1} grains, {m} "
+            "elements (packing workbench, lammps-deck)\n"
+            "# SI, 2-D.  Read by in.deck.lammps:  fix props all property/atom mol d_parea ghost "
+            "yes\n#   read_data deck.data fix props NULL Properties\n"
+            "# Diameter: 2 x the element's real radius (the deck adds coats itself).  Density: "
+            "m_grain / sum(4/3 pi r^3)\n#   over the grain's elements (read_data's mass is "
+            "density * 4/3 pi r^3 also in 2-D), so each atom has its grain's mass.\n"
+            f"# Type {TYPE_SINGLE}: disks (free spheres); type {TYPE_RIGID}: elements of "
+            "ellipses (one rigid body per molecule, deck.rigid).\n"
+            "# Properties: molecule ID (grain + 1) and d_parea, the grain's area (m^2) on the "
+            "element at its centre, 0 elsewhere.\n"
+            f"\n{m} atoms\n2 atom types\n\n"
+            + "".join(f"{_num(lo)} {_num(hi)} {axis}lo {axis}hi\n"
+                      for (lo, hi), axis in zip(_lammps_box(state), "xyz"))
+            + "\nAtoms # sphere\n\n"
+            + _lines([ids, types, 2.0 * state["element_radius"], _atom_density(state),
+                      *state["element_position"].T, zeros])
+            + "\nVelocities\n\n"
+            + _lines([ids, *state["element_velocity"].T, zeros, zeros, zeros,
+                      state["cluster_omega"][owner]])
+            + "\nProperties\n\n"
+            + _lines([ids, owner + 1, area]))
+
+
+def _deck_window(window, disks_only: bool) -> str:
+    """Atom-style variables and the reduce compute of the packing fraction in the window.
+
+    Paper's rule: the whole area of every grain whose centre lies in [x0, x1) x [y0, y1).
+    Disk beds also get the clipped ("exact") fraction: each disk's area inside the
+    window, the product of its fractions inside in x and in y (exact unless it holds a
+    window corner).  Areas are the real ones (d_parea), whatever the coats.
+    """
+    x0, y0, w, h = (float(v) for v in window)
+    x1, y1 = x0 + w, y0 + h
+    text = (f"variable win_area equal {_num(w * h)}   # window [{_num(x0)}, {_num(x1)}) x "
+            f"[{_num(y0)}, {_num(y1)}), m\n"
+            "compute parea all property/atom d_parea\n"
+            f"variable in_window atom (x>={_num(x0)})*(x<{_num(x1)})*(y>={_num(y0)})*"
+            f"(y<{_num(y1)})\n"
+            "variable area_paper atom c_parea*v_in_window\n")
+    reduce = "v_area_paper"
+    if disks_only:
+        for side, dist in (("l", f"x-{_num(x0)}"), ("r", f"{_num(x1)}-x"),
+                           ("b", f"y-{_num(y0)}"), ("t", f"{_num(y1)}-y")):
+            text += (f"variable s_{side} atom ({dist})/sqrt(c_parea/PI)\n"
+                     f"variable c_{side} atom (v_s_{side}>1)-(v_s_{side}<-1)"
+                     f"+(v_s_{side}>=-1)*(v_s_{side}<=1)*v_s_{side}\n"
+                     f"variable f_{side} atom (acos(-v_c_{side})+v_c_{side}*"
+                     f"sqrt(1-v_c_{side}*v_c_{side}))/PI\n")
+        text += "variable area_exact atom c_parea*(v_f_l+v_f_r-1)*(v_f_b+v_f_t-1)\n"
+        reduce += " v_area_exact"
+    text += (f"compute phi all reduce sum {reduce}\n"
+             f"variable phi_paper equal {'c_phi[1]' if disks_only else 'c_phi'}/v_win_area\n")
+    if disks_only:
+        text += "variable phi_exact equal c_phi[2]/v_win_area\n"
+    return text
+
+
+def _deck_input(p, run_dir: Path, bed, state, stages, depth, ratio, release, window) -> str:
+    """in.deck.lammps: the protocol, stage by stage (see _deck_files)."""
+    m, kind, ica = p.material, p.protocol.kind, p.protocol.ica
+    tangential, clip = p.contact.tangential, p.contact.clip_tensile
+    rigid = _rigid_mask(state)
+    disks_only = not np.any(rigid)
+    coats = kind in ("ica", "ica+saa")
+    ramp = kind in ("saa", "ica+saa")
+    gx, gy = (float(v) for v in p.gravity)
+    g = math.hypot(gx, gy)
+    lamina = m.mass_model == "lamina"
+    r = state["element_radius"]
+    skin = (p.neighbour.skin if p.neighbour.skin is not None else 0.25 * float(np.mean(r)))
+    skin += 2.0 * ratio * float(np.max(r))
+    release_t, release_why = release
+    out = [
+        f"# LAMMPS input: the {kind} protocol of the packing workbench's run {run_dir.name}, "
+        "from its initial bed.\n"
+        f"# Checked with LAMMPS {LAMMPS_VERSION} (GRANULAR):  lmp -in {DECK_INPUT} "
+        "[-var t_end SECONDS]   (also under mpirun)\n"
+        f"# Prints PACKING_FRACTION <phi> (the paper's centre rule in the run's window"
+        + (", and PACKING_FRACTION_EXACT, areas clipped to it" if disks_only else "")
+        + ") and writes final.dump.\n"
+        f"# Preset: {run_dir / 'config.resolved.yaml'}; {bed.n_clusters} grains, "
+        f"{bed.n_elements} elements; mass model {m.mass_model!r}.\n"
+        "# Contact: Hertz (Y* = Y/(2(1-nu^2))), Tsuji damping with the COR asked for, "
+        + ("Mindlin tangential spring k_t = 8 G* a capped at mu F_n (as the workbench's "
+           "mindlin).\n" if tangential == "mindlin" else
+           "Coulomb friction mu F_n: LAMMPS linear_nohistory, a viscous ramp up to mu F_n "
+           "standing in\n#   for the workbench's regularised coulomb (x_gamma,t matched at "
+           "the bed's bottom contact): an approximation.\n")
+        + ("# Forces are clipped at 0 (limit_damping), the damping calibrated for it "
+           "(contact.clip_tensile).\n" if clip else "")
+        + "# LAMMPS 29 Sep 2021 quirks handled here: `damping tsuji` takes a polynomial "
+        "coefficient, not e (c = P^-1(sqrt(5)|beta(e)|));\n"
+        "#   fix wall/gran re-applies that polynomial at every run (walls re-created before "
+        "each run) and reads E/(2(1-nu))\n"
+        "#   as Y* (E_wall = 2(1-nu) Y*); its Mindlin NULL stiffness is wrong (given "
+        "explicitly).\n",
+        "\n# ---- protocol times, s\n"
+        f"variable t_end     index {_num(p.stop.max_time)}   # stop.max_time (the deck runs "
+        "it all; override: -var t_end T)\n",
+    ]
+    if coats:
+        out.append(f"variable t_release index {_num(release_t)}   # release time: "
+                   f"{release_why}\n"
+                   f"variable coat_scale equal {_num(1.0 + ratio)}   # coated diameter / real "
+                   "= 1 + d_c/r (d_c = coat_factor x delta_max, per element)\n")
+    out.append(
+        "\n# ---- system: SI, 2-D, spheres with molecule IDs and grain areas\n"
+        "units           si\n"
+        "dimension       2\n"
+        + ("atom_style      sphere 1        # 1: diameters change during runs (coats)\n"
+           if coats else "atom_style      sphere\n")
+        + "atom_modify     map array\n"
+        "boundary        f fm p          # open top: the upper y bound follows the grains\n"
+        + ("comm_modify     vel yes\n" if disks_only else
+           f"comm_modify     vel yes cutoff "
+           f"{_num(2.0 * float(np.max(bed.cluster_semi_axes[:, 0])) * (1 + ratio) + skin)}"
+           "   # ghosts cover a whole ellipse\n")
+        + "fix             props all property/atom mol d_parea ghost yes\n"
+        f"read_data       {DECK_DATA} fix props NULL Properties\n"
+        "pair_style      granular\n"
+        # pair_coeff must exist before the first run; each stage sets its own.
+        "neigh_modify    exclude molecule/intra all delay 0 every 1 check yes   # a grain's "
+        "elements never interact\n"
+        f"neighbor        {_num(skin)} bin   # skin: the workbench's plus 2 x the largest coat\n"
+        f"group           single type {TYPE_SINGLE}\n"
+        f"group           rigid type {TYPE_RIGID}\n")
+    if ramp:
+        saa = p.protocol.saa
+        k0, T = float(saa.gravity_factor), float(saa.ramp_time)
+        factor = ("1" if T <= 0 else
+                  f"(time<{_num(T)})*({_num(k0)}+({_num(1.0 - k0)})*time/{_num(T)})+(time>={_num(T)})")
+        out.append("\n# ---- gravity: SAA ramp k0 g -> g at a uniform rate over ramp_time, "
+                   "then held (equal-style, of elapsed time)\n"
+                   f"variable ramp    equal {factor}\n"
+                   f"variable g_mag   equal {_num(g)}*v_ramp\n"
+                   "fix             weight single gravity v_g_mag vector "
+                   f"{_num(gx)} {_num(gy)} 0\n")
+    elif g > 0:
+        out.append("\n# ---- gravity\n"
+                   f"fix             weight single gravity {_num(g)} vector {_num(gx)} {_num(gy)} 0\n")
+    out.append("\n# ---- integration\n")
+    if np.any(~rigid):
+        out.append("fix             move_single single "
+                   + ("nve/sphere disc   # disk inertia m r^2/2 (lamina)\n" if lamina
+                      else "nve/sphere   # disk inertia 2/5 m r^2 (spheres)\n"))
+    if np.any(rigid):
+        out.append("fix             move_rigid rigid rigid/small molecule infile "
+                   f"{DECK_RIGID}" + (" gravity weight" if (g > 0 or ramp) else "")
+                   + "   # exact grain mass and inertia\n")
+    if coats:
+        out.append("# Coats keep every mass (fix adapt mass no); nve/sphere takes a disk's "
+                   "inertia from its current, coated\n#   radius (2/5 m (r + d_c)^2: "
+                   f"{_num((1 + ratio) ** 2 - 1)} relative more than the workbench's) while "
+                   "coated; rigid bodies keep theirs.\n")
+    out.append("\n# ---- packing fraction in the run's measurement window (real areas)\n"
+               + _deck_window(window, disks_only))
+    energies = ""
+    if np.any(~rigid):
+        out.append("compute         ke_single single ke   # J (no thermo `ke`: rigid bodies "
+                   "leave it negative degrees of freedom)\n"
+                   "compute         erot_single single erotate/sphere\n")
+        energies += " c_ke_single c_erot_single"
+    if np.any(rigid):
+        out.append("compute         ke_rigid all ke/rigid move_rigid\n"
+                   "compute         erot_rigid all erotate/rigid move_rigid\n")
+        energies += " c_ke_rigid c_erot_rigid"
+    out.append(f"thermo_style    custom step time{energies} v_phi_paper"
+               + (" v_phi_exact" if disks_only else "") + (" v_ramp" if ramp else "") + "\n"
+               "thermo_modify   norm no\n")
+    for i, st in enumerate(stages):
+        pair, wall = _deck_contacts(p, bed, depth, st.young, st.restitution, st.dt)
+        every = max(1, int(round(p.measure.every / st.dt)))
+        out.append(f"\n# ---- stage {i + 1}: {st.name}: {st.note}; until t = {st.end}\n")
+        if st.name == "released" and coats and ica.removal == "instant":
+            out.append("# (the coated run's end restored the real diameters: fix coat has "
+                       "reset yes; coats removed at once, as the paper)\n")
+        if i > 0 and stages[i - 1].name == "coated":
+            out.append("variable t_released equal $(time)\n"
+                       'print "RELEASE at t = ${t_released} s"\n')
+        out.append(f"# grain-grain: e = {_num(st.restitution)} (tsuji coefficient "
+                   f"{_num(pair.damping)}), Y = {_num(st.young)} Pa; walls: e = "
+                   f"{_num(wall.restitution)}, E_wall = {_num(wall.modulus)}\n"
+                   f"pair_coeff      * * {pair.args(tangential, clip)}\n")
+        if i > 0:
+            out.append("".join(f"unfix           {fid}\n" for fid, _ in _deck_walls(p, bed, wall))
+                       + "unfix           plane\n")
+        out.append("".join(f"fix             {fid} {args}\n"
+                           for fid, args in _deck_walls(p, bed, wall))
+                   + "fix             plane all enforce2d\n")
+        if st.name == "coated":
+            out.append("fix             coat all adapt 0 atom diameter v_coat_scale scale yes "
+                       "mass no reset yes\n")
+        if st.name == "shrinking":
+            out.append(f"variable shrink_f equal (time-v_t_released)/{_num(ica.shrink_time)}\n"
+                       f"variable shrink_scale equal 1+{_num(ratio)}*(1-({_lmp_min('v_shrink_f', '1')}))\n"
+                       "fix             shrink all adapt 1 atom diameter v_shrink_scale scale yes "
+                       "mass no reset yes\n")
+        out.append(f"timestep        {_num(st.dt)}   # the workbench's: min(0.2 Rayleigh time, "
+                   "Hertz contact time / 50)\n"
+                   f"thermo          {every}\n"
+                   f"variable n_{st.name} equal round((({st.end})-time>0)*(({st.end})-time)/dt)\n"
+                   f'print "STAGE {st.name} from t = $(time) s: ${{n_{st.name}}} steps"\n'
+                   f"run             ${{n_{st.name}}}\n")
+        if st.name == "coated":
+            out.append("unfix           coat\n")
+        if st.name == "shrinking":
+            out.append("unfix           shrink   # reset yes: exactly the real diameters\n")
+    out.append("\n# ---- results\n"
+               'print "PACKING_FRACTION $(v_phi_paper:%.10f)"\n'
+               + ('print "PACKING_FRACTION_EXACT $(v_phi_exact:%.10f)"\n' if disks_only else "")
+               + "write_dump      all custom final.dump id mol type x y vx vy radius d_parea "
+               "modify sort id format float %.17g\n")
+    return "".join(out)
+
+
+def _deck_files(run_dir: Path) -> list[tuple[str, str]]:
+    """The ``lammps-deck`` export: in.deck.lammps, deck.data and, for ellipses, deck.rigid.
+
+    From ``run_dir/config.resolved.yaml`` the bed is rebuilt exactly as the run built it
+    (build_bed, same seed and coat-aware placement) and the protocol written stage by
+    stage, with the workbench's own time step for each stage and the same contact laws:
+
+    - ``pour``: real parameters, run for stop.max_time;
+    - ``saa`` (gravity variant): fix gravity with the equal-style v_ramp of elapsed
+      time, k0 g -> g over ramp_time, then held;
+    - ``ica``: coated stage (diameters 2 (r + d_c) at fixed mass by fix adapt, the
+      stage's restitution and Young's modulus); release at protocol.ica.release.time
+      (else the run's own release time from summary.json, else release.max_time, else
+      half of stop.max_time, said in the deck): real restitution and modulus, coats off
+      at once (fix adapt reset yes) or shrunk over shrink_time; run on to stop.max_time;
+    - ``ica+saa``: both, the release waiting for the ramp's end.
+
+    The deck ends by printing ``PACKING_FRACTION <phi>`` (paper's centre rule, real
+    areas, the run's window; disk beds also ``PACKING_FRACTION_EXACT``) and writing
+    ``final.dump``.  ``-var t_end T`` shortens (or lengthens) it.  Raises ExportError for
+    what it cannot reproduce (kuwabara_kono damping, the SAA stiffness variant, extra
+    wall segments) and for a missing or invalid config.resolved.yaml.
+    """
+    p = _deck_preset(run_dir)
+    _deck_unsupported(p, run_dir / "config.resolved.yaml")
+    bed, _protocol, depth, ratio, window = _deck_bed(p)
+    state = _deck_state(bed, p)
+    release = _deck_release(p, run_dir) if p.protocol.kind in ("ica", "ica+saa") else (0.0, "")
+    stages = _deck_stages(p, bed, depth, ratio, release[0])
+    files = [(DECK_DATA, _deck_data(state, run_dir, _host_area(state)))]
+    if np.any(_rigid_mask(state)):
+        files.append((DECK_RIGID, _lammps_rigid(state, run_dir)))
+    files.append((DECK_INPUT, _deck_input(p, run_dir, bed, state, stages, depth, ratio,
+                                          release, window)))
+    return files

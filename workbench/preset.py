@@ -294,8 +294,8 @@ class Checkpoint:
 
 @dataclass(frozen=True)
 class Output:
-    exports: tuple = opt((), lambda v: tuple(choice("lammps", "vtk", "csv")(x) for x in v),
-                         "formats written at the end of a run: lammps, vtk, csv")
+    exports: tuple = opt((), lambda v: tuple(choice("lammps", "lammps-deck", "vtk", "csv")(x) for x in v),
+                         "formats written at the end of a run: lammps, lammps-deck, vtk, csv")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,557 @@
+"""Side-by-side benchmark: the workbench engine against LAMMPS on the reference bed, same physics.
+
+The reference bed of ``workbench bench`` (workbench.bench.reference_tree): glass disks
+(rho = 2600 kg/m^3, nu = 0.25, e = 0.2, mu = 0.5, Y = 6.5e6 Pa unless --young), radii
+uniform in 1.5-2.5 mm, in a 0.3 m wide open-top box, poured from a 5.5 mm square lattice,
+Hertz normal force with Tsuji damping and a Mindlin tangential spring, gravity 9.81 m/s^2
+down, masses of spheres (rho 4/3 pi r^3).  Both engines use one time step,
+dt = 0.2 x the Rayleigh time of the smallest disk (r = 1.5 mm), given to the workbench as
+the preset key ``timestep.dt``.
+
+The workbench Run is built first; its initial state (positions and the lattice's random
+initial velocities) is written by the export module's LAMMPS writer (workbench.export),
+and the LAMMPS deck is assembled from that module's own sections, so both engines start
+from the same state with the same contact law.  Three corrections make LAMMPS 29 Sep 2021
+realise the workbench's physics (shared/TAICHI-NOTES.md):
+
+- ``damping tsuji`` realises a higher restitution than it is given (0.2 gives about 0.34),
+  so the input that realises 0.2 is found by bisection on a two-disk collision run in
+  LAMMPS itself, at the benchmark's time step (or taken from --e-input and verified);
+- ``fix wall/gran`` uses E/(2(1-nu)) where pairs use E/(2(1-nu^2)), so the walls get
+  E/(1+nu) (what in.packing.lammps of the export does);
+- ``fix wall/gran`` turns ``tangential mindlin NULL`` into E(2-nu)(1+nu)/4 instead of the
+  8 G* of pair_coeff, so the walls get k_t = 8 G* explicitly.
+
+Steps:
+
+1. restitution check: a head-on two-disk collision (r = 2 mm, 1 m/s, no gravity) and a
+   disk-floor rebound, in both engines at the benchmark dt; realised e should be 0.2;
+2. throughput: LAMMPS on 1 and 2 MPI ranks and the workbench (CPU backend, all threads)
+   for --steps steps from the same state, in particle-steps per second (LAMMPS from its
+   "Loop time of X on N procs for S steps with A atoms" line; the workbench timed by
+   workbench.bench.time_steps, after its 50 warm-up steps);
+3. optional (--settle): the 3000-disk bed settled for --settle-time s in both engines
+   (LAMMPS on --settle-ranks ranks), packing fraction in the workbench's measurement window.
+
+Usage (from the repository root; needs ``lmp`` and, for 2 ranks, ``mpirun``):
+
+    .venv/bin/python bench/lammps_compare.py [--elements 27000] [--steps 5000]
+        [--young 6.5e6] [--precision f64] [--threads N] [--ranks 1 2] [--repeats 1]
+        [--e-input E] [--settle] [--settle-elements 3000] [--settle-time 1.5]
+        [--settle-ranks 2] [--work outputs/lammps_compare]
+        [--out bench/results/lammps_compare.json]
+
+See bench/README_lammps.md.
+
+All quantities SI (m, s, kg, Pa).  Writes the JSON summary to --out and every LAMMPS
+file (data, decks, logs, dumps) under --work.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from workbench import export, output, physics, preset
+from workbench.atomic import write_text
+from workbench.bench import reference_tree, time_steps
+from workbench.cli import start_taichi
+from workbench.measure import packing_fraction
+from workbench.run import Run
+
+REPO = Path(__file__).resolve().parents[1]
+
+COLLISION_RADIUS = 2.0e-3    # disk radius of the restitution check, m (the bed's mean)
+COLLISION_SPEED = 1.0        # approach speed of the restitution check, m/s
+COLLISION_GAP = 1e-7         # initial surface gap of the restitution check, m
+CALIBRATION_TOL = 1e-4       # |realised - target| restitution at which the bisection stops
+DUMP_COLUMNS = ("id", "mass", "x", "y", "vx", "vy", "omegaz")
+LOOP_LINE = re.compile(r"Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms")
+NEIGHBOUR_LINE = re.compile(r"Neighbor list builds = (\d+)")
+LAMMPS_DECK = "in.bench.lammps"   # the benchmark deck, next to packing.data
+
+
+# --------------------------------------------------------------------------- presets
+
+def bench_dt(tree: dict) -> float:
+    """0.2 x the Rayleigh time of the smallest disk the tree can hold (its lower radius), s."""
+    m = tree["material"]
+    radius = tree["grains"][0]["radius"]
+    r_min = min(radius) if isinstance(radius, (list, tuple)) else radius
+    return 0.2 * physics.rayleigh_time(r_min, m["density"], m["young"], m["poisson"])
+
+
+def bed_tree(elements: int, young: float, precision: str, threads: int | None,
+             dt: float | None = None) -> dict:
+    """The reference disk bed (workbench.bench.reference_tree) with Young's modulus `young`
+    (Pa) and the fixed time step `dt` (s; default: :func:`bench_dt`)."""
+    tree = reference_tree("disk", elements, precision, threads)
+    tree["name"] = f"bed_{elements}"
+    tree["material"]["young"] = young
+    tree["timestep"] = {"dt": dt if dt is not None else bench_dt(tree)}
+    return tree
+
+
+def collision_tree(case: str, bed: dict) -> dict:
+    """Two disks meeting head-on (``pair``) or one disk falling onto the floor (``wall``).
+
+    Material, contact law, precision, threads and dt are the bed's; no gravity.  Radius
+    COLLISION_RADIUS, approach speed COLLISION_SPEED (pair: +-v/2 each), surfaces
+    COLLISION_GAP apart, in a 0.1 m box whose only wall (``wall`` case) is the floor.
+    """
+    r, v, gap, mid = COLLISION_RADIUS, COLLISION_SPEED, COLLISION_GAP, 0.05
+    if case == "pair":
+        positions = [[mid - r - gap / 2, mid], [mid + r + gap / 2, mid]]
+        velocities, walls = [[v / 2, 0.0], [-v / 2, 0.0]], []
+    else:
+        positions, velocities, walls = [[mid, r + gap]], [[0.0, -v]], ["floor"]
+    group = {"shape": "disk", "count": len(positions), "radius": r, "placement": "explicit",
+             "positions": positions, "velocities": velocities}
+    return {"name": f"collision_{case}", "seed": 1, "precision": bed["precision"],
+            "threads": bed["threads"], "gravity": [0.0, 0.0],
+            "container": {"width": 0.1, "height": 0.1, "walls": walls},
+            "material": dict(bed["material"]), "contact": dict(bed["contact"]),
+            "grains": [group], "stop": {"max_time": 1.0, "when_packed": False},
+            "timestep": dict(bed["timestep"])}
+
+
+def collision_steps(case: str, tree: dict) -> int:
+    """Steps that cover the collision and the separation: 3 elastic Hertz contact times."""
+    m = tree["material"]
+    mass = m["density"] * 4.0 / 3.0 * math.pi * COLLISION_RADIUS ** 3
+    share = 0.5 if case == "pair" else 1.0           # m* and R* of like disks, or disk-wall
+    y_eff = physics.effective_young(m["young"], m["poisson"], m["young"], m["poisson"])
+    t_el = physics.hertz_contact_time(share * mass, share * COLLISION_RADIUS, y_eff,
+                                      COLLISION_SPEED)
+    return math.ceil(3.0 * t_el / tree["timestep"]["dt"]) + 5
+
+
+def realised_restitution(case: str, before: np.ndarray, after: np.ndarray) -> float:
+    """Normal restitution from (n, 2) velocities (m/s) before and after: pair along x, wall along y."""
+    if case == "pair":
+        return -float(after[0, 0] - after[1, 0]) / float(before[0, 0] - before[1, 0])
+    return -float(after[0, 1]) / float(before[0, 1])
+
+
+# --------------------------------------------------------------------------- workbench
+
+def start_run(tree: dict) -> Run:
+    """Start Taichi (CPU backend, the tree's precision and threads) and a started Run of `tree`."""
+    start_taichi("cpu", tree["precision"], tree["threads"])
+    run = Run(preset.from_tree(tree, f"<lammps_compare {tree['name']}>"), None, arch="cpu")
+    run.start()
+    return run
+
+
+def export_initial_state(run: Run, run_dir: Path) -> tuple[dict, Path]:
+    """Write the run's current state as a finished run (final.npz, config.resolved.yaml) in
+    `run_dir` and export it for LAMMPS (export_run: packing.data and in.packing.lammps).
+
+    Returns the arrays as the exporter read them back, and the LAMMPS folder.
+    """
+    output.write_config(run_dir / "config.resolved.yaml", run.p)
+    output.write_final(run_dir / "final.npz",
+                       output.final_arrays(run.bed, run.world.state(), 0.0, run.p))
+    lammps_dir = export.export_run(run_dir, "lammps")[0].parent
+    return export.load_final(run_dir / "final.npz"), lammps_dir
+
+
+def step_world(run: Run, steps: int, chunk: int = 200) -> None:
+    """Advance the run's world `steps` steps, `chunk` at a time (no protocol, no measurement)."""
+    done = 0
+    while done < steps:
+        n = min(chunk, steps - done)
+        run.world.step(n)
+        done += n
+
+
+def kinetic_energy(run: Run, velocity: np.ndarray, omega: np.ndarray) -> float:
+    """Translational plus rotational kinetic energy of the run's grains at the given state, J."""
+    topo = run.bed.topology
+    return 0.5 * float(np.sum(topo.cluster_mass * np.sum(velocity ** 2, axis=1))
+                       + np.sum(topo.cluster_inertia * omega ** 2))
+
+
+# --------------------------------------------------------------------------- LAMMPS
+
+def lammps_contacts(final: dict) -> str:
+    """export's contacts section with the walls' Mindlin stiffness given as ${kt_wall}.
+
+    LAMMPS 29 Sep 2021's fix wall/gran turns ``tangential mindlin NULL`` into
+    E_wall (2 - nu)(1 + nu) / 4 (2.8e6 Pa at Y = 6.5e6 Pa) where pair_coeff turns it into
+    8 G* (5.9e6 Pa), the workbench's k_t / sqrt(R* delta); checked on oblique impacts.
+    """
+    null, explicit = "tangential mindlin NULL", "tangential mindlin ${kt_wall}"
+    lines = export._lammps_contacts(final).splitlines(keepends=True)
+    walls = [i for i, line in enumerate(lines) if " wall/gran " in line]
+    for i in walls:
+        if null not in lines[i]:
+            sys.exit(f"lammps_compare: export's wall line has no {null!r}: {lines[i]!r}")
+        lines[i] = lines[i].replace(null, explicit)
+    return "".join(lines)
+
+
+def lammps_deck(final: dict, run_dir: Path, dt: float, e_input: float, dump: str | None) -> str:
+    """The benchmark deck: its settings, then export's system, contacts (walls: see
+    :func:`lammps_contacts`), motion and run sections.
+
+    ``e``, ``dt`` and ``nsteps`` are index variables (``-var NAME VALUE`` overrides them);
+    `e_input` is the restitution given to ``damping tsuji``, `dt` the time step (s).
+    With `dump`, the atoms are written to that file (DUMP_COLUMNS) after the run.
+    """
+    mat = export._lammps_material(run_dir)
+    g_eff = physics.effective_shear(mat.young, mat.poisson, mat.young, mat.poisson)
+    settings = (
+        f"# LAMMPS deck of bench/lammps_compare.py on the initial state of {run_dir.name}.\n"
+        f"# Checked with LAMMPS {export.LAMMPS_VERSION}:  lmp -in {LAMMPS_DECK} "
+        "[-var nsteps N] [-var e E] [-var dt DT]\n\n"
+        f"variable E       equal {export._num(mat.young)}   # Young's modulus, Pa\n"
+        f"variable nu      equal {export._num(mat.poisson)}   # Poisson ratio\n"
+        f"variable e       index {export._num(e_input)}   # given to damping tsuji: realises "
+        f"e = {export._num(mat.restitution)} head-on at dt (see lammps_compare.json)\n"
+        f"variable mu      equal {export._num(mat.friction)}   # Coulomb friction coefficient\n"
+        "variable E_wall  equal ${E}/(1+${nu})   # fix wall/gran takes E/(2(1-nu)) where pairs "
+        "take E/(2(1-nu^2))\n"
+        f"variable kt_wall equal {export._num(8.0 * g_eff)}   # wall Mindlin stiffness 8 G*, Pa "
+        "(fix wall/gran's NULL is not 8 G*)\n"
+        f"variable rmin    equal {export._num(final['element_radius'].min())}   # smallest "
+        "radius, m (neighbour skin)\n"
+        f"variable dt      index {export._num(dt)}   # time step, s (the workbench's)\n"
+        "variable nsteps  index 1000\n")
+    sections = [settings, export._lammps_system(), lammps_contacts(final),
+                export._lammps_motion(final, mat), export._lammps_run(final)]
+    if dump is not None:
+        sections.append(f"write_dump      all custom {dump} {' '.join(DUMP_COLUMNS)} "
+                        "modify sort id format float %.17g\n")
+    return "\n".join(sections)
+
+
+def write_deck(final: dict, run_dir: Path, lammps_dir: Path, dt: float, e_input: float,
+               dump: str | None = None) -> Path:
+    """Write :func:`lammps_deck` as LAMMPS_DECK next to packing.data; returns its path."""
+    return write_text(lammps_dir / LAMMPS_DECK, lammps_deck(final, run_dir, dt, e_input, dump))
+
+
+def lammps_command(ranks: int) -> list[str]:
+    """The command line that starts `lmp` on `ranks` MPI ranks (mpirun, as root if need be)."""
+    lmp = shutil.which("lmp")
+    if lmp is None:
+        sys.exit("lammps_compare: LAMMPS (lmp) is not on PATH: apt-get install -y lammps")
+    mpirun = shutil.which("mpirun")
+    if mpirun is None:
+        if ranks == 1:
+            return [lmp]
+        sys.exit("lammps_compare: mpirun is missing: apt-get install -y -qq openmpi-bin")
+    root = ["--allow-run-as-root"] if os.geteuid() == 0 else []
+    return [mpirun, *root, "-np", str(ranks), lmp]
+
+
+def run_lammps(deck: Path, ranks: int, variables: dict, log: str) -> dict:
+    """Run `deck` in its folder on `ranks` ranks with ``-var`` `variables`; parse its timing.
+
+    Returns ranks, steps, atoms, loop_s (LAMMPS's loop time, s), particle_steps_per_s
+    and neighbour_builds.  Exits with LAMMPS's last lines when it fails.
+    """
+    args = [*lammps_command(ranks), "-nocite", "-screen", "none", "-log", log, "-in", deck.name]
+    for name, value in variables.items():
+        args += ["-var", name, str(value)]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.run(args, cwd=deck.parent, env=env, capture_output=True, text=True)
+    text = (deck.parent / log).read_text() if (deck.parent / log).is_file() else ""
+    loops = LOOP_LINE.findall(text)
+    if proc.returncode != 0 or not loops:
+        tail = "\n".join((text + proc.stdout + proc.stderr).strip().splitlines()[-15:])
+        sys.exit(f"lammps_compare: LAMMPS failed on {deck} ({' '.join(args)}):\n{tail}")
+    loop_s, procs, steps, atoms = loops[-1]
+    builds = NEIGHBOUR_LINE.findall(text)
+    return {"ranks": int(procs), "steps": int(steps), "atoms": int(atoms),
+            "loop_s": float(loop_s),
+            "particle_steps_per_s": int(atoms) * int(steps) / float(loop_s),
+            "neighbour_builds": int(builds[-1]) if builds else None}
+
+
+def read_dump(path: Path) -> dict[str, np.ndarray]:
+    """The columns DUMP_COLUMNS of a LAMMPS text dump (one snapshot, sorted by id), SI."""
+    lines = path.read_text().splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("ITEM: ATOMS"))
+    if lines[head].split()[2:] != list(DUMP_COLUMNS):
+        sys.exit(f"lammps_compare: {path}: unexpected columns {lines[head]!r}")
+    data = np.loadtxt(lines[head + 1:], ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(DUMP_COLUMNS)}
+
+
+def lammps_final_state(lammps_dir: Path, dump: str) -> dict[str, np.ndarray]:
+    """A LAMMPS run's dumped atoms as position (n, 2), velocity (n, 2), omega (n,), mass (n,)."""
+    d = read_dump(lammps_dir / dump)
+    return {"position": np.column_stack([d["x"], d["y"]]),
+            "velocity": np.column_stack([d["vx"], d["vy"]]), "omega": d["omegaz"],
+            "mass": d["mass"]}
+
+
+# --------------------------------------------------------------------------- step 1: restitution
+
+class LammpsCollision:
+    """One collision case: run in the workbench at once, exported for LAMMPS, where it
+    realises a restitution for any ``damping tsuji`` input."""
+
+    DUMP = "after.dump"
+
+    def __init__(self, case: str, tree: dict, work: Path):
+        self.case, self.steps = case, collision_steps(case, tree)
+        self.dt = tree["timestep"]["dt"]
+        run = start_run(tree)
+        self.before = run.world.state()["cluster_velocity"]
+        self.mass = run.bed.topology.cluster_mass.copy()
+        run_dir = work / tree["name"]
+        final, self.lammps_dir = export_initial_state(run, run_dir)
+        self.deck = write_deck(final, run_dir, self.lammps_dir, self.dt,
+                               tree["material"]["restitution"], self.DUMP)
+        step_world(run, self.steps)
+        self.workbench = realised_restitution(case, self.before,
+                                              run.world.state()["cluster_velocity"])
+        self.runs = 0
+
+    def restitution(self, e_input: float, dt: float | None = None) -> float:
+        """Realised restitution in LAMMPS for the tsuji input `e_input`, at `dt` (s; default
+        the bench dt) over the same simulated time."""
+        dt = dt or self.dt
+        variables = {"e": export._num(e_input), "dt": export._num(dt),
+                     "nsteps": math.ceil(self.steps * self.dt / dt)}
+        run_lammps(self.deck, 1, variables, "log.collision")
+        self.runs += 1
+        return realised_restitution(self.case, self.before,
+                                    lammps_final_state(self.lammps_dir, self.DUMP)["velocity"])
+
+    def mass_mismatch(self) -> float:
+        """Largest relative difference between LAMMPS's atom masses (last run) and the
+        workbench's, 1."""
+        lammps_mass = lammps_final_state(self.lammps_dir, self.DUMP)["mass"]
+        return float(np.max(np.abs(lammps_mass - self.mass) / self.mass))
+
+
+def calibrate_tsuji(collision: LammpsCollision, target: float, tol: float = CALIBRATION_TOL,
+                    iterations: int = 30) -> dict:
+    """The ``damping tsuji`` input whose realised head-on restitution in LAMMPS is `target`.
+
+    Bisection in log e on [1e-3, 0.999] (the realised value rises with the input).
+    Returns e_input, realised, and the (input, realised) history.
+    """
+    lo, hi = 1e-3, 0.999
+    history = [(lo, collision.restitution(lo)), (hi, collision.restitution(hi))]
+    if not history[0][1] < target < history[1][1]:
+        sys.exit(f"lammps_compare: no tsuji input in [{lo}, {hi}] realises e = {target} "
+                 f"(realised {history[0][1]:.4f} to {history[1][1]:.4f})")
+    for _ in range(iterations):
+        mid = math.sqrt(lo * hi)
+        cor = collision.restitution(mid)
+        history.append((mid, cor))
+        if abs(cor - target) <= tol:
+            break
+        lo, hi = (mid, hi) if cor < target else (lo, mid)
+    e_input, realised = min(history, key=lambda h: abs(h[1] - target))
+    return {"e_input": e_input, "realised": realised, "tolerance": tol,
+            "history": [{"e_input": e, "realised": c} for e, c in history]}
+
+
+def restitution_check(bed: dict, work: Path, e_input: float | None) -> dict:
+    """Step 1: the tsuji input for LAMMPS (calibrated unless `e_input` is given) and the
+    realised restitution of a head-on pair and a floor rebound in both engines at the bench dt."""
+    target = bed["material"]["restitution"]
+    cases = {case: LammpsCollision(case, collision_tree(case, bed), work) for case in ("pair", "wall")}
+    pair = cases["pair"]
+    if e_input is None:
+        calibration = calibrate_tsuji(pair, target)
+    else:
+        calibration = {"e_input": e_input, "realised": pair.restitution(e_input),
+                       "tolerance": None, "history": []}
+    e_input = calibration["e_input"]
+    calibration.update({
+        "target": target, "dt": pair.dt, "lammps_runs": pair.runs,
+        "uncorrected_realised": pair.restitution(target),
+        "fine_dt": pair.dt / 10, "realised_at_fine_dt": pair.restitution(e_input, pair.dt / 10)})
+    result = {"calibration": calibration}
+    for case, collision in cases.items():
+        result[case] = {"steps": collision.steps, "speed": COLLISION_SPEED,
+                        "radius": COLLISION_RADIUS, "lammps": collision.restitution(e_input),
+                        "lammps_mass_mismatch": collision.mass_mismatch(),
+                        "workbench": collision.workbench}
+    return result
+
+
+# --------------------------------------------------------------------------- steps 2 and 3
+
+def load_average() -> float:
+    """1-minute load average of the machine (number of runnable processes)."""
+    return os.getloadavg()[0]
+
+
+def throughput(bed: dict, work: Path, e_input: float, steps: int, ranks: list[int],
+               repeats: int = 1) -> dict:
+    """Step 2: particle-steps per second of LAMMPS on each of `ranks` and of the workbench,
+    `steps` steps each from the same initial state, `repeats` times each (the workbench
+    restored from a checkpoint of that state before each repeat); the fastest counts."""
+    run = start_run(bed)
+    run_dir = work / bed["name"]
+    final, lammps_dir = export_initial_state(run, run_dir)
+    deck = write_deck(final, run_dir, lammps_dir, bed["timestep"]["dt"], e_input)
+    results = {"elements": run.world.m, "dt": float(run.world.dt[None]), "steps": steps,
+               "repeats": repeats, "data_file": str(lammps_dir / "packing.data"),
+               "deck": str(deck), "lammps": []}
+    for n in ranks:
+        tries = []
+        for k in range(repeats):
+            load = load_average()
+            tries.append(run_lammps(deck, n, {"nsteps": steps}, f"log.bench.{n}.{k}")
+                         | {"load_1min_before": load})
+            r = tries[-1]
+            print(f"  LAMMPS {n} rank(s): {r['particle_steps_per_s']:.3e} particle-steps/s "
+                  f"({r['loop_s']:.2f} s loop, {r['neighbour_builds']} neighbour builds, "
+                  f"load {load:.2f})", flush=True)
+        best = max(tries, key=lambda r: r["particle_steps_per_s"])
+        results["lammps"].append(best | {"tries": [r["particle_steps_per_s"] for r in tries]})
+    start = run.world.checkpoint()
+    tries = []
+    for _ in range(repeats):
+        run.world.restore(start)
+        load = load_average()
+        tries.append(time_steps(run, steps) | {"load_1min_before": load})
+        w = tries[-1]
+        print(f"  workbench ({bed['threads'] or os.cpu_count()} threads, {bed['precision']}): "
+              f"{w['element_steps_per_s']:.3e} particle-steps/s ({w['wall_s']:.2f} s, "
+              f"{w['rebuilds']} neighbour rebuilds, load {load:.2f})", flush=True)
+    best = max(tries, key=lambda r: r["element_steps_per_s"])
+    results["workbench"] = best | {
+        "particle_steps_per_s": best["element_steps_per_s"],
+        "tries": [r["element_steps_per_s"] for r in tries], "warnings": run.ctl.warnings,
+        "threads": bed["threads"] or os.cpu_count(), "precision": bed["precision"]}
+    return results
+
+
+def settle_check(bed: dict, work: Path, e_input: float, settle_time: float, ranks: int) -> dict:
+    """Step 3: the bed settled for `settle_time` s (same steps) in both engines; packing
+    fraction (exact, and the paper's rule) in the workbench's window, E_k / E_ref, and the
+    wall time of each (s; LAMMPS's start-up and the workbench's first-step JIT included)."""
+    run = start_run(bed)
+    run_dir = work / bed["name"]
+    final, lammps_dir = export_initial_state(run, run_dir)
+    dt = bed["timestep"]["dt"]
+    steps = math.ceil(settle_time / dt)
+    dump = "settled.dump"
+    deck = write_deck(final, run_dir, lammps_dir, dt, e_input, dump)
+    t0 = time.perf_counter()
+    timing = run_lammps(deck, ranks, {"nsteps": steps}, "log.settle")
+    lammps_wall = time.perf_counter() - t0
+    lmp = lammps_final_state(lammps_dir, dump)
+    t0 = time.perf_counter()
+    step_world(run, steps)
+    workbench_wall = time.perf_counter() - t0
+    st = run.world.state()
+    states = {"lammps": (lmp["position"], lmp["velocity"], lmp["omega"], lammps_wall),
+              "workbench": (st["cluster_position"], st["cluster_velocity"], st["cluster_omega"],
+                            workbench_wall)}
+    result = {"elements": run.world.m, "time": steps * dt, "steps": steps, "dt": dt,
+              "window": list(run.window), "lammps_ranks": timing["ranks"]}
+    for name, (pos, vel, om, wall) in states.items():
+        phi, phi_paper = packing_fraction(run.bed, pos, np.zeros(len(pos)), run.window)
+        result[name] = {"packing_fraction": phi, "packing_fraction_paper": phi_paper,
+                        "e_k_over_e_ref": kinetic_energy(run, vel, om) / run.e_ref,
+                        "wall_s": wall}
+    return result
+
+
+# --------------------------------------------------------------------------- main
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--elements", type=int, default=27000, help="disks in the timed bed")
+    ap.add_argument("--steps", type=int, default=5000, help="timed steps in each engine")
+    ap.add_argument("--young", type=float, default=6.5e6, help="Young's modulus Y, Pa")
+    ap.add_argument("--precision", choices=["f64", "f32"], default="f64",
+                    help="workbench float type (LAMMPS is double precision)")
+    ap.add_argument("--threads", type=int, default=None, help="workbench CPU threads (default all)")
+    ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="LAMMPS MPI rank counts")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="timed runs per engine from the same state; the fastest counts")
+    ap.add_argument("--e-input", type=float, default=None,
+                    help="restitution given to LAMMPS's damping tsuji (default: calibrated)")
+    ap.add_argument("--settle", action="store_true", help="also compare settled packing fractions")
+    ap.add_argument("--settle-elements", type=int, default=3000, help="disks in the settled bed")
+    ap.add_argument("--settle-time", type=float, default=1.5, help="settling time, s")
+    ap.add_argument("--settle-ranks", type=int, default=2, help="LAMMPS MPI ranks of the settle run")
+    ap.add_argument("--work", type=Path, default=REPO / "outputs" / "lammps_compare",
+                    help="folder for the exported runs and every LAMMPS file")
+    ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "lammps_compare.json",
+                    help="JSON summary")
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    bed = bed_tree(a.elements, a.young, a.precision, a.threads)
+    doc = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
+                      f"python {platform.python_version()}",
+           "load_1min_start": load_average(),
+           "command": " ".join(["bench/lammps_compare.py",
+                                *(argv if argv is not None else sys.argv[1:])]),
+           "lammps_version": export.LAMMPS_VERSION,
+           "material": bed["material"], "contact": bed["contact"], "dt": bed["timestep"]["dt"],
+           "lammps_pair": "pair_style granular / pair_coeff * * hertz/material ${E} ${e} ${nu} "
+                          + export.CONTACT_LAW,
+           "lammps_wall": "fix ID all wall/gran granular hertz/material ${E_wall} ${e} ${nu} "
+                          "tangential mindlin ${kt_wall} 1.0 ${mu} damping tsuji xplane|yplane "
+                          "LO HI; E_wall = E/(1+nu), kt_wall = 8 G* = 2E/((2-nu)(1+nu))"}
+    print(f"dt = {doc['dt']:.5g} s (0.2 x Rayleigh time at r = 1.5 mm, Y = {a.young:g} Pa); "
+          f"load {doc['load_1min_start']:.2f}", flush=True)
+
+    print("1. restitution (head-on, no gravity, at the bench dt)", flush=True)
+    rest = restitution_check(bed, a.work, a.e_input)
+    cal = rest["calibration"]
+    print(f"  LAMMPS tsuji input {cal['e_input']:.5f} realises {cal['realised']:.4f} "
+          f"(input {cal['target']} realises {cal['uncorrected_realised']:.4f}; "
+          f"at dt/10 the input {cal['e_input']:.5f} realises {cal['realised_at_fine_dt']:.4f})")
+    for case in ("pair", "wall"):
+        r = rest[case]
+        print(f"  {case}: LAMMPS {r['lammps']:.4f}, workbench {r['workbench']:.4f} "
+              f"(LAMMPS masses off by {r['lammps_mass_mismatch']:.1e})", flush=True)
+    doc["restitution"] = rest
+
+    print(f"2. throughput: {a.elements} disks, {a.steps} steps", flush=True)
+    tp = throughput(bed, a.work, cal["e_input"], a.steps, a.ranks, a.repeats)
+    ref = next((r for r in tp["lammps"] if r["ranks"] == 2), tp["lammps"][-1])
+    tp["ratio_workbench_over_lammps"] = {
+        "ranks": ref["ranks"],
+        "value": tp["workbench"]["particle_steps_per_s"] / ref["particle_steps_per_s"]}
+    print(f"  workbench / LAMMPS {ref['ranks']} ranks = "
+          f"{tp['ratio_workbench_over_lammps']['value']:.2f}", flush=True)
+    doc["throughput"] = tp
+
+    doc["settle"] = None
+    if a.settle:
+        print(f"3. settle: {a.settle_elements} disks for {a.settle_time} s", flush=True)
+        settle_bed = bed_tree(a.settle_elements, a.young, a.precision, a.threads, bed["timestep"]["dt"])
+        s = settle_check(settle_bed, a.work, cal["e_input"], a.settle_time, a.settle_ranks)
+        for name in ("lammps", "workbench"):
+            r = s[name]
+            print(f"  {name}: phi = {r['packing_fraction']:.4f} (paper's rule "
+                  f"{r['packing_fraction_paper']:.4f}), E_k/E_ref = {r['e_k_over_e_ref']:.2e}, "
+                  f"{r['wall_s']:.0f} s", flush=True)
+        doc["settle"] = s
+
+    doc["load_1min_end"] = load_average()
+    write_text(a.out, json.dumps(doc, indent=2) + "\n")
+    print(f"written {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
