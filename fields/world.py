@@ -360,7 +360,7 @@ class World:
         eta0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff * ti.sqrt(r_eff) * m_eff)
         eta = eta0 * ti.sqrt(delta)
         if ti.static(self.opts.damping == "tsuji"):
-            eta = eta0 * ti.pow(delta, 0.25)
+            eta = eta0 * ti.sqrt(ti.sqrt(delta))   # delta^(1/4), far cheaper than pow
         cap_n = 0.5 * m_n / dt
         if eta > cap_n:
             eta = cap_n
