@@ -1,0 +1,38 @@
+"""Step cost on a dense, packed bed: a finished run reloaded (placement: file), serial vs parallel.
+
+    .venv/bin/python bench/dense_bed.py RUN_DIR PRESET SHAPE [--steps 2000]
+
+RUN_DIR holds a finished run's final.npz (e.g. outputs/glass/glass_ica),
+PRESET the preset it ran (for the material), SHAPE disk or ellipse. Prints
+ns per element-step for both stepping modes.
+"""
+import argparse
+
+from workbench import preset
+from workbench.bench import time_steps
+from workbench.cli import start_taichi
+from workbench.run import Run
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run_dir")
+    ap.add_argument("preset")
+    ap.add_argument("shape", choices=["disk", "ellipse"])
+    ap.add_argument("--steps", type=int, default=2000)
+    a = ap.parse_args()
+    for mode in ("serial", "parallel"):
+        tree = preset.read_tree(a.preset)
+        tree["grains"] = [{"placement": "file", "from_run": a.run_dir, "shape": a.shape}]
+        tree["protocol"] = {"kind": "pour"}
+        tree["engine"] = {"serial_below": 10 ** 9 if mode == "serial" else 0}
+        start_taichi("cpu", "f64")
+        run = Run(preset.from_tree(tree, f"<dense {a.run_dir}>"), None)
+        run.start()
+        r = time_steps(run, a.steps)
+        print(f"{a.run_dir} {mode:>8}: {run.world.m} elements, {1e9 / r['element_steps_per_s']:.1f} ns/element-step, "
+              f"{r['contacts_end']} contacts", flush=True)
+
+
+if __name__ == "__main__":
+    main()
