@@ -331,7 +331,6 @@ class World:
 
     @ti.func
     def _contact(self, delta, n, r_eff, m_eff, m_n, m_t, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
-        # m_n, m_t: already divided by the contact count of the busier body (see below)
         """Force on body i at one contact, and the updated tangential history.
 
         Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
@@ -351,8 +350,8 @@ class World:
         e = 0.02 with Coulomb friction); so the normal and tangential damping
         coefficients and the Coulomb ramp's slope are each capped at
         m_{n,t} / (2 dt). Head-on disk collisions at the default time step
-        never reach the cap (c dt / m* is ~0.1 even at e = 0.02); the
-        `capped` counter reports how often it binds.
+        never reach the cap (c dt / m* is ~0.1 even at e = 0.02);
+        `World.damping_capped` counts the contact-steps where it binds.
         """
         vn = vr.dot(n)
         sqrt_rd = ti.sqrt(r_eff * delta)
