@@ -13,7 +13,7 @@ from pathlib import Path
 
 from . import atomic, preset
 from .output import resolved_text
-from .errors import PresetError
+from .errors import PresetError, SimulationError
 
 
 def _finished(run_dir: Path, p) -> dict | None:
@@ -83,7 +83,7 @@ def _sweep_grid(sweeps: list[str], source: str) -> list[list[str]]:
 
 
 BATCH_COLUMNS = ["preset", "sweep", "packed", "time_to_packed_s", "wall_to_packed_s", "sim_time_s",
-                 "wall_time_s", "packing_fraction", "packing_fraction_paper", "max_overlap_ratio", "run_dir"]
+                 "wall_time_s", "packing_fraction", "packing_fraction_paper", "max_overlap_ratio", "run_dir", "error"]
 
 
 def batch(paths: list[str], out: Path, arch: str, overrides: list[str], sweeps: list[str]) -> list[dict]:
@@ -95,7 +95,11 @@ def batch(paths: list[str], out: Path, arch: str, overrides: list[str], sweeps: 
     for p, combo in presets:
         tag = "__".join(c.replace("/", "_") for c in combo) or "base"
         run_dir = out / f"{p.name}__{tag}"
-        s = _run_or_reuse(p, run_dir, arch, render=False, reuse=True)
+        try:
+            s = _run_or_reuse(p, run_dir, arch, render=False, reuse=True)
+        except SimulationError as exc:      # one bad grid point must not stop the sweep
+            print(f"{p.name} {' '.join(combo)}: {exc}")
+            s = {"preset": p.name, "packed": False, "error": str(exc)}
         row = {k: s.get(k) for k in BATCH_COLUMNS if k in s}
         row.update({"sweep": " ".join(combo), "run_dir": str(run_dir)})
         for c in combo:
