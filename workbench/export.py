@@ -408,24 +408,28 @@ def _lammps_data_header(final: dict, run_dir: Path) -> str:
         "# Velocities: each element's velocity; angular velocity (0, 0, omega of its grain).\n")
 
 
+def _atoms_sections(state: dict) -> str:
+    """Counts, box, Atoms (sphere: diameter = 2 x real radius, grain-mass density) and Velocities."""
+    m = state["element_radius"].size
+    owner = state["element_cluster"]
+    types = np.where(_rigid_mask(state)[owner], TYPE_RIGID, TYPE_SINGLE)
+    ids, zeros = np.arange(1, m + 1), np.zeros(m)
+    return (f"\n{m} atoms\n2 atom types\n\n"
+            + "".join(f"{_num(lo)} {_num(hi)} {axis}lo {axis}hi\n"
+                      for (lo, hi), axis in zip(_lammps_box(state), "xyz"))
+            + "\nAtoms # sphere\n\n"
+            + _lines([ids, types, 2.0 * state["element_radius"], _atom_density(state),
+                      *state["element_position"].T, zeros])
+            + "\nVelocities\n\n"
+            + _lines([ids, *state["element_velocity"].T, zeros, zeros, zeros,
+                      state["cluster_omega"][owner]]))
+
+
 def _lammps_data(final: dict, run_dir: Path) -> str:
     """packing.data: one atom per element, atom_style sphere plus a Molecules section."""
-    m = final["element_radius"].size
-    owner = final["element_cluster"]
-    types = np.where(_rigid_mask(final)[owner], TYPE_RIGID, TYPE_SINGLE)
-    ids, zeros = np.arange(1, m + 1), np.zeros(m)
-    return (_lammps_data_header(final, run_dir)
-            + f"\n{m} atoms\n2 atom types\n\n"
-            + "".join(f"{_num(lo)} {_num(hi)} {axis}lo {axis}hi\n"
-                      for (lo, hi), axis in zip(_lammps_box(final), "xyz"))
-            + "\nAtoms # sphere\n\n"
-            + _lines([ids, types, 2.0 * final["element_radius"], _atom_density(final),
-                      *final["element_position"].T, zeros])
-            + "\nVelocities\n\n"
-            + _lines([ids, *final["element_velocity"].T, zeros, zeros, zeros,
-                      final["cluster_omega"][owner]])
-            + "\nMolecules\n\n"
-            + _lines([ids, owner + 1]))
+    ids = np.arange(1, final["element_radius"].size + 1)
+    return (_lammps_data_header(final, run_dir) + _atoms_sections(final)
+            + "\nMolecules\n\n" + _lines([ids, final["element_cluster"] + 1]))
 
 
 def _planar_inertia(final: dict, rigid: np.ndarray) -> np.ndarray:
@@ -957,8 +961,7 @@ def _deck_data(state: dict, run_dir: Path, area: np.ndarray) -> str:
     """deck.data: the initial bed, one atom per element, with molecule IDs and grain areas."""
     m = state["element_radius"].size
     owner = state["element_cluster"]
-    types = np.where(_rigid_mask(state)[owner], TYPE_RIGID, TYPE_SINGLE)
-    ids, zeros = np.arange(1, m + 1), np.zeros(m)
+    ids = np.arange(1, m + 1)
     return (f"LAMMPS data file: initial bed of {run_dir.name}, {owner.max() + 1} grains, {m} "
             "elements (packing workbench, lammps-deck)\n"
             "# SI, 2-D.  Read by in.deck.lammps:  fix props all property/atom mol d_parea ghost "
@@ -970,15 +973,7 @@ def _deck_data(state: dict, run_dir: Path, area: np.ndarray) -> str:
             "ellipses (one rigid body per molecule, deck.rigid).\n"
             "# Properties: molecule ID (grain + 1) and d_parea, the grain's area (m^2) on the "
             "element at its centre, 0 elsewhere.\n"
-            f"\n{m} atoms\n2 atom types\n\n"
-            + "".join(f"{_num(lo)} {_num(hi)} {axis}lo {axis}hi\n"
-                      for (lo, hi), axis in zip(_lammps_box(state), "xyz"))
-            + "\nAtoms # sphere\n\n"
-            + _lines([ids, types, 2.0 * state["element_radius"], _atom_density(state),
-                      *state["element_position"].T, zeros])
-            + "\nVelocities\n\n"
-            + _lines([ids, *state["element_velocity"].T, zeros, zeros, zeros,
-                      state["cluster_omega"][owner]])
+            + _atoms_sections(state)
             + "\nProperties\n\n"
             + _lines([ids, owner + 1, area]))
 
