@@ -30,6 +30,7 @@ from typing import Callable, Iterable
 import numpy as np
 import yaml
 
+from workbench import physics
 from workbench.atomic import write_text
 from workbench.errors import WorkbenchError
 
@@ -670,13 +671,7 @@ def lammps_tsuji_coefficient(alpha: float) -> float:
     if alpha > tsuji_polynomial(lo):
         raise ExportError(f"damping prefactor {alpha:.4g} is beyond LAMMPS's tsuji "
                           f"polynomial on [-1, 1] (at most {tsuji_polynomial(lo):.4g})")
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if tsuji_polynomial(mid) > alpha:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    return physics.solve_monotone(tsuji_polynomial, alpha, lo, hi, 100)
 
 
 def lammps_damping_coefficient(restitution: float, clip_tensile: bool = False) -> float:
@@ -685,7 +680,6 @@ def lammps_damping_coefficient(restitution: float, clip_tensile: bool = False) -
     The workbench's damping is alpha = sqrt(5) |beta| with beta = contact_beta(e, clip)
     (clip: calibrated for a force clipped at 0, LAMMPS's `limit_damping`).
     """
-    from workbench import physics
     return lammps_tsuji_coefficient(math.sqrt(5.0) * abs(physics.contact_beta(restitution,
                                                                               clip_tensile)))
 
@@ -816,7 +810,6 @@ def _host_area(state: dict) -> np.ndarray:
 def _deck_timestep(p, bed, young: float, gravity_factor: float = 1.0,
                    v_expected: float | None = None) -> float:
     """The time step workbench.run.Controls.retime gives for this Y and speed estimate, s."""
-    from workbench import physics
     ts, m, topo = p.timestep, p.material, bed.topology
     if ts.v_max is not None:
         v_max = ts.v_max
@@ -842,7 +835,6 @@ def _coulomb_xt(p, radius: float, depth: float, y_eff: float, alpha: float, m_ef
     on an element of mean ``radius``; R*, m*, m_t of that contact): an approximation,
     the two regularisations of Coulomb's law differ.
     """
-    from workbench import physics
     if mu <= 0.0:
         return 0.0
     force = physics.column_force(radius, p.material.density, depth, float(np.hypot(*p.gravity)))
@@ -855,7 +847,6 @@ def _coulomb_xt(p, radius: float, depth: float, y_eff: float, alpha: float, m_ef
 def _deck_contacts(p, bed, depth: float, young: float, restitution: float,
                    dt: float) -> tuple[_DeckContact, _DeckContact]:
     """(grain-grain, grain-wall) laws of one stage, as workbench.run.Controls.set_material."""
-    from workbench import physics
     m, w, clip = p.material, p.container.material, p.contact.clip_tensile
     topo = bed.topology
     mass, inertia = float(np.mean(topo.cluster_mass)), float(np.mean(topo.cluster_inertia))

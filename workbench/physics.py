@@ -84,6 +84,18 @@ def clipped_restitution(beta: float, n_steps: int = 2000) -> float:
     return -v
 
 
+def solve_monotone(f, target: float, lo: float, hi: float, iterations: int) -> float:
+    """x in [lo, hi] with f(x) = target for f monotone on the interval (either way), by bisection."""
+    increasing = f(hi) > f(lo)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if (f(mid) > target) == increasing:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
 CLIPPED_COR_FLOOR = 0.145  # realised COR of a clipped collision as beta -> -1 (PHYSICS.md)
 
 
@@ -101,13 +113,7 @@ def calibrated_beta_clipped(e_target: float) -> float:
         raise ValueError(
             f"restitution {e_target} is below {clipped_restitution(lo):.3f}, the lowest a "
             "clipped (non-tensile) Hertz contact can realise; set contact.clip_tensile: false")
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if clipped_restitution(mid) > e_target:
-            hi = mid
-        else:
-            lo = mid
-    return 0.5 * (lo + hi)
+    return solve_monotone(clipped_restitution, e_target, lo, hi, 40)
 
 
 def contact_beta(e: float, clip_tensile: bool) -> float:
