@@ -71,6 +71,8 @@ def _perp(r):
 
 @ti.data_oriented
 class World:
+    WALL_SLOTS = 6   # wall segments listed per element (a corner needs 2; hoppers a few more)
+
     def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
                  options: EngineOptions):
         self.opts = options
@@ -121,6 +123,10 @@ class World:
         self.nbr_old = ti.field(ti.i32, (self.m, K))
         self.hist_old = ti.field(vec, (self.m, K))
         self.wall_hist = ti.field(vec, (self.m, max(self.n_walls, 1)))
+        # walls within reach of each element, listed at the same rebuilds as the pairs
+        self.wall_slots = max(1, min(self.n_walls, self.WALL_SLOTS))
+        self.wall_count = ti.field(ti.i32, self.m)
+        self.wall_nbr = ti.field(ti.i32, (self.m, self.wall_slots))
 
         # --- walls and contact parameters (changed by protocols, no recompilation) ---
         self.wall_p0 = ti.field(vec, max(self.n_walls, 1))
@@ -328,6 +334,20 @@ class World:
                                     self.flags[0] = 1
             self.nbr_count[i] = cnt
             self.pos_build[i] = pi
+            # Walls within reach, so the force pass visits those only; a wall left out has
+            # no contact until the next rebuild, and so no tangential history.
+            nw = 0
+            for w in range(self.n_walls):
+                cut = ri + skin
+                if self._wall_vector(w, pi).norm_sqr() < cut * cut:
+                    if nw < ti.static(self.wall_slots):
+                        self.wall_nbr[i, nw] = w
+                        nw += 1
+                    else:
+                        self.flags[0] = 2
+                elif ti.static(self._history):
+                    self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+            self.wall_count[i] = nw
 
     @ti.func
     def _contact(self, delta, n, r_eff, m_eff, m_n, m_t, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
@@ -458,7 +478,8 @@ class World:
         dt = self.dt[None]
         for i in range(self.m):
             ri = self.radius[i] + self.coat[i]
-            for w in range(self.n_walls):
+            for k in range(self.wall_count[i]):
+                w = self.wall_nbr[i, k]
                 d = self._wall_vector(w, self.pos[i])
                 l2 = d.norm_sqr()
                 if l2 < ri * ri and l2 > 0.0:
@@ -595,6 +616,10 @@ class World:
 
     # ------------------------------------------------------------------ driving
     def _check_overflow(self) -> None:
+        if self.flags[0] == 2:
+            raise NeighbourOverflow(
+                f"an element is within reach of more than {self.wall_slots} wall segments "
+                "(World.WALL_SLOTS); use fewer, longer container.segments")
         if self.flags[0]:
             raise NeighbourOverflow(
                 f"an element has more than {self.opts.max_neighbours} neighbours within its "
@@ -668,6 +693,12 @@ class World:
         """The neighbour list as a set of (i, j), i < j (for tests against brute force)."""
         cnt = self.nbr_count.to_numpy()
         nbr = self.nbr.to_numpy()
+        return {(i, int(nbr[i, k])) for i in range(self.m) for k in range(cnt[i])}
+
+    def wall_pairs(self) -> set[tuple[int, int]]:
+        """The wall list as a set of (element, wall) (for tests against brute force)."""
+        cnt = self.wall_count.to_numpy()
+        nbr = self.wall_nbr.to_numpy()
         return {(i, int(nbr[i, k])) for i in range(self.m) for k in range(cnt[i])}
 
     def state(self) -> dict:

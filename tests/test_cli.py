@@ -87,6 +87,8 @@ BAD = [
     ("negative coat factor", ["protocol.ica.coat_factor=-3"], "protocol.ica.coat_factor"),
     ("gravity factor below 1", ["protocol.saa.gravity_factor=0.5"], "protocol.saa.gravity_factor"),
     ("stiffness SAA without a start", ["protocol.kind=saa", "protocol.saa.variant=stiffness"], "protocol.saa.young_start"),
+    ("shrinking coats after a softened stage", ["protocol.kind=ica", "protocol.ica.young=1e5",
+                                                "protocol.ica.removal=shrink"], "protocol.ica.removal"),
     ("window outside the box", ["measure.window=[0.0,0.0,1.0,1.0]"], "measure.window"),
     ("window of 3 numbers", ["measure.window=[0.0,0.0,1.0]"], "measure.window"),
     ("negative max time", ["stop.max_time=-1"], "stop.max_time"),

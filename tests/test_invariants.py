@@ -268,6 +268,8 @@ def _check_neighbours(w, radius, cluster, exact, where):
     assert touch_sure <= engine_touch <= touch_maybe, \
         (f"{where}: contacts() pairs differ from brute force: missing {sorted(touch_sure - engine_touch)[:5]}, "
          f"extra {sorted(engine_touch - touch_maybe)[:5]}")
+    _check_walls(w, rc, engine_touch_walls={(int(i), int(-1 - j)) for i, j in c if j < 0}, exact=exact,
+                 where=where)
     if exact:
         sure = set(zip(*np.nonzero(upper & (d < cut - tie))))
         maybe = set(zip(*np.nonzero(upper & (d < cut + tie))))
@@ -275,6 +277,27 @@ def _check_neighbours(w, radius, cluster, exact, where):
             (f"{where}: after a rebuild the list must equal brute force (|x_i - x_j| < r_i + c_i + r_j + c_j + skin): "
              f"missing {sorted(sure - nb)[:5]}, extra {sorted(nb - maybe)[:5]}")
     return len(nb), len(touch_sure)
+
+
+def _check_walls(w, rc, engine_touch_walls, exact, where):
+    """The wall list holds every touching (element, wall); after a rebuild it equals brute force."""
+    p = w.state()["element_position"]
+    p0, p1 = w.wall_p0.to_numpy()[:w.n_walls], w.wall_p1.to_numpy()[:w.n_walls]
+    seg = p1 - p0
+    s = np.clip(np.einsum("ewk,wk->ew", p[:, None, :] - p0[None], seg) / np.einsum("wk,wk->w", seg, seg), 0, 1)
+    dist = np.linalg.norm(p[:, None, :] - (p0[None] + s[..., None] * seg[None]), axis=2)
+    listed = w.wall_pairs()
+    touching = set(zip(*np.nonzero(dist < rc[:, None] * (1 - 1e-12))))
+    assert touching, f"{where}: the check needs grains on the walls"
+    assert touching <= listed, f"{where}: touching walls missing from the wall list: {sorted(touching - listed)[:5]}"
+    assert touching <= engine_touch_walls, f"{where}: contacts() misses wall contacts {sorted(touching - engine_touch_walls)[:5]}"
+    if exact:
+        cut = rc[:, None] + w.opts.skin
+        sure = set(zip(*np.nonzero(dist < cut * (1 - 1e-12))))
+        maybe = set(zip(*np.nonzero(dist < cut * (1 + 1e-12))))
+        assert sure <= listed <= maybe, \
+            f"{where}: after a rebuild the wall list must equal brute force: missing {sorted(sure - listed)[:5]}, " \
+            f"extra {sorted(listed - maybe)[:5]}"
 
 
 def _dense_run(serial):

@@ -511,6 +511,14 @@ def _cross_checks(p: Preset) -> None:
     if kind in ("saa", "ica+saa") and p.protocol.saa.variant == "stiffness":
         if p.protocol.saa.young_start is None:
             raise PresetError(s, "protocol.saa.young_start", None, "the stiffness variant needs a starting Young's modulus")
+    if "ica" in kind and p.protocol.ica.removal == "shrink" and p.protocol.ica.young is not None \
+            and p.protocol.ica.young != p.material.young:
+        # Shrinking coats keep the coated contacts' overlaps, sized for the soft stage,
+        # while the real stiffness acts: forces jump by (Y/Y_soft) at release and the bed blows up.
+        raise PresetError(s, "protocol.ica.removal", "shrink",
+                          f"cannot follow a softened stage (protocol.ica.young = {p.protocol.ica.young:g} Pa, "
+                          f"material.young = {p.material.young:g} Pa): use removal: instant, or leave "
+                          "protocol.ica.young unset")
     if p.contact.clip_tensile:
         from .physics import calibrated_beta_clipped
         for key, e in (("material.restitution", p.material.restitution),
