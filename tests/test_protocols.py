@@ -23,6 +23,28 @@ def test_pour_holds_real_parameters(ti_cpu):
     assert np.all(_col(rows, "restitution") == 0.2) and np.all(_col(rows, "coat_max") == 0.0)
 
 
+def test_adaptive_time_step_follows_the_measured_speed(ti_cpu):
+    """timestep.adapt: after each measurement dt is the safe step for 2 x (speed + g x interval);
+    no grain outruns the speed its step was made for; the settled bed steps faster."""
+    run, rows = _rows("presets/tiny_disks.yaml", ["timestep.adapt=true"])
+    dt, v = _col(rows, "dt"), _col(rows, "speed_max")
+    topo, every = run.bed.topology, 0.01
+    for i in range(len(rows) - 1):
+        bound = 2.0 * (v[i] + 9.81 * every)
+        want = physics.stable_time_step(topo.element_radius.min(), topo.cluster_mass.min(), 2600.0,
+                                        6.5e6, 0.25, bound)["dt"]
+        assert dt[i + 1] == pytest.approx(want, rel=1e-12), f"row {i + 1}: dt for {bound:.3g} m/s"
+        assert v[i + 1] <= bound, f"row {i + 1}: a grain reached {v[i + 1]:.3g} m/s, beyond the {bound:.3g} m/s bound"
+    rayleigh = 0.2 * run.ctl.timestep["rayleigh_time"]
+    assert np.all(dt <= rayleigh * (1 + 1e-12)), "the Rayleigh limit still caps dt"
+    assert dt[-1] > 1.25 * dt[0], f"the settled bed should step faster: dt {dt[0]:.3g} -> {dt[-1]:.3g} s"
+    fixed, _ = _rows("presets/tiny_disks.yaml", [])
+    assert run.s.packed_time is not None and fixed.s.packed_time is not None
+    phi, phi_fixed = rows[-1]["packing_fraction"], fixed.s.rows[-1]["packing_fraction"]
+    assert phi == pytest.approx(phi_fixed, abs=0.01), "the same bed packs to the same fraction"
+    assert run.s.steps < fixed.s.steps
+
+
 def test_saa_gravity_ramps_uniformly_then_holds(ti_cpu):
     run, rows = _rows("presets/tiny_saa.yaml", ["stop.max_time=0.5", "stop.when_packed=false"])
     t, k = _col(rows, "t"), _col(rows, "gravity_factor")

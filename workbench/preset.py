@@ -271,6 +271,8 @@ class Timestep:
     rayleigh_fraction: float = opt(0.2, interval(0.0, 1.0, True, False), "dt <= this x the Rayleigh time")
     steps_per_contact: float = opt(50.0, interval(5.0, 1e6), "dt <= elastic contact time / this")
     v_max: float | None = opt(None, optional(positive), "largest expected impact speed, m/s (unset: free fall)")
+    adapt: bool = opt(False, boolean, "recompute dt at every measurement for the largest speed the grains "
+                      "can reach before the next: 2 x (measured + g x measure.every), m/s")
 
 
 @dataclass(frozen=True)

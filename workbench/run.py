@@ -43,6 +43,7 @@ class Controls:
         self.gravity_factor = 1.0
         self.coat = np.zeros(bed.n_elements)
         self.timestep: dict = {}
+        self.v_measured: float | None = None   # timestep.adapt: speed bound from the last measurement, m/s
         top = bed.position[:, 1] + bed.cluster_semi_axes[:, 0]
         self._fall_height = float(np.max(top)) if len(top) else 0.0
         self._v0 = float(np.max(np.hypot(bed.velocity[:, 0], bed.velocity[:, 1]))) if len(top) else 0.0
@@ -76,14 +77,18 @@ class Controls:
     def retime(self, gravity_factor: float = 1.0, v_expected: float | None = None) -> float:
         """Recompute dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md).
 
-        v_max: timestep.v_max if set, else `v_expected` (a protocol's estimate),
-        else free fall from the highest grain under gravity_factor x g.
+        v_max: timestep.v_max if set, else `v_expected` (a protocol's estimate at a
+        stage change), else with timestep.adapt the bound set by the last
+        measurement (`adapt`), else free fall from the highest grain under
+        gravity_factor x g.
         """
         ts, m, topo = self.p.timestep, self.p.material, self.bed.topology
         if ts.v_max is not None:
             v_max = ts.v_max
         elif v_expected is not None:
             v_max = v_expected
+        elif self.v_measured is not None:
+            v_max = self.v_measured
         else:
             v_max = self._v0 + math.sqrt(2.0 * self.g * gravity_factor * max(self._fall_height, 0.0))
         info = physics.stable_time_step(float(np.min(topo.element_radius)), float(np.min(topo.cluster_mass)),
@@ -104,6 +109,12 @@ class Controls:
         self.timestep = info
         self.world.set_dt(dt)
         return dt
+
+    def adapt(self, speed: float, interval: float) -> None:
+        """timestep.adapt: dt for 2 x (the measured largest speed + what gravity adds in
+        one measurement interval); the Rayleigh limit still caps it (SPEC.md "Time step")."""
+        self.v_measured = 2.0 * (speed + self.g * self.gravity_factor * interval)
+        self.retime(self.gravity_factor)
 
 
 @dataclass
@@ -150,6 +161,10 @@ class Run:
         self.world.set_state(self.bed.position, self.bed.angle, self.bed.velocity, self.bed.omega)
         self.ctl = Controls(self.world, preset, self.bed, self.depth)
         self.e_ref = reference_energy(self.bed, g) if g > 0 else 1.0
+        topo = self.bed.topology   # reach of each cluster: its farthest element surface, m
+        self._reach = np.zeros(self.bed.n_clusters)
+        np.maximum.at(self._reach, topo.element_cluster,
+                      np.hypot(topo.element_offset[:, 0], topo.element_offset[:, 1]) + topo.element_radius)
         k_max = preset.protocol.saa.gravity_factor if preset.protocol.kind in ("saa", "ica+saa") else 1.0
         # all the energy the bed can ever gain: kinetic at t = 0 plus the work gravity can do
         self.e_budget = k_max * g * float(np.sum(self.bed.topology.cluster_mass *
@@ -207,11 +222,17 @@ class Run:
             "max_overlap_ratio": self.world.max_overlap_ratio(),
             "restitution": self.ctl.restitution, "young": self.ctl.young,
             "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
+            "speed_max": self._max_speed(st),
             "damping_capped": self.world.damping_capped,
             "steps": self.s.steps, "wall_s": self.wall(),
         }
         self.s.rows.append(row)
         return row
+
+    def _max_speed(self, st: dict) -> float:
+        """Largest speed of any element's surface: |v| + |omega| x reach, m/s."""
+        v = np.hypot(st["cluster_velocity"][:, 0], st["cluster_velocity"][:, 1])
+        return float(np.max(v + np.abs(st["cluster_omega"]) * self._reach)) if len(v) else 0.0
 
     def _blow_up(self, what: str) -> None:
         ts = self.ctl.timestep
@@ -272,7 +293,11 @@ class Run:
     def _on_measure(self) -> None:
         row = self.measure()
         ratio = row["kinetic_energy"] / self.e_ref
+        stage = self.protocol.stage
         self.protocol.observe(self.s.t, ratio, row["packing_fraction"], self.ctl)
+        ts = self.p.timestep
+        if ts.adapt and ts.dt is None and ts.v_max is None and self.protocol.stage == stage:
+            self.ctl.adapt(row["speed_max"], self.p.measure.every)   # a stage change keeps its estimate
         if row["max_overlap_ratio"] > 0.5:
             self._blow_up(f"an overlap of {row['max_overlap_ratio']:.2f} x the radius")
         if self.protocol.final:
@@ -374,7 +399,8 @@ class Run:
             "run": dataclasses.asdict(self.s) | {"wall_offset": self.wall()},
             "protocol": self.protocol.state(),
             "controls": {"young": self.ctl.young, "restitution": self.ctl.restitution,
-                         "gravity_factor": self.ctl.gravity_factor, "timestep": self.ctl.timestep},
+                         "gravity_factor": self.ctl.gravity_factor, "timestep": self.ctl.timestep,
+                         "v_measured": self.ctl.v_measured},
             "criteria": {k: {"samples": c.samples, "reached": c.reached} for k, c in self._criteria().items()},
         }
         atomic.write_npz(self.checkpoint_path, meta=np.array(json.dumps(meta)),
@@ -398,6 +424,7 @@ class Run:
         self.ctl.set_gravity_factor(c["gravity_factor"])
         self.ctl.set_coats(data.pop("coat"))
         self.ctl.timestep = c["timestep"]
+        self.ctl.v_measured = c["v_measured"]
         self.protocol.restore(meta["protocol"], self.ctl)
         for k, crit in self._criteria().items():
             crit.samples = [tuple(x) for x in meta["criteria"][k]["samples"]]
