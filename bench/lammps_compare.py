@@ -94,10 +94,13 @@ def bench_dt(tree: dict) -> float:
 def bed_tree(elements: int, young: float, precision: str, threads: int | None,
              dt: float | None = None) -> dict:
     """The reference disk bed (workbench.bench.reference_tree) with Young's modulus `young`
-    (Pa) and the fixed time step `dt` (s; default: :func:`bench_dt`)."""
+    (Pa) and the fixed time step `dt` (s; default: :func:`bench_dt`).  The neighbour skin
+    is LAMMPS's in the deck (``neighbor ${rmin} bin``: the smallest radius), so both
+    engines rebuild their lists about as often."""
     tree = reference_tree("disk", elements, precision, threads)
     tree["name"] = f"bed_{elements}"
     tree["material"]["young"] = young
+    tree["neighbour"] = {"skin": min(tree["grains"][0]["radius"])}
     tree["timestep"] = {"dt": dt if dt is not None else bench_dt(tree)}
     return tree
 
