@@ -102,6 +102,8 @@ class World:
         self.torque = ti.field(real, self.n)    # total torque about the mass centre, N m
         self.mass = ti.field(real, self.n)      # kg
         self.inertia = ti.field(real, self.n)   # kg m^2
+        self.inv_mass = ti.field(real, self.n)     # 1/kg (the force pass multiplies; divisions cost ~20x)
+        self.inv_inertia = ti.field(real, self.n)  # 1/(kg m^2)
         self.start = ti.field(ti.i32, self.n)   # first element
         self.end = ti.field(ti.i32, self.n)     # one past the last element
 
@@ -169,6 +171,8 @@ class World:
     def _upload(self, topo: Topology, walls: np.ndarray) -> None:
         self.mass.from_numpy(topo.cluster_mass.astype(self.np_real))
         self.inertia.from_numpy(topo.cluster_inertia.astype(self.np_real))
+        self.inv_mass.from_numpy((1.0 / topo.cluster_mass).astype(self.np_real))
+        self.inv_inertia.from_numpy((1.0 / topo.cluster_inertia).astype(self.np_real))
         self.start.from_numpy(topo.cluster_start.astype(np.int32))
         self.end.from_numpy(topo.cluster_end.astype(np.int32))
         self.cluster.from_numpy(topo.element_cluster.astype(np.int32))
@@ -350,7 +354,7 @@ class World:
             self.wall_count[i] = nw
 
     @ti.func
-    def _contact(self, delta, n, r_eff, m_eff, m_n, m_t, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
+    def _contact(self, delta, n, r_eff, m_eff, inv_mn, inv_mt, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
         """Force on body i at one contact, and the updated tangential history.
 
         Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
@@ -362,10 +366,10 @@ class World:
         mindlin, k_t = 8 G* sqrt(R* delta) history spring, capped at mu F_n on
         its elastic part (LIGGGHTS tangential_history).
 
-        Explicit-step limits: m_n and m_t are the effective masses of the
-        contact point along n and t (translation and rotation of both bodies;
-        at an ellipse's tip about m / 4.5), shared among the contacts of the
-        busier body. Dashpots whose sum exceeds ~2 m / dt on one body make the
+        Explicit-step limits: m_n = 1 / inv_mn and m_t = 1 / inv_mt are the
+        effective masses of the contact point along n and t (translation and
+        rotation of both bodies; at an ellipse's tip about m / 4.5), shared
+        among the contacts of the busier body. Dashpots whose sum exceeds ~2 m / dt on one body make the
         explicit step diverge (a period-2 oscillation seen on ellipses at
         e = 0.02 with Coulomb friction); so the normal and tangential damping
         coefficients and the Coulomb ramp's slope are each capped at
@@ -380,9 +384,8 @@ class World:
         eta = eta0 * ti.sqrt(delta)
         if ti.static(self.opts.damping == "tsuji"):
             eta = eta0 * ti.sqrt(ti.sqrt(delta))   # delta^(1/4), far cheaper than pow
-        cap_n = 0.5 * m_n / dt
-        if eta > cap_n:
-            eta = cap_n
+        if eta * inv_mn * dt > 0.5:                # eta > m_n / (2 dt)
+            eta = 0.5 / (inv_mn * dt)
             self.flags[3] += 1
         fn -= eta * vn
         if ti.static(self.opts.clip_tensile):
@@ -393,15 +396,16 @@ class World:
         h_new = hist
         if ti.static(self.opts.tangential == "coulomb"):
             vt_mag = vt.norm()
-            if vt_mag > 0.0:
-                v_reg = ti.max(self.opts.slip_velocity, 2.0 * mu * fn_pos * dt / m_t)
-                f -= mu * fn_pos * ti.min(1.0, vt_mag / v_reg) / vt_mag * vt
+            if vt_mag > 0.0:   # mu F_n min(1, |v_t| / v_reg) along -v_t
+                v_reg = ti.max(self.opts.slip_velocity, 2.0 * mu * fn_pos * dt * inv_mt)
+                f -= mu * fn_pos / ti.max(vt_mag, v_reg) * vt
         else:
-            h_mag = hist.norm()
-            h_new = hist - hist.dot(n) * n          # rotate into the current tangent line
-            hn_mag = h_new.norm()
-            if hn_mag > 0.0:
-                h_new *= h_mag / hn_mag
+            # rotate into the current tangent line t, keeping its length (2-D: h -> +-|h| t)
+            t = _perp(n)
+            h_t = hist.dot(t)
+            h_new = ti.Vector([0.0, 0.0])
+            if h_t != 0.0:
+                h_new = (hist.norm() if h_t > 0.0 else -hist.norm()) * t
             vt_half = vr_half - vr_half.dot(n) * n
             h_new += vt_half * dt
             kt = 8.0 * g_eff * sqrt_rd
@@ -414,7 +418,9 @@ class World:
                 f += -kt * h_new
             else:
                 gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt * m_eff)
-                f += ft_el - ti.min(gt, 0.5 * m_t / dt) * vt
+                if gt * inv_mt * dt > 0.5:             # gt > m_t / (2 dt)
+                    gt = 0.5 / (inv_mt * dt)
+                f += ft_el - gt * vt
         return f, h_new
 
     @ti.func
@@ -428,7 +434,7 @@ class World:
     def _inv_point_mass(self, c, cp, d):
         """1/m + (r x d)^2 / I: inverse mass of body c for motion of its point cp along unit d."""
         rd = _cross(cp - self.x[c], d)
-        return 1.0 / self.mass[c] + rd * rd / self.inertia[c]
+        return self.inv_mass[c] + rd * rd * self.inv_inertia[c]
 
     @ti.func
     def _velocity_at(self, c, p):
@@ -449,19 +455,19 @@ class World:
                 rj = self.radius[j] + self.coat[j]
                 delta = ri + rj - l
                 if delta > 0.0 and l > 0.0:
-                    n = d / l
+                    n = d * (1.0 / l)
                     ci, cj = self.cluster[i], self.cluster[j]
                     cp = self.pos[i] - (ri - 0.5 * delta) * n      # one contact point for both bodies
                     vi, vi_h = self._velocity_at(ci, cp)
                     vj, vj_h = self._velocity_at(cj, cp)
-                    mi, mj = self.mass[ci], self.mass[cj]
                     t = _perp(n)
-                    share = 1.0 / ti.max(1, ti.max(self.ncont_prev[ci], self.ncont_prev[cj]))
-                    m_n = share / (self._inv_point_mass(ci, cp, n) + self._inv_point_mass(cj, cp, n))
-                    m_t = share / (self._inv_point_mass(ci, cp, t) + self._inv_point_mass(cj, cp, t))
+                    busy = ti.cast(ti.max(1, ti.max(self.ncont_prev[ci], self.ncont_prev[cj])), self.real)
+                    inv_mn = busy * (self._inv_point_mass(ci, cp, n) + self._inv_point_mass(cj, cp, n))
+                    inv_mt = busy * (self._inv_point_mass(ci, cp, t) + self._inv_point_mass(cj, cp, t))
                     self.ncont[ci] += 1
                     self.ncont[cj] += 1
-                    f, h = self._contact(delta, n, ri * rj / (ri + rj), mi * mj / (mi + mj), m_n, m_t,
+                    m_eff = 1.0 / (self.inv_mass[ci] + self.inv_mass[cj])
+                    f, h = self._contact(delta, n, ri * rj / (ri + rj), m_eff, inv_mn, inv_mt,
                                          vi - vj, vi_h - vj_h, self.hist[i, k],
                                          y_eff, g_eff, beta, mu, dt)
                     self.f_el[i] += f
@@ -485,16 +491,16 @@ class World:
                 if l2 < ri * ri and l2 > 0.0:
                     l = ti.sqrt(l2)
                     delta = ri - l
-                    n = d / l
+                    n = d * (1.0 / l)
                     c = self.cluster[i]
                     cp = self.pos[i] - (ri - 0.5 * delta) * n
                     vi, vi_h = self._velocity_at(c, cp)
                     # the wall: infinite radius and mass, R* = r, m* = m (PHYSICS.md)
-                    share = 1.0 / ti.max(1, self.ncont_prev[c])
-                    m_n = share / self._inv_point_mass(c, cp, n)
-                    m_t = share / self._inv_point_mass(c, cp, _perp(n))
+                    busy = ti.cast(ti.max(1, self.ncont_prev[c]), self.real)
+                    inv_mn = busy * self._inv_point_mass(c, cp, n)
+                    inv_mt = busy * self._inv_point_mass(c, cp, _perp(n))
                     self.ncont[c] += 1
-                    f, h = self._contact(delta, n, ri, self.mass[c], m_n, m_t, vi, vi_h, self.wall_hist[i, w],
+                    f, h = self._contact(delta, n, ri, self.mass[c], inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w],
                                          self.wall_y[w], self.wall_g[w], self.wall_beta[w],
                                          self.wall_mu[w], dt)
                     self.f_el[i] += f
@@ -521,8 +527,8 @@ class World:
             self.torque[c] = t
             self.ncont_prev[c] = self.ncont[c]
             self.ncont[c] = 0
-            self.acc[c] = f / self.mass[c] + g
-            self.alpha[c] = t / self.inertia[c]
+            self.acc[c] = f * self.inv_mass[c] + g
+            self.alpha[c] = t * self.inv_inertia[c]
             if kick:
                 self.v[c] += 0.5 * dt * self.acc[c]
                 self.omega[c] += 0.5 * dt * self.alpha[c]
