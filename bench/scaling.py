@@ -6,6 +6,10 @@ writes JSON (bench/results/scaling.json or --out), with the bytes of Taichi
 fields per element.
 
     .venv/bin/python bench/scaling.py [--steps 1000] [--sizes 3000 27000 270000]
+        [--serial-below N]
+
+--serial-below sets engine.serial_below (default: the preset default, 1e5:
+the 270 000-element beds step on the parallel path).
 """
 import argparse
 import json
@@ -25,13 +29,18 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[3000, 27000, 270000])
     ap.add_argument("--shapes", nargs="+", default=["disk", "ellipse"])
+    ap.add_argument("--serial-below", type=int, default=None,
+                    help="engine.serial_below: beds up to this many elements step serially")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "scaling.json"))
     a = ap.parse_args()
     rows = []
     for shape in a.shapes:
         for n in a.sizes:
             width = 0.3 * math.sqrt(n / 27000)
-            p = preset.from_tree(reference_tree(shape, n, "f64", None, width=width), f"<scaling {shape} {n}>")
+            tree = reference_tree(shape, n, "f64", None, width=width)
+            if a.serial_below is not None:
+                tree["engine"] = {"serial_below": a.serial_below}
+            p = preset.from_tree(tree, f"<scaling {shape} {n}>")
             start_taichi("cpu", "f64")
             run = Run(p, None)
             run.start()

@@ -283,9 +283,10 @@ class Neighbour:
 
 @dataclass(frozen=True)
 class Engine:
-    serial_below: int = opt(100_000, integer(0),
-                            "CPU: beds of at most this many elements step in one serial kernel per chunk "
-                            "(faster than the parallel path below ~1e5 elements on 2 cores); GPUs always parallel")
+    serial_below: int | None = opt(None, optional(integer(0)),
+                                   "CPU: beds of at most this many elements step in one serial kernel per "
+                                   "chunk (unset: every bed where the run has at most 2 threads -- measured "
+                                   "faster there up to 270 000 elements -- else 1e5); GPUs always parallel")
 
 
 @dataclass(frozen=True)

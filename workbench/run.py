@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -187,7 +188,17 @@ class Run:
                              tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
                              max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,
                              max_contact_radius=float(np.max(r + coats)),
-                             serial_below=p.engine.serial_below if self.arch == "cpu" else 0)
+                             serial_below=self._serial_below())
+
+    def _serial_below(self) -> int:
+        """engine.serial_below, or its default: serial stepping wins at every size measured on
+        2 threads (bench/README.md); with more threads the parallel path takes beds above 1e5."""
+        if self.arch != "cpu":
+            return 0
+        if self.p.engine.serial_below is not None:
+            return self.p.engine.serial_below
+        threads = self.p.threads or os.cpu_count() or 1
+        return 2 ** 31 - 1 if threads <= 2 else 100_000
 
     def _grid_bounds(self, coats) -> tuple:
         W, H = self.bed.container
