@@ -185,6 +185,20 @@ def kinetic_energy(run: Run, velocity: np.ndarray, omega: np.ndarray) -> float:
                        + np.sum(topo.cluster_inertia * omega ** 2))
 
 
+def max_overlap_ratio(position: np.ndarray, radius: np.ndarray, width: float) -> float:
+    """Largest overlap over disk pairs, (r_i + r_j - |x_i - x_j|) / min(r_i, r_j), and over the
+    floor and side walls, (r - distance) / r; 0 when nothing overlaps.  Brute force in blocks."""
+    worst = 0.0
+    for lo in range(0, len(radius), 512):
+        p, r = position[lo:lo + 512], radius[lo:lo + 512]
+        d = np.hypot(p[:, None, 0] - position[None, :, 0], p[:, None, 1] - position[None, :, 1])
+        ov = (r[:, None] + radius[None, :] - d) / np.minimum(r[:, None], radius[None, :])
+        ov[np.arange(len(r)), lo + np.arange(len(r))] = 0.0          # not with itself
+        worst = max(worst, float(ov.max()))
+    walls = np.column_stack([position[:, 1], position[:, 0], width - position[:, 0]])
+    return max(worst, float(np.max((radius[:, None] - walls) / radius[:, None])), 0.0)
+
+
 # --------------------------------------------------------------------------- LAMMPS
 
 def lammps_contacts(final: dict) -> str:
@@ -468,6 +482,8 @@ def settle_check(bed: dict, work: Path, e_input: float, settle_time: float, rank
         phi, phi_paper = packing_fraction(run.bed, pos, np.zeros(len(pos)), run.window)
         result[name] = {"packing_fraction": phi, "packing_fraction_paper": phi_paper,
                         "e_k_over_e_ref": kinetic_energy(run, vel, om) / run.e_ref,
+                        "max_overlap_ratio": max_overlap_ratio(pos, run.bed.topology.element_radius,
+                                                               run.bed.container[0]),
                         "wall_s": wall}
     return result
 
@@ -547,7 +563,7 @@ def main(argv: list[str] | None = None) -> int:
             r = s[name]
             print(f"  {name}: phi = {r['packing_fraction']:.4f} (paper's rule "
                   f"{r['packing_fraction_paper']:.4f}), E_k/E_ref = {r['e_k_over_e_ref']:.2e}, "
-                  f"{r['wall_s']:.0f} s", flush=True)
+                  f"max overlap {r['max_overlap_ratio']:.2e} r, {r['wall_s']:.0f} s", flush=True)
         doc["settle"] = s
 
     doc["load_1min_end"] = load_average()

@@ -102,7 +102,7 @@ class World:
         self.torque = ti.field(real, self.n)    # total torque about the mass centre, N m
         self.mass = ti.field(real, self.n)      # kg
         self.inertia = ti.field(real, self.n)   # kg m^2
-        self.inv_mass = ti.field(real, self.n)     # 1/kg (the force pass multiplies; divisions cost ~20x)
+        self.inv_mass = ti.field(real, self.n)     # 1/kg (the force pass multiplies)
         self.inv_inertia = ti.field(real, self.n)  # 1/(kg m^2)
         self.start = ti.field(ti.i32, self.n)   # first element
         self.end = ti.field(ti.i32, self.n)     # one past the last element
@@ -369,9 +369,9 @@ class World:
         Explicit-step limits: m_n = 1 / inv_mn and m_t = 1 / inv_mt are the
         effective masses of the contact point along n and t (translation and
         rotation of both bodies; at an ellipse's tip about m / 4.5), shared
-        among the contacts of the busier body. Dashpots whose sum exceeds ~2 m / dt on one body make the
-        explicit step diverge (a period-2 oscillation seen on ellipses at
-        e = 0.02 with Coulomb friction); so the normal and tangential damping
+        among the contacts of the busier body. Dashpots whose sum exceeds
+        ~2 m / dt on one body make the explicit step diverge (a period-2
+        oscillation seen on ellipses at e = 0.02 with Coulomb friction); so the normal and tangential damping
         coefficients and the Coulomb ramp's slope are each capped at
         m_{n,t} / (2 dt). Head-on disk collisions at the default time step
         never reach the cap (c dt / m* is ~0.1 even at e = 0.02);

@@ -1,10 +1,15 @@
 # glass_ica: the bed of glass_pour.yaml packed by the ICA, finished at real stiffness.
 #
-# Coated stage: Y softened to 6.5e6 Pa (a ~100x longer time step), e = 0.02,
-# coats of 3 x delta_max sized for the softened overlap at the estimated bed
-# depth (corrected Eq. (6)-(7)). Release when settled: real Y = 6.5e10 Pa,
+# Coated stage: Y softened to 6.5e6 Pa (a ~50x longer time step), e = 0.02,
+# coats of 1.2 x delta_max sized for the softened overlap at the estimated bed
+# depth (corrected Eq. (6)-(7)): thinner coats leave less to collapse at
+# release (3 x delta_max took 298 s against 224 s for 1.2, same phi within
+# 0.001; outputs/glass_sweep). Release when E_k/E_ref < 1e-3 and phi steady:
+# the settled soft bed keeps a slow breathing mode (period ~0.03 s) whose
+# energy decays over ~1 s without moving the grains. Then real Y = 6.5e10 Pa,
 # e = 0.2 and time step, coats removed at once; the run goes on at real
-# stiffness until the same packed criterion as glass_pour holds.
+# stiffness until the same packed criterion as glass_pour holds. Both presets
+# adapt dt to the measured speeds (timestep.adapt).
 name: glass_ica
 seed: 11
 gravity: 9.81
@@ -20,11 +25,12 @@ grains:
 protocol:
   kind: ica
   ica:
-    coat_factor: 3.0
+    coat_factor: 1.2
     restitution: 0.02
     young: 6.5e6
-    release: {energy_ratio: 1.0e-4, drift: 1.0e-3, window: 0.1, max_time: 2.5}
+    release: {energy_ratio: 1.0e-3, drift: 1.0e-3, window: 0.1, max_time: 2.5}
 stop:
   max_time: 3.0
   packed: {energy_ratio: 1.0e-5, drift: 1.0e-3, window: 0.05}
 measure: {every: 0.005}
+timestep: {adapt: true}

@@ -435,7 +435,7 @@ class Run:
         self.ctl.set_gravity_factor(c["gravity_factor"])
         self.ctl.set_coats(data.pop("coat"))
         self.ctl.timestep = c["timestep"]
-        self.ctl.v_measured = c["v_measured"]
+        self.ctl.v_measured = c.get("v_measured")
         self.protocol.restore(meta["protocol"], self.ctl)
         for k, crit in self._criteria().items():
             crit.samples = [tuple(x) for x in meta["criteria"][k]["samples"]]
