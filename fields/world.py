@@ -720,7 +720,8 @@ class World:
 
     _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
                           "ncont_prev",
-                          "pos_build", "nbr_count", "nbr", "hist", "wall_hist", "flags")
+                          "pos_build", "nbr_count", "nbr", "hist", "wall_count", "wall_nbr", "wall_hist",
+                          "flags")
 
     def checkpoint(self) -> dict:
         """Everything the integrator carries between steps (with the contact history), as arrays.
@@ -732,8 +733,19 @@ class World:
         return {f"world_{k}": getattr(self, k).to_numpy() for k in self._CHECKPOINT_FIELDS}
 
     def restore(self, data: dict) -> None:
-        """Load a `checkpoint()`; the next step continues where it was taken."""
+        """Load a `checkpoint()`; the next step continues where it was taken.
+
+        A checkpoint without the wall list (written before it existed) rebuilds the lists.
+        """
+        stale = False
         for k in self._CHECKPOINT_FIELDS:
-            getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
+            if f"world_{k}" in data:
+                getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
+            elif k in ("wall_count", "wall_nbr"):
+                stale = True
+            else:
+                raise KeyError(f"world_{k}")
+        if stale:
+            self.flags[1] = 1
         self._place_elements()
         self._primed = True

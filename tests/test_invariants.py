@@ -340,6 +340,30 @@ def test_grid_neighbours_equal_brute_force(ti_cpu, serial):
     assert n_nb >= 50, f"the check needs many neighbour pairs: {n_nb}, expected >= 50"
 
 
+@pytest.mark.parametrize("tangential", ["coulomb", "mindlin"])
+def test_checkpoint_restores_the_run_exactly(ti_cpu, tangential):
+    """A world restored from a checkpoint into a fresh World steps bit-identically on the
+    serial path: positions, contact history, neighbour and wall lists all carried."""
+    tree = _dense_tree()
+    tree["contact"] = {"tangential": tangential}
+    run = make_run(tree)
+    run.start()
+    w = run.world
+    assert w.serial
+    w.step(int(round(0.08 / float(w.dt[None]))))        # well into the pour: grains on every wall
+    saved = w.checkpoint()
+    assert {j for _, j in w.wall_pairs()} >= {0, 1, 2}, "the check needs grains listed on three walls"
+    w.step(400)
+    again = make_run(tree)
+    again.start()
+    again.world.restore(saved)
+    again.world.step(400)
+    a, b = w.state(), again.world.state()
+    for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
+        assert np.array_equal(a[k], b[k]), f"{k} differs after restore + 400 steps ({tangential})"
+    assert w.wall_pairs() == again.world.wall_pairs() and w.neighbour_pairs() == again.world.neighbour_pairs()
+
+
 # ------------------------------------------------------------------ single precision
 BOUNCE_E = 0.6
 
