@@ -341,9 +341,9 @@ class World:
             # Walls within reach, so the force pass visits those only; a wall left out has
             # no contact until the next rebuild, and so no tangential history.
             nw = 0
+            cut_w = ri + skin
             for w in range(self.n_walls):
-                cut = ri + skin
-                if self._wall_vector(w, pi).norm_sqr() < cut * cut:
+                if self._wall_vector(w, pi).norm_sqr() < cut_w * cut_w:
                     if nw < ti.static(self.wall_slots):
                         self.wall_nbr[i, nw] = w
                         nw += 1
@@ -371,9 +371,9 @@ class World:
         rotation of both bodies; at an ellipse's tip about m / 4.5), shared
         among the contacts of the busier body. Dashpots whose sum exceeds
         ~2 m / dt on one body make the explicit step diverge (a period-2
-        oscillation seen on ellipses at e = 0.02 with Coulomb friction); so the normal and tangential damping
-        coefficients and the Coulomb ramp's slope are each capped at
-        m_{n,t} / (2 dt). Head-on disk collisions at the default time step
+        oscillation seen on ellipses at e = 0.02 with Coulomb friction); so
+        the normal and tangential damping coefficients and the Coulomb ramp's
+        slope are each capped at m_{n,t} / (2 dt). Head-on disk collisions at the default time step
         never reach the cap (c dt / m* is ~0.1 even at e = 0.02);
         `World.damping_capped` counts the contact-steps where it binds.
         """
