@@ -57,6 +57,14 @@ class NeighbourOverflow(RuntimeError):
     """The neighbour list ran out of slots; raise `neighbour.max_per_element`."""
 
 
+# The last-resort guard: a body whose dashpots summed to dt * sum c/m above this in the
+# previous force pass has them scaled down to it, and likewise its Coulomb ramps (the
+# explicit step diverges near dt * sum c/m = 1 of both together, PHYSICS.md "Stability is
+# per body"). The time step is chosen so that it never binds; World.guarded_contact_steps
+# counts the contact-steps whose force it changed.
+GUARD_DEMAND = 0.5
+
+
 @ti.func
 def _cross(a, b):
     """z component of a x b for 2-vectors."""
@@ -96,8 +104,12 @@ class World:
         self.v_pred = ti.field(vec, self.n)     # predicted full-step velocity, m/s
         self.w_pred = ti.field(real, self.n)    # predicted full-step angular velocity, rad/s
         self.rot = ti.field(vec, self.n)        # (cos theta, sin theta), multi-element clusters only
-        self.ncont = ti.field(ti.i32, self.n)   # contacts of the cluster in this force pass
-        self.ncont_prev = ti.field(ti.i32, self.n)  # ... in the previous one (damping caps)
+        # explicit-step demand of the cluster's contacts (PHYSICS.md "Stability is per body"):
+        self.lam = ti.field(real, self.n)       # sum_k c_k / m_k of its dashpots in this force pass, 1/s
+        self.lam_prev = ti.field(real, self.n)  # ... in the previous one (read by the last-resort guard)
+        self.ramp = ti.field(real, self.n)      # the same of the Coulomb ramps' slopes mu F_n / v_reg, 1/s
+        self.ramp_prev = ti.field(real, self.n)
+        self.om2 = ti.field(real, self.n)       # sum_k k_k / m_k of its contact springs, 1/s^2
         self.force = ti.field(vec, self.n)      # total force, N
         self.torque = ti.field(real, self.n)    # total torque about the mass centre, N m
         self.mass = ti.field(real, self.n)      # kg
@@ -157,8 +169,10 @@ class World:
         self.cell_elems = ti.field(ti.i32, self.m)
 
         # --- flags and reduction results ---
-        self.flags = ti.field(ti.i32, 4)     # [0] neighbour overflow, [1] rebuild needed, [2] rebuilds,
-                                             # [3] contact-steps whose damping hit the explicit-step cap
+        self.flags = ti.field(ti.i32, 3)     # [0] neighbour overflow, [1] rebuild needed, [2] rebuilds
+        self.counts = ti.field(ti.i64, 2)    # [0] contact-steps, [1] of them damped by the guard
+        self.stab = ti.field(real, 2)        # since the last stability() call: max over clusters of
+                                             # sum c/m (1/s) and of sum k/m (1/s^2)
         self.red = ti.field(real, 4)         # reductions: E_trans, E_rot, max overlap ratio, -
         self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
         self.pair_n = ti.field(ti.i32, ())
@@ -354,40 +368,50 @@ class World:
             self.wall_count[i] = nw
 
     @ti.func
-    def _contact(self, delta, n, r_eff, m_eff, inv_mn, inv_mt, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt):
-        """Force on body i at one contact, and the updated tangential history.
+    def _contact(self, delta, n, r_eff, inv_mn, inv_mt, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt,
+                 guard, guard_ramp, advance: ti.template()):
+        """Force on body i at one contact, its updated tangential history, and its explicit-step demand.
 
         Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
             F_n = 4/3 Y* sqrt(R*) delta^{3/2} - eta delta^{p} v_n,
-            eta = -2 sqrt(5/6) beta sqrt(2 Y* sqrt(R*) m*),
+            eta = -2 sqrt(5/6) beta sqrt(2 Y* sqrt(R*) m_n),
         p = 1/4 (tsuji: S_n = 2 Y* sqrt(R* delta) inside the square root) or
         p = 1/2 (kuwabara_kono, as the paper's code). Tangential: coulomb,
-        |F_t| = mu F_n (ICA paper Eq. (5)) ramped linearly below a slip speed;
-        mindlin, k_t = 8 G* sqrt(R* delta) history spring, capped at mu F_n on
-        its elastic part (LIGGGHTS tangential_history).
+        |F_t| = mu F_n (ICA paper Eq. (5)) ramped linearly below the slip speed
+        `slip_velocity`; mindlin, k_t = 8 G* sqrt(R* delta) history spring with
+        the dashpot -2 sqrt(5/6) beta sqrt(k_t m_t), capped at mu F_n on its
+        elastic part (LIGGGHTS tangential_history).
 
-        Explicit-step limits: m_n = 1 / inv_mn and m_t = 1 / inv_mt are the
-        effective masses of the contact point along n and t (translation and
-        rotation of both bodies; at an ellipse's tip about m / 4.5), shared
-        among the contacts of the busier body. Dashpots whose sum exceeds
-        ~2 m / dt on one body make the explicit step diverge (a period-2
-        oscillation seen on ellipses at e = 0.02 with Coulomb friction); so
-        the normal and tangential damping coefficients and the Coulomb ramp's
-        slope are each capped at m_{n,t} / (2 dt). Head-on disk collisions at the default time step
-        never reach the cap (c dt / m* is ~0.1 even at e = 0.02);
-        `World.damping_capped` counts the contact-steps where it binds.
+        m_n = 1 / inv_mn and m_t = 1 / inv_mt are the contact point's effective
+        masses along n and t (translation and rotation of both bodies, PHYSICS.md
+        "Clumps respond with the contact point's mass"): a rigid clump then
+        realises the restitution e at its contact point for any geometry.
+
+        Returns (force, history, lam, ramp, om2, guarded): lam = sum of c / m over
+        the contact's dashpots (normal and Mindlin tangential), 1/s; ramp = the
+        Coulomb ramp's slope mu F_n / v_reg over m_t, 1/s (counted sliding or
+        not: a sliding contact may stick in the next step); om2 = sum of k / m
+        over its springs (dF_n/d delta and k_t), 1/s^2. The time step is chosen
+        so that dt * sum_k (lam_k + ramp_k) over a body's contacts stays well
+        below 1 (workbench.run.Controls). `guard` and `guard_ramp` (<= 1) scale
+        the dashpots and the ramp's slope down only where that failed (the
+        last-resort guard); `guarded` says whether that changed the force.
+        With `advance` False (priming the forces at t) the Mindlin history is
+        used as it stands, without this step's increment.
         """
         vn = vr.dot(n)
         sqrt_rd = ti.sqrt(r_eff * delta)
-        fn = 4.0 / 3.0 * y_eff * sqrt_rd * delta
-        eta0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff * ti.sqrt(r_eff) * m_eff)
+        s_n = 2.0 * y_eff * sqrt_rd                  # normal contact stiffness dF_n/d delta, N/m
+        fn = s_n * delta * (2.0 / 3.0)               # = 4/3 Y* sqrt(R*) delta^{3/2}
+        eta0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff * ti.sqrt(r_eff) / inv_mn)
         eta = eta0 * ti.sqrt(delta)
         if ti.static(self.opts.damping == "tsuji"):
-            eta = eta0 * ti.sqrt(ti.sqrt(delta))   # delta^(1/4), far cheaper than pow
-        if eta * inv_mn * dt > 0.5:                # eta > m_n / (2 dt)
-            eta = 0.5 / (inv_mn * dt)
-            self.flags[3] += 1
-        fn -= eta * vn
+            eta = eta0 * ti.sqrt(ti.sqrt(delta))     # delta^(1/4), far cheaper than pow
+        lam = eta * inv_mn
+        ramp = 0.0
+        om2 = s_n * inv_mn
+        guarded = guard < 1.0
+        fn -= guard * eta * vn
         if ti.static(self.opts.clip_tensile):
             fn = ti.max(fn, 0.0)
         f = fn * n
@@ -396,9 +420,12 @@ class World:
         h_new = hist
         if ti.static(self.opts.tangential == "coulomb"):
             vt_mag = vt.norm()
+            v_reg = self.opts.slip_velocity
+            ramp = mu * fn_pos / v_reg * inv_mt   # the ramp is a dashpot, sliding or not (it may stick next)
             if vt_mag > 0.0:   # mu F_n min(1, |v_t| / v_reg) along -v_t
-                v_reg = ti.max(self.opts.slip_velocity, 2.0 * mu * fn_pos * dt * inv_mt)
-                f -= mu * fn_pos / ti.max(vt_mag, v_reg) * vt
+                f -= mu * fn_pos / ti.max(vt_mag, v_reg / guard_ramp) * vt
+            if vt_mag < v_reg / guard_ramp and guard_ramp < 1.0:
+                guarded = True   # the guard changed a sticking contact's force (sliding ones keep mu F_n)
         else:
             # rotate into the current tangent line t, keeping its length (2-D: h -> +-|h| t)
             t = _perp(n)
@@ -406,9 +433,11 @@ class World:
             h_new = ti.Vector([0.0, 0.0])
             if h_t != 0.0:
                 h_new = (hist.norm() if h_t > 0.0 else -hist.norm()) * t
-            vt_half = vr_half - vr_half.dot(n) * n
-            h_new += vt_half * dt
+            if ti.static(advance):
+                vt_half = vr_half - vr_half.dot(n) * n
+                h_new += vt_half * dt
             kt = 8.0 * g_eff * sqrt_rd
+            om2 += kt * inv_mt
             ft_el = -kt * h_new
             cap = mu * fn_pos
             ft_mag = ft_el.norm()
@@ -417,11 +446,18 @@ class World:
                     h_new *= cap / ft_mag
                 f += -kt * h_new
             else:
-                gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt * m_eff)
-                if gt * inv_mt * dt > 0.5:             # gt > m_t / (2 dt)
-                    gt = 0.5 / (inv_mt * dt)
-                f += ft_el - gt * vt
-        return f, h_new
+                gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt / inv_mt)
+                lam += gt * inv_mt
+                f += ft_el - guard * gt * vt
+        return f, h_new, lam, ramp, om2, guarded
+
+    @ti.func
+    def _guard(self, demand):
+        """Scale of the last-resort guard: 1 unless dt * sum c/m of a body exceeded GUARD_DEMAND."""
+        g = 1.0
+        if demand > GUARD_DEMAND:
+            g = GUARD_DEMAND / demand
+        return g
 
     @ti.func
     def _wall_vector(self, w, p):
@@ -443,10 +479,11 @@ class World:
         return self.v_pred[c] + self.w_pred[c] * _perp(r), self.v[c] + self.omega[c] * _perp(r)
 
     @ti.func
-    def _pair_forces_body(self):
+    def _pair_forces_body(self, advance: ti.template()):
         y_eff, g_eff, beta, mu = self.pp[0], self.pp[1], self.pp[2], self.pp[3]
         dt = self.dt[None]
         for i in range(self.m):
+            touching, guarded = 0, 0
             for k in range(self.nbr_count[i]):
                 j = self.nbr[i, k]
                 d = self.pos[i] - self.pos[j]
@@ -461,28 +498,46 @@ class World:
                     vi, vi_h = self._velocity_at(ci, cp)
                     vj, vj_h = self._velocity_at(cj, cp)
                     t = _perp(n)
-                    busy = ti.cast(ti.max(1, ti.max(self.ncont_prev[ci], self.ncont_prev[cj])), self.real)
-                    inv_mn = busy * (self._inv_point_mass(ci, cp, n) + self._inv_point_mass(cj, cp, n))
-                    inv_mt = busy * (self._inv_point_mass(ci, cp, t) + self._inv_point_mass(cj, cp, t))
-                    self.ncont[ci] += 1
-                    self.ncont[cj] += 1
-                    m_eff = 1.0 / (self.inv_mass[ci] + self.inv_mass[cj])
-                    f, h = self._contact(delta, n, ri * rj / (ri + rj), m_eff, inv_mn, inv_mt,
-                                         vi - vj, vi_h - vj_h, self.hist[i, k],
-                                         y_eff, g_eff, beta, mu, dt)
+                    inv_mn = self._inv_point_mass(ci, cp, n) + self._inv_point_mass(cj, cp, n)
+                    inv_mt = self._inv_point_mass(ci, cp, t) + self._inv_point_mass(cj, cp, t)
+                    guard = self._guard(dt * ti.max(self.lam_prev[ci], self.lam_prev[cj]))
+                    guard_ramp = self._guard(dt * ti.max(self.ramp_prev[ci], self.ramp_prev[cj]))
+                    f, h, lam, ramp, om2, hit = self._contact(
+                        delta, n, ri * rj / (ri + rj), inv_mn, inv_mt, vi - vj, vi_h - vj_h, self.hist[i, k],
+                        y_eff, g_eff, beta, mu, dt, guard, guard_ramp, advance)
+                    touching += 1
+                    if hit:
+                        guarded += 1
+                    self.lam[ci] += lam
+                    self.lam[cj] += lam
+                    self.ramp[ci] += ramp
+                    self.ramp[cj] += ramp
+                    self.om2[ci] += om2
+                    self.om2[cj] += om2
                     self.f_el[i] += f
                     self.f_el[j] -= f
                     self.t_el[i] += _cross(cp - self.pos[i], f)
                     self.t_el[j] -= _cross(cp - self.pos[j], f)
-                    if ti.static(self._history):
+                    if ti.static(self._history and advance):
                         self.hist[i, k] = h
-                elif ti.static(self._history):
+                elif ti.static(self._history and advance):
                     self.hist[i, k] = ti.Vector([0.0, 0.0])
+            if ti.static(advance):
+                self._count(touching, guarded)
 
     @ti.func
-    def _wall_forces_body(self):
+    def _count(self, touching, guarded):
+        """Contact-steps and guarded contact-steps, in 64 bits (one atomic per element, not per contact)."""
+        if touching > 0:
+            self.counts[0] += ti.cast(touching, ti.i64)
+            if guarded > 0:
+                self.counts[1] += ti.cast(guarded, ti.i64)
+
+    @ti.func
+    def _wall_forces_body(self, advance: ti.template()):
         dt = self.dt[None]
         for i in range(self.m):
+            touching, guarded = 0, 0
             ri = self.radius[i] + self.coat[i]
             for k in range(self.wall_count[i]):
                 w = self.wall_nbr[i, k]
@@ -495,20 +550,28 @@ class World:
                     c = self.cluster[i]
                     cp = self.pos[i] - (ri - 0.5 * delta) * n
                     vi, vi_h = self._velocity_at(c, cp)
-                    # the wall: infinite radius and mass, R* = r, m* = m (PHYSICS.md)
-                    busy = ti.cast(ti.max(1, self.ncont_prev[c]), self.real)
-                    inv_mn = busy * self._inv_point_mass(c, cp, n)
-                    inv_mt = busy * self._inv_point_mass(c, cp, _perp(n))
-                    self.ncont[c] += 1
-                    f, h = self._contact(delta, n, ri, self.mass[c], inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w],
-                                         self.wall_y[w], self.wall_g[w], self.wall_beta[w],
-                                         self.wall_mu[w], dt)
+                    # the wall: infinite radius and mass, R* = r (PHYSICS.md); m_n of the body alone
+                    inv_mn = self._inv_point_mass(c, cp, n)
+                    inv_mt = self._inv_point_mass(c, cp, _perp(n))
+                    guard = self._guard(dt * self.lam_prev[c])
+                    guard_ramp = self._guard(dt * self.ramp_prev[c])
+                    f, h, lam, ramp, om2, hit = self._contact(
+                        delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w],
+                        self.wall_g[w], self.wall_beta[w], self.wall_mu[w], dt, guard, guard_ramp, advance)
+                    touching += 1
+                    if hit:
+                        guarded += 1
+                    self.lam[c] += lam
+                    self.ramp[c] += ramp
+                    self.om2[c] += om2
                     self.f_el[i] += f
                     self.t_el[i] += _cross(cp - self.pos[i], f)
-                    if ti.static(self._history):
+                    if ti.static(self._history and advance):
                         self.wall_hist[i, w] = h
-                elif ti.static(self._history):
+                elif ti.static(self._history and advance):
                     self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+            if ti.static(advance):
+                self._count(touching, guarded)
 
     @ti.func
     def _gather_body(self, kick):
@@ -525,8 +588,13 @@ class World:
                 self.t_el[e] = 0.0
             self.force[c] = f
             self.torque[c] = t
-            self.ncont_prev[c] = self.ncont[c]
-            self.ncont[c] = 0
+            self.lam_prev[c] = self.lam[c]
+            self.ramp_prev[c] = self.ramp[c]
+            ti.atomic_max(self.stab[0], self.lam[c] + self.ramp[c])
+            ti.atomic_max(self.stab[1], self.om2[c])
+            self.lam[c] = 0.0
+            self.ramp[c] = 0.0
+            self.om2[c] = 0.0
             self.acc[c] = f * self.inv_mass[c] + g
             self.alpha[c] = t * self.inv_inertia[c]
             if kick:
@@ -582,10 +650,10 @@ class World:
         self.flags[2] += 1
 
     @ti.func
-    def _forces_body(self):
-        self._pair_forces_body()
+    def _forces_body(self, advance: ti.template()):
+        self._pair_forces_body(advance)
         if ti.static(self.n_walls > 0):
-            self._wall_forces_body()
+            self._wall_forces_body(advance)
 
     # Parallel path: one kernel per stage, driven from Python (large beds).
     @ti.kernel
@@ -601,8 +669,15 @@ class World:
         self._rebuild_body()
 
     @ti.kernel
-    def _forces(self):
-        self._forces_body()
+    def _forces(self, advance: ti.template()):
+        self._forces_body(advance)
+
+    @ti.kernel
+    def _predict_as_current(self):
+        """Priming evaluates the forces at t: the damping then sees the current velocities."""
+        for c in range(self.n):
+            self.v_pred[c] = self.v[c]
+            self.w_pred[c] = self.omega[c]
 
     @ti.kernel
     def _gather(self, kick: ti.i32):
@@ -617,7 +692,7 @@ class World:
             self._kick_drift_body()
             if self.flags[1] != 0:
                 self._rebuild_body()
-            self._forces_body()
+            self._forces_body(True)
             self._gather_body(1)
 
     # ------------------------------------------------------------------ driving
@@ -636,9 +711,25 @@ class World:
         return int(self.flags[2])
 
     @property
-    def damping_capped(self) -> int:
-        """Contact-steps so far whose normal damping was capped for explicit-step stability."""
-        return int(self.flags[3])
+    def contact_steps(self) -> int:
+        """Contact-steps so far (touching element pairs and element-wall pairs, summed over steps)."""
+        return int(self.counts[0])
+
+    @property
+    def guarded_contact_steps(self) -> int:
+        """Contact-steps so far whose dashpots the last-resort guard scaled down (should be ~0)."""
+        return int(self.counts[1])
+
+    def stability(self) -> tuple[float, float]:
+        """Largest explicit-step demand of any cluster since the last call, then reset.
+
+        Returns (max over clusters and steps of sum_k c_k/m_k, 1/s; of sum_k k_k/m_k, 1/s^2):
+        the step resolves every dashpot while dt x the first stays well below 1 and
+        every spring while dt x sqrt(the second) stays well below 2 (PHYSICS.md).
+        """
+        s = self.stab.to_numpy()
+        self.stab.fill(0.0)
+        return float(s[0]), float(s[1])
 
     def rebuild(self) -> None:
         """Rebuild the cell grid and the neighbour list (count, scan, scatter, list)."""
@@ -649,7 +740,8 @@ class World:
         """Place elements, build the neighbour list and compute the accelerations at t."""
         self._place_elements()
         self.rebuild()
-        self._forces()
+        self._predict_as_current()
+        self._forces(False)
         self._gather(0)
         self._primed = True
 
@@ -668,7 +760,7 @@ class World:
                 self._kick_drift()
                 if self.flags[1]:
                     self._rebuild()
-                self._forces()
+                self._forces(True)
                 self._gather(1)
         self._check_overflow()
         self.steps_done += n_steps
@@ -719,7 +811,7 @@ class World:
         }
 
     _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
-                          "ncont_prev",
+                          "lam_prev", "ramp_prev", "stab", "counts",
                           "pos_build", "nbr_count", "nbr", "hist", "wall_count", "wall_nbr", "wall_hist",
                           "flags")
 

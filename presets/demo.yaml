@@ -10,7 +10,7 @@ seed: 7
 gravity: 9.81
 container: {width: 0.15, height: 0.25}
 material: {density: 2600, young: 6.5e6, poisson: 0.25, restitution: 0.2, friction: 0.5}
-contact: {damping: tsuji, tangential: coulomb}
+contact: {damping: tsuji, tangential: mindlin}
 grains:
   - shape: ellipse
     count: 300

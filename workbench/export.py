@@ -809,7 +809,7 @@ def _host_area(state: dict) -> np.ndarray:
 
 def _deck_timestep(p, bed, young: float, gravity_factor: float = 1.0,
                    v_expected: float | None = None) -> float:
-    """The time step workbench.run.Controls.retime gives for this Y and speed estimate, s."""
+    """The rule's time step of workbench.run.Controls.retime for this Y and speed estimate, s."""
     ts, m, topo = p.timestep, p.material, bed.topology
     if ts.v_max is not None:
         v_max = ts.v_max
@@ -819,10 +819,13 @@ def _deck_timestep(p, bed, young: float, gravity_factor: float = 1.0,
         top = float(np.max(bed.position[:, 1] + bed.cluster_semi_axes[:, 0]))
         v0 = float(np.max(np.hypot(bed.velocity[:, 0], bed.velocity[:, 1])))
         v_max = v0 + math.sqrt(2.0 * float(np.hypot(*p.gravity)) * gravity_factor * max(top, 0.0))
-    info = physics.stable_time_step(float(np.min(topo.element_radius)),
-                                    float(np.min(topo.cluster_mass)), m.density, young,
+    m_point = float(np.min(physics.contact_point_mass(topo.cluster_mass, topo.cluster_inertia,
+                                                      topo.element_offset, topo.element_cluster)))
+    info = physics.stable_time_step(float(np.min(topo.element_radius)), m_point, m.density, young,
                                     m.poisson, v_max, ts.rayleigh_fraction, ts.steps_per_contact)
-    return ts.dt if ts.dt is not None else info["dt"]
+    # The engine also keeps dt within the dashpots' measured stability limit, which a
+    # fixed-step LAMMPS deck cannot follow: the deck uses the rule's dt x timestep.factor.
+    return ts.dt if ts.dt is not None else ts.factor * info["dt"]
 
 
 def _coulomb_xt(p, radius: float, depth: float, y_eff: float, alpha: float, m_eff: float,
@@ -862,7 +865,9 @@ def _deck_contacts(p, bed, depth: float, young: float, restitution: float,
         alpha = math.sqrt(5.0) * abs(physics.contact_beta(e, clip))
         m_eff, r_eff = (mass, r) if wall else (0.5 * mass, 0.5 * r)
         m_t = 1.0 / ((1 if wall else 2) * (1.0 / mass + r * r / inertia))
-        xt = (math.sqrt(4.0 * g_eff / y_eff) if p.contact.tangential == "mindlin" else
+        # the engine's tangential dashpot is sqrt(k_t m_t) against the normal one's sqrt(S_n m_n)
+        # (contact-point masses; a disk's m_n is its m*): LAMMPS scales its normal one by xt
+        xt = (math.sqrt(4.0 * g_eff / y_eff * m_t / m_eff) if p.contact.tangential == "mindlin" else
               _coulomb_xt(p, r, depth, y_eff, alpha, m_eff, r_eff, m_t, mu, dt))
         laws.append(_DeckContact(2.0 * (1.0 - m.poisson) * y_eff if wall else young, m.poisson,
                                  e, lammps_tsuji_coefficient(alpha), 8.0 * g_eff, xt, mu))

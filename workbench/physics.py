@@ -149,18 +149,38 @@ def rayleigh_time(r_min: float, density: float, young: float, poisson: float) ->
     return math.pi * r_min * math.sqrt(density / g) / (0.1631 * poisson + 0.8766)
 
 
-def stable_time_step(r_min: float, m_min: float, density: float, young: float,
+def contact_point_mass(mass: np.ndarray, inertia: np.ndarray, element_offset: np.ndarray,
+                       element_cluster: np.ndarray) -> np.ndarray:
+    """Each cluster's lightest contact point: min over its surface of 1 / (1/m + (r x n)^2 / I), kg.
+
+    A contact on element e with normal n sits at r = o_e - r_e n from the mass
+    centre, so r x n = o_e x n, largest (|o_e|) for n normal to the offset: an
+    ellipse's tip element touched on its side (about m / 4.5 for the paper's
+    grain). A disk's is its mass. PHYSICS.md "Clumps respond with the contact
+    point's mass".
+    """
+    reach2 = np.zeros(len(mass))
+    np.maximum.at(reach2, element_cluster, np.einsum("ij,ij->i", element_offset, element_offset))
+    return 1.0 / (1.0 / np.asarray(mass) + reach2 / np.asarray(inertia))
+
+
+def stable_time_step(r_min: float, m_point_min: float, density: float, young: float,
                      poisson: float, v_max: float, rayleigh_fraction: float = 0.2,
-                     steps_per_contact: float = 50.0) -> dict:
+                     steps_per_contact: float = 50.0, r_contact: float | None = None) -> dict:
     """dt = min(0.2 dt_R, t_c,el(r_min, v_max) / 50) (SPEC.md "Time step").
 
-    The collision time is that of the two lightest grains meeting head-on at
-    v_max through their smallest elements (R* = r_min / 2, m* = m_min / 2), the
-    shortest contact the bed can produce. Returns dt and both limits, s.
+    The collision time is that of the two lightest contact points of the bed
+    meeting head-on at v_max through the smallest contact radii (R* = r_min / 2,
+    m* = m_point_min / 2, see `contact_point_mass`), the shortest contact the
+    bed can produce: tip against tip for ellipses (r_contact, when coats enlarge
+    the contact radii, else r_min). Returns dt and both limits, s.
+    The dashpots summed over a body's contacts are resolved separately, from the
+    measured state (workbench.run.Controls.stabilise).
     """
     y_eff = effective_young(young, poisson, young, poisson)
     t_r = rayleigh_time(r_min, density, young, poisson)
-    t_c = hertz_contact_time(0.5 * m_min, 0.5 * r_min, y_eff, max(v_max, 1e-6))
+    r_c = r_min if r_contact is None else r_contact
+    t_c = hertz_contact_time(0.5 * m_point_min, 0.5 * r_c, y_eff, max(v_max, 1e-6))
     dt = min(rayleigh_fraction * t_r, t_c / steps_per_contact)
     return {"dt": dt, "rayleigh_time": t_r, "contact_time": t_c,
             "limit": "rayleigh" if rayleigh_fraction * t_r <= t_c / steps_per_contact else "contact"}

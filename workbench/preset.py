@@ -163,7 +163,8 @@ class Container:
 @dataclass(frozen=True)
 class Contact:
     damping: str = opt("tsuji", choice("tsuji", "kuwabara_kono"), "normal damping law")
-    tangential: str = opt("coulomb", choice("coulomb", "mindlin"), "tangential law")
+    tangential: str = opt("mindlin", choice("coulomb", "mindlin"),
+                          "tangential law (mindlin: history spring, the peers' default; coulomb: the paper's Eq. (5))")
     clip_tensile: bool = opt(False, boolean, "clip F_n at 0 (damping recalibrated so the COR stays e)")
     slip_velocity: float = opt(1e-4, positive, "coulomb: slip speed below which friction ramps to 0, m/s")
 
@@ -273,6 +274,11 @@ class Timestep:
     v_max: float | None = opt(None, optional(positive), "largest expected impact speed, m/s (unset: free fall)")
     adapt: bool = opt(False, boolean, "recompute dt at every measurement for the largest speed the grains "
                       "can reach before the next: 2 x (measured + g x measure.every), m/s")
+    damping_number: float = opt(0.3, interval(0.01, 0.8),
+                                "dt <= this / (largest sum over one grain's contacts of c / m: normal and "
+                                "tangential dashpots, the Coulomb ramp), measured every chunk of steps")
+    factor: float = opt(1.0, interval(0.0, 1.0, True, False),
+                        "multiply the computed dt by this (0.25: the convergence check at a quarter step)")
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,8 @@ from .protocols import make_protocol
 from .snapshot import Snapshot
 
 CHUNK_STEPS = 200   # steps between protocol updates (ramps are applied per chunk)
+GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps
+SPRING_NUMBER = 0.5  # dt x sqrt(largest sum k/m of a cluster's contacts) at most this (Verlet: < 2)
 
 
 class Controls:
@@ -45,6 +47,12 @@ class Controls:
         self.coat = np.zeros(bed.n_elements)
         self.timestep: dict = {}
         self.v_measured: float | None = None   # timestep.adapt: speed bound from the last measurement, m/s
+        self.dt_stable = math.inf        # stability limit measured over the last chunk, s
+        self.demand = (0.0, 0.0)         # that chunk's largest sum c/m (1/s) and sum k/m (1/s^2)
+        self._dt_set: float | None = None
+        topo = bed.topology
+        self.m_point_min = float(np.min(physics.contact_point_mass(
+            topo.cluster_mass, topo.cluster_inertia, topo.element_offset, topo.element_cluster)))
         top = bed.position[:, 1] + bed.cluster_semi_axes[:, 0]
         self._fall_height = float(np.max(top)) if len(top) else 0.0
         self._v0 = float(np.max(np.hypot(bed.velocity[:, 0], bed.velocity[:, 1]))) if len(top) else 0.0
@@ -76,12 +84,15 @@ class Controls:
         self.world.set_coats(self.coat)
 
     def retime(self, gravity_factor: float = 1.0, v_expected: float | None = None) -> float:
-        """Recompute dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md).
+        """Recompute the rule dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md).
 
-        v_max: timestep.v_max if set, else `v_expected` (a protocol's estimate at a
-        stage change), else with timestep.adapt the bound set by the last
-        measurement (`adapt`), else free fall from the highest grain under
-        gravity_factor x g.
+        t_c is the elastic Hertz contact of the two lightest contact points of
+        the bed (PHYSICS.md: an ellipse's tip weighs about m / 4.5) through the
+        smallest contact radii. v_max: timestep.v_max if set, else `v_expected`
+        (a protocol's estimate at a stage change), else with timestep.adapt the
+        bound set by the last measurement (`adapt`), else free fall from the
+        highest grain under gravity_factor x g. The step the world takes is
+        the smaller of this and the measured stability limit (`stabilise`).
         """
         ts, m, topo = self.p.timestep, self.p.material, self.bed.topology
         if ts.v_max is not None:
@@ -92,23 +103,58 @@ class Controls:
             v_max = self.v_measured
         else:
             v_max = self._v0 + math.sqrt(2.0 * self.g * gravity_factor * max(self._fall_height, 0.0))
-        info = physics.stable_time_step(float(np.min(topo.element_radius)), float(np.min(topo.cluster_mass)),
-                                        m.density, self.young, m.poisson, v_max,
-                                        ts.rayleigh_fraction, ts.steps_per_contact)
+        info = physics.stable_time_step(float(np.min(topo.element_radius)), self.m_point_min, m.density,
+                                        self.young, m.poisson, v_max, ts.rayleigh_fraction, ts.steps_per_contact,
+                                        r_contact=float(np.min(topo.element_radius + self.coat)))
         info["v_max"] = v_max
-        dt = info["dt"]
+        info["dt_rule"] = info["dt"]
+        self.timestep = info
+        return self._apply_dt()
+
+    def stabilise(self, damping_rate: float, spring_rate2: float) -> float:
+        """Bring dt within the stability limit measured over the last chunk of steps.
+
+        damping_rate: the largest sum over one cluster's contacts of c/m (1/s:
+        normal and tangential dashpots with the contact point's masses, and the
+        Coulomb ramp's slope mu F_n / v_reg); spring_rate2: the same of k/m
+        (1/s^2). The limit is dt <= timestep.damping_number / damping_rate and
+        dt <= 0.5 / sqrt(spring_rate2) (PHYSICS.md "Stability is per body"); it
+        falls at once and rises by at most 25 % a chunk.
+        """
+        limit = math.inf
+        if damping_rate > 0.0:
+            limit = self.p.timestep.damping_number / damping_rate
+        if spring_rate2 > 0.0:
+            limit = min(limit, SPRING_NUMBER / math.sqrt(spring_rate2))
+        if math.isfinite(self.dt_stable):
+            limit = min(limit, 1.25 * self.dt_stable)
+        self.dt_stable = limit
+        self.demand = (damping_rate, spring_rate2)
+        return self._apply_dt()
+
+    def _apply_dt(self) -> float:
+        """dt = timestep.factor x min(rule, stability limit), or the user's timestep.dt (warned when unsafe)."""
+        ts, info = self.p.timestep, self.timestep
+        if not info:
+            return float("nan")
+        safe = min(info["dt_rule"], self.dt_stable)
+        info["dt_stability"] = self.dt_stable if math.isfinite(self.dt_stable) else None
+        info["limit"] = "stability" if self.dt_stable < info["dt_rule"] else info["limit"]
+        dt = ts.factor * safe
         if ts.dt is not None:
-            if ts.dt > dt * (1 + 1e-9):
-                msg = (f"timestep.dt = {ts.dt:.4g} s exceeds the safe {dt:.4g} s "
-                       f"(0.2 x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
-                       f"{info['contact_time']:.4g} s / 50 at {v_max:.3g} m/s)")
-                if msg not in self.warnings:
+            if ts.dt > safe * (1 + 1e-9):
+                why = (f"the measured stability limit {self.dt_stable:.4g} s" if self.dt_stable < info["dt_rule"] else
+                       f"0.2 x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
+                       f"{info['contact_time']:.4g} s / 50 at {info['v_max']:.3g} m/s")
+                msg = f"timestep.dt = {ts.dt:.4g} s exceeds the safe {safe:.4g} s ({why})"
+                if not any(w.startswith(f"timestep.dt = {ts.dt:.4g} s exceeds") for w in self.warnings):
                     self.warnings.append(msg)
                     print(f"warning: {msg}", file=sys.stderr, flush=True)
             dt = ts.dt
         info["dt"] = dt
-        self.timestep = info
-        self.world.set_dt(dt)
+        if dt != self._dt_set:
+            self.world.set_dt(dt)
+            self._dt_set = dt
         return dt
 
     def adapt(self, speed: float, interval: float) -> None:
@@ -116,6 +162,20 @@ class Controls:
         one measurement interval); the Rayleigh limit still caps it (SPEC.md "Time step")."""
         self.v_measured = 2.0 * (speed + self.g * self.gravity_factor * interval)
         self.retime(self.gravity_factor)
+
+    def state(self) -> dict:
+        return {"young": self.young, "restitution": self.restitution, "gravity_factor": self.gravity_factor,
+                "timestep": self.timestep, "v_measured": self.v_measured,
+                "dt_stable": self.dt_stable if math.isfinite(self.dt_stable) else None}
+
+    def restore(self, c: dict, coat: np.ndarray) -> None:
+        self.set_material(c["young"], c["restitution"])
+        self.set_gravity_factor(c["gravity_factor"])
+        self.set_coats(coat)
+        self.timestep = c["timestep"]
+        self.v_measured = c.get("v_measured")
+        self.dt_stable = c["dt_stable"] if c.get("dt_stable") is not None else math.inf
+        self._dt_set = self.timestep.get("dt")   # the world's dt comes back with its checkpoint
 
 
 @dataclass
@@ -132,6 +192,9 @@ class RunState:
     packed_wall: float | None = None
     wall_start: float = 0.0
     wall_offset: float = 0.0   # wall seconds spent before a resume
+    contacts_seen: list = field(default_factory=lambda: [0, 0])   # world counters at the last count
+    stage_contacts: dict = field(default_factory=dict)   # stage -> [contact-steps, guarded contact-steps]
+    guard_warned: list = field(default_factory=list)     # stages already warned about
 
 
 class Run:
@@ -168,8 +231,7 @@ class Run:
                       np.hypot(topo.element_offset[:, 0], topo.element_offset[:, 1]) + topo.element_radius)
         k_max = preset.protocol.saa.gravity_factor if preset.protocol.kind in ("saa", "ica+saa") else 1.0
         # all the energy the bed can ever gain: kinetic at t = 0 plus the work gravity can do
-        self.e_budget = k_max * g * float(np.sum(self.bed.topology.cluster_mass *
-                                                 np.maximum(self.bed.position[:, 1], 0.0)))
+        self.e_budget = k_max * gravity_work_bound(self.bed, np.asarray(preset.gravity, dtype=np.float64))
         sp = preset.stop.packed
         self.packed = SteadyCriterion(sp.energy_ratio, sp.drift, sp.window)
         self.s = RunState()
@@ -234,7 +296,11 @@ class Run:
             "restitution": self.ctl.restitution, "young": self.ctl.young,
             "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
             "speed_max": self._max_speed(st),
-            "damping_capped": self.world.damping_capped,
+            "dt_rule": float(self.ctl.timestep.get("dt_rule", float("nan"))),
+            "dt_stability": self.ctl.dt_stable,
+            "damping_number": float(self.ctl.timestep.get("dt", float("nan"))) * self.ctl.demand[0],
+            "contact_steps": self.world.contact_steps,
+            "guarded_fraction": self.guarded_fraction().get(self.protocol.stage, 0.0),
             "steps": self.s.steps, "wall_s": self.wall(),
         }
         self.s.rows.append(row)
@@ -294,12 +360,33 @@ class Run:
             raise WorkbenchError(str(exc)) from None
         self.s.t += n * dt
         self.s.steps += n
+        self._count_contacts(self.protocol.stage)
+        self.ctl.stabilise(*self.world.stability())
         self.protocol.update(self.s.t, self.ctl)   # ramps and switches for the next chunk, at t
         if self.s.t >= self.s.next_measure - 1e-12:
             self._on_measure()
             self.s.next_measure += p.measure.every
         if self.renderer is not None and self.s.t >= self.s.next_frame - 1e-12:
             self._on_frame()
+
+    def _count_contacts(self, stage: str) -> None:
+        """Attribute the contact-steps (and guarded ones) since the last call to `stage`."""
+        total, guarded = self.world.contact_steps, self.world.guarded_contact_steps
+        seen = self.s.stage_contacts.setdefault(stage, [0, 0])
+        prev = self.s.contacts_seen
+        seen[0] += total - prev[0]
+        seen[1] += guarded - prev[1]
+        self.s.contacts_seen = [total, guarded]
+        if seen[1] > GUARD_WARN * seen[0] and stage not in self.s.guard_warned and seen[0] > 0:
+            self.s.guard_warned.append(stage)
+            print(f"warning: stage '{stage}': the last-resort damping guard bound on "
+                  f"{seen[1] / seen[0]:.2%} of contact-steps so far (more than {GUARD_WARN:.1%}); the result "
+                  "may depend on the time step. Lower timestep.damping_number or set timestep.dt smaller.",
+                  file=sys.stderr, flush=True)
+
+    def guarded_fraction(self) -> dict:
+        """Per stage: the fraction of contact-steps whose dashpots the guard scaled down."""
+        return {k: (g / n if n else 0.0) for k, (n, g) in self.s.stage_contacts.items()}
 
     def _on_measure(self) -> None:
         row = self.measure()
@@ -409,9 +496,7 @@ class Run:
             "config": output.resolved_text(self.p),
             "run": dataclasses.asdict(self.s) | {"wall_offset": self.wall()},
             "protocol": self.protocol.state(),
-            "controls": {"young": self.ctl.young, "restitution": self.ctl.restitution,
-                         "gravity_factor": self.ctl.gravity_factor, "timestep": self.ctl.timestep,
-                         "v_measured": self.ctl.v_measured},
+            "controls": self.ctl.state(),
             "criteria": {k: {"samples": c.samples, "reached": c.reached} for k, c in self._criteria().items()},
         }
         atomic.write_npz(self.checkpoint_path, meta=np.array(json.dumps(meta)),
@@ -430,17 +515,16 @@ class Run:
         if meta["config"] != output.resolved_text(self.p):
             raise WorkbenchError(f"--resume: {path} was written for another configuration; "
                                  f"compare {self.out / 'config.resolved.yaml'} with the preset and --set values")
-        c = meta["controls"]
-        self.ctl.set_material(c["young"], c["restitution"])
-        self.ctl.set_gravity_factor(c["gravity_factor"])
-        self.ctl.set_coats(data.pop("coat"))
-        self.ctl.timestep = c["timestep"]
-        self.ctl.v_measured = c.get("v_measured")
+        self.ctl.restore(meta["controls"], data.pop("coat"))
         self.protocol.restore(meta["protocol"], self.ctl)
         for k, crit in self._criteria().items():
             crit.samples = [tuple(x) for x in meta["criteria"][k]["samples"]]
             crit.reached = meta["criteria"][k]["reached"]
-        self.world.restore(data)
+        try:
+            self.world.restore(data)
+        except (KeyError, ValueError) as exc:
+            raise WorkbenchError(f"--resume: the checkpoint {path} was written by another version of the "
+                                 f"engine (it lacks or mis-sizes {exc}); run without --resume to start afresh") from None
         self.s = RunState(**meta["run"])
         self.s.wall_start = time.perf_counter()
 
@@ -477,7 +561,9 @@ class Run:
             "release_time_s": getattr(self.protocol, "release_time", None),
             "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
             "neighbour_rebuilds": self.world.rebuilds, "precision": self.p.precision, "arch": self.arch,
-            "damping_capped_contact_steps": self.world.damping_capped,
+            "contact_steps": self.world.contact_steps,
+            "guarded_contact_steps": self.world.guarded_contact_steps,
+            "guarded_fraction_by_stage": self.guarded_fraction(),
         }
 
     def finish(self) -> dict:
@@ -488,6 +574,25 @@ class Run:
                                output.final_arrays(self.bed, self.world.state(), self.s.t, self.p))
             output.write_summary(self.out / "summary.json", summary)
         return summary
+
+
+def gravity_work_bound(bed: Bed, gravity: np.ndarray) -> float:
+    """The most work gravity can do on the bed inside its container, J.
+
+    Each cluster can descend along the gravity vector g at most to the
+    container's lowest point in that direction (the wall vertex farthest along
+    g): W = sum m |g| max(0, max_q g^.q - g^.x). Tilted gravity included; with no
+    walls the fall is unbounded (inf).
+    """
+    g = float(np.hypot(*gravity))
+    if g == 0.0:
+        return 0.0
+    if len(bed.walls) == 0:
+        return math.inf
+    down = gravity / g
+    lowest = float(np.max(bed.walls.reshape(-1, 2) @ down))
+    drop = np.maximum(lowest - bed.position @ down, 0.0)
+    return g * float(np.sum(bed.topology.cluster_mass * drop))
 
 
 def stderr_progress(line: str) -> None:
