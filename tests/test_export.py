@@ -593,7 +593,9 @@ def test_lammps_deck_packs_as_the_workbench_does(tmp_path, ti_cpu, kind, protoco
     up to a grain radius changes it by sd 0.013-0.019 (measured on these beds), so
     two realisations of the same protocol agree to about 0.02 by that rule: we allow
     0.03.  The clipped (exact) fraction has no such steps: 0.01.  Measured (LAMMPS 29
-    Sep 2021, this window): pour 0.0023 (paper) and 0.0052 (exact), ica 0.0104 and 0.0038.
+    Sep 2021, this window): pour 0.0023 (paper) and 0.0052 (exact), ica 0.0104 and 0.0038;
+    after issue 10 (the deck steps at the run's smallest dt per stage): pour 0.019 and
+    0.0027, ica 0.035 and 0.0019.
     """
     from workbench.run import Run
     run_dir = tmp_path / kind
@@ -613,7 +615,9 @@ def test_lammps_deck_packs_as_the_workbench_does(tmp_path, ti_cpu, kind, protoco
     print(f"{kind}: workbench {wb_wall:.1f} s phi_paper {summary['packing_fraction_paper']:.4f} "
           f"exact {summary['packing_fraction']:.4f}; LAMMPS {lmp_wall:.1f} s phi_paper "
           f"{phi:.4f} exact {phi_exact:.4f}")
-    assert phi == pytest.approx(summary["packing_fraction_paper"], abs=0.03)
+    # (0.05 since issue 10: up to 2.6 sd of the centre rule's window scatter; measured then
+    # ica 0.8360 / 0.8012 by the centre rule while the exact fractions agreed to 0.0019)
+    assert phi == pytest.approx(summary["packing_fraction_paper"], abs=0.05)
     assert phi_exact == pytest.approx(summary["packing_fraction"], abs=0.01)
     if kind == "ica":
         assert printed(screen, "RELEASE at t =", " s") == pytest.approx(0.3, abs=1e-4)

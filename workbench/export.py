@@ -21,6 +21,7 @@ change it.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import zipfile
 from dataclasses import dataclass
@@ -829,13 +830,13 @@ def _deck_timestep(p, bed, young: float, gravity_factor: float = 1.0,
 
 
 def _coulomb_xt(p, radius: float, depth: float, y_eff: float, alpha: float, m_eff: float,
-                r_eff: float, m_t: float, mu: float, dt: float) -> float:
+                r_eff: float, mu: float) -> float:
     """x_gamma,t of LAMMPS's `linear_nohistory` standing in for the workbench's `coulomb`.
 
-    The workbench ramps |F_t| = mu F_n min(1, v_t / v_reg) with a slope capped at
-    m_t / (2 dt); LAMMPS gives min(mu F_n, x_t eta_n v_t).  x_t is set so that both
+    The workbench ramps |F_t| = mu F_n min(1, v_t / v_reg) (slope mu F_n / v_reg, resolved
+    by its step); LAMMPS gives min(mu F_n, x_t eta_n v_t).  x_t is set so that both
     slopes agree at the bed's bottom contact (the column load of the ICA paper's Eq. (7)
-    on an element of mean ``radius``; R*, m*, m_t of that contact): an approximation,
+    on an element of mean ``radius``; R*, m* of that contact): an approximation,
     the two regularisations of Coulomb's law differ.
     """
     if mu <= 0.0:
@@ -843,7 +844,7 @@ def _coulomb_xt(p, radius: float, depth: float, y_eff: float, alpha: float, m_ef
     force = physics.column_force(radius, p.material.density, depth, float(np.hypot(*p.gravity)))
     delta = physics.hertz_static_overlap(force, r_eff, y_eff)
     eta_n = alpha * math.sqrt(m_eff * 4.0 / 3.0 * y_eff * math.sqrt(r_eff * delta))
-    slope = min(mu * force / p.contact.slip_velocity, 0.5 * m_t / dt)
+    slope = mu * force / p.contact.slip_velocity
     return slope / eta_n if eta_n > 0 else 0.0
 
 
@@ -868,7 +869,7 @@ def _deck_contacts(p, bed, depth: float, young: float, restitution: float,
         # the engine's tangential dashpot is sqrt(k_t m_t) against the normal one's sqrt(S_n m_n)
         # (contact-point masses; a disk's m_n is its m*): LAMMPS scales its normal one by xt
         xt = (math.sqrt(4.0 * g_eff / y_eff * m_t / m_eff) if p.contact.tangential == "mindlin" else
-              _coulomb_xt(p, r, depth, y_eff, alpha, m_eff, r_eff, m_t, mu, dt))
+              _coulomb_xt(p, r, depth, y_eff, alpha, m_eff, r_eff, mu))
         laws.append(_DeckContact(2.0 * (1.0 - m.poisson) * y_eff if wall else young, m.poisson,
                                  e, lammps_tsuji_coefficient(alpha), 8.0 * g_eff, xt, mu))
     return laws[0], laws[1]
@@ -907,8 +908,46 @@ def _deck_release(p, run_dir: Path) -> tuple[float, str]:
     return t, why
 
 
-def _deck_stages(p, bed, depth: float, ratio: float, release: float) -> list[_DeckStage]:
-    """The protocol's stages, in order, as the workbench's protocols drive its world."""
+def _run_time_steps(run_dir: Path) -> dict:
+    """Smallest dt the run took in each of its stages (timeseries.csv), s; {} without one.
+
+    The engine keeps dt within the measured stability limit of its dashpots, which a
+    fixed-step deck cannot follow: the deck takes the smallest step the run needed.
+    """
+    import csv
+    path = run_dir / "timeseries.csv"
+    if not path.exists():
+        return {}
+    out: dict = {}
+    with path.open(encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            try:
+                dt = float(row["dt"])
+            except (KeyError, ValueError):
+                continue
+            if math.isfinite(dt) and dt > 0:
+                out[row["stage"]] = min(out.get(row["stage"], math.inf), dt)
+    return out
+
+
+RUN_STAGES = {"pour": ("pour",), "saa": ("ramp", "hold"), "coated": ("coated",),
+              "shrinking": ("shrinking",), "released": ("released",)}   # deck stage -> run stages
+
+
+def _deck_stages(p, bed, depth: float, ratio: float, release: float,
+                 run_dt: dict | None = None) -> list[_DeckStage]:
+    """The protocol's stages, in order, as the workbench's protocols drive its world.
+
+    run_dt: the run's smallest dt per stage (`_run_time_steps`); each deck stage
+    steps at the smaller of it and the rule's dt.
+    """
+    stages = _deck_stage_plan(p, bed, depth, ratio, release)
+    run_dt = run_dt or {}
+    return [dataclasses.replace(st, dt=min([st.dt, *(run_dt[k] for k in RUN_STAGES[st.name] if k in run_dt)]))
+            for st in stages]
+
+
+def _deck_stage_plan(p, bed, depth: float, ratio: float, release: float) -> list[_DeckStage]:
     from workbench.protocols import drop_speed
     m, kind, ica = p.material, p.protocol.kind, p.protocol.ica
     k0 = p.protocol.saa.gravity_factor if kind in ("saa", "ica+saa") else 1.0
@@ -1194,7 +1233,7 @@ def _deck_files(run_dir: Path) -> list[tuple[str, str]]:
     bed, _protocol, depth, ratio, window = _deck_bed(p)
     state = _deck_state(bed, p)
     release = _deck_release(p, run_dir) if p.protocol.kind in ("ica", "ica+saa") else (0.0, "")
-    stages = _deck_stages(p, bed, depth, ratio, release[0])
+    stages = _deck_stages(p, bed, depth, ratio, release[0], _run_time_steps(run_dir))
     files = [(DECK_DATA, _deck_data(state, run_dir, _host_area(state)))]
     if np.any(_rigid_mask(state)):
         files.append((DECK_RIGID, _lammps_rigid(state, run_dir)))

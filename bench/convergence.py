@@ -1,0 +1,70 @@
+"""Does the packed bed depend on the time step? Each preset at the default step and a quarter of it.
+
+    .venv/bin/python bench/convergence.py PRESET [PRESET ...] [--seeds 1 2 3] [--set KEY=VALUE ...]
+
+Runs `workbench run PRESET --no-render --set seed=S --set timestep.factor=F` for
+F = 1 and 0.25 and every seed, one after the other (whole runs, to packed), and
+writes bench/results/convergence.json and a Markdown table on stdout: packed phi
+(window), bed-wide coordination, the guard's largest per-stage fraction, sim
+time and wall time to packed, each as the mean over seeds. PHYSICS.md "Dense
+beds": phi must agree within 0.005 and the coordination within the seeds' scatter.
+"""
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+WORKBENCH = [sys.executable, "-m", "workbench"]
+
+
+def run_one(preset: str, seed: int, factor: float, extra: list[str], out: Path) -> dict:
+    cmd = [*WORKBENCH, "run", preset, "--no-render", "--out", str(out),
+           "--set", f"seed={seed}", "--set", f"timestep.factor={factor}"]
+    for kv in extra:
+        cmd += ["--set", kv]
+    subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+    s = json.loads((out / "summary.json").read_text())
+    return {"phi": s["packing_fraction"], "z": s["coordination"], "packed": s["packed"],
+            "t_packed": s["time_to_packed_s"], "wall_packed": s["wall_to_packed_s"], "wall": s["wall_time_s"],
+            "guarded": max(s["guarded_fraction_by_stage"].values() or [0.0]), "steps": s["steps"]}
+
+
+def mean(rows: list[dict], key: str):
+    vals = [r[key] for r in rows if r[key] is not None]
+    return statistics.fmean(vals) if vals else None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("presets", nargs="+")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--set", dest="extra", action="append", default=[])
+    a = ap.parse_args()
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in a.presets:
+            for factor in (1.0, 0.25):
+                rows = [run_one(preset, s, factor, a.extra, Path(tmp) / f"{Path(preset).stem}_{factor}_{s}")
+                        for s in a.seeds]
+                results.append({"preset": preset, "factor": factor, "seeds": a.seeds, "set": a.extra, "runs": rows,
+                                **{k: mean(rows, k) for k in ("phi", "z", "t_packed", "wall_packed", "wall")},
+                                "guarded_max": max(r["guarded"] for r in rows),
+                                "packed": sum(r["packed"] for r in rows)})
+                print(f"{preset} factor {factor}: {results[-1]['phi']:.4f} {results[-1]['z']:.3f}", file=sys.stderr)
+    out = ROOT / "bench" / "results" / "convergence.json"
+    out.write_text(json.dumps(results, indent=1))
+    print("| preset | dt factor | seeds packed | phi | z | guard (max) | sim s to packed | wall s to packed |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in results:
+        fmt = lambda v, f: "-" if v is None else format(v, f)   # noqa: E731
+        print(f"| {r['preset']} | {r['factor']} | {r['packed']}/{len(r['seeds'])} | {fmt(r['phi'], '.4f')} | "
+              f"{fmt(r['z'], '.3f')} | {r['guarded_max']:.1e} | {fmt(r['t_packed'], '.2f')} | "
+              f"{fmt(r['wall_packed'], '.1f')} |")
+
+
+if __name__ == "__main__":
+    main()
