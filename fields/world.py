@@ -170,9 +170,9 @@ class World:
 
         # --- flags and reduction results ---
         self.flags = ti.field(ti.i32, 3)     # [0] neighbour overflow, [1] rebuild needed, [2] rebuilds
-        self.counts = ti.field(ti.i64, 2)    # [0] contact-steps, [1] of them damped by the guard
+        self.counts = ti.field(ti.i64, 2)    # [0] contact-steps, [1] of them whose force the guard changed
         self.stab = ti.field(real, 2)        # since the last stability() call: max over clusters of
-                                             # sum c/m (1/s) and of sum k/m (1/s^2)
+                                             # sum c/m, dashpots and ramps (1/s), and of sum k/m (1/s^2)
         self.red = ti.field(real, 4)         # reductions: E_trans, E_rot, max overlap ratio, -
         self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
         self.pair_n = ti.field(ti.i32, ())
@@ -452,12 +452,18 @@ class World:
         return f, h_new, lam, ramp, om2, guarded
 
     @ti.func
-    def _guard(self, demand):
-        """Scale of the last-resort guard: 1 unless dt * sum c/m of a body exceeded GUARD_DEMAND."""
-        g = 1.0
-        if demand > GUARD_DEMAND:
-            g = GUARD_DEMAND / demand
-        return g
+    def _guards(self, dt, lam, ramp):
+        """The last-resort guard's scales of the dashpots and of the Coulomb ramps at a contact.
+
+        lam, ramp: the busier body's sums of c/m in the previous force pass, 1/s. Each
+        scale is 1 unless dt x its sum exceeded GUARD_DEMAND, then GUARD_DEMAND / (dt x sum).
+        """
+        g_lam, g_ramp = 1.0, 1.0
+        if dt * lam > GUARD_DEMAND:
+            g_lam = GUARD_DEMAND / (dt * lam)
+        if dt * ramp > GUARD_DEMAND:
+            g_ramp = GUARD_DEMAND / (dt * ramp)
+        return g_lam, g_ramp
 
     @ti.func
     def _wall_vector(self, w, p):
@@ -500,8 +506,8 @@ class World:
                     t = _perp(n)
                     inv_mn = self._inv_point_mass(ci, cp, n) + self._inv_point_mass(cj, cp, n)
                     inv_mt = self._inv_point_mass(ci, cp, t) + self._inv_point_mass(cj, cp, t)
-                    guard = self._guard(dt * ti.max(self.lam_prev[ci], self.lam_prev[cj]))
-                    guard_ramp = self._guard(dt * ti.max(self.ramp_prev[ci], self.ramp_prev[cj]))
+                    guard, guard_ramp = self._guards(dt, ti.max(self.lam_prev[ci], self.lam_prev[cj]),
+                                                     ti.max(self.ramp_prev[ci], self.ramp_prev[cj]))
                     f, h, lam, ramp, om2, hit = self._contact(
                         delta, n, ri * rj / (ri + rj), inv_mn, inv_mt, vi - vj, vi_h - vj_h, self.hist[i, k],
                         y_eff, g_eff, beta, mu, dt, guard, guard_ramp, advance)
@@ -553,8 +559,7 @@ class World:
                     # the wall: infinite radius and mass, R* = r (PHYSICS.md); m_n of the body alone
                     inv_mn = self._inv_point_mass(c, cp, n)
                     inv_mt = self._inv_point_mass(c, cp, _perp(n))
-                    guard = self._guard(dt * self.lam_prev[c])
-                    guard_ramp = self._guard(dt * self.ramp_prev[c])
+                    guard, guard_ramp = self._guards(dt, self.lam_prev[c], self.ramp_prev[c])
                     f, h, lam, ramp, om2, hit = self._contact(
                         delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w],
                         self.wall_g[w], self.wall_beta[w], self.wall_mu[w], dt, guard, guard_ramp, advance)
@@ -717,7 +722,7 @@ class World:
 
     @property
     def guarded_contact_steps(self) -> int:
-        """Contact-steps so far whose dashpots the last-resort guard scaled down (should be ~0)."""
+        """Contact-steps so far whose force the last-resort guard changed (should be ~0)."""
         return int(self.counts[1])
 
     def stability(self) -> tuple[float, float]:

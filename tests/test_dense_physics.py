@@ -278,10 +278,14 @@ def test_default_run_resolves_every_dashpot(ti_cpu):
     assert summary["contact_steps"] > 100_000
     for stage, frac in summary["guarded_fraction_by_stage"].items():
         assert frac < 1e-3, f"stage {stage}: the guard bound on {frac:.3%} of contact-steps"
+    from fields.world import GUARD_DEMAND
     for row in run.s.rows[1:]:
         limit = min(row["dt_rule"], row["dt_stability"])
         assert row["dt"] == pytest.approx(limit, rel=1e-12)
-        assert row["damping_number"] <= run.p.timestep.damping_number * (1 + 1e-9) + 1e-12
+        # measured at the dt each chunk ran with: never where the guard would have to act
+        assert row["damping_number"] < GUARD_DEMAND, f"t = {row['t']:.3f} s: dt x sum c/m = {row['damping_number']:.3f}"
+    assert max(row["damping_number"] for row in run.s.rows) > 0.5 * run.p.timestep.damping_number, \
+        "the stability limit is what sets dt in this bed"
 
 
 # ------------------------------------------------------------------ convergence in dt

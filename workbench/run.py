@@ -48,7 +48,7 @@ class Controls:
         self.timestep: dict = {}
         self.v_measured: float | None = None   # timestep.adapt: speed bound from the last measurement, m/s
         self.dt_stable = math.inf        # stability limit measured over the last chunk, s
-        self.demand = (0.0, 0.0)         # that chunk's largest sum c/m (1/s) and sum k/m (1/s^2)
+        self.damping_number = 0.0        # that chunk's largest dt x sum c/m of one cluster
         self._dt_set: float | None = None
         topo = bed.topology
         self.m_point_min = float(np.min(physics.contact_point_mass(
@@ -107,7 +107,7 @@ class Controls:
                                         self.young, m.poisson, v_max, ts.rayleigh_fraction, ts.steps_per_contact,
                                         r_contact=float(np.min(topo.element_radius + self.coat)))
         info["v_max"] = v_max
-        info["dt_rule"] = info["dt"]
+        info["dt_rule"], info["rule_limit"] = info["dt"], info["limit"]
         self.timestep = info
         return self._apply_dt()
 
@@ -129,7 +129,8 @@ class Controls:
         if math.isfinite(self.dt_stable):
             limit = min(limit, 1.25 * self.dt_stable)
         self.dt_stable = limit
-        self.demand = (damping_rate, spring_rate2)
+        # the chunk's damping number: its largest dt x sum c/m, at the dt it ran with
+        self.damping_number = self.timestep.get("dt", math.nan) * damping_rate if self.timestep else math.nan
         return self._apply_dt()
 
     def _apply_dt(self) -> float:
@@ -139,7 +140,7 @@ class Controls:
             return float("nan")
         safe = min(info["dt_rule"], self.dt_stable)
         info["dt_stability"] = self.dt_stable if math.isfinite(self.dt_stable) else None
-        info["limit"] = "stability" if self.dt_stable < info["dt_rule"] else info["limit"]
+        info["limit"] = "stability" if self.dt_stable < info["dt_rule"] else info.get("rule_limit", info["limit"])
         dt = ts.factor * safe
         if ts.dt is not None:
             if ts.dt > safe * (1 + 1e-9):
@@ -298,7 +299,7 @@ class Run:
             "speed_max": self._max_speed(st),
             "dt_rule": float(self.ctl.timestep.get("dt_rule", float("nan"))),
             "dt_stability": self.ctl.dt_stable,
-            "damping_number": float(self.ctl.timestep.get("dt", float("nan"))) * self.ctl.demand[0],
+            "damping_number": self.ctl.damping_number,
             "contact_steps": self.world.contact_steps,
             "guarded_fraction": self.guarded_fraction().get(self.protocol.stage, 0.0),
             "steps": self.s.steps, "wall_s": self.wall(),
@@ -385,7 +386,7 @@ class Run:
                   file=sys.stderr, flush=True)
 
     def guarded_fraction(self) -> dict:
-        """Per stage: the fraction of contact-steps whose dashpots the guard scaled down."""
+        """Per stage: the fraction of contact-steps whose force the last-resort guard changed."""
         return {k: (g / n if n else 0.0) for k, (n, g) in self.s.stage_contacts.items()}
 
     def _on_measure(self) -> None:
