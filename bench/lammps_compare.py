@@ -61,6 +61,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from workbench import export, output, physics, preset
 from workbench.atomic import write_text
@@ -488,6 +489,80 @@ def settle_check(bed: dict, work: Path, e_input: float, settle_time: float, rank
     return result
 
 
+# --------------------------------------------------------------------------- whole pours
+
+def workbench_pour(tree: dict, run_dir: Path, threads: int, serial: bool) -> dict:
+    """One whole run of `tree` through ``workbench run`` (a subprocess, as a user runs it):
+    `threads` CPU threads, the serial or the parallel stepping path.  Returns the process's
+    wall time (start-up and JIT included), the run's own wall time and its step count."""
+    tree = dict(tree, threads=threads, engine={"serial_below": 10 ** 9 if serial else 0})
+    run_dir.mkdir(parents=True, exist_ok=True)
+    preset_file = write_text(run_dir / "preset.yaml", yaml.safe_dump(tree, sort_keys=False))
+    out = run_dir / "out"
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "workbench", "run", str(preset_file), "--no-render",
+                           "--out", str(out)], cwd=REPO, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        sys.exit(f"lammps_compare: workbench run failed on {preset_file}:\n{proc.stderr[-3000:]}")
+    s = json.loads((out / "summary.json").read_text())
+    return {"threads": threads, "path": "serial" if serial else "parallel", "process_wall_s": wall,
+            "run_wall_s": s["wall_time_s"], "steps": s["steps"], "packing_fraction": s["packing_fraction"],
+            "contact_steps": s["contact_steps"], "neighbour_rebuilds": s["neighbour_rebuilds"]}
+
+
+def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work: Path, e_input: float,
+                 ranks: list[int], threads: list[int], repeats: int) -> list[dict]:
+    """Whole pours from the lattice, `steps` steps at the bench dt in both engines from the same
+    state: LAMMPS on each of `ranks` (its process wall time, start-up included, and its loop
+    time) and ``workbench run`` on each of `threads` (parallel path; with 1 thread also the
+    serial path), `repeats` rounds with the engines interleaved, so a drift of the machine's
+    speed falls on all of them alike."""
+    results = []
+    for elements, steps in beds:
+        bed = bed_tree(elements, young, precision, None)
+        dt = bed["timestep"]["dt"]
+        bed["stop"] = {"max_time": steps * dt * (1 - 1e-9), "when_packed": False}
+        bed["measure"] = {"every": steps * dt / 10}
+        run = start_run(bed)
+        run_dir = work / f"pour_{elements}"
+        final, lammps_dir = export_initial_state(run, run_dir)
+        deck = write_deck(final, run_dir, lammps_dir, dt, e_input)
+        del run
+        configs = [("lammps", n, None) for n in ranks] + [("workbench", t, False) for t in threads]
+        if 1 in threads:
+            configs.append(("workbench", 1, True))
+        tries = {c: [] for c in configs}
+        for k in range(repeats):
+            for c in configs:
+                engine, n, serial = c
+                load = load_average()
+                if engine == "lammps":
+                    t0 = time.perf_counter()
+                    r = run_lammps(deck, n, {"nsteps": steps}, f"log.pour.{n}.{k}")
+                    r["process_wall_s"] = time.perf_counter() - t0
+                    label = f"LAMMPS {n} rank(s)"
+                else:
+                    r = workbench_pour(bed, run_dir / f"wb_{n}_{'serial' if serial else 'parallel'}_{k}", n, serial)
+                    label = f"workbench {n} thread(s), {r['path']}"
+                r["load_1min_before"] = load
+                tries[c].append(r)
+                print(f"  {elements} disks, {steps} steps, {label}: {r['process_wall_s']:.2f} s "
+                      f"(load {load:.2f})", flush=True)
+        rows = []
+        for c, rs in tries.items():
+            walls = sorted(r["process_wall_s"] for r in rs)
+            rows.append({"engine": c[0], "ranks_or_threads": c[1],
+                         "path": None if c[2] is None else ("serial" if c[2] else "parallel"),
+                         "median_wall_s": walls[len(walls) // 2], "best_wall_s": walls[0], "tries": rs})
+        lmp2 = min((r for r in rows if r["engine"] == "lammps"), key=lambda r: abs(r["ranks_or_threads"] - 2))
+        for r in rows:
+            r["ratio_lammps_over_this"] = lmp2["median_wall_s"] / r["median_wall_s"]
+        results.append({"elements": elements, "steps": steps, "dt": dt, "reference": f"LAMMPS "
+                        f"{lmp2['ranks_or_threads']} ranks, median", "rows": rows})
+    return results
+
+
 # --------------------------------------------------------------------------- main
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -507,6 +582,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--settle-elements", type=int, default=3000, help="disks in the settled bed")
     ap.add_argument("--settle-time", type=float, default=1.5, help="settling time, s")
     ap.add_argument("--settle-ranks", type=int, default=2, help="LAMMPS MPI ranks of the settle run")
+    ap.add_argument("--pour", nargs="+", default=None, metavar="ELEMENTS:STEPS",
+                    help="time whole pours instead (e.g. 3000:24000 27000:15000) through workbench run")
+    ap.add_argument("--pour-threads", type=int, nargs="+", default=[1, 2],
+                    help="workbench thread counts of the whole pours")
     ap.add_argument("--work", type=Path, default=REPO / "outputs" / "lammps_compare",
                     help="folder for the exported runs and every LAMMPS file")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "lammps_compare.json",
@@ -543,6 +622,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {case}: LAMMPS {r['lammps']:.4f}, workbench {r['workbench']:.4f} "
               f"(LAMMPS masses off by {r['lammps_mass_mismatch']:.1e})", flush=True)
     doc["restitution"] = rest
+
+    if a.pour:
+        beds = [tuple(int(v) for v in b.split(":")) for b in a.pour]
+        print(f"2. whole pours: {beds}, {a.repeats} rounds", flush=True)
+        doc["pours"] = pour_compare(beds, a.young, a.precision, a.work, cal["e_input"], a.ranks,
+                                    a.pour_threads, a.repeats)
+        for p in doc["pours"]:
+            for r in p["rows"]:
+                print(f"  {p['elements']} x {p['steps']}: {r['engine']} {r['ranks_or_threads']} "
+                      f"{r['path'] or ''}: median {r['median_wall_s']:.2f} s, "
+                      f"LAMMPS-2/this {r['ratio_lammps_over_this']:.2f}")
+        doc["load_1min_end"] = load_average()
+        write_text(a.out, json.dumps(doc, indent=2) + "\n")
+        print(f"written {a.out}")
+        return 0
 
     print(f"2. throughput: {a.elements} disks, {a.steps} steps", flush=True)
     tp = throughput(bed, a.work, cal["e_input"], a.steps, a.ranks, a.repeats)

@@ -7,7 +7,7 @@ def init_taichi(precision: str = "f64", threads: int | None = None) -> None:
     """(Re)start Taichi on the CPU backend with the default float type of `precision`."""
     ti.reset()
     kwargs = {"arch": ti.cpu, "default_fp": ti.f64 if precision == "f64" else ti.f32,
-              "log_level": ti.WARN, "random_seed": 0}
+              "log_level": ti.WARN, "random_seed": 0, "fast_math": False}
     if threads:
         kwargs["cpu_max_num_threads"] = threads
     ti.init(**kwargs)

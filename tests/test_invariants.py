@@ -95,6 +95,8 @@ def _mechanical_energy(w, topo, y_eff, g_eff, tangential):
     for i in range(len(r)):
         for k in range(int(nbr_count[i])):
             j = int(nbr[i, k])
+            if j < i:
+                continue       # each pair is listed on both sides, with the same history
             delta = r[i] + r[j] - float(np.hypot(*(p[i] - p[j])))
             if delta > 0.0:
                 n_touch += 1
@@ -255,8 +257,13 @@ def _check_neighbours(w, radius, cluster, exact, where):
     reach = rc[:, None] + rc[None, :]
     cut = reach + w.opts.skin
     tie = 1e-12 * cut   # pairs this close to a threshold may fall either way in floating point
+    lists = w.neighbour_lists()
+    directed = {(i, j) for i, row in enumerate(lists) for j in row}
+    assert all(len(set(row)) == len(row) for row in lists), f"{where}: an element lists a neighbour twice"
+    assert directed == {(j, i) for i, j in directed}, \
+        f"{where}: the lists must be symmetric (j in i's list exactly when i is in j's, owner-computes)"
     nb = w.neighbour_pairs()
-    assert all(i < j for i, j in nb), f"{where}: the list must hold pairs (i, j) with i < j"
+    assert nb == {(i, j) for i, j in directed if i < j}
     same = [(i, j) for i, j in nb if cluster[i] == cluster[j]]
     assert not same, f"{where}: pairs within one cluster in the list: {same[:5]}, expected none"
     touch_sure = set(zip(*np.nonzero(upper & (d < reach - tie))))
@@ -362,6 +369,45 @@ def test_checkpoint_restores_the_run_exactly(ti_cpu, tangential):
     for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
         assert np.array_equal(a[k], b[k]), f"{k} differs after restore + 400 steps ({tangential})"
     assert w.wall_pairs() == again.world.wall_pairs() and w.neighbour_pairs() == again.world.neighbour_pairs()
+
+
+def _pour_state(tree, serial: bool, threads: int | None, steps: int):
+    init_taichi("f64", threads)
+    tree = dict(tree, engine={"serial_below": 10 ** 9 if serial else 0})
+    run = make_run(tree)
+    run.start()
+    w = run.world
+    assert w.serial == serial
+    w.step(steps)
+    return w.state(), w.rebuilds, w.contact_steps, w.hist.to_numpy(), w.neighbour_lists()
+
+
+@pytest.mark.parametrize("tangential", ["coulomb", "mindlin"])
+def test_parallel_step_equals_serial_bit_for_bit(ti_cpu, tangential):
+    """The owner-computes step sums every force in the same order on one thread, two threads
+    and the serial chunk kernel (cells sorted after the scatter, pairs in canonical order): the
+    same dense pour, with rebuilds and contact history, gives the same state bit for bit.
+    Both sides of every pair also keep the same Mindlin history."""
+    tree = _dense_tree()
+    tree["contact"] = {"tangential": tangential}
+    steps = 1500
+    ref = _pour_state(tree, True, 1, steps)
+    assert ref[1] >= 5 and ref[2] >= 10_000, f"the check needs rebuilds and contacts: {ref[1]}, {ref[2]}"
+    for serial, threads in ((False, 1), (False, 2)):
+        got = _pour_state(tree, serial, threads, steps)
+        for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
+            assert np.array_equal(ref[0][k], got[0][k]), \
+                f"{k}: the {'serial' if serial else 'parallel'} step on {threads} thread(s) differs from serial"
+        assert got[1:3] == ref[1:3], f"rebuilds / contact-steps differ: {got[1:3]} vs {ref[1:3]}"
+    hist, lists = ref[3], ref[4]
+    if tangential == "mindlin":
+        pairs = 0
+        for i, row in enumerate(lists):
+            for k, j in enumerate(row):
+                kk = lists[j].index(i)
+                assert np.array_equal(hist[i, k], hist[j, kk]), f"history of ({i}, {j}) differs between its sides"
+                pairs += j > i and bool(np.any(hist[i, k] != 0.0))
+        assert pairs >= 6, f"the check needs pairs with tangential history: {pairs}"
 
 
 # ------------------------------------------------------------------ single precision

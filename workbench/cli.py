@@ -6,7 +6,6 @@ This is the only place (with the test fixtures) that starts Taichi.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -16,8 +15,12 @@ def start_taichi(arch: str = "cpu", precision: str = "f64", threads: int | None 
     import taichi as ti
     from .errors import WorkbenchError
     archs = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}
+    if arch == "vulkan" and precision == "f64":
+        raise WorkbenchError("precision = f64 cannot run on --arch vulkan: Vulkan drivers have no 64-bit "
+                             "cos, sin or sqrt; use --set precision=f32 (or --arch cpu / cuda for f64)")
     kwargs = dict(arch=archs[arch], default_fp=ti.f64 if precision == "f64" else ti.f32,
-                  log_level=ti.WARN, random_seed=0)
+                  log_level=ti.WARN, random_seed=0,
+                  fast_math=False)   # no reassociation: every path and thread count sums the same way
     if threads:
         kwargs["cpu_max_num_threads"] = threads
     ti.reset()

@@ -283,8 +283,10 @@ class Timestep:
 
 @dataclass(frozen=True)
 class Neighbour:
-    skin: float | None = opt(None, optional(positive), "Verlet skin, m (unset: 0.1 x smallest radius)")
-    max_per_element: int | None = opt(None, optional(integer(4, 512)), "neighbour slots per element")
+    skin: float | None = opt(None, optional(positive), "Verlet skin, m (unset: 0.25 x mean element radius)")
+    max_per_element: int | None = opt(None, optional(integer(4, 512)),
+                                      "neighbour slots per element, every neighbour counted on both sides "
+                                      "(unset: 96 where a group has several elements, else 32)")
 
 
 @dataclass(frozen=True)

@@ -246,7 +246,7 @@ class Run:
         p, r = self.p, self.bed.topology.element_radius
         skin = p.neighbour.skin if p.neighbour.skin is not None else 0.25 * float(np.mean(r))
         multi = bool(np.any(self.bed.cluster_shape == 1))
-        slots = p.neighbour.max_per_element or (48 if multi else 16)
+        slots = p.neighbour.max_per_element or (96 if multi else 32)   # full lists: both directions
         return EngineOptions(precision=p.precision, damping=p.contact.damping,
                              tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
                              max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,

@@ -1,0 +1,15 @@
+"""2-D vector helpers shared by the kernels (the one place that knows the dimension)."""
+
+import taichi as ti
+
+
+@ti.func
+def cross(a, b):
+    """z component of a x b for 2-vectors."""
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@ti.func
+def perp(r):
+    """omega_z x r divided by omega: (-r_y, r_x)."""
+    return ti.Vector([-r[1], r[0]])

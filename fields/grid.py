@@ -1,0 +1,156 @@
+"""The uniform cell grid and the Verlet neighbour lists built on it.
+
+Every element lists *all* its neighbours within its contact radius plus the
+skin (both directions: j is in i's list exactly when i is in j's), so the force
+pass is owner-computes: each element sums only its own force, and no thread
+writes another's slots. Each cell's elements are sorted by index after the
+scatter, so the lists' order -- and with it every force sum -- is the same on
+one thread, many threads or a GPU. Tangential history lives beside the list
+and is carried over by neighbour id at each rebuild.
+
+The rebuild's loops are gated by `rebuild_needed`, so a step launches them
+unconditionally and they cost one flag read per element when nothing moved.
+"""
+
+import math
+
+import taichi as ti
+
+
+class NeighbourGrid:
+    WALL_SLOTS = 6   # wall segments listed per element (a corner needs 2; hoppers a few more)
+
+    def _allocate_grid(self, topo, bounds, opts, vec) -> None:
+        m, K = self.m, opts.max_neighbours
+        self.pos_build = ti.field(vec, m)  # element centre at the last neighbour build, m
+        self.nbr_count = ti.field(ti.i32, m)
+        self.nbr = ti.field(ti.i32, (m, K))
+        self.hist = ti.field(vec, (m, K))          # Mindlin tangential displacement, m (same on both sides)
+        self.nbr_count_old = ti.field(ti.i32, m)
+        self.nbr_old = ti.field(ti.i32, (m, K))
+        self.hist_old = ti.field(vec, (m, K))
+        self.wall_hist = ti.field(vec, (m, max(self.n_walls, 1)))
+        # walls within reach of each element, listed at the same rebuilds as the pairs
+        self.wall_slots = max(1, min(self.n_walls, self.WALL_SLOTS))
+        self.wall_count = ti.field(ti.i32, m)
+        self.wall_nbr = ti.field(ti.i32, (m, self.wall_slots))
+
+        r_c = max(opts.max_contact_radius, float(topo.element_radius.max()))
+        self.cell_size = 2.0 * r_c + opts.skin
+        x0, y0, x1, y1 = bounds
+        self.grid_origin = (float(x0), float(y0))
+        self.ncx = max(1, int(math.ceil((x1 - x0) / self.cell_size)))
+        self.ncy = max(1, int(math.ceil((y1 - y0) / self.cell_size)))
+        self.cell_count = ti.field(ti.i32, self.ncx * self.ncy)
+        self.cell_first = ti.field(ti.i32, self.ncx * self.ncy)
+        self.cell_fill = ti.field(ti.i32, self.ncx * self.ncy)
+        self.cell_elems = ti.field(ti.i32, m)
+
+    @ti.func
+    def _cell_of(self, p):
+        cx = ti.cast(ti.floor((p[0] - self.grid_origin[0]) / self.cell_size), ti.i32)
+        cy = ti.cast(ti.floor((p[1] - self.grid_origin[1]) / self.cell_size), ti.i32)
+        # Clamping is monotone, so neighbours within one cell stay within one cell.
+        return ti.Vector([ti.min(ti.max(cx, 0), self.ncx - 1), ti.min(ti.max(cy, 0), self.ncy - 1)])
+
+    @ti.func
+    def _wall_vector(self, w, p):
+        """Vector from the closest point of wall segment w to p, m."""
+        rel = p - self.wall_p0[w]
+        s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
+        return rel - s * self.wall_u[w]
+
+    @ti.func
+    def _rebuild_body(self):
+        """Count, scan, scatter, sort, list; each loop a parallel task gated by rebuild_needed."""
+        for k in range(self.ncx * self.ncy):
+            if self.rebuild_needed[None] != 0:
+                self.cell_count[k] = 0
+                self.cell_fill[k] = 0
+        for e in range(self.m):
+            if self.rebuild_needed[None] != 0:
+                c = self._cell_of(self.pos[e])
+                ti.atomic_add(self.cell_count[c[0] * self.ncy + c[1]], 1)
+                if ti.static(self._history):   # keep the old list for the history lookup
+                    self.nbr_count_old[e] = self.nbr_count[e]
+                    for k in range(self.nbr_count[e]):
+                        self.nbr_old[e, k] = self.nbr[e, k]
+                        self.hist_old[e, k] = self.hist[e, k]
+        # One outer iteration, so the scan is serial on every backend (PrefixSumExecutor
+        # does not run on ti.cpu); cheap next to the force pass.
+        for _ in range(1):
+            if self.rebuild_needed[None] != 0:
+                acc = 0
+                for k in range(self.ncx * self.ncy):
+                    self.cell_first[k] = acc
+                    acc += self.cell_count[k]
+        for e in range(self.m):
+            if self.rebuild_needed[None] != 0:
+                c = self._cell_of(self.pos[e])
+                k = c[0] * self.ncy + c[1]
+                slot = ti.atomic_add(self.cell_fill[k], 1)
+                self.cell_elems[self.cell_first[k] + slot] = e
+        for k in range(self.ncx * self.ncy):   # insertion sort: the scatter's order is a race
+            if self.rebuild_needed[None] != 0:
+                s = self.cell_first[k]
+                for p in range(s + 1, s + self.cell_count[k]):
+                    v = self.cell_elems[p]
+                    q = p - 1
+                    while q >= s:
+                        if self.cell_elems[q] <= v:
+                            break
+                        self.cell_elems[q + 1] = self.cell_elems[q]
+                        q -= 1
+                    self.cell_elems[q + 1] = v
+        for i in range(self.m):
+            if self.rebuild_needed[None] != 0:
+                self._list_neighbours(i)
+        if self.rebuild_needed[None] != 0:
+            self.rebuild_needed[None] = 0
+            self.rebuild_count[None] += 1
+
+    @ti.func
+    def _list_neighbours(self, i):
+        K = ti.static(self.opts.max_neighbours)
+        skin = self.skin[None]
+        pi = self.pos[i]
+        ri = self.radius[i] + self.coat[i]
+        ci = self.cluster[i]
+        c = self._cell_of(pi)
+        cnt = 0
+        for dx, dy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+            cx, cy = c[0] + dx, c[1] + dy
+            if 0 <= cx < self.ncx and 0 <= cy < self.ncy:
+                k = cx * self.ncy + cy
+                for p in range(self.cell_first[k], self.cell_first[k] + self.cell_count[k]):
+                    j = self.cell_elems[p]
+                    if self.cluster[j] != ci:   # same-cluster pairs never interact (nor i with itself)
+                        cut = ri + self.radius[j] + self.coat[j] + skin
+                        if (pi - self.pos[j]).norm_sqr() < cut * cut:
+                            if cnt < K:
+                                self.nbr[i, cnt] = j
+                                h = ti.Vector([0.0, 0.0])
+                                if ti.static(self._history):
+                                    for q in range(self.nbr_count_old[i]):
+                                        if self.nbr_old[i, q] == j:
+                                            h = self.hist_old[i, q]
+                                self.hist[i, cnt] = h
+                                cnt += 1
+                            else:
+                                self.overflow[None] = 1
+        self.nbr_count[i] = cnt
+        self.pos_build[i] = pi
+        # Walls within reach, so the force pass visits those only; a wall left out has
+        # no contact until the next rebuild, and so no tangential history.
+        nw = 0
+        cut_w = ri + skin
+        for w in range(self.n_walls):
+            if self._wall_vector(w, pi).norm_sqr() < cut_w * cut_w:
+                if nw < ti.static(self.wall_slots):
+                    self.wall_nbr[i, nw] = w
+                    nw += 1
+                else:
+                    self.overflow[None] = 2
+            elif ti.static(self._history):
+                self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+        self.wall_count[i] = nw

@@ -1,0 +1,80 @@
+"""Velocity Verlet for rigid clusters: kick and drift, element placement, the gather and kick.
+
+The gather sums each cluster's element forces, moments and explicit-step sums in
+one loop over clusters (its elements are contiguous), so no atomics are needed.
+"""
+
+import taichi as ti
+
+from .geometry import cross
+
+
+class Integrator:
+    @ti.func
+    def _update_rotation(self, c):
+        """cos and sin of cluster c's angle, kept only for clusters of several elements."""
+        if self.end[c] - self.start[c] > 1:
+            self.rot[c] = ti.Vector([ti.cos(self.theta[c]), ti.sin(self.theta[c])])
+
+    @ti.func
+    def _element_position(self, e):
+        """Element centre from its cluster's pose: x_c + R(theta) offset."""
+        c = self.cluster[e]
+        o = self.offset[e]
+        p = self.x[c]
+        if o[0] != 0.0 or o[1] != 0.0:
+            r = self.rot[c]
+            p += ti.Vector([r[0] * o[0] - r[1] * o[1], r[1] * o[0] + r[0] * o[1]])
+        return p
+
+    @ti.func
+    def _place_body(self):
+        for c in range(self.n):
+            self._update_rotation(c)
+        for e in range(self.m):
+            self.pos[e] = self._element_position(e)
+
+    @ti.func
+    def _kick_drift_body(self):
+        """Velocity Verlet first half: v += dt/2 a, x += dt v; predicted v_{n+1} = v + dt/2 a."""
+        dt = self.dt[None]
+        for c in range(self.n):
+            self.v[c] += 0.5 * dt * self.acc[c]
+            self.omega[c] += 0.5 * dt * self.alpha[c]
+            self.x[c] += dt * self.v[c]
+            self.theta[c] += dt * self.omega[c]
+            self.v_pred[c] = self.v[c] + 0.5 * dt * self.acc[c]
+            self.w_pred[c] = self.omega[c] + 0.5 * dt * self.alpha[c]
+            self._update_rotation(c)
+        half_skin2 = (0.5 * self.skin[None]) ** 2
+        for e in range(self.m):
+            p = self._element_position(e)
+            self.pos[e] = p
+            if (p - self.pos_build[e]).norm_sqr() > half_skin2:
+                self.rebuild_needed[None] = 1     # a plain store: every writer writes 1
+
+    @ti.func
+    def _gather_body(self, kick):
+        """Sum element forces into cluster force and torque, then v += dt/2 a (second half kick)."""
+        dt = self.dt[None]
+        g = self.gravity[None]
+        for c in range(self.n):
+            f = ti.Vector([0.0, 0.0])
+            t, lam, ramp, om2 = 0.0, 0.0, 0.0, 0.0
+            for e in range(self.start[c], self.end[c]):
+                f += self.f_el[e]
+                t += cross(self.pos[e] - self.x[c], self.f_el[e]) + self.t_el[e]
+                lam += self.lam_el[e]
+                ramp += self.ramp_el[e]
+                om2 += self.om2_el[e]
+            self.force[c] = f
+            self.torque[c] = t
+            self.lam_prev[c] = lam
+            self.ramp_prev[c] = ramp
+            self.stab_damp[c] = ti.max(self.stab_damp[c], lam + ramp)
+            self.stab_spring[c] = ti.max(self.stab_spring[c], om2)
+            self.acc[c] = f * self.inv_mass[c] + g
+            self.alpha[c] = t * self.inv_inertia[c]
+            if kick:
+                self.v[c] += 0.5 * dt * self.acc[c]
+                self.omega[c] += 0.5 * dt * self.alpha[c]

@@ -1,0 +1,141 @@
+"""The DEM state in Taichi fields, with units: clusters, elements, walls, parameters, counters.
+
+`StateFields` allocates every field the kernels share and holds the set-up verbs
+(`set_*`); it has no kernels of its own. Parameters and counters sit in named
+0-d fields, so a kernel reads `self.pair_mu[None]`, not a slot number.
+"""
+
+import numpy as np
+import taichi as ti
+
+
+class StateFields:
+    def _allocate_state(self, topo, walls: np.ndarray, opts) -> None:
+        self.n = topo.n_clusters
+        self.m = topo.n_elements
+        self.n_walls = int(len(walls))
+        real = ti.f64 if opts.precision == "f64" else ti.f32
+        self.real = real
+        self.np_real = np.float64 if opts.precision == "f64" else np.float32
+        vec = ti.types.vector(2, real)
+        n, m, nw = self.n, self.m, max(self.n_walls, 1)
+
+        # --- cluster state (dynamic) and info (static) ---
+        self.x = ti.field(vec, n)          # mass centre, m
+        self.theta = ti.field(real, n)     # angle, rad
+        self.v = ti.field(vec, n)          # velocity, m/s
+        self.omega = ti.field(real, n)     # angular velocity, rad/s
+        self.acc = ti.field(vec, n)        # acceleration from the last force pass, m/s^2
+        self.alpha = ti.field(real, n)     # angular acceleration, rad/s^2
+        self.v_pred = ti.field(vec, n)     # predicted full-step velocity, m/s
+        self.w_pred = ti.field(real, n)    # predicted full-step angular velocity, rad/s
+        self.rot = ti.field(vec, n)        # (cos theta, sin theta), multi-element clusters only
+        self.force = ti.field(vec, n)      # total force, N
+        self.torque = ti.field(real, n)    # total torque about the mass centre, N m
+        # explicit-step demand of the cluster's contacts (PHYSICS.md "Stability is per body"):
+        self.lam_prev = ti.field(real, n)  # sum_k c_k / m_k of its dashpots in the last force pass, 1/s
+        self.ramp_prev = ti.field(real, n) # ... of its Coulomb ramps' slopes mu F_n / v_reg, 1/s
+        self.stab_damp = ti.field(real, n) # max since the last stability() call of lam + ramp, 1/s
+        self.stab_spring = ti.field(real, n)  # ... of sum_k k_k / m_k of its springs, 1/s^2
+        self.mass = ti.field(real, n)      # kg
+        self.inertia = ti.field(real, n)   # kg m^2
+        self.inv_mass = ti.field(real, n)     # 1/kg (the force pass multiplies)
+        self.inv_inertia = ti.field(real, n)  # 1/(kg m^2)
+        self.start = ti.field(ti.i32, n)   # first element
+        self.end = ti.field(ti.i32, n)     # one past the last element
+
+        # --- element state and info; each element's force pass writes only its own slots ---
+        self.pos = ti.field(vec, m)        # centre, m
+        self.offset = ti.field(vec, m)     # body-frame offset, m
+        self.radius = ti.field(real, m)    # real radius, m
+        self.coat = ti.field(real, m)      # imaginary coat d_c, m
+        self.cluster = ti.field(ti.i32, m) # owning cluster
+        self.f_el = ti.field(vec, m)       # contact force on the element, N
+        self.t_el = ti.field(real, m)      # moment of its contact forces about the element centre, N m
+        self.lam_el = ti.field(real, m)    # its contacts' sum of c/m (dashpots), 1/s
+        self.ramp_el = ti.field(real, m)   # ... of the Coulomb ramps, 1/s
+        self.om2_el = ti.field(real, m)    # ... of k/m (springs), 1/s^2
+        self.touch_el = ti.field(ti.i32, m)  # contact-steps since the last fold into `contact_total`
+        self.guard_el = ti.field(ti.i32, m)  # ... of them whose force the last-resort guard changed
+
+        # --- walls and contact parameters (changed by protocols, no recompilation) ---
+        self.wall_p0 = ti.field(vec, nw)
+        self.wall_p1 = ti.field(vec, nw)
+        self.wall_u = ti.field(vec, nw)      # unit vector p0 -> p1
+        self.wall_len = ti.field(real, nw)   # segment length, m
+        self.wall_y = ti.field(real, nw)     # Y* grain-wall, Pa
+        self.wall_g = ti.field(real, nw)     # G* grain-wall, Pa
+        self.wall_beta = ti.field(real, nw)  # damping beta, 1
+        self.wall_mu = ti.field(real, nw)    # friction coefficient, 1
+        self.pair_y = ti.field(real, ())     # grain-grain Y*, Pa
+        self.pair_g = ti.field(real, ())     # grain-grain G*, Pa
+        self.pair_beta = ti.field(real, ())  # grain-grain damping beta (<= 0), 1
+        self.pair_mu = ti.field(real, ())    # grain-grain friction coefficient, 1
+        self.gravity = ti.field(vec, ())     # m/s^2
+        self.dt = ti.field(real, ())         # s
+        self.skin = ti.field(real, ())       # m
+
+        # --- flags, counters and reduction results ---
+        self.overflow = ti.field(ti.i32, ())        # 1: neighbour slots ran out, 2: wall slots
+        self.rebuild_needed = ti.field(ti.i32, ())  # an element moved half the skin since the build
+        self.rebuild_count = ti.field(ti.i32, ())   # neighbour-list builds so far
+        self.contact_total = ti.field(ti.i64, ())   # contact-steps so far (folded from touch_el)
+        self.guarded_total = ti.field(ti.i64, ())   # ... of them the guard changed (from guard_el)
+        self.e_trans = ti.field(real, ())           # reductions: translational kinetic energy, J
+        self.e_rot = ti.field(real, ())             # rotational kinetic energy, J
+        self.overlap_max = ti.field(real, ())       # largest overlap / smaller real radius, 1
+
+    def _upload(self, topo, walls: np.ndarray) -> None:
+        r = self.np_real
+        self.mass.from_numpy(topo.cluster_mass.astype(r))
+        self.inertia.from_numpy(topo.cluster_inertia.astype(r))
+        self.inv_mass.from_numpy((1.0 / topo.cluster_mass).astype(r))
+        self.inv_inertia.from_numpy((1.0 / topo.cluster_inertia).astype(r))
+        self.start.from_numpy(topo.cluster_start.astype(np.int32))
+        self.end.from_numpy(topo.cluster_end.astype(np.int32))
+        self.cluster.from_numpy(topo.element_cluster.astype(np.int32))
+        self.offset.from_numpy(topo.element_offset.astype(r))
+        self.radius.from_numpy(topo.element_radius.astype(r))
+        if self.n_walls:
+            self.wall_p0.from_numpy(np.ascontiguousarray(walls[:, 0, :], dtype=r))
+            self.wall_p1.from_numpy(np.ascontiguousarray(walls[:, 1, :], dtype=r))
+            seg = walls[:, 1, :] - walls[:, 0, :]
+            length = np.hypot(seg[:, 0], seg[:, 1])
+            if np.any(length <= 0):
+                raise ValueError("a wall segment has zero length")
+            self.wall_u.from_numpy(np.ascontiguousarray(seg / length[:, None], dtype=r))
+            self.wall_len.from_numpy(length.astype(r))
+        self.skin[None] = self.opts.skin
+        self.rebuild_needed[None] = 1
+
+    # ------------------------------------------------------------------ set-up verbs
+    def set_state(self, position, angle, velocity, omega) -> None:
+        """Cluster poses (m, rad) and velocities (m/s, rad/s); the next step rebuilds everything."""
+        self.x.from_numpy(np.asarray(position, dtype=self.np_real))
+        self.theta.from_numpy(np.asarray(angle, dtype=self.np_real))
+        self.v.from_numpy(np.asarray(velocity, dtype=self.np_real))
+        self.omega.from_numpy(np.asarray(omega, dtype=self.np_real))
+        self._primed = False
+
+    def set_gravity(self, gx: float, gy: float) -> None:
+        self.gravity[None] = [gx, gy]
+
+    def set_dt(self, dt: float) -> None:
+        self.dt[None] = dt
+
+    def set_pair_params(self, y_eff: float, g_eff: float, beta: float, mu: float) -> None:
+        """Grain-grain Y* (Pa), G* (Pa), damping beta (<= 0) and friction mu."""
+        self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None] = y_eff, g_eff, beta, mu
+
+    def set_wall_params(self, k: int, y_eff: float, g_eff: float, beta: float, mu: float) -> None:
+        """Grain-wall Y*, G*, beta and mu of wall k."""
+        self.wall_y[k], self.wall_g[k], self.wall_beta[k], self.wall_mu[k] = y_eff, g_eff, beta, mu
+
+    def set_coats(self, coat: np.ndarray) -> None:
+        """Per-element imaginary coat d_c, m; contact radius becomes r + d_c (ICA paper Sec. 4)."""
+        coat = np.asarray(coat, dtype=self.np_real)
+        r_c = float(np.max(self.radius.to_numpy() + coat))
+        if 2.0 * r_c + 1e-12 > self.cell_size - self.opts.skin * 0.999:
+            raise ValueError(f"contact radius {r_c:.4g} m exceeds the grid's {0.5 * (self.cell_size - self.opts.skin):.4g} m")
+        self.coat.from_numpy(coat.astype(self.np_real))
+        self.rebuild_needed[None] = 1
