@@ -60,54 +60,91 @@ class NeighbourGrid:
         s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
         return rel - s * self.wall_u[w]
 
+    # One rebuild is six phases, each parallel over cells or elements and each finished
+    # before the next starts: clear, count, scan (serial), scatter, sort, list.
     @ti.func
-    def _rebuild_body(self):
-        """Count, scan, scatter, sort, list; each loop a parallel task gated by rebuild_needed."""
+    def _clear_cell(self, k):
+        self.cell_count[k] = 0
+        self.cell_fill[k] = 0
+
+    @ti.func
+    def _count_element(self, e):
+        c = self._cell_of(self.pos[e])
+        ti.atomic_add(self.cell_count[c[0] * self.ncy + c[1]], 1)
+        if ti.static(self._history):   # keep the old list for the history lookup
+            self.nbr_count_old[e] = self.nbr_count[e]
+            for k in range(self.nbr_count[e]):
+                self.nbr_old[e, k] = self.nbr[e, k]
+                self.hist_old[e, k] = self.hist[e, k]
+
+    @ti.func
+    def _scan_cells(self):
+        acc = 0
         for k in range(self.ncx * self.ncy):
-            if self.rebuild_needed[None] != 0:
-                self.cell_count[k] = 0
-                self.cell_fill[k] = 0
+            self.cell_first[k] = acc
+            acc += self.cell_count[k]
+
+    @ti.func
+    def _scatter_element(self, e):
+        c = self._cell_of(self.pos[e])
+        k = c[0] * self.ncy + c[1]
+        slot = ti.atomic_add(self.cell_fill[k], 1)
+        self.cell_elems[self.cell_first[k] + slot] = e
+
+    @ti.func
+    def _sort_cell(self, k):
+        """Insertion sort of cell k's elements by index: the scatter's order is a race."""
+        s = self.cell_first[k]
+        for p in range(s + 1, s + self.cell_count[k]):
+            v = self.cell_elems[p]
+            q = p - 1
+            while q >= s:
+                if self.cell_elems[q] <= v:
+                    break
+                self.cell_elems[q + 1] = self.cell_elems[q]
+                q -= 1
+            self.cell_elems[q + 1] = v
+
+    @ti.func
+    def _finish_rebuild(self):
+        self.rebuild_needed[None] = 0
+        self.rebuild_count[None] += 1
+
+    @ti.func
+    def _rebuilding(self, gated: ti.template()):
+        """1 where the rebuild's loops run: always, or (gated) when rebuild_needed is set."""
+        go = 1
+        if ti.static(gated):
+            go = self.rebuild_needed[None]
+        return go
+
+    @ti.func
+    def _rebuild_body(self, gated: ti.template()):
+        """The six phases as parallel loops. `gated`: each runs only when rebuild_needed is
+        set (the serial chunk kernel decides in the kernel; the launch-per-step path decides
+        on the host, where a skipped launch costs nothing)."""
+        for k in range(self.ncx * self.ncy):
+            if self._rebuilding(gated) != 0:
+                self._clear_cell(k)
         for e in range(self.m):
-            if self.rebuild_needed[None] != 0:
-                c = self._cell_of(self.pos[e])
-                ti.atomic_add(self.cell_count[c[0] * self.ncy + c[1]], 1)
-                if ti.static(self._history):   # keep the old list for the history lookup
-                    self.nbr_count_old[e] = self.nbr_count[e]
-                    for k in range(self.nbr_count[e]):
-                        self.nbr_old[e, k] = self.nbr[e, k]
-                        self.hist_old[e, k] = self.hist[e, k]
+            if self._rebuilding(gated) != 0:
+                self._count_element(e)
         # One outer iteration, so the scan is serial on every backend (PrefixSumExecutor
         # does not run on ti.cpu); cheap next to the force pass.
         for _ in range(1):
-            if self.rebuild_needed[None] != 0:
-                acc = 0
-                for k in range(self.ncx * self.ncy):
-                    self.cell_first[k] = acc
-                    acc += self.cell_count[k]
+            if self._rebuilding(gated) != 0:
+                self._scan_cells()
         for e in range(self.m):
-            if self.rebuild_needed[None] != 0:
-                c = self._cell_of(self.pos[e])
-                k = c[0] * self.ncy + c[1]
-                slot = ti.atomic_add(self.cell_fill[k], 1)
-                self.cell_elems[self.cell_first[k] + slot] = e
-        for k in range(self.ncx * self.ncy):   # insertion sort: the scatter's order is a race
-            if self.rebuild_needed[None] != 0:
-                s = self.cell_first[k]
-                for p in range(s + 1, s + self.cell_count[k]):
-                    v = self.cell_elems[p]
-                    q = p - 1
-                    while q >= s:
-                        if self.cell_elems[q] <= v:
-                            break
-                        self.cell_elems[q + 1] = self.cell_elems[q]
-                        q -= 1
-                    self.cell_elems[q + 1] = v
+            if self._rebuilding(gated) != 0:
+                self._scatter_element(e)
+        for k in range(self.ncx * self.ncy):
+            if self._rebuilding(gated) != 0:
+                self._sort_cell(k)
         for i in range(self.m):
-            if self.rebuild_needed[None] != 0:
+            if self._rebuilding(gated) != 0:
                 self._list_neighbours(i)
-        if self.rebuild_needed[None] != 0:
-            self.rebuild_needed[None] = 0
-            self.rebuild_count[None] += 1
+        if self._rebuilding(gated) != 0:
+            self._finish_rebuild()
 
     @ti.func
     def _list_neighbours(self, i):

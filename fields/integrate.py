@@ -35,46 +35,60 @@ class Integrator:
             self.pos[e] = self._element_position(e)
 
     @ti.func
-    def _kick_drift_body(self):
-        """Velocity Verlet first half: v += dt/2 a, x += dt v; predicted v_{n+1} = v + dt/2 a."""
-        dt = self.dt[None]
-        for c in range(self.n):
-            self.v[c] += 0.5 * dt * self.acc[c]
-            self.omega[c] += 0.5 * dt * self.alpha[c]
-            self.x[c] += dt * self.v[c]
-            self.theta[c] += dt * self.omega[c]
-            self.v_pred[c] = self.v[c] + 0.5 * dt * self.acc[c]
-            self.w_pred[c] = self.omega[c] + 0.5 * dt * self.alpha[c]
-            self._update_rotation(c)
-        half_skin2 = (0.5 * self.skin[None]) ** 2
-        for e in range(self.m):
+    def _kick_drift_one(self, c, dt, half_skin2):
+        """Velocity Verlet first half of cluster c: v += dt/2 a, x += dt v, predicted
+        v_{n+1} = v + dt/2 a; then its elements placed and checked against the skin."""
+        # loads and stores, not +=: a += on a field in a parallel loop may compile to an atomic
+        a, al = self.acc[c], self.alpha[c]
+        v = self.v[c] + 0.5 * dt * a
+        w = self.omega[c] + 0.5 * dt * al
+        self.v[c] = v
+        self.omega[c] = w
+        self.x[c] = self.x[c] + dt * v
+        self.theta[c] = self.theta[c] + dt * w
+        self.v_pred[c] = v + 0.5 * dt * a
+        self.w_pred[c] = w + 0.5 * dt * al
+        self._update_rotation(c)
+        for e in range(self.start[c], self.end[c]):
             p = self._element_position(e)
             self.pos[e] = p
             if (p - self.pos_build[e]).norm_sqr() > half_skin2:
                 self.rebuild_needed[None] = 1     # a plain store: every writer writes 1
 
     @ti.func
+    def _gather_one(self, c, dt, g, kick):
+        """Sum cluster c's element forces, moments and step sums; a = F/m + g; then
+        v += dt/2 a (the second half kick) when `kick`."""
+        f = ti.Vector([0.0, 0.0])
+        t, lam, ramp, om2 = 0.0, 0.0, 0.0, 0.0
+        for e in range(self.start[c], self.end[c]):
+            f += self.f_el[e]
+            t += cross(self.pos[e] - self.x[c], self.f_el[e]) + self.t_el[e]
+            lam += self.lam_el[e]
+            ramp += self.ramp_el[e]
+            om2 += self.om2_el[e]
+        self.lam_prev[c] = lam
+        self.ramp_prev[c] = ramp
+        self.stab_damp[c] = ti.max(self.stab_damp[c], lam + ramp)
+        self.stab_spring[c] = ti.max(self.stab_spring[c], om2)
+        a = f * self.inv_mass[c] + g
+        al = t * self.inv_inertia[c]
+        self.acc[c] = a
+        self.alpha[c] = al
+        if kick:
+            self.v[c] = self.v[c] + 0.5 * dt * a
+            self.omega[c] = self.omega[c] + 0.5 * dt * al
+
+    @ti.func
+    def _kick_drift_body(self):
+        dt = self.dt[None]
+        half_skin2 = (0.5 * self.skin[None]) ** 2
+        for c in range(self.n):
+            self._kick_drift_one(c, dt, half_skin2)
+
+    @ti.func
     def _gather_body(self, kick):
-        """Sum element forces into cluster force and torque, then v += dt/2 a (second half kick)."""
         dt = self.dt[None]
         g = self.gravity[None]
         for c in range(self.n):
-            f = ti.Vector([0.0, 0.0])
-            t, lam, ramp, om2 = 0.0, 0.0, 0.0, 0.0
-            for e in range(self.start[c], self.end[c]):
-                f += self.f_el[e]
-                t += cross(self.pos[e] - self.x[c], self.f_el[e]) + self.t_el[e]
-                lam += self.lam_el[e]
-                ramp += self.ramp_el[e]
-                om2 += self.om2_el[e]
-            self.force[c] = f
-            self.torque[c] = t
-            self.lam_prev[c] = lam
-            self.ramp_prev[c] = ramp
-            self.stab_damp[c] = ti.max(self.stab_damp[c], lam + ramp)
-            self.stab_spring[c] = ti.max(self.stab_spring[c], om2)
-            self.acc[c] = f * self.inv_mass[c] + g
-            self.alpha[c] = t * self.inv_inertia[c]
-            if kick:
-                self.v[c] += 0.5 * dt * self.acc[c]
-                self.omega[c] += 0.5 * dt * self.alpha[c]
+            self._gather_one(c, dt, g, kick)

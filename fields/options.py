@@ -21,7 +21,9 @@ class EngineOptions:
     max_contact_radius: float = 0.0    # largest element radius + coat the grid must serve, m
     serial_below: int = 1024           # beds with at most this many elements step in one serial kernel
                                        # per chunk (no launch overhead; one thread); larger beds step
-                                       # one launch per step over every thread or the GPU
+                                       # on every thread (CPU) or the GPU
+    stepping: str = "auto"             # "auto" (by serial_below and the backend), or force "serial",
+                                       # "threads" (CPU) or "launches" (tests and benchmarks)
 
 
 @dataclass(frozen=True)

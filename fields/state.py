@@ -30,8 +30,6 @@ class StateFields:
         self.v_pred = ti.field(vec, n)     # predicted full-step velocity, m/s
         self.w_pred = ti.field(real, n)    # predicted full-step angular velocity, rad/s
         self.rot = ti.field(vec, n)        # (cos theta, sin theta), multi-element clusters only
-        self.force = ti.field(vec, n)      # total force, N
-        self.torque = ti.field(real, n)    # total torque about the mass centre, N m
         # explicit-step demand of the cluster's contacts (PHYSICS.md "Stability is per body"):
         self.lam_prev = ti.field(real, n)  # sum_k c_k / m_k of its dashpots in the last force pass, 1/s
         self.ramp_prev = ti.field(real, n) # ... of its Coulomb ramps' slopes mu F_n / v_reg, 1/s

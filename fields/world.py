@@ -7,15 +7,22 @@ velocity Verlet with Hertz contacts found through a Verlet neighbour list
 built on a uniform cell grid. Protocols change the world only through the
 `set_*` methods, and read it only through the reductions and `state()`.
 
-One step is one kernel launch: kick and drift, the (gated) neighbour rebuild,
-the owner-computes force pass and the gather, each a parallel loop over every
-thread or the GPU. Small CPU beds run the same loop bodies serially, a whole
-chunk of steps per launch. Both paths compute every force in the same order, so
-they give the same state bit for bit (tests/test_invariants.py).
+Three ways to step, one set of per-index loop bodies (fields/integrate.py,
+grid.py, contacts.py):
+- serial: a chunk of steps in one launch on one thread (one CPU thread, or
+  beds up to `serial_below` elements, where nothing would be gained);
+- threads (CPU, several threads): a chunk in one launch of persistent threads
+  meeting at spin barriers (fields/threads.py);
+- launches (GPU): two launches a step (three when the list is rebuilt), each
+  a few parallel loops over the elements or clusters.
+Every force is summed in the same order on all three, so they give the same
+state bit for bit (tests/test_invariants.py).
 
 Equations: PHYSICS.md (shared) and the ICA paper (Wang, Huang & Xuan,
 Powders 2023), cited where they are used (fields/laws.py).
 """
+
+import os
 
 import numpy as np
 import taichi as ti
@@ -27,6 +34,7 @@ from .laws import ContactLaw
 from .options import GUARD_DEMAND, EngineOptions, NeighbourOverflow, Topology   # noqa: F401 (re-exported)
 from .reduce import Reductions
 from .state import StateFields
+from .threads import ThreadedSteps
 
 # What a checkpoint carries; bump when the meaning of a field changes, so that an
 # older checkpoint is refused instead of misread.
@@ -34,7 +42,7 @@ CHECKPOINT_LAYOUT = 2   # 2: full (both-way) neighbour lists, per-cluster stabil
 
 
 @ti.data_oriented
-class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions):
+class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, ThreadedSteps):
     def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
                  options: EngineOptions):
         self.opts = options
@@ -42,11 +50,17 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions):
         self.law = ContactLaw(options)
         self._allocate_state(topo, walls, options)
         self._allocate_grid(topo, bounds, options, ti.types.vector(2, self.real))
+        cfg = ti.lang.impl.current_cfg()
+        self.on_cpu = cfg.arch in (ti.x64, ti.arm64)
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        # spin barriers want a core each: never more workers than the cores this process may use
+        self._allocate_threads(min(cfg.cpu_max_num_threads, cores) if self.on_cpu else 1)
         K = options.max_neighbours
         self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
         self.pair_n = ti.field(ti.i32, ())
         self._upload(topo, walls)
         self.steps_done = 0
+        self.thread_aborts = 0   # threaded chunks the pool could not staff (stepped serially)
         self._primed = False
 
     # ------------------------------------------------------------------ kernels
@@ -56,8 +70,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions):
 
     @ti.kernel
     def _rebuild(self):
-        self.rebuild_needed[None] = 1
-        self._rebuild_body()
+        self._rebuild_body(False)
 
     @ti.kernel
     def _forces(self, advance: ti.template()):
@@ -75,10 +88,11 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions):
         self._gather_body(kick)
 
     @ti.kernel
-    def _step(self):
-        """One step, one launch: each body below is one or more parallel loops."""
+    def _kick_drift(self):
         self._kick_drift_body()
-        self._rebuild_body()
+
+    @ti.kernel
+    def _forces_gather(self):
         self._forces_body(True)
         self._gather_body(1)
 
@@ -88,7 +102,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions):
         ti.loop_config(serialize=True)
         for _ in range(n):
             self._kick_drift_body()
-            self._rebuild_body()
+            self._rebuild_body(True)
             self._forces_body(True)
             self._gather_body(1)
 
@@ -105,8 +119,18 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions):
                 "contact radius plus the skin; raise neighbour.max_per_element")
 
     @property
+    def stepping(self) -> str:
+        """How a chunk is stepped: serial (one thread, one launch), threads (CPU, one launch)
+        or launches (GPU, two or three a step); EngineOptions.stepping may force one."""
+        if self.opts.stepping != "auto":
+            return self.opts.stepping
+        if self.m <= self.opts.serial_below or (self.on_cpu and self.threads == 1):
+            return "serial"
+        return "threads" if self.on_cpu else "launches"
+
+    @property
     def serial(self) -> bool:
-        return self.m <= self.opts.serial_below
+        return self.stepping == "serial"
 
     def rebuild(self) -> None:
         """Rebuild the cell grid and the neighbour list (count, scan, scatter, sort, list)."""
@@ -126,11 +150,20 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions):
         """Advance n_steps of velocity Verlet, rebuilding the neighbour list when needed."""
         if not self._primed:
             self.prime()
-        if self.serial:
+        mode = self.stepping
+        if mode == "serial":
             self._steps_serial(n_steps)
+        elif mode == "threads":
+            self._steps_threads(n_steps)
+            if self.worker_go[None] != 1:   # the pool did not give every worker a thread: nothing
+                self.thread_aborts += 1      # was done, so this chunk steps serially instead
+                self._steps_serial(n_steps)
         else:
-            for _ in range(n_steps):
-                self._step()
+            for _ in range(n_steps):   # two or three launches a step, each a few parallel loops
+                self._kick_drift()
+                if self.rebuild_needed[None]:
+                    self._rebuild()
+                self._forces_gather()
         self._fold_counts()
         self._check_overflow()
         self.steps_done += n_steps

@@ -307,26 +307,24 @@ def _check_walls(w, rc, engine_touch_walls, exact, where):
             f"extra {sorted(listed - maybe)[:5]}"
 
 
-def _dense_run(serial):
-    run = make_run(_dense_tree())
-    if serial != run.world.serial:
-        # the same bed on the other stepping path (one kernel per stage)
+def _on_stepping(run, stepping: str):
+    """The run's bed on a World that steps by `stepping` (serial, threads or launches)."""
+    if stepping != run.world.stepping:
         w0 = run.world
         gx, gy = w0.grid_origin
         bounds = (gx, gy, gx + w0.ncx * w0.cell_size, gy + w0.ncy * w0.cell_size)
-        opts = dataclasses.replace(w0.opts, serial_below=(10 ** 9 if serial else 0))
-        w = World(run.bed.topology, run.bed.walls, bounds, opts)
+        w = World(run.bed.topology, run.bed.walls, bounds, dataclasses.replace(w0.opts, stepping=stepping))
         w.set_state(run.bed.position, run.bed.angle, run.bed.velocity, run.bed.omega)
         run.world = w
         run.ctl = Controls(w, run.p, run.bed, run.depth)
     run.start()
-    assert run.world.serial == serial
+    assert run.world.stepping == stepping
     return run
 
 
-@pytest.mark.parametrize("serial", [True, False], ids=["serial", "parallel"])
-def test_grid_neighbours_equal_brute_force(ti_cpu, serial):
-    run = _dense_run(serial)
+@pytest.mark.parametrize("stepping", ["serial", "threads", "launches"])
+def test_grid_neighbours_equal_brute_force(ti_cpu, stepping):
+    run = _on_stepping(make_run(_dense_tree()), stepping)
     w = run.world
     radius, cluster = run.bed.topology.element_radius, run.bed.topology.element_cluster
     assert np.max(w.state()["element_coat"]) > 0.0, "the ICA coated stage must put coats on"
@@ -339,7 +337,7 @@ def test_grid_neighbours_equal_brute_force(ti_cpu, serial):
     assert w.rebuilds > rebuilds0, "the list must have been rebuilt during 500 steps of motion"
     w.rebuild()
     n_nb, _ = _check_neighbours(w, radius, cluster, True, "after 500 steps and a forced rebuild")
-    if serial:                                # pour on to a dense bed and check again
+    if stepping == "serial":                 # pour on to a dense bed and check again
         w.step(int(round(0.15 / float(w.dt[None]))))
         w.rebuild()
         n_nb, n_touch = _check_neighbours(w, radius, cluster, True, "after 0.15 s of pouring")
@@ -371,33 +369,33 @@ def test_checkpoint_restores_the_run_exactly(ti_cpu, tangential):
     assert w.wall_pairs() == again.world.wall_pairs() and w.neighbour_pairs() == again.world.neighbour_pairs()
 
 
-def _pour_state(tree, serial: bool, threads: int | None, steps: int):
+def _pour_state(tree, stepping: str, threads: int | None, steps: int):
     init_taichi("f64", threads)
-    tree = dict(tree, engine={"serial_below": 10 ** 9 if serial else 0})
-    run = make_run(tree)
-    run.start()
+    run = _on_stepping(make_run(tree), stepping)
     w = run.world
-    assert w.serial == serial
+    assert w.stepping == stepping and (threads is None or stepping != "threads" or w.threads == threads)
     w.step(steps)
+    assert w.thread_aborts == 0, "the pool did not staff every threaded chunk"
     return w.state(), w.rebuilds, w.contact_steps, w.hist.to_numpy(), w.neighbour_lists()
 
 
 @pytest.mark.parametrize("tangential", ["coulomb", "mindlin"])
 def test_parallel_step_equals_serial_bit_for_bit(ti_cpu, tangential):
-    """The owner-computes step sums every force in the same order on one thread, two threads
-    and the serial chunk kernel (cells sorted after the scatter, pairs in canonical order): the
-    same dense pour, with rebuilds and contact history, gives the same state bit for bit.
-    Both sides of every pair also keep the same Mindlin history."""
+    """The owner-computes step sums every force in the same order on the serial chunk kernel,
+    on two persistent threads and launch by launch (the GPU path; cells sorted after the scatter, pairs in canonical order,
+    fast_math off): the same dense pour, with rebuilds, re-balanced thread ranges and contact
+    history, gives the same state bit for bit. Both sides of every pair keep the same
+    Mindlin history."""
     tree = _dense_tree()
     tree["contact"] = {"tangential": tangential}
     steps = 1500
-    ref = _pour_state(tree, True, 1, steps)
+    ref = _pour_state(tree, "serial", 1, steps)
     assert ref[1] >= 5 and ref[2] >= 10_000, f"the check needs rebuilds and contacts: {ref[1]}, {ref[2]}"
-    for serial, threads in ((False, 1), (False, 2)):
-        got = _pour_state(tree, serial, threads, steps)
+    for stepping, threads in (("threads", 2), ("launches", 2)):
+        got = _pour_state(tree, stepping, threads, steps)
         for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
             assert np.array_equal(ref[0][k], got[0][k]), \
-                f"{k}: the {'serial' if serial else 'parallel'} step on {threads} thread(s) differs from serial"
+                f"{k}: stepping {stepping} on {threads} thread(s) differs from serial"
         assert got[1:3] == ref[1:3], f"rebuilds / contact-steps differ: {got[1:3]} vs {ref[1:3]}"
     hist, lists = ref[3], ref[4]
     if tangential == "mindlin":

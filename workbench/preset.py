@@ -292,9 +292,9 @@ class Neighbour:
 @dataclass(frozen=True)
 class Engine:
     serial_below: int | None = opt(None, optional(integer(0)),
-                                   "CPU: beds of at most this many elements step in one serial kernel per "
-                                   "chunk (unset: every bed where the run has at most 2 threads -- measured "
-                                   "faster there up to 270 000 elements -- else 1e5); GPUs always parallel")
+                                   "CPU: beds of at most this many elements step on one thread, a chunk "
+                                   "per launch; larger beds on every thread (unset: 10 000); GPUs always "
+                                   "parallel. Every path gives the same state bit for bit")
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import signal
 import sys
 import time
@@ -254,14 +253,14 @@ class Run:
                              serial_below=self._serial_below())
 
     def _serial_below(self) -> int:
-        """engine.serial_below, or its default: serial stepping wins at every size measured on
-        2 threads (bench/README.md); with more threads the parallel path takes beds above 1e5."""
+        """engine.serial_below, or its default: on the CPU, beds up to 10 000 elements step on
+        one thread (a threaded chunk pays ~1 ms waking the pool's threads: measured slower at
+        3000 and 8000 disks on 2 threads, 2.2x faster at 27 000, bench/README.md); GPUs never."""
         if self.arch != "cpu":
             return 0
         if self.p.engine.serial_below is not None:
             return self.p.engine.serial_below
-        threads = self.p.threads or os.cpu_count() or 1
-        return 2 ** 31 - 1 if threads <= 2 else 100_000
+        return 10_000
 
     def _grid_bounds(self, coats) -> tuple:
         W, H = self.bed.container

@@ -1,0 +1,172 @@
+"""Many CPU cores in one launch: persistent threads with spin barriers.
+
+Taichi's CPU backend dispatches every parallel loop to its thread pool, about
+0.1 ms a loop on these machines (measured: a one-iteration parallel loop 0.1-0.18
+ms a launch, a serial launch 0.02 ms), which is the whole step of a 3000-element
+bed. So a chunk of steps runs as one launch of T long-lived iterations, one per
+thread: each thread owns one contiguous range of clusters and their elements
+and runs every phase of every step on it, meeting the others at a spin barrier
+where a phase reads what another wrote. Contiguous, because a thread reading
+positions another core wrote pays a cache-line transfer per read (measured:
+64-element blocks dealt round-robin made 2 threads slower than 1 at 27 000
+disks); the ranges are re-balanced at every rebuild so each holds the same
+share of the work (elements plus listed neighbours), since a pouring bed is
+dense below and sparse above.
+
+Per step, two barriers: after kick and drift (the force pass reads every
+position and velocity) and after the force pass (the gather reads every element
+force; the guard reads last step's sums, written in the gather). The gather
+needs none after it: each thread kicks and drifts next only the clusters it
+gathered. A rebuild adds seven (clear, count, scan, scatter, sort, list, and
+one after the gather, as the ranges change).
+
+The phases call the same per-index functions as the serial and the
+launch-per-step paths, and the cell sort makes the lists' order independent of
+the thread schedule, so all three give the same state bit for bit.
+
+Taichi's thread pool decides how the iterations of a parallel loop go to its
+threads, so the workers are claimed, not assigned: the kernel's loop has many
+iterations (DISPATCH a thread), and the first T to start take the roles 0..T-1
+(an atomic counter) while the rest return at once. Before any work, the workers
+meet: worker 0 waits (bounded) until all T have arrived, then says go, or abort
+when one never came (the pool ran the iterations on fewer threads). An aborted
+chunk has done nothing, and the caller steps it serially instead
+(World.step). After the meeting every worker is a live thread of its own, so a
+barrier can be slow, never stuck. Barriers use Taichi's atomics (sequentially
+consistent read-modify-writes in LLVM), which also order the plain stores
+before them.
+"""
+
+import numpy as np
+import taichi as ti
+
+DISPATCH = 2048     # loop iterations per thread offered to the pool (measured: 32 a thread ran
+                    # serially on 2 threads, 512 and more in parallel)
+MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
+
+
+class ThreadedSteps:
+    def _allocate_threads(self, threads: int) -> None:
+        self.threads = max(1, int(threads))
+        self.barrier_count = ti.field(ti.i32, ())
+        self.worker_claim = ti.field(ti.i32, ())   # roles handed out in this launch
+        self.worker_go = ti.field(ti.i32, ())      # 0 waiting, 1 go, -1 abort (worker 0 decides)
+        self.part = ti.field(ti.i32, self.threads + 1)   # thread t owns clusters part[t] .. part[t+1]
+        self.part.from_numpy((np.arange(self.threads + 1) * self.n // self.threads).astype(np.int32))
+
+    @ti.func
+    def _barrier(self, k):
+        """Wait until all T threads have arrived at their k-th barrier; returns k + 1."""
+        T = ti.static(self.threads)
+        ti.atomic_add(self.barrier_count[None], 1)
+        target = (k + 1) * T
+        spins = 0
+        while ti.atomic_add(self.barrier_count[None], 0) < target:
+            spins += 1
+        return k + 1
+
+    @ti.func
+    def _first_element(self, c):
+        """First element of cluster c, or m for c = n (clusters' elements are contiguous)."""
+        e = self.m
+        if c < self.n:
+            e = self.start[c]
+        return e
+
+    @ti.func
+    def _balance(self):
+        """Re-cut the clusters into T contiguous ranges of equal work (1 + listed neighbours
+        and walls per element), one serial pass; thread 0 runs it after a rebuild."""
+        T = ti.static(self.threads)
+        total = 0
+        for e in range(self.m):
+            total += 1 + self.nbr_count[e] + self.wall_count[e]
+        acc, t = 0, 1
+        self.part[0] = 0
+        for c in range(self.n):
+            for e in range(self.start[c], self.end[c]):
+                acc += 1 + self.nbr_count[e] + self.wall_count[e]
+            while t < T and acc * T >= t * total:
+                self.part[t] = c + 1
+                t += 1
+        while t < T:
+            self.part[t] = self.n
+            t += 1
+        self.part[T] = self.n
+
+    @ti.kernel
+    def _steps_threads(self, n: ti.i32):
+        T = ti.static(self.threads)
+        dt = self.dt[None]
+        half_skin2 = (0.5 * self.skin[None]) ** 2
+        g = self.gravity[None]
+        y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
+        ncell = self.ncx * self.ncy
+        self.barrier_count[None] = 0
+        self.worker_claim[None] = 0
+        self.worker_go[None] = 0
+        for it in range(T * DISPATCH):
+            tid = ti.atomic_add(self.worker_claim[None], 1)
+            if tid < T:   # (Taichi's `and` does not short-circuit)
+                if self._meet(tid) == 1:
+                    self._work(tid, n, dt, half_skin2, g, y_eff, g_eff, beta, mu, ncell)
+
+    @ti.func
+    def _meet(self, tid):
+        """All T workers present (1) or not (-1); worker 0 decides, the others wait for it."""
+        T = ti.static(self.threads)
+        ti.atomic_add(self.barrier_count[None], 1)
+        if tid == 0:
+            spins = 0
+            while ti.atomic_add(self.barrier_count[None], 0) < T and spins < MEET_SPINS:
+                spins += 1
+            if ti.atomic_add(self.barrier_count[None], 0) >= T:
+                ti.atomic_max(self.worker_go[None], 1)
+            else:
+                ti.atomic_min(self.worker_go[None], -1)
+        while ti.atomic_add(self.worker_go[None], 0) == 0:
+            pass
+        return ti.atomic_add(self.worker_go[None], 0)
+
+    @ti.func
+    def _work(self, tid, n, dt, half_skin2, g, y_eff, g_eff, beta, mu, ncell):
+        """Worker tid's share of n steps: every phase on its ranges, barriers between."""
+        T = ti.static(self.threads)
+        k = 1   # the meeting was barrier 1
+        cell0, cell1 = tid * ncell // T, (tid + 1) * ncell // T
+        for _ in range(n):
+            c0, c1 = self.part[tid], self.part[tid + 1]
+            e0, e1 = self._first_element(c0), self._first_element(c1)
+            for c in range(c0, c1):
+                self._kick_drift_one(c, dt, half_skin2)
+            k = self._barrier(k)
+            rebuilt = ti.atomic_add(self.rebuild_needed[None], 0)   # every thread reads the same
+            if rebuilt != 0:
+                for cell in range(cell0, cell1):
+                    self._clear_cell(cell)
+                k = self._barrier(k)
+                for e in range(e0, e1):
+                    self._count_element(e)
+                k = self._barrier(k)
+                if tid == 0:
+                    self._scan_cells()
+                k = self._barrier(k)
+                for e in range(e0, e1):
+                    self._scatter_element(e)
+                k = self._barrier(k)
+                for cell in range(cell0, cell1):
+                    self._sort_cell(cell)
+                k = self._barrier(k)
+                for e in range(e0, e1):
+                    self._list_neighbours(e)
+                k = self._barrier(k)
+                if tid == 0:   # the flag and the ranges are read again only after the force barrier
+                    self._finish_rebuild()
+                    self._balance()
+            for e in range(e0, e1):
+                self._force_one(e, y_eff, g_eff, beta, mu, dt, True)
+            k = self._barrier(k)
+            for c in range(c0, c1):
+                self._gather_one(c, dt, g, 1)
+            if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
+                k = self._barrier(k)   # another thread gathered just now
