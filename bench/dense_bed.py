@@ -1,10 +1,10 @@
-"""Step cost on a dense, packed bed: a finished run reloaded (placement: file), serial vs parallel.
+"""Step cost on a dense, packed bed: a finished run reloaded (placement: file), on each stepping path.
 
     .venv/bin/python bench/dense_bed.py RUN_DIR PRESET SHAPE [--steps 2000]
 
 RUN_DIR holds a finished run's final.npz (e.g. outputs/glass/glass_ica),
 PRESET the preset it ran (for the material), SHAPE disk or ellipse. Prints
-ns per element-step for both stepping modes.
+ns per element-step for each of --stepping (default serial threads).
 """
 import argparse
 
@@ -20,12 +20,13 @@ def main() -> None:
     ap.add_argument("preset")
     ap.add_argument("shape", choices=["disk", "ellipse"])
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--stepping", nargs="+", default=["serial", "threads"], choices=["serial", "threads", "launches"])
     a = ap.parse_args()
-    for mode in ("serial", "parallel"):
+    for mode in a.stepping:
         tree = preset.read_tree(a.preset)
         tree["grains"] = [{"placement": "file", "from_run": a.run_dir, "shape": a.shape}]
         tree["protocol"] = {"kind": "pour"}
-        tree["engine"] = {"serial_below": 10 ** 9 if mode == "serial" else 0}
+        tree["engine"] = {"stepping": mode}
         start_taichi("cpu", "f64")
         run = Run(preset.from_tree(tree, f"<dense {a.run_dir}>"), None)
         run.start()

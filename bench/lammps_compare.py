@@ -493,9 +493,9 @@ def settle_check(bed: dict, work: Path, e_input: float, settle_time: float, rank
 
 def workbench_pour(tree: dict, run_dir: Path, threads: int, serial: bool) -> dict:
     """One whole run of `tree` through ``workbench run`` (a subprocess, as a user runs it):
-    `threads` CPU threads, the serial or the parallel stepping path.  Returns the process's
+    `threads` CPU threads, the serial path or the default (auto) one.  Returns the process's
     wall time (start-up and JIT included), the run's own wall time and its step count."""
-    tree = dict(tree, threads=threads, engine={"serial_below": 10 ** 9 if serial else 0})
+    tree = dict(tree, threads=threads, engine={"stepping": "serial" if serial else "auto"})
     run_dir.mkdir(parents=True, exist_ok=True)
     preset_file = write_text(run_dir / "preset.yaml", yaml.safe_dump(tree, sort_keys=False))
     out = run_dir / "out"
@@ -506,7 +506,7 @@ def workbench_pour(tree: dict, run_dir: Path, threads: int, serial: bool) -> dic
     if proc.returncode != 0:
         sys.exit(f"lammps_compare: workbench run failed on {preset_file}:\n{proc.stderr[-3000:]}")
     s = json.loads((out / "summary.json").read_text())
-    return {"threads": threads, "path": "serial" if serial else "parallel", "process_wall_s": wall,
+    return {"threads": threads, "path": "serial" if serial else "auto", "process_wall_s": wall,
             "run_wall_s": s["wall_time_s"], "steps": s["steps"], "packing_fraction": s["packing_fraction"],
             "contact_steps": s["contact_steps"], "neighbour_rebuilds": s["neighbour_rebuilds"]}
 
@@ -515,8 +515,7 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
                  ranks: list[int], threads: list[int], repeats: int) -> list[dict]:
     """Whole pours from the lattice, `steps` steps at the bench dt in both engines from the same
     state: LAMMPS on each of `ranks` (its process wall time, start-up included, and its loop
-    time) and ``workbench run`` on each of `threads` (parallel path; with 1 thread also the
-    serial path), `repeats` rounds with the engines interleaved, so a drift of the machine's
+    time) and ``workbench run`` on each of `threads` (the default path), `repeats` rounds with the engines interleaved, so a drift of the machine's
     speed falls on all of them alike."""
     results = []
     for elements, steps in beds:
@@ -530,8 +529,6 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
         deck = write_deck(final, run_dir, lammps_dir, dt, e_input)
         del run
         configs = [("lammps", n, None) for n in ranks] + [("workbench", t, False) for t in threads]
-        if 1 in threads:
-            configs.append(("workbench", 1, True))
         tries = {c: [] for c in configs}
         for k in range(repeats):
             for c in configs:
@@ -553,7 +550,7 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
         for c, rs in tries.items():
             walls = sorted(r["process_wall_s"] for r in rs)
             rows.append({"engine": c[0], "ranks_or_threads": c[1],
-                         "path": None if c[2] is None else ("serial" if c[2] else "parallel"),
+                         "path": None if c[2] is None else ("serial" if c[2] else "auto"),
                          "median_wall_s": walls[len(walls) // 2], "best_wall_s": walls[0], "tries": rs})
         lmp2 = min((r for r in rows if r["engine"] == "lammps"), key=lambda r: abs(r["ranks_or_threads"] - 2))
         for r in rows:

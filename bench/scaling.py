@@ -6,10 +6,10 @@ writes JSON (bench/results/scaling.json or --out), with the bytes of Taichi
 fields per element.
 
     .venv/bin/python bench/scaling.py [--steps 1000] [--sizes 3000 27000 270000]
-        [--serial-below N]
+        [--stepping auto|serial|threads|launches]
 
---serial-below sets engine.serial_below (default: the preset default, 1e5:
-the 270 000-element beds step on the parallel path).
+--stepping sets engine.stepping (default auto: 3000-element beds step on one
+thread, larger ones on every thread).
 """
 import argparse
 import json
@@ -29,8 +29,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[3000, 27000, 270000])
     ap.add_argument("--shapes", nargs="+", default=["disk", "ellipse"])
-    ap.add_argument("--serial-below", type=int, default=None,
-                    help="engine.serial_below: beds up to this many elements step serially")
+    ap.add_argument("--stepping", default="auto", choices=["auto", "serial", "threads", "launches"],
+                    help="engine.stepping of every bed")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "scaling.json"))
     a = ap.parse_args()
     rows = []
@@ -38,8 +38,7 @@ def main() -> None:
         for n in a.sizes:
             width = 0.3 * math.sqrt(n / 27000)
             tree = reference_tree(shape, n, "f64", None, width=width)
-            if a.serial_below is not None:
-                tree["engine"] = {"serial_below": a.serial_below}
+            tree["engine"] = {"stepping": a.stepping}
             p = preset.from_tree(tree, f"<scaling {shape} {n}>")
             start_taichi("cpu", "f64")
             run = Run(p, None)
@@ -48,7 +47,7 @@ def main() -> None:
             r.update({"shape": shape, "elements": run.world.m, "box_width_m": width,
                       "ns_per_element_step": 1e9 / r["element_steps_per_s"],
                       "field_bytes_per_element": field_bytes(run.world) / run.world.m,
-                      "serial_path": run.world.serial})
+                      "stepping": run.world.stepping, "threads": run.world.threads})
             rows.append(r)
             print(f"{shape:>8} {run.world.m:>7} elements: {r['ns_per_element_step']:.1f} ns/element-step, "
                   f"{r['field_bytes_per_element']:.0f} B/element", flush=True)

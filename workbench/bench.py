@@ -74,14 +74,14 @@ def time_steps(run, steps: int, warmup: int = 50) -> dict:
 
 def run_bench(elements: int, steps: int, out: Path, arch: str = "cpu", precisions=("f64", "f32"),
               shapes=("disk", "ellipse"), threads: int | None = None,
-              stepping=("serial", "parallel")) -> list[dict]:
-    """Time every shape x precision x stepping mode (serial: one kernel per chunk; parallel: per stage)."""
+              stepping=("serial", "threads")) -> list[dict]:
+    """Time every shape x precision x stepping path (engine.stepping: serial, threads, launches)."""
     from .cli import start_taichi
     from .run import Run
     results = []
-    for shape, prec, mode in itertools.product(shapes, precisions, stepping if arch == "cpu" else ("parallel",)):
+    for shape, prec, mode in itertools.product(shapes, precisions, stepping if arch == "cpu" else ("launches",)):
         tree = reference_tree(shape, elements, prec, threads)
-        tree["engine"] = {"serial_below": 10 ** 9 if mode == "serial" else 0}
+        tree["engine"] = {"stepping": mode}
         p = preset.from_tree(tree, f"<bench {shape}>")
         start_taichi(arch, prec, threads)
         t0 = time.perf_counter()

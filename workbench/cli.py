@@ -198,8 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--precision", nargs="+", default=["f64", "f32"], choices=["f64", "f32"])
     be.add_argument("--shape", nargs="+", default=["disk", "ellipse"], choices=["disk", "ellipse"])
     be.add_argument("--threads", type=int, default=None)
-    be.add_argument("--stepping", nargs="+", default=["serial", "parallel"], choices=["serial", "parallel"],
-                    help="CPU stepping modes to time (engine.serial_below picks one per run)")
+    be.add_argument("--stepping", nargs="+", default=["serial", "threads"], choices=["serial", "threads", "launches"],
+                    help="stepping paths to time (engine.stepping); GPUs time launches")
     be.add_argument("--out", default="outputs/bench/bench.json")
     be.add_argument("--arch", choices=["cpu", "cuda", "vulkan"], default="cpu")
     be.set_defaults(fn=cmd_bench)

@@ -295,6 +295,10 @@ class Engine:
                                    "CPU: beds of at most this many elements step on one thread, a chunk "
                                    "per launch; larger beds on every thread (unset: 10 000); GPUs always "
                                    "parallel. Every path gives the same state bit for bit")
+    stepping: str = opt("auto", choice("auto", "serial", "threads", "launches"),
+                        "force a stepping path: serial (one thread), threads (CPU, every thread, "
+                        "one launch a chunk), launches (the GPU path, a few launches a step); "
+                        "auto picks by engine.serial_below and the backend")
 
 
 @dataclass(frozen=True)

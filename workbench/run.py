@@ -250,7 +250,7 @@ class Run:
                              tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
                              max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,
                              max_contact_radius=float(np.max(r + coats)),
-                             serial_below=self._serial_below())
+                             serial_below=self._serial_below(), stepping=self._stepping())
 
     def _serial_below(self) -> int:
         """engine.serial_below, or its default: on the CPU, beds up to 10 000 elements step on
@@ -261,6 +261,14 @@ class Run:
         if self.p.engine.serial_below is not None:
             return self.p.engine.serial_below
         return 10_000
+
+    def _stepping(self) -> str:
+        """engine.stepping, checked against the backend (persistent threads are a CPU path)."""
+        mode = self.p.engine.stepping
+        if mode == "threads" and self.arch != "cpu":
+            raise WorkbenchError(f"engine.stepping = threads: persistent threads run on --arch cpu only, "
+                                 f"not {self.arch}; use auto or launches")
+        return mode
 
     def _grid_bounds(self, coats) -> tuple:
         W, H = self.bed.container
