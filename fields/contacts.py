@@ -5,7 +5,8 @@ only its own slots (force, moment, the explicit-step sums, the counters): no
 atomics, no contention, and the pair work done twice. Each pair is evaluated
 in the canonical order a = min(i, j), b = max(i, j) on both sides, so the two
 sides compute the same force, with opposite signs, and keep the same
-tangential history bit for bit.
+tangential history bit for bit. The serial path evaluates each pair once
+(Newton's third law) and sums in the same order, so it gives the same bits.
 """
 
 import taichi as ti
@@ -27,23 +28,36 @@ class ContactForces:
         return self.v_pred[c] + self.w_pred[c] * perp(r), self.v[c] + self.omega[c] * perp(r)
 
     @ti.func
-    def _forces_body(self, advance: ti.template()):
-        """One pass over every element's pairs and walls."""
+    def _forces_body(self, advance: ti.template(), newton: ti.template()):
+        """One pass over every element's pairs and walls (`newton`: serial only, see _force_one)."""
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
         dt = self.dt[None]
         for i in range(self.m):
-            self._force_one(i, y_eff, g_eff, beta, mu, dt, advance)
+            self._force_one(i, y_eff, g_eff, beta, mu, dt, advance, newton)
 
     @ti.func
-    def _force_one(self, i, y_eff, g_eff, beta, mu, dt, advance: ti.template()):
-        """Element i's contact force, moment and step sums from its pairs and walls. With
-        `advance` False (priming the forces at t) the Mindlin history is read, not advanced,
-        and nothing is counted."""
-        f_i = ti.Vector([0.0, 0.0])
-        t_i, lam_i, ramp_i, om2_i = 0.0, 0.0, 0.0, 0.0
+    def _force_one(self, i, y_eff, g_eff, beta, mu, dt, advance: ti.template(), newton: ti.template()):
+        """Element i's contact force, moment and step sums from its pairs and walls.
+
+        The sums run in one order on every path, so every path gives the same bits: first
+        the pairs with lower-numbered neighbours, ascending, then in a sum of its own the
+        higher-numbered ones, ascending (lists are sorted at each rebuild), and the walls.
+        Owner-computes (threads, launches): element i evaluates all its pairs and writes only
+        its own slots. `newton` (the serial path): each pair is evaluated once, by its lower
+        element, which also adds the partner's share to the partner's lower sum (f_lo, s_lo;
+        complete before the partner's turn, as elements go in order) and its history to the
+        partner's slot; the partner skips the pair. Half the pair work, on one thread only.
+        With `advance` False (priming the forces at t) the Mindlin history is read, not
+        advanced, and nothing is counted.
+        """
+        lo_f, hi_f = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0])
+        lo_s, hi_s = ti.Vector([0.0, 0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0, 0.0])   # moment, lam, ramp, om2
         touching, guarded = 0, 0
         for k in range(self.nbr_count[i]):
             j = self.nbr[i, k]
+            if ti.static(newton):
+                if j < i:
+                    continue           # evaluated by j, which added it to our lower sum
             a, b = ti.min(i, j), ti.max(i, j)
             d = self.pos[a] - self.pos[b]
             l = d.norm()
@@ -64,21 +78,26 @@ class ContactForces:
                 f, h, lam, ramp, om2, hit = self.law.force(
                     delta, n, ra * rb / (ra + rb), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[i, k],
                     y_eff, g_eff, beta, mu, dt, guard, guard_ramp, advance)
-                if i != a:
-                    f = -f
-                else:                   # each pair counted once, by its lower element
+                if i == a:                  # each pair counted once, by its lower element
                     touching += 1
                     if hit:
                         guarded += 1
-                f_i += f
-                t_i += cross(cp - self.pos[i], f)
-                lam_i += lam
-                ramp_i += ramp
-                om2_i += om2
+                    hi_f += f
+                    hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
+                    if ti.static(newton):   # the partner's share of the pair, in its lower sum
+                        self.f_lo[j] += -f
+                        self.s_lo[j] += ti.Vector([cross(cp - self.pos[j], -f), lam, ramp, om2])
+                else:
+                    lo_f += -f
+                    lo_s += ti.Vector([cross(cp - self.pos[i], -f), lam, ramp, om2])
                 if ti.static(self._history and advance):
                     self.hist[i, k] = h
+                    if ti.static(newton):
+                        self.hist[j, self.rev[i, k]] = h
             elif ti.static(self._history and advance):
                 self.hist[i, k] = ti.Vector([0.0, 0.0])
+                if ti.static(newton):
+                    self.hist[j, self.rev[i, k]] = ti.Vector([0.0, 0.0])
         if ti.static(self.n_walls > 0):
             ri = self.radius[i] + self.coat[i]
             c = self.cluster[i]
@@ -102,20 +121,22 @@ class ContactForces:
                     touching += 1
                     if hit:
                         guarded += 1
-                    f_i += f
-                    t_i += cross(cp - self.pos[i], f)
-                    lam_i += lam
-                    ramp_i += ramp
-                    om2_i += om2
+                    hi_f += f
+                    hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
                     if ti.static(self._history and advance):
                         self.wall_hist[i, w] = h
                 elif ti.static(self._history and advance):
                     self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
-        self.f_el[i] = f_i
-        self.t_el[i] = t_i
-        self.lam_el[i] = lam_i
-        self.ramp_el[i] = ramp_i
-        self.om2_el[i] = om2_i
+        if ti.static(newton):
+            lo_f, lo_s = self.f_lo[i], self.s_lo[i]
+            self.f_lo[i] = ti.Vector([0.0, 0.0])
+            self.s_lo[i] = ti.Vector([0.0, 0.0, 0.0, 0.0])
+        self.f_el[i] = lo_f + hi_f
+        s = lo_s + hi_s
+        self.t_el[i] = s[0]
+        self.lam_el[i] = s[1]
+        self.ramp_el[i] = s[2]
+        self.om2_el[i] = s[3]
         if ti.static(advance):
             self.touch_el[i] = self.touch_el[i] + touching     # own slot: a store, not an atomic
             self.guard_el[i] = self.guard_el[i] + guarded

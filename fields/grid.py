@@ -26,6 +26,7 @@ class NeighbourGrid:
         self.nbr_count = ti.field(ti.i32, m)
         self.nbr = ti.field(ti.i32, (m, K))
         self.hist = ti.field(vec, (m, K))          # Mindlin tangential displacement, m (same on both sides)
+        self.rev = ti.field(ti.i32, (m, K))        # slot of i in the list of nbr[i, k]
         self.nbr_count_old = ti.field(ti.i32, m)
         self.nbr_old = ti.field(ti.i32, (m, K))
         self.hist_old = ti.field(vec, (m, K))
@@ -60,8 +61,8 @@ class NeighbourGrid:
         s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
         return rel - s * self.wall_u[w]
 
-    # One rebuild is six phases, each parallel over cells or elements and each finished
-    # before the next starts: clear, count, scan (serial), scatter, sort, list.
+    # One rebuild is seven phases, each parallel over cells or elements and each finished
+    # before the next starts: clear, count, scan (serial), scatter, sort, list, reverse.
     @ti.func
     def _clear_cell(self, k):
         self.cell_count[k] = 0
@@ -106,6 +107,18 @@ class NeighbourGrid:
             self.cell_elems[q + 1] = v
 
     @ti.func
+    def _reverse_slots(self, i):
+        """rev[i, k]: where i sits in the (sorted, symmetric) list of its k-th neighbour."""
+        for k in range(self.nbr_count[i]):
+            j = self.nbr[i, k]
+            slot = 0
+            for q in range(self.nbr_count[j]):
+                if self.nbr[j, q] == i:
+                    slot = q
+                    break
+            self.rev[i, k] = slot
+
+    @ti.func
     def _finish_rebuild(self):
         self.rebuild_needed[None] = 0
         self.rebuild_count[None] += 1
@@ -120,7 +133,7 @@ class NeighbourGrid:
 
     @ti.func
     def _rebuild_body(self, gated: ti.template()):
-        """The six phases as parallel loops. `gated`: each runs only when rebuild_needed is
+        """The seven phases as parallel loops. `gated`: each runs only when rebuild_needed is
         set (the serial chunk kernel decides in the kernel; the launch-per-step path decides
         on the host, where a skipped launch costs nothing)."""
         for k in range(self.ncx * self.ncy):
@@ -143,11 +156,16 @@ class NeighbourGrid:
         for i in range(self.m):
             if self._rebuilding(gated) != 0:
                 self._list_neighbours(i)
+        for i in range(self.m):
+            if self._rebuilding(gated) != 0:
+                self._reverse_slots(i)
         if self._rebuilding(gated) != 0:
             self._finish_rebuild()
 
     @ti.func
     def _list_neighbours(self, i):
+        """Element i's list: every neighbour within the contact radii plus the skin, sorted by
+        id (the force sums' order), with its tangential history merged from the old list."""
         K = ti.static(self.opts.max_neighbours)
         skin = self.skin[None]
         pi = self.pos[i]
@@ -166,15 +184,31 @@ class NeighbourGrid:
                         if (pi - self.pos[j]).norm_sqr() < cut * cut:
                             if cnt < K:
                                 self.nbr[i, cnt] = j
-                                h = ti.Vector([0.0, 0.0])
-                                if ti.static(self._history):
-                                    for q in range(self.nbr_count_old[i]):
-                                        if self.nbr_old[i, q] == j:
-                                            h = self.hist_old[i, q]
-                                self.hist[i, cnt] = h
                                 cnt += 1
                             else:
                                 self.overflow[None] = 1
+        for p in range(1, cnt):   # insertion sort: a few tens of ids
+            v = self.nbr[i, p]
+            q = p - 1
+            while q >= 0:
+                if self.nbr[i, q] <= v:
+                    break
+                self.nbr[i, q + 1] = self.nbr[i, q]
+                q -= 1
+            self.nbr[i, q + 1] = v
+        if ti.static(self._history):   # both lists sorted: one merge walk
+            q, n_old = 0, self.nbr_count_old[i]
+            for p in range(cnt):
+                j = self.nbr[i, p]
+                while q < n_old:
+                    if self.nbr_old[i, q] >= j:
+                        break
+                    q += 1
+                h = ti.Vector([0.0, 0.0])
+                if q < n_old:
+                    if self.nbr_old[i, q] == j:
+                        h = self.hist_old[i, q]
+                self.hist[i, p] = h
         self.nbr_count[i] = cnt
         self.pos_build[i] = pi
         # Walls within reach, so the force pass visits those only; a wall left out has

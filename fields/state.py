@@ -53,6 +53,8 @@ class StateFields:
         self.lam_el = ti.field(real, m)    # its contacts' sum of c/m (dashpots), 1/s
         self.ramp_el = ti.field(real, m)   # ... of the Coulomb ramps, 1/s
         self.om2_el = ti.field(real, m)    # ... of k/m (springs), 1/s^2
+        self.f_lo = ti.field(vec, m)       # serial path: its lower neighbours' share of f_el, N
+        self.s_lo = ti.field(ti.types.vector(4, real), m)   # ... of (t_el, lam_el, ramp_el, om2_el)
         self.touch_el = ti.field(ti.i32, m)  # contact-steps since the last fold into `contact_total`
         self.guard_el = ti.field(ti.i32, m)  # ... of them whose force the last-resort guard changed
 

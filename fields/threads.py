@@ -17,8 +17,8 @@ Per step, two barriers: after kick and drift (the force pass reads every
 position and velocity) and after the force pass (the gather reads every element
 force; the guard reads last step's sums, written in the gather). The gather
 needs none after it: each thread kicks and drifts next only the clusters it
-gathered. A rebuild adds seven (clear, count, scan, scatter, sort, list, and
-one after the gather, as the ranges change).
+gathered. A rebuild adds eight (clear, count, scan, scatter, sort, list,
+reverse, and one after the gather, as the ranges change).
 
 The phases call the same per-index functions as the serial and the
 launch-per-step paths, and the cell sort makes the lists' order independent of
@@ -160,11 +160,14 @@ class ThreadedSteps:
                 for e in range(e0, e1):
                     self._list_neighbours(e)
                 k = self._barrier(k)
+                for e in range(e0, e1):
+                    self._reverse_slots(e)
+                k = self._barrier(k)
                 if tid == 0:   # the flag and the ranges are read again only after the force barrier
                     self._finish_rebuild()
                     self._balance()
             for e in range(e0, e1):
-                self._force_one(e, y_eff, g_eff, beta, mu, dt, True)
+                self._force_one(e, y_eff, g_eff, beta, mu, dt, True, False)
             k = self._barrier(k)
             for c in range(c0, c1):
                 self._gather_one(c, dt, g, 1)

@@ -10,7 +10,8 @@ built on a uniform cell grid. Protocols change the world only through the
 Three ways to step, one set of per-index loop bodies (fields/integrate.py,
 grid.py, contacts.py):
 - serial: a chunk of steps in one launch on one thread (one CPU thread, or
-  beds up to `serial_below` elements, where nothing would be gained);
+  beds up to `serial_below` elements, where nothing would be gained); each
+  pair evaluated once (Newton's third law), summed in the same order;
 - threads (CPU, several threads): a chunk in one launch of persistent threads
   meeting at spin barriers (fields/threads.py);
 - launches (GPU): two launches a step (three when the list is rebuilt), each
@@ -38,7 +39,7 @@ from .threads import ThreadedSteps
 
 # What a checkpoint carries; bump when the meaning of a field changes, so that an
 # older checkpoint is refused instead of misread.
-CHECKPOINT_LAYOUT = 2   # 2: full (both-way) neighbour lists, per-cluster stability maxima
+CHECKPOINT_LAYOUT = 2   # 2: full (both-way) sorted neighbour lists with reverse slots, per-cluster stability maxima
 
 
 @ti.data_oriented
@@ -74,7 +75,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     @ti.kernel
     def _forces(self, advance: ti.template()):
-        self._forces_body(advance)
+        self._forces_body(advance, False)
 
     @ti.kernel
     def _predict_as_current(self):
@@ -93,7 +94,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     @ti.kernel
     def _forces_gather(self):
-        self._forces_body(True)
+        self._forces_body(True, False)
         self._gather_body(1)
 
     @ti.kernel
@@ -103,7 +104,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         for _ in range(n):
             self._kick_drift_body()
             self._rebuild_body(True)
-            self._forces_body(True)
+            self._forces_body(True, True)
             self._gather_body(1)
 
     # ------------------------------------------------------------------ driving
@@ -245,7 +246,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     # ------------------------------------------------------------------ checkpoints
     _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
                           "lam_prev", "ramp_prev", "stab_damp", "stab_spring", "contact_total", "guarded_total",
-                          "touch_el", "guard_el", "pos_build", "nbr_count", "nbr", "hist",
+                          "touch_el", "guard_el", "pos_build", "nbr_count", "nbr", "hist", "rev",
                           "wall_count", "wall_nbr", "wall_hist", "rebuild_needed", "rebuild_count")
 
     def checkpoint(self) -> dict:
