@@ -3,8 +3,8 @@
 Taichi's CPU backend dispatches every parallel loop to its thread pool, about
 0.1 ms a loop on these machines (measured: a one-iteration parallel loop 0.1-0.18
 ms a launch, a serial launch 0.02 ms), which is the whole step of a 3000-element
-bed. So a chunk of steps runs as one launch of T long-lived iterations, one per
-thread: each thread owns one contiguous range of clusters and their elements
+bed. So a chunk of steps runs as one launch in which T long-lived workers, one
+per thread, step it through: each worker owns one contiguous range of clusters and their elements
 and runs every phase of every step on it, meeting the others at a spin barrier
 where a phase reads what another wrote. Contiguous, because a thread reading
 positions another core wrote pays a cache-line transfer per read (measured:
@@ -40,8 +40,8 @@ before them.
 import numpy as np
 import taichi as ti
 
-DISPATCH = 2048     # loop iterations per thread offered to the pool (measured: 32 a thread ran
-                    # serially on 2 threads, 512 and more in parallel)
+DISPATCH = 2048     # loop iterations per thread offered to the pool (measured on 2 threads:
+                    # loops of 64 and 256 iterations ran on one thread, of 1000 on both)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
 
 

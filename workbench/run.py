@@ -569,6 +569,8 @@ class Run:
             "release_time_s": getattr(self.protocol, "release_time", None),
             "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
             "neighbour_rebuilds": self.world.rebuilds, "precision": self.p.precision, "arch": self.arch,
+            "stepping": self.world.stepping, "threads": self.world.threads,
+            "thread_aborts": self.world.thread_aborts,
             "contact_steps": self.world.contact_steps,
             "guarded_contact_steps": self.world.guarded_contact_steps,
             "guarded_fraction_by_stage": self.guarded_fraction(),
