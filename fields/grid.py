@@ -61,8 +61,17 @@ class NeighbourGrid:
         s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
         return rel - s * self.wall_u[w]
 
-    # One rebuild is seven phases, each parallel over cells or elements and each finished
-    # before the next starts: clear, count, scan (serial), scatter, sort, list, reverse.
+    def _rebuild_phases(self):
+        """The rebuild, in order: (what each phase runs over, its per-index function).
+        Every phase is finished before the next starts; "once" runs one index on one thread.
+        The one list that both the loops below and the persistent threads (threads.py) run."""
+        return (("cells", self._clear_cell), ("elements", self._count_element), ("once", self._scan_cells),
+                ("elements", self._scatter_element), ("cells", self._sort_cell),
+                ("elements", self._list_neighbours), ("elements", self._reverse_slots))
+
+    def _phase_size(self, over: str) -> int:
+        return {"cells": self.ncx * self.ncy, "elements": self.m, "once": 1}[over]
+
     @ti.func
     def _clear_cell(self, k):
         self.cell_count[k] = 0
@@ -79,7 +88,9 @@ class NeighbourGrid:
                 self.hist_old[e, k] = self.hist[e, k]
 
     @ti.func
-    def _scan_cells(self):
+    def _scan_cells(self, _):
+        """Exclusive prefix sum of the cell counts, serially (PrefixSumExecutor does not run
+        on ti.cpu); cheap next to the force pass. The argument is the phase index, unused."""
         acc = 0
         for k in range(self.ncx * self.ncy):
             self.cell_first[k] = acc
@@ -133,32 +144,13 @@ class NeighbourGrid:
 
     @ti.func
     def _rebuild_body(self, gated: ti.template()):
-        """The seven phases as parallel loops. `gated`: each runs only when rebuild_needed is
-        set (the serial chunk kernel decides in the kernel; the launch-per-step path decides
-        on the host, where a skipped launch costs nothing)."""
-        for k in range(self.ncx * self.ncy):
-            if self._rebuilding(gated) != 0:
-                self._clear_cell(k)
-        for e in range(self.m):
-            if self._rebuilding(gated) != 0:
-                self._count_element(e)
-        # One outer iteration, so the scan is serial on every backend (PrefixSumExecutor
-        # does not run on ti.cpu); cheap next to the force pass.
-        for _ in range(1):
-            if self._rebuilding(gated) != 0:
-                self._scan_cells()
-        for e in range(self.m):
-            if self._rebuilding(gated) != 0:
-                self._scatter_element(e)
-        for k in range(self.ncx * self.ncy):
-            if self._rebuilding(gated) != 0:
-                self._sort_cell(k)
-        for i in range(self.m):
-            if self._rebuilding(gated) != 0:
-                self._list_neighbours(i)
-        for i in range(self.m):
-            if self._rebuilding(gated) != 0:
-                self._reverse_slots(i)
+        """The phases as parallel loops, one after the other. `gated`: each runs only when
+        rebuild_needed is set (the serial chunk kernel decides in the kernel; the
+        launch-per-step path decides on the host, where a skipped launch costs nothing)."""
+        for over, phase in ti.static(self._rebuild_phases()):
+            for q in range(ti.static(self._phase_size(over))):
+                if self._rebuilding(gated) != 0:
+                    phase(q)
         if self._rebuilding(gated) != 0:
             self._finish_rebuild()
 

@@ -17,8 +17,8 @@ Per step, two barriers: after kick and drift (the force pass reads every
 position and velocity) and after the force pass (the gather reads every element
 force; the guard reads last step's sums, written in the gather). The gather
 needs none after it: each thread kicks and drifts next only the clusters it
-gathered. A rebuild adds eight (clear, count, scan, scatter, sort, list,
-reverse, and one after the gather, as the ranges change).
+gathered. A rebuild adds one after each of its phases (grid.py's
+_rebuild_phases) and one after the gather, as the ranges change.
 
 The phases call the same per-index functions as the serial and the
 launch-per-step paths, and the cell sort makes the lists' order independent of
@@ -142,27 +142,17 @@ class ThreadedSteps:
             k = self._barrier(k)
             rebuilt = ti.atomic_add(self.rebuild_needed[None], 0)   # every thread reads the same
             if rebuilt != 0:
-                for cell in range(cell0, cell1):
-                    self._clear_cell(cell)
-                k = self._barrier(k)
-                for e in range(e0, e1):
-                    self._count_element(e)
-                k = self._barrier(k)
-                if tid == 0:
-                    self._scan_cells()
-                k = self._barrier(k)
-                for e in range(e0, e1):
-                    self._scatter_element(e)
-                k = self._barrier(k)
-                for cell in range(cell0, cell1):
-                    self._sort_cell(cell)
-                k = self._barrier(k)
-                for e in range(e0, e1):
-                    self._list_neighbours(e)
-                k = self._barrier(k)
-                for e in range(e0, e1):
-                    self._reverse_slots(e)
-                k = self._barrier(k)
+                for over, phase in ti.static(self._rebuild_phases()):
+                    lo, hi = 0, 0
+                    if ti.static(over == "cells"):
+                        lo, hi = cell0, cell1
+                    elif ti.static(over == "elements"):
+                        lo, hi = e0, e1
+                    elif tid == 0:   # "once"
+                        hi = 1
+                    for q in range(lo, hi):
+                        phase(q)
+                    k = self._barrier(k)
                 if tid == 0:   # the flag and the ranges are read again only after the force barrier
                     self._finish_rebuild()
                     self._balance()
