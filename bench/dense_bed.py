@@ -9,8 +9,8 @@ ns per element-step for each of --stepping (default serial threads).
 import argparse
 
 from workbench import preset
-from workbench.bench import time_steps
-from workbench.cli import start_taichi
+from workbench.throughput import time_steps
+from workbench.session import start_taichi
 from workbench.run import Run
 
 

@@ -1,6 +1,6 @@
 """Side-by-side benchmark: the workbench engine against LAMMPS on the reference bed, same physics.
 
-The reference bed of ``workbench bench`` (workbench.bench.reference_tree): glass disks
+The reference bed of ``workbench bench`` (workbench.throughput.reference_tree): glass disks
 (rho = 2600 kg/m^3, nu = 0.25, e = 0.2, mu = 0.5, Y = 6.5e6 Pa unless --young), radii
 uniform in 1.5-2.5 mm, in a 0.3 m wide open-top box, poured from a 5.5 mm square lattice,
 Hertz normal force with Tsuji damping and a Mindlin tangential spring, gravity 9.81 m/s^2
@@ -9,18 +9,19 @@ dt = 0.2 x the Rayleigh time of the smallest disk (r = 1.5 mm), given to the wor
 the preset key ``timestep.dt``.
 
 The workbench Run is built first; its initial state (positions and the lattice's random
-initial velocities) is written by the export module's LAMMPS writer (workbench.export),
-and the LAMMPS deck is assembled from that module's own sections, so both engines start
-from the same state with the same contact law.  Three corrections make LAMMPS 29 Sep 2021
+initial velocities) is written by the LAMMPS writer (workbench.exports.lammps), and the
+LAMMPS deck is assembled from that module's public sections and its translation of the
+run's own contact laws (workbench.laws), so both engines start from the same state with
+the same contact law.  Three corrections make LAMMPS 29 Sep 2021
 realise the workbench's physics (shared/TAICHI-NOTES.md):
 
 - ``damping tsuji`` realises a higher restitution than it is given (0.2 gives about 0.34),
   so the input that realises 0.2 is found by bisection on a two-disk collision run in
   LAMMPS itself, at the benchmark's time step (or taken from --e-input and verified);
 - ``fix wall/gran`` uses E/(2(1-nu)) where pairs use E/(2(1-nu^2)), so the walls get
-  E/(1+nu) (what in.packing.lammps of the export does);
+  2(1-nu) Y* (E/(1+nu) for like materials), as every LAMMPS export does;
 - ``fix wall/gran`` turns ``tangential mindlin NULL`` into E(2-nu)(1+nu)/4 instead of the
-  8 G* of pair_coeff, so the walls get k_t = 8 G* explicitly.
+  8 G* of pair_coeff, so every Mindlin stiffness is given explicitly, k_t = 8 G*.
 
 Steps:
 
@@ -29,7 +30,7 @@ Steps:
 2. throughput: LAMMPS on 1 and 2 MPI ranks and the workbench (CPU backend, all threads)
    for --steps steps from the same state, in particle-steps per second (LAMMPS from its
    "Loop time of X on N procs for S steps with A atoms" line; the workbench timed by
-   workbench.bench.time_steps, after its 50 warm-up steps);
+   workbench.throughput.time_steps, after its 50 warm-up steps);
 3. optional (--settle): the 3000-disk bed settled for --settle-time s in both engines
    (LAMMPS on --settle-ranks ranks), packing fraction in the workbench's measurement window.
 
@@ -49,6 +50,7 @@ file (data, decks, logs, dumps) under --work.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -63,10 +65,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from workbench import export, output, physics, preset
+from workbench import physics, preset, rundir
+from workbench.exports import export_run, lammps, load_final
+from workbench.exports.text import num
 from workbench.atomic import write_text
-from workbench.bench import reference_tree, time_steps
-from workbench.cli import start_taichi
+from workbench.throughput import reference_tree, time_steps
+from workbench.session import start_taichi
 from workbench.measure import packing_fraction
 from workbench.run import Run
 
@@ -94,7 +98,7 @@ def bench_dt(tree: dict) -> float:
 
 def bed_tree(elements: int, young: float, precision: str, threads: int | None,
              dt: float | None = None) -> dict:
-    """The reference disk bed (workbench.bench.reference_tree) with Young's modulus `young`
+    """The reference disk bed (workbench.throughput.reference_tree) with Young's modulus `young`
     (Pa) and the fixed time step `dt` (s; default: :func:`bench_dt`).  The neighbour skin
     is LAMMPS's in the deck (``neighbor ${rmin} bin``: the smallest radius), so both
     engines rebuild their lists about as often."""
@@ -163,11 +167,11 @@ def export_initial_state(run: Run, run_dir: Path) -> tuple[dict, Path]:
 
     Returns the arrays as the exporter read them back, and the LAMMPS folder.
     """
-    output.write_config(run_dir / "config.resolved.yaml", run.p)
-    output.write_final(run_dir / "final.npz",
-                       output.final_arrays(run.bed, run.world.state(), 0.0, run.p))
-    lammps_dir = export.export_run(run_dir, "lammps")[0].parent
-    return export.load_final(run_dir / "final.npz"), lammps_dir
+    rundir.write_config(run_dir / "config.resolved.yaml", run.p)
+    rundir.write_final(run_dir / "final.npz",
+                       rundir.final_arrays(run.bed, run.world.state(), 0.0, run.p))
+    lammps_dir = export_run(run_dir, "lammps")[0].parent
+    return load_final(run_dir / "final.npz"), lammps_dir
 
 
 def step_world(run: Run, steps: int, chunk: int = 200) -> None:
@@ -202,52 +206,29 @@ def max_overlap_ratio(position: np.ndarray, radius: np.ndarray, width: float) ->
 
 # --------------------------------------------------------------------------- LAMMPS
 
-def lammps_contacts(final: dict) -> str:
-    """export's contacts section with the walls' Mindlin stiffness given as ${kt_wall}.
-
-    LAMMPS 29 Sep 2021's fix wall/gran turns ``tangential mindlin NULL`` into
-    E_wall (2 - nu)(1 + nu) / 4 (2.8e6 Pa at Y = 6.5e6 Pa) where pair_coeff turns it into
-    8 G* (5.9e6 Pa), the workbench's k_t / sqrt(R* delta); checked on oblique impacts.
-    """
-    null, explicit = "tangential mindlin NULL", "tangential mindlin ${kt_wall}"
-    lines = export._lammps_contacts(final).splitlines(keepends=True)
-    walls = [i for i, line in enumerate(lines) if " wall/gran " in line]
-    for i in walls:
-        if null not in lines[i]:
-            sys.exit(f"lammps_compare: export's wall line has no {null!r}: {lines[i]!r}")
-        lines[i] = lines[i].replace(null, explicit)
-    return "".join(lines)
-
-
 def lammps_deck(final: dict, run_dir: Path, dt: float, e_input: float, dump: str | None) -> str:
-    """The benchmark deck: its settings, then export's system, contacts (walls: see
-    :func:`lammps_contacts`), motion and run sections.
+    """The benchmark deck: its settings, then the lammps export's system, contacts, motion and
+    run sections, with the run's own laws (workbench.laws) except the tsuji input, ``${e}``.
 
     ``e``, ``dt`` and ``nsteps`` are index variables (``-var NAME VALUE`` overrides them);
     `e_input` is the restitution given to ``damping tsuji``, `dt` the time step (s).
     With `dump`, the atoms are written to that file (DUMP_COLUMNS) after the run.
     """
-    mat = export._lammps_material(run_dir)
-    g_eff = physics.effective_shear(mat.young, mat.poisson, mat.young, mat.poisson)
+    p = lammps.run_preset(run_dir)
+    topo = lammps.final_topology(final)
+    pair, wall = lammps.lammps_laws(p, topo, float(np.max(final["element_position"][:, 1])),
+                                    p.material.young, p.material.restitution)
+    pair, wall = (dataclasses.replace(law, damping="${e}") for law in (pair, wall))
     settings = (
         f"# LAMMPS deck of bench/lammps_compare.py on the initial state of {run_dir.name}.\n"
-        f"# Checked with LAMMPS {export.LAMMPS_VERSION}:  lmp -in {LAMMPS_DECK} "
+        f"# Checked with LAMMPS {lammps.LAMMPS_VERSION}:  lmp -in {LAMMPS_DECK} "
         "[-var nsteps N] [-var e E] [-var dt DT]\n\n"
-        f"variable E       equal {export._num(mat.young)}   # Young's modulus, Pa\n"
-        f"variable nu      equal {export._num(mat.poisson)}   # Poisson ratio\n"
-        f"variable e       index {export._num(e_input)}   # given to damping tsuji: realises "
-        f"e = {export._num(mat.restitution)} head-on at dt (see lammps_compare.json)\n"
-        f"variable mu      equal {export._num(mat.friction)}   # Coulomb friction coefficient\n"
-        "variable E_wall  equal ${E}/(1+${nu})   # fix wall/gran takes E/(2(1-nu)) where pairs "
-        "take E/(2(1-nu^2))\n"
-        f"variable kt_wall equal {export._num(8.0 * g_eff)}   # wall Mindlin stiffness 8 G*, Pa "
-        "(fix wall/gran's NULL is not 8 G*)\n"
-        f"variable rmin    equal {export._num(final['element_radius'].min())}   # smallest "
-        "radius, m (neighbour skin)\n"
-        f"variable dt      index {export._num(dt)}   # time step, s (the workbench's)\n"
+        f"variable e       index {num(e_input)}   # given to damping tsuji: realises "
+        f"e = {num(p.material.restitution)} head-on at dt (see lammps_compare.json)\n"
+        f"variable dt      index {num(dt)}   # time step, s (the workbench's)\n"
         "variable nsteps  index 1000\n")
-    sections = [settings, export._lammps_system(), lammps_contacts(final),
-                export._lammps_motion(final, mat), export._lammps_run(final)]
+    sections = [settings, lammps.system_section(), lammps.contacts_section(final, p, pair, wall),
+                lammps.motion_section(final, tuple(p.gravity)), lammps.run_section(final)]
     if dump is not None:
         sections.append(f"write_dump      all custom {dump} {' '.join(DUMP_COLUMNS)} "
                         "modify sort id format float %.17g\n")
@@ -343,7 +324,7 @@ class LammpsCollision:
         """Realised restitution in LAMMPS for the tsuji input `e_input`, at `dt` (s; default
         the bench dt) over the same simulated time."""
         dt = dt or self.dt
-        variables = {"e": export._num(e_input), "dt": export._num(dt),
+        variables = {"e": num(e_input), "dt": num(dt),
                      "nsteps": math.ceil(self.steps * self.dt / dt)}
         run_lammps(self.deck, 1, variables, "log.collision")
         self.runs += 1
@@ -598,13 +579,11 @@ def main(argv: list[str] | None = None) -> int:
            "load_1min_start": load_average(),
            "command": " ".join(["bench/lammps_compare.py",
                                 *(argv if argv is not None else sys.argv[1:])]),
-           "lammps_version": export.LAMMPS_VERSION,
+           "lammps_version": lammps.LAMMPS_VERSION,
            "material": bed["material"], "contact": bed["contact"], "dt": bed["timestep"]["dt"],
-           "lammps_pair": "pair_style granular / pair_coeff * * hertz/material ${E} ${e} ${nu} "
-                          + export.CONTACT_LAW,
-           "lammps_wall": "fix ID all wall/gran granular hertz/material ${E_wall} ${e} ${nu} "
-                          "tangential mindlin ${kt_wall} 1.0 ${mu} damping tsuji xplane|yplane "
-                          "LO HI; E_wall = E/(1+nu), kt_wall = 8 G* = 2E/((2-nu)(1+nu))"}
+           "lammps_laws": "the run's own laws (workbench.laws via workbench.exports.lammps.lammps_laws): "
+                          "pair_coeff * * hertz/material E ${e} nu tangential mindlin 8G* x_t mu damping "
+                          "tsuji; walls E_wall = 2(1-nu) Y*, explicit k_t = 8 G*"}
     print(f"dt = {doc['dt']:.5g} s (0.2 x Rayleigh time at r = 1.5 mm, Y = {a.young:g} Pa); "
           f"load {doc['load_1min_start']:.2f}", flush=True)
 

@@ -19,8 +19,8 @@ import platform
 from pathlib import Path
 
 from workbench import atomic, preset
-from workbench.bench import field_bytes, reference_tree, time_steps
-from workbench.cli import start_taichi
+from workbench.throughput import field_bytes, reference_tree, time_steps
+from workbench.session import start_taichi
 from workbench.run import Run
 
 

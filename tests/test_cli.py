@@ -195,7 +195,7 @@ def test_a_finished_run_seeds_a_new_one_exactly(tmp_path, ti_cpu):
     src = tmp_path / "src"
     Run(preset.load("presets/tiny_ica.yaml", ["stop.max_time=0.1"]), src).run()
     tree = preset.read_tree("presets/tiny_ica.yaml")
-    tree["grains"] = [{"placement": "file", "from_run": str(src), "shape": "ellipse"}]
+    tree["grains"] = [{"placement": "file", "from_run": str(src)}]
     tree["protocol"] = {"kind": "pour"}
     bed = build_bed(preset.from_tree(tree, "<reload>"))
     f = np.load(src / "final.npz")

@@ -20,11 +20,12 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from workbench import output as wb_output
+from workbench import rundir as wb_rundir
 from workbench import physics
 from workbench import preset as wb_preset
-from workbench.export import (TSUJI_POLYNOMIAL, ExportError, export_run, lammps_damping_coefficient,
-                              lammps_tsuji_coefficient, load_final, tsuji_polynomial)
+from workbench.exports import ExportError, export_run, load_final
+from workbench.exports.lammps import (TSUJI_POLYNOMIAL, lammps_damping_coefficient, lammps_tsuji_coefficient,
+                                      tsuji_polynomial)
 
 RHO = 2600.0                     # kg/m^3
 CONTAINER = (0.1, 0.08)          # m
@@ -431,16 +432,25 @@ def test_lammps_input_runs_for_other_beds(tmp_path, disks, ellipses, walls):
 
 
 def test_lammps_material_comes_from_the_resolved_config(run_dir):
-    (run_dir / "config.resolved.yaml").write_text(
-        "gravity: [0.0, -3.5]\n"
-        "material: {density: 2600, young: 1.0e+9, poisson: 0.3, restitution: 0.4, "
-        "friction: 0.25}\n")
+    """in.packing.lammps takes the run's laws (workbench.laws): the calibrated tsuji
+    coefficient for the restitution, and walls with E_wall = 2 (1 - nu) Y* and k_t = 8 G*."""
+    tree = {"gravity": [0.0, -3.5], "grains": [{"shape": "disk", "radius": 0.003}],
+            "material": {"density": 2600, "young": 1.0e9, "poisson": 0.3, "restitution": 0.4,
+                         "friction": 0.25}}
+    wb_rundir.write_config(run_dir / "config.resolved.yaml", wb_preset.from_tree(tree, "<test>"))
     script = next(p for p in export_run(run_dir, "lammps") if p.suffix == ".lammps").read_text()
+    c = lammps_damping_coefficient(0.4)
+    y_star = physics.effective_young(1e9, 0.3, 1e9, 0.3)
+    g_star = physics.effective_shear(1e9, 0.3, 1e9, 0.3)
     for line in ["variable E       equal 1000000000.0", "variable nu      equal 0.3",
                  "variable e       equal 0.4", "variable mu      equal 0.25",
-                 "gravity 3.5 vector 0.0 -3.5 0"]:
+                 "gravity 3.5 vector 0.0 -3.5 0",
+                 f"pair_coeff      * * hertz/material 1000000000.0 {c!r} 0.3 tangential mindlin "
+                 f"{8 * g_star!r} ",
+                 f"wall/gran granular hertz/material {2 * (1 - 0.3) * y_star!r} {c!r} 0.3 "
+                 f"tangential mindlin {8 * g_star!r} "]:
         assert line in script, line
-    assert "placeholders" not in script
+    assert "placeholders" not in script and "NULL 1.0" not in script
 
 
 def test_lammps_bad_config_value_is_named(run_dir):
@@ -490,7 +500,7 @@ def deck_tree(kind: str, **protocol) -> dict:
 def config_only_run(path: Path, tree: dict) -> Path:
     """A run directory holding only the resolved preset (all the deck export needs)."""
     path.mkdir(parents=True, exist_ok=True)
-    wb_output.write_config(path / "config.resolved.yaml", wb_preset.from_tree(tree, "<test>"))
+    wb_rundir.write_config(path / "config.resolved.yaml", wb_preset.from_tree(tree, "<test>"))
     return path
 
 

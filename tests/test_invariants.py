@@ -25,7 +25,7 @@ from conftest import init_taichi
 from fields.world import World
 from helpers import explicit_tree, make_run
 from workbench import physics
-from workbench.run import Controls
+from workbench.controls import Controls
 
 
 # ------------------------------------------------------------------ elastic gas
@@ -316,7 +316,7 @@ def _on_stepping(run, stepping: str):
         w = World(run.bed.topology, run.bed.walls, bounds, dataclasses.replace(w0.opts, stepping=stepping))
         w.set_state(run.bed.position, run.bed.angle, run.bed.velocity, run.bed.omega)
         run.world = w
-        run.ctl = Controls(w, run.p, run.bed, run.depth)
+        run.ctl = Controls(w, run.p, run.bed)
     run.start()
     assert run.world.stepping == stepping
     return run

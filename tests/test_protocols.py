@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from workbench import physics, preset
+from workbench.laws import lightest_contact_point
 from workbench.run import Run
 
 
@@ -29,7 +30,7 @@ def test_adaptive_time_step_follows_the_measured_speed(ti_cpu):
     run, rows = _rows("presets/tiny_disks.yaml", ["timestep.adapt=true"])
     dt, v, rule, stab = _col(rows, "dt"), _col(rows, "speed_max"), _col(rows, "dt_rule"), _col(rows, "dt_stability")
     topo, every = run.bed.topology, 0.01
-    m_point = run.ctl.m_point_min
+    m_point = lightest_contact_point(topo)
     assert m_point == pytest.approx(topo.cluster_mass.min(), rel=1e-12), "a disk's contact point weighs m"
     for i in range(len(rows) - 1):
         bound = 2.0 * (v[i] + 9.81 * every)
@@ -75,7 +76,7 @@ def test_saa_stiffness_variant_ramps_young_geometrically(ti_cpu):
     assert np.all(np.diff(dt) <= 1e-15), "dt shrinks as the grains stiffen (recomputed)"
     topo, v_max = run.bed.topology, run.ctl.timestep["v_max"]
     for young, got in ((y[0], dt[0]), (y[-1], dt[-1])):
-        want = physics.stable_time_step(topo.element_radius.min(), run.ctl.m_point_min, 2600.0,
+        want = physics.stable_time_step(topo.element_radius.min(), lightest_contact_point(topo), 2600.0,
                                         young, 0.25, v_max)["dt"]
         assert got == pytest.approx(want, rel=1e-12), f"the rule's dt at Y = {young:.3g} Pa"
     assert dt[0] / dt[-1] > 5.0

@@ -6,6 +6,7 @@ The bed is built once, on the host, then uploaded to the engine
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -171,6 +172,63 @@ def _explicit(g: Grains, i: int, shapes, angles, p: Preset) -> np.ndarray:
     return pos
 
 
+TABLE_COLUMNS = ("x", "y", "vx", "vy", "angle", "omega", "radius")   # x, y required; SI
+
+
+def read_table(path) -> dict[str, np.ndarray]:
+    """The columns of a grain table: CSV with a header row, or NPZ with arrays of those names.
+
+    ValueError with what is wrong (unreadable, unknown or missing columns, ragged or
+    non-numeric rows).
+    """
+    from pathlib import Path
+    path = Path(path)
+    if path.suffix.lower() == ".npz":
+        with np.load(path, allow_pickle=False) as f:
+            cols = {k: np.asarray(f[k], dtype=np.float64) for k in f.files}
+    else:
+        with path.open(encoding="utf-8") as fh:
+            header = [h.strip() for h in fh.readline().split(",")]
+            data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+        if data.size and data.shape[1] != len(header):
+            raise ValueError(f"{data.shape[1]} values per row under a header of {len(header)} columns")
+        cols = {h: data[:, j] if data.size else np.zeros(0) for j, h in enumerate(header)}
+    unknown = sorted(set(cols) - set(TABLE_COLUMNS))
+    if unknown:
+        raise ValueError(f"unknown columns {unknown}; allowed: {', '.join(TABLE_COLUMNS)}")
+    if "x" not in cols or "y" not in cols:
+        raise ValueError("columns x and y are required")
+    n = len(cols["x"])
+    if n == 0 or any(c.ndim != 1 or len(c) != n for c in cols.values()):
+        raise ValueError("every column needs one value per grain (at least one grain)")
+    if not all(np.all(np.isfinite(c)) for c in cols.values()):
+        raise ValueError("every value must be a finite number")
+    return cols
+
+
+def _with_table(g: Grains, i: int, p: Preset) -> Grains:
+    """An explicit group with its grains read from `table` (count checked against the rows)."""
+    key = f"grains[{i}].table"
+    try:
+        cols = read_table(g.table)
+    except (OSError, ValueError) as exc:
+        raise PresetError(p.source, key, g.table, f"cannot be read as a grain table: {exc}") from None
+    n = len(cols["x"])
+    if n != g.count:
+        raise PresetError(p.source, f"grains[{i}].count", g.count, f"{g.table} holds {n} grains: set count: {n}")
+    if g.shape == "disk" and g.radius is None and "radius" not in cols:
+        raise PresetError(p.source, key, g.table, "a disk group without radius needs a radius column")
+    if "radius" in cols and (g.shape != "disk" or g.radius is not None):
+        raise PresetError(p.source, key, g.table, "a radius column is for disk groups without radius")
+    if "radius" in cols and np.any(cols["radius"] <= 0):
+        raise PresetError(p.source, key, g.table, "radius must be positive")
+    vel = None
+    if "vx" in cols or "vy" in cols:
+        vel = np.column_stack([cols.get("vx", np.zeros(n)), cols.get("vy", np.zeros(n))])
+    return dataclasses.replace(g, positions=np.column_stack([cols["x"], cols["y"]]), velocities=vel, angles=cols.get("angle"),
+                               omegas=cols.get("omega"), radii=cols.get("radius"))
+
+
 def _final_file(g: Grains, i: int, p: Preset) -> dict:
     """The arrays of a finished run's final.npz for a `placement: file` group."""
     from pathlib import Path
@@ -212,6 +270,8 @@ def build_bed(p: Preset, coat_ratio=None) -> Bed:
     apart too (a coat is at most d_c/r times the grain's largest element radius).
     """
     rng = np.random.default_rng(p.seed)
+    groups = tuple(_with_table(g, i, p) if g.table is not None else g for i, g in enumerate(p.grains))
+    p = dataclasses.replace(p, grains=groups)
     files = {i: _final_file(g, i, p) for i, g in enumerate(p.grains) if g.placement == "file"}
     group_shapes = [_file_shapes(g, i, p, files[i]) if i in files else _group_shapes(g, p, rng)
                     for i, g in enumerate(p.grains)]

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from . import atomic, preset
-from .output import resolved_text
+from .rundir import resolved_text
 from .errors import PresetError, SimulationError
 
 
@@ -28,7 +28,7 @@ def _finished(run_dir: Path, p) -> dict | None:
 
 
 def _run_or_reuse(p, run_dir: Path, arch: str, render: bool, reuse: bool) -> dict:
-    from .cli import run_one
+    from .session import run_one
     if reuse:
         done = _finished(run_dir, p)
         if done is not None:

@@ -190,6 +190,10 @@ class Grains:
     jitter: float | None = opt(None, optional(non_negative),
                                "std of the random initial velocity components, m/s (default 0.01; explicit: 0)")
     positions: tuple | None = opt(None, optional(points), "explicit: grain centres [[x, y], ...], m")
+    table: str | None = opt(None, optional(text),
+                            "explicit: a CSV (header x,y[,vx,vy,angle,omega,radius]) or NPZ file of those "
+                            "columns, SI, one row per grain (path relative to the working directory); "
+                            "instead of positions, velocities, angles, omegas, radii")
     velocities: tuple | None = opt(None, optional(points), "explicit: velocities [[vx, vy], ...], m/s")
     angles: tuple | None = opt(None, optional(numbers), "explicit: angles, rad")
     omegas: tuple | None = opt(None, optional(numbers), "explicit: angular velocities, rad/s")
@@ -226,9 +230,14 @@ class ICA:
     release: Release = section(Release, "when the coated stage ends")
 
 
+def _protocol_kind(v):
+    from .protocols import KINDS      # the registry (imported late: protocols read presets)
+    return choice(*KINDS)(v)
+
+
 @dataclass(frozen=True)
 class Protocol:
-    kind: str = opt("pour", choice("pour", "saa", "ica", "ica+saa"), "packing protocol")
+    kind: str = opt("pour", lambda v: _protocol_kind(v), "packing protocol: pour, saa, ica, ica+saa")
     saa: SAA = section(SAA, "simulated annealing parameters (kinds saa, ica+saa)")
     ica: ICA = section(ICA, "imaginary coating parameters (kinds ica, ica+saa)")
 
@@ -307,10 +316,17 @@ class Checkpoint:
     enabled: bool = opt(True, boolean, "write checkpoints")
 
 
+def _export_formats(v):
+    from .exports import FORMATS      # the one list of format names
+    if not isinstance(v, (list, tuple)):
+        raise _Bad("must be a list of formats: " + ", ".join(FORMATS))
+    return tuple(choice(*FORMATS)(x) for x in v)
+
+
 @dataclass(frozen=True)
 class Output:
-    exports: tuple = opt((), lambda v: tuple(choice("lammps", "lammps-deck", "vtk", "csv")(x) for x in v),
-                         "formats written at the end of a run: lammps, lammps-deck, vtk, csv")
+    exports: tuple = opt((), lambda v: _export_formats(v),
+                         "formats written at the end of a run: csv, vtk, lammps, lammps-deck (workbench.exports)")
 
 
 @dataclass(frozen=True)
@@ -475,6 +491,7 @@ def _cross_checks(p: Preset) -> None:
         raise PresetError(s, "grains", None, "at least one grain group is required")
     for i, g in enumerate(p.grains):
         k = f"grains[{i}]"
+        _ignored_keys(p, g, k)
         if g.placement == "file":
             if g.from_run is None:
                 raise PresetError(s, f"{k}.from_run", None, "placement: file needs from_run: a run directory or final.npz")
@@ -482,7 +499,7 @@ def _cross_checks(p: Preset) -> None:
         if g.from_run is not None:
             raise PresetError(s, f"{k}.from_run", g.from_run, "only with placement: file")
         if g.shape == "disk":
-            if g.radius is None and g.radii is None:
+            if g.radius is None and g.radii is None and g.table is None:
                 raise PresetError(s, f"{k}.radius", None, "a disk group needs radius (a value or [min, max]) or radii")
             if isinstance(g.radius, tuple):
                 lo, hi = g.radius
@@ -505,9 +522,17 @@ def _cross_checks(p: Preset) -> None:
                 raise PresetError(s, f"{k}.elements", g.elements, "must be odd (a host element at the mass centre)")
             if g.radius is not None or g.radii is not None:
                 raise PresetError(s, f"{k}.radius", g.radius, "only for shape: disk")
-        if g.placement == "explicit":
+        if g.table is not None:
+            if g.placement != "explicit":
+                raise PresetError(s, f"{k}.table", g.table, "only with placement: explicit")
+            for name in ("positions", "velocities", "angles", "omegas", "radii"):
+                if getattr(g, name) is not None:
+                    raise PresetError(s, f"{k}.{name}", list(getattr(g, name)),
+                                      f"give the grains either in {k}.table or inline, not both")
+        elif g.placement == "explicit":
             if g.positions is None:
-                raise PresetError(s, f"{k}.positions", None, "placement: explicit needs positions [[x, y], ...]")
+                raise PresetError(s, f"{k}.positions", None,
+                                  "placement: explicit needs positions [[x, y], ...] or a table file")
             for name in ("positions", "velocities", "angles", "omegas"):
                 val = getattr(g, name)
                 if val is not None and len(val) != g.count:
@@ -522,26 +547,40 @@ def _cross_checks(p: Preset) -> None:
         if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > W * (1 + 1e-9) or y0 + h > H * (1 + 1e-9):
             raise PresetError(s, "measure.window", list(p.measure.window),
                               f"must be [x0, y0, width, height] inside the container [0, {W}] x [0, {H}]")
-    kind = p.protocol.kind
-    if kind in ("saa", "ica+saa") and p.protocol.saa.variant == "stiffness":
-        if p.protocol.saa.young_start is None:
-            raise PresetError(s, "protocol.saa.young_start", None, "the stiffness variant needs a starting Young's modulus")
-    if "ica" in kind and p.protocol.ica.removal == "shrink" and p.protocol.ica.young is not None \
-            and p.protocol.ica.young != p.material.young:
-        # Shrinking coats keep the coated contacts' overlaps, sized for the soft stage,
-        # while the real stiffness acts: forces jump by (Y/Y_soft) at release and the bed blows up.
-        raise PresetError(s, "protocol.ica.removal", "shrink",
-                          f"cannot follow a softened stage (protocol.ica.young = {p.protocol.ica.young:g} Pa, "
-                          f"material.young = {p.material.young:g} Pa): use removal: instant, or leave "
-                          "protocol.ica.young unset")
-    if p.contact.clip_tensile:
-        from .physics import calibrated_beta_clipped
-        for key, e in (("material.restitution", p.material.restitution),
-                       ("protocol.ica.restitution", p.protocol.ica.restitution if "ica" in kind else None),
-                       ("container.material.restitution", p.container.material.restitution)):
-            if e is None:
-                continue
-            try:
-                calibrated_beta_clipped(e)
-            except ValueError as exc:
-                raise PresetError(s, key, e, str(exc)) from None
+    from . import protocols
+
+    def fail(key, value, allowed):
+        raise PresetError(s, key, value, allowed)
+    protocols.check(p, fail)
+    for key, e in (("material.restitution", p.material.restitution),
+                   ("container.material.restitution", p.container.material.restitution)):
+        check_restitution(p, key, e, fail)
+
+
+# keys a placement does not read: setting them would silently do nothing
+_UNREAD = {"file": ("count", "shape", "radius", "semi_axes", "elements", "angle", "jitter", "spacing"),
+           "explicit": ("angle", "spacing"), "random": ("spacing",)}
+
+
+def _ignored_keys(p: Preset, g: Grains, k: str) -> None:
+    """PresetError for a key the group's placement ignores, when it is set away from its default."""
+    defaults = Grains()
+    for name in _UNREAD.get(g.placement, ()):
+        value = getattr(g, name)
+        if value != getattr(defaults, name):
+            why = {"file": "the grains, their shapes and state come from the run (from_run)",
+                   "explicit": "explicit grains take angles (per grain) and their positions",
+                   "random": "random placement draws positions, it has no pitch"}[g.placement]
+            raise PresetError(p.source, f"{k}.{name}", list(value) if isinstance(value, tuple) else value,
+                              f"ignored under placement: {g.placement} ({why}); remove it")
+
+
+def check_restitution(p: Preset, key: str, e: float | None, fail) -> None:
+    """With contact.clip_tensile, a restitution the clipped law can realise (else `fail`)."""
+    if e is None or not p.contact.clip_tensile:
+        return
+    from .physics import calibrated_beta_clipped
+    try:
+        calibrated_beta_clipped(e)
+    except ValueError as exc:
+        fail(key, e, str(exc))

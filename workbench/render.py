@@ -57,17 +57,13 @@ CONTACTS_MAX = 8                             # the "contacts" colour scale satur
 INSET_SAMPLES = 256                          # points per inset curve (history is decimated to this)
 MARGIN_FRACTION = 0.04                       # margin around the container, of its larger side
 
-STAGE_COLORS = {
+STAGE_COLORS = {    # one per stage name of the protocols' plans (workbench.protocols.STAGE_NAMES)
     "pour": (0.40, 0.70, 0.95),
-    "settle": (0.40, 0.70, 0.95),
     "ramp": (0.95, 0.55, 0.25),
-    "anneal": (0.95, 0.55, 0.25),
     "hold": (0.65, 0.85, 0.35),
     "coated": (0.75, 0.50, 0.95),
-    "shrink": (0.95, 0.45, 0.65),
-    "release": (0.35, 0.85, 0.75),
+    "shrinking": (0.95, 0.45, 0.65),
     "released": (0.35, 0.85, 0.75),
-    "packed": (0.90, 0.90, 0.55),
 }
 
 

@@ -1,6 +1,7 @@
 """The run loop: build the bed, let the protocol drive the world, measure, write.
 
-Data moves one way: preset -> bed -> world <- protocol (through Controls);
+Data moves one way: preset -> bed -> world <- protocol (its stage plan, through
+workbench.controls);
 world -> measurements -> writers and renderers, which only read.
 Taichi must already be initialised (by the CLI or a test fixture) with the
 preset's precision as the default float type.
@@ -20,162 +21,17 @@ import numpy as np
 
 from fields.world import EngineOptions, NeighbourOverflow, World
 
-from . import atomic, output, physics
+from . import atomic, rundir
 from .bed import Bed, auto_window, build_bed
 from .errors import SimulationError, WorkbenchError
 from .measure import SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy
+from .controls import Controls
 from .preset import Preset
 from .protocols import make_protocol
 from .snapshot import Snapshot
 
 CHUNK_STEPS = 200   # steps between protocol updates (ramps are applied per chunk)
 GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps
-SPRING_NUMBER = 0.5  # dt x sqrt(largest sum k/m of a cluster's contacts) at most this (Verlet: < 2)
-
-
-class Controls:
-    """The protocols' only handle on the world: physical setters that keep dt consistent."""
-
-    def __init__(self, world: World, preset: Preset, bed: Bed, depth: float):
-        self.world, self.p, self.bed, self.depth = world, preset, bed, depth
-        self.g0 = np.array(preset.gravity, dtype=np.float64)
-        self.g = float(np.hypot(*self.g0))
-        self.young = preset.material.young
-        self.restitution = preset.material.restitution
-        self.gravity_factor = 1.0
-        self.coat = np.zeros(bed.n_elements)
-        self.timestep: dict = {}
-        self.v_measured: float | None = None   # timestep.adapt: speed bound from the last measurement, m/s
-        self.dt_stable = math.inf        # stability limit measured over the last chunk, s
-        self.damping_number = 0.0        # that chunk's largest dt x sum c/m of one cluster
-        self._dt_set: float | None = None
-        topo = bed.topology
-        self.m_point_min = float(np.min(physics.contact_point_mass(
-            topo.cluster_mass, topo.cluster_inertia, topo.element_offset, topo.element_cluster)))
-        top = bed.position[:, 1] + bed.cluster_semi_axes[:, 0]
-        self._fall_height = float(np.max(top)) if len(top) else 0.0
-        self._v0 = float(np.max(np.hypot(bed.velocity[:, 0], bed.velocity[:, 1]))) if len(top) else 0.0
-        self.warnings: list[str] = []
-
-    def set_material(self, young: float, restitution: float) -> None:
-        """Grain Young's modulus (Pa) and restitution; walls follow unless their own are set."""
-        m, w, c = self.p.material, self.p.container.material, self.p.contact
-        self.young, self.restitution = young, restitution
-        beta = physics.contact_beta(restitution, c.clip_tensile)
-        self.world.set_pair_params(physics.effective_young(young, m.poisson, young, m.poisson),
-                                   physics.effective_shear(young, m.poisson, young, m.poisson),
-                                   beta, m.friction)
-        wy = w.young if w.young is not None else young
-        wn = w.poisson if w.poisson is not None else m.poisson
-        we = w.restitution if w.restitution is not None else restitution
-        wmu = w.friction if w.friction is not None else m.friction
-        for k in range(len(self.bed.walls)):
-            self.world.set_wall_params(k, physics.effective_young(young, m.poisson, wy, wn),
-                                       physics.effective_shear(young, m.poisson, wy, wn),
-                                       physics.contact_beta(we, c.clip_tensile), wmu)
-
-    def set_gravity_factor(self, k: float) -> None:
-        self.gravity_factor = k
-        self.world.set_gravity(*(k * self.g0))
-
-    def set_coats(self, coat: np.ndarray) -> None:
-        self.coat = np.asarray(coat, dtype=np.float64)
-        self.world.set_coats(self.coat)
-
-    def retime(self, gravity_factor: float = 1.0, v_expected: float | None = None) -> float:
-        """Recompute the rule dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md).
-
-        t_c is the elastic Hertz contact of the two lightest contact points of
-        the bed (PHYSICS.md: an ellipse's tip weighs about m / 4.5) through the
-        smallest contact radii. v_max: timestep.v_max if set, else `v_expected`
-        (a protocol's estimate at a stage change), else with timestep.adapt the
-        bound set by the last measurement (`adapt`), else free fall from the
-        highest grain under gravity_factor x g. The step the world takes is
-        the smaller of this and the measured stability limit (`stabilise`).
-        """
-        ts, m, topo = self.p.timestep, self.p.material, self.bed.topology
-        if ts.v_max is not None:
-            v_max = ts.v_max
-        elif v_expected is not None:
-            v_max = v_expected
-        elif self.v_measured is not None:
-            v_max = self.v_measured
-        else:
-            v_max = self._v0 + math.sqrt(2.0 * self.g * gravity_factor * max(self._fall_height, 0.0))
-        info = physics.stable_time_step(float(np.min(topo.element_radius)), self.m_point_min, m.density,
-                                        self.young, m.poisson, v_max, ts.rayleigh_fraction, ts.steps_per_contact,
-                                        r_contact=float(np.min(topo.element_radius + self.coat)))
-        info["v_max"] = v_max
-        info["dt_rule"], info["rule_limit"] = info["dt"], info["limit"]
-        self.timestep = info
-        return self._apply_dt()
-
-    def stabilise(self, damping_rate: float, spring_rate2: float) -> float:
-        """Bring dt within the stability limit measured over the last chunk of steps.
-
-        damping_rate: the largest sum over one cluster's contacts of c/m (1/s:
-        normal and tangential dashpots with the contact point's masses, and the
-        Coulomb ramp's slope mu F_n / v_reg); spring_rate2: the same of k/m
-        (1/s^2). The limit is dt <= timestep.damping_number / damping_rate and
-        dt <= 0.5 / sqrt(spring_rate2) (PHYSICS.md "Stability is per body"); it
-        falls at once and rises by at most 25 % a chunk.
-        """
-        limit = math.inf
-        if damping_rate > 0.0:
-            limit = self.p.timestep.damping_number / damping_rate
-        if spring_rate2 > 0.0:
-            limit = min(limit, SPRING_NUMBER / math.sqrt(spring_rate2))
-        if math.isfinite(self.dt_stable):
-            limit = min(limit, 1.25 * self.dt_stable)
-        self.dt_stable = limit
-        # the chunk's damping number: its largest dt x sum c/m, at the dt it ran with
-        self.damping_number = self.timestep.get("dt", math.nan) * damping_rate if self.timestep else math.nan
-        return self._apply_dt()
-
-    def _apply_dt(self) -> float:
-        """dt = timestep.factor x min(rule, stability limit), or the user's timestep.dt (warned when unsafe)."""
-        ts, info = self.p.timestep, self.timestep
-        if not info:
-            return float("nan")
-        safe = min(info["dt_rule"], self.dt_stable)
-        info["dt_stability"] = self.dt_stable if math.isfinite(self.dt_stable) else None
-        info["limit"] = "stability" if self.dt_stable < info["dt_rule"] else info.get("rule_limit", info["limit"])
-        dt = ts.factor * safe
-        if ts.dt is not None:
-            if ts.dt > safe * (1 + 1e-9):
-                why = (f"the measured stability limit {self.dt_stable:.4g} s" if self.dt_stable < info["dt_rule"] else
-                       f"0.2 x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
-                       f"{info['contact_time']:.4g} s / 50 at {info['v_max']:.3g} m/s")
-                msg = f"timestep.dt = {ts.dt:.4g} s exceeds the safe {safe:.4g} s ({why})"
-                if not any(w.startswith(f"timestep.dt = {ts.dt:.4g} s exceeds") for w in self.warnings):
-                    self.warnings.append(msg)
-                    print(f"warning: {msg}", file=sys.stderr, flush=True)
-            dt = ts.dt
-        info["dt"] = dt
-        if dt != self._dt_set:
-            self.world.set_dt(dt)
-            self._dt_set = dt
-        return dt
-
-    def adapt(self, speed: float, interval: float) -> None:
-        """timestep.adapt: dt for 2 x (the measured largest speed + what gravity adds in
-        one measurement interval); the Rayleigh limit still caps it (SPEC.md "Time step")."""
-        self.v_measured = 2.0 * (speed + self.g * self.gravity_factor * interval)
-        self.retime(self.gravity_factor)
-
-    def state(self) -> dict:
-        return {"young": self.young, "restitution": self.restitution, "gravity_factor": self.gravity_factor,
-                "timestep": self.timestep, "v_measured": self.v_measured,
-                "dt_stable": self.dt_stable if math.isfinite(self.dt_stable) else None}
-
-    def restore(self, c: dict, coat: np.ndarray) -> None:
-        self.set_material(c["young"], c["restitution"])
-        self.set_gravity_factor(c["gravity_factor"])
-        self.set_coats(coat)
-        self.timestep = c["timestep"]
-        self.v_measured = c.get("v_measured")
-        self.dt_stable = c["dt_stable"] if c.get("dt_stable") is not None else math.inf
-        self._dt_set = self.timestep.get("dt")   # the world's dt comes back with its checkpoint
 
 
 @dataclass
@@ -209,29 +65,22 @@ class Run:
         self.arch = arch
         self.protocol = make_protocol(preset)
         g = float(np.hypot(*preset.gravity))
-        ica = preset.protocol.ica
-        width = preset.container.width
-
-        def depth_of(area: float) -> float:
-            return ica.bed_depth if ica.bed_depth is not None else area / (width * ica.expected_packing)
-
-        self.bed = build_bed(preset, lambda area: self.protocol.coat_ratio(g, depth_of(area)))
-        self.depth = depth_of(float(np.sum(self.bed.cluster_area)))
-        radii = self.bed.topology.element_radius
-        coats = self.protocol.coats(radii, g, self.depth)
+        self.bed = build_bed(preset, self.protocol.clearance_ratio)
+        self.protocol.prepare(self.bed)          # bed depth, coats and the stage plan, once
+        self.depth = self.protocol.depth
+        coats = self.protocol.full_coat
         self.window = preset.measure.window or auto_window(self.bed, self.depth)
         self.world = World(self.bed.topology, self.bed.walls, self._grid_bounds(coats),
                            self._engine_options(coats))
         self.world.set_state(self.bed.position, self.bed.angle, self.bed.velocity, self.bed.omega)
-        self.ctl = Controls(self.world, preset, self.bed, self.depth)
+        self.ctl = Controls(self.world, preset, self.bed)
         self.e_ref = reference_energy(self.bed, g) if g > 0 else 1.0
         topo = self.bed.topology   # reach of each cluster: its farthest element surface, m
         self._reach = np.zeros(self.bed.n_clusters)
         np.maximum.at(self._reach, topo.element_cluster,
                       np.hypot(topo.element_offset[:, 0], topo.element_offset[:, 1]) + topo.element_radius)
-        k_max = preset.protocol.saa.gravity_factor if preset.protocol.kind in ("saa", "ica+saa") else 1.0
         # all the energy the bed can ever gain: kinetic at t = 0 plus the work gravity can do
-        self.e_budget = k_max * gravity_work_bound(self.bed, np.asarray(preset.gravity, dtype=np.float64))
+        self.e_budget = self.protocol.max_gravity_factor * gravity_work_bound(self.bed, np.asarray(preset.gravity, dtype=np.float64))
         sp = preset.stop.packed
         self.packed = SteadyCriterion(sp.energy_ratio, sp.drift, sp.window)
         self.s = RunState()
@@ -426,7 +275,7 @@ class Run:
         rate = self.s.steps / wall if wall > 0 else 0.0
         frac = self.s.t / self.p.stop.max_time
         eta = wall * (1 - frac) / frac if frac > 0 else float("nan")
-        return (f"[{self.protocol.name} {row['stage']}] t = {self.s.t:.4g}/{self.p.stop.max_time:g} s  "
+        return (f"[{self.protocol.kind} {row['stage']}] t = {self.s.t:.4g}/{self.p.stop.max_time:g} s  "
                 f"E* = {row['e_star']:.3g}  phi = {row['packing_fraction']:.4f}  "
                 f"{rate:.0f} steps/s  ETA <= {eta:.0f} s")
 
@@ -456,7 +305,7 @@ class Run:
         """
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
-            output.write_config(self.out / "config.resolved.yaml", self.p)
+            rundir.write_config(self.out / "config.resolved.yaml", self.p)
         if resume:
             self.resume()
         else:
@@ -491,21 +340,15 @@ class Run:
     def checkpoint_path(self) -> Path:
         return self.out / "checkpoint.npz"
 
-    def _criteria(self) -> dict:
-        out = {"packed": self.packed}
-        if hasattr(self.protocol, "criterion"):
-            out["release"] = self.protocol.criterion
-        return out
-
     def write_checkpoint(self) -> None:
         """State, contact history, protocol stage and clock, time series so far (atomic)."""
         self._last_checkpoint = self.wall()
         meta = {
-            "config": output.resolved_text(self.p),
+            "config": rundir.resolved_text(self.p),
             "run": dataclasses.asdict(self.s) | {"wall_offset": self.wall()},
             "protocol": self.protocol.state(),
             "controls": self.ctl.state(),
-            "criteria": {k: {"samples": c.samples, "reached": c.reached} for k, c in self._criteria().items()},
+            "packed": {"samples": self.packed.samples, "reached": self.packed.reached},
         }
         atomic.write_npz(self.checkpoint_path, meta=np.array(json.dumps(meta)),
                          coat=self.ctl.coat, **self.world.checkpoint())
@@ -520,14 +363,17 @@ class Run:
             raise WorkbenchError(f"--resume: no checkpoint at {path}; run without --resume to start afresh") from None
         except (OSError, ValueError, KeyError) as exc:
             raise WorkbenchError(f"--resume: the checkpoint {path} cannot be read ({exc})") from None
-        if meta["config"] != output.resolved_text(self.p):
+        if meta["config"] != rundir.resolved_text(self.p):
             raise WorkbenchError(f"--resume: {path} was written for another configuration; "
                                  f"compare {self.out / 'config.resolved.yaml'} with the preset and --set values")
-        self.ctl.restore(meta["controls"], data.pop("coat"))
-        self.protocol.restore(meta["protocol"], self.ctl)
-        for k, crit in self._criteria().items():
-            crit.samples = [tuple(x) for x in meta["criteria"][k]["samples"]]
-            crit.reached = meta["criteria"][k]["reached"]
+        try:
+            self.ctl.restore(meta["controls"], data.pop("coat"))
+            self.protocol.restore(meta["protocol"])
+            self.packed.samples = [tuple(x) for x in meta["packed"]["samples"]]
+            self.packed.reached = meta["packed"]["reached"]
+        except KeyError as exc:
+            raise WorkbenchError(f"--resume: the checkpoint {path} was written by another version of the "
+                                 f"workbench (it lacks {exc}); run without --resume to start afresh") from None
         try:
             self.world.restore(data)
         except (KeyError, ValueError) as exc:
@@ -541,7 +387,7 @@ class Run:
 
     def _write_partial(self) -> None:
         self._last_write = self.wall()
-        output.write_timeseries(self.out / "timeseries.csv", self.s.rows)
+        rundir.write_timeseries(self.out / "timeseries.csv", self.s.rows)
 
     def summary(self) -> dict:
         last = self.s.rows[-1] if self.s.rows else {}
@@ -566,7 +412,7 @@ class Run:
             "kinetic_energy": last.get("kinetic_energy"), "e_star": last.get("e_star"),
             "reference_energy": self.e_ref, "window": list(self.window), "bed_depth": self.depth,
             "shapes": shapes, "timestep": self.ctl.timestep, "warnings": self.ctl.warnings,
-            "release_time_s": getattr(self.protocol, "release_time", None),
+            "release_time_s": self.protocol.release_time, "stage_times_s": self.protocol.stage_times(),
             "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
             "neighbour_rebuilds": self.world.rebuilds, "precision": self.p.precision, "arch": self.arch,
             "stepping": self.world.stepping, "threads": self.world.threads,
@@ -579,10 +425,10 @@ class Run:
     def finish(self) -> dict:
         summary = self.summary()
         if self.out is not None:
-            output.write_timeseries(self.out / "timeseries.csv", self.s.rows)
-            output.write_final(self.out / "final.npz",
-                               output.final_arrays(self.bed, self.world.state(), self.s.t, self.p))
-            output.write_summary(self.out / "summary.json", summary)
+            rundir.write_timeseries(self.out / "timeseries.csv", self.s.rows)
+            rundir.write_final(self.out / "final.npz",
+                               rundir.final_arrays(self.bed, self.world.state(), self.s.t, self.p))
+            rundir.write_summary(self.out / "summary.json", summary)
         return summary
 
 

@@ -76,7 +76,7 @@ def run_bench(elements: int, steps: int, out: Path, arch: str = "cpu", precision
               shapes=("disk", "ellipse"), threads: int | None = None,
               stepping=("serial", "threads")) -> list[dict]:
     """Time every shape x precision x stepping path (engine.stepping: serial, threads, launches)."""
-    from .cli import start_taichi
+    from .session import start_taichi
     from .run import Run
     results = []
     for shape, prec, mode in itertools.product(shapes, precisions, stepping if arch == "cpu" else ("launches",)):

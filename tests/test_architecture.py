@@ -1,0 +1,154 @@
+"""The seams of the code: the protocol registry and stage plans, the one law model, the export
+registry, and documented defaults that match the code (no Taichi needed)."""
+from __future__ import annotations
+
+import ast
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench import physics, preset, protocols
+from workbench.bed import build_bed
+from workbench.exports import FORMATS
+from workbench.laws import contact_laws
+from workbench.protocols import STAGE_NAMES, Ramp
+from workbench.render import STAGE_COLORS
+
+ROOT = Path(__file__).parents[1]
+
+
+def _plan(name: str, *overrides: str):
+    p = preset.load(ROOT / "presets" / name, list(overrides))
+    proto = protocols.make_protocol(p)
+    bed = build_bed(p, proto.clearance_ratio)
+    proto.prepare(bed)
+    return p, proto, bed
+
+
+def test_every_preset_kind_has_a_registered_protocol_and_every_stage_a_colour():
+    assert set(protocols.KINDS) == {"pour", "saa", "ica", "ica+saa"}
+    for kind, cls in protocols.REGISTRY.items():
+        assert cls.kind == kind
+    assert set(STAGE_COLORS) == set(STAGE_NAMES), "the renderer colours exactly the stages plans use"
+
+
+def test_no_module_outside_protocols_tests_the_kind_string():
+    """Adding a protocol is one module: nothing else may branch on protocol.kind's value."""
+    offenders = []
+    for path in (ROOT / "workbench").rglob("*.py"):
+        if "protocols" in path.parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Compare):
+                names = {c.value for c in [node.left, *node.comparators]
+                         if isinstance(c, ast.Constant) and isinstance(c.value, str)}
+                names |= {e.value for c in node.comparators if isinstance(c, (ast.Tuple, ast.List, ast.Set))
+                          for e in c.elts if isinstance(e, ast.Constant)}
+                if names & {"saa", "ica", "ica+saa"}:
+                    offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not offenders, offenders
+
+
+def test_saa_plan_ramps_gravity_then_holds():
+    p, proto, _ = _plan("tiny_saa.yaml")
+    ramp, hold = proto.plan
+    s = p.protocol.saa
+    assert (ramp.name, hold.name) == ("ramp", "hold") and hold.final and not ramp.final
+    assert isinstance(ramp.gravity, Ramp) and ramp.end.at == s.ramp_time
+    assert ramp.gravity.at(0.0) == s.gravity_factor and ramp.gravity.at(s.ramp_time) == 1.0
+    assert ramp.gravity.at(0.5 * s.ramp_time) == pytest.approx(0.5 * (s.gravity_factor + 1.0))
+    assert ramp.dt_gravity == hold.dt_gravity == s.gravity_factor, "dt assumes the ramp's largest gravity"
+    assert proto.max_gravity_factor == s.gravity_factor
+
+
+def test_ica_plan_sizes_the_coats_once_from_eq_6_7():
+    p, proto, bed = _plan("tiny_ica.yaml")
+    m, c = p.material, p.protocol.ica
+    depth = float(np.sum(bed.cluster_area)) / (p.container.width * c.expected_packing)
+    assert proto.depth == pytest.approx(depth, rel=1e-12)
+    ratio = c.coat_factor * physics.column_overlap(1.0, m.density, depth, 9.81, c.young or m.young, m.poisson)
+    assert proto.ratio == pytest.approx(ratio, rel=1e-12)
+    assert np.allclose(proto.full_coat, ratio * bed.topology.element_radius, rtol=1e-12)
+    coated, released = proto.plan
+    assert coated.coat == 1.0 and released.coat == 0.0 and released.final
+    assert coated.restitution == c.restitution and released.restitution == m.restitution
+    v_drop = math.sqrt(2 * 9.81 * ratio * depth)
+    assert released.v_expected == pytest.approx(max(v_drop, 0.01), rel=1e-12)
+
+
+def test_ica_shrink_and_ica_saa_plans():
+    _, proto, _ = _plan("tiny_ica.yaml", "protocol.ica.removal=shrink", "protocol.ica.shrink_time=0.1")
+    assert [st.name for st in proto.plan] == ["coated", "shrinking", "released"]
+    shrink = proto.plan[1]
+    assert shrink.coat_at(0.0) == 1.0 and shrink.coat_at(0.05) == pytest.approx(0.5) and shrink.coat_at(0.2) == 0.0
+    p, proto, _ = _plan("tiny_ica.yaml", "protocol.kind=ica+saa", "protocol.saa.ramp_time=0.2")
+    coated = proto.plan[0]
+    assert coated.end.not_before == 0.2, "the release waits for the ramp's end"
+    assert isinstance(coated.gravity, Ramp) and coated.gravity.start == p.protocol.saa.gravity_factor
+
+
+def test_one_law_model_walls_follow_the_grains_unless_given_their_own():
+    p = preset.load(ROOT / "presets" / "tiny_disks.yaml",
+                    ["container.material.young=1e9", "container.material.restitution=0.5"])
+    m = p.material
+    laws = contact_laws(m, p.container.material, p.contact, m.young, m.restitution)
+    assert laws.pair.y_eff == pytest.approx(physics.effective_young(m.young, m.poisson, m.young, m.poisson))
+    assert laws.wall.y_eff == pytest.approx(physics.effective_young(m.young, m.poisson, 1e9, m.poisson))
+    assert laws.wall.beta == pytest.approx(physics.beta_of_restitution(0.5))
+    assert laws.pair.beta == pytest.approx(physics.beta_of_restitution(m.restitution))
+    soft = contact_laws(m, preset.WallMaterial(), p.contact, 1e5, 0.02)
+    assert soft.wall.y_eff == soft.pair.y_eff == physics.effective_young(1e5, m.poisson, 1e5, m.poisson), \
+        "walls without their own modulus follow the stage's (a softened ICA stage softens them too)"
+    assert soft.wall.restitution == soft.pair.restitution == 0.02
+
+
+def test_export_formats_are_one_list():
+    tree = preset.read_tree(ROOT / "presets" / "tiny_disks.yaml")
+    tree["output"] = {"exports": ["nope"]}
+    with pytest.raises(preset.PresetError, match="output.exports.*" + ", ".join(FORMATS)):
+        preset.from_tree(tree, "<test>")
+    help_text = subprocess.run([sys.executable, "-m", "workbench", "export", "--help"],
+                               capture_output=True, text=True).stdout
+    for name in FORMATS:
+        assert name in help_text
+
+
+def _doc_numbers(doc: str) -> list[float]:
+    return [float(x.replace(" ", "")) for x in re.findall(r"\d+(?: \d{3})*(?:\.\d+)?", doc)]
+
+
+def test_documented_defaults_are_the_defaults_the_code_applies(ti_cpu):
+    """`validate --keys` says what an unset key means; the engine options of a run are exactly that."""
+    from workbench.run import Run
+    docs = {line.split(" = ")[0]: line.split(": ", 1)[1] for line in preset.docs()}
+    skin_doc, slots_doc, serial_doc = docs["neighbour.skin"], docs["neighbour.max_per_element"], \
+        docs["engine.serial_below"]
+    assert "mean element radius" in skin_doc and "several elements" in slots_doc
+    (factor,) = [x for x in _doc_numbers(skin_doc) if x < 1]
+    multi, single = _doc_numbers(slots_doc)
+    (serial,) = [x for x in _doc_numbers(serial_doc) if x > 100]
+    for name, slots in (("tiny_disks.yaml", single), ("tiny_ica.yaml", multi)):
+        run = Run(preset.load(ROOT / "presets" / name), None)
+        opts, r = run.world.opts, run.bed.topology.element_radius
+        assert opts.skin == pytest.approx(factor * float(np.mean(r)), rel=1e-12), name
+        assert opts.max_neighbours == slots, name
+        assert opts.serial_below == serial, name
+
+
+def test_every_cli_option_has_help_and_version_prints():
+    from workbench.cli import build_parser
+    parser = build_parser()
+    missing = []
+    for action in parser._subparsers._group_actions[0].choices.items():
+        name, sub = action
+        for a in sub._actions:
+            if a.dest != "help" and not a.help:
+                missing.append(f"{name} {'/'.join(a.option_strings) or a.dest}")
+    assert not missing, missing
+    out = subprocess.run([sys.executable, "-m", "workbench", "--version"], capture_output=True, text=True)
+    assert out.returncode == 0 and re.match(r"workbench \d+\.\d+", out.stdout)

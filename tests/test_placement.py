@@ -1,0 +1,98 @@
+"""Placement keys: grain tables from files equal inline grains, and keys a placement ignores are errors."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench import preset
+from workbench.bed import build_bed
+from workbench.errors import PresetError
+
+GRAINS = {"x": [0.01, 0.03, 0.05], "y": [0.01, 0.02, 0.015], "vx": [0.1, 0.0, -0.2], "vy": [0.0, -0.3, 0.0],
+          "angle": [0.0, 0.5, 1.0], "omega": [1.0, 0.0, -2.0], "radius": [0.002, 0.0025, 0.003]}
+
+
+def _tree(group: dict) -> dict:
+    return {"container": {"width": 0.06, "height": 0.05}, "grains": [group]}
+
+
+def _inline() -> dict:
+    return {"shape": "disk", "count": 3, "placement": "explicit",
+            "positions": [list(p) for p in zip(GRAINS["x"], GRAINS["y"])],
+            "velocities": [list(v) for v in zip(GRAINS["vx"], GRAINS["vy"])],
+            "angles": GRAINS["angle"], "omegas": GRAINS["omega"], "radii": GRAINS["radius"]}
+
+
+def _same_bed(a, b) -> None:
+    for name in ("position", "angle", "velocity", "omega"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(a.topology.element_radius, b.topology.element_radius)
+    assert np.array_equal(a.topology.cluster_mass, b.topology.cluster_mass)
+
+
+@pytest.mark.parametrize("fmt", ["csv", "npz"])
+def test_a_grain_table_gives_the_inline_bed(tmp_path, fmt):
+    path = tmp_path / f"grains.{fmt}"
+    if fmt == "csv":
+        cols = list(GRAINS)
+        rows = zip(*(GRAINS[c] for c in cols))
+        path.write_text(",".join(cols) + "\n" + "".join(",".join(repr(v) for v in r) + "\n" for r in rows))
+    else:
+        np.savez(path, **{k: np.array(v) for k, v in GRAINS.items()})
+    table = {"shape": "disk", "count": 3, "placement": "explicit", "table": str(path)}
+    _same_bed(build_bed(preset.from_tree(_tree(table))), build_bed(preset.from_tree(_tree(_inline()))))
+
+
+def test_a_large_table_loads_fast(tmp_path):
+    """27 000 grains from an NPZ table: no per-grain YAML (the inline path costs seconds)."""
+    import time
+    n, side = 27_000, 150
+    k = np.arange(n)
+    x, y = 0.002 + 0.004 * (k % side), 0.002 + 0.004 * (k // side)
+    np.savez(tmp_path / "big.npz", x=x, y=y)
+    tree = {"container": {"width": 0.6, "height": 1.0},
+            "grains": [{"shape": "disk", "radius": 0.0015, "count": n, "placement": "explicit",
+                        "table": str(tmp_path / "big.npz")}]}
+    t0 = time.perf_counter()
+    bed = build_bed(preset.from_tree(tree))
+    assert bed.n_clusters == n and np.array_equal(bed.position[:, 0], x)
+    assert time.perf_counter() - t0 < 30.0, "generous: machine-independent sanity bound only"
+
+
+@pytest.mark.parametrize("change, key, message", [
+    ({"count": 4}, "grains[0].count", "holds 3 grains: set count: 3"),
+    ({"table": "missing.csv"}, "grains[0].table", "cannot be read"),
+    ({"radius": 0.002}, "grains[0].table", "a radius column is for disk groups without radius"),
+])
+def test_bad_tables_are_named(tmp_path, monkeypatch, change, key, message):
+    monkeypatch.chdir(tmp_path)
+    np.savez(tmp_path / "g.npz", **{k: np.array(v) for k, v in GRAINS.items()})
+    group = {"shape": "disk", "count": 3, "placement": "explicit", "table": "g.npz", **change}
+    with pytest.raises(PresetError, match=rf"{key.replace('[', '.').replace(']', '.')}.*{message}"):
+        build_bed(preset.from_tree(_tree(group)))
+
+
+def test_a_table_and_inline_grains_together_are_refused(tmp_path):
+    group = {**_inline(), "table": "g.npz"}
+    with pytest.raises(PresetError, match="either in grains.0..table or inline"):
+        preset.from_tree(_tree(group))
+
+
+@pytest.mark.parametrize("placement, key, value", [
+    ("file", "count", 500), ("file", "shape", "ellipse"), ("file", "radius", 0.002), ("file", "angle", 0.3),
+    ("file", "jitter", 0.1), ("file", "spacing", 0.01),
+    ("explicit", "angle", 0.5), ("explicit", "spacing", 0.01), ("random", "spacing", 0.01),
+])
+def test_keys_a_placement_ignores_are_errors(placement, key, value):
+    group = {"placement": placement}
+    if placement == "file":
+        group["from_run"] = "outputs/somewhere"
+    else:
+        group.update({"shape": "disk", "radius": 0.002, "count": 1})
+    if placement == "explicit":
+        group["positions"] = [[0.01, 0.01]]
+    if key in ("shape", "radius") and placement == "file":
+        group.pop("radius", None)
+    group[key] = value
+    with pytest.raises(PresetError, match=rf"grains.0..{key} = .*ignored under placement: {placement}"):
+        preset.from_tree(_tree(group))

@@ -1,0 +1,152 @@
+"""The controls: the protocols' only handle on the world, physical setters that keep dt consistent.
+
+Below the protocols (workbench.protocols) and above the engine (fields.world):
+a protocol says "Young's modulus Y, restitution e, gravity k g, these coats";
+the controls turn that into the engine's parameters through the one law model
+(workbench.laws) and keep the time step within the rule and the measured
+stability limit.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+
+from fields.world import World
+
+from .bed import Bed
+from .laws import contact_laws, free_fall_speed, rule_time_step
+from .preset import Preset
+
+SPRING_NUMBER = 0.5  # dt x sqrt(largest sum k/m of a cluster's contacts) at most this (Verlet: < 2)
+
+
+class Controls:
+    """The protocols' only handle on the world: physical setters that keep dt consistent."""
+
+    def __init__(self, world: World, preset: Preset, bed: Bed):
+        self.world, self.p, self.bed = world, preset, bed
+        self.g0 = np.array(preset.gravity, dtype=np.float64)
+        self.g = float(np.hypot(*self.g0))
+        self.young = preset.material.young
+        self.restitution = preset.material.restitution
+        self.gravity_factor = 1.0
+        self.coat = np.zeros(bed.n_elements)
+        self.timestep: dict = {}
+        self.v_measured: float | None = None   # timestep.adapt: speed bound from the last measurement, m/s
+        self.dt_stable = math.inf        # stability limit measured over the last chunk, s
+        self.damping_number = 0.0        # that chunk's largest dt x sum c/m of one cluster
+        self._dt_set: float | None = None
+        self.laws = contact_laws(preset.material, preset.container.material, preset.contact,
+                                 self.young, self.restitution)
+        self.warnings: list[str] = []
+
+    def set_material(self, young: float, restitution: float) -> None:
+        """Grain Young's modulus (Pa) and restitution; walls follow unless their own are set (workbench.laws)."""
+        self.young, self.restitution = young, restitution
+        self.laws = contact_laws(self.p.material, self.p.container.material, self.p.contact, young, restitution)
+        pair, wall = self.laws.pair, self.laws.wall
+        self.world.set_pair_params(pair.y_eff, pair.g_eff, pair.beta, pair.mu)
+        for k in range(len(self.bed.walls)):
+            self.world.set_wall_params(k, wall.y_eff, wall.g_eff, wall.beta, wall.mu)
+
+    def set_gravity_factor(self, k: float) -> None:
+        self.gravity_factor = k
+        self.world.set_gravity(*(k * self.g0))
+
+    def set_coats(self, coat: np.ndarray) -> None:
+        self.coat = np.asarray(coat, dtype=np.float64)
+        self.world.set_coats(self.coat)
+
+    def retime(self, gravity_factor: float = 1.0, v_expected: float | None = None) -> float:
+        """Recompute the rule dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md).
+
+        t_c is the elastic Hertz contact of the two lightest contact points of
+        the bed (PHYSICS.md: an ellipse's tip weighs about m / 4.5) through the
+        smallest contact radii. v_max: timestep.v_max if set, else `v_expected`
+        (a protocol's estimate at a stage change), else with timestep.adapt the
+        bound set by the last measurement (`adapt`), else free fall from the
+        highest grain under gravity_factor x g. The step the world takes is
+        the smaller of this and the measured stability limit (`stabilise`).
+        """
+        ts = self.p.timestep
+        if ts.v_max is not None:
+            v_max = ts.v_max
+        elif v_expected is not None:
+            v_max = v_expected
+        elif self.v_measured is not None:
+            v_max = self.v_measured
+        else:
+            v_max = free_fall_speed(self.bed, self.g, gravity_factor)
+        info = rule_time_step(ts, self.p.material, self.bed.topology, self.young, v_max, self.coat)
+        info["dt_rule"], info["rule_limit"] = info["dt"], info["limit"]
+        self.timestep = info
+        return self._apply_dt()
+
+    def stabilise(self, damping_rate: float, spring_rate2: float) -> float:
+        """Bring dt within the stability limit measured over the last chunk of steps.
+
+        damping_rate: the largest sum over one cluster's contacts of c/m (1/s:
+        normal and tangential dashpots with the contact point's masses, and the
+        Coulomb ramp's slope mu F_n / v_reg); spring_rate2: the same of k/m
+        (1/s^2). The limit is dt <= timestep.damping_number / damping_rate and
+        dt <= 0.5 / sqrt(spring_rate2) (PHYSICS.md "Stability is per body"); it
+        falls at once and rises by at most 25 % a chunk.
+        """
+        limit = math.inf
+        if damping_rate > 0.0:
+            limit = self.p.timestep.damping_number / damping_rate
+        if spring_rate2 > 0.0:
+            limit = min(limit, SPRING_NUMBER / math.sqrt(spring_rate2))
+        if math.isfinite(self.dt_stable):
+            limit = min(limit, 1.25 * self.dt_stable)
+        self.dt_stable = limit
+        # the chunk's damping number: its largest dt x sum c/m, at the dt it ran with
+        self.damping_number = self.timestep.get("dt", math.nan) * damping_rate if self.timestep else math.nan
+        return self._apply_dt()
+
+    def _apply_dt(self) -> float:
+        """dt = timestep.factor x min(rule, stability limit), or the user's timestep.dt (warned when unsafe)."""
+        ts, info = self.p.timestep, self.timestep
+        if not info:
+            return float("nan")
+        safe = min(info["dt_rule"], self.dt_stable)
+        info["dt_stability"] = self.dt_stable if math.isfinite(self.dt_stable) else None
+        info["limit"] = "stability" if self.dt_stable < info["dt_rule"] else info.get("rule_limit", info["limit"])
+        dt = ts.factor * safe
+        if ts.dt is not None:
+            if ts.dt > safe * (1 + 1e-9):
+                why = (f"the measured stability limit {self.dt_stable:.4g} s" if self.dt_stable < info["dt_rule"] else
+                       f"0.2 x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
+                       f"{info['contact_time']:.4g} s / 50 at {info['v_max']:.3g} m/s")
+                msg = f"timestep.dt = {ts.dt:.4g} s exceeds the safe {safe:.4g} s ({why})"
+                if not any(w.startswith(f"timestep.dt = {ts.dt:.4g} s exceeds") for w in self.warnings):
+                    self.warnings.append(msg)
+                    print(f"warning: {msg}", file=sys.stderr, flush=True)
+            dt = ts.dt
+        info["dt"] = dt
+        if dt != self._dt_set:
+            self.world.set_dt(dt)
+            self._dt_set = dt
+        return dt
+
+    def adapt(self, speed: float, interval: float) -> None:
+        """timestep.adapt: dt for 2 x (the measured largest speed + what gravity adds in
+        one measurement interval); the Rayleigh limit still caps it (SPEC.md "Time step")."""
+        self.v_measured = 2.0 * (speed + self.g * self.gravity_factor * interval)
+        self.retime(self.gravity_factor)
+
+    def state(self) -> dict:
+        return {"young": self.young, "restitution": self.restitution, "gravity_factor": self.gravity_factor,
+                "timestep": self.timestep, "v_measured": self.v_measured,
+                "dt_stable": self.dt_stable if math.isfinite(self.dt_stable) else None}
+
+    def restore(self, c: dict, coat: np.ndarray) -> None:
+        self.set_material(c["young"], c["restitution"])
+        self.set_gravity_factor(c["gravity_factor"])
+        self.set_coats(coat)
+        self.timestep = c["timestep"]
+        self.v_measured = c.get("v_measured")
+        self.dt_stable = c["dt_stable"] if c.get("dt_stable") is not None else math.inf
+        self._dt_set = self.timestep.get("dt")   # the world's dt comes back with its checkpoint

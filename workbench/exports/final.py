@@ -1,0 +1,122 @@
+"""A run's final packing, ``final.npz``: its layout, and reading it with every array checked.
+
+The writers (workbench.rundir) make it; every exporter and the analysis read it
+through :func:`load_final`.
+"""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from workbench.errors import WorkbenchError
+
+SHAPE_NAMES = ("disk", "ellipse")          # index = the cluster_shape code
+MASS_MODELS = ("spheres", "lamina")
+
+# final.npz contents: key -> expected shape, "n" clusters, "m" elements, "k" walls.
+FINAL_LAYOUT: dict[str, tuple] = {
+    "cluster_position": ("n", 2), "cluster_angle": ("n",), "cluster_velocity": ("n", 2),
+    "cluster_omega": ("n",), "cluster_mass": ("n",), "cluster_inertia": ("n",),
+    "cluster_shape": ("n",), "cluster_semi_axes": ("n", 2), "cluster_area": ("n",),
+    "cluster_start": ("n",), "cluster_end": ("n",),
+    "element_position": ("m", 2), "element_radius": ("m",), "element_cluster": ("m",),
+    "element_offset": ("m", 2), "element_coat": ("m",), "element_velocity": ("m", 2),
+    "container": (2,), "walls": ("k", 2, 2),
+    "t": (), "density": (), "mass_model": (), "thickness": (),
+}
+INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "element_cluster")
+
+
+class ExportError(WorkbenchError, ValueError):
+    """Bad export input: unknown format, or a missing, unreadable or malformed run file.
+
+    A WorkbenchError, so the CLI prints its one-line message and exits 2 without a traceback.
+    """
+
+
+
+def load_final(path: str | Path) -> dict:
+    """Read and check a run's ``final.npz``.
+
+    Returns a dict with every key of :data:`FINAL_LAYOUT`: NumPy arrays (SI units; the
+    integer keys as int64) and, for the 0-d entries, Python scalars (``t``,
+    ``density``, ``thickness`` as float, ``mass_model`` as str).  Raises
+    :class:`ExportError` naming the file when it is missing or unreadable, lacks a
+    key, or its arrays disagree in shape, shape codes, mass model or cluster ranges.
+    """
+    path = Path(path)
+    raw = _read_npz(path)
+    missing = [key for key in FINAL_LAYOUT if key not in raw]
+    if missing:
+        raise ExportError(f"{path}: missing arrays {', '.join(missing)}")
+    _check_shapes(raw, path)
+    final = {key: raw[key] for key in FINAL_LAYOUT}
+    for key in INTEGER_KEYS:
+        final[key] = final[key].astype(np.int64)
+    for key in ("t", "density", "thickness"):
+        final[key] = float(final[key])
+    final["mass_model"] = str(final["mass_model"])
+    _check_contents(final, path)
+    return final
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the .npz archive at ``path``; ExportError when it is missing or not one."""
+    if not path.is_file():
+        raise ExportError(f"{path}: no such file: export needs the run's final packing "
+                          "(final.npz, written at the end of a run)")
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError("a single array, not an .npz archive")
+        with data:
+            return {key: data[key] for key in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ExportError(f"{path}: cannot read the run's final packing "
+                          f"(a NumPy .npz archive is required): {exc}") from None
+
+
+def _check_shapes(raw: dict, path: Path) -> None:
+    """Raise ExportError unless there is a grain and every array has its FINAL_LAYOUT shape
+    and kind (integers for INTEGER_KEYS, a string for mass_model, numbers otherwise)."""
+    sizes = {dim: np.shape(raw[key])[0] if np.ndim(raw[key]) else -1
+             for dim, key in (("n", "cluster_position"), ("m", "element_position"),
+                              ("k", "walls"))}
+    if sizes["n"] < 1:
+        raise ExportError(f"{path}: the packing holds no grains (cluster_position is empty)")
+    for key, layout in FINAL_LAYOUT.items():
+        expected = tuple(sizes.get(dim, dim) for dim in layout)
+        if raw[key].shape != expected:
+            raise ExportError(f"{path}: {key} has shape {raw[key].shape}, expected {expected}")
+        kind = (np.integer if key in INTEGER_KEYS else np.str_ if key == "mass_model"
+                else np.number)
+        if not np.issubdtype(raw[key].dtype, kind):
+            raise ExportError(f"{path}: {key} has dtype {raw[key].dtype}, expected "
+                              f"{kind.__name__}")
+
+
+def _check_contents(final: dict, path: Path) -> None:
+    """Raise ExportError on unknown shape codes or mass model, or broken cluster ranges.
+
+    Elements must be stored cluster by cluster: cluster c owns the half-open range
+    [cluster_start[c], cluster_end[c]) and element_cluster names that cluster.
+    """
+    codes = set(np.unique(final["cluster_shape"]).tolist())
+    if not codes <= set(range(len(SHAPE_NAMES))):
+        raise ExportError(f"{path}: cluster_shape codes {sorted(codes)}: allowed are "
+                          f"0 ({SHAPE_NAMES[0]}) and 1 ({SHAPE_NAMES[1]})")
+    if final["mass_model"] not in MASS_MODELS:
+        raise ExportError(f"{path}: mass_model = {final['mass_model']!r}: allowed are "
+                          f"{', '.join(MASS_MODELS)}")
+    start, end = final["cluster_start"], final["cluster_end"]
+    counts = end - start
+    owners = np.repeat(np.arange(start.size), np.maximum(counts, 0))
+    contiguous = start[0] == 0 and np.all(start[1:] == end[:-1])
+    if (np.any(counts < 1) or not contiguous
+            or not np.array_equal(owners, final["element_cluster"])):
+        raise ExportError(f"{path}: cluster_start/cluster_end/element_cluster disagree: "
+                          "each cluster must own a non-empty, contiguous element range")
+
+

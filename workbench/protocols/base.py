@@ -1,0 +1,303 @@
+"""What every packing protocol is: a stage plan, and the one executor that drives the world through it.
+
+A protocol (one module each: pour, saa, ica, ica_saa) reads its preset
+section into a frozen parameter dataclass, prepares the bed (ICA: the bed
+depth and the coats, computed once) and writes its **stage plan**: the
+sequence of :class:`Stage` with their material, gravity, coat and time-step
+settings and the condition that ends each. :class:`Protocol` executes any
+plan through the controls (workbench.controls), and the LAMMPS deck
+(workbench.exports.deck) translates the same plan, so the two cannot drift.
+
+Run-loop contract: `start(ctl)` enters the first stage; `update(t, ctl)` is
+called before every chunk of steps with the simulated time (ramps, timed
+stage ends); `observe(t, energy_ratio, phi, ctl)` after every measurement
+(settling criteria). `stage` (the label written to the time series) and
+`final` (True once the world holds the real parameters, so the shared packed
+criterion applies) say where it is.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..measure import SteadyCriterion
+
+# Every stage name a plan may use (the renderer's stage colours are keyed by these).
+STAGE_NAMES = ("pour", "ramp", "hold", "coated", "shrinking", "released")
+DEFAULT_PACKING = 0.82   # packing fraction assumed to estimate a bed's depth before it is packed
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """A value from `start` to `end` over the simulated time [0, until], s, then held at `end`.
+
+    Linear (SAA by gravity: k(t) = k0 + (1 - k0) t / T), or uniform in log (SAA by
+    stiffness: Y(t) = Y0 (Y / Y0)^(t / T)).
+    """
+    start: float
+    end: float
+    until: float
+    log: bool = False
+    key: str = ""          # the preset keys it comes from
+
+    def at(self, t: float) -> float:
+        frac = min(1.0, t / self.until) if self.until > 0 else 1.0
+        if frac >= 1.0:
+            return self.end
+        if self.log:
+            return self.start * (self.end / self.start) ** frac
+        return self.start + (self.end - self.start) * frac
+
+    @property
+    def largest(self) -> float:
+        return max(self.start, self.end)
+
+
+def value_at(v: float | Ramp, t: float) -> float:
+    """A stage setting at time t: a constant, or a Ramp's value."""
+    return v.at(t) if isinstance(v, Ramp) else float(v)
+
+
+@dataclass(frozen=True)
+class Settle:
+    """A settling criterion: E_k / E_ref below `energy_ratio` and phi's range below `drift` over `window` s."""
+    energy_ratio: float
+    drift: float
+    window: float
+    key: str              # the preset section it comes from (named in the deck and summaries)
+
+
+@dataclass(frozen=True)
+class End:
+    """When a stage ends: the first of its conditions to hold (none: it runs to the end of the run).
+
+    at: at this simulated time, s; after: this long after the stage began, s;
+    settled: when the criterion holds (checked at measurements); latest: at this
+    time at the latest, s; not_before: never before this time, s. Each `*_key`
+    names the preset key a value comes from (for messages and the LAMMPS deck).
+    """
+    at: float | None = None
+    after: float | None = None
+    settled: Settle | None = None
+    latest: float | None = None
+    not_before: float | None = None
+    at_key: str = ""
+    after_key: str = ""
+    latest_key: str = ""
+    not_before_key: str = ""
+
+    @property
+    def never(self) -> bool:
+        return self.at is None and self.after is None and self.settled is None and self.latest is None
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a protocol: what the world holds while it lasts and what ends it.
+
+    young: grains' Young's modulus, Pa (or a Ramp); restitution: grain-grain COR
+    (walls follow through workbench.laws); gravity: factor of the preset's g (or a
+    Ramp); coat: imaginary coat as a fraction of the full coat (the protocol's
+    `full_coat`) at the stage's start, shrinking linearly to `coat_end` over
+    `end.after` when set; dt_gravity: the gravity factor the time-step rule assumes
+    (the stage's largest); v_expected: the impact speed the rule assumes at entry,
+    m/s (None: free fall); final: the real parameters (the packed criterion applies).
+    """
+    name: str
+    young: float | Ramp
+    restitution: float
+    gravity: float | Ramp = 1.0
+    coat: float = 0.0
+    coat_end: float | None = None
+    end: End = field(default_factory=End)
+    dt_gravity: float = 1.0
+    v_expected: float | None = None
+    final: bool = False
+    note: str = ""
+
+    def coat_at(self, t_in: float) -> float:
+        """The coat fraction t_in s after the stage began."""
+        if self.coat_end is None or self.end.after is None:
+            return self.coat
+        frac = min(1.0, t_in / self.end.after)
+        return self.coat + (self.coat_end - self.coat) * frac
+
+
+class Protocol:
+    """A packing protocol: parameters, preparation and stage plan; executes its plan.
+
+    Subclasses set `kind` (the preset's protocol.kind), `params_from(preset)` and
+    `stages()`; ICA-like ones override `bed_depth`, `coat_ratio`. Everything the
+    run needs to know about a protocol is asked of it here: no kind strings outside.
+    """
+
+    kind = "?"
+    sections: tuple[str, ...] = ()   # the preset sections under `protocol` it reads
+    release_stage: str | None = None  # the stage whose end is the protocol's release (summary.json)
+
+    def __init__(self, preset):
+        self.p = preset
+        self.params = self.params_from(preset)
+        self.g = float(np.hypot(*preset.gravity))
+        self.depth = math.nan                  # bed depth D, m (prepare)
+        self.ratio = 0.0                        # d_c / r of the full coat (prepare)
+        self.full_coat: np.ndarray | None = None
+        self.plan: tuple[Stage, ...] = ()
+        self.index = 0                          # the current stage
+        self.entered: list[float] = []          # the time each stage began, s
+        self.criteria: dict[str, SteadyCriterion] = {}
+
+    # ---------------------------------------------------------- the protocol's own
+    @staticmethod
+    def params_from(preset):
+        """The protocol's frozen parameters from its preset section."""
+        return None
+
+    def stages(self) -> tuple[Stage, ...]:
+        raise NotImplementedError
+
+    def bed_depth(self, area: float) -> float:
+        """The packed bed's expected depth D from the grains' total area (m^2), m."""
+        return area / (self.p.container.width * DEFAULT_PACKING)
+
+    def coat_ratio(self, depth: float) -> float:
+        """d_c / r of the full imaginary coat for a bed of depth `depth` (none)."""
+        return 0.0
+
+    def clearance_ratio(self, area: float) -> float:
+        """The coat ratio the bed's placement must leave room for (build_bed's clearance)."""
+        return self.coat_ratio(self.bed_depth(area))
+
+    # ---------------------------------------------------------- preparation
+    def prepare(self, bed) -> None:
+        """Bed depth, coats and the stage plan for this bed: computed once, here."""
+        self.depth = self.bed_depth(float(np.sum(bed.cluster_area)))
+        self.ratio = self.coat_ratio(self.depth)
+        self.full_coat = self.ratio * np.asarray(bed.topology.element_radius, dtype=np.float64)
+        self.plan = self.stages()
+        for st in self.plan:
+            if st.name not in STAGE_NAMES:
+                raise ValueError(f"stage name {st.name!r} is not one of {STAGE_NAMES}")
+            if st.end.settled is not None:
+                s = st.end.settled
+                self.criteria[st.name] = SteadyCriterion(s.energy_ratio, s.drift, s.window)
+
+    @property
+    def max_gravity_factor(self) -> float:
+        """The largest gravity factor any stage applies (the energy budget's)."""
+        return max(v.largest if isinstance(v, Ramp) else float(v) for v in (st.gravity for st in self.plan))
+
+    # ---------------------------------------------------------- where it is
+    @property
+    def current(self) -> Stage:
+        return self.plan[self.index]
+
+    @property
+    def stage(self) -> str:
+        return self.current.name
+
+    @property
+    def final(self) -> bool:
+        return self.current.final
+
+    def stage_times(self) -> dict[str, float]:
+        """The time each stage entered so far began, s."""
+        return {st.name: t for st, t in zip(self.plan, self.entered)}
+
+    @property
+    def release_time(self) -> float | None:
+        """When the stage named `release_stage` ended (ICA's release), s; None if it has not."""
+        names = [st.name for st in self.plan]
+        if self.release_stage not in names:
+            return None
+        i = names.index(self.release_stage)
+        return self.entered[i + 1] if i + 1 < len(self.entered) else None
+
+    # ---------------------------------------------------------- execution
+    def start(self, ctl) -> None:
+        self.index, self.entered = 0, []
+        self._enter(0, 0.0, ctl)
+        self._advance_timed(0.0, ctl)
+
+    def _enter(self, i: int, t: float, ctl) -> None:
+        st = self.plan[i]
+        self.index = i
+        self.entered.append(t)
+        ctl.set_material(value_at(st.young, t), st.restitution)
+        ctl.set_gravity_factor(value_at(st.gravity, t))
+        ctl.set_coats(st.coat_at(0.0) * self.full_coat)
+        ctl.retime(gravity_factor=st.dt_gravity, v_expected=st.v_expected)
+
+    def _due(self, t: float, settled: bool) -> bool:
+        end = self.current.end
+        if end.never:
+            return False
+        if end.not_before is not None and t < end.not_before - 1e-12:
+            return False
+        t_in = t - self.entered[-1]
+        return ((end.at is not None and t >= end.at - 1e-12)
+                or (end.after is not None and t_in >= end.after - 1e-12)
+                or (end.latest is not None and t >= end.latest - 1e-12)
+                or settled)
+
+    def _next(self, t: float, ctl) -> None:
+        if self.index + 1 < len(self.plan):
+            self._enter(self.index + 1, t, ctl)
+
+    def _advance_timed(self, t: float, ctl) -> None:
+        """Enter every stage whose predecessor's timed end has come (a zero-length ramp, say)."""
+        while self.index + 1 < len(self.plan) and self.current.end.settled is None and self._due(t, False):
+            self._next(t, ctl)
+
+    def update(self, t: float, ctl) -> None:
+        """Ramps of the current stage at t, then any timed stage end."""
+        st = self.current
+        if isinstance(st.young, Ramp):
+            ctl.set_material(st.young.at(t), st.restitution)
+            ctl.retime(gravity_factor=st.dt_gravity, v_expected=st.v_expected)
+        if isinstance(st.gravity, Ramp):
+            k = st.gravity.at(t)
+            if k != ctl.gravity_factor:
+                ctl.set_gravity_factor(k)
+        if st.coat_end is not None:
+            ctl.set_coats(st.coat_at(t - self.entered[-1]) * self.full_coat)
+        if st.end.settled is None:
+            self._advance_timed(t, ctl)
+        elif self._due(t, False):      # a settling stage's timed ends (release.time, max_time)
+            self._next(t, ctl)
+            self._advance_timed(t, ctl)
+
+    def observe(self, t: float, energy_ratio: float, phi: float, ctl) -> None:
+        """Feed the current stage's settling criterion; end the stage when it holds."""
+        crit = self.criteria.get(self.stage)
+        if crit is None:
+            return
+        settled = crit.feed(t, energy_ratio, phi)
+        if self.current.end.at is None and self._due(t, settled):
+            self._next(t, ctl)
+            self._advance_timed(t, ctl)
+
+    # ---------------------------------------------------------- checkpoints
+    def state(self) -> dict:
+        return {"kind": self.kind, "index": self.index, "entered": list(self.entered),
+                "criteria": {k: {"samples": c.samples, "reached": c.reached} for k, c in self.criteria.items()}}
+
+    def restore(self, s: dict) -> None:
+        """Continue from `state()`; KeyError when it is not one of this protocol's."""
+        if s["kind"] != self.kind:
+            raise KeyError("kind")
+        self.index, self.entered = int(s["index"]), [float(t) for t in s["entered"]]
+        for k, crit in self.criteria.items():
+            crit.samples = [tuple(x) for x in s["criteria"][k]["samples"]]
+            crit.reached = s["criteria"][k]["reached"]
+
+
+def drop_speed(depth: float, coat_ratio: float, g: float) -> float:
+    """Speed of the bed's top after free fall through the stacked coat gaps, m/s.
+
+    Removing coats of d_c = coat_ratio x r leaves gaps summing to about
+    coat_ratio x D over a bed of depth D.
+    """
+    return math.sqrt(2.0 * g * max(coat_ratio * depth, 0.0))

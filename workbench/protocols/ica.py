@@ -1,0 +1,100 @@
+"""The Imaginary Coating Algorithm (Wang, Huang & Xuan, Powders 2023, Secs. 4-5).
+
+Coated stage: contact radius r + d_c per element, d_c = coat_factor x delta_max(r)
+from the corrected Eq. (6)-(7) at the bed depth D, for the stage's Young's
+modulus; restitution lowered (paper: 0.02); optionally Y softened (a longer time
+step). Release, on a set time or when E_k/E_ref and the packing fraction's drift
+settle: real restitution, Young's modulus and time step; coats removed at once
+(paper) or shrunk linearly over `shrink_time` (the paper's conclusion). Stages:
+coated, shrinking (removal: shrink only), released (final). Preset section:
+protocol.ica.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .. import physics
+from .base import End, Protocol, Settle, Stage, drop_speed
+
+DROP_SPEED_MIN = 0.01   # m/s: the release's impact-speed estimate never below this
+
+
+@dataclass(frozen=True)
+class ICAParams:
+    coat_factor: float          # d_c = coat_factor x delta_max, 1
+    restitution: float          # coated-stage COR, 1
+    young: float                # coated-stage Young's modulus (the real one unless softened), Pa
+    bed_depth: float | None     # D given by the user, m
+    expected_packing: float     # phi assumed to estimate D, 1
+    removal: str                # instant or shrink
+    shrink_time: float          # s
+    release_at: float | None    # release.time, s
+    release_latest: float | None   # release.max_time, s
+    settle: Settle              # the release criterion
+
+    @classmethod
+    def from_preset(cls, preset) -> "ICAParams":
+        c = preset.protocol.ica
+        r = c.release
+        return cls(c.coat_factor, c.restitution, c.young if c.young is not None else preset.material.young,
+                   c.bed_depth, c.expected_packing, c.removal, c.shrink_time, r.time, r.max_time,
+                   Settle(r.energy_ratio, r.drift, r.window, "protocol.ica.release"))
+
+
+def check(preset, fail) -> None:
+    """Cross-field checks of protocol.ica; `fail(key, value, allowed)` raises the preset error."""
+    c, m = preset.protocol.ica, preset.material
+    if c.removal == "shrink" and c.young is not None and c.young != m.young:
+        # Shrinking coats keep the coated contacts' overlaps, sized for the soft stage,
+        # while the real stiffness acts: forces jump by (Y/Y_soft) at release and the bed blows up.
+        fail("protocol.ica.removal", "shrink",
+             f"cannot follow a softened stage (protocol.ica.young = {c.young:g} Pa, material.young = "
+             f"{m.young:g} Pa): use removal: instant, or leave protocol.ica.young unset")
+    from ..preset import check_restitution
+    check_restitution(preset, "protocol.ica.restitution", c.restitution, fail)
+
+
+class ICA(Protocol):
+    """Coated, then (shrinking, then) released."""
+
+    kind = "ica"
+    sections = ("ica",)   # the preset sections under protocol it reads
+    release_stage = "coated"
+    gravity_ramp = None          # ICA+SAA sets the SAA gravity ramp
+
+    @staticmethod
+    def params_from(preset) -> ICAParams:
+        return ICAParams.from_preset(preset)
+
+    def bed_depth(self, area: float) -> float:
+        """D for Eq. (7): protocol.ica.bed_depth, else area / (width x expected_packing), m."""
+        c = self.params
+        return c.bed_depth if c.bed_depth is not None else area / (self.p.container.width * c.expected_packing)
+
+    def coat_ratio(self, depth: float) -> float:
+        """d_c / r for the coated stage's Young's modulus (ICA paper Eq. (6)-(7), corrected)."""
+        m, c = self.p.material, self.params
+        return float(physics.coat_thickness([1.0], c.coat_factor, m.density, depth, self.g, c.young, m.poisson)[0])
+
+    def _release_end(self) -> End:
+        c = self.params
+        if c.release_at is not None:
+            return End(at=c.release_at, at_key="protocol.ica.release.time")
+        return End(settled=c.settle, latest=c.release_latest, latest_key="protocol.ica.release.max_time")
+
+    def stages(self) -> tuple[Stage, ...]:
+        m, c = self.p.material, self.params
+        gravity = self.gravity_ramp if self.gravity_ramp is not None else 1.0
+        k_max = gravity.largest if not isinstance(gravity, float) else 1.0
+        v_drop = max(drop_speed(self.depth, self.ratio, self.g), DROP_SPEED_MIN)
+        coated = Stage("coated", c.young, c.restitution, gravity=gravity, coat=1.0, end=self._release_end(),
+                       dt_gravity=k_max,
+                       note=f"coats d_c = {self.ratio:.4g} r, e = {c.restitution:g}, Y = {c.young:g} Pa")
+        released = Stage("released", m.young, m.restitution, gravity=gravity, v_expected=v_drop, final=True,
+                         note="coats off, real e and Y")
+        if c.removal == "instant":
+            return coated, released
+        shrinking = Stage("shrinking", m.young, m.restitution, gravity=gravity, coat=1.0, coat_end=0.0,
+                          end=End(after=c.shrink_time, after_key="protocol.ica.shrink_time"), v_expected=v_drop,
+                          note=f"coats shrink linearly to 0 over {c.shrink_time:g} s, real e and Y")
+        return coated, shrinking, released

@@ -1,0 +1,99 @@
+"""Sessions: what one command does with a preset, from Taichi's start to the files it leaves.
+
+The CLI (workbench.cli) parses and dispatches here; compare, batch, bench and
+the live window call the same functions. This module and the test fixtures are
+the only places that start Taichi.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import WorkbenchError
+
+
+def start_taichi(arch: str = "cpu", precision: str = "f64", threads: int | None = None) -> None:
+    """ti.init at the edge: backend, default float type, thread count, quiet logs."""
+    import taichi as ti
+    archs = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}
+    if arch == "vulkan" and precision == "f64":
+        raise WorkbenchError("precision = f64 cannot run on --arch vulkan: Vulkan drivers have no 64-bit "
+                             "cos, sin or sqrt; use --set precision=f32 (or --arch cpu / cuda for f64)")
+    kwargs = dict(arch=archs[arch], default_fp=ti.f64 if precision == "f64" else ti.f32,
+                  log_level=ti.WARN, random_seed=0,
+                  fast_math=False)   # no reassociation: every path and thread count sums the same way
+    if threads:
+        kwargs["cpu_max_num_threads"] = threads
+    ti.reset()
+    ti.init(**kwargs)
+    got = ti.lang.impl.current_cfg().arch
+    if arch != "cpu" and got != archs[arch]:
+        raise WorkbenchError(f"--arch {arch}: Taichi could not start that backend on this machine "
+                             f"(it fell back to {got.name}); use --arch cpu")
+
+
+def check_writable(out: Path) -> None:
+    """WorkbenchError naming `out` unless files can be written there (before any work is done)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise WorkbenchError(f"--out {out}: the output directory cannot be written ({exc.strerror})") from None
+
+
+def make_renderer(p, enabled: bool):
+    """A headless renderer when rendering is on and possible, else None (with a clear error if impossible)."""
+    if not enabled:
+        return None
+    from .render import VULKAN_HELP, Renderer, vulkan_available
+    if not vulkan_available():
+        raise WorkbenchError(VULKAN_HELP)
+    return Renderer(size=tuple(p.render.size), color_mode=p.render.color, show_coats=p.render.coats)
+
+
+def run_one(p, out: Path, arch: str, render: bool, resume: bool = False) -> dict:
+    """Run preset `p` into `out`: the run, then its movie, plots and the preset's exports."""
+    from .run import Run, stderr_progress
+    check_writable(out)
+    start_taichi(arch, p.precision, p.threads)
+    renderer = make_renderer(p, render and p.render.enabled)
+    run = Run(p, out, renderer=renderer, progress=stderr_progress, arch=arch)
+    summary = run.run(resume=resume)
+    if renderer is not None:
+        from .movie import write_gif, write_movie
+        write_movie(out / "frames", out / "movie.mp4", fps=p.render.fps)
+        if p.render.gif:
+            write_gif(out / "frames", out / "movie.gif")
+        renderer.close()
+    if render or p.render.enabled:
+        from .plots import plot_run
+        plot_run(out / "timeseries.csv", out)
+    if p.output.exports:
+        from .exports import export_run
+        for fmt in p.output.exports:
+            export_run(out, fmt)
+    return summary
+
+
+def view(preset_path: str, overrides: list[str], arch: str = "cpu") -> list[Path]:
+    """`workbench view PRESET`: the run loop shown live in a GGUI window (workbench.viewer)."""
+    from . import preset
+    from .render import RenderUnavailable
+    from .run import Run
+    from .viewer import DisplayUnavailable, require_display, run_viewer
+    p = preset.load(preset_path, overrides)
+    try:
+        require_display()          # before Taichi or GLFW: without a display GLFW kills the process
+    except DisplayUnavailable as exc:
+        raise WorkbenchError(str(exc)) from None
+    start_taichi(arch, p.precision, p.threads)
+    run = Run(p, Path("outputs") / p.name / "view", arch=arch)
+    run.out.mkdir(parents=True, exist_ok=True)
+    run.start()
+    run.begin()
+    try:
+        saved = run_viewer(run, size=tuple(p.render.size), title=f"packing workbench: {p.name}")
+    except (DisplayUnavailable, RenderUnavailable) as exc:
+        raise WorkbenchError(str(exc)) from None
+    return saved
