@@ -33,7 +33,7 @@ from .grid import NeighbourGrid
 from .integrate import Integrator
 from .laws import ContactLaw
 from .options import GUARD_DEMAND, EngineOptions, NeighbourOverflow, Topology   # noqa: F401 (re-exported)
-from .reduce import Reductions
+from .reduce import FORCE_CHUNK, Reductions
 from .state import StateFields
 from .threads import ThreadedSteps
 
@@ -59,6 +59,9 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         K = options.max_neighbours
         self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
         self.pair_n = ti.field(ti.i32, ())
+        self.cf_pair = ti.field(ti.i32, (FORCE_CHUNK, 2))             # contact_forces(): the contacts asked
+        self.cf_force = ti.Vector.field(2, self.real, FORCE_CHUNK)   # ... their forces, N
+        self.cf_point = ti.Vector.field(2, self.real, FORCE_CHUNK)   # its contact points, m
         self._upload(topo, walls)
         self.steps_done = 0
         self.thread_aborts = 0   # threaded chunks the pool could not staff (stepped serially)
@@ -216,6 +219,25 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         k = int(self.pair_n[None])
         pairs = self.pair_buf.to_numpy()[:k]
         return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+    def contact_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every touching contact with its force: (pairs (k, 2) as contacts(), forces (k, 2) on the
+        first element from the second or the wall, N per unit thickness as the engine's, points (k, 2), m).
+
+        The force the next force pass would apply with the Mindlin history as it stands (the
+        dashpots at the current velocities included).
+        """
+        pairs = self.contacts()
+        forces, points = np.zeros((len(pairs), 2)), np.zeros((len(pairs), 2))
+        chunk = np.zeros((FORCE_CHUNK, 2), dtype=np.int32)
+        for start in range(0, len(pairs), FORCE_CHUNK):
+            count = min(FORCE_CHUNK, len(pairs) - start)
+            chunk[:count] = pairs[start:start + count]
+            self.cf_pair.from_numpy(chunk)
+            self._contact_forces(count)
+            forces[start:start + count] = self.cf_force.to_numpy()[:count]
+            points[start:start + count] = self.cf_point.to_numpy()[:count]
+        return pairs, forces, points
 
     def neighbour_lists(self) -> list[list[int]]:
         """Each element's neighbour list, in list order (for tests against brute force)."""

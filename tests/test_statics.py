@@ -68,6 +68,30 @@ def test_static_column_overlaps_follow_hertz(ti_cpu):
     assert delta_floor == pytest.approx(ref_floor, rel=0.01), \
         f"floor contact (R* = r, load {n} m g): overlap {delta_floor:.6e} m, expected {ref_floor:.6e} m +- 1 %"
 
+    # the engine's own contact forces (World.contact_forces): contact k from the top pushes the
+    # upper body up with k m g, the floor the bottom one with n m g. At E_k = 1e-9 E_ref the
+    # column still breathes by ~0.2 % in force; settled further, it holds to 1e-6.
+    for _ in range(60):
+        w.step(int(round(0.01 / dt)))
+        if sum(w.kinetic_energy()) < 1e-20 * e_ref:
+            break
+    pairs, forces, points = w.contact_forces()
+    assert len(pairs) == n, f"{n - 1} pairs and the floor: got {pairs.tolist()}"
+    rank = np.empty(n, int)
+    rank[order] = np.arange(n)                 # 0 = bottom
+    for (i, j), f, cp in zip(pairs, forces, points):
+        if j < 0:
+            load, lower = n, None
+            assert rank[i] == 0
+        else:
+            upper, lower = (i, j) if rank[i] > rank[j] else (j, i)
+            load = n - rank[upper]
+            f = f if i == upper else -f       # the force on the upper body
+        assert f[1] == pytest.approx(load * m * G, rel=1e-6), f"contact carrying {load} m g: {f}"
+        assert abs(f[0]) < 1e-9 * m * G
+        ref_point = y[0] - r if lower is None else 0.5 * (p[upper, 1] + p[lower, 1])
+        assert cp[1] == pytest.approx(ref_point, abs=0.5 * r * 1e-2)
+
 
 # ------------------------------------------------------------------ the incline
 INC_R, INC_RHO, INC_Y, INC_NU = 3.0e-3, 2200.0, 5.0e7, 0.3

@@ -427,7 +427,8 @@ class Run:
         if self.out is not None:
             rundir.write_timeseries(self.out / "timeseries.csv", self.s.rows)
             rundir.write_final(self.out / "final.npz",
-                               rundir.final_arrays(self.bed, self.world.state(), self.s.t, self.p))
+                               rundir.final_arrays(self.bed, self.world.state(), self.s.t, self.p,
+                                                   self.world.contact_forces()))
             rundir.write_summary(self.out / "summary.json", summary)
         return summary
 

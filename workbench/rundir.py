@@ -59,8 +59,12 @@ def write_config(path: Path, preset: Preset) -> None:
     atomic.write_text(path, header + resolved_text(preset))
 
 
-def final_arrays(bed: Bed, state: dict, t: float, preset: Preset) -> dict:
-    """Everything needed to reload the packing or export it (final.npz's arrays)."""
+def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tuple | None = None) -> dict:
+    """Everything needed to reload the packing, export or analyse it (final.npz's arrays).
+
+    contacts: (pairs, forces, points) of World.contact_forces(), stored as contact_pairs,
+    contact_force and contact_point (workbench.exports.final.CONTACT_LAYOUT).
+    """
     topo = bed.topology
     ang = state["cluster_angle"]
     e_cl = topo.element_cluster
@@ -80,7 +84,9 @@ def final_arrays(bed: Bed, state: dict, t: float, preset: Preset) -> dict:
         "container": np.array(bed.container, dtype=np.float64), "walls": bed.walls,
         "t": np.float64(t), "density": np.float64(preset.material.density),
         "mass_model": np.array(preset.material.mass_model), "thickness": np.float64(preset.material.thickness),
-    }
+    } | ({} if contacts is None else {"contact_pairs": np.asarray(contacts[0], dtype=np.int64).reshape(-1, 2),
+                                     "contact_force": np.asarray(contacts[1], dtype=np.float64).reshape(-1, 2),
+                                     "contact_point": np.asarray(contacts[2], dtype=np.float64).reshape(-1, 2)})
 
 
 def write_final(path: Path, arrays: dict) -> None:

@@ -26,7 +26,11 @@ FINAL_LAYOUT: dict[str, tuple] = {
     "container": (2,), "walls": ("k", 2, 2),
     "t": (), "density": (), "mass_model": (), "thickness": (),
 }
-INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "element_cluster")
+# Optional: the contacts at the end and their forces ("c" contacts), written by runs since
+# the analysis (workbench.analysis) came; older runs lack them. contact_pairs holds element
+# pairs (i, j), i < j, or (i, -1 - w) for wall w; contact_force the force on i, N; contact_point, m.
+CONTACT_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 2), "contact_point": ("c", 2)}
+INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "element_cluster", "contact_pairs")
 
 
 class ExportError(WorkbenchError, ValueError):
@@ -40,7 +44,8 @@ class ExportError(WorkbenchError, ValueError):
 def load_final(path: str | Path) -> dict:
     """Read and check a run's ``final.npz``.
 
-    Returns a dict with every key of :data:`FINAL_LAYOUT`: NumPy arrays (SI units; the
+    Returns a dict with every key of :data:`FINAL_LAYOUT` (and of :data:`CONTACT_LAYOUT`
+    when the run wrote them): NumPy arrays (SI units; the
     integer keys as int64) and, for the 0-d entries, Python scalars (``t``,
     ``density``, ``thickness`` as float, ``mass_model`` as str).  Raises
     :class:`ExportError` naming the file when it is missing or unreadable, lacks a
@@ -51,10 +56,14 @@ def load_final(path: str | Path) -> dict:
     missing = [key for key in FINAL_LAYOUT if key not in raw]
     if missing:
         raise ExportError(f"{path}: missing arrays {', '.join(missing)}")
+    contacts = [key for key in CONTACT_LAYOUT if key in raw]
+    if contacts and len(contacts) != len(CONTACT_LAYOUT):
+        raise ExportError(f"{path}: has {', '.join(contacts)} but not all of {', '.join(CONTACT_LAYOUT)}")
     _check_shapes(raw, path)
-    final = {key: raw[key] for key in FINAL_LAYOUT}
+    final = {key: raw[key] for key in [*FINAL_LAYOUT, *contacts]}
     for key in INTEGER_KEYS:
-        final[key] = final[key].astype(np.int64)
+        if key in final:
+            final[key] = final[key].astype(np.int64)
     for key in ("t", "density", "thickness"):
         final[key] = float(final[key])
     final["mass_model"] = str(final["mass_model"])
@@ -81,12 +90,12 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
 def _check_shapes(raw: dict, path: Path) -> None:
     """Raise ExportError unless there is a grain and every array has its FINAL_LAYOUT shape
     and kind (integers for INTEGER_KEYS, a string for mass_model, numbers otherwise)."""
-    sizes = {dim: np.shape(raw[key])[0] if np.ndim(raw[key]) else -1
-             for dim, key in (("n", "cluster_position"), ("m", "element_position"),
-                              ("k", "walls"))}
+    dims = (("n", "cluster_position"), ("m", "element_position"), ("k", "walls"), ("c", "contact_pairs"))
+    sizes = {dim: np.shape(raw[key])[0] if np.ndim(raw[key]) else -1 for dim, key in dims if key in raw}
     if sizes["n"] < 1:
         raise ExportError(f"{path}: the packing holds no grains (cluster_position is empty)")
-    for key, layout in FINAL_LAYOUT.items():
+    layout_of = {**FINAL_LAYOUT, **{k: v for k, v in CONTACT_LAYOUT.items() if k in raw}}
+    for key, layout in layout_of.items():
         expected = tuple(sizes.get(dim, dim) for dim in layout)
         if raw[key].shape != expected:
             raise ExportError(f"{path}: {key} has shape {raw[key].shape}, expected {expected}")
