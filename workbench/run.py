@@ -274,10 +274,10 @@ class Run:
         wall = self.wall()
         rate = self.s.steps / wall if wall > 0 else 0.0
         frac = self.s.t / self.p.stop.max_time
-        eta = wall * (1 - frac) / frac if frac > 0 else float("nan")
+        eta = f"ETA <= {wall * (1 - frac) / frac:.0f} s" if frac > 0 else "ETA -"
         return (f"[{self.protocol.kind} {row['stage']}] t = {self.s.t:.4g}/{self.p.stop.max_time:g} s  "
                 f"E* = {row['e_star']:.3g}  phi = {row['packing_fraction']:.4f}  "
-                f"{rate:.0f} steps/s  ETA <= {eta:.0f} s")
+                f"{rate:.0f} steps/s  {eta}")
 
     @property
     def out_dir(self) -> Path | None:
