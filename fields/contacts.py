@@ -28,6 +28,60 @@ class ContactForces:
         return self.v_pred[c] + self.w_pred[c] * perp(r), self.v[c] + self.omega[c] * perp(r)
 
     @ti.func
+    def _pair_force(self, a, b, hi, hk, y_eff, g_eff, beta, mu, dt, advance: ti.template()):
+        """The contact of elements a < b with its tangential history in slot hist[hi, hk]:
+        (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point);
+        one contact point for both bodies. The history is read only where they touch."""
+        d = self.pos[a] - self.pos[b]
+        l = d.norm()
+        ra = self.radius[a] + self.coat[a]
+        rb = self.radius[b] + self.coat[b]
+        delta = ra + rb - l
+        touch = delta > 0.0 and l > 0.0
+        f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[a]
+        lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
+        if touch:
+            n = d * (1.0 / l)
+            ca, cb = self.cluster[a], self.cluster[b]
+            cp = self.pos[a] - (ra - 0.5 * delta) * n
+            va, va_h = self._velocity_at(ca, cp)
+            vb, vb_h = self._velocity_at(cb, cp)
+            t = perp(n)
+            inv_mn = self._inv_point_mass(ca, cp, n) + self._inv_point_mass(cb, cp, n)
+            inv_mt = self._inv_point_mass(ca, cp, t) + self._inv_point_mass(cb, cp, t)
+            guard, guard_ramp = self.law.guards(dt, ti.max(self.lam_prev[ca], self.lam_prev[cb]),
+                                                ti.max(self.ramp_prev[ca], self.ramp_prev[cb]))
+            f, h, lam, ramp, om2, hit = self.law.force(
+                delta, n, ra * rb / (ra + rb), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[hi, hk],
+                y_eff, g_eff, beta, mu, dt, guard, guard_ramp, advance)
+        return touch, f, h, lam, ramp, om2, hit, cp
+
+    @ti.func
+    def _wall_force(self, i, w, dt, advance: ti.template()):
+        """The contact of element i with wall w, as _pair_force (the wall: infinite radius and
+        mass, R* = r, PHYSICS.md; m_n of the body alone)."""
+        ri = self.radius[i] + self.coat[i]
+        c = self.cluster[i]
+        d = self._wall_vector(w, self.pos[i])
+        l2 = d.norm_sqr()
+        touch = l2 < ri * ri and l2 > 0.0
+        f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[i]
+        lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
+        if touch:
+            l = ti.sqrt(l2)
+            delta = ri - l
+            n = d * (1.0 / l)
+            cp = self.pos[i] - (ri - 0.5 * delta) * n
+            vi, vi_h = self._velocity_at(c, cp)
+            inv_mn = self._inv_point_mass(c, cp, n)
+            inv_mt = self._inv_point_mass(c, cp, perp(n))
+            guard, guard_ramp = self.law.guards(dt, self.lam_prev[c], self.ramp_prev[c])
+            f, h, lam, ramp, om2, hit = self.law.force(
+                delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w], self.wall_g[w],
+                self.wall_beta[w], self.wall_mu[w], dt, guard, guard_ramp, advance)
+        return touch, f, h, lam, ramp, om2, hit, cp
+
+    @ti.func
     def _forces_body(self, advance: ti.template(), newton: ti.template()):
         """One pass over every element's pairs and walls (`newton`: serial only, see _force_one)."""
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
@@ -59,25 +113,9 @@ class ContactForces:
                 if j < i:
                     continue           # evaluated by j, which added it to our lower sum
             a, b = ti.min(i, j), ti.max(i, j)
-            d = self.pos[a] - self.pos[b]
-            l = d.norm()
-            ra = self.radius[a] + self.coat[a]
-            rb = self.radius[b] + self.coat[b]
-            delta = ra + rb - l
-            if delta > 0.0 and l > 0.0:
-                n = d * (1.0 / l)
-                ca, cb = self.cluster[a], self.cluster[b]
-                cp = self.pos[a] - (ra - 0.5 * delta) * n      # one contact point for both bodies
-                va, va_h = self._velocity_at(ca, cp)
-                vb, vb_h = self._velocity_at(cb, cp)
-                t = perp(n)
-                inv_mn = self._inv_point_mass(ca, cp, n) + self._inv_point_mass(cb, cp, n)
-                inv_mt = self._inv_point_mass(ca, cp, t) + self._inv_point_mass(cb, cp, t)
-                guard, guard_ramp = self.law.guards(dt, ti.max(self.lam_prev[ca], self.lam_prev[cb]),
-                                                    ti.max(self.ramp_prev[ca], self.ramp_prev[cb]))
-                f, h, lam, ramp, om2, hit = self.law.force(
-                    delta, n, ra * rb / (ra + rb), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[i, k],
-                    y_eff, g_eff, beta, mu, dt, guard, guard_ramp, advance)
+            touch, f, h, lam, ramp, om2, hit, cp = self._pair_force(a, b, i, k, y_eff, g_eff, beta, mu, dt,
+                                                                    advance)
+            if touch:
                 if i == a:                  # each pair counted once, by its lower element
                     touching += 1
                     if hit:
@@ -99,25 +137,10 @@ class ContactForces:
                 if ti.static(newton):
                     self.hist[j, self.rev[i, k]] = ti.Vector([0.0, 0.0])
         if ti.static(self.n_walls > 0):
-            ri = self.radius[i] + self.coat[i]
-            c = self.cluster[i]
             for k in range(self.wall_count[i]):
                 w = self.wall_nbr[i, k]
-                d = self._wall_vector(w, self.pos[i])
-                l2 = d.norm_sqr()
-                if l2 < ri * ri and l2 > 0.0:
-                    l = ti.sqrt(l2)
-                    delta = ri - l
-                    n = d * (1.0 / l)
-                    cp = self.pos[i] - (ri - 0.5 * delta) * n
-                    vi, vi_h = self._velocity_at(c, cp)
-                    # the wall: infinite radius and mass, R* = r (PHYSICS.md); m_n of the body alone
-                    inv_mn = self._inv_point_mass(c, cp, n)
-                    inv_mt = self._inv_point_mass(c, cp, perp(n))
-                    guard, guard_ramp = self.law.guards(dt, self.lam_prev[c], self.ramp_prev[c])
-                    f, h, lam, ramp, om2, hit = self.law.force(
-                        delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w],
-                        self.wall_g[w], self.wall_beta[w], self.wall_mu[w], dt, guard, guard_ramp, advance)
+                touch, f, h, lam, ramp, om2, hit, cp = self._wall_force(i, w, dt, advance)
+                if touch:
                     touching += 1
                     if hit:
                         guarded += 1

@@ -2,8 +2,6 @@
 
 import taichi as ti
 
-from .geometry import perp
-
 FORCE_CHUNK = 65_536   # contacts whose forces are read back per launch (cf_force, cf_point)
 
 
@@ -58,53 +56,21 @@ class Reductions:
 
     @ti.kernel
     def _contact_forces(self, count: ti.i32):
-        """The force of each contact cf_pair[:count] ((i, j), or (i, -1 - w) for wall w) into
-        cf_force (on i, from j or the wall, N) and cf_point (m): the law as the force pass
-        evaluates it, the Mindlin history read, not advanced."""
+        """The force of each contact cf_pair[:count] ((i, j), i < j, or (i, -1 - w) for wall w) into
+        cf_force (on i, from j or the wall, N) and cf_point (m): the force pass's own evaluation
+        (fields/contacts.py), the Mindlin history read, not advanced."""
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
         dt = self.dt[None]
         for s in range(count):
             i, j = self.cf_pair[s, 0], self.cf_pair[s, 1]
             f, cp = ti.Vector([0.0, 0.0]), self.pos[i]
-            ri = self.radius[i] + self.coat[i]
-            ci = self.cluster[i]
             if j >= 0:
                 kk = 0
-                for k in range(self.nbr_count[i]):
+                for k in range(self.nbr_count[i]):   # the pair's history slot in i's list
                     if self.nbr[i, k] == j:
                         kk = k
-                d = self.pos[i] - self.pos[j]
-                l = d.norm()
-                rj = self.radius[j] + self.coat[j]
-                delta = ri + rj - l
-                if delta > 0.0 and l > 0.0:
-                    n = d * (1.0 / l)
-                    cj = self.cluster[j]
-                    cp = self.pos[i] - (ri - 0.5 * delta) * n
-                    va, va_h = self._velocity_at(ci, cp)
-                    vb, vb_h = self._velocity_at(cj, cp)
-                    t = perp(n)
-                    inv_mn = self._inv_point_mass(ci, cp, n) + self._inv_point_mass(cj, cp, n)
-                    inv_mt = self._inv_point_mass(ci, cp, t) + self._inv_point_mass(cj, cp, t)
-                    guard, guard_ramp = self.law.guards(dt, ti.max(self.lam_prev[ci], self.lam_prev[cj]),
-                                                        ti.max(self.ramp_prev[ci], self.ramp_prev[cj]))
-                    f, _h, _l, _r, _o, _g = self.law.force(
-                        delta, n, ri * rj / (ri + rj), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[i, kk],
-                        y_eff, g_eff, beta, mu, dt, guard, guard_ramp, False)
+                _t, f, _h, _l, _r, _o, _g, cp = self._pair_force(i, j, i, kk, y_eff, g_eff, beta, mu, dt, False)
             else:
-                w = -1 - j
-                d = self._wall_vector(w, self.pos[i])
-                l = d.norm()
-                if l < ri and l > 0.0:
-                    delta = ri - l
-                    n = d * (1.0 / l)
-                    cp = self.pos[i] - (ri - 0.5 * delta) * n
-                    vi, vi_h = self._velocity_at(ci, cp)
-                    inv_mn = self._inv_point_mass(ci, cp, n)
-                    inv_mt = self._inv_point_mass(ci, cp, perp(n))
-                    guard, guard_ramp = self.law.guards(dt, self.lam_prev[ci], self.ramp_prev[ci])
-                    f, _h, _l, _r, _o, _g = self.law.force(
-                        delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w],
-                        self.wall_g[w], self.wall_beta[w], self.wall_mu[w], dt, guard, guard_ramp, False)
+                _t, f, _h, _l, _r, _o, _g, cp = self._wall_force(i, -1 - j, dt, False)
             self.cf_force[s] = f
             self.cf_point[s] = cp
