@@ -1,5 +1,12 @@
-"""Shared test helpers: explicit-grain presets and a high-accuracy collision reference."""
+"""Shared test helpers: explicit-grain presets, a run's output files, a high-accuracy collision reference."""
+import csv
+import json
 import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
 
 from workbench import preset
 from workbench.run import Run
@@ -36,6 +43,63 @@ def explicit_tree(positions, velocities=None, radius=2.5e-3, shape="disk", semi_
 
 def make_run(tree, **kw) -> Run:
     return Run(preset.from_tree(tree, "<test>"), None, **kw)
+
+
+# ------------------------------------------------------------------ a run, through its files
+# The one place where tests that check a run by its outputs start it (`workbench run` in this
+# process: the interface SPEC.md names), so that a move of the CLI module is re-pointed here.
+
+@dataclass
+class RunFiles:
+    """What `workbench run` wrote: summary.json, timeseries.csv (numbers as float), final.npz, the resolved preset."""
+    out: Path
+    summary: dict
+    rows: list            # one dict per time-series row; numeric cells as float, `stage` as str
+    final: dict           # final.npz's arrays
+    config: dict          # config.resolved.yaml
+
+    def col(self, name: str) -> np.ndarray:
+        """One time-series column as an array."""
+        return np.array([r[name] for r in self.rows])
+
+
+def _cell(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_run(out: Path) -> RunFiles:
+    """Read back a run folder's summary.json, timeseries.csv, final.npz and config.resolved.yaml."""
+    out = Path(out)
+    with open(out / "timeseries.csv", newline="") as f:
+        rows = [{k: _cell(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    with np.load(out / "final.npz") as npz:
+        final = dict(npz)
+    return RunFiles(out, json.loads((out / "summary.json").read_text()), rows, final,
+                    yaml.safe_load((out / "config.resolved.yaml").read_text()))
+
+
+def run_to_files(out, source, sets=()) -> RunFiles:
+    """`workbench run SOURCE --no-render --out OUT --set ...` (no checkpoints) and its files read back.
+
+    `source` is a preset file or a preset tree (written to OUT.yaml first). Starts Taichi
+    itself (as the command does), so no Taichi fixture is needed.
+    """
+    from workbench import cli
+    out = Path(out)
+    if isinstance(source, dict):
+        path = out.with_suffix(".yaml")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump(source, sort_keys=False))
+        source = path
+    argv = ["run", str(source), "--no-render", "--out", str(out), "--set", "checkpoint.enabled=false"]
+    for s in sets:
+        argv += ["--set", s]
+    code = cli.main(argv)
+    assert code == 0, f"workbench {' '.join(argv)} exited {code}"
+    return read_run(out)
 
 
 def collision_reference(m_eff, r_eff, y_eff, beta, v0, damping="tsuji", clip=False, n=40000):

@@ -1,9 +1,21 @@
-"""Each protocol's schedule, as it appears in the time series (SPEC.md "Protocols")."""
+"""Each protocol's schedule, as it appears in the time series (SPEC.md "Protocols").
+
+The ICA tests read what `workbench run` writes (timeseries.csv, summary.json,
+final.npz, config.resolved.yaml) and re-derive from it, by SPEC.md's and
+PHYSICS.md's formulas, what the run must have done: when the release criterion
+and the packed criterion first held (`steady_time`), the coat, and the time step
+the rule gives after the release (`rule_time_step`).
+"""
+import math
+
 import numpy as np
 import pytest
 
+from helpers import run_to_files
 from workbench import physics, preset
 from workbench.run import Run
+
+G = 9.81
 
 
 def _rows(path, overrides):
@@ -81,22 +93,125 @@ def test_saa_stiffness_variant_ramps_young_geometrically(ti_cpu):
     assert dt[0] / dt[-1] > 5.0
 
 
-def test_ica_coated_stage_then_release(ti_cpu):
-    run, rows = _rows("presets/tiny_ica.yaml", [])
-    stages, e, coat = _col(rows, "stage"), _col(rows, "restitution"), _col(rows, "coat_max")
+# ------------------------------------------------------------------ ICA, from the run's files
+def steady_time(t, ratio, phi, energy_ratio, drift, window):
+    """SPEC.md's steady criterion re-derived over measurements (t, E_k / E_ref, phi), oldest first:
+    the first t_k at which E_k / E_ref < energy_ratio at every measurement from the newest one
+    at or before t_k - window up to t_k, and phi's range over them < drift; None if never."""
+    t, ratio, phi = (np.asarray(a, dtype=float) for a in (t, ratio, phi))
+    for k in range(len(t)):
+        back = np.flatnonzero(t[:k + 1] <= t[k] - window + 1e-12)
+        if len(back) and np.all(ratio[back[-1]:k + 1] < energy_ratio) and np.ptp(phi[back[-1]:k + 1]) < drift:
+            return float(t[k])
+    return None
+
+
+def _ratio(f):
+    """E_k / E_ref per row; E_ref = sum m g d, d the equivalent diameter 2 sqrt(A / pi) (SPEC.md "Packed")."""
+    e_ref = float(np.sum(f.final["cluster_mass"] * G * 2.0 * np.sqrt(f.final["cluster_area"] / math.pi)))
+    assert f.summary["reference_energy"] == pytest.approx(e_ref, rel=1e-12), "E_ref = sum m g d"
+    return f.col("kinetic_energy") / f.summary["reference_energy"]
+
+
+def rule_time_step(f, young, v_max):
+    """PHYSICS.md's rule dt = min(0.2 dt_R, t_c,el / 50) for the run's bed at Young's modulus `young`.
+
+    dt_R = pi r_min sqrt(rho / G) / (0.1631 nu + 0.8766), G = Y / (2 (1 + nu)); t_c the elastic
+    Hertz contact 2.8683 (m*^2 / (R* Y*^2 v))^(1/5) of the two lightest contact points meeting
+    at v_max through the smallest real radii: R* = r_min / 2, m* = m_pt / 2, m_pt = min over
+    grains of 1 / (1/m + o_max^2 / I) (o_max its farthest element centre), Y* = Y / (2 (1 - nu^2)).
+    """
+    fin, mat, ts = f.final, f.config["material"], f.config["timestep"]
+    rho, nu = mat["density"], mat["poisson"]
+    r_min = float(np.min(fin["element_radius"]))
+    reach2 = np.zeros(len(fin["cluster_mass"]))
+    np.maximum.at(reach2, fin["element_cluster"], np.sum(fin["element_offset"] ** 2, axis=1))
+    m_pt = float(np.min(1.0 / (1.0 / fin["cluster_mass"] + reach2 / fin["cluster_inertia"])))
+    t_r = math.pi * r_min * math.sqrt(rho / (young / (2.0 * (1.0 + nu)))) / (0.1631 * nu + 0.8766)
+    y_eff = young / (2.0 * (1.0 - nu ** 2))
+    t_c = 2.8683 * ((0.5 * m_pt) ** 2 / (0.5 * r_min * y_eff ** 2 * v_max)) ** 0.2
+    return {"rayleigh_time": t_r, "contact_time": t_c,
+            "dt": min(ts["rayleigh_fraction"] * t_r, t_c / ts["steps_per_contact"])}
+
+
+def _coat_ratio(f, young):
+    """d_c / r = coat_factor x delta / r, delta the corrected Eq. (6)-(7) overlap at the bed depth D:
+    delta = (3 F / (4 Y*))^(2/3) (r/2)^(-1/3), F = 2/3 pi r^2 rho D g (so d_c / r is the same for every r)."""
+    mat, ica = f.config["material"], f.config["protocol"]["ica"]
+    y_eff = young / (2.0 * (1.0 - mat["poisson"] ** 2))
+    force = 2.0 / 3.0 * math.pi * mat["density"] * f.summary["bed_depth"] * G     # at r = 1 m
+    return ica["coat_factor"] * (3.0 * force / (4.0 * y_eff)) ** (2.0 / 3.0) * 0.5 ** (-1.0 / 3.0)
+
+
+def _check_release_time_step(f, young_real):
+    """The rows after the release step by the rule at the real Young's modulus, for the speed of
+    the bed's top after falling through the removed coats, v = sqrt(2 g (d_c / r) D) (>= 0.01 m/s)."""
+    stages = f.col("stage")
+    v_drop = max(math.sqrt(2.0 * G * _coat_ratio(f, f.col("young")[0]) * f.summary["bed_depth"]), 0.01)
+    want = rule_time_step(f, young_real, v_drop)
+    ts = f.summary["timestep"]           # the rule's last evaluation: the release's
+    assert ts["v_max"] == pytest.approx(v_drop, rel=1e-12), \
+        f"the release times the bed for the coat-gap drop speed {v_drop:.5g} m/s, got v_max = {ts['v_max']:.5g}"
+    for key in ("rayleigh_time", "contact_time"):
+        assert ts[key] == pytest.approx(want[key], rel=1e-12), \
+            f"{key} after the release: {ts[key]:.6g} s, expected {want[key]:.6g} s at Y = {young_real:.3g} Pa"
+    released = stages == "released"
+    dt_rule, dt = f.col("dt_rule")[released], f.col("dt")[released]
+    assert np.all(dt_rule == pytest.approx(want["dt"], rel=1e-12)), \
+        f"dt_rule after the release {np.unique(dt_rule)}, expected min(0.2 dt_R, t_c / 50) = {want['dt']:.6g} s"
+    assert np.all(dt <= dt_rule * (1 + 1e-12)), "the step taken never exceeds the rule's"
+    assert np.all(f.col("young")[released] == young_real), "the real Young's modulus from the release on"
+
+
+@pytest.fixture(scope="module")
+def tiny_ica(tmp_path_factory):
+    """presets/tiny_ica.yaml as it stands: its coated bed settles and is released by the criterion, then packs."""
+    return run_to_files(tmp_path_factory.mktemp("tiny_ica") / "run", "presets/tiny_ica.yaml")
+
+
+def test_ica_coated_stage_then_release(tiny_ica):
+    f = tiny_ica
+    stages, e, coat = f.col("stage"), f.col("restitution"), f.col("coat_max")
     coated = stages == "coated"
     assert coated[0] and not coated[-1] and stages[-1] == "released"
     assert np.all(e[coated] == 0.02) and np.all(e[~coated] == 0.2)
     assert np.all(coat[~coated] == 0.0)
     # the coat on the largest element: 3 x delta_max(b) at the estimated depth (corrected Eq. (6)-(7))
-    p = run.p
-    depth = float(np.sum(run.bed.cluster_area)) / (p.container.width * p.protocol.ica.expected_packing)
+    cfg = f.config
+    depth = float(np.sum(f.final["cluster_area"])) / (cfg["container"]["width"] * cfg["protocol"]["ica"]["expected_packing"])
+    assert f.summary["bed_depth"] == pytest.approx(depth, rel=1e-12), "D = total grain area / (width x expected phi)"
     expected = 3.0 * physics.column_overlap(0.0015, 2600, depth, 9.81, 6.5e6, 0.25)
     assert coat[0] == pytest.approx(expected, rel=1e-9)
-    c = run.world.coat.to_numpy()
+    assert float(np.max(f.final["element_radius"])) == 0.0015
+    assert coat[0] == pytest.approx(_coat_ratio(f, 6.5e6) * 0.0015, rel=1e-12), "d_c = 3 delta(r) of PHYSICS.md"
+    c = f.final["element_coat"]
     assert np.all(c == 0.0)
-    s = run.summary()
+    s = f.summary
     assert s["release_time_s"] is not None and s["release_time_s"] <= 0.6 + 0.011
+
+
+def test_ica_release_fires_when_the_coated_bed_settles(tiny_ica):
+    """release: {energy_ratio: 1e-3, drift: 5e-3, window: 0.05, max_time: 0.6}: the bed is released
+    at the first measurement at which the criterion holds over the coated stage's rows, well
+    before max_time (so a criterion that never fires, or fires at any other time, fails)."""
+    f, s = tiny_ica, tiny_ica.summary
+    rel = f.config["protocol"]["ica"]["release"]
+    t, stages, phi, ratio = f.col("t"), f.col("stage"), f.col("packing_fraction"), _ratio(f)
+    coated = stages == "coated"
+    want = steady_time(t[coated], ratio[coated], phi[coated], rel["energy_ratio"], rel["drift"], rel["window"])
+    assert want is not None and want < rel["max_time"] - 0.1, \
+        f"the tiny_ica bed must settle well before release.max_time = {rel['max_time']} s: criterion at {want}"
+    assert s["release_time_s"] == want, \
+        f"released at {s['release_time_s']} s, the criterion first held at {want} s"
+    assert t[coated][-1] == want, "the release measurement is the coated stage's last"
+    assert stages[np.flatnonzero(t > want)[0]] == "released", "the next measurement is of the released bed"
+
+
+def test_ica_release_restores_the_real_time_step(tiny_ica):
+    """After the release the rule's dt is re-derived (PHYSICS.md) for the real Young's modulus and the
+    drop speed through the removed coats; the smallest element is 'rayleigh'-bound here, so the
+    contact time (which carries the drop speed) is checked from summary.json's timestep."""
+    _check_release_time_step(tiny_ica, 6.5e6)
 
 
 def test_ica_coat_thickness_follows_each_element_radius(ti_cpu):
@@ -131,8 +246,55 @@ def test_ica_plus_saa_waits_for_one_g(ti_cpu):
     assert "released" in set(stages)
 
 
-def test_packed_only_in_the_final_stage(ti_cpu):
-    run, rows = _rows("presets/tiny_ica.yaml", [])
-    s = run.summary()
-    if s["packed"]:
-        assert s["time_to_packed_s"] > s["release_time_s"]
+def test_packed_only_in_the_final_stage(tmp_path):
+    """A packed criterion as loose as the release's and a late fixed release (0.45 s): the coated
+    bed meets the criterion long before it is released, but only the released bed's measurements
+    count: packed at the first time the criterion holds over the 'released' rows, and the run stops there."""
+    packed = {"energy_ratio": 1e-3, "drift": 5e-3, "window": 0.05}
+    f = run_to_files(tmp_path / "run", "presets/tiny_ica.yaml",
+                     ["protocol.ica.release.time=0.45"] + [f"stop.packed.{k}={v}" for k, v in packed.items()])
+    s = f.summary
+    t, stages, phi, ratio = f.col("t"), f.col("stage"), f.col("packing_fraction"), _ratio(f)
+    coated, released = stages == "coated", stages == "released"
+    early = steady_time(t[coated], ratio[coated], phi[coated], **packed)
+    assert early is not None and early < 0.45 - 0.1, \
+        f"the check needs a coated bed that meets the packed criterion before the release: {early}"
+    assert s["release_time_s"] == pytest.approx(0.45, abs=0.011) and t[coated][-1] == s["release_time_s"]
+    want = steady_time(t[released], ratio[released], phi[released], **packed)
+    assert s["packed"], "tiny_ica packs within stop.max_time = 1.2 s"
+    assert s["time_to_packed_s"] > s["release_time_s"]
+    assert s["time_to_packed_s"] == want, \
+        f"packed at {s['time_to_packed_s']} s; the criterion first held over the released rows at {want} s"
+    assert s["sim_time_s"] == want and t[-1] == want, "stop.when_packed: the run ends at the packed time"
+    assert 0.0 < s["wall_to_packed_s"] <= s["wall_time_s"]
+
+
+def test_ica_softened_stage(tmp_path):
+    """protocol.ica.young = 6.5e5 Pa (a tenth of the real 6.5e6): the coated stage runs at the soft
+    modulus with coats sized for the soft overlap and the soft rule's time step; at the release
+    (a set time) the real modulus and the real rule's time step return.
+
+    timestep.steps_per_contact = 20 puts both stages' rule on its Rayleigh limit for any speed the
+    bed can reach (checked below), so the coated stage's dt needs no free-fall speed from the test.
+    """
+    y_soft, y_real = 6.5e5, 6.5e6
+    f = run_to_files(tmp_path / "run", "presets/tiny_ica.yaml", [
+        f"protocol.ica.young={y_soft}", "protocol.ica.release.time=0.1", "stop.max_time=0.15",
+        "timestep.steps_per_contact=20"])
+    stages, young, coat, dt_rule = f.col("stage"), f.col("young"), f.col("coat_max"), f.col("dt_rule")
+    coated = stages == "coated"
+    assert coated[0] and stages[-1] == "released" and f.summary["release_time_s"] == pytest.approx(0.1, abs=0.011)
+    assert np.all(young[coated] == y_soft), f"coated stage at Y = {y_soft:g} Pa: {np.unique(young[coated])}"
+    assert np.all(f.col("restitution")[coated] == 0.02) and np.all(f.col("restitution")[~coated] == 0.2)
+    r_max = float(np.max(f.final["element_radius"]))
+    assert np.all(coat[coated] == pytest.approx(_coat_ratio(f, y_soft) * r_max, rel=1e-12)), \
+        "coats sized for the softened stage's overlap"
+    assert _coat_ratio(f, y_soft) / _coat_ratio(f, y_real) == pytest.approx(10.0 ** (2.0 / 3.0), rel=1e-12)
+    soft = rule_time_step(f, y_soft, math.sqrt(2.0 * G * f.config["container"]["height"]) + 0.1)
+    assert soft["contact_time"] / 20 > 0.2 * soft["rayleigh_time"], "the contact limit cannot bind"
+    assert np.all(dt_rule[coated] == pytest.approx(0.2 * soft["rayleigh_time"], rel=1e-12)), \
+        f"coated dt_rule {np.unique(dt_rule[coated])}, expected the soft Rayleigh limit {0.2 * soft['rayleigh_time']:.6g} s"
+    assert np.all(f.col("dt")[coated] <= dt_rule[coated] * (1 + 1e-12))
+    _check_release_time_step(f, y_real)
+    assert dt_rule[coated][0] / dt_rule[~coated][0] == pytest.approx(math.sqrt(10.0), rel=1e-12), \
+        "dt_R scales as 1 / sqrt(Y)"
