@@ -102,6 +102,42 @@ def run_to_files(out, source, sets=()) -> RunFiles:
     return read_run(out)
 
 
+# ------------------------------------------------------------------ analytic references
+def circle_rect_area(cx, cy, r, x0, y0, x1, y1):
+    """Exact area of the disk |p - c| <= r inside [x0, x1] x [y0, y1], m^2.
+
+    The vertical section of the disk at x is [cy - h, cy + h], h = sqrt(r^2 - (x - cx)^2);
+    between the break points (window edges, disk ends, where the disk crosses y0 or y1)
+    each bound of the clipped section is either a window edge or +-h, integrated in closed
+    form with int sqrt(r^2 - u^2) du = (u sqrt(r^2 - u^2) + r^2 asin(u / r)) / 2.
+    """
+    def prim(u):
+        u = min(max(u, -r), r)
+        return 0.5 * (u * math.sqrt(max(r * r - u * u, 0.0)) + r * r * math.asin(u / r))
+
+    lo, hi = max(x0, cx - r), min(x1, cx + r)
+    if hi <= lo:
+        return 0.0
+    pts = {lo, hi}
+    for yb in (y0, y1):
+        dy = yb - cy
+        if abs(dy) < r:
+            hx = math.sqrt(r * r - dy * dy)
+            pts.update(xb for xb in (cx - hx, cx + hx) if lo < xb < hi)
+    pts = sorted(pts)
+    total = 0.0
+    for a, b in zip(pts[:-1], pts[1:]):
+        mid = 0.5 * (a + b)
+        h = math.sqrt(r * r - (mid - cx) ** 2)
+        if min(cy + h, y1) <= max(cy - h, y0):
+            continue
+        ih = prim(b - cx) - prim(a - cx)
+        top = cy * (b - a) + ih if cy + h < y1 else y1 * (b - a)
+        bottom = cy * (b - a) - ih if cy - h > y0 else y0 * (b - a)
+        total += top - bottom
+    return total
+
+
 def collision_reference(m_eff, r_eff, y_eff, beta, v0, damping="tsuji", clip=False, n=40000):
     """Realised COR and contact duration of a head-on Hertz collision, by RK4 on the ODE.
 

@@ -5,6 +5,11 @@
   paper's centre rule (whole areas of grains whose centre lies inside); a hex
   packing gives pi / (2 sqrt 3) = 0.9069.
 - workbench.measure.coordination: distinct grains, not element pairs.
+- max_overlap_ratio: (r_i + r_j - l) / min(r_i, r_j) of the real radii (walls: (r - l) / r)
+  for grains placed at known overlaps, in the engine and in the run's time series.
+- workbench.measure.SteadyCriterion (the release and packed criteria): which measurements
+  its window holds, strict thresholds, restarts, latching.
+- workbench.bed.auto_window: the square 3 grain sizes clear of walls and surface, else the bed.
 - workbench.shapes: the equispaced inscribed placement (PHYSICS.md), union
   integrals against closed forms, masses and inertias from the shape (never the
   sum of overlapping elements).
@@ -16,48 +21,12 @@ import math
 import numpy as np
 import pytest
 
-from helpers import collision_reference, explicit_tree, make_run
+from helpers import circle_rect_area, collision_reference, explicit_tree, make_run, run_to_files
 from workbench import physics, preset, shapes
-from workbench.bed import build_bed
-from workbench.measure import coordination, packing_fraction
+from workbench.bed import auto_window, build_bed
+from workbench.measure import SteadyCriterion, coordination, packing_fraction
 
 GLASS_RHO, GLASS_NU, G = 2600.0, 0.25, 9.81
-
-
-# ------------------------------------------------------------------ analytic references
-def circle_rect_area(cx, cy, r, x0, y0, x1, y1):
-    """Exact area of the disk |p - c| <= r inside [x0, x1] x [y0, y1], m^2.
-
-    The vertical section of the disk at x is [cy - h, cy + h], h = sqrt(r^2 - (x - cx)^2);
-    between the break points (window edges, disk ends, where the disk crosses y0 or y1)
-    each bound of the clipped section is either a window edge or +-h, integrated in closed
-    form with int sqrt(r^2 - u^2) du = (u sqrt(r^2 - u^2) + r^2 asin(u / r)) / 2.
-    """
-    def prim(u):
-        u = min(max(u, -r), r)
-        return 0.5 * (u * math.sqrt(max(r * r - u * u, 0.0)) + r * r * math.asin(u / r))
-
-    lo, hi = max(x0, cx - r), min(x1, cx + r)
-    if hi <= lo:
-        return 0.0
-    pts = {lo, hi}
-    for yb in (y0, y1):
-        dy = yb - cy
-        if abs(dy) < r:
-            hx = math.sqrt(r * r - dy * dy)
-            pts.update(xb for xb in (cx - hx, cx + hx) if lo < xb < hi)
-    pts = sorted(pts)
-    total = 0.0
-    for a, b in zip(pts[:-1], pts[1:]):
-        mid = 0.5 * (a + b)
-        h = math.sqrt(r * r - (mid - cx) ** 2)
-        if min(cy + h, y1) <= max(cy - h, y0):
-            continue
-        ih = prim(b - cx) - prim(a - cx)
-        top = cy * (b - a) + ih if cy + h < y1 else y1 * (b - a)
-        bottom = cy * (b - a) - ih if cy - h > y0 else y0 * (b - a)
-        total += top - bottom
-    return total
 
 
 def _bed(tree):
@@ -204,6 +173,128 @@ def test_coordination_of_engine_contacts(ti_cpu):
     assert len(between) == 3, f"expected 3 touching element pairs, got {between}"
     assert coordination(contacts, cluster, 2) == pytest.approx(1.0), \
         f"coordination {coordination(contacts, cluster, 2)}, expected 1 (one neighbour each)"
+
+
+# ------------------------------------------------------------------ largest overlap
+OV_R1, OV_R2 = 2.0e-3, 3.0e-3      # radii, m: min(r) = r1, R* = 1.2 mm, max(r) = r2 tell the rules apart
+
+
+def test_max_overlap_ratio_of_placed_disks_in_the_time_series(tmp_path):
+    """Two disks placed 40 um into each other: the t = 0 row of `workbench run` reports
+    (r1 + r2 - l) / min(r1, r2) = 0.02 (not / R* = 0.033, not / max(r) = 0.013)."""
+    overlap = 4.0e-5
+    # gravity and no walls: the blow-up guard's energy budget (initial E_k plus the work gravity
+    # can do) does not count the elastic energy of a placed overlap; unbounded without walls
+    tree = explicit_tree([[0.03, 0.05], [0.03 + OV_R1 + OV_R2 - overlap, 0.05]], gravity=(0.0, -9.81),
+                         max_time=1e-3)
+    tree["grains"][0].pop("radius")
+    tree["grains"][0]["radii"] = [OV_R1, OV_R2]
+    f = run_to_files(tmp_path / "run", tree)
+    got = f.rows[0]["max_overlap_ratio"]
+    assert f.rows[0]["t"] == 0.0
+    assert got == pytest.approx(overlap / OV_R1, rel=1e-9), \
+        f"t = 0: max_overlap_ratio = {got:.9g}, expected (r1 + r2 - l) / min(r) = {overlap / OV_R1:.9g}"
+    assert f.summary["max_overlap_ratio"] == f.rows[-1]["max_overlap_ratio"], "the summary reports the last row"
+
+
+def test_max_overlap_ratio_pairs_walls_and_coats(ti_cpu):
+    """The engine's reduction for disks moved to known overlaps with a floor and with each other;
+    ICA coats on (contact radius r + d_c) do not count: the ratio is of the real radii."""
+    tree = explicit_tree([[0.02, 0.05], [0.06, 0.05]], walls=["floor"], gravity=(0.0, -9.81),
+                         protocol={"kind": "ica", "ica": {"bed_depth": 0.05}})   # coats need gravity
+    tree["grains"][0].pop("radius")
+    tree["grains"][0]["radii"] = [OV_R1, OV_R2]
+    run = make_run(tree)
+    run.start()
+    w = run.world
+    coat = w.state()["element_coat"]
+    assert np.all(coat > 5e-5), f"the check needs ICA coats on: {coat}"
+    zero2 = np.zeros((2, 2))
+
+    def ratio(p1, p2):
+        w.set_state(np.array([p1, p2]), np.zeros(2), zero2, np.zeros(2))
+        return w.max_overlap_ratio()
+
+    y = 0.05
+    cases = [   # (positions, expected ratio, what)
+        (([0.02, y], [0.02 + OV_R1 + OV_R2 - 4e-5, y]), 4e-5 / OV_R1, "pair 40 um: / min(r)"),
+        (([0.02, OV_R1 - 1e-5], [0.06, OV_R2 - 9e-5]), 9e-5 / OV_R2, "floor 10 um and 90 um: (r - y) / r, largest"),
+        (([0.02, OV_R1 - 3e-5], [0.02 + OV_R1 + OV_R2 - 3e-5, OV_R2 - 2e-5]), 3e-5 / OV_R1,
+         "pair 30 um, floor 30 and 20 um: the largest ratio"),
+        (([0.02, y], [0.02 + OV_R1 + OV_R2 + 2e-5, y]), 0.0, "20 um apart, touching only through the coats"),
+        (([0.02, y], [0.06, y]), 0.0, "apart"),
+    ]
+    for (p1, p2), want, what in cases:
+        got = ratio(p1, p2)
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-15), f"{what}: max_overlap_ratio = {got:.9g}, expected {want:.9g}"
+    ratio([0.02, y], [0.02 + OV_R1 + OV_R2 + 2e-5, y])
+    assert [0, 1] in w.contacts().tolist(), "the coated pair touches by its contact radii"
+
+
+# ------------------------------------------------------------------ the steady criterion
+def _feed(crit, samples):
+    """Feed (t, E_k / E_ref, phi) samples in order; the times at which feed() said True."""
+    return [t for t, ratio, phi in samples if crit.feed(t, ratio, phi)]
+
+
+def test_steady_criterion_needs_a_full_window():
+    """Constant, settled measurements every 10 ms, window 50 ms: reached at the first measurement
+    with one at or before t - window (t = 0.05), and latched from then on."""
+    c = SteadyCriterion(1e-4, 1e-3, 0.05)
+    ts = [0.01 * k for k in range(10)]
+    assert _feed(c, [(t, 5e-5, 0.8) for t in ts]) == ts[5:]
+    assert c.reached == ts[5]
+    assert c.feed(0.1, 1.0, 0.1) and c.reached == ts[5], "once reached it stays reached"
+
+
+def test_steady_criterion_thresholds_are_strict_and_restart():
+    """E_k / E_ref equal to the threshold breaks the run of settled measurements (the window
+    starts again after it); a phi range equal to the drift tolerance is not below it."""
+    c = SteadyCriterion(1e-4, 1e-3, 0.05)
+    ts = [0.01 * k for k in range(12)]
+    ratios = [5e-5, 5e-5, 5e-5, 1e-4] + [5e-5] * 8
+    assert _feed(c, [(t, e, 0.8) for t, e in zip(ts, ratios)]) == ts[9:], "restarted at t = 0.04: reached at 0.09"
+    step = 1.0 / 1024                        # phi rising by an exact binary step: the range over 6 samples is 5 steps
+    samples = [(t, 5e-5, 0.5 + k * step) for k, t in enumerate(ts[:8])]
+    assert _feed(SteadyCriterion(1e-4, 5 * step, 0.05), samples) == [], "range == drift: not below it"
+    assert _feed(SteadyCriterion(1e-4, 5 * step * (1 + 1e-9), 0.05), samples) == ts[5:8]
+
+
+def test_steady_criterion_window_reaches_back_to_its_start():
+    """Sparse measurements (every 30 ms, window 50 ms): the window holds the newest measurement at or
+    before t - window and all after it, so at t = 0.06 it still holds t = 0 (phi off by 0.1: not
+    steady) and at 0.09 it holds 0.03, 0.06, 0.09 (steady). A window of only the measurements
+    inside [t - window, t] would say steady at 0.06; one that needs them to span it, at 0.12."""
+    c = SteadyCriterion(1e-4, 1e-3, 0.05)
+    samples = [(0.0, 5e-5, 0.7), (0.03, 5e-5, 0.8), (0.06, 5e-5, 0.8), (0.09, 5e-5, 0.8), (0.12, 5e-5, 0.8)]
+    assert _feed(c, samples) == [0.09, 0.12] and c.reached == 0.09
+    assert [s[0] for s in c.samples] == [0.03, 0.06, 0.09], "kept: the newest at or before the window's start, and after"
+
+
+# ------------------------------------------------------------------ the measurement window
+def test_auto_window_is_a_square_clear_of_walls_and_surface():
+    """measure.window unset: the largest square 3 grain sizes (3 x 2 r_max) clear of the side walls,
+    the floor and the free surface of a bed of depth D, centred; for a bed too small for one, the
+    whole expected bed [0, W] x [0, min(D, H)]."""
+    tree = preset.read_tree("presets/tiny_disks.yaml")
+    bed = build_bed(preset.from_tree(tree, "<test>"))
+    margin = 3.0 * 2.0 * float(np.max(bed.topology.element_radius))
+    assert margin == pytest.approx(3.0 * 2.0 * float(np.max(bed.cluster_semi_axes[:, 0])), rel=1e-12)
+    W, H = 0.05, 0.12
+    depth = float(np.sum(bed.cluster_area)) / (W * 0.82)
+    assert depth < 2 * margin, "tiny_disks has no clear square"
+    assert auto_window(bed, depth) == pytest.approx((0.0, 0.0, W, depth), rel=1e-12)
+    tree["container"]["width"] = 1.5 * margin       # too narrow for a square at any depth
+    bed = build_bed(preset.from_tree(tree, "<test>"))
+    assert auto_window(bed, 0.5) == pytest.approx((0.0, 0.0, 1.5 * margin, H), rel=1e-12), "never above the walls"
+    tree["container"]["width"] = 0.3
+    bed = build_bed(preset.from_tree(tree, "<test>"))
+    for depth in (0.1, 0.5):                  # side set by the depth, then by the width
+        side = min(0.3, depth) - 2 * margin
+        x0, y0, w, h = auto_window(bed, depth)
+        assert (x0, y0, w, h) == pytest.approx((0.5 * (0.3 - side), margin, side, side), rel=1e-12), \
+            f"D = {depth} m: window {(x0, y0, w, h)}, expected a {side:.4f} m square {margin:.4f} m clear"
+        assert x0 >= margin - 1e-12 and 0.3 - (x0 + w) >= margin - 1e-12 and depth - (y0 + h) >= margin - 1e-12
 
 
 # ------------------------------------------------------------------ shapes
