@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from helpers import circle_rect_area
 from workbench import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,6 +41,9 @@ def test_run_writes_what_the_spec_names(tmp_path):
         assert k in rows[0], k
     assert float(rows[0]["t"]) == 0.0 and float(rows[0]["e_star"]) == 1.0
     assert len(rows) == 16, "one row every measure.every = 0.01 s from t = 0 to 0.15 s"
+    col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k != "stage"}
+    assert np.all(np.abs(col["t"] - 0.01 * np.arange(16)) <= col["dt"] * (1 + 1e-9)), \
+        "row k is measured at the first step at or after k x measure.every"
     f = np.load(out / "final.npz")
     n, m = s["n_clusters"], s["n_elements"]
     for k, shape in (("cluster_position", (n, 2)), ("cluster_angle", (n,)), ("cluster_velocity", (n, 2)),
@@ -48,6 +52,35 @@ def test_run_writes_what_the_spec_names(tmp_path):
         assert f[k].shape == shape, k
     r_el = f["element_radius"]
     assert np.allclose(f["cluster_mass"], 2600 * 4 / 3 * np.pi * r_el ** 3), "sphere-convention disk mass"
+
+    # E* = E_k(t) / E_k(0) in every row, E_k = translational + rotational; E_k(0) is the lattice's
+    # random velocity (components normal, sd 0.01 m/s, no spin): expected 0.01^2 sum m, sd
+    # 0.01^2 sqrt(sum m^2) (a sum of m sd^2 chi^2_2 / 2)
+    ek = col["kinetic_energy"]
+    assert np.allclose(ek, col["kinetic_energy_trans"] + col["kinetic_energy_rot"], rtol=1e-12, atol=0.0)
+    assert np.allclose(col["e_star"], ek / ek[0], rtol=1e-12, atol=0.0), "e_star = E_k(t) / E_k(0)"
+    assert col["kinetic_energy_rot"][0] == 0.0, "the lattice starts without spin"
+    mass = f["cluster_mass"]
+    mean, sd = 1e-4 * mass.sum(), 1e-4 * np.sqrt(np.sum(mass ** 2))
+    assert abs(ek[0] - mean) < 4.0 * sd, f"E_k(0) = {ek[0]:.4e} J, expected {mean:.4e} +- 4 x {sd:.2e} J (jitter 0.01 m/s)"
+
+    # phi from final.npz in the window of summary.json: the window is the whole expected bed
+    # (tiny_disks has no square 3 grain sizes clear of walls and surface), D = sum A / (W x 0.82)
+    area = np.pi * r_el ** 2
+    depth = float(area.sum()) / (0.05 * 0.82)
+    assert s["bed_depth"] == pytest.approx(depth, rel=1e-12)
+    assert s["window"] == pytest.approx([0.0, 0.0, 0.05, depth], rel=1e-12), f"window {s['window']}"
+    x0, y0, w, h = s["window"]
+    p = f["element_position"]
+    exact = sum(circle_rect_area(px, py, r, x0, y0, x0 + w, y0 + h) for (px, py), r in zip(p, r_el)) / (w * h)
+    inside = (p[:, 0] >= x0) & (p[:, 0] < x0 + w) & (p[:, 1] >= y0) & (p[:, 1] < y0 + h)
+    paper = float(area[inside].sum()) / (w * h)
+    assert s["packing_fraction"] == col["packing_fraction"][-1] and s["packing_fraction_paper"] == col["packing_fraction_paper"][-1]
+    assert s["packing_fraction"] == pytest.approx(exact, rel=1e-5), \
+        f"phi = {s['packing_fraction']:.6f}, expected the disks' areas clipped to the window: {exact:.6f} +- 1e-5"
+    assert s["packing_fraction_paper"] == pytest.approx(paper, rel=1e-12), \
+        f"phi (paper's rule) = {s['packing_fraction_paper']:.6f}, expected the disks centred in the window: {paper:.6f}"
+    assert s["void_fraction"] == pytest.approx(1.0 - s["packing_fraction"], rel=1e-12)
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     assert resolved["stop"]["max_time"] == 0.15 and resolved["material"]["restitution"] == 0.2
 
