@@ -6,7 +6,9 @@
 - Two spinning glued ellipses colliding obliquely with friction in free space
   conserve linear momentum and angular momentum about the origin (one contact
   point for both bodies, +-F applied there), and their mechanical energy
-  (kinetic + Hertz elastic + tangential spring) never increases.
+  (kinetic + Hertz elastic + tangential spring) never increases: no step raises
+  it by more than 1e-6 E0, the rises add up to less than 1e-5 E0, and it never
+  exceeds E0 (measured: no step raises it at all).
 - A cluster in free flight stays rigid and moves uniformly; elements of one
   cluster never interact.
 - The cell-grid Verlet list equals a brute-force search right after a rebuild,
@@ -134,7 +136,7 @@ def test_oblique_spinning_collision_conserves_momentum(ti_cpu, tangential):
     assert n0 == 0, "the ellipses must start apart"
     p_scale = float(np.sum(topo.cluster_mass * np.hypot(*run.bed.velocity.T)))
     e_prev, touched, max_pairs, free_after = e0, False, 0, 0
-    worst_rise = 0.0
+    worst_rise, total_rise, peak = 0.0, 0.0, 0.0
     for k in range(8000):
         w.step(1)
         p, ang, om = _momenta(w, topo)
@@ -144,6 +146,8 @@ def test_oblique_spinning_collision_conserves_momentum(ti_cpu, tangential):
             f"step {k}: angular momentum about the origin {ang:.12e}, expected {l0:.12e} +- 1e-6 relative"
         ek, e, n_touch = _mechanical_energy(w, topo, y_eff, g_eff, tangential)
         worst_rise = max(worst_rise, (e - e_prev) / e0)
+        total_rise += max(e - e_prev, 0.0) / e0
+        peak = max(peak, (e - e0) / e0)
         # dissipative contacts: no rise beyond velocity Verlet's O(dt^2) energy fluctuation
         assert e <= e_prev + 1e-4 * e0, \
             f"step {k}: mechanical energy rose from {e_prev:.9e} to {e:.9e} J, expected no rise (tolerance 1e-4 E0)"
@@ -155,6 +159,11 @@ def test_oblique_spinning_collision_conserves_momentum(ti_cpu, tangential):
         if free_after >= 50:
             break
     assert touched and free_after >= 50, "the ellipses must collide and separate within 8000 steps"
+    # the dashpots and friction dissipate at every step of the contact: velocity Verlet's O(dt^2)
+    # error in the elastic exchange stays below their loss (measured: no rise at all, either law)
+    assert worst_rise <= 1e-6, f"the largest one-step rise of the mechanical energy was {worst_rise:.3e} E0, expected <= 1e-6 E0"
+    assert total_rise <= 1e-5, f"the mechanical energy's rises add up to {total_rise:.3e} E0, expected <= 1e-5 E0"
+    assert peak <= 1e-9, f"the mechanical energy rose {peak:.3e} E0 above its initial value, expected never (1e-9)"
     ek_end, _, _ = _mechanical_energy(w, topo, y_eff, g_eff, tangential)
     assert ek_end < 0.95 * ek0, f"e = 0.5 with friction dissipates: E_k {ek_end:.4e} J, expected < 0.95 x {ek0:.4e}"
     _, _, om_end = _momenta(w, topo)
