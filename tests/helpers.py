@@ -102,6 +102,45 @@ def run_to_files(out, source, sets=()) -> RunFiles:
     return read_run(out)
 
 
+# ------------------------------------------------------------------ VTK files, read by VTK
+@dataclass
+class VtkPolyData:
+    """A .vtp file as VTK's own XML reader (what ParaView uses) sees it."""
+    poly: object          # vtkPolyData
+    root: object          # the file's root vtkXMLDataElement (<VTKFile ...>)
+    points: np.ndarray    # (k, 3), m
+    point_data: dict      # name -> array (k,) or (k, c), in the file's order
+    field_data: dict      # name -> array
+    cell_types: list      # VTK cell type of each cell
+    cell_points: list     # point ids of each cell
+
+
+def read_vtp(path) -> VtkPolyData:
+    """Read a VTK XML PolyData file with vtkXMLPolyDataReader; fails on any reader error or warning."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+    reader = vtkXMLPolyDataReader()
+    events = []
+    for kind in ("ErrorEvent", "WarningEvent"):
+        reader.AddObserver(kind, lambda obj, event: events.append(event))
+    reader.SetFileName(str(path))
+    reader.Update()
+    assert not events and reader.GetErrorCode() == 0, f"VTK's reader reported {events} for {path}"
+    poly = reader.GetOutput()
+
+    def arrays(data):
+        return {data.GetArrayName(i): vtk_to_numpy(data.GetArray(i)) for i in range(data.GetNumberOfArrays())}
+
+    def point_ids(i):      # GetCell may hand back one reused cell object: read its ids at once
+        cell = poly.GetCell(i)
+        return [cell.GetPointId(k) for k in range(cell.GetNumberOfPoints())]
+
+    k = poly.GetNumberOfCells()
+    return VtkPolyData(poly, reader.GetXMLParser().GetRootElement(), vtk_to_numpy(poly.GetPoints().GetData()),
+                       arrays(poly.GetPointData()), arrays(poly.GetFieldData()),
+                       [poly.GetCellType(i) for i in range(k)], [point_ids(i) for i in range(k)])
+
+
 # ------------------------------------------------------------------ analytic references
 def circle_rect_area(cx, cy, r, x0, y0, x1, y1):
     """Exact area of the disk |p - c| <= r inside [x0, x1] x [y0, y1], m^2.

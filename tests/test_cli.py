@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from helpers import circle_rect_area
+from helpers import circle_rect_area, read_vtp
 from workbench import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,6 +81,16 @@ def test_run_writes_what_the_spec_names(tmp_path):
     assert s["packing_fraction_paper"] == pytest.approx(paper, rel=1e-12), \
         f"phi (paper's rule) = {s['packing_fraction_paper']:.6f}, expected the disks centred in the window: {paper:.6f}"
     assert s["void_fraction"] == pytest.approx(1.0 - s["packing_fraction"], rel=1e-12)
+
+    # `workbench export RUN --format vtk`, read back by VTK: the run's elements, radii and walls
+    assert cli.main(["export", str(out), "--format", "vtk"]) == 0
+    vtp = read_vtp(out / "export" / "vtk" / "packing.vtp")
+    assert vtp.poly.GetNumberOfPoints() == m and vtp.poly.GetNumberOfVerts() == m
+    assert np.array_equal(vtp.points, np.column_stack([p, np.zeros(m)]))
+    assert np.array_equal(vtp.point_data["radius"], r_el) and np.array_equal(vtp.point_data["cluster_id"], f["element_cluster"])
+    assert vtp.field_data["TIME"].tolist() == [float(f["t"])] and float(f["t"]) == s["sim_time_s"]
+    walls = read_vtp(out / "export" / "vtk" / "walls.vtp")
+    assert np.array_equal(walls.points[:, :2], f["walls"].reshape(-1, 2)) and walls.poly.GetNumberOfLines() == 3
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     assert resolved["stop"]["max_time"] == 0.15 and resolved["material"]["restitution"] == 0.2
 

@@ -1,4 +1,5 @@
-"""Exports of a run's final packing: LAMMPS (read back by the real ``lmp``), VTK XML, CSV.
+"""Exports of a run's final packing: LAMMPS (read back by the real ``lmp``), VTK XML (read back by
+VTK's own reader), CSV.
 
 The packing is synthetic and made here: three disks and two 3-element ellipses
 (a host element at the mass centre plus two slaves on the major axis), element
@@ -12,14 +13,15 @@ import re
 import shutil
 import subprocess
 import time
-import xml.etree.ElementTree as ET
 from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import pytest
+from vtkmodules.vtkCommonDataModel import VTK_LINE, VTK_VERTEX
 
+from helpers import read_vtp
 from workbench import output as wb_output
 from workbench import physics
 from workbench import preset as wb_preset
@@ -222,20 +224,20 @@ def test_out_dir_is_honoured_and_no_temporary_files_remain(run_dir, tmp_path):
 
 # --------------------------------------------------------------------------- VTK
 
-def _vtp(path: Path) -> tuple[ET.Element, dict[str, np.ndarray]]:
-    """The Piece of a VTK XML PolyData file and its point-data arrays, shaped by components."""
-    root = ET.parse(path).getroot()
-    assert root.tag == "VTKFile"
-    assert root.attrib == {"type": "PolyData", "version": "0.1", "byte_order": "LittleEndian"}
-    assert float(root.find("PolyData/FieldData/DataArray[@Name='TIME']").text) == 1.25
-    piece = root.find("PolyData/Piece")
-    arrays = {}
-    for el in piece.iter("DataArray"):
-        dtype = int if el.attrib["type"] == "Int64" else float
-        values = np.array(el.text.split(), dtype=dtype)
-        ncomp = int(el.attrib["NumberOfComponents"])
-        arrays[el.attrib["Name"]] = values.reshape(-1, ncomp) if ncomp > 1 else values
-    return piece, arrays
+# Read back by VTK itself (vtkXMLPolyDataReader, what ParaView is built on), not by a parser
+# of our own: what VTK reads is what a ParaView user gets.
+
+def _check_vtk_header(vtp, n_points: int, verts: int, lines: int) -> None:
+    """The root element, the TIME field and the cell counts VTK read."""
+    root = vtp.root
+    assert root.GetName() == "VTKFile"
+    assert {root.GetAttributeName(i): root.GetAttributeValue(i) for i in range(root.GetNumberOfAttributes())} \
+        == {"type": "PolyData", "version": "0.1", "byte_order": "LittleEndian"}
+    assert vtp.field_data["TIME"].tolist() == [1.25], "the simulated time ParaView shows"
+    poly = vtp.poly
+    assert poly.GetNumberOfPoints() == n_points
+    assert (poly.GetNumberOfVerts(), poly.GetNumberOfLines(), poly.GetNumberOfPolys(), poly.GetNumberOfStrips()) \
+        == (verts, lines, 0, 0)
 
 
 def test_vtk_elements_clusters_and_walls(run_dir, final):
@@ -243,32 +245,48 @@ def test_vtk_elements_clusters_and_walls(run_dir, final):
     assert [p.name for p in paths] == ["packing.vtp", "clusters.vtp", "walls.vtp"]
     m, n = len(final["element_radius"]), len(final["cluster_mass"])
 
-    piece, a = _vtp(paths[0])
-    assert piece.attrib["NumberOfPoints"] == str(m) and piece.attrib["NumberOfVerts"] == str(m)
-    assert [el.attrib["Name"] for el in piece.find("PointData")] == [
-        "radius", "coat", "cluster_id", "velocity"]
-    assert np.array_equal(a["Points"], np.column_stack([final["element_position"], np.zeros(m)]))
+    vtp = read_vtp(paths[0])
+    _check_vtk_header(vtp, m, verts=m, lines=0)
+    a = vtp.point_data
+    assert list(a) == ["radius", "coat", "cluster_id", "velocity"]
+    assert vtp.poly.GetPointData().GetScalars().GetName() == "radius"
+    assert vtp.poly.GetPointData().GetVectors().GetName() == "velocity"
+    assert np.array_equal(vtp.points, np.column_stack([final["element_position"], np.zeros(m)]))
     assert np.array_equal(a["radius"], final["element_radius"])
     assert np.array_equal(a["coat"], final["element_coat"])
-    assert np.array_equal(a["cluster_id"], final["element_cluster"])
+    assert np.array_equal(a["cluster_id"], final["element_cluster"]) and a["cluster_id"].dtype == np.int64
     assert np.array_equal(a["velocity"], np.column_stack([final["element_velocity"], np.zeros(m)]))
-    assert np.array_equal(a["connectivity"], np.arange(m))
-    assert np.array_equal(a["offsets"], np.arange(1, m + 1))
+    assert vtp.cell_types == [VTK_VERTEX] * m, "one vertex cell per element"
+    assert vtp.cell_points == [[k] for k in range(m)]
 
-    piece, a = _vtp(paths[1])
-    assert piece.attrib["NumberOfPoints"] == str(n) and piece.attrib["NumberOfVerts"] == str(n)
-    assert np.array_equal(a["Points"][:, :2], final["cluster_position"])
+    vtp = read_vtp(paths[1])
+    _check_vtk_header(vtp, n, verts=n, lines=0)
+    a = vtp.point_data
+    assert list(a) == ["angle", "velocity", "omega", "mass", "inertia", "area", "semi_axes", "shape"]
+    assert np.array_equal(vtp.points[:, :2], final["cluster_position"]) and np.all(vtp.points[:, 2] == 0.0)
     assert np.array_equal(a["velocity"][:, :2], final["cluster_velocity"])
     assert a["velocity"].shape == (n, 3) and a["semi_axes"].shape == (n, 2)
     for name, key in [("angle", "cluster_angle"), ("omega", "cluster_omega"),
                       ("mass", "cluster_mass"), ("semi_axes", "cluster_semi_axes"),
-                      ("shape", "cluster_shape"), ("inertia", "cluster_inertia")]:
+                      ("shape", "cluster_shape"), ("inertia", "cluster_inertia"), ("area", "cluster_area")]:
         assert np.array_equal(a[name], final[key]), name
+    assert vtp.cell_types == [VTK_VERTEX] * n and vtp.cell_points == [[k] for k in range(n)]
 
-    piece, a = _vtp(paths[2])
-    assert piece.attrib["NumberOfLines"] == "3" and piece.attrib["NumberOfVerts"] == "0"
-    assert np.array_equal(a["Points"][:, :2], final["walls"].reshape(-1, 2))
-    assert np.array_equal(a["offsets"], [2, 4, 6])
+    vtp = read_vtp(paths[2])
+    _check_vtk_header(vtp, 6, verts=0, lines=3)
+    assert np.array_equal(vtp.points[:, :2], final["walls"].reshape(-1, 2)) and np.all(vtp.points[:, 2] == 0.0)
+    assert vtp.cell_types == [VTK_LINE] * 3, "one line cell per wall segment"
+    assert vtp.cell_points == [[0, 1], [2, 3], [4, 5]], "each line runs from a wall's p0 to its p1"
+    assert np.array_equal(vtp.point_data["wall_id"], [0, 0, 1, 1, 2, 2])
+
+
+def test_vtk_reader_refuses_a_broken_file(run_dir, tmp_path):
+    """The reader helper fails on a file VTK cannot read (so the test above can fail)."""
+    path = export_run(run_dir, "vtk")[0]
+    broken = tmp_path / "broken.vtp"
+    broken.write_text(path.read_text().replace("</PolyData>", ""))
+    with pytest.raises(AssertionError, match="VTK's reader reported"):
+        read_vtp(broken)
 
 
 # --------------------------------------------------------------------------- LAMMPS
