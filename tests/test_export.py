@@ -682,9 +682,33 @@ def test_lammps_deck_runs_ica_on_ellipses(tmp_path, removal):
     screen, _ = run_deck(paths[0].parent, "-var", "t_release", "0.004", "-var", "t_end", "0.012")
     assert printed(screen, "RELEASE at t =", " s") == pytest.approx(0.004, abs=1e-5)
     assert ("STAGE shrinking" in screen) == (removal == "shrink")
-    assert 0.5 < printed(screen, "PACKING_FRACTION") < 0.9
-    radii = _dump_rows(paths[0].parent / "final.dump")[:, 7]
+    phi = printed(screen, "PACKING_FRACTION")
+    assert 0.5 < phi < 0.9
+    dump = _dump_rows(paths[0].parent / "final.dump")     # id mol type x y vx vy radius d_parea
+    radii = dump[:, 7]
     assert radii.max() <= 0.0015 * (1 + 1e-12), "coats are off at the end"
+    # The printed fraction is the paper's centre rule in the run's window, re-derived from the
+    # atoms LAMMPS wrote: the whole area pi a b of every grain whose host atom (the one that
+    # carries the grain's area) lies in [x0, x1) x [y0, y1). The window: tiny_ica's box (W = 0.06 m)
+    # has no square 3 grain sizes (3 x 2a) clear of walls and surface, so it is the whole expected
+    # bed, D = 40 pi a b / (W x 0.82) deep.
+    window = re.findall(r"^variable win_area equal (\S+) +# window \[(\S+), (\S+)\) x \[(\S+), (\S+)\), m$",
+                        deck, re.M)
+    assert len(window) == 1, "the deck states its window once"
+    area, x0, x1, y0, y1 = (float(v) for v in window[0])
+    a, b = tree["grains"][0]["semi_axes"]
+    depth = 40 * math.pi * a * b / (0.06 * 0.82)
+    assert [x0, x1, y0, y1] == pytest.approx([0.0, 0.06, 0.0, depth], rel=1e-12, abs=1e-15)
+    assert area == pytest.approx(0.06 * depth, rel=1e-12)
+    host = dump[:, 8] > 0.0
+    assert sorted(dump[host, 1]) == list(range(1, 41)), "one host atom per grain (molecule)"
+    assert np.allclose(dump[host, 8], math.pi * a * b, rtol=1e-12, atol=0.0), "a host carries pi a b"
+    x, y = dump[host, 3], dump[host, 4]
+    inside = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+    assert 0 < inside.sum() < 40, "the check needs grains on both sides of the window's top"
+    want = float(np.sum(dump[host, 8][inside])) / area
+    assert phi == pytest.approx(want, abs=1e-9), \
+        f"PACKING_FRACTION {phi:.10f}, expected {want:.10f} ({inside.sum()} of 40 grains centred in the window)"
 
 
 def test_lammps_deck_refuses_what_it_cannot_reproduce(tmp_path):
