@@ -114,7 +114,8 @@ def _ratio(f):
 
 
 def rule_time_step(f, young, v_max):
-    """PHYSICS.md's rule dt = min(0.2 dt_R, t_c,el / 50) for the run's bed at Young's modulus `young`.
+    """PHYSICS.md's rule dt = min(0.2 dt_R, t_c,el / 50) for the run's bed at Young's modulus `young`
+    (0.2 and 50: the run's timestep.rayleigh_fraction and timestep.steps_per_contact).
 
     dt_R = pi r_min sqrt(rho / G) / (0.1631 nu + 0.8766), G = Y / (2 (1 + nu)); t_c the elastic
     Hertz contact 2.8683 (m*^2 / (R* Y*^2 v))^(1/5) of the two lightest contact points meeting
@@ -158,7 +159,7 @@ def _check_release_time_step(f, young_real):
     released = stages == "released"
     dt_rule, dt = f.col("dt_rule")[released], f.col("dt")[released]
     assert np.all(dt_rule == pytest.approx(want["dt"], rel=1e-12)), \
-        f"dt_rule after the release {np.unique(dt_rule)}, expected min(0.2 dt_R, t_c / 50) = {want['dt']:.6g} s"
+        f"dt_rule after the release {np.unique(dt_rule)}, expected min(0.2 dt_R, t_c / steps_per_contact) = {want['dt']:.6g} s"
     assert np.all(dt <= dt_rule * (1 + 1e-12)), "the step taken never exceeds the rule's"
     assert np.all(f.col("young")[released] == young_real), "the real Young's modulus from the release on"
 
