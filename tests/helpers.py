@@ -1,5 +1,12 @@
-"""Shared test helpers: explicit-grain presets and a high-accuracy collision reference."""
+"""Shared test helpers: explicit-grain presets, a run's output files, a high-accuracy collision reference."""
+import csv
+import json
 import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
 
 from workbench import preset
 from workbench.run import Run
@@ -36,6 +43,138 @@ def explicit_tree(positions, velocities=None, radius=2.5e-3, shape="disk", semi_
 
 def make_run(tree, **kw) -> Run:
     return Run(preset.from_tree(tree, "<test>"), None, **kw)
+
+
+# ------------------------------------------------------------------ a run, through its files
+# The one place where tests that check a run by its outputs start it (`workbench run` in this
+# process: the interface SPEC.md names), so that a move of the CLI module is re-pointed here.
+
+@dataclass
+class RunFiles:
+    """What `workbench run` wrote: summary.json, timeseries.csv (numbers as float), final.npz, the resolved preset."""
+    out: Path
+    summary: dict
+    rows: list            # one dict per time-series row; numeric cells as float, `stage` as str
+    final: dict           # final.npz's arrays
+    config: dict          # config.resolved.yaml
+
+    def col(self, name: str) -> np.ndarray:
+        """One time-series column as an array."""
+        return np.array([r[name] for r in self.rows])
+
+
+def _cell(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_run(out: Path) -> RunFiles:
+    """Read back a run folder's summary.json, timeseries.csv, final.npz and config.resolved.yaml."""
+    out = Path(out)
+    with open(out / "timeseries.csv", newline="") as f:
+        rows = [{k: _cell(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    with np.load(out / "final.npz") as npz:
+        final = dict(npz)
+    return RunFiles(out, json.loads((out / "summary.json").read_text()), rows, final,
+                    yaml.safe_load((out / "config.resolved.yaml").read_text()))
+
+
+def run_to_files(out, source, sets=()) -> RunFiles:
+    """`workbench run SOURCE --no-render --out OUT --set ...` (no checkpoints) and its files read back.
+
+    `source` is a preset file or a preset tree (written to OUT.yaml first). Starts Taichi
+    itself (as the command does), so no Taichi fixture is needed.
+    """
+    from workbench import cli
+    out = Path(out)
+    if isinstance(source, dict):
+        path = out.with_suffix(".yaml")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump(source, sort_keys=False))
+        source = path
+    argv = ["run", str(source), "--no-render", "--out", str(out), "--set", "checkpoint.enabled=false"]
+    for s in sets:
+        argv += ["--set", s]
+    code = cli.main(argv)
+    assert code == 0, f"workbench {' '.join(argv)} exited {code}"
+    return read_run(out)
+
+
+# ------------------------------------------------------------------ VTK files, read by VTK
+@dataclass
+class VtkPolyData:
+    """A .vtp file as VTK's own XML reader (what ParaView uses) sees it."""
+    poly: object          # vtkPolyData
+    root: object          # the file's root vtkXMLDataElement (<VTKFile ...>)
+    points: np.ndarray    # (k, 3), m
+    point_data: dict      # name -> array (k,) or (k, c), in the file's order
+    field_data: dict      # name -> array
+    cell_types: list      # VTK cell type of each cell
+    cell_points: list     # point ids of each cell
+
+
+def read_vtp(path) -> VtkPolyData:
+    """Read a VTK XML PolyData file with vtkXMLPolyDataReader; fails on any reader error or warning."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+    reader = vtkXMLPolyDataReader()
+    events = []
+    for kind in ("ErrorEvent", "WarningEvent"):
+        reader.AddObserver(kind, lambda obj, event: events.append(event))
+    reader.SetFileName(str(path))
+    reader.Update()
+    assert not events and reader.GetErrorCode() == 0, f"VTK's reader reported {events} for {path}"
+    poly = reader.GetOutput()
+
+    def arrays(data):
+        return {data.GetArrayName(i): vtk_to_numpy(data.GetArray(i)) for i in range(data.GetNumberOfArrays())}
+
+    def point_ids(i):      # GetCell may hand back one reused cell object: read its ids at once
+        cell = poly.GetCell(i)
+        return [cell.GetPointId(k) for k in range(cell.GetNumberOfPoints())]
+
+    k = poly.GetNumberOfCells()
+    return VtkPolyData(poly, reader.GetXMLParser().GetRootElement(), vtk_to_numpy(poly.GetPoints().GetData()),
+                       arrays(poly.GetPointData()), arrays(poly.GetFieldData()),
+                       [poly.GetCellType(i) for i in range(k)], [point_ids(i) for i in range(k)])
+
+
+# ------------------------------------------------------------------ analytic references
+def circle_rect_area(cx, cy, r, x0, y0, x1, y1):
+    """Exact area of the disk |p - c| <= r inside [x0, x1] x [y0, y1], m^2.
+
+    The vertical section of the disk at x is [cy - h, cy + h], h = sqrt(r^2 - (x - cx)^2);
+    between the break points (window edges, disk ends, where the disk crosses y0 or y1)
+    each bound of the clipped section is either a window edge or +-h, integrated in closed
+    form with int sqrt(r^2 - u^2) du = (u sqrt(r^2 - u^2) + r^2 asin(u / r)) / 2.
+    """
+    def prim(u):
+        u = min(max(u, -r), r)
+        return 0.5 * (u * math.sqrt(max(r * r - u * u, 0.0)) + r * r * math.asin(u / r))
+
+    lo, hi = max(x0, cx - r), min(x1, cx + r)
+    if hi <= lo:
+        return 0.0
+    pts = {lo, hi}
+    for yb in (y0, y1):
+        dy = yb - cy
+        if abs(dy) < r:
+            hx = math.sqrt(r * r - dy * dy)
+            pts.update(xb for xb in (cx - hx, cx + hx) if lo < xb < hi)
+    pts = sorted(pts)
+    total = 0.0
+    for a, b in zip(pts[:-1], pts[1:]):
+        mid = 0.5 * (a + b)
+        h = math.sqrt(r * r - (mid - cx) ** 2)
+        if min(cy + h, y1) <= max(cy - h, y0):
+            continue
+        ih = prim(b - cx) - prim(a - cx)
+        top = cy * (b - a) + ih if cy + h < y1 else y1 * (b - a)
+        bottom = cy * (b - a) - ih if cy - h > y0 else y0 * (b - a)
+        total += top - bottom
+    return total
 
 
 def collision_reference(m_eff, r_eff, y_eff, beta, v0, damping="tsuji", clip=False, n=40000):

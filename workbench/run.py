@@ -248,14 +248,14 @@ class Run:
     def _on_measure(self) -> None:
         row = self.measure()
         ratio = row["kinetic_energy"] / self.e_ref
-        stage = self.protocol.stage
+        stage, final = self.protocol.stage, self.protocol.final   # what the row was measured in
         self.protocol.observe(self.s.t, ratio, row["packing_fraction"], self.ctl)
         ts = self.p.timestep
         if ts.adapt and ts.dt is None and ts.v_max is None and self.protocol.stage == stage:
             self.ctl.adapt(row["speed_max"], self.p.measure.every)   # a stage change keeps its estimate
         if row["max_overlap_ratio"] > 0.5:
             self._blow_up(f"an overlap of {row['max_overlap_ratio']:.2f} x the radius")
-        if self.protocol.final:
+        if final:   # a row measured before a release (coats still on) does not count as packed
             if self.packed.feed(self.s.t, ratio, row["packing_fraction"]) and self.s.packed_time is None:
                 self.s.packed_time, self.s.packed_wall = self.s.t, self.wall()
         if self.out is not None and self.wall() - self._last_write > 2.0:
