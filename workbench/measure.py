@@ -4,32 +4,168 @@ The paper (Sec. 5) calls alpha = sum A_e,i / A_s the "void fraction"; it is
 the *solid* (packing) fraction phi. We report phi (and 1 - phi), computed
 - the paper's way: the whole area of every grain whose centre lies in the window;
 - exactly: every grain's area clipped to the window (polygon outlines scaled to
-  the exact area, clipped by Sutherland-Hodgman).
+  the exact area, `workbench.shapes.outline_polygon`; the part of each outline
+  in a rectangle by Green's theorem, `clipped_polygon_areas`).
+
+`areas_in_rectangles` is the one implementation of clipped grain areas: the
+packing fraction here and every profile of `workbench.analysis` use it.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, NamedTuple
+
 import numpy as np
 
-from .bed import Bed
+if TYPE_CHECKING:   # annotations only: importing the bed would start Taichi (fields.world)
+    from .bed import Bed
+
+_CHUNK = 1 << 20    # polygon edges evaluated per batch (memory: a few arrays of this many floats)
+
+
+class GrainOutlines(NamedTuple):
+    """Every grain's outline, as `Bed` holds them: a few unit polygons shared by many grains."""
+    polygons: list            # (k_i, 2) body-frame outline polygons, each counter-clockwise
+    index: np.ndarray         # (n,) which polygon each grain uses
+    scale: np.ndarray         # (n,) the polygon's scale for each grain (disks: the radius)
+    area: np.ndarray          # (n,) the area each grain counts, m^2 (the scaled polygon's area)
+
+
+def bed_outlines(bed: Bed) -> GrainOutlines:
+    """The bed's grain outlines (Bed.outlines per group, scaled per cluster)."""
+    return GrainOutlines(bed.outlines, bed.cluster_group, bed.outline_scale, bed.cluster_area)
+
+
+def _quadrant_areas(poly: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed area of each polygon (B, k, 2) inside the quadrant {x <= s, y <= t}, m^2.
+
+    Green's theorem with A = -oint (y - t) dx: on the quadrant's two edges the
+    integrand vanishes (dx = 0 on x = s, y - t = 0 on y = t), so the area is the
+    sum over the polygon's edges of -int (y - t) dx over the part of each edge
+    inside the quadrant, a single parameter interval [lo, hi] of the edge.
+    Exact for any simple polygon, convex or not; positive counter-clockwise.
+    """
+    p = poly
+    q = np.roll(poly, -1, axis=1)
+    px, py = p[..., 0], p[..., 1]
+    dx, dy = q[..., 0] - px, q[..., 1] - py
+    s, t = s[:, None], t[:, None]
+    lo = np.zeros_like(px)
+    hi = np.ones_like(px)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (s - px) / dx
+        uy = (t - py) / dy
+    hi = np.where(dx > 0.0, np.minimum(hi, ux), hi)
+    lo = np.where(dx < 0.0, np.maximum(lo, ux), lo)
+    hi = np.where(dy > 0.0, np.minimum(hi, uy), hi)
+    lo = np.where(dy < 0.0, np.maximum(lo, uy), lo)
+    hi = np.where((dy == 0.0) & (py > t), lo, hi)      # a horizontal edge above the quadrant
+    hi = np.maximum(hi, lo)
+    part = dx * ((py - t) * (hi - lo) + 0.5 * dy * (hi * hi - lo * lo))
+    part = np.where(dx == 0.0, 0.0, part)
+    return -np.sum(part, axis=1)
+
+
+def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Area of each polygon (B, k, 2) inside its rectangle (B, 4) [x0, y0, x1, y1], m^2.
+
+    Inclusion-exclusion over the rectangle's corners: Q(x1, y1) - Q(x0, y1)
+    - Q(x1, y0) + Q(x0, y0), Q the quadrant areas of `_quadrant_areas`. Corners
+    are clamped to each polygon's bounding box first (Q does not change), so
+    every term is of the polygon's own size and nothing is lost to rounding;
+    quadrants that hold none or all of a polygon are not integrated. Polygons
+    may repeat vertices (zero-length edges add nothing) to share one vertex count.
+    """
+    poly = np.asarray(poly, dtype=np.float64)
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    if poly.ndim != 3 or poly.shape[2] != 2 or len(poly) != len(rects):
+        raise ValueError(f"clipped_polygon_areas: polygons must be (B, k, 2) and rectangles (B, 4), "
+                         f"got {poly.shape} and {rects.shape}")
+    if len(poly) == 0:
+        return np.zeros(0)
+    lo, hi = poly.min(axis=1), poly.max(axis=1)
+    x, y = poly[..., 0], poly[..., 1]
+    full = -0.5 * np.sum((np.roll(x, -1, axis=1) - x) * (np.roll(y, -1, axis=1) + y), axis=1)  # signed area
+    xs = np.clip(rects[:, [0, 2]], lo[:, :1], hi[:, :1])
+    ys = np.clip(rects[:, [1, 3]], lo[:, 1:], hi[:, 1:])
+    total = np.zeros(len(poly))
+    per_row = max(1, _CHUNK // poly.shape[1])
+    for (ix, iy, sign) in ((1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0), (0, 0, 1.0)):
+        s, t = xs[:, ix], ys[:, iy]
+        empty = (s <= lo[:, 0]) | (t <= lo[:, 1])
+        whole = (s >= hi[:, 0]) & (t >= hi[:, 1])
+        value = np.where(whole & ~empty, full, 0.0)
+        todo = np.nonzero(~empty & ~whole)[0]
+        for k in range(0, len(todo), per_row):
+            rows = todo[k:k + per_row]
+            value[rows] = _quadrant_areas(poly[rows], s[rows], t[rows])
+        total += sign * value
+    return np.abs(total)
 
 
 def _clip_polygon_area(poly: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> float:
-    """Area of a polygon (k, 2) clipped to the rectangle [x0, x1] x [y0, y1] (Sutherland-Hodgman)."""
-    for axis, bound, sign in ((0, x0, 1.0), (0, x1, -1.0), (1, y0, 1.0), (1, y1, -1.0)):
-        if len(poly) == 0:
-            return 0.0
-        v = sign * (poly[:, axis] - bound)
-        nxt, vn = np.roll(poly, -1, axis=0), np.roll(v, -1)
-        inside, inside_n = v >= 0.0, vn >= 0.0
-        cross = inside != inside_n
-        t = np.where(cross, v / np.where(cross, v - vn, 1.0), 0.0)
-        inter = poly + t[:, None] * (nxt - poly)
-        pts = np.stack([poly, inter], axis=1).reshape(-1, 2)
-        poly = pts[np.stack([inside, cross], axis=1).reshape(-1)]
-    if len(poly) < 3:
-        return 0.0
-    x, y = poly[:, 0], poly[:, 1]
-    return abs(0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
+    """Area of a polygon (k, 2) clipped to the rectangle [x0, x1] x [y0, y1], m^2."""
+    return float(clipped_polygon_areas(np.asarray(poly)[None], np.array([[x0, y0, x1, y1]]))[0])
+
+
+def _padded(polygons: list) -> np.ndarray:
+    """The polygons (k_i, 2) as one array (p, k_max, 2), each padded by repeating its first vertex."""
+    k = max(len(q) for q in polygons)
+    out = np.empty((len(polygons), k, 2))
+    for i, q in enumerate(polygons):
+        out[i, :len(q)] = q
+        out[i, len(q):] = q[0]
+    return out
+
+
+def outline_reach(outlines: GrainOutlines) -> np.ndarray:
+    """Each grain's farthest outline vertex from its centre, m (a bounding circle of the polygon)."""
+    reach = np.array([float(np.max(np.hypot(q[:, 0], q[:, 1]))) for q in outlines.polygons])
+    return reach[outlines.index] * outlines.scale
+
+
+def world_outlines(outlines: GrainOutlines, grains: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Outlines (len(grains), k, 2) of the chosen grains rotated by their angles, relative to their centres, m."""
+    grains = np.asarray(grains, dtype=np.int64)
+    unit = _padded(outlines.polygons)[outlines.index[grains]] * outlines.scale[grains, None, None]
+    ca, sa = np.cos(angle[grains])[:, None], np.sin(angle[grains])[:, None]
+    return np.stack([ca * unit[..., 0] - sa * unit[..., 1], sa * unit[..., 0] + ca * unit[..., 1]], axis=2)
+
+
+def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray,
+                        rects, reach: np.ndarray | None = None) -> np.ndarray:
+    """Total grain area inside each rectangle (R, 4) [x0, y0, x1, y1], m^2, exactly.
+
+    A grain whose bounding circle (`outline_reach`) lies inside a rectangle
+    counts its whole area; one crossing an edge counts its outline polygon's
+    area inside (`clipped_polygon_areas`); the rest count nothing.
+    """
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    if np.any(rects[:, 2] < rects[:, 0]) or np.any(rects[:, 3] < rects[:, 1]):
+        raise ValueError(f"areas_in_rectangles: every rectangle needs x0 <= x1 and y0 <= y1, got {rects.tolist()}")
+    position = np.asarray(position, dtype=np.float64)
+    rb = outline_reach(outlines) if reach is None else reach
+    out = np.zeros(len(rects))
+    if len(position) == 0 or len(rects) == 0:
+        return out
+    cx, cy = position[:, 0], position[:, 1]
+    r0, r1 = rects[:, None, :2], rects[:, None, 2:]
+    lo = np.stack([cx - rb, cy - rb], axis=1)[None]
+    hi = np.stack([cx + rb, cy + rb], axis=1)[None]
+    inside = np.all((lo >= r0) & (hi <= r1), axis=2)
+    outside = np.any((hi <= r0) | (lo >= r1), axis=2)
+    out += inside.astype(np.float64) @ outlines.area
+    ri, gi = np.nonzero(~inside & ~outside)
+    if len(gi) == 0:
+        return out
+    grains, local = np.unique(gi, return_inverse=True)
+    poly = world_outlines(outlines, grains, angle)
+    per_batch = max(1, _CHUNK // poly.shape[1])
+    for k in range(0, len(gi), per_batch):
+        sl = slice(k, k + per_batch)
+        g = gi[sl]
+        shifted = rects[ri[sl]] - np.concatenate([position[g], position[g]], axis=1)
+        np.add.at(out, ri[sl], clipped_polygon_areas(poly[local[sl]], shifted))
+    return out
 
 
 def packing_fraction(bed: Bed, position: np.ndarray, angle: np.ndarray,
@@ -41,16 +177,7 @@ def packing_fraction(bed: Bed, position: np.ndarray, angle: np.ndarray,
     cx, cy = position[:, 0], position[:, 1]
     centre_in = (cx >= x0) & (cx < x1) & (cy >= y0) & (cy < y1)
     paper = float(np.sum(area[centre_in])) / (w * h)
-    rb = bed.cluster_semi_axes[:, 0]
-    inside = (cx - rb >= x0) & (cx + rb <= x1) & (cy - rb >= y0) & (cy + rb <= y1)
-    outside = (cx + rb <= x0) | (cx - rb >= x1) | (cy + rb <= y0) | (cy - rb >= y1)
-    total = float(np.sum(area[inside]))
-    for c in np.nonzero(~inside & ~outside)[0]:
-        ca, sa = np.cos(angle[c]), np.sin(angle[c])
-        local = bed.grain_outline(c)
-        poly = np.stack([ca * local[:, 0] - sa * local[:, 1] + cx[c],
-                         sa * local[:, 0] + ca * local[:, 1] + cy[c]], axis=1)
-        total += _clip_polygon_area(poly, x0, y0, x1, y1)
+    total = float(areas_in_rectangles(bed_outlines(bed), position, angle, [[x0, y0, x1, y1]])[0])
     return total / (w * h), paper
 
 

@@ -194,15 +194,15 @@ def column_force(radius: float, density: float, depth: float, g: float, c: float
 
 
 def column_overlap(radius: float, density: float, depth: float, g: float,
-                   young: float, poisson: float) -> float:
+                   young: float, poisson: float, c: float = 2.0 / 3.0) -> float:
     """ICA paper Eq. (6) corrected: delta = (3F / (4 Y*))^(2/3) (r/2)^(-1/3), m.
 
     Hertz between two like spheres of radius r (R* = r/2) under the column load
-    of Eq. (7). The paper's printed exponent of (r/2) is a typo; delta / r is
-    independent of r.
+    of Eq. (7) with coefficient c (the paper's 2/3 for a 1-D column). The
+    paper's printed exponent of (r/2) is a typo; delta / r is independent of r.
     """
     y_eff = effective_young(young, poisson, young, poisson)
-    return hertz_static_overlap(column_force(radius, density, depth, g), 0.5 * radius, y_eff)
+    return hertz_static_overlap(column_force(radius, density, depth, g, c), 0.5 * radius, y_eff)
 
 
 def coat_thickness(radii: np.ndarray, coat_factor: float, density: float, depth: float,

@@ -60,12 +60,25 @@ class GrainShape:
         the centre to the exact area, so clipped areas are exact to O(n^-2) of
         the clipped part only.
         """
-        if self.shape_model == "union" and self.kind == "ellipse":
-            poly = _union_outline(self.offsets, self.radii, n)
-        else:
-            phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
-            poly = np.stack([self.a * np.cos(phi), self.b * np.sin(phi)], axis=1)
-        return poly * math.sqrt(self.area / polygon_area(poly))
+        return outline_polygon(self.kind, self.a, self.b, self.offsets, self.radii, self.area,
+                               self.shape_model, n)
+
+
+def outline_polygon(kind: str, a: float, b: float, offsets: np.ndarray, radii: np.ndarray,
+                    area: float, shape_model: str, n: int = 256) -> np.ndarray:
+    """The outline (n, 2) of `GrainShape.outline`, from the shape's numbers alone, m (body frame).
+
+    `union` ellipses: the union of the elements (offsets, radii on the body x
+    axis); otherwise the ellipse (a, b) (a disk: a = b). Scaled about the centre
+    so that its area is `area` exactly. Used to rebuild outlines from a run's
+    final.npz without its preset (workbench.analysis).
+    """
+    if shape_model == "union" and kind == "ellipse":
+        poly = _union_outline(np.asarray(offsets, dtype=np.float64), np.asarray(radii, dtype=np.float64), n)
+    else:
+        phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+        poly = np.stack([a * np.cos(phi), b * np.sin(phi)], axis=1)
+    return poly * math.sqrt(area / polygon_area(poly))
 
 
 def inscribed_elements(a: float, b: float, n: int) -> tuple[np.ndarray, np.ndarray]:
