@@ -35,38 +35,34 @@ def bed_outlines(bed: Bed) -> GrainOutlines:
     return GrainOutlines(bed.outlines, bed.cluster_group, bed.outline_scale, bed.cluster_area)
 
 
-def _quadrant_areas(poly: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Signed area of each polygon (B, k, 2) inside the quadrant {x <= s, y <= t}, m^2.
+def _quadrant_areas(edges: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed area of each polygon inside the quadrant {x <= s, y <= t}, m^2.
 
-    Green's theorem with A = -oint (y - t) dx: on the quadrant's two edges the
-    integrand vanishes (dx = 0 on x = s, y - t = 0 on y = t), so the area is the
-    sum over the polygon's edges of -int (y - t) dx over the part of each edge
-    inside the quadrant, a single parameter interval [lo, hi] of the edge.
-    Exact for any simple polygon, convex or not; positive counter-clockwise.
+    edges: (B, k, 4) each polygon's edges as (x, y, dx, dy) from one vertex to
+    the next. Green's theorem with A = -oint (y - t) dx: on the quadrant's two
+    edges the integrand vanishes (dx = 0 on x = s, y - t = 0 on y = t), so the
+    area is the sum over the polygon's edges of -int (y - t) dx over the part of
+    each edge inside the quadrant, a single parameter interval [lo, hi] of the
+    edge. Exact for any simple polygon, convex or not; positive counter-clockwise.
     """
-    p = poly
-    q = np.roll(poly, -1, axis=1)
-    px, py = p[..., 0], p[..., 1]
-    dx, dy = q[..., 0] - px, q[..., 1] - py
+    px, py, dx, dy = edges[..., 0], edges[..., 1], edges[..., 2], edges[..., 3]
     s, t = s[:, None], t[:, None]
-    lo = np.zeros_like(px)
-    hi = np.ones_like(px)
     with np.errstate(divide="ignore", invalid="ignore"):
         ux = (s - px) / dx
         uy = (t - py) / dy
-    hi = np.where(dx > 0.0, np.minimum(hi, ux), hi)
-    lo = np.where(dx < 0.0, np.maximum(lo, ux), lo)
+    hi = np.where(dx > 0.0, np.minimum(1.0, ux), 1.0)
+    lo = np.where(dx < 0.0, np.maximum(0.0, ux), 0.0)
     hi = np.where(dy > 0.0, np.minimum(hi, uy), hi)
     lo = np.where(dy < 0.0, np.maximum(lo, uy), lo)
     hi = np.where((dy == 0.0) & (py > t), lo, hi)      # a horizontal edge above the quadrant
     hi = np.maximum(hi, lo)
     part = dx * ((py - t) * (hi - lo) + 0.5 * dy * (hi * hi - lo * lo))
-    part = np.where(dx == 0.0, 0.0, part)
-    return -np.sum(part, axis=1)
+    return -np.sum(np.where(dx == 0.0, 0.0, part), axis=1)
 
 
-def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray) -> np.ndarray:
-    """Area of each polygon (B, k, 2) inside its rectangle (B, 4) [x0, y0, x1, y1], m^2.
+def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+    """Area of polygons (P, k, 2) inside rectangles (B, 4) [x0, y0, x1, y1], m^2: row b clips
+    polygon which[b] (default: polygon b) to rectangle b.
 
     Inclusion-exclusion over the rectangle's corners: Q(x1, y1) - Q(x0, y1)
     - Q(x1, y0) + Q(x0, y0), Q the quadrant areas of `_quadrant_areas`. Corners
@@ -77,28 +73,39 @@ def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray) -> np.ndarray:
     """
     poly = np.asarray(poly, dtype=np.float64)
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
-    if poly.ndim != 3 or poly.shape[2] != 2 or len(poly) != len(rects):
-        raise ValueError(f"clipped_polygon_areas: polygons must be (B, k, 2) and rectangles (B, 4), "
-                         f"got {poly.shape} and {rects.shape}")
-    if len(poly) == 0:
+    which = np.arange(len(rects)) if which is None else np.asarray(which, dtype=np.int64)
+    if poly.ndim != 3 or poly.shape[2] != 2 or len(which) != len(rects) or \
+            (len(which) and (which.min() < 0 or which.max() >= len(poly))):
+        raise ValueError(f"clipped_polygon_areas: polygons must be (P, k, 2), rectangles (B, 4) and which (B,) "
+                         f"indices below P; got {poly.shape}, {rects.shape}, {which.shape}")
+    if len(rects) == 0:
         return np.zeros(0)
-    lo, hi = poly.min(axis=1), poly.max(axis=1)
-    x, y = poly[..., 0], poly[..., 1]
-    full = -0.5 * np.sum((np.roll(x, -1, axis=1) - x) * (np.roll(y, -1, axis=1) + y), axis=1)  # signed area
+    nxt = np.roll(poly, -1, axis=1)
+    edges = np.concatenate([poly, nxt - poly], axis=2)
+    full = -0.5 * np.sum(edges[..., 2] * (nxt[..., 1] + poly[..., 1]), axis=1)   # signed area (trapezoids)
+    lo, hi = poly.min(axis=1)[which], poly.max(axis=1)[which]
     xs = np.clip(rects[:, [0, 2]], lo[:, :1], hi[:, :1])
     ys = np.clip(rects[:, [1, 3]], lo[:, 1:], hi[:, 1:])
-    total = np.zeros(len(poly))
-    per_row = max(1, _CHUNK // poly.shape[1])
+    total = np.zeros(len(rects))
+    todo = []          # (row, sign, polygon, s, t) of the quadrants to integrate
     for (ix, iy, sign) in ((1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0), (0, 0, 1.0)):
         s, t = xs[:, ix], ys[:, iy]
         empty = (s <= lo[:, 0]) | (t <= lo[:, 1])
         whole = (s >= hi[:, 0]) & (t >= hi[:, 1])
-        value = np.where(whole & ~empty, full, 0.0)
-        todo = np.nonzero(~empty & ~whole)[0]
-        for k in range(0, len(todo), per_row):
-            rows = todo[k:k + per_row]
-            value[rows] = _quadrant_areas(poly[rows], s[rows], t[rows])
-        total += sign * value
+        total += sign * np.where(whole & ~empty, full[which], 0.0)
+        rows = np.nonzero(~empty & ~whole)[0]
+        todo.append((rows, np.full(len(rows), sign), which[rows], s[rows], t[rows]))
+    rows, signs, polys, s, t = (np.concatenate(c) for c in zip(*todo))
+    # neighbouring rectangles (profile bins) share corners: integrate each distinct quadrant once
+    key = np.stack([polys.astype(np.float64), s, t], axis=1)
+    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    value = np.empty(len(uniq))
+    per_row = max(1, _CHUNK // poly.shape[1])
+    for k in range(0, len(uniq), per_row):
+        u = uniq[k:k + per_row]
+        value[k:k + per_row] = _quadrant_areas(edges[u[:, 0].astype(np.int64)], u[:, 1], u[:, 2])
+    np.add.at(total, rows, signs * value[inverse])
     return np.abs(total)
 
 
@@ -159,12 +166,8 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
         return out
     grains, local = np.unique(gi, return_inverse=True)
     poly = world_outlines(outlines, grains, angle)
-    per_batch = max(1, _CHUNK // poly.shape[1])
-    for k in range(0, len(gi), per_batch):
-        sl = slice(k, k + per_batch)
-        g = gi[sl]
-        shifted = rects[ri[sl]] - np.concatenate([position[g], position[g]], axis=1)
-        np.add.at(out, ri[sl], clipped_polygon_areas(poly[local[sl]], shifted))
+    shifted = rects[ri] - np.concatenate([position[gi], position[gi]], axis=1)   # the grain's frame
+    np.add.at(out, ri, clipped_polygon_areas(poly, shifted, local.reshape(-1)))
     return out
 
 

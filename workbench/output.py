@@ -6,13 +6,16 @@ import io
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 
 from . import atomic
-from .bed import Bed
 from .preset import Preset, to_tree
+
+if TYPE_CHECKING:   # annotations only: the bed imports the engine (Taichi); the writers need neither
+    from .bed import Bed
 
 TIMESERIES_COLUMNS = [
     "t", "stage", "gravity_factor", "dt", "kinetic_energy", "kinetic_energy_trans", "kinetic_energy_rot",

@@ -1,0 +1,437 @@
+"""`workbench analyze RUN_DIR`: the analysis of a run folder (workbench.analysis), written into it.
+
+For a finished run (its final.npz) or, failing that, its checkpoint.npz:
+- analysis.json: everything `analysis.analyse` measures, with units in the key names
+  (per-contact arrays left out), the area model, what was left out and why, and timings;
+- profiles.csv: every profile in one long table, columns
+  profile, x, x_lo, x_hi, x_unit, value, value_unit, count; the profiles are
+  phi_height (phi against height, window x-range), phi_wall_left / phi_wall_right
+  (phi against distance from the wall), S_height (nematic order against height),
+  orientation_histogram (grains per angle bin), coordination_bed / coordination_window
+  (fraction of grains with z contacts), force_distribution (P(f/<f>)),
+  overlap_measured / overlap_expected / overlap_max / overlap_curve / overlap_curve_paper
+  (delta/r against depth below the free surface), rdf (g(r) against r);
+- analysis_*.png: labelled plots of the same;
+and returns the result with a short text table. `analyze_all` does it for every run
+folder under a compare or batch folder.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import analysis as A
+from . import atomic, output, preset
+from .errors import WorkbenchError
+from .plots import _figure, _grid, _no_data, _save
+
+FILES = ("analysis.json", "profiles.csv")
+
+
+# ------------------------------------------------------------------ loading
+def load_arrays(run_dir: str | Path) -> tuple[dict, str]:
+    """The packing's arrays of a run folder, and which file they came from.
+
+    final.npz when the run finished; else checkpoint.npz, rebuilt into final.npz's
+    arrays with the run's preset (config.resolved.yaml). WorkbenchError (one line,
+    naming the path) when neither is there or readable.
+    """
+    run_dir = Path(run_dir)
+    final = run_dir / "final.npz"
+    if final.exists():
+        try:
+            with np.load(final, allow_pickle=False) as f:
+                return {k: f[k] for k in f.files}, "final.npz"
+        except (OSError, ValueError) as exc:
+            raise WorkbenchError(f"{final}: cannot be read as a run's final.npz ({exc.__class__.__name__})") from None
+    if (run_dir / "checkpoint.npz").exists():
+        return _checkpoint_arrays(run_dir), "checkpoint.npz"
+    raise WorkbenchError(f"{final}: no such file (the folder holds no finished run, nor a checkpoint.npz)")
+
+
+def _checkpoint_arrays(run_dir: Path) -> dict:
+    """final.npz's arrays from a checkpoint: the state it holds on the bed its preset builds."""
+    from .bed import build_bed      # starts nothing, but imports the engine (Taichi): only for checkpoints
+
+    path = run_dir / "checkpoint.npz"
+    p = _preset(run_dir)
+    if p is None:
+        raise WorkbenchError(f"{path}: a checkpoint needs its run's config.resolved.yaml beside it")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in ("world_x", "world_theta", "world_v", "world_omega", "coat")}
+            meta = json.loads(str(f["meta"]))
+    except (OSError, ValueError, KeyError) as exc:
+        raise WorkbenchError(f"{path}: cannot be read as a checkpoint ({exc.__class__.__name__}: {exc})") from None
+    bed = build_bed(p)
+    topo = bed.topology
+    if len(data["world_x"]) != bed.n_clusters or len(data["coat"]) != bed.n_elements:
+        raise WorkbenchError(f"{path}: its state does not fit the bed of {run_dir / 'config.resolved.yaml'}")
+    x, th = data["world_x"].astype(np.float64), data["world_theta"].astype(np.float64)
+    e_cl = topo.element_cluster
+    c, s = np.cos(th[e_cl]), np.sin(th[e_cl])
+    off = topo.element_offset
+    epos = x[e_cl] + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], axis=1)
+    state = {"cluster_position": x, "cluster_angle": th, "cluster_velocity": data["world_v"].astype(np.float64),
+             "cluster_omega": data["world_omega"].astype(np.float64), "element_position": epos,
+             "element_coat": data["coat"].astype(np.float64)}
+    arrays = output.final_arrays(bed, state, float(meta["run"]["t"]), p)
+    arrays["_controls"] = meta.get("controls", {})
+    return arrays
+
+
+def _preset(run_dir: Path):
+    cfg = run_dir / "config.resolved.yaml"
+    return preset.load(cfg) if cfg.exists() else None
+
+
+def _last_row(run_dir: Path) -> dict:
+    """The last row of timeseries.csv (young, gravity_factor at the end), {} when there is none."""
+    path = run_dir / "timeseries.csv"
+    if not path.exists():
+        return {}
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return rows[-1] if rows else {}
+
+
+def bed_material(run_dir: str | Path, arrays: dict | None = None) -> tuple[A.BedMaterial | None, float | None, str]:
+    """(material, friction, where from) of a run folder, from its config.resolved.yaml (workbench.preset).
+
+    Young's modulus and the gravity factor are the ones the run ended with (the last
+    row of timeseries.csv, or a checkpoint's controls): a protocol that softens Y
+    or exaggerates g must be measured against what it used. None without a config.
+    """
+    run_dir = Path(run_dir)
+    p = _preset(run_dir)
+    if p is None:
+        return None, None, "no config.resolved.yaml: material unknown"
+    m, w = p.material, p.container.material
+    controls = (arrays or {}).get("_controls") or {}
+    last = _last_row(run_dir)
+    young, factor, src = m.young, 1.0, "config.resolved.yaml"
+    for source, row in (("checkpoint controls", controls), ("timeseries.csv (last row)", last)):
+        try:
+            young, factor = float(row["young"]), float(row["gravity_factor"])
+            src = f"config.resolved.yaml; Y and gravity factor from {source}"
+            break
+        except (KeyError, TypeError, ValueError):
+            continue
+    g = float(np.hypot(*np.asarray(p.gravity, dtype=np.float64))) * factor
+    wall_young = w.young if w.young is not None else young
+    wall_poisson = w.poisson if w.poisson is not None else m.poisson
+    return A.BedMaterial(young, m.poisson, m.density, g, wall_young, wall_poisson), m.friction, src
+
+
+# ------------------------------------------------------------------ the report
+def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size: float | None = None,
+                plots: bool = True) -> dict:
+    """Analyse one run folder; write analysis.json, profiles.csv and the plots into it.
+
+    margin: default-window margin in grain sizes; bin_size: height bins, m
+    (default one grain size). Returns the analysis (analysis.json's content)
+    with "table" (a short text table) and "files" (the paths written).
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise WorkbenchError(f"{run_dir}: no such run folder")
+    t0 = time.perf_counter()
+    arrays, source = load_arrays(run_dir)
+    material, friction, material_source = bed_material(run_dir, arrays)
+    t1 = time.perf_counter()
+    try:
+        packing = A.packing_from_arrays(arrays)
+        result = A.analyse(packing, material, margin=margin, bin_size=bin_size, friction=friction)
+    except ValueError as exc:
+        raise WorkbenchError(f"{run_dir / source}: {exc}") from None
+    t2 = time.perf_counter()
+    result = {"run_dir": str(run_dir), "source": source, "t_s": float(arrays.get("t", math.nan)),
+              "material_source": material_source} | result
+    csv_text = profiles_csv(result)
+    files = [atomic.write_text(run_dir / "profiles.csv", csv_text)]
+    if plots:
+        files += plot_analysis(result, run_dir)
+    t3 = time.perf_counter()
+    result["timing_s"] = {"load": t1 - t0, "analysis": t2 - t1, "write_and_plot": t3 - t2}
+    result["files"] = [str(f) for f in [run_dir / "analysis.json", *files]]
+    output.write_summary(run_dir / "analysis.json", _jsonable(result))
+    table = format_table(result)
+    return result | {"table": table}
+
+
+def analyze_all(folder: str | Path, **kw) -> dict:
+    """`analyze_run` on every folder under `folder` (itself included) holding a final.npz.
+
+    Returns {"runs": [each result], "table": one table of the scalars, a row per run}.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise WorkbenchError(f"{folder}: no such folder")
+    dirs = sorted({f.parent for f in folder.rglob("final.npz")})
+    if not dirs:
+        raise WorkbenchError(f"{folder}: no run folder (one holding final.npz) under it")
+    runs = [analyze_run(d, **kw) for d in dirs]
+    head = f"{'run':<40} {'phi_bulk':>16} {'S':>6} {'z':>5} {'z_m':>5} {'ratt':>5} {'aniso':>6}"
+    lines = [head]
+    for d, r in zip(dirs, runs):
+        s = r["scalars"]
+        name = str(d.relative_to(folder)) if d != folder else "."
+        lines.append(f"{name[-40:]:<40} {_pm(s['phi_bulk'], s['phi_bulk_se']):>16} {_f(s['nematic_order'], 3):>6} "
+                     f"{_f(s['coordination'], 2):>5} {_f(s['z_mechanical'], 2):>5} "
+                     f"{_f(s['rattler_fraction'], 2):>5} {_f(s['fabric_anisotropy'], 3):>6}")
+    return {"runs": runs, "table": "\n".join(lines)}
+
+
+def _f(v, digits: int) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
+
+
+def _pm(v, se) -> str:
+    return f"{_f(v, 4)} +- {_f(se, 4)}" if se is not None else _f(v, 4)
+
+
+def format_table(result: dict) -> str:
+    """A short text table of one analysis."""
+    s, w = result["scalars"], result["window"]
+    x0, y0, ww, hh = w["window"]
+    c = result["contacts"]
+    lines = [f"{result['run_dir']} ({result['source']}, {result['n_grains']} grains, areas: {result['area_model']})",
+             f"  window     [{x0:.4g}, {y0:.4g}, {ww:.4g}, {hh:.4g}] m, {w['margin_grains']:g} grain sizes clear"
+             + (" (fallback)" if w["fallback"] else ""),
+             f"  phi bulk   {_pm(s['phi_bulk'], s['phi_bulk_se'])} over {s['phi_bulk_bins']} height bins",
+             f"  S          {_f(s['nematic_order'], 3)} (director {_f(s['nematic_director_deg'], 1)} deg)",
+             f"  z          {_f(s['coordination'], 3)}  z_m {_f(s['z_mechanical'], 3)}  rattlers "
+             f"{_f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts)",
+             f"  fabric     anisotropy {_f(s['fabric_anisotropy'], 3)} ({c['source']} contacts"
+             + ("" if c["forces_available"] else ", no forces stored") + ")"]
+    o = result.get("overlaps")
+    if o:
+        lines.append(f"  overlaps   measured / Eq. (6)-(7) expected {_f(o['overall_measured_over_expected'], 3)}, "
+                     f"largest delta/r {_f(o['max_overlap_ratio'], 4)} (Y = {o['young_Pa']:.3g} Pa)")
+    if result.get("rdf"):
+        r, g = np.asarray(result["rdf"]["edges_m"]), np.asarray(result["rdf"]["g"])
+        k = int(np.argmax(g))
+        lines.append(f"  g(r)       first peak {g[k]:.2f} at r = {0.5 * (r[k] + r[k + 1]) / result['grain_size_m']:.3f} d")
+    return "\n".join(lines)
+
+
+def _jsonable(v):
+    """Arrays to lists (analysis.json), per-contact arrays left out."""
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items() if k != "per_contact"}
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+# ------------------------------------------------------------------ profiles.csv
+PROFILE_COLUMNS = ("profile", "x", "x_lo", "x_hi", "x_unit", "value", "value_unit", "count")
+
+
+def _rows(name, edges, values, x_unit, value_unit, counts=None):
+    edges, values = np.asarray(edges, dtype=float), np.asarray(values, dtype=float)
+    for k, v in enumerate(values):
+        yield {"profile": name, "x": 0.5 * (edges[k] + edges[k + 1]), "x_lo": edges[k], "x_hi": edges[k + 1],
+               "x_unit": x_unit, "value": v, "value_unit": value_unit,
+               "count": "" if counts is None else int(counts[k])}
+
+
+def profiles_csv(result: dict) -> str:
+    """Every profile of an analysis as one long CSV table (columns PROFILE_COLUMNS)."""
+    rows = []
+    hp = result["height_profile"]
+    rows += _rows("phi_height", hp["edges_m"], hp["phi"], "m (height)", "1 (packing fraction)")
+    for side, wp in result["wall_profiles"].items():
+        rows += _rows(f"phi_wall_{side}", wp["distance_edges_m"], wp["phi"], "m (distance from the wall)",
+                      "1 (packing fraction)")
+    o = result["orientation"]
+    if o:
+        rows += _rows("S_height", o["S_height_edges_m"], o["S_height"], "m (height)", "1 (nematic order S)",
+                      o["S_height_counts"])
+        rows += _rows("orientation_histogram", o["histogram_edges_deg"], o["histogram_counts"],
+                      "deg (major axis from +x)", "grains", o["histogram_counts"])
+    c = result["contacts"]
+    for where in ("bed", "window"):
+        dist = np.asarray(c[f"coordination_distribution_{where}"])
+        rows += _rows(f"coordination_{where}", np.arange(len(dist) + 1) - 0.5, dist, "contacts (z)",
+                      "1 (fraction of grains)")
+    fd = c.get("force_distribution")
+    if fd:
+        rows += _rows("force_distribution", fd["edges"], fd["density"], "1 (f / <f>)", "1 (probability density)")
+    ov = result.get("overlaps")
+    if ov:
+        for key, name in (("measured_mean", "overlap_measured"), ("expected_mean", "overlap_expected"),
+                          ("measured_max", "overlap_max"), ("curve", "overlap_curve"),
+                          ("curve_paper", "overlap_curve_paper")):
+            rows += _rows(name, ov["depth_edges_m"], ov[key], "m (depth below the free surface)",
+                          "1 (delta / r)", ov["count"])
+    if result.get("rdf"):
+        rows += _rows("rdf", result["rdf"]["edges_m"], result["rdf"]["g"], "m (r)", "1 (g(r))")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=PROFILE_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (repr(float(v)) if isinstance(v, (float, np.floating)) else v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+# ------------------------------------------------------------------ plots
+def _centres(edges):
+    e = np.asarray(edges, dtype=float)
+    return 0.5 * (e[:-1] + e[1:])
+
+
+def plot_analysis(result: dict, out_dir: str | Path) -> list[Path]:
+    """analysis_profiles.png, analysis_contacts.png, and where they apply analysis_orientation.png,
+    analysis_overlaps.png, analysis_rdf.png; returns the paths."""
+    out_dir = Path(out_dir)
+    paths = [_save(_profiles_figure(result), out_dir / "analysis_profiles.png"),
+             _save(_contacts_figure(result), out_dir / "analysis_contacts.png")]
+    if result["orientation"]:
+        paths.append(_save(_orientation_figure(result), out_dir / "analysis_orientation.png"))
+    if result.get("overlaps"):
+        paths.append(_save(_overlap_figure(result), out_dir / "analysis_overlaps.png"))
+    if result.get("rdf"):
+        paths.append(_save(_rdf_figure(result), out_dir / "analysis_rdf.png"))
+    return paths
+
+
+def _profiles_figure(result: dict):
+    figure, axes = _figure(1, 2, (11.0, 4.8))
+    ax, bx = axes[0, 0], axes[0, 1]
+    hp, w = result["height_profile"], result["window"]
+    ax.step(np.repeat(hp["phi"], 2), np.repeat(hp["edges_m"], 2)[1:-1], color="C0", label="φ in height bins")
+    x0, y0, ww, hh = w["window"]
+    ax.axhspan(y0, y0 + hh, color="C2", alpha=0.12, label="default window")
+    ax.axvline(w["phi"], color="C2", linestyle="--", linewidth=1,
+               label=f"bulk φ = {_pm(w['phi'], w['phi_se'])}")
+    ax.set_xlabel("packing fraction φ (1)")
+    ax.set_ylabel("height y (m)")
+    ax.set_title(f"(a) φ against height, x in [{x0:.3g}, {x0 + ww:.3g}] m", fontsize=10)
+    ax.legend(fontsize=8)
+    _grid(ax)
+    drawn = False
+    for k, (side, wp) in enumerate(result["wall_profiles"].items()):
+        bx.plot(_centres(wp["distance_edges_m"]) / result["grain_size_m"], wp["phi"], color=f"C{k}",
+                label=f"{side} wall (x = {wp['x_m']:.3g} m)")
+        drawn = True
+    if drawn:
+        bx.axhline(w["phi"], color="C2", linestyle="--", linewidth=1, label="bulk φ")
+        bx.legend(fontsize=8)
+    else:
+        _no_data(bx, "side walls")
+    bx.set_xlabel("distance from the wall / grain size d (1)")
+    bx.set_ylabel("packing fraction φ (1)")
+    bx.set_title(f"(b) wall effect, y in [{y0:.3g}, {y0 + hh:.3g}] m, d = {result['grain_size_m'] * 1e3:.3g} mm",
+                 fontsize=10)
+    _grid(bx)
+    return figure
+
+
+def _orientation_figure(result: dict):
+    figure, axes = _figure(1, 2, (11.0, 4.8))
+    ax, bx = axes[0, 0], axes[0, 1]
+    o = result["orientation"]
+    e = np.asarray(o["histogram_edges_deg"])
+    ax.bar(_centres(e), o["histogram_counts"], width=np.diff(e), color="C0", edgecolor="white")
+    ax.set_xlabel("major-axis angle from +x (deg)")
+    ax.set_ylabel("grains (count)")
+    ax.set_title(f"(a) orientations: S = {o['S_bed']:.3f}, director {o['director_bed_deg']:.1f} deg (bed)",
+                 fontsize=10)
+    _grid(ax)
+    s = np.asarray(o["S_height"], dtype=float)
+    keep = np.isfinite(s)
+    bx.plot(s[keep], _centres(o["S_height_edges_m"])[keep], marker="o", color="C1")
+    bx.set_xlim(0.0, 1.0)
+    bx.set_xlabel("nematic order S = |<exp(2iθ)>| (1)")
+    bx.set_ylabel("height y (m)")
+    bx.set_title("(b) S against height (grains in the window's x-range)", fontsize=10)
+    _grid(bx)
+    return figure
+
+
+def _contacts_figure(result: dict):
+    figure, axes = _figure(1, 3, (15.0, 4.6))
+    ax, bx, cx = axes[0, 0], axes[0, 1], axes[0, 2]
+    c = result["contacts"]
+    for k, where in enumerate(("bed", "window")):
+        dist = np.asarray(c[f"coordination_distribution_{where}"])
+        ax.bar(np.arange(len(dist)) + (k - 0.5) * 0.4, dist, width=0.4, color=f"C{k}", label=where)
+    ax.legend(fontsize=8)
+    ax.set_xlabel("grain contacts z (walls excluded)")
+    ax.set_ylabel("fraction of grains (1)")
+    ax.set_title(f"(a) coordination: z = {_f(c['coordination_window'], 2)}, "
+                 f"z_m = {_f(c['z_mechanical_window'], 2)} (window)", fontsize=10)
+    _grid(ax)
+    fd = c.get("force_distribution")
+    if fd:
+        e = np.asarray(fd["edges"])
+        bx.bar(_centres(e), fd["density"], width=np.diff(e), color="C3", edgecolor="white")
+        bx.set_yscale("log")
+    else:
+        _no_data(bx, "contact forces (not stored in final.npz)")
+    bx.set_xlabel("normal force f / <f> (local mean by height) (1)")
+    bx.set_ylabel("probability density P(f/<f>) (1)")
+    bx.set_title("(b) normal force distribution (window)", fontsize=10)
+    _grid(bx)
+    fab = c["fabric_window"]
+    if fab["n"]:
+        theta = np.linspace(0.0, math.pi, 181)
+        a, tf = fab["anisotropy"], math.radians(fab["direction_deg"])
+        cx.plot(np.degrees(theta), (1.0 + a * np.cos(2.0 * (theta - tf))) / math.pi, color="C4",
+                label=f"fabric: anisotropy a = {a:.3f}, direction {fab['direction_deg']:.0f} deg")
+        cx.legend(fontsize=8)
+    else:
+        _no_data(cx, "contacts in the window")
+    cx.set_xlabel("contact normal angle θ (deg)")
+    cx.set_ylabel("normal density E(θ) = (1 + a cos 2(θ − θ_f)) / π (1/rad)")
+    cx.set_title("(c) fabric of contact normals (window)", fontsize=10)
+    _grid(cx)
+    return figure
+
+
+def _overlap_figure(result: dict):
+    figure, axes = _figure(1, 1, (8.0, 5.4))
+    ax = axes[0, 0]
+    o = result["overlaps"]
+    D = _centres(o["depth_edges_m"])
+    for key, style in (("measured_mean", dict(color="C0", marker="o", linestyle="", label="measured, mean per bin")),
+                       ("measured_max", dict(color="C0", marker=".", linestyle="", alpha=0.4, label="measured, largest")),
+                       ("expected_mean", dict(color="C1", marker="x", linestyle="",
+                                              label="Eq. (6)-(7), each contact's load (mass above)")),
+                       ("curve", dict(color="C1", label=f"Eq. (6)-(7), bed column C = {o['column_C']:.3f}")),
+                       ("curve_paper", dict(color="0.4", linestyle="--", label="Eq. (6)-(7), 1-D column C = 2/3"))):
+        y = np.asarray(o[key], dtype=float)
+        keep = np.isfinite(y) & (y > 0) & (D > 0)
+        if keep.any():
+            ax.plot(D[keep], y[keep], **style)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("depth below the free surface D (m)")
+    ax.set_ylabel("overlap δ / r (1)")
+    ax.set_title(f"Overlaps against depth (ICA paper Fig. 4 on this bed): Y = {o['young_Pa']:.3g} Pa, "
+                 f"ρ = {o['density_kg_m3']:g} kg/m³, g = {o['g_m_s2']:.3g} m/s²", fontsize=9)
+    ax.legend(fontsize=8)
+    _grid(ax)
+    return figure
+
+
+def _rdf_figure(result: dict):
+    figure, axes = _figure(1, 1, (8.0, 4.8))
+    ax = axes[0, 0]
+    r = result["rdf"]
+    ax.plot(_centres(r["edges_m"]) / result["grain_size_m"], r["g"], color="C0")
+    ax.axhline(1.0, color="0.5", linewidth=0.8)
+    ax.set_xlabel("r / grain size d (1)")
+    ax.set_ylabel("g(r) (1)")
+    ax.set_title(f"Radial distribution of grain centres ({r['n_reference']} reference grains)", fontsize=10)
+    _grid(ax)
+    return figure
