@@ -281,11 +281,11 @@ def strip_area(r, a, b):
 
 
 def test_wall_profile_of_a_known_layer():
-    """A layer of disks stacked against the left wall (centres at x = r, pitch 2r): phi(x) is the
-    disk's strip area over the strip, then nothing beyond 2r."""
+    """A layer of disks stacked against each side wall (centres r from it, pitch 2r): phi against
+    the distance from either wall is the disk's strip area over the strip, then nothing beyond 2r."""
     layers = 10
-    pos = [[R, R + 2 * R * k] for k in range(layers)]
     width = 20 * R
+    pos = [[R, R + 2 * R * k] for k in range(layers)] + [[width - R, R + 2 * R * k] for k in range(layers)]
     p = A.packing_from_arrays(disk_arrays(pos, walls=box(0.0, width, 0.0, 2 * R * layers)))
     prof = A.wall_profiles(p, (0.0, 2 * R * layers), bin_size=D / 8)
     left = prof["left"]
@@ -295,7 +295,10 @@ def test_wall_profile_of_a_known_layer():
     assert np.allclose(left["phi"], expected, atol=2e-4), \
         f"wall layer profile {np.round(left['phi'][:18], 4)}, expected {np.round(expected[:18], 4)}"
     assert np.all(left["phi"][e[:-1] >= 2.25 * R - 1e-12] == 0.0), "nothing beyond the layer (past one bin)"
-    assert np.all(prof["right"]["phi"] == 0.0), "nothing lies near the right wall"
+    right = prof["right"]
+    assert np.array_equal(right["distance_edges_m"], e) and right["x_m"] == width
+    assert np.allclose(right["phi"], expected, atol=2e-4), \
+        f"right wall layer profile {np.round(right['phi'][:18], 4)}, expected {np.round(expected[:18], 4)}"
 
 
 # ------------------------------------------------------------------ rattlers
@@ -442,17 +445,22 @@ def test_grain_contacts_sum_element_forces_and_force_distribution():
     # the same contact seen from the other grain's side (pairs given the other way round are refused)
     with pytest.raises(ValueError, match="contact_pairs"):
         A.packing_from_arrays(arrays | {"contact_pairs": pairs[:, ::-1], "contact_force": f})
-    # constant normal forces over a lattice: P(f/<f>) is all in the bin holding 1
+    # normal forces 0.7 N in the window's lower height bin and 2.1 N in its upper one (rows at
+    # (k + 1/2) d, vertical contacts at k d, the bins' boundary at 6.25 d): divided by the local
+    # mean, every f/<f> is 1, so P(f/<f>) is all in the bin holding 1
     sq, _ = square_lattice(n=12)
     cs = A.find_contacts(sq)
-    arrays = disk_arrays(sq.position, walls=sq.walls)
-    pf = A.packing_from_arrays(arrays | {"contact_pairs": cs.element_pairs, "contact_force": 0.7 * cs.element_normal})
-    net = A.contact_network(pf, A.find_contacts(pf), A.default_window(pf)["window"], friction=0.5)
+    f = np.where(cs.element_point[:, 1] < 6.25 * D, 0.7, 2.1)[:, None] * cs.element_normal
+    pf = A.packing_from_arrays(disk_arrays(sq.position, walls=sq.walls)
+                               | {"contact_pairs": cs.element_pairs, "contact_force": f})
+    window = (2 * D, 2.25 * D, 8 * D, 8 * D)
+    net = A.contact_network(pf, A.find_contacts(pf), window, friction=0.5, force_bin=4 * D)
     fd = net["force_distribution"]
     e, dens = np.asarray(fd["edges"]), np.asarray(fd["density"])
-    one = (e[:-1] <= 1.0) & (e[1:] > 1.0)
-    assert fd["n"] > 50 and dens[one][0] == pytest.approx(1.0 / (e[1] - e[0])) and np.all(dens[~one] == 0.0)
-    assert fd["mean_force_N"] == pytest.approx(0.7)
+    at_one = (e[:-1] >= 0.9 - 1e-9) & (e[1:] <= 1.1 + 1e-9)      # the two bins meeting at 1 (rounding)
+    assert fd["n"] > 50 and np.sum(dens[at_one]) * (e[1] - e[0]) == pytest.approx(1.0) and np.all(dens[~at_one] == 0.0), \
+        f"P(f/<f>) must be a spike at 1 when forces are uniform in each height bin: {np.round(dens, 3)}"
+    assert fd["mean_force_N"] == pytest.approx(1.4, rel=0.05)
 
 
 # ------------------------------------------------------------------ the report

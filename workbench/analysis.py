@@ -643,13 +643,10 @@ def find_contacts(p: Packing) -> Contacts:
     overlap = rc[i] + np.where(wall, 0.0, rc[np.where(wall, 0, j)]) - length
     point = p.contact_point if p.contact_point is not None else \
         p.element_position[i] - (rc[i] - 0.5 * overlap)[:, None] * normal
-    # grain contacts: (A, B) with A < B (or a wall), the sign turning i's normal and force into A's
-    ci = p.element_cluster[i]
-    cj = np.where(wall, j, p.element_cluster[np.where(wall, 0, j)])
-    flip = ~wall & (ci > cj)
-    a = np.where(flip, cj, ci)
-    b = np.where(flip, ci, cj)
-    sign = np.where(flip, -1.0, 1.0)
+    # grain contacts (A, B): elements are numbered grain by grain (contiguous ranges, checked on
+    # loading), so i < j gives A = grain(i) < B = grain(j), and i's normal and force are A's
+    a = p.element_cluster[i]
+    b = np.where(wall, j, p.element_cluster[np.where(wall, 0, j)])
     nw = len(p.walls)
     key = a * (p.n_grains + nw + 1) + (b + nw + 1)
     uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
@@ -660,12 +657,12 @@ def find_contacts(p: Packing) -> Contacts:
         return np.stack([np.bincount(inv, weights=x[:, 0], minlength=c),
                          np.bincount(inv, weights=x[:, 1], minlength=c)], axis=1)
 
-    nsum = total(sign[:, None] * normal)
+    nsum = total(normal)
     g_normal = nsum / np.maximum(np.hypot(nsum[:, 0], nsum[:, 1]), 1e-300)[:, None]
     g_point = total(point) / np.bincount(inv, minlength=c)[:, None]
     g_force = g_fn = None
     if force is not None:
-        g_force = total(sign[:, None] * force)
+        g_force = total(force)
         g_fn = np.einsum("ij,ij->i", g_force, g_normal)
     g_pairs = np.stack([a[first], b[first]], axis=1)
     return Contacts(source, pairs, normal, overlap, point, force, g_pairs, g_normal, g_point, g_force, g_fn)
