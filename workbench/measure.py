@@ -35,15 +35,11 @@ def bed_outlines(bed: Bed) -> GrainOutlines:
     return GrainOutlines(bed.outlines, bed.cluster_group, bed.outline_scale, bed.cluster_area)
 
 
-def _quadrant_areas(edges: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Signed area of each polygon inside the quadrant {x <= s, y <= t}, m^2.
+def _edge_parts(edges: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """-int (y - t) dx over the part of each edge inside the quadrant {x <= s, y <= t}, m^2.
 
-    edges: (B, k, 4) each polygon's edges as (x, y, dx, dy) from one vertex to
-    the next. Green's theorem with A = -oint (y - t) dx: on the quadrant's two
-    edges the integrand vanishes (dx = 0 on x = s, y - t = 0 on y = t), so the
-    area is the sum over the polygon's edges of -int (y - t) dx over the part of
-    each edge inside the quadrant, a single parameter interval [lo, hi] of the
-    edge. Exact for any simple polygon, convex or not; positive counter-clockwise.
+    edges: (B, L, 4) as (x, y, dx, dy) from one vertex to the next; s, t: (B,).
+    The part of a segment inside a quadrant is one parameter interval [lo, hi].
     """
     px, py, dx, dy = edges[..., 0], edges[..., 1], edges[..., 2], edges[..., 3]
     s, t = s[:, None], t[:, None]
@@ -60,17 +56,120 @@ def _quadrant_areas(edges: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarr
     return -np.sum(np.where(dx == 0.0, 0.0, part), axis=1)
 
 
-def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
-    """Area of polygons (P, k, 2) inside rectangles (B, 4) [x0, y0, x1, y1], m^2: row b clips
-    polygon which[b] (default: polygon b) to rectangle b.
+_RUN = 16    # edges per run: a quadrant's boundary crosses few runs; the others are summed whole or skipped
+
+
+class _Runs(NamedTuple):
+    """Unit polygons' edges in runs of _RUN consecutive edges, in the body frame, each run with a
+    bounding circle and the integrals that give its whole contribution at any rotation."""
+    edges: np.ndarray     # (P, C, _RUN, 4) x, y, dx, dy
+    centre: np.ndarray    # (P, C, 2) centre of each run's bounding circle
+    radius: np.ndarray    # (P, C) its radius
+    moments: np.ndarray   # (P, C, 4) sums over the run of int x dx, int x dy, int y dx, int y dy
+    delta: np.ndarray     # (P, C, 2) sums of dx and dy over the run
+    area: np.ndarray      # (P,) signed area (counter-clockwise positive)
+    reach: np.ndarray     # (P,) farthest vertex from the origin
+
+
+def _runs(polygons: list) -> _Runs:
+    """The runs of polygons (k_i, 2), each padded by repeating its last vertex (zero-length edges add nothing)."""
+    k = -(-max(len(q) for q in polygons) // _RUN) * _RUN
+    poly = np.empty((len(polygons), k, 2))
+    for i, q in enumerate(polygons):
+        poly[i, :len(q)] = q
+        poly[i, len(q):] = q[-1]
+    p, c = len(polygons), k // _RUN
+    nxt = np.roll(poly, -1, axis=1)
+    d = nxt - poly
+    mid = 0.5 * (poly + nxt)                 # int x dy over a segment = mid_x dy, and so on
+    moments = np.stack([mid[..., 0] * d[..., 0], mid[..., 0] * d[..., 1],
+                        mid[..., 1] * d[..., 0], mid[..., 1] * d[..., 1]], axis=2)
+    ends = np.stack([poly, nxt], axis=2).reshape(p, c, 2 * _RUN, 2)
+    centre = 0.5 * (ends.min(axis=2) + ends.max(axis=2))
+    radius = np.max(np.hypot(*(ends - centre[:, :, None]).transpose(3, 0, 1, 2)), axis=2)
+    return _Runs(np.concatenate([poly, d], axis=2).reshape(p, c, _RUN, 4), centre, radius,
+                 moments.reshape(p, c, _RUN, 4).sum(axis=2), d.reshape(p, c, _RUN, 2).sum(axis=2),
+                 -np.sum(mid[..., 1] * d[..., 0], axis=1), np.max(np.hypot(poly[..., 0], poly[..., 1]), axis=1))
+
+
+def _quadrant_areas(r: _Runs, u: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+                    s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed area of unit polygon u[b], rotated by (cos, sin)[b], inside {x <= s[b], y <= t[b]}.
+
+    Green's theorem with A = -oint (y - t) dx: on the quadrant's two edges the
+    integrand vanishes (dx = 0 on x = s, y - t = 0 on y = t), so the area is the
+    sum over the polygon's edges of -int (y - t) dx over the part of each edge
+    inside the quadrant. A run of edges wholly inside adds -int y dx + t sum(dx)
+    (from its body-frame moments: with x = cX - sY, y = sX + cY, int y dx =
+    sc int X dX - s^2 int X dY + c^2 int Y dX - sc int Y dY), one wholly outside
+    nothing; only the runs the quadrant's boundary crosses are rotated and
+    integrated edge by edge (`_edge_parts`). Exact for any simple polygon.
+    """
+    c, sn = cos[:, None], sin[:, None]
+    X, Y = r.centre[u, :, 0], r.centre[u, :, 1]
+    rad = r.radius[u]
+    cx, cy = c * X - sn * Y, sn * X + c * Y
+    s_, t_ = s[:, None], t[:, None]
+    inside = (cx + rad <= s_) & (cy + rad <= t_)
+    outside = (cx - rad >= s_) | (cy - rad >= t_)
+    m, dl = r.moments[u], r.delta[u]
+    trap = c * sn * (m[..., 0] - m[..., 3]) - sn * sn * m[..., 1] + c * c * m[..., 2]
+    out = np.sum(np.where(inside, -trap + t_ * (c * dl[..., 0] - sn * dl[..., 1]), 0.0), axis=1)
+    qi, ci = np.nonzero(~inside & ~outside)
+    step = max(1, _CHUNK // _RUN)
+    for k in range(0, len(qi), step):
+        q, ch = qi[k:k + step], ci[k:k + step]
+        e = r.edges[u[q], ch]
+        cq, sq = cos[q, None], sin[q, None]
+        world = np.stack([cq * e[..., 0] - sq * e[..., 1], sq * e[..., 0] + cq * e[..., 1],
+                          cq * e[..., 2] - sq * e[..., 3], sq * e[..., 2] + cq * e[..., 3]], axis=2)
+        np.add.at(out, q, _edge_parts(world, s[q], t[q]))
+    return out
+
+
+def _rect_areas(r: _Runs, u: np.ndarray, scale: np.ndarray, angle: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Area of unit polygon u[b], scaled by scale[b] and rotated by angle[b] about the origin,
+    inside rectangle b [x0, y0, x1, y1] (same frame), m^2.
 
     Inclusion-exclusion over the rectangle's corners: Q(x1, y1) - Q(x0, y1)
-    - Q(x1, y0) + Q(x0, y0), Q the quadrant areas of `_quadrant_areas`. Corners
-    are clamped to each polygon's bounding box first (Q does not change), so
-    every term is of the polygon's own size and nothing is lost to rounding;
-    quadrants that hold none or all of a polygon are not integrated. Polygons
-    may repeat vertices (zero-length edges add nothing) to share one vertex count.
+    - Q(x1, y0) + Q(x0, y0), Q the quadrant areas (`_quadrant_areas`, in the unit
+    polygon's scale). Corners are clamped to the polygon's bounding circle first
+    (Q does not change), so every term is of the polygon's own size and nothing
+    is lost to rounding; quadrants holding none or all of the polygon are not
+    integrated, and each distinct quadrant (neighbouring profile bins share
+    corners) only once.
     """
+    reach = r.reach[u]
+    local = rects / scale[:, None]
+    xs = np.clip(local[:, [0, 2]], -reach[:, None], reach[:, None])
+    ys = np.clip(local[:, [1, 3]], -reach[:, None], reach[:, None])
+    total = np.zeros(len(rects))
+    todo = []          # (row, sign, s, t) of the quadrants to integrate
+    for (ix, iy, sign) in ((1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0), (0, 0, 1.0)):
+        s, t = xs[:, ix], ys[:, iy]
+        empty = (s <= -reach) | (t <= -reach)
+        whole = (s >= reach) & (t >= reach)
+        total += sign * np.where(whole & ~empty, r.area[u], 0.0)
+        rows = np.nonzero(~empty & ~whole)[0]
+        todo.append((rows, np.full(len(rows), sign), s[rows], t[rows]))
+    rows, signs, s, t = (np.concatenate(c) for c in zip(*todo))
+    # a quadrant is fixed by (polygon, scale, angle, s, t): integrate each distinct one once
+    key = np.stack([u[rows].astype(np.float64), scale[rows], angle[rows], s, t], axis=1)
+    uniq, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    q = rows[first]
+    value = np.empty(len(uniq))
+    cos, sin = np.cos(angle[q]), np.sin(angle[q])
+    step = max(1, _CHUNK // (8 * r.centre.shape[1]))
+    for k in range(0, len(q), step):
+        sl = slice(k, k + step)
+        value[sl] = _quadrant_areas(r, u[q[sl]], cos[sl], sin[sl], uniq[sl, 3], uniq[sl, 4])
+    np.add.at(total, rows, signs * value[inverse.reshape(-1)])
+    return np.abs(total) * scale * scale
+
+
+def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+    """Area of polygons (P, k, 2) inside rectangles (B, 4) [x0, y0, x1, y1], m^2: row b clips
+    polygon which[b] (default: polygon b) to rectangle b (exactly, `_rect_areas`)."""
     poly = np.asarray(poly, dtype=np.float64)
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
     which = np.arange(len(rects)) if which is None else np.asarray(which, dtype=np.int64)
@@ -80,48 +179,12 @@ def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray, which: np.ndarray
                          f"indices below P; got {poly.shape}, {rects.shape}, {which.shape}")
     if len(rects) == 0:
         return np.zeros(0)
-    nxt = np.roll(poly, -1, axis=1)
-    edges = np.concatenate([poly, nxt - poly], axis=2)
-    full = -0.5 * np.sum(edges[..., 2] * (nxt[..., 1] + poly[..., 1]), axis=1)   # signed area (trapezoids)
-    lo, hi = poly.min(axis=1)[which], poly.max(axis=1)[which]
-    xs = np.clip(rects[:, [0, 2]], lo[:, :1], hi[:, :1])
-    ys = np.clip(rects[:, [1, 3]], lo[:, 1:], hi[:, 1:])
-    total = np.zeros(len(rects))
-    todo = []          # (row, sign, polygon, s, t) of the quadrants to integrate
-    for (ix, iy, sign) in ((1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0), (0, 0, 1.0)):
-        s, t = xs[:, ix], ys[:, iy]
-        empty = (s <= lo[:, 0]) | (t <= lo[:, 1])
-        whole = (s >= hi[:, 0]) & (t >= hi[:, 1])
-        total += sign * np.where(whole & ~empty, full[which], 0.0)
-        rows = np.nonzero(~empty & ~whole)[0]
-        todo.append((rows, np.full(len(rows), sign), which[rows], s[rows], t[rows]))
-    rows, signs, polys, s, t = (np.concatenate(c) for c in zip(*todo))
-    # neighbouring rectangles (profile bins) share corners: integrate each distinct quadrant once
-    key = np.stack([polys.astype(np.float64), s, t], axis=1)
-    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    value = np.empty(len(uniq))
-    per_row = max(1, _CHUNK // poly.shape[1])
-    for k in range(0, len(uniq), per_row):
-        u = uniq[k:k + per_row]
-        value[k:k + per_row] = _quadrant_areas(edges[u[:, 0].astype(np.int64)], u[:, 1], u[:, 2])
-    np.add.at(total, rows, signs * value[inverse])
-    return np.abs(total)
+    return _rect_areas(_runs(list(poly)), which, np.ones(len(rects)), np.zeros(len(rects)), rects)
 
 
 def _clip_polygon_area(poly: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> float:
     """Area of a polygon (k, 2) clipped to the rectangle [x0, x1] x [y0, y1], m^2."""
     return float(clipped_polygon_areas(np.asarray(poly)[None], np.array([[x0, y0, x1, y1]]))[0])
-
-
-def _padded(polygons: list) -> np.ndarray:
-    """The polygons (k_i, 2) as one array (p, k_max, 2), each padded by repeating its first vertex."""
-    k = max(len(q) for q in polygons)
-    out = np.empty((len(polygons), k, 2))
-    for i, q in enumerate(polygons):
-        out[i, :len(q)] = q
-        out[i, len(q):] = q[0]
-    return out
 
 
 def outline_reach(outlines: GrainOutlines) -> np.ndarray:
@@ -130,21 +193,14 @@ def outline_reach(outlines: GrainOutlines) -> np.ndarray:
     return reach[outlines.index] * outlines.scale
 
 
-def world_outlines(outlines: GrainOutlines, grains: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Outlines (len(grains), k, 2) of the chosen grains rotated by their angles, relative to their centres, m."""
-    grains = np.asarray(grains, dtype=np.int64)
-    unit = _padded(outlines.polygons)[outlines.index[grains]] * outlines.scale[grains, None, None]
-    ca, sa = np.cos(angle[grains])[:, None], np.sin(angle[grains])[:, None]
-    return np.stack([ca * unit[..., 0] - sa * unit[..., 1], sa * unit[..., 0] + ca * unit[..., 1]], axis=2)
-
-
 def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray,
                         rects, reach: np.ndarray | None = None) -> np.ndarray:
     """Total grain area inside each rectangle (R, 4) [x0, y0, x1, y1], m^2, exactly.
 
     A grain whose bounding circle (`outline_reach`) lies inside a rectangle
     counts its whole area; one crossing an edge counts its outline polygon's
-    area inside (`clipped_polygon_areas`); the rest count nothing.
+    area inside (`_rect_areas`: the polygon at the grain's angle and scale); the
+    rest count nothing.
     """
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
     if np.any(rects[:, 2] < rects[:, 0]) or np.any(rects[:, 3] < rects[:, 1]):
@@ -164,10 +220,10 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
     ri, gi = np.nonzero(~inside & ~outside)
     if len(gi) == 0:
         return out
-    grains, local = np.unique(gi, return_inverse=True)
-    poly = world_outlines(outlines, grains, angle)
     shifted = rects[ri] - np.concatenate([position[gi], position[gi]], axis=1)   # the grain's frame
-    np.add.at(out, ri, clipped_polygon_areas(poly, shifted, local.reshape(-1)))
+    idx = np.asarray(outlines.index)[gi]
+    np.add.at(out, ri, _rect_areas(_runs(outlines.polygons), idx, np.asarray(outlines.scale, dtype=np.float64)[gi],
+                                   np.asarray(angle, dtype=np.float64)[gi], shifted))
     return out
 
 
