@@ -1,13 +1,15 @@
 """Time of the packing analysis (workbench.analysis) on a 3000-ellipse bed of 9 elements each.
 
-    .venv/bin/python bench/analysis_speed.py [--run RUN_DIR] [--repeat 3] [--out bench/results/analysis_speed.json]
+    .venv/bin/python bench/analysis_speed.py [--run RUN_DIR] [--area-model target|union] [--repeat 3]
+                                             [--out bench/results/analysis_speed.json]
 
 Without --run it builds the paper's grains (a = 7.5 mm, b = 2.5 mm, 9 elements,
 glass) in the paper's 0.5 m box: 91 rows of 33 ellipses lying flat, each
 tilted at random by up to 0.005 rad, pitched 0.1 % closer than touching so that
 a grain touches the grains above, below and at either tip (z = 4; 27 000
 elements; contacts found from the overlaps: this final.npz holds no contact
-list, the slower path). Times, best of --repeat after one warm-up:
+list, the slower path). --area-model union gives the grains the union of their
+elements as outline (8x the polygon vertices of the target ellipse). Times, best of --repeat after one warm-up:
 `packing_from_arrays` (outlines from the arrays), `cheap_scalars` (window,
 contacts, the summary.json columns), `analyse` (everything of the issue's items
 1-6), and the whole `analyze_run` report (load, analyse, write analysis.json,
@@ -38,10 +40,10 @@ TREE = {"name": "analysis_speed", "gravity": 9.81,
         "grains": [{"shape": "ellipse", "count": COUNT, "semi_axes": [A_SEMI, B_SEMI], "elements": ELEMENTS}]}
 
 
-def brick_bed(seed: int = 0) -> dict:
+def brick_bed(area_model: str = "target", seed: int = 0) -> dict:
     """final.npz's arrays for COUNT ellipses in rows on the floor of the box, a square lattice of grains."""
     rng = np.random.default_rng(seed)
-    shape = make_ellipse(A_SEMI, B_SEMI, ELEMENTS, 2600.0)
+    shape = make_ellipse(A_SEMI, B_SEMI, ELEMENTS, 2600.0, "spheres", area_model)
     sx, sy = 2 * A_SEMI * 0.999, 2 * B_SEMI * 0.999
     per_row = int(WIDTH // sx)
     k = np.arange(COUNT)
@@ -77,6 +79,7 @@ def best(action, repeat: int) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, help="a run folder to analyse instead of the built bed")
+    parser.add_argument("--area-model", choices=("target", "union"), default="target")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "analysis_speed.json")
     args = parser.parse_args(argv)
@@ -90,13 +93,14 @@ def main(argv: list[str] | None = None) -> dict:
                     write_text(run_dir / name, (args.run / name).read_text())
             source = str(args.run)
         else:
-            arrays = brick_bed()
+            arrays = brick_bed(args.area_model)
             output.write_config(run_dir / "config.resolved.yaml", preset.from_tree(TREE, "bench/analysis_speed.py"))
             source = "built: rows of the paper's ellipses (bench/analysis_speed.py)"
         write_npz(run_dir / "final.npz", **arrays)
         material, friction, _ = analyze.bed_material(run_dir)
         p = analysis.packing_from_arrays(arrays)
         results = {"bed": source, "grains": p.n_grains, "elements": p.n_elements,
+                   "area_model": analysis.area_model_of(p),
                    "contacts_source": "engine" if p.contact_pairs is not None else "geometry",
                    "machine": f"{platform.machine()}, {os.cpu_count()} cores, python {sys.version.split()[0]}",
                    "repeat": args.repeat}

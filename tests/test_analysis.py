@@ -230,11 +230,11 @@ def test_settled_frictionless_columns_reproduce_eq_6_7(ti_cpu):
     w, dt = run.world, run.ctl.timestep["dt"]
     m = COL_RHO * 4.0 / 3.0 * math.pi * r ** 3
     e_ref = COLS * LAYERS * m * COL_G * r
-    for _ in range(40):
+    for _ in range(50):                      # at rest to E_k < 1e-12 m g r: overlaps then within 1e-5 of static
         w.step(int(round(0.01 / dt)))
-        if sum(w.kinetic_energy()) < 1e-9 * e_ref:
+        if sum(w.kinetic_energy()) < 1e-12 * e_ref:
             break
-    assert sum(w.kinetic_energy()) < 1e-9 * e_ref, "the columns did not come to rest"
+    assert sum(w.kinetic_energy()) < 1e-12 * e_ref, "the columns did not come to rest"
     arrays = output.final_arrays(run.bed, w.state(), 0.0, run.p)
     p = A.packing_from_arrays(arrays)
     contacts = A.find_contacts(p)
