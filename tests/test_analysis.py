@@ -174,7 +174,7 @@ def test_rectangular_lattice_fabric_is_anisotropic():
     c = A.find_contacts(p)
     fab = A.fabric_tensor(c.grain_normal)
     assert fab["n"] == 11 * 12
-    assert fab["anisotropy"] == pytest.approx(2.0, abs=1e-9) and fab["direction_deg"] % 180 == pytest.approx(0.0, abs=1e-6), \
+    assert fab["anisotropy"] == pytest.approx(2.0, abs=1e-9) and fab["direction_deg"] == pytest.approx(0.0, abs=1e-6), \
         f"chains along x: anisotropy {fab['anisotropy']}, direction {fab['direction_deg']} deg, expected 2 and 0"
     # the rotated lattice: the fabric turns with it
     th = math.radians(30.0)
@@ -191,7 +191,7 @@ def test_aligned_ellipses_have_S_one():
         p = A.packing_from_arrays(ellipse_arrays(pos, np.full(len(pos), angle)))
         s, director = A.nematic_order(p.angle)
         assert s == pytest.approx(1.0, abs=1e-12), f"aligned ellipses: S = {s}, expected 1"
-        assert director == pytest.approx(angle % math.pi, abs=1e-12)
+        assert director == pytest.approx((angle + 0.5 * math.pi) % math.pi - 0.5 * math.pi, abs=1e-12)
         o = A.orientation(p, (0.0, 0.0, 0.2, 0.2))
         assert o["S_bed"] == pytest.approx(1.0, abs=1e-12) and o["histogram_counts"].sum() == 100
         assert np.count_nonzero(o["histogram_counts"]) == 1
@@ -495,6 +495,28 @@ def test_analyze_run_writes_consistent_files(tmp_path):
     assert "phi bulk" in res["table"]
     both = analyze.analyze_all(tmp_path, plots=False)
     assert len(both["runs"]) == 1 and "run" in both["table"]
+
+
+@pytest.mark.slow
+def test_a_checkpoint_is_analysed_as_the_state_it_holds(ti_cpu, tmp_path):
+    """No final.npz: the checkpoint's poses on the preset's bed give final.npz's arrays."""
+    from workbench.run import Run
+    pos = [[0.01 + 0.014 * k, 0.003 + 0.001 * k] for k in range(4)]
+    tree = explicit_tree(pos, shape="ellipse", semi_axes=[0.006, 0.002], elements=3, angles=[0.1, -0.4, 0.7, 1.2],
+                         gravity=(0.0, -9.81), walls=["left", "right", "floor"], width=0.07, height=0.05)
+    run = Run(preset.from_tree(tree, "<test>"), tmp_path)
+    output.write_config(tmp_path / "config.resolved.yaml", run.p)
+    run.start()
+    run.world.step(200)
+    run.write_checkpoint()
+    arrays, source = analyze.load_arrays(tmp_path)
+    assert source == "checkpoint.npz"
+    expect = output.final_arrays(run.bed, run.world.state(), run.s.t, run.p)
+    for key in ("cluster_position", "cluster_angle", "element_position", "element_coat", "cluster_area",
+                "element_offset", "cluster_start"):
+        assert np.allclose(arrays[key], expect[key], rtol=0, atol=1e-14), key
+    material, friction, src = analyze.bed_material(tmp_path, arrays)
+    assert "checkpoint controls" in src and material.young == run.p.material.young and friction == 0.0
 
 
 def test_bad_input_gives_clear_errors(tmp_path):

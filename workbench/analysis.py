@@ -44,7 +44,7 @@ WALL_REACH = 6.0          # wall profiles reach this far into the bed, grain siz
 LOAD_BIN = 1.0 / 16.0     # the mass-above profile behind the column load, grain sizes
 FORCE_BIN = 2.0           # height bins over which the local mean normal force <f> is taken, grain sizes
 RDF_MAX, RDF_BIN = 3.0, 0.05   # g(r): range and bin, grain sizes
-ORIENTATION_BINS = 18     # angle histogram over [0, 180) degrees: 10-degree bins
+ORIENTATION_BINS = 18     # angle histograms over 180 degrees: 10-degree bins
 RATTLER_CONTACTS = 2      # fewer load-bearing contacts than this: a rattler
 MECHANICAL_CONTACTS = 3   # fewer than this (d + 1 in 2-D): excluded from the mechanical coordination z_m
 AREA_TOLERANCE = 1e-9     # relative: a grain's recorded area is its target's or its union's to this
@@ -484,18 +484,18 @@ def wall_profiles(p: Packing, y_range, bin_size: float | None = None, reach: flo
 
 # ------------------------------------------------------------------ orientation (item 2)
 def nematic_order(angles) -> tuple[float, float]:
-    """2-D nematic order S = |<exp(2i theta)>| (1) and director (rad, in [0, pi)) of head-tail symmetric axes."""
+    """2-D nematic order S = |<exp(2i theta)>| (1) and director (rad, in [-pi/2, pi/2)) of head-tail symmetric axes."""
     angles = np.asarray(angles, dtype=np.float64)
     if angles.size == 0:
         return math.nan, math.nan
     q = np.mean(np.exp(2j * angles))
-    return float(abs(q)), float((0.5 * np.angle(q)) % math.pi)
+    return float(abs(q)), float((0.5 * np.angle(q) + 0.5 * math.pi) % math.pi - 0.5 * math.pi)
 
 
 def orientation(p: Packing, window, bins: int = ORIENTATION_BINS, bin_size: float | None = None) -> dict | None:
     """Ellipses' orientations: angle histogram, S and director (bed and window), S against height.
 
-    Angles of the major axis folded to [0, 180) degrees from the +x axis. The
+    Angles of the major axis folded to [-90, 90) degrees from the +x axis. The
     window counts grains whose centre lies in it; S against height takes the
     grains whose centre lies in the window's x-range, in bins of `bin_size`
     (m, default d) over the bed's height. None for a bed without ellipses.
@@ -505,9 +505,9 @@ def orientation(p: Packing, window, bins: int = ORIENTATION_BINS, bin_size: floa
         return None
     if bins < 1:
         raise ValueError(f"orientation: bins must be >= 1, got {bins}")
-    th = p.angle[ell] % math.pi
+    th = (p.angle[ell] + 0.5 * math.pi) % math.pi - 0.5 * math.pi
     pos = p.position[ell]
-    counts, edges = np.histogram(np.degrees(th), bins=bins, range=(0.0, 180.0))
+    counts, edges = np.histogram(np.degrees(th), bins=bins, range=(-90.0, 90.0))
     x0, y0, w, h = window
     inside = (pos[:, 0] >= x0) & (pos[:, 0] < x0 + w) & (pos[:, 1] >= y0) & (pos[:, 1] < y0 + h)
     s_bed, dir_bed = nematic_order(th)
@@ -689,23 +689,27 @@ def rattlers(n_grains: int, grain_pairs: np.ndarray, min_contacts: int) -> np.nd
         alive &= ~new
 
 
-def fabric_tensor(normals) -> dict:
-    """Fabric tensor F = <n n> (2 x 2, trace 1) of contact normals, its eigenvalues, anisotropy and direction.
+def fabric_tensor(normals, bins: int = ORIENTATION_BINS) -> dict:
+    """Fabric tensor F = <n n> (2 x 2, trace 1) of contact normals, its eigenvalues, anisotropy and
+    direction, and the normals' angle histogram over [0, 180) degrees (a density per radian).
 
     In 2-D the normal density E(theta) = (1 + a cos 2(theta - theta_f)) / (2 pi)
     has F = I/2 + (a/4)[[cos 2 theta_f, sin 2 theta_f], [sin 2 theta_f, -cos 2 theta_f]],
     so the anisotropy a = 2 (lambda_1 - lambda_2): 0 isotropic, 2 all normals
-    along one direction theta_f (degrees in [0, 180)).
+    along one direction theta_f (degrees in [-90, 90)).
     """
     n = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    counts, edges = np.histogram(np.degrees(np.arctan2(n[:, 1], n[:, 0])) % 180.0, bins=bins, range=(0.0, 180.0))
+    density = counts / max(len(n), 1) / math.radians(edges[1] - edges[0])
     if len(n) == 0:
         return {"tensor": [[math.nan] * 2] * 2, "eigenvalues": [math.nan] * 2, "anisotropy": math.nan,
-                "direction_deg": math.nan, "n": 0}
+                "direction_deg": math.nan, "n": 0, "angle_edges_deg": edges, "angle_density": density}
     f = np.einsum("ki,kj->ij", n, n) / len(n)
     w, v = np.linalg.eigh(f)
-    direction = math.degrees(math.atan2(v[1, 1], v[0, 1])) % 180.0
+    direction = (math.degrees(math.atan2(v[1, 1], v[0, 1])) + 90.0) % 180.0 - 90.0
     return {"tensor": f.tolist(), "eigenvalues": [float(w[1]), float(w[0])],
-            "anisotropy": float(2.0 * (w[1] - w[0])), "direction_deg": direction, "n": int(len(n))}
+            "anisotropy": float(2.0 * (w[1] - w[0])), "direction_deg": direction, "n": int(len(n)),
+            "angle_edges_deg": edges, "angle_density": density}
 
 
 def _in_rect(xy: np.ndarray, window) -> np.ndarray:
@@ -988,6 +992,11 @@ def cheap_scalars(p: Packing, margin: float = DEFAULT_MARGIN, friction: float | 
             "coordination": net["coordination_window"], "z_mechanical": net["z_mechanical_window"],
             "rattler_fraction": net["rattler_fraction_window"], "rattler_contacts": net["rattler_contacts"],
             "fabric_anisotropy": net["fabric_window"]["anisotropy"], "contacts_source": c.source}
+
+
+def scalars_from_arrays(arrays: dict, friction: float | None = None, margin: float = DEFAULT_MARGIN) -> dict:
+    """`cheap_scalars` of final.npz's arrays (a dict, as `output.final_arrays` returns): for the run loop."""
+    return cheap_scalars(packing_from_arrays(arrays), margin, friction)
 
 
 def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEFAULT_MARGIN,

@@ -8,7 +8,8 @@ For a finished run (its final.npz) or, failing that, its checkpoint.npz:
   phi_height (phi against height, window x-range), phi_wall_left / phi_wall_right
   (phi against distance from the wall), S_height (nematic order against height),
   orientation_histogram (grains per angle bin), coordination_bed / coordination_window
-  (fraction of grains with z contacts), force_distribution (P(f/<f>)),
+  (fraction of grains with z contacts), contact_normal_angles (density of the window's contact
+  normals' angles), force_distribution (P(f/<f>)),
   overlap_measured / overlap_expected / overlap_max / overlap_curve / overlap_curve_paper
   (delta/r against depth below the free surface), rdf (g(r) against r);
 - analysis_*.png: labelled plots of the same;
@@ -263,6 +264,9 @@ def profiles_csv(result: dict) -> str:
         dist = np.asarray(c[f"coordination_distribution_{where}"])
         rows += _rows(f"coordination_{where}", np.arange(len(dist) + 1) - 0.5, dist, "contacts (z)",
                       "1 (fraction of grains)")
+    fab = c["fabric_window"]
+    rows += _rows("contact_normal_angles", fab["angle_edges_deg"], fab["angle_density"], "deg (normal from +x)",
+                  "1/rad (probability density)")
     fd = c.get("force_distribution")
     if fd:
         rows += _rows("force_distribution", fd["edges"], fd["density"], "1 (f / <f>)", "1 (probability density)")
@@ -384,6 +388,9 @@ def _contacts_figure(result: dict):
     _grid(bx)
     fab = c["fabric_window"]
     if fab["n"]:
+        e = np.asarray(fab["angle_edges_deg"])
+        cx.bar(_centres(e), fab["angle_density"], width=np.diff(e), color="C4", alpha=0.35, edgecolor="white",
+               label=f"contact normals ({fab['n']})")
         theta = np.linspace(0.0, math.pi, 181)
         a, tf = fab["anisotropy"], math.radians(fab["direction_deg"])
         cx.plot(np.degrees(theta), (1.0 + a * np.cos(2.0 * (theta - tf))) / math.pi, color="C4",
