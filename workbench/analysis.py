@@ -381,11 +381,14 @@ def default_window(p: Packing, margin: float = DEFAULT_MARGIN, bin_size: float |
     """The default measurement window and its phi with standard error.
 
     The largest rectangle clear of the walls and of the measured free surface by
-    `margin` grain sizes (`largest_clear_rectangle`). Default 2: at a flat wall the
-    packing-fraction profile of a disordered bed oscillates with period ~d and
-    settles to the bulk within about two grain sizes (see the wall profiles of item 1),
-    and the free surface's loose top layer is one to two grains deep; a wider
-    margin only shrinks the window and raises phi's scatter. Beds too small for a
+    `margin` grain sizes (`largest_clear_rectangle`). Default 2: the layer at a
+    flat wall is the strongest deviation (phi far below the bulk within half a
+    grain size of it, then ordered layers; see the wall profiles), and the free
+    surface's loose top layer is one to two grains deep. On the seven 1000-ellipse
+    beds of the coat and restitution sweep (0.25 m box, d = 15 mm) phi at margins
+    of 1, 1.5, 2 and 3 d agreed within one to two of its standard errors (about
+    0.005), margins under 1 d took in the wall layers (up to +0.006), and wider
+    margins only shrank the window and raised the error. Beds too small for a
     rectangle of at least one grain size each way at that margin fall back to half
     the margin, then to none (the whole bed below its lowest surface column); the
     result says which (`fallback`, `margin_grains`).
@@ -411,7 +414,7 @@ def default_window(p: Packing, margin: float = DEFAULT_MARGIN, bin_size: float |
         rect = (x0, surf["bottom"], x1 - x0, max(top - surf["bottom"], 0.0))
         if rect[3] <= 0.0:
             rect = (x0, surf["bottom"], x1 - x0, float(np.max(surf["height"]) - surf["bottom"]))
-        note = f"no rectangle of at least one grain size fits even without a margin: the whole bed below its lowest surface column"
+        note = "no rectangle of at least one grain size fits even without a margin: the whole bed below its lowest surface column"
     elif fallback:
         note = f"the bed is too small for a {margin:g}-grain margin: {used:g} grain sizes used"
     else:
@@ -845,9 +848,10 @@ def overlap_profile(p: Packing, contacts: Contacts, material: BedMaterial, windo
     The overlap. The corrected Eq. (6), Hertz inverted (physics.hertz_static_overlap):
     delta = (3 F / (4 Y* sqrt(R*)))^(2/3), R* = r_i r_j / (r_i + r_j) (a wall: r),
     Y* for the grains (walls: grain-wall), contact radii (radius + coat) as the engine.
-    Depth. The free surface y_s is where a bed of the window's phi would end
-    holding the mass measured above the window's top (so depth D = y_s - y and
-    p = phi sigma_m g D agree in the bulk). Per contact: depth, measured overlap,
+    Depth. The free surface y_s is where a bed of uniform phi (the bed-wide phi
+    at the window's heights) would end holding the mass measured above the
+    window's top, so that depth D = y_s - y and p = phi sigma_m g D agree in the
+    bulk. Per contact: depth, measured overlap,
     expected overlap; binned by depth (`bin_size` m, default d): mean measured
     and expected delta/r (r = (r_i + r_j)/2, a wall: r_i), their ratio, the
     largest delta/r; the curve delta/r(D) = physics.column_overlap(r, rho, D, g,
@@ -877,7 +881,7 @@ def overlap_profile(p: Packing, contacts: Contacts, material: BedMaterial, windo
     y_gg = physics.effective_young(material.young, material.poisson, material.young, material.poisson)
     y_gw = physics.effective_young(material.young, material.poisson, material.wall_young, material.wall_poisson)
     y_eff = np.where(wall, y_gw, y_gg)
-    expected = (3.0 * load / (4.0 * y_eff * np.sqrt(r_star))) ** (2.0 / 3.0)   # physics.hertz_static_overlap
+    expected = physics.hertz_static_overlap(load, r_star, y_eff)          # Eq. (6) corrected
     measured = contacts.element_overlap
     b = d if bin_size is None else float(bin_size)
     deepest = float(np.max(depth)) if len(depth) else b
