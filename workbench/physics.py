@@ -135,7 +135,8 @@ def hertz_max_overlap(m_eff: float, r_eff: float, y_eff: float, v: float) -> flo
 
 def hertz_static_overlap(force: float, r_eff: float, y_eff: float) -> float:
     """Overlap under a static normal load: F = 4/3 Y* sqrt(R*) delta^(3/2) inverted, m (arrays too)."""
-    return (3.0 * force / (4.0 * y_eff * np.sqrt(r_eff))) ** (2.0 / 3.0)
+    delta = (3.0 * force / (4.0 * y_eff * np.sqrt(r_eff))) ** (2.0 / 3.0)
+    return float(delta) if np.ndim(delta) == 0 else delta
 
 
 # --- time step ---------------------------------------------------------------------
