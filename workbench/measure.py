@@ -4,32 +4,227 @@ The paper (Sec. 5) calls alpha = sum A_e,i / A_s the "void fraction"; it is
 the *solid* (packing) fraction phi. We report phi (and 1 - phi), computed
 - the paper's way: the whole area of every grain whose centre lies in the window;
 - exactly: every grain's area clipped to the window (polygon outlines scaled to
-  the exact area, clipped by Sutherland-Hodgman).
+  the exact area, `workbench.shapes.outline_polygon`; the part of each outline
+  in a rectangle by Green's theorem, `clipped_polygon_areas`).
+
+`areas_in_rectangles` is the one implementation of clipped grain areas: the
+packing fraction here and every profile of `workbench.analysis` use it.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, NamedTuple
+
 import numpy as np
 
-from .bed import Bed
+if TYPE_CHECKING:   # annotations only: importing the bed would start Taichi (fields.world)
+    from .bed import Bed
+
+_CHUNK = 1 << 20    # polygon edges evaluated per batch (memory: a few arrays of this many floats)
+
+
+class GrainOutlines(NamedTuple):
+    """Every grain's outline, as `Bed` holds them: a few unit polygons shared by many grains."""
+    polygons: list            # (k_i, 2) body-frame outline polygons, each counter-clockwise
+    index: np.ndarray         # (n,) which polygon each grain uses
+    scale: np.ndarray         # (n,) the polygon's scale for each grain (disks: the radius)
+    area: np.ndarray          # (n,) the area each grain counts, m^2 (the scaled polygon's area)
+
+
+def bed_outlines(bed: Bed) -> GrainOutlines:
+    """The bed's grain outlines (Bed.outlines per group, scaled per cluster)."""
+    return GrainOutlines(bed.outlines, bed.cluster_group, bed.outline_scale, bed.cluster_area)
+
+
+def _edge_parts(edges: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """-int (y - t) dx over the part of each edge inside the quadrant {x <= s, y <= t}, m^2.
+
+    edges: (B, L, 4) as (x, y, dx, dy) from one vertex to the next; s, t: (B,).
+    The part of a segment inside a quadrant is one parameter interval [lo, hi].
+    """
+    px, py, dx, dy = edges[..., 0], edges[..., 1], edges[..., 2], edges[..., 3]
+    s, t = s[:, None], t[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (s - px) / dx
+        uy = (t - py) / dy
+    hi = np.where(dx > 0.0, np.minimum(1.0, ux), 1.0)
+    lo = np.where(dx < 0.0, np.maximum(0.0, ux), 0.0)
+    hi = np.where(dy > 0.0, np.minimum(hi, uy), hi)
+    lo = np.where(dy < 0.0, np.maximum(lo, uy), lo)
+    hi = np.where((dy == 0.0) & (py > t), lo, hi)      # a horizontal edge above the quadrant
+    hi = np.maximum(hi, lo)
+    part = dx * ((py - t) * (hi - lo) + 0.5 * dy * (hi * hi - lo * lo))
+    return -np.sum(np.where(dx == 0.0, 0.0, part), axis=1)
+
+
+_RUN = 16    # edges per run: a quadrant's boundary crosses few runs; the others are summed whole or skipped
+
+
+class _Runs(NamedTuple):
+    """Unit polygons' edges in runs of _RUN consecutive edges, in the body frame, each run with a
+    bounding circle and the integrals that give its whole contribution at any rotation."""
+    edges: np.ndarray     # (P, C, _RUN, 4) x, y, dx, dy
+    centre: np.ndarray    # (P, C, 2) centre of each run's bounding circle
+    radius: np.ndarray    # (P, C) its radius
+    moments: np.ndarray   # (P, C, 4) sums over the run of int x dx, int x dy, int y dx, int y dy
+    delta: np.ndarray     # (P, C, 2) sums of dx and dy over the run
+    area: np.ndarray      # (P,) signed area (counter-clockwise positive)
+    reach: np.ndarray     # (P,) farthest vertex from the origin
+
+
+def _runs(polygons: list) -> _Runs:
+    """The runs of polygons (k_i, 2), each padded by repeating its last vertex (zero-length edges add nothing)."""
+    k = -(-max(len(q) for q in polygons) // _RUN) * _RUN
+    poly = np.empty((len(polygons), k, 2))
+    for i, q in enumerate(polygons):
+        poly[i, :len(q)] = q
+        poly[i, len(q):] = q[-1]
+    p, c = len(polygons), k // _RUN
+    nxt = np.roll(poly, -1, axis=1)
+    d = nxt - poly
+    mid = 0.5 * (poly + nxt)                 # int x dy over a segment = mid_x dy, and so on
+    moments = np.stack([mid[..., 0] * d[..., 0], mid[..., 0] * d[..., 1],
+                        mid[..., 1] * d[..., 0], mid[..., 1] * d[..., 1]], axis=2)
+    ends = np.stack([poly, nxt], axis=2).reshape(p, c, 2 * _RUN, 2)
+    centre = 0.5 * (ends.min(axis=2) + ends.max(axis=2))
+    radius = np.max(np.hypot(*(ends - centre[:, :, None]).transpose(3, 0, 1, 2)), axis=2)
+    return _Runs(np.concatenate([poly, d], axis=2).reshape(p, c, _RUN, 4), centre, radius,
+                 moments.reshape(p, c, _RUN, 4).sum(axis=2), d.reshape(p, c, _RUN, 2).sum(axis=2),
+                 -np.sum(mid[..., 1] * d[..., 0], axis=1), np.max(np.hypot(poly[..., 0], poly[..., 1]), axis=1))
+
+
+def _quadrant_areas(r: _Runs, u: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+                    s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed area of unit polygon u[b], rotated by (cos, sin)[b], inside {x <= s[b], y <= t[b]}.
+
+    Green's theorem with A = -oint (y - t) dx: on the quadrant's two edges the
+    integrand vanishes (dx = 0 on x = s, y - t = 0 on y = t), so the area is the
+    sum over the polygon's edges of -int (y - t) dx over the part of each edge
+    inside the quadrant. A run of edges wholly inside adds -int y dx + t sum(dx)
+    (from its body-frame moments: with x = cX - sY, y = sX + cY, int y dx =
+    sc int X dX - s^2 int X dY + c^2 int Y dX - sc int Y dY), one wholly outside
+    nothing; only the runs the quadrant's boundary crosses are rotated and
+    integrated edge by edge (`_edge_parts`). Exact for any simple polygon.
+    """
+    c, sn = cos[:, None], sin[:, None]
+    X, Y = r.centre[u, :, 0], r.centre[u, :, 1]
+    rad = r.radius[u]
+    cx, cy = c * X - sn * Y, sn * X + c * Y
+    s_, t_ = s[:, None], t[:, None]
+    inside = (cx + rad <= s_) & (cy + rad <= t_)
+    outside = (cx - rad >= s_) | (cy - rad >= t_)
+    m, dl = r.moments[u], r.delta[u]
+    trap = c * sn * (m[..., 0] - m[..., 3]) - sn * sn * m[..., 1] + c * c * m[..., 2]
+    out = np.sum(np.where(inside, -trap + t_ * (c * dl[..., 0] - sn * dl[..., 1]), 0.0), axis=1)
+    qi, ci = np.nonzero(~inside & ~outside)
+    step = max(1, _CHUNK // _RUN)
+    for k in range(0, len(qi), step):
+        q, ch = qi[k:k + step], ci[k:k + step]
+        e = r.edges[u[q], ch]
+        cq, sq = cos[q, None], sin[q, None]
+        world = np.stack([cq * e[..., 0] - sq * e[..., 1], sq * e[..., 0] + cq * e[..., 1],
+                          cq * e[..., 2] - sq * e[..., 3], sq * e[..., 2] + cq * e[..., 3]], axis=2)
+        np.add.at(out, q, _edge_parts(world, s[q], t[q]))
+    return out
+
+
+def _rect_areas(r: _Runs, u: np.ndarray, scale: np.ndarray, angle: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Area of unit polygon u[b], scaled by scale[b] and rotated by angle[b] about the origin,
+    inside rectangle b [x0, y0, x1, y1] (same frame), m^2.
+
+    Inclusion-exclusion over the rectangle's corners: Q(x1, y1) - Q(x0, y1)
+    - Q(x1, y0) + Q(x0, y0), Q the quadrant areas (`_quadrant_areas`, in the unit
+    polygon's scale). Corners are clamped to the polygon's bounding circle first
+    (Q does not change), so every term is of the polygon's own size and nothing
+    is lost to rounding; quadrants holding none or all of the polygon are not
+    integrated, and each distinct quadrant (neighbouring profile bins share
+    corners) only once.
+    """
+    reach = r.reach[u]
+    local = rects / scale[:, None]
+    xs = np.clip(local[:, [0, 2]], -reach[:, None], reach[:, None])
+    ys = np.clip(local[:, [1, 3]], -reach[:, None], reach[:, None])
+    total = np.zeros(len(rects))
+    todo = []          # (row, sign, s, t) of the quadrants to integrate
+    for (ix, iy, sign) in ((1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0), (0, 0, 1.0)):
+        s, t = xs[:, ix], ys[:, iy]
+        empty = (s <= -reach) | (t <= -reach)
+        whole = (s >= reach) & (t >= reach)
+        total += sign * np.where(whole & ~empty, r.area[u], 0.0)
+        rows = np.nonzero(~empty & ~whole)[0]
+        todo.append((rows, np.full(len(rows), sign), s[rows], t[rows]))
+    rows, signs, s, t = (np.concatenate(c) for c in zip(*todo))
+    # a quadrant is fixed by (polygon, scale, angle, s, t): integrate each distinct one once
+    key = np.stack([u[rows].astype(np.float64), scale[rows], angle[rows], s, t], axis=1)
+    uniq, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    q = rows[first]
+    value = np.empty(len(uniq))
+    cos, sin = np.cos(angle[q]), np.sin(angle[q])
+    step = max(1, _CHUNK // (8 * r.centre.shape[1]))
+    for k in range(0, len(q), step):
+        sl = slice(k, k + step)
+        value[sl] = _quadrant_areas(r, u[q[sl]], cos[sl], sin[sl], uniq[sl, 3], uniq[sl, 4])
+    np.add.at(total, rows, signs * value[inverse.reshape(-1)])
+    return np.abs(total) * scale * scale
+
+
+def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+    """Area of polygons (P, k, 2) inside rectangles (B, 4) [x0, y0, x1, y1], m^2: row b clips
+    polygon which[b] (default: polygon b) to rectangle b (exactly, `_rect_areas`)."""
+    poly = np.asarray(poly, dtype=np.float64)
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    which = np.arange(len(rects)) if which is None else np.asarray(which, dtype=np.int64)
+    if poly.ndim != 3 or poly.shape[2] != 2 or len(which) != len(rects) or \
+            (len(which) and (which.min() < 0 or which.max() >= len(poly))):
+        raise ValueError(f"clipped_polygon_areas: polygons must be (P, k, 2), rectangles (B, 4) and which (B,) "
+                         f"indices below P; got {poly.shape}, {rects.shape}, {which.shape}")
+    if len(rects) == 0:
+        return np.zeros(0)
+    return _rect_areas(_runs(list(poly)), which, np.ones(len(rects)), np.zeros(len(rects)), rects)
 
 
 def _clip_polygon_area(poly: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> float:
-    """Area of a polygon (k, 2) clipped to the rectangle [x0, x1] x [y0, y1] (Sutherland-Hodgman)."""
-    for axis, bound, sign in ((0, x0, 1.0), (0, x1, -1.0), (1, y0, 1.0), (1, y1, -1.0)):
-        if len(poly) == 0:
-            return 0.0
-        v = sign * (poly[:, axis] - bound)
-        nxt, vn = np.roll(poly, -1, axis=0), np.roll(v, -1)
-        inside, inside_n = v >= 0.0, vn >= 0.0
-        cross = inside != inside_n
-        t = np.where(cross, v / np.where(cross, v - vn, 1.0), 0.0)
-        inter = poly + t[:, None] * (nxt - poly)
-        pts = np.stack([poly, inter], axis=1).reshape(-1, 2)
-        poly = pts[np.stack([inside, cross], axis=1).reshape(-1)]
-    if len(poly) < 3:
-        return 0.0
-    x, y = poly[:, 0], poly[:, 1]
-    return abs(0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
+    """Area of a polygon (k, 2) clipped to the rectangle [x0, x1] x [y0, y1], m^2."""
+    return float(clipped_polygon_areas(np.asarray(poly)[None], np.array([[x0, y0, x1, y1]]))[0])
+
+
+def outline_reach(outlines: GrainOutlines) -> np.ndarray:
+    """Each grain's farthest outline vertex from its centre, m (a bounding circle of the polygon)."""
+    reach = np.array([float(np.max(np.hypot(q[:, 0], q[:, 1]))) for q in outlines.polygons])
+    return reach[outlines.index] * outlines.scale
+
+
+def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray,
+                        rects, reach: np.ndarray | None = None) -> np.ndarray:
+    """Total grain area inside each rectangle (R, 4) [x0, y0, x1, y1], m^2, exactly.
+
+    A grain whose bounding circle (`outline_reach`) lies inside a rectangle
+    counts its whole area; one crossing an edge counts its outline polygon's
+    area inside (`_rect_areas`: the polygon at the grain's angle and scale); the
+    rest count nothing.
+    """
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    if np.any(rects[:, 2] < rects[:, 0]) or np.any(rects[:, 3] < rects[:, 1]):
+        raise ValueError(f"areas_in_rectangles: every rectangle needs x0 <= x1 and y0 <= y1, got {rects.tolist()}")
+    position = np.asarray(position, dtype=np.float64)
+    rb = outline_reach(outlines) if reach is None else reach
+    out = np.zeros(len(rects))
+    if len(position) == 0 or len(rects) == 0:
+        return out
+    cx, cy = position[:, 0], position[:, 1]
+    r0, r1 = rects[:, None, :2], rects[:, None, 2:]
+    lo = np.stack([cx - rb, cy - rb], axis=1)[None]
+    hi = np.stack([cx + rb, cy + rb], axis=1)[None]
+    inside = np.all((lo >= r0) & (hi <= r1), axis=2)
+    outside = np.any((hi <= r0) | (lo >= r1), axis=2)
+    out += inside.astype(np.float64) @ outlines.area
+    ri, gi = np.nonzero(~inside & ~outside)
+    if len(gi) == 0:
+        return out
+    shifted = rects[ri] - np.concatenate([position[gi], position[gi]], axis=1)   # the grain's frame
+    idx = np.asarray(outlines.index)[gi]
+    np.add.at(out, ri, _rect_areas(_runs(outlines.polygons), idx, np.asarray(outlines.scale, dtype=np.float64)[gi],
+                                   np.asarray(angle, dtype=np.float64)[gi], shifted))
+    return out
 
 
 def packing_fraction(bed: Bed, position: np.ndarray, angle: np.ndarray,
@@ -41,16 +236,7 @@ def packing_fraction(bed: Bed, position: np.ndarray, angle: np.ndarray,
     cx, cy = position[:, 0], position[:, 1]
     centre_in = (cx >= x0) & (cx < x1) & (cy >= y0) & (cy < y1)
     paper = float(np.sum(area[centre_in])) / (w * h)
-    rb = bed.cluster_semi_axes[:, 0]
-    inside = (cx - rb >= x0) & (cx + rb <= x1) & (cy - rb >= y0) & (cy + rb <= y1)
-    outside = (cx + rb <= x0) | (cx - rb >= x1) | (cy + rb <= y0) | (cy - rb >= y1)
-    total = float(np.sum(area[inside]))
-    for c in np.nonzero(~inside & ~outside)[0]:
-        ca, sa = np.cos(angle[c]), np.sin(angle[c])
-        local = bed.grain_outline(c)
-        poly = np.stack([ca * local[:, 0] - sa * local[:, 1] + cx[c],
-                         sa * local[:, 0] + ca * local[:, 1] + cy[c]], axis=1)
-        total += _clip_polygon_area(poly, x0, y0, x1, y1)
+    total = float(areas_in_rectangles(bed_outlines(bed), position, angle, [[x0, y0, x1, y1]])[0])
     return total / (w * h), paper
 
 
