@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench import analysis, analyze, output, preset
+from workbench import analysis, analyze, preset, rundir
 from workbench.atomic import write_npz, write_text
 from workbench.shapes import make_ellipse
 
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> dict:
             source = str(args.run)
         else:
             arrays = brick_bed(args.area_model)
-            output.write_config(run_dir / "config.resolved.yaml", preset.from_tree(TREE, "bench/analysis_speed.py"))
+            rundir.write_config(run_dir / "config.resolved.yaml", preset.from_tree(TREE, "bench/analysis_speed.py"))
             source = "built: rows of the paper's ellipses (bench/analysis_speed.py)"
         write_npz(run_dir / "final.npz", **arrays)
         material, friction, _ = analyze.bed_material(run_dir)
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> dict:
         results["analyze_run_with_plots"] = best(lambda: analyze.analyze_run(run_dir), args.repeat)
         report = analyze.analyze_run(run_dir)
         results["scalars"] = report["scalars"]
-    write_text(args.out, json.dumps(output._clean(results), indent=2) + "\n")
+    write_text(args.out, json.dumps(rundir._clean(results), indent=2) + "\n")
     for key in ("packing_from_arrays", "cheap_scalars", "analyse", "analyze_run_with_plots"):
         print(f"{key:>24}: {results[key]['wall_s']:.3f} s wall, {results[key]['cpu_s']:.3f} s CPU (best of {args.repeat})")
     print(f"{p.n_grains} grains, {p.n_elements} elements; written to {args.out}")

@@ -25,7 +25,7 @@ import pytest
 
 from helpers import explicit_tree, make_run
 from workbench import analysis as A
-from workbench import analyze, output, physics, preset, shapes
+from workbench import analyze, physics, preset, rundir, shapes
 from workbench.errors import WorkbenchError
 from workbench.measure import areas_in_rectangles, packing_fraction
 
@@ -235,7 +235,7 @@ def test_settled_frictionless_columns_reproduce_eq_6_7(ti_cpu):
         if sum(w.kinetic_energy()) < 1e-12 * e_ref:
             break
     assert sum(w.kinetic_energy()) < 1e-12 * e_ref, "the columns did not come to rest"
-    arrays = output.final_arrays(run.bed, w.state(), 0.0, run.p)
+    arrays = rundir.final_arrays(run.bed, w.state(), 0.0, run.p)
     p = A.packing_from_arrays(arrays)
     contacts = A.find_contacts(p)
     engine = {tuple(int(v) for v in row) for row in w.contacts()}
@@ -387,7 +387,7 @@ def test_outlines_from_final_npz_give_the_runs_phi(model):
     state = {"cluster_position": bed.position, "cluster_angle": bed.angle, "cluster_velocity": bed.velocity,
              "cluster_omega": bed.omega, "element_coat": np.zeros(bed.n_elements),
              "element_position": bed.position[e_cl] + np.stack([c * off, s * off], axis=1)}
-    p = A.packing_from_arrays(output.final_arrays(bed, state, 0.0, pre))
+    p = A.packing_from_arrays(rundir.final_arrays(bed, state, 0.0, pre))
     assert p.area_model[0]["area_model"] == model and A.area_model_of(p) == model
     for window in ((0.005, 0.003, 0.07, 0.02), (0.0, 0.0, 0.1, 0.05)):
         x0, y0, w, h = window
@@ -470,7 +470,7 @@ def test_analyze_run_writes_consistent_files(tmp_path):
     run.mkdir()
     np.savez(run / "final.npz", **p_arrays)
     tree = explicit_tree([[0.05, 0.05]], young=3e7, density=RHO, friction=0.0, gravity=(0.0, -9.81))
-    output.write_config(run / "config.resolved.yaml", preset.from_tree(tree, "<test>"))
+    rundir.write_config(run / "config.resolved.yaml", preset.from_tree(tree, "<test>"))
     res = analyze.analyze_run(run)
     data = json.loads((run / "analysis.json").read_text())
     p = A.packing_from_arrays(p_arrays)
@@ -505,13 +505,13 @@ def test_a_checkpoint_is_analysed_as_the_state_it_holds(ti_cpu, tmp_path):
     tree = explicit_tree(pos, shape="ellipse", semi_axes=[0.006, 0.002], elements=3, angles=[0.1, -0.4, 0.7, 1.2],
                          gravity=(0.0, -9.81), walls=["left", "right", "floor"], width=0.07, height=0.05)
     run = Run(preset.from_tree(tree, "<test>"), tmp_path)
-    output.write_config(tmp_path / "config.resolved.yaml", run.p)
+    rundir.write_config(tmp_path / "config.resolved.yaml", run.p)
     run.start()
     run.world.step(200)
     run.write_checkpoint()
     arrays, source = analyze.load_arrays(tmp_path)
     assert source == "checkpoint.npz"
-    expect = output.final_arrays(run.bed, run.world.state(), run.s.t, run.p)
+    expect = rundir.final_arrays(run.bed, run.world.state(), run.s.t, run.p)
     for key in ("cluster_position", "cluster_angle", "element_position", "element_coat", "cluster_area",
                 "element_offset", "cluster_start"):
         assert np.allclose(arrays[key], expect[key], rtol=0, atol=1e-14), key

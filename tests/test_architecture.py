@@ -35,6 +35,9 @@ def test_every_preset_kind_has_a_registered_protocol_and_every_stage_a_colour():
     for kind, cls in protocols.REGISTRY.items():
         assert cls.kind == kind
     assert set(STAGE_COLORS) == set(STAGE_NAMES), "the renderer colours exactly the stages plans use"
+    from workbench.render import COLOR_MODES
+    for mode in COLOR_MODES:      # every colour mode the renderer has is a valid preset value
+        preset.from_tree({"grains": [{"radius": 0.001}], "render": {"color": mode}})
 
 
 def test_no_module_outside_protocols_tests_the_kind_string():
@@ -138,6 +141,14 @@ def test_documented_defaults_are_the_defaults_the_code_applies(ti_cpu):
         assert opts.skin == pytest.approx(factor * float(np.mean(r)), rel=1e-12), name
         assert opts.max_neighbours == slots, name
         assert opts.serial_below == serial, name
+
+
+def test_one_default_window_margin():
+    """The preset's measure.margin, the analysis's and `workbench analyze --margin` agree."""
+    from workbench import analysis
+    from workbench.cli import build_parser
+    args = build_parser().parse_args(["analyze", "somewhere"])
+    assert preset.Measure().margin == analysis.DEFAULT_MARGIN == args.margin
 
 
 def test_every_cli_option_has_help_and_version_prints():

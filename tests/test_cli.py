@@ -64,12 +64,18 @@ def test_run_writes_what_the_spec_names(tmp_path):
     mean, sd = 1e-4 * mass.sum(), 1e-4 * np.sqrt(np.sum(mass ** 2))
     assert abs(ek[0] - mean) < 4.0 * sd, f"E_k(0) = {ek[0]:.4e} J, expected {mean:.4e} +- 4 x {sd:.2e} J (jitter 0.01 m/s)"
 
-    # phi from final.npz in the window of summary.json: the window is the whole expected bed
-    # (tiny_disks has no square 3 grain sizes clear of walls and surface), D = sum A / (W x 0.82)
+    # phi from final.npz in the window of summary.json: the bed has not settled by 0.15 s, so the
+    # window is the expected one, the rectangle measure.margin = 2 grain sizes (d = mean 2r) clear
+    # of the side walls, the floor and the expected surface D = sum A / (W x 0.82)
     area = np.pi * r_el ** 2
     depth = float(area.sum()) / (0.05 * 0.82)
     assert s["bed_depth"] == pytest.approx(depth, rel=1e-12)
-    assert s["window"] == pytest.approx([0.0, 0.0, 0.05, depth], rel=1e-12), f"window {s['window']}"
+    d = float(np.mean(2.0 * r_el))
+    margin = next(m for m in (2.0 * d, d) if 0.05 - 2 * m >= d and depth - 2 * m >= d)
+    assert margin == d, "tiny_disks is too shallow for 2 d: half the margin"
+    assert s["window_source"] == "expected"
+    assert s["window"] == pytest.approx([margin, margin, 0.05 - 2 * margin, depth - 2 * margin], rel=1e-12), \
+        f"window {s['window']}"
     x0, y0, w, h = s["window"]
     p = f["element_position"]
     exact = sum(circle_rect_area(px, py, r, x0, y0, x0 + w, y0 + h) for (px, py), r in zip(p, r_el)) / (w * h)
@@ -277,6 +283,39 @@ def test_compare_writes_the_figure_6_comparison(tmp_path):
         s = json.loads((Path(row["run_dir"]) / "summary.json").read_text())
         assert row["packing_fraction"] == s["packing_fraction"]
     assert (out / "comparison.png").stat().st_size > 10_000
+    assert (out / "profiles.png").stat().st_size > 10_000, "the runs' profiles overlaid"
+    for row in doc["runs"]:
+        assert (Path(row["run_dir"]) / "profiles.csv").exists()
     r2 = _run(["compare", "presets/tiny_disks.yaml", "presets/tiny_saa.yaml", "--out", str(out), "--no-render",
                "--set", "stop.max_time=0.2"])
     assert r2.returncode == 0 and r2.stdout.count("reusing the finished run") == 2
+
+
+def test_analyze_a_run_and_a_folder_of_runs(tmp_path):
+    """workbench analyze: analysis.json, profiles.csv and plots in the run folder; the summary's
+    structure scalars are the analysis's own (same final.npz, same window); --all tabulates a
+    folder; a folder without a run exits 2 naming it."""
+    out = tmp_path / "runs" / "ica"
+    r = _run(["run", "presets/tiny_ica.yaml", "--out", str(out), "--no-render"])
+    assert r.returncode == 0, r.stderr
+    r = _run(["analyze", str(out)])
+    assert r.returncode == 0, r.stderr
+    assert "phi bulk" in r.stdout and "z_m" in r.stdout
+    doc = json.loads((out / "analysis.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("phi_bulk", "phi_bulk_se", "nematic_order", "z_mechanical", "rattler_fraction", "fabric_anisotropy"):
+        assert summary["structure"][key] == pytest.approx(doc["scalars"][key], rel=1e-12, abs=1e-15), key
+    assert summary["structure"]["contacts_source"] == "engine", "final.npz carries the engine's contacts"
+    # the packed criterion's window was measured on the bed when it began to settle: the
+    # settled bed's own default window, to within a fraction of a grain
+    from workbench import analysis
+    packing = analysis.packing_from_arrays(dict(np.load(out / "final.npz")))
+    assert summary["window_source"] == "measured" and summary["packed"]
+    assert np.allclose(summary["window"], doc["window"]["window"], rtol=0, atol=0.25 * analysis.grain_size(packing))
+    assert doc["contacts"]["source"] == "engine"
+    for name in ("profiles.csv", "analysis_profiles.png", "analysis_contacts.png", "analysis_orientation.png"):
+        assert (out / name).stat().st_size > 1000, name
+    r = _run(["analyze", str(tmp_path / "runs"), "--all"])
+    assert r.returncode == 0 and "ica" in r.stdout and "phi_bulk" in r.stdout, r.stdout + r.stderr
+    r = _run(["analyze", str(tmp_path / "nowhere")])
+    assert r.returncode == 2 and "nowhere" in r.stderr and "Traceback" not in r.stderr

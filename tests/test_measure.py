@@ -9,7 +9,7 @@
   for grains placed at known overlaps, in the engine and in the run's time series.
 - workbench.measure.SteadyCriterion (the release and packed criteria): which measurements
   its window holds, strict thresholds, restarts, latching.
-- workbench.bed.auto_window: the square 3 grain sizes clear of walls and surface, else the bed.
+- workbench.bed.auto_window: the rectangle measure.margin grain sizes clear of walls and expected surface.
 - workbench.shapes: the equispaced inscribed placement (PHYSICS.md), union
   integrals against closed forms, masses and inertias from the shape (never the
   sum of overlapping elements).
@@ -272,29 +272,23 @@ def test_steady_criterion_window_reaches_back_to_its_start():
 
 
 # ------------------------------------------------------------------ the measurement window
-def test_auto_window_is_a_square_clear_of_walls_and_surface():
-    """measure.window unset: the largest square 3 grain sizes (3 x 2 r_max) clear of the side walls,
-    the floor and the free surface of a bed of depth D, centred; for a bed too small for one, the
-    whole expected bed [0, W] x [0, min(D, H)]."""
+def test_auto_window_is_the_rectangle_clear_of_walls_and_expected_surface():
+    """measure.window unset, before the bed settles: the largest rectangle measure.margin grain sizes
+    (d = mean 2a) clear of the side walls, the floor and the expected surface at depth D; half the
+    margin where no d x d rectangle fits; else the whole expected bed [0, W] x [0, min(D, H)]."""
     tree = preset.read_tree("presets/tiny_disks.yaml")
     bed = build_bed(preset.from_tree(tree, "<test>"))
-    margin = 3.0 * 2.0 * float(np.max(bed.topology.element_radius))
-    assert margin == pytest.approx(3.0 * 2.0 * float(np.max(bed.cluster_semi_axes[:, 0])), rel=1e-12)
+    d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
+    assert d == pytest.approx(float(np.mean(2.0 * bed.topology.element_radius)), rel=1e-12)
     W, H = 0.05, 0.12
-    depth = float(np.sum(bed.cluster_area)) / (W * 0.82)
-    assert depth < 2 * margin, "tiny_disks has no clear square"
-    assert auto_window(bed, depth) == pytest.approx((0.0, 0.0, W, depth), rel=1e-12)
-    tree["container"]["width"] = 1.5 * margin       # too narrow for a square at any depth
-    bed = build_bed(preset.from_tree(tree, "<test>"))
-    assert auto_window(bed, 0.5) == pytest.approx((0.0, 0.0, 1.5 * margin, H), rel=1e-12), "never above the walls"
-    tree["container"]["width"] = 0.3
-    bed = build_bed(preset.from_tree(tree, "<test>"))
-    for depth in (0.1, 0.5):                  # side set by the depth, then by the width
-        side = min(0.3, depth) - 2 * margin
+    for depth, m in ((0.1, 2 * d), (5.5 * d, 2 * d), (4.5 * d, d)):     # full margin, then half of it
         x0, y0, w, h = auto_window(bed, depth)
-        assert (x0, y0, w, h) == pytest.approx((0.5 * (0.3 - side), margin, side, side), rel=1e-12), \
-            f"D = {depth} m: window {(x0, y0, w, h)}, expected a {side:.4f} m square {margin:.4f} m clear"
-        assert x0 >= margin - 1e-12 and 0.3 - (x0 + w) >= margin - 1e-12 and depth - (y0 + h) >= margin - 1e-12
+        assert (x0, y0, w, h) == pytest.approx((m, m, W - 2 * m, depth - 2 * m), rel=1e-12), \
+            f"D = {depth / d:.1f} d: window {(x0, y0, w, h)}, expected {m / d:g} d clear"
+    assert auto_window(bed, 2.5 * d) == pytest.approx((0.0, 0.0, W, 2.5 * d), rel=1e-12), "no d x d room"
+    assert auto_window(bed, 0.5) == pytest.approx((2 * d, 2 * d, W - 4 * d, H - 4 * d), rel=1e-12), \
+        "never above the walls"
+    assert auto_window(bed, 0.1, margin=3.0) == pytest.approx((3 * d, 3 * d, W - 6 * d, 0.1 - 6 * d), rel=1e-12)
 
 
 # ------------------------------------------------------------------ shapes

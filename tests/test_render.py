@@ -138,8 +138,20 @@ def test_cluster_colours_are_stable_and_differ_between_neighbours():
     assert min(np.abs(a - COAT_COLOR).sum(axis=1)) > 0.2, "no grain may look like a coat"
 
 
+def test_orientation_colours_follow_the_major_axis_modulo_180_degrees():
+    import dataclasses
+    from workbench.render import element_colors
+    snap = make_snapshot([[0.01, 0.01], [0.03, 0.01], [0.05, 0.01], [0.07, 0.01]], 0.004)
+    snap = dataclasses.replace(snap, cluster_angle=np.array([0.0, np.pi, np.pi / 2, -np.pi / 2]))
+    colors, legend = element_colors(snap, "orientation")
+    assert "major axis" in legend
+    assert np.abs(colors[0] - colors[1]).max() < 0.02, "an axis at 0 and at 180 deg is the same axis"
+    assert np.abs(colors[2] - colors[3]).max() < 0.02, "90 and -90 deg likewise"
+    assert np.abs(colors[0] - colors[2]).sum() > 0.3, "perpendicular axes look different"
+
+
 def test_unknown_colour_mode_is_rejected_with_the_choices():
-    with pytest.raises(ValueError, match="cluster, speed, contacts, stage"):
+    with pytest.raises(ValueError, match="cluster, speed, contacts, orientation, stage"):
         render.ScenePainter(SIZE, color_mode="rainbow")
 
 

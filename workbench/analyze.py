@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis as A
-from . import atomic, output, preset
+from . import atomic, preset, rundir
 from .errors import WorkbenchError
 from .plots import _figure, _grid, _no_data, _save
 
@@ -82,7 +82,7 @@ def _checkpoint_arrays(run_dir: Path) -> dict:
     state = {"cluster_position": x, "cluster_angle": th, "cluster_velocity": data["world_v"].astype(np.float64),
              "cluster_omega": data["world_omega"].astype(np.float64), "element_position": epos,
              "element_coat": data["coat"].astype(np.float64)}
-    arrays = output.final_arrays(bed, state, float(meta["run"]["t"]), p)
+    arrays = rundir.final_arrays(bed, state, float(meta["run"]["t"]), p)
     arrays["_controls"] = meta.get("controls", {})
     return arrays
 
@@ -161,7 +161,7 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     t3 = time.perf_counter()
     result["timing_s"] = {"load": t1 - t0, "analysis": t2 - t1, "write_and_plot": t3 - t2}
     result["files"] = [str(f) for f in [run_dir / "analysis.json", *files]]
-    output.write_summary(run_dir / "analysis.json", _jsonable(result))
+    rundir.write_summary(run_dir / "analysis.json", _jsonable(result))
     table = format_table(result)
     return result | {"table": table}
 

@@ -337,15 +337,20 @@ def build_bed(p: Preset, coat_ratio=None) -> Bed:
     )
 
 
-def auto_window(bed: Bed, depth: float) -> tuple[float, float, float, float]:
-    """The largest square far from walls and the free surface (3 grain sizes clear) of a bed of depth D, m.
+def auto_window(bed: Bed, depth: float, margin: float = 2.0) -> tuple[float, float, float, float]:
+    """The window before the bed has settled, m: the largest rectangle `margin` grain sizes clear of
+    the side walls, the floor and the expected free surface of a bed of depth D.
 
-    The paper (Sec. 5) measures in a 100 mm square "far away from the free
-    surface"; for beds too small for a clear square, the whole expected bed.
+    d, the grain size, is the mean of the grains' largest dimension 2a (as workbench.analysis).
+    A bed too small for a rectangle of at least d x d at that margin gets half the margin,
+    then the whole expected bed [0, W] x [0, min(D, H)]. Once the bed settles, the run
+    measures the window on the bed itself (workbench.analysis.default_window).
     """
-    W = bed.container[0]
-    margin = 3.0 * float(np.max(2 * bed.cluster_semi_axes[:, 0]))
-    side = min(W - 2 * margin, depth - 2 * margin)
-    if side <= 0:
-        return (0.0, 0.0, W, min(depth, bed.container[1]))
-    return (0.5 * (W - side), margin, side, side)
+    W, H = bed.container
+    d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
+    top = min(depth, H)
+    for m in (margin * d, 0.5 * margin * d):
+        w, h = W - 2.0 * m, top - 2.0 * m
+        if w >= d and h >= d:
+            return (m, m, w, h)
+    return (0.0, 0.0, W, top)

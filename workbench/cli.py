@@ -59,6 +59,17 @@ def cmd_export(a) -> int:
     return 0
 
 
+def cmd_analyze(a) -> int:
+    from .analyze import analyze_all, analyze_run
+    if a.all:
+        print(analyze_all(Path(a.run_dir), margin=a.margin, bin_size=a.bin_size)["table"])
+    else:
+        result = analyze_run(Path(a.run_dir), margin=a.margin, bin_size=a.bin_size)
+        print(result["table"])
+        print("written: " + ", ".join(str(Path(f).name) for f in result["files"]))
+    return 0
+
+
 def cmd_movie(a) -> int:
     from .movie import write_movie
     d = Path(a.run_dir)
@@ -161,6 +172,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--format", required=True, choices=list(FORMATS),
                    help="; ".join(f"{name}: {doc}" for name, doc in FORMATS.items()))
     e.set_defaults(fn=cmd_export)
+
+    an = sub.add_parser("analyze", help="the structure of a finished bed: profiles, orientation, contact network")
+    an.add_argument("run_dir", help="a run folder (final.npz, or else checkpoint.npz); with --all, a folder of runs")
+    an.add_argument("--all", action="store_true", help="every run folder under RUN_DIR (a compare or batch folder)")
+    an.add_argument("--margin", type=float, default=2.0,
+                    help="the window's clearance from walls and free surface, grain sizes (default %(default)s)")
+    an.add_argument("--bin-size", type=float, default=None, help="height-profile bins, m (default one grain size)")
+    an.set_defaults(fn=cmd_analyze)
 
     m = sub.add_parser("movie", help="rebuild movie.mp4 from a run's frames")
     m.add_argument("run_dir", help="a run directory holding frames/")

@@ -60,8 +60,13 @@ def compare(paths: list[str], out: Path, arch: str, overrides: list[str], render
             | {"wall_ratio_to_first": ratio, "run_dir": str(out / p.name)})
     result = {"first": names[0], "runs": rows}
     atomic.write_text(out / "comparison.json", json.dumps(result, indent=2) + "\n")
-    from .plots import plot_comparison
-    plot_comparison([(f"{p.name} ({p.protocol.kind})", out / p.name) for p, _ in runs], out / "comparison.png")
+    from .analyze import analyze_run
+    from .plots import plot_comparison, plot_profile_comparison
+    labels = [(f"{p.name} ({p.protocol.kind})", out / p.name) for p, _ in runs]
+    plot_comparison(labels, out / "comparison.png")
+    for _, run_dir in labels:
+        analyze_run(run_dir, plots=False)        # profiles.csv of this very run (under 2 s a bed)
+    plot_profile_comparison(labels, out / "profiles.png")
     for r in rows:
         print(f"{r['preset']:>20}: packed={r['packed']} t={r['time_to_packed_s']} s wall={r['wall_to_packed_s']} s "
               f"phi={r['packing_fraction']:.4f} ratio={r['wall_ratio_to_first']}")
@@ -82,8 +87,11 @@ def _sweep_grid(sweeps: list[str], source: str) -> list[list[str]]:
     return [list(combo) for combo in itertools.product(*axes)] if axes else [[]]
 
 
+STRUCTURE_COLUMNS = ["phi_bulk", "phi_bulk_se", "nematic_order", "z_mechanical", "rattler_fraction",
+                     "fabric_anisotropy"]   # summary.json's "structure" (workbench.analysis.cheap_scalars)
 BATCH_COLUMNS = ["preset", "sweep", "packed", "time_to_packed_s", "wall_to_packed_s", "sim_time_s",
-                 "wall_time_s", "packing_fraction", "packing_fraction_paper", "max_overlap_ratio", "run_dir", "error"]
+                 "wall_time_s", "packing_fraction", "packing_fraction_paper", "max_overlap_ratio",
+                 *STRUCTURE_COLUMNS, "run_dir", "error"]
 
 
 def batch(paths: list[str], out: Path, arch: str, overrides: list[str], sweeps: list[str]) -> list[dict]:
@@ -101,6 +109,7 @@ def batch(paths: list[str], out: Path, arch: str, overrides: list[str], sweeps: 
             print(f"{p.name} {' '.join(combo)}: {exc}")
             s = {"preset": p.name, "packed": False, "error": str(exc)}
         row = {k: s.get(k) for k in BATCH_COLUMNS if k in s}
+        row.update({k: s["structure"].get(k) for k in STRUCTURE_COLUMNS if k in s.get("structure", {})})
         row.update({"sweep": " ".join(combo), "run_dir": str(run_dir)})
         for c in combo:
             k, v = c.split("=", 1)

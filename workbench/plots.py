@@ -211,3 +211,40 @@ def plot_comparison(runs: list[tuple[str, Path]], out_path: str | os.PathLike) -
     energy_ax.set_ylabel("kinetic energy E_k (J)")
     energy_ax.set_title("(b) Kinetic energy", fontsize=10)
     return _save(figure, Path(out_path))
+
+
+def read_profiles(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
+    """profiles.csv (workbench.analyze) as {profile: {"x": bin centres, "value": values}}."""
+    out: dict[str, dict[str, list]] = {}
+    with open(path, newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            d = out.setdefault(row["profile"], {"x": [], "value": []})
+            d["x"].append(float(row["x"]))
+            d["value"].append(float(row["value"]) if row["value"] not in ("", "nan") else math.nan)
+    return {k: {kk: np.asarray(vv) for kk, vv in v.items()} for k, v in out.items()}
+
+
+def plot_profile_comparison(runs: list[tuple[str, Path]], out_path: str | os.PathLike) -> Path:
+    """The runs' packing-fraction profiles in one figure: (a) against height, (b) against the
+    distance from the left wall; `runs` are (label, run directory holding profiles.csv)."""
+    if not runs:
+        raise ValueError("plot_profile_comparison needs at least one (label, run directory)")
+    figure, axes = _figure(1, 2, (12.0, 4.8))
+    ax, bx = axes[0, 0], axes[0, 1]
+    for index, (label, path) in enumerate(runs):
+        prof = read_profiles(Path(path) / "profiles.csv")
+        style = {"color": f"C{index % 10}", "label": label}
+        if "phi_height" in prof:
+            ax.plot(prof["phi_height"]["value"], prof["phi_height"]["x"], marker=".", **style)
+        if "phi_wall_left" in prof:
+            bx.plot(1e3 * prof["phi_wall_left"]["x"], prof["phi_wall_left"]["value"], **style)
+    ax.set_xlabel("packing fraction φ (1)")
+    ax.set_ylabel("height y (m)")
+    ax.set_title("(a) φ against height (default-window columns)", fontsize=10)
+    bx.set_xlabel("distance from the left wall (mm)")
+    bx.set_ylabel("packing fraction φ (1)")
+    bx.set_title("(b) wall effect", fontsize=10)
+    for a in (ax, bx):
+        a.legend(fontsize=8)
+        _grid(a)
+    return _save(figure, Path(out_path))

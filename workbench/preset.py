@@ -259,7 +259,11 @@ class Stop:
 @dataclass(frozen=True)
 class Measure:
     window: tuple | None = opt(None, optional(vector(4)),
-                               "[x0, y0, width, height], m (unset: a square far from walls and surface)")
+                               "[x0, y0, width, height], m (unset: the largest rectangle `margin` grain sizes "
+                               "clear of the walls and the free surface: expected at first, measured on the bed "
+                               "whenever it starts to settle)")
+    margin: float = opt(2.0, non_negative, "the default window's clearance from walls and free surface, "
+                        "grain sizes (mean largest dimension 2a)")
     every: float = opt(0.01, positive, "measurement interval, s")
 
 
@@ -269,7 +273,8 @@ class Render:
     every: float = opt(0.05, positive, "frame interval, s of simulated time")
     size: tuple = opt((1280, 720), vector(2, integer(16, 8192), "integers"), "frame size [w, h], px")
     coats: bool = opt(True, boolean, "draw imaginary coats")
-    color: str = opt("cluster", choice("cluster", "speed", "contacts", "stage"), "colour mode")
+    color: str = opt("cluster", choice("cluster", "speed", "contacts", "orientation", "stage"),
+                     "colour mode: cluster, speed, contacts (grain contact count), orientation (major axis), stage")
     max_frames: int = opt(600, integer(1), "frame budget: the interval grows to keep within it")
     fps: int = opt(30, integer(1, 240), "movie frame rate")
     gif: bool = opt(False, boolean, "also write movie.gif")

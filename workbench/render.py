@@ -32,7 +32,7 @@ from PIL import Image, ImageDraw, ImageFont
 from workbench.atomic import write_bytes
 from workbench.snapshot import Snapshot
 
-COLOR_MODES = ("cluster", "speed", "contacts", "stage")
+COLOR_MODES = ("cluster", "speed", "contacts", "orientation", "stage")
 
 BACKGROUND = (0.07, 0.08, 0.10)              # RGB in [0, 1]
 WALL_COLOR = (0.85, 0.86, 0.88)
@@ -262,6 +262,9 @@ def element_colors(snapshot: Snapshot, mode: str) -> tuple[np.ndarray, str]:
     if mode == "contacts":
         contacts = np.asarray(snapshot.cluster_contacts, dtype=np.float64)
         return _lookup(contacts[cluster] / CONTACTS_MAX, "plasma"), f"colour: contacts 0-{CONTACTS_MAX}+"
+    if mode == "orientation":   # the major axis modulo 180 deg, on a cyclic map (0 and 180 alike)
+        axis = np.mod(np.asarray(snapshot.cluster_angle, dtype=np.float64), math.pi) / math.pi
+        return _lookup(axis[cluster], "twilight"), "colour: major axis 0-180 deg"
     if mode == "stage":
         rgb = np.asarray(stage_color(snapshot.stage), dtype=np.float32)
         return np.broadcast_to(rgb, (cluster.shape[0], 3)), f"colour: stage ({snapshot.stage})"

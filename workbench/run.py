@@ -69,7 +69,8 @@ class Run:
         self.protocol.prepare(self.bed)          # bed depth, coats and the stage plan, once
         self.depth = self.protocol.depth
         coats = self.protocol.full_coat
-        self.window = preset.measure.window or auto_window(self.bed, self.depth)
+        self.window = preset.measure.window or auto_window(self.bed, self.depth, preset.measure.margin)
+        self.window_source = "measure.window" if preset.measure.window else "expected"   # then "measured"
         self.world = World(self.bed.topology, self.bed.walls, self._grid_bounds(coats),
                            self._engine_options(coats))
         self.world.set_state(self.bed.position, self.bed.angle, self.bed.velocity, self.bed.omega)
@@ -255,6 +256,9 @@ class Run:
             self.ctl.adapt(row["speed_max"], self.p.measure.every)   # a stage change keeps its estimate
         if row["max_overlap_ratio"] > 0.5:
             self._blow_up(f"an overlap of {row['max_overlap_ratio']:.2f} x the radius")
+        if final and self.p.measure.window is None and not self.packed.samples \
+                and ratio < self.p.stop.packed.energy_ratio:
+            self._measure_window(row)   # settling begins: the window from the bed itself, held while it settles
         if final:   # a row measured before a release (coats still on) does not count as packed
             if self.packed.feed(self.s.t, ratio, row["packing_fraction"]) and self.s.packed_time is None:
                 self.s.packed_time, self.s.packed_wall = self.s.t, self.wall()
@@ -263,6 +267,26 @@ class Run:
         if self.progress is not None and time.perf_counter() - self._last_progress > 2.0:
             self._last_progress = time.perf_counter()
             self.progress(self._progress_line(row))
+
+    def packing(self, contacts: bool = False):
+        """The bed as it stands, as workbench.analysis sees a finished one (with the engine's contact forces)."""
+        from . import analysis
+        return analysis.packing_from_arrays(self.final_arrays(contacts))
+
+    def final_arrays(self, contacts: bool = True) -> dict:
+        """final.npz's arrays of the bed as it stands (with the contacts and their forces)."""
+        return rundir.final_arrays(self.bed, self.world.state(), self.s.t, self.p,
+                                   self.world.contact_forces() if contacts else None)
+
+    def _measure_window(self, row: dict) -> None:
+        """Re-measure the default window on the bed (walls and its measured free surface,
+        workbench.analysis.default_window) and the row's packing fractions in it."""
+        from . import analysis
+        win = analysis.default_window(self.packing(), self.p.measure.margin)
+        self.window, self.window_source = tuple(win["window"]), "measured"
+        st = self.world.state()
+        phi, phi_paper = packing_fraction(self.bed, st["cluster_position"], st["cluster_angle"], self.window)
+        row.update(packing_fraction=phi, packing_fraction_paper=phi_paper, void_fraction=1.0 - phi)
 
     def _on_frame(self) -> None:
         self.renderer.save(self.snapshot(), self.out / "frames" / f"frame_{self.s.frame_index:06d}.png")
@@ -349,6 +373,7 @@ class Run:
             "protocol": self.protocol.state(),
             "controls": self.ctl.state(),
             "packed": {"samples": self.packed.samples, "reached": self.packed.reached},
+            "window": {"window": list(self.window), "source": self.window_source},
         }
         atomic.write_npz(self.checkpoint_path, meta=np.array(json.dumps(meta)),
                          coat=self.ctl.coat, **self.world.checkpoint())
@@ -371,6 +396,7 @@ class Run:
             self.protocol.restore(meta["protocol"])
             self.packed.samples = [tuple(x) for x in meta["packed"]["samples"]]
             self.packed.reached = meta["packed"]["reached"]
+            self.window, self.window_source = tuple(meta["window"]["window"]), meta["window"]["source"]
         except KeyError as exc:
             raise WorkbenchError(f"--resume: the checkpoint {path} was written by another version of the "
                                  f"workbench (it lacks {exc}); run without --resume to start afresh") from None
@@ -410,7 +436,8 @@ class Run:
                              "void_fraction is 1 - phi",
             "max_overlap_ratio": last.get("max_overlap_ratio"), "coordination": last.get("coordination"),
             "kinetic_energy": last.get("kinetic_energy"), "e_star": last.get("e_star"),
-            "reference_energy": self.e_ref, "window": list(self.window), "bed_depth": self.depth,
+            "reference_energy": self.e_ref, "window": list(self.window), "window_source": self.window_source,
+            "bed_depth": self.depth,
             "shapes": shapes, "timestep": self.ctl.timestep, "warnings": self.ctl.warnings,
             "release_time_s": self.protocol.release_time, "stage_times_s": self.protocol.stage_times(),
             "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
@@ -423,12 +450,16 @@ class Run:
         }
 
     def finish(self) -> dict:
+        """The summary (with the bed's structure, workbench.analysis.cheap_scalars) and, with an
+        output directory, the time series, final.npz and summary.json."""
+        from . import analysis
         summary = self.summary()
+        arrays = self.final_arrays()
+        summary["structure"] = analysis.cheap_scalars(analysis.packing_from_arrays(arrays), self.p.measure.margin,
+                                                      self.p.material.friction)
         if self.out is not None:
             rundir.write_timeseries(self.out / "timeseries.csv", self.s.rows)
-            rundir.write_final(self.out / "final.npz",
-                               rundir.final_arrays(self.bed, self.world.state(), self.s.t, self.p,
-                                                   self.world.contact_forces()))
+            rundir.write_final(self.out / "final.npz", arrays)
             rundir.write_summary(self.out / "summary.json", summary)
         return summary
 

@@ -57,9 +57,10 @@ def files(final, run_dir: Path) -> list[tuple[str, str]]:
     bed = build_bed(p, protocol.clearance_ratio)
     protocol.prepare(bed)
     _unsupported(p, protocol.plan, path)
-    window = tuple(p.measure.window or auto_window(bed, protocol.depth))
-    state = initial_state(bed, p)
     ran = _run_record(run_dir)
+    # the run's own window where it is on record (measured on its bed), else the starting estimate
+    window = tuple(p.measure.window or ran.get("window") or auto_window(bed, protocol.depth, p.measure.margin))
+    state = initial_state(bed, p)
     out = [(DECK_DATA, _data(state, run_dir, _host_area(state)))]
     if np.any(rigid_mask(state)):
         out.append((DECK_RIGID, rigid_file(state, run_dir)))
@@ -102,6 +103,7 @@ def _run_record(run_dir: Path) -> dict:
             s = {}
         out["stage_times"] = s.get("stage_times_s") or {}
         out["release"] = s.get("release_time_s")
+        out["window"] = s.get("window")
     return out
 
 
