@@ -300,7 +300,10 @@ def _bed_tree(shape, tangential, seed, factor):
             "contact": {"tangential": tangential, "slip_velocity": 5e-3},
             "grains": [grain], "protocol": {"kind": "pour"},
             "stop": {"max_time": 0.45, "when_packed": False},
-            "measure": {"every": 0.015}, "timestep": {"factor": factor}, "checkpoint": {"enabled": False}}
+            # one fixed window over the whole bed below its surface (~0.024 m): the default window on a
+            # bed only six grains deep is a layer or two thick, and its phi scatters more between beds
+            "measure": {"every": 0.015, "window": [0.0, 0.0, 0.05, 0.02]},
+            "timestep": {"factor": factor}, "checkpoint": {"enabled": False}}
 
 
 @pytest.mark.slow

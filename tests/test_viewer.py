@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import taichi as ti
 
 from workbench import render
 from workbench.atomic import write_text
@@ -24,6 +25,7 @@ from workbench.render import COAT_COLOR, COLOR_MODES, RenderUnavailable, ScenePa
 from workbench.viewer import DisplayUnavailable, ViewerState, run_viewer
 
 TITLE = "workbench viewer test"
+ROOT = Path(__file__).parents[1]
 
 
 class FakeSession:
@@ -254,3 +256,95 @@ def main(argv: list[str]) -> None:
 
 if __name__ == "__main__":
     main(sys.argv[1:])
+
+
+# --- the live window on a real run ---------------------------------------------------------------
+
+LIVE_LAUNCH = ('printf "%s\\n%s\\n" "$DISPLAY" "$XAUTHORITY" > "$1/display"; cd "$1"; exec "$2" -m workbench view '
+               '"$3" --size 1000x650 --set checkpoint.enabled=false')
+
+
+def test_session_keys_queue_live_commands_and_view_keys_move_the_camera(state):
+    for key in ("g", "e", "k", "r", "s"):
+        state.handle(key)
+    assert [c[0] for c in state.commands] == ["gravity_factor", "restitution", "coats", "release", "save"]
+    state.painter.bounds = (0.0, 0.0, 1.0, 0.5)
+    state.zoom(2.0, about=(0.5, 0.25))
+    assert state.painter.bounds == pytest.approx((0.25, 0.125, 0.75, 0.375))
+    state.handle(ti.ui.RIGHT)
+    assert state.painter.bounds == pytest.approx((0.3, 0.125, 0.8, 0.375)), "arrows pan by a tenth of the view"
+    state.handle("i")
+    state.handle("i")
+    assert state.speed == 4
+    state.handle("h")
+    assert state.fit_requested
+
+
+def test_view_without_a_display_exits_2_with_its_message(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = subprocess.run([sys.executable, "-m", "workbench", "view", str(ROOT / "presets" / "tiny_ica.yaml")],
+                          env=env, capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert done.returncode == 2 and "DISPLAY" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.render
+@pytest.mark.skipif(not (shutil.which("xvfb-run") and shutil.which("xdotool")), reason="needs xvfb-run and xdotool")
+@pytest.mark.skipif(not render.vulkan_available(), reason="no Vulkan driver")
+def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
+    """workbench view on tiny_ica: keys change the world (read back from the engine's fields in the
+    saved live.json), the window draws while paused, and `workbench run session.yaml --no-render`
+    reaches the saved state bit for bit."""
+    (tmp_path / "display").unlink(missing_ok=True)
+    proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1280x800x24", "sh", "-c", LIVE_LAUNCH, "sh",
+                             str(tmp_path), sys.executable, str(ROOT / "presets" / "tiny_ica.yaml")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        def find():
+            lines = (tmp_path / "display").read_text().split("\n") if (tmp_path / "display").is_file() else []
+            if len(lines) >= 2 and lines[1]:
+                env = {**os.environ, "DISPLAY": lines[0], "XAUTHORITY": lines[1]}
+                win = xdotool(env, "search", "--name", "packing workbench").split("\n")[0]
+                return (env, win) if win else None
+            return None
+        env, window = wait_for(find, 60, "the live window")
+        live = tmp_path / "outputs" / "tiny_ica" / "live"
+        xdotool(env, "mousemove", "--window", window, "300", "300")
+        xdotool(env, "key", "space")                          # pause early, in the coated stage
+        time.sleep(0.5)
+        for key in ("g", "e", "k"):
+            xdotool(env, "key", key)
+            time.sleep(0.3)
+        xdotool(env, "key", "p")                               # the window draws while paused
+        wait_for(lambda: (live / "view_0000.png").is_file(), 10, "a frame while paused")
+        xdotool(env, "key", "s")                               # saved in the coated stage, paused
+        wait_for(lambda: (live / "session_000" / "live.json").is_file(), 20, "the first saved session")
+        xdotool(env, "key", "space")
+        time.sleep(1.0)
+        xdotool(env, "key", "s")                               # and again after running on
+        wait_for(lambda: (live / "session_001" / "live.json").is_file(), 20, "the second saved session")
+        xdotool(env, "key", "q")
+        output, _ = proc.communicate(timeout=30)
+    except BaseException:
+        print("viewer output:\n" + stop(proc))
+        raise
+    assert proc.returncode == 0, output
+    doc = json.loads((live / "session_000" / "live.json").read_text())
+    assert [a["action"] for a in doc["log"]] == ["gravity_factor", "restitution", "coats"], doc["log"]
+    g = 9.81
+    gravity, restitution, coats = (a["value"] for a in doc["log"])
+    assert gravity == pytest.approx(1.25) and restitution == pytest.approx(0.07) and coats is False
+    settings = doc["settings"]
+    from workbench import physics
+    assert settings["stage"] == "coated", "paused within the first wall second, long before the release"
+    assert np.hypot(*settings["gravity"]) == pytest.approx(1.25 * g, rel=1e-12)
+    assert settings["coat_max"] == 0.0
+    assert settings["pair_beta"] == pytest.approx(physics.beta_of_restitution(0.07), rel=1e-12)
+    later = json.loads((live / "session_001" / "live.json").read_text())
+    assert later["log"] == doc["log"] and later["settings"]["steps"] > settings["steps"]
+    replay = tmp_path / "replay"
+    done = subprocess.run([sys.executable, "-m", "workbench", "run", str(live / "session_001" / "session.yaml"),
+                           "--no-render", "--out", str(replay)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    ours, theirs = np.load(live / "session_001" / "state" / "final.npz"), np.load(replay / "final.npz")
+    for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega", "element_coat", "t"):
+        assert np.array_equal(ours[key], theirs[key]), f"{key}: the replay differs from the live session"

@@ -91,9 +91,19 @@ def cmd_batch(a) -> int:
 
 def cmd_view(a) -> int:
     from .session import view
-    for path in view(a.preset, a.set, a.arch):
+    for path in view(a.preset, a.set, a.arch, size=a.size):
         print(path)
     return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size {text!r}: give WIDTHxHEIGHT in pixels, e.g. 1600x900") from None
+    if not (320 <= w <= 8192 and 240 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"--size {text!r}: between 320x240 and 8192x8192")
+    return w, h
 
 
 def _version() -> str:
@@ -142,8 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     common(b)
     b.set_defaults(fn=cmd_batch)
 
-    v = sub.add_parser("view", help="interactive window (needs a display)")
+    v = sub.add_parser("view", help="steer a packing live in a window (needs a display); save it as a preset")
     v.add_argument("preset", help="preset YAML file")
+    v.add_argument("--size", type=_size, default=None, metavar="WxH",
+                   help="window size in pixels (default 1600x900)")
     common(v)
     v.set_defaults(fn=cmd_view)
 

@@ -8,6 +8,7 @@ stability limit.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 
@@ -31,6 +32,7 @@ class Controls:
         self.g = float(np.hypot(*self.g0))
         self.young = preset.material.young
         self.restitution = preset.material.restitution
+        self.friction = preset.material.friction
         self.gravity_factor = 1.0
         self.coat = np.zeros(bed.n_elements)
         self.timestep: dict = {}
@@ -42,10 +44,13 @@ class Controls:
                                  self.young, self.restitution)
         self.warnings: list[str] = []
 
-    def set_material(self, young: float, restitution: float) -> None:
-        """Grain Young's modulus (Pa) and restitution; walls follow unless their own are set (workbench.laws)."""
+    def set_material(self, young: float, restitution: float, friction: float | None = None) -> None:
+        """Grain Young's modulus (Pa), restitution and friction (None: the preset's); walls follow
+        unless their own are set (workbench.laws)."""
         self.young, self.restitution = young, restitution
-        self.laws = contact_laws(self.p.material, self.p.container.material, self.p.contact, young, restitution)
+        material = self.p.material if friction is None else dataclasses.replace(self.p.material, friction=friction)
+        self.friction = material.friction
+        self.laws = contact_laws(material, self.p.container.material, self.p.contact, young, restitution)
         pair, wall = self.laws.pair, self.laws.wall
         self.world.set_pair_params(pair.y_eff, pair.g_eff, pair.beta, pair.mu)
         for k in range(len(self.bed.walls)):
@@ -138,12 +143,13 @@ class Controls:
         self.retime(self.gravity_factor)
 
     def state(self) -> dict:
-        return {"young": self.young, "restitution": self.restitution, "gravity_factor": self.gravity_factor,
+        return {"young": self.young, "restitution": self.restitution, "friction": self.friction,
+                "gravity_factor": self.gravity_factor,
                 "timestep": self.timestep, "v_measured": self.v_measured,
                 "dt_stable": self.dt_stable if math.isfinite(self.dt_stable) else None}
 
     def restore(self, c: dict, coat: np.ndarray) -> None:
-        self.set_material(c["young"], c["restitution"])
+        self.set_material(c["young"], c["restitution"], c["friction"])
         self.set_gravity_factor(c["gravity_factor"])
         self.set_coats(coat)
         self.timestep = c["timestep"]

@@ -334,6 +334,28 @@ class Output:
                          "formats written at the end of a run: csv, vtk, lammps, lammps-deck (workbench.exports)")
 
 
+def _action_name(v):
+    from .actions import NAMES
+    return choice(*NAMES)(v)
+
+
+def _any_value(v):
+    if not (v is None or isinstance(v, (bool, int, float))):
+        raise _Bad("must be a number, true/false or null (see workbench.actions)")
+    return v
+
+
+@dataclass(frozen=True)
+class ScheduledAction:
+    t: float = opt(0.0, non_negative, "simulated time of the action, s (applied at the first chunk end at or after it)")
+    action: str = opt("release", lambda v: _action_name(v),
+                      "gravity_factor, restitution, friction, young, coats, coat_factor, release, saa_ramp "
+                      "(workbench.actions)")
+    value: object = opt(None, _any_value, "the action's value (release: none; saa_ramp: ramp time, s)")
+    steps: int | None = opt(None, optional(integer(0)), "step count at which it was taken (a saved session: "
+                            "replays to the same step, bit for bit)")
+
+
 @dataclass(frozen=True)
 class Preset:
     name: str = opt("run", text, "run name")
@@ -355,6 +377,8 @@ class Preset:
     engine: Engine = section(Engine, "how the engine steps")
     checkpoint: Checkpoint = section(Checkpoint, "checkpoints")
     output: Output = section(Output, "exports")
+    schedule: tuple = field(default=(), metadata={"list": ScheduledAction, "doc": "timed live actions "
+                                                  "(a saved live session), in time order"})
     source: str = field(default="<preset>", metadata={"internal": True})
 
 
@@ -380,7 +404,7 @@ def _build(cls, data, key: str, source: str):
             values[name] = _build(f.metadata["section"], raw, dotted, source)
         elif "list" in f.metadata:
             if not isinstance(raw, list) or not raw:
-                raise PresetError(source, dotted, raw, "must be a non-empty list of groups")
+                raise PresetError(source, dotted, raw, "must be a non-empty list")
             values[name] = tuple(_build(f.metadata["list"], g, f"{dotted}[{i}]", source)
                                  for i, g in enumerate(raw))
         else:
@@ -552,7 +576,16 @@ def _cross_checks(p: Preset) -> None:
         if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > W * (1 + 1e-9) or y0 + h > H * (1 + 1e-9):
             raise PresetError(s, "measure.window", list(p.measure.window),
                               f"must be [x0, y0, width, height] inside the container [0, {W}] x [0, {H}]")
-    from . import protocols
+    from . import actions, protocols
+    last = 0.0
+    for i, a in enumerate(p.schedule):
+        try:
+            actions.check(a.action, a.value)
+        except ValueError as exc:
+            raise PresetError(s, f"schedule[{i}].value", a.value, str(exc)) from None
+        if a.t < last:
+            raise PresetError(s, f"schedule[{i}].t", a.t, f"actions must be in time order (the one before is at {last} s)")
+        last = a.t
 
     def fail(key, value, allowed):
         raise PresetError(s, key, value, allowed)

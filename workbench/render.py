@@ -171,6 +171,16 @@ def world_to_canvas(points_m, bounds, size) -> np.ndarray:
     return out
 
 
+def canvas_to_world(points_canvas, bounds, size) -> np.ndarray:
+    """The inverse of :func:`world_to_canvas`: canvas coordinates (..., 2) to world points, m."""
+    points = np.asarray(points_canvas, dtype=np.float64)
+    scale, off_x, off_y = _fit(bounds, size)
+    out = np.empty(points.shape, dtype=np.float64)
+    out[..., 0] = bounds[0] + (points[..., 0] * size[0] - off_x) / scale
+    out[..., 1] = bounds[1] + (points[..., 1] * size[1] - off_y) / scale
+    return out
+
+
 def radius_to_canvas(r_m, bounds, size) -> np.ndarray:
     """Map lengths in metres (radii) to GGUI's unit: fractions of the window height."""
     return np.asarray(r_m, dtype=np.float64) * (pixel_scale(bounds, size) / size[1])
@@ -182,19 +192,20 @@ def canvas_to_pixel(points_canvas, size) -> np.ndarray:
     return np.stack([points[..., 0] * size[0], (1.0 - points[..., 1]) * size[1]], axis=-1)
 
 
-def view_bounds(container, size, top_px: float = 0.0, margin: float = MARGIN_FRACTION):
+def view_bounds(container, size, top_px: float = 0.0, margin: float = MARGIN_FRACTION, right_px: float = 0.0):
     """World rectangle (x0, y0, x1, y1), m, of the whole window showing ``container``.
 
     The container (width, height) in metres plus ``margin`` x its larger side on every side
     is fitted, aspect kept, into the window below a band of ``top_px`` pixels kept free for
-    the heads-up text, and centred there. The rectangle has the window's aspect ratio, so
+    the heads-up text and left of a band of ``right_px`` pixels (the live window's panel),
+    and centred there. The rectangle has the window's aspect ratio, so
     :func:`world_to_canvas` maps it onto the window exactly.
     """
     width, height = (float(v) for v in container)
     width_px, height_px = (float(v) for v in size)
     pad = margin * max(width, height)
-    scale = min(width_px / (width + 2 * pad), (height_px - top_px) / (height + 2 * pad))
-    x0 = 0.5 * width - 0.5 * width_px / scale
+    scale = min((width_px - right_px) / (width + 2 * pad), (height_px - top_px) / (height + 2 * pad))
+    x0 = 0.5 * width - 0.5 * (width_px - right_px) / scale
     y0 = 0.5 * height - 0.5 * (height_px - top_px) / scale
     return (x0, y0, x0 + width_px / scale, y0 + height_px / scale)
 
@@ -374,6 +385,7 @@ class ScenePainter:
         self.font_px = max(11, round(self.size[1] * 0.025))
         self.small_font_px = max(10, round(self.font_px * 0.8))
         self.hud_px = 2 * (self.font_px + 6) + 8
+        self.right_px = 0                 # a band on the right kept free (the live window's panel), px
         self._fields: dict[str, object] = {}
         self._color_key: tuple | None = None
         self._legend = ""
@@ -400,13 +412,13 @@ class ScenePainter:
     def bounds_for(self, snapshot: Snapshot):
         """The world rectangle shown: fixed bounds, else the first snapshot's container."""
         if self.bounds is None:
-            self.bounds = view_bounds(snapshot.container, self.size, top_px=self.hud_px)
+            self.bounds = view_bounds(snapshot.container, self.size, top_px=self.hud_px, right_px=self.right_px)
         return self.bounds
 
     def inset_box_px(self) -> tuple[int, int, int, int]:
         """The inset plot's box (left, top, right, bottom) in pixels of the top-down image."""
         width_px, height_px = self.size
-        right, top = width_px - 8, 8
+        right, top = width_px - 8 - self.right_px, 8
         return right - round(0.30 * width_px), top, right, top + round(0.26 * height_px)
 
     def _plot_area_px(self) -> tuple[int, int, int, int]:
@@ -511,6 +523,14 @@ class ScenePainter:
         t_lo, t_hi = _padded_range(np.concatenate([c[0] for c in curves]), 1e-12)
         phi_range = self._draw_curve(canvas, "inset_phi", phi, (t_lo, t_hi), 0.01, PHI_COLOR)
         log_e_range = self._draw_curve(canvas, "inset_e_star", log_e, (t_lo, t_hi), 0.5, ESTAR_COLOR)
+        changes = np.asarray(snapshot.history.get("stage_t", ()), dtype=np.float64)
+        changes = changes[(changes > t_lo) & (changes < t_hi)]
+        if changes.size:                  # stage changes: vertical marks across the plot area
+            pl, pt, pr, pb = self._plot_area_px()
+            x_px = pl + (changes - t_lo) / (t_hi - t_lo) * (pr - pl)
+            marks = np.stack([np.stack([x_px, np.full_like(x_px, pt)], -1),
+                              np.stack([x_px, np.full_like(x_px, pb)], -1)], axis=1).reshape(-1, 2)
+            self._lines(canvas, "inset_stages", self._px_to_canvas(marks), 1.0, MUTED_TEXT_COLOR)
         return phi_range, log_e_range, (t_lo, t_hi)
 
     def _draw_curve(self, canvas, name, curve, t_range, min_span, color):

@@ -51,6 +51,7 @@ class RunState:
     contacts_seen: list = field(default_factory=lambda: [0, 0])   # world counters at the last count
     stage_contacts: dict = field(default_factory=dict)   # stage -> [contact-steps, guarded contact-steps]
     guard_warned: list = field(default_factory=list)     # stages already warned about
+    next_action: int = 0                                 # preset.schedule: the next action to apply
 
 
 class Run:
@@ -186,6 +187,7 @@ class Run:
         contacts = self.world.contacts()
         last = self.s.rows[-1] if self.s.rows else {}
         hist = {k: np.array([r[k] for r in self.s.rows]) for k in ("t", "packing_fraction", "e_star")}
+        hist["stage_t"] = np.array(self.protocol.entered[1:])     # when each later stage began, s
         return Snapshot(
             t=self.s.t, stage=self.protocol.stage, gravity_factor=self.ctl.gravity_factor,
             element_position=st["element_position"], element_radius=self.bed.topology.element_radius,
@@ -212,6 +214,11 @@ class Run:
         dt = float(self.world.dt[None])
         to_event = min(self.s.next_measure, self.s.next_frame if self.renderer else math.inf) - self.s.t
         n = int(min(max_steps, max(1, math.ceil(to_event / dt - 1e-9))))
+        if self.s.next_action < len(self.p.schedule):   # a scheduled action ends the chunk it falls in
+            a = self.p.schedule[self.s.next_action]
+            to_action = (a.steps - self.s.steps if a.steps is not None
+                         else math.ceil((a.t - self.s.t) / dt - 1e-9))
+            n = int(min(n, max(1, to_action)))
         try:
             self.world.step(n)
         except NeighbourOverflow as exc:
@@ -226,6 +233,21 @@ class Run:
             self.s.next_measure += p.measure.every
         if self.renderer is not None and self.s.t >= self.s.next_frame - 1e-12:
             self._on_frame()
+        self._apply_due_actions()
+
+    def _apply_due_actions(self) -> None:
+        """Apply preset.schedule's actions that are due (workbench.actions), after the chunk."""
+        from . import actions
+        while self.s.next_action < len(self.p.schedule):
+            a = self.p.schedule[self.s.next_action]
+            due = self.s.steps >= a.steps if a.steps is not None else self.s.t >= a.t - 1e-12
+            if not due:
+                return
+            try:
+                actions.apply(self, a.action, a.value)
+            except ValueError as exc:
+                raise WorkbenchError(f"schedule[{self.s.next_action}] ({a.action} at t = {a.t} s): {exc}") from None
+            self.s.next_action += 1
 
     def _count_contacts(self, stage: str) -> None:
         """Attribute the contact-steps (and guarded ones) since the last call to `stage`."""
@@ -313,6 +335,7 @@ class Run:
         self.s.next_measure = self.p.measure.every
         if self.renderer is not None:
             self._on_frame()
+        self._apply_due_actions()
 
     @property
     def done(self) -> bool:

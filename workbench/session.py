@@ -76,24 +76,28 @@ def run_one(p, out: Path, arch: str, render: bool, resume: bool = False) -> dict
     return summary
 
 
-def view(preset_path: str, overrides: list[str], arch: str = "cpu") -> list[Path]:
-    """`workbench view PRESET`: the run loop shown live in a GGUI window (workbench.viewer)."""
-    from . import preset
+def view(preset_path: str, overrides: list[str], arch: str = "cpu", size: tuple[int, int] | None = None) -> list[Path]:
+    """`workbench view PRESET`: a live session (workbench.live) in a window (workbench.viewer).
+
+    The window is `size` pixels (default 1600 x 900, a desktop's), the scene left of the panel."""
+    from .errors import PresetError
+    from .live import LiveSession
     from .render import RenderUnavailable
-    from .run import Run
     from .viewer import DisplayUnavailable, require_display, run_viewer
-    p = preset.load(preset_path, overrides)
+    from . import preset
+    p = preset.load(preset_path, overrides)       # bad input: a clear error before any window
     try:
         require_display()          # before Taichi or GLFW: without a display GLFW kills the process
     except DisplayUnavailable as exc:
         raise WorkbenchError(str(exc)) from None
     start_taichi(arch, p.precision, p.threads)
-    run = Run(p, Path("outputs") / p.name / "view", arch=arch)
-    run.out.mkdir(parents=True, exist_ok=True)
-    run.start()
-    run.begin()
     try:
-        saved = run_viewer(run, size=tuple(p.render.size), title=f"packing workbench: {p.name}")
+        session = LiveSession(preset_path, overrides, arch=arch)
+    except ValueError as exc:
+        raise PresetError(preset_path, "schedule", "...", str(exc)) from None
+    session.out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        saved = run_viewer(session, size=size or (1600, 900), title=f"packing workbench: {p.name}")
     except (DisplayUnavailable, RenderUnavailable) as exc:
         raise WorkbenchError(str(exc)) from None
-    return saved
+    return saved + session.saves

@@ -17,6 +17,7 @@ criterion applies) say where it is.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -31,7 +32,8 @@ DEFAULT_PACKING = 0.82   # packing fraction assumed to estimate a bed's depth be
 
 @dataclass(frozen=True)
 class Ramp:
-    """A value from `start` to `end` over the simulated time [0, until], s, then held at `end`.
+    """A value from `start` to `end` over the simulated time [since, until] (since = 0 unless
+    set), s, then held at `end`.
 
     Linear (SAA by gravity: k(t) = k0 + (1 - k0) t / T), or uniform in log (SAA by
     stiffness: Y(t) = Y0 (Y / Y0)^(t / T)).
@@ -41,9 +43,11 @@ class Ramp:
     until: float
     log: bool = False
     key: str = ""          # the preset keys it comes from
+    since: float = 0.0     # the ramp runs over [since, until] (a live ramp starts when asked)
 
     def at(self, t: float) -> float:
-        frac = min(1.0, t / self.until) if self.until > 0 else 1.0
+        span = self.until - self.since
+        frac = min(1.0, max(0.0, (t - self.since) / span)) if span > 0 else 1.0
         if frac >= 1.0:
             return self.end
         if self.log:
@@ -148,6 +152,7 @@ class Protocol:
         self.index = 0                          # the current stage
         self.entered: list[float] = []          # the time each stage began, s
         self.criteria: dict[str, SteadyCriterion] = {}
+        self.overrides: dict = {}               # the user's live settings (override), this stage only
 
     # ---------------------------------------------------------- the protocol's own
     @staticmethod
@@ -222,13 +227,48 @@ class Protocol:
         self._advance_timed(0.0, ctl)
 
     def _enter(self, i: int, t: float, ctl) -> None:
-        st = self.plan[i]
         self.index = i
         self.entered.append(t)
-        ctl.set_material(value_at(st.young, t), st.restitution)
-        ctl.set_gravity_factor(value_at(st.gravity, t))
-        ctl.set_coats(st.coat_at(0.0) * self.full_coat)
-        ctl.retime(gravity_factor=st.dt_gravity, v_expected=st.v_expected)
+        self.overrides = {}            # a stage change hands the world back to the plan
+        self._apply(t, ctl)
+
+    # the settings a user may override live (workbench.actions), each until the stage ends
+    OVERRIDES = ("young", "restitution", "friction", "gravity_factor", "coats", "coat_factor")
+
+    def _settings(self, t: float) -> dict:
+        """What the world holds at t: the current stage's settings, overridden where the user said."""
+        st, o = self.current, self.overrides
+        coat = st.coat_at(t - self.entered[-1]) * o.get("coat_factor", 1.0) if o.get("coats", True) else 0.0
+        gravity = o.get("gravity_factor", st.gravity)
+        return {"young": o.get("young", st.young), "restitution": o.get("restitution", st.restitution),
+                "friction": o.get("friction"), "gravity": gravity, "coat": coat,
+                "dt_gravity": max(st.dt_gravity, gravity.largest if isinstance(gravity, Ramp) else float(gravity))}
+
+    def _apply(self, t: float, ctl) -> None:
+        """Put the settings at t into the world through the controls, the time step re-derived."""
+        s = self._settings(t)
+        ctl.set_material(value_at(s["young"], t), s["restitution"], s["friction"])
+        ctl.set_gravity_factor(value_at(s["gravity"], t))
+        ctl.set_coats(s["coat"] * self.full_coat)
+        ctl.retime(gravity_factor=s["dt_gravity"], v_expected=self.current.v_expected)
+
+    def override(self, name: str, value, t: float, ctl) -> None:
+        """Hold `name` (one of OVERRIDES) at `value` until the current stage ends (None: the plan's again)."""
+        if name not in self.OVERRIDES:
+            raise ValueError(f"{name!r} cannot be overridden; allowed: {', '.join(self.OVERRIDES)}")
+        if value is None:
+            self.overrides.pop(name, None)
+        else:
+            self.overrides[name] = value
+        self._apply(t, ctl)
+
+    def release_now(self, t: float, ctl) -> bool:
+        """End the current stage now (the user's "release"); False when it is the last."""
+        if self.index + 1 >= len(self.plan):
+            return False
+        self._next(t, ctl)
+        self._advance_timed(t, ctl)
+        return True
 
     def _due(self, t: float, settled: bool) -> bool:
         end = self.current.end
@@ -252,17 +292,17 @@ class Protocol:
             self._next(t, ctl)
 
     def update(self, t: float, ctl) -> None:
-        """Ramps of the current stage at t, then any timed stage end."""
-        st = self.current
-        if isinstance(st.young, Ramp):
-            ctl.set_material(st.young.at(t), st.restitution)
-            ctl.retime(gravity_factor=st.dt_gravity, v_expected=st.v_expected)
-        if isinstance(st.gravity, Ramp):
-            k = st.gravity.at(t)
+        """Ramps of the current stage (and of the user's overrides) at t, then any timed stage end."""
+        s, st = self._settings(t), self.current
+        if isinstance(s["young"], Ramp):
+            ctl.set_material(s["young"].at(t), s["restitution"], s["friction"])
+            ctl.retime(gravity_factor=s["dt_gravity"], v_expected=st.v_expected)
+        if isinstance(s["gravity"], Ramp):
+            k = s["gravity"].at(t)
             if k != ctl.gravity_factor:
                 ctl.set_gravity_factor(k)
         if st.coat_end is not None:
-            ctl.set_coats(st.coat_at(t - self.entered[-1]) * self.full_coat)
+            ctl.set_coats(s["coat"] * self.full_coat)
         if st.end.settled is None:
             self._advance_timed(t, ctl)
         elif self._due(t, False):      # a settling stage's timed ends (release.time, max_time)
@@ -281,7 +321,8 @@ class Protocol:
 
     # ---------------------------------------------------------- checkpoints
     def state(self) -> dict:
-        return {"kind": self.kind, "index": self.index, "entered": list(self.entered),
+        over = {k: (dataclasses.asdict(v) if isinstance(v, Ramp) else v) for k, v in self.overrides.items()}
+        return {"kind": self.kind, "index": self.index, "entered": list(self.entered), "overrides": over,
                 "criteria": {k: {"samples": c.samples, "reached": c.reached} for k, c in self.criteria.items()}}
 
     def restore(self, s: dict) -> None:
@@ -289,6 +330,7 @@ class Protocol:
         if s["kind"] != self.kind:
             raise KeyError("kind")
         self.index, self.entered = int(s["index"]), [float(t) for t in s["entered"]]
+        self.overrides = {k: (Ramp(**v) if isinstance(v, dict) else v) for k, v in s["overrides"].items()}
         for k, crit in self.criteria.items():
             crit.samples = [tuple(x) for x in s["criteria"][k]["samples"]]
             crit.reached = s["criteria"][k]["reached"]

@@ -1,0 +1,111 @@
+"""The live session (workbench.live): every action changes the world as it says, read back from the
+engine's own fields, and a saved session replays headless to the same state bit for bit."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from workbench import physics, preset
+from workbench.laws import rule_time_step
+from workbench.live import LiveSession
+from workbench.run import Run
+
+ICA = "presets/tiny_ica.yaml"
+
+
+@pytest.fixture
+def live(tmp_path, ti_cpu):
+    s = LiveSession(ICA, ["checkpoint.enabled=false"], out_dir=tmp_path / "live")
+    for _ in range(3):
+        s.advance()
+    return s
+
+
+def test_material_actions_reach_the_engine(live):
+    m = live.preset.material
+    live.act("restitution", 0.5)
+    live.act("friction", 0.1)
+    w = live.settings()
+    assert w["pair_beta"] == pytest.approx(physics.beta_of_restitution(0.5), rel=1e-12)
+    assert w["pair_mu"] == 0.1 and all(mu == 0.1 for mu in w["wall_mu"]), "walls follow the grains' friction"
+    assert all(b == pytest.approx(physics.beta_of_restitution(0.5)) for b in w["wall_beta"])
+    live.act("young", 6.5e5)                                   # softening: dt re-derived for the soft grains
+    w = live.settings()
+    assert w["pair_y"] == pytest.approx(physics.effective_young(6.5e5, m.poisson, 6.5e5, m.poisson), rel=1e-12)
+    ctl = live.run.ctl
+    rule = rule_time_step(live.preset.timestep, m, live.run.bed.topology, 6.5e5, ctl.timestep["v_max"], ctl.coat)
+    assert ctl.timestep["dt_rule"] == pytest.approx(rule["dt"], rel=1e-12)
+    assert w["dt"] == pytest.approx(min(rule["dt"], ctl.dt_stable), rel=1e-12)
+    assert w["dt"] > 2.0 * live.run.s.rows[0]["dt"], "a tenth of Y: a time step about three times longer"
+
+
+def test_gravity_coat_release_and_ramp_actions(live):
+    g = np.hypot(*live.preset.gravity)
+    live.act("gravity_factor", 2.0)
+    assert np.hypot(*live.settings()["gravity"]) == pytest.approx(2.0 * g, rel=1e-12)
+    full = live.run.protocol.full_coat
+    assert live.settings()["coat_max"] == pytest.approx(float(full.max()), rel=1e-12)
+    live.act("coat_factor", 1.5)                               # the preset's is 3: half the coat
+    assert live.run.world.coat.to_numpy() == pytest.approx(0.5 * full, rel=1e-12)
+    live.act("coats", False)
+    assert live.settings()["coat_max"] == 0.0
+    live.act("coats", True)
+    live.act("saa_ramp", 0.1)                                  # from 2 g to 1 g over 0.1 s
+    t0 = live.run.s.t
+    while live.run.s.t < t0 + 0.05 - 1e-9:
+        live.advance()
+    k = np.hypot(*live.settings()["gravity"]) / g
+    expected = 2.0 - (live.run.s.t - t0) / 0.1
+    assert k == pytest.approx(expected, abs=0.02), "the ramp at its midpoint (applied per chunk)"
+    assert live.run.protocol.stage == "coated"
+    live.act("release")
+    w = live.settings()
+    assert w["stage"] == "released" and w["coat_max"] == 0.0
+    assert w["restitution"] == live.preset.material.restitution, "the plan's real values, overrides gone"
+    assert np.hypot(*w["gravity"]) == pytest.approx(g, rel=1e-12)
+    with pytest.raises(ValueError, match="last stage"):
+        live.act("release")
+    with pytest.raises(ValueError, match="restitution must be <= 1"):
+        live.act("restitution", 1.5)
+
+
+def test_a_saved_session_replays_to_the_same_state(live, tmp_path):
+    live.act("restitution", 0.4)
+    live.act("gravity_factor", 1.5)
+    for _ in range(4):
+        live.advance()
+    live.act("coats", False)
+    live.advance()
+    live.act("release")
+    for _ in range(3):
+        live.advance()
+    folder = live.save()
+    mine = live.run.world.state()
+    saved = preset.load(folder / "session.yaml")
+    assert [a.action for a in saved.schedule] == ["restitution", "gravity_factor", "coats", "release"]
+    replay = Run(saved, tmp_path / "replay")
+    summary = replay.run()
+    theirs = replay.world.state()
+    assert summary["steps"] == live.run.s.steps and summary["sim_time_s"] == live.run.s.t
+    for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega", "element_coat"):
+        assert np.array_equal(mine[key], theirs[key]), f"{key} differs after the replay"
+    assert (folder / "state" / "final.npz").is_file() and (folder / "continue.yaml").is_file()
+    cont = preset.load(folder / "continue.yaml")
+    assert cont.grains[0].placement == "file"
+
+
+def test_picking_a_grain_reports_its_contacts(live):
+    st = live.run.world.state()
+    c = 7
+    x, y = st["cluster_position"][c]
+    info = live.pick(float(x), float(y))
+    assert info["grain"] == c
+    assert info["speed"] == pytest.approx(math.hypot(*st["cluster_velocity"][c]))
+    assert live.pick(-1.0, -1.0) is None
+
+
+def test_status_names_the_stage_and_its_criterion(live):
+    lines = live.status()
+    assert lines[0].startswith("stage coated") and any("settled: E_k/E_ref" in line for line in lines)

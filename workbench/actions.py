@@ -1,0 +1,105 @@
+"""Live actions: what a user may do to a running packing, the one vocabulary of the live window
+and of a preset's `schedule` (so that a saved session replays headless to the same state).
+
+Every action goes through the protocol (its `override` / `release_now`, workbench.protocols)
+and the controls (workbench.controls), the same path the stage plan uses: there is no second
+way into the world. An override holds until the protocol's stage ends; then the plan takes
+over again.
+
+    gravity_factor  k        gravity k x g (a number > 0)
+    restitution     e        grain-grain (and wall, unless its own) COR, in (0, 1]
+    friction        mu       Coulomb friction coefficient, >= 0
+    young           Y        grains' Young's modulus, Pa (> 0): softening; dt re-derived
+    coats           on       ICA coats on (true) or off (false)
+    coat_factor     c        coats of c x delta_max (the preset's coat_factor scaled), > 0
+    release         -        end the current stage now (ICA: release the coats)
+    saa_ramp        T        gravity from its current factor to 1 g at a uniform rate over
+                             T s (0 or null: stop the ramp where it is)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .protocols import Ramp
+
+
+@dataclass(frozen=True)
+class Action:
+    """One timed action: applied after the chunk of steps that ends at `steps` (or, without
+    steps, at the first chunk end at or after `t`)."""
+    t: float                 # simulated time, s
+    action: str
+    value: object = None
+    steps: int | None = None
+
+
+def _number(name, lo=None, hi=None, lo_open=False):
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+            raise ValueError(f"{name} takes a number")
+        v = float(v)
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo:g}")
+        if hi is not None and v > hi:
+            raise ValueError(f"{name} must be <= {hi:g}")
+        return v
+    return check
+
+
+def _boolean(v):
+    if not isinstance(v, bool):
+        raise ValueError("coats takes true or false")
+    return v
+
+
+def _nothing(v):
+    if v not in (None, True):
+        raise ValueError("release takes no value")
+    return None
+
+
+def _ramp_time(v):
+    if v is None:
+        return 0.0
+    return _number("saa_ramp", 0.0)(v)
+
+
+# action -> value check (the check raises ValueError saying what is allowed)
+CHECKS = {
+    "gravity_factor": _number("gravity_factor", 0.0, 1000.0, lo_open=True),
+    "restitution": _number("restitution", 0.0, 1.0, lo_open=True),
+    "friction": _number("friction", 0.0),
+    "young": _number("young", 0.0, lo_open=True),
+    "coats": _boolean,
+    "coat_factor": _number("coat_factor", 0.0, lo_open=True),
+    "release": _nothing,
+    "saa_ramp": _ramp_time,
+}
+NAMES = tuple(CHECKS)
+
+
+def check(name: str, value):
+    """The action's value, checked; ValueError naming the action and what it takes."""
+    if name not in CHECKS:
+        raise ValueError(f"unknown action {name!r}; allowed: {', '.join(NAMES)}")
+    return CHECKS[name](value)
+
+
+def apply(run, name: str, value) -> None:
+    """Apply action `name` with `value` to the run's world now (at run.s.t), through its protocol."""
+    value = check(name, value)
+    proto, ctl, t = run.protocol, run.ctl, run.s.t
+    if name == "release":
+        if not proto.release_now(t, ctl):
+            raise ValueError(f"release: the protocol is in its last stage ({proto.stage})")
+    elif name == "saa_ramp":
+        k = ctl.gravity_factor
+        proto.override("gravity_factor", Ramp(k, 1.0, t + value, since=t, key="saa_ramp") if value > 0 else k,
+                       t, ctl)
+    elif name == "coat_factor":
+        if proto.ratio <= 0.0:
+            raise ValueError(f"coat_factor: the {proto.kind} protocol has no coats")
+        proto.override("coat_factor", value / proto.params.coat_factor, t, ctl)
+    else:
+        proto.override(name, value, t, ctl)

@@ -1,0 +1,235 @@
+"""A live session: a run the user steers between chunks of steps, and keeps as a preset.
+
+The window (workbench.viewer) draws it and turns keys, buttons and sliders into calls here;
+the tests drive it directly. Every action goes through workbench.actions (the protocol and
+the controls), is logged with the step count and time it was taken at, and `save()` writes
+the starting preset plus that log as its `schedule`: `workbench run session.yaml --no-render`
+replays the session headless to the same state, bit for bit on one thread (frames would add
+chunk boundaries of their own, hence --no-render).
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import actions, atomic, preset, rundir
+from .actions import Action
+from .run import Run
+
+
+class LiveSession:
+    """One preset's run, steered live. `tree` is the preset's raw tree (overrides applied)."""
+
+    def __init__(self, path: str | Path, overrides: list[str] | None = None, arch: str = "cpu",
+                 out_dir: Path | None = None):
+        self.source = str(path)
+        self.tree = preset.apply_overrides(preset.read_tree(path), list(overrides or []), self.source)
+        self.preset = preset.from_tree(copy.deepcopy(self.tree), self.source)
+        if self.preset.schedule:
+            raise ValueError(f"{self.source}: a live session starts from a preset without a schedule "
+                             "(replay a saved session with workbench run)")
+        self.arch = arch
+        self.out_dir = Path(out_dir) if out_dir is not None else Path("outputs") / self.preset.name / "live"
+        self.chunks_per_frame = 1
+        self.saves: list[Path] = []
+        self._start()
+
+    def _start(self) -> None:
+        self.run = Run(self.preset, self.out_dir, arch=self.arch)
+        self.run.start()
+        self.run.begin()
+        self.log: list[Action] = []
+        self.picked: int | None = None
+        self._structure: dict | None = None
+
+    # ---------------------------------------------------------------- stepping
+    @property
+    def done(self) -> bool:
+        return self.run.done
+
+    def advance(self) -> None:
+        """`chunks_per_frame` chunks of steps (the run loop's own, so a replay chunks alike)."""
+        for _ in range(self.chunks_per_frame):
+            if self.run.done:
+                return
+            self.run.advance()
+
+    def snapshot(self):
+        return self.run.snapshot()
+
+    @property
+    def structure(self) -> dict | None:
+        """The packed bed's structure scalars (workbench.analysis.cheap_scalars) once the run is done."""
+        if self._structure is None and self.run.done:
+            from . import analysis
+            self._structure = analysis.cheap_scalars(self.run.packing(contacts=True), self.preset.measure.margin,
+                                                     self.preset.material.friction)
+        return self._structure
+
+    def restart(self) -> None:
+        """Back to the preset's t = 0; the log starts afresh."""
+        self._start()
+
+    # ---------------------------------------------------------------- actions
+    def act(self, name: str, value=None) -> None:
+        """Apply an action now and log it (repeats of one action between two chunks keep the last value)."""
+        value = actions.check(name, value)
+        actions.apply(self.run, name, value)
+        entry = Action(t=self.run.s.t, action=name, value=value, steps=self.run.s.steps)
+        if self.log and self.log[-1].steps == entry.steps and self.log[-1].action == name and name != "release":
+            self.log[-1] = entry
+        else:
+            self.log.append(entry)
+
+    def settings(self) -> dict:
+        """What the world holds now, read back from the engine's own fields (not from the panel)."""
+        w = self.run.world
+        g = np.asarray(w.gravity.to_numpy(), dtype=float)
+        coat = w.coat.to_numpy()
+        return {"t": self.run.s.t, "steps": self.run.s.steps, "stage": self.run.protocol.stage,
+                "gravity": g.tolist(), "gravity_factor": float(np.hypot(*g) / self.run.ctl.g) if self.run.ctl.g else 0.0,
+                "pair_y": float(w.pair_y[None]), "pair_g": float(w.pair_g[None]),
+                "pair_beta": float(w.pair_beta[None]), "pair_mu": float(w.pair_mu[None]),
+                "wall_beta": w.wall_beta.to_numpy().tolist(), "wall_mu": w.wall_mu.to_numpy().tolist(),
+                "coat_max": float(coat.max()) if coat.size else 0.0, "dt": float(w.dt[None]),
+                "young": self.run.ctl.young, "restitution": self.run.ctl.restitution,
+                "friction": self.run.ctl.friction}
+
+    def status(self) -> list[str]:
+        """The stage and what it waits for: the criteria's current values against their thresholds."""
+        run, proto = self.run, self.run.protocol
+        st = proto.current
+        lines = [f"stage {st.name} ({proto.kind}, {proto.index + 1} of {len(proto.plan)})"]
+        row = run.s.rows[-1] if run.s.rows else {}
+        ratio = row.get("kinetic_energy", math.nan) / run.e_ref
+        end = st.end
+        if end.at is not None:
+            lines.append(f"ends at t = {end.at:.4g} s ({end.at_key})")
+        if end.after is not None:
+            lines.append(f"ends {end.after:.4g} s after {proto.entered[-1]:.4g} s ({end.after_key})")
+        crit = proto.criteria.get(st.name)
+        if crit is not None:
+            lines.append(_criterion_line("settled", crit, ratio))
+        if end.latest is not None:
+            lines.append(f"at the latest t = {end.latest:.4g} s")
+        if end.not_before is not None:
+            lines.append(f"not before t = {end.not_before:.4g} s ({end.not_before_key})")
+        if st.final:
+            lines.append(_criterion_line("packed", run.packed, ratio))
+        if proto.overrides:
+            lines.append("overrides: " + ", ".join(f"{k}={_short(v)}" for k, v in proto.overrides.items()))
+        return lines
+
+    # ---------------------------------------------------------------- grains
+    def pick(self, x: float, y: float) -> dict | None:
+        """The grain under the world point (x, y), m: its id, contacts, velocity, largest overlap."""
+        st = self.run.world.state()
+        pos, r = st["element_position"], self.run.bed.topology.element_radius
+        d = np.hypot(pos[:, 0] - x, pos[:, 1] - y) - r
+        e = int(np.argmin(d))
+        if d[e] > r[e]:              # within one element radius of a grain's surface
+            self.picked = None
+            return None
+        c = int(self.run.bed.topology.element_cluster[e])
+        self.picked = c
+        return self.grain_info(c)
+
+    def grain_info(self, c: int) -> dict:
+        topo, w = self.run.bed.topology, self.run.world
+        st = w.state()
+        pairs = w.contacts()
+        mine = topo.element_cluster[pairs[:, 0]] == c
+        partner = np.where(pairs[:, 1] >= 0, topo.element_cluster[np.maximum(pairs[:, 1], 0)], -1)
+        mine |= (pairs[:, 1] >= 0) & (partner == c)
+        others = set()
+        worst = 0.0
+        pos, rad, coat = st["element_position"], topo.element_radius, st["element_coat"]
+        for (i, j) in pairs[mine]:
+            if j < 0:
+                others.add(f"wall {-1 - j}")
+                continue
+            a, b = (i, j) if topo.element_cluster[i] == c else (j, i)
+            others.add(int(topo.element_cluster[b]))
+            overlap = rad[a] + rad[b] - float(np.hypot(*(pos[a] - pos[b])))
+            worst = max(worst, overlap / min(rad[a], rad[b]))
+        v = st["cluster_velocity"][c]
+        return {"grain": c, "contacts": len(others), "touching": sorted(others, key=str),
+                "velocity": [float(v[0]), float(v[1])], "speed": float(np.hypot(*v)),
+                "omega": float(st["cluster_omega"][c]), "max_overlap_ratio": worst,
+                "coat": float(np.max(coat[topo.cluster_start[c]:topo.cluster_end[c]]))}
+
+    # ---------------------------------------------------------------- keeping it
+    def session_tree(self) -> dict:
+        """The starting preset plus the logged actions as its schedule, stopping where the session is."""
+        tree = copy.deepcopy(self.tree)
+        tree["schedule"] = [{"t": a.t, "action": a.action, "value": a.value, "steps": a.steps} for a in self.log]
+        tree.setdefault("stop", {})
+        tree["stop"] = {**tree["stop"], "max_time": self.run.s.t, "when_packed": False}
+        if self.run.s.t <= 0:
+            tree["stop"]["max_time"] = self.preset.stop.max_time
+        return tree
+
+    def save(self) -> Path:
+        """outputs/NAME/live/session_NNN/: session.yaml (replays the session), state/ (the run folder
+        of the current state: final.npz, summary.json, timeseries.csv, config.resolved.yaml) and
+        continue.yaml (a pour from that state, placement: file); also live.json (the log and the
+        world's settings read back). Returns the folder."""
+        k = 0
+        while (self.out_dir / f"session_{k:03d}").exists():
+            k += 1
+        folder = self.out_dir / f"session_{k:03d}"
+        tree = self.session_tree()
+        header = (f"# live session of {self.source}, saved at t = {self.run.s.t:.6g} s ({self.run.s.steps} steps):\n"
+                  f"# workbench run {folder / 'session.yaml'} --no-render   replays it to the same state\n")
+        atomic.write_text(folder / "session.yaml", header + yaml.safe_dump(tree, sort_keys=False))
+        state = folder / "state"
+        state.mkdir(parents=True, exist_ok=True)
+        run = self.run
+        rundir.write_config(state / "config.resolved.yaml", preset.from_tree(copy.deepcopy(tree), str(folder / "session.yaml")))
+        rundir.write_final(state / "final.npz", run.final_arrays())
+        rundir.write_timeseries(state / "timeseries.csv", run.s.rows)
+        rundir.write_summary(state / "summary.json", run.summary())
+        cont = copy.deepcopy(self.tree)
+        cont["name"] = f"{self.preset.name}_continued"
+        cont["grains"] = [{"placement": "file", "from_run": str(state), "from_group": i}
+                          for i in range(len(self.preset.grains))]
+        cont["protocol"] = {"kind": "pour"}
+        cont.pop("schedule", None)
+        atomic.write_text(folder / "continue.yaml", f"# the state of {folder / 'session.yaml'} poured on\n"
+                          + yaml.safe_dump(cont, sort_keys=False))
+        self.write_live_json(folder / "live.json")
+        self.saves.append(folder)
+        return folder
+
+    def write_live_json(self, path: Path) -> None:
+        doc = {"log": [a.__dict__ for a in self.log], "settings": self.settings()}
+        atomic.write_text(path, json.dumps(doc, indent=2, default=_jsonable) + "\n")
+
+    def export(self, fmt: str) -> list[Path]:
+        """Save, then export the saved state as `fmt` (workbench.exports)."""
+        from .exports import export_run
+        folder = self.save()
+        return export_run(folder / "state", fmt)
+
+
+def _criterion_line(name: str, crit, ratio: float) -> str:
+    phis = [s[2] for s in crit.samples]
+    span = (max(phis) - min(phis)) if phis else math.nan
+    held = (crit.samples[-1][0] - crit.samples[0][0]) if len(crit.samples) > 1 else 0.0
+    return (f"{name}: E_k/E_ref {ratio:.2e} < {crit.energy_ratio:.0e}, phi range {span:.1e} < {crit.drift:.0e} "
+            f"over {held:.3g}/{crit.window:g} s" + (" REACHED" if crit.reached is not None else ""))
+
+
+def _short(v) -> str:
+    return f"ramp to {v.end:g}" if hasattr(v, "end") else (f"{v:.4g}" if isinstance(v, float) else str(v))
+
+
+def _jsonable(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    return str(v)
