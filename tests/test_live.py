@@ -109,3 +109,34 @@ def test_picking_a_grain_reports_its_contacts(live):
 def test_status_names_the_stage_and_its_criterion(live):
     lines = live.status()
     assert lines[0].startswith("stage coated") and any("settled: E_k/E_ref" in line for line in lines)
+
+
+@pytest.mark.parametrize("entry, key, message", [
+    ({"t": 0.1, "action": "shake"}, "schedule.0..action", "must be one of gravity_factor"),
+    ({"t": 0.1, "action": "restitution", "value": 2.0}, "schedule.0..value", "restitution must be <= 1"),
+    ({"t": 0.1, "action": "coats", "value": 1.0}, "schedule.0..value", "coats takes true or false"),
+])
+def test_bad_schedule_entries_are_named(entry, key, message):
+    tree = preset.read_tree(ICA)
+    tree["schedule"] = [entry]
+    with pytest.raises(preset.PresetError, match=rf"{key}.*{message}"):
+        preset.from_tree(tree, "<test>")
+
+
+def test_a_hand_written_schedule_acts_at_its_times(tmp_path, ti_cpu):
+    """Without step counts, each action comes at the first chunk end at or after its time."""
+    tree = preset.read_tree(ICA)
+    tree["schedule"] = [{"t": 0.05, "action": "gravity_factor", "value": 2.0},
+                        {"t": 0.1, "action": "release"}]
+    tree["stop"] = {"max_time": 0.15, "when_packed": False}
+    run = Run(preset.from_tree(tree, "<test>"), None)
+    summary = run.run()
+    rows = run.s.rows
+    g = [r["gravity_factor"] for r in rows]
+    t = np.array([r["t"] for r in rows])
+    first = int(np.argmax(t >= 0.05 - 1e-9))      # the chunk ending there: measured, then the action
+    assert all(k == 1.0 for k in g[:first + 1])
+    assert all(k == 2.0 for k, tt in zip(g[first + 1:], t[first + 1:]) if tt < 0.1 - 1e-9), "gravity x 2 from 0.05 s"
+    assert g[first + 1] == 2.0
+    assert summary["release_time_s"] == pytest.approx(0.1, abs=float(max(r["dt"] for r in rows)))
+    assert run.protocol.stage == "released" and g[-1] == 1.0, "the release hands gravity back to the plan"

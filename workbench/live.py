@@ -22,6 +22,9 @@ from .actions import Action
 from .run import Run
 
 
+LIVE_CHUNK_ELEMENT_STEPS = 800_000   # measured: 27 000 elements, 29-step chunks, 24 frames/s (bench/live_window.py)
+
+
 class LiveSession:
     """One preset's run, steered live. `tree` is the preset's raw tree (overrides applied)."""
 
@@ -30,6 +33,15 @@ class LiveSession:
         self.source = str(path)
         self.tree = preset.apply_overrides(preset.read_tree(path), list(overrides or []), self.source)
         self.preset = preset.from_tree(copy.deepcopy(self.tree), self.source)
+        if "chunk_steps" not in (self.tree.get("engine") or {}):
+            # a chunk of at most ~LIVE_CHUNK_ELEMENT_STEPS element-steps keeps a large bed's window
+            # drawing between chunks; the saved session records it, so the replay chunks alike
+            from .bed import build_bed
+            m = build_bed(self.preset).n_elements
+            chunk = int(min(self.preset.engine.chunk_steps, max(20, LIVE_CHUNK_ELEMENT_STEPS // max(m, 1))))
+            self.tree.setdefault("engine", {})
+            self.tree["engine"] = {**(self.tree["engine"] or {}), "chunk_steps": chunk}
+            self.preset = preset.from_tree(copy.deepcopy(self.tree), self.source)
         if self.preset.schedule:
             raise ValueError(f"{self.source}: a live session starts from a preset without a schedule "
                              "(replay a saved session with workbench run)")

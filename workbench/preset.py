@@ -313,6 +313,9 @@ class Engine:
                         "force a stepping path: serial (one thread), threads (CPU, every thread, "
                         "one launch a chunk), launches (the GPU path, a few launches a step); "
                         "auto picks by engine.serial_below and the backend")
+    chunk_steps: int = opt(200, integer(1, 100_000),
+                           "steps between the protocol's updates (ramps, stage ends, the stability limit of dt "
+                           "and live actions are applied per chunk)")
 
 
 @dataclass(frozen=True)

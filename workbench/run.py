@@ -30,7 +30,6 @@ from .preset import Preset
 from .protocols import make_protocol
 from .snapshot import Snapshot
 
-CHUNK_STEPS = 200   # steps between protocol updates (ramps are applied per chunk)
 GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps
 
 
@@ -208,9 +207,11 @@ class Run:
         except NeighbourOverflow as exc:
             raise WorkbenchError(str(exc)) from None
 
-    def advance(self, max_steps: int = CHUNK_STEPS) -> None:
-        """One chunk: steps up to the next event, protocol update at the new t, measure/render if due."""
+    def advance(self) -> None:
+        """One chunk (at most engine.chunk_steps steps, to the next event): protocol update at the
+        new t, measure/render if due, then the scheduled actions that are due."""
         p = self.p
+        max_steps = p.engine.chunk_steps
         dt = float(self.world.dt[None])
         to_event = min(self.s.next_measure, self.s.next_frame if self.renderer else math.inf) - self.s.t
         n = int(min(max_steps, max(1, math.ceil(to_event / dt - 1e-9))))

@@ -325,6 +325,7 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
     frame_index = 0
     drag = None
     last, steps_then, frames_then, frames, rates = time.perf_counter(), _steps(session), 0, 0, (0.0, 0.0)
+    started, steps_start = last, steps_then
     try:
         while window.running and not state.quit:
             shape = tuple(int(v) for v in window.get_window_shape())
@@ -391,7 +392,24 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
         if frames_dir is not None:
             _stop_recording(state, frames_dir)
         destroy_window(window)
+        wall = time.perf_counter() - started
+        _write_rates(state.out_dir / "viewer_rates.json", {
+            "frames": frames, "wall_s": wall, "frames_per_s": frames / wall if wall > 0 else None,
+            "steps": _steps(session) - steps_start, "steps_per_s": (_steps(session) - steps_start) / wall if wall > 0 else None,
+            "last_half_second": {"steps_per_s": rates[0], "frames_per_s": rates[1]},
+            "size": list(painter.size), "elements": getattr(getattr(session, "run", None), "bed", None) and
+            session.run.bed.n_elements})
     return state.saved
+
+
+def _write_rates(path: Path, doc: dict) -> None:
+    """viewer_rates.json: frames and steps per second over the window's life (for bench/live_window.py)."""
+    import json
+    from workbench.atomic import write_text
+    try:
+        write_text(path, json.dumps(doc, indent=2) + "\n")
+    except OSError:
+        pass
 
 
 def _steps(session) -> int:
