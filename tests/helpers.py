@@ -210,3 +210,22 @@ def collision_reference(m_eff, r_eff, y_eff, beta, v0, damping="tsuji", clip=Fal
             frac = x / (x - xn)
             return -(v + frac * (vn - v)) / v0, t + frac * h
         x, v, t = xn, vn, t + h
+
+
+def floor_rebound(world, max_steps: int = 5000):
+    """Step a single disk thrown at a wall one step at a time through its contact.
+
+    Returns (v_in, v_out, state before the contact, touching at the end): v_in is the speed
+    normal to the floor at the last step before contact, v_out at the first step after it.
+    """
+    v_in, prev, touching = None, world.state(), False
+    for _ in range(max_steps):
+        world.step(1)
+        touching = len(world.contacts()) > 0
+        if touching and v_in is None:
+            v_in = -float(prev["cluster_velocity"][0, 1])
+        if v_in is not None and not touching:
+            break
+        if v_in is None:
+            prev = world.state()
+    return v_in, float(world.state()["cluster_velocity"][0, 1]), prev, touching

@@ -25,7 +25,7 @@ import pytest
 
 from conftest import init_taichi
 from fields.world import World
-from helpers import explicit_tree, make_run
+from helpers import explicit_tree, floor_rebound, make_run
 from workbench import physics
 from workbench.controls import Controls
 
@@ -432,19 +432,8 @@ def _bounce_cor(precision, lift=5e-4):
     tree["grains"][0]["jitter"] = 0.0
     run = make_run(tree)
     run.start()
-    w = run.world
-    v_in, prev, touching = None, w.state(), False
-    for _ in range(5000):
-        w.step(1)
-        touching = len(w.contacts()) > 0
-        if touching and v_in is None:
-            v_in = -float(prev["cluster_velocity"][0, 1])
-        if v_in is not None and not touching:
-            break
-        if v_in is None:
-            prev = w.state()
+    v_in, v_out, prev, touching = floor_rebound(run.world)
     assert v_in is not None and not touching, "the disk must hit the floor and leave it"
-    v_out = float(w.state()["cluster_velocity"][0, 1])
     v_free = math.sqrt(v0 ** 2 + 2.0 * g * (y0 - float(prev["cluster_position"][0, 1])))
     assert v_in == pytest.approx(v_free, rel=1e-4), \
         f"{precision}: impact speed {v_in:.6f} m/s, expected sqrt(v0^2 + 2 g h) = {v_free:.6f} m/s +- 1e-4"

@@ -25,7 +25,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import explicit_tree, make_run
+from helpers import explicit_tree, floor_rebound, make_run
 from workbench import physics, shapes
 
 G = 9.81
@@ -288,18 +288,9 @@ def test_wall_restitution_is_the_walls(ti_cpu):
     tree["container"]["material"] = {"restitution": e_wall}
     run = make_run(tree)
     run.start()
-    w = run.world
-    v_in, prev = None, w.state()
-    for _ in range(5000):
-        w.step(1)
-        touching = len(w.contacts()) > 0
-        if touching and v_in is None:
-            v_in = -float(prev["cluster_velocity"][0, 1])
-        if v_in is not None and not touching:
-            break
-        prev = w.state()
+    v_in, v_out, _, touching = floor_rebound(run.world)
     assert v_in is not None and not touching, "the disk must hit the floor and leave it"
-    cor = float(w.state()["cluster_velocity"][0, 1]) / v_in
+    cor = v_out / v_in
     assert cor == pytest.approx(e_wall, rel=0.01), \
         f"realised COR on the floor {cor:.4f}, expected the wall's restitution {e_wall} +- 1 % (grains: 0.2)"
 
