@@ -140,3 +140,29 @@ def test_a_hand_written_schedule_acts_at_its_times(tmp_path, ti_cpu):
     assert g[first + 1] == 2.0
     assert summary["release_time_s"] == pytest.approx(0.1, abs=float(max(r["dt"] for r in rows)))
     assert run.protocol.stage == "released" and g[-1] == 1.0, "the release hands gravity back to the plan"
+
+
+def test_pouring_a_layer_keeps_the_bed_and_replays(live, tmp_path):
+    """pour: the bed so far keeps its state exactly, the group's grains are added above it and
+    fall; the saved session replays the pour to the same state."""
+    before = live.run.world.state()
+    n0, top0 = live.run.bed.n_clusters, float(np.max(before["cluster_position"][:, 1]))
+    live.act("pour", 0)
+    after = live.run.world.state()
+    n_group = live.preset.grains[0].count
+    assert live.run.bed.n_clusters == n0 + n_group
+    for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega"):
+        assert np.array_equal(after[key][:n0], before[key]), f"{key}: the bed so far is kept exactly"
+    assert np.min(after["cluster_position"][n0:, 1]) > top0, "the new layer starts above the bed"
+    coat = live.run.world.coat.to_numpy()
+    assert coat[-1] > 0.0, "new grains get the coated stage's coats"
+    for _ in range(5):
+        live.advance()
+    folder = live.save()
+    replay = Run(preset.load(folder / "session.yaml"), tmp_path / "replay")
+    replay.run()
+    mine, theirs = live.run.world.state(), replay.world.state()
+    for key in ("cluster_position", "cluster_velocity"):
+        assert np.array_equal(mine[key], theirs[key]), f"{key} differs after replaying the pour"
+    with pytest.raises(ValueError, match="groups 0 to 0"):
+        live.act("pour", 3)

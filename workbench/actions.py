@@ -15,6 +15,7 @@ over again.
     release         -        end the current stage now (ICA: release the coats)
     saa_ramp        T        gravity from its current factor to 1 g at a uniform rate over
                              T s (0 or null: stop the ramp where it is)
+    pour            i        another layer of the preset's grain group i, from above the bed
 """
 from __future__ import annotations
 
@@ -65,6 +66,12 @@ def _ramp_time(v):
     return _number("saa_ramp", 0.0)(v)
 
 
+def _group(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v < 0:
+        raise ValueError("pour takes a grain group index (0, 1, ...)")
+    return int(v)
+
+
 # action -> value check (the check raises ValueError saying what is allowed)
 CHECKS = {
     "gravity_factor": _number("gravity_factor", 0.0, 1000.0, lo_open=True),
@@ -75,6 +82,7 @@ CHECKS = {
     "coat_factor": _number("coat_factor", 0.0, lo_open=True),
     "release": _nothing,
     "saa_ramp": _ramp_time,
+    "pour": _group,
 }
 NAMES = tuple(CHECKS)
 
@@ -90,7 +98,9 @@ def apply(run, name: str, value) -> None:
     """Apply action `name` with `value` to the run's world now (at run.s.t), through its protocol."""
     value = check(name, value)
     proto, ctl, t = run.protocol, run.ctl, run.s.t
-    if name == "release":
+    if name == "pour":
+        run.pour(value)
+    elif name == "release":
         if not proto.release_now(t, ctl):
             raise ValueError(f"release: the protocol is in its last stage ({proto.stage})")
     elif name == "saa_ramp":

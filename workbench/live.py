@@ -93,7 +93,8 @@ class LiveSession:
         value = actions.check(name, value)
         actions.apply(self.run, name, value)
         entry = Action(t=self.run.s.t, action=name, value=value, steps=self.run.s.steps)
-        if self.log and self.log[-1].steps == entry.steps and self.log[-1].action == name and name != "release":
+        if (self.log and self.log[-1].steps == entry.steps and self.log[-1].action == name
+                and name not in ("release", "pour")):
             self.log[-1] = entry
         else:
             self.log.append(entry)
@@ -208,8 +209,9 @@ class LiveSession:
         rundir.write_summary(state / "summary.json", run.summary())
         cont = copy.deepcopy(self.tree)
         cont["name"] = f"{self.preset.name}_continued"
-        cont["grains"] = [{"placement": "file", "from_run": str(state), "from_group": i}
-                          for i in range(len(self.preset.grains))]
+        cont["grains"] = [{"placement": "file", "from_run": str(state), "from_group": k,
+                           "shape_model": self.preset.grains[j].shape_model}
+                          for k, j in enumerate(self.run.group_source)]
         cont["protocol"] = {"kind": "pour"}
         cont.pop("schedule", None)
         atomic.write_text(folder / "continue.yaml", f"# the state of {folder / 'session.yaml'} poured on\n"

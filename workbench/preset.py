@@ -352,9 +352,10 @@ def _any_value(v):
 class ScheduledAction:
     t: float = opt(0.0, non_negative, "simulated time of the action, s (applied at the first chunk end at or after it)")
     action: str = opt("release", lambda v: _action_name(v),
-                      "gravity_factor, restitution, friction, young, coats, coat_factor, release, saa_ramp "
-                      "(workbench.actions)")
-    value: object = opt(None, _any_value, "the action's value (release: none; saa_ramp: ramp time, s)")
+                      "gravity_factor, restitution, friction, young, coats, coat_factor, release, saa_ramp, "
+                      "pour (workbench.actions)")
+    value: object = opt(None, _any_value, "the action's value (release: none; saa_ramp: ramp time, s; "
+                        "pour: the grain group)")
     steps: int | None = opt(None, optional(integer(0)), "step count at which it was taken (a saved session: "
                             "replays to the same step, bit for bit)")
 
@@ -406,8 +407,8 @@ def _build(cls, data, key: str, source: str):
         if "section" in f.metadata:
             values[name] = _build(f.metadata["section"], raw, dotted, source)
         elif "list" in f.metadata:
-            if not isinstance(raw, list) or not raw:
-                raise PresetError(source, dotted, raw, "must be a non-empty list")
+            if not isinstance(raw, list):      # an empty one is checked where it matters (grains)
+                raise PresetError(source, dotted, raw, "must be a list")
             values[name] = tuple(_build(f.metadata["list"], g, f"{dotted}[{i}]", source)
                                  for i, g in enumerate(raw))
         else:

@@ -64,24 +64,11 @@ class Run:
         self.progress = progress
         self.arch = arch
         self.protocol = make_protocol(preset)
-        g = float(np.hypot(*preset.gravity))
-        self.bed = build_bed(preset, self.protocol.clearance_ratio)
-        self.protocol.prepare(self.bed)          # bed depth, coats and the stage plan, once
-        self.depth = self.protocol.depth
-        coats = self.protocol.full_coat
-        self.window = preset.measure.window or auto_window(self.bed, self.depth, preset.measure.margin)
-        self.window_source = "measure.window" if preset.measure.window else "expected"   # then "measured"
-        self.world = World(self.bed.topology, self.bed.walls, self._grid_bounds(coats),
-                           self._engine_options(coats))
-        self.world.set_state(self.bed.position, self.bed.angle, self.bed.velocity, self.bed.omega)
+        bed = build_bed(preset, self.protocol.clearance_ratio)
+        self.protocol.prepare(bed)          # bed depth, coats and the stage plan, once
+        self.group_source = list(range(len(preset.grains)))   # bed group -> preset group (pours add)
+        self._use_bed(bed)
         self.ctl = Controls(self.world, preset, self.bed)
-        self.e_ref = reference_energy(self.bed, g) if g > 0 else 1.0
-        topo = self.bed.topology   # reach of each cluster: its farthest element surface, m
-        self._reach = np.zeros(self.bed.n_clusters)
-        np.maximum.at(self._reach, topo.element_cluster,
-                      np.hypot(topo.element_offset[:, 0], topo.element_offset[:, 1]) + topo.element_radius)
-        # all the energy the bed can ever gain: kinetic at t = 0 plus the work gravity can do
-        self.e_budget = self.protocol.max_gravity_factor * gravity_work_bound(self.bed, np.asarray(preset.gravity, dtype=np.float64))
         sp = preset.stop.packed
         self.packed = SteadyCriterion(sp.energy_ratio, sp.drift, sp.window)
         self.s = RunState()
@@ -91,6 +78,62 @@ class Run:
         self._stop_signal: int | None = None
 
     # ----------------------------------------------------------- set-up helpers
+    def _use_bed(self, bed: Bed) -> None:
+        """A world for `bed` (its state as the bed holds it), and what is derived from the bed:
+        expected depth and window, reference energy, reach, energy budget."""
+        self.bed = bed
+        g = float(np.hypot(*self.p.gravity))
+        self.depth = self.protocol.bed_depth(float(np.sum(bed.cluster_area)))
+        coats = self.protocol.ratio * np.asarray(bed.topology.element_radius, dtype=np.float64)
+        self.protocol.full_coat = coats
+        self.window = self.p.measure.window or auto_window(bed, self.depth, self.p.measure.margin)
+        self.window_source = "measure.window" if self.p.measure.window else "expected"   # then "measured"
+        self.world = World(bed.topology, bed.walls, self._grid_bounds(coats), self._engine_options(coats))
+        self.world.set_state(bed.position, bed.angle, bed.velocity, bed.omega)
+        self.e_ref = reference_energy(bed, g) if g > 0 else 1.0
+        topo = bed.topology   # reach of each cluster: its farthest element surface, m
+        self._reach = np.zeros(bed.n_clusters)
+        np.maximum.at(self._reach, topo.element_cluster,
+                      np.hypot(topo.element_offset[:, 0], topo.element_offset[:, 1]) + topo.element_radius)
+        # all the energy the bed can ever gain: kinetic at t = 0 plus the work gravity can do
+        self.e_budget = self.protocol.max_gravity_factor * gravity_work_bound(bed, np.asarray(self.p.gravity,
+                                                                                            dtype=np.float64))
+
+    def pour(self, group: int) -> None:
+        """Pour another layer of the preset's grain group `group` from above the bed (a live action).
+
+        The bed so far keeps its state exactly (it is rebuilt as `placement: file` groups); the new
+        grains go on the group's own lattice or random placement above it; the engine is built
+        anew for the larger bed (contact history restarts; the protocol's settings are applied
+        again). ValueError when the group cannot be poured or does not fit.
+        """
+        import tempfile
+        from .errors import PresetError
+        from .preset import Grains
+        if not (isinstance(group, int) and 0 <= group < len(self.p.grains)):
+            raise ValueError(f"pour: group {group!r}: the preset has groups 0 to {len(self.p.grains) - 1}")
+        src = self.p.grains[group]
+        if src.placement not in ("lattice", "random"):
+            raise ValueError(f"pour: group {group} is placed '{src.placement}'; only lattice and random groups pour")
+        ek_now = sum(self.world.kinetic_energy())
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "final.npz"
+            rundir.write_final(path, self.final_arrays(contacts=False))
+            kept = tuple(Grains(placement="file", from_run=str(path), from_group=k,
+                                shape_model=self.p.grains[j].shape_model) for k, j in enumerate(self.group_source))
+            try:
+                bed = build_bed(dataclasses.replace(self.p, grains=kept + (src,)), lambda area: self.protocol.ratio)
+            except PresetError as exc:
+                raise ValueError(f"pour: group {group} does not fit above the bed ({exc.allowed})") from None
+        self.group_source.append(group)
+        self._use_bed(bed)
+        self.e_budget += ek_now                  # the bed's motion when the layer came, on top of t = 0's
+        self.ctl.world, self.ctl.bed, self.ctl._dt_set = self.world, bed, None
+        self.protocol.apply(self.s.t, self.ctl)
+        self.world.prime()
+        self.s.contacts_seen = [0, 0]
+        self.packed.samples.clear()
+
     def _engine_options(self, coats: np.ndarray) -> EngineOptions:
         p, r = self.p, self.bed.topology.element_radius
         skin = p.neighbour.skin if p.neighbour.skin is not None else 0.25 * float(np.mean(r))
@@ -412,6 +455,9 @@ class Run:
             raise WorkbenchError(f"--resume: no checkpoint at {path}; run without --resume to start afresh") from None
         except (OSError, ValueError, KeyError) as exc:
             raise WorkbenchError(f"--resume: the checkpoint {path} cannot be read ({exc})") from None
+        if any(a.action == "pour" for a in self.p.schedule[:meta["run"]["next_action"]]):
+            raise WorkbenchError(f"--resume: {path} was taken after the schedule poured grains; such a run "
+                                 "resumes only from its start (run without --resume)")
         if meta["config"] != rundir.resolved_text(self.p):
             raise WorkbenchError(f"--resume: {path} was written for another configuration; "
                                  f"compare {self.out / 'config.resolved.yaml'} with the preset and --set values")

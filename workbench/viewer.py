@@ -190,6 +190,9 @@ def run_command(session, state: ViewerState, name: str, factor) -> None:
         elif name == "restart":
             session.restart()
             state.message = "restarted from the preset"
+        elif name == "pour":
+            session.act("pour", factor)          # the group index rides where a key's factor does
+            state.message = f"poured group {factor}: {session.run.bed.n_clusters} grains"
         else:
             value = command_value(session, name, factor)
             session.act(name, value)
@@ -268,6 +271,9 @@ def _live_controls(gui, session, state: ViewerState) -> None:
             session.act(name, value)
         except ValueError as exc:
             state.message = str(exc)
+    for k, g in enumerate(session.preset.grains):
+        if g.placement in ("lattice", "random") and gui.button(f"pour another layer of group {k} ({g.shape}s)"):
+            state.commands.append(("pour", k))
     for label, key in (("release now (r)", "r"), ("SAA ramp on/off (a)", "a"), ("save session (s)", "s"),
                        ("export vtk + csv (x)", "x"), ("restart (u)", "u")):
         if gui.button(label):

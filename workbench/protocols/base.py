@@ -244,6 +244,10 @@ class Protocol:
                 "friction": o.get("friction"), "gravity": gravity, "coat": coat,
                 "dt_gravity": max(st.dt_gravity, gravity.largest if isinstance(gravity, Ramp) else float(gravity))}
 
+    def apply(self, t: float, ctl) -> None:
+        """Put the current settings into the world again (a world built anew, after a pour)."""
+        self._apply(t, ctl)
+
     def _apply(self, t: float, ctl) -> None:
         """Put the settings at t into the world through the controls, the time step re-derived."""
         s = self._settings(t)
