@@ -311,7 +311,7 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
         xdotool(env, "mousemove", "--window", window, "300", "300")
         xdotool(env, "key", "space")                          # pause early, in the coated stage
         time.sleep(0.5)
-        for key in ("g", "e", "k"):
+        for key in ("g", "e", "k", "f", "t", "l", "a"):
             xdotool(env, "key", key)
             time.sleep(0.3)
         xdotool(env, "key", "p")                               # the window draws while paused
@@ -329,16 +329,21 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
         raise
     assert proc.returncode == 0, output
     doc = json.loads((live / "session_000" / "live.json").read_text())
-    assert [a["action"] for a in doc["log"]] == ["gravity_factor", "restitution", "coats"], doc["log"]
+    assert [a["action"] for a in doc["log"]] == ["gravity_factor", "restitution", "coats", "friction", "young",
+                                                 "coat_factor", "saa_ramp"], doc["log"]
     g = 9.81
-    gravity, restitution, coats = (a["value"] for a in doc["log"])
+    gravity, restitution, coats, friction, young, coat_factor, ramp = (a["value"] for a in doc["log"])
     assert gravity == pytest.approx(1.25) and restitution == pytest.approx(0.07) and coats is False
+    assert friction == pytest.approx(0.6) and young == pytest.approx(6.5e6 / 2) and coat_factor == pytest.approx(3.5)
+    assert ramp == pytest.approx(36.0), "the SAA ramp over the preset's protocol.saa.ramp_time"
     settings = doc["settings"]
     from workbench import physics
     assert settings["stage"] == "coated", "paused within the first wall second, long before the release"
-    assert np.hypot(*settings["gravity"]) == pytest.approx(1.25 * g, rel=1e-12)
-    assert settings["coat_max"] == 0.0
+    assert np.hypot(*settings["gravity"]) == pytest.approx(1.25 * g, rel=1e-12), "the ramp starts where gravity was"
+    assert settings["coat_max"] == 0.0, "coats off (the coat factor waits for them)"
     assert settings["pair_beta"] == pytest.approx(physics.beta_of_restitution(0.07), rel=1e-12)
+    assert settings["pair_mu"] == pytest.approx(0.6, rel=1e-12)
+    assert settings["pair_y"] == pytest.approx(physics.effective_young(3.25e6, 0.25, 3.25e6, 0.25), rel=1e-12)
     later = json.loads((live / "session_001" / "live.json").read_text())
     assert later["log"] == doc["log"] and later["settings"]["steps"] > settings["steps"]
     replay = tmp_path / "replay"
