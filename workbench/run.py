@@ -105,7 +105,8 @@ class Run:
         The bed so far keeps its state exactly (it is rebuilt as `placement: file` groups); the new
         grains go on the group's own lattice or random placement above it; the engine is built
         anew for the larger bed (contact history restarts; the protocol's settings are applied
-        again). ValueError when the group cannot be poured or does not fit.
+        again; ICA coats keep their d_c / r, sized for the first bed's depth). ValueError when
+        the group cannot be poured or does not fit.
         """
         import tempfile
         from .errors import PresetError
