@@ -322,6 +322,13 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
         time.sleep(1.0)
         xdotool(env, "key", "s")                               # and again after running on
         wait_for(lambda: (live / "session_001" / "live.json").is_file(), 20, "the second saved session")
+        xdotool(env, "key", "o")                               # record the window for a while
+        time.sleep(1.5)
+        xdotool(env, "key", "o")
+        wait_for(lambda: (live / "record_000.mp4").is_file(), 20, "the recorded movie")
+        xdotool(env, "key", "x")                               # export (saves a third session first)
+        wait_for(lambda: (live / "session_002" / "state" / "export" / "csv" / "clusters.csv").is_file(), 20,
+                 "the exported state")
         xdotool(env, "key", "q")
         output, _ = proc.communicate(timeout=30)
     except BaseException:
@@ -346,6 +353,9 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
     assert settings["pair_y"] == pytest.approx(physics.effective_young(3.25e6, 0.25, 3.25e6, 0.25), rel=1e-12)
     later = json.loads((live / "session_001" / "live.json").read_text())
     assert later["log"] == doc["log"] and later["settings"]["steps"] > settings["steps"]
+    frames = sorted((live / "record_000").glob("frame_*.png"))
+    assert len(frames) >= 3 and (live / "record_000.mp4").stat().st_size > 1000, "recorded frames and a movie"
+    assert (live / "session_002" / "state" / "export" / "vtk" / "packing.vtp").is_file()
     replay = tmp_path / "replay"
     done = subprocess.run([sys.executable, "-m", "workbench", "run", str(live / "session_001" / "session.yaml"),
                            "--no-render", "--out", str(replay)], capture_output=True, text=True, timeout=300)

@@ -224,11 +224,11 @@ class LiveSession:
         doc = {"log": [a.__dict__ for a in self.log], "settings": self.settings()}
         atomic.write_text(path, json.dumps(doc, indent=2, default=_jsonable) + "\n")
 
-    def export(self, fmt: str) -> list[Path]:
-        """Save, then export the saved state as `fmt` (workbench.exports)."""
+    def export(self, formats=("vtk", "csv")) -> list[Path]:
+        """Save, then export the saved state in each of `formats` (workbench.exports)."""
         from .exports import export_run
         folder = self.save()
-        return export_run(folder / "state", fmt)
+        return [path for fmt in formats for path in export_run(folder / "state", fmt)]
 
 
 def _criterion_line(name: str, crit, ratio: float) -> str:

@@ -185,7 +185,7 @@ def run_command(session, state: ViewerState, name: str, factor) -> None:
         if name == "save":
             state.message = f"saved {session.save()}"
         elif name == "export":
-            paths = session.export("vtk") + session.export("csv")
+            paths = session.export(("vtk", "csv"))
             state.message = f"exported {len(paths)} files under {session.saves[-1]}"
         elif name == "restart":
             session.restart()
