@@ -67,7 +67,7 @@ def test_gravity_coat_release_and_ramp_actions(live):
     assert np.hypot(*w["gravity"]) == pytest.approx(g, rel=1e-12)
     with pytest.raises(ValueError, match="last stage"):
         live.act("release")
-    with pytest.raises(ValueError, match="restitution must be <= 1"):
+    with pytest.raises(ValueError, match=r"restitution must be in \(0.0, 1.0\]"):
         live.act("restitution", 1.5)
 
 
@@ -113,7 +113,7 @@ def test_status_names_the_stage_and_its_criterion(live):
 
 @pytest.mark.parametrize("entry, key, message", [
     ({"t": 0.1, "action": "shake"}, "schedule.0..action", "must be one of gravity_factor"),
-    ({"t": 0.1, "action": "restitution", "value": 2.0}, "schedule.0..value", "restitution must be <= 1"),
+    ({"t": 0.1, "action": "restitution", "value": 2.0}, "schedule.0..value", r"restitution must be in \(0.0, 1.0\]"),
     ({"t": 0.1, "action": "coats", "value": 1.0}, "schedule.0..value", "coats takes true or false"),
 ])
 def test_bad_schedule_entries_are_named(entry, key, message):

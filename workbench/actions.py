@@ -19,9 +19,9 @@ over again.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from . import preset
 from .protocols import Ramp
 
 
@@ -35,17 +35,14 @@ class Action:
     steps: int | None = None
 
 
-def _number(name, lo=None, hi=None, lo_open=False):
-    def check(v):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-            raise ValueError(f"{name} takes a number")
-        v = float(v)
-        if lo is not None and (v < lo or (lo_open and v == lo)):
-            raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo:g}")
-        if hi is not None and v > hi:
-            raise ValueError(f"{name} must be <= {hi:g}")
-        return v
-    return check
+def _number(name, check):
+    """A preset value check (workbench.preset's) as an action's: ValueError naming the action."""
+    def checked(v):
+        try:
+            return check(v)
+        except preset.BadValue as exc:
+            raise ValueError(f"{name} {exc}") from None
+    return checked
 
 
 def _boolean(v):
@@ -63,7 +60,7 @@ def _nothing(v):
 def _ramp_time(v):
     if v is None:
         return 0.0
-    return _number("saa_ramp", 0.0)(v)
+    return _number("saa_ramp", preset.non_negative)(v)
 
 
 def _group(v):
@@ -74,12 +71,12 @@ def _group(v):
 
 # action -> value check (the check raises ValueError saying what is allowed)
 CHECKS = {
-    "gravity_factor": _number("gravity_factor", 0.0, 1000.0, lo_open=True),
-    "restitution": _number("restitution", 0.0, 1.0, lo_open=True),
-    "friction": _number("friction", 0.0),
-    "young": _number("young", 0.0, lo_open=True),
+    "gravity_factor": _number("gravity_factor", preset.interval(0.0, 1000.0, lo_open=True)),
+    "restitution": _number("restitution", preset.interval(0.0, 1.0, lo_open=True)),
+    "friction": _number("friction", preset.non_negative),
+    "young": _number("young", preset.positive),
     "coats": _boolean,
-    "coat_factor": _number("coat_factor", 0.0, lo_open=True),
+    "coat_factor": _number("coat_factor", preset.positive),
     "release": _nothing,
     "saa_ramp": _ramp_time,
     "pour": _group,

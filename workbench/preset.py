@@ -24,6 +24,9 @@ class _Bad(Exception):
     """A value failed a check; the text says what is allowed."""
 
 
+BadValue = _Bad   # what the checks below raise, for the modules that reuse them (workbench.actions)
+
+
 def _num(v, what="a number"):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         if isinstance(v, str):
