@@ -166,3 +166,23 @@ def test_pouring_a_layer_keeps_the_bed_and_replays(live, tmp_path):
         assert np.array_equal(mine[key], theirs[key]), f"{key} differs after replaying the pour"
     with pytest.raises(ValueError, match="groups 0 to 0"):
         live.act("pour", 3)
+
+
+def test_a_packed_session_reports_its_structure_and_profile(tmp_path, ti_cpu):
+    """Once packed: the structure scalars of the engine's contacts, and phi against height whose
+    height-weighted mean is the exact packing fraction of the rectangle the bins tile."""
+    from workbench.measure import packing_fraction
+    s = LiveSession(ICA, ["checkpoint.enabled=false"], out_dir=tmp_path / "live")
+    assert s.structure is None, "nothing before the bed is packed"
+    while not s.done:
+        s.advance()
+    st = s.structure
+    assert st["contacts_source"] == "engine"
+    lo, hi, phi = np.array(st["profile"]).T
+    assert np.all(hi > lo) and np.allclose(lo[1:], hi[:-1]), "the bins tile the bed's height"
+    from workbench import analysis
+    x0, _, w, _ = analysis.default_window(s.run.packing(), s.preset.measure.margin)["window"]
+    state = s.run.world.state()
+    exact, _ = packing_fraction(s.run.bed, state["cluster_position"], state["cluster_angle"],
+                                (x0, lo[0], w, hi[-1] - lo[0]))
+    assert float(np.sum(phi * (hi - lo)) / (hi[-1] - lo[0])) == pytest.approx(exact, rel=1e-9)

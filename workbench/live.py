@@ -76,11 +76,19 @@ class LiveSession:
 
     @property
     def structure(self) -> dict | None:
-        """The packed bed's structure scalars (workbench.analysis.cheap_scalars) once the run is done."""
+        """The packed bed's structure once the run is done: workbench.analysis.cheap_scalars, and
+        "profile", phi against height over the default window's columns as (y_lo, y_hi, phi) rows, m."""
         if self._structure is None and self.run.done:
             from . import analysis
-            self._structure = analysis.cheap_scalars(self.run.packing(contacts=True), self.preset.measure.margin,
-                                                     self.preset.material.friction)
+            packing = self.run.packing(contacts=True)
+            win = analysis.default_window(packing, self.preset.measure.margin)
+            self._structure = analysis.cheap_scalars(packing, self.preset.measure.margin,
+                                                     self.preset.material.friction, window_info=win)
+            x0, _, w, _ = win["window"]
+            surf = analysis.surface_profile(packing)
+            hp = analysis.height_profile(packing, (x0, x0 + w), (surf["bottom"], float(np.max(surf["height"]))))
+            e = hp["edges_m"]
+            self._structure["profile"] = [(float(e[k]), float(e[k + 1]), float(v)) for k, v in enumerate(hp["phi"])]
         return self._structure
 
     def restart(self) -> None:

@@ -28,6 +28,7 @@ KEY_HELP = ("keys: space pause/resume, n step, i speed x2, u restart",
             "g b gravity, e d restitution, f v friction,", "y t Young x2 /2, k coats, l j coat factor,",
             "r release, a SAA ramp on/off, s save, x export,", "o record, c coats drawn, m colour, p frame,",
             "z w zoom, arrows or right drag pan, h fit,", "left click pick a grain, q quit")
+PROFILE_ROWS = 12                          # rows of the packed bed's phi(y) profile shown in the panel
 ZOOM_STEP = 1.25                           # '=' / '-' zoom by this
 PAN_STEP = 0.1                             # arrow keys pan by this fraction of the view
 GRAVITY_STEP, YOUNG_STEP = 1.25, 2.0       # g/b, y/t multiply or divide by these
@@ -287,6 +288,9 @@ def _live_controls(gui, session, state: ViewerState) -> None:
         gui.text(f"bulk phi {s['phi_bulk']:.4f} +- {s['phi_bulk_se']:.4f}, z_m {s['z_mechanical']:.2f}")
         if s["nematic_order"] is not None:
             gui.text(f"S {s['nematic_order']:.3f}, fabric anisotropy {s['fabric_anisotropy']:.3f}")
+        gui.text("phi against height (top first):")
+        for lo, hi, phi in s["profile"][::-1][:PROFILE_ROWS]:
+            gui.text(f"  {1e3 * lo:7.1f}-{1e3 * hi:7.1f} mm  {phi:.3f}  " + "#" * int(round(20 * min(phi, 1.0))))
 
 
 def _save_frame(window, state: ViewerState) -> None:
