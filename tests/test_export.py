@@ -732,7 +732,8 @@ def test_lammps_deck_refuses_what_it_cannot_reproduce(tmp_path):
              "protocol.saa.variant = 'stiffness'"),
             ("hopper", {"container": {"width": 0.08, "height": 0.2,
                                       "segments": [[0.0, 0.1, 0.03, 0.08]]}},
-             "container.segments")]:
+             "container.segments"),
+            ("live", {"schedule": [{"t": 0.1, "action": "gravity_factor", "value": 2.0}]}, "schedule")]:
         run_dir = config_only_run(tmp_path / name, {**deck_tree("pour"), **change})
         with pytest.raises(ExportError, match=re.escape(message)):
             export_run(run_dir, "lammps-deck")

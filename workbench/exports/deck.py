@@ -85,6 +85,10 @@ def _unsupported(p, plan: tuple[Stage, ...], path: Path) -> None:
     if len(ramps) > 1:
         raise ExportError(f"{path}: the stage plan has {len(ramps)} different gravity ramps; "
                           "the deck writes one")
+    if p.schedule:
+        raise ExportError(
+            f"{path}: schedule: the lammps-deck export translates the protocol's stage plan, not the "
+            f"{len(p.schedule)} timed live actions of a saved session (export the run without them)")
     if p.container.segments:
         raise ExportError(
             f"{path}: container.segments: the lammps-deck export represents the box walls "
