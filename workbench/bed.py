@@ -229,18 +229,22 @@ def _with_table(g: Grains, i: int, p: Preset) -> Grains:
                                omegas=cols.get("omega"), radii=cols.get("radius"))
 
 
-def _final_file(g: Grains, i: int, p: Preset) -> dict:
-    """The arrays of a finished run's final.npz for a `placement: file` group."""
+def _final_file(g: Grains, i: int, p: Preset, finals: dict | None = None) -> dict:
+    """The arrays of a finished run's final.npz for a `placement: file` group (from `finals`,
+    final.npz's arrays already in memory by from_run, where the group's run is there)."""
     from pathlib import Path
     path = Path(g.from_run)
-    if path.is_dir():
-        path = path / "final.npz"
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
-    except (OSError, ValueError) as exc:
-        raise PresetError(p.source, f"grains[{i}].from_run", g.from_run,
-                          f"cannot read a run's final.npz there ({exc.__class__.__name__})") from None
+    if finals is not None and g.from_run in finals:
+        data = finals[g.from_run]
+    else:
+        if path.is_dir():
+            path = path / "final.npz"
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                data = {k: f[k] for k in f.files}
+        except (OSError, ValueError) as exc:
+            raise PresetError(p.source, f"grains[{i}].from_run", g.from_run,
+                              f"cannot read a run's final.npz there ({exc.__class__.__name__})") from None
     sel = data.get("cluster_group", np.zeros(len(data["cluster_position"]), dtype=int)) == g.from_group
     if not np.any(sel):
         raise PresetError(p.source, f"grains[{i}].from_group", g.from_group, f"{path} has no grains in that group")
@@ -262,17 +266,19 @@ def _file_shapes(g: Grains, i: int, p: Preset, f: dict) -> list[GrainShape]:
                       "that group mixes shapes; a file group must be disks or one ellipse shape")
 
 
-def build_bed(p: Preset, coat_ratio=None) -> Bed:
+def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
     """Shapes, positions, topology and initial velocities for every grain group of the preset.
 
     coat_ratio: optional callable, total grain area (m^2) -> d_c / r of the
     protocol's coats; lattice and random placements then keep coated grains
     apart too (a coat is at most d_c/r times the grain's largest element radius).
+    finals: final.npz arrays already in memory, by the `from_run` that names them
+    (a live bed poured on, workbench.run.Run.pour).
     """
     rng = np.random.default_rng(p.seed)
     groups = tuple(_with_table(g, i, p) if g.table is not None else g for i, g in enumerate(p.grains))
     p = dataclasses.replace(p, grains=groups)
-    files = {i: _final_file(g, i, p) for i, g in enumerate(p.grains) if g.placement == "file"}
+    files = {i: _final_file(g, i, p, finals) for i, g in enumerate(p.grains) if g.placement == "file"}
     group_shapes = [_file_shapes(g, i, p, files[i]) if i in files else _group_shapes(g, p, rng)
                     for i, g in enumerate(p.grains)]
     ratio = coat_ratio(sum(s.area for shapes in group_shapes for s in shapes)) if coat_ratio else 0.0

@@ -79,13 +79,13 @@ class Run:
 
     # ----------------------------------------------------------- set-up helpers
     def _use_bed(self, bed: Bed) -> None:
-        """A world for `bed` (its state as the bed holds it), and what is derived from the bed:
-        expected depth and window, reference energy, reach, energy budget."""
+        """A world for `bed` (its state as the bed holds it, the protocol's coats already sized
+        for it), and what is derived from the bed: expected depth and window, reference
+        energy, reach, energy budget."""
         self.bed = bed
         g = float(np.hypot(*self.p.gravity))
         self.depth = self.protocol.bed_depth(float(np.sum(bed.cluster_area)))
-        coats = self.protocol.ratio * np.asarray(bed.topology.element_radius, dtype=np.float64)
-        self.protocol.full_coat = coats
+        coats = self.protocol.full_coat          # sized for this bed (prepare, or pour)
         self.window = self.p.measure.window or auto_window(bed, self.depth, self.p.measure.margin)
         self.window_source = "measure.window" if self.p.measure.window else "expected"   # then "measured"
         self.world = World(bed.topology, bed.walls, self._grid_bounds(coats), self._engine_options(coats))
@@ -108,7 +108,6 @@ class Run:
         again; ICA coats keep their d_c / r, sized for the first bed's depth). ValueError when
         the group cannot be poured or does not fit.
         """
-        import tempfile
         from .errors import PresetError
         from .preset import Grains
         if not (isinstance(group, int) and 0 <= group < len(self.p.grains)):
@@ -117,16 +116,16 @@ class Run:
         if src.placement not in ("lattice", "random"):
             raise ValueError(f"pour: group {group} is placed '{src.placement}'; only lattice and random groups pour")
         ek_now = sum(self.world.kinetic_energy())
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "final.npz"
-            rundir.write_final(path, self.final_arrays(contacts=False))
-            kept = tuple(Grains(placement="file", from_run=str(path), from_group=k,
-                                shape_model=self.p.grains[j].shape_model) for k, j in enumerate(self.group_source))
-            try:
-                bed = build_bed(dataclasses.replace(self.p, grains=kept + (src,)), lambda area: self.protocol.ratio)
-            except PresetError as exc:
-                raise ValueError(f"pour: group {group} does not fit above the bed ({exc.allowed})") from None
+        live = "<the bed so far>"
+        kept = tuple(Grains(placement="file", from_run=live, from_group=k, shape_model=self.p.grains[j].shape_model)
+                     for k, j in enumerate(self.group_source))
+        try:
+            bed = build_bed(dataclasses.replace(self.p, grains=kept + (src,)), lambda area: self.protocol.ratio,
+                            finals={live: self.final_arrays(contacts=False)})
+        except PresetError as exc:
+            raise ValueError(f"pour: group {group} does not fit above the bed ({exc.allowed})") from None
         self.group_source.append(group)
+        self.protocol.full_coat = self.protocol.ratio * np.asarray(bed.topology.element_radius, dtype=np.float64)
         self._use_bed(bed)
         self.e_budget += ek_now                  # the bed's motion when the layer came, on top of t = 0's
         self.ctl.world, self.ctl.bed, self.ctl._dt_set = self.world, bed, None
@@ -349,10 +348,10 @@ class Run:
         """Re-measure the default window on the bed (walls and its measured free surface,
         workbench.analysis.default_window) and the row's packing fractions in it."""
         from . import analysis
-        win = analysis.default_window(self.packing(), self.p.measure.margin)
+        arrays = self.final_arrays(contacts=False)
+        win = analysis.default_window(analysis.packing_from_arrays(arrays), self.p.measure.margin)
         self.window, self.window_source = tuple(win["window"]), "measured"
-        st = self.world.state()
-        phi, phi_paper = packing_fraction(self.bed, st["cluster_position"], st["cluster_angle"], self.window)
+        phi, phi_paper = packing_fraction(self.bed, arrays["cluster_position"], arrays["cluster_angle"], self.window)
         row.update(packing_fraction=phi, packing_fraction_paper=phi_paper, void_fraction=1.0 - phi)
 
     def _on_frame(self) -> None:

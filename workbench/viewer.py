@@ -19,6 +19,7 @@ from typing import Protocol
 import numpy as np
 import taichi as ti
 
+from workbench.protocols import Ramp
 from workbench.render import (ScenePainter, canvas_to_world, destroy_window, open_window, quiet_taichi,
                               require_vulkan)
 from workbench.snapshot import Snapshot
@@ -174,8 +175,7 @@ def command_value(session, name: str, factor):
     if name == "coats":
         return not session.run.protocol.overrides.get("coats", True)
     if name == "saa_ramp":   # on: from the current gravity to 1 g over the preset's ramp time; off: stop
-        running = "gravity_factor" in session.run.protocol.overrides and \
-            hasattr(session.run.protocol.overrides["gravity_factor"], "end")
+        running = isinstance(session.run.protocol.overrides.get("gravity_factor"), Ramp)
         return 0.0 if running else max(session.preset.protocol.saa.ramp_time, 0.1)
     return None
 
