@@ -324,6 +324,19 @@ def _normal_overlaps(centre, segments, r):
     return np.array(out)
 
 
+def _settled_on_segments(centre, segments, walls):
+    """One frictionless disk (SEG_*) at `centre` on extra wall `segments` (and box `walls`), settled:
+    (run, its mass, its state)."""
+    tree = explicit_tree([centre], radius=SEG_R, young=SEG_Y, restitution=0.2, density=SEG_RHO,
+                         poisson=SEG_NU, friction=0.0, gravity=(0.0, -G), walls=walls)
+    tree["container"]["segments"] = segments
+    tree["grains"][0]["jitter"] = 0.0
+    run = make_run(tree)
+    run.start()
+    m = SEG_RHO * 4.0 / 3.0 * math.pi * SEG_R ** 3
+    return run, m, _settle(run, m * G * SEG_R)
+
+
 def test_disk_rests_in_a_v_of_two_segments(ti_cpu):
     """A frictionless disk in a V of two extra segments at alpha = 30 deg, above the box's floor:
     it settles on the V's axis pressed into each face by N = m g / (2 cos alpha), overlap
@@ -332,14 +345,7 @@ def test_disk_rests_in_a_v_of_two_segments(ti_cpu):
     alpha, r, arm, xv, yv = math.radians(30.0), SEG_R, 0.03, 0.05, 0.02
     ca, sa = math.cos(alpha), math.sin(alpha)
     segments = [[xv - arm * ca, yv + arm * sa, xv, yv], [xv, yv, xv + arm * ca, yv + arm * sa]]
-    tree = explicit_tree([[xv, yv + r / ca]], radius=r, young=SEG_Y, restitution=0.2, density=SEG_RHO,
-                         poisson=SEG_NU, friction=0.0, gravity=(0.0, -G), walls=["left", "right", "floor"])
-    tree["container"]["segments"] = segments
-    tree["grains"][0]["jitter"] = 0.0
-    run = make_run(tree)
-    run.start()
-    m = SEG_RHO * 4.0 / 3.0 * math.pi * r ** 3
-    st = _settle(run, m * G * r)
+    run, m, st = _settled_on_segments([xv, yv + r / ca], segments, ["left", "right", "floor"])
     c = st["cluster_position"][0]
     assert abs(c[0] - xv) < 1e-9, f"the disk must stay on the V's axis: x = {c[0]:.12f} m, expected {xv}"
     assert sorted(map(tuple, run.world.contacts().tolist())) == [(0, -1 - 4), (0, -1 - 3)], \
@@ -359,14 +365,7 @@ def test_disk_rests_across_a_slot_on_two_segment_ends(ti_cpu):
     r, y, xc = SEG_R, 0.01, 0.05
     half = 0.5 * r
     segments = [[0.0, y, xc - half, y], [xc + half, y, 0.1, y]]
-    tree = explicit_tree([[xc, y + math.sqrt(r * r - half * half)]], radius=r, young=SEG_Y, restitution=0.2,
-                         density=SEG_RHO, poisson=SEG_NU, friction=0.0, gravity=(0.0, -G), walls=[])
-    tree["container"]["segments"] = segments
-    tree["grains"][0]["jitter"] = 0.0
-    run = make_run(tree)
-    run.start()
-    m = SEG_RHO * 4.0 / 3.0 * math.pi * r ** 3
-    st = _settle(run, m * G * r)
+    run, m, st = _settled_on_segments([xc, y + math.sqrt(r * r - half * half)], segments, [])
     c = st["cluster_position"][0]
     y_eff = SEG_Y / (2.0 * (1.0 - SEG_NU ** 2))
     want = 0.0

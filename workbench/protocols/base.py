@@ -17,6 +17,7 @@ criterion applies) say where it is.
 """
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -129,7 +130,7 @@ class Stage:
         return self.coat + (self.coat_end - self.coat) * frac
 
 
-class Protocol:
+class Protocol(abc.ABC):
     """A packing protocol: parameters, preparation and stage plan; executes its plan.
 
     Subclasses set `kind` (the preset's protocol.kind), `params_from(preset)` and
@@ -160,8 +161,9 @@ class Protocol:
         """The protocol's frozen parameters from its preset section."""
         return None
 
+    @abc.abstractmethod
     def stages(self) -> tuple[Stage, ...]:
-        raise NotImplementedError
+        """The stage plan, in order (each protocol module writes its own)."""
 
     def bed_depth(self, area: float) -> float:
         """The packed bed's expected depth D from the grains' total area (m^2), m."""
