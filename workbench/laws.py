@@ -26,8 +26,6 @@ class Law:
     beta: float           # damping parameter beta(e) (<= 0), calibrated for clipping where asked
     mu: float             # Coulomb friction coefficient, 1
     restitution: float    # the COR the law realises, 1
-    young_other: float    # the partner's Young's modulus (a grain's or the wall's), Pa
-    poisson_other: float  # the partner's Poisson ratio
 
 
 @dataclass(frozen=True)
@@ -46,13 +44,13 @@ def contact_laws(material, wall_material, contact, young: float, restitution: fl
     """
     nu, clip = material.poisson, contact.clip_tensile
     pair = Law(physics.effective_young(young, nu, young, nu), physics.effective_shear(young, nu, young, nu),
-               physics.contact_beta(restitution, clip), material.friction, restitution, young, nu)
+               physics.contact_beta(restitution, clip), material.friction, restitution)
     wy = wall_material.young if wall_material.young is not None else young
     wn = wall_material.poisson if wall_material.poisson is not None else nu
     we = wall_material.restitution if wall_material.restitution is not None else restitution
     wmu = wall_material.friction if wall_material.friction is not None else material.friction
     wall = Law(physics.effective_young(young, nu, wy, wn), physics.effective_shear(young, nu, wy, wn),
-               physics.contact_beta(we, clip), wmu, we, wy, wn)
+               physics.contact_beta(we, clip), wmu, we)
     return Laws(pair, wall)
 
 
