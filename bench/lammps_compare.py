@@ -83,6 +83,7 @@ CALIBRATION_TOL = 1e-4       # |realised - target| restitution at which the bise
 DUMP_COLUMNS = ("id", "mass", "x", "y", "vx", "vy", "omegaz")
 LOOP_LINE = re.compile(r"Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms")
 NEIGHBOUR_LINE = re.compile(r"Neighbor list builds = (\d+)")
+DANGEROUS_LINE = re.compile(r"Dangerous builds = (\d+)")   # rebuilt after a grain moved > skin / 2
 LAMMPS_DECK = "in.bench.lammps"   # the benchmark deck, next to packing.data
 
 
@@ -273,10 +274,16 @@ def run_lammps(deck: Path, ranks: int, variables: dict, log: str) -> dict:
         sys.exit(f"lammps_compare: LAMMPS failed on {deck} ({' '.join(args)}):\n{tail}")
     loop_s, procs, steps, atoms = loops[-1]
     builds = NEIGHBOUR_LINE.findall(text)
+    dangerous = DANGEROUS_LINE.findall(text)
+    if dangerous and int(dangerous[-1]):
+        sys.exit(f"lammps_compare: LAMMPS reports {dangerous[-1]} dangerous neighbour builds on {deck} "
+                 "(a list rebuilt after a grain had moved more than half the skin): not the "
+                 "workbench's physics; the deck needs neigh_modify delay 0 every 1 check yes")
     return {"ranks": int(procs), "steps": int(steps), "atoms": int(atoms),
             "loop_s": float(loop_s),
             "particle_steps_per_s": int(atoms) * int(steps) / float(loop_s),
-            "neighbour_builds": int(builds[-1]) if builds else None}
+            "neighbour_builds": int(builds[-1]) if builds else None,
+            "dangerous_builds": int(dangerous[-1]) if dangerous else None}
 
 
 def read_dump(path: Path) -> dict[str, np.ndarray]:

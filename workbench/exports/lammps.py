@@ -411,7 +411,10 @@ def contacts_section(final: dict, p, pair: LammpsLaw, wall: LammpsLaw) -> str:
     on_box, sides = _box_sides(final)
     text = ("pair_style      granular\n"
             f"pair_coeff      * * {pair.args(tangential, clip)}\n"
-            "neigh_modify    exclude molecule/intra all   # elements of one grain never interact\n"
+            # delay 0: LAMMPS 29 Sep 2021 defaults to delay 10, which in a pour rebuilt too late
+            # (787 "dangerous builds" of 1138 on bench/lammps_compare.py's 27 000-disk pour)
+            "neigh_modify    exclude molecule/intra all delay 0 every 1 check yes   # elements of one "
+            "grain never interact; rebuild as soon as a grain moved half the skin\n"
             f"neighbor        {num(float(final['element_radius'].min()))} bin\n")
     if sides["left"] or sides["right"]:
         lo = "0" if sides["left"] else "NULL"
