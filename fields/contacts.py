@@ -11,7 +11,7 @@ tangential history bit for bit. The serial path evaluates each pair once
 
 import taichi as ti
 
-from .geometry import cross, perp
+from .geometry import both, cross, perp
 
 
 class ContactForces:
@@ -37,7 +37,7 @@ class ContactForces:
         ra = self.radius[a] + self.coat[a]
         rb = self.radius[b] + self.coat[b]
         delta = ra + rb - l
-        touch = delta > 0.0 and l > 0.0
+        touch = both(delta > 0.0, l > 0.0)
         f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[a]
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
         if touch:
@@ -64,7 +64,7 @@ class ContactForces:
         c = self.cluster[i]
         d = self._wall_vector(w, self.pos[i])
         l2 = d.norm_sqr()
-        touch = l2 < ri * ri and l2 > 0.0
+        touch = both(l2 < ri * ri, l2 > 0.0)
         f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[i]
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
         if touch:

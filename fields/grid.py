@@ -6,7 +6,8 @@ pass is owner-computes: each element sums only its own force, and no thread
 writes another's slots. Each cell's elements are sorted by index after the
 scatter, so the lists' order -- and with it every force sum -- is the same on
 one thread, many threads or a GPU. Tangential history lives beside the list
-and is carried over by neighbour id at each rebuild.
+and is carried over by neighbour id at each rebuild (each element merges its
+own old list into its new one, in place).
 
 The rebuild's loops are gated by `rebuild_needed`, so a step launches them
 unconditionally and they cost one flag read per element when nothing moved.
@@ -15,6 +16,8 @@ unconditionally and they cost one flag read per element when nothing moved.
 import math
 
 import taichi as ti
+
+from .geometry import both
 
 
 class NeighbourGrid:
@@ -26,10 +29,8 @@ class NeighbourGrid:
         self.nbr_count = ti.field(ti.i32, m)
         self.nbr = ti.field(ti.i32, (m, K))
         self.hist = ti.field(vec, (m, K))          # Mindlin tangential displacement, m (same on both sides)
-        self.rev = ti.field(ti.i32, (m, K))        # slot of i in the list of nbr[i, k]
-        self.nbr_count_old = ti.field(ti.i32, m)
-        self.nbr_old = ti.field(ti.i32, (m, K))
-        self.hist_old = ti.field(vec, (m, K))
+        self.rev = ti.field(ti.i32, (m, K))        # slot of i in the list of nbr[i, k] (serial path)
+        self.rev_stale = ti.field(ti.i32, ())      # 1: lists rebuilt since `rev` was last found
         self.wall_hist = ti.field(vec, (m, max(self.n_walls, 1)))
         # walls within reach of each element, listed at the same rebuilds as the pairs
         self.wall_slots = max(1, min(self.n_walls, self.WALL_SLOTS))
@@ -64,10 +65,12 @@ class NeighbourGrid:
     def _rebuild_phases(self):
         """The rebuild, in order: (what each phase runs over, its per-index function).
         Every phase is finished before the next starts; "once" runs one index on one thread.
-        The one list that both the loops below and the persistent threads (threads.py) run."""
+        The one list that both the loops below and the persistent threads (threads.py) run.
+        The reverse slots, which only the serial path reads, are found by that path
+        (_reverse_slots_if_stale)."""
         return (("cells", self._clear_cell), ("elements", self._count_element), ("once", self._scan_cells),
                 ("elements", self._scatter_element), ("cells", self._sort_cell),
-                ("elements", self._list_neighbours), ("elements", self._reverse_slots))
+                ("elements", self._list_neighbours))
 
     def _phase_size(self, over: str) -> int:
         return {"cells": self.ncx * self.ncy, "elements": self.m, "once": 1}[over]
@@ -81,11 +84,6 @@ class NeighbourGrid:
     def _count_element(self, e):
         c = self._cell_of(self.pos[e])
         ti.atomic_add(self.cell_count[c[0] * self.ncy + c[1]], 1)
-        if ti.static(self._history):   # keep the old list for the history lookup
-            self.nbr_count_old[e] = self.nbr_count[e]
-            for k in range(self.nbr_count[e]):
-                self.nbr_old[e, k] = self.nbr[e, k]
-                self.hist_old[e, k] = self.hist[e, k]
 
     @ti.func
     def _scan_cells(self, _):
@@ -130,9 +128,19 @@ class NeighbourGrid:
             self.rev[i, k] = slot
 
     @ti.func
+    def _reverse_slots_if_stale(self):
+        """The serial path's reverse slots, found once after the lists changed (a loop over
+        the elements; a plain loop inside the serial kernel)."""
+        if self.rev_stale[None] != 0:
+            for i in range(self.m):
+                self._reverse_slots(i)
+            self.rev_stale[None] = 0
+
+    @ti.func
     def _finish_rebuild(self):
         self.rebuild_needed[None] = 0
         self.rebuild_count[None] += 1
+        self.rev_stale[None] = 1
 
     @ti.func
     def _rebuilding(self, gated: ti.template()):
@@ -157,49 +165,66 @@ class NeighbourGrid:
     @ti.func
     def _list_neighbours(self, i):
         """Element i's list: every neighbour within the contact radii plus the skin, sorted by
-        id (the force sums' order), with its tangential history merged from the old list."""
+        id (the force sums' order), with its tangential history merged from its old list.
+
+        Its old list is read into local arrays first, so the new one is written in place
+        (no copy of every list per rebuild). The candidates of the three cells of a grid
+        column (cx, cy - 1 .. cy + 1) sit contiguously in cell_elems (cells are numbered
+        cx * ncy + cy), so each column is one loop; a candidate is appended branch-free.
+        """
         K = ti.static(self.opts.max_neighbours)
         skin = self.skin[None]
         pi = self.pos[i]
         ri = self.radius[i] + self.coat[i]
         ci = self.cluster[i]
         c = self._cell_of(pi)
+        n_old = self.nbr_count[i]
+        old_ids = ti.Vector.zero(ti.i32, K)
+        old_hx, old_hy = ti.Vector.zero(self.real, K), ti.Vector.zero(self.real, K)
+        if ti.static(self._history):
+            for q in range(n_old):
+                old_ids[q] = self.nbr[i, q]
+                h = self.hist[i, q]
+                old_hx[q], old_hy[q] = h[0], h[1]
+        ids = ti.Vector.zero(ti.i32, K + 1)   # slot K takes the appends past the last slot
         cnt = 0
-        for dx, dy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-            cx, cy = c[0] + dx, c[1] + dy
-            if 0 <= cx < self.ncx and 0 <= cy < self.ncy:
-                k = cx * self.ncy + cy
-                for p in range(self.cell_first[k], self.cell_first[k] + self.cell_count[k]):
+        y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, self.ncy - 1)
+        for dx in ti.static(range(-1, 2)):
+            cx = c[0] + dx
+            if 0 <= cx < self.ncx:
+                k_lo, k_hi = cx * self.ncy + y_lo, cx * self.ncy + y_hi
+                for p in range(self.cell_first[k_lo], self.cell_first[k_hi] + self.cell_count[k_hi]):
                     j = self.cell_elems[p]
-                    if self.cluster[j] != ci:   # same-cluster pairs never interact (nor i with itself)
-                        cut = ri + self.radius[j] + self.coat[j] + skin
-                        if (pi - self.pos[j]).norm_sqr() < cut * cut:
-                            if cnt < K:
-                                self.nbr[i, cnt] = j
-                                cnt += 1
-                            else:
-                                self.overflow[None] = 1
+                    cut = ri + self.radius[j] + self.coat[j] + skin
+                    # same-cluster pairs never interact (nor i with itself)
+                    near = both((pi - self.pos[j]).norm_sqr() < cut * cut, self.cluster[j] != ci)
+                    ids[ti.min(cnt, K)] = j
+                    cnt += near
+        if cnt > K:
+            self.overflow[None] = 1
+            cnt = K
         for p in range(1, cnt):   # insertion sort: a few tens of ids
-            v = self.nbr[i, p]
+            v = ids[p]
             q = p - 1
             while q >= 0:
-                if self.nbr[i, q] <= v:
+                if ids[q] <= v:
                     break
-                self.nbr[i, q + 1] = self.nbr[i, q]
+                ids[q + 1] = ids[q]
                 q -= 1
-            self.nbr[i, q + 1] = v
-        if ti.static(self._history):   # both lists sorted: one merge walk
-            q, n_old = 0, self.nbr_count_old[i]
-            for p in range(cnt):
-                j = self.nbr[i, p]
+            ids[q + 1] = v
+        q = 0
+        for p in range(cnt):
+            j = ids[p]
+            self.nbr[i, p] = j
+            if ti.static(self._history):   # both lists sorted: one merge walk
                 while q < n_old:
-                    if self.nbr_old[i, q] >= j:
+                    if old_ids[q] >= j:
                         break
                     q += 1
                 h = ti.Vector([0.0, 0.0])
                 if q < n_old:
-                    if self.nbr_old[i, q] == j:
-                        h = self.hist_old[i, q]
+                    if old_ids[q] == j:
+                        h = ti.Vector([old_hx[q], old_hy[q]])
                 self.hist[i, p] = h
         self.nbr_count[i] = cnt
         self.pos_build[i] = pi

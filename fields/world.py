@@ -107,6 +107,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         for _ in range(n):
             self._kick_drift_body()
             self._rebuild_body(True)
+            if ti.static(self._history):   # the Newton pass writes the partner's history slot
+                self._reverse_slots_if_stale()
             self._forces_body(True, True)
             self._gather_body(1)
 
@@ -292,5 +294,6 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             if f"world_{k}" not in data:
                 raise KeyError(f"world_{k}")
             getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
+        self.rev_stale[None] = 1   # found again by the serial path, whichever path wrote them
         self._place_elements()
         self._primed = True
