@@ -35,6 +35,7 @@ class NeighbourGrid:
         # walls within reach of each element, listed at the same rebuilds as the pairs
         self.wall_slots = max(1, min(self.n_walls, self.WALL_SLOTS))
         self.wall_count = ti.field(ti.i32, m)
+        self.touch_build = ti.field(ti.i32, m)   # its pairs and walls touching at the build (threads.py's balance)
         self.wall_nbr = ti.field(ti.i32, (m, self.wall_slots))
 
         r_c = max(opts.max_contact_radius, float(topo.element_radius.max()))
@@ -187,7 +188,7 @@ class NeighbourGrid:
                 h = self.hist[i, q]
                 old_hx[q], old_hy[q] = h[0], h[1]
         ids = ti.Vector.zero(ti.i32, K + 1)   # slot K takes the appends past the last slot
-        cnt = 0
+        cnt, touching = 0, 0
         y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, self.ncy - 1)
         for dx in ti.static(range(-1, 2)):
             cx = c[0] + dx
@@ -195,11 +196,13 @@ class NeighbourGrid:
                 k_lo, k_hi = cx * self.ncy + y_lo, cx * self.ncy + y_hi
                 for p in range(self.cell_first[k_lo], self.cell_first[k_hi] + self.cell_count[k_hi]):
                     j = self.cell_elems[p]
-                    cut = ri + self.radius[j] + self.coat[j] + skin
+                    r_sum = ri + self.radius[j] + self.coat[j]
+                    d2 = (pi - self.pos[j]).norm_sqr()
                     # same-cluster pairs never interact (nor i with itself)
-                    near = both((pi - self.pos[j]).norm_sqr() < cut * cut, self.cluster[j] != ci)
+                    near = both(d2 < (r_sum + skin) ** 2, self.cluster[j] != ci)
                     ids[ti.min(cnt, K)] = j
                     cnt += near
+                    touching += both(near, d2 < r_sum * r_sum)
         if cnt > K:
             self.overflow[None] = 1
             cnt = K
@@ -233,7 +236,9 @@ class NeighbourGrid:
         nw = 0
         cut_w = ri + skin
         for w in range(self.n_walls):
-            if self._wall_vector(w, pi).norm_sqr() < cut_w * cut_w:
+            d2 = self._wall_vector(w, pi).norm_sqr()
+            if d2 < cut_w * cut_w:
+                touching += ti.cast(d2 < ri * ri, ti.i32)
                 if nw < ti.static(self.wall_slots):
                     self.wall_nbr[i, nw] = w
                     nw += 1
@@ -242,3 +247,4 @@ class NeighbourGrid:
             elif ti.static(self._history):
                 self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
         self.wall_count[i] = nw
+        self.touch_build[i] = touching

@@ -87,6 +87,19 @@ class Integrator:
             self._kick_drift_one(c, dt, half_skin2)
 
     @ti.func
+    def _gather_kick_drift_body(self, more):
+        """The gather and second half kick of this step, then (`more`: another step follows in
+        this launch) the next step's first half kick and drift, cluster by cluster: one pass
+        over the clusters' state instead of two."""
+        dt = self.dt[None]
+        half_skin2 = (0.5 * self.skin[None]) ** 2
+        g = self.gravity[None]
+        for c in range(self.n):
+            self._gather_one(c, dt, g, 1)
+            if more:
+                self._kick_drift_one(c, dt, half_skin2)
+
+    @ti.func
     def _gather_body(self, kick):
         dt = self.dt[None]
         g = self.gravity[None]

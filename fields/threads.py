@@ -17,7 +17,7 @@ Per step, two barriers: after kick and drift (the force pass reads every
 position and velocity) and after the force pass (the gather reads every element
 force; the guard reads last step's sums, written in the gather). The gather
 needs none after it: each thread kicks and drifts next only the clusters it
-gathered. A rebuild adds one after each of its phases (grid.py's
+gathered, in the same pass over them. A rebuild adds one after each of its phases (grid.py's
 _rebuild_phases) and one after the gather, as the ranges change.
 
 The phases call the same per-index functions as the serial and the
@@ -42,6 +42,8 @@ import taichi as ti
 
 DISPATCH = 2048     # loop iterations per thread offered to the pool (measured on 2 threads:
                     # loops of 64 and 256 iterations ran on one thread, of 1000 on both)
+WORK_ELEMENT = 2      # the balance's weights (measured, 27 000-disk pour, one thread: a listed pair
+WORK_TOUCH = 6        # that does not touch ~10 ns, an element's own passes ~20 ns, a contact ~60 ns)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
 
 
@@ -74,18 +76,24 @@ class ThreadedSteps:
         return e
 
     @ti.func
+    def _work_of(self, e):
+        """Element e's share of a step's work, in units of one listed pair that does not touch
+        (WORK_ELEMENT for its own kick, drift and gather, WORK_TOUCH for each contact)."""
+        return WORK_ELEMENT + self.nbr_count[e] + self.wall_count[e] + WORK_TOUCH * self.touch_build[e]
+
+    @ti.func
     def _balance(self):
-        """Re-cut the clusters into T contiguous ranges of equal work (1 + listed neighbours
-        and walls per element), one serial pass; thread 0 runs it after a rebuild."""
+        """Re-cut the clusters into T contiguous ranges of equal work (_work_of), one serial
+        pass; thread 0 runs it after a rebuild."""
         T = ti.static(self.threads)
         total = 0
         for e in range(self.m):
-            total += 1 + self.nbr_count[e] + self.wall_count[e]
+            total += self._work_of(e)
         acc, t = 0, 1
         self.part[0] = 0
         for c in range(self.n):
             for e in range(self.start[c], self.end[c]):
-                acc += 1 + self.nbr_count[e] + self.wall_count[e]
+                acc += self._work_of(e)
             while t < T and acc * T >= t * total:
                 self.part[t] = c + 1
                 t += 1
@@ -134,11 +142,13 @@ class ThreadedSteps:
         T = ti.static(self.threads)
         k = 1   # the meeting was barrier 1
         cell0, cell1 = tid * ncell // T, (tid + 1) * ncell // T
-        for _ in range(n):
+        kicked = 0   # this step's kick and drift already done, with the last step's gather
+        for s in range(n):
             c0, c1 = self.part[tid], self.part[tid + 1]
             e0, e1 = self._first_element(c0), self._first_element(c1)
-            for c in range(c0, c1):
-                self._kick_drift_one(c, dt, half_skin2)
+            if kicked == 0:
+                for c in range(c0, c1):
+                    self._kick_drift_one(c, dt, half_skin2)
             k = self._barrier(k)
             rebuilt = ti.atomic_add(self.rebuild_needed[None], 0)   # every thread reads the same
             if rebuilt != 0:
@@ -159,7 +169,12 @@ class ThreadedSteps:
             for e in range(e0, e1):
                 self._force_one(e, y_eff, g_eff, beta, mu, dt, True, False)
             k = self._barrier(k)
+            # the gather, then (the ranges unchanged, another step to go) the next step's kick
+            # and drift of the same clusters in the same pass
+            kicked = ti.cast(s + 1 < n, ti.i32) & ti.cast(rebuilt == 0, ti.i32)
             for c in range(c0, c1):
                 self._gather_one(c, dt, g, 1)
+                if kicked != 0:
+                    self._kick_drift_one(c, dt, half_skin2)
             if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
                 k = self._barrier(k)   # another thread gathered just now

@@ -104,13 +104,14 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     def _steps_serial(self, n: ti.i32):
         """A chunk of steps in one launch on one thread (small beds: no launch overhead)."""
         ti.loop_config(serialize=True)
-        for _ in range(n):
-            self._kick_drift_body()
+        for s in range(n):
+            if s == 0:
+                self._kick_drift_body()
             self._rebuild_body(True)
             if ti.static(self._history):   # the Newton pass writes the partner's history slot
                 self._reverse_slots_if_stale()
             self._forces_body(True, True)
-            self._gather_body(1)
+            self._gather_kick_drift_body(s + 1 < n)
 
     # ------------------------------------------------------------------ driving
     def _check_overflow(self) -> None:
