@@ -1,12 +1,16 @@
-"""The force pass: every element sums the forces of its own contacts (owner-computes).
+"""The force pass: every element's force, moment and step sums from its contacts.
 
-Each element visits its full neighbour list and its listed walls and writes
-only its own slots (force, moment, the explicit-step sums, the counters): no
-atomics, no contention, and the pair work done twice. Each pair is evaluated
-in the canonical order a = min(i, j), b = max(i, j) on both sides, so the two
-sides compute the same force, with opposite signs, and keep the same
-tangential history bit for bit. The serial path evaluates each pair once
-(Newton's third law) and sums in the same order, so it gives the same bits.
+Lists are full (each pair listed on both sides) and every pair is evaluated in
+the canonical order a = min(i, j), b = max(i, j), so both sides compute the same
+force, with opposite signs, and keep the same tangential history bit for bit.
+Two ways to sum, in one order:
+- Newton (serial and CPU threads): each pair is evaluated once, by its lower
+  element, which adds the partner's share to the partner's lower sum; a thread
+  writes only its own range's elements, and a pair across two threads' ranges
+  is evaluated by both, each for its own side. Half the pair work.
+- owner-computes (the GPU's launches): each element evaluates all its pairs and
+  writes only its own slots: no atomics, no ordering between elements, the
+  pair work done twice.
 """
 
 import taichi as ti
@@ -33,14 +37,15 @@ class ContactForces:
         (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point);
         one contact point for both bodies. The history is read only where they touch."""
         d = self.pos[a] - self.pos[b]
-        l = d.norm()
+        l2 = d.norm_sqr()
         ra = self.radius[a] + self.coat[a]
         rb = self.radius[b] + self.coat[b]
-        delta = ra + rb - l
-        touch = both(delta > 0.0, l > 0.0)
+        touch = both(l2 < (ra + rb) * (ra + rb), l2 > 0.0)   # no square root for listed pairs apart
         f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[a]
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
         if touch:
+            l = ti.sqrt(l2)
+            delta = ra + rb - l
             n = d * (1.0 / l)
             ca, cb = self.cluster[a], self.cluster[b]
             cp = self.pos[a] - (ra - 0.5 * delta) * n
@@ -83,26 +88,49 @@ class ContactForces:
 
     @ti.func
     def _forces_body(self, advance: ti.template(), newton: ti.template()):
-        """One pass over every element's pairs and walls (`newton`: serial only, see _force_one)."""
+        """One pass over every element's pairs and walls (`newton`: one thread, see _force_one)."""
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
         dt = self.dt[None]
         for i in range(self.m):
-            self._force_one(i, y_eff, g_eff, beta, mu, dt, advance, newton)
+            self._force_one(i, y_eff, g_eff, beta, mu, dt, advance, newton, self.m)
 
     @ti.func
-    def _force_one(self, i, y_eff, g_eff, beta, mu, dt, advance: ti.template(), newton: ti.template()):
+    def _partner_share(self, j, f, cp, lam, ramp, om2):
+        """Add the pair's share to element j's lower sum (f_lo, s_lo): -f at the contact point cp."""
+        self.f_lo[j] += -f
+        self.s_lo[j] += ti.Vector([cross(cp - self.pos[j], -f), lam, ramp, om2])
+
+    @ti.func
+    def _cross_lower(self, j, own_start, y_eff, g_eff, beta, mu, dt):
+        """The threads path, before its Newton pass: element j's pairs with the elements below
+        `own_start` (another thread's range, which evaluates them too, for its own side),
+        added to j's lower sum first, as the serial pass adds them (lower partners ascending),
+        with the history in j's own slot."""
+        for k in range(self.nbr_count[j]):
+            i = self.nbr[j, k]
+            if i >= own_start:
+                break
+            touch, f, h, lam, ramp, om2, _hit, cp = self._pair_force(i, j, j, k, y_eff, g_eff, beta, mu, dt, True)
+            if touch:
+                self._partner_share(j, f, cp, lam, ramp, om2)
+            if ti.static(self._history):
+                self.hist[j, k] = h   # zero where they do not touch
+
+    @ti.func
+    def _force_one(self, i, y_eff, g_eff, beta, mu, dt, advance: ti.template(), newton: ti.template(), own_end):
         """Element i's contact force, moment and step sums from its pairs and walls.
 
         The sums run in one order on every path, so every path gives the same bits: first
         the pairs with lower-numbered neighbours, ascending, then in a sum of its own the
         higher-numbered ones, ascending (lists are sorted at each rebuild), and the walls.
-        Owner-computes (threads, launches): element i evaluates all its pairs and writes only
-        its own slots. `newton` (the serial path): each pair is evaluated once, by its lower
+        Owner-computes (launches): element i evaluates all its pairs and writes only its own
+        slots. `newton` (serial and threads): each pair is evaluated once, by its lower
         element, which also adds the partner's share to the partner's lower sum (f_lo, s_lo;
         complete before the partner's turn, as elements go in order) and its history to the
-        partner's slot; the partner skips the pair. Half the pair work, on one thread only.
-        With `advance` False (priming the forces at t) the Mindlin history is read, not
-        advanced, and nothing is counted.
+        partner's slot; the partner skips the pair. A partner at or above `own_end` belongs
+        to another thread, which evaluates the pair for its own side (_cross_lower), so i
+        writes nothing of it. With `advance` False (priming the forces at t) the Mindlin
+        history is read, not advanced, and nothing is counted.
         """
         lo_f, hi_f = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0])
         lo_s, hi_s = ti.Vector([0.0, 0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0, 0.0])   # moment, lam, ramp, om2
@@ -111,10 +139,13 @@ class ContactForces:
             j = self.nbr[i, k]
             if ti.static(newton):
                 if j < i:
-                    continue           # evaluated by j, which added it to our lower sum
+                    continue           # evaluated by j (or _cross_lower), added to our lower sum
             a, b = ti.min(i, j), ti.max(i, j)
             touch, f, h, lam, ramp, om2, hit, cp = self._pair_force(a, b, i, k, y_eff, g_eff, beta, mu, dt,
                                                                     advance)
+            mine = True
+            if ti.static(newton):
+                mine = j < own_end
             if touch:
                 if i == a:                  # each pair counted once, by its lower element
                     touching += 1
@@ -123,19 +154,16 @@ class ContactForces:
                     hi_f += f
                     hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
                     if ti.static(newton):   # the partner's share of the pair, in its lower sum
-                        self.f_lo[j] += -f
-                        self.s_lo[j] += ti.Vector([cross(cp - self.pos[j], -f), lam, ramp, om2])
+                        if mine:
+                            self._partner_share(j, f, cp, lam, ramp, om2)
                 else:
                     lo_f += -f
                     lo_s += ti.Vector([cross(cp - self.pos[i], -f), lam, ramp, om2])
-                if ti.static(self._history and advance):
-                    self.hist[i, k] = h
-                    if ti.static(newton):
-                        self.hist[j, self.rev[i, k]] = h
-            elif ti.static(self._history and advance):
-                self.hist[i, k] = ti.Vector([0.0, 0.0])
+            if ti.static(self._history and advance):
+                self.hist[i, k] = h         # zero where they do not touch
                 if ti.static(newton):
-                    self.hist[j, self.rev[i, k]] = ti.Vector([0.0, 0.0])
+                    if mine:
+                        self.hist[j, self.rev[i, k]] = h
         if ti.static(self.n_walls > 0):
             for k in range(self.wall_count[i]):
                 w = self.wall_nbr[i, k]

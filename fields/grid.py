@@ -1,9 +1,9 @@
 """The uniform cell grid and the Verlet neighbour lists built on it.
 
 Every element lists *all* its neighbours within its contact radius plus the
-skin (both directions: j is in i's list exactly when i is in j's), so the force
-pass is owner-computes: each element sums only its own force, and no thread
-writes another's slots. Each cell's elements are sorted by index after the
+skin (both directions: j is in i's list exactly when i is in j's), so an
+element can sum its own force, and a thread need write no other's slots
+(contacts.py). Each cell's elements are sorted by index after the
 scatter, so the lists' order -- and with it every force sum -- is the same on
 one thread, many threads or a GPU. Tangential history lives beside the list
 and is carried over by neighbour id at each rebuild (each element merges its
@@ -138,10 +138,10 @@ class NeighbourGrid:
             self.rev_stale[None] = 0
 
     @ti.func
-    def _finish_rebuild(self):
+    def _finish_rebuild(self, rev_found: ti.template() = False):
         self.rebuild_needed[None] = 0
         self.rebuild_count[None] += 1
-        self.rev_stale[None] = 1
+        self.rev_stale[None] = 0 if ti.static(rev_found) else 1
 
     @ti.func
     def _rebuilding(self, gated: ti.template()):

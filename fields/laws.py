@@ -57,10 +57,12 @@ class ContactLaw:
         sqrt_rd = ti.sqrt(r_eff * delta)
         s_n = 2.0 * y_eff * sqrt_rd                  # normal contact stiffness dF_n/d delta, N/m
         fn = s_n * delta * (2.0 / 3.0)               # = 4/3 Y* sqrt(R*) delta^{3/2}
-        eta0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff * ti.sqrt(r_eff) / inv_mn)
-        eta = eta0 * ti.sqrt(delta)
+        damp0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff / inv_mn)
+        eta = 0.0
         if ti.static(self.opts.damping == "tsuji"):
-            eta = eta0 * ti.sqrt(ti.sqrt(delta))     # delta^(1/4), far cheaper than pow
+            eta = damp0 * ti.sqrt(sqrt_rd)           # (R* delta)^(1/4): sqrt(sqrt(R*)) delta^(1/4), no pow
+        else:
+            eta = damp0 * ti.sqrt(sqrt_rd * ti.sqrt(delta))   # R*^(1/4) delta^(1/2)
         lam = eta * inv_mn
         ramp = 0.0
         om2 = s_n * inv_mn
@@ -94,10 +96,9 @@ class ContactLaw:
             om2 += kt * inv_mt
             ft_el = -kt * h_new
             cap = mu * fn_pos
-            ft_mag = ft_el.norm()
-            if ft_mag > cap:
-                if ft_mag > 0.0:
-                    h_new *= cap / ft_mag
+            ft2 = ft_el.norm_sqr()
+            if ft2 > cap * cap:   # sliding (the square root only here)
+                h_new *= cap / ti.sqrt(ft2)
                 f += -kt * h_new
             else:
                 gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt / inv_mt)

@@ -102,6 +102,11 @@ class ThreadedSteps:
             t += 1
         self.part[T] = self.n
 
+    def _threads_rebuild_phases(self):
+        """The rebuild's phases, and the reverse slots the Newton pass writes histories through."""
+        extra = (("elements", self._reverse_slots),) if self._history else ()
+        return self._rebuild_phases() + extra
+
     @ti.kernel
     def _steps_threads(self, n: ti.i32):
         T = ti.static(self.threads)
@@ -143,6 +148,8 @@ class ThreadedSteps:
         k = 1   # the meeting was barrier 1
         cell0, cell1 = tid * ncell // T, (tid + 1) * ncell // T
         kicked = 0   # this step's kick and drift already done, with the last step's gather
+        cross_e0, cross_e1, cross_end = -1, -1, 0   # own elements below cross_end have lower partners
+                                                    # in another thread's range (for ranges e0 .. e1)
         for s in range(n):
             c0, c1 = self.part[tid], self.part[tid + 1]
             e0, e1 = self._first_element(c0), self._first_element(c1)
@@ -152,7 +159,7 @@ class ThreadedSteps:
             k = self._barrier(k)
             rebuilt = ti.atomic_add(self.rebuild_needed[None], 0)   # every thread reads the same
             if rebuilt != 0:
-                for over, phase in ti.static(self._rebuild_phases()):
+                for over, phase in ti.static(self._threads_rebuild_phases()):
                     lo, hi = 0, 0
                     if ti.static(over == "cells"):
                         lo, hi = cell0, cell1
@@ -164,10 +171,18 @@ class ThreadedSteps:
                         phase(q)
                     k = self._barrier(k)
                 if tid == 0:   # the flag and the ranges are read again only after the force barrier
-                    self._finish_rebuild()
+                    self._finish_rebuild(ti.static(self._history))
                     self._balance()
+            if rebuilt != 0 or e0 != cross_e0 or e1 != cross_e1:   # new lists or new ranges
+                cross_e0, cross_e1, cross_end = e0, e1, e0
+                for e in range(e0, e1):
+                    if self.nbr_count[e] > 0:
+                        if self.nbr[e, 0] < e0:
+                            cross_end = e + 1
+            for e in range(e0, cross_end):   # pairs with the thread below, first (lower sums)
+                self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)
             for e in range(e0, e1):
-                self._force_one(e, y_eff, g_eff, beta, mu, dt, True, False)
+                self._force_one(e, y_eff, g_eff, beta, mu, dt, True, True, e1)
             k = self._barrier(k)
             # the gather, then (the ranges unchanged, another step to go) the next step's kick
             # and drift of the same clusters in the same pass

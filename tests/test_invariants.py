@@ -385,16 +385,22 @@ def _pour_state(tree, stepping: str, threads: int | None, steps: int):
     assert w.stepping == stepping and (threads is None or stepping != "threads" or w.threads == threads)
     w.step(steps)
     assert w.thread_aborts == 0, "the pool did not staff every threaded chunk"
-    return w.state(), w.rebuilds, w.contact_steps, w.hist.to_numpy(), w.neighbour_lists()
+    lists = w.neighbour_lists()
+    if stepping == "threads":   # pairs across the threads' ranges: evaluated on both sides
+        cut = w.part.to_numpy()[1:-1]
+        crossing = sum(1 for i, row in enumerate(lists) for j in row if j > i and np.any((i < cut) & (cut <= j)))
+        assert crossing >= 5, f"the check needs pairs across the threads' ranges: {crossing}"
+    return w.state(), w.rebuilds, w.contact_steps, w.hist.to_numpy(), lists
 
 
 @pytest.mark.parametrize("tangential", ["coulomb", "mindlin"])
 def test_parallel_step_equals_serial_bit_for_bit(ti_cpu, tangential):
-    """The owner-computes step sums every force in the same order on the serial chunk kernel,
-    on two persistent threads and launch by launch (the GPU path; cells sorted after the scatter, pairs in canonical order,
-    fast_math off): the same dense pour, with rebuilds, re-balanced thread ranges and contact
-    history, gives the same state bit for bit. Both sides of every pair keep the same
-    Mindlin history."""
+    """Every path sums every force in the same order: the serial chunk kernel and two
+    persistent threads (each pair evaluated once, by its lower element, but across the
+    threads' ranges on both sides) and launch by launch (the GPU path, owner-computes; cells
+    sorted after the scatter, pairs in canonical order, fast_math off): the same dense pour,
+    with rebuilds, re-balanced thread ranges and contact history, gives the same state bit
+    for bit. Both sides of every pair keep the same Mindlin history."""
     tree = _dense_tree()
     tree["contact"] = {"tangential": tangential}
     steps = 1500
