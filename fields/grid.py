@@ -206,29 +206,22 @@ class NeighbourGrid:
         if cnt > K:
             self.overflow[None] = 1
             cnt = K
-        for p in range(1, cnt):   # insertion sort: a few tens of ids
-            v = ids[p]
-            q = p - 1
-            while q >= 0:
-                if ids[q] <= v:
-                    break
-                ids[q + 1] = ids[q]
-                q -= 1
-            ids[q + 1] = v
-        q = 0
+        # Sorted by rank (the ids are distinct): each id's slot is the count of ids below it,
+        # and its history the old slot with the same id; fixed-length loops without branches,
+        # which measured faster than an insertion sort and a merge walk on lists this short.
         for p in range(cnt):
             j = ids[p]
-            self.nbr[i, p] = j
-            if ti.static(self._history):   # both lists sorted: one merge walk
-                while q < n_old:
-                    if old_ids[q] >= j:
-                        break
-                    q += 1
-                h = ti.Vector([0.0, 0.0])
-                if q < n_old:
-                    if old_ids[q] == j:
-                        h = ti.Vector([old_hx[q], old_hy[q]])
-                self.hist[i, p] = h
+            rank = 0
+            for q in range(cnt):
+                rank += ti.cast(ids[q] < j, ti.i32)
+            self.nbr[i, rank] = j
+            if ti.static(self._history):
+                hx, hy = 0.0, 0.0
+                for q in range(n_old):
+                    same = old_ids[q] == j
+                    hx = ti.select(same, old_hx[q], hx)
+                    hy = ti.select(same, old_hy[q], hy)
+                self.hist[i, rank] = ti.Vector([hx, hy])
         self.nbr_count[i] = cnt
         self.pos_build[i] = pi
         # Walls within reach, so the force pass visits those only; a wall left out has
