@@ -42,8 +42,10 @@ import taichi as ti
 
 DISPATCH = 2048     # loop iterations per thread offered to the pool (measured on 2 threads:
                     # loops of 64 and 256 iterations ran on one thread, of 1000 on both)
-WORK_ELEMENT = 2      # the balance's weights (measured, 27 000-disk pour, one thread: a listed pair
-WORK_TOUCH = 6        # that does not touch ~10 ns, an element's own passes ~20 ns, a contact ~60 ns)
+WORK_ELEMENT = 4      # the balance's weights, in units of one listed pair (~8 ns); chosen by
+WORK_TOUCH = 3        # measurement on the 27 000-disk pour (5000, 10 000 and 15 000 steps in): an
+                      # element's own passes and its share of the rebuilds ~30 ns, a contact ~25 ns
+                      # a side (evaluated once, by the lower element, in the Newton pass)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
 
 
