@@ -19,7 +19,7 @@ class EngineOptions:
     skin: float = 1e-4                 # Verlet skin, m
     slip_velocity: float = 1e-4        # Coulomb regularisation speed, m/s
     max_contact_radius: float = 0.0    # largest element radius + coat the grid must serve, m
-    serial_below: int = 1024           # beds with at most this many elements step in one serial kernel
+    serial_below: int = 1000           # beds with at most this many elements step in one serial kernel
                                        # per chunk (no launch overhead; one thread); larger beds step
                                        # on every thread (CPU) or the GPU
     stepping: str = "auto"             # "auto" (by serial_below and the backend), or force "serial",

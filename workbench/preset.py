@@ -310,7 +310,7 @@ class Neighbour:
 class Engine:
     serial_below: int | None = opt(None, optional(integer(0)),
                                    "CPU: beds of at most this many elements step on one thread, a chunk "
-                                   "per launch; larger beds on every thread (unset: 10 000); GPUs always "
+                                   "per launch; larger beds on every thread (unset: 1000); GPUs always "
                                    "parallel. Every path gives the same state bit for bit")
     stepping: str = opt("auto", choice("auto", "serial", "threads", "launches"),
                         "force a stepping path: serial (one thread), threads (CPU, every thread, "

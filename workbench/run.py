@@ -146,14 +146,15 @@ class Run:
                              serial_below=self._serial_below(), stepping=self._stepping())
 
     def _serial_below(self) -> int:
-        """engine.serial_below, or its default: on the CPU, beds up to 10 000 elements step on
-        one thread (a threaded chunk pays ~1 ms waking the pool's threads: measured slower at
-        3000 and 8000 disks on 2 threads, 2.2x faster at 27 000, bench/README.md); GPUs never."""
+        """engine.serial_below, or its default: on the CPU, beds up to 1000 elements step on
+        one thread (a threaded chunk pays for waking the pool's threads; measured on 2 threads,
+        mid-pour: 0.021 against 0.018 ms a step at 300 disks, 0.049 against 0.069 at 1000,
+        0.18 against 0.22 at 3000, bench/README.md); GPUs never."""
         if self.arch != "cpu":
             return 0
         if self.p.engine.serial_below is not None:
             return self.p.engine.serial_below
-        return 10_000
+        return 1000
 
     def _stepping(self) -> str:
         """engine.stepping, checked against the backend (persistent threads are a CPU path)."""
