@@ -406,6 +406,16 @@ def test_lammps_rigid_bodies_carry_the_grains_state(tmp_path, mass_model):
 
 
 @needs_lmp
+def test_lammps_input_runs_ellipses_longer_than_the_ghost_cutoff(tmp_path):
+    """Ellipses 15 mm long beside 1 mm disks: LAMMPS's default ghost cutoff (largest element
+    diameter plus the skin, 6.2 mm) is shorter than a grain, and fix rigid/small stops
+    ("Rigid body extent > ghost cutoff") unless the deck widens it."""
+    make_final(tmp_path / "final.npz", disks=[((0.01, 0.01), 0.001, 0.0, (0.0, 0.0), 0.0)])
+    out = export_run(tmp_path, "lammps")[0].parent
+    assert "for 5 steps with 7 atoms" in _lmp(out, AFTER_RUN, "-var", "nsteps", "5")
+
+
+@needs_lmp
 def test_lammps_input_runs_and_grains_fall_freely(run_dir, final):
     out = export_run(run_dir, "lammps")[0].parent
     script = (out / "in.packing.lammps").read_text()

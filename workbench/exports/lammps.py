@@ -307,14 +307,25 @@ def _box_sides(final: dict) -> tuple[np.ndarray, dict[str, bool]]:
     return on["left"] | on["right"] | on["floor"], {side: bool(np.any(m)) for side, m in on.items()}
 
 
-def system_section() -> str:
-    """Reading packing.data: 2-D, SI, spheres with molecule IDs, open top."""
+def system_section(final: dict) -> str:
+    """Reading packing.data: 2-D, SI, spheres with molecule IDs, open top.
+
+    Where there are rigid grains, the ghost cutoff covers a whole grain (2 a plus the
+    neighbour skin): fix rigid/small stops with "Rigid body extent > ghost cutoff" once a
+    grain is longer than the largest element diameter plus the skin (3000 ellipses of
+    7.5 x 2.5 mm did).
+    """
+    rigid = rigid_mask(final)
+    comm = "comm_modify     vel yes\n"
+    if np.any(rigid):
+        reach = 2.0 * float(np.max(final["cluster_semi_axes"][rigid, 0])) + float(final["element_radius"].min())
+        comm = f"comm_modify     vel yes cutoff {num(reach)}   # ghosts cover a whole rigid grain\n"
     return ("units           si\n"
             "dimension       2\n"
             "atom_style      sphere\n"
             "atom_modify     map array       # fix rigid/small needs an atom map\n"
             "boundary        f fm p          # open top: the upper y bound follows the grains\n"
-            "comm_modify     vel yes\n"
+            + comm +
             "fix             mol all property/atom mol ghost yes\n"
             "read_data       packing.data fix mol NULL Molecules\n")
 
@@ -453,7 +464,7 @@ def _input(final: dict, run_dir: Path) -> str:
                                  + math.sqrt(2.0 * g * max(top, 0.0)))
     pair, wall = lammps_laws(p, topo, top, p.material.young, p.material.restitution)
     dt = stage_time_step(p, topo, p.material.young, v_max)
-    return "\n".join([_settings(final, run_dir, p, source, pair, dt, v_max), system_section(),
+    return "\n".join([_settings(final, run_dir, p, source, pair, dt, v_max), system_section(final),
                       contacts_section(final, p, pair, wall), motion_section(final, tuple(p.gravity)), run_section(final)])
 
 
