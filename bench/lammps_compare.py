@@ -73,6 +73,7 @@ from workbench.throughput import reference_tree, time_steps
 from workbench.session import start_taichi
 from workbench.measure import packing_fraction
 from workbench.run import Run
+from workbench.shapes import inscribed_elements
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -89,24 +90,33 @@ LAMMPS_DECK = "in.bench.lammps"   # the benchmark deck, next to packing.data
 
 # --------------------------------------------------------------------------- presets
 
+def smallest_radius(tree: dict) -> float:
+    """The smallest element radius the tree's first grain group can hold, m: a disk group's
+    lower radius, or the tip elements of its glued-particle ellipses."""
+    group = tree["grains"][0]
+    if group["shape"] == "ellipse":
+        a, b = group["semi_axes"]
+        return float(np.min(inscribed_elements(a, b, group["elements"])[1]))
+    radius = group["radius"]
+    return float(min(radius) if isinstance(radius, (list, tuple)) else radius)
+
+
 def bench_dt(tree: dict) -> float:
-    """0.2 x the Rayleigh time of the smallest disk the tree can hold (its lower radius), s."""
+    """0.2 x the Rayleigh time of the smallest element the tree can hold, s."""
     m = tree["material"]
-    radius = tree["grains"][0]["radius"]
-    r_min = min(radius) if isinstance(radius, (list, tuple)) else radius
-    return 0.2 * physics.rayleigh_time(r_min, m["density"], m["young"], m["poisson"])
+    return 0.2 * physics.rayleigh_time(smallest_radius(tree), m["density"], m["young"], m["poisson"])
 
 
 def bed_tree(elements: int, young: float, precision: str, threads: int | None,
-             dt: float | None = None) -> dict:
-    """The reference disk bed (workbench.throughput.reference_tree) with Young's modulus `young`
-    (Pa) and the fixed time step `dt` (s; default: :func:`bench_dt`).  The neighbour skin
-    is LAMMPS's in the deck (``neighbor ${rmin} bin``: the smallest radius), so both
-    engines rebuild their lists about as often."""
-    tree = reference_tree("disk", elements, precision, threads)
-    tree["name"] = f"bed_{elements}"
+             dt: float | None = None, shape: str = "disk") -> dict:
+    """The reference bed (workbench.throughput.reference_tree) of `elements` elements, disks or
+    9-element ellipses, with Young's modulus `young` (Pa) and the fixed time step `dt` (s;
+    default: :func:`bench_dt`).  The neighbour skin is LAMMPS's in the deck (``neighbor
+    ${rmin} bin``: the smallest radius), so both engines rebuild their lists about as often."""
+    tree = reference_tree(shape, elements, precision, threads)
+    tree["name"] = f"bed_{elements}" if shape == "disk" else f"bed_{shape}_{elements}"
     tree["material"]["young"] = young
-    tree["neighbour"] = {"skin": min(tree["grains"][0]["radius"])}
+    tree["neighbour"] = {"skin": smallest_radius(tree)}
     tree["timestep"] = {"dt": dt if dt is not None else bench_dt(tree)}
     return tree
 
@@ -228,7 +238,7 @@ def lammps_deck(final: dict, run_dir: Path, dt: float, e_input: float, dump: str
         f"e = {num(p.material.restitution)} head-on at dt (see lammps_compare.json)\n"
         f"variable dt      index {num(dt)}   # time step, s (the workbench's)\n"
         "variable nsteps  index 1000\n")
-    sections = [settings, lammps.system_section(), lammps.contacts_section(final, p, pair, wall),
+    sections = [settings, lammps.system_section(final), lammps.contacts_section(final, p, pair, wall),
                 lammps.motion_section(final, tuple(p.gravity)), lammps.run_section(final)]
     if dump is not None:
         sections.append(f"write_dump      all custom {dump} {' '.join(DUMP_COLUMNS)} "
@@ -500,21 +510,22 @@ def workbench_pour(tree: dict, run_dir: Path, threads: int, serial: bool) -> dic
 
 
 def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work: Path, e_input: float,
-                 ranks: list[int], threads: list[int], repeats: int) -> list[dict]:
+                 ranks: list[int], threads: list[int], repeats: int, shape: str = "disk") -> list[dict]:
     """Whole pours from the lattice, `steps` steps at the bench dt in both engines from the same
     state: LAMMPS on each of `ranks` (its process wall time, start-up included, and its loop
     time) and ``workbench run`` on each of `threads` (the default path), `repeats` rounds with the engines interleaved, so a drift of the machine's
     speed falls on all of them alike."""
     results = []
     for elements, steps in beds:
-        bed = bed_tree(elements, young, precision, None)
+        bed = bed_tree(elements, young, precision, None, shape=shape)
         dt = bed["timestep"]["dt"]
         bed["stop"] = {"max_time": steps * dt * (1 - 1e-9), "when_packed": False}
         bed["measure"] = {"every": steps * dt / 10}
         run = start_run(bed)
-        run_dir = work / f"pour_{elements}"
+        run_dir = work / (f"pour_{elements}" if shape == "disk" else f"pour_{shape}_{elements}")
         final, lammps_dir = export_initial_state(run, run_dir)
         deck = write_deck(final, run_dir, lammps_dir, dt, e_input)
+        run_clusters = run.bed.topology.n_clusters
         del run
         configs = [("lammps", n, None) for n in ranks] + [("workbench", t, False) for t in threads]
         tries = {c: [] for c in configs}
@@ -532,7 +543,7 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
                     label = f"workbench {n} thread(s), {r['path']}"
                 r["load_1min_before"] = load
                 tries[c].append(r)
-                print(f"  {elements} disks, {steps} steps, {label}: {r['process_wall_s']:.2f} s "
+                print(f"  {elements} {shape} elements, {steps} steps, {label}: {r['process_wall_s']:.2f} s "
                       f"(load {load:.2f})", flush=True)
         rows = []
         for c, rs in tries.items():
@@ -543,7 +554,8 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
         lmp2 = min((r for r in rows if r["engine"] == "lammps"), key=lambda r: abs(r["ranks_or_threads"] - 2))
         for r in rows:
             r["ratio_lammps_over_this"] = lmp2["median_wall_s"] / r["median_wall_s"]
-        results.append({"elements": elements, "steps": steps, "dt": dt, "reference": f"LAMMPS "
+        results.append({"shape": shape, "elements": elements, "clusters": int(run_clusters),
+                        "steps": steps, "dt": dt, "reference": f"LAMMPS "
                         f"{lmp2['ranks_or_threads']} ranks, median", "rows": rows})
     return results
 
@@ -569,6 +581,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--settle-ranks", type=int, default=2, help="LAMMPS MPI ranks of the settle run")
     ap.add_argument("--pour", nargs="+", default=None, metavar="ELEMENTS:STEPS",
                     help="time whole pours instead (e.g. 3000:24000 27000:15000) through workbench run")
+    ap.add_argument("--pour-shape", choices=["disk", "ellipse"], default="disk",
+                    help="grains of the whole pours: disks, or 9-element ellipses (LAMMPS: rigid/small)")
     ap.add_argument("--pour-threads", type=int, nargs="+", default=[1, 2],
                     help="workbench thread counts of the whole pours")
     ap.add_argument("--work", type=Path, default=REPO / "outputs" / "lammps_compare",
@@ -580,7 +594,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
-    bed = bed_tree(a.elements, a.young, a.precision, a.threads)
+    bed = bed_tree(a.elements, a.young, a.precision, a.threads, shape=a.pour_shape if a.pour else "disk")
     doc = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                       f"python {platform.python_version()}",
            "load_1min_start": load_average(),
@@ -591,7 +605,8 @@ def main(argv: list[str] | None = None) -> int:
            "lammps_laws": "the run's own laws (workbench.laws via workbench.exports.lammps.lammps_laws): "
                           "pair_coeff * * hertz/material E ${e} nu tangential mindlin 8G* x_t mu damping "
                           "tsuji; walls E_wall = 2(1-nu) Y*, explicit k_t = 8 G*"}
-    print(f"dt = {doc['dt']:.5g} s (0.2 x Rayleigh time at r = 1.5 mm, Y = {a.young:g} Pa); "
+    print(f"dt = {doc['dt']:.5g} s (0.2 x Rayleigh time at r = {smallest_radius(bed) * 1e3:.3g} mm, "
+          f"Y = {a.young:g} Pa); "
           f"load {doc['load_1min_start']:.2f}", flush=True)
 
     print("1. restitution (head-on, no gravity, at the bench dt)", flush=True)
@@ -610,10 +625,10 @@ def main(argv: list[str] | None = None) -> int:
         beds = [tuple(int(v) for v in b.split(":")) for b in a.pour]
         print(f"2. whole pours: {beds}, {a.repeats} rounds", flush=True)
         doc["pours"] = pour_compare(beds, a.young, a.precision, a.work, cal["e_input"], a.ranks,
-                                    a.pour_threads, a.repeats)
+                                    a.pour_threads, a.repeats, a.pour_shape)
         for p in doc["pours"]:
             for r in p["rows"]:
-                print(f"  {p['elements']} x {p['steps']}: {r['engine']} {r['ranks_or_threads']} "
+                print(f"  {p['shape']} {p['elements']} x {p['steps']}: {r['engine']} {r['ranks_or_threads']} "
                       f"{r['path'] or ''}: median {r['median_wall_s']:.2f} s, "
                       f"LAMMPS-2/this {r['ratio_lammps_over_this']:.2f}")
         doc["load_1min_end"] = load_average()
