@@ -211,13 +211,25 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
     if len(position) == 0 or len(rects) == 0:
         return out
     cx, cy = position[:, 0], position[:, 1]
-    r0, r1 = rects[:, None, :2], rects[:, None, 2:]
-    lo = np.stack([cx - rb, cy - rb], axis=1)[None]
-    hi = np.stack([cx + rb, cy + rb], axis=1)[None]
-    inside = np.all((lo >= r0) & (hi <= r1), axis=2)
-    outside = np.any((hi <= r0) | (lo >= r1), axis=2)
-    out += inside.astype(np.float64) @ outlines.area
-    ri, gi = np.nonzero(~inside & ~outside)
+    lo_x, hi_x, lo_y, hi_y = cx - rb, cx + rb, cy - rb, cy + rb
+    # Each rectangle looks only at the grains whose centres lie within the largest reach of
+    # it along x or along y, whichever holds fewer (centres sorted once): a profile's
+    # hundreds of strips then cost about one pass over the bed, not one pass each.
+    order_x, order_y = np.argsort(cx, kind="stable"), np.argsort(cy, kind="stable")
+    sx, sy, reach_max = cx[order_x], cy[order_y], float(np.max(rb))
+    area = np.asarray(outlines.area, dtype=np.float64)
+    ri, gi = [], []
+    for k, (x0, y0, x1, y1) in enumerate(rects):
+        ax = np.searchsorted(sx, [x0 - reach_max, x1 + reach_max], side="left")
+        ay = np.searchsorted(sy, [y0 - reach_max, y1 + reach_max], side="left")
+        cand = np.sort(order_x[ax[0]:ax[1]] if ax[1] - ax[0] <= ay[1] - ay[0] else order_y[ay[0]:ay[1]])
+        inside = (lo_x[cand] >= x0) & (lo_y[cand] >= y0) & (hi_x[cand] <= x1) & (hi_y[cand] <= y1)
+        outside = (hi_x[cand] <= x0) | (hi_y[cand] <= y0) | (lo_x[cand] >= x1) | (lo_y[cand] >= y1)
+        out[k] += float(np.sum(area[cand[inside]]))
+        crossing = cand[~inside & ~outside]
+        ri.append(np.full(len(crossing), k))
+        gi.append(crossing)
+    ri, gi = np.concatenate(ri), np.concatenate(gi)
     if len(gi) == 0:
         return out
     shifted = rects[ri] - np.concatenate([position[gi], position[gi]], axis=1)   # the grain's frame
