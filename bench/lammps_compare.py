@@ -510,14 +510,15 @@ def workbench_pour(tree: dict, run_dir: Path, threads: int, serial: bool) -> dic
 
 
 def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work: Path, e_input: float,
-                 ranks: list[int], threads: list[int], repeats: int, shape: str = "disk") -> list[dict]:
+                 ranks: list[int], threads: list[int], repeats: int, shape: str = "disk",
+                 dt: float | None = None) -> list[dict]:
     """Whole pours from the lattice, `steps` steps at the bench dt in both engines from the same
     state: LAMMPS on each of `ranks` (its process wall time, start-up included, and its loop
     time) and ``workbench run`` on each of `threads` (the default path), `repeats` rounds with the engines interleaved, so a drift of the machine's
     speed falls on all of them alike."""
     results = []
     for elements, steps in beds:
-        bed = bed_tree(elements, young, precision, None, shape=shape)
+        bed = bed_tree(elements, young, precision, None, dt, shape=shape)
         dt = bed["timestep"]["dt"]
         bed["stop"] = {"max_time": steps * dt * (1 - 1e-9), "when_packed": False}
         bed["measure"] = {"every": steps * dt / 10}
@@ -583,6 +584,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="time whole pours instead (e.g. 3000:24000 27000:15000) through workbench run")
     ap.add_argument("--pour-shape", choices=["disk", "ellipse"], default="disk",
                     help="grains of the whole pours: disks, or 9-element ellipses (LAMMPS: rigid/small)")
+    ap.add_argument("--pour-dt", type=float, default=None,
+                    help="time step of the whole pours and of the restitution calibration, s (default "
+                         "0.2 x the Rayleigh time of the smallest element; the 3000-ellipse pour needs the "
+                         "workbench's contact-time rule, 9.8e-6 s, or its guard stops it)")
     ap.add_argument("--pour-threads", type=int, nargs="+", default=[1, 2],
                     help="workbench thread counts of the whole pours")
     ap.add_argument("--work", type=Path, default=REPO / "outputs" / "lammps_compare",
@@ -594,7 +599,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
-    bed = bed_tree(a.elements, a.young, a.precision, a.threads, shape=a.pour_shape if a.pour else "disk")
+    bed = bed_tree(a.elements, a.young, a.precision, a.threads, a.pour_dt if a.pour else None,
+                   shape=a.pour_shape if a.pour else "disk")
     doc = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                       f"python {platform.python_version()}",
            "load_1min_start": load_average(),
@@ -605,8 +611,8 @@ def main(argv: list[str] | None = None) -> int:
            "lammps_laws": "the run's own laws (workbench.laws via workbench.exports.lammps.lammps_laws): "
                           "pair_coeff * * hertz/material E ${e} nu tangential mindlin 8G* x_t mu damping "
                           "tsuji; walls E_wall = 2(1-nu) Y*, explicit k_t = 8 G*"}
-    print(f"dt = {doc['dt']:.5g} s (0.2 x Rayleigh time at r = {smallest_radius(bed) * 1e3:.3g} mm, "
-          f"Y = {a.young:g} Pa); "
+    print(f"dt = {doc['dt']:.5g} s (0.2 x Rayleigh time at r = {smallest_radius(bed) * 1e3:.3g} mm: "
+          f"{bench_dt(bed):.5g} s; Y = {a.young:g} Pa); "
           f"load {doc['load_1min_start']:.2f}", flush=True)
 
     print("1. restitution (head-on, no gravity, at the bench dt)", flush=True)
@@ -625,7 +631,7 @@ def main(argv: list[str] | None = None) -> int:
         beds = [tuple(int(v) for v in b.split(":")) for b in a.pour]
         print(f"2. whole pours: {beds}, {a.repeats} rounds", flush=True)
         doc["pours"] = pour_compare(beds, a.young, a.precision, a.work, cal["e_input"], a.ranks,
-                                    a.pour_threads, a.repeats, a.pour_shape)
+                                    a.pour_threads, a.repeats, a.pour_shape, a.pour_dt)
         for p in doc["pours"]:
             for r in p["rows"]:
                 print(f"  {p['shape']} {p['elements']} x {p['steps']}: {r['engine']} {r['ranks_or_threads']} "
