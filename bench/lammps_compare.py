@@ -586,8 +586,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="grains of the whole pours: disks, or 9-element ellipses (LAMMPS: rigid/small)")
     ap.add_argument("--pour-dt", type=float, default=None,
                     help="time step of the whole pours and of the restitution calibration, s (default "
-                         "0.2 x the Rayleigh time of the smallest element; the 3000-ellipse pour needs the "
-                         "workbench's contact-time rule, 9.8e-6 s, or its guard stops it)")
+                         "0.2 x the Rayleigh time of the smallest element)")
     ap.add_argument("--pour-threads", type=int, nargs="+", default=[1, 2],
                     help="workbench thread counts of the whole pours")
     ap.add_argument("--work", type=Path, default=REPO / "outputs" / "lammps_compare",

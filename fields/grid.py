@@ -67,7 +67,8 @@ class NeighbourGrid:
         """The rebuild, in order: (what each phase runs over, its per-index function).
         Every phase is finished before the next starts; "once" runs one index on one thread.
         The one list that both the loops below and the persistent threads (threads.py) run.
-        The reverse slots, which only the serial path reads, are found by that path
+        The reverse slots, which only the Newton passes read, are found by those paths: the
+        threads as a last phase, the serial kernel once after a rebuild
         (_reverse_slots_if_stale)."""
         return (("cells", self._clear_cell), ("elements", self._count_element), ("once", self._scan_cells),
                 ("elements", self._scatter_element), ("cells", self._sort_cell),
@@ -139,6 +140,7 @@ class NeighbourGrid:
 
     @ti.func
     def _finish_rebuild(self, rev_found: ti.template() = False):
+        """The lists are new (`rev_found`: and so are their reverse slots)."""
         self.rebuild_needed[None] = 0
         self.rebuild_count[None] += 1
         self.rev_stale[None] = 0 if ti.static(rev_found) else 1
