@@ -37,6 +37,8 @@ consistent read-modify-writes in LLVM), which also order the plain stores
 before them.
 """
 
+import os
+
 import numpy as np
 import taichi as ti
 
@@ -47,6 +49,23 @@ WORK_TOUCH = 3        # measurement on the 27 000-disk pour (5000, 10 000 and 15
                       # element's own passes and its share of the rebuilds ~30 ns, a contact ~25 ns
                       # a side (evaluated once, by the lower element, in the Newton pass)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
+PROBE_WORK = 100       # square roots per probe iteration: ~2 ms a thread, enough to tell the pool's threads
+
+
+def _thread_runtimes() -> dict[int, int]:
+    """CPU time so far of each thread of this process, ns (Linux schedstat; {} elsewhere)."""
+    out = {}
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return out
+    for t in tasks:
+        try:
+            with open(f"/proc/self/task/{t}/schedstat") as f:
+                out[int(t)] = int(f.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
 
 
 class ThreadedSteps:
@@ -57,6 +76,48 @@ class ThreadedSteps:
         self.worker_go = ti.field(ti.i32, ())      # 0 waiting, 1 go, -1 abort (worker 0 decides)
         self.part = ti.field(ti.i32, self.threads + 1)   # thread t owns clusters part[t] .. part[t+1]
         self.part.from_numpy((np.arange(self.threads + 1) * self.n // self.threads).astype(np.int32))
+        self.pool_probe = ti.field(ti.f64, self.threads * DISPATCH)
+        self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
+
+    @ti.kernel
+    def _probe_pool(self):
+        for i in range(self.threads * DISPATCH):
+            s = 0.0
+            for k in range(PROBE_WORK):
+                s += ti.sqrt(s + k)
+            self.pool_probe[i] = s
+
+    def pin_workers(self) -> list[int]:
+        """Pin each of Taichi's pool threads to a core of its own (Linux; best effort).
+
+        The workers spin at barriers, so two of them on one core stall each other for
+        the scheduler's slice: measured on 2 cores, 3000 disks, 200 steps a launch,
+        median 14.4 ms (up to 26) unpinned against 5.6 ms (up to 8.7) pinned. The pool's
+        threads are the ones that ran a short parallel probe; the process's main thread
+        is left alone. Returns the pinned thread ids ([] where nothing was pinned).
+        """
+        if self.pinned_workers is not None:
+            return self.pinned_workers
+        self.pinned_workers = []
+        try:
+            cores = sorted(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            return self.pinned_workers
+        before = _thread_runtimes()
+        self._probe_pool()
+        ti.sync()
+        after = _thread_runtimes()
+        ran = sorted(((after[t] - before.get(t, 0), t) for t in after if t != os.getpid()), reverse=True)
+        workers = [t for _, t in ran[:self.threads]]
+        if len(workers) < self.threads or len(cores) < self.threads or ran[self.threads - 1][0] <= 0:
+            return self.pinned_workers
+        try:
+            for core, t in zip(cores, workers):
+                os.sched_setaffinity(t, {core})
+        except OSError:
+            return self.pinned_workers
+        self.pinned_workers = workers
+        return workers
 
     @ti.func
     def _barrier(self, k):

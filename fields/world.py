@@ -161,6 +161,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         if mode == "serial":
             self._steps_serial(n_steps)
         elif mode == "threads":
+            self.pin_workers()
             self._steps_threads(n_steps)
             if self.worker_go[None] != 1:   # the pool did not give every worker a thread: nothing
                 self.thread_aborts += 1      # was done, so this chunk steps serially instead
