@@ -170,8 +170,11 @@ def stop(proc: subprocess.Popen) -> str:
     return proc.communicate(timeout=10)[0]
 
 
-def launch_viewer(out_dir: Path, attempts: int = 2):
-    """Start the viewer script under a fresh Xvfb; return (process, X environment, window id).
+def launch_under_xvfb(out_dir: Path, script: str, args: list[str], title: str, timeout: float,
+                      attempts: int = 2, cwd: Path | None = None):
+    """Start ``sh -c script sh out_dir *args`` under a fresh Xvfb (the script writes $DISPLAY and
+    $XAUTHORITY to out_dir/display); return (process, X environment, window id) once a window
+    named ``title`` exists, waiting up to ``timeout`` s a launch.
 
     GLFW occasionally fails to connect to a just-started Xvfb ("cannot initialize GLFW") and the
     interpreter exits; such a launch is retried.
@@ -179,21 +182,26 @@ def launch_viewer(out_dir: Path, attempts: int = 2):
     output = ""
     for _ in range(attempts):
         (out_dir / "display").unlink(missing_ok=True)
-        proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1280x800x24", "sh", "-c", LAUNCH, "sh",
-                                 str(out_dir), sys.executable, __file__],
+        proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1280x800x24", "sh", "-c", script, "sh",
+                                 str(out_dir), *args],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
-                                cwd=out_dir)
-        deadline = time.monotonic() + 15
+                                cwd=cwd)
+        deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and proc.poll() is None:
             lines = (out_dir / "display").read_text().split("\n") if (out_dir / "display").is_file() else []
             if len(lines) >= 2 and lines[1]:
                 env = {**os.environ, "DISPLAY": lines[0], "XAUTHORITY": lines[1]}
-                window = xdotool(env, "search", "--name", TITLE).split("\n")[0]
+                window = xdotool(env, "search", "--name", title).split("\n")[0]
                 if window:
                     return proc, env, window
             time.sleep(0.1)
         output = stop(proc)
-    pytest.fail(f"the viewer window did not appear in {attempts} launches; last output:\n{output}")
+    pytest.fail(f"the window {title!r} did not appear in {attempts} launches; last output:\n{output}")
+
+
+def launch_viewer(out_dir: Path, attempts: int = 2):
+    """The viewer script of this file under a fresh Xvfb (launch_under_xvfb)."""
+    return launch_under_xvfb(out_dir, LAUNCH, [sys.executable, __file__], TITLE, 15, attempts, cwd=out_dir)
 
 
 @pytest.mark.render
@@ -294,19 +302,9 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
     """workbench view on tiny_ica: keys change the world (read back from the engine's fields in the
     saved live.json), the window draws while paused, and `workbench run session.yaml --no-render`
     reaches the saved state bit for bit."""
-    (tmp_path / "display").unlink(missing_ok=True)
-    proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1280x800x24", "sh", "-c", LIVE_LAUNCH, "sh",
-                             str(tmp_path), sys.executable, str(ROOT / "presets" / "tiny_ica.yaml")],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc, env, window = launch_under_xvfb(tmp_path, LIVE_LAUNCH, [sys.executable, str(ROOT / "presets" / "tiny_ica.yaml")],
+                                          "packing workbench", 60)
     try:
-        def find():
-            lines = (tmp_path / "display").read_text().split("\n") if (tmp_path / "display").is_file() else []
-            if len(lines) >= 2 and lines[1]:
-                env = {**os.environ, "DISPLAY": lines[0], "XAUTHORITY": lines[1]}
-                win = xdotool(env, "search", "--name", "packing workbench").split("\n")[0]
-                return (env, win) if win else None
-            return None
-        env, window = wait_for(find, 60, "the live window")
         live = tmp_path / "outputs" / "tiny_ica" / "live"
         xdotool(env, "mousemove", "--window", window, "300", "300")
         xdotool(env, "key", "space")                          # pause early, in the coated stage
