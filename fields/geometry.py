@@ -18,5 +18,6 @@ def perp(r):
 @ti.func
 def both(a, b):
     """a and b as 1 or 0, without branches: Taichi's `and` short-circuits through control
-    flow, measured 1.5 ms of a 27 000-element neighbour build where this costs 0.1 ms."""
+    flow (the candidate loop of a 27 000-element neighbour build: 2.98 ms with `and`, 1.76 ms
+    with this)."""
     return ti.cast(a, ti.i32) & ti.cast(b, ti.i32)
