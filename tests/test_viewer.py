@@ -6,6 +6,7 @@ a fake session; the Xvfb test does that in a subprocess.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -170,6 +171,22 @@ def stop(proc: subprocess.Popen) -> str:
     return proc.communicate(timeout=10)[0]
 
 
+@contextlib.contextmanager
+def shown_on_failure(proc: subprocess.Popen):
+    """Print the window process's output (ending it and its Xvfb) if the block fails."""
+    try:
+        yield
+    except BaseException:
+        print("viewer output:\n" + stop(proc))
+        raise
+
+
+def quit_window(proc: subprocess.Popen, env: dict, timeout: float) -> str:
+    """Press q in the window; return the process's output once it has exited."""
+    xdotool(env, "key", "q")
+    return proc.communicate(timeout=timeout)[0]
+
+
 def launch_under_xvfb(out_dir: Path, script: str, args: list[str], title: str, timeout: float,
                       attempts: int = 2, cwd: Path | None = None):
     """Start ``sh -c script sh out_dir *args`` under a fresh Xvfb (the script writes $DISPLAY and
@@ -213,7 +230,7 @@ def test_viewer_window_pauses_steps_toggles_coats_saves_and_quits(tmp_path):
     def count() -> int:
         return read_int(tmp_path / "advances")
 
-    try:
+    with shown_on_failure(proc):
         xdotool(env, "mousemove", "--window", window, "200", "200")
         wait_for(lambda: count() >= 3, 20, "the session to advance")
 
@@ -237,11 +254,7 @@ def test_viewer_window_pauses_steps_toggles_coats_saves_and_quits(tmp_path):
         xdotool(env, "key", "space")
         wait_for(lambda: count() > paused_at + 3, 5, "the session to resume")
 
-        xdotool(env, "key", "q")
-        output, _ = proc.communicate(timeout=10)
-    except BaseException:
-        print("viewer output:\n" + stop(proc))
-        raise
+        output = quit_window(proc, env, 10)
     assert proc.returncode == 0, output
     result = json.loads(output.strip().splitlines()[-1])
     assert [Path(p).name for p in result["saved"]] == ["view_0000.png", "view_0001.png"]
@@ -304,7 +317,7 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
     reaches the saved state bit for bit."""
     proc, env, window = launch_under_xvfb(tmp_path, LIVE_LAUNCH, [sys.executable, str(ROOT / "presets" / "tiny_ica.yaml")],
                                           "packing workbench", 60)
-    try:
+    with shown_on_failure(proc):
         live = tmp_path / "outputs" / "tiny_ica" / "live"
         xdotool(env, "mousemove", "--window", window, "300", "300")
         xdotool(env, "key", "space")                          # pause early, in the coated stage
@@ -327,11 +340,7 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
         xdotool(env, "key", "x")                               # export (saves a third session first)
         wait_for(lambda: (live / "session_002" / "state" / "export" / "csv" / "clusters.csv").is_file(), 20,
                  "the exported state")
-        xdotool(env, "key", "q")
-        output, _ = proc.communicate(timeout=30)
-    except BaseException:
-        print("viewer output:\n" + stop(proc))
-        raise
+        output = quit_window(proc, env, 30)
     assert proc.returncode == 0, output
     doc = json.loads((live / "session_000" / "live.json").read_text())
     assert [a["action"] for a in doc["log"]] == ["gravity_factor", "restitution", "coats", "friction", "young",
