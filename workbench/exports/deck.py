@@ -35,7 +35,7 @@ from workbench.laws import free_fall_speed
 from workbench.protocols import Ramp, Stage, make_protocol
 
 from .final import ExportError
-from .lammps import (LAMMPS_VERSION, TYPE_RIGID, TYPE_SINGLE, LammpsLaw, atoms_sections, lammps_laws,
+from .lammps import (LAMMPS_VERSION, TYPE_RIGID, TYPE_SINGLE, LammpsLaw, atoms_sections, comm_line, lammps_laws,
                      rigid_file, rigid_mask, run_preset, stage_time_step)
 from .text import lines, num
 
@@ -348,10 +348,7 @@ def _input(p, run_dir: Path, bed, state, protocol, window, ran: dict) -> str:
            if coats else "atom_style      sphere\n")
         + "atom_modify     map array\n"
         "boundary        f fm p          # open top: the upper y bound follows the grains\n"
-        + ("comm_modify     vel yes\n" if disks_only else
-           f"comm_modify     vel yes cutoff "
-           f"{num(2.0 * float(np.max(bed.cluster_semi_axes[:, 0])) * (1 + ratio) + skin)}"
-           "   # ghosts cover a whole ellipse\n")
+        + comm_line(None if disks_only else 2.0 * float(np.max(bed.cluster_semi_axes[:, 0])) * (1 + ratio) + skin)
         + "fix             props all property/atom mol d_parea ghost yes\n"
         f"read_data       {DECK_DATA} fix props NULL Properties\n"
         "pair_style      granular\n"

@@ -307,6 +307,15 @@ def _box_sides(final: dict) -> tuple[np.ndarray, dict[str, bool]]:
     return on["left"] | on["right"] | on["floor"], {side: bool(np.any(m)) for side, m in on.items()}
 
 
+def comm_line(reach: float | None) -> str:
+    """comm_modify: velocities to the ghosts and, where there are rigid grains, a ghost cutoff of
+    `reach` (m: a whole grain, 2 a plus the skin and any coat), or fix rigid/small stops with
+    "Rigid body extent > ghost cutoff"."""
+    if reach is None:
+        return "comm_modify     vel yes\n"
+    return f"comm_modify     vel yes cutoff {num(reach)}   # ghosts cover a whole rigid grain\n"
+
+
 def system_section(final: dict) -> str:
     """Reading packing.data: 2-D, SI, spheres with molecule IDs, open top.
 
@@ -316,16 +325,15 @@ def system_section(final: dict) -> str:
     7.5 x 2.5 mm did).
     """
     rigid = rigid_mask(final)
-    comm = "comm_modify     vel yes\n"
+    reach = None
     if np.any(rigid):
         reach = 2.0 * float(np.max(final["cluster_semi_axes"][rigid, 0])) + float(final["element_radius"].min())
-        comm = f"comm_modify     vel yes cutoff {num(reach)}   # ghosts cover a whole rigid grain\n"
     return ("units           si\n"
             "dimension       2\n"
             "atom_style      sphere\n"
             "atom_modify     map array       # fix rigid/small needs an atom map\n"
             "boundary        f fm p          # open top: the upper y bound follows the grains\n"
-            + comm +
+            + comm_line(reach) +
             "fix             mol all property/atom mol ghost yes\n"
             "read_data       packing.data fix mol NULL Molecules\n")
 
