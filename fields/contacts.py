@@ -32,8 +32,8 @@ class ContactForces:
         return self.v_pred[c] + self.w_pred[c] * perp(r), self.v[c] + self.omega[c] * perp(r)
 
     @ti.func
-    def _pair_force(self, a, b, hi, hk, y_eff, g_eff, beta, mu, dt, advance: ti.template()):
-        """The contact of elements a < b with its tangential history in slot hist[hi, hk]:
+    def _pair_force(self, a, b, slot, y_eff, g_eff, beta, mu, dt, advance: ti.template()):
+        """The contact of elements a < b with its tangential history in hist[slot]:
         (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point);
         one contact point for both bodies. The history is read only where they touch."""
         d = self.pos[a] - self.pos[b]
@@ -57,7 +57,7 @@ class ContactForces:
             guard, guard_ramp = self.law.guards(dt, ti.max(self.lam_prev[ca], self.lam_prev[cb]),
                                                 ti.max(self.ramp_prev[ca], self.ramp_prev[cb]))
             f, h, lam, ramp, om2, hit = self.law.force(
-                delta, n, ra * rb / (ra + rb), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[hi, hk],
+                delta, n, ra * rb / (ra + rb), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[slot],
                 y_eff, g_eff, beta, mu, dt, guard, guard_ramp, advance)
         return touch, f, h, lam, ramp, om2, hit, cp
 
@@ -106,15 +106,15 @@ class ContactForces:
         `own_start` (another thread's range, which evaluates them too, for its own side),
         added to j's lower sum first, as the serial pass adds them (lower partners ascending),
         with the history in j's own slot."""
-        for k in range(self.nbr_count[j]):
-            i = self.nbr[j, k]
+        for k in range(self.nbr_start[j], self.nbr_start[j] + self.nbr_count[j]):
+            i = self.nbr[k]
             if i >= own_start:
                 break
-            touch, f, h, lam, ramp, om2, _hit, cp = self._pair_force(i, j, j, k, y_eff, g_eff, beta, mu, dt, True)
+            touch, f, h, lam, ramp, om2, _hit, cp = self._pair_force(i, j, k, y_eff, g_eff, beta, mu, dt, True)
             if touch:
                 self._partner_share(j, f, cp, lam, ramp, om2)
             if ti.static(self._history):
-                self.hist[j, k] = h   # zero where they do not touch
+                self.hist[k] = h   # zero where they do not touch
 
     @ti.func
     def _force_one(self, i, y_eff, g_eff, beta, mu, dt, advance: ti.template(), newton: ti.template(), own_end):
@@ -135,14 +135,13 @@ class ContactForces:
         lo_f, hi_f = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0])
         lo_s, hi_s = ti.Vector([0.0, 0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0, 0.0])   # moment, lam, ramp, om2
         touching, guarded = 0, 0
-        for k in range(self.nbr_count[i]):
-            j = self.nbr[i, k]
+        for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
+            j = self.nbr[k]
             if ti.static(newton):
                 if j < i:
                     continue           # evaluated by j (or _cross_lower), added to our lower sum
             a, b = ti.min(i, j), ti.max(i, j)
-            touch, f, h, lam, ramp, om2, hit, cp = self._pair_force(a, b, i, k, y_eff, g_eff, beta, mu, dt,
-                                                                    advance)
+            touch, f, h, lam, ramp, om2, hit, cp = self._pair_force(a, b, k, y_eff, g_eff, beta, mu, dt, advance)
             mine = True
             if ti.static(newton):
                 mine = j < own_end
@@ -160,10 +159,10 @@ class ContactForces:
                     lo_f += -f
                     lo_s += ti.Vector([cross(cp - self.pos[i], -f), lam, ramp, om2])
             if ti.static(self._history and advance):
-                self.hist[i, k] = h         # zero where they do not touch
+                self.hist[k] = h            # zero where they do not touch
                 if ti.static(newton):
                     if mine:
-                        self.hist[j, self.rev[i, k]] = h
+                        self.hist[self.rev[k]] = h
         if ti.static(self.n_walls > 0):
             for k in range(self.wall_count[i]):
                 w = self.wall_nbr[i, k]

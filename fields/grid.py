@@ -6,8 +6,16 @@ element can sum its own force, and a thread need write no other's slots
 (contacts.py). Each cell's elements are sorted by index after the
 scatter, so the lists' order -- and with it every force sum -- is the same on
 one thread, many threads or a GPU. Tangential history lives beside the list
-and is carried over by neighbour id at each rebuild (each element merges its
-own old list into its new one, in place).
+and is carried over by neighbour id at each rebuild.
+
+The lists are packed end to end (element i's neighbours are nbr[nbr_start[i] ..
++ nbr_count[i]], its histories hist[...] at the same slots), not rows of
+max_neighbours slots: a pass over the elements then streams through the lists
+(measured on the 27 000-disk benchmark pour, 5.2 neighbours an element: rows of
+32 slots took 8.4 ms a step 15 000 steps in on one thread, rows of 12 took 5.5
+ms, on the AMD EPYC VM). A rebuild writes each element's new list into a
+staging row of its own, merging its history from the old packed list, then
+packs the rows again (a prefix sum of the counts and a copy).
 
 The rebuild's loops are gated by `rebuild_needed`, so a step launches them
 unconditionally and they cost one flag read per element when nothing moved.
@@ -27,10 +35,15 @@ class NeighbourGrid:
         m, K = self.m, opts.max_neighbours
         self.pos_build = ti.field(vec, m)  # element centre at the last neighbour build, m
         self.nbr_count = ti.field(ti.i32, m)
-        self.nbr = ti.field(ti.i32, (m, K))
-        self.hist = ti.field(vec, (m, K))          # Mindlin tangential displacement, m (same on both sides)
-        self.rev = ti.field(ti.i32, (m, K))        # slot of i in the list of nbr[i, k] (serial path)
+        self.nbr_start = ti.field(ti.i32, m)       # element i's first slot in nbr, hist and rev
+        self.nbr = ti.field(ti.i32, m * K)         # the lists, packed end to end
+        self.hist = ti.field(vec, m * K)           # Mindlin tangential displacement, m (same on both sides)
+        self.rev = ti.field(ti.i32, m * K)         # slot of i in the list of nbr[s] (Newton paths)
         self.rev_stale = ti.field(ti.i32, ())      # 1: lists rebuilt since `rev` was last found
+        # the rebuild's staging rows (each element's new list, sorted, with its merged history)
+        self.new_count = ti.field(ti.i32, m)
+        self.new_nbr = ti.field(ti.i32, (m, K))
+        self.new_hist = ti.field(vec, (m, K) if self._history else (1, 1))
         self.wall_hist = ti.field(vec, (m, max(self.n_walls, 1)))
         # walls within reach of each element, listed at the same rebuilds as the pairs
         self.wall_slots = max(1, min(self.n_walls, self.WALL_SLOTS))
@@ -72,7 +85,7 @@ class NeighbourGrid:
         (_reverse_slots_if_stale)."""
         return (("cells", self._clear_cell), ("elements", self._count_element), ("once", self._scan_cells),
                 ("elements", self._scatter_element), ("cells", self._sort_cell),
-                ("elements", self._list_neighbours))
+                ("elements", self._list_neighbours), ("once", self._scan_lists), ("elements", self._pack_list))
 
     def _phase_size(self, over: str) -> int:
         return {"cells": self.ncx * self.ncy, "elements": self.m, "once": 1}[over]
@@ -118,16 +131,36 @@ class NeighbourGrid:
             self.cell_elems[q + 1] = v
 
     @ti.func
+    def _scan_lists(self, _):
+        """Each element's first slot in the packed lists: the exclusive prefix sum of the new
+        counts, serially (as _scan_cells)."""
+        acc = 0
+        for i in range(self.m):
+            self.nbr_start[i] = acc
+            c = self.new_count[i]
+            self.nbr_count[i] = c
+            acc += c
+
+    @ti.func
+    def _pack_list(self, i):
+        """Element i's staging row into its slots of the packed lists."""
+        s = self.nbr_start[i]
+        for r in range(self.nbr_count[i]):
+            self.nbr[s + r] = self.new_nbr[i, r]
+            if ti.static(self._history):
+                self.hist[s + r] = self.new_hist[i, r]
+
+    @ti.func
     def _reverse_slots(self, i):
-        """rev[i, k]: where i sits in the (sorted, symmetric) list of its k-th neighbour."""
-        for k in range(self.nbr_count[i]):
-            j = self.nbr[i, k]
+        """rev[s]: the slot where i sits in the (sorted, symmetric) list of its neighbour nbr[s]."""
+        for s in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
+            j = self.nbr[s]
             slot = 0
-            for q in range(self.nbr_count[j]):
-                if self.nbr[j, q] == i:
+            for q in range(self.nbr_start[j], self.nbr_start[j] + self.nbr_count[j]):
+                if self.nbr[q] == i:
                     slot = q
                     break
-            self.rev[i, k] = slot
+            self.rev[s] = slot
 
     @ti.func
     def _reverse_slots_if_stale(self):
@@ -167,13 +200,13 @@ class NeighbourGrid:
 
     @ti.func
     def _list_neighbours(self, i):
-        """Element i's list: every neighbour within the contact radii plus the skin, sorted by
-        id (the force sums' order), with its tangential history merged from its old list.
+        """Element i's new list, into its staging row: every neighbour within the contact radii
+        plus the skin, sorted by id (the force sums' order), with its tangential history
+        merged from its old list (still packed in nbr and hist).
 
-        Its old list is read into local arrays first, so the new one is written in place
-        (no copy of every list per rebuild). The candidates of the three cells of a grid
-        column (cx, cy - 1 .. cy + 1) sit contiguously in cell_elems (cells are numbered
-        cx * ncy + cy), so each column is one loop; a candidate is appended branch-free.
+        The candidates of the three cells of a grid column (cx, cy - 1 .. cy + 1) sit
+        contiguously in cell_elems (cells are numbered cx * ncy + cy), so each column is one
+        loop; a candidate is appended branch-free.
         """
         K = ti.static(self.opts.max_neighbours)
         skin = self.skin[None]
@@ -181,14 +214,6 @@ class NeighbourGrid:
         ri = self.radius[i] + self.coat[i]
         ci = self.cluster[i]
         c = self._cell_of(pi)
-        n_old = self.nbr_count[i]
-        old_ids = ti.Vector.zero(ti.i32, K)
-        old_hx, old_hy = ti.Vector.zero(self.real, K), ti.Vector.zero(self.real, K)
-        if ti.static(self._history):
-            for q in range(n_old):
-                old_ids[q] = self.nbr[i, q]
-                h = self.hist[i, q]
-                old_hx[q], old_hy[q] = h[0], h[1]
         ids = ti.Vector.zero(ti.i32, K + 1)   # slot K takes the appends past the last slot
         cnt, touching = 0, 0
         y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, self.ncy - 1)
@@ -211,20 +236,22 @@ class NeighbourGrid:
         # Sorted by rank (the ids are distinct): each id's slot is the count of ids below it,
         # and its history the old slot with the same id; fixed-length loops without branches,
         # which measured faster than an insertion sort and a merge walk on lists this short.
+        s_old, n_old = self.nbr_start[i], self.nbr_count[i]
         for p in range(cnt):
             j = ids[p]
             rank = 0
             for q in range(cnt):
                 rank += ti.cast(ids[q] < j, ti.i32)
-            self.nbr[i, rank] = j
+            self.new_nbr[i, rank] = j
             if ti.static(self._history):
                 hx, hy = 0.0, 0.0
-                for q in range(n_old):
-                    same = old_ids[q] == j
-                    hx = ti.select(same, old_hx[q], hx)
-                    hy = ti.select(same, old_hy[q], hy)
-                self.hist[i, rank] = ti.Vector([hx, hy])
-        self.nbr_count[i] = cnt
+                for q in range(s_old, s_old + n_old):
+                    same = self.nbr[q] == j
+                    h = self.hist[q]
+                    hx = ti.select(same, h[0], hx)
+                    hy = ti.select(same, h[1], hy)
+                self.new_hist[i, rank] = ti.Vector([hx, hy])
+        self.new_count[i] = cnt
         self.pos_build[i] = pi
         # Walls within reach, so the force pass visits those only; a wall left out has
         # no contact until the next rebuild, and so no tangential history.

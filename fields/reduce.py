@@ -19,8 +19,8 @@ class Reductions:
         """Largest overlap of the real radii relative to the smaller real radius (>= 0)."""
         self.overlap_max[None] = 0.0
         for i in range(self.m):
-            for k in range(self.nbr_count[i]):
-                j = self.nbr[i, k]
+            for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
+                j = self.nbr[k]
                 ov = self.radius[i] + self.radius[j] - (self.pos[i] - self.pos[j]).norm()
                 ti.atomic_max(self.overlap_max[None], ov / ti.min(self.radius[i], self.radius[j]))
             for w in range(self.n_walls):
@@ -42,8 +42,8 @@ class Reductions:
         self.pair_n[None] = 0
         for i in range(self.m):
             ri = self.radius[i] + self.coat[i]
-            for k in range(self.nbr_count[i]):
-                j = self.nbr[i, k]
+            for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
+                j = self.nbr[k]
                 if j > i and ri + self.radius[j] + self.coat[j] > (self.pos[i] - self.pos[j]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     self.pair_buf[slot, 0] = i
@@ -66,10 +66,10 @@ class Reductions:
             f, cp = ti.Vector([0.0, 0.0]), self.pos[i]
             if j >= 0:
                 kk = 0
-                for k in range(self.nbr_count[i]):   # the pair's history slot in i's list
-                    if self.nbr[i, k] == j:
+                for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):   # the pair's
+                    if self.nbr[k] == j:                                                    # history slot
                         kk = k
-                _t, f, _h, _l, _r, _o, _g, cp = self._pair_force(i, j, i, kk, y_eff, g_eff, beta, mu, dt, False)
+                _t, f, _h, _l, _r, _o, _g, cp = self._pair_force(i, j, kk, y_eff, g_eff, beta, mu, dt, False)
             else:
                 _t, f, _h, _l, _r, _o, _g, cp = self._wall_force(i, -1 - j, dt, False)
             self.cf_force[s] = f

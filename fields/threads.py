@@ -240,7 +240,7 @@ class ThreadedSteps:
                 cross_e0, cross_e1, cross_end = e0, e1, e0
                 for e in range(e0, e1):
                     if self.nbr_count[e] > 0:
-                        if self.nbr[e, 0] < e0:
+                        if self.nbr[self.nbr_start[e]] < e0:
                             cross_end = e + 1
             for e in range(e0, cross_end):   # pairs with the thread below, first (lower sums)
                 self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)

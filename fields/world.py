@@ -39,7 +39,8 @@ from .threads import ThreadedSteps
 
 # What a checkpoint carries; bump when the meaning of a field changes, so that an
 # older checkpoint is refused instead of misread.
-CHECKPOINT_LAYOUT = 2   # 2: full (both-way) sorted neighbour lists with reverse slots, per-cluster stability maxima
+CHECKPOINT_LAYOUT = 3   # 2: full (both-way) sorted neighbour lists with reverse slots, per-cluster stability
+                        # maxima; 3: the lists packed end to end (nbr_start)
 
 
 @ti.data_oriented
@@ -245,8 +246,17 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def neighbour_lists(self) -> list[list[int]]:
         """Each element's neighbour list, in list order (for tests against brute force)."""
-        cnt, nbr = self.nbr_count.to_numpy(), self.nbr.to_numpy()
-        return [[int(j) for j in nbr[i, :cnt[i]]] for i in range(self.m)]
+        nbr = self.nbr.to_numpy()
+        return [[int(j) for j in nbr[s:s + c]] for s, c in self._list_slots()]
+
+    def neighbour_histories(self) -> list[np.ndarray]:
+        """Each element's tangential histories ((count, 2), m), in the order of neighbour_lists()."""
+        hist = self.hist.to_numpy()
+        return [hist[s:s + c].astype(np.float64) for s, c in self._list_slots()]
+
+    def _list_slots(self) -> list[tuple[int, int]]:
+        """(first slot, count) of each element's packed list."""
+        return [(int(s), int(c)) for s, c in zip(self.nbr_start.to_numpy(), self.nbr_count.to_numpy())]
 
     def neighbour_pairs(self) -> set[tuple[int, int]]:
         """The neighbour list as a set of (i, j), i < j (every pair is listed on both sides)."""
@@ -272,7 +282,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     # ------------------------------------------------------------------ checkpoints
     _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
                           "lam_prev", "ramp_prev", "stab_damp", "stab_spring", "contact_total", "guarded_total",
-                          "touch_el", "guard_el", "pos_build", "nbr_count", "nbr", "hist", "rev",
+                          "touch_el", "guard_el", "pos_build", "nbr_count", "nbr_start", "nbr", "hist", "rev",
                           "wall_count", "wall_nbr", "wall_hist", "rebuild_needed", "rebuild_count")
 
     def checkpoint(self) -> dict:

@@ -91,12 +91,11 @@ def _mechanical_energy(w, topo, y_eff, g_eff, tangential):
     ek = sum(w.kinetic_energy())
     s = w.state()
     p, r = s["element_position"], topo.element_radius + s["element_coat"]
-    nbr_count, nbr, hist = w.nbr_count.to_numpy(), w.nbr.to_numpy(), w.hist.to_numpy()   # list + history
+    lists, hists = w.neighbour_lists(), w.neighbour_histories()   # list + history
     e_el = 0.0
     n_touch = 0
     for i in range(len(r)):
-        for k in range(int(nbr_count[i])):
-            j = int(nbr[i, k])
+        for k, j in enumerate(lists[i]):
             if j < i:
                 continue       # each pair is listed on both sides, with the same history
             delta = r[i] + r[j] - float(np.hypot(*(p[i] - p[j])))
@@ -106,7 +105,7 @@ def _mechanical_energy(w, topo, y_eff, g_eff, tangential):
                 e_el += 8.0 / 15.0 * y_eff * math.sqrt(r_eff) * delta ** 2.5
                 if tangential == "mindlin":
                     kt = 8.0 * g_eff * math.sqrt(r_eff * delta)
-                    e_el += 0.5 * kt * float(np.sum(hist[i, k] ** 2))
+                    e_el += 0.5 * kt * float(np.sum(hists[i][k] ** 2))
     return ek, ek + e_el, n_touch
 
 
@@ -390,7 +389,7 @@ def _pour_state(tree, stepping: str, threads: int | None, steps: int):
         cut = w.part.to_numpy()[1:-1]
         crossing = sum(1 for i, row in enumerate(lists) for j in row if j > i and np.any((i < cut) & (cut <= j)))
         assert crossing >= 5, f"the check needs pairs across the threads' ranges: {crossing}"
-    return w.state(), w.rebuilds, w.contact_steps, w.hist.to_numpy(), lists
+    return w.state(), w.rebuilds, w.contact_steps, w.neighbour_histories(), lists
 
 
 @pytest.mark.parametrize("tangential", ["coulomb", "mindlin"])
@@ -418,8 +417,8 @@ def test_parallel_step_equals_serial_bit_for_bit(ti_cpu, tangential):
         for i, row in enumerate(lists):
             for k, j in enumerate(row):
                 kk = lists[j].index(i)
-                assert np.array_equal(hist[i, k], hist[j, kk]), f"history of ({i}, {j}) differs between its sides"
-                pairs += j > i and bool(np.any(hist[i, k] != 0.0))
+                assert np.array_equal(hist[i][k], hist[j][kk]), f"history of ({i}, {j}) differs between its sides"
+                pairs += j > i and bool(np.any(hist[i][k] != 0.0))
         assert pairs >= 6, f"the check needs pairs with tangential history: {pairs}"
 
 
