@@ -2,7 +2,9 @@
 
 Lists are full (each pair listed on both sides) and every pair is evaluated in
 the canonical order a = min(i, j), b = max(i, j), so both sides compute the same
-force, with opposite signs, and keep the same tangential history bit for bit.
+force, with opposite signs, and any side that evaluates it keeps the same
+tangential history bit for bit (grid.py: the lower element's slot is the
+canonical one).
 Two ways to sum, in one order:
 - Newton (serial and CPU threads): each pair is evaluated once, by its lower
   element, which adds the partner's share to the partner's lower sum; a thread
@@ -126,8 +128,8 @@ class ContactForces:
         Owner-computes (launches): element i evaluates all its pairs and writes only its own
         slots. `newton` (serial and threads): each pair is evaluated once, by its lower
         element, which also adds the partner's share to the partner's lower sum (f_lo, s_lo;
-        complete before the partner's turn, as elements go in order) and its history to the
-        partner's slot; the partner skips the pair. A partner at or above `own_end` belongs
+        complete before the partner's turn, as elements go in order) and keeps its history
+        in its own slot (the canonical one); the partner skips the pair. A partner at or above `own_end` belongs
         to another thread, which evaluates the pair for its own side (_cross_lower), so i
         writes nothing of it. With `advance` False (priming the forces at t) the Mindlin
         history is read, not advanced, and nothing is counted.
@@ -160,9 +162,6 @@ class ContactForces:
                     lo_s += ti.Vector([cross(cp - self.pos[i], -f), lam, ramp, om2])
             if ti.static(self._history and advance):
                 self.hist[k] = h            # zero where they do not touch
-                if ti.static(newton):
-                    if mine:
-                        self.hist[self.rev[k]] = h
         if ti.static(self.n_walls > 0):
             for k in range(self.wall_count[i]):
                 w = self.wall_nbr[i, k]

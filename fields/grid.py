@@ -6,7 +6,11 @@ element can sum its own force, and a thread need write no other's slots
 (contacts.py). Each cell's elements are sorted by index after the
 scatter, so the lists' order -- and with it every force sum -- is the same on
 one thread, many threads or a GPU. Tangential history lives beside the list
-and is carried over by neighbour id at each rebuild.
+and is carried over by neighbour id at each rebuild. A pair's history is kept
+in the lower element's slot (its canonical slot); the higher element's slot holds
+a copy, exact after every rebuild and kept exact where a path evaluates the pair
+from that side too (owner-computes everywhere, the threads across their ranges),
+stale elsewhere until _copy_lower_histories makes it exact again.
 
 The lists are packed end to end (element i's neighbours are nbr[nbr_start[i] ..
 + nbr_count[i]], its histories hist[...] at the same slots), not rows of
@@ -35,11 +39,9 @@ class NeighbourGrid:
         m, K = self.m, opts.max_neighbours
         self.pos_build = ti.field(vec, m)  # element centre at the last neighbour build, m
         self.nbr_count = ti.field(ti.i32, m)
-        self.nbr_start = ti.field(ti.i32, m)       # element i's first slot in nbr, hist and rev
+        self.nbr_start = ti.field(ti.i32, m)       # element i's first slot in nbr and hist
         self.nbr = ti.field(ti.i32, m * K)         # the lists, packed end to end
-        self.hist = ti.field(vec, m * K)           # Mindlin tangential displacement, m (same on both sides)
-        self.rev = ti.field(ti.i32, m * K)         # slot of i in the list of nbr[s] (Newton paths)
-        self.rev_stale = ti.field(ti.i32, ())      # 1: lists rebuilt since `rev` was last found
+        self.hist = ti.field(vec, m * K)           # Mindlin tangential displacement, m (lower side's slot)
         # the rebuild's staging rows (each element's new list, sorted, with its merged history)
         self.new_count = ti.field(ti.i32, m)
         self.new_nbr = ti.field(ti.i32, (m, K))
@@ -79,10 +81,7 @@ class NeighbourGrid:
     def _rebuild_phases(self):
         """The rebuild, in order: (what each phase runs over, its per-index function).
         Every phase is finished before the next starts; "once" runs one index on one thread.
-        The one list that both the loops below and the persistent threads (threads.py) run.
-        The reverse slots, which only the Newton passes read, are found by those paths: the
-        threads as a last phase, the serial kernel once after a rebuild
-        (_reverse_slots_if_stale)."""
+        The one list that both the loops below and the persistent threads (threads.py) run."""
         return (("cells", self._clear_cell), ("elements", self._count_element), ("once", self._scan_cells),
                 ("elements", self._scatter_element), ("cells", self._sort_cell),
                 ("elements", self._list_neighbours), ("once", self._scan_lists), ("elements", self._pack_list))
@@ -151,32 +150,26 @@ class NeighbourGrid:
                 self.hist[s + r] = self.new_hist[i, r]
 
     @ti.func
-    def _reverse_slots(self, i):
-        """rev[s]: the slot where i sits in the (sorted, symmetric) list of its neighbour nbr[s]."""
-        for s in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
-            j = self.nbr[s]
-            slot = 0
-            for q in range(self.nbr_start[j], self.nbr_start[j] + self.nbr_count[j]):
-                if self.nbr[q] == i:
-                    slot = q
-                    break
-            self.rev[s] = slot
+    def _slot_in_list(self, owner, target):
+        """The slot of `target` in `owner`'s packed list, or -1 (branch-free over the list)."""
+        slot = -1
+        for q in range(self.nbr_start[owner], self.nbr_start[owner] + self.nbr_count[owner]):
+            slot = ti.select(self.nbr[q] == target, q, slot)
+        return slot
 
     @ti.func
-    def _reverse_slots_if_stale(self):
-        """The serial path's reverse slots, found once after the lists changed (a loop over
-        the elements; a plain loop inside the serial kernel)."""
-        if self.rev_stale[None] != 0:
-            for i in range(self.m):
-                self._reverse_slots(i)
-            self.rev_stale[None] = 0
+    def _copy_lower_histories(self, e, below):
+        """Element e's copies of the histories of its pairs with the neighbours below `below`
+        (all its lower neighbours for below = e), from their canonical slots."""
+        for k in range(self.nbr_start[e], self.nbr_start[e] + self.nbr_count[e]):
+            j = self.nbr[k]
+            if j < below:
+                self.hist[k] = self.hist[self._slot_in_list(j, e)]
 
     @ti.func
-    def _finish_rebuild(self, rev_found: ti.template() = False):
-        """The lists are new (`rev_found`: and so are their reverse slots)."""
+    def _finish_rebuild(self):
         self.rebuild_needed[None] = 0
         self.rebuild_count[None] += 1
-        self.rev_stale[None] = 0 if ti.static(rev_found) else 1
 
     @ti.func
     def _rebuilding(self, gated: ti.template()):
@@ -234,9 +227,9 @@ class NeighbourGrid:
             self.overflow[None] = 1
             cnt = K
         # Sorted by rank (the ids are distinct): each id's slot is the count of ids below it,
-        # and its history the old slot with the same id; fixed-length loops without branches,
-        # which measured faster than an insertion sort and a merge walk on lists this short.
-        s_old, n_old = self.nbr_start[i], self.nbr_count[i]
+        # and its history the pair's canonical slot in the old lists (the lower element's);
+        # fixed-length loops without branches, which measured faster than an insertion sort
+        # and a merge walk on lists this short.
         for p in range(cnt):
             j = ids[p]
             rank = 0
@@ -244,13 +237,11 @@ class NeighbourGrid:
                 rank += ti.cast(ids[q] < j, ti.i32)
             self.new_nbr[i, rank] = j
             if ti.static(self._history):
-                hx, hy = 0.0, 0.0
-                for q in range(s_old, s_old + n_old):
-                    same = self.nbr[q] == j
-                    h = self.hist[q]
-                    hx = ti.select(same, h[0], hx)
-                    hy = ti.select(same, h[1], hy)
-                self.new_hist[i, rank] = ti.Vector([hx, hy])
+                h = ti.Vector([0.0, 0.0])
+                old = self._slot_in_list(ti.min(i, j), ti.max(i, j))
+                if old >= 0:
+                    h = self.hist[old]
+                self.new_hist[i, rank] = h
         self.new_count[i] = cnt
         self.pos_build[i] = pi
         # Walls within reach, so the force pass visits those only; a wall left out has

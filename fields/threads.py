@@ -18,7 +18,10 @@ position and velocity) and after the force pass (the gather reads every element
 force; the guard reads last step's sums, written in the gather). The gather
 needs none after it: each thread kicks and drifts next only the clusters it
 gathered, in the same pass over them. A rebuild adds one after each of its phases (grid.py's
-_rebuild_phases) and one after the gather, as the ranges change.
+_rebuild_phases) and one after the gather, as the ranges change. With tangential
+history, a chunk's first step and each step after a rebuild add one before the
+force pass: each thread first copies the histories of its pairs across the ranges
+into its own slots, which it then keeps exact (it evaluates those pairs too).
 
 The phases call the same per-index functions as the serial and the
 launch-per-step paths, and the cell sort makes the lists' order independent of
@@ -165,10 +168,6 @@ class ThreadedSteps:
             t += 1
         self.part[T] = self.n
 
-    def _threads_rebuild_phases(self):
-        """The rebuild's phases, and the reverse slots the Newton pass writes histories through."""
-        extra = (("elements", self._reverse_slots),) if self._history else ()
-        return self._rebuild_phases() + extra
 
     @ti.kernel
     def _steps_threads(self, n: ti.i32):
@@ -211,8 +210,8 @@ class ThreadedSteps:
         k = 1   # the meeting was barrier 1
         cell0, cell1 = tid * ncell // T, (tid + 1) * ncell // T
         kicked = 0   # this step's kick and drift already done, with the last step's gather
-        cross_e0, cross_e1, cross_end = -1, -1, 0   # own elements below cross_end have lower partners
-                                                    # in another thread's range (for ranges e0 .. e1)
+        ranged = 0   # the ranges changed at the end of the last step (after its rebuild)
+        cross_end = 0   # own elements below cross_end have lower partners in another thread's range
         for s in range(n):
             c0, c1 = self.part[tid], self.part[tid + 1]
             e0, e1 = self._first_element(c0), self._first_element(c1)
@@ -222,7 +221,7 @@ class ThreadedSteps:
             k = self._barrier(k)
             rebuilt = ti.atomic_add(self.rebuild_needed[None], 0)   # every thread reads the same
             if rebuilt != 0:
-                for over, phase in ti.static(self._threads_rebuild_phases()):
+                for over, phase in ti.static(self._rebuild_phases()):
                     lo, hi = 0, 0
                     if ti.static(over == "cells"):
                         lo, hi = cell0, cell1
@@ -234,14 +233,18 @@ class ThreadedSteps:
                         phase(q)
                     k = self._barrier(k)
                 if tid == 0:   # the flag and the ranges are read again only after the force barrier
-                    self._finish_rebuild(ti.static(self._history))
+                    self._finish_rebuild()
                     self._balance()
-            if rebuilt != 0 or e0 != cross_e0 or e1 != cross_e1:   # new lists or new ranges
-                cross_e0, cross_e1, cross_end = e0, e1, e0
+            if s == 0 or rebuilt != 0 or ranged != 0:   # new lists or new ranges (on every thread)
+                cross_end = e0
                 for e in range(e0, e1):
                     if self.nbr_count[e] > 0:
                         if self.nbr[self.nbr_start[e]] < e0:
                             cross_end = e + 1
+                if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides
+                    for e in range(e0, cross_end):   # from now: their copies exact (grid.py)
+                        self._copy_lower_histories(e, e0)
+                    k = self._barrier(k)   # before anyone's force pass writes a canonical slot
             for e in range(e0, cross_end):   # pairs with the thread below, first (lower sums)
                 self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)
             for e in range(e0, e1):
@@ -254,5 +257,6 @@ class ThreadedSteps:
                 self._gather_one(c, dt, g, 1)
                 if kicked != 0:
                     self._kick_drift_one(c, dt, half_skin2)
+            ranged = rebuilt
             if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
                 k = self._barrier(k)   # another thread gathered just now

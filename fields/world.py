@@ -40,7 +40,7 @@ from .threads import ThreadedSteps
 # What a checkpoint carries; bump when the meaning of a field changes, so that an
 # older checkpoint is refused instead of misread.
 CHECKPOINT_LAYOUT = 3   # 2: full (both-way) sorted neighbour lists with reverse slots, per-cluster stability
-                        # maxima; 3: the lists packed end to end (nbr_start)
+                        # maxima; 3: the lists packed end to end (nbr_start), no reverse slots
 
 
 @ti.data_oriented
@@ -66,6 +66,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         self._upload(topo, walls)
         self.steps_done = 0
         self.thread_aborts = 0   # threaded chunks the pool could not staff (stepped serially)
+        self._copies_stale = False   # the higher sides' history copies (grid.py), since a Newton pass
         self._primed = False
 
     # ------------------------------------------------------------------ kernels
@@ -80,6 +81,13 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     @ti.kernel
     def _forces(self, advance: ti.template()):
         self._forces_body(advance, False)
+
+    @ti.kernel
+    def _exact_copies(self):
+        """Every pair's history copy in its higher element's slot, from the canonical slot (the
+        serial and threaded passes keep only the canonical one exact; owner-computes reads both)."""
+        for e in range(self.m):
+            self._copy_lower_histories(e, e)
 
     @ti.kernel
     def _predict_as_current(self):
@@ -109,8 +117,6 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             if s == 0:
                 self._kick_drift_body()
             self._rebuild_body(True)
-            if ti.static(self._history):   # the Newton pass writes the partner's history slot
-                self._reverse_slots_if_stale()
             self._forces_body(True, True)
             self._gather_kick_drift_body(s + 1 < n)
 
@@ -168,11 +174,14 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
                 self.thread_aborts += 1      # was done, so this chunk steps serially instead
                 self._steps_serial(n_steps)
         else:
+            if self._history and self._copies_stale:
+                self._exact_copies()
             for _ in range(n_steps):   # two or three launches a step, each a few parallel loops
                 self._kick_drift()
                 if self.rebuild_needed[None]:
                     self._rebuild()
                 self._forces_gather()
+        self._copies_stale = mode != "launches"
         self._fold_counts()
         self._check_overflow()
         self.steps_done += n_steps
@@ -250,9 +259,19 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         return [[int(j) for j in nbr[s:s + c]] for s, c in self._list_slots()]
 
     def neighbour_histories(self) -> list[np.ndarray]:
-        """Each element's tangential histories ((count, 2), m), in the order of neighbour_lists()."""
-        hist = self.hist.to_numpy()
-        return [hist[s:s + c].astype(np.float64) for s, c in self._list_slots()]
+        """Each element's tangential histories ((count, 2), m), in the order of neighbour_lists(),
+        each pair's read from its canonical slot (the lower element's, grid.py)."""
+        hist, nbr = self.hist.to_numpy().astype(np.float64), self.nbr.to_numpy()
+        slots = self._list_slots()
+        out = []
+        for i, (s, c) in enumerate(slots):
+            row = hist[s:s + c].copy()
+            for k, j in enumerate(nbr[s:s + c]):
+                if j < i:
+                    sj, cj = slots[j]
+                    row[k] = hist[sj + int(np.flatnonzero(nbr[sj:sj + cj] == i)[0])]
+            out.append(row)
+        return out
 
     def _list_slots(self) -> list[tuple[int, int]]:
         """(first slot, count) of each element's packed list."""
@@ -282,7 +301,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     # ------------------------------------------------------------------ checkpoints
     _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
                           "lam_prev", "ramp_prev", "stab_damp", "stab_spring", "contact_total", "guarded_total",
-                          "touch_el", "guard_el", "pos_build", "nbr_count", "nbr_start", "nbr", "hist", "rev",
+                          "touch_el", "guard_el", "pos_build", "nbr_count", "nbr_start", "nbr", "hist",
                           "wall_count", "wall_nbr", "wall_hist", "rebuild_needed", "rebuild_count")
 
     def checkpoint(self) -> dict:
@@ -306,6 +325,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             if f"world_{k}" not in data:
                 raise KeyError(f"world_{k}")
             getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
-        self.rev_stale[None] = 1   # found again by the serial path, whichever path wrote them
+        if self._history:
+            self._exact_copies()
         self._place_elements()
         self._primed = True

@@ -377,19 +377,34 @@ def test_checkpoint_restores_the_run_exactly(ti_cpu, tangential):
     assert w.wall_pairs() == again.world.wall_pairs() and w.neighbour_pairs() == again.world.neighbour_pairs()
 
 
+MIXED_CHUNK = 100   # steps a path in the "mixed" pour before the next takes over
+
+
 def _pour_state(tree, stepping: str, threads: int | None, steps: int):
+    """The state after `steps` of the tree's pour by `stepping`, or "mixed": chunks of
+    MIXED_CHUNK steps by serial, threads and launches in turn, on one world."""
     init_taichi("f64", threads)
-    run = _on_stepping(make_run(tree), stepping)
+    run = _on_stepping(make_run(tree), "threads" if stepping == "mixed" else stepping)
     w = run.world
-    assert w.stepping == stepping and (threads is None or stepping != "threads" or w.threads == threads)
-    w.step(steps)
+    assert threads is None or stepping not in ("threads", "mixed") or w.threads == threads
+    if stepping == "mixed":
+        paths = ("serial", "threads", "launches")
+        for k in range(0, steps, MIXED_CHUNK):
+            w.opts = dataclasses.replace(w.opts, stepping=paths[(k // MIXED_CHUNK) % 3])
+            w.step(min(MIXED_CHUNK, steps - k))
+    else:
+        assert w.stepping == stepping
+        w.step(steps)
     assert w.thread_aborts == 0, "the pool did not staff every threaded chunk"
     lists = w.neighbour_lists()
-    if stepping == "threads":   # pairs across the threads' ranges: evaluated on both sides
-        cut = w.part.to_numpy()[1:-1]
-        crossing = sum(1 for i, row in enumerate(lists) for j in row if j > i and np.any((i < cut) & (cut <= j)))
-        assert crossing >= 5, f"the check needs pairs across the threads' ranges: {crossing}"
-    return w.state(), w.rebuilds, w.contact_steps, w.neighbour_histories(), lists
+    crossing = set()   # pairs across the threads' ranges: evaluated on both sides
+    if stepping == "threads":
+        cut = np.array([w.start[c] if c < w.n else w.m for c in w.part.to_numpy()[1:-1]])   # first elements
+        crossing = {(i, j) for i, row in enumerate(lists) for j in row if j > i and np.any((i < cut) & (cut <= j))}
+        assert len(crossing) >= 5, f"the check needs pairs across the threads' ranges: {len(crossing)}"
+    start, count, hist = w.nbr_start.to_numpy(), w.nbr_count.to_numpy(), w.hist.to_numpy()
+    slots = [hist[s:s + c] for s, c in zip(start, count)]   # as stored: each side's own slots
+    return w.state(), w.rebuilds, w.contact_steps, w.neighbour_histories(), lists, slots, crossing
 
 
 @pytest.mark.parametrize("tangential", ["coulomb", "mindlin"])
@@ -399,26 +414,34 @@ def test_parallel_step_equals_serial_bit_for_bit(ti_cpu, tangential):
     threads' ranges on both sides) and launch by launch (the GPU path, owner-computes; cells
     sorted after the scatter, pairs in canonical order, fast_math off): the same dense pour,
     with rebuilds, re-balanced thread ranges and contact history, gives the same state bit
-    for bit. Both sides of every pair keep the same Mindlin history."""
+    for bit, Mindlin histories included, also when the paths take turns on one world (each
+    keeps its own set of history slots exact: grid.py). The launches (owner-computes) keep
+    every pair's history on both sides; after the threaded pass the slots of the pairs
+    across the threads' ranges hold the same history on both sides."""
     tree = _dense_tree()
     tree["contact"] = {"tangential": tangential}
     steps = 1500
     ref = _pour_state(tree, "serial", 1, steps)
     assert ref[1] >= 5 and ref[2] >= 10_000, f"the check needs rebuilds and contacts: {ref[1]}, {ref[2]}"
-    for stepping, threads in (("threads", 2), ("launches", 2)):
+    for stepping, threads in (("threads", 2), ("launches", 2), ("mixed", 2)):
         got = _pour_state(tree, stepping, threads, steps)
         for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
             assert np.array_equal(ref[0][k], got[0][k]), \
                 f"{k}: stepping {stepping} on {threads} thread(s) differs from serial"
         assert got[1:3] == ref[1:3], f"rebuilds / contact-steps differ: {got[1:3]} vs {ref[1:3]}"
-    hist, lists = ref[3], ref[4]
+        if tangential == "mindlin":
+            assert all(np.array_equal(a, b) for a, b in zip(ref[3], got[3])), \
+                f"the Mindlin histories differ between the serial path and {stepping}"
+            lists, slots, crossing = got[4], got[5], got[6]
+            for i, row in enumerate(lists):
+                for k, j in enumerate(row):
+                    if stepping == "launches" or (i, j) in crossing:
+                        kk = lists[j].index(i)
+                        assert np.array_equal(slots[i][k], slots[j][kk]), \
+                            f"{stepping}: the history of ({i}, {j}) differs between its sides"
     if tangential == "mindlin":
-        pairs = 0
-        for i, row in enumerate(lists):
-            for k, j in enumerate(row):
-                kk = lists[j].index(i)
-                assert np.array_equal(hist[i][k], hist[j][kk]), f"history of ({i}, {j}) differs between its sides"
-                pairs += j > i and bool(np.any(hist[i][k] != 0.0))
+        pairs = sum(1 for i, row in enumerate(ref[4]) for k, j in enumerate(row)
+                    if j > i and np.any(ref[3][i][k] != 0.0))
         assert pairs >= 6, f"the check needs pairs with tangential history: {pairs}"
 
 
