@@ -129,9 +129,9 @@ class ContactForces:
         slots. `newton` (serial and threads): each pair is evaluated once, by its lower
         element, which also adds the partner's share to the partner's lower sum (f_lo, s_lo;
         complete before the partner's turn, as elements go in order) and keeps its history
-        in its own slot (the canonical one); the partner skips the pair. A partner at or above `own_end` belongs
-        to another thread, which evaluates the pair for its own side (_cross_lower), so i
-        writes nothing of it. With `advance` False (priming the forces at t) the Mindlin
+        in its own slot (the canonical one); the partner skips the pair. A partner at or
+        above `own_end` belongs to another thread, which evaluates the pair for its own side
+        (_cross_lower), so i writes nothing of it. With `advance` False (priming the forces at t) the Mindlin
         history is read, not advanced, and nothing is counted.
         """
         lo_f, hi_f = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0])

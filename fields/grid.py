@@ -16,8 +16,8 @@ The lists are packed end to end (element i's neighbours are nbr[nbr_start[i] ..
 + nbr_count[i]], its histories hist[...] at the same slots), not rows of
 max_neighbours slots: a pass over the elements then streams through the lists
 (measured on the 27 000-disk benchmark pour, 5.2 neighbours an element: rows of
-32 slots took 8.4 ms a step 15 000 steps in on one thread, rows of 12 took 5.5
-ms, on the AMD EPYC VM). A rebuild writes each element's new list into a
+32 slots took 8.4 ms a step 15 000 steps in on one thread, rows of 12 5.5 ms,
+the packed lists 5.7 ms, on the AMD EPYC VM). A rebuild writes each element's new list into a
 staging row of its own, merging its history from the old packed list, then
 packs the rows again (a prefix sum of the counts and a copy).
 
@@ -164,7 +164,9 @@ class NeighbourGrid:
         for k in range(self.nbr_start[e], self.nbr_start[e] + self.nbr_count[e]):
             j = self.nbr[k]
             if j < below:
-                self.hist[k] = self.hist[self._slot_in_list(j, e)]
+                slot = self._slot_in_list(j, e)   # always found: the lists are symmetric
+                if slot >= 0:
+                    self.hist[k] = self.hist[slot]
 
     @ti.func
     def _finish_rebuild(self):

@@ -168,7 +168,6 @@ class ThreadedSteps:
             t += 1
         self.part[T] = self.n
 
-
     @ti.kernel
     def _steps_threads(self, n: ti.i32):
         T = ti.static(self.threads)

@@ -97,7 +97,7 @@ def _mechanical_energy(w, topo, y_eff, g_eff, tangential):
     for i in range(len(r)):
         for k, j in enumerate(lists[i]):
             if j < i:
-                continue       # each pair is listed on both sides, with the same history
+                continue       # each pair is listed on both sides; its history read once
             delta = r[i] + r[j] - float(np.hypot(*(p[i] - p[j])))
             if delta > 0.0:
                 n_touch += 1
