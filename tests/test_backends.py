@@ -5,7 +5,7 @@ keeps the same trajectory to rounding for 5000 steps, through contacts and rebui
 backends differ in the last bits (operation order, fused multiply-adds), and the
 difference grows about twofold every 500 steps (measured on tiny_disks: 2e-10 m at 1250
 steps, 3e-6 m at 5000, 3e-4 m at 10 000), so a wrong force is seen long before chaos hides
-it. Then each small preset packs through `workbench run --arch vulkan`. Its packed phi is
+it. Then the ICA and SAA presets pack through `workbench run --arch vulkan`. Its packed phi is
 one realisation of a random bed and is compared with the CPU's loosely: on the CPU alone,
 tiny_disks packed to phi 0.737-0.828 over seeds 1-6 (sd 0.033), so two realisations that
 agree within 0.01 is luck, not a property the engine can be tested for with one run each.
@@ -87,7 +87,7 @@ def _packed_phi(preset: str, arch: str, out: Path) -> float:
 
 
 @needs_vulkan
-@pytest.mark.parametrize("preset", ["tiny_disks", "tiny_ica", "tiny_saa"])
+@pytest.mark.parametrize("preset", ["tiny_ica", "tiny_saa"])   # tiny_disks: its trajectory is checked above
 def test_vulkan_packs_as_the_cpu_does(tmp_path, preset):
     """Packs, guard-free, to a phi within the seed-to-seed scatter of the CPU's (3 sd of tiny_disks)."""
     phi_vk = _packed_phi(preset, "vulkan", tmp_path / "vk")
