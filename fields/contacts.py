@@ -131,8 +131,8 @@ class ContactForces:
         complete before the partner's turn, as elements go in order) and keeps its history
         in its own slot (the canonical one); the partner skips the pair. A partner at or
         above `own_end` belongs to another thread, which evaluates the pair for its own side
-        (_cross_lower), so i writes nothing of it. With `advance` False (priming the forces at t) the Mindlin
-        history is read, not advanced, and nothing is counted.
+        (_cross_lower), so i writes nothing of it. With `advance` False (priming the forces
+        at t) the Mindlin history is read, not advanced, and nothing is counted.
         """
         lo_f, hi_f = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0])
         lo_s, hi_s = ti.Vector([0.0, 0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0, 0.0])   # moment, lam, ramp, om2

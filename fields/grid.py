@@ -17,9 +17,9 @@ The lists are packed end to end (element i's neighbours are nbr[nbr_start[i] ..
 max_neighbours slots: a pass over the elements then streams through the lists
 (measured on the 27 000-disk benchmark pour, 5.2 neighbours an element: rows of
 32 slots took 8.4 ms a step 15 000 steps in on one thread, rows of 12 5.5 ms,
-the packed lists 5.7 ms, on the AMD EPYC VM). A rebuild writes each element's new list into a
-staging row of its own, merging its history from the old packed list, then
-packs the rows again (a prefix sum of the counts and a copy).
+the packed lists 5.7 ms, on the AMD EPYC VM). A rebuild writes each element's
+new list into a staging row of its own, merging its history from the old
+packed list, then packs the rows again (a prefix sum of the counts and a copy).
 
 The rebuild's loops are gated by `rebuild_needed`, so a step launches them
 unconditionally and they cost one flag read per element when nothing moved.

@@ -240,8 +240,10 @@ class ThreadedSteps:
                     if self.nbr_count[e] > 0:
                         if self.nbr[self.nbr_start[e]] < e0:
                             cross_end = e + 1
-                if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides
-                    for e in range(e0, cross_end):   # from now: their copies exact (grid.py)
+            if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides:
+                if s == 0 or ranged != 0:   # their copies made exact (a rebuild's own step needs none:
+                                            # its merge wrote every copy from the canonical slot)
+                    for e in range(e0, cross_end):
                         self._copy_lower_histories(e, e0)
                     k = self._barrier(k)   # before anyone's force pass writes a canonical slot
             for e in range(e0, cross_end):   # pairs with the thread below, first (lower sums)

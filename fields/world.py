@@ -327,5 +327,6 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
         if self._history:
             self._exact_copies()
+        self._copies_stale = False
         self._place_elements()
         self._primed = True
