@@ -14,6 +14,12 @@ Usage (from the repository root):
         [--threads 1 2] [--steps 300] [--out bench/results/step_profile.json]
 
 Each thread count runs in its own process (Taichi's thread count is fixed at ti.init).
+
+With --together, also the machine's own ceiling for two threads: one-thread processes
+pinned to one CPU each (taskset), timed alone and then two at once, the same states and
+steps. Where one process slows when another runs beside it (shared caches, memory
+bandwidth, or two virtual CPUs on one physical core), no engine gets 2x from the second
+thread: the ceiling is 2 x alone / together.
 """
 from __future__ import annotations
 
@@ -33,17 +39,20 @@ sys.path.insert(0, str(REPO / "bench"))
 from lammps_compare import bed_tree, start_run, step_world  # noqa: E402
 
 
-def _timed(f, reps: int) -> float:
-    """Median wall time of f() over reps calls after one warm-up, ms."""
+def _timed(f, reps: int, setup=None) -> float:
+    """Median wall time of f() over reps calls after one warm-up, ms; setup() (untimed) before
+    each call."""
     import taichi as ti
-    f()
-    ti.sync()
     times = []
-    for _ in range(reps):
+    for k in range(reps + 1):
+        if setup is not None:
+            setup()
+        ti.sync()
         t0 = time.perf_counter()
         f()
         ti.sync()
-        times.append(time.perf_counter() - t0)
+        if k > 0:
+            times.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(times))
 
 
@@ -63,7 +72,6 @@ def save_states(elements: int, every: int, until: int, folder: Path) -> list[Pat
 def profile(elements: int, threads: int, states: list[str], steps: int, repeats: int) -> list[dict]:
     """ms a step of the default path from each state on `threads` threads, and (one thread)
     the pieces."""
-    import taichi as ti
     run = start_run(bed_tree(elements, 6.5e6, "f64", threads))
     w = run.world
     rows = []
@@ -71,12 +79,9 @@ def profile(elements: int, threads: int, states: list[str], steps: int, repeats:
         data = dict(np.load(path))
         w.restore(data)
 
-        def chunk():
-            w.restore(data)
-            ti.sync()
-            w.step(steps)
         row = {"state": Path(path).stem, "threads": threads, "contacts": int(len(w.contacts()))}
-        row.update(stepping=w.stepping, ms_per_step=_timed(chunk, repeats) / steps,
+        row.update(stepping=w.stepping, ms_per_step=_timed(lambda: w.step(steps), repeats,
+                                                           setup=lambda: w.restore(data)) / steps,
                    rebuilds_per_step=(w.rebuilds - int(data["world_rebuild_count"])) / steps)
         if threads == 1:
             w.restore(data)
@@ -97,27 +102,55 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--steps", type=int, default=300, help="timed steps from each state")
     ap.add_argument("--repeats", type=int, default=3, help="timed chunks from each state (median)")
+    ap.add_argument("--together", action="store_true",
+                    help="also time one-thread processes pinned to a CPU each, alone and two at once")
     ap.add_argument("--profile", nargs="+", default=None, help=argparse.SUPPRESS)   # the child process
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "step_profile.json")
     a = ap.parse_args(argv)
     if a.profile is not None:
         profile(a.elements, a.threads[0], a.profile, a.steps, a.repeats)
         return 0
-    rows = []
+    rows, pinned = [], []
     with tempfile.TemporaryDirectory() as tmp:
         states = [str(p) for p in save_states(a.elements, a.every, a.until, Path(tmp))]
+
+        def child(threads: int, cpu: int | None = None) -> list[str]:
+            cmd = [sys.executable, __file__, "--elements", str(a.elements), "--threads", str(threads),
+                   "--steps", str(a.steps), "--repeats", str(a.repeats), "--profile", *states]
+            return (["taskset", "-c", str(cpu)] if cpu is not None else []) + cmd
+
+        def rows_of(out: str, **extra) -> list[dict]:
+            return [dict(json.loads(line), **extra) for line in out.splitlines() if line.startswith("{")]
+
         for threads in a.threads:
-            done = subprocess.run([sys.executable, __file__, "--elements", str(a.elements), "--threads",
-                                   str(threads), "--steps", str(a.steps), "--repeats", str(a.repeats),
-                                   "--profile", *states], capture_output=True, text=True, check=True)
-            rows += [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+            done = subprocess.run(child(threads), capture_output=True, text=True, check=True)
+            rows += rows_of(done.stdout)
+        if a.together:
+            for cpu in (0, 1):   # each CPU alone, then both at once
+                done = subprocess.run(child(1, cpu), capture_output=True, text=True, check=True)
+                pinned += rows_of(done.stdout, cpu=cpu, together=False)
+            procs = [subprocess.Popen(child(1, cpu), stdout=subprocess.PIPE, text=True) for cpu in (0, 1)]
+            for cpu, proc in enumerate(procs):
+                pinned += rows_of(proc.communicate()[0], cpu=cpu, together=True)
+                if proc.returncode != 0:
+                    sys.exit(f"step_profile: the pinned child on CPU {cpu} failed")
     for r in rows:
         extra = "".join(f", {k} {r[k]:.3f}" for k in ("rebuild_ms", "forces_owner_computes_ms", "gather_ms",
                                                        "kick_drift_ms") if k in r)
         print(f"{r['state']}, {r['threads']} thread(s) ({r['stepping']}): {r['ms_per_step']:.3f} ms a step, "
               f"{r['rebuilds_per_step']:.3f} rebuilds a step, {r['contacts']} contacts{extra}")
+    ceiling = []
+    for state in dict.fromkeys(r["state"] for r in pinned):
+        alone = [r["ms_per_step"] for r in pinned if r["state"] == state and not r["together"]]
+        both_ = [r["ms_per_step"] for r in pinned if r["state"] == state and r["together"]]
+        ceiling.append({"state": state, "alone_ms": alone, "together_ms": both_,
+                        "two_thread_ceiling": 2 * float(np.mean(alone)) / float(np.mean(both_))})
+        print(f"{state}, one thread pinned: alone {' / '.join(f'{t:.3f}' for t in alone)} ms a step, "
+              f"two at once {' / '.join(f'{t:.3f}' for t in both_)} ms: the machine's ceiling for "
+              f"two threads {ceiling[-1]['two_thread_ceiling']:.2f}x")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"elements": a.elements, "steps": a.steps, "rows": rows}, indent=2) + "\n")
+    a.out.write_text(json.dumps({"elements": a.elements, "steps": a.steps, "rows": rows, "pinned": pinned,
+                                 "two_thread_ceiling": ceiling}, indent=2) + "\n")
     print(f"written {a.out}")
     return 0
 

@@ -4,24 +4,34 @@ Taichi's CPU backend dispatches every parallel loop to its thread pool, about
 0.1 ms a loop on these machines (measured: a one-iteration parallel loop 0.1-0.18
 ms a launch, a serial launch 0.02 ms), which is the whole step of a 3000-element
 bed. So a chunk of steps runs as one launch in which T long-lived workers, one
-per thread, step it through: each worker owns one contiguous range of clusters and their elements
-and runs every phase of every step on it, meeting the others at a spin barrier
-where a phase reads what another wrote. Contiguous, because a thread reading
-positions another core wrote pays a cache-line transfer per read (measured:
-64-element blocks dealt round-robin made 2 threads slower than 1 at 27 000
-disks); the ranges are re-balanced at every rebuild so each holds the same
-share of the work (elements plus listed neighbours), since a pouring bed is
-dense below and sparse above.
+per thread, step it through: each worker owns one contiguous range of clusters
+and their elements and runs every phase of every step on it, meeting the others
+at a spin barrier where a phase reads what another wrote. Contiguous, because a
+thread reading positions another core wrote pays a cache-line transfer per read
+(measured: 64-element blocks dealt round-robin made 2 threads slower than 1 at
+27 000 disks). The ranges are re-cut at every rebuild so each holds the same
+share of a step's work (elements, listed pairs, contacts), since a pouring bed is
+dense below and sparse above; the rebuild's element phases, whose cost goes
+with the elements more than with the contacts, get ranges of their own.
 
-Per step, two barriers: after kick and drift (the force pass reads every
-position and velocity) and after the force pass (the gather reads every element
-force; the guard reads last step's sums, written in the gather). The gather
-needs none after it: each thread kicks and drifts next only the clusters it
-gathered, in the same pass over them. A rebuild adds one after each of its phases (grid.py's
-_rebuild_phases) and one after the gather, as the ranges change. With tangential
-history, a chunk's first step and each step after a rebuild add one before the
-force pass: each thread first copies the histories of its pairs across the ranges
-into its own slots, which it then keeps exact (it evaluates those pairs too).
+Per step, one full barrier, after kick and drift (the force pass reads every
+position and velocity; every thread then reads the same rebuild flag), and one
+split barrier after the force pass: a thread arrives when its force pass is
+done, gathers (and kicks and drifts for the next step) the clusters no other
+thread's force pass reads at once, and waits for the others only before the
+clusters that one does read (`shared`, marked from the first and last entries
+of the sorted lists whenever lists or ranges change). So a thread whose range
+is poor in contacts and rich in clusters goes on with its clusters while the
+other finishes its contacts: the threads wait for each other once a step, on
+their totals, not on each phase. (Measured by counting the spins at each
+barrier, 27 000-disk pour: with a full barrier after each phase the thread
+with the dense bottom of the bed waited in the kick and the other in the force
+pass, every step.) A rebuild adds a full barrier after each of its phases
+(grid.py's _rebuild_phases) and one after the gather, as the ranges change.
+With tangential history, a chunk's first step and each step after a rebuild add
+one before the force pass: each thread first copies the histories of its pairs
+across the ranges into its own slots, which it then keeps exact (it evaluates
+those pairs too).
 
 The phases call the same per-index functions as the serial and the
 launch-per-step paths, and the cell sort makes the lists' order independent of
@@ -47,10 +57,10 @@ import taichi as ti
 
 DISPATCH = 2048     # loop iterations per thread offered to the pool (measured on 2 threads:
                     # loops of 64 and 256 iterations ran on one thread, of 1000 on both)
-WORK_ELEMENT = 4      # the balance's weights, in units of one listed pair (~8 ns); chosen by
-WORK_TOUCH = 3        # measurement on the 27 000-disk pour (5000, 10 000 and 15 000 steps in): an
-                      # element's own passes and its share of the rebuilds ~30 ns, a contact ~25 ns
-                      # a side (evaluated once, by the lower element, in the Newton pass)
+WORK_ELEMENT = 2   # the steps' ranges' weights, in units of one listed pair: an element's kick, drift,
+WORK_TOUCH = 4     # gather and sums; a contact at the last build. Chosen by the barrier spins and the
+                   # step times of the 27 000-disk pour, 5000-15 000 steps in (bench/README.md)
+LIST_ELEMENT = 4   # the rebuild's ranges' weights: an element's cell search (plus one a listed pair)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
 PROBE_WORK = 100       # square roots per probe iteration: ~2 ms a thread, enough to tell the pool's threads
 
@@ -71,14 +81,31 @@ def _thread_runtimes() -> dict[int, int]:
     return out
 
 
+def _equal_cuts(weights: np.ndarray, parts: int) -> np.ndarray:
+    """Cuts 0 = c_0 <= c_1 <= ... <= c_parts = len(weights) into ranges of about equal weight
+    (c_t is the first index whose cumulative weight reaches t / parts of the total)."""
+    acc = np.cumsum(weights)
+    cuts = np.searchsorted(acc, np.arange(1, parts) * acc[-1] / parts, side="left") + 1 if len(acc) else []
+    return np.concatenate([[0], np.minimum(cuts, len(weights)), [len(weights)]]).astype(np.int32)
+
+
 class ThreadedSteps:
-    def _allocate_threads(self, threads: int) -> None:
+    def _allocate_threads(self, threads: int, topo) -> None:
         self.threads = max(1, int(threads))
         self.barrier_count = ti.field(ti.i32, ())
         self.worker_claim = ti.field(ti.i32, ())   # roles handed out in this launch
         self.worker_go = ti.field(ti.i32, ())      # 0 waiting, 1 go, -1 abort (worker 0 decides)
-        self.part = ti.field(ti.i32, self.threads + 1)   # thread t owns clusters part[t] .. part[t+1]
-        self.part.from_numpy((np.arange(self.threads + 1) * self.n // self.threads).astype(np.int32))
+        # Thread t's ranges: clusters part[t] .. part[t + 1] and their elements force_part[t] ..
+        # force_part[t + 1] in the steps, elements list_part[t] .. in the rebuild's element
+        # phases (a barrier separates those from the rest); both re-cut at each rebuild.
+        sizes = (topo.cluster_end - topo.cluster_start).astype(np.int64)
+        self.part = ti.field(ti.i32, self.threads + 1)
+        self.part.from_numpy(_equal_cuts(sizes, self.threads))
+        self.force_part = ti.field(ti.i32, self.threads + 1)
+        self.force_part.from_numpy(np.append(topo.cluster_start, self.m)[self.part.to_numpy()].astype(np.int32))
+        self.list_part = ti.field(ti.i32, self.threads + 1)
+        self.list_part.from_numpy(self.force_part.to_numpy())
+        self.shared = ti.field(ti.i32, self.n)   # 1: a cluster whose state another thread's force pass reads
         self.pool_probe = ti.field(ti.f64, self.threads * DISPATCH)
         self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
 
@@ -125,48 +152,90 @@ class ThreadedSteps:
     @ti.func
     def _barrier(self, k):
         """Wait until all T threads have arrived at their k-th barrier; returns k + 1."""
-        T = ti.static(self.threads)
-        ti.atomic_add(self.barrier_count[None], 1)
-        target = (k + 1) * T
-        spins = 0
-        while ti.atomic_add(self.barrier_count[None], 0) < target:
-            spins += 1
+        self._arrive(k)
+        self._await(k)
         return k + 1
 
     @ti.func
-    def _first_element(self, c):
-        """First element of cluster c, or m for c = n (clusters' elements are contiguous)."""
-        e = self.m
-        if c < self.n:
-            e = self.start[c]
-        return e
+    def _arrive(self, k):
+        """The first half of barrier k: this thread has arrived (and goes on)."""
+        ti.atomic_add(self.barrier_count[None], 1)
+
+    @ti.func
+    def _await(self, k):
+        """The second half of barrier k: wait until all T threads have arrived at it."""
+        target = (k + 1) * ti.static(self.threads)
+        spins = 0
+        while ti.atomic_add(self.barrier_count[None], 0) < target:
+            spins += 1
 
     @ti.func
     def _work_of(self, e):
         """Element e's share of a step's work, in units of one listed pair that does not touch
-        (WORK_ELEMENT for its own kick, drift and gather, WORK_TOUCH for each contact)."""
+        (WORK_ELEMENT for its own kick, drift, gather and sums, WORK_TOUCH for each contact)."""
         return WORK_ELEMENT + self.nbr_count[e] + self.wall_count[e] + WORK_TOUCH * self.touch_build[e]
 
     @ti.func
-    def _balance(self):
-        """Re-cut the clusters into T contiguous ranges of equal work (_work_of), one serial
-        pass; thread 0 runs it after a rebuild."""
+    def _list_work(self, e):
+        """Element e's share of a rebuild's element phases (its cell search and its list)."""
+        return LIST_ELEMENT + self.nbr_count[e]
+
+    @ti.func
+    def _cut_steps(self):
+        """The steps' ranges for the new lists: clusters of equal work (_work_of), force_part
+        their elements; thread 0 runs it after a rebuild."""
         T = ti.static(self.threads)
         total = 0
         for e in range(self.m):
             total += self._work_of(e)
         acc, t = 0, 1
-        self.part[0] = 0
+        self.part[0], self.force_part[0] = 0, 0
         for c in range(self.n):
             for e in range(self.start[c], self.end[c]):
                 acc += self._work_of(e)
             while t < T and acc * T >= t * total:
-                self.part[t] = c + 1
+                self.part[t], self.force_part[t] = c + 1, self.end[c]
                 t += 1
         while t < T:
-            self.part[t] = self.n
+            self.part[t], self.force_part[t] = self.n, self.m
             t += 1
-        self.part[T] = self.n
+        self.part[T], self.force_part[T] = self.n, self.m
+
+    @ti.func
+    def _cut_lists(self):
+        """The rebuild's ranges for the next rebuild: elements of equal _list_work; the last
+        thread runs it after a rebuild. Ranges of their own, as a pour's dense bottom holds
+        most contacts, its dilute top most elements, and the cell search costs about the
+        same for each element (measured by counting the spins at each barrier)."""
+        T = ti.static(self.threads)
+        total = 0
+        for e in range(self.m):
+            total += self._list_work(e)
+        acc, t = 0, 1
+        self.list_part[0] = 0
+        for e in range(self.m):
+            acc += self._list_work(e)
+            while t < T and acc * T >= t * total:
+                self.list_part[t] = e + 1
+                t += 1
+        while t < T:
+            self.list_part[t] = self.m
+            t += 1
+        self.list_part[T] = self.m
+
+    @ti.func
+    def _mark_shared(self, c0, c1, e0, e1):
+        """shared[c] for the thread's clusters c0 .. c1 (elements e0 .. e1): 1 where an element
+        lists a partner outside e0 .. e1 (the lists are symmetric and sorted, so the first and
+        last entries tell), whose force pass then reads the cluster's state."""
+        for c in range(c0, c1):
+            out = 0
+            for e in range(self.start[c], self.end[c]):
+                n_e = self.nbr_count[e]
+                if n_e > 0:
+                    first, last = self.nbr[self.nbr_start[e]], self.nbr[self.nbr_start[e] + n_e - 1]
+                    out |= ti.cast(first < e0, ti.i32) | ti.cast(last >= e1, ti.i32)
+            self.shared[c] = out
 
     @ti.kernel
     def _steps_threads(self, n: ti.i32):
@@ -213,7 +282,8 @@ class ThreadedSteps:
         cross_end = 0   # own elements below cross_end have lower partners in another thread's range
         for s in range(n):
             c0, c1 = self.part[tid], self.part[tid + 1]
-            e0, e1 = self._first_element(c0), self._first_element(c1)
+            e0, e1 = self.force_part[tid], self.force_part[tid + 1]
+            l0, l1 = self.list_part[tid], self.list_part[tid + 1]
             if kicked == 0:
                 for c in range(c0, c1):
                     self._kick_drift_one(c, dt, half_skin2)
@@ -225,7 +295,7 @@ class ThreadedSteps:
                     if ti.static(over == "cells"):
                         lo, hi = cell0, cell1
                     elif ti.static(over == "elements"):
-                        lo, hi = e0, e1
+                        lo, hi = l0, l1
                     elif tid == 0:   # "once"
                         hi = 1
                     for q in range(lo, hi):
@@ -233,13 +303,16 @@ class ThreadedSteps:
                     k = self._barrier(k)
                 if tid == 0:   # the flag and the ranges are read again only after the force barrier
                     self._finish_rebuild()
-                    self._balance()
+                    self._cut_steps()
+                if tid == T - 1:   # (read at the next rebuild)
+                    self._cut_lists()
             if s == 0 or rebuilt != 0 or ranged != 0:   # new lists or new ranges (on every thread)
                 cross_end = e0
                 for e in range(e0, e1):
                     if self.nbr_count[e] > 0:
                         if self.nbr[self.nbr_start[e]] < e0:
                             cross_end = e + 1
+                self._mark_shared(c0, c1, e0, e1)
             if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides:
                 if s == 0 or ranged != 0:   # their copies made exact (a rebuild's own step needs none:
                                             # its merge wrote every copy from the canonical slot)
@@ -250,14 +323,25 @@ class ThreadedSteps:
                 self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)
             for e in range(e0, e1):
                 self._force_one(e, y_eff, g_eff, beta, mu, dt, True, True, e1)
-            k = self._barrier(k)
-            # the gather, then (the ranges unchanged, another step to go) the next step's kick
-            # and drift of the same clusters in the same pass
+            # The gather, then (another step to go, the ranges unchanged) the next step's kick
+            # and drift of the same clusters in the same pass. Only the clusters another
+            # thread's force pass reads wait for the others' force passes to end (a split
+            # barrier): the rest go at once, so a thread with fewer contacts and more
+            # clusters goes on with its clusters instead of waiting at a full barrier.
+            self._arrive(k)
             kicked = ti.cast(s + 1 < n, ti.i32) & ti.cast(rebuilt == 0, ti.i32)
             for c in range(c0, c1):
-                self._gather_one(c, dt, g, 1)
-                if kicked != 0:
-                    self._kick_drift_one(c, dt, half_skin2)
+                if self.shared[c] == 0:
+                    self._gather_one(c, dt, g, 1)
+                    if kicked != 0:
+                        self._kick_drift_one(c, dt, half_skin2)
+            self._await(k)
+            k += 1
+            for c in range(c0, c1):
+                if self.shared[c] != 0:
+                    self._gather_one(c, dt, g, 1)
+                    if kicked != 0:
+                        self._kick_drift_one(c, dt, half_skin2)
             ranged = rebuilt
             if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
                 k = self._barrier(k)   # another thread gathered just now

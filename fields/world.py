@@ -56,7 +56,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         self.on_cpu = cfg.arch in (ti.x64, ti.arm64)
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         # spin barriers want a core each: never more workers than the cores this process may use
-        self._allocate_threads(min(cfg.cpu_max_num_threads, cores) if self.on_cpu else 1)
+        self._allocate_threads(min(cfg.cpu_max_num_threads, cores) if self.on_cpu else 1, topo)
         K = options.max_neighbours
         self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
         self.pair_n = ti.field(ti.i32, ())
