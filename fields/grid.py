@@ -8,9 +8,10 @@ scatter, so the lists' order -- and with it every force sum -- is the same on
 one thread, many threads or a GPU. Tangential history lives beside the list
 and is carried over by neighbour id at each rebuild. A pair's history is kept
 in the lower element's slot (its canonical slot); the higher element's slot holds
-a copy, exact after every rebuild and kept exact where a path evaluates the pair
-from that side too (owner-computes everywhere, the threads across their ranges),
-stale elsewhere until _copy_lower_histories makes it exact again.
+a copy, made exact by _copy_lower_histories where a path evaluates the pair from
+that side too (owner-computes everywhere after each rebuild, the threads across
+their ranges) and kept exact there, stale elsewhere; a rebuild carries over the
+canonical slots only.
 
 The lists are packed end to end (element i's neighbours are nbr[nbr_start[i] ..
 + nbr_count[i]], its histories hist[...] at the same slots), not rows of
@@ -228,21 +229,24 @@ class NeighbourGrid:
         if cnt > K:
             self.overflow[None] = 1
             cnt = K
-        # Sorted by rank (the ids are distinct): each id's slot is the count of ids below it,
-        # and its history the pair's canonical slot in the old lists (the lower element's);
-        # fixed-length loops without branches, which measured faster than an insertion sort
-        # and a merge walk on lists this short.
+        # Sorted by rank (the ids are distinct): each id's slot is the count of ids below it
+        # (fixed-length loops without branches, which measured faster than an insertion sort
+        # and a merge walk on lists this short). A higher neighbour's history comes from the
+        # pair's slot in i's own old list (the canonical one); a lower neighbour's slot is a
+        # copy, left for the paths that read copies to make exact (_copy_lower_histories):
+        # reading the partner's old list for it cost about a third of the merge.
         for p in range(cnt):
             j = ids[p]
             rank = 0
             for q in range(cnt):
                 rank += ti.cast(ids[q] < j, ti.i32)
             self.new_nbr[i, rank] = j
-            if ti.static(self._history):
+            if ti.static(self._history):   # canonical slots only: a copy is left zero (stale)
                 h = ti.Vector([0.0, 0.0])
-                old = self._slot_in_list(ti.min(i, j), ti.max(i, j))
-                if old >= 0:
-                    h = self.hist[old]
+                if j > i:
+                    old = self._slot_in_list(i, j)
+                    if old >= 0:
+                        h = self.hist[old]
                 self.new_hist[i, rank] = h
         self.new_count[i] = cnt
         self.pos_build[i] = pi

@@ -28,8 +28,8 @@ barrier, 27 000-disk pour: with a full barrier after each phase the thread
 with the dense bottom of the bed waited in the kick and the other in the force
 pass, every step.) A rebuild adds a full barrier after each of its phases
 (grid.py's _rebuild_phases) and one after the gather, as the ranges change.
-With tangential history, a chunk's first step and each step after a rebuild add
-one before the force pass: each thread first copies the histories of its pairs
+With tangential history, a chunk's first step, a rebuild's step and the step
+after it add one before the force pass: each thread first copies the histories of its pairs
 across the ranges into its own slots, which it then keeps exact (it evaluates
 those pairs too).
 
@@ -314,8 +314,7 @@ class ThreadedSteps:
                             cross_end = e + 1
                 self._mark_shared(c0, c1, e0, e1)
             if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides:
-                if s == 0 or ranged != 0:   # their copies made exact (a rebuild's own step needs none:
-                                            # its merge wrote every copy from the canonical slot)
+                if s == 0 or rebuilt != 0 or ranged != 0:   # their copies made exact
                     for e in range(e0, cross_end):
                         self._copy_lower_histories(e, e0)
                     k = self._barrier(k)   # before anyone's force pass writes a canonical slot

@@ -147,8 +147,11 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         return self.stepping == "serial"
 
     def rebuild(self) -> None:
-        """Rebuild the cell grid and the neighbour list (count, scan, scatter, sort, list)."""
+        """Rebuild the cell grid and the neighbour list (count, scan, scatter, sort, list), with
+        every history copy exact (owner-computes reads them)."""
         self._rebuild()
+        if self._history:
+            self._exact_copies()
         self._check_overflow()
 
     def prime(self) -> None:
@@ -180,6 +183,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
                 self._kick_drift()
                 if self.rebuild_needed[None]:
                     self._rebuild()
+                    if self._history:
+                        self._exact_copies()   # owner-computes reads both sides' slots
                 self._forces_gather()
         self._copies_stale = mode != "launches"
         self._fold_counts()
