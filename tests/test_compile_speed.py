@@ -1,0 +1,32 @@
+"""The memoized source excerpts of Taichi's compiler (fields/compile_speed.py) are Taichi's own."""
+import pytest
+import taichi as ti
+from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
+
+
+def _compile_error() -> str:
+    """The message of a kernel that fails to compile: Taichi puts the failing statement's source
+    excerpt (file, line, code, caret) in it."""
+    @ti.kernel
+    def broken() -> ti.i32:
+        total = 0
+        for k in range(3):
+            total += k * undefined_name   # noqa: F821
+        return total
+
+    with pytest.raises(Exception) as raised:
+        broken()
+    return str(raised.value)
+
+
+def test_memoized_excerpts_equal_taichis(ti_cpu):
+    memo = ASTTransformerContext.get_pos_info
+    assert getattr(memo, "memoized", False), "the test fixture applies memoize_source_positions()"
+    first, again = _compile_error(), _compile_error()   # the second from the memo
+    ASTTransformerContext.get_pos_info = memo.original
+    try:
+        plain = _compile_error()
+    finally:
+        ASTTransformerContext.get_pos_info = memo
+    assert "undefined_name" in plain and "^" in plain and "test_compile_speed.py" in plain, plain
+    assert first == plain and again == plain
