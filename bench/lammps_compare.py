@@ -514,7 +514,8 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
                  dt: float | None = None) -> list[dict]:
     """Whole pours from the lattice, `steps` steps at the bench dt in both engines from the same
     state: LAMMPS on each of `ranks` (its process wall time, start-up included, and its loop
-    time) and ``workbench run`` on each of `threads` (the default path), `repeats` rounds with the engines interleaved, so a drift of the machine's
+    time) and ``workbench run`` on each of `threads` (the default path, after one untimed
+    warm-up run each), `repeats` rounds with the engines interleaved, so a drift of the machine's
     speed falls on all of them alike."""
     results = []
     for elements, steps in beds:
@@ -530,6 +531,13 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
         del run
         configs = [("lammps", n, None) for n in ranks] + [("workbench", t, False) for t in threads]
         tries = {c: [] for c in configs}
+        cold = {}   # a first, untimed run of each workbench configuration: Taichi compiles and
+        for c in configs:   # caches the kernels of a new bed (about 5-15 s), later runs load them
+            if c[0] == "workbench":
+                r = workbench_pour(bed, run_dir / f"wb_{c[1]}_warm_up", c[1], c[2])
+                cold[c] = r["process_wall_s"]
+                print(f"  {elements} {shape} elements, workbench {c[1]} thread(s), warm-up run "
+                      f"(kernel cache filled): {r['process_wall_s']:.2f} s", flush=True)
         for k in range(repeats):
             for c in configs:
                 engine, n, serial = c
@@ -551,7 +559,8 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
             walls = sorted(r["process_wall_s"] for r in rs)
             rows.append({"engine": c[0], "ranks_or_threads": c[1],
                          "path": None if c[2] is None else ("serial" if c[2] else "auto"),
-                         "median_wall_s": walls[len(walls) // 2], "best_wall_s": walls[0], "tries": rs})
+                         "median_wall_s": walls[len(walls) // 2], "best_wall_s": walls[0], "tries": rs,
+                         "warm_up_wall_s": cold.get(c)})
         lmp2 = min((r for r in rows if r["engine"] == "lammps"), key=lambda r: abs(r["ranks_or_threads"] - 2))
         for r in rows:
             r["ratio_lammps_over_this"] = lmp2["median_wall_s"] / r["median_wall_s"]
