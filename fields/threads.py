@@ -14,19 +14,14 @@ share of a step's work (elements, listed pairs, contacts), since a pouring bed i
 dense below and sparse above; the rebuild's element phases, whose cost goes
 with the elements more than with the contacts, get ranges of their own.
 
-Per step, one full barrier, after kick and drift (the force pass reads every
-position and velocity; every thread then reads the same rebuild flag), and one
-split barrier after the force pass: a thread arrives when its force pass is
-done, gathers (and kicks and drifts for the next step) the clusters no other
-thread's force pass reads at once, and waits for the others only before the
-clusters that one does read (`shared`, marked from the first and last entries
-of the sorted lists whenever lists or ranges change). So a thread whose range
-is poor in contacts and rich in clusters goes on with its clusters while the
-other finishes its contacts: the threads wait for each other once a step, on
-their totals, not on each phase. (Measured by counting the spins at each
-barrier, 27 000-disk pour: with a full barrier after each phase the thread
-with the dense bottom of the bed waited in the kick and the other in the force
-pass, every step.) A rebuild adds a full barrier after each of its phases
+Per step, two barriers: after kick and drift (the force pass reads every
+position and velocity) and after the force pass (the gather reads every element
+force; the guard reads last step's sums, written in the gather). The gather
+needs none after it: each thread kicks and drifts next only the clusters it
+gathered, in the same pass over them. (A split barrier after the force pass,
+each thread going on at once with the clusters no other thread reads, was
+tried in session 6 and taken out: under load it made the threaded pour differ
+from the serial one, bench/README.md.) A rebuild adds one after each of its phases
 (grid.py's _rebuild_phases) and one after the gather, as the ranges change.
 With tangential history, a chunk's first step, a rebuild's step and the step
 after it add one before the force pass: each thread first copies the histories of its pairs
@@ -58,7 +53,7 @@ import taichi as ti
 DISPATCH = 2048     # loop iterations per thread offered to the pool (measured on 2 threads:
                     # loops of 64 and 256 iterations ran on one thread, of 1000 on both)
 WORK_ELEMENT = 2   # the steps' ranges' weights, in units of one listed pair: an element's kick, drift,
-WORK_TOUCH = 4     # gather and sums; a contact at the last build. Chosen by the barrier spins and the
+WORK_TOUCH = 3     # gather and sums; a contact at the last build. Chosen by the barrier spins and the
                    # step times of the 27 000-disk pour, 5000-15 000 steps in (bench/README.md)
 LIST_ELEMENT = 4   # the rebuild's ranges' weights: an element's cell search (plus one a listed pair)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
@@ -105,7 +100,6 @@ class ThreadedSteps:
         self.force_part.from_numpy(np.append(topo.cluster_start, self.m)[self.part.to_numpy()].astype(np.int32))
         self.list_part = ti.field(ti.i32, self.threads + 1)
         self.list_part.from_numpy(self.force_part.to_numpy())
-        self.shared = ti.field(ti.i32, self.n)   # 1: a cluster whose state another thread's force pass reads
         self.pool_probe = ti.field(ti.f64, self.threads * DISPATCH)
         self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
 
@@ -152,22 +146,13 @@ class ThreadedSteps:
     @ti.func
     def _barrier(self, k):
         """Wait until all T threads have arrived at their k-th barrier; returns k + 1."""
-        self._arrive(k)
-        self._await(k)
-        return k + 1
-
-    @ti.func
-    def _arrive(self, k):
-        """The first half of barrier k: this thread has arrived (and goes on)."""
+        T = ti.static(self.threads)
         ti.atomic_add(self.barrier_count[None], 1)
-
-    @ti.func
-    def _await(self, k):
-        """The second half of barrier k: wait until all T threads have arrived at it."""
-        target = (k + 1) * ti.static(self.threads)
+        target = (k + 1) * T
         spins = 0
         while ti.atomic_add(self.barrier_count[None], 0) < target:
             spins += 1
+        return k + 1
 
     @ti.func
     def _work_of(self, e):
@@ -222,20 +207,6 @@ class ThreadedSteps:
             self.list_part[t] = self.m
             t += 1
         self.list_part[T] = self.m
-
-    @ti.func
-    def _mark_shared(self, c0, c1, e0, e1):
-        """shared[c] for the thread's clusters c0 .. c1 (elements e0 .. e1): 1 where an element
-        lists a partner outside e0 .. e1 (the lists are symmetric and sorted, so the first and
-        last entries tell), whose force pass then reads the cluster's state."""
-        for c in range(c0, c1):
-            out = 0
-            for e in range(self.start[c], self.end[c]):
-                n_e = self.nbr_count[e]
-                if n_e > 0:
-                    first, last = self.nbr[self.nbr_start[e]], self.nbr[self.nbr_start[e] + n_e - 1]
-                    out |= ti.cast(first < e0, ti.i32) | ti.cast(last >= e1, ti.i32)
-            self.shared[c] = out
 
     @ti.kernel
     def _steps_threads(self, n: ti.i32):
@@ -312,7 +283,6 @@ class ThreadedSteps:
                     if self.nbr_count[e] > 0:
                         if self.nbr[self.nbr_start[e]] < e0:
                             cross_end = e + 1
-                self._mark_shared(c0, c1, e0, e1)
             if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides:
                 if s == 0 or rebuilt != 0 or ranged != 0:   # their copies made exact
                     for e in range(e0, cross_end):
@@ -322,25 +292,14 @@ class ThreadedSteps:
                 self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)
             for e in range(e0, e1):
                 self._force_one(e, y_eff, g_eff, beta, mu, dt, True, True, e1)
-            # The gather, then (another step to go, the ranges unchanged) the next step's kick
-            # and drift of the same clusters in the same pass. Only the clusters another
-            # thread's force pass reads wait for the others' force passes to end (a split
-            # barrier): the rest go at once, so a thread with fewer contacts and more
-            # clusters goes on with its clusters instead of waiting at a full barrier.
-            self._arrive(k)
+            k = self._barrier(k)
+            # the gather, then (another step to go, the ranges unchanged) the next step's kick
+            # and drift of the same clusters in the same pass
             kicked = ti.cast(s + 1 < n, ti.i32) & ti.cast(rebuilt == 0, ti.i32)
             for c in range(c0, c1):
-                if self.shared[c] == 0:
-                    self._gather_one(c, dt, g, 1)
-                    if kicked != 0:
-                        self._kick_drift_one(c, dt, half_skin2)
-            self._await(k)
-            k += 1
-            for c in range(c0, c1):
-                if self.shared[c] != 0:
-                    self._gather_one(c, dt, g, 1)
-                    if kicked != 0:
-                        self._kick_drift_one(c, dt, half_skin2)
+                self._gather_one(c, dt, g, 1)
+                if kicked != 0:
+                    self._kick_drift_one(c, dt, half_skin2)
             ranged = rebuilt
             if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
                 k = self._barrier(k)   # another thread gathered just now
