@@ -90,16 +90,14 @@ class ThreadedSteps:
         self.barrier_count = ti.field(ti.i32, ())
         self.worker_claim = ti.field(ti.i32, ())   # roles handed out in this launch
         self.worker_go = ti.field(ti.i32, ())      # 0 waiting, 1 go, -1 abort (worker 0 decides)
-        # Thread t's ranges: clusters part[t] .. part[t + 1] and their elements force_part[t] ..
-        # force_part[t + 1] in the steps, elements list_part[t] .. in the rebuild's element
-        # phases (a barrier separates those from the rest); both re-cut at each rebuild.
+        # Thread t's ranges: clusters part[t] .. part[t + 1] (and their elements) in the steps,
+        # elements list_part[t] .. list_part[t + 1] in the rebuild's element phases (a barrier
+        # separates those from the rest); both re-cut at each rebuild.
         sizes = (topo.cluster_end - topo.cluster_start).astype(np.int64)
         self.part = ti.field(ti.i32, self.threads + 1)
         self.part.from_numpy(_equal_cuts(sizes, self.threads))
-        self.force_part = ti.field(ti.i32, self.threads + 1)
-        self.force_part.from_numpy(np.append(topo.cluster_start, self.m)[self.part.to_numpy()].astype(np.int32))
         self.list_part = ti.field(ti.i32, self.threads + 1)
-        self.list_part.from_numpy(self.force_part.to_numpy())
+        self.list_part.from_numpy(np.append(topo.cluster_start, self.m)[self.part.to_numpy()].astype(np.int32))
         self.pool_probe = ti.field(ti.f64, self.threads * DISPATCH)
         self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
 
@@ -166,25 +164,46 @@ class ThreadedSteps:
         return LIST_ELEMENT + self.nbr_count[e]
 
     @ti.func
-    def _cut_steps(self):
-        """The steps' ranges for the new lists: clusters of equal work (_work_of), force_part
-        their elements; thread 0 runs it after a rebuild."""
+    def _first_element(self, c):
+        """First element of cluster c, or m for c = n (clusters' elements are contiguous)."""
+        e = self.m
+        if c < self.n:
+            e = self.start[c]
+        return e
+
+    @ti.func
+    def _cluster_work(self, c):
+        """Cluster c's share of a step's work (_work_of over its elements)."""
+        w = 0
+        for e in range(self.start[c], self.end[c]):
+            w += self._work_of(e)
+        return w
+
+    @ti.func
+    def _cut(self, part: ti.template(), count, work: ti.template()):
+        """Re-cut indices 0 .. count into T contiguous ranges of equal work(index) into part,
+        one serial pass (thread t's range: part[t] .. part[t + 1])."""
         T = ti.static(self.threads)
         total = 0
-        for e in range(self.m):
-            total += self._work_of(e)
+        for q in range(count):
+            total += work(q)
         acc, t = 0, 1
-        self.part[0], self.force_part[0] = 0, 0
-        for c in range(self.n):
-            for e in range(self.start[c], self.end[c]):
-                acc += self._work_of(e)
+        part[0] = 0
+        for q in range(count):
+            acc += work(q)
             while t < T and acc * T >= t * total:
-                self.part[t], self.force_part[t] = c + 1, self.end[c]
+                part[t] = q + 1
                 t += 1
         while t < T:
-            self.part[t], self.force_part[t] = self.n, self.m
+            part[t] = count
             t += 1
-        self.part[T], self.force_part[T] = self.n, self.m
+        part[T] = count
+
+    @ti.func
+    def _cut_steps(self):
+        """The steps' ranges for the new lists: clusters of equal work; thread 0 runs it after
+        a rebuild."""
+        self._cut(self.part, self.n, self._cluster_work)
 
     @ti.func
     def _cut_lists(self):
@@ -192,21 +211,7 @@ class ThreadedSteps:
         thread runs it after a rebuild. Ranges of their own, as a pour's dense bottom holds
         most contacts, its dilute top most elements, and the cell search costs about the
         same for each element (measured by counting the spins at each barrier)."""
-        T = ti.static(self.threads)
-        total = 0
-        for e in range(self.m):
-            total += self._list_work(e)
-        acc, t = 0, 1
-        self.list_part[0] = 0
-        for e in range(self.m):
-            acc += self._list_work(e)
-            while t < T and acc * T >= t * total:
-                self.list_part[t] = e + 1
-                t += 1
-        while t < T:
-            self.list_part[t] = self.m
-            t += 1
-        self.list_part[T] = self.m
+        self._cut(self.list_part, self.m, self._list_work)
 
     @ti.kernel
     def _steps_threads(self, n: ti.i32):
@@ -253,7 +258,7 @@ class ThreadedSteps:
         cross_end = 0   # own elements below cross_end have lower partners in another thread's range
         for s in range(n):
             c0, c1 = self.part[tid], self.part[tid + 1]
-            e0, e1 = self.force_part[tid], self.force_part[tid + 1]
+            e0, e1 = self._first_element(c0), self._first_element(c1)
             l0, l1 = self.list_part[tid], self.list_part[tid + 1]
             if kicked == 0:
                 for c in range(c0, c1):

@@ -147,12 +147,15 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         return self.stepping == "serial"
 
     def rebuild(self) -> None:
-        """Rebuild the cell grid and the neighbour list (count, scan, scatter, sort, list), with
-        every history copy exact (owner-computes reads them)."""
+        """Rebuild the cell grid and the neighbour list (count, scan, scatter, sort, list)."""
+        self._rebuild_with_copies()
+        self._check_overflow()
+
+    def _rebuild_with_copies(self) -> None:
+        """The rebuild, then every history copy exact: owner-computes reads both sides' slots."""
         self._rebuild()
         if self._history:
             self._exact_copies()
-        self._check_overflow()
 
     def prime(self) -> None:
         """Place elements, build the neighbour list and compute the accelerations at t."""
@@ -182,9 +185,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             for _ in range(n_steps):   # two or three launches a step, each a few parallel loops
                 self._kick_drift()
                 if self.rebuild_needed[None]:
-                    self._rebuild()
-                    if self._history:
-                        self._exact_copies()   # owner-computes reads both sides' slots
+                    self._rebuild_with_copies()
                 self._forces_gather()
         self._copies_stale = mode != "launches"
         self._fold_counts()

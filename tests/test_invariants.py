@@ -399,7 +399,7 @@ def _pour_state(tree, stepping: str, threads: int | None, steps: int):
     lists = w.neighbour_lists()
     crossing = set()   # pairs across the threads' ranges: evaluated on both sides
     if stepping == "threads":
-        cut = w.force_part.to_numpy()[1:-1]   # each thread's first element in the force pass
+        cut = np.array([w.start[c] if c < w.n else w.m for c in w.part.to_numpy()[1:-1]])   # first elements
         crossing = {(i, j) for i, row in enumerate(lists) for j in row if j > i and np.any((i < cut) & (cut <= j))}
         assert len(crossing) >= 5, f"the check needs pairs across the threads' ranges: {len(crossing)}"
     start, count, hist = w.nbr_start.to_numpy(), w.nbr_count.to_numpy(), w.hist.to_numpy()
