@@ -219,7 +219,9 @@ class NeighbourGrid:
                 k_lo, k_hi = cx * self.ncy + y_lo, cx * self.ncy + y_hi
                 for p in range(self.cell_first[k_lo], self.cell_first[k_hi] + self.cell_count[k_hi]):
                     j = self.cell_elems[p]
-                    r_sum = ri + self.radius[j] + self.coat[j]
+                    # (r_i + c_i) + (r_j + c_j): the same bits on both sides, so the lists
+                    # are symmetric even at the reach's last bit (the threads rely on it)
+                    r_sum = ri + (self.radius[j] + self.coat[j])
                     d2 = (pi - self.pos[j]).norm_sqr()
                     # same-cluster pairs never interact (nor i with itself)
                     near = both(d2 < (r_sum + skin) ** 2, self.cluster[j] != ci)

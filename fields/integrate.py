@@ -37,7 +37,9 @@ class Integrator:
     @ti.func
     def _kick_drift_one(self, c, dt, half_skin2):
         """Velocity Verlet first half of cluster c: v += dt/2 a, x += dt v, predicted
-        v_{n+1} = v + dt/2 a; then its elements placed and checked against the skin."""
+        v_{n+1} = v + dt/2 a; then its elements placed and checked against the skin.
+        Returns 1 where an element moved more than half the skin since the build (the caller
+        sets its rebuild flag), else 0."""
         # loads and stores, not +=: a += on a field in a parallel loop may compile to an atomic
         a, al = self.acc[c], self.alpha[c]
         v = self.v[c] + 0.5 * dt * a
@@ -49,11 +51,12 @@ class Integrator:
         self.v_pred[c] = v + 0.5 * dt * a
         self.w_pred[c] = w + 0.5 * dt * al
         self._update_rotation(c)
+        moved = 0
         for e in range(self.start[c], self.end[c]):
             p = self._element_position(e)
             self.pos[e] = p
-            if (p - self.pos_build[e]).norm_sqr() > half_skin2:
-                self.rebuild_needed[None] = 1     # a plain store: every writer writes 1
+            moved |= ti.cast((p - self.pos_build[e]).norm_sqr() > half_skin2, ti.i32)
+        return moved
 
     @ti.func
     def _gather_one(self, c, dt, g, kick):
@@ -84,7 +87,8 @@ class Integrator:
         dt = self.dt[None]
         half_skin2 = (0.5 * self.skin[None]) ** 2
         for c in range(self.n):
-            self._kick_drift_one(c, dt, half_skin2)
+            if self._kick_drift_one(c, dt, half_skin2) != 0:
+                self.rebuild_needed[None] = 1     # a plain store: every writer writes 1
 
     @ti.func
     def _gather_kick_drift_body(self, more):
@@ -97,7 +101,8 @@ class Integrator:
         for c in range(self.n):
             self._gather_one(c, dt, g, 1)
             if more:
-                self._kick_drift_one(c, dt, half_skin2)
+                if self._kick_drift_one(c, dt, half_skin2) != 0:
+                    self.rebuild_needed[None] = 1
 
     @ti.func
     def _gather_body(self, kick):

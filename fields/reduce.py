@@ -44,7 +44,7 @@ class Reductions:
             ri = self.radius[i] + self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
-                if j > i and ri + self.radius[j] + self.coat[j] > (self.pos[i] - self.pos[j]).norm():
+                if j > i and ri + (self.radius[j] + self.coat[j]) > (self.pos[i] - self.pos[j]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     self.pair_buf[slot, 0] = i
                     self.pair_buf[slot, 1] = j

@@ -14,15 +14,32 @@ share of a step's work (elements, listed pairs, contacts), since a pouring bed i
 dense below and sparse above; the rebuild's element phases, whose cost goes
 with the elements more than with the contacts, get ranges of their own.
 
-Per step, two barriers: after kick and drift (the force pass reads every
-position and velocity) and after the force pass (the gather reads every element
-force; the guard reads last step's sums, written in the gather). The gather
-needs none after it: each thread kicks and drifts next only the clusters it
-gathered, in the same pass over them. (A split barrier after the force pass,
-each thread going on at once with the clusters no other thread reads, was
-tried in session 6 and taken out: under load it made the threaded pour differ
-from the serial one, bench/README.md.) A rebuild adds one after each of its phases
-(grid.py's _rebuild_phases) and one after the gather, as the ranges change.
+Per step, one full barrier, after kick and drift (the force pass reads every
+position and velocity), and one split barrier after the force pass: a thread
+arrives when its force pass is done, gathers (and kicks and drifts for the
+next step) at once the clusters no other thread's force pass reads, and waits
+for the others only before the clusters one of them does read (`shared`,
+marked from the first and last entries of the sorted, symmetric lists whenever
+lists or ranges change). So a thread whose range is poor in contacts and rich
+in clusters goes on with its clusters while the other finishes its contacts
+(measured by counting the spins at each barrier, 27 000-disk pour: with a full
+barrier after each phase, the thread holding the dense bottom of the bed
+waited at the kick and the other at the force pass, every step). The gather
+needs no barrier after it: each thread kicks and drifts next only the
+clusters it gathered, in the same pass over them.
+
+An early kick belongs to the next step, and may find an element past half the
+skin, while a slower thread has yet to read the current step's rebuild flag:
+so the flag is kept per step parity (`step_rebuild[s & 1]`, set by the kicks
+of step s, read by every thread after step s's first barrier, cleared by
+thread 0 after its second, which no kick of step s + 2 can precede). With one
+flag, the early kicks of step s + 1 could set it before a descheduled thread
+read step s's, which then rebuilt alone (seen in session 6 under load, on
+2 of 4 pours of the 27 000-disk bed). `lag_thread` makes one thread trail
+the others at every barrier, so a test can provoke such orders (tests/).
+
+A rebuild adds a full barrier after each of its phases (grid.py's
+_rebuild_phases) and one after the gather, as the ranges change.
 With tangential history, a chunk's first step, a rebuild's step and the step
 after it add one before the force pass: each thread first copies the histories of its pairs
 across the ranges into its own slots, which it then keeps exact (it evaluates
@@ -57,6 +74,8 @@ WORK_TOUCH = 3     # gather and sums; a contact at the last build. Chosen by the
                    # step times of the 27 000-disk pour, 5000-15 000 steps in (bench/README.md)
 LIST_ELEMENT = 4   # the rebuild's ranges' weights: an element's cell search (plus one a listed pair)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
+LAG_SPINS = 1 << 20    # lag_thread's wait, at most, for the others to reach their next barrier
+LAG_AFTER = 1 << 12    # ... and then its spins more, while they go on past that barrier's arrival
 PROBE_WORK = 100       # square roots per probe iteration: ~2 ms a thread, enough to tell the pool's threads
 
 
@@ -98,6 +117,11 @@ class ThreadedSteps:
         self.part.from_numpy(_equal_cuts(sizes, self.threads))
         self.list_part = ti.field(ti.i32, self.threads + 1)
         self.list_part.from_numpy(np.append(topo.cluster_start, self.m)[self.part.to_numpy()].astype(np.int32))
+        self.shared = ti.field(ti.i32, self.n)   # 1: a cluster whose state another thread's force pass reads
+        self.step_rebuild = ti.field(ti.i32, 2)  # the rebuild flag of the steps of each parity
+        # A test instrument: the role that trails the others at every barrier (-1: none, and
+        # nothing compiled). Set before the first threaded chunk; read when the kernel compiles.
+        self.lag_thread = -1
         self.pool_probe = ti.field(ti.f64, self.threads * DISPATCH)
         self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
 
@@ -142,15 +166,32 @@ class ThreadedSteps:
         return workers
 
     @ti.func
-    def _barrier(self, k):
+    def _barrier(self, k, tid):
         """Wait until all T threads have arrived at their k-th barrier; returns k + 1."""
-        T = ti.static(self.threads)
+        self._arrive(k)
+        self._await(k, tid)
+        return k + 1
+
+    @ti.func
+    def _arrive(self, k):
+        """The first half of barrier k: this thread has arrived (and goes on)."""
         ti.atomic_add(self.barrier_count[None], 1)
+
+    @ti.func
+    def _await(self, k, tid):
+        """The second half of barrier k: wait until all T threads have arrived at it."""
+        T = ti.static(self.threads)
         target = (k + 1) * T
         spins = 0
         while ti.atomic_add(self.barrier_count[None], 0) < target:
             spins += 1
-        return k + 1
+        if ti.static(self.lag_thread >= 0):   # the instrument: trail the others until
+            if tid == ti.static(self.lag_thread):    # they have all arrived at the next barrier
+                spins = 0                             # (or it is the last) and a little more
+                while ti.atomic_add(self.barrier_count[None], 0) < target + T - 1 and spins < LAG_SPINS:
+                    spins += 1
+                for _ in range(LAG_AFTER):
+                    spins += ti.atomic_add(self.barrier_count[None], 0) & 1
 
     @ti.func
     def _work_of(self, e):
@@ -213,6 +254,26 @@ class ThreadedSteps:
         same for each element (measured by counting the spins at each barrier)."""
         self._cut(self.list_part, self.m, self._list_work)
 
+    @ti.func
+    def _mark_shared(self, c0, c1, e0, e1):
+        """shared[c] for the thread's clusters c0 .. c1 (elements e0 .. e1): 1 where an element
+        lists a partner outside e0 .. e1 (the lists are symmetric and sorted, so the first and
+        last entries tell), whose force pass then reads the cluster's state."""
+        for c in range(c0, c1):
+            out = 0
+            for e in range(self.start[c], self.end[c]):
+                n_e = self.nbr_count[e]
+                if n_e > 0:
+                    first, last = self.nbr[self.nbr_start[e]], self.nbr[self.nbr_start[e] + n_e - 1]
+                    out |= ti.cast(first < e0, ti.i32) | ti.cast(last >= e1, ti.i32)
+            self.shared[c] = out
+
+    @ti.func
+    def _kick_drift_step(self, c, s, dt, half_skin2):
+        """Cluster c's kick and drift of step s; an element past half the skin sets step s's flag."""
+        if self._kick_drift_one(c, dt, half_skin2) != 0:
+            self.step_rebuild[s & 1] = 1   # a plain store: every writer writes 1
+
     @ti.kernel
     def _steps_threads(self, n: ti.i32):
         T = ti.static(self.threads)
@@ -224,6 +285,8 @@ class ThreadedSteps:
         self.barrier_count[None] = 0
         self.worker_claim[None] = 0
         self.worker_go[None] = 0
+        self.step_rebuild[0] = 0
+        self.step_rebuild[1] = 0
         for it in range(T * DISPATCH):
             tid = ti.atomic_add(self.worker_claim[None], 1)
             if tid < T:   # (Taichi's `and` does not short-circuit)
@@ -262,9 +325,13 @@ class ThreadedSteps:
             l0, l1 = self.list_part[tid], self.list_part[tid + 1]
             if kicked == 0:
                 for c in range(c0, c1):
-                    self._kick_drift_one(c, dt, half_skin2)
-            k = self._barrier(k)
-            rebuilt = ti.atomic_add(self.rebuild_needed[None], 0)   # every thread reads the same
+                    self._kick_drift_step(c, s, dt, half_skin2)
+            k = self._barrier(k, tid)
+            # every thread reads the same: step s's flag (and, at a chunk's first step, the
+            # world's, set by a restore or a reset)
+            rebuilt = ti.atomic_add(self.step_rebuild[s & 1], 0)
+            if s == 0:
+                rebuilt |= ti.atomic_add(self.rebuild_needed[None], 0)
             if rebuilt != 0:
                 for over, phase in ti.static(self._rebuild_phases()):
                     lo, hi = 0, 0
@@ -276,9 +343,9 @@ class ThreadedSteps:
                         hi = 1
                     for q in range(lo, hi):
                         phase(q)
-                    k = self._barrier(k)
-                if tid == 0:   # the flag and the ranges are read again only after the force barrier
-                    self._finish_rebuild()
+                    k = self._barrier(k, tid)
+                if tid == 0:   # the world's flag and the ranges are read again only after the
+                    self._finish_rebuild()   # force barrier
                     self._cut_steps()
                 if tid == T - 1:   # (read at the next rebuild)
                     self._cut_lists()
@@ -288,23 +355,36 @@ class ThreadedSteps:
                     if self.nbr_count[e] > 0:
                         if self.nbr[self.nbr_start[e]] < e0:
                             cross_end = e + 1
+                self._mark_shared(c0, c1, e0, e1)
             if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides:
                 if s == 0 or rebuilt != 0 or ranged != 0:   # their copies made exact
                     for e in range(e0, cross_end):
                         self._copy_lower_histories(e, e0)
-                    k = self._barrier(k)   # before anyone's force pass writes a canonical slot
+                    k = self._barrier(k, tid)   # before anyone's force pass writes a canonical slot
             for e in range(e0, cross_end):   # pairs with the thread below, first (lower sums)
                 self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)
             for e in range(e0, e1):
                 self._force_one(e, y_eff, g_eff, beta, mu, dt, True, True, e1)
-            k = self._barrier(k)
-            # the gather, then (another step to go, the ranges unchanged) the next step's kick
-            # and drift of the same clusters in the same pass
+            # The gather, then (another step to go, the ranges unchanged) the next step's kick
+            # and drift of the same clusters in the same pass. Only the clusters another
+            # thread's force pass reads wait for the others' force passes to end (the split
+            # barrier); the rest go at once.
+            self._arrive(k)
             kicked = ti.cast(s + 1 < n, ti.i32) & ti.cast(rebuilt == 0, ti.i32)
             for c in range(c0, c1):
-                self._gather_one(c, dt, g, 1)
-                if kicked != 0:
-                    self._kick_drift_one(c, dt, half_skin2)
+                if self.shared[c] == 0:
+                    self._gather_one(c, dt, g, 1)
+                    if kicked != 0:
+                        self._kick_drift_step(c, s + 1, dt, half_skin2)
+            self._await(k, tid)
+            k += 1
+            if tid == 0:   # every thread has read step s's flag; no kick of step s + 2 comes
+                self.step_rebuild[s & 1] = 0   # before thread 0 reaches step s + 1's first barrier
+            for c in range(c0, c1):
+                if self.shared[c] != 0:
+                    self._gather_one(c, dt, g, 1)
+                    if kicked != 0:
+                        self._kick_drift_step(c, s + 1, dt, half_skin2)
             ranged = rebuilt
             if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
-                k = self._barrier(k)   # another thread gathered just now
+                k = self._barrier(k, tid)   # another thread gathered just now
