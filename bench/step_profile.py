@@ -15,6 +15,10 @@ Usage (from the repository root):
 
 Each thread count runs in its own process (Taichi's thread count is fixed at ti.init).
 
+With --spins, the threaded runs also count each thread's spins at each barrier site
+(fields/threads.py's count_spins; a build of its own, so their step times are not the
+plain engine's), printed per step: who waits where.
+
 With --together, also the machine's own ceiling for two threads: one-thread processes
 pinned to one CPU each (taskset), timed alone and then two at once, the same states and
 steps. Where one process slows when another runs beside it (shared caches, memory
@@ -69,20 +73,27 @@ def save_states(elements: int, every: int, until: int, folder: Path) -> list[Pat
     return paths
 
 
-def profile(elements: int, threads: int, states: list[str], steps: int, repeats: int) -> list[dict]:
+def profile(elements: int, threads: int, states: list[str], steps: int, repeats: int,
+            spins: bool = False) -> list[dict]:
     """ms a step of the default path from each state on `threads` threads, and (one thread)
-    the pieces."""
+    the pieces; `spins`: each thread's spins a step at each barrier site too."""
+    from fields.threads import SITES
     run = start_run(bed_tree(elements, 6.5e6, "f64", threads))
     w = run.world
+    w.count_spins = spins and w.stepping == "threads"
     rows = []
     for path in states:
         data = dict(np.load(path))
         w.restore(data)
+        w.barrier_spins.fill(0)
 
         row = {"state": Path(path).stem, "threads": threads, "contacts": int(len(w.contacts()))}
         row.update(stepping=w.stepping, ms_per_step=_timed(lambda: w.step(steps), repeats,
                                                            setup=lambda: w.restore(data)) / steps,
                    rebuilds_per_step=(w.rebuilds - int(data["world_rebuild_count"])) / steps)
+        if w.count_spins:   # the _timed chunks: one warm-up and `repeats` timed
+            per_step = w.barrier_spins.to_numpy() / ((repeats + 1) * steps)
+            row["spins_per_step"] = {site: [round(float(v)) for v in per_step[:, k]] for k, site in enumerate(SITES)}
         if threads == 1:
             w.restore(data)
             row["rebuild_ms"] = _timed(w._rebuild, 10)
@@ -102,13 +113,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--steps", type=int, default=300, help="timed steps from each state")
     ap.add_argument("--repeats", type=int, default=3, help="timed chunks from each state (median)")
+    ap.add_argument("--spins", action="store_true", help="count the threads' spins at each barrier site")
     ap.add_argument("--together", action="store_true",
                     help="also time one-thread processes pinned to a CPU each, alone and two at once")
     ap.add_argument("--profile", nargs="+", default=None, help=argparse.SUPPRESS)   # the child process
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "step_profile.json")
     a = ap.parse_args(argv)
     if a.profile is not None:
-        profile(a.elements, a.threads[0], a.profile, a.steps, a.repeats)
+        profile(a.elements, a.threads[0], a.profile, a.steps, a.repeats, a.spins)
         return 0
     rows, pinned = [], []
     with tempfile.TemporaryDirectory() as tmp:
@@ -116,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
 
         def child(threads: int, cpu: int | None = None) -> list[str]:
             cmd = [sys.executable, __file__, "--elements", str(a.elements), "--threads", str(threads),
-                   "--steps", str(a.steps), "--repeats", str(a.repeats), "--profile", *states]
+                   "--steps", str(a.steps), "--repeats", str(a.repeats), *(["--spins"] if a.spins else []),
+                   "--profile", *states]
             return (["taskset", "-c", str(cpu)] if cpu is not None else []) + cmd
 
         def rows_of(out: str, **extra) -> list[dict]:
@@ -139,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
                                                        "kick_drift_ms") if k in r)
         print(f"{r['state']}, {r['threads']} thread(s) ({r['stepping']}): {r['ms_per_step']:.3f} ms a step, "
               f"{r['rebuilds_per_step']:.3f} rebuilds a step, {r['contacts']} contacts{extra}")
+        if "spins_per_step" in r:
+            print("    spins a step, per thread: " + "; ".join(f"{site} {' / '.join(map(str, v))}"
+                                                           for site, v in r["spins_per_step"].items()))
     ceiling = []
     for state in dict.fromkeys(r["state"] for r in pinned):
         alone = [r["ms_per_step"] for r in pinned if r["state"] == state and not r["together"]]

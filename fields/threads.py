@@ -76,6 +76,9 @@ LIST_ELEMENT = 4   # the rebuild's ranges' weights: an element's cell search (pl
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
 LAG_SPINS = 1 << 20    # lag_thread's wait, at most, for the others to reach their next barrier
 LAG_AFTER = 1 << 12    # ... and then its spins more, while they go on past that barrier's arrival
+# The barriers' sites, for the spin counts (count_spins)
+AT_KICK, AT_REBUILD, AT_COPIES, AT_FORCES, AT_RANGES = range(5)
+SITES = ("kick", "rebuild phases", "history copies", "force pass", "new ranges")
 PROBE_WORK = 100       # square roots per probe iteration: ~2 ms a thread, enough to tell the pool's threads
 
 
@@ -122,6 +125,13 @@ class ThreadedSteps:
         # A test instrument: the role that trails the others at every barrier (-1: none, and
         # nothing compiled). Set before the first threaded chunk; read when the kernel compiles.
         self.lag_thread = -1
+        # Another: count_spins = True (before the first chunk) sums each thread's spins at each
+        # barrier site into barrier_spins[thread, site] (SITES), to see who waits where.
+        self.count_spins = False
+        # The split barrier after the force pass (False: a full one, then every cluster's
+        # gather), so both can be timed side by side in one process (bench/ab_threads.py).
+        self.split_barrier = True
+        self.barrier_spins = ti.field(ti.i64, (self.threads, len(SITES)))
         self.pool_probe = ti.field(ti.f64, self.threads * DISPATCH)
         self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
 
@@ -166,10 +176,10 @@ class ThreadedSteps:
         return workers
 
     @ti.func
-    def _barrier(self, k, tid):
+    def _barrier(self, k, tid, site):
         """Wait until all T threads have arrived at their k-th barrier; returns k + 1."""
         self._arrive(k)
-        self._await(k, tid)
+        self._await(k, tid, site)
         return k + 1
 
     @ti.func
@@ -178,13 +188,15 @@ class ThreadedSteps:
         ti.atomic_add(self.barrier_count[None], 1)
 
     @ti.func
-    def _await(self, k, tid):
-        """The second half of barrier k: wait until all T threads have arrived at it."""
+    def _await(self, k, tid, site):
+        """The second half of barrier k (at `site`): wait until all T threads have arrived at it."""
         T = ti.static(self.threads)
         target = (k + 1) * T
         spins = 0
         while ti.atomic_add(self.barrier_count[None], 0) < target:
             spins += 1
+        if ti.static(self.count_spins):
+            self.barrier_spins[tid, site] += ti.cast(spins, ti.i64)
         if ti.static(self.lag_thread >= 0):   # the instrument: trail the others until
             if tid == ti.static(self.lag_thread):    # they have all arrived at the next barrier
                 spins = 0                             # (or it is the last) and a little more
@@ -326,7 +338,7 @@ class ThreadedSteps:
             if kicked == 0:
                 for c in range(c0, c1):
                     self._kick_drift_step(c, s, dt, half_skin2)
-            k = self._barrier(k, tid)
+            k = self._barrier(k, tid, AT_KICK)
             # every thread reads the same: step s's flag (and, at a chunk's first step, the
             # world's, set by a restore or a reset)
             rebuilt = ti.atomic_add(self.step_rebuild[s & 1], 0)
@@ -343,7 +355,7 @@ class ThreadedSteps:
                         hi = 1
                     for q in range(lo, hi):
                         phase(q)
-                    k = self._barrier(k, tid)
+                    k = self._barrier(k, tid, AT_REBUILD)
                 if tid == 0:   # the world's flag and the ranges are read again only after the
                     self._finish_rebuild()   # force barrier
                     self._cut_steps()
@@ -355,12 +367,13 @@ class ThreadedSteps:
                     if self.nbr_count[e] > 0:
                         if self.nbr[self.nbr_start[e]] < e0:
                             cross_end = e + 1
-                self._mark_shared(c0, c1, e0, e1)
+                if ti.static(self.split_barrier):
+                    self._mark_shared(c0, c1, e0, e1)
             if ti.static(self._history):   # the pairs across the ranges, evaluated on both sides:
                 if s == 0 or rebuilt != 0 or ranged != 0:   # their copies made exact
                     for e in range(e0, cross_end):
                         self._copy_lower_histories(e, e0)
-                    k = self._barrier(k, tid)   # before anyone's force pass writes a canonical slot
+                    k = self._barrier(k, tid, AT_COPIES)   # before anyone's force pass writes a canonical slot
             for e in range(e0, cross_end):   # pairs with the thread below, first (lower sums)
                 self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)
             for e in range(e0, e1):
@@ -371,20 +384,24 @@ class ThreadedSteps:
             # barrier); the rest go at once.
             self._arrive(k)
             kicked = ti.cast(s + 1 < n, ti.i32) & ti.cast(rebuilt == 0, ti.i32)
-            for c in range(c0, c1):
-                if self.shared[c] == 0:
-                    self._gather_one(c, dt, g, 1)
-                    if kicked != 0:
-                        self._kick_drift_step(c, s + 1, dt, half_skin2)
-            self._await(k, tid)
+            if ti.static(self.split_barrier):
+                for c in range(c0, c1):
+                    if self.shared[c] == 0:
+                        self._gather_one(c, dt, g, 1)
+                        if kicked != 0:
+                            self._kick_drift_step(c, s + 1, dt, half_skin2)
+            self._await(k, tid, AT_FORCES)
             k += 1
             if tid == 0:   # every thread has read step s's flag; no kick of step s + 2 comes
                 self.step_rebuild[s & 1] = 0   # before thread 0 reaches step s + 1's first barrier
             for c in range(c0, c1):
-                if self.shared[c] != 0:
+                late = 1   # this cluster waited for the others' force passes
+                if ti.static(self.split_barrier):
+                    late = self.shared[c]
+                if late != 0:
                     self._gather_one(c, dt, g, 1)
                     if kicked != 0:
                         self._kick_drift_step(c, s + 1, dt, half_skin2)
             ranged = rebuilt
             if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
-                k = self._barrier(k, tid)   # another thread gathered just now
+                k = self._barrier(k, tid, AT_RANGES)   # another thread gathered just now

@@ -380,14 +380,15 @@ def test_checkpoint_restores_the_run_exactly(ti_cpu, tangential):
 MIXED_CHUNK = 100   # steps a path in the "mixed" pour before the next takes over
 
 
-def _pour_state(tree, stepping: str, threads: int | None, steps: int, lag: int = -1):
+def _pour_state(tree, stepping: str, threads: int | None, steps: int, lag: int = -1, split: bool = True):
     """The state after `steps` of the tree's pour by `stepping`, or "mixed": chunks of
     MIXED_CHUNK steps by serial, threads and launches in turn, on one world. `lag`: the
-    thread that trails the others at every barrier (threads.py's lag_thread; -1: none)."""
+    thread that trails the others at every barrier (threads.py's lag_thread; -1: none);
+    `split`: the threads' split barrier after the force pass (False: a full one)."""
     init_taichi("f64", threads)
     run = _on_stepping(make_run(tree), "threads" if stepping == "mixed" else stepping)
     w = run.world
-    w.lag_thread = lag
+    w.lag_thread, w.split_barrier = lag, split
     assert threads is None or stepping not in ("threads", "mixed") or w.threads == threads
     if stepping == "mixed":
         paths = ("serial", "threads", "launches")
@@ -421,21 +422,25 @@ def test_parallel_step_equals_serial_bit_for_bit(ti_cpu, tangential):
     every pair's history on both sides; after the threaded pass the slots of the pairs
     across the threads' ranges hold the same history on both sides.
 
-    The threads also run with one of them trailing the other at every barrier (it waits
-    until the other has reached its next barrier): orders a loaded machine makes now and
-    then, such as a thread reading a step's rebuild flag after the other's early kicks of
-    the next step (threads.py)."""
+    With Mindlin, the threads also run with one of them trailing the other at every barrier
+    (it waits until the other has reached its next barrier): orders a loaded machine makes
+    now and then, such as a thread reading a step's rebuild flag after the other's early
+    kicks of the next step (threads.py; with one flag for all steps, the first trailing run
+    fails); the second with a full barrier after the force pass instead of the split one
+    (threads.py's split_barrier)."""
     tree = _dense_tree()
     tree["contact"] = {"tangential": tangential}
     steps = 1500
     ref = _pour_state(tree, "serial", 1, steps)
     assert ref[1] >= 5 and ref[2] >= 10_000, f"the check needs rebuilds and contacts: {ref[1]}, {ref[2]}"
-    for stepping, threads, lag in (("threads", 2, -1), ("threads", 2, 0), ("threads", 2, 1),
-                                   ("launches", 2, -1), ("mixed", 2, -1)):
-        got = _pour_state(tree, stepping, threads, steps, lag)
+    paths = [("threads", 2, -1, True), ("launches", 2, -1, True), ("mixed", 2, -1, True)]
+    if tangential == "mindlin":   # (the history copies too; each pour compiles its own kernels)
+        paths += [("threads", 2, 1, True), ("threads", 2, 0, False)]
+    for stepping, threads, lag, split in paths:
+        got = _pour_state(tree, stepping, threads, steps, lag, split)
         for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
             assert np.array_equal(ref[0][k], got[0][k]), \
-                f"{k}: stepping {stepping} on {threads} thread(s) (trailing: {lag}) differs from serial"
+                f"{k}: stepping {stepping} on {threads} thread(s) (trailing: {lag}, split: {split}) differs from serial"
         assert got[1:3] == ref[1:3], f"rebuilds / contact-steps differ: {got[1:3]} vs {ref[1:3]}"
         if tangential == "mindlin":
             assert all(np.array_equal(a, b) for a, b in zip(ref[3], got[3])), \

@@ -1,0 +1,101 @@
+"""Two builds of the threaded step side by side in one process: ms a step from saved states.
+
+This VM's speed drifts by up to 2x within minutes, so engine variants timed in processes
+run one after the other tell little. Here two worlds of the same 27 000-disk benchmark bed
+(bench/lammps_compare.py) differ only in the threads' build switches (fields/threads.py:
+`split_barrier`, `count_spins`, `lag_thread`), and take turns on each saved state, `--steps`
+steps a turn, `--rounds` turns each (the first untimed); the medians and their ratio are
+printed and written to --out.
+
+Usage (from the repository root):
+
+    .venv/bin/python bench/ab_threads.py --b split_barrier=0 [--a ...] [--elements 27000]
+        [--every 5000] [--until 15000] [--steps 300] [--rounds 8] [--out bench/results/ab_threads.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "bench"))
+
+from lammps_compare import bed_tree, start_run  # noqa: E402
+from step_profile import save_states  # noqa: E402
+
+SWITCHES = {"split_barrier": lambda v: bool(int(v)), "count_spins": lambda v: bool(int(v)),
+            "lag_thread": int}
+
+
+def _switches(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if key not in SWITCHES or not value:
+            sys.exit(f"ab_threads: '{item}': expected NAME=VALUE with NAME one of {', '.join(SWITCHES)}")
+        out[key] = SWITCHES[key](value)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--a", nargs="*", default=[], help="build A's switches, NAME=VALUE (default: as committed)")
+    ap.add_argument("--b", nargs="*", default=[], help="build B's switches, NAME=VALUE")
+    ap.add_argument("--elements", type=int, default=27000)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--every", type=int, default=5000, help="steps between saved states")
+    ap.add_argument("--until", type=int, default=15000, help="last saved state, steps")
+    ap.add_argument("--steps", type=int, default=300, help="steps a turn")
+    ap.add_argument("--rounds", type=int, default=8, help="turns of each build a state (the first untimed)")
+    ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "ab_threads.json")
+    a = ap.parse_args(argv)
+    builds = {"A": _switches(a.a), "B": _switches(a.b)}
+    import taichi as ti
+    from workbench import preset
+    from workbench.run import Run
+    with tempfile.TemporaryDirectory() as tmp:
+        states = save_states(a.elements, a.every, a.until, Path(tmp))
+        tree = bed_tree(a.elements, 6.5e6, "f64", a.threads)
+        worlds = {"A": start_run(tree).world}   # (starts Taichi; B's world shares it)
+        second = Run(preset.from_tree(tree, "<ab_threads B>"), None, arch="cpu")
+        second.start()
+        worlds["B"] = second.world
+        for name, w in worlds.items():
+            if w.stepping != "threads":
+                sys.exit(f"ab_threads: build {name} steps by {w.stepping}, not threads (threads = {a.threads})")
+            for key, value in builds[name].items():
+                setattr(w, key, value)
+            w.pin_workers()
+        rows = []
+        for path in states:
+            data = dict(np.load(path))
+            times = {"A": [], "B": []}
+            for k in range(a.rounds):
+                for name, w in worlds.items():
+                    w.restore(data)
+                    ti.sync()
+                    t0 = time.perf_counter()
+                    w.step(a.steps)
+                    ti.sync()
+                    if k > 0:
+                        times[name].append(1e3 * (time.perf_counter() - t0) / a.steps)
+            med = {name: float(np.median(t)) for name, t in times.items()}
+            rows.append({"state": path.stem, "ms_per_step": times, "median_ms": med, "b_over_a": med["B"] / med["A"]})
+            print(f"{path.stem}: A {med['A']:.3f} ms a step, B {med['B']:.3f} (B / A {med['B'] / med['A']:.3f}; "
+                  f"A {' '.join(f'{t:.2f}' for t in times['A'])}; B {' '.join(f'{t:.2f}' for t in times['B'])})",
+                  flush=True)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps({"elements": a.elements, "threads": a.threads, "steps": a.steps, "builds": builds,
+                                 "rows": rows}, indent=2) + "\n")
+    print(f"written {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
