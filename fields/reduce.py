@@ -1,6 +1,9 @@
 """Reductions and read-outs: energies, overlaps, contacts, counters."""
 
+import numpy as np
 import taichi as ti
+
+from .state import FOLD_BLOCK
 
 FORCE_CHUNK = 65_536   # contacts whose forces are read back per launch (cf_force, cf_point)
 
@@ -28,13 +31,22 @@ class Reductions:
                 ti.atomic_max(self.overlap_max[None], ov / self.radius[i])
 
     @ti.kernel
-    def _fold_counts(self):
-        """Per-element contact counters into the 64-bit totals (one reduction per chunk)."""
+    def _fold_block_sums(self):
+        """Per-element contact counters into 32-bit block sums (count_fold), zeroed."""
         for e in range(self.m):
-            self.contact_total[None] += ti.cast(self.touch_el[e], ti.i64)
-            self.guarded_total[None] += ti.cast(self.guard_el[e], ti.i64)
+            b = e // FOLD_BLOCK
+            ti.atomic_add(self.count_fold[b, 0], self.touch_el[e])
+            ti.atomic_add(self.count_fold[b, 1], self.guard_el[e])
             self.touch_el[e] = 0
             self.guard_el[e] = 0
+
+    def _fold_counts(self) -> None:
+        """The chunk's contact-steps into the host's 64-bit totals (one reduction per chunk)."""
+        self._fold_block_sums()
+        sums = self.count_fold.to_numpy().astype(np.int64).sum(axis=0)
+        self.contact_total += int(sums[0])
+        self.guarded_total += int(sums[1])
+        self.count_fold.fill(0)
 
     @ti.kernel
     def _collect_contacts(self):

@@ -8,6 +8,8 @@
 import numpy as np
 import taichi as ti
 
+FOLD_BLOCK = 1024   # elements a block of the count fold (32-bit block sums)
+
 
 class StateFields:
     def _allocate_state(self, topo, walls: np.ndarray, opts) -> None:
@@ -55,7 +57,7 @@ class StateFields:
         self.om2_el = ti.field(real, m)    # ... of k/m (springs), 1/s^2
         self.f_lo = ti.field(vec, m)       # serial path: its lower neighbours' share of f_el, N
         self.s_lo = ti.field(ti.types.vector(4, real), m)   # ... of (t_el, lam_el, ramp_el, om2_el)
-        self.touch_el = ti.field(ti.i32, m)  # contact-steps since the last fold into `contact_total`
+        self.touch_el = ti.field(ti.i32, m)  # contact-steps since the last fold (World.contact_steps)
         self.guard_el = ti.field(ti.i32, m)  # ... of them whose force the last-resort guard changed
 
         # --- walls and contact parameters (changed by protocols, no recompilation) ---
@@ -79,8 +81,14 @@ class StateFields:
         self.overflow = ti.field(ti.i32, ())        # 1: neighbour slots ran out, 2: wall slots
         self.rebuild_needed = ti.field(ti.i32, ())  # an element moved half the skin since the build
         self.rebuild_count = ti.field(ti.i32, ())   # neighbour-list builds so far
-        self.contact_total = ti.field(ti.i64, ())   # contact-steps so far (folded from touch_el)
-        self.guarded_total = ti.field(ti.i64, ())   # ... of them the guard changed (from guard_el)
+        # The 64-bit totals of contact-steps and of those the guard changed live on the host
+        # (World.contact_steps): on Taichi 1.7's Vulkan backend a 64-bit field shares its words
+        # with the 32-bit fields beside it (measured: a store to an f32 field beside it changed
+        # it, and an add to it changed the f32). A fold sums touch_el and guard_el into 32-bit
+        # block sums (FOLD_BLOCK elements a block: no block can overflow), which the host adds.
+        self.count_fold = ti.field(ti.i32, ((m + FOLD_BLOCK - 1) // FOLD_BLOCK, 2))
+        self.contact_total = 0   # contact-steps so far
+        self.guarded_total = 0   # ... of them the guard changed
         self.e_trans = ti.field(real, ())           # reductions: translational kinetic energy, J
         self.e_rot = ti.field(real, ())             # rotational kinetic energy, J
         self.overlap_max = ti.field(real, ())       # largest overlap / smaller real radius, 1

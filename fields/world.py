@@ -200,12 +200,12 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     @property
     def contact_steps(self) -> int:
         """Contact-steps so far (touching element pairs and element-wall pairs, summed over steps)."""
-        return int(self.contact_total[None])
+        return self.contact_total
 
     @property
     def guarded_contact_steps(self) -> int:
         """Contact-steps so far whose force the last-resort guard changed (should be ~0)."""
-        return int(self.guarded_total[None])
+        return self.guarded_total
 
     def stability(self) -> tuple[float, float]:
         """Largest explicit-step demand of any cluster since the last call, then reset.
@@ -306,7 +306,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     # ------------------------------------------------------------------ checkpoints
     _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
-                          "lam_prev", "ramp_prev", "stab_damp", "stab_spring", "contact_total", "guarded_total",
+                          "lam_prev", "ramp_prev", "stab_damp", "stab_spring",
                           "touch_el", "guard_el", "pos_build", "nbr_count", "nbr_start", "nbr", "hist",
                           "wall_count", "wall_nbr", "wall_hist", "rebuild_needed", "rebuild_count")
 
@@ -318,7 +318,9 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         if not self._primed:
             self.prime()
         data = {f"world_{k}": getattr(self, k).to_numpy() for k in self._CHECKPOINT_FIELDS}
-        data["world_layout"] = np.array(CHECKPOINT_LAYOUT)
+        data.update(world_contact_total=np.array(self.contact_total, dtype=np.int64),   # (host totals)
+                    world_guarded_total=np.array(self.guarded_total, dtype=np.int64),
+                    world_layout=np.array(CHECKPOINT_LAYOUT))
         return data
 
     def restore(self, data: dict) -> None:
@@ -327,10 +329,13 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         if layout != CHECKPOINT_LAYOUT:
             raise ValueError(f"the checkpoint has engine layout {layout}; this engine reads layout "
                              f"{CHECKPOINT_LAYOUT} (start the run again without --resume)")
-        for k in self._CHECKPOINT_FIELDS:
+        for k in self._CHECKPOINT_FIELDS + ("contact_total", "guarded_total"):
             if f"world_{k}" not in data:
                 raise KeyError(f"world_{k}")
+        for k in self._CHECKPOINT_FIELDS:
             getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
+        self.contact_total = int(data["world_contact_total"])
+        self.guarded_total = int(data["world_guarded_total"])
         if self._history:
             self._exact_copies()
         self._copies_stale = False

@@ -48,9 +48,10 @@ arch, name, out = sys.argv[1:4]
 start_taichi(arch, "f32", None)
 run = Run(preset.load(f"presets/{name}.yaml", ["precision=f32"]), None, arch=arch)
 run.start()
-run.world.step(%d)
+for _ in range(10):   # in chunks, as a run steps: each chunk ends with the count fold
+    run.world.step(%d // 10)
 np.savez(out, position=run.world.state()["element_position"], contacts=len(run.world.contacts()),
-         rebuilds=run.world.rebuilds, radius=run.bed.topology.element_radius, stepping=run.world.stepping)
+         rebuilds=run.world.rebuilds, contact_steps=run.world.contact_steps, gravity=run.world.gravity.to_numpy(), radius=run.bed.topology.element_radius, stepping=run.world.stepping)
 """ % TRAJECTORY_STEPS
 
 
@@ -73,6 +74,15 @@ def test_vulkan_steps_as_the_cpu_does(tmp_path, preset):
     tol = 0.05 * float(np.min(cpu["radius"]))
     assert worst < tol, (f"{preset}: after {TRAJECTORY_STEPS} steps an element is {worst:.3g} m from where "
                          f"the CPU put it (rounding alone: ~3e-6 m; allowed {tol:.3g} m)")
+    # The same contacts along the same trajectory, so the same count of contact-steps to a
+    # few contacts, and gravity untouched. A 64-bit counter on Vulkan once shared its words
+    # with the f32 gravity beside it (fields/state.py): it counted from 3.2e9, and each
+    # chunk's fold added the contact-steps to gravity's bits (-9.81 to -9.854 m/s^2 in
+    # 5000 steps of tiny_disks).
+    vk_n, cpu_n = int(vk["contact_steps"]), int(cpu["contact_steps"])
+    assert abs(vk_n - cpu_n) <= 0.01 * cpu_n, f"{preset}: {vk_n} contact-steps on Vulkan against {cpu_n} on the CPU"
+    assert np.array_equal(vk["gravity"], cpu["gravity"]), \
+        f"{preset}: gravity {vk['gravity']} on Vulkan after the run, {cpu['gravity']} on the CPU"
 
 
 def _packed_phi(preset: str, arch: str, out: Path) -> float:
