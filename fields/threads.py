@@ -131,8 +131,11 @@ class ThreadedSteps:
         # The split barrier after the force pass (False: a full one, then every cluster's
         # gather), so both can be timed side by side in one process (bench/ab_threads.py).
         self.split_barrier = True
-        self.barrier_spins = ti.field(ti.i64, (self.threads, len(SITES)))
-        self.pool_probe = ti.field(ti.f64, self.threads * DISPATCH)
+        # (64-bit only on the CPU, where the threads run: on Taichi 1.7's Vulkan backend a 64-bit
+        # field shares words with the fields beside it, fields/state.py)
+        wide_int, wide_real = (ti.i64, ti.f64) if self.on_cpu else (ti.i32, ti.f32)
+        self.barrier_spins = ti.field(wide_int, (self.threads, len(SITES)))
+        self.pool_probe = ti.field(wide_real, self.threads * DISPATCH)
         self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
 
     @ti.kernel
@@ -196,7 +199,7 @@ class ThreadedSteps:
         while ti.atomic_add(self.barrier_count[None], 0) < target:
             spins += 1
         if ti.static(self.count_spins):
-            self.barrier_spins[tid, site] += ti.cast(spins, ti.i64)
+            self.barrier_spins[tid, site] += ti.cast(spins, ti.i64)   # (on the CPU only)
         if ti.static(self.lag_thread >= 0):   # the instrument: trail the others until
             if tid == ti.static(self.lag_thread):    # they have all arrived at the next barrier
                 spins = 0                             # (or it is the last) and a little more
