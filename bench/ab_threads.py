@@ -37,9 +37,11 @@ def _switches(items: list[str]) -> dict:
     out = {}
     for item in items:
         key, _, value = item.partition("=")
-        if key not in SWITCHES or not value:
-            sys.exit(f"ab_threads: '{item}': expected NAME=VALUE with NAME one of {', '.join(SWITCHES)}")
-        out[key] = SWITCHES[key](value)
+        try:
+            out[key] = SWITCHES[key](value)
+        except (KeyError, ValueError):
+            sys.exit(f"ab_threads: '{item}': expected NAME=INTEGER with NAME one of {', '.join(SWITCHES)} "
+                     "(split_barrier and count_spins: 0 or 1; lag_thread: a thread, -1 for none)")
     return out
 
 
