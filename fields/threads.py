@@ -22,9 +22,11 @@ for the others only before the clusters one of them does read (`shared`,
 marked from the first and last entries of the sorted, symmetric lists whenever
 lists or ranges change). So a thread whose range is poor in contacts and rich
 in clusters goes on with its clusters while the other finishes its contacts
-(measured by counting the spins at each barrier, 27 000-disk pour: with a full
-barrier after each phase, the thread holding the dense bottom of the bed
-waited at the kick and the other at the force pass, every step). The gather
+(with a full barrier after each phase, the thread holding the dense bottom of
+the 27 000-disk pour waited at the kick and the other at the force pass, every
+step; the split measured 2-8 % faster a step mid-pour, side by side in one
+process, bench/README.md: a spin costs about a nanosecond, so the waits were
+never large). The gather
 needs no barrier after it: each thread kicks and drifts next only the
 clusters it gathered, in the same pass over them.
 
