@@ -60,9 +60,10 @@ def _timed(f, reps: int, setup=None) -> float:
     return 1e3 * float(np.median(times))
 
 
-def save_states(elements: int, every: int, until: int, folder: Path) -> list[Path]:
-    """Pour the bed on every thread, saving a checkpoint every `every` steps up to `until`."""
-    run = start_run(bed_tree(elements, 6.5e6, "f64", None))
+def save_states(elements: int, every: int, until: int, folder: Path, shape: str = "disk") -> list[Path]:
+    """Pour the bed (disks or 9-element ellipses) on every thread, saving a checkpoint every
+    `every` steps up to `until`."""
+    run = start_run(bed_tree(elements, 6.5e6, "f64", None, shape=shape))
     paths, done = [], 0
     while done < until:
         step_world(run, every)

@@ -18,9 +18,14 @@ The lists are packed end to end (element i's neighbours are nbr[nbr_start[i] ..
 max_neighbours slots: a pass over the elements then streams through the lists
 (measured on the 27 000-disk benchmark pour, 5.2 neighbours an element: rows of
 32 slots took 8.4 ms a step 15 000 steps in on one thread, rows of 12 5.5 ms,
-the packed lists 5.7 ms, on the AMD EPYC VM). A rebuild writes each element's
-new list into a staging row of its own, merging its history from the old
-packed list, then packs the rows again (a prefix sum of the counts and a copy).
+the packed lists 5.7 ms, on the AMD EPYC VM). Each element's slots are followed
+by a few spare ones (LIST_SLACK), so a rebuild writes each element's new list,
+sorted and with its history merged from the old one, in place, where it still
+fits: no staging and no second pass. Where some element's list outgrew its slots,
+the rebuild lays the lists out again (`relayout`): every element's new list into
+a staging row of its own, merging its history from its packed list (the old one,
+or the new one written in place: the same histories), then packed with fresh
+spare slots (a prefix sum of the counts and a copy).
 
 The rebuild's loops are gated by `rebuild_needed`, so a step launches them
 unconditionally and they cost one flag read per element when nothing moved.
@@ -31,6 +36,8 @@ import math
 import taichi as ti
 
 from .geometry import both
+
+LIST_SLACK = 4   # spare slots after each element's list at a re-layout (fewer where that passes max_neighbours)
 
 
 class NeighbourGrid:
@@ -64,6 +71,10 @@ class NeighbourGrid:
         self.cell_first = ti.field(ti.i32, self.ncx * self.ncy)
         self.cell_fill = ti.field(ti.i32, self.ncx * self.ncy)
         self.cell_elems = ti.field(ti.i32, m)
+        # A build switch (read when the kernels compile): False stages every list and lays them
+        # out again at every rebuild, as before the in-place lists (bench/ab_threads.py)
+        self.in_place_lists = True
+        self.list_slack = LIST_SLACK   # spare slots an element at a re-layout (read when compiling)
 
     @ti.func
     def _cell_of(self, p):
@@ -85,7 +96,18 @@ class NeighbourGrid:
         The one list that both the loops below and the persistent threads (threads.py) run."""
         return (("cells", self._clear_cell), ("elements", self._count_element), ("once", self._scan_cells),
                 ("elements", self._scatter_element), ("cells", self._sort_cell),
-                ("elements", self._list_neighbours), ("once", self._scan_lists), ("elements", self._pack_list))
+                ("elements", self._list_in_place),
+                ("elements", self._stage_list), ("once", self._scan_lists), ("elements", self._pack_list))
+
+    def _indexed_phases(self):
+        """(index, over, function) of each rebuild phase (Taichi's static loops unpack flat tuples)."""
+        return tuple((p, over, phase) for p, (over, phase) in enumerate(self._rebuild_phases()))
+
+    @staticmethod
+    def _phase_gate(phase_index: int) -> str:
+        """When phase `phase_index` of _rebuild_phases runs: "always", or "relayout", only when
+        `relayout` is set (the staging, the scan and the packing: a list outgrew its slots)."""
+        return "relayout" if phase_index > 5 else "always"
 
     def _phase_size(self, over: str) -> int:
         return {"cells": self.ncx * self.ncy, "elements": self.m, "once": 1}[over]
@@ -133,13 +155,15 @@ class NeighbourGrid:
     @ti.func
     def _scan_lists(self, _):
         """Each element's first slot in the packed lists: the exclusive prefix sum of the new
-        counts, serially (as _scan_cells)."""
+        counts plus LIST_SLACK spare slots each (no more than max_neighbours slots an element,
+        so the lists fit), serially (as _scan_cells)."""
+        K = ti.static(self.opts.max_neighbours)
         acc = 0
         for i in range(self.m):
             self.nbr_start[i] = acc
             c = self.new_count[i]
             self.nbr_count[i] = c
-            acc += c
+            acc += ti.min(c + ti.static(self.list_slack), K)
 
     @ti.func
     def _pack_list(self, i):
@@ -149,6 +173,18 @@ class NeighbourGrid:
             self.nbr[s + r] = self.new_nbr[i, r]
             if ti.static(self._history):
                 self.hist[s + r] = self.new_hist[i, r]
+
+    @ti.func
+    def _stage_list(self, i):
+        """A re-layout: element i's list, where the listing wrote it in place, into its staging
+        row too (the packing then lays every list out afresh)."""
+        if self.new_count[i] < 0:
+            s, c = self.nbr_start[i], self.nbr_count[i]
+            for r in range(c):
+                self.new_nbr[i, r] = self.nbr[s + r]
+                if ti.static(self._history):
+                    self.new_hist[i, r] = self.hist[s + r]
+            self.new_count[i] = c
 
     @ti.func
     def _slot_in_list(self, owner, target):
@@ -170,9 +206,19 @@ class NeighbourGrid:
                     self.hist[k] = self.hist[slot]
 
     @ti.func
+    def _slots_of(self, i):
+        """Element i's slots in the packed lists: up to the next element's first (or the end)."""
+        end = self.m * ti.static(self.opts.max_neighbours)
+        if i + 1 < self.m:
+            end = self.nbr_start[i + 1]
+        return end - self.nbr_start[i]
+
+    @ti.func
     def _finish_rebuild(self):
         self.rebuild_needed[None] = 0
         self.rebuild_count[None] += 1
+        self.relayout_count[None] += self.relayout[None]
+        self.relayout[None] = 0
 
     @ti.func
     def _rebuilding(self, gated: ti.template()):
@@ -187,18 +233,23 @@ class NeighbourGrid:
         """The phases as parallel loops, one after the other. `gated`: each runs only when
         rebuild_needed is set (the serial chunk kernel decides in the kernel; the
         launch-per-step path decides on the host, where a skipped launch costs nothing)."""
-        for over, phase in ti.static(self._rebuild_phases()):
+        for p, over, phase in ti.static(self._indexed_phases()):
             for q in range(ti.static(self._phase_size(over))):
                 if self._rebuilding(gated) != 0:
-                    phase(q)
+                    if ti.static(self._phase_gate(p) == "relayout"):
+                        if self.relayout[None] != 0:
+                            phase(q)
+                    elif ti.static(self._phase_gate(p) == "always"):
+                        phase(q)
         if self._rebuilding(gated) != 0:
             self._finish_rebuild()
 
     @ti.func
-    def _list_neighbours(self, i):
-        """Element i's new list, into its staging row: every neighbour within the contact radii
-        plus the skin, sorted by id (the force sums' order), with its tangential history
-        merged from its old list (still packed in nbr and hist).
+    def _list_in_place(self, i):
+        """Element i's new list: every neighbour within the contact radii plus the skin, sorted
+        by id (the force sums' order), with its tangential history merged from its old list;
+        written in its own slots of the packed lists where it fits them (new_count[i] = -1),
+        else in its staging row (new_count[i] = its count), which sets `relayout`.
 
         The candidates of the three cells of a grid column (cx, cy - 1 .. cy + 1) sit
         contiguously in cell_elems (cells are numbered cx * ncy + cy), so each column is one
@@ -237,20 +288,42 @@ class NeighbourGrid:
         # pair's slot in i's own old list (the canonical one); a lower neighbour's slot is a
         # copy, left for the paths that read copies to make exact (_copy_lower_histories):
         # reading the partner's old list for it cost about a third of the merge.
+        # The sorted list and its histories gather in local rows first, as the merge reads the
+        # old list where the new one may go.
+        row = ti.Vector.zero(ti.i32, K)
+        row_h = ti.Matrix.zero(self.real, K if ti.static(self._history) else 1, 2)
         for p in range(cnt):
             j = ids[p]
             rank = 0
             for q in range(cnt):
                 rank += ti.cast(ids[q] < j, ti.i32)
-            self.new_nbr[i, rank] = j
+            row[rank] = j
             if ti.static(self._history):   # canonical slots only: a copy is left zero (stale)
-                h = ti.Vector([0.0, 0.0])
                 if j > i:
                     old = self._slot_in_list(i, j)
                     if old >= 0:
-                        h = self.hist[old]
-                self.new_hist[i, rank] = h
-        self.new_count[i] = cnt
+                        row_h[rank, 0], row_h[rank, 1] = self.hist[old][0], self.hist[old][1]
+        fits = cnt <= self._slots_of(i)
+        if ti.static(not self.in_place_lists):
+            fits = False
+        s = self.nbr_start[i]
+        for r in range(cnt):
+            if fits:
+                self.nbr[s + r] = row[r]
+            else:
+                self.new_nbr[i, r] = row[r]
+            if ti.static(self._history):
+                h = ti.Vector([row_h[r, 0], row_h[r, 1]])
+                if fits:
+                    self.hist[s + r] = h
+                else:
+                    self.new_hist[i, r] = h
+        if fits:
+            self.nbr_count[i] = cnt
+            self.new_count[i] = -1
+        else:
+            self.new_count[i] = cnt
+            self.relayout[None] = 1   # a plain store: every writer writes 1
         self.pos_build[i] = pi
         # Walls within reach, so the force pass visits those only; a wall left out has
         # no contact until the next rebuild, and so no tangential history.

@@ -81,6 +81,8 @@ class StateFields:
         self.overflow = ti.field(ti.i32, ())        # 1: neighbour slots ran out, 2: wall slots
         self.rebuild_needed = ti.field(ti.i32, ())  # an element moved half the skin since the build
         self.rebuild_count = ti.field(ti.i32, ())   # neighbour-list builds so far
+        self.relayout = ti.field(ti.i32, ())        # this rebuild: a list outgrew its slots (grid.py)
+        self.relayout_count = ti.field(ti.i32, ())  # rebuilds that laid the lists out again
         # The 64-bit totals of contact-steps and of those the guard changed live on the host
         # (World.contact_steps): on Taichi 1.7's Vulkan backend a 64-bit field shares its words
         # with the 32-bit fields beside it (measured: a store to an f32 field beside it changed

@@ -350,17 +350,21 @@ class ThreadedSteps:
             if s == 0:
                 rebuilt |= ti.atomic_add(self.rebuild_needed[None], 0)
             if rebuilt != 0:
-                for over, phase in ti.static(self._rebuild_phases()):
-                    lo, hi = 0, 0
-                    if ti.static(over == "cells"):
-                        lo, hi = cell0, cell1
-                    elif ti.static(over == "elements"):
-                        lo, hi = l0, l1
-                    elif tid == 0:   # "once"
-                        hi = 1
-                    for q in range(lo, hi):
-                        phase(q)
-                    k = self._barrier(k, tid, AT_REBUILD)
+                for p, over, phase in ti.static(self._indexed_phases()):
+                    go = 1
+                    if ti.static(self._phase_gate(p) == "relayout"):   # set before the last barrier,
+                        go = ti.atomic_add(self.relayout[None], 0)     # cleared by thread 0 after them all
+                    if go != 0:
+                        lo, hi = 0, 0
+                        if ti.static(over == "cells"):
+                            lo, hi = cell0, cell1
+                        elif ti.static(over == "elements"):
+                            lo, hi = l0, l1
+                        elif tid == 0:   # "once"
+                            hi = 1
+                        for q in range(lo, hi):
+                            phase(q)
+                        k = self._barrier(k, tid, AT_REBUILD)
                 if tid == 0:   # the world's flag and the ranges are read again only after the
                     self._finish_rebuild()   # force barrier
                     self._cut_steps()

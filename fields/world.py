@@ -198,6 +198,11 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         return int(self.rebuild_count[None])
 
     @property
+    def relayouts(self) -> int:
+        """Rebuilds so far (in this process) that laid the lists out again: a list outgrew its slots."""
+        return int(self.relayout_count[None])
+
+    @property
     def contact_steps(self) -> int:
         """Contact-steps so far (touching element pairs and element-wall pairs, summed over steps)."""
         return self.contact_total

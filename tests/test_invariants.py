@@ -343,6 +343,7 @@ def test_grid_neighbours_equal_brute_force(ti_cpu, stepping):
         w.step(25)
         _check_neighbours(w, radius, cluster, False, f"step {25 * (k + 1)}")
     assert w.rebuilds > rebuilds0, "the list must have been rebuilt during 500 steps of motion"
+    assert w.relayouts < w.rebuilds - rebuilds0, "some rebuilds must have rewritten the lists in place"
     w.rebuild()
     n_nb, _ = _check_neighbours(w, radius, cluster, True, "after 500 steps and a forced rebuild")
     if stepping == "serial":                 # pour on to a dense bed and check again
@@ -380,15 +381,18 @@ def test_checkpoint_restores_the_run_exactly(ti_cpu, tangential):
 MIXED_CHUNK = 100   # steps a path in the "mixed" pour before the next takes over
 
 
-def _pour_state(tree, stepping: str, threads: int | None, steps: int, lag: int = -1, split: bool = True):
+def _pour_state(tree, stepping: str, threads: int | None, steps: int, lag: int = -1, split: bool = True,
+                in_place: bool = True):
     """The state after `steps` of the tree's pour by `stepping`, or "mixed": chunks of
     MIXED_CHUNK steps by serial, threads and launches in turn, on one world. `lag`: the
     thread that trails the others at every barrier (threads.py's lag_thread; -1: none);
-    `split`: the threads' split barrier after the force pass (False: a full one)."""
+    `split`: the threads' split barrier after the force pass (False: a full one);
+    `in_place`: lists rewritten in their slots where they fit (grid.py's in_place_lists;
+    False: laid out again at every rebuild)."""
     init_taichi("f64", threads)
     run = _on_stepping(make_run(tree), "threads" if stepping == "mixed" else stepping)
     w = run.world
-    w.lag_thread, w.split_barrier = lag, split
+    w.lag_thread, w.split_barrier, w.in_place_lists = lag, split, in_place
     assert threads is None or stepping not in ("threads", "mixed") or w.threads == threads
     if stepping == "mixed":
         paths = ("serial", "threads", "launches")
@@ -407,7 +411,7 @@ def _pour_state(tree, stepping: str, threads: int | None, steps: int, lag: int =
         assert len(crossing) >= 5, f"the check needs pairs across the threads' ranges: {len(crossing)}"
     start, count, hist = w.nbr_start.to_numpy(), w.nbr_count.to_numpy(), w.hist.to_numpy()
     slots = [hist[s:s + c] for s, c in zip(start, count)]   # as stored: each side's own slots
-    return w.state(), w.rebuilds, w.contact_steps, w.neighbour_histories(), lists, slots, crossing
+    return w.state(), w.rebuilds, w.contact_steps, w.neighbour_histories(), lists, slots, crossing, w.relayouts
 
 
 @pytest.mark.parametrize("tangential", ["coulomb", "mindlin"])
@@ -427,21 +431,27 @@ def test_parallel_step_equals_serial_bit_for_bit(ti_cpu, tangential):
     now and then, such as a thread reading a step's rebuild flag after the other's early
     kicks of the next step (threads.py; with one flag for all steps, the first trailing run
     fails); the second with a full barrier after the force pass instead of the split one
-    (threads.py's split_barrier)."""
+    (threads.py's split_barrier). The lists are rewritten in place at most rebuilds and laid
+    out again at some (grid.py); a serial pour that lays them out again at every rebuild
+    gives the same state too."""
     tree = _dense_tree()
     tree["contact"] = {"tangential": tangential}
     steps = 1500
     ref = _pour_state(tree, "serial", 1, steps)
     assert ref[1] >= 5 and ref[2] >= 10_000, f"the check needs rebuilds and contacts: {ref[1]}, {ref[2]}"
-    paths = [("threads", 2, -1, True), ("launches", 2, -1, True), ("mixed", 2, -1, True)]
+    assert 0 < ref[7] < ref[1], f"the check needs rebuilds in place and re-layouts: {ref[7]} of {ref[1]} re-laid"
+    paths = [("threads", 2, -1, True, True), ("launches", 2, -1, True, True), ("mixed", 2, -1, True, True)]
     if tangential == "mindlin":   # (the history copies too; each pour compiles its own kernels)
-        paths += [("threads", 2, 1, True), ("threads", 2, 0, False)]
-    for stepping, threads, lag, split in paths:
-        got = _pour_state(tree, stepping, threads, steps, lag, split)
+        paths += [("threads", 2, 1, True, True), ("threads", 2, 0, False, True), ("serial", 1, -1, True, False)]
+    for stepping, threads, lag, split, in_place in paths:
+        got = _pour_state(tree, stepping, threads, steps, lag, split, in_place)
         for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
             assert np.array_equal(ref[0][k], got[0][k]), \
-                f"{k}: stepping {stepping} on {threads} thread(s) (trailing: {lag}, split: {split}) differs from serial"
+                (f"{k}: stepping {stepping} on {threads} thread(s) (trailing: {lag}, split: {split}, "
+                 f"in place: {in_place}) differs from serial")
         assert got[1:3] == ref[1:3], f"rebuilds / contact-steps differ: {got[1:3]} vs {ref[1:3]}"
+        if in_place:   # the same lists outgrow their slots on every path
+            assert got[7] == ref[7], f"{stepping}: {got[7]} re-layouts against the serial path's {ref[7]}"
         if tangential == "mindlin":
             assert all(np.array_equal(a, b) for a, b in zip(ref[3], got[3])), \
                 f"the Mindlin histories differ between the serial path and {stepping}"
