@@ -20,12 +20,14 @@ max_neighbours slots: a pass over the elements then streams through the lists
 32 slots took 8.4 ms a step 15 000 steps in on one thread, rows of 12 5.5 ms,
 the packed lists 5.7 ms, on the AMD EPYC VM). Each element's slots are followed
 by a few spare ones (LIST_SLACK), so a rebuild writes each element's new list,
-sorted and with its history merged from the old one, in place, where it still
-fits: no staging and no second pass. Where some element's list outgrew its slots,
-the rebuild lays the lists out again (`relayout`): every element's new list into
-a staging row of its own, merging its history from its packed list (the old one,
-or the new one written in place: the same histories), then packed with fresh
-spare slots (a prefix sum of the counts and a copy).
+sorted and with its history merged from the old one, in place where it still
+fits: no staging and no second pass. A list that outgrew its slots goes to a
+staging row of the element's own and sets `relayout`; then the lists written in
+place are copied to their staging rows too, and all are packed again with fresh
+spare slots (a prefix sum of the counts and a copy). Side by side on the
+27 000-disk pour (bench/README.md), 2 spare slots re-laid 38-45 % of the
+rebuilds, 4 13-19 % and 8 2-5 %, and 4 stepped fastest (8 slowed the force
+pass's walk through the lists more than it saved).
 
 The rebuild's loops are gated by `rebuild_needed`, so a step launches them
 unconditionally and they cost one flag read per element when nothing moved.
@@ -50,7 +52,7 @@ class NeighbourGrid:
         self.nbr_start = ti.field(ti.i32, m)       # element i's first slot in nbr and hist
         self.nbr = ti.field(ti.i32, m * K)         # the lists, packed end to end
         self.hist = ti.field(vec, m * K)           # Mindlin tangential displacement, m (lower side's slot)
-        # the rebuild's staging rows (each element's new list, sorted, with its merged history)
+        # the re-layout's staging rows (each element's new list, sorted, with its merged history)
         self.new_count = ti.field(ti.i32, m)
         self.new_nbr = ti.field(ti.i32, (m, K))
         self.new_hist = ti.field(vec, (m, K) if self._history else (1, 1))
