@@ -93,23 +93,15 @@ class NeighbourGrid:
         return rel - s * self.wall_u[w]
 
     def _rebuild_phases(self):
-        """The rebuild, in order: (what each phase runs over, its per-index function).
+        """The rebuild, in order: (what each phase runs over, its per-index function, when it
+        runs: "always", or "relayout", only when `relayout` is set: a list outgrew its slots).
         Every phase is finished before the next starts; "once" runs one index on one thread.
         The one list that both the loops below and the persistent threads (threads.py) run."""
-        return (("cells", self._clear_cell), ("elements", self._count_element), ("once", self._scan_cells),
-                ("elements", self._scatter_element), ("cells", self._sort_cell),
-                ("elements", self._list_in_place),
-                ("elements", self._stage_list), ("once", self._scan_lists), ("elements", self._pack_list))
-
-    def _indexed_phases(self):
-        """(index, over, function) of each rebuild phase (Taichi's static loops unpack flat tuples)."""
-        return tuple((p, over, phase) for p, (over, phase) in enumerate(self._rebuild_phases()))
-
-    @staticmethod
-    def _phase_gate(phase_index: int) -> str:
-        """When phase `phase_index` of _rebuild_phases runs: "always", or "relayout", only when
-        `relayout` is set (the staging, the scan and the packing: a list outgrew its slots)."""
-        return "relayout" if phase_index > 5 else "always"
+        return (("cells", self._clear_cell, "always"), ("elements", self._count_element, "always"),
+                ("once", self._scan_cells, "always"), ("elements", self._scatter_element, "always"),
+                ("cells", self._sort_cell, "always"), ("elements", self._list_in_place, "always"),
+                ("elements", self._stage_list, "relayout"), ("once", self._scan_lists, "relayout"),
+                ("elements", self._pack_list, "relayout"))
 
     def _phase_size(self, over: str) -> int:
         return {"cells": self.ncx * self.ncy, "elements": self.m, "once": 1}[over]
@@ -157,8 +149,8 @@ class NeighbourGrid:
     @ti.func
     def _scan_lists(self, _):
         """Each element's first slot in the packed lists: the exclusive prefix sum of the new
-        counts plus LIST_SLACK spare slots each (no more than max_neighbours slots an element,
-        so the lists fit), serially (as _scan_cells)."""
+        counts plus `list_slack` spare slots each (no more than max_neighbours slots an
+        element, so the lists fit), serially (as _scan_cells)."""
         K = ti.static(self.opts.max_neighbours)
         acc = 0
         for i in range(self.m):
@@ -235,13 +227,13 @@ class NeighbourGrid:
         """The phases as parallel loops, one after the other. `gated`: each runs only when
         rebuild_needed is set (the serial chunk kernel decides in the kernel; the
         launch-per-step path decides on the host, where a skipped launch costs nothing)."""
-        for p, over, phase in ti.static(self._indexed_phases()):
+        for over, phase, when in ti.static(self._rebuild_phases()):
             for q in range(ti.static(self._phase_size(over))):
                 if self._rebuilding(gated) != 0:
-                    if ti.static(self._phase_gate(p) == "relayout"):
+                    if ti.static(when == "relayout"):
                         if self.relayout[None] != 0:
                             phase(q)
-                    elif ti.static(self._phase_gate(p) == "always"):
+                    else:
                         phase(q)
         if self._rebuilding(gated) != 0:
             self._finish_rebuild()

@@ -41,7 +41,9 @@ read step s's, which then rebuilt alone (seen in session 6 under load, on
 the others at every barrier, so a test can provoke such orders (tests/).
 
 A rebuild adds a full barrier after each of its phases (grid.py's
-_rebuild_phases) and one after the gather, as the ranges change.
+_rebuild_phases; the re-layout's three run, each thread deciding by the same
+flag, only when a list outgrew its slots) and one after the gather, as the
+ranges change.
 With tangential history, a chunk's first step, a rebuild's step and the step
 after it add one before the force pass: each thread first copies the histories of its pairs
 across the ranges into its own slots, which it then keeps exact (it evaluates
@@ -350,10 +352,10 @@ class ThreadedSteps:
             if s == 0:
                 rebuilt |= ti.atomic_add(self.rebuild_needed[None], 0)
             if rebuilt != 0:
-                for p, over, phase in ti.static(self._indexed_phases()):
+                for over, phase, when in ti.static(self._rebuild_phases()):
                     go = 1
-                    if ti.static(self._phase_gate(p) == "relayout"):   # set before the last barrier,
-                        go = ti.atomic_add(self.relayout[None], 0)     # cleared by thread 0 after them all
+                    if ti.static(when == "relayout"):   # set before the last barrier, cleared
+                        go = ti.atomic_add(self.relayout[None], 0)   # by thread 0 after them all
                     if go != 0:
                         lo, hi = 0, 0
                         if ti.static(over == "cells"):

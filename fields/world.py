@@ -41,6 +41,8 @@ from .threads import ThreadedSteps
 # older checkpoint is refused instead of misread.
 CHECKPOINT_LAYOUT = 3   # 2: full (both-way) sorted neighbour lists with reverse slots, per-cluster stability
                         # maxima; 3: the lists packed end to end (nbr_start), no reverse slots
+                        # (spare slots between lists since the in-place rebuild: a reader walks
+                        # nbr_start[i] .. + nbr_count[i], which every layout-3 reader did)
 
 
 @ti.data_oriented
