@@ -44,7 +44,8 @@ def _switches(items: list[str]) -> dict:
             out[key] = SWITCHES[key](value)
         except (KeyError, ValueError):
             sys.exit(f"ab_threads: '{item}': expected NAME=INTEGER with NAME one of {', '.join(SWITCHES)} "
-                     "(split_barrier and count_spins: 0 or 1; lag_thread: a thread, -1 for none)")
+                     "(split_barrier, count_spins and in_place_lists: 0 or 1; lag_thread: a thread, -1 "
+                     "for none; list_slack: spare slots an element)")
     return out
 
 

@@ -300,22 +300,19 @@ class NeighbourGrid:
         fits = cnt <= self._slots_of(i)
         if ti.static(not self.in_place_lists):
             fits = False
-        s = self.nbr_start[i]
-        for r in range(cnt):
-            if fits:
-                self.nbr[s + r] = row[r]
-            else:
-                self.new_nbr[i, r] = row[r]
-            if ti.static(self._history):
-                h = ti.Vector([row_h[r, 0], row_h[r, 1]])
-                if fits:
-                    self.hist[s + r] = h
-                else:
-                    self.new_hist[i, r] = h
         if fits:
+            s = self.nbr_start[i]
+            for r in range(cnt):
+                self.nbr[s + r] = row[r]
+                if ti.static(self._history):
+                    self.hist[s + r] = ti.Vector([row_h[r, 0], row_h[r, 1]])
             self.nbr_count[i] = cnt
             self.new_count[i] = -1
         else:
+            for r in range(cnt):
+                self.new_nbr[i, r] = row[r]
+                if ti.static(self._history):
+                    self.new_hist[i, r] = ti.Vector([row_h[r, 0], row_h[r, 1]])
             self.new_count[i] = cnt
             self.relayout[None] = 1   # a plain store: every writer writes 1
         self.pos_build[i] = pi
