@@ -5,8 +5,6 @@ import taichi as ti
 
 from .state import FOLD_BLOCK
 
-FORCE_CHUNK = 65_536   # contacts whose forces are read back per launch (cf_force, cf_point)
-
 
 class Reductions:
     @ti.kernel
@@ -31,26 +29,41 @@ class Reductions:
                 ti.atomic_max(self.overlap_max[None], ov / self.radius[i])
 
     @ti.kernel
-    def _fold_block_sums(self):
-        """Per-element contact counters into 32-bit block sums (count_fold), zeroed."""
+    def _read_chunk(self, counts: ti.types.ndarray(), demand: ti.types.ndarray(), flags: ti.types.ndarray()):
+        """A chunk's read-outs in one launch (each read of a field from the host is a launch):
+        the per-element contact counters into 32-bit block sums counts[b] (FOLD_BLOCK elements a
+        block), the clusters' largest stability demands into demand (stab_damp, stab_spring),
+        all of them zeroed; the overflow flag and the pool's verdict (worker_go) into flags."""
         for e in range(self.m):
             b = e // FOLD_BLOCK
-            ti.atomic_add(self.count_fold[b, 0], self.touch_el[e])
-            ti.atomic_add(self.count_fold[b, 1], self.guard_el[e])
+            ti.atomic_add(counts[b, 0], self.touch_el[e])
+            ti.atomic_add(counts[b, 1], self.guard_el[e])
             self.touch_el[e] = 0
             self.guard_el[e] = 0
+        for c in range(self.n):
+            ti.atomic_max(demand[0], self.stab_damp[c])
+            ti.atomic_max(demand[1], self.stab_spring[c])
+            self.stab_damp[c] = 0.0
+            self.stab_spring[c] = 0.0
+        flags[0] = self.overflow[None]
+        flags[1] = self.worker_go[None]
 
-    def _fold_counts(self) -> None:
-        """The chunk's contact-steps into the host's 64-bit totals (one reduction per chunk)."""
-        self._fold_block_sums()
-        sums = self.count_fold.to_numpy().astype(np.int64).sum(axis=0)
+    def _end_chunk(self) -> np.ndarray:
+        """Fold the chunk's contact-steps into the host's 64-bit totals and its stability demands
+        into demand_pending; returns (overflow flag, worker_go)."""
+        counts = np.zeros((self.fold_blocks, 2), dtype=np.int32)
+        demand = np.zeros(2, dtype=self.np_real)   # (the demands are >= 0)
+        flags = np.zeros(2, dtype=np.int32)
+        self._read_chunk(counts, demand, flags)
+        sums = counts.astype(np.int64).sum(axis=0)
         self.contact_total += int(sums[0])
         self.guarded_total += int(sums[1])
-        self.count_fold.fill(0)
+        self.demand_pending = np.maximum(self.demand_pending, demand.astype(np.float64))
+        return flags
 
     @ti.kernel
-    def _collect_contacts(self):
-        """Touching pairs (contact radii, i < j) into pair_buf; walls as (i, -1 - w)."""
+    def _collect_contacts(self, pairs: ti.types.ndarray()) -> ti.i32:
+        """Touching pairs (contact radii, i < j) into pairs[:k]; walls as (i, -1 - w). Returns k."""
         self.pair_n[None] = 0
         for i in range(self.m):
             ri = self.radius[i] + self.coat[i]
@@ -58,23 +71,24 @@ class Reductions:
                 j = self.nbr[k]
                 if j > i and ri + (self.radius[j] + self.coat[j]) > (self.pos[i] - self.pos[j]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
-                    self.pair_buf[slot, 0] = i
-                    self.pair_buf[slot, 1] = j
+                    pairs[slot, 0] = i
+                    pairs[slot, 1] = j
             for w in range(self.n_walls):
                 if ri > self._wall_vector(w, self.pos[i]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
-                    self.pair_buf[slot, 0] = i
-                    self.pair_buf[slot, 1] = -1 - w
+                    pairs[slot, 0] = i
+                    pairs[slot, 1] = -1 - w
+        return self.pair_n[None]
 
     @ti.kernel
-    def _contact_forces(self, count: ti.i32):
-        """The force of each contact cf_pair[:count] ((i, j), i < j, or (i, -1 - w) for wall w) into
-        cf_force (on i, from j or the wall, N) and cf_point (m): the force pass's own evaluation
+    def _contact_forces(self, pairs: ti.types.ndarray(), force: ti.types.ndarray(), point: ti.types.ndarray()):
+        """The force of each contact pairs[s] ((i, j), i < j, or (i, -1 - w) for wall w) into
+        force[s] (on i, from j or the wall, N) and point[s] (m): the force pass's own evaluation
         (fields/contacts.py), the Mindlin history read, not advanced."""
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
         dt = self.dt[None]
-        for s in range(count):
-            i, j = self.cf_pair[s, 0], self.cf_pair[s, 1]
+        for s in range(pairs.shape[0]):
+            i, j = pairs[s, 0], pairs[s, 1]
             f, cp = ti.Vector([0.0, 0.0]), self.pos[i]
             if j >= 0:
                 kk = 0
@@ -84,5 +98,5 @@ class Reductions:
                 _t, f, _h, _l, _r, _o, _g, cp = self._pair_force(i, j, kk, y_eff, g_eff, beta, mu, dt, False)
             else:
                 _t, f, _h, _l, _r, _o, _g, cp = self._wall_force(i, -1 - j, dt, False)
-            self.cf_force[s] = f
-            self.cf_point[s] = cp
+            force[s, 0], force[s, 1] = f[0], f[1]
+            point[s, 0], point[s, 1] = cp[0], cp[1]

@@ -1,8 +1,15 @@
 """The DEM state in Taichi fields, with units: clusters, elements, walls, parameters, counters.
 
 `StateFields` allocates every field the kernels share and holds the set-up verbs
-(`set_*`); it has no kernels of its own. Parameters and counters sit in named
-0-d fields, so a kernel reads `self.pair_mu[None]`, not a slot number.
+(`set_*`). Parameters and counters sit in named 0-d fields, so a kernel reads
+`self.pair_mu[None]`, not a slot number.
+
+Its only kernels are the bulk copies between the host and the fields. Taichi's
+`field.from_numpy` / `to_numpy` compile (or load from the offline cache) one
+kernel for each field they touch, about 15-25 ms each at a process's start
+(measured on the 2-core AMD EPYC VM: 21 uploads and 14 read-outs took 0.76 s of
+the 3000-disk benchmark run's 4.2 s start); one kernel for each group of fields,
+passed NumPy arrays, copies the same values for one such cost.
 """
 
 import numpy as np
@@ -87,44 +94,89 @@ class StateFields:
         # (World.contact_steps): on Taichi 1.7's Vulkan backend a 64-bit field shares its words
         # with the 32-bit fields beside it (measured: a store to an f32 field beside it changed
         # it, and an add to it changed the f32). A fold sums touch_el and guard_el into 32-bit
-        # block sums (FOLD_BLOCK elements a block: no block can overflow), which the host adds.
-        self.count_fold = ti.field(ti.i32, ((m + FOLD_BLOCK - 1) // FOLD_BLOCK, 2))
+        # block sums (FOLD_BLOCK elements a block: no block can overflow), which the host adds
+        # (Reductions._end_chunk, once a chunk).
+        self.fold_blocks = (m + FOLD_BLOCK - 1) // FOLD_BLOCK
         self.contact_total = 0   # contact-steps so far
         self.guarded_total = 0   # ... of them the guard changed
+        self.demand_pending = np.zeros(2)   # stab_damp's and stab_spring's maxima folded since stability()
         self.e_trans = ti.field(real, ())           # reductions: translational kinetic energy, J
         self.e_rot = ti.field(real, ())             # rotational kinetic energy, J
         self.overlap_max = ti.field(real, ())       # largest overlap / smaller real radius, 1
 
     def _upload(self, topo, walls: np.ndarray) -> None:
         r = self.np_real
-        self.mass.from_numpy(topo.cluster_mass.astype(r))
-        self.inertia.from_numpy(topo.cluster_inertia.astype(r))
-        self.inv_mass.from_numpy((1.0 / topo.cluster_mass).astype(r))
-        self.inv_inertia.from_numpy((1.0 / topo.cluster_inertia).astype(r))
-        self.start.from_numpy(topo.cluster_start.astype(np.int32))
-        self.end.from_numpy(topo.cluster_end.astype(np.int32))
-        self.cluster.from_numpy(topo.element_cluster.astype(np.int32))
-        self.offset.from_numpy(topo.element_offset.astype(r))
-        self.radius.from_numpy(topo.element_radius.astype(r))
+        clusters = np.stack([topo.cluster_mass, topo.cluster_inertia,
+                             1.0 / topo.cluster_mass, 1.0 / topo.cluster_inertia], axis=1).astype(r)
+        bounds = np.stack([topo.cluster_start, topo.cluster_end], axis=1).astype(np.int32)
+        elements = np.concatenate([topo.element_offset, topo.element_radius[:, None]], axis=1).astype(r)
+        wall_rows = np.zeros((max(self.n_walls, 1), 7), dtype=r)   # p0, p1, unit vector, length
         if self.n_walls:
-            self.wall_p0.from_numpy(np.ascontiguousarray(walls[:, 0, :], dtype=r))
-            self.wall_p1.from_numpy(np.ascontiguousarray(walls[:, 1, :], dtype=r))
             seg = walls[:, 1, :] - walls[:, 0, :]
             length = np.hypot(seg[:, 0], seg[:, 1])
             if np.any(length <= 0):
                 raise ValueError("a wall segment has zero length")
-            self.wall_u.from_numpy(np.ascontiguousarray(seg / length[:, None], dtype=r))
-            self.wall_len.from_numpy(length.astype(r))
-        self.skin[None] = self.opts.skin
+            wall_rows[:self.n_walls] = np.concatenate([walls[:, 0, :], walls[:, 1, :], seg / length[:, None],
+                                                       length[:, None]], axis=1)
+        self._radius_host = topo.element_radius.astype(r)   # (set_coats checks the contact radius)
+        self._load_topology(clusters, bounds, elements, topo.element_cluster.astype(np.int32), wall_rows,
+                            np.array([self.opts.skin], dtype=r))
+
+    @ti.kernel
+    def _load_topology(self, clusters: ti.types.ndarray(), bounds: ti.types.ndarray(), elements: ti.types.ndarray(),
+                       owner: ti.types.ndarray(), wall_rows: ti.types.ndarray(), skin: ti.types.ndarray()):
+        """The bodies' fixed fields (mass, inertia and their inverses; element range), the
+        elements' (body-frame offset, radius; cluster) and the walls' (p0, p1, u, length), in one launch."""
+        for c in range(self.n):
+            self.mass[c], self.inertia[c] = clusters[c, 0], clusters[c, 1]
+            self.inv_mass[c], self.inv_inertia[c] = clusters[c, 2], clusters[c, 3]
+            self.start[c], self.end[c] = bounds[c, 0], bounds[c, 1]
+        for e in range(self.m):
+            self.offset[e] = ti.Vector([elements[e, 0], elements[e, 1]])
+            self.radius[e] = elements[e, 2]
+            self.cluster[e] = owner[e]
+        for w in range(self.n_walls):
+            self.wall_p0[w] = ti.Vector([wall_rows[w, 0], wall_rows[w, 1]])
+            self.wall_p1[w] = ti.Vector([wall_rows[w, 2], wall_rows[w, 3]])
+            self.wall_u[w] = ti.Vector([wall_rows[w, 4], wall_rows[w, 5]])
+            self.wall_len[w] = wall_rows[w, 6]
+        self.skin[None] = skin[0]
+        self.rebuild_needed[None] = 1
+
+    @ti.kernel
+    def _load_state(self, position: ti.types.ndarray(), angle: ti.types.ndarray(), velocity: ti.types.ndarray(),
+                    omega: ti.types.ndarray()):
+        for c in range(self.n):
+            self.x[c] = ti.Vector([position[c, 0], position[c, 1]])
+            self.theta[c] = angle[c]
+            self.v[c] = ti.Vector([velocity[c, 0], velocity[c, 1]])
+            self.omega[c] = omega[c]
+
+    @ti.kernel
+    def _read_state(self, clusters: ti.types.ndarray(), elements: ti.types.ndarray()):
+        """Cluster (x, theta, v, omega) and element (pos, coat) state into (n, 6) and (m, 3) rows."""
+        for c in range(self.n):
+            clusters[c, 0], clusters[c, 1], clusters[c, 2] = self.x[c][0], self.x[c][1], self.theta[c]
+            clusters[c, 3], clusters[c, 4], clusters[c, 5] = self.v[c][0], self.v[c][1], self.omega[c]
+        for e in range(self.m):
+            elements[e, 0], elements[e, 1], elements[e, 2] = self.pos[e][0], self.pos[e][1], self.coat[e]
+
+    @ti.kernel
+    def _load_coats(self, coat: ti.types.ndarray()):
+        for e in range(self.m):
+            self.coat[e] = coat[e]
         self.rebuild_needed[None] = 1
 
     # ------------------------------------------------------------------ set-up verbs
     def set_state(self, position, angle, velocity, omega) -> None:
         """Cluster poses (m, rad) and velocities (m/s, rad/s); the next step rebuilds everything."""
-        self.x.from_numpy(np.asarray(position, dtype=self.np_real))
-        self.theta.from_numpy(np.asarray(angle, dtype=self.np_real))
-        self.v.from_numpy(np.asarray(velocity, dtype=self.np_real))
-        self.omega.from_numpy(np.asarray(omega, dtype=self.np_real))
+        r = self.np_real
+        arrays = [np.ascontiguousarray(a, dtype=r) for a in (position, angle, velocity, omega)]
+        for a, shape, what in zip(arrays, [(self.n, 2), (self.n,), (self.n, 2), (self.n,)],
+                                  ("position", "angle", "velocity", "omega")):
+            if a.shape != shape:
+                raise ValueError(f"set_state: {what} has shape {a.shape}, expected {shape}")
+        self._load_state(*arrays)
         self._primed = False
 
     def set_gravity(self, gx: float, gy: float) -> None:
@@ -143,9 +195,10 @@ class StateFields:
 
     def set_coats(self, coat: np.ndarray) -> None:
         """Per-element imaginary coat d_c, m; contact radius becomes r + d_c (ICA paper Sec. 4)."""
-        coat = np.asarray(coat, dtype=self.np_real)
-        r_c = float(np.max(self.radius.to_numpy() + coat))
+        coat = np.ascontiguousarray(coat, dtype=self.np_real)
+        if coat.shape != (self.m,):
+            raise ValueError(f"set_coats: coat has shape {coat.shape}, expected ({self.m},)")
+        r_c = float(np.max(self._radius_host + coat))
         if 2.0 * r_c + 1e-12 > self.cell_size - self.opts.skin * 0.999:
             raise ValueError(f"contact radius {r_c:.4g} m exceeds the grid's {0.5 * (self.cell_size - self.opts.skin):.4g} m")
-        self.coat.from_numpy(coat.astype(self.np_real))
-        self.rebuild_needed[None] = 1
+        self._load_coats(coat)

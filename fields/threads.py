@@ -121,9 +121,9 @@ class ThreadedSteps:
         # separates those from the rest); both re-cut at each rebuild.
         sizes = (topo.cluster_end - topo.cluster_start).astype(np.int64)
         self.part = ti.field(ti.i32, self.threads + 1)
-        self.part.from_numpy(_equal_cuts(sizes, self.threads))
         self.list_part = ti.field(ti.i32, self.threads + 1)
-        self.list_part.from_numpy(np.append(topo.cluster_start, self.m)[self.part.to_numpy()].astype(np.int32))
+        part = _equal_cuts(sizes, self.threads)
+        self._first_cuts = (part, np.append(topo.cluster_start, self.m)[part].astype(np.int32))   # (_load_cuts)
         self.shared = ti.field(ti.i32, self.n)   # 1: a cluster whose state another thread's force pass reads
         self.step_rebuild = ti.field(ti.i32, 2)  # the rebuild flag of the steps of each parity
         # A test instrument: the role that trails the others at every barrier (-1: none, and
@@ -141,6 +141,13 @@ class ThreadedSteps:
         self.barrier_spins = ti.field(wide_int, (self.threads, len(SITES)))
         self.pool_probe = ti.field(wide_real, self.threads * DISPATCH)
         self.pinned_workers: list[int] | None = None   # thread ids pinned one to a core (pin_workers)
+
+    @ti.kernel
+    def _load_cuts(self, part: ti.types.ndarray(), list_part: ti.types.ndarray()):
+        """The first ranges (re-cut in the kernel at each rebuild), in one launch."""
+        for t in range(self.threads + 1):
+            self.part[t] = part[t]
+            self.list_part[t] = list_part[t]
 
     @ti.kernel
     def _probe_pool(self):

@@ -33,7 +33,7 @@ from .grid import NeighbourGrid
 from .integrate import Integrator
 from .laws import ContactLaw
 from .options import GUARD_DEMAND, EngineOptions, NeighbourOverflow, Topology   # noqa: F401 (re-exported)
-from .reduce import FORCE_CHUNK, Reductions
+from .reduce import Reductions
 from .state import StateFields
 from .threads import ThreadedSteps
 
@@ -59,13 +59,9 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         # spin barriers want a core each: never more workers than the cores this process may use
         self._allocate_threads(min(cfg.cpu_max_num_threads, cores) if self.on_cpu else 1, topo)
-        K = options.max_neighbours
-        self.pair_buf = ti.field(ti.i32, (self.m * K + self.m * max(self.n_walls, 1), 2))
-        self.pair_n = ti.field(ti.i32, ())
-        self.cf_pair = ti.field(ti.i32, (FORCE_CHUNK, 2))             # contact_forces(): the contacts asked
-        self.cf_force = ti.Vector.field(2, self.real, FORCE_CHUNK)   # ... their forces, N
-        self.cf_point = ti.Vector.field(2, self.real, FORCE_CHUNK)   # its contact points, m
+        self.pair_n = ti.field(ti.i32, ())   # contacts(): touching pairs found so far
         self._upload(topo, walls)
+        self._load_cuts(*self._first_cuts)
         self.steps_done = 0
         self.thread_aborts = 0   # threaded chunks the pool could not staff (stepped serially)
         self._copies_stale = False   # the higher sides' history copies (grid.py), since a Newton pass
@@ -123,8 +119,10 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             self._gather_kick_drift_body(s + 1 < n)
 
     # ------------------------------------------------------------------ driving
-    def _check_overflow(self) -> None:
-        flag = int(self.overflow[None])
+    def _check_overflow(self, flag: int | None = None) -> None:
+        """NeighbourOverflow if the overflow flag (read now unless given) is set."""
+        if flag is None:
+            flag = int(self.overflow[None])
         if flag == 2:
             raise NeighbourOverflow(
                 f"an element is within reach of more than {self.wall_slots} wall segments "
@@ -178,9 +176,6 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         elif mode == "threads":
             self.pin_workers()
             self._steps_threads(n_steps)
-            if self.worker_go[None] != 1:   # the pool did not give every worker a thread: nothing
-                self.thread_aborts += 1      # was done, so this chunk steps serially instead
-                self._steps_serial(n_steps)
         else:
             if self._history and self._copies_stale:
                 self._exact_copies()
@@ -190,8 +185,12 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
                     self._rebuild_with_copies()
                 self._forces_gather()
         self._copies_stale = mode != "launches"
-        self._fold_counts()
-        self._check_overflow()
+        overflow, go = self._end_chunk()
+        if mode == "threads" and go != 1:   # the pool did not give every worker a thread: nothing
+            self.thread_aborts += 1         # was done, so this chunk steps serially instead
+            self._steps_serial(n_steps)
+            overflow, _ = self._end_chunk()
+        self._check_overflow(int(overflow))
         self.steps_done += n_steps
 
     # ------------------------------------------------------------------ read-outs
@@ -221,9 +220,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         the step resolves every dashpot while dt x the first stays well below 1 and
         every spring while dt x sqrt(the second) stays well below 2 (PHYSICS.md).
         """
-        damp, spring = float(np.max(self.stab_damp.to_numpy())), float(np.max(self.stab_spring.to_numpy()))
-        self.stab_damp.fill(0.0)
-        self.stab_spring.fill(0.0)
+        damp, spring = (float(d) for d in self.demand_pending)   # (each chunk folds the fields' maxima)
+        self.demand_pending = np.zeros(2)
         return damp, spring
 
     def kinetic_energy(self) -> tuple[float, float]:
@@ -242,9 +240,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         """(k, 2) touching pairs by contact radii, sorted: (i, j), i < j, or (i, -1 - w) for wall w."""
         if not self._primed:
             self.prime()
-        self._collect_contacts()
-        k = int(self.pair_n[None])
-        pairs = self.pair_buf.to_numpy()[:k]
+        pairs = np.empty((self.m * (self.opts.max_neighbours + max(self.n_walls, 1)), 2), dtype=np.int32)
+        pairs = pairs[:self._collect_contacts(pairs)]
         return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
     def contact_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -255,15 +252,10 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         dashpots at the current velocities included).
         """
         pairs = self.contacts()
-        forces, points = np.zeros((len(pairs), 2)), np.zeros((len(pairs), 2))
-        chunk = np.zeros((FORCE_CHUNK, 2), dtype=np.int32)
-        for start in range(0, len(pairs), FORCE_CHUNK):
-            count = min(FORCE_CHUNK, len(pairs) - start)
-            chunk[:count] = pairs[start:start + count]
-            self.cf_pair.from_numpy(chunk)
-            self._contact_forces(count)
-            forces[start:start + count] = self.cf_force.to_numpy()[:count]
-            points[start:start + count] = self.cf_point.to_numpy()[:count]
+        forces, points = np.zeros((len(pairs), 2), self.np_real), np.zeros((len(pairs), 2), self.np_real)
+        if len(pairs):
+            self._contact_forces(pairs, forces, points)
+        forces, points = forces.astype(np.float64), points.astype(np.float64)
         return pairs, forces, points
 
     def neighbour_lists(self) -> list[list[int]]:
@@ -302,13 +294,16 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def state(self) -> dict:
         """Cluster and element state as NumPy arrays (float64), SI units."""
+        clusters, elements = np.empty((self.n, 6), self.np_real), np.empty((self.m, 3), self.np_real)
+        self._read_state(clusters, elements)
+        clusters, elements = clusters.astype(np.float64), elements.astype(np.float64)
         return {
-            "cluster_position": self.x.to_numpy().astype(np.float64),
-            "cluster_angle": self.theta.to_numpy().astype(np.float64),
-            "cluster_velocity": self.v.to_numpy().astype(np.float64),
-            "cluster_omega": self.omega.to_numpy().astype(np.float64),
-            "element_position": self.pos.to_numpy().astype(np.float64),
-            "element_coat": self.coat.to_numpy().astype(np.float64),
+            "cluster_position": np.ascontiguousarray(clusters[:, 0:2]),
+            "cluster_angle": np.ascontiguousarray(clusters[:, 2]),
+            "cluster_velocity": np.ascontiguousarray(clusters[:, 3:5]),
+            "cluster_omega": np.ascontiguousarray(clusters[:, 5]),
+            "element_position": np.ascontiguousarray(elements[:, 0:2]),
+            "element_coat": np.ascontiguousarray(elements[:, 2]),
         }
 
     # ------------------------------------------------------------------ checkpoints
@@ -327,6 +322,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         data = {f"world_{k}": getattr(self, k).to_numpy() for k in self._CHECKPOINT_FIELDS}
         data.update(world_contact_total=np.array(self.contact_total, dtype=np.int64),   # (host totals)
                     world_guarded_total=np.array(self.guarded_total, dtype=np.int64),
+                    world_demand_pending=self.demand_pending.copy(),
                     world_layout=np.array(CHECKPOINT_LAYOUT))
         return data
 
@@ -343,6 +339,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
         self.contact_total = int(data["world_contact_total"])
         self.guarded_total = int(data["world_guarded_total"])
+        self.demand_pending = np.asarray(data.get("world_demand_pending", np.zeros(2)), dtype=np.float64)
         if self._history:
             self._exact_copies()
         self._copies_stale = False

@@ -16,14 +16,14 @@ def start_taichi(arch: str = "cpu", precision: str = "f64", threads: int | None 
     compiler's source excerpts memoized: fields/compile_speed.py)."""
     import taichi as ti
 
-    from fields.compile_speed import memoize_source_positions
+    from fields.compile_speed import OFFLINE_CACHE_BYTES, memoize_source_positions
     memoize_source_positions()
     archs = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}
     if arch == "vulkan" and precision == "f64":
         raise WorkbenchError("precision = f64 cannot run on --arch vulkan: Vulkan drivers have no 64-bit "
                              "cos, sin or sqrt; use --set precision=f32 (or --arch cpu / cuda for f64)")
     kwargs = dict(arch=archs[arch], default_fp=ti.f64 if precision == "f64" else ti.f32,
-                  log_level=ti.WARN, random_seed=0,
+                  log_level=ti.WARN, random_seed=0, offline_cache_max_size_of_files=OFFLINE_CACHE_BYTES,
                   fast_math=False)   # no reassociation: every path and thread count sums the same way
     if threads:
         kwargs["cpu_max_num_threads"] = threads
