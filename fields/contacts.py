@@ -34,7 +34,7 @@ class ContactForces:
         return self.v_pred[c] + self.w_pred[c] * perp(r), self.v[c] + self.omega[c] * perp(r)
 
     @ti.func
-    def _pair_force(self, a, b, slot, y_eff, g_eff, beta, mu, dt, advance: ti.template()):
+    def _pair_force(self, a, b, slot, y_eff, g_eff, beta, mu, dt, advance):
         """The contact of elements a < b with its tangential history in hist[slot]:
         (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point);
         one contact point for both bodies. The history is read only where they touch."""
@@ -64,7 +64,7 @@ class ContactForces:
         return touch, f, h, lam, ramp, om2, hit, cp
 
     @ti.func
-    def _wall_force(self, i, w, dt, advance: ti.template()):
+    def _wall_force(self, i, w, dt, advance):
         """The contact of element i with wall w, as _pair_force (the wall: infinite radius and
         mass, R* = r, PHYSICS.md; m_n of the body alone)."""
         ri = self.radius[i] + self.coat[i]
@@ -89,7 +89,7 @@ class ContactForces:
         return touch, f, h, lam, ramp, om2, hit, cp
 
     @ti.func
-    def _forces_body(self, advance: ti.template(), newton: ti.template()):
+    def _forces_body(self, advance, newton: ti.template()):
         """One pass over every element's pairs and walls (`newton`: one thread, see _force_one)."""
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
         dt = self.dt[None]
@@ -103,23 +103,24 @@ class ContactForces:
         self.s_lo[j] += ti.Vector([cross(cp - self.pos[j], -f), lam, ramp, om2])
 
     @ti.func
-    def _cross_lower(self, j, own_start, y_eff, g_eff, beta, mu, dt):
+    def _cross_lower(self, j, own_start, y_eff, g_eff, beta, mu, dt, advance):
         """The threads path, before its Newton pass: element j's pairs with the elements below
         `own_start` (another thread's range, which evaluates them too, for its own side),
         added to j's lower sum first, as the serial pass adds them (lower partners ascending),
-        with the history in j's own slot."""
+        with the history in j's own slot (advanced and written back when `advance`)."""
         for k in range(self.nbr_start[j], self.nbr_start[j] + self.nbr_count[j]):
             i = self.nbr[k]
             if i >= own_start:
                 break
-            touch, f, h, lam, ramp, om2, _hit, cp = self._pair_force(i, j, k, y_eff, g_eff, beta, mu, dt, True)
+            touch, f, h, lam, ramp, om2, _hit, cp = self._pair_force(i, j, k, y_eff, g_eff, beta, mu, dt, advance)
             if touch:
                 self._partner_share(j, f, cp, lam, ramp, om2)
             if ti.static(self._history):
-                self.hist[k] = h   # zero where they do not touch
+                if advance != 0:
+                    self.hist[k] = h   # zero where they do not touch
 
     @ti.func
-    def _force_one(self, i, y_eff, g_eff, beta, mu, dt, advance: ti.template(), newton: ti.template(), own_end):
+    def _force_one(self, i, y_eff, g_eff, beta, mu, dt, advance, newton: ti.template(), own_end):
         """Element i's contact force, moment and step sums from its pairs and walls.
 
         The sums run in one order on every path, so every path gives the same bits: first
@@ -131,8 +132,8 @@ class ContactForces:
         complete before the partner's turn, as elements go in order) and keeps its history
         in its own slot (the canonical one); the partner skips the pair. A partner at or
         above `own_end` belongs to another thread, which evaluates the pair for its own side
-        (_cross_lower), so i writes nothing of it. With `advance` False (priming the forces
-        at t) the Mindlin history is read, not advanced, and nothing is counted.
+        (_cross_lower), so i writes nothing of it. With `advance` 0 (priming the forces at
+        t) the Mindlin history is read, not advanced, and nothing is counted.
         """
         lo_f, hi_f = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0])
         lo_s, hi_s = ti.Vector([0.0, 0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0, 0.0])   # moment, lam, ramp, om2
@@ -160,8 +161,9 @@ class ContactForces:
                 else:
                     lo_f += -f
                     lo_s += ti.Vector([cross(cp - self.pos[i], -f), lam, ramp, om2])
-            if ti.static(self._history and advance):
-                self.hist[k] = h            # zero where they do not touch
+            if ti.static(self._history):
+                if advance != 0:
+                    self.hist[k] = h        # zero where they do not touch
         if ti.static(self.n_walls > 0):
             for k in range(self.wall_count[i]):
                 w = self.wall_nbr[i, k]
@@ -172,10 +174,12 @@ class ContactForces:
                         guarded += 1
                     hi_f += f
                     hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
-                    if ti.static(self._history and advance):
-                        self.wall_hist[i, w] = h
-                elif ti.static(self._history and advance):
-                    self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+                    if ti.static(self._history):
+                        if advance != 0:
+                            self.wall_hist[i, w] = h
+                elif ti.static(self._history):
+                    if advance != 0:
+                        self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
         if ti.static(newton):
             lo_f, lo_s = self.f_lo[i], self.s_lo[i]
             self.f_lo[i] = ti.Vector([0.0, 0.0])
@@ -186,6 +190,6 @@ class ContactForces:
         self.lam_el[i] = s[1]
         self.ramp_el[i] = s[2]
         self.om2_el[i] = s[3]
-        if ti.static(advance):
+        if advance != 0:
             self.touch_el[i] = self.touch_el[i] + touching     # own slot: a store, not an atomic
             self.guard_el[i] = self.guard_el[i] + guarded

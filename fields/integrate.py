@@ -35,6 +35,16 @@ class Integrator:
             self.pos[e] = self._element_position(e)
 
     @ti.func
+    def _prime_one(self, c):
+        """Priming (World.prime), cluster c: its elements placed from its pose, and the force
+        pass's predicted velocities set to the current ones (the forces at t see them)."""
+        self._update_rotation(c)
+        for e in range(self.start[c], self.end[c]):
+            self.pos[e] = self._element_position(e)
+        self.v_pred[c] = self.v[c]
+        self.w_pred[c] = self.omega[c]
+
+    @ti.func
     def _kick_drift_one(self, c, dt, half_skin2):
         """Velocity Verlet first half of cluster c: v += dt/2 a, x += dt v, predicted
         v_{n+1} = v + dt/2 a; then its elements placed and checked against the skin.
@@ -91,15 +101,15 @@ class Integrator:
                 self.rebuild_needed[None] = 1     # a plain store: every writer writes 1
 
     @ti.func
-    def _gather_kick_drift_body(self, more):
-        """The gather and second half kick of this step, then (`more`: another step follows in
-        this launch) the next step's first half kick and drift, cluster by cluster: one pass
-        over the clusters' state instead of two."""
+    def _gather_kick_drift_body(self, kick, more):
+        """The gather and (`kick`) second half kick of this step, then (`more`: another step
+        follows in this launch) the next step's first half kick and drift, cluster by cluster:
+        one pass over the clusters' state instead of two."""
         dt = self.dt[None]
         half_skin2 = (0.5 * self.skin[None]) ** 2
         g = self.gravity[None]
         for c in range(self.n):
-            self._gather_one(c, dt, g, 1)
+            self._gather_one(c, dt, g, kick)
             if more:
                 if self._kick_drift_one(c, dt, half_skin2) != 0:
                     self.rebuild_needed[None] = 1

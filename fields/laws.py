@@ -23,7 +23,7 @@ class ContactLaw:
 
     @ti.func
     def force(self, delta, n, r_eff, inv_mn, inv_mt, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt,
-                 guard, guard_ramp, advance: ti.template()):
+                 guard, guard_ramp, advance):
         """Force on body i at one contact, its updated tangential history, and its explicit-step demand.
 
         Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
@@ -50,8 +50,9 @@ class ContactLaw:
         below 1 (workbench.run.Controls). `guard` and `guard_ramp` (<= 1) scale
         the dashpots and the ramp's slope down only where that failed (the
         last-resort guard); `guarded` says whether that changed the force.
-        With `advance` False (priming the forces at t) the Mindlin history is
-        used as it stands, without this step's increment.
+        With `advance` 0 (priming the forces at t) the Mindlin history is used as
+        it stands, without this step's increment (a value, not a template: the
+        stepping kernels prime in the same code as they step, World.prime).
         """
         vn = vr.dot(n)
         sqrt_rd = ti.sqrt(r_eff * delta)
@@ -89,7 +90,7 @@ class ContactLaw:
             h_new = ti.Vector([0.0, 0.0])
             if h_t != 0.0:
                 h_new = (hist.norm() if h_t > 0.0 else -hist.norm()) * t
-            if ti.static(advance):
+            if advance != 0:
                 vt_half = vr_half - vr_half.dot(n) * n
                 h_new += vt_half * dt
             kt = 8.0 * g_eff * sqrt_rd

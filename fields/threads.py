@@ -301,7 +301,7 @@ class ThreadedSteps:
             self.step_rebuild[s & 1] = 1   # a plain store: every writer writes 1
 
     @ti.kernel
-    def _steps_threads(self, n: ti.i32):
+    def _steps_threads(self, n: ti.i32, prime: ti.i32):
         T = ti.static(self.threads)
         dt = self.dt[None]
         half_skin2 = (0.5 * self.skin[None]) ** 2
@@ -317,7 +317,7 @@ class ThreadedSteps:
             tid = ti.atomic_add(self.worker_claim[None], 1)
             if tid < T:   # (Taichi's `and` does not short-circuit)
                 if self._meet(tid) == 1:
-                    self._work(tid, n, dt, half_skin2, g, y_eff, g_eff, beta, mu, ncell)
+                    self._work(tid, n, prime, dt, half_skin2, g, y_eff, g_eff, beta, mu, ncell)
 
     @ti.func
     def _meet(self, tid):
@@ -337,19 +337,27 @@ class ThreadedSteps:
         return ti.atomic_add(self.worker_go[None], 0)
 
     @ti.func
-    def _work(self, tid, n, dt, half_skin2, g, y_eff, g_eff, beta, mu, ncell):
-        """Worker tid's share of n steps: every phase on its ranges, barriers between."""
+    def _work(self, tid, n, prime, dt, half_skin2, g, y_eff, g_eff, beta, mu, ncell):
+        """Worker tid's share of n steps: every phase on its ranges, barriers between. With
+        `prime` 1 the priming (World.prime) goes first as step -1, in the same code: its
+        clusters' elements placed and their predicted velocities set to the current ones
+        instead of the kick and drift, a rebuild, the force pass with the history read, not
+        advanced (`step` 0), and the gather without a kick."""
         T = ti.static(self.threads)
         k = 1   # the meeting was barrier 1
         cell0, cell1 = tid * ncell // T, (tid + 1) * ncell // T
         kicked = 0   # this step's kick and drift already done, with the last step's gather
         ranged = 0   # the ranges changed at the end of the last step (after its rebuild)
         cross_end = 0   # own elements below cross_end have lower partners in another thread's range
-        for s in range(n):
+        for s in range(-prime, n):
+            step = ti.cast(s >= 0, ti.i32)   # 0 at the priming
             c0, c1 = self.part[tid], self.part[tid + 1]
             e0, e1 = self._first_element(c0), self._first_element(c1)
             l0, l1 = self.list_part[tid], self.list_part[tid + 1]
-            if kicked == 0:
+            if s < 0:
+                for c in range(c0, c1):
+                    self._prime_one(c)
+            elif kicked == 0:
                 for c in range(c0, c1):
                     self._kick_drift_step(c, s, dt, half_skin2)
             k = self._barrier(k, tid, AT_KICK)
@@ -358,6 +366,8 @@ class ThreadedSteps:
             rebuilt = ti.atomic_add(self.step_rebuild[s & 1], 0)
             if s == 0:
                 rebuilt |= ti.atomic_add(self.rebuild_needed[None], 0)
+            if s < 0:
+                rebuilt = 1
             if rebuilt != 0:
                 for over, phase, when in ti.static(self._rebuild_phases()):
                     go = 1
@@ -393,9 +403,9 @@ class ThreadedSteps:
                         self._copy_lower_histories(e, e0)
                     k = self._barrier(k, tid, AT_COPIES)   # before anyone's force pass writes a canonical slot
             for e in range(e0, cross_end):   # pairs with the thread below, first (lower sums)
-                self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt)
+                self._cross_lower(e, e0, y_eff, g_eff, beta, mu, dt, step)
             for e in range(e0, e1):
-                self._force_one(e, y_eff, g_eff, beta, mu, dt, True, True, e1)
+                self._force_one(e, y_eff, g_eff, beta, mu, dt, step, True, e1)
             # The gather, then (another step to go, the ranges unchanged) the next step's kick
             # and drift of the same clusters in the same pass. Only the clusters another
             # thread's force pass reads wait for the others' force passes to end (the split
@@ -405,7 +415,7 @@ class ThreadedSteps:
             if ti.static(self.split_barrier):
                 for c in range(c0, c1):
                     if self.shared[c] == 0:
-                        self._gather_one(c, dt, g, 1)
+                        self._gather_one(c, dt, g, step)
                         if kicked != 0:
                             self._kick_drift_step(c, s + 1, dt, half_skin2)
             self._await(k, tid, AT_FORCES)
@@ -417,7 +427,7 @@ class ThreadedSteps:
                 if ti.static(self.split_barrier):
                     late = self.shared[c]
                 if late != 0:
-                    self._gather_one(c, dt, g, 1)
+                    self._gather_one(c, dt, g, step)
                     if kicked != 0:
                         self._kick_drift_step(c, s + 1, dt, half_skin2)
             ranged = rebuilt

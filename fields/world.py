@@ -108,15 +108,23 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         self._gather_body(1)
 
     @ti.kernel
-    def _steps_serial(self, n: ti.i32):
-        """A chunk of steps in one launch on one thread (small beds: no launch overhead)."""
+    def _steps_serial(self, n: ti.i32, prime: ti.i32):
+        """A chunk of steps in one launch on one thread (small beds: no launch overhead). With
+        `prime` 1 it begins with the priming (World.prime) as its step -1, in the same code:
+        the elements placed, the lists built, the forces at t (the history read, not advanced)
+        and their gather, without a kick."""
         ti.loop_config(serialize=True)
-        for s in range(n):
-            if s == 0:
+        for s in range(-prime, n):
+            step = ti.cast(s >= 0, ti.i32)   # 0 at the priming
+            if s < 0:
+                for c in range(self.n):
+                    self._prime_one(c)
+                self.rebuild_needed[None] = 1
+            elif s == 0:
                 self._kick_drift_body()
             self._rebuild_body(True)
-            self._forces_body(True, True)
-            self._gather_kick_drift_body(s + 1 < n)
+            self._forces_body(step, True)
+            self._gather_kick_drift_body(step, step & ti.cast(s + 1 < n, ti.i32))
 
     # ------------------------------------------------------------------ driving
     def _check_overflow(self, flag: int | None = None) -> None:
@@ -158,24 +166,39 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             self._exact_copies()
 
     def prime(self) -> None:
-        """Place elements, build the neighbour list and compute the accelerations at t."""
-        self._place_elements()
-        self.rebuild()
-        self._predict_as_current()
-        self._forces(False)
-        self._gather(0)
+        """Place elements, build the neighbour list and compute the accelerations at t.
+
+        On the CPU the stepping kernel does it, as a chunk of no steps that begins with the
+        priming in its own rebuild and force pass: the priming's five kernels of their own took
+        0.9 s to translate and load at the start of the 3000-disk benchmark run (2-core AMD EPYC
+        VM; the whole run took 0.8 s less without them). The GPU's launches prime in those."""
+        if self.stepping == "launches":
+            self._place_elements()
+            self.rebuild()
+            self._predict_as_current()
+            self._forces(False)
+            self._gather(0)
+            self._copies_stale = False
+        else:
+            self._chunk(0, 1)
         self._primed = True
 
     def step(self, n_steps: int = 1) -> None:
         """Advance n_steps of velocity Verlet, rebuilding the neighbour list when needed."""
         if not self._primed:
             self.prime()
+        self._chunk(n_steps, 0)
+        self.steps_done += n_steps
+
+    def _chunk(self, n_steps: int, prime: int) -> None:
+        """n_steps steps in the stepping kernels (after the priming, `prime` 1 on the CPU), then
+        the chunk's read-outs; NeighbourOverflow if a list ran out of slots."""
         mode = self.stepping
         if mode == "serial":
-            self._steps_serial(n_steps)
+            self._steps_serial(n_steps, prime)
         elif mode == "threads":
             self.pin_workers()
-            self._steps_threads(n_steps)
+            self._steps_threads(n_steps, prime)
         else:
             if self._history and self._copies_stale:
                 self._exact_copies()
@@ -188,10 +211,9 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         overflow, go = self._end_chunk()
         if mode == "threads" and go != 1:   # the pool did not give every worker a thread: nothing
             self.thread_aborts += 1         # was done, so this chunk steps serially instead
-            self._steps_serial(n_steps)
+            self._steps_serial(n_steps, prime)
             overflow, _ = self._end_chunk()
         self._check_overflow(int(overflow))
-        self.steps_done += n_steps
 
     # ------------------------------------------------------------------ read-outs
     @property
