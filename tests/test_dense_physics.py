@@ -190,21 +190,29 @@ def test_tip_tip_contact_gets_its_steps(ti_cpu):
 FLOOR = 0.01   # a floor segment this high, so that a grain may start pressed into it inside the box
 
 
-def _resting_disk(tangential, vx=0.0, vy=0.0, overlap=2e-5, restitution=0.2, friction=0.5):
+# Each stepping path primes in its own code: the CPU's serial and threaded kernels as a step -1
+# of their chunk, the launches in kernels of their own (World.prime).
+PATHS = ["serial", "threads", "launches"]
+
+
+def _resting_disk(tangential, vx=0.0, vy=0.0, overlap=2e-5, restitution=0.2, friction=0.5, stepping="auto"):
     r = 2.5e-3
     tree = explicit_tree([[0.05, FLOOR + r - overlap]], [[vx, vy]], radius=r, young=6.5e6,
                          restitution=restitution, friction=friction, gravity=(0.0, -9.81), walls=[],
                          contact={"tangential": tangential})
     tree["container"]["segments"] = [[0.0, FLOOR, 0.1, FLOOR]]
+    tree["engine"] = {"stepping": stepping}
     run = make_run(tree)
     run.start()
+    assert stepping == "auto" or run.world.stepping == stepping
     return run, r
 
 
-def test_prime_damps_with_the_current_velocity(ti_cpu):
+@pytest.mark.parametrize("stepping", PATHS)
+def test_prime_damps_with_the_current_velocity(ti_cpu, stepping):
     """Forces at t = 0 of a disk pressed into the floor and moving down: Hertz + Tsuji damping at v, not 0."""
     overlap, vy = 2e-5, -0.05
-    run, r = _resting_disk("mindlin", vy=vy, overlap=overlap)
+    run, r = _resting_disk("mindlin", vy=vy, overlap=overlap, stepping=stepping)
     m = run.bed.topology.cluster_mass[0]
     y_eff = physics.effective_young(6.5e6, 0.25, 6.5e6, 0.25)
     beta = physics.beta_of_restitution(0.2)
@@ -216,10 +224,11 @@ def test_prime_damps_with_the_current_velocity(ti_cpu):
     assert acc[1] == pytest.approx(want, rel=1e-9), f"a_y at t = 0: {acc[1]:.6g}, expected {want:.6g} m/s^2"
 
 
-def test_prime_adds_no_mindlin_increment(ti_cpu):
+@pytest.mark.parametrize("stepping", PATHS)
+def test_prime_adds_no_mindlin_increment(ti_cpu, stepping):
     """A disk sliding on the floor from t = 0: the history is 0 after priming, v_t,1/2 dt after one step."""
     vx = 0.01
-    run, _ = _resting_disk("mindlin", vx=vx)
+    run, _ = _resting_disk("mindlin", vx=vx, stepping=stepping)
     w = run.world
     assert np.allclose(w.wall_hist.to_numpy(), 0.0), "priming must not add a tangential increment"
     # at t = 0 only the tangential dashpot acts, -gamma_t v_t with the contact point's m_t
