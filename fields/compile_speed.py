@@ -10,8 +10,17 @@ World), and formatting them took 0.73 s of a 3.0 s start of the 3000-disk
 benchmark run (4413 distinct of 20 318 calls; measured on the 2-core AMD EPYC
 VM). memoize_source_positions() keeps each excerpt once formatted: the text is
 a function of the node's position and its function's source alone, so it is the
-same string Taichi would have made. Applied only to the Taichi version the
-project pins (the method is private and may change).
+same string Taichi would have made.
+
+It also keeps each function's source lines once read: Taichi reads them anew
+(inspect.getsourcelines, which tokenizes the file's lines to find the block)
+each time it translates a function, in every kernel that inlines it: 380 reads
+took 0.17 s of the 0.80 s the same run spent translating kernels (session 9,
+with the test suite running beside it). A function object's source is the
+same all process long, so the memo returns the lines Taichi would have read.
+
+Applied only to the Taichi version the project pins (the methods are private
+and may change).
 """
 
 PATCHED_VERSION = (1, 7)
@@ -27,9 +36,13 @@ OFFLINE_CACHE_BYTES = 1 << 30
 
 
 def memoize_source_positions() -> bool:
-    """Memoize Taichi's per-node source excerpts; True when applied (idempotent)."""
+    """Memoize Taichi's per-node source excerpts and its functions' source lines; True when
+    applied (idempotent)."""
     import taichi as ti
     from taichi.lang.ast import ast_transformer_utils as utils
+
+    if tuple(ti.__version__[:2]) == PATCHED_VERSION:
+        _memoize_function_sources()
 
     ctx = getattr(utils, "ASTTransformerContext", None)
     original = getattr(ctx, "get_pos_info", None)
@@ -53,3 +66,26 @@ def memoize_source_positions() -> bool:
     get_pos_info.original = original
     ctx.get_pos_info = get_pos_info
     return True
+
+
+def _memoize_function_sources() -> None:
+    """kernel_impl's getsourcelines, memoized by function object (idempotent)."""
+    from taichi.lang import kernel_impl
+
+    original = getattr(kernel_impl, "getsourcelines", None)
+    if original is None or getattr(original, "memoized", False):
+        return
+    sources: dict = {}
+
+    def getsourcelines(obj):
+        try:
+            found = sources.get(obj)
+        except TypeError:   # an unhashable object: read it as Taichi does
+            return original(obj)
+        if found is None:
+            found = sources[obj] = original(obj)
+        return list(found[0]), found[1]
+
+    getsourcelines.memoized = True
+    getsourcelines.original = original
+    kernel_impl.getsourcelines = getsourcelines

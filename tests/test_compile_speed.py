@@ -30,3 +30,17 @@ def test_memoized_excerpts_equal_taichis(ti_cpu):
         ASTTransformerContext.get_pos_info = memo
     assert "undefined_name" in plain and "^" in plain and "test_compile_speed.py" in plain, plain
     assert first == plain and again == plain
+
+
+def test_memoized_function_sources_equal_taichis(ti_cpu):
+    from taichi.lang import kernel_impl
+    from taichi.lang._wrap_inspect import getsourcelines
+    memo = kernel_impl.getsourcelines
+    assert getattr(memo, "memoized", False), "the test fixture applies memoize_source_positions()"
+    for func in (_compile_error, test_memoized_excerpts_equal_taichis):
+        first, again = memo(func), memo(func)   # the second from the memo
+        lines, start = getsourcelines(func)
+        assert first == again == (lines, start)
+        assert lines[0].lstrip().startswith("def ") and start > 1
+    first[0].append("# a caller's change to the list it got")
+    assert memo(_compile_error) == getsourcelines(_compile_error), "the memo hands out copies"
