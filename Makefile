@@ -31,7 +31,7 @@ demo: install system-deps
 	$(VENV)/bin/workbench run presets/demo.yaml --out outputs/demo
 
 test: install system-test-deps
-	$(VENV)/bin/python -m pytest -q tests
+	$(VENV)/bin/python -m pytest -q --durations=15 tests
 
 bench: install
 	$(VENV)/bin/workbench bench
