@@ -169,9 +169,10 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         """Place elements, build the neighbour list and compute the accelerations at t.
 
         On the CPU the stepping kernel does it, as a chunk of no steps that begins with the
-        priming in its own rebuild and force pass: the priming's five kernels of their own took
-        0.9 s to translate and load at the start of the 3000-disk benchmark run (2-core AMD EPYC
-        VM; the whole run took 0.8 s less without them). The GPU's launches prime in those."""
+        priming in its own rebuild and force pass: the priming's own kernels (six, with the
+        history copies) took 0.84 s to translate and load at the start of the 3000-disk
+        benchmark run (2-core AMD EPYC VM; the whole run took about 0.8 s less without them).
+        The GPU's launches prime in those."""
         if self.stepping == "launches":
             self._place_elements()
             self.rebuild()
