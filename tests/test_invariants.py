@@ -72,6 +72,20 @@ def _run_gas(precision="f64", duration=0.2, chunk=20):
     return np.array(samples), n_pair, n_wall
 
 
+def test_set_state_and_coats_name_a_wrong_shape(ti_cpu):
+    """The bulk uploads check their arrays' shapes first (a mis-sized array would be read past
+    its end by the copy kernel) and say which array is wrong; the state is left as it was."""
+    run = make_run(_gas_tree())
+    w, bed = run.world, run.bed
+    before = w.state()
+    with pytest.raises(ValueError, match=r"set_state: velocity has shape \(39, 2\), expected \(40, 2\)"):
+        w.set_state(bed.position, bed.angle, bed.velocity[:-1], bed.omega)
+    with pytest.raises(ValueError, match=r"set_coats: coat has shape \(41,\), expected \(40,\)"):
+        w.set_coats(np.zeros(41))
+    after = w.state()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
 def test_elastic_gas_conserves_kinetic_energy(ti_cpu):
     dev, n_pair, n_wall = _run_gas("f64")
     assert n_pair >= 100, f"expected at least 100 grain-grain collisions in 0.2 s, got {n_pair}"
