@@ -70,15 +70,21 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         states = save_states(a.elements, a.every, a.until, Path(tmp), a.shape)
         tree = bed_tree(a.elements, 6.5e6, "f64", a.threads, shape=a.shape)
-        worlds = {"A": start_run(tree).world}   # (starts Taichi; B's world shares it)
+        def switch(name: str):
+            """Set build `name`'s switches on its world before its start compiles the kernels."""
+            def before(w) -> None:
+                if w.stepping != "threads" and any(key in THREADS_ONLY for key in builds[name]):
+                    sys.exit(f"ab_threads: build {name} steps by {w.stepping}, not threads (threads = {a.threads})")
+                for key, value in builds[name].items():
+                    setattr(w, key, value)
+            return before
+
+        worlds = {"A": start_run(tree, before=switch("A")).world}   # (starts Taichi; B's world shares it)
         second = Run(preset.from_tree(tree, "<ab_threads B>"), None, arch="cpu")
+        switch("B")(second.world)
         second.start()
         worlds["B"] = second.world
-        for name, w in worlds.items():
-            if w.stepping != "threads" and any(key in THREADS_ONLY for key in builds[name]):
-                sys.exit(f"ab_threads: build {name} steps by {w.stepping}, not threads (threads = {a.threads})")
-            for key, value in builds[name].items():
-                setattr(w, key, value)
+        for w in worlds.values():
             w.pin_workers()
         rows = []
         for path in states:

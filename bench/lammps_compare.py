@@ -164,10 +164,14 @@ def realised_restitution(case: str, before: np.ndarray, after: np.ndarray) -> fl
 
 # --------------------------------------------------------------------------- workbench
 
-def start_run(tree: dict) -> Run:
-    """Start Taichi (CPU backend, the tree's precision and threads) and a started Run of `tree`."""
+def start_run(tree: dict, before=None) -> Run:
+    """Start Taichi (CPU backend, the tree's precision and threads) and a started Run of `tree`;
+    `before(world)` first, where given (a build switch must be set before the stepping kernels
+    compile, and the start's priming compiles them)."""
     start_taichi("cpu", tree["precision"], tree["threads"])
     run = Run(preset.from_tree(tree, f"<lammps_compare {tree['name']}>"), None, arch="cpu")
+    if before is not None:
+        before(run.world)
     run.start()
     return run
 

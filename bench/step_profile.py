@@ -79,9 +79,9 @@ def profile(elements: int, threads: int, states: list[str], steps: int, repeats:
     """ms a step of the default path from each state on `threads` threads, and (one thread)
     the pieces; `spins`: each thread's spins a step at each barrier site too."""
     from fields.threads import SITES
-    run = start_run(bed_tree(elements, 6.5e6, "f64", threads))
+    run = start_run(bed_tree(elements, 6.5e6, "f64", threads),
+                    before=lambda w: setattr(w, "count_spins", spins and w.stepping == "threads"))
     w = run.world
-    w.count_spins = spins and w.stepping == "threads"
     rows = []
     for path in states:
         data = dict(np.load(path))
