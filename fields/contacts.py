@@ -98,9 +98,13 @@ class ContactForces:
 
     @ti.func
     def _partner_share(self, j, f, cp, lam, ramp, om2):
-        """Add the pair's share to element j's lower sum (f_lo, s_lo): -f at the contact point cp."""
-        self.f_lo[j] += -f
-        self.s_lo[j] += ti.Vector([cross(cp - self.pos[j], -f), lam, ramp, om2])
+        """Add the pair's share to element j's lower sum (f_lo, s_lo): -f at the contact point cp.
+
+        A load and a store, not +=: in the threads' kernel, a parallel loop, Taichi compiles a
+        += on a field to an atomic (a compare-and-swap loop for each f64 component), and only
+        one thread ever writes j's sums (threads.py: j is in its own range)."""
+        self.f_lo[j] = self.f_lo[j] - f
+        self.s_lo[j] = self.s_lo[j] + ti.Vector([cross(cp - self.pos[j], -f), lam, ramp, om2])
 
     @ti.func
     def _cross_lower(self, j, own_start, y_eff, g_eff, beta, mu, dt, advance):
