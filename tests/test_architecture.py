@@ -163,3 +163,26 @@ def test_every_cli_option_has_help_and_version_prints():
     assert not missing, missing
     out = subprocess.run([sys.executable, "-m", "workbench", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and re.match(r"workbench \d+\.\d+", out.stdout)
+
+
+# The += on a field that may stay: reductions whose atomics are the point (reduce.py), a counter
+# bumped once a rebuild, and the spin-count instrument (compiled only when asked for).
+FIELD_AUGMENTED_ASSIGNMENTS = {("grid.py", "rebuild_count"), ("grid.py", "relayout_count"),
+                               ("reduce.py", "e_trans"), ("reduce.py", "e_rot"),
+                               ("threads.py", "barrier_spins")}
+
+
+def test_no_field_augmented_assignment_in_the_stepping_code():
+    """In a parallel loop (the threads' kernel is one) Taichi compiles `field[i] += x` to an
+    atomic, a compare-and-swap loop for each f64 component: one such line in the pair pass made
+    the threaded kernel 14-18 % slower on one thread than the serial one. Writes a single thread
+    owns are a load and a store instead; this lists every `self.<field>[...] op= ...` in fields/."""
+    found = set()
+    for path in sorted((ROOT / "fields").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.AugAssign) and isinstance(node.target, ast.Subscript):
+                base = node.target.value
+                if isinstance(base, ast.Attribute) and isinstance(base.value, ast.Name) and base.value.id == "self":
+                    found.add((path.name, base.attr))
+    assert found == FIELD_AUGMENTED_ASSIGNMENTS, (
+        f"new: {sorted(found - FIELD_AUGMENTED_ASSIGNMENTS)}; gone: {sorted(FIELD_AUGMENTED_ASSIGNMENTS - found)}")
