@@ -22,10 +22,13 @@ from .geometry import both, cross, perp
 
 class ContactForces:
     @ti.func
-    def _inv_point_mass(self, c, cp, d):
-        """1/m + (r x d)^2 / I: inverse mass of body c for motion of its point cp along unit d."""
-        rd = cross(cp - self.x[c], d)
-        return self.inv_mass[c] + rd * rd * self.inv_inertia[c]
+    def _inv_point_masses(self, c, cp, n):
+        """1/m + (r x d)^2 / I for d = n and d = t = perp(n): inverse masses of body c for
+        motion of its point cp along the contact's normal and tangent (one call for both: each
+        call of a ti.func is translated and compiled anew, and the start pays for each)."""
+        r = cp - self.x[c]
+        rn, rt = cross(r, n), cross(r, perp(n))
+        return self.inv_mass[c] + rn * rn * self.inv_inertia[c], self.inv_mass[c] + rt * rt * self.inv_inertia[c]
 
     @ti.func
     def _velocity_at(self, c, p):
@@ -53,9 +56,9 @@ class ContactForces:
             cp = self.pos[a] - (ra - 0.5 * delta) * n
             va, va_h = self._velocity_at(ca, cp)
             vb, vb_h = self._velocity_at(cb, cp)
-            t = perp(n)
-            inv_mn = self._inv_point_mass(ca, cp, n) + self._inv_point_mass(cb, cp, n)
-            inv_mt = self._inv_point_mass(ca, cp, t) + self._inv_point_mass(cb, cp, t)
+            an, at = self._inv_point_masses(ca, cp, n)
+            bn, bt = self._inv_point_masses(cb, cp, n)
+            inv_mn, inv_mt = an + bn, at + bt
             guard, guard_ramp = self.law.guards(dt, ti.max(self.lam_prev[ca], self.lam_prev[cb]),
                                                 ti.max(self.ramp_prev[ca], self.ramp_prev[cb]))
             f, h, lam, ramp, om2, hit = self.law.force(
@@ -80,8 +83,7 @@ class ContactForces:
             n = d * (1.0 / l)
             cp = self.pos[i] - (ri - 0.5 * delta) * n
             vi, vi_h = self._velocity_at(c, cp)
-            inv_mn = self._inv_point_mass(c, cp, n)
-            inv_mt = self._inv_point_mass(c, cp, perp(n))
+            inv_mn, inv_mt = self._inv_point_masses(c, cp, n)
             guard, guard_ramp = self.law.guards(dt, self.lam_prev[c], self.ramp_prev[c])
             f, h, lam, ramp, om2, hit = self.law.force(
                 delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w], self.wall_g[w],

@@ -412,24 +412,20 @@ class ThreadedSteps:
             # barrier); the rest go at once.
             self._arrive(k)
             kicked = ti.cast(s + 1 < n, ti.i32) & ti.cast(rebuilt == 0, ti.i32)
-            if ti.static(self.split_barrier):
+            for late in range(2):   # 0: the clusters no other thread's force pass reads, at once;
+                if late == 1:       # 1: the rest, after the wait (one loop: one copy to compile)
+                    self._await(k, tid, AT_FORCES)
+                    k += 1
+                    if tid == 0:   # every thread has read step s's flag; no kick of step s + 2 comes
+                        self.step_rebuild[s & 1] = 0   # before thread 0 reaches step s + 1's first barrier
                 for c in range(c0, c1):
-                    if self.shared[c] == 0:
+                    waits = 1   # this cluster waits for the others' force passes
+                    if ti.static(self.split_barrier):
+                        waits = self.shared[c]
+                    if waits == late:
                         self._gather_one(c, dt, g, step)
                         if kicked != 0:
                             self._kick_drift_step(c, s + 1, dt, half_skin2)
-            self._await(k, tid, AT_FORCES)
-            k += 1
-            if tid == 0:   # every thread has read step s's flag; no kick of step s + 2 comes
-                self.step_rebuild[s & 1] = 0   # before thread 0 reaches step s + 1's first barrier
-            for c in range(c0, c1):
-                late = 1   # this cluster waited for the others' force passes
-                if ti.static(self.split_barrier):
-                    late = self.shared[c]
-                if late != 0:
-                    self._gather_one(c, dt, g, step)
-                    if kicked != 0:
-                        self._kick_drift_step(c, s + 1, dt, half_skin2)
             ranged = rebuilt
             if rebuilt != 0:   # the ranges changed: the next kick may touch a cluster
                 k = self._barrier(k, tid, AT_RANGES)   # another thread gathered just now
