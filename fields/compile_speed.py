@@ -19,9 +19,18 @@ took 0.17 s of the 0.80 s the same run spent translating kernels (session 9,
 with the test suite running beside it). A function object's source is the
 same all process long, so the memo returns the lines Taichi would have read.
 
+The excerpts' formatting itself, done once for each distinct node, wraps each
+code line and caret line with textwrap. Those lines are short plain text, for
+which TextWrapper.wrap returns the line without its trailing spaces (or nothing
+for a blank one); `ShortLineWrapper` says so at once and hands anything else to
+TextWrapper. The 3000-disk benchmark run's start formatted 4465 excerpts in
+0.128-0.133 s with TextWrapper, 0.077-0.082 s with it (two runs each, session 10).
+
 Applied only to the Taichi version the project pins (the methods are private
 and may change).
 """
+
+from textwrap import TextWrapper
 
 PATCHED_VERSION = (1, 7)
 
@@ -33,6 +42,25 @@ PATCHED_VERSION = (1, 7)
 # and compiled again, 21.2 s in the run against 7.4 s once cached (2-core AMD EPYC VM, 2026-12-22).
 # Passed to ti.init by workbench.session and the test fixtures.
 OFFLINE_CACHE_BYTES = 1 << 30
+
+
+_PLAIN = frozenset(" !\"#$%&'()*+,-./0123456789:;<=>?@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_`"
+                   "abcdefghijklmnopqrstuvwxyz{|}~")
+
+
+class ShortLineWrapper(TextWrapper):
+    """TextWrapper, with the answer for a line no longer than the width written down: printable
+    ASCII and spaces only (no tabs or other whitespace to expand or replace) can be broken
+    nowhere, so wrap() keeps its leading spaces and drops its trailing ones, and returns
+    nothing for a blank line. Anything else goes to TextWrapper (tests/test_compile_speed.py
+    compares the two)."""
+
+    def wrap(self, text):
+        if len(text) <= self.width and not self.initial_indent and not self.subsequent_indent \
+                and _PLAIN.issuperset(text):
+            line = text.rstrip(" ")
+            return [line] if line else []
+        return super().wrap(text)
 
 
 def memoize_source_positions() -> bool:
@@ -65,6 +93,8 @@ def memoize_source_positions() -> bool:
     get_pos_info.memoized = True
     get_pos_info.original = original
     ctx.get_pos_info = get_pos_info
+    if getattr(utils, "TextWrapper", None) is TextWrapper:   # the excerpts' wrapper (get_pos_info)
+        utils.TextWrapper = ShortLineWrapper
     return True
 
 

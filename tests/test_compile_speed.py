@@ -44,3 +44,30 @@ def test_memoized_function_sources_equal_taichis(ti_cpu):
         assert lines[0].lstrip().startswith("def ") and start > 1
     first[0].append("# a caller's change to the list it got")
     assert memo(_compile_error) == getsourcelines(_compile_error), "the memo hands out copies"
+
+
+def test_short_line_wrapper_wraps_as_textwrap_does():
+    """Every source line of the project, a caret line under each of its words, and the edge
+    cases: ShortLineWrapper's shortcut gives TextWrapper's own lines (or hands over to it)."""
+    import random
+    from pathlib import Path
+    from textwrap import TextWrapper
+
+    from fields.compile_speed import ShortLineWrapper
+    plain, short = TextWrapper(width=80), ShortLineWrapper(width=80)
+    root = Path(__file__).parents[1]
+    lines = [ln for d in ("fields", "workbench", "tests") for f in sorted((root / d).rglob("*.py"))
+             for ln in f.read_text().splitlines()]
+    rng = random.Random(0)
+    cases = ["", " ", " " * 80, " " * 81, "x", "  x  ", " " * 79 + "^", "a" * 80, "a" * 81, "a-b " * 25,
+             "\tx = 1", "x\ty", "x\u00a0y", "naïve", "x\ny", "  a  b   c  "]
+    for ln in lines:
+        cases.append(ln)
+        a = rng.randrange(len(ln) + 1)
+        b = rng.randrange(a, len(ln) + 1)
+        cases.append(" " * a + "^" * (b - a) + " " * (len(ln) - b))   # the excerpt's caret line
+    shortcut = 0
+    for text in cases:
+        assert short.wrap(text) == plain.wrap(text), repr(text)
+        shortcut += len(text) <= 80 and text.isascii() and text.isprintable()
+    assert shortcut > len(cases) // 2, "most lines take the shortcut"
