@@ -47,7 +47,7 @@ def test_memoized_function_sources_equal_taichis(ti_cpu):
 
 
 def test_short_line_wrapper_wraps_as_textwrap_does():
-    """Every source line of the project, a caret line under each of its words, and the edge
+    """Every source line of the project, a caret line under a random span of each, and the edge
     cases: ShortLineWrapper's shortcut gives TextWrapper's own lines (or hands over to it)."""
     import random
     from pathlib import Path
