@@ -99,8 +99,9 @@ def _angles(g: Grains, rng, n) -> np.ndarray:
 
 def _lattice(g: Grains, i: int, shapes, p: Preset, y_base: float, clearance: float) -> np.ndarray:
     W, H = p.container.width, p.container.height
-    ex = max(_extent(s, g.angle)[0] for s in shapes) + clearance
-    ey = max(_extent(s, g.angle)[1] for s in shapes) + clearance
+    extents = [_extent(s, g.angle) for s in shapes]
+    ex = max(e[0] for e in extents) + clearance
+    ey = max(e[1] for e in extents) + clearance
     gap = 0.1 * min(ex, ey)
     sx, sy = g.spacing if g.spacing is not None else (ex + gap, ey + gap)
     if sx < ex or sy < ey:
@@ -285,7 +286,7 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
     pos_l, ang_l, vel_l, om_l, grp_l, shapes_all, outlines, scales = [], [], [], [], [], [], [], []
     y_base = 0.0
     for i, (g, shapes) in enumerate(zip(p.grains, group_shapes)):
-        clearance = 2.0 * ratio * max(float(np.max(s.radii)) for s in shapes)
+        clearance = 2.0 * ratio * float(np.max(np.concatenate([s.radii for s in shapes])))
         if i in files:    # the finished run's state, exactly
             f = files[i]
             pos_l.append(f["position"]), ang_l.append(f["angle"]), vel_l.append(f["velocity"])
@@ -321,7 +322,8 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
     counts = np.array([s.n_elements for s in shapes_all])
     end = np.cumsum(counts)
     start = end - counts
-    offsets = np.concatenate([np.stack([s.offsets, np.zeros_like(s.offsets)], axis=1) for s in shapes_all])
+    along = np.concatenate([s.offsets for s in shapes_all])   # each element's offset on its grain's axis
+    offsets = np.stack([along, np.zeros_like(along)], axis=1)
     topo = Topology(
         cluster_start=start, cluster_end=end,
         cluster_mass=np.array([s.mass for s in shapes_all]),

@@ -46,6 +46,8 @@ class GrainShape:
     @property
     def bounding_radius(self) -> float:
         """Radius of the smallest circle about the mass centre holding every element, m."""
+        if len(self.radii) == 1:   # a disk (the same sum without NumPy's reduction, 27 000 times a bed)
+            return abs(float(self.offsets[0])) + float(self.radii[0])
         return float(np.max(np.abs(self.offsets) + self.radii))
 
     @property
