@@ -46,7 +46,7 @@ class GrainShape:
     @property
     def bounding_radius(self) -> float:
         """Radius of the smallest circle about the mass centre holding every element, m."""
-        if len(self.radii) == 1:   # a disk (the same sum without NumPy's reduction, 27 000 times a bed)
+        if len(self.radii) == 1:   # a disk: the same sum without a NumPy reduction (once a grain at a bed's build)
             return abs(float(self.offsets[0])) + float(self.radii[0])
         return float(np.max(np.abs(self.offsets) + self.radii))
 
