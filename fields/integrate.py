@@ -28,19 +28,22 @@ class Integrator:
         return p
 
     @ti.func
+    def _place_one(self, c):
+        """Cluster c's elements placed from its pose (its rotation updated first)."""
+        self._update_rotation(c)
+        for e in range(self.start[c], self.end[c]):
+            self.pos[e] = self._element_position(e)
+
+    @ti.func
     def _place_body(self):
         for c in range(self.n):
-            self._update_rotation(c)
-        for e in range(self.m):
-            self.pos[e] = self._element_position(e)
+            self._place_one(c)
 
     @ti.func
     def _prime_one(self, c):
         """Priming (World.prime), cluster c: its elements placed from its pose, and the force
         pass's predicted velocities set to the current ones (the forces at t see them)."""
-        self._update_rotation(c)
-        for e in range(self.start[c], self.end[c]):
-            self.pos[e] = self._element_position(e)
+        self._place_one(c)
         self.v_pred[c] = self.v[c]
         self.w_pred[c] = self.omega[c]
 

@@ -88,11 +88,10 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             self._copy_lower_histories(e, e)
 
     @ti.kernel
-    def _predict_as_current(self):
-        """Priming evaluates the forces at t: the damping then sees the current velocities."""
+    def _prime_clusters(self):
+        """The launches' priming before their rebuild: every cluster's _prime_one."""
         for c in range(self.n):
-            self.v_pred[c] = self.v[c]
-            self.w_pred[c] = self.omega[c]
+            self._prime_one(c)
 
     @ti.kernel
     def _gather(self, kick: ti.i32):
@@ -174,9 +173,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         benchmark run (2-core AMD EPYC VM; the whole run took about 0.8 s less without them).
         The GPU's launches prime in those."""
         if self.stepping == "launches":
-            self._place_elements()
+            self._prime_clusters()
             self.rebuild()
-            self._predict_as_current()
             self._forces(False)
             self._gather(0)
             self._copies_stale = False
