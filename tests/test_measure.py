@@ -5,6 +5,10 @@
   paper's centre rule (whole areas of grains whose centre lies inside); a hex
   packing gives pi / (2 sqrt 3) = 0.9069.
 - workbench.measure.coordination: distinct grains, not element pairs.
+- workbench.measure.areas_in_rectangles: a few rectangles (every grain a candidate) and
+  many (candidates from sorted centres) give the same bits.
+- workbench.measure.unique_rows: the same rows, first occurrences and inverse as
+  np.unique(axis=0), on rows with many repeats.
 - max_overlap_ratio: (r_i + r_j - l) / min(r_i, r_j) of the real radii (walls: (r - l) / r)
   for grains placed at known overlaps, in the engine and in the run's time series.
 - workbench.measure.SteadyCriterion (the release and packed criteria): which measurements
@@ -24,7 +28,8 @@ import pytest
 from helpers import circle_rect_area, collision_reference, explicit_tree, make_run, run_to_files
 from workbench import physics, preset, shapes
 from workbench.bed import auto_window, build_bed
-from workbench.measure import SteadyCriterion, coordination, packing_fraction
+from workbench.measure import (GrainOutlines, SteadyCriterion, areas_in_rectangles, coordination,
+                               packing_fraction, unique_rows)
 
 GLASS_RHO, GLASS_NU, G = 2600.0, 0.25, 9.81
 
@@ -154,6 +159,39 @@ def test_coordination_counts_grains_not_element_pairs():
     assert coordination(mixed, cluster, 3) == pytest.approx(4.0 / 3.0), \
         "grain pairs {0-1, 0-2}: coordination 2 x 2 / 3 (walls excluded)"
     assert coordination(np.zeros((0, 2), dtype=int), cluster, 3) == 0.0
+
+
+def test_areas_in_rectangles_few_and_many_agree():
+    rng = np.random.default_rng(5)
+    n = 400
+    phi = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+    circle = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    ellipse = np.stack([3.0 * np.cos(phi), np.sin(phi)], axis=1)
+    index = rng.integers(0, 2, n)
+    scale = rng.uniform(1e-3, 2e-3, n)
+    outlines = GrainOutlines([circle, ellipse], index, scale,
+                             np.where(index == 0, 1.0, 3.0) * np.pi * scale ** 2 * 0.99839)
+    position, angle = rng.uniform(0.0, 0.1, (n, 2)), rng.uniform(0.0, np.pi, n)
+    x0, y0 = rng.uniform(-0.01, 0.08, 12), rng.uniform(-0.01, 0.08, 12)
+    rects = np.stack([x0, y0, x0 + rng.uniform(0.0, 0.05, 12), y0 + rng.uniform(0.0, 0.05, 12)], axis=1)
+    many = areas_in_rectangles(outlines, position, angle, rects)
+    few = np.concatenate([areas_in_rectangles(outlines, position, angle, r[None]) for r in rects])
+    assert np.array_equal(few, many)
+    assert np.count_nonzero(many) >= 10, "the rectangles hold grains, whole and cut"
+
+
+def test_unique_rows_is_np_unique_axis_0():
+    rng = np.random.default_rng(3)
+    values = np.array([-1.5, -0.0, 0.0, 1e-300, 0.25, 7.0])   # -0.0 == 0.0, as np.unique has it
+    for n, cols in ((1, 1), (7, 2), (500, 5), (4000, 3)):
+        rows = values[rng.integers(0, len(values), size=(n, cols))]
+        want = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+        got = unique_rows(rows)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]), (n, cols)
+        assert np.array_equal(got[2], want[2].reshape(-1)), (n, cols)
+        assert np.array_equal(got[0][got[2]], rows), "the inverse rebuilds the rows"
+    empty = unique_rows(np.zeros((0, 5)))
+    assert [len(a) for a in empty] == [0, 0, 0]
 
 
 def test_coordination_of_engine_contacts(ti_cpu):

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import physics
-from .measure import GrainOutlines, areas_in_rectangles, outline_reach
+from .measure import GrainOutlines, areas_in_rectangles, outline_reach, unique_rows
 from .shapes import outline_polygon, union_integrals
 
 DEFAULT_MARGIN = 2.0      # default window: grain sizes clear of the walls and the free surface
@@ -191,7 +191,7 @@ def _outlines(shape, axes, area, start, end, offset, radius):
         off = np.where(pad, 0.0, offset[idx, 0])
         rad = np.where(pad, 0.0, radius[idx])
         rows = np.concatenate([axes[ells], area[ells, None], counts[:, None], off, rad], axis=1)
-        uniq, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+        uniq, first, inverse = unique_rows(rows)
         for u in range(len(uniq)):
             c = int(ells[first[u]])
             a, b = axes[c]
