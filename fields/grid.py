@@ -39,6 +39,14 @@ import taichi as ti
 
 from .geometry import both
 
+# NOTE_COPIES: a list's copy loops have an exit that never happens (an element id below 0).
+# LLVM cannot rule it out, so it does not vectorize them. Taichi 1.7 runs LLVM's optimizer over
+# every kernel at every process start, from its offline cache too, and the vectorized copies
+# were dear to build: a test kernel of one such loop loaded in 0.095 s, 0.046 s with the exit;
+# with the four here the threads' kernel of the 27 000-disk benchmark bed loaded in 0.70-0.72 s
+# instead of 0.82-0.85, the serial one (with 200 steps) in 0.27 s instead of 0.37. For lists of 5
+# to 10 entries the vector loops gained nothing: the steps and rebuilds timed the same, with the
+# same bits (2-core AMD EPYC VM, session 11; bench/README.md).
 LIST_SLACK = 4   # spare slots after each element's list at a re-layout (fewer where that passes max_neighbours)
 
 
@@ -164,7 +172,10 @@ class NeighbourGrid:
         """Element i's staging row into its slots of the packed lists."""
         s = self.nbr_start[i]
         for r in range(self.nbr_count[i]):
-            self.nbr[s + r] = self.new_nbr[i, r]
+            j = self.new_nbr[i, r]
+            if j < 0:   # never: an exit LLVM cannot rule out, so it does not vectorize (NOTE_COPIES)
+                break
+            self.nbr[s + r] = j
             if ti.static(self._history):
                 self.hist[s + r] = self.new_hist[i, r]
 
@@ -175,7 +186,10 @@ class NeighbourGrid:
         if self.new_count[i] < 0:
             s, c = self.nbr_start[i], self.nbr_count[i]
             for r in range(c):
-                self.new_nbr[i, r] = self.nbr[s + r]
+                j = self.nbr[s + r]
+                if j < 0:   # never (NOTE_COPIES)
+                    break
+                self.new_nbr[i, r] = j
                 if ti.static(self._history):
                     self.new_hist[i, r] = self.hist[s + r]
             self.new_count[i] = c
@@ -303,6 +317,8 @@ class NeighbourGrid:
         if fits:
             s = self.nbr_start[i]
             for r in range(cnt):
+                if row[r] < 0:   # never (NOTE_COPIES)
+                    break
                 self.nbr[s + r] = row[r]
                 if ti.static(self._history):
                     self.hist[s + r] = ti.Vector([row_h[r, 0], row_h[r, 1]])
@@ -310,6 +326,8 @@ class NeighbourGrid:
             self.new_count[i] = -1
         else:
             for r in range(cnt):
+                if row[r] < 0:   # never (NOTE_COPIES)
+                    break
                 self.new_nbr[i, r] = row[r]
                 if ti.static(self._history):
                     self.new_hist[i, r] = ti.Vector([row_h[r, 0], row_h[r, 1]])
