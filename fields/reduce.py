@@ -8,18 +8,26 @@ from .state import FOLD_BLOCK
 
 class Reductions:
     @ti.kernel
-    def _kinetic_energy(self):
+    def _observe(self, clusters: ti.types.ndarray(), elements: ti.types.ndarray(), scalars: ti.types.ndarray()):
+        """What a measurement reads, in one launch (each kernel costs its translation and load at
+        a process's start, and each read of a field from the host is a launch of its own):
+        cluster (x, theta, v, omega) and element (pos, coat) state into (n, 6) and (m, 3) rows;
+        the translational and rotational kinetic energy, J, and the largest overlap of the real
+        radii relative to the smaller real radius (>= 0; over the current lists, so meaningful
+        once primed) into scalars[0..2]. The energies are summed cluster by cluster in order
+        (with a parallel loop's atomic adds, two identical runs on two threads had differed in
+        their last digits)."""
         self.e_trans[None] = 0.0
         self.e_rot[None] = 0.0
+        self.overlap_max[None] = 0.0
+        ti.loop_config(serialize=True)   # the energies summed in one order: the same bits on every run
         for c in range(self.n):
+            clusters[c, 0], clusters[c, 1], clusters[c, 2] = self.x[c][0], self.x[c][1], self.theta[c]
+            clusters[c, 3], clusters[c, 4], clusters[c, 5] = self.v[c][0], self.v[c][1], self.omega[c]
             self.e_trans[None] += 0.5 * self.mass[c] * self.v[c].norm_sqr()
             self.e_rot[None] += 0.5 * self.inertia[c] * self.omega[c] ** 2
-
-    @ti.kernel
-    def _max_overlap(self):
-        """Largest overlap of the real radii relative to the smaller real radius (>= 0)."""
-        self.overlap_max[None] = 0.0
         for i in range(self.m):
+            elements[i, 0], elements[i, 1], elements[i, 2] = self.pos[i][0], self.pos[i][1], self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
                 ov = self.radius[i] + self.radius[j] - (self.pos[i] - self.pos[j]).norm()
@@ -27,6 +35,9 @@ class Reductions:
             for w in range(self.n_walls):
                 ov = self.radius[i] - self._wall_vector(w, self.pos[i]).norm()
                 ti.atomic_max(self.overlap_max[None], ov / self.radius[i])
+        scalars[0] = self.e_trans[None]
+        scalars[1] = self.e_rot[None]
+        scalars[2] = self.overlap_max[None]
 
     @ti.kernel
     def _read_chunk(self, counts: ti.types.ndarray(), demand: ti.types.ndarray(), flags: ti.types.ndarray()):

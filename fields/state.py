@@ -153,15 +153,6 @@ class StateFields:
             self.omega[c] = omega[c]
 
     @ti.kernel
-    def _read_state(self, clusters: ti.types.ndarray(), elements: ti.types.ndarray()):
-        """Cluster (x, theta, v, omega) and element (pos, coat) state into (n, 6) and (m, 3) rows."""
-        for c in range(self.n):
-            clusters[c, 0], clusters[c, 1], clusters[c, 2] = self.x[c][0], self.x[c][1], self.theta[c]
-            clusters[c, 3], clusters[c, 4], clusters[c, 5] = self.v[c][0], self.v[c][1], self.omega[c]
-        for e in range(self.m):
-            elements[e, 0], elements[e, 1], elements[e, 2] = self.pos[e][0], self.pos[e][1], self.coat[e]
-
-    @ti.kernel
     def _load_coats(self, coat: ti.types.ndarray()):
         for e in range(self.m):
             self.coat[e] = coat[e]

@@ -247,15 +247,12 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def kinetic_energy(self) -> tuple[float, float]:
         """Translational and rotational kinetic energy, J."""
-        self._kinetic_energy()
-        return float(self.e_trans[None]), float(self.e_rot[None])
+        obs = self.observe(prime=False)
+        return obs["kinetic_energy_trans"], obs["kinetic_energy_rot"]
 
     def max_overlap_ratio(self) -> float:
         """max over contacts of (r_i + r_j - l) / min(r_i, r_j), real radii; walls (r - l)/r."""
-        if not self._primed:
-            self.prime()
-        self._max_overlap()
-        return float(self.overlap_max[None])
+        return self.observe()["max_overlap_ratio"]
 
     def contacts(self) -> np.ndarray:
         """(k, 2) touching pairs by contact radii, sorted: (i, j), i < j, or (i, -1 - w) for wall w."""
@@ -315,8 +312,22 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def state(self) -> dict:
         """Cluster and element state as NumPy arrays (float64), SI units."""
+        obs = self.observe(prime=False)
+        return {k: obs[k] for k in self.STATE_KEYS}
+
+    STATE_KEYS = ("cluster_position", "cluster_angle", "cluster_velocity", "cluster_omega",
+                  "element_position", "element_coat")
+
+    def observe(self, prime: bool = True) -> dict:
+        """state() with the kinetic energies (kinetic_energy_trans, kinetic_energy_rot, J) and
+        max_overlap_ratio (1), from one launch: what a measurement reads. Primes the world first
+        (the overlap needs the lists) unless `prime` is False, when the overlap is meaningless
+        until it is primed."""
+        if prime and not self._primed:
+            self.prime()
         clusters, elements = np.empty((self.n, 6), self.np_real), np.empty((self.m, 3), self.np_real)
-        self._read_state(clusters, elements)
+        scalars = np.zeros(3, self.np_real)
+        self._observe(clusters, elements, scalars)
         clusters, elements = clusters.astype(np.float64), elements.astype(np.float64)
         return {
             "cluster_position": np.ascontiguousarray(clusters[:, 0:2]),
@@ -325,6 +336,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             "cluster_omega": np.ascontiguousarray(clusters[:, 5]),
             "element_position": np.ascontiguousarray(elements[:, 0:2]),
             "element_coat": np.ascontiguousarray(elements[:, 2]),
+            "kinetic_energy_trans": float(scalars[0]), "kinetic_energy_rot": float(scalars[1]),
+            "max_overlap_ratio": float(scalars[2]),
         }
 
     # ------------------------------------------------------------------ checkpoints

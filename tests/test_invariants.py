@@ -392,6 +392,41 @@ def test_checkpoint_restores_the_run_exactly(ti_cpu, tangential):
     assert w.wall_pairs() == again.world.wall_pairs() and w.neighbour_pairs() == again.world.neighbour_pairs()
 
 
+def test_kinetic_energy_is_summed_in_one_order(ti_cpu):
+    """A measurement's kinetic energies on two threads are the clusters' sum in index order, bit
+    for bit, for 4096 disks, and observe() reads the same state as state(). With a parallel
+    loop's atomic adds, as before, two identical runs differed in their last digits, and this
+    check failed once the pool's threads were awake (pin_workers). Then, on a dense bed
+    stepped on two threads, the same, and observe()'s overlap is max_overlap_ratio()'s."""
+    init_taichi("f64", 2)
+    rng = np.random.default_rng(4)
+    grid = np.stack(np.meshgrid(np.arange(64), np.arange(64)), axis=-1).reshape(-1, 2) * 6e-3 + 3e-3
+    tree = explicit_tree(grid, velocities=rng.normal(0.0, 0.5, grid.shape), omegas=rng.normal(0.0, 20.0, len(grid)),
+                         width=0.4, height=0.4)
+
+    def check(run):
+        w = run.world
+        obs, st = w.observe(prime=False), w.state()
+        mass, inertia = run.bed.topology.cluster_mass, run.bed.topology.cluster_inertia
+        v, om = st["cluster_velocity"], st["cluster_omega"]
+        e_t = e_r = 0.0
+        for c in range(len(mass)):
+            e_t += 0.5 * float(mass[c]) * (float(v[c, 0]) * float(v[c, 0]) + float(v[c, 1]) * float(v[c, 1]))
+            e_r += 0.5 * float(inertia[c]) * (float(om[c]) * float(om[c]))
+        assert e_t > 0.0 and e_r > 0.0
+        assert (obs["kinetic_energy_trans"], obs["kinetic_energy_rot"]) == (e_t, e_r) == w.kinetic_energy()
+        assert all(np.array_equal(obs[k], st[k]) for k in st)
+
+    run = make_run(tree)
+    run.world.pin_workers()   # the pool's threads awake and on a core each, as in a threaded run
+    for _ in range(5):
+        check(run)
+    run = _on_stepping(make_run(_dense_tree()), "threads")
+    run.world.step(300)
+    check(run)
+    assert run.world.observe()["max_overlap_ratio"] == run.world.max_overlap_ratio() > 0.0
+
+
 MIXED_CHUNK = 100   # steps a path in the "mixed" pour before the next takes over
 
 

@@ -175,8 +175,8 @@ class Run:
 
     # ----------------------------------------------------------- measurement
     def measure(self) -> dict:
-        st = self.world.state()
-        ek_t, ek_r = self.world.kinetic_energy()
+        st = self.world.observe()
+        ek_t, ek_r = st["kinetic_energy_trans"], st["kinetic_energy_rot"]
         ek = ek_t + ek_r
         if not math.isfinite(ek) or not np.all(np.isfinite(st["cluster_position"])):
             self._blow_up("non-finite state")
@@ -194,7 +194,7 @@ class Run:
             "e_star": ek / self.s.ek0 if self.s.ek0 > 0 else float("nan"),
             "packing_fraction": phi, "packing_fraction_paper": phi_paper, "void_fraction": 1.0 - phi,
             "coordination": coordination(contacts, self.bed.topology.element_cluster, self.bed.n_clusters),
-            "max_overlap_ratio": self.world.max_overlap_ratio(),
+            "max_overlap_ratio": st["max_overlap_ratio"],
             "restitution": self.ctl.restitution, "young": self.ctl.young,
             "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
             "speed_max": self._max_speed(st),
