@@ -247,8 +247,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def kinetic_energy(self) -> tuple[float, float]:
         """Translational and rotational kinetic energy, J."""
-        obs = self.observe(prime=False)
-        return obs["kinetic_energy_trans"], obs["kinetic_energy_rot"]
+        e_trans, e_rot, _ = self._read_out()[1]
+        return e_trans, e_rot
 
     def max_overlap_ratio(self) -> float:
         """max over contacts of (r_i + r_j - l) / min(r_i, r_j), real radii; walls (r - l)/r."""
@@ -312,11 +312,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def state(self) -> dict:
         """Cluster and element state as NumPy arrays (float64), SI units."""
-        obs = self.observe(prime=False)
-        return {k: obs[k] for k in self.STATE_KEYS}
-
-    STATE_KEYS = ("cluster_position", "cluster_angle", "cluster_velocity", "cluster_omega",
-                  "element_position", "element_coat")
+        return self._read_out()[0]
 
     def observe(self, prime: bool = True) -> dict:
         """state() with the kinetic energies (kinetic_energy_trans, kinetic_energy_rot, J) and
@@ -325,6 +321,11 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         until it is primed."""
         if prime and not self._primed:
             self.prime()
+        st, (e_trans, e_rot, overlap) = self._read_out()
+        return dict(st, kinetic_energy_trans=e_trans, kinetic_energy_rot=e_rot, max_overlap_ratio=overlap)
+
+    def _read_out(self) -> tuple[dict, tuple[float, float, float]]:
+        """The state (as state() returns it) and the _observe kernel's three scalars."""
         clusters, elements = np.empty((self.n, 6), self.np_real), np.empty((self.m, 3), self.np_real)
         scalars = np.zeros(3, self.np_real)
         self._observe(clusters, elements, scalars)
@@ -336,9 +337,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             "cluster_omega": np.ascontiguousarray(clusters[:, 5]),
             "element_position": np.ascontiguousarray(elements[:, 0:2]),
             "element_coat": np.ascontiguousarray(elements[:, 2]),
-            "kinetic_energy_trans": float(scalars[0]), "kinetic_energy_rot": float(scalars[1]),
-            "max_overlap_ratio": float(scalars[2]),
-        }
+        }, tuple(float(v) for v in scalars)
 
     # ------------------------------------------------------------------ checkpoints
     _CHECKPOINT_FIELDS = ("x", "theta", "v", "omega", "acc", "alpha", "v_pred", "w_pred", "coat", "dt", "gravity",
