@@ -96,3 +96,23 @@ def test_keys_a_placement_ignores_are_errors(placement, key, value):
     group[key] = value
     with pytest.raises(PresetError, match=rf"grains.0..{key} = .*ignored under placement: {placement}"):
         preset.from_tree(_tree(group))
+
+
+def test_random_placement_numbers_grains_in_rows_and_keeps_each_radius_with_its_centre():
+    """A random placement's grains are numbered as a lattice's (rows from the bottom, left to
+    right), not in the order they were drawn: the engine's threads own contiguous ranges of
+    grains. The radii travel with their centres, so the reordered bed still does not overlap."""
+    tree = {"container": {"width": 0.1, "height": 0.1}, "seed": 3,
+            "grains": [{"shape": "disk", "count": 300, "radius": [0.001, 0.002], "placement": "random"}]}
+    bed = build_bed(preset.from_tree(tree))
+    x, y = bed.position[:, 0], bed.position[:, 1]
+    r = bed.topology.element_radius
+    band = np.floor(y / (2 * r.max()))
+    assert np.all(np.diff(band) >= 0) and band[0] < band[-1]
+    same_row = np.diff(band) == 0
+    assert np.all(np.diff(x)[same_row] > 0)
+    d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :]) - (r[:, None] + r[None, :])
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= 0.0
+    radii = np.random.default_rng(3).uniform(0.001, 0.002, 300)   # the group's draws, in drawn order
+    assert np.array_equal(np.sort(r), np.sort(radii)) and not np.array_equal(r, radii)

@@ -125,7 +125,8 @@ def _lattice(g: Grains, i: int, shapes, p: Preset, y_base: float, clearance: flo
 
 
 def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng, clearance: float) -> np.ndarray:
-    """Non-overlapping random centres by rejection on bounding circles (conservative)."""
+    """Non-overlapping random centres by rejection on bounding circles (conservative), in the
+    order they were drawn (build_bed then numbers the grains in rows: _row_order)."""
     W, H = p.container.width, p.container.height
     radii = np.array([s.bounding_radius for s in shapes]) + 0.5 * clearance
     cell = 2 * radii.max()
@@ -160,6 +161,21 @@ def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng, clearance:
             raise PresetError(p.source, f"grains[{i}].count", g.count,
                               f"only {k} fit at random without overlap in the container")
     return out
+
+
+def _row_order(pos: np.ndarray, band: float) -> np.ndarray:
+    """The order that numbers grains as a lattice does: by rows of height `band` (m) from the
+    bottom, left to right within a row.
+
+    The engine's threads own contiguous ranges of grains, and a grain's neighbours should sit
+    near it in memory; grains numbered in the order a random placement drew them are neither
+    (bench/grain_order.py, 2 threads, 6000 steps from a lattice: 11.0-14.2 ns an element-step
+    with the grains shuffled against 9.7-10.5 in rows at 27 000 disks, 16.6-17.4 against
+    12.4-13.0 at 270 000; bench/README.md, "Session 12").
+    A pour keeps the order it starts with: 15 000 steps into the 27 000-disk benchmark pour,
+    99.9 % of listed pairs were within 217 grain numbers of each other, so the engine need not
+    sort again at its rebuilds."""
+    return np.lexsort((pos[:, 0], np.floor(pos[:, 1] / band)))
 
 
 def _explicit(g: Grains, i: int, shapes, angles, p: Preset) -> np.ndarray:
@@ -301,6 +317,8 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
             pos = _lattice(g, i, shapes, p, y_base, clearance)
         elif g.placement == "random":
             pos = _random(g, i, shapes, p, y_base, rng, clearance)
+            order = _row_order(pos, 2.0 * max(s.bounding_radius for s in shapes) + clearance)
+            pos, angles, shapes = pos[order], angles[order], [shapes[k] for k in order]
         else:
             pos = _explicit(g, i, shapes, angles, p)
         if g.placement != "explicit":
