@@ -4,7 +4,7 @@
 
 Runs `workbench run PRESET --no-render --set seed=S --set timestep.factor=F` for
 F = 1 and 0.25 and every seed, one after the other (whole runs, to packed), and
-writes bench/results/convergence.json and a Markdown table on stdout: packed phi
+writes bench/results/convergence.json (or --out) and a Markdown table on stdout: packed phi
 (window), bed-wide coordination, the guard's largest per-stage fraction, sim
 time and wall time to packed, each as the mean over seeds. PHYSICS.md "Dense
 beds": phi must agree within 0.005 and the coordination within the seeds' scatter.
@@ -43,6 +43,7 @@ def main() -> None:
     ap.add_argument("presets", nargs="+")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--set", dest="extra", action="append", default=[])
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "convergence.json"))
     a = ap.parse_args()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -55,8 +56,7 @@ def main() -> None:
                                 "guarded_max": max(r["guarded"] for r in rows),
                                 "packed": sum(r["packed"] for r in rows)})
                 print(f"{preset} factor {factor}: {results[-1]['phi']:.4f} {results[-1]['z']:.3f}", file=sys.stderr)
-    out = ROOT / "bench" / "results" / "convergence.json"
-    out.write_text(json.dumps(results, indent=1))
+    Path(a.out).write_text(json.dumps(results, indent=1))
     print("| preset | dt factor | seeds packed | phi | z | guard (max) | sim s to packed | wall s to packed |")
     print("|---|---|---|---|---|---|---|---|")
     for r in results:
