@@ -116,3 +116,35 @@ def test_random_placement_numbers_grains_in_rows_and_keeps_each_radius_with_its_
     assert d.min() >= 0.0
     radii = np.random.default_rng(3).uniform(0.001, 0.002, 300)   # the group's draws, in drawn order
     assert np.array_equal(np.sort(r), np.sort(radii)) and not np.array_equal(r, radii)
+
+
+def _one_try_at_a_time(radii, W, H, y_base, rng):
+    """Random sequential addition as workbench.bed._random did it before it read the generator
+    ahead: one rng.uniform call a coordinate, every placed grain's bounding circle checked."""
+    out = np.zeros((len(radii), 2))
+    for k, r in enumerate(radii):
+        for _ in range(2000):
+            x, y = rng.uniform(r, W - r), rng.uniform(y_base + r, H - r)
+            if all((x - qx) ** 2 + (y - qy) ** 2 >= (r + radii[j]) ** 2 for j, (qx, qy) in enumerate(out[:k])):
+                out[k] = (x, y)
+                break
+    return out
+
+
+@pytest.mark.parametrize("block", [7, 1 << 16])
+def test_random_placement_reads_ahead_without_changing_the_draws(monkeypatch, block):
+    """The read-ahead placement gives the centres, and leaves the generator in the state, of
+    one rng.uniform call a coordinate (a brute-force check against every placed grain), also
+    when its blocks are short and odd, so that a try's two doubles straddle two blocks."""
+    from workbench import bed
+    from workbench.bed import _group_shapes, _random
+    monkeypatch.setattr(bed, "_READ_AHEAD", block)
+    tree = {"container": {"width": 0.08, "height": 0.06}, "seed": 5,
+            "grains": [{"shape": "disk", "count": 250, "radius": [0.001, 0.002], "placement": "random"}]}
+    p = preset.from_tree(tree)
+    shapes = _group_shapes(p.grains[0], p, np.random.default_rng(5))
+    radii = np.array([s.bounding_radius for s in shapes])
+    ours, theirs = np.random.default_rng(11), np.random.default_rng(11)
+    got = _random(p.grains[0], 0, shapes, p, 0.0, ours, 0.0)
+    assert np.array_equal(got, _one_try_at_a_time(radii, 0.08, 0.06, 0.0, theirs))
+    assert ours.random() == theirs.random()

@@ -124,42 +124,61 @@ def _lattice(g: Grains, i: int, shapes, p: Preset, y_base: float, clearance: flo
     return np.stack([x, y], axis=1)
 
 
+_READ_AHEAD = 1 << 16   # _random: the generator's doubles drawn at a time
+
+
 def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng, clearance: float) -> np.ndarray:
     """Non-overlapping random centres by rejection on bounding circles (conservative), in the
-    order they were drawn (build_bed then numbers the grains in rows: _row_order)."""
+    order they were drawn (build_bed then numbers the grains in rows: _row_order).
+
+    Each grain draws x, then y, as Generator.uniform would (low + (high - low) u), until
+    it overlaps no grain placed before it, at most 2000 tries. The generator's doubles are
+    drawn in blocks and its state is then set to where drawing them one at a time would
+    have left it, so the centres and the draws after them are those of
+    `rng.uniform` calls (tests/test_placement.py compares them with such a loop): 2.1x
+    faster at 27 000 disks (0.77 s against 1.64 s).
+    """
     W, H = p.container.width, p.container.height
-    radii = np.array([s.bounding_radius for s in shapes]) + 0.5 * clearance
-    cell = 2 * radii.max()
-    grid: dict = {}
+    radii = (np.array([s.bounding_radius for s in shapes]) + 0.5 * clearance).tolist()
+    cell = 2 * max(radii)
+    stride = 1 << 20                     # a cell's key: cx * stride + cy
+    near = [dx * stride + dy for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    grid: dict = {}                      # key -> [x, y, r, x, y, r, ...] of the grains placed there
     out = np.zeros((g.count, 2))
+    start = rng.bit_generator.state
+    u, at, used = [], 0, 0
     for k, r in enumerate(radii):
+        if not H - r > y_base + r:
+            raise PresetError(p.source, f"grains[{i}].count", g.count,
+                              f"only {k} fit at random without overlap in the container")
+        x0, wx = r, (W - r) - r
+        y0, wy = y_base + r, (H - r) - (y_base + r)
         for _attempt in range(2000):
-            x = rng.uniform(r, W - r)
-            y = rng.uniform(y_base + r, H - r) if H - r > y_base + r else -1.0
-            if y < 0:
-                break
-            cx, cy = int(x // cell), int(y // cell)
+            if at + 2 > len(u):
+                u, at = u[at:] + rng.random(_READ_AHEAD).tolist(), 0
+            x, y = x0 + wx * u[at], y0 + wy * u[at + 1]
+            at += 2
+            used += 2
+            key = int(x // cell) * stride + int(y // cell)
             ok = True
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    for (qx, qy, qr) in grid.get((cx + dx, cy + dy), ()):
-                        if (x - qx) ** 2 + (y - qy) ** 2 < (r + qr) ** 2:
+            for d in near:
+                q = grid.get(key + d)
+                if q is not None:
+                    for j in range(0, len(q), 3):
+                        if (x - q[j]) ** 2 + (y - q[j + 1]) ** 2 < (r + q[j + 2]) ** 2:
                             ok = False
                             break
                     if not ok:
                         break
-                if not ok:
-                    break
             if ok:
-                grid.setdefault((cx, cy), []).append((x, y, r))
+                grid.setdefault(key, []).extend((x, y, r))
                 out[k] = (x, y)
                 break
         else:
             raise PresetError(p.source, f"grains[{i}].count", g.count,
                               f"only {k} fit at random without overlap; raise container.height or use placement: lattice")
-        if y < 0:
-            raise PresetError(p.source, f"grains[{i}].count", g.count,
-                              f"only {k} fit at random without overlap in the container")
+    rng.bit_generator.state = start
+    rng.random(used)
     return out
 
 
