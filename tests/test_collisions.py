@@ -9,18 +9,22 @@ import numpy as np
 import pytest
 
 from helpers import collision_reference, explicit_tree, make_run
-from workbench import physics
+from workbench import physics, preset
 
 R1, R2, RHO, Y, NU, V = 2.0e-3, 1.5e-3, 2500.0, 2.0e7, 0.3, 0.7
 
 
-def _collide(e, clip=False, damping="tsuji", v=V, young=Y, steps_per_contact=50):
-    gap = 1e-7
+def _collide(e, clip=False, damping="tsuji", v=V, young=Y, steps_per_contact=50, dt=None, gap=1e-7, out=None):
+    """COR, contact time, m* and R* of a head-on collision of two disks (R1 moving at v onto R2).
+
+    dt: a fixed step instead of the rule's; out: a dict that receives the world's
+    explicit-step demand over the collision (`World.stability`) and its guarded contact-steps.
+    """
     x1, x2 = 0.05 - R1 - gap, 0.05 + R2 + gap
+    timestep = {"v_max": v, "steps_per_contact": steps_per_contact} if dt is None else {"dt": dt}
     tree = explicit_tree([[x1, 0.05], [x2, 0.05]], [[v, 0.0], [0.0, 0.0]], radius=R1,
                          young=young, restitution=e, density=RHO, poisson=NU,
-                         contact={"clip_tensile": clip, "damping": damping},
-                         timestep={"v_max": v, "steps_per_contact": steps_per_contact})
+                         contact={"clip_tensile": clip, "damping": damping}, timestep=timestep)
     tree["grains"][0]["radii"] = [R1, R2]
     del tree["grains"][0]["radius"]
     run = make_run(tree)
@@ -41,6 +45,9 @@ def _collide(e, clip=False, damping="tsuji", v=V, young=Y, steps_per_contact=50)
         prev = delta
     assert t_out is not None, "the contact did not end"
     w.step(5)
+    if out is not None:
+        out["damping_rate"], out["spring_rate2"] = w.stability()
+        out["guarded"] = w.guarded_contact_steps
     vel = w.state()["cluster_velocity"]
     cor = -(vel[0, 0] - vel[1, 0]) / v
     m1 = RHO * 4 / 3 * math.pi * R1 ** 3
@@ -62,6 +69,30 @@ def test_restitution_and_contact_time(ti_cpu, e, clip):
     assert ref_cor == pytest.approx(e, rel=2e-3), "the reference itself must realise e"
     assert cor == pytest.approx(e, rel=0.02), f"realised COR {cor:.5f}, asked {e}"
     assert tc == pytest.approx(ref_tc, rel=0.03), f"contact time {tc:.4e} s, reference {ref_tc:.4e} s"
+
+
+@pytest.mark.parametrize("e", [0.02, 0.2])
+def test_restitution_at_the_damping_limit(ti_cpu, e):
+    """At the largest step the run allows a dashpot (timestep.damping_number / sum c/m), e is still realised.
+
+    In a dense bed the step is that limit, not the contact-time rule's (PHYSICS.md
+    "Stability is per body"). The collision's own demand sum c/m (normal and Mindlin
+    tangential dashpots, at the contact point's masses) is measured at a small step;
+    then the same collision runs at dt = damping_number / (sum c/m), entering contact
+    at four phases of a step. Measured: 0.1947-0.2014 for 0.2 and 0.0199-0.0204 for
+    0.02 at the default 0.3; at 0.5, 0.1881 for 0.2.
+    """
+    demand = {}
+    _collide(e, steps_per_contact=200, out=demand)
+    dn = preset.Timestep().damping_number
+    dt = dn / demand["damping_rate"]
+    assert dt * math.sqrt(demand["spring_rate2"]) < 0.5, "the spring limit must not be the one tested"
+    for phase in (0.0, 0.25, 0.5, 0.75):
+        got = {}
+        cor, *_ = _collide(e, dt=dt, gap=1e-9 + phase * V * dt / 2, out=got)
+        assert got["guarded"] == 0, "the last-resort guard must not act at the damping limit"
+        assert got["damping_rate"] * dt == pytest.approx(dn, rel=0.05), "the collision ran at the limit"
+        assert cor == pytest.approx(e, rel=0.03), f"phase {phase}: realised COR {cor:.5f} at dt x sum c/m = {dn}, asked {e}"
 
 
 def test_contact_time_matches_physics_md_factors(ti_cpu):
