@@ -493,22 +493,24 @@ def settle_check(bed: dict, work: Path, e_input: float, settle_time: float, rank
 
 # --------------------------------------------------------------------------- whole pours
 
-def workbench_pour(tree: dict, run_dir: Path, threads: int, serial: bool) -> dict:
+def workbench_pour(tree: dict, run_dir: Path, threads: int | None, serial: bool, arch: str = "cpu") -> dict:
     """One whole run of `tree` through ``workbench run`` (a subprocess, as a user runs it):
-    `threads` CPU threads, the serial path or the default (auto) one.  Returns the process's
-    wall time (start-up and JIT included), the run's own wall time and its step count."""
+    `threads` CPU threads (None: all), the serial path or the default (auto) one, on Taichi's
+    `arch` backend.  Returns the process's wall time (start-up and JIT included), the run's
+    own wall time and its step count."""
     tree = dict(tree, threads=threads, engine={"stepping": "serial" if serial else "auto"})
     run_dir.mkdir(parents=True, exist_ok=True)
     preset_file = write_text(run_dir / "preset.yaml", yaml.safe_dump(tree, sort_keys=False))
     out = run_dir / "out"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "workbench", "run", str(preset_file), "--no-render",
-                           "--out", str(out)], cwd=REPO, capture_output=True, text=True)
+                           "--arch", arch, "--out", str(out)], cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         sys.exit(f"lammps_compare: workbench run failed on {preset_file}:\n{proc.stderr[-3000:]}")
     s = json.loads((out / "summary.json").read_text())
-    return {"threads": threads, "path": "serial" if serial else "auto", "process_wall_s": wall,
+    return {"threads": threads, "path": "serial" if serial else "auto", "arch": arch, "stepping": s["stepping"],
+            "precision": s["precision"], "process_wall_s": wall,
             "run_wall_s": s["wall_time_s"], "steps": s["steps"], "packing_fraction": s["packing_fraction"],
             "contact_steps": s["contact_steps"], "neighbour_rebuilds": s["neighbour_rebuilds"]}
 
