@@ -80,7 +80,7 @@ def test_restitution_at_the_damping_limit(ti_cpu, e):
     tangential dashpots, at the contact point's masses) is measured at a small step;
     then the same collision runs at dt = damping_number / (sum c/m), entering contact
     at four phases of a step. Measured: 0.1947-0.2014 for 0.2 and 0.0199-0.0204 for
-    0.02 at the default 0.3; at 0.5, 0.1881 for 0.2.
+    0.02 at the default 0.3; at 0.5 (the guard's threshold), 0.1881-0.2001 for 0.2.
     """
     demand = {}
     _collide(e, steps_per_contact=200, out=demand)
