@@ -79,8 +79,8 @@ def test_restitution_at_the_damping_limit(ti_cpu, e):
     "Stability is per body"). The collision's own demand sum c/m (normal and Mindlin
     tangential dashpots, at the contact point's masses) is measured at a small step;
     then the same collision runs at dt = damping_number / (sum c/m), entering contact
-    at four phases of a step. Measured: 0.1947-0.2014 for 0.2 and 0.0199-0.0204 for
-    0.02 at the default 0.3; at 0.5 (the guard's threshold), 0.1881-0.2001 for 0.2.
+    at four phases of a step. Measured: 0.1963-0.2035 for 0.2 and 0.0197-0.0205 for
+    0.02 at the default 0.3; at 0.5, the guard's threshold, the guard acted in two phases.
     """
     demand = {}
     _collide(e, steps_per_contact=200, out=demand)
