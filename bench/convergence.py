@@ -1,9 +1,14 @@
 """Does the packed bed depend on the time step? Each preset at the default step and a quarter of it.
 
-    .venv/bin/python bench/convergence.py PRESET [PRESET ...] [--seeds 1 2 3] [--set KEY=VALUE ...]
+    .venv/bin/python bench/convergence.py PRESET [PRESET ...] [--seeds 1 2 3] [--factors 1 0.25]
+        [--set KEY=VALUE ...] [--keep DIR]
 
 Runs `workbench run PRESET --no-render --set seed=S --set timestep.factor=F` for
-F = 1 and 0.25 and every seed, one after the other (whole runs, to packed), and
+F = 1 and 0.25 (or --factors) and every seed, one after the other (whole runs,
+to packed). A factor of 0.999 is the control: the same numerics, another
+realisation of the bed (a run's trajectory is chaotic, so a 0.1 % change of
+the step parts it from the default's within a fraction of a second), which
+shows how far phi and z scatter at a fixed step. It
 writes bench/results/convergence.json (or --out) and a Markdown table on stdout: packed phi
 (window), bed-wide coordination, the guard's largest per-stage fraction, sim
 time and wall time to packed, each as the mean over seeds. PHYSICS.md "Dense
@@ -42,14 +47,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("presets", nargs="+")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--factors", type=float, nargs="+", default=[1.0, 0.25],
+                    help="timestep.factor values (default 1 0.25; 0.999: the fixed-step control)")
     ap.add_argument("--set", dest="extra", action="append", default=[])
+    ap.add_argument("--keep", help="keep every run's folder (final.npz, time series) under this one")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "convergence.json"))
     a = ap.parse_args()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
+        base = Path(a.keep) if a.keep else Path(tmp)
         for preset in a.presets:
-            for factor in (1.0, 0.25):
-                rows = [run_one(preset, s, factor, a.extra, Path(tmp) / f"{Path(preset).stem}_{factor}_{s}")
+            for factor in a.factors:
+                rows = [run_one(preset, s, factor, a.extra, base / f"{Path(preset).stem}_{factor}_{s}")
                         for s in a.seeds]
                 results.append({"preset": preset, "factor": factor, "seeds": a.seeds, "set": a.extra, "runs": rows,
                                 **{k: mean(rows, k) for k in ("phi", "z", "t_packed", "wall_packed", "wall")},
