@@ -38,7 +38,7 @@ def gpu_name() -> str | None:
         return None
     r = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version", "--format=csv,noheader"],
                        capture_output=True, text=True)
-    return r.stdout.strip() or None if r.returncode == 0 else None
+    return (r.stdout.strip() or None) if r.returncode == 0 else None
 
 
 def parse_pour(text: str) -> tuple[int, int]:
