@@ -24,12 +24,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from lammps_compare import bed_tree, workbench_pour
+from lammps_compare import BENCH_YOUNG, pour_tree, wall_summary, workbench_pour
 
 from workbench.atomic import write_text
 
 REPO = Path(__file__).resolve().parents[1]
-YOUNG = 6.5e6   # Pa, the benchmark bed's (bench/lammps_compare.py --young default)
 
 
 def gpu_name() -> str | None:
@@ -74,13 +73,8 @@ def main() -> None:
     print(f"machine: {machine}", flush=True)
     results = []
     for elements, steps in a.pour:
-        rows = []
-        for arch, precision in a.runs:
-            bed = bed_tree(elements, YOUNG, precision, None, shape=a.shape)
-            dt = bed["timestep"]["dt"]
-            bed["stop"] = {"max_time": steps * dt * (1 - 1e-9), "when_packed": False}
-            bed["measure"] = {"every": steps * dt / 10}
-            rows.append({"arch": arch, "precision": precision, "bed": bed, "tries": []})
+        rows = [{"arch": arch, "precision": precision, "tries": [],
+                 "bed": pour_tree(elements, steps, BENCH_YOUNG, precision, a.shape)} for arch, precision in a.runs]
         name = f"pour_{a.shape}_{elements}"
         for r in rows:   # the untimed first run: compiles and caches this bed's kernels
             cold = workbench_pour(r["bed"], work / name / f"{r['arch']}_{r['precision']}_warm_up",
@@ -95,9 +89,8 @@ def main() -> None:
                 print(f"  {name} {r['arch']} {r['precision']} round {k + 1}: {t['process_wall_s']:.2f} s "
                       f"(run {t['run_wall_s']:.2f} s, phi {t['packing_fraction']:.5f})", flush=True)
         for r in rows:
-            walls = sorted(t["process_wall_s"] for t in r["tries"])
             last = r["tries"][-1]
-            r.update(median_wall_s=walls[len(walls) // 2], best_wall_s=walls[0], stepping=last["stepping"],
+            r.update(**wall_summary(r["tries"]), stepping=last["stepping"],
                      packing_fraction=last["packing_fraction"], contact_steps=last["contact_steps"],
                      neighbour_rebuilds=last["neighbour_rebuilds"], steps=last["steps"], dt=r["bed"]["timestep"]["dt"])
             del r["bed"]

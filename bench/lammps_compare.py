@@ -85,6 +85,7 @@ DUMP_COLUMNS = ("id", "mass", "x", "y", "vx", "vy", "omegaz")
 LOOP_LINE = re.compile(r"Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms")
 NEIGHBOUR_LINE = re.compile(r"Neighbor list builds = (\d+)")
 DANGEROUS_LINE = re.compile(r"Dangerous builds = (\d+)")   # rebuilt after a grain moved > skin / 2
+BENCH_YOUNG = 6.5e6          # Y of the benchmark bed, Pa (--young)
 LAMMPS_DECK = "in.bench.lammps"   # the benchmark deck, next to packing.data
 
 
@@ -515,6 +516,23 @@ def workbench_pour(tree: dict, run_dir: Path, threads: int | None, serial: bool,
             "contact_steps": s["contact_steps"], "neighbour_rebuilds": s["neighbour_rebuilds"]}
 
 
+def pour_tree(elements: int, steps: int, young: float, precision: str, shape: str = "disk",
+              dt: float | None = None) -> dict:
+    """The benchmark bed (:func:`bed_tree`) poured from the lattice for `steps` steps at its dt,
+    ten measurements along the way and no stop when packed."""
+    bed = bed_tree(elements, young, precision, None, dt, shape=shape)
+    dt = bed["timestep"]["dt"]
+    bed["stop"] = {"max_time": steps * dt * (1 - 1e-9), "when_packed": False}
+    bed["measure"] = {"every": steps * dt / 10}
+    return bed
+
+
+def wall_summary(tries: list[dict]) -> dict:
+    """The median and the best of the tries' process wall times, s."""
+    walls = sorted(t["process_wall_s"] for t in tries)
+    return {"median_wall_s": walls[len(walls) // 2], "best_wall_s": walls[0]}
+
+
 def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work: Path, e_input: float,
                  ranks: list[int], threads: list[int], repeats: int, shape: str = "disk",
                  dt: float | None = None) -> list[dict]:
@@ -525,14 +543,12 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
     speed falls on all of them alike."""
     results = []
     for elements, steps in beds:
-        bed = bed_tree(elements, young, precision, None, dt, shape=shape)
-        dt = bed["timestep"]["dt"]
-        bed["stop"] = {"max_time": steps * dt * (1 - 1e-9), "when_packed": False}
-        bed["measure"] = {"every": steps * dt / 10}
+        bed = pour_tree(elements, steps, young, precision, shape, dt)
+        bed_dt = bed["timestep"]["dt"]
         run = start_run(bed)
         run_dir = work / (f"pour_{elements}" if shape == "disk" else f"pour_{shape}_{elements}")
         final, lammps_dir = export_initial_state(run, run_dir)
-        deck = write_deck(final, run_dir, lammps_dir, dt, e_input)
+        deck = write_deck(final, run_dir, lammps_dir, bed_dt, e_input)
         run_clusters = run.bed.topology.n_clusters
         del run
         configs = [("lammps", n, None) for n in ranks] + [("workbench", t, False) for t in threads]
@@ -562,16 +578,14 @@ def pour_compare(beds: list[tuple[int, int]], young: float, precision: str, work
                       f"(load {load:.2f})", flush=True)
         rows = []
         for c, rs in tries.items():
-            walls = sorted(r["process_wall_s"] for r in rs)
             rows.append({"engine": c[0], "ranks_or_threads": c[1],
                          "path": None if c[2] is None else ("serial" if c[2] else "auto"),
-                         "median_wall_s": walls[len(walls) // 2], "best_wall_s": walls[0], "tries": rs,
-                         "warm_up_wall_s": cold.get(c)})
+                         **wall_summary(rs), "tries": rs, "warm_up_wall_s": cold.get(c)})
         lmp2 = min((r for r in rows if r["engine"] == "lammps"), key=lambda r: abs(r["ranks_or_threads"] - 2))
         for r in rows:
             r["ratio_lammps_over_this"] = lmp2["median_wall_s"] / r["median_wall_s"]
         results.append({"shape": shape, "elements": elements, "clusters": int(run_clusters),
-                        "steps": steps, "dt": dt, "reference": f"LAMMPS "
+                        "steps": steps, "dt": bed_dt, "reference": f"LAMMPS "
                         f"{lmp2['ranks_or_threads']} ranks, median", "rows": rows})
     return results
 
@@ -582,7 +596,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--elements", type=int, default=27000, help="disks in the timed bed")
     ap.add_argument("--steps", type=int, default=5000, help="timed steps in each engine")
-    ap.add_argument("--young", type=float, default=6.5e6, help="Young's modulus Y, Pa")
+    ap.add_argument("--young", type=float, default=BENCH_YOUNG, help="Young's modulus Y, Pa")
     ap.add_argument("--precision", choices=["f64", "f32"], default="f64",
                     help="workbench float type (LAMMPS is double precision)")
     ap.add_argument("--threads", type=int, default=None, help="workbench CPU threads (default all)")

@@ -42,7 +42,8 @@ from .geometry import both
 # NOTE_COPIES: a list's copy loops have an exit that never happens (an element id below 0).
 # LLVM cannot rule it out, so it does not vectorize them. Taichi 1.7's offline cache keeps
 # optimised LLVM IR, not machine code, so LLVM's back end compiles every kernel again at every
-# process start, and the vectorized copies were dear to build: a test kernel of one such loop loaded in 0.095 s, 0.046 s with the exit;
+# process start, and the vectorized copies were dear to build: a test kernel of one such loop
+# loaded in 0.095 s, 0.046 s with the exit;
 # with the four here the threads' kernel of the 27 000-disk benchmark bed loaded in 0.70-0.72 s
 # instead of 0.82-0.85, the serial one (with 200 steps) in 0.27 s instead of 0.37. For lists of 5
 # to 10 entries the vector loops gained nothing: the steps and rebuilds timed the same, with the
