@@ -182,6 +182,33 @@ def test_rectangular_lattice_fabric_is_anisotropic():
     fab30 = A.fabric_tensor(A.find_contacts(A.packing_from_arrays(disk_arrays(pos @ rot.T))).grain_normal)
     assert fab30["anisotropy"] == pytest.approx(2.0, abs=1e-9) and fab30["direction_deg"] == pytest.approx(30.0, abs=1e-6)
 
+    assert fab30["a4"] == pytest.approx(2.0, abs=1e-9) and fab30["direction4_deg"] == pytest.approx(30.0, abs=1e-6)
+
+
+def test_fabric_fourier_terms_of_a_known_density():
+    """Normals drawn from E(theta) = (1 + a2 cos 2(theta - t2) + a4 cos 4(theta - t4)) / pi over
+    [0, pi), by rejection: fabric_tensor recovers a2 (= 2 (lambda_1 - lambda_2)), t2, a4 and t4
+    within the sampling error (sd about sqrt(2 / N) = 0.002 each), and normal_density is that
+    density (its integral is 1). With a2 = 1.3 the order-2 curve alone is negative where the
+    density is not: the reason for the cos 4 theta term."""
+    a2, t2, a4, t4 = 1.3, math.radians(80.0), 0.45, math.radians(-10.0)
+    def e(th):
+        return (1.0 + a2 * np.cos(2 * (th - t2)) + a4 * np.cos(4 * (th - t4))) / math.pi
+    th_grid = np.linspace(0.0, math.pi, 3601)
+    assert e(th_grid).min() > 0.0, "the test density must be a density"
+    rng = np.random.default_rng(5)
+    th = rng.uniform(0.0, math.pi, 2_000_000)
+    keep = rng.uniform(0.0, e(th_grid).max(), th.size) < e(th)
+    th = th[keep][:500_000]
+    sign = np.where(rng.uniform(size=th.size) < 0.5, -1.0, 1.0)   # n and -n are one normal
+    fab = A.fabric_tensor(sign[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1))
+    assert fab["n"] == 500_000
+    assert fab["anisotropy"] == pytest.approx(a2, abs=0.01) and fab["direction_deg"] == pytest.approx(80.0, abs=0.5)
+    assert fab["a4"] == pytest.approx(a4, abs=0.01) and fab["direction4_deg"] == pytest.approx(-10.0, abs=1.0)
+    fit4 = A.normal_density(fab, th_grid, order=4)
+    assert np.trapezoid(fit4, th_grid) == pytest.approx(1.0, abs=1e-9)
+    assert np.max(np.abs(fit4 - e(th_grid))) < 0.02, "the order-4 series is the density"
+    assert A.normal_density(fab, th_grid).min() < -0.05, "the order-2 curve of a = 1.3 dips below zero"
 
 # ------------------------------------------------------------------ orientation
 def test_aligned_ellipses_have_S_one():

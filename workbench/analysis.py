@@ -700,19 +700,39 @@ def fabric_tensor(normals, bins: int = ORIENTATION_BINS) -> dict:
     has F = I/2 + (a/4)[[cos 2 theta_f, sin 2 theta_f], [sin 2 theta_f, -cos 2 theta_f]],
     so the anisotropy a = 2 (lambda_1 - lambda_2): 0 isotropic, 2 all normals
     along one direction theta_f (degrees in [-90, 90)).
+
+    That curve is the density's Fourier series over [0, 180) cut after the cos 2 theta term
+    (a = 2 |<exp(2 i theta)>|), and it is negative near theta_f + 90 deg once a > 1, as in
+    beds of flat-lying ellipses. The next term, a_4 cos 4(theta - theta_4) with
+    a_4 = 2 |<exp(4 i theta)>| (Rothenburg & Bathurst's series taken one order further),
+    is returned as `a4` and `direction4_deg` (degrees in [-45, 45)) for a closer curve.
     """
     n = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
     counts, edges = np.histogram(np.degrees(np.arctan2(n[:, 1], n[:, 0])) % 180.0, bins=bins, range=(0.0, 180.0))
     density = counts / max(len(n), 1) / math.radians(edges[1] - edges[0])
     if len(n) == 0:
         return {"tensor": [[math.nan] * 2] * 2, "eigenvalues": [math.nan] * 2, "anisotropy": math.nan,
-                "direction_deg": math.nan, "n": 0, "angle_edges_deg": edges, "angle_density": density}
+                "direction_deg": math.nan, "a4": math.nan, "direction4_deg": math.nan, "n": 0,
+                "angle_edges_deg": edges, "angle_density": density}
     f = np.einsum("ki,kj->ij", n, n) / len(n)
     w, v = np.linalg.eigh(f)
     direction = (math.degrees(math.atan2(v[1, 1], v[0, 1])) + 90.0) % 180.0 - 90.0
+    m4 = np.mean(np.exp(4j * np.arctan2(n[:, 1], n[:, 0])))
     return {"tensor": f.tolist(), "eigenvalues": [float(w[1]), float(w[0])],
-            "anisotropy": float(2.0 * (w[1] - w[0])), "direction_deg": direction, "n": int(len(n)),
-            "angle_edges_deg": edges, "angle_density": density}
+            "anisotropy": float(2.0 * (w[1] - w[0])), "direction_deg": direction,
+            "a4": float(2.0 * abs(m4)), "direction4_deg": (math.degrees(np.angle(m4)) / 4.0 + 45.0) % 90.0 - 45.0,
+            "n": int(len(n)), "angle_edges_deg": edges, "angle_density": density}
+
+
+def normal_density(fabric: dict, theta, order: int = 2):
+    """The contact-normal density's Fourier series at angles theta (rad, over [0, pi)), 1/rad,
+    cut after the cos 2 theta term (order 2: the fabric tensor's curve) or the cos 4 theta
+    term (order 4); see `fabric_tensor`."""
+    theta = np.asarray(theta, dtype=np.float64)
+    e = 1.0 + fabric["anisotropy"] * np.cos(2.0 * (theta - math.radians(fabric["direction_deg"])))
+    if order == 4:
+        e = e + fabric["a4"] * np.cos(4.0 * (theta - math.radians(fabric["direction4_deg"])))
+    return e / math.pi
 
 
 def _in_rect(xy: np.ndarray, window) -> np.ndarray:

@@ -392,14 +392,21 @@ def _contacts_figure(result: dict):
         cx.bar(_centres(e), fab["angle_density"], width=np.diff(e), color="C4", alpha=0.35, edgecolor="white",
                label=f"contact normals ({fab['n']})")
         theta = np.linspace(0.0, math.pi, 181)
-        a, tf = fab["anisotropy"], math.radians(fab["direction_deg"])
-        cx.plot(np.degrees(theta), (1.0 + a * np.cos(2.0 * (theta - tf))) / math.pi, color="C4",
-                label=f"fabric: anisotropy a = {a:.3f}, direction {fab['direction_deg']:.0f} deg")
-        cx.legend(fontsize=8)
+        a = fab["anisotropy"]
+        order2, order4 = A.normal_density(fab, theta), A.normal_density(fab, theta, order=4)
+        cx.plot(np.degrees(theta), order2, color="C4",
+                label=f"series to cos 2θ (fabric): a = {a:.3f}, θ_f = {fab['direction_deg']:.0f}°"
+                      + (", < 0 as a > 1" if a > 1.0 else ""))
+        cx.plot(np.degrees(theta), order4, color="C4", linestyle="--",
+                label=f"to cos 4θ: a₄ = {fab['a4']:.3f}, θ₄ = {fab['direction4_deg']:.0f}°")
+        cx.axhline(0.0, color="0.5", linewidth=0.8)
+        top = max(np.max(fab["angle_density"]), order2.max(), order4.max())
+        cx.set_ylim(top=1.4 * top)   # room for the legend above the curves
+        cx.legend(fontsize=7, loc="upper left")
     else:
         _no_data(cx, "contacts in the window")
     cx.set_xlabel("contact normal angle θ (deg)")
-    cx.set_ylabel("normal density E(θ) = (1 + a cos 2(θ − θ_f)) / π (1/rad)")
+    cx.set_ylabel("normal density E(θ) (1/rad)")
     cx.set_title("(c) fabric of contact normals (window)", fontsize=10)
     _grid(cx)
     return figure
