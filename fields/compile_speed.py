@@ -26,10 +26,20 @@ for a blank one); `ShortLineWrapper` says so at once and hands anything else to
 TextWrapper. The 3000-disk benchmark run's start formatted 4465 excerpts in
 0.128-0.133 s with TextWrapper, 0.077-0.082 s with it (two runs each, session 10).
 
+The memo reads a function's lines from the text its file had when the package
+was imported (`snapshot_sources`, called by fields/__init__.py), not from the
+disk at compile time. Taichi compiles a kernel when it is first launched, and
+some only at a run's end (World.contact_forces): where a file had been edited
+in between (an editor, a git pull), inspect read the new text at the old line
+numbers, and the end of a 60-minute paper-bed run failed with a
+TaichiCompilationError in the wrong function (session 15 of issue 11).
+
 Applied only to the Taichi version the project pins (the methods are private
 and may change).
 """
 
+import inspect
+import os
 from textwrap import TextWrapper
 
 PATCHED_VERSION = (1, 7)
@@ -98,8 +108,34 @@ def memoize_source_positions() -> bool:
     return True
 
 
+_SOURCES: dict[str, list[str]] = {}   # a file's lines as they were at its package's import
+
+
+def snapshot_sources(directory: str) -> None:
+    """Keep the lines of every .py file in `directory` as they are now, for the memo to read a
+    function's source from (a package's __init__ calls it: its modules are compiled from these
+    texts as they are imported)."""
+    for name in sorted(os.listdir(directory)):
+        path = os.path.join(directory, name)
+        if name.endswith(".py") and path not in _SOURCES:
+            with open(path, encoding="utf-8") as f:
+                _SOURCES[path] = f.readlines()
+
+
+def snapshot_lines(func):
+    """(lines, first line number) of function `func` from its file's snapshot, as
+    inspect.getsourcelines reads them from the file; None where its file has no snapshot."""
+    code = getattr(func, "__code__", None)
+    lines = _SOURCES.get(getattr(code, "co_filename", None))
+    if lines is None:
+        return None
+    start = code.co_firstlineno - 1   # the first decorator's line, or the def's
+    return inspect.getblock(lines[start:]), start + 1
+
+
 def _memoize_function_sources() -> None:
-    """kernel_impl's getsourcelines, memoized by function object (idempotent)."""
+    """kernel_impl's getsourcelines, memoized by function object, from the snapshot of the
+    function's file where there is one (idempotent)."""
     from taichi.lang import kernel_impl
 
     original = getattr(kernel_impl, "getsourcelines", None)
@@ -113,7 +149,7 @@ def _memoize_function_sources() -> None:
         except TypeError:   # an unhashable object: read it as Taichi does
             return original(obj)
         if found is None:
-            found = sources[obj] = original(obj)
+            found = sources[obj] = snapshot_lines(obj) or original(obj)
         return list(found[0]), found[1]
 
     getsourcelines.memoized = True

@@ -46,6 +46,80 @@ def test_memoized_function_sources_equal_taichis(ti_cpu):
     assert memo(_compile_error) == getsourcelines(_compile_error), "the memo hands out copies"
 
 
+
+def _fields_functions():
+    """Every function defined in the fields package's modules, methods included (unwrapped from
+    Taichi's decorators, as Taichi hands them to getsourcelines)."""
+    import importlib
+    import inspect
+    import pkgutil
+    import types
+
+    import fields
+    found = []
+    for info in pkgutil.iter_modules(fields.__path__):
+        m = importlib.import_module(f"fields.{info.name}")
+        values = list(vars(m).values())
+        values += [a for cls in values if isinstance(cls, type) and cls.__module__ == m.__name__
+                   for a in vars(cls).values()]
+        for v in values:
+            f = inspect.unwrap(v) if callable(v) else None
+            # (the file's own: not a dataclass's generated methods)
+            if isinstance(f, types.FunctionType) and f.__code__.co_filename == m.__file__:
+                found.append(f)
+    return found
+
+
+def test_snapshot_lines_are_inspects():
+    """Read from the snapshot taken as the package was imported, every function of fields/ has
+    the lines and first line number inspect.getsourcelines reads from its (unchanged) file."""
+    import inspect
+
+    from fields.compile_speed import snapshot_lines
+    funcs = _fields_functions()
+    assert len(funcs) > 80
+    for f in funcs:
+        assert snapshot_lines(f) == inspect.getsourcelines(f), f.__qualname__
+
+
+_KERNEL = """import taichi as ti
+
+
+@ti.kernel
+def seven() -> ti.i32:
+    return 7
+"""
+_EDITED = """import taichi as ti
+
+
+@ti.kernel
+def nine() -> ti.i32:
+    return 9
+
+
+@ti.kernel
+def seven() -> ti.i32:
+    return 7
+"""
+
+
+def test_a_kernel_edited_after_import_compiles_as_imported(ti_cpu, tmp_path, monkeypatch):
+    """A kernel first launched after its file was edited (a run's last kernels compile at its
+    end) compiles from the text it was imported from. Without the snapshot, inspect reads the
+    edited file at the old line numbers: here another kernel's body, silently."""
+    import importlib
+    for pkg, init in (("snapped", "from fields.compile_speed import snapshot_sources\n"
+                                  "snapshot_sources(__path__[0])\n"), ("plain", "")):
+        (tmp_path / pkg).mkdir()
+        (tmp_path / pkg / "__init__.py").write_text(init)
+        (tmp_path / pkg / "kernels.py").write_text(_KERNEL)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    snapped, plain = (importlib.import_module(f"{p}.kernels") for p in ("snapped", "plain"))
+    for pkg in ("snapped", "plain"):
+        (tmp_path / pkg / "kernels.py").write_text(_EDITED)
+    assert snapped.seven() == 7
+    assert plain.seven() == 9, "the hazard the snapshot is for: the edited file's lines at the old numbers"
+
 def test_short_line_wrapper_wraps_as_textwrap_does():
     """Every source line of the project, a caret line under a random span of each, and the edge
     cases: ShortLineWrapper's shortcut gives TextWrapper's own lines (or hands over to it)."""
