@@ -1,13 +1,12 @@
 """2-D vector helpers shared by the kernels (the one place that knows the dimension).
 
-dot, norm2 and norm are Taichi's Vector.dot, norm_sqr and norm written out for
-two components, in the same order (a0 b0 + a1 b1), so the kernels compute the
-same bits. Taichi builds its own through sum and _reduce, ti.funcs translated
-anew at each call, for every component. Taichi translates each kernel at every
-start, before it looks in the offline cache; in the stepping kernel of the
-27 000-element ellipse bed, these and Matrix.zero's fill made 2658 of the
-10 954 syntax-tree nodes it visited, and with these helpers (and zero rows
-written as literal lists, grid.py) it visits 8901.
+dot and norm2 are Taichi's Vector.dot and Vector.norm_sqr written out for two
+components, in the same order (a0 b0 + a1 b1), so the kernels compute the same
+bits. Taichi translates its own through sum and _reduce, ti.funcs built anew at
+each call, for every component: in the 27 000-element ellipse bed's stepping
+kernel they and Matrix.zero's fill made 2658 of the 10 954 syntax-tree nodes
+its translator visits at every start (workbench run translates each kernel, in
+every process, before it looks in the offline cache).
 """
 
 import taichi as ti
