@@ -17,7 +17,7 @@ Two ways to sum, in one order:
 
 import taichi as ti
 
-from .geometry import both, cross, norm2, perp
+from .geometry import both, cross, perp
 
 
 class ContactForces:
@@ -42,7 +42,7 @@ class ContactForces:
         (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point);
         one contact point for both bodies. The history is read only where they touch."""
         d = self.pos[a] - self.pos[b]
-        l2 = norm2(d)
+        l2 = d.norm_sqr()
         ra = self.radius[a] + self.coat[a]
         rb = self.radius[b] + self.coat[b]
         touch = both(l2 < (ra + rb) * (ra + rb), l2 > 0.0)   # no square root for listed pairs apart
@@ -73,7 +73,7 @@ class ContactForces:
         ri = self.radius[i] + self.coat[i]
         c = self.cluster[i]
         d = self._wall_vector(w, self.pos[i])
-        l2 = norm2(d)
+        l2 = d.norm_sqr()
         touch = both(l2 < ri * ri, l2 > 0.0)
         f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[i]
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False

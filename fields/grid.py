@@ -37,7 +37,7 @@ import math
 
 import taichi as ti
 
-from .geometry import both, dot, norm2
+from .geometry import both
 
 # NOTE_COPIES: a list's copy loops have an exit that never happens (an element id below 0).
 # LLVM cannot rule it out, so it does not vectorize them. Taichi 1.7's offline cache keeps
@@ -98,7 +98,7 @@ class NeighbourGrid:
     def _wall_vector(self, w, p):
         """Vector from the closest point of wall segment w to p, m."""
         rel = p - self.wall_p0[w]
-        s = ti.min(ti.max(dot(rel, self.wall_u[w]), 0.0), self.wall_len[w])
+        s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
         return rel - s * self.wall_u[w]
 
     def _rebuild_phases(self):
@@ -270,9 +270,7 @@ class NeighbourGrid:
         ri = self.radius[i] + self.coat[i]
         ci = self.cluster[i]
         c = self._cell_of(pi)
-        # zero rows as literal lists: Matrix.zero's fill is a ti.func Taichi translates entry
-        # by entry (fields/geometry.py)
-        ids = ti.Vector([0] * (K + 1), ti.i32)   # slot K takes the appends past the last slot
+        ids = ti.Vector.zero(ti.i32, K + 1)   # slot K takes the appends past the last slot
         cnt, touching = 0, 0
         y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, self.ncy - 1)
         for dx in ti.static(range(-1, 2)):
@@ -284,7 +282,7 @@ class NeighbourGrid:
                     # (r_i + c_i) + (r_j + c_j): the same bits on both sides, so the lists
                     # are symmetric even at the reach's last bit (the threads rely on it)
                     r_sum = ri + (self.radius[j] + self.coat[j])
-                    d2 = norm2(pi - self.pos[j])
+                    d2 = (pi - self.pos[j]).norm_sqr()
                     # same-cluster pairs never interact (nor i with itself)
                     near = both(d2 < (r_sum + skin) ** 2, self.cluster[j] != ci)
                     ids[ti.min(cnt, K)] = j
@@ -301,8 +299,8 @@ class NeighbourGrid:
         # reading the partner's old list for it cost about a third of the merge.
         # The sorted list and its histories gather in local rows first, as the merge reads the
         # old list where the new one may go.
-        row = ti.Vector([0] * K, ti.i32)
-        row_h = ti.Matrix([[0.0, 0.0]] * (K if ti.static(self._history) else 1), self.real)
+        row = ti.Vector.zero(ti.i32, K)
+        row_h = ti.Matrix.zero(self.real, K if ti.static(self._history) else 1, 2)
         for p in range(cnt):
             j = ids[p]
             rank = 0
@@ -342,7 +340,7 @@ class NeighbourGrid:
         nw = 0
         cut_w = ri + skin
         for w in range(self.n_walls):
-            d2 = norm2(self._wall_vector(w, pi))
+            d2 = self._wall_vector(w, pi).norm_sqr()
             if d2 < cut_w * cut_w:
                 touching += ti.cast(d2 < ri * ri, ti.i32)
                 if nw < ti.static(self.wall_slots):

@@ -6,7 +6,7 @@ one loop over clusters (its elements are contiguous), so no atomics are needed.
 
 import taichi as ti
 
-from .geometry import cross, norm2
+from .geometry import cross
 
 
 class Integrator:
@@ -68,7 +68,7 @@ class Integrator:
         for e in range(self.start[c], self.end[c]):
             p = self._element_position(e)
             self.pos[e] = p
-            moved |= ti.cast(norm2(p - self.pos_build[e]) > half_skin2, ti.i32)
+            moved |= ti.cast((p - self.pos_build[e]).norm_sqr() > half_skin2, ti.i32)
         return moved
 
     @ti.func

@@ -9,7 +9,7 @@ v_n = v_r . n < 0 while approaching.
 
 import taichi as ti
 
-from .geometry import dot, norm, norm2, perp
+from .geometry import perp
 from .options import GUARD_DEMAND, EngineOptions
 
 
@@ -54,7 +54,7 @@ class ContactLaw:
         it stands, without this step's increment (a value, not a template: the
         stepping kernels prime in the same code as they step, World.prime).
         """
-        vn = dot(vr, n)
+        vn = vr.dot(n)
         sqrt_rd = ti.sqrt(r_eff * delta)
         s_n = 2.0 * y_eff * sqrt_rd                  # normal contact stiffness dF_n/d delta, N/m
         fn = s_n * delta * (2.0 / 3.0)               # = 4/3 Y* sqrt(R*) delta^{3/2}
@@ -76,7 +76,7 @@ class ContactLaw:
         vt = vr - vn * n
         h_new = hist
         if ti.static(self.opts.tangential == "coulomb"):
-            vt_mag = norm(vt)
+            vt_mag = vt.norm()
             v_reg = self.opts.slip_velocity
             ramp = mu * fn_pos / v_reg * inv_mt   # the ramp is a dashpot, sliding or not (it may stick next)
             if vt_mag > 0.0:   # mu F_n min(1, |v_t| / v_reg) along -v_t
@@ -86,18 +86,18 @@ class ContactLaw:
         else:
             # rotate into the current tangent line t, keeping its length (2-D: h -> +-|h| t)
             t = perp(n)
-            h_t = dot(hist, t)
+            h_t = hist.dot(t)
             h_new = ti.Vector([0.0, 0.0])
             if h_t != 0.0:
-                h_new = (norm(hist) if h_t > 0.0 else -norm(hist)) * t
+                h_new = (hist.norm() if h_t > 0.0 else -hist.norm()) * t
             if advance != 0:
-                vt_half = vr_half - dot(vr_half, n) * n
+                vt_half = vr_half - vr_half.dot(n) * n
                 h_new += vt_half * dt
             kt = 8.0 * g_eff * sqrt_rd
             om2 += kt * inv_mt
             ft_el = -kt * h_new
             cap = mu * fn_pos
-            ft2 = norm2(ft_el)
+            ft2 = ft_el.norm_sqr()
             if ft2 > cap * cap:   # sliding (the square root only here)
                 h_new *= cap / ti.sqrt(ft2)
                 f += -kt * h_new

@@ -3,7 +3,6 @@
 import numpy as np
 import taichi as ti
 
-from .geometry import norm, norm2
 from .state import FOLD_BLOCK
 
 
@@ -25,16 +24,16 @@ class Reductions:
         for c in range(self.n):
             clusters[c, 0], clusters[c, 1], clusters[c, 2] = self.x[c][0], self.x[c][1], self.theta[c]
             clusters[c, 3], clusters[c, 4], clusters[c, 5] = self.v[c][0], self.v[c][1], self.omega[c]
-            self.e_trans[None] += 0.5 * self.mass[c] * norm2(self.v[c])
+            self.e_trans[None] += 0.5 * self.mass[c] * self.v[c].norm_sqr()
             self.e_rot[None] += 0.5 * self.inertia[c] * self.omega[c] ** 2
         for i in range(self.m):
             elements[i, 0], elements[i, 1], elements[i, 2] = self.pos[i][0], self.pos[i][1], self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
-                ov = self.radius[i] + self.radius[j] - norm(self.pos[i] - self.pos[j])
+                ov = self.radius[i] + self.radius[j] - (self.pos[i] - self.pos[j]).norm()
                 ti.atomic_max(self.overlap_max[None], ov / ti.min(self.radius[i], self.radius[j]))
             for w in range(self.n_walls):
-                ov = self.radius[i] - norm(self._wall_vector(w, self.pos[i]))
+                ov = self.radius[i] - self._wall_vector(w, self.pos[i]).norm()
                 ti.atomic_max(self.overlap_max[None], ov / self.radius[i])
         scalars[0] = self.e_trans[None]
         scalars[1] = self.e_rot[None]
@@ -81,12 +80,12 @@ class Reductions:
             ri = self.radius[i] + self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
-                if j > i and ri + (self.radius[j] + self.coat[j]) > norm(self.pos[i] - self.pos[j]):
+                if j > i and ri + (self.radius[j] + self.coat[j]) > (self.pos[i] - self.pos[j]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     pairs[slot, 0] = i
                     pairs[slot, 1] = j
             for w in range(self.n_walls):
-                if ri > norm(self._wall_vector(w, self.pos[i])):
+                if ri > self._wall_vector(w, self.pos[i]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     pairs[slot, 0] = i
                     pairs[slot, 1] = -1 - w
