@@ -181,7 +181,6 @@ def test_rectangular_lattice_fabric_is_anisotropic():
     rot = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
     fab30 = A.fabric_tensor(A.find_contacts(A.packing_from_arrays(disk_arrays(pos @ rot.T))).grain_normal)
     assert fab30["anisotropy"] == pytest.approx(2.0, abs=1e-9) and fab30["direction_deg"] == pytest.approx(30.0, abs=1e-6)
-
     assert fab30["a4"] == pytest.approx(2.0, abs=1e-9) and fab30["direction4_deg"] == pytest.approx(30.0, abs=1e-6)
 
 
@@ -209,6 +208,7 @@ def test_fabric_fourier_terms_of_a_known_density():
     assert np.trapezoid(fit4, th_grid) == pytest.approx(1.0, abs=1e-9)
     assert np.max(np.abs(fit4 - e(th_grid))) < 0.02, "the order-4 series is the density"
     assert A.normal_density(fab, th_grid).min() < -0.05, "the order-2 curve of a = 1.3 dips below zero"
+
 
 # ------------------------------------------------------------------ orientation
 def test_aligned_ellipses_have_S_one():
