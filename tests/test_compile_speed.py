@@ -46,7 +46,6 @@ def test_memoized_function_sources_equal_taichis(ti_cpu):
     assert memo(_compile_error) == getsourcelines(_compile_error), "the memo hands out copies"
 
 
-
 def _fields_functions():
     """Every function defined in the fields package's modules, methods included (unwrapped from
     Taichi's decorators, as Taichi hands them to getsourcelines)."""
@@ -119,6 +118,7 @@ def test_a_kernel_edited_after_import_compiles_as_imported(ti_cpu, tmp_path, mon
         (tmp_path / pkg / "kernels.py").write_text(_EDITED)
     assert snapped.seven() == 7
     assert plain.seven() == 9, "the hazard the snapshot is for: the edited file's lines at the old numbers"
+
 
 def test_short_line_wrapper_wraps_as_textwrap_does():
     """Every source line of the project, a caret line under a random span of each, and the edge

@@ -708,7 +708,8 @@ def fabric_tensor(normals, bins: int = ORIENTATION_BINS) -> dict:
     is returned as `a4` and `direction4_deg` (degrees in [-45, 45)) for a closer curve.
     """
     n = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
-    counts, edges = np.histogram(np.degrees(np.arctan2(n[:, 1], n[:, 0])) % 180.0, bins=bins, range=(0.0, 180.0))
+    angle = np.arctan2(n[:, 1], n[:, 0])
+    counts, edges = np.histogram(np.degrees(angle) % 180.0, bins=bins, range=(0.0, 180.0))
     density = counts / max(len(n), 1) / math.radians(edges[1] - edges[0])
     if len(n) == 0:
         return {"tensor": [[math.nan] * 2] * 2, "eigenvalues": [math.nan] * 2, "anisotropy": math.nan,
@@ -717,7 +718,7 @@ def fabric_tensor(normals, bins: int = ORIENTATION_BINS) -> dict:
     f = np.einsum("ki,kj->ij", n, n) / len(n)
     w, v = np.linalg.eigh(f)
     direction = (math.degrees(math.atan2(v[1, 1], v[0, 1])) + 90.0) % 180.0 - 90.0
-    m4 = np.mean(np.exp(4j * np.arctan2(n[:, 1], n[:, 0])))
+    m4 = np.mean(np.exp(4j * angle))
     return {"tensor": f.tolist(), "eigenvalues": [float(w[1]), float(w[0])],
             "anisotropy": float(2.0 * (w[1] - w[0])), "direction_deg": direction,
             "a4": float(2.0 * abs(m4)), "direction4_deg": (math.degrees(np.angle(m4)) / 4.0 + 45.0) % 90.0 - 45.0,
