@@ -35,13 +35,13 @@ def bed_outlines(bed: Bed) -> GrainOutlines:
     return GrainOutlines(bed.outlines, bed.cluster_group, bed.outline_scale, bed.cluster_area)
 
 
-def _edge_parts(edges: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+def _edge_parts(px: np.ndarray, py: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+                s: np.ndarray, t: np.ndarray) -> np.ndarray:
     """-int (y - t) dx over the part of each edge inside the quadrant {x <= s, y <= t}, m^2.
 
-    edges: (B, L, 4) as (x, y, dx, dy) from one vertex to the next; s, t: (B,).
+    px, py, dx, dy: (B, L), each edge from (px, py) to (px + dx, py + dy); s, t: (B,).
     The part of a segment inside a quadrant is one parameter interval [lo, hi].
     """
-    px, py, dx, dy = edges[..., 0], edges[..., 1], edges[..., 2], edges[..., 3]
     s, t = s[:, None], t[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         ux = (s - px) / dx
@@ -62,7 +62,8 @@ _RUN = 16    # edges per run: a quadrant's boundary crosses few runs; the others
 class _Runs(NamedTuple):
     """Unit polygons' edges in runs of _RUN consecutive edges, in the body frame, each run with a
     bounding circle and the integrals that give its whole contribution at any rotation."""
-    edges: np.ndarray     # (P, C, _RUN, 4) x, y, dx, dy
+    edges: np.ndarray     # (4, P, C, _RUN) x, y, dx, dy (each component contiguous: the rotation
+                          # reads them as whole rows)
     centre: np.ndarray    # (P, C, 2) centre of each run's bounding circle
     radius: np.ndarray    # (P, C) its radius
     moments: np.ndarray   # (P, C, 4) sums over the run of int x dx, int x dy, int y dx, int y dy
@@ -87,7 +88,8 @@ def _runs(polygons: list) -> _Runs:
     ends = np.stack([poly, nxt], axis=2).reshape(p, c, 2 * _RUN, 2)
     centre = 0.5 * (ends.min(axis=2) + ends.max(axis=2))
     radius = np.max(np.hypot(*(ends - centre[:, :, None]).transpose(3, 0, 1, 2)), axis=2)
-    return _Runs(np.concatenate([poly, d], axis=2).reshape(p, c, _RUN, 4), centre, radius,
+    edges = np.ascontiguousarray(np.concatenate([poly, d], axis=2).reshape(p, c, _RUN, 4).transpose(3, 0, 1, 2))
+    return _Runs(edges, centre, radius,
                  moments.reshape(p, c, _RUN, 4).sum(axis=2), d.reshape(p, c, _RUN, 2).sum(axis=2),
                  -np.sum(mid[..., 1] * d[..., 0], axis=1), np.max(np.hypot(poly[..., 0], poly[..., 1]), axis=1))
 
@@ -119,11 +121,10 @@ def _quadrant_areas(r: _Runs, u: np.ndarray, cos: np.ndarray, sin: np.ndarray,
     step = max(1, _CHUNK // _RUN)
     for k in range(0, len(qi), step):
         q, ch = qi[k:k + step], ci[k:k + step]
-        e = r.edges[u[q], ch]
+        ex, ey, edx, edy = (comp[u[q], ch] for comp in r.edges)
         cq, sq = cos[q, None], sin[q, None]
-        world = np.stack([cq * e[..., 0] - sq * e[..., 1], sq * e[..., 0] + cq * e[..., 1],
-                          cq * e[..., 2] - sq * e[..., 3], sq * e[..., 2] + cq * e[..., 3]], axis=2)
-        np.add.at(out, q, _edge_parts(world, s[q], t[q]))
+        np.add.at(out, q, _edge_parts(cq * ex - sq * ey, sq * ex + cq * ey, cq * edx - sq * edy,
+                                      sq * edx + cq * edy, s[q], t[q]))
     return out
 
 
