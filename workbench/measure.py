@@ -121,7 +121,8 @@ def _quadrant_areas(r: _Runs, u: np.ndarray, cos: np.ndarray, sin: np.ndarray,
     step = max(1, _CHUNK // _RUN)
     for k in range(0, len(qi), step):
         q, ch = qi[k:k + step], ci[k:k + step]
-        ex, ey, edx, edy = (comp[u[q], ch] for comp in r.edges)
+        uq = u[q]
+        ex, ey, edx, edy = (comp[uq, ch] for comp in r.edges)
         cq, sq = cos[q, None], sin[q, None]
         np.add.at(out, q, _edge_parts(cq * ex - sq * ey, sq * ex + cq * ey, cq * edx - sq * edy,
                                       sq * edx + cq * edy, s[q], t[q]))
