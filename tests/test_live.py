@@ -186,3 +186,54 @@ def test_a_packed_session_reports_its_structure_and_profile(tmp_path, ti_cpu):
     exact, _ = packing_fraction(s.run.bed, state["cluster_position"], state["cluster_angle"],
                                 (x0, lo[0], w, hi[-1] - lo[0]))
     assert float(np.sum(phi * (hi - lo)) / (hi[-1] - lo[0])) == pytest.approx(exact, rel=1e-9)
+
+
+def test_a_refused_action_changes_nothing_and_the_session_replays_bit_for_bit(live, tmp_path):
+    """Raising the coat factor past what the contact grid holds is refused; the refusal leaves the
+    protocol's overrides, the controls and the engine's fields exactly as they were, later actions
+    apply and are logged, live.json reads the schedule's values and the replay is bit for bit."""
+    import json
+
+    def held():
+        w = live.run.world
+        return (dict(live.run.protocol.overrides), live.settings(), live.run.ctl.state(),
+                live.run.ctl.coat.copy(), w.coat.to_numpy(), float(w.dt[None]), w.wall_y.to_numpy())
+
+    def same(a, b):
+        for x, y in zip(a, b):
+            if isinstance(x, np.ndarray):
+                assert np.array_equal(x, y)
+            else:
+                assert x == y
+
+    before = held()
+    with pytest.raises(ValueError, match="coat_factor 4 refused, nothing changed: contact radius .* exceeds the grid"):
+        live.act("coat_factor", 4.0)
+    same(held(), before)
+    assert live.log == []
+    live.act("friction", 0.3)
+    live.advance()
+    live.act("young", 3.25e6)
+    before = held()
+    with pytest.raises(ValueError, match="exceeds the grid"):
+        live.act("coat_factor", 5.0)
+    same(held(), before)
+    live.act("coat_factor", 2.0)
+    for _ in range(2):
+        live.advance()
+    live.act("restitution", 0.1)
+    live.advance()
+    folder = live.save()
+    doc = json.loads((folder / "live.json").read_text())
+    assert [(a["action"], a["value"]) for a in doc["log"]] == [("friction", 0.3), ("young", 3.25e6),
+                                                               ("coat_factor", 2.0), ("restitution", 0.1)]
+    w, m = doc["settings"], live.preset.material
+    assert (w["friction"], w["young"], w["restitution"]) == (0.3, 3.25e6, 0.1)
+    assert w["pair_mu"] == 0.3 and w["pair_beta"] == physics.beta_of_restitution(0.1)
+    assert w["pair_y"] == physics.effective_young(3.25e6, m.poisson, 3.25e6, m.poisson)
+    assert w["coat_max"] == pytest.approx(2.0 / 3.0 * float(live.run.protocol.full_coat.max()), rel=1e-12)
+    replay = Run(preset.load(folder / "session.yaml"), tmp_path / "replay")
+    replay.run()
+    mine, theirs = live.run.world.state(), replay.world.state()
+    for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega", "element_coat"):
+        assert np.array_equal(mine[key], theirs[key]), f"{key} differs after the replay"

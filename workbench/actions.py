@@ -102,11 +102,21 @@ def apply(run, name: str, value) -> None:
             raise ValueError(f"release: the protocol is in its last stage ({proto.stage})")
     elif name == "saa_ramp":
         k = ctl.gravity_factor
-        proto.override("gravity_factor", Ramp(k, 1.0, t + value, since=t, key="saa_ramp") if value > 0 else k,
-                       t, ctl)
+        ramp = Ramp(k, 1.0, t + value, since=t, key="saa_ramp") if value > 0 else k
+        _override(proto, "gravity_factor", ramp, t, ctl, name, value)
     elif name == "coat_factor":
         if proto.ratio <= 0.0:
             raise ValueError(f"coat_factor: the {proto.kind} protocol has no coats")
-        proto.override("coat_factor", value / proto.params.coat_factor, t, ctl)
+        _override(proto, "coat_factor", value / proto.params.coat_factor, t, ctl, name, value)
     else:
-        proto.override(name, value, t, ctl)
+        _override(proto, name, value, t, ctl, name, value)
+
+
+def _override(proto, key: str, held, t: float, ctl, action: str, value) -> None:
+    """The protocol's override of `key` with `held`; a refusal (the protocol rolls it back, so
+    nothing changed) names the action and the value asked."""
+    try:
+        proto.override(key, held, t, ctl)
+    except ValueError as exc:
+        shown = f"{value:.4g}" if isinstance(value, float) else str(value).lower()
+        raise ValueError(f"{action} {shown} refused, nothing changed: {exc}") from None

@@ -18,6 +18,7 @@ criterion applies) say where it is.
 from __future__ import annotations
 
 import abc
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -259,14 +260,26 @@ class Protocol(abc.ABC):
         ctl.retime(gravity_factor=s["dt_gravity"], v_expected=self.current.v_expected)
 
     def override(self, name: str, value, t: float, ctl) -> None:
-        """Hold `name` (one of OVERRIDES) at `value` until the current stage ends (None: the plan's again)."""
+        """Hold `name` (one of OVERRIDES) at `value` until the current stage ends (None: the plan's again).
+
+        A value the world refuses (coats wider than the contact grid holds: ValueError) changes
+        nothing: the overrides, the controls and the engine's parameters are put back exactly as
+        they were (the controls' checkpoint path), so a refused action leaves no trace to replay."""
         if name not in self.OVERRIDES:
             raise ValueError(f"{name!r} cannot be overridden; allowed: {', '.join(self.OVERRIDES)}")
+        kept, controls = dict(self.overrides), copy.deepcopy(ctl.state())
+        coat, dt = ctl.coat.copy(), float(ctl.world.dt[None])
         if value is None:
             self.overrides.pop(name, None)
         else:
             self.overrides[name] = value
-        self._apply(t, ctl)
+        try:
+            self._apply(t, ctl)
+        except ValueError:
+            self.overrides = kept
+            ctl.restore(controls, coat)
+            ctl.world.set_dt(dt)
+            raise
 
     def release_now(self, t: float, ctl) -> bool:
         """End the current stage now (the user's "release"); False when it is the last."""
