@@ -309,18 +309,24 @@ def reference_energy(bed: Bed, g: float) -> float:
 
 
 class SteadyCriterion:
-    """E_k / E_ref below a threshold and phi's range below a tolerance, both over a time window.
+    """E_k / E_ref below a threshold and phi's range below a tolerance, both over a time window,
+    and (where `unbalanced` is set) the unbalanced force below it at the window's end.
 
     Fed one measurement at a time; `reached` becomes the time at which the
-    criterion first held over a full window (the window's end), else None.
+    criterion first held over a full window (the window's end), else None. The
+    unbalanced force (`unbalanced_force`) fluctuates from sample to sample in a
+    bed that is still creaking, so it is asked of the sample that closes the
+    window, not of every sample in it: the bed is called packed at a moment its
+    grains are in force balance, after a window of quiet.
     """
 
-    def __init__(self, energy_ratio: float, drift: float, window: float):
+    def __init__(self, energy_ratio: float, drift: float, window: float, unbalanced: float | None = None):
         self.energy_ratio, self.drift, self.window = energy_ratio, drift, window
+        self.unbalanced = unbalanced
         self.samples: list[tuple[float, float, float]] = []
         self.reached: float | None = None
 
-    def feed(self, t: float, energy_ratio: float, phi: float) -> bool:
+    def feed(self, t: float, energy_ratio: float, phi: float, unbalanced: float = float("nan")) -> bool:
         if self.reached is not None:
             return True
         if not energy_ratio < self.energy_ratio:
@@ -331,7 +337,33 @@ class SteadyCriterion:
         while len(self.samples) > 1 and self.samples[1][0] <= t - self.window + 1e-12:
             self.samples.pop(0)
         phis = [s[2] for s in self.samples]
-        if self.samples[0][0] <= t - self.window + 1e-12 and max(phis) - min(phis) < self.drift:
+        balanced = self.unbalanced is None or unbalanced < self.unbalanced
+        if self.samples[0][0] <= t - self.window + 1e-12 and max(phis) - min(phis) < self.drift and balanced:
             self.reached = t
             return True
         return False
+
+
+def unbalanced_force(pairs: np.ndarray, forces: np.ndarray, element_cluster: np.ndarray,
+                     cluster_mass: np.ndarray, gravity) -> float:
+    """Yade's unbalanced force: mean |net force| over the grains / mean |contact force|, 1.
+
+    The net force on a grain is the sum of its contact forces (grains and walls; `pairs` and
+    `forces` as World.contact_forces: the force on the first element from the second or the
+    wall) plus its weight m g (g the gravity acting now, gravity_factor x g). A bed in static
+    equilibrium has every net force zero, whatever its size or stiffness; the ratio is the
+    standard quasi-static measure (Yade `utils.unbalancedForce`; Smilauer et al., Yade
+    documentation, 3rd ed., 2021). nan where the bed has no contact.
+    """
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    forces = np.asarray(forces, dtype=np.float64).reshape(-1, 2)
+    if len(pairs) == 0 or len(cluster_mass) == 0:
+        return float("nan")
+    mean_contact = float(np.mean(np.hypot(forces[:, 0], forces[:, 1])))
+    if not mean_contact > 0.0:
+        return float("nan")
+    net = np.outer(np.asarray(cluster_mass, dtype=np.float64), np.asarray(gravity, dtype=np.float64))
+    np.add.at(net, element_cluster[pairs[:, 0]], forces)
+    pp = pairs[:, 1] >= 0
+    np.subtract.at(net, element_cluster[pairs[pp, 1]], forces[pp])
+    return float(np.mean(np.hypot(net[:, 0], net[:, 1]))) / mean_contact

@@ -250,6 +250,9 @@ class Packed:
     energy_ratio: float = opt(1e-5, positive, "E_k / E_ref below this (E_ref = sum m g d, d = equivalent diameter)")
     drift: float = opt(1e-3, positive, "packing-fraction range over the window below this")
     window: float = opt(0.1, positive, "both must hold over this simulated time, s")
+    unbalanced: float | None = opt(0.01, optional(positive),
+                                   "and the unbalanced force (mean |net force on a grain, its weight included| / "
+                                   "mean |contact force|, as Yade's) below this at the window's end; null: not asked")
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,8 @@ from fields.world import EngineOptions, NeighbourOverflow, World
 from . import atomic, rundir
 from .bed import Bed, auto_window, build_bed
 from .errors import SimulationError, WorkbenchError
-from .measure import SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy
+from .measure import (SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy,
+                      unbalanced_force)
 from .controls import Controls
 from .preset import Preset
 from .protocols import make_protocol
@@ -70,7 +71,7 @@ class Run:
         self._use_bed(bed)
         self.ctl = Controls(self.world, preset, self.bed)
         sp = preset.stop.packed
-        self.packed = SteadyCriterion(sp.energy_ratio, sp.drift, sp.window)
+        self.packed = SteadyCriterion(sp.energy_ratio, sp.drift, sp.window, sp.unbalanced)
         self.s = RunState()
         self._last_write = 0.0
         self._last_progress = 0.0
@@ -181,7 +182,7 @@ class Run:
         if not math.isfinite(ek) or not np.all(np.isfinite(st["cluster_position"])):
             self._blow_up("non-finite state")
         phi, phi_paper = packing_fraction(self.bed, st["cluster_position"], st["cluster_angle"], self.window)
-        contacts = self.world.contacts()
+        contacts, forces, _ = self.world.contact_forces()
         if math.isnan(self.s.ek0):
             self.s.ek0 = ek
         if ek > 2.0 * (self.s.ek0 + self.e_budget) + 1e-300:
@@ -195,6 +196,9 @@ class Run:
             "packing_fraction": phi, "packing_fraction_paper": phi_paper, "void_fraction": 1.0 - phi,
             "coordination": coordination(contacts, self.bed.topology.element_cluster, self.bed.n_clusters),
             "max_overlap_ratio": st["max_overlap_ratio"],
+            "unbalanced_force": unbalanced_force(contacts, forces, self.bed.topology.element_cluster,
+                                                 self.bed.topology.cluster_mass,
+                                                 self.ctl.gravity_factor * self.ctl.g0),
             "restitution": self.ctl.restitution, "young": self.ctl.young,
             "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
             "speed_max": self._max_speed(st),
@@ -327,7 +331,8 @@ class Run:
                 and ratio < self.p.stop.packed.energy_ratio:
             self._measure_window(row)   # settling begins: the window from the bed itself, held while it settles
         if final:   # a row measured before a release (coats still on) does not count as packed
-            if self.packed.feed(self.s.t, ratio, row["packing_fraction"]) and self.s.packed_time is None:
+            if self.packed.feed(self.s.t, ratio, row["packing_fraction"], row["unbalanced_force"]) \
+                    and self.s.packed_time is None:
                 self.s.packed_time, self.s.packed_wall = self.s.t, self.wall()
         if self.out is not None and self.wall() - self._last_write > 2.0:
             self._write_partial()
@@ -506,6 +511,7 @@ class Run:
             "fraction_note": "packing_fraction is the solid fraction phi (the paper's 'void fraction' alpha); "
                              "void_fraction is 1 - phi",
             "max_overlap_ratio": last.get("max_overlap_ratio"), "coordination": last.get("coordination"),
+            "unbalanced_force": last.get("unbalanced_force"),
             "kinetic_energy": last.get("kinetic_energy"), "e_star": last.get("e_star"),
             "reference_energy": self.e_ref, "window": list(self.window), "window_source": self.window_source,
             "bed_depth": self.depth,
