@@ -3,6 +3,7 @@ engine's own fields, and a saved session replays headless to the same state bit 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -237,3 +238,29 @@ def test_a_refused_action_changes_nothing_and_the_session_replays_bit_for_bit(li
     mine, theirs = live.run.world.state(), replay.world.state()
     for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega", "element_coat"):
         assert np.array_equal(mine[key], theirs[key]), f"{key} differs after the replay"
+
+
+def test_a_saved_session_and_its_continuation_load_from_any_working_directory(tmp_path, ti_cpu, monkeypatch):
+    """A session started with a relative out folder: session.yaml and continue.yaml name their run
+    folders by absolute paths, so both load from another working directory, and the continuation
+    starts from the saved state exactly."""
+    started, elsewhere = tmp_path / "started", tmp_path / "elsewhere"
+    started.mkdir()
+    elsewhere.mkdir()
+    monkeypatch.chdir(started)
+    s = LiveSession(str(Path(__file__).parents[1] / ICA), ["checkpoint.enabled=false"], out_dir=Path("mine"))
+    s.advance()
+    s.act("friction", 0.2)
+    s.advance()
+    folder = s.save().resolve()
+    monkeypatch.chdir(elsewhere)
+    cont = preset.load(folder / "continue.yaml")
+    run = Run(cont, None)
+    run.start()
+    saved = np.load(folder / "state" / "final.npz")
+    got = run.world.state()
+    for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega"):
+        assert np.array_equal(got[key], saved[key]), f"{key}: the continuation does not start from the saved state"
+    replay = Run(preset.load(folder / "session.yaml"), None)
+    replay.run()
+    assert np.array_equal(replay.world.state()["cluster_position"], saved["cluster_position"])

@@ -282,7 +282,7 @@ if __name__ == "__main__":
 # --- the live window on a real run ---------------------------------------------------------------
 
 LIVE_LAUNCH = ('printf "%s\\n%s\\n" "$DISPLAY" "$XAUTHORITY" > "$1/display"; cd "$1"; exec "$2" -m workbench view '
-               '"$3" --size 1000x650 --set checkpoint.enabled=false')
+               '"$3" --size 1000x650 --set checkpoint.enabled=false --out chosen')
 
 
 def test_session_keys_queue_live_commands_and_view_keys_move_the_camera(state):
@@ -308,6 +308,18 @@ def test_view_without_a_display_exits_2_with_its_message(tmp_path):
     assert done.returncode == 2 and "DISPLAY" in done.stderr and "Traceback" not in done.stderr
 
 
+def test_view_out_that_cannot_be_written_is_named_before_any_window(tmp_path):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = subprocess.run([sys.executable, "-m", "workbench", "view", str(ROOT / "presets" / "tiny_ica.yaml"),
+                           "--out", str(blocked / "live")], env=env, capture_output=True, text=True, cwd=tmp_path,
+                          timeout=120)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"workbench view: --out {blocked / 'live'}: the output directory cannot be written (Not a directory)"]
+
+
 @pytest.mark.render
 @pytest.mark.skipif(not (shutil.which("xvfb-run") and shutil.which("xdotool")), reason="needs xvfb-run and xdotool")
 @pytest.mark.skipif(not render.vulkan_available(), reason="no Vulkan driver")
@@ -318,7 +330,7 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
     proc, env, window = launch_under_xvfb(tmp_path, LIVE_LAUNCH, [sys.executable, str(ROOT / "presets" / "tiny_ica.yaml")],
                                           "packing workbench", 60)
     with shown_on_failure(proc):
-        live = tmp_path / "outputs" / "tiny_ica" / "live"
+        live = tmp_path / "chosen"                            # --out: saved sessions, frames, movies
         xdotool(env, "mousemove", "--window", window, "300", "300")
         xdotool(env, "key", "space")                          # pause early, in the coated stage
         time.sleep(0.5)
@@ -363,9 +375,13 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
     frames = sorted((live / "record_000").glob("frame_*.png"))
     assert len(frames) >= 3 and (live / "record_000.mp4").stat().st_size > 1000, "recorded frames and a movie"
     assert (live / "session_002" / "state" / "export" / "vtk" / "packing.vtp").is_file()
+    assert not (tmp_path / "outputs").exists(), "nothing written outside --out"
     replay = tmp_path / "replay"
+    elsewhere = tmp_path / "elsewhere"                         # the saved preset loads from any directory
+    elsewhere.mkdir()
     done = subprocess.run([sys.executable, "-m", "workbench", "run", str(live / "session_001" / "session.yaml"),
-                           "--no-render", "--out", str(replay)], capture_output=True, text=True, timeout=300)
+                           "--no-render", "--out", str(replay)], capture_output=True, text=True, timeout=300,
+                          cwd=elsewhere)
     assert done.returncode == 0, done.stderr
     ours, theirs = np.load(live / "session_001" / "state" / "final.npz"), np.load(replay / "final.npz")
     for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega", "element_coat", "t"):

@@ -91,7 +91,7 @@ def cmd_batch(a) -> int:
 
 def cmd_view(a) -> int:
     from .session import view
-    for path in view(a.preset, a.set, a.arch, size=a.size):
+    for path in view(a.preset, a.set, a.arch, size=a.size, out=Path(a.out) if a.out else None):
         print(path)
     return 0
 
@@ -156,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("preset", help="preset YAML file")
     v.add_argument("--size", type=_size, default=None, metavar="WxH",
                    help="window size in pixels (default 1600x900)")
+    v.add_argument("--out", default=None, metavar="DIR",
+                   help="folder of the saved sessions, frames, recordings and exports (default outputs/NAME/live)")
     common(v)
     v.set_defaults(fn=cmd_view)
 

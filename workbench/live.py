@@ -46,7 +46,9 @@ class LiveSession:
             raise ValueError(f"{self.source}: a live session starts from a preset without a schedule "
                              "(replay a saved session with workbench run)")
         self.arch = arch
-        self.out_dir = Path(out_dir) if out_dir is not None else Path("outputs") / self.preset.name / "live"
+        # absolute: the saved presets name their run folders so that they load from any directory
+        self.out_dir = (Path(out_dir) if out_dir is not None else Path("outputs") / self.preset.name / "live").resolve()
+        self.cwd = Path.cwd()             # where the preset's own relative paths (from_run, table) start
         self.chunks_per_frame = 1
         self.saves: list[Path] = []
         self._start()
@@ -187,7 +189,7 @@ class LiveSession:
     # ---------------------------------------------------------------- keeping it
     def session_tree(self) -> dict:
         """The starting preset plus the logged actions as its schedule, stopping where the session is."""
-        tree = copy.deepcopy(self.tree)
+        tree = _absolute_paths(copy.deepcopy(self.tree), self.cwd)
         tree["schedule"] = [{"t": a.t, "action": a.action, "value": a.value, "steps": a.steps} for a in self.log]
         tree.setdefault("stop", {})
         tree["stop"] = {**tree["stop"], "max_time": self.run.s.t, "when_packed": False}
@@ -215,7 +217,7 @@ class LiveSession:
         rundir.write_final(state / "final.npz", run.final_arrays())
         rundir.write_timeseries(state / "timeseries.csv", run.s.rows)
         rundir.write_summary(state / "summary.json", run.summary())
-        cont = copy.deepcopy(self.tree)
+        cont = _absolute_paths(copy.deepcopy(self.tree), self.cwd)
         cont["name"] = f"{self.preset.name}_continued"
         cont["grains"] = [{"placement": "file", "from_run": str(state), "from_group": k,
                            "shape_model": self.preset.grains[j].shape_model}
@@ -237,6 +239,16 @@ class LiveSession:
         from .exports import export_run
         folder = self.save()
         return [path for fmt in formats for path in export_run(folder / "state", fmt)]
+
+
+def _absolute_paths(tree: dict, cwd: Path) -> dict:
+    """The tree with its grains' file paths (from_run, table: relative to the working directory the
+    preset was read in) made absolute, so that a saved preset loads from any directory."""
+    for g in tree.get("grains") or []:
+        for key in ("from_run", "table"):
+            if isinstance(g, dict) and isinstance(g.get(key), str):
+                g[key] = str((cwd / g[key]).resolve())
+    return tree
 
 
 def _criterion_line(name: str, crit, ratio: float) -> str:

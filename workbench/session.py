@@ -80,26 +80,29 @@ def run_one(p, out: Path, arch: str, render: bool, resume: bool = False) -> dict
     return summary
 
 
-def view(preset_path: str, overrides: list[str], arch: str = "cpu", size: tuple[int, int] | None = None) -> list[Path]:
+def view(preset_path: str, overrides: list[str], arch: str = "cpu", size: tuple[int, int] | None = None,
+         out: Path | None = None) -> list[Path]:
     """`workbench view PRESET`: a live session (workbench.live) in a window (workbench.viewer).
 
-    The window is `size` pixels (default 1600 x 900, a desktop's), the scene left of the panel."""
+    The window is `size` pixels (default 1600 x 900, a desktop's), the scene left of the panel;
+    saved sessions, frames, recordings and exports go under `out` (default outputs/NAME/live)."""
     from .errors import PresetError
     from .live import LiveSession
     from .render import RenderUnavailable
     from .viewer import DisplayUnavailable, require_display, run_viewer
     from . import preset
     p = preset.load(preset_path, overrides)       # bad input: a clear error before any window
+    out = Path(out) if out is not None else Path("outputs") / p.name / "live"
+    check_writable(out)
     try:
         require_display()          # before Taichi or GLFW: without a display GLFW kills the process
     except DisplayUnavailable as exc:
         raise WorkbenchError(str(exc)) from None
     start_taichi(arch, p.precision, p.threads)
     try:
-        session = LiveSession(preset_path, overrides, arch=arch)
+        session = LiveSession(preset_path, overrides, arch=arch, out_dir=out)
     except ValueError as exc:
         raise PresetError(preset_path, "schedule", "...", str(exc)) from None
-    session.out_dir.mkdir(parents=True, exist_ok=True)
     try:
         saved = run_viewer(session, size=size or (1600, 900), title=f"packing workbench: {p.name}")
     except (DisplayUnavailable, RenderUnavailable) as exc:
