@@ -1026,7 +1026,7 @@ def scalars_from_arrays(arrays: dict, friction: float | None = None, margin: flo
 
 def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEFAULT_MARGIN,
             bin_size: float | None = None, wall_bin: float | None = None,
-            friction: float | None = None) -> dict:
+            friction: float | None = None, rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:
     """Every item of the analysis for one packing, as a dict (NumPy arrays where a profile is).
 
     margin: default-window margin, grain sizes; bin_size: height bins (m,
@@ -1062,7 +1062,7 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
         notes.append("no contacts: overlaps against depth (item 4) left out")
     else:
         overlaps = overlap_profile(p, contacts, material, win["window"], bin_size)
-    rdf = radial_distribution(p, analysis_region(p))
+    rdf = radial_distribution(p, analysis_region(p), rdf_max, rdf_bin)
     if rdf is None:
         notes.append("g(r) (item 5) is for disk beds with room for r_max inside the bed: left out"
                      if np.all(p.shape == 0) else "g(r) (item 5) is for disk beds: left out")

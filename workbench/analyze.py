@@ -23,6 +23,8 @@ import io
 import json
 import math
 import time
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -46,14 +48,34 @@ def load_arrays(run_dir: str | Path) -> tuple[dict, str]:
     run_dir = Path(run_dir)
     final = run_dir / "final.npz"
     if final.exists():
-        try:
-            with np.load(final, allow_pickle=False) as f:
-                return {k: f[k] for k in f.files}, "final.npz"
-        except (OSError, ValueError) as exc:
-            raise WorkbenchError(f"{final}: cannot be read as a run's final.npz ({exc.__class__.__name__})") from None
+        return read_npz(final, "a run's final.npz"), "final.npz"
     if (run_dir / "checkpoint.npz").exists():
         return _checkpoint_arrays(run_dir), "checkpoint.npz"
     raise WorkbenchError(f"{final}: no such file (the folder holds no finished run, nor a checkpoint.npz)")
+
+
+def read_npz(path: Path, what: str, keys: tuple | None = None) -> dict:
+    """Every array of an .npz file (or those named in `keys`), read in full; WorkbenchError, one line
+    naming the file and what is wrong, for an empty, cut-short or corrupt file (a bad zip, a failed
+    CRC-32, a damaged array header) or a missing key."""
+    try:
+        if path.stat().st_size == 0:
+            raise WorkbenchError(f"{path}: cannot be read as {what}: the file is empty (0 bytes)")
+        with np.load(path, allow_pickle=False) as f:
+            missing = [k for k in (keys or ()) if k not in f.files]
+            if missing:
+                raise WorkbenchError(f"{path}: cannot be read as {what}: it lacks {', '.join(missing)}")
+            return {k: f[k] for k in (keys or f.files)}
+    except WorkbenchError:
+        raise
+    except EOFError:
+        raise WorkbenchError(f"{path}: cannot be read as {what}: the file ends early (cut short)") from None
+    except zipfile.BadZipFile as exc:
+        why = "an array's CRC-32 check failed (the file is corrupt)" if "CRC" in str(exc) \
+            else "it is not a complete zip archive (cut short or not an .npz)"
+        raise WorkbenchError(f"{path}: cannot be read as {what}: {why} ({exc})") from None
+    except (OSError, ValueError, zlib.error, KeyError) as exc:
+        raise WorkbenchError(f"{path}: cannot be read as {what} ({exc.__class__.__name__}: {exc})") from None
 
 
 def _checkpoint_arrays(run_dir: Path) -> dict:
@@ -64,12 +86,13 @@ def _checkpoint_arrays(run_dir: Path) -> dict:
     p = _preset(run_dir)
     if p is None:
         raise WorkbenchError(f"{path}: a checkpoint needs its run's config.resolved.yaml beside it")
+    data = read_npz(path, "a checkpoint", ("world_x", "world_theta", "world_v", "world_omega", "coat", "meta"))
     try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in ("world_x", "world_theta", "world_v", "world_omega", "coat")}
-            meta = json.loads(str(f["meta"]))
-    except (OSError, ValueError, KeyError) as exc:
-        raise WorkbenchError(f"{path}: cannot be read as a checkpoint ({exc.__class__.__name__}: {exc})") from None
+        meta = json.loads(str(data.pop("meta")))
+        float(meta["run"]["t"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise WorkbenchError(f"{path}: cannot be read as a checkpoint: its meta record is damaged "
+                             f"({exc.__class__.__name__}: {exc})") from None
     bed = build_bed(p)
     topo = bed.topology
     if len(data["world_x"]) != bed.n_clusters or len(data["coat"]) != bed.n_elements:
@@ -132,23 +155,29 @@ def bed_material(run_dir: str | Path, arrays: dict | None = None) -> tuple[A.Bed
 
 # ------------------------------------------------------------------ the report
 def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size: float | None = None,
-                plots: bool = True) -> dict:
-    """Analyse one run folder; write analysis.json, profiles.csv and the plots into it.
+                plots: bool = True, rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:
+    """Analyse one run folder; write analysis.json, profiles.csv and (unless `plots` is off) the plots into it.
 
     margin: default-window margin in grain sizes; bin_size: height bins, m
-    (default one grain size). Returns the analysis (analysis.json's content)
-    with "table" (a short text table) and "files" (the paths written).
+    (default one grain size); rdf_bin, rdf_max: g(r)'s bin width and range in
+    grain sizes (default A.RDF_BIN, A.RDF_MAX). Returns the analysis
+    (analysis.json's content) with "table" (a short text table) and "files"
+    (the paths written).
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise WorkbenchError(f"{run_dir}: no such run folder")
+    _check_rdf_options(rdf_bin, rdf_max)
     t0 = time.perf_counter()
     arrays, source = load_arrays(run_dir)
     material, friction, material_source = bed_material(run_dir, arrays)
     t1 = time.perf_counter()
     try:
         packing = A.packing_from_arrays(arrays)
-        result = A.analyse(packing, material, margin=margin, bin_size=bin_size, friction=friction)
+        d = A.grain_size(packing)
+        result = A.analyse(packing, material, margin=margin, bin_size=bin_size, friction=friction,
+                           rdf_bin=None if rdf_bin is None else rdf_bin * d,
+                           rdf_max=None if rdf_max is None else rdf_max * d)
     except ValueError as exc:
         raise WorkbenchError(f"{run_dir / source}: {exc}") from None
     t2 = time.perf_counter()
@@ -166,19 +195,39 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     return result | {"table": table}
 
 
-def analyze_all(folder: str | Path, **kw) -> dict:
-    """`analyze_run` on every folder under `folder` (itself included) holding a final.npz.
+def _check_rdf_options(rdf_bin, rdf_max) -> None:
+    for flag, v in (("--rdf-bin", rdf_bin), ("--rdf-max", rdf_max)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise WorkbenchError(f"{flag} {v:g}: must be a positive number of grain sizes")
+    b = A.RDF_BIN if rdf_bin is None else rdf_bin
+    m = A.RDF_MAX if rdf_max is None else rdf_max
+    if not b < m:
+        raise WorkbenchError(f"--rdf-bin {b:g} with --rdf-max {m:g}: the bin must be narrower than the range")
 
-    Returns {"runs": [each result], "table": one table of the scalars, a row per run}.
+
+def analyze_all(folder: str | Path, **kw) -> dict:
+    """`analyze_run` on every folder under `folder` (itself included) holding a final.npz or a checkpoint.npz.
+
+    A run that cannot be analysed (an unreadable or inconsistent file) does not stop the
+    others: its one-line message (naming the file) goes into "failed". Returns {"runs":
+    [each result], "failed": [messages], "table": one table of the scalars, a row per run
+    analysed}.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise WorkbenchError(f"{folder}: no such folder")
-    dirs = sorted({f.parent for f in folder.rglob("final.npz")})
-    if not dirs:
-        raise WorkbenchError(f"{folder}: no run folder (one holding final.npz) under it")
-    runs = [analyze_run(d, **kw) for d in dirs]
-    head = f"{'run':<40} {'phi_bulk':>16} {'S':>6} {'z':>5} {'z_m':>5} {'ratt':>5} {'aniso':>6}"
+    _check_rdf_options(kw.get("rdf_bin"), kw.get("rdf_max"))
+    found = sorted({f.parent for name in ("final.npz", "checkpoint.npz") for f in folder.rglob(name)})
+    if not found:
+        raise WorkbenchError(f"{folder}: no run folder (one holding final.npz or checkpoint.npz) under it")
+    runs, dirs, failed = [], [], []
+    for d in found:
+        try:
+            runs.append(analyze_run(d, **kw))
+            dirs.append(d)
+        except WorkbenchError as exc:
+            failed.append(str(exc))
+    head = f"{'run':<40} {'phi_bulk':>16} {'S':>6} {'z':>5} {'z_m':>5} {'ratt':>5} {'aniso':>12}"
     lines = [head]
     for d, r in zip(dirs, runs):
         s = r["scalars"]
@@ -186,7 +235,7 @@ def analyze_all(folder: str | Path, **kw) -> dict:
         lines.append(f"{name[-40:]:<40} {_pm(s['phi_bulk'], s['phi_bulk_se']):>16} {_f(s['nematic_order'], 3):>6} "
                      f"{_f(s['coordination'], 2):>5} {_f(s['z_mechanical'], 2):>5} "
                      f"{_f(s['rattler_fraction'], 2):>5} {_f(s['fabric_anisotropy'], 3):>6}")
-    return {"runs": runs, "table": "\n".join(lines)}
+    return {"runs": runs, "failed": failed, "table": "\n".join(lines)}
 
 
 def _f(v, digits: int) -> str:

@@ -61,10 +61,18 @@ def cmd_export(a) -> int:
 
 def cmd_analyze(a) -> int:
     from .analyze import analyze_all, analyze_run
+    kw = dict(margin=a.margin, bin_size=a.bin_size, plots=not a.no_plots, rdf_bin=a.rdf_bin, rdf_max=a.rdf_max)
     if a.all:
-        print(analyze_all(Path(a.run_dir), margin=a.margin, bin_size=a.bin_size)["table"])
+        res = analyze_all(Path(a.run_dir), **kw)
+        print(res["table"])
+        for line in res["failed"]:
+            print(f"workbench analyze: {line}", file=sys.stderr)
+        if res["failed"]:
+            print(f"workbench analyze: {len(res['runs'])} of {len(res['runs']) + len(res['failed'])} runs analysed",
+                  file=sys.stderr)
+            return 2
     else:
-        result = analyze_run(Path(a.run_dir), margin=a.margin, bin_size=a.bin_size)
+        result = analyze_run(Path(a.run_dir), **kw)
         print(result["table"])
         print("written: " + ", ".join(str(Path(f).name) for f in result["files"]))
     return 0
@@ -193,6 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--margin", type=float, default=2.0,
                     help="the window's clearance from walls and free surface, grain sizes (default %(default)s)")
     an.add_argument("--bin-size", type=float, default=None, help="height-profile bins, m (default one grain size)")
+    an.add_argument("--no-plots", action="store_true", help="write analysis.json and profiles.csv only (no PNGs)")
+    an.add_argument("--rdf-bin", type=float, default=None, metavar="DR",
+                    help="g(r) bin width, grain sizes (default 0.05)")
+    an.add_argument("--rdf-max", type=float, default=None, metavar="RMAX",
+                    help="g(r) range, grain sizes (default 3; shrinks to fit the bed)")
     an.set_defaults(fn=cmd_analyze)
 
     m = sub.add_parser("movie", help="rebuild movie.mp4 from a run's frames")
