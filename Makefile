@@ -17,7 +17,7 @@ install: $(STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet --upgrade pip "setuptools>=77"   # the wheel test builds offline (tests/test_package.py)
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 

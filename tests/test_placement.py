@@ -148,3 +148,89 @@ def test_random_placement_reads_ahead_without_changing_the_draws(monkeypatch, bl
     got = _random(p.grains[0], 0, shapes, p, 0.0, ours, 0.0)
     assert np.array_equal(got, _one_try_at_a_time(radii, 0.08, 0.06, 0.0, theirs))
     assert ours.random() == theirs.random()
+
+
+def _write_csv(path) -> None:
+    cols = list(GRAINS)
+    rows = zip(*(GRAINS[c] for c in cols))
+    path.write_text(",".join(cols) + "\n" + "".join(",".join(repr(v) for v in r) + "\n" for r in rows))
+
+
+def _preset_beside_its_table(tmp_path):
+    """bed/p.yaml naming `table: grains.csv`, the table beside it; the working directory elsewhere."""
+    import yaml
+    folder = tmp_path / "bed"
+    folder.mkdir()
+    _write_csv(folder / "grains.csv")
+    (folder / "p.yaml").write_text(yaml.safe_dump(_tree({"shape": "disk", "count": 3, "placement": "explicit",
+                                                         "table": "grains.csv"})))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    return folder, elsewhere
+
+
+def test_a_table_is_read_beside_its_preset_from_any_working_directory(tmp_path, monkeypatch):
+    folder, elsewhere = _preset_beside_its_table(tmp_path)
+    monkeypatch.chdir(elsewhere)
+    inline = build_bed(preset.from_tree(_tree(_inline())))
+    for path in (folder / "p.yaml", "../bed/p.yaml"):
+        p = preset.load(path)
+        assert p.grains[0].table == str(folder / "grains.csv")
+        _same_bed(build_bed(p), inline)
+
+
+def test_the_resolved_config_keeps_the_table_reachable(tmp_path, monkeypatch):
+    """config.resolved.yaml, re-read from its run directory and another working directory, names
+    the same table: the same bed as the preset that wrote it."""
+    from workbench import rundir
+    folder, elsewhere = _preset_beside_its_table(tmp_path)
+    monkeypatch.chdir(folder)
+    p = preset.load("p.yaml")
+    run_dir = tmp_path / "runs" / "one"
+    run_dir.mkdir(parents=True)
+    rundir.write_config(run_dir / "config.resolved.yaml", p)
+    for cwd in (run_dir, elsewhere):
+        monkeypatch.chdir(cwd)
+        again = preset.load(run_dir / "config.resolved.yaml")
+        assert again.grains[0].table == str(folder / "grains.csv")
+        assert rundir.resolved_text(again) == rundir.resolved_text(p)
+        _same_bed(build_bed(again), build_bed(p))
+
+
+def test_a_set_table_is_read_from_the_working_directory(tmp_path, monkeypatch):
+    """--set values come from the command line: a relative table there is the working directory's."""
+    folder, elsewhere = _preset_beside_its_table(tmp_path)
+    _write_csv(elsewhere / "mine.csv")
+    monkeypatch.chdir(elsewhere)
+    p = preset.load(folder / "p.yaml", ["grains.0.table=mine.csv"])
+    assert p.grains[0].table == str(elsewhere / "mine.csv")
+    assert build_bed(p).n_clusters == 3
+
+
+def test_from_run_is_relative_to_its_preset(tmp_path, monkeypatch):
+    import yaml
+    folder = tmp_path / "presets"
+    folder.mkdir()
+    (folder / "again.yaml").write_text(yaml.safe_dump(
+        {"grains": [{"placement": "file", "from_run": "../runs/first"}, {"placement": "file", "from_run": "/abs/run"}]}))
+    monkeypatch.chdir(tmp_path.parent)
+    p = preset.load(folder / "again.yaml")
+    assert [g.from_run for g in p.grains] == [str(tmp_path / "runs" / "first"), "/abs/run"]
+
+
+def test_a_saved_live_sessions_continuation_names_the_state_beside_it(tmp_path, monkeypatch, ti_cpu):
+    """continue.yaml pours on the saved state/ beside it, whatever the working directory, also for
+    a session whose output folder was given relative to the working directory."""
+    from pathlib import Path
+    from workbench.live import LiveSession
+    tiny = Path(__file__).resolve().parents[1] / "presets" / "tiny_disks.yaml"
+    monkeypatch.chdir(tmp_path)
+    s = LiveSession(str(tiny), ["checkpoint.enabled=false"], out_dir=Path("live"))
+    s.advance()
+    folder = s.save()
+    monkeypatch.chdir(folder)
+    cont = preset.load(tmp_path / folder / "continue.yaml")
+    assert cont.grains[0].from_run == str(tmp_path / folder / "state")
+    bed = build_bed(cont)
+    final = np.load(tmp_path / folder / "state" / "final.npz")
+    assert np.array_equal(bed.position, final["cluster_position"])

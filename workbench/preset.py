@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,6 +131,18 @@ def section(cls, doc):
     return field(default_factory=cls, metadata={"section": cls, "doc": doc})
 
 
+def file_path(v):
+    """A file or folder a preset names, made absolute: a relative one is the working directory's
+    (read_tree has already anchored the relative paths of a preset file at the file's folder)."""
+    return os.path.abspath(text(v))
+
+
+def path_opt(doc):
+    """A preset key naming a file or folder (unset by default): relative in a preset file, to
+    that file's folder; relative on the command line (--set), to the working directory."""
+    return field(default=None, metadata={"check": optional(file_path), "doc": doc, "path": True})
+
+
 # --------------------------------------------------------------------- schema
 @dataclass(frozen=True)
 class Material:
@@ -184,7 +197,7 @@ class Grains:
                            "area, mass and inertia from the target ellipse/spheroid or the union of elements")
     placement: str = opt("lattice", choice("lattice", "random", "explicit", "file"),
                          "how grains are placed; file: the state of a finished run (from_run)")
-    from_run: str | None = opt(None, optional(text), "placement: file: a run directory or its final.npz")
+    from_run: str | None = path_opt("placement: file: a run directory or its final.npz (relative: to the preset file)")
     from_group: int = opt(0, integer(0), "placement: file: which grain group of that run")
     spacing: tuple | None = opt(None, optional(lambda v: vector(2)(v) if isinstance(v, (list, tuple)) else (positive(v), positive(v))),
                                 "lattice pitch [sx, sy] or one value, m (default: grain size + 10 %)")
@@ -193,10 +206,9 @@ class Grains:
     jitter: float | None = opt(None, optional(non_negative),
                                "std of the random initial velocity components, m/s (default 0.01; explicit: 0)")
     positions: tuple | None = opt(None, optional(points), "explicit: grain centres [[x, y], ...], m")
-    table: str | None = opt(None, optional(text),
-                            "explicit: a CSV (header x,y[,vx,vy,angle,omega,radius]) or NPZ file of those "
-                            "columns, SI, one row per grain (path relative to the working directory); "
-                            "instead of positions, velocities, angles, omegas, radii")
+    table: str | None = path_opt("explicit: a CSV (header x,y[,vx,vy,angle,omega,radius]) or NPZ file of those "
+                                 "columns, SI, one row per grain (relative: to the preset file); "
+                                 "instead of positions, velocities, angles, omegas, radii")
     velocities: tuple | None = opt(None, optional(points), "explicit: velocities [[vx, vy], ...], m/s")
     angles: tuple | None = opt(None, optional(numbers), "explicit: angles, rad")
     omegas: tuple | None = opt(None, optional(numbers), "explicit: angular velocities, rad/s")
@@ -460,9 +472,53 @@ def apply_overrides(tree: dict, overrides: list[str], source: str) -> dict:
     return tree
 
 
-def read_tree(path: str | Path) -> dict:
-    """The raw YAML mapping of a preset file, with clear errors for unreadable or non-YAML files."""
+def shipped_folder() -> Path:
+    """Where the presets that ship with the workbench are: package data of an installed wheel
+    (pyproject.toml maps the checkout's presets/ to workbench/presets), else the checkout's presets/."""
+    here = Path(__file__).resolve().parent
+    inside = here / "presets"
+    return inside if inside.is_dir() else here.parent / "presets"
+
+
+def shipped() -> dict[str, Path]:
+    """The shipped presets by name (file name without .yaml)."""
+    folder = shipped_folder()
+    return {f.stem: f for f in sorted(folder.glob("*.yaml"))} if folder.is_dir() else {}
+
+
+def locate(path: str | Path) -> Path:
+    """The preset file a command names: the path itself where it exists, else, for a bare name
+    (`demo` or `demo.yaml`, no folder), the shipped preset of that name. PresetError listing the
+    shipped presets for a bare name that is neither."""
     path = Path(path)
+    if path.exists() or path.parent != Path("."):
+        return path
+    name = path.stem if path.suffix in (".yaml", ".yml") else path.name
+    found = shipped().get(name)
+    if found is None:
+        names = ", ".join(shipped()) or "none"
+        raise PresetError(str(path), "(file)", str(path),
+                          f"no such preset file, nor a shipped preset of that name; shipped presets "
+                          f"(in {shipped_folder()}): {names}")
+    return found
+
+
+def _anchor_paths(tree: dict, folder: str) -> None:
+    """Make the relative file paths of a preset file's grain groups relative to `folder` (absolute)."""
+    keys = [f.name for f in dataclasses.fields(Grains) if f.metadata.get("path")]
+    groups = tree.get("grains")
+    for g in groups if isinstance(groups, list) else ():
+        for k in keys if isinstance(g, dict) else ():
+            v = g.get(k)
+            if isinstance(v, str) and v and not os.path.isabs(v):
+                g[k] = os.path.normpath(os.path.join(folder, v))
+
+
+def read_tree(path: str | Path) -> dict:
+    """The raw YAML mapping of a preset file (a path or a shipped preset's name: `locate`), with
+    clear errors for unreadable or non-YAML files; its relative file paths (grains[].table,
+    grains[].from_run) made absolute against the file's folder."""
+    path = locate(path)
     source = str(path)
     try:
         content = path.read_text()
@@ -480,11 +536,14 @@ def read_tree(path: str | Path) -> dict:
         tree = {}
     if not isinstance(tree, dict):
         raise PresetError(source, "(top level)", tree, "a preset must be a mapping of keys to values")
+    _anchor_paths(tree, os.path.abspath(path.parent))
     return tree
 
 
 def load(path: str | Path, overrides: list[str] | None = None) -> Preset:
-    """Read, override, validate: the one way a preset enters the program."""
+    """Read, override, validate: the one way a preset enters the program (`path`: a file, or a
+    shipped preset's name)."""
+    path = locate(path)
     source = str(path)
     tree = apply_overrides(read_tree(path), overrides or [], source)
     return from_tree(tree, source)
