@@ -44,6 +44,7 @@ WALL_REACH = 6.0          # wall profiles reach this far into the bed, grain siz
 LOAD_BIN = 1.0 / 16.0     # the mass-above profile behind the column load, grain sizes
 FORCE_BIN = 2.0           # height bins over which the local mean normal force <f> is taken, grain sizes
 RDF_MAX, RDF_BIN = 3.0, 0.05   # g(r): range and bin, grain sizes
+RDF_PEAK_SIGMA = 3.0      # a g(r) peak stands this many standard errors of its count above 1
 ORIENTATION_BINS = 18     # angle histograms over 180 degrees: 10-degree bins
 RATTLER_CONTACTS = 2      # fewer load-bearing contacts than this: a rattler
 MECHANICAL_CONTACTS = 3   # fewer than this (d + 1 in 2-D): excluded from the mechanical coordination z_m
@@ -950,9 +951,17 @@ def radial_distribution(p: Packing, region, r_max: float | None = None, dr: floa
 
     Reference grains: centres at least r_max inside `region` [x0, y0, w, h]
     (m, the bed clear of walls and surface), so every annulus lies in the bed;
-    neighbours: every grain. g(r) = N(r, r + dr) / (N_ref rho pi ((r + dr)^2 - r^2)),
-    rho the number density of centres in the reference rectangle. r_max
-    (default RDF_MAX d) shrinks to fit a region too small for it.
+    neighbours: every grain. g(r) = N(r, r + dr) / (N_ref rho pi ((r + dr)^2 - r^2))
+    (Allen & Tildesley, Computer Simulation of Liquids, section 2.6), with the
+    number density rho = phi / <A>: phi the reference rectangle's packing fraction
+    from exact clipped areas (`measure.areas_in_rectangles`), <A> the reference
+    grains' mean area. A density counted from the centres in the rectangle jumps
+    by a whole row as the rectangle's edge crosses one (a 20 x 20 hexagonal
+    lattice: 2.2 % high, every g value low by as much); clipped areas move
+    continuously (0.16 % there, 0.35 % on a 13 x 13 one). r_max (default RDF_MAX d)
+    shrinks to fit a region too small for it; dr defaults to RDF_BIN d.
+
+    Peaks (`rdf_peaks`) are placed from the pair distances themselves, not the bins.
     """
     if np.any(p.shape != 0):
         return None
@@ -962,6 +971,7 @@ def radial_distribution(p: Packing, region, r_max: float | None = None, dr: floa
     if not (r_max > 0 and dr > 0):
         raise ValueError(f"g(r): r_max {r_max} and dr {dr} must be positive")
     x0, y0, w, h = region
+    r_asked = r_max
     r_max = min(r_max, 0.5 * min(w, h) - dr)
     if r_max <= dr:
         return None
@@ -970,15 +980,52 @@ def radial_distribution(p: Packing, region, r_max: float | None = None, dr: floa
     n_ref = int(ref.sum())
     if n_ref == 0:
         return None
-    rho = n_ref / (ref_rect[2] * ref_rect[3])
+    rx, ry, rw, rh = ref_rect
+    phi_ref = float(areas_in_rectangles(p.outlines, p.position, p.angle, [[rx, ry, rx + rw, ry + rh]])[0]) / (rw * rh)
+    rho = phi_ref / float(np.mean(p.area[ref]))
     i, j = pairs_within(p.position, r_max)
     dist = np.hypot(*(p.position[i] - p.position[j]).T)
-    nb = int(math.floor(r_max / dr))
+    nb = int(math.floor(r_max / dr + 1e-9))
     edges = np.arange(nb + 1) * dr
-    counts = np.histogram(dist[ref[i]], bins=edges)[0] + np.histogram(dist[ref[j]], bins=edges)[0]
+    seen = np.concatenate([dist[ref[i]], dist[ref[j]]])       # each pair once from each reference end
+    counts = np.histogram(seen, bins=edges)[0]
+    distance_sum = np.histogram(seen, bins=edges, weights=seen)[0]
     shell = math.pi * (edges[1:] ** 2 - edges[:-1] ** 2)
-    return {"edges_m": edges, "g": counts / (n_ref * rho * shell), "n_reference": n_ref,
-            "number_density_m2": rho, "reference_rect_m": list(ref_rect)}
+    g = counts / (n_ref * rho * shell)
+    return {"edges_m": edges, "g": g, "counts": counts, "n_reference": n_ref,
+            "number_density_m2": rho, "phi_reference": phi_ref, "reference_rect_m": list(ref_rect),
+            "r_max_m": float(edges[-1]), "r_max_asked_m": float(r_asked), "bin_m": dr,
+            "peaks": rdf_peaks(edges, g, counts, distance_sum, n_ref)}
+
+
+def rdf_peaks(edges: np.ndarray, g: np.ndarray, counts: np.ndarray, distance_sum: np.ndarray,
+              n_ref: int, significance: float = RDF_PEAK_SIGMA) -> list:
+    """The peaks of g(r), nearest first: bins where g has a local maximum above 1 by more than
+    `significance` standard errors of its count (sqrt(2 N), each pair counted from both ends).
+
+    A peak spans the bins on either side down to half its height (stopping where g rises again);
+    its position r_m is the mean distance of the reference pairs in those bins, so touching disks
+    peak at d whatever the bins; neighbours: those pairs per reference grain; g: the top bin's value.
+    """
+    out = []
+    n = len(g)
+    for k in range(n):
+        left = g[k - 1] if k > 0 else -math.inf
+        right = g[k + 1] if k + 1 < n else -math.inf
+        if not (g[k] > left and g[k] >= right and g[k] > 1.0 and counts[k] > 0):
+            continue
+        if g[k] - 1.0 <= significance * g[k] * math.sqrt(2.0 / counts[k]):
+            continue
+        lo = k
+        while lo > 0 and 0.5 * g[k] <= g[lo - 1] <= g[lo]:
+            lo -= 1
+        hi = k
+        while hi + 1 < n and 0.5 * g[k] <= g[hi + 1] <= g[hi]:
+            hi += 1
+        c = int(counts[lo:hi + 1].sum())
+        out.append({"r_m": float(distance_sum[lo:hi + 1].sum() / c), "g": float(g[k]),
+                    "r_lo_m": float(edges[lo]), "r_hi_m": float(edges[hi + 1]), "neighbours": c / n_ref})
+    return out
 
 
 # ------------------------------------------------------------------ everything
@@ -1063,6 +1110,9 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
     else:
         overlaps = overlap_profile(p, contacts, material, win["window"], bin_size)
     rdf = radial_distribution(p, analysis_region(p), rdf_max, rdf_bin)
+    if rdf is not None and rdf["r_max_m"] < rdf["r_max_asked_m"] * (1 - 1e-9) - rdf["bin_m"]:
+        notes.append(f"g(r) reaches {rdf['r_max_m'] / d:.3g} d, not the {rdf['r_max_asked_m'] / d:.3g} d asked: "
+                     "the bed clear of walls and surface is too small")
     if rdf is None:
         notes.append("g(r) (item 5) is for disk beds with room for r_max inside the bed: left out"
                      if np.all(p.shape == 0) else "g(r) (item 5) is for disk beds: left out")

@@ -264,10 +264,17 @@ def format_table(result: dict) -> str:
     if o:
         lines.append(f"  overlaps   measured / Eq. (6)-(7) expected {_f(o['overall_measured_over_expected'], 3)}, "
                      f"largest delta/r {_f(o['max_overlap_ratio'], 4)} (Y = {o['young_Pa']:.3g} Pa)")
-    if result.get("rdf"):
-        r, g = np.asarray(result["rdf"]["edges_m"]), np.asarray(result["rdf"]["g"])
-        k = int(np.argmax(g))
-        lines.append(f"  g(r)       first peak {g[k]:.2f} at r = {0.5 * (r[k] + r[k + 1]) / result['grain_size_m']:.3f} d")
+    rdf = result.get("rdf")
+    if rdf:
+        d = result["grain_size_m"]
+        peaks = rdf["peaks"]
+        if peaks:
+            lines.append(f"  g(r)       first peak {peaks[0]['g']:.2f} at r = {peaks[0]['r_m'] / d:.3f} d "
+                         f"({peaks[0]['neighbours']:.2f} neighbours); peaks at "
+                         + ", ".join(f"{pk['r_m'] / d:.3f}" for pk in peaks[:5]) + " d "
+                         f"(mean pair distance in each; bins {rdf['bin_m'] / d:.3g} d)")
+        else:
+            lines.append(f"  g(r)       no peak 3 standard errors above 1 up to {rdf['r_max_m'] / d:.3g} d")
     return "\n".join(lines)
 
 
@@ -491,8 +498,13 @@ def _rdf_figure(result: dict):
     figure, axes = _figure(1, 1, (8.0, 4.8))
     ax = axes[0, 0]
     r = result["rdf"]
-    ax.plot(_centres(r["edges_m"]) / result["grain_size_m"], r["g"], color="C0")
+    d = result["grain_size_m"]
+    ax.plot(_centres(r["edges_m"]) / d, r["g"], color="C0", label=f"g(r), bins {r['bin_m'] / d:.3g} d")
+    for k, pk in enumerate(r["peaks"][:5]):
+        ax.axvline(pk["r_m"] / d, color="C3", linestyle=":", linewidth=1,
+                   label="peaks (mean pair distance in each)" if k == 0 else None)
     ax.axhline(1.0, color="0.5", linewidth=0.8)
+    ax.legend(fontsize=8)
     ax.set_xlabel("r / grain size d (1)")
     ax.set_ylabel("g(r) (1)")
     ax.set_title(f"Radial distribution of grain centres ({r['n_reference']} reference grains)", fontsize=10)
