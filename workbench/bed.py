@@ -14,6 +14,7 @@ import numpy as np
 
 from fields.world import Topology
 
+from .distributions import SizeDistribution, fixed_or_uniform, from_mapping, realised
 from .errors import PresetError
 from .preset import Grains, Preset
 from .shapes import GrainShape, make_disk, make_ellipse
@@ -73,11 +74,26 @@ def _group_shapes(g: Grains, p: Preset, rng: np.random.Generator) -> list[GrainS
         return [make_ellipse(a, b, g.elements, mat.density, mat.mass_model, g.shape_model, mat.thickness)] * g.count
     if g.radii is not None:
         radii = np.array(g.radii)
-    elif isinstance(g.radius, tuple):
-        radii = rng.uniform(g.radius[0], g.radius[1], g.count)
     else:
-        radii = np.full(g.count, float(g.radius))
+        dist = size_distribution(g.radius)
+        radii = dist.draw(g.count, rng) if dist is not None else np.full(g.count, float(g.radius))
     return [make_disk(float(r), mat.density, mat.mass_model, mat.thickness) for r in radii]
+
+
+def size_distribution(value) -> SizeDistribution | None:
+    """The distribution a group's size key asks for (None: one size; [min, max]: uniform by number)."""
+    return from_mapping(value, "radius", dim=2) if isinstance(value, dict) else fixed_or_uniform(value)
+
+
+def size_reports(p: Preset, bed: Bed) -> list[dict | None]:
+    """Per grain group: its drawn radii against the asked distribution (workbench.distributions.realised),
+    None where the group asked for none (one size, explicit radii, a file)."""
+    out = []
+    for i, g in enumerate(p.grains):
+        asked = g.shape == "disk" and g.placement != "file" and g.radii is None and isinstance(g.radius, (tuple, dict))
+        dist = size_distribution(g.radius) if asked else None
+        out.append(realised(bed.cluster_semi_axes[bed.cluster_group == i, 0], dist) if dist is not None else None)
+    return out
 
 
 def _extent(shape: GrainShape, angle) -> tuple[float, float]:

@@ -17,12 +17,19 @@ from pathlib import Path
 
 import yaml
 
+from fields.options import GUARD_DEMAND
+
 from .errors import PresetError
 
 
 # --------------------------------------------------------------------- checks
 class _Bad(Exception):
-    """A value failed a check; the text says what is allowed."""
+    """A value failed a check; the text says what is allowed (`key`, `value`: the part of a
+    mapping value that failed, below the checked key)."""
+
+    def __init__(self, allowed: str, key: str | None = None, value=None):
+        super().__init__(allowed)
+        self.key, self.value = key, value
 
 
 BadValue = _Bad   # what the checks below raise, for the modules that reuse them (workbench.actions)
@@ -82,6 +89,18 @@ def choice(*options):
             raise _Bad("must be one of " + ", ".join(map(str, options)))
         return v
     return check
+
+
+def _size(v):
+    """A size: a positive value, [min, max], or a distribution mapping (checked by drawing it up)."""
+    if isinstance(v, dict):
+        from .distributions import DistributionError, from_mapping
+        try:
+            from_mapping(v, "")
+        except DistributionError as exc:
+            raise _Bad(exc.allowed, key=exc.key.lstrip("."), value=exc.value) from None
+        return dict(v)
+    return vector(2)(v) if isinstance(v, (list, tuple)) else positive(v)
 
 
 def boolean(v):
@@ -189,8 +208,9 @@ class Contact:
 class Grains:
     shape: str = opt("disk", choice("disk", "ellipse"), "grain shape")
     count: int = opt(1, integer(1), "number of grains in this group")
-    radius: tuple | float | None = opt(None, optional(lambda v: vector(2)(v) if isinstance(v, (list, tuple)) else positive(v)),
-                                       "disk radius, m: a value or [min, max] (uniform)")
+    radius: tuple | float | dict | None = opt(None, optional(_size), "disk radius, m: a value, [min, max] (uniform), "
+                                              "or a distribution mapping (workbench.distributions: uniform, normal, "
+                                              "lognormal, discrete, sieve; by number or mass)")
     semi_axes: tuple | None = opt(None, optional(vector(2)), "ellipse semi-axes [a, b], a > b, m")
     elements: int = opt(9, integer(3, 99), "ellipse: number of circular elements (odd: a host at the centre)")
     shape_model: str = opt("target", choice("target", "union"),
@@ -306,9 +326,11 @@ class Timestep:
     v_max: float | None = opt(None, optional(positive), "largest expected impact speed, m/s (unset: free fall)")
     adapt: bool = opt(False, boolean, "recompute dt at every measurement for the largest speed the grains "
                       "can reach before the next: 2 x (measured + g x measure.every), m/s")
-    damping_number: float = opt(0.3, interval(0.01, 0.8),
+    damping_number: float = opt(0.3, interval(0.01, GUARD_DEMAND),
                                 "dt <= this / (largest sum over one grain's contacts of c / m: normal and "
-                                "tangential dashpots, the Coulomb ramp), measured every chunk of steps")
+                                "tangential dashpots, the Coulomb ramp), measured at the start and every "
+                                f"chunk of steps; at most {GUARD_DEMAND}, where the last-resort guard "
+                                "acts on the same sum")
     factor: float = opt(1.0, interval(0.0, 1.0, True, False),
                         "multiply the computed dt by this (0.25: the convergence check at a quarter step)")
 
@@ -433,6 +455,8 @@ def _build(cls, data, key: str, source: str):
             try:
                 values[name] = f.metadata["check"](raw)
             except _Bad as exc:
+                if exc.key:
+                    raise PresetError(source, f"{dotted}.{exc.key}", exc.value, str(exc)) from None
                 raise PresetError(source, dotted, raw, str(exc)) from None
     return cls(**values)
 

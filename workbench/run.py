@@ -22,7 +22,7 @@ import numpy as np
 from fields.world import EngineOptions, NeighbourOverflow, World
 
 from . import atomic, rundir
-from .bed import Bed, auto_window, build_bed
+from .bed import Bed, auto_window, build_bed, size_reports
 from .errors import SimulationError, WorkbenchError
 from .measure import (SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy,
                       unbalanced_force)
@@ -31,7 +31,9 @@ from .preset import Preset
 from .protocols import make_protocol
 from .snapshot import Snapshot
 
-GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps
+GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps,
+GUARD_WARN_SAMPLE = 10_000   # once the stage has this many contact-steps (the first impacts alone say
+                             # little: one badly resolved collision is a few hundred), or at its end
 
 
 @dataclass
@@ -132,6 +134,7 @@ class Run:
         self.ctl.world, self.ctl.bed, self.ctl._dt_set = self.world, bed, None
         self.protocol.apply(self.s.t, self.ctl)
         self.world.prime()
+        self.ctl.stabilise(*self.world.stability(), primed=True)
         self.s.contacts_seen = [0, 0]
         self.packed.samples.clear()
 
@@ -218,13 +221,14 @@ class Run:
         return float(np.max(v + np.abs(st["cluster_omega"]) * self._reach)) if len(v) else 0.0
 
     def _blow_up(self, what: str) -> None:
-        ts = self.ctl.timestep
+        ts, rule = self.ctl.timestep, self.p.timestep
+        nan = float("nan")
         raise SimulationError(
             f"the simulation became unphysical at t = {self.s.t:.6g} s ({what}). Time step "
-            f"{ts.get('dt', float('nan')):.4g} s; safe limits: 0.2 x Rayleigh time "
-            f"{0.2 * ts.get('rayleigh_time', float('nan')):.4g} s, contact time / 50 = "
-            f"{ts.get('contact_time', float('nan')) / 50:.4g} s at v_max {ts.get('v_max', float('nan')):.3g} m/s. "
-            "Lower timestep.dt (or unset it), or raise timestep.steps_per_contact.")
+            f"{ts.get('dt', nan):.4g} s; safe limits: {rule.rayleigh_fraction:g} x Rayleigh time "
+            f"{rule.rayleigh_fraction * ts.get('rayleigh_time', nan):.4g} s, contact time / "
+            f"{rule.steps_per_contact:g} = {ts.get('contact_time', nan) / rule.steps_per_contact:.4g} s at v_max "
+            f"{ts.get('v_max', nan):.3g} m/s. Lower timestep.dt (or unset it), or raise timestep.steps_per_contact.")
 
     def wall(self) -> float:
         return self.s.wall_offset + (time.perf_counter() - self.s.wall_start)
@@ -248,12 +252,16 @@ class Run:
 
     # ----------------------------------------------------------- the loop
     def start(self) -> None:
+        """The protocol's first settings, the world primed (forces at t = 0) and the first chunk's
+        dt brought within the stability limit of the bed as it starts (a bed at rest in contact,
+        `placement: file`, demands it from its first step)."""
         self.protocol.start(self.ctl)
         self.s.wall_start = time.perf_counter()
         try:
             self.world.prime()
         except NeighbourOverflow as exc:
             raise WorkbenchError(str(exc)) from None
+        self.ctl.stabilise(*self.world.stability(), primed=True)
 
     def advance(self) -> None:
         """One chunk (at most engine.chunk_steps steps, to the next event): protocol update at the
@@ -274,9 +282,12 @@ class Run:
             raise WorkbenchError(str(exc)) from None
         self.s.t += n * dt
         self.s.steps += n
-        self._count_contacts(self.protocol.stage)
+        stage = self.protocol.stage
+        self._count_contacts(stage)
         self.ctl.stabilise(*self.world.stability())
         self.protocol.update(self.s.t, self.ctl)   # ramps and switches for the next chunk, at t
+        if self.protocol.stage != stage:
+            self._end_stage_guard(stage)
         if self.s.t >= self.s.next_measure - 1e-12:
             self._on_measure()
             self.s.next_measure += p.measure.every
@@ -306,10 +317,20 @@ class Run:
         seen[0] += total - prev[0]
         seen[1] += guarded - prev[1]
         self.s.contacts_seen = [total, guarded]
-        if seen[1] > GUARD_WARN * seen[0] and stage not in self.s.guard_warned and seen[0] > 0:
+        if seen[0] >= GUARD_WARN_SAMPLE:
+            self._warn_guard(stage, "so far")
+
+    def _end_stage_guard(self, stage: str) -> None:
+        """At a stage's end: its guarded fraction warned about if it is too high, whatever its sample."""
+        self._warn_guard(stage, "in the stage")
+
+    def _warn_guard(self, stage: str, when: str) -> None:
+        """One warning a stage, where the guard bound on more than GUARD_WARN of its contact-steps."""
+        n, g = self.s.stage_contacts.get(stage, [0, 0])
+        if n > 0 and g > GUARD_WARN * n and stage not in self.s.guard_warned:
             self.s.guard_warned.append(stage)
             print(f"warning: stage '{stage}': the last-resort damping guard bound on "
-                  f"{seen[1] / seen[0]:.2%} of contact-steps so far (more than {GUARD_WARN:.1%}); the result "
+                  f"{g / n:.2%} of {n} contact-steps {when} (more than {GUARD_WARN:.1%}); the result "
                   "may depend on the time step. Lower timestep.damping_number or set timestep.dt smaller.",
                   file=sys.stderr, flush=True)
 
@@ -371,8 +392,11 @@ class Run:
         rate = self.s.steps / wall if wall > 0 else 0.0
         frac = self.s.t / self.p.stop.max_time
         eta = f"ETA <= {wall * (1 - frac) / frac:.0f} s" if frac > 0 else "ETA -"
+        # E* = E_k / E_k(0) is undefined for a bed that starts at rest: then E_k itself
+        energy = (f"E* = {row['e_star']:.3g}" if math.isfinite(row["e_star"]) else
+                  f"E* = -  E_k = {row['kinetic_energy']:.3g} J")
         return (f"[{self.protocol.kind} {row['stage']}] t = {self.s.t:.4g}/{self.p.stop.max_time:g} s  "
-                f"E* = {row['e_star']:.3g}  phi = {row['packing_fraction']:.4f}  "
+                f"{energy}  phi = {row['packing_fraction']:.4f}  "
                 f"{rate:.0f} steps/s  {eta}")
 
     @property
@@ -515,7 +539,7 @@ class Run:
             "kinetic_energy": last.get("kinetic_energy"), "e_star": last.get("e_star"),
             "reference_energy": self.e_ref, "window": list(self.window), "window_source": self.window_source,
             "bed_depth": self.depth,
-            "shapes": shapes, "timestep": self.ctl.timestep, "warnings": self.ctl.warnings,
+            "shapes": shapes, "size_distributions": size_reports(self.p, self.bed), "timestep": self.ctl.timestep, "warnings": self.ctl.warnings,
             "release_time_s": self.protocol.release_time, "stage_times_s": self.protocol.stage_times(),
             "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
             "neighbour_rebuilds": self.world.rebuilds, "precision": self.p.precision, "arch": self.arch,
@@ -530,6 +554,7 @@ class Run:
         """The summary (with the bed's structure, workbench.analysis.cheap_scalars) and, with an
         output directory, the time series, final.npz and summary.json."""
         from . import analysis
+        self._end_stage_guard(self.protocol.stage)
         summary = self.summary()
         arrays = self.final_arrays()
         summary["structure"] = analysis.cheap_scalars(analysis.packing_from_arrays(arrays), self.p.measure.margin,
