@@ -70,7 +70,7 @@ def _sh(args, **kw) -> subprocess.CompletedProcess:
 
 
 def _install_wheel(tmp_path: Path) -> Path:
-    """The wheel built (offline) from a copy of the sources, installed with its own pip into a fresh
+    """The wheel built (offline) from the sdist of a copy of the sources, installed with its own pip into a fresh
     venv that sees this environment's dependencies (a .pth naming its site-packages) but not the
     checkout. Returns the venv."""
     src, dist, venv = tmp_path / "src", tmp_path / "dist", tmp_path / "venv"
@@ -79,8 +79,13 @@ def _install_wheel(tmp_path: Path) -> Path:
         shutil.copy(ROOT / name, src / name)
     for name in ("workbench", "fields", "presets"):
         shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+    # as `python -m build` does: the sdist first, the wheel from the unpacked sdist
+    _sh([sys.executable, "-c", f"from setuptools import build_meta; build_meta.build_sdist({str(dist)!r})"], cwd=src)
+    (sdist,) = dist.glob("packing_workbench-*.tar.gz")
+    shutil.unpack_archive(sdist, tmp_path / "unpacked")
+    (unpacked,) = (tmp_path / "unpacked").iterdir()
     _sh([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation", "--no-index",
-         "-w", dist, src])
+         "-w", dist, unpacked])
     (wheel,) = dist.glob("packing_workbench-*.whl")
     _sh([sys.executable, "-m", "venv", venv])
     vpy = venv / "bin" / "python"

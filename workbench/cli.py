@@ -137,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help="Taichi backend (default cpu; vulkan needs precision=f32)")
 
     r = sub.add_parser("run", help="run a preset")
-    r.add_argument("preset", help="preset YAML file (see presets/)")
+    r.add_argument("preset", help="preset YAML file, or a shipped preset by name, e.g. demo (an unknown name lists them)")
     r.add_argument("--out", help="run directory (default outputs/NAME)")
     r.add_argument("--no-render", action="store_true", help="no frames, movie or plots")
     r.add_argument("--resume", action="store_true", help="continue from the run directory's checkpoint")
