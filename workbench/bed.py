@@ -336,8 +336,26 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
     ratio = coat_ratio(sum(s.area for shapes in group_shapes for s in shapes)) if coat_ratio else 0.0
     pos_l, ang_l, vel_l, om_l, grp_l, shapes_all, outlines, scales = [], [], [], [], [], [], [], []
     y_base = 0.0
+    mix = mixed_groups(p)
     for i, (g, shapes) in enumerate(zip(p.grains, group_shapes)):
         clearance = 2.0 * ratio * float(np.max(np.concatenate([s.radii for s in shapes])))
+        if i in mix:      # the mixed groups, all at once where the first of them comes
+            if i == mix[0]:
+                clearance = 2.0 * ratio * max(float(np.max(s.radii)) for k in mix for s in group_shapes[k])
+                pos, angles, shapes, grp = _place_mixed(p, mix, group_shapes, y_base, rng, clearance)
+                y_base = float(np.max(pos[:, 1] + [s.bounding_radius for s in shapes]))
+                vel = np.zeros((len(shapes), 2))
+                for k in mix:    # each group's jitter, drawn in group order
+                    gk, sel = p.grains[k], grp == k
+                    jitter = gk.jitter if gk.jitter is not None else 0.01
+                    if jitter > 0:
+                        vel[sel] = rng.normal(0.0, jitter, (int(sel.sum()), 2))
+                pos_l.append(pos), ang_l.append(angles), vel_l.append(vel), om_l.append(np.zeros(len(shapes)))
+                grp_l.append(grp)
+                shapes_all += shapes
+                scales.append(np.array([s.a if s.kind == "disk" else 1.0 for s in shapes]))
+            outlines.append(_UNIT_CIRCLE if g.shape == "disk" else group_shapes[i][0].outline())
+            continue
         if i in files:    # the finished run's state, exactly
             f = files[i]
             pos_l.append(f["position"]), ang_l.append(f["angle"]), vel_l.append(f["velocity"])
@@ -351,7 +369,7 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
         if g.placement == "lattice":
             pos = _lattice(g, i, shapes, p, y_base, clearance)
         elif g.placement == "random":
-            pos = _random(g, i, shapes, p, y_base, rng, clearance)
+            pos = _random(g, i, shapes, _region(p, y_base, shapes), y_base, rng, clearance)
             order = _row_order(pos, 2.0 * max(s.bounding_radius for s in shapes) + clearance)
             pos, angles, shapes = pos[order], angles[order], [shapes[k] for k in order]
         else:
@@ -396,6 +414,58 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
         walls=box_walls(p), container=(p.container.width, p.container.height),
         shapes=[shapes_all[int(np.argmax(np.concatenate(grp_l) == i))] for i in range(len(p.grains))],
     )
+
+
+def mixed_groups(p: Preset) -> tuple[int, ...]:
+    """The grain groups placed together (mixing.arrangement): with `mixed`, every lattice or
+    random group (they must all be placed alike); with `auto`, the random groups when there
+    are two or more; else none (each group above the one before)."""
+    placed = [i for i, g in enumerate(p.grains) if g.placement in ("lattice", "random")]
+    mode = p.mixing.arrangement
+    if mode == "layers" or len(placed) < 2:
+        return ()
+    kinds = {p.grains[i].placement for i in placed}
+    if mode == "auto":
+        placed = [i for i in placed if p.grains[i].placement == "random"]
+        return tuple(placed) if len(placed) >= 2 else ()
+    if len(kinds) > 1:
+        raise PresetError(p.source, "mixing.arrangement", mode,
+                          "mixed groups must all be placed alike (all lattice or all random); "
+                          "use layers, or give the groups one placement")
+    return tuple(placed)
+
+
+def _place_mixed(p: Preset, mix, group_shapes, y_base: float, rng, clearance: float):
+    """The mixed groups' grains in one random order, placed as one group would be (lattice rows or
+    random centres, within mixing.solid_fraction's region): (positions, angles, shapes, group of each)."""
+    shapes = [s for k in mix for s in group_shapes[k]]
+    grp = np.concatenate([np.full(len(group_shapes[k]), k) for k in mix])
+    angles = np.concatenate([_angles(p.grains[k], rng, len(group_shapes[k])) for k in mix])
+    order = rng.permutation(len(shapes))
+    shapes, grp, angles = [shapes[j] for j in order], grp[order], angles[order]
+    first = p.grains[mix[0]]
+    together = dataclasses.replace(first, count=len(shapes), angle="random" if any(
+        p.grains[k].angle == "random" for k in mix) else first.angle)
+    key = mix[0]
+    if first.placement == "lattice":
+        return _lattice(together, key, shapes, p, y_base, clearance), angles, shapes, grp
+    pos = _random(together, key, shapes, _region(p, y_base, shapes), y_base, rng, clearance)
+    order = _row_order(pos, 2.0 * max(s.bounding_radius for s in shapes) + clearance)
+    return pos[order], angles[order], [shapes[j] for j in order], grp[order]
+
+
+def _region(p: Preset, y_base: float, shapes) -> Preset:
+    """The preset whose container is the region random grains are drawn in: up to the height that
+    holds them at mixing.solid_fraction above y_base, or the whole container."""
+    phi0 = p.mixing.solid_fraction
+    if phi0 is None:
+        return p
+    top = y_base + sum(s.area for s in shapes) / (p.container.width * phi0)
+    if top > p.container.height:
+        raise PresetError(p.source, "mixing.solid_fraction", phi0,
+                          f"the grains at this fraction need {top:.4g} m of height; the container "
+                          f"has {p.container.height} m: raise the fraction or container.height")
+    return dataclasses.replace(p, container=dataclasses.replace(p.container, height=top))
 
 
 def auto_window(bed: Bed, depth: float, margin: float = 2.0) -> tuple[float, float, float, float]:

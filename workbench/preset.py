@@ -236,6 +236,17 @@ class Grains:
 
 
 @dataclass(frozen=True)
+class Mixing:
+    arrangement: str = opt("auto", choice("auto", "mixed", "layers"),
+                           "how grain groups share the container: mixed (placed together, in a random order, "
+                           "well mixed), layers (each group above the one before); auto: mixed when two or more "
+                           "groups are placed random, else layers")
+    solid_fraction: float | None = opt(None, optional(interval(0.01, 0.5)),
+                                       "mixed random groups: the solid fraction of the region they are drawn in "
+                                       "(its height: their area / (width x this)); unset: the whole container")
+
+
+@dataclass(frozen=True)
 class SAA:
     variant: str = opt("gravity", choice("gravity", "stiffness"),
                        "gravity: g x k0 -> 1 (Huang); stiffness: Y soft -> real (Pickett et al.)")
@@ -412,6 +423,7 @@ class Preset:
     material: Material = section(Material, "grain material")
     contact: Contact = section(Contact, "contact laws")
     grains: tuple = field(default=(), metadata={"list": Grains, "doc": "grain groups"})
+    mixing: Mixing = section(Mixing, "how the grain groups share the container")
     protocol: Protocol = section(Protocol, "packing protocol")
     stop: Stop = section(Stop, "when the run ends")
     measure: Measure = section(Measure, "measurements")
