@@ -501,7 +501,7 @@ def test_analyze_run_writes_consistent_files(tmp_path):
     res = analyze.analyze_run(run)
     data = json.loads((run / "analysis.json").read_text())
     p = A.packing_from_arrays(p_arrays)
-    scalars = A.cheap_scalars(p, friction=0.0)
+    scalars = A.cheap_scalars(p, friction=0.0, gravity=(0.0, -9.81))
     for k, v in scalars.items():
         if isinstance(v, float) and math.isnan(v):
             assert data["scalars"][k] is None, k          # JSON has no nan: null

@@ -48,6 +48,8 @@ RDF_PEAK_SIGMA = 3.0      # a g(r) peak stands this many standard errors of its 
 ORIENTATION_BINS = 18     # angle histograms over 180 degrees: 10-degree bins
 RATTLER_CONTACTS = 2      # fewer load-bearing contacts than this: a rattler
 MECHANICAL_CONTACTS = 3   # fewer than this (d + 1 in 2-D): excluded from the mechanical coordination z_m
+LOAD_FLOOR = 1e-6         # a contact whose normal force is below this fraction of the mean carries no load
+VERTICAL_TOLERANCE = 1e-6  # rad: a lone contact this close to straight beneath a grain bears its weight
 AREA_TOLERANCE = 1e-9     # relative: a grain's recorded area is its target's or its union's to this
 
 REQUIRED = ("cluster_position", "cluster_angle", "cluster_shape", "cluster_semi_axes", "cluster_area",
@@ -65,6 +67,12 @@ class BedMaterial:
     g: float                  # magnitude of the gravity acting at the end, m/s^2
     wall_young: float         # walls' Y, Pa
     wall_poisson: float       # walls' nu
+    g_direction: tuple = (0.0, -1.0)   # unit vector along gravity (the preset's gravity, normalised)
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """The gravity vector acting at the end, m/s^2."""
+        return self.g * np.asarray(self.g_direction, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -608,8 +616,13 @@ class Contacts:
 
     @property
     def load_bearing(self) -> np.ndarray:
-        """Grain contacts that carry load: f_n > 0 when forces are stored, else every touching one."""
-        return self.grain_fn > 0.0 if self.forces else np.ones(len(self.grain_pairs), dtype=bool)
+        """Grain contacts that carry load: when forces are stored, f_n above LOAD_FLOOR times the mean
+        compressive f_n (a touching contact with ~zero force carries nothing); else every touching one."""
+        if not self.forces:
+            return np.ones(len(self.grain_pairs), dtype=bool)
+        pushing = self.grain_fn > 0.0
+        floor = LOAD_FLOOR * float(np.mean(self.grain_fn[pushing])) if np.any(pushing) else 0.0
+        return pushing & (self.grain_fn > floor)
 
 
 def element_contacts(p: Packing) -> np.ndarray:
@@ -672,22 +685,49 @@ def find_contacts(p: Packing) -> Contacts:
     return Contacts(source, pairs, normal, overlap, point, force, g_pairs, g_normal, g_point, g_force, g_fn)
 
 
-def rattlers(n_grains: int, grain_pairs: np.ndarray, min_contacts: int) -> np.ndarray:
-    """Grains with fewer than `min_contacts` load-bearing contacts, found iteratively (bool (n,)).
+def rattlers(n_grains: int, grain_pairs: np.ndarray, min_contacts: int, grain_normal: np.ndarray | None = None,
+             up=None) -> np.ndarray:
+    """Grains no load-bearing contacts hold, found iteratively (bool (n,)).
 
-    grain_pairs: the load-bearing grain contacts (A, B), B < 0 for a wall. A wall
-    contact counts for its grain. Removing a rattler removes its contacts from
-    its neighbours, which may then become rattlers too; repeated until none is found.
+    grain_pairs: the load-bearing grain contacts (A, B), B < 0 for a wall; a wall contact
+    counts for its grain. A grain is held by `min_contacts` contacts with held grains or
+    walls (the isostatic count, `rattler_threshold`). In a gravity-loaded bed (`up`, the
+    direction against gravity, with `grain_normal` (c, 2), the unit normals from B or the
+    wall to A) gravity counts as a constraint too: a grain with fewer contacts is held when
+    its weight can be borne by compressive forces along them, i.e. `up` lies in the cone
+    of its contact normals: one contact straight beneath it (within VERTICAL_TOLERANCE rad:
+    a floor, a grain below), or two on either side of the vertical less than 180 degrees
+    apart (a pocket; a wall and a grain below). A frictionless disk then rests on 2
+    contacts and a frictional one on 1 beneath it; on a single contact off the vertical
+    it rolls off, friction or not (the force must pass through its centre). Removing a
+    rattler removes its contacts from its neighbours, which may then become rattlers
+    too; repeated until none is found.
     """
     a, b = grain_pairs[:, 0], grain_pairs[:, 1]
     gg = b >= 0
-    wall_count = np.bincount(a[~gg], minlength=n_grains)
-    a, b = a[gg], b[gg]
+    bs = np.where(gg, b, 0)
+    gravity = up is not None and grain_normal is not None
+    if gravity:
+        u = np.asarray(up, dtype=np.float64)
+        u = u / np.hypot(u[0], u[1])
+        n = np.asarray(grain_normal, dtype=np.float64).reshape(-1, 2)
+        phi_a = np.arctan2(u[0] * n[:, 1] - u[1] * n[:, 0], u @ n.T)        # A's normal from up, (-pi, pi]
+        phi_b = np.arctan2(-(u[0] * n[:, 1] - u[1] * n[:, 0]), -(u @ n.T))   # B's normal is -n
     alive = np.ones(n_grains, dtype=bool)
     while True:
-        live = alive[a] & alive[b]
-        deg = np.bincount(a[live], minlength=n_grains) + np.bincount(b[live], minlength=n_grains) + wall_count
-        new = alive & (deg < min_contacts)
+        live = alive[a] & (~gg | alive[bs])
+        deg = np.bincount(a[live], minlength=n_grains) + np.bincount(bs[live & gg], minlength=n_grains)
+        held = deg >= min_contacts
+        if gravity:
+            who = np.concatenate([a[live], bs[live & gg]])
+            phi = np.concatenate([phi_a[live], phi_b[live & gg]])
+            beneath = np.bincount(who, weights=np.abs(phi) <= VERTICAL_TOLERANCE, minlength=n_grains) > 0
+            right = np.full(n_grains, math.inf)
+            left = np.full(n_grains, -math.inf)
+            np.minimum.at(right, who[phi > 0], phi[phi > 0])
+            np.maximum.at(left, who[phi < 0], phi[phi < 0])
+            held |= beneath | (right - left <= math.pi + VERTICAL_TOLERANCE)
+        new = alive & ~held
         if not np.any(new):
             return ~alive
         alive &= ~new
@@ -743,7 +783,8 @@ def _in_rect(xy: np.ndarray, window) -> np.ndarray:
 
 
 def rattler_threshold(friction: float | None) -> int:
-    """Fewest load-bearing contacts a grain needs to be held: 2 with friction, 3 (d + 1) without.
+    """Fewest load-bearing contacts a grain needs to be held without gravity's help: 2 with friction,
+    3 (d + 1) without (in a gravity-loaded bed fewer may hold it: `rattlers`).
 
     The issue's "fewer than 2 load-bearing contacts, or 3 for the mechanical
     count": two frictional contacts can hold a grain against gravity, a
@@ -753,9 +794,18 @@ def rattler_threshold(friction: float | None) -> int:
     return MECHANICAL_CONTACTS if friction is not None and friction == 0.0 else RATTLER_CONTACTS
 
 
+def gravity_up(gravity) -> np.ndarray | None:
+    """The unit vector against `gravity` (m/s^2, a 2-vector), None for none (or zero): not gravity-loaded."""
+    if gravity is None:
+        return None
+    g = np.asarray(gravity, dtype=np.float64).reshape(2)
+    size = float(np.hypot(g[0], g[1]))
+    return -g / size if size > 0 else None
+
+
 def contact_network(p: Packing, contacts: Contacts, window, friction: float | None = None,
                     rattler_contacts: int | None = None, force_bin: float | None = None,
-                    force_bins: int = 50, force_max: float = 5.0) -> dict:
+                    force_bins: int = 50, force_max: float = 5.0, gravity=None) -> dict:
     """Coordination, rattlers, mechanical coordination, fabric and force distribution.
 
     - coordination z: distinct grains touching a grain (walls excluded, as
@@ -763,7 +813,10 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
       the grains whose centre lies in the window;
     - rattlers: grains with fewer than `rattler_contacts` load-bearing contacts
       (default `rattler_threshold(friction)`: 2, or 3 for a frictionless bed),
-      walls included, found iteratively (`rattlers`); the mechanical coordination
+      walls included, found iteratively (`rattlers`); with `gravity` (the vector
+      acting on the bed, m/s^2) gravity counts as a constraint: a grain with fewer
+      contacts is held when they can bear its weight (`rattlers`), so the free
+      surface's grains resting in pockets are not rattlers; the mechanical coordination
       z_m is the mean over the other grains of their load-bearing contacts with
       other non-rattlers (walls excluded, as z); fractions and z_m for the bed
       and for the window's grains;
@@ -784,7 +837,8 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
     in_win = _in_rect(p.position, window)
     lb = contacts.load_bearing
     loaded = gp[lb]
-    r = rattlers(n, loaded, k_min)
+    up = gravity_up(gravity)
+    r = rattlers(n, loaded, k_min, contacts.grain_normal[lb], up)
     la, lb_ = loaded[loaded[:, 1] >= 0, 0], loaded[loaded[:, 1] >= 0, 1]
     live = ~r[la] & ~r[lb_]
     deg = np.bincount(la[live], minlength=n) + np.bincount(lb_[live], minlength=n)
@@ -796,7 +850,11 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
            "coordination_distribution_bed": np.bincount(z, minlength=1) / max(n, 1),
            "coordination_distribution_window": np.bincount(z[in_win], minlength=1) / max(int(in_win.sum()), 1),
            "load_bearing_fraction": float(np.mean(lb)) if len(lb) else math.nan,
-           "rattler_contacts": k_min, "friction": friction,
+           "rattler_contacts": k_min, "friction": friction, "gravity_loaded": up is not None,
+           "rattler_rule": (f"held by {k_min} load-bearing contacts, or by fewer that bear its weight "
+                            "(gravity counts as a constraint)" if up is not None else
+                            f"held by {k_min} load-bearing contacts (the isostatic count; no gravity)"),
+           "rattler_mask": r,
            "rattlers_bed": int(r.sum()), "rattler_fraction_bed": float(np.mean(r)) if n else math.nan,
            "rattler_fraction_window": float(np.mean(r[in_win])) if np.any(in_win) else math.nan,
            "z_mechanical_bed": float(np.mean(deg[~r])) if np.any(~r) else math.nan,
@@ -1039,19 +1097,21 @@ def analysis_region(p: Packing) -> tuple:
 
 def cheap_scalars(p: Packing, margin: float = DEFAULT_MARGIN, friction: float | None = None,
                   window_info: dict | None = None, contacts: Contacts | None = None,
-                  network: dict | None = None) -> dict:
+                  network: dict | None = None, gravity=None) -> dict:
     """The few numbers worth a column in summary.json and batch.csv (flat; bulk values, in the default window).
 
     phi_bulk (1) and phi_bulk_se (its standard error over the window's height
     bins), nematic_order S and nematic_director_deg (ellipses; None for disks),
     coordination and z_mechanical (window grains), rattler_fraction (fewer
     than rattler_contacts load-bearing contacts: 2, 3 for a frictionless bed,
-    `rattler_threshold`), fabric_anisotropy (window contacts), contacts_source
-    ("engine" or "geometry"). Cost: the window and the contacts, no profiles.
+    `rattler_threshold`; with `gravity`, the vector acting on the bed in m/s^2,
+    fewer that bear the grain's weight hold it: `rattlers`), fabric_anisotropy
+    (window contacts), contacts_source ("engine" or "geometry"). Cost: the
+    window and the contacts, no profiles.
     """
     win = window_info or default_window(p, margin)
     c = contacts or find_contacts(p)
-    net = network or contact_network(p, c, win["window"], friction)
+    net = network or contact_network(p, c, win["window"], friction, gravity=gravity)
     ell = p.shape == 1
     s = direction = None
     if np.any(ell):
@@ -1066,9 +1126,10 @@ def cheap_scalars(p: Packing, margin: float = DEFAULT_MARGIN, friction: float | 
             "fabric_anisotropy": net["fabric_window"]["anisotropy"], "contacts_source": c.source}
 
 
-def scalars_from_arrays(arrays: dict, friction: float | None = None, margin: float = DEFAULT_MARGIN) -> dict:
+def scalars_from_arrays(arrays: dict, friction: float | None = None, margin: float = DEFAULT_MARGIN,
+                        gravity=None) -> dict:
     """`cheap_scalars` of final.npz's arrays (a dict, as `output.final_arrays` returns): for the run loop."""
-    return cheap_scalars(packing_from_arrays(arrays), margin, friction)
+    return cheap_scalars(packing_from_arrays(arrays), margin, friction, gravity=gravity)
 
 
 def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEFAULT_MARGIN,
@@ -1078,8 +1139,9 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
 
     margin: default-window margin, grain sizes; bin_size: height bins (m,
     default d); wall_bin: wall-profile bins (m, default WALL_BIN d); friction:
-    the grains' friction coefficient (sets the rattler threshold). Without
-    `material` the overlaps against depth (item 4) are left out, and so is the
+    the grains' friction coefficient (sets the rattler threshold); the gravity
+    the rattlers are judged under is `material.gravity`. Without
+    `material` the overlaps against depth (item 4) are left out, the rattlers are by the isostatic count, and so is the
     force distribution without stored forces; `notes` says what was left out and why.
     """
     notes = []
@@ -1096,7 +1158,8 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
     if orient is None:
         notes.append("no ellipses: orientation (item 2) does not apply")
     contacts = find_contacts(p)
-    net = contact_network(p, contacts, win["window"], friction)
+    gravity = None if material is None else material.gravity
+    net = contact_network(p, contacts, win["window"], friction, gravity=gravity)
     if not contacts.forces:
         notes.append("final.npz holds no contact forces: contacts found from the overlaps (radius + coat), "
                      "every touching contact counted as load-bearing, no force distribution")
@@ -1123,6 +1186,6 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
         "window": win, "surface": {"edges_m": surf["edges"], "height_m": surf["height"]},
         "height_profile": hp, "wall_profiles": walls, "orientation": orient,
         "contacts": net | {"source": contacts.source, "forces_available": contacts.forces},
-        "overlaps": overlaps, "rdf": rdf, "scalars": cheap_scalars(p, margin, friction, win, contacts, net),
+        "overlaps": overlaps, "rdf": rdf, "scalars": cheap_scalars(p, margin, friction, win, contacts, net, gravity),
         "notes": notes,
     }

@@ -147,10 +147,12 @@ def bed_material(run_dir: str | Path, arrays: dict | None = None) -> tuple[A.Bed
             break
         except (KeyError, TypeError, ValueError):
             continue
-    g = float(np.hypot(*np.asarray(p.gravity, dtype=np.float64))) * factor
+    g0 = np.asarray(p.gravity, dtype=np.float64).reshape(2)
+    size = float(np.hypot(*g0))
+    direction = tuple(float(v) for v in g0 / size) if size > 0 else (0.0, -1.0)
     wall_young = w.young if w.young is not None else young
     wall_poisson = w.poisson if w.poisson is not None else m.poisson
-    return A.BedMaterial(young, m.poisson, m.density, g, wall_young, wall_poisson), m.friction, src
+    return A.BedMaterial(young, m.poisson, m.density, size * factor, wall_young, wall_poisson, direction), m.friction, src
 
 
 # ------------------------------------------------------------------ the report
@@ -257,7 +259,8 @@ def format_table(result: dict) -> str:
              f"  phi bulk   {_pm(s['phi_bulk'], s['phi_bulk_se'])} over {s['phi_bulk_bins']} height bins",
              f"  S          {_f(s['nematic_order'], 3)} (director {_f(s['nematic_director_deg'], 1)} deg)",
              f"  z          {_f(s['coordination'], 3)}  z_m {_f(s['z_mechanical'], 3)}  rattlers "
-             f"{_f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts)",
+             f"{_f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts"
+             + ("; gravity counts as one where they bear the weight)" if c["gravity_loaded"] else "; no gravity)"),
              f"  fabric     anisotropy {_f(s['fabric_anisotropy'], 3)} ({c['source']} contacts"
              + ("" if c["forces_available"] else ", no forces stored") + ")"]
     o = result.get("overlaps")
@@ -279,9 +282,9 @@ def format_table(result: dict) -> str:
 
 
 def _jsonable(v):
-    """Arrays to lists (analysis.json), per-contact arrays left out."""
+    """Arrays to lists (analysis.json), per-contact and per-grain arrays left out."""
     if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items() if k != "per_contact"}
+        return {k: _jsonable(x) for k, x in v.items() if k not in ("per_contact", "rattler_mask")}
     if isinstance(v, np.ndarray):
         return v.tolist()
     if isinstance(v, (list, tuple)):

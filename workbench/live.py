@@ -85,7 +85,8 @@ class LiveSession:
             packing = self.run.packing(contacts=True)
             win = analysis.default_window(packing, self.preset.measure.margin)
             self._structure = analysis.cheap_scalars(packing, self.preset.measure.margin,
-                                                     self.preset.material.friction, window_info=win)
+                                                     self.preset.material.friction, window_info=win,
+                                                     gravity=self.run.ctl.gravity_factor * self.run.ctl.g0)
             x0, _, w, _ = win["window"]
             surf = analysis.surface_profile(packing)
             hp = analysis.height_profile(packing, (x0, x0 + w), (surf["bottom"], float(np.max(surf["height"]))))

@@ -558,7 +558,7 @@ class Run:
         summary = self.summary()
         arrays = self.final_arrays()
         summary["structure"] = analysis.cheap_scalars(analysis.packing_from_arrays(arrays), self.p.measure.margin,
-                                                      self.p.material.friction)
+                                                      self.p.material.friction, gravity=self.ctl.gravity_factor * self.ctl.g0)
         if self.out is not None:
             rundir.write_timeseries(self.out / "timeseries.csv", self.s.rows)
             rundir.write_final(self.out / "final.npz", arrays)
