@@ -1,5 +1,5 @@
 #!/bin/sh
-# The CUDA check of issue 11 (item 4), as one short command on a machine with an NVIDIA GPU.
+# The CUDA check, as one short command on a machine with an NVIDIA GPU.
 #
 # Here, once (downloads Taichi's wheel for that machine's Python 3.12, and dill, the one
 # Taichi needs that its image lacks, into .whl/, which git ignores; about 54 MiB):

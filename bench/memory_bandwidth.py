@@ -2,7 +2,8 @@
 
 A streaming kernel (b[i] = 1.0001 a[i] + 1, float64) over arrays of 0.5 MB to 256 MB,
 on 1 thread and on every thread, in GB/s counting the bytes read and written.
-The DEM step moves about 1 kB per element (bench/README.md), so where the second
+The DEM step streams through its fields (about 1.7 kB per disk element:
+`field_bytes_per_element` in bench/scaling.py's output), so where the second
 core adds no bandwidth it can add little speed either.
 
 Usage (from the repository root):

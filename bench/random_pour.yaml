@@ -1,5 +1,5 @@
 # The 27 000-disk benchmark pour (bench/lammps_compare.py's bed) placed at random, first 6000 steps:
-# bench/README.md, "Session 12", times `workbench run bench/random_pour.yaml --no-render`.
+# Times a random placement and its pour: `workbench run bench/random_pour.yaml --no-render`.
 name: bed_27000
 seed: 1
 precision: f64

@@ -6,7 +6,7 @@ thread count, restores each state and times --steps steps of the default path (r
 --repeats times from the state, the median counts), and on one thread the pieces on
 their own, each a launch: the whole rebuild, the owner-computes force pass, the gather
 and the kick-drift.
-The table in bench/README.md ("What the engine changed") came from this measurement.
+docs/performance.md tabulates its output.
 
 Usage (from the repository root):
 
