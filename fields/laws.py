@@ -111,12 +111,14 @@ class ContactLaw:
     def guards(self, dt, lam, ramp):
         """The last-resort guard's scales of the dashpots and of the Coulomb ramps at a contact.
 
-        lam, ramp: the busier body's sums of c/m in the previous force pass, 1/s. Each
-        scale is 1 unless dt x its sum exceeded GUARD_DEMAND, then GUARD_DEMAND / (dt x sum).
+        lam, ramp: the busier body's sums of c/m in the previous force pass, 1/s (whatever
+        demands `force` returns). The explicit step diverges near dt x (lam + ramp) = 1 of
+        both together (PHYSICS.md "Stability is per body"), so the one limit is on their sum:
+        both scales are 1 unless dt x (lam + ramp) exceeded GUARD_DEMAND, then both are
+        GUARD_DEMAND / (dt x (lam + ramp)), which brings the scaled sum to GUARD_DEMAND.
         """
-        g_lam, g_ramp = 1.0, 1.0
-        if dt * lam > GUARD_DEMAND:
-            g_lam = GUARD_DEMAND / (dt * lam)
-        if dt * ramp > GUARD_DEMAND:
-            g_ramp = GUARD_DEMAND / (dt * ramp)
-        return g_lam, g_ramp
+        g = 1.0
+        demand = dt * (lam + ramp)
+        if demand > GUARD_DEMAND:
+            g = GUARD_DEMAND / demand
+        return g, g

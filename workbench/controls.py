@@ -65,7 +65,8 @@ class Controls:
         self.world.set_coats(self.coat)
 
     def retime(self, gravity_factor: float = 1.0, v_expected: float | None = None) -> float:
-        """Recompute the rule dt = min(0.2 dt_R, t_c(v_max)/50) for the current Young's modulus (SPEC.md).
+        """Recompute the rule dt = min(timestep.rayleigh_fraction x dt_R, t_c(v_max) /
+        timestep.steps_per_contact) (defaults 0.2 and 50) for the current Young's modulus (SPEC.md).
 
         t_c is the elastic Hertz contact of the two lightest contact points of
         the bed (PHYSICS.md: an ellipse's tip weighs about m / 4.5) through the
@@ -89,7 +90,7 @@ class Controls:
         self.timestep = info
         return self._apply_dt()
 
-    def stabilise(self, damping_rate: float, spring_rate2: float) -> float:
+    def stabilise(self, damping_rate: float, spring_rate2: float, primed: bool = False) -> float:
         """Bring dt within the stability limit measured over the last chunk of steps.
 
         damping_rate: the largest sum over one cluster's contacts of c/m (1/s:
@@ -97,7 +98,10 @@ class Controls:
         Coulomb ramp's slope mu F_n / v_reg); spring_rate2: the same of k/m
         (1/s^2). The limit is dt <= timestep.damping_number / damping_rate and
         dt <= 0.5 / sqrt(spring_rate2) (PHYSICS.md "Stability is per body"); it
-        falls at once and rises by at most 25 % a chunk.
+        falls at once and rises by at most 25 % a chunk. `primed`: the demands
+        are the priming's, of the bed as it starts (World.prime), so the first
+        chunk runs within the limit; the damping number is then the one that
+        chunk will run at.
         """
         limit = math.inf
         if damping_rate > 0.0:
@@ -107,9 +111,11 @@ class Controls:
         if math.isfinite(self.dt_stable):
             limit = min(limit, 1.25 * self.dt_stable)
         self.dt_stable = limit
-        # the chunk's damping number: its largest dt x sum c/m, at the dt it ran with
-        self.damping_number = self.timestep.get("dt", math.nan) * damping_rate if self.timestep else math.nan
-        return self._apply_dt()
+        # the chunk's damping number: its largest dt x sum c/m, at the dt it ran (or, primed, will run) with
+        ran_with = self.timestep.get("dt", math.nan) if self.timestep else math.nan
+        dt = self._apply_dt()
+        self.damping_number = (dt if primed else ran_with) * damping_rate
+        return dt
 
     def _apply_dt(self) -> float:
         """dt = timestep.factor x min(rule, stability limit), or the user's timestep.dt (warned when unsafe)."""
@@ -123,8 +129,8 @@ class Controls:
         if ts.dt is not None:
             if ts.dt > safe * (1 + 1e-9):
                 why = (f"the measured stability limit {self.dt_stable:.4g} s" if self.dt_stable < info["dt_rule"] else
-                       f"0.2 x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
-                       f"{info['contact_time']:.4g} s / 50 at {info['v_max']:.3g} m/s")
+                       f"{ts.rayleigh_fraction:g} x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
+                       f"{info['contact_time']:.4g} s / {ts.steps_per_contact:g} at {info['v_max']:.3g} m/s")
                 msg = f"timestep.dt = {ts.dt:.4g} s exceeds the safe {safe:.4g} s ({why})"
                 if not any(w.startswith(f"timestep.dt = {ts.dt:.4g} s exceeds") for w in self.warnings):
                     self.warnings.append(msg)
