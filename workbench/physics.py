@@ -168,7 +168,8 @@ def contact_point_mass(mass: np.ndarray, inertia: np.ndarray, element_offset: np
 def stable_time_step(r_min: float, m_point_min: float, density: float, young: float,
                      poisson: float, v_max: float, rayleigh_fraction: float = 0.2,
                      steps_per_contact: float = 50.0, r_contact: float | None = None) -> dict:
-    """dt = min(0.2 dt_R, t_c,el(r_min, v_max) / 50) (SPEC.md "Time step").
+    """dt = min(rayleigh_fraction x dt_R, t_c,el(r_min, v_max) / steps_per_contact) (SPEC.md "Time step";
+    the preset's timestep.rayleigh_fraction and steps_per_contact, 0.2 and 50 by default).
 
     The collision time is that of the two lightest contact points of the bed
     meeting head-on at v_max through the smallest contact radii (R* = r_min / 2,
