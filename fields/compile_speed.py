@@ -15,8 +15,8 @@ same string Taichi would have made.
 It also keeps each function's source lines once read: Taichi reads them anew
 (inspect.getsourcelines, which tokenizes the file's lines to find the block)
 each time it translates a function, in every kernel that inlines it: 380 reads
-took 0.17 s of the 0.80 s the same run spent translating kernels (session 9,
-with the test suite running beside it). A function object's source is the
+took 0.17 s of the 0.80 s the same run spent translating kernels (with the
+test suite running beside it). A function object's source is the
 same all process long, so the memo returns the lines Taichi would have read.
 
 The excerpts' formatting itself, done once for each distinct node, wraps each
@@ -24,15 +24,15 @@ code line and caret line with textwrap. Those lines are short plain text, for
 which TextWrapper.wrap returns the line without its trailing spaces (or nothing
 for a blank one); `ShortLineWrapper` says so at once and hands anything else to
 TextWrapper. The 3000-disk benchmark run's start formatted 4465 excerpts in
-0.128-0.133 s with TextWrapper, 0.077-0.082 s with it (two runs each, session 10).
+0.128-0.133 s with TextWrapper, 0.077-0.082 s with it (two runs each).
 
 The memo reads a function's lines from the text its file had when the package
 was imported (`snapshot_sources`, called by fields/__init__.py), not from the
 disk at compile time. Taichi compiles a kernel when it is first launched, and
-some only at a run's end (World.contact_forces): where a file had been edited
-in between (an editor, a git pull), inspect read the new text at the old line
-numbers, and the end of a 60-minute paper-bed run failed with a
-TaichiCompilationError in the wrong function (session 15 of issue 11).
+some only at a run's end (World.contact_forces): where a file is edited in
+between (an editor, a git pull), inspect would read the new text at the old
+line numbers, and the end of an hour-long run would compile another function's
+body or fail with a TaichiCompilationError in the wrong function.
 
 Applied only to the Taichi version the project pins (the methods are private
 and may change).
@@ -47,9 +47,9 @@ PATCHED_VERSION = (1, 7)
 # Taichi's offline cache of compiled kernels keeps 100 MB by default and, past that, drops its
 # least recently used quarter (Taichi 1.7: offline_cache_max_size_of_files, cleaning policy
 # "lru", factor 0.25). Field shapes are compiled into the kernels, so every bed size has kernels
-# of its own (3 kB to 1 MB a file, median 21 kB): after a session's test suites and benchmarks
-# the cache held 3006 files (104 MB), and the 3000-disk benchmark run had been dropped from it
-# and compiled again, 21.2 s in the run against 7.4 s once cached (2-core AMD EPYC VM, 2026-12-22).
+# of its own (3 kB to 1 MB a file, median 21 kB): after several test suites and benchmarks the
+# cache held 3006 files (104 MB), and the 3000-disk benchmark run had been dropped from it and
+# compiled again, 21.2 s in the run against 7.4 s once cached (2-core AMD EPYC VM).
 # Passed to ti.init by workbench.session and the test fixtures.
 OFFLINE_CACHE_BYTES = 1 << 30
 

@@ -25,8 +25,8 @@ in clusters goes on with its clusters while the other finishes its contacts
 (with a full barrier after each phase, the thread holding the dense bottom of
 the 27 000-disk pour waited at the kick and the other at the force pass, every
 step; the split measured 2-8 % faster a step mid-pour, side by side in one
-process, bench/README.md: a spin costs about a nanosecond, so the waits were
-never large). The gather
+process with bench/ab_threads.py: a spin costs about a nanosecond, so the
+waits are never large). The gather
 needs no barrier after it: each thread kicks and drifts next only the
 clusters it gathered, in the same pass over them.
 
@@ -36,8 +36,8 @@ so the flag is kept per step parity (`step_rebuild[s & 1]`, set by the kicks
 of step s, read by every thread after step s's first barrier, cleared by
 thread 0 after its second, which no kick of step s + 2 can precede). With one
 flag, the early kicks of step s + 1 could set it before a descheduled thread
-read step s's, which then rebuilt alone (seen in session 6 under load, on
-2 of 4 pours of the 27 000-disk bed). `lag_thread` makes one thread trail
+read step s's, which then rebuilt alone (under load, on 2 of 4 pours of the
+27 000-disk bed). `lag_thread` makes one thread trail
 the others at every barrier, so a test can provoke such orders (tests/).
 
 A rebuild adds a full barrier after each of its phases (grid.py's
@@ -75,7 +75,7 @@ DISPATCH = 2048     # loop iterations per thread offered to the pool (measured o
                     # loops of 64 and 256 iterations ran on one thread, of 1000 on both)
 WORK_ELEMENT = 2   # the steps' ranges' weights, in units of one listed pair: an element's kick, drift,
 WORK_TOUCH = 3     # gather and sums; a contact at the last build. Chosen by the barrier spins and the
-                   # step times of the 27 000-disk pour, 5000-15 000 steps in (bench/README.md)
+                   # step times of the 27 000-disk pour, 5000-15 000 steps in (bench/step_profile.py)
 LIST_ELEMENT = 4   # the rebuild's ranges' weights: an element's cell search (plus one a listed pair)
 MEET_SPINS = 1 << 24   # worker 0's wait for the others at the meeting (~0.1 s), then abort
 LAG_SPINS = 1 << 20    # lag_thread's wait, at most, for the others to reach their next barrier
