@@ -540,7 +540,8 @@ def locate(path: str | Path) -> Path:
 
 
 def _anchor_paths(tree: dict, folder: str) -> None:
-    """Make the relative file paths of a preset file's grain groups relative to `folder` (absolute)."""
+    """Anchor the relative file paths of a preset file's grain groups at `folder`, the file's own
+    (absolute): `table: grains.csv` becomes folder/grains.csv."""
     keys = [f.name for f in dataclasses.fields(Grains) if f.metadata.get("path")]
     groups = tree.get("grains")
     for g in groups if isinstance(groups, list) else ():
