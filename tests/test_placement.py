@@ -234,3 +234,16 @@ def test_a_saved_live_sessions_continuation_names_the_state_beside_it(tmp_path, 
     bed = build_bed(cont)
     final = np.load(tmp_path / folder / "state" / "final.npz")
     assert np.array_equal(bed.position, final["cluster_position"])
+
+
+def test_a_missing_table_is_named_where_it_was_looked_for(tmp_path, monkeypatch):
+    import yaml
+    folder = tmp_path / "bed"
+    folder.mkdir()
+    path = folder / "p.yaml"
+    path.write_text(yaml.safe_dump(_tree({"shape": "disk", "count": 3, "placement": "explicit", "table": "gone.csv"})))
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(PresetError) as exc:
+        build_bed(preset.load(path))
+    assert str(exc.value) == (f"{path}: grains[0].table = '{folder / 'gone.csv'}': cannot be read as a grain table: "
+                              "no such file (a relative table path is read beside its preset file)")

@@ -263,6 +263,9 @@ def _with_table(g: Grains, i: int, p: Preset) -> Grains:
     key = f"grains[{i}].table"
     try:
         cols = read_table(g.table)
+    except FileNotFoundError:
+        raise PresetError(p.source, key, g.table, "cannot be read as a grain table: no such file "
+                          "(a relative table path is read beside its preset file)") from None
     except (OSError, ValueError) as exc:
         raise PresetError(p.source, key, g.table, f"cannot be read as a grain table: {exc}") from None
     n = len(cols["x"])
