@@ -1,4 +1,5 @@
-"""Measurements on a bed's state: packing fraction two ways, coordination, reference energy.
+"""Measurements on a bed's state: packing fraction two ways, coordination, reference energy,
+the unbalanced force and the Love-Weber stress.
 
 The paper (Sec. 5) calls alpha = sum A_e,i / A_s the "void fraction"; it is
 the *solid* (packing) fraction phi. We report phi (and 1 - phi), computed
@@ -12,6 +13,7 @@ packing fraction here and every profile of `workbench.analysis` use it.
 """
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -367,3 +369,65 @@ def unbalanced_force(pairs: np.ndarray, forces: np.ndarray, element_cluster: np.
     pp = pairs[:, 1] >= 0
     np.subtract.at(net, element_cluster[pairs[pp, 1]], forces[pp])
     return float(np.mean(np.hypot(net[:, 0], net[:, 1]))) / mean_contact
+
+
+class Stress(NamedTuple):
+    """The mean stress of the grains in a window (Love-Weber), tension positive, N/m: the engine's
+    contact forces (N) over the window's area (m^2) times a length (m); divide by the bed's
+    thickness for Pa."""
+    xx: float
+    yy: float
+    xy: float
+
+    @property
+    def pressure(self) -> float:
+        """p = -tr(sigma) / dim: positive in compression."""
+        return -0.5 * (self.xx + self.yy)
+
+    @property
+    def deviator(self) -> float:
+        """q = (sigma_1 - sigma_2) / 2, the radius of Mohr's circle (2-D), >= 0."""
+        return float(math.hypot(0.5 * (self.xx - self.yy), self.xy))
+
+    @property
+    def major_direction(self) -> float:
+        """The angle of the most compressive principal direction from +x, rad, in (-pi/2, pi/2]."""
+        ang = 0.5 * math.atan2(2.0 * self.xy, self.xx - self.yy) + 0.5 * math.pi
+        return ang - math.pi if ang > 0.5 * math.pi else ang
+
+
+def love_stress(pairs: np.ndarray, forces: np.ndarray, points: np.ndarray, element_cluster: np.ndarray,
+                cluster_position: np.ndarray, window) -> Stress:
+    """sigma_ij = (1 / A) sum over the grains whose centre is in the window of sum over their
+    contacts c of (x_c - x_p)_i f_j^c (Love 1927, Weber 1966; Christoffersen, Mehrabadi &
+    Nemat-Nasser 1981): f^c the force on grain p at contact point x_c, A the window's area.
+    `pairs`, `forces`, `points` as World.contact_forces (the force on the first element from
+    the second or the wall). Symmetric for grains in moment balance; the symmetric part is
+    returned."""
+    x0, y0, w, h = (float(v) for v in window)
+    pos = np.asarray(cluster_position, dtype=np.float64)
+    inside = (pos[:, 0] >= x0) & (pos[:, 0] < x0 + w) & (pos[:, 1] >= y0) & (pos[:, 1] < y0 + h)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    forces = np.asarray(forces, dtype=np.float64).reshape(-1, 2)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    s = np.zeros((2, 2))
+    a = element_cluster[pairs[:, 0]]
+    sel = inside[a]
+    s += np.einsum("ki,kj->ij", points[sel] - pos[a[sel]], forces[sel])
+    pp = pairs[:, 1] >= 0
+    b = element_cluster[pairs[pp, 1]]
+    sel = inside[b]
+    s -= np.einsum("ki,kj->ij", points[pp][sel] - pos[b[sel]], forces[pp][sel])
+    s /= w * h
+    return Stress(float(s[0, 0]), float(s[1, 1]), float(0.5 * (s[0, 1] + s[1, 0])))
+
+
+def stress_summary(row: dict) -> dict | None:
+    """A measurement row's stress for summary.json: the tensor, pressure, deviator (N/m, as Stress)
+    and the major principal direction (rad from +x)."""
+    if "stress_xx" not in row:
+        return None
+    s = Stress(row["stress_xx"], row["stress_yy"], row["stress_xy"])
+    return {"tensor": [[s.xx, s.xy], [s.xy, s.yy]], "pressure": s.pressure, "deviator": s.deviator,
+            "major_direction": s.major_direction, "units": "N/m (force per unit length of the 2-D bed)",
+            "convention": "tension positive; pressure = -tr / 2"}

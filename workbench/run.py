@@ -25,7 +25,7 @@ from . import atomic, rundir
 from .bed import Bed, auto_window, build_bed, size_reports
 from .errors import SimulationError, WorkbenchError
 from .measure import (SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy,
-                      unbalanced_force)
+                      love_stress, stress_summary, unbalanced_force)
 from .controls import Controls
 from .preset import Preset
 from .protocols import make_protocol
@@ -185,7 +185,9 @@ class Run:
         if not math.isfinite(ek) or not np.all(np.isfinite(st["cluster_position"])):
             self._blow_up("non-finite state")
         phi, phi_paper = packing_fraction(self.bed, st["cluster_position"], st["cluster_angle"], self.window)
-        contacts, forces, _ = self.world.contact_forces()
+        contacts, forces, points = self.world.contact_forces()
+        stress = love_stress(contacts, forces, points, self.bed.topology.element_cluster, st["cluster_position"],
+                             self.window)
         if math.isnan(self.s.ek0):
             self.s.ek0 = ek
         if ek > 2.0 * (self.s.ek0 + self.e_budget) + 1e-300:
@@ -202,6 +204,8 @@ class Run:
             "unbalanced_force": unbalanced_force(contacts, forces, self.bed.topology.element_cluster,
                                                  self.bed.topology.cluster_mass,
                                                  self.ctl.gravity_factor * self.ctl.g0),
+            "pressure": stress.pressure, "deviator": stress.deviator,
+            "stress_xx": stress.xx, "stress_yy": stress.yy, "stress_xy": stress.xy,
             "restitution": self.ctl.restitution, "young": self.ctl.young,
             "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
             "speed_max": self._max_speed(st),
@@ -536,6 +540,7 @@ class Run:
                              "void_fraction is 1 - phi",
             "max_overlap_ratio": last.get("max_overlap_ratio"), "coordination": last.get("coordination"),
             "unbalanced_force": last.get("unbalanced_force"),
+            "stress": stress_summary(last),
             "kinetic_energy": last.get("kinetic_energy"), "e_star": last.get("e_star"),
             "reference_energy": self.e_ref, "window": list(self.window), "window_source": self.window_source,
             "bed_depth": self.depth,

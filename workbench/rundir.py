@@ -20,7 +20,8 @@ if TYPE_CHECKING:   # annotations only: the bed imports the engine (Taichi); the
 TIMESERIES_COLUMNS = [
     "t", "stage", "gravity_factor", "dt", "kinetic_energy", "kinetic_energy_trans", "kinetic_energy_rot",
     "e_star", "packing_fraction", "packing_fraction_paper", "void_fraction", "coordination",
-    "max_overlap_ratio", "unbalanced_force", "speed_max", "restitution", "young", "coat_max",
+    "max_overlap_ratio", "unbalanced_force", "pressure", "deviator", "stress_xx", "stress_yy", "stress_xy",
+    "speed_max", "restitution", "young", "coat_max",
     "dt_rule", "dt_stability", "damping_number", "contact_steps", "guarded_fraction", "steps", "wall_s",
 ]
 
