@@ -206,7 +206,7 @@ def _row_order(pos: np.ndarray, band: float) -> np.ndarray:
     near it in memory; grains numbered in the order a random placement drew them are neither
     (bench/grain_order.py, 2 threads, 6000 steps from a lattice: 11.0-14.2 ns an element-step
     with the grains shuffled against 9.7-10.5 in rows at 27 000 disks, 16.6-17.4 against
-    12.4-13.0 at 270 000; bench/README.md, "Session 12").
+    12.4-13.0 at 270 000).
     A pour keeps the order it starts with: 15 000 steps into the 27 000-disk benchmark pour,
     99.9 % of listed pairs were within 217 grain numbers of each other, so the engine need not
     sort again at its rebuilds."""
