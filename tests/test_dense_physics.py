@@ -1,4 +1,4 @@
-"""Contact physics of clumps and dense beds (issue 10): what isolated head-on disk pairs do not show.
+"""Contact physics of clumps and dense beds: what isolated head-on disk pairs do not show.
 
 - Damping sized with the contact point's effective mass: a rigid clump realises
   Newton's restitution e at its contact point for any impact geometry.
@@ -320,8 +320,8 @@ def _bed_tree(shape, tangential, seed, factor):
 def test_packed_bed_does_not_depend_on_the_time_step(ti_cpu, shape, tangential):
     """The same beds poured to rest at the default step and at a quarter of it: the bed-wide
     coordination and the packing fraction agree, averaged over two seeds (random beds of this
-    size scatter by ~0.1 in z and ~0.01 in phi). Before issue 10 (capped dashpots, Coulomb ramp
-    raised by the step) the default step moved the mean phi by 0.02 and z by 0.4."""
+    size scatter by ~0.1 in z and ~0.01 in phi). Without the capped dashpots and the step's
+    stability limit the default step moved the mean phi by 0.02 and z by 0.4."""
     from workbench import preset
     from workbench.run import Run
     got = {1.0: [], 0.25: []}
