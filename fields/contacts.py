@@ -59,11 +59,11 @@ class ContactForces:
             an, at = self._inv_point_masses(ca, cp, n)
             bn, bt = self._inv_point_masses(cb, cp, n)
             inv_mn, inv_mt = an + bn, at + bt
-            guard, guard_ramp = self.law.guards(dt, ti.max(self.lam_prev[ca], self.lam_prev[cb]),
-                                                ti.max(self.ramp_prev[ca], self.ramp_prev[cb]))
+            # the guard sees the explicit dashpots only: the Coulomb ramp is implicit (fields/laws.py)
+            guard, _g = self.law.guards(dt, ti.max(self.lam_prev[ca], self.lam_prev[cb]), 0.0)
             f, h, lam, ramp, om2, hit = self.law.force(
                 delta, n, ra * rb / (ra + rb), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[slot],
-                y_eff, g_eff, beta, mu, dt, guard, guard_ramp, advance)
+                y_eff, g_eff, beta, mu, dt, guard, ti.max(self.ramp_prev[ca], self.ramp_prev[cb]), advance)
         return touch, f, h, lam, ramp, om2, hit, cp
 
     @ti.func
@@ -84,10 +84,10 @@ class ContactForces:
             cp = self.pos[i] - (ri - 0.5 * delta) * n
             vi, vi_h = self._velocity_at(c, cp)
             inv_mn, inv_mt = self._inv_point_masses(c, cp, n)
-            guard, guard_ramp = self.law.guards(dt, self.lam_prev[c], self.ramp_prev[c])
+            guard, _g = self.law.guards(dt, self.lam_prev[c], 0.0)
             f, h, lam, ramp, om2, hit = self.law.force(
                 delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w], self.wall_g[w],
-                self.wall_beta[w], self.wall_mu[w], dt, guard, guard_ramp, advance)
+                self.wall_beta[w], self.wall_mu[w], dt, guard, self.ramp_prev[c], advance)
         return touch, f, h, lam, ramp, om2, hit, cp
 
     @ti.func

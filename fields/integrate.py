@@ -85,7 +85,7 @@ class Integrator:
             om2 += self.om2_el[e]
         self.lam_prev[c] = lam
         self.ramp_prev[c] = ramp
-        self.stab_damp[c] = ti.max(self.stab_damp[c], lam + ramp)
+        self.stab_damp[c] = ti.max(self.stab_damp[c], lam)   # the ramps are implicit (fields/laws.py)
         self.stab_spring[c] = ti.max(self.stab_spring[c], om2)
         a = f * self.inv_mass[c] + g
         al = t * self.inv_inertia[c]

@@ -23,18 +23,36 @@ class ContactLaw:
 
     @ti.func
     def force(self, delta, n, r_eff, inv_mn, inv_mt, vr, vr_half, hist, y_eff, g_eff, beta, mu, dt,
-                 guard, guard_ramp, advance):
+                 guard, ramp_body, advance):
         """Force on body i at one contact, its updated tangential history, and its explicit-step demand.
 
         Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
             F_n = 4/3 Y* sqrt(R*) delta^{3/2} - eta delta^{p} v_n,
             eta = -2 sqrt(5/6) beta sqrt(2 Y* sqrt(R*) m_n),
         p = 1/4 (tsuji: S_n = 2 Y* sqrt(R* delta) inside the square root) or
-        p = 1/2 (kuwabara_kono, as the paper's code). Tangential: coulomb,
-        |F_t| = mu F_n (ICA paper Eq. (5)) ramped linearly below the slip speed
-        `slip_velocity`; mindlin, k_t = 8 G* sqrt(R* delta) history spring with
-        the dashpot -2 sqrt(5/6) beta sqrt(k_t m_t), capped at mu F_n on its
-        elastic part (LIGGGHTS tangential_history).
+        p = 1/2 (kuwabara_kono, as the paper's code).
+
+        Tangential, never beyond the cap mu F_n (F_n >= 0), and none where the cap is 0
+        (mu = 0 or no compression): no force, no history, no dashpot in the demand.
+        - coulomb, |F_t| = mu F_n min(1, |v_t| / v_reg) against v_t (ICA paper Eq. (5),
+          regularised below the slip speed `slip_velocity`): below v_reg a dashpot of
+          c = mu F_n / v_reg, integrated implicitly so that it is stable at any step. The
+          history holds the tangential force the last step applied, F_t^-. With the
+          predicted velocity v_t (which already carries F_t^-'s kick) and the velocity's
+          response to a change of the force, dv_t = dt / m_t dF_t per contact, backward
+          Euler F_t = -c (v_t + dt (F_t - F_t^-) / m_t) gives
+              F_t = (-c v_t + z F_t^-) / (1 + z),   z = dt Lambda,
+          then capped at mu F_n along itself (the implicit solution of the capped ramp).
+          Lambda >= c / m_t is the busier body's sum of c / m_t over its contacts in the
+          previous pass (`ramp_body`) or this contact's own, the larger: a body's contacts
+          move one body, and each must answer for the sum (explicit-Verlet stability
+          analysis of this update: stable for every dt while Lambda bounds the body's
+          rate). Steady states are exact: F_t = -c v_t whatever z (a block on an incline
+          creeps at v_reg tan th / mu at any step); as dt -> 0 it is the explicit ramp.
+        - mindlin, k_t = 8 G* sqrt(R* delta) history spring with the dashpot
+          -2 sqrt(5/6) beta sqrt(k_t m_t): sliding (|k_t h| > mu F_n) the history is
+          rescaled to the cap, without the dashpot (LIGGGHTS tangential_history);
+          sticking, the spring and the dashpot, their sum capped at mu F_n.
 
         m_n = 1 / inv_mn and m_t = 1 / inv_mt are the contact point's effective
         masses along n and t (translation and rotation of both bodies, PHYSICS.md
@@ -42,17 +60,18 @@ class ContactLaw:
         realises the restitution e at its contact point for any geometry.
 
         Returns (force, history, lam, ramp, om2, guarded): lam = sum of c / m over
-        the contact's dashpots (normal and Mindlin tangential), 1/s; ramp = the
-        Coulomb ramp's slope mu F_n / v_reg over m_t, 1/s (counted sliding or
-        not: a sliding contact may stick in the next step); om2 = sum of k / m
-        over its springs (dF_n/d delta and k_t), 1/s^2. The time step is chosen
-        so that dt * sum_k (lam_k + ramp_k) over a body's contacts stays well
-        below 1 (workbench.run.Controls). `guard` and `guard_ramp` (<= 1) scale
-        the dashpots and the ramp's slope down only where that failed (the
-        last-resort guard); `guarded` says whether that changed the force.
-        With `advance` 0 (priming the forces at t) the Mindlin history is used as
-        it stands, without this step's increment (a value, not a template: the
-        stepping kernels prime in the same code as they step, World.prime).
+        the contact's explicit dashpots (normal and Mindlin tangential, sticking), 1/s:
+        the time step is chosen so that dt * sum_k lam_k over a body's contacts stays
+        well below 1 (workbench.run.Controls); ramp = the Coulomb ramp's c / m_t, 1/s
+        (counted sliding or not: a sliding contact may stick in the next step), summed
+        per body for Lambda and no part of the step's demand; om2 = sum of k / m over
+        its springs (dF_n/d delta and k_t), 1/s^2. `guard` (<= 1) scales the explicit
+        dashpots down only where their demand failed (the last-resort guard);
+        `guarded` says whether that changed the force.
+        With `advance` 0 (priming the forces at t, contact_forces()) the history is used
+        as it stands, without this step's increment (a value, not a template: the
+        stepping kernels prime in the same code as they step, World.prime): Mindlin's
+        spring at its displacement, Coulomb's force as the last step applied it.
         """
         vn = vr.dot(n)
         sqrt_rd = ti.sqrt(r_eff * delta)
@@ -72,39 +91,51 @@ class ContactLaw:
         if ti.static(self.opts.clip_tensile):
             fn = ti.max(fn, 0.0)
         f = fn * n
-        fn_pos = ti.max(fn, 0.0)
+        cap = mu * ti.max(fn, 0.0)
         vt = vr - vn * n
-        h_new = hist
+        # the history rotated into the current tangent line t, keeping its length (2-D: h -> +-|h| t)
+        t = perp(n)
+        h_t = hist.dot(t)
+        h_new = ti.Vector([0.0, 0.0])
+        if h_t != 0.0:
+            h_new = (hist.norm() if h_t > 0.0 else -hist.norm()) * t
         if ti.static(self.opts.tangential == "coulomb"):
-            vt_mag = vt.norm()
-            v_reg = self.opts.slip_velocity
-            ramp = mu * fn_pos / v_reg * inv_mt   # the ramp is a dashpot, sliding or not (it may stick next)
-            if vt_mag > 0.0:   # mu F_n min(1, |v_t| / v_reg) along -v_t
-                f -= mu * fn_pos / ti.max(vt_mag, v_reg / guard_ramp) * vt
-            if vt_mag < v_reg / guard_ramp and guard_ramp < 1.0:
-                guarded = True   # the guard changed a sticking contact's force (sliding ones keep mu F_n)
-        else:
-            # rotate into the current tangent line t, keeping its length (2-D: h -> +-|h| t)
-            t = perp(n)
-            h_t = hist.dot(t)
-            h_new = ti.Vector([0.0, 0.0])
-            if h_t != 0.0:
-                h_new = (hist.norm() if h_t > 0.0 else -hist.norm()) * t
-            if advance != 0:
-                vt_half = vr_half - vr_half.dot(n) * n
-                h_new += vt_half * dt
-            kt = 8.0 * g_eff * sqrt_rd
-            om2 += kt * inv_mt
-            ft_el = -kt * h_new
-            cap = mu * fn_pos
-            ft2 = ft_el.norm_sqr()
-            if ft2 > cap * cap:   # sliding (the square root only here)
-                h_new *= cap / ti.sqrt(ft2)
-                f += -kt * h_new
+            if cap > 0.0:
+                c = cap / self.opts.slip_velocity
+                ramp = c * inv_mt
+                ft = h_new                     # the force the last step applied
+                if advance != 0:
+                    z = dt * ti.max(ramp, ramp_body)
+                    ft = (z * h_new - c * vt) / (1.0 + z)
+                ft2 = ft.norm_sqr()
+                if ft2 > cap * cap:   # sliding (the square root only here)
+                    ft *= cap / ti.sqrt(ft2)
+                h_new = ft
+                f += ft
             else:
-                gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt / inv_mt)
-                lam += gt * inv_mt
-                f += ft_el - guard * gt * vt
+                h_new = ti.Vector([0.0, 0.0])
+        else:
+            if cap > 0.0:
+                kt = 8.0 * g_eff * sqrt_rd
+                om2 += kt * inv_mt
+                if advance != 0:
+                    vt_half = vr_half - vr_half.dot(n) * n
+                    h_new += vt_half * dt
+                ft_el = -kt * h_new
+                ft2 = ft_el.norm_sqr()
+                if ft2 > cap * cap:   # sliding (the square root only here)
+                    h_new *= cap / ti.sqrt(ft2)
+                    f += -kt * h_new
+                else:
+                    gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt / inv_mt)
+                    lam += gt * inv_mt
+                    ft = ft_el - guard * gt * vt
+                    ft2 = ft.norm_sqr()
+                    if ft2 > cap * cap:   # the dashpot would push it past the cap
+                        ft *= cap / ti.sqrt(ft2)
+                    f += ft
+            else:
+                h_new = ti.Vector([0.0, 0.0])
         return f, h_new, lam, ramp, om2, guarded
 
     @ti.func

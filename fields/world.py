@@ -50,7 +50,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
                  options: EngineOptions):
         self.opts = options
-        self._history = options.tangential == "mindlin"   # per-contact tangential history kept
+        # per-contact tangential history kept: mindlin's displacement, coulomb's last force (fields/laws.py)
+        self._history = options.tangential in ("mindlin", "coulomb")
         self.law = ContactLaw(options)
         self._allocate_state(topo, walls, options)
         self._allocate_grid(topo, bounds, options, ti.types.vector(2, self.real))
