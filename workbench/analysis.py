@@ -733,9 +733,10 @@ def rattlers(n_grains: int, grain_pairs: np.ndarray, min_contacts: int, grain_no
         alive &= ~new
 
 
-def fabric_tensor(normals, bins: int = ORIENTATION_BINS) -> dict:
+def fabric_tensor(normals, bins: int = ORIENTATION_BINS, weights=None, groups=None) -> dict:
     """Fabric tensor F = <n n> (2 x 2, trace 1) of contact normals, its eigenvalues, anisotropy and
-    direction, and the normals' angle histogram over [0, 180) degrees (a density per radian).
+    direction, their standard errors, and the normals' angle histogram over [0, 180) degrees (a
+    density per radian).
 
     In 2-D the normal density E(theta) = (1 + a cos 2(theta - theta_f)) / (2 pi)
     has F = I/2 + (a/4)[[cos 2 theta_f, sin 2 theta_f], [sin 2 theta_f, -cos 2 theta_f]],
@@ -747,23 +748,62 @@ def fabric_tensor(normals, bins: int = ORIENTATION_BINS) -> dict:
     beds of flat-lying ellipses. The next term, a_4 cos 4(theta - theta_4) with
     a_4 = 2 |<exp(4 i theta)>| (Rothenburg & Bathurst's series taken one order further),
     is returned as `a4` and `direction4_deg` (degrees in [-45, 45)) for a closer curve.
+
+    weights: each normal's weight in the means (default 1); groups: each normal's grain
+    (default: each normal its own). `anisotropy_se` and `a4_se` are the standard errors of
+    a and a_4 by the delta method over the groups (a ratio estimator's linearisation,
+    clustered: Efron & Tibshirani, An Introduction to the Bootstrap, section 21.4, the
+    bootstrap's large-sample value): with z = sum w exp(2 i theta) / W and each group's
+    deviation d_g = sum_g w (exp(2 i theta) - z) / W, se(a)^2 = 4 k / (k - 1) sum_g
+    (d_g . z / |z|)^2 over the k groups (both components averaged where z = 0). A grain's
+    contacts are correlated (a lattice grain's are exactly isotropic together), so the
+    grains, not the contacts, are the independent units. `isotropic_expectation`
+    is sqrt(pi / N_eff), the mean a of N_eff = (sum w)^2 / sum w^2 independent isotropic
+    normals (2 <exp(2 i theta)> has two components of variance 1 / N_eff: a is Rayleigh
+    distributed); an a near it is isotropic within the sample's size.
     """
     n = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    w = np.ones(len(n)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
     angle = np.arctan2(n[:, 1], n[:, 0])
-    counts, edges = np.histogram(np.degrees(angle) % 180.0, bins=bins, range=(0.0, 180.0))
-    density = counts / max(len(n), 1) / math.radians(edges[1] - edges[0])
-    if len(n) == 0:
+    total = float(np.sum(w))
+    counts, edges = np.histogram(np.degrees(angle) % 180.0, bins=bins, range=(0.0, 180.0), weights=w)
+    density = counts / max(total, 1e-300) / math.radians(edges[1] - edges[0]) if total > 0 else counts * 0.0
+    if len(n) == 0 or not total > 0:
         return {"tensor": [[math.nan] * 2] * 2, "eigenvalues": [math.nan] * 2, "anisotropy": math.nan,
                 "direction_deg": math.nan, "a4": math.nan, "direction4_deg": math.nan, "n": 0,
+                "anisotropy_se": None, "a4_se": None, "isotropic_expectation": math.nan, "groups": 0,
                 "angle_edges_deg": edges, "angle_density": density}
-    f = np.einsum("ki,kj->ij", n, n) / len(n)
-    w, v = np.linalg.eigh(f)
+    f = np.einsum("k,ki,kj->ij", w, n, n) / total
+    ev, v = np.linalg.eigh(f)
     direction = (math.degrees(math.atan2(v[1, 1], v[0, 1])) + 90.0) % 180.0 - 90.0
-    m4 = np.mean(np.exp(4j * angle))
-    return {"tensor": f.tolist(), "eigenvalues": [float(w[1]), float(w[0])],
-            "anisotropy": float(2.0 * (w[1] - w[0])), "direction_deg": direction,
+    m4 = np.sum(w * np.exp(4j * angle)) / total
+    g = np.arange(len(n)) if groups is None else np.unique(np.asarray(groups), return_inverse=True)[1].reshape(-1)
+    a_se = _order_se(angle, w, g, 2)
+    a4_se = _order_se(angle, w, g, 4)
+    return {"tensor": f.tolist(), "eigenvalues": [float(ev[1]), float(ev[0])],
+            "anisotropy": float(2.0 * (ev[1] - ev[0])), "direction_deg": direction,
             "a4": float(2.0 * abs(m4)), "direction4_deg": (math.degrees(np.angle(m4)) / 4.0 + 45.0) % 90.0 - 45.0,
-            "n": int(len(n)), "angle_edges_deg": edges, "angle_density": density}
+            "n": int(np.count_nonzero(w > 0)), "anisotropy_se": a_se, "a4_se": a4_se, "groups": int(g.max()) + 1,
+            "isotropic_expectation": math.sqrt(math.pi * float(np.sum(w * w))) / total,
+            "angle_edges_deg": edges, "angle_density": density}
+
+
+def _order_se(angle: np.ndarray, w: np.ndarray, groups: np.ndarray, order: int) -> float | None:
+    """The delta-method standard error of 2 |<exp(i order theta)>| over the groups (`fabric_tensor`)."""
+    k = int(groups.max()) + 1
+    if k < 2:
+        return None
+    total = float(np.sum(w))
+    e = np.exp(1j * order * angle)
+    z = np.sum(w * e) / total
+    dev = w * (e - z) / total
+    dg = np.bincount(groups, weights=dev.real, minlength=k) + 1j * np.bincount(groups, weights=dev.imag, minlength=k)
+    if abs(z) > 0:
+        proj = (dg * np.conj(z / abs(z))).real
+        var = float(np.sum(proj ** 2))
+    else:
+        var = 0.5 * float(np.sum(np.abs(dg) ** 2))
+    return 2.0 * math.sqrt(var * k / (k - 1))
 
 
 def normal_density(fabric: dict, theta, order: int = 2):
@@ -794,6 +834,20 @@ def rattler_threshold(friction: float | None) -> int:
     return MECHANICAL_CONTACTS if friction is not None and friction == 0.0 else RATTLER_CONTACTS
 
 
+def grain_fabric(contacts: Contacts, use: np.ndarray, grains: np.ndarray) -> dict:
+    """`fabric_tensor` of the grain-grain contacts `use` (bool (c,)) of the grains `grains` (bool (n,)):
+    each contact counts half for each of its two grains among them, so a grain brings all of its
+    contacts (Satake's fabric of the grains in a volume) and a window's edge cuts no grain's set
+    (selecting contacts by their points would: a hexagonal lattice's window then read a = 0.02-0.04
+    from its edge rows). The standard errors are over these grains."""
+    gp = contacts.grain_pairs[use]
+    nrm = contacts.grain_normal[use]
+    a, b = gp[:, 0], np.maximum(gp[:, 1], 0)
+    sa, sb = grains[a], grains[b]
+    return fabric_tensor(np.concatenate([nrm[sa], nrm[sb]]), weights=np.full(int(sa.sum() + sb.sum()), 0.5),
+                         groups=np.concatenate([a[sa], b[sb]]))
+
+
 def gravity_up(gravity) -> np.ndarray | None:
     """The unit vector against `gravity` (m/s^2, a 2-vector), None for none (or zero): not gravity-loaded."""
     if gravity is None:
@@ -820,8 +874,9 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
       z_m is the mean over the other grains of their load-bearing contacts with
       other non-rattlers (walls excluded, as z); fractions and z_m for the bed
       and for the window's grains;
-    - fabric (`fabric_tensor`) of the load-bearing grain-grain contact normals
-      (bed; window: contacts whose point lies in it);
+    - fabric (`fabric_tensor`, `grain_fabric`) of the load-bearing grain-grain contact
+      normals, with standard errors over the grains (bed; window: the contacts of the grains
+      whose centre lies in it, each half for each such grain);
     - P(f/<f>): normal forces of the load-bearing grain-grain contacts whose point
       lies in the window, each divided by the mean over the window's contacts in
       its height bin (`force_bin` m, default FORCE_BIN d: under gravity the mean
@@ -859,10 +914,8 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
            "rattler_fraction_window": float(np.mean(r[in_win])) if np.any(in_win) else math.nan,
            "z_mechanical_bed": float(np.mean(deg[~r])) if np.any(~r) else math.nan,
            "z_mechanical_window": float(np.mean(deg[sel])) if np.any(sel) else math.nan}
-    normals = contacts.grain_normal[gg & lb]
-    points = contacts.grain_point[gg & lb]
-    out["fabric_bed"] = fabric_tensor(normals)
-    out["fabric_window"] = fabric_tensor(normals[_in_rect(points, window)])
+    out["fabric_bed"] = grain_fabric(contacts, gg & lb, np.ones(n, dtype=bool))
+    out["fabric_window"] = grain_fabric(contacts, gg & lb, in_win)
     out["force_distribution"] = None
     if contacts.forces:
         sel = gg & lb & _in_rect(contacts.grain_point, window)
@@ -1106,7 +1159,8 @@ def cheap_scalars(p: Packing, margin: float = DEFAULT_MARGIN, friction: float | 
     than rattler_contacts load-bearing contacts: 2, 3 for a frictionless bed,
     `rattler_threshold`; with `gravity`, the vector acting on the bed in m/s^2,
     fewer that bear the grain's weight hold it: `rattlers`), fabric_anisotropy
-    (window contacts), contacts_source ("engine" or "geometry"). Cost: the
+    (the window's grains' contacts) and fabric_anisotropy_se (its standard error over
+    the grains, `fabric_tensor`), contacts_source ("engine" or "geometry"). Cost: the
     window and the contacts, no profiles.
     """
     win = window_info or default_window(p, margin)
@@ -1123,7 +1177,8 @@ def cheap_scalars(p: Packing, margin: float = DEFAULT_MARGIN, friction: float | 
             "nematic_order": s, "nematic_director_deg": direction,
             "coordination": net["coordination_window"], "z_mechanical": net["z_mechanical_window"],
             "rattler_fraction": net["rattler_fraction_window"], "rattler_contacts": net["rattler_contacts"],
-            "fabric_anisotropy": net["fabric_window"]["anisotropy"], "contacts_source": c.source}
+            "fabric_anisotropy": net["fabric_window"]["anisotropy"],
+            "fabric_anisotropy_se": net["fabric_window"]["anisotropy_se"], "contacts_source": c.source}
 
 
 def scalars_from_arrays(arrays: dict, friction: float | None = None, margin: float = DEFAULT_MARGIN,
@@ -1142,7 +1197,8 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
     the grains' friction coefficient (sets the rattler threshold); the gravity
     the rattlers are judged under is `material.gravity`. Without
     `material` the overlaps against depth (item 4) are left out, the rattlers are by the isostatic count, and so is the
-    force distribution without stored forces; `notes` says what was left out and why.
+    force distribution without stored forces, and the overlaps in a bed without gravity at the
+    end (nothing loads them by depth); `notes` says what was left out and why.
     """
     notes = []
     d = grain_size(p)
@@ -1166,6 +1222,9 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
     overlaps = None
     if material is None:
         notes.append("no material (Y, nu, density, g): overlaps against depth (item 4) left out")
+    elif not material.g > 0:
+        notes.append("no gravity at the end of the run: overlaps against depth (item 4, Eq. (6)-(7): the "
+                     "weight above each contact) left out")
     elif p.mass is None:
         notes.append("final.npz lacks cluster_mass: overlaps against depth (item 4) left out")
     elif len(contacts.element_pairs) == 0:

@@ -236,7 +236,7 @@ def analyze_all(folder: str | Path, **kw) -> dict:
         name = str(d.relative_to(folder)) if d != folder else "."
         lines.append(f"{name[-40:]:<40} {_pm(s['phi_bulk'], s['phi_bulk_se']):>16} {_f(s['nematic_order'], 3):>6} "
                      f"{_f(s['coordination'], 2):>5} {_f(s['z_mechanical'], 2):>5} "
-                     f"{_f(s['rattler_fraction'], 2):>5} {_f(s['fabric_anisotropy'], 3):>6}")
+                     f"{_f(s['rattler_fraction'], 2):>5} {_pm(s['fabric_anisotropy'], s['fabric_anisotropy_se'], 3):>12}")
     return {"runs": runs, "failed": failed, "table": "\n".join(lines)}
 
 
@@ -244,8 +244,8 @@ def _f(v, digits: int) -> str:
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
 
 
-def _pm(v, se) -> str:
-    return f"{_f(v, 4)} +- {_f(se, 4)}" if se is not None else _f(v, 4)
+def _pm(v, se, digits: int = 4) -> str:
+    return f"{_f(v, digits)} +- {_f(se, digits)}" if se is not None else _f(v, digits)
 
 
 def format_table(result: dict) -> str:
@@ -261,8 +261,10 @@ def format_table(result: dict) -> str:
              f"  z          {_f(s['coordination'], 3)}  z_m {_f(s['z_mechanical'], 3)}  rattlers "
              f"{_f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts"
              + ("; gravity counts as one where they bear the weight)" if c["gravity_loaded"] else "; no gravity)"),
-             f"  fabric     anisotropy {_f(s['fabric_anisotropy'], 3)} ({c['source']} contacts"
-             + ("" if c["forces_available"] else ", no forces stored") + ")"]
+             f"  fabric     anisotropy {_pm(s['fabric_anisotropy'], s['fabric_anisotropy_se'], 3)} "
+             f"(standard error over the window's grains; {c['fabric_window']['n']} {c['source']} contact ends"
+             + ("" if c["forces_available"] else ", no forces stored")
+             + f", isotropic normals would read {_f(c['fabric_window']['isotropic_expectation'], 3)})"]
     o = result.get("overlaps")
     if o:
         lines.append(f"  overlaps   measured / Eq. (6)-(7) expected {_f(o['overall_measured_over_expected'], 3)}, "
@@ -454,7 +456,7 @@ def _contacts_figure(result: dict):
         a = fab["anisotropy"]
         order2, order4 = A.normal_density(fab, theta), A.normal_density(fab, theta, order=4)
         cx.plot(np.degrees(theta), order2, color="C4",
-                label=f"series to cos 2θ (fabric): a = {a:.3f}, θ_f = {fab['direction_deg']:.0f}°"
+                label=f"series to cos 2θ (fabric): a = {_pm(a, fab['anisotropy_se'], 3)}, θ_f = {fab['direction_deg']:.0f}°"
                       + (", < 0 as a > 1" if a > 1.0 else ""))
         cx.plot(np.degrees(theta), order4, color="C4", linestyle="--",
                 label=f"to cos 4θ: a₄ = {fab['a4']:.3f}, θ₄ = {fab['direction4_deg']:.0f}°")
