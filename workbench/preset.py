@@ -269,6 +269,9 @@ class ICA:
     coat_factor: float = opt(3.0, positive, "d_c = coat_factor x delta_max (paper: 3)")
     restitution: float = opt(0.02, interval(0.0, 1.0, True, False), "coated-stage restitution (paper: 0.02)")
     young: float | None = opt(None, optional(positive), "coated-stage Young's modulus, Pa (unset: real)")
+    friction: float | None = opt(None, optional(non_negative),
+                                 "coated-stage Coulomb friction mu (unset: the material's; walls follow unless "
+                                 "container.material.friction is set); the release restores the material's")
     bed_depth: float | None = opt(None, optional(positive), "bed depth D for Eq. (7), m (unset: estimated)")
     expected_packing: float = opt(0.82, interval(0.3, 0.95), "packing fraction used to estimate D")
     removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")

@@ -109,7 +109,9 @@ class Stage:
     `full_coat`) at the stage's start, shrinking linearly to `coat_end` over
     `end.after` when set; dt_gravity: the gravity factor the time-step rule assumes
     (the stage's largest); v_expected: the impact speed the rule assumes at entry,
-    m/s (None: free fall); final: the real parameters (the packed criterion applies).
+    m/s (None: free fall); final: the real parameters (the packed criterion applies);
+    friction: the grains' Coulomb mu while it lasts (None: the material's; walls follow
+    unless container.material.friction is set, workbench.laws).
     """
     name: str
     young: float | Ramp
@@ -122,6 +124,7 @@ class Stage:
     v_expected: float | None = None
     final: bool = False
     note: str = ""
+    friction: float | None = None
 
     def coat_at(self, t_in: float) -> float:
         """The coat fraction t_in s after the stage began."""
@@ -244,7 +247,7 @@ class Protocol(abc.ABC):
         coat = st.coat_at(t - self.entered[-1]) * o.get("coat_factor", 1.0) if o.get("coats", True) else 0.0
         gravity = o.get("gravity_factor", st.gravity)
         return {"young": o.get("young", st.young), "restitution": o.get("restitution", st.restitution),
-                "friction": o.get("friction"), "gravity": gravity, "coat": coat,
+                "friction": o.get("friction", st.friction), "gravity": gravity, "coat": coat,
                 "dt_gravity": max(st.dt_gravity, gravity.largest if isinstance(gravity, Ramp) else float(gravity))}
 
     def apply(self, t: float, ctl) -> None:

@@ -3,11 +3,11 @@
 Coated stage: contact radius r + d_c per element, d_c = coat_factor x delta_max(r)
 from the corrected Eq. (6)-(7) at the bed depth D, for the stage's Young's
 modulus; restitution lowered (paper: 0.02); optionally Y softened (a longer time
-step). Release, on a set time or when E_k/E_ref and the packing fraction's drift
-settle: real restitution, Young's modulus and time step; coats removed at once
-(paper) or shrunk linearly over `shrink_time` (the paper's conclusion). Stages:
-coated, shrinking (removal: shrink only), released (final). Preset section:
-protocol.ica.
+step) and the friction changed (protocol.ica.friction). Release, on a set time or
+when E_k/E_ref and the packing fraction's drift settle: real restitution, Young's
+modulus, friction and time step; coats removed at once (paper) or shrunk linearly
+over `shrink_time` (the paper's conclusion). Stages: coated, shrinking (removal:
+shrink only), released (final). Preset section: protocol.ica.
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ class ICAParams:
     coat_factor: float          # d_c = coat_factor x delta_max, 1
     restitution: float          # coated-stage COR, 1
     young: float                # coated-stage Young's modulus (the real one unless softened), Pa
+    friction: float | None      # coated-stage Coulomb friction (None: the material's), 1
     bed_depth: float | None     # D given by the user, m
     expected_packing: float     # phi assumed to estimate D, 1
     removal: str                # instant or shrink
@@ -37,7 +38,7 @@ class ICAParams:
         c = preset.protocol.ica
         r = c.release
         return cls(c.coat_factor, c.restitution, c.young if c.young is not None else preset.material.young,
-                   c.bed_depth, c.expected_packing, c.removal, c.shrink_time, r.time, r.max_time,
+                   c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, r.time, r.max_time,
                    Settle(r.energy_ratio, r.drift, r.window, "protocol.ica.release"))
 
 
@@ -87,11 +88,12 @@ class ICA(Protocol):
         gravity = self.gravity_ramp if self.gravity_ramp is not None else 1.0
         k_max = gravity.largest if not isinstance(gravity, float) else 1.0
         v_drop = max(drop_speed(self.depth, self.ratio, self.g), DROP_SPEED_MIN)
+        mu = f", mu = {c.friction:g}" if c.friction is not None else ""
         coated = Stage("coated", c.young, c.restitution, gravity=gravity, coat=1.0, end=self._release_end(),
-                       dt_gravity=k_max,
-                       note=f"coats d_c = {self.ratio:.4g} r, e = {c.restitution:g}, Y = {c.young:g} Pa")
+                       dt_gravity=k_max, friction=c.friction,
+                       note=f"coats d_c = {self.ratio:.4g} r, e = {c.restitution:g}, Y = {c.young:g} Pa{mu}")
         released = Stage("released", m.young, m.restitution, gravity=gravity, v_expected=v_drop, final=True,
-                         note="coats off, real e and Y")
+                         note="coats off, real e, Y and mu")
         if c.removal == "instant":
             return coated, released
         shrinking = Stage("shrinking", m.young, m.restitution, gravity=gravity, coat=1.0, coat_end=0.0,
