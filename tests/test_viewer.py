@@ -386,3 +386,144 @@ def test_live_window_steers_the_run_and_its_saved_session_replays(tmp_path):
     ours, theirs = np.load(live / "session_001" / "state" / "final.npz"), np.load(replay / "final.npz")
     for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega", "element_coat", "t"):
         assert np.array_equal(ours[key], theirs[key]), f"{key}: the replay differs from the live session"
+
+
+# --- the control panel's rows (no window) ------------------------------------------------------
+
+MIXED = """name: mixed_ica
+seed: 3
+gravity: 9.81
+container: {width: 0.06, height: 0.1}
+material: {density: 2600, young: 6.5e6, poisson: 0.25, restitution: 0.2, friction: 0.5}
+grains:
+  - {shape: ellipse, count: 24, semi_axes: [0.004, 0.0015], elements: 5, placement: lattice}
+  - {shape: disk, count: 24, radius: [0.0015, 0.0025], placement: lattice}
+protocol:
+  kind: ica
+  ica: {coat_factor: 3.0, restitution: 0.02, release: {energy_ratio: 1.0e-3, drift: 5.0e-3, window: 0.05, max_time: 0.6}}
+stop: {max_time: 1.2, packed: {energy_ratio: 1.0e-4, drift: 2.0e-3, window: 0.1}}
+measure: {every: 0.01}
+"""
+
+
+def rows_of(session, state=None, rates=(1234.0, 29.6), size=(1600, 900)):
+    from workbench.render import FrameInfo
+    from workbench.viewer import panel_rows, panel_width_px
+    painter = ScenePainter(size, inset=True)
+    painter.right_px, painter.inset_clear = panel_width_px(size), True
+    state = state or ViewerState(painter, session.out_dir)
+    snapshot = session.snapshot()
+    h = snapshot.history
+    info = FrameInfo(0.0, "colour: cluster", (0.7, 0.8) if len(h["t"]) > 1 else None,
+                     (-3.0, -1.0) if len(h["t"]) > 1 else None, (0.0, float(h["t"][-1])) if len(h["t"]) > 1 else None)
+    return panel_rows(painter, state, snapshot, info, session, rates)
+
+
+def labels(rows, kind):
+    return [r.label for r in rows if r.kind == kind]
+
+
+def assert_fits(rows, size=(1600, 900)):
+    """Every text row within the panel's width, every slider's label beside its slider, all rows
+    within the window's height (ImGui's measured row heights)."""
+    from workbench.viewer import CHAR_PX, PAD_PX, panel_chars, panel_height_px, panel_width_px
+    chars = panel_chars(size)
+    for r in rows:
+        if r.kind in ("text", "button", "checkbox"):
+            room = chars - {"text": 0, "button": 2, "checkbox": 4}[r.kind]   # a button's frame, a checkbox's box
+            assert len(r.label) <= room, f"cut at the right edge: {r.label!r}"
+        else:                                # ImGui gives a slider 65 % of the window's width, its label the rest
+            assert len(r.label) * CHAR_PX <= 0.35 * panel_width_px(size) - PAD_PX - 4, f"label cut: {r.label!r}"
+    assert panel_height_px(rows) <= size[1], "rows pushed off the bottom"
+
+
+@pytest.fixture
+def pour_session(tmp_path, ti_cpu):
+    from workbench.live import LiveSession
+    return LiveSession(str(ROOT / "presets" / "tiny_disks.yaml"), ["checkpoint.enabled=false"], out_dir=tmp_path / "live")
+
+
+def test_a_pour_shows_no_release_and_an_saa_ramp_only_off_1_g(pour_session):
+    s = pour_session
+    s.advance()
+    buttons = labels(rows_of(s), "button")
+    assert not any("release" in b or "SAA" in b for b in buttons), buttons
+    assert not labels(rows_of(s), "checkbox") and "coat factor" not in labels(rows_of(s), "slider"), "no coats in a pour"
+    s.act("gravity_factor", 2.0)
+    assert "SAA ramp to 1 g (a)" in labels(rows_of(s), "button"), "off 1 g a ramp back has something to do"
+    s.act("saa_ramp", 0.5)
+    assert "stop the SAA ramp (a)" in labels(rows_of(s), "button")
+
+
+def test_no_nan_and_one_frame_rate_before_the_first_sample(tmp_path, ti_cpu):
+    from workbench.live import LiveSession
+    s = LiveSession(str(ROOT / "presets" / "tiny_ica.yaml"), ["checkpoint.enabled=false"], out_dir=tmp_path / "live")
+    assert not s.run.protocol.criteria["coated"].samples, "no sample of the release criterion yet"
+    text = "\n".join(r.label for r in rows_of(s))
+    assert "nan" not in text.lower(), text
+    assert "phi range (no sample yet)" in " ".join(text.split()), "the criterion says it has no sample"
+    assert text.count("frames/s") == 1 and "29.6 frames/s" in text
+
+
+def test_the_coats_checkbox_is_the_worlds_and_goes_with_the_release(tmp_path, ti_cpu):
+    from workbench.live import LiveSession
+    s = LiveSession(str(ROOT / "presets" / "tiny_ica.yaml"), ["checkpoint.enabled=false"], out_dir=tmp_path / "live")
+    s.advance()
+
+    def checkbox():
+        return [r for r in rows_of(s) if r.kind == "checkbox"]
+
+    assert [(r.label, r.now) for r in checkbox()] == [("coats on (k)", True)]
+    checkbox()[0].on(False)                               # unticking it acts through the session
+    assert s.log[-1].action == "coats" and s.log[-1].value is False and s.settings()["coat_max"] == 0.0
+    assert checkbox()[0].now is False
+    checkbox()[0].on(True)
+    assert s.settings()["coat_max"] > 0.0 and checkbox()[0].now is True
+    s.act("release")
+    rows = rows_of(s)
+    assert s.settings()["coat_max"] == 0.0 and not checkbox(), "released: no coats to tick"
+    assert "coat factor" not in labels(rows, "slider")
+    assert not any("release" in b for b in labels(rows, "button")), "the last stage has no release"
+
+
+def test_the_panel_fits_a_mixed_bed_running_and_packed(tmp_path, ti_cpu):
+    from workbench.live import LiveSession
+    (tmp_path / "mixed.yaml").write_text(MIXED)
+    s = LiveSession(str(tmp_path / "mixed.yaml"), ["checkpoint.enabled=false"], out_dir=tmp_path / "live")
+    state = ViewerState(ScenePainter((1600, 900)), tmp_path)
+    s.advance()
+    c = 3
+    s.pick(*(float(v) for v in s.run.world.state()["cluster_position"][c]))
+    s.act("gravity_factor", 1.25)
+    state.message = "coat_factor 4 refused, nothing changed: contact radius 0.001524 m exceeds the grid's 0.001518 m"
+    state.saved.append(tmp_path / "view_0000.png")
+    rows = rows_of(s, state)
+    assert len(labels(rows, "button")) >= 10 and any("pour another layer of group 1" in b for b in labels(rows, "button"))
+    assert any("refused" in t for t in labels(rows, "text")), "the message is shown"
+    assert_fits(rows)
+    while not s.done:
+        s.advance()
+    rows = rows_of(s, state)
+    assert any(t.startswith("bulk phi") for t in labels(rows, "text")), "the packed bed's structure"
+    assert_fits(rows)
+
+
+def test_the_inset_never_covers_the_container():
+    """Live window: the container is fitted below the inset's band or left of its column; no wall
+    pixel lies inside the inset's box, for a tall and for a wide container."""
+    from test_render import make_snapshot
+    from workbench.render import world_to_canvas, canvas_to_pixel
+    from workbench.viewer import panel_width_px
+    for container in ((0.06, 0.1), (0.3, 0.1), (0.05, 0.12), (0.2, 0.2)):
+        painter = ScenePainter((1600, 900), inset=True)
+        painter.right_px, painter.inset_clear, painter.hud_px = panel_width_px(painter.size), True, 8
+        snap = make_snapshot([[0.01, 0.01]], [0.002], container=container)
+        bounds = painter.bounds_for(snap)
+        left, top, right, bottom = painter.inset_box_px()
+        walls = np.asarray(snap.walls, dtype=np.float64).reshape(-1, 2, 2)
+        s = np.linspace(0.0, 1.0, 201)[:, None]
+        pts = np.concatenate([w[0] + s * (w[1] - w[0]) for w in walls])
+        px = canvas_to_pixel(world_to_canvas(pts, bounds, painter.size), painter.size)
+        inside = (px[:, 0] >= left - 2) & (px[:, 0] <= right + 2) & (px[:, 1] >= top - 2) & (px[:, 1] <= bottom + 2)
+        assert not inside.any(), f"container {container}: the inset covers a wall"
+        assert px[:, 0].max() <= 1600 - painter.right_px and px[:, 1].min() >= 0, "and the panel covers nothing"

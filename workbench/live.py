@@ -253,10 +253,12 @@ def _absolute_paths(tree: dict, cwd: Path) -> dict:
 
 
 def _criterion_line(name: str, crit, ratio: float) -> str:
+    """The criterion's values against its thresholds; before its first sample, the thresholds alone."""
     phis = [s[2] for s in crit.samples]
-    span = (max(phis) - min(phis)) if phis else math.nan
+    energy = f"E_k/E_ref {ratio:.2e}" if math.isfinite(ratio) else "E_k/E_ref (no sample yet)"
+    drift = (f"phi range {max(phis) - min(phis):.1e}" if phis else "phi range (no sample yet)")
     held = (crit.samples[-1][0] - crit.samples[0][0]) if len(crit.samples) > 1 else 0.0
-    return (f"{name}: E_k/E_ref {ratio:.2e} < {crit.energy_ratio:.0e}, phi range {span:.1e} < {crit.drift:.0e} "
+    return (f"{name}: {energy} < {crit.energy_ratio:.0e}, {drift} < {crit.drift:.0e} "
             f"over {held:.3g}/{crit.window:g} s" + (" REACHED" if crit.reached is not None else ""))
 
 

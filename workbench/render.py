@@ -386,6 +386,7 @@ class ScenePainter:
         self.small_font_px = max(10, round(self.font_px * 0.8))
         self.hud_px = 2 * (self.font_px + 6) + 8
         self.right_px = 0                 # a band on the right kept free (the live window's panel), px
+        self.inset_clear = False          # fit the container beside or below the inset, never under it
         self._fields: dict[str, object] = {}
         self._color_key: tuple | None = None
         self._legend = ""
@@ -413,6 +414,14 @@ class ScenePainter:
         """The world rectangle shown: fixed bounds, else the first snapshot's container."""
         if self.bounds is None:
             self.bounds = view_bounds(snapshot.container, self.size, top_px=self.hud_px, right_px=self.right_px)
+            if self.inset and self.inset_clear:
+                # the container below the inset's band or left of its column, whichever draws it larger
+                left, _, _, bottom = self.inset_box_px()
+                below = view_bounds(snapshot.container, self.size, top_px=max(self.hud_px, bottom + 8),
+                                    right_px=self.right_px)
+                beside = view_bounds(snapshot.container, self.size, top_px=self.hud_px,
+                                     right_px=self.size[0] - left + 8)
+                self.bounds = max((below, beside), key=lambda b: pixel_scale(b, self.size))
         return self.bounds
 
     def inset_box_px(self) -> tuple[int, int, int, int]:

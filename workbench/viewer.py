@@ -13,23 +13,30 @@ from __future__ import annotations
 
 import math
 import os
+import textwrap
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 import taichi as ti
 
 from workbench.protocols import Ramp
-from workbench.render import (ScenePainter, canvas_to_world, destroy_window, open_window, quiet_taichi,
-                              require_vulkan)
+from workbench.render import (ESTAR_COLOR, MEASURE_WINDOW_COLOR, MUTED_TEXT_COLOR, PHI_COLOR, ScenePainter,
+                              canvas_to_world, destroy_window, open_window, quiet_taichi, require_vulkan)
 from workbench.snapshot import Snapshot
 
-PANEL_WIDTH_PX = 360                       # the panel's band on the right (the scene is drawn left of it)
-KEY_HELP = ("keys: space pause/resume, n step, i speed x2, u restart",
-            "g b gravity, e d restitution, f v friction,", "y t Young x2 /2, k coats, l j coat factor,",
-            "r release, a SAA ramp on/off, s save, x export,", "o record, c coats drawn, m colour, p frame,",
-            "z w zoom, arrows or right drag pan, h fit,", "left click pick a grain, q quit")
-PROFILE_ROWS = 12                          # rows of the packed bed's phi(y) profile shown in the panel
+PANEL_WIDTH_PX = 440                       # the panel's band on the right (the scene is drawn left of it) ...
+PANEL_MAX_FRACTION = 0.45                  # ... at most this fraction of a narrow window's width
+# ImGui's default font and style, measured on screenshots: 7 px a character, text rows 17 px,
+# buttons, sliders and checkboxes 23 px, the title bar 19 px, 8 px padding round the window
+CHAR_PX, TEXT_ROW_PX, WIDGET_ROW_PX, TITLE_PX, PAD_PX = 7, 17, 23, 19, 8
+KEY_HELP = ("keys: space pause/resume, n one chunk, i chunks per frame x2, u restart, g b gravity, "
+            "e d restitution, f v friction, y t Young x2 /2, k coats, l j coat factor, r release, "
+            "a SAA ramp on/off, s save, x export, o record, c coats drawn, m colour, p frame, "
+            "z w zoom, arrows or right drag pan, h fit, left click pick a grain, q quit")
+MESSAGE_ROWS = 2                           # the last message, wrapped to at most this many rows
+PROFILE_ROWS = 8                           # rows of the packed bed's phi(y) profile shown in the panel
 ZOOM_STEP = 1.25                           # '=' / '-' zoom by this
 PAN_STEP = 0.1                             # arrow keys pan by this fraction of the view
 GRAVITY_STEP, YOUNG_STEP = 1.25, 2.0       # g/b, y/t multiply or divide by these
@@ -88,6 +95,7 @@ class ViewerState:
         self.saved: list[Path] = []
         self.commands: list[tuple[str, object]] = []
         self.speed = 1                      # chunks per drawn frame
+        self.auto_speed = False             # chunks per frame adapted to the frame budget (the loop)
         self.recording = False
         self.fit_requested = False
         self.zoom_request: float | None = None
@@ -202,95 +210,212 @@ def run_command(session, state: ViewerState, name: str, factor) -> None:
         state.message = str(exc)
 
 
-def _panel(window, painter: ScenePainter, state: ViewerState, snapshot: Snapshot, info, session, rates) -> None:
-    """The control panel, in its own band on the right: run state, live values, controls, keys."""
-    width_px, height_px = painter.size
-    x = 1.0 - PANEL_WIDTH_PX / width_px
-    live = hasattr(session, "act")
-    with window.get_gui().sub_window("packing workbench", x, 0.0, PANEL_WIDTH_PX / width_px, 1.0) as gui:
-        for line in (field for group in painter.hud_fields(snapshot, info) for field in group):
-            gui.text(line)
-        done = session.done
-        gui.text(("done" if done else ("paused" if state.paused else "running"))
-                 + f"   {rates[0]:.0f} steps/s   {rates[1]:.1f} frames/s   x{state.speed} chunks/frame")
-        if gui.button("pause / play (space)"):
-            state.paused = not state.paused
-        if gui.button("one chunk (n)"):
-            state.step_once = state.paused
-        if live:
-            _live_controls(gui, session, state)
-        state.speed = max(1, min(64, gui.slider_int("chunks per frame (i)", state.speed, 1, 64)))
-        for label, factor in (("zoom in (z)", ZOOM_STEP), ("zoom out (w)", 1 / ZOOM_STEP)):
-            if gui.button(label):
-                state.zoom(factor)
-        if gui.button("fit view (h)"):
-            state.fit_requested = True
-        if gui.button("record (o): " + ("on" if state.recording else "off")):
-            state.recording = not state.recording
-        if state.saved:
-            gui.text(f"frame {state.saved[-1].name}")
-        if state.message:
-            gui.text(state.message[-60:])
-        for text in KEY_HELP:
-            gui.text(text)
+@dataclass
+class Row:
+    """One row of the control panel: text, or a widget that calls `on` when the user uses it
+    (a button: on(); a slider or checkbox: on(the new value))."""
+    kind: str                                # text, button, slider, slider_int, checkbox
+    label: str
+    color: tuple | None = None               # text: RGB in [0, 1] (None: ImGui's own)
+    now: object = None                       # a slider's or checkbox's current value
+    lo: float = 0.0
+    hi: float = 1.0
+    on: Callable | None = None
 
 
-def _slider(gui, label: str, now: float, lo: float, hi: float) -> float | None:
-    """An ImGui float slider showing `now`; the value the user moved it to, else None.
-
-    ImGui holds float32: a slider the user did not touch returns `now` rounded to float32,
-    which must not count as a change (it would override the plan every frame)."""
-    shown = float(np.float32(now))
-    got = float(np.float32(gui.slider_float(label, shown, lo, hi)))
-    return got if got != shown else None
+def panel_width_px(size) -> int:
+    """The panel's width in pixels for a window of `size` (W, H)."""
+    return int(min(PANEL_WIDTH_PX, PANEL_MAX_FRACTION * size[0]))
 
 
-def _live_controls(gui, session, state: ViewerState) -> None:
-    """Sliders and buttons of the live actions (each goes through session.act)."""
+def panel_chars(size) -> int:
+    """The characters a panel row holds without being cut at its right edge."""
+    return (panel_width_px(size) - 2 * PAD_PX) // CHAR_PX
+
+
+def panel_height_px(rows: list[Row]) -> int:
+    """The height the rows take in the panel, title bar and padding included, px."""
+    return TITLE_PX + 2 * PAD_PX + sum(TEXT_ROW_PX if r.kind == "text" else WIDGET_ROW_PX for r in rows)
+
+
+def wrap(text: str, chars: int) -> list[str]:
+    """`text` broken into rows of at most `chars` characters (at spaces where it can)."""
+    return textwrap.wrap(text, chars, subsequent_indent="  ", break_on_hyphens=False) or [""]
+
+
+def pack(fields: list[str], chars: int, sep: str = ",  ") -> list[str]:
+    """Fields joined by `sep` into as few rows of at most `chars` characters as fit whole fields."""
+    rows: list[str] = []
+    for f in fields:
+        if rows and len(rows[-1]) + len(sep) + len(f) <= chars:
+            rows[-1] += sep + f
+        else:
+            rows.extend(wrap(f, chars))
+    return rows
+
+
+def rate_line(session, state: ViewerState, rates) -> str:
+    """The one line of rates: steps and frames per second (over the last second), chunks a frame."""
+    p = getattr(session, "preset", None)
+    chunk = f" x {p.engine.chunk_steps} steps" if p is not None else " chunks"
+    mode = "done" if session.done else ("paused" if state.paused else "running")
+    speed = f"{state.speed}{chunk}" + (" (auto)" if state.auto_speed else "")
+    return f"{mode}: {rates[0]:.0f} steps/s, {rates[1]:.1f} frames/s, {speed} a frame"
+
+
+def legend_rows(info, snapshot: Snapshot, chars: int) -> list[Row]:
+    """What the inset's curves and the amber outline are, in their own colours."""
+    rows = []
+    if info.t_range is None:
+        rows.append(Row("text", "inset (top right): no history yet", MUTED_TEXT_COLOR))
+    else:
+        rows.append(Row("text", f"inset (top right) against t {info.t_range[0]:.3g}-{info.t_range[1]:.3g} s:",
+                        MUTED_TEXT_COLOR))
+        if info.phi_range is not None:
+            rows.append(Row("text", f"  orange: phi, {info.phi_range[0]:.3f} to {info.phi_range[1]:.3f}", PHI_COLOR))
+        if info.log_e_range is not None:
+            rows.append(Row("text", f"  blue: log10 E*, {info.log_e_range[0]:.1f} to {info.log_e_range[1]:.1f}",
+                            ESTAR_COLOR))
+        if np.size(snapshot.history.get("stage_t", ())):
+            rows.append(Row("text", "  grey verticals: stage changes", MUTED_TEXT_COLOR))
+    if snapshot.window[2] > 0 and snapshot.window[3] > 0:
+        rows += [Row("text", line, MEASURE_WINDOW_COLOR)
+                 for line in wrap("amber outline: the measurement window (phi and E* are measured there)", chars)]
+    return rows
+
+
+def panel_rows(painter: ScenePainter, state: ViewerState, snapshot: Snapshot, info, session, rates) -> list[Row]:
+    """The control panel, top to bottom: what the run is at, the run controls, the live actions
+    (a live session), the legend, the view controls, the last message and the keys."""
+    chars = panel_chars(painter.size)
+    text = [Row("text", line) for line in pack([f for group in painter.hud_fields(snapshot, info) for f in group],
+                                                chars)]
+    rows = text + [Row("text", line) for line in wrap(rate_line(session, state, rates), chars)]
+
+    def toggle_pause():
+        state.paused = not state.paused
+
+    def step_once():
+        state.step_once = state.paused
+
+    def set_speed(v):
+        state.speed, state.auto_speed = max(1, min(64, int(v))), False
+
+    rows += [Row("button", "pause / play (space)", on=toggle_pause), Row("button", "one chunk (n)", on=step_once),
+             Row("slider_int", "chunks/frame (i)", now=state.speed, lo=1, hi=64, on=set_speed)]
+    if hasattr(session, "act"):
+        rows += live_rows(session, state, chars)
+    rows += legend_rows(info, snapshot, chars)
+
+    def fit():
+        state.fit_requested = True
+
+    def record():
+        state.recording = not state.recording
+
+    rows += [Row("button", "fit view (h)", on=fit),
+             Row("button", "record (o): " + ("on" if state.recording else "off"), on=record)]
+    if state.saved:
+        rows.append(Row("text", f"frame {state.saved[-1].name}"[:chars]))
+    if state.message:
+        rows += [Row("text", line) for line in wrap(state.message, chars)[-MESSAGE_ROWS:]]
+    rows += [Row("text", line, MUTED_TEXT_COLOR) for line in wrap(KEY_HELP, chars)]
+    return rows
+
+
+def _coated_stage(proto) -> bool:
+    """Whether the protocol's current stage has imaginary coats to switch or scale."""
+    st = proto.current
+    return proto.ratio > 0 and (st.coat > 0 or (st.coat_end or 0) > 0)
+
+
+def live_rows(session, state: ViewerState, chars: int) -> list[Row]:
+    """The live actions' rows (each goes through session.act), the picked grain and, once packed,
+    the bed's structure. Only what can act now is shown: the release while a later stage
+    exists, the coats while the stage has them, the SAA ramp while gravity is off 1 g or ramping."""
     ctl, proto = session.run.ctl, session.run.protocol
-    for line in session.status():
-        gui.text(line[:64])
-    changes = []
-    for name, label, now, lo, hi, to_value in (
-            ("gravity_factor", "gravity x g", ctl.gravity_factor, 0.1, 20.0, float),
-            ("restitution", "restitution", ctl.restitution, 0.01, 1.0, float),
-            ("friction", "friction", ctl.friction, 0.0, 1.5, float),
-            ("young", "log10 Young (Pa)", math.log10(ctl.young), 4.0, 11.0, lambda v: 10.0 ** v)):
-        moved = _slider(gui, label, now, lo, hi)
-        if moved is not None:
-            changes.append((name, to_value(moved)))
-    if proto.ratio > 0:
-        moved = _slider(gui, "coat factor", proto.params.coat_factor * proto.overrides.get("coat_factor", 1.0),
-                        0.5, 6.0)
-        if moved is not None:
-            changes.append(("coat_factor", moved))
-        coats = proto.overrides.get("coats", True)
-        if gui.checkbox("coats on (k)", coats) != coats:
-            changes.append(("coats", not coats))
-    for name, value in changes:
-        try:
-            session.act(name, value)
-        except ValueError as exc:
-            state.message = str(exc)
-    for k, g in enumerate(session.preset.grains):
-        if g.placement in ("lattice", "random") and gui.button(f"pour another layer of group {k} ({g.shape}s)"):
-            state.commands.append(("pour", k))
-    for label, key in (("release now (r)", "r"), ("SAA ramp on/off (a)", "a"), ("save session (s)", "s"),
-                       ("export vtk + csv (x)", "x"), ("restart (u)", "u")):
-        if gui.button(label):
-            state.commands.append(ViewerState.SESSION_KEYS[key])
+    rows = [Row("text", line) for status in session.status() for line in wrap(status, chars)]
+
+    def act(name, to_value=lambda v: v):
+        def on(v=None):
+            try:
+                session.act(name, to_value(v))
+            except ValueError as exc:
+                state.message = str(exc)
+        return on
+
+    def queue(key):
+        return lambda: state.commands.append(ViewerState.SESSION_KEYS[key])
+
+    if not session.done:
+        for name, label, now, lo, hi, to_value in (
+                ("gravity_factor", "gravity x g", ctl.gravity_factor, 0.1, 20.0, float),
+                ("restitution", "restitution", ctl.restitution, 0.01, 1.0, float),
+                ("friction", "friction", ctl.friction, 0.0, 1.5, float),
+                ("young", "log10 Young, Pa", math.log10(ctl.young), 4.0, 11.0, lambda v: 10.0 ** v)):
+            rows.append(Row("slider", label, now=now, lo=lo, hi=hi, on=act(name, to_value)))
+        if _coated_stage(proto):
+            rows.append(Row("slider", "coat factor", now=proto.params.coat_factor * proto.overrides.get("coat_factor", 1.0),
+                            lo=0.5, hi=6.0, on=act("coat_factor")))
+            rows.append(Row("checkbox", "coats on (k)", now=bool(proto.overrides.get("coats", True)),
+                            on=act("coats", bool)))
+        for k, g in enumerate(session.preset.grains):
+            if g.placement in ("lattice", "random"):
+                rows.append(Row("button", f"pour another layer of group {k} ({g.shape}s)",
+                                on=lambda k=k: state.commands.append(("pour", k))))
+        if proto.index + 1 < len(proto.plan):
+            rows.append(Row("button", f"release now: end stage {proto.stage} (r)", on=queue("r")))
+        ramping = isinstance(proto.overrides.get("gravity_factor"), Ramp)
+        if ramping or ctl.gravity_factor != 1.0:
+            rows.append(Row("button", "stop the SAA ramp (a)" if ramping else "SAA ramp to 1 g (a)", on=queue("a")))
+    rows += [Row("button", "save session (s)", on=queue("s")), Row("button", "export vtk + csv (x)", on=queue("x")),
+             Row("button", "restart (u)", on=queue("u"))]
     if session.picked is not None:
         info = session.grain_info(session.picked)
-        gui.text(f"grain {info['grain']}: {info['contacts']} contacts, |v| {info['speed']:.3g} m/s")
-        gui.text(f"  largest overlap {info['max_overlap_ratio']:.3g} r, coat {info['coat']:.3g} m")
+        rows += [Row("text", line) for line in pack(
+            [f"grain {info['grain']}: {info['contacts']} contacts", f"|v| {info['speed']:.3g} m/s",
+             f"largest overlap {info['max_overlap_ratio']:.3g} r", f"coat {info['coat']:.3g} m"], chars)]
     if session.done and session.structure is not None:
-        s = session.structure
-        gui.text(f"bulk phi {s['phi_bulk']:.4f} +- {s['phi_bulk_se']:.4f}, z_m {s['z_mechanical']:.2f}")
-        if s["nematic_order"] is not None:
-            gui.text(f"S {s['nematic_order']:.3f}, fabric anisotropy {s['fabric_anisotropy']:.3f}")
-        gui.text("phi against height (top first):")
-        for lo, hi, phi in s["profile"][::-1][:PROFILE_ROWS]:
-            gui.text(f"  {1e3 * lo:7.1f}-{1e3 * hi:7.1f} mm  {phi:.3f}  " + "#" * int(round(20 * min(phi, 1.0))))
+        st = session.structure
+        fields = [f"bulk phi {st['phi_bulk']:.4f} +- {st['phi_bulk_se']:.4f}", f"z_m {st['z_mechanical']:.2f}"]
+        if st["nematic_order"] is not None:
+            fields += [f"S {st['nematic_order']:.3f}", f"fabric anisotropy {st['fabric_anisotropy']:.3f}"]
+        rows += [Row("text", line) for line in pack(fields, chars)]
+        profile = st["profile"][::-1]
+        rows.append(Row("text", f"phi against height, top {min(len(profile), PROFILE_ROWS)} of {len(profile)} bins:"))
+        bar = max(1, chars - 32)
+        for lo, hi, phi in profile[:PROFILE_ROWS]:
+            rows.append(Row("text", f"  {1e3 * lo:7.1f}-{1e3 * hi:7.1f} mm  {phi:.3f}  "
+                                    + "#" * int(round(bar * min(max(phi, 0.0), 1.0)))))
+    return rows
+
+
+def _panel(window, painter: ScenePainter, rows: list[Row]) -> None:
+    """Draw the panel's rows in its own band on the right and act on the widgets used."""
+    width_px, _ = painter.size
+    band = panel_width_px(painter.size)
+    with window.get_gui().sub_window("packing workbench", 1.0 - band / width_px, 0.0, band / width_px, 1.0) as gui:
+        for row in rows:
+            if row.kind == "text":
+                gui.text(row.label, color=row.color)
+            elif row.kind == "button":
+                if gui.button(row.label):
+                    row.on()
+            elif row.kind == "slider":
+                # ImGui holds float32: an untouched slider returns `now` rounded to float32, which
+                # must not count as a change (it would override the plan every frame)
+                shown = float(np.float32(row.now))
+                got = float(np.float32(gui.slider_float(row.label, shown, row.lo, row.hi)))
+                if got != shown:
+                    row.on(got)
+            elif row.kind == "slider_int":
+                got = gui.slider_int(row.label, int(row.now), int(row.lo), int(row.hi))
+                if got != row.now:
+                    row.on(got)
+            elif row.kind == "checkbox":
+                got = bool(gui.checkbox(row.label, bool(row.now)))
+                if got != row.now:
+                    row.on(got)
 
 
 def _save_frame(window, state: ViewerState) -> None:
@@ -328,7 +453,8 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
     require_display()
     require_vulkan()
     painter = ScenePainter(size, inset=True)
-    painter.right_px = PANEL_WIDTH_PX
+    painter.right_px, painter.inset_clear = panel_width_px(painter.size), True
+    painter.hud_px = PAD_PX                # the heads-up values are the panel's first rows here
     state = ViewerState(painter, session.out_dir)
     window = open_window(title, painter.size, show_window=True)
     frames_dir: Path | None = None
@@ -341,10 +467,11 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
             shape = tuple(int(v) for v in window.get_window_shape())
             if shape != painter.size and min(shape) > 0:      # resized: keep the aspect, refit
                 painter.size, painter.bounds = shape, None
+                painter.right_px = panel_width_px(shape)
             for event in window.get_events(ti.ui.PRESS):
                 if event.key == ti.ui.LMB and hasattr(session, "pick") and painter.bounds is not None:
                     cx, _ = window.get_cursor_pos()
-                    if cx * painter.size[0] < painter.size[0] - PANEL_WIDTH_PX:
+                    if cx * painter.size[0] < painter.size[0] - painter.right_px:
                         x, y = _cursor_world(window, painter)
                         got = session.pick(x, y)
                         state.message = (f"picked grain {got['grain']}" if got else
@@ -363,7 +490,7 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
                 painter.bounds, state.fit_requested = None, False
             if state.zoom_request is not None and painter.bounds is not None:
                 cx, _ = window.get_cursor_pos()
-                over_scene = 0.0 <= cx * painter.size[0] < painter.size[0] - PANEL_WIDTH_PX
+                over_scene = 0.0 <= cx * painter.size[0] < painter.size[0] - painter.right_px
                 state.zoom(state.zoom_request, _cursor_world(window, painter) if over_scene else None)
                 state.zoom_request = None
             if state.should_advance(session):
@@ -380,7 +507,7 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
                 steps_now = _steps(session)
                 rates = ((steps_now - steps_then) / (now - last), (frames - frames_then) / (now - last))
                 last, steps_then, frames_then = now, steps_now, frames
-            _panel(window, painter, state, snapshot, info, session, rates)
+            _panel(window, painter, panel_rows(painter, state, snapshot, info, session, rates))
             if state.save_requested:
                 _save_frame(window, state)
             if state.recording:
