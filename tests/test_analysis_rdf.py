@@ -59,12 +59,14 @@ def test_touching_disks_peak_at_d_whatever_the_bins(rdf_bin):
     assert peaks[0]["neighbours"] == pytest.approx(6.0, abs=1e-12), "the first peak holds the 6 nearest neighbours"
 
 
-def test_peak_is_the_mean_pair_distance_in_a_jittered_lattice():
-    """Each disk of a hexagonal lattice moved by up to 0.5 % d: the first peak is the mean
-    nearest-neighbour distance of the reference grains (brute force), to 1e-3 d, with 0.05 d bins."""
+@pytest.mark.parametrize("jitter, tol", [(0.005, 1e-3), (0.04, 5e-3)])
+def test_peak_is_the_mean_pair_distance_in_a_jittered_lattice(jitter, tol):
+    """Each disk of a hexagonal lattice moved by up to 0.5 % (4 %) of d: one first peak, at the mean
+    nearest-neighbour distance of the reference grains (brute force) to 1e-3 d (5e-3 d: the half-
+    maximum bins leave the tails out), with 0.05 d bins; the noise on the broad peak makes no other."""
     p0, _ = hex_lattice(20, pitch=D)
     rng = np.random.default_rng(3)
-    pos = p0.position + rng.uniform(-0.005 * D, 0.005 * D, p0.position.shape)
+    pos = p0.position + rng.uniform(-jitter * D, jitter * D, p0.position.shape)
     walls = np.asarray(p0.walls)
     p = A.packing_from_arrays(disk_arrays(pos, r=0.5 * D * 0.98, walls=walls))
     d = A.grain_size(p)
@@ -73,8 +75,9 @@ def test_peak_is_the_mean_pair_distance_in_a_jittered_lattice():
     ref = (pos[:, 0] >= x0) & (pos[:, 0] < x0 + w) & (pos[:, 1] >= y0) & (pos[:, 1] < y0 + h)
     dist = np.hypot(*(pos[ref][:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
     near = dist[(dist > 0.5 * D) & (dist < 1.2 * D)]
-    assert rdf["peaks"][0]["r_m"] == pytest.approx(float(np.mean(near)), abs=1e-3 * d), \
+    assert rdf["peaks"][0]["r_m"] == pytest.approx(float(np.mean(near)), abs=tol * d), \
         f"first peak {rdf['peaks'][0]['r_m'] / D:.5f} D, mean neighbour distance {np.mean(near) / D:.5f} D"
+    assert sum(pk["r_m"] < 1.3 * D for pk in rdf["peaks"]) == 1, f"peaks at {[pk['r_m'] / D for pk in rdf['peaks']]} D"
 
 
 def test_poisson_points_have_g_one():

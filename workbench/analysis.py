@@ -1111,27 +1111,45 @@ def radial_distribution(p: Packing, region, r_max: float | None = None, dr: floa
 
 def rdf_peaks(edges: np.ndarray, g: np.ndarray, counts: np.ndarray, distance_sum: np.ndarray,
               n_ref: int, significance: float = RDF_PEAK_SIGMA) -> list:
-    """The peaks of g(r), nearest first: bins where g has a local maximum above 1 by more than
-    `significance` standard errors of its count (sqrt(2 N), each pair counted from both ends).
+    """The peaks of g(r), nearest first: local maxima of g that stand above 1, and above the
+    deeper side's lowest g on the way to a higher maximum (their prominence), by more than
+    `significance` standard errors of the counts (a bin's g has relative error sqrt(2 / N):
+    each pair is counted from both ends). Noise on a broad peak (a polydisperse bed's
+    contact peak) so makes no peaks of its own.
 
-    A peak spans the bins on either side down to half its height (stopping where g rises again);
-    its position r_m is the mean distance of the reference pairs in those bins, so touching disks
-    peak at d whatever the bins; neighbours: those pairs per reference grain; g: the top bin's value.
+    A peak spans the bins around its top down to half its height, within the lowest bins
+    between it and its neighbouring peaks; its position r_m is the mean distance of the
+    reference pairs in those bins, so touching disks peak at d whatever the bins;
+    neighbours: those pairs per reference grain; g: the top bin's value.
     """
-    out = []
     n = len(g)
+    se = g * np.sqrt(2.0 / np.maximum(counts, 1))
+    tops = []
     for k in range(n):
         left = g[k - 1] if k > 0 else -math.inf
         right = g[k + 1] if k + 1 < n else -math.inf
-        if not (g[k] > left and g[k] >= right and g[k] > 1.0 and counts[k] > 0):
+        if not (g[k] > left and g[k] >= right and counts[k] > 0 and g[k] - 1.0 > significance * se[k]):
             continue
-        if g[k] - 1.0 <= significance * g[k] * math.sqrt(2.0 / counts[k]):
-            continue
+        cols = []
+        for step in (-1, 1):
+            j, low = k + step, k
+            while 0 <= j < n and not (g[j] > g[k] or (step < 0 and g[j] == g[k])):
+                if g[j] < g[low]:
+                    low = j
+                j += step
+            cols.append(low)
+        col = max(cols, key=lambda c: g[c])
+        if g[k] - g[col] > significance * math.hypot(se[k], se[col]):
+            tops.append(k)
+    out = []
+    for m, k in enumerate(tops):
+        lo_bound = tops[m - 1] + int(np.argmin(g[tops[m - 1]:k])) + 1 if m > 0 else 0
+        hi_bound = k + int(np.argmin(g[k:tops[m + 1]])) - 1 if m + 1 < len(tops) else n - 1
         lo = k
-        while lo > 0 and 0.5 * g[k] <= g[lo - 1] <= g[lo]:
+        while lo > lo_bound and g[lo - 1] >= 0.5 * g[k]:
             lo -= 1
         hi = k
-        while hi + 1 < n and 0.5 * g[k] <= g[hi + 1] <= g[hi]:
+        while hi < hi_bound and g[hi + 1] >= 0.5 * g[k]:
             hi += 1
         c = int(counts[lo:hi + 1].sum())
         out.append({"r_m": float(distance_sum[lo:hi + 1].sum() / c), "g": float(g[k]),
