@@ -97,6 +97,27 @@ def cmd_batch(a) -> int:
     return 0
 
 
+def cmd_target(a) -> int:
+    from .target import TargetMissed, target
+    try:
+        target(a.preset, a.phi, Path(a.out) if a.out else None, a.arch, a.set, key=a.key,
+               tol=a.tol, seeds=a.seeds, value_range=a.range, max_runs=a.max_runs)
+    except TargetMissed as exc:
+        print(f"workbench target: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--range {text!r}: give LO,HI, e.g. 0,1") from None
+    if not lo < hi:
+        raise argparse.ArgumentTypeError(f"--range {text!r}: LO must be below HI")
+    return lo, hi
+
+
 def cmd_view(a) -> int:
     from .session import view
     for path in view(a.preset, a.set, a.arch, size=a.size, out=Path(a.out) if a.out else None):
@@ -159,6 +180,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a preset key and its values (repeatable: the grid is every combination)")
     common(b)
     b.set_defaults(fn=cmd_batch)
+
+    t = sub.add_parser("target", help="find the value of one preset key that packs the bed to an asked phi")
+    t.add_argument("preset", help="preset YAML file, or a shipped preset by name (e.g. target_phi)")
+    t.add_argument("--phi", type=float, required=True, help="the bulk packing fraction asked for (summary.json's "
+                   "packing_fraction)")
+    t.add_argument("--tol", type=float, default=0.005, help="hit when the phi is this close (default %(default)s)")
+    t.add_argument("--key", default=None, metavar="DOTTED.KEY",
+                   help="the key searched (default: protocol.ica.friction for ICA, material.friction for pour and "
+                        "SAA; also protocol.ica.coat_factor, protocol.ica.restitution, material.restitution, or "
+                        "any numeric key with --range)")
+    t.add_argument("--range", type=_range, default=None, metavar="LO,HI",
+                   help="the values searched (default: friction 0,1; coat_factor 0.3,6; ica restitution 0.02,0.9; "
+                        "material restitution 0.05,0.9)")
+    t.add_argument("--seeds", type=int, default=1, help="runs per value, seeds seed, seed+1, ...; phi is their "
+                   "mean (default %(default)s)")
+    t.add_argument("--max-runs", type=int, default=12, help="values tried at most, the range's ends included "
+                   "(default %(default)s)")
+    t.add_argument("--out", default=None, help="folder of the runs, runs.csv, target.json, target.png and the "
+                   "found target.yaml (default outputs/target/NAME)")
+    common(t)
+    t.set_defaults(fn=cmd_target)
 
     v = sub.add_parser("view", help="steer a packing live in a window (needs a display); save it as a preset")
     v.add_argument("preset", help="preset YAML file")

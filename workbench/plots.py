@@ -248,3 +248,30 @@ def plot_profile_comparison(runs: list[tuple[str, Path]], out_path: str | os.Pat
         a.legend(fontsize=8)
         _grid(a)
     return _save(figure, Path(out_path))
+
+
+def plot_target(runs: list[dict], steps: list[dict], key: str, target: float, tol: float,
+                found: float | None, out_path: str | os.PathLike, title: str = "") -> Path:
+    """`workbench target`'s search: each run's phi against the key's value (dots), each value's mean
+    over its seeds in the order tried (numbered), the target phi and its band target +- tol, and
+    the value found (None: not hit). `runs`: dicts with value and phi; `steps`: value, phi."""
+    figure, axes = _figure(1, 1, (7.5, 4.8))
+    ax = axes[0, 0]
+    ax.axhspan(target - tol, target + tol, color="C2", alpha=0.18, label=f"target ± tol ({tol:g})")
+    ax.axhline(target, color="C2", lw=1.2, label=f"target φ = {target:g}")
+    ax.plot([r["value"] for r in runs], [r["phi"] for r in runs], "o", color="0.55", ms=4, label="one run (seed)")
+    order = sorted(steps, key=lambda st: st["value"])
+    ax.plot([st["value"] for st in order], [st["phi"] for st in order], "-", color="C0", lw=1, alpha=0.6)
+    ax.plot([st["value"] for st in steps], [st["phi"] for st in steps], "s", color="C0", ms=6,
+            label="mean over seeds")
+    for i, st in enumerate(steps, start=1):
+        ax.annotate(str(i), (st["value"], st["phi"]), textcoords="offset points", xytext=(5, 5), fontsize=8,
+                    color="C0")
+    if found is not None:
+        ax.axvline(found, color="C3", ls="--", lw=1.2, label=f"found {key} = {found:g}")
+    ax.set_xlabel(f"{key} (preset value)")
+    ax.set_ylabel("bulk packing fraction φ (1)")
+    ax.set_title(title or f"φ against {key} (numbers: the order tried)", fontsize=10)
+    ax.legend(fontsize=8)
+    _grid(ax)
+    return _save(figure, Path(out_path))
