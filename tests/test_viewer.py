@@ -527,3 +527,42 @@ def test_the_inset_never_covers_the_container():
         inside = (px[:, 0] >= left - 2) & (px[:, 0] <= right + 2) & (px[:, 1] >= top - 2) & (px[:, 1] <= bottom + 2)
         assert not inside.any(), f"container {container}: the inset covers a wall"
         assert px[:, 0].max() <= 1600 - painter.right_px and px[:, 1].min() >= 0, "and the panel covers nothing"
+
+
+def test_centres_copied_on_the_device_are_the_hosts_map(ti_cpu):
+    """The live window's centres, copied from the engine's position field by a kernel, are the
+    canvas points world_to_canvas gives (to float32), and follow the field without a snapshot."""
+    from test_render import make_snapshot
+    from workbench.render import world_to_canvas
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(0.0, 0.05, (500, 2))
+    snap = make_snapshot(pos, 0.001)
+    painter = ScenePainter((1600, 900))
+    bounds = painter.bounds_for(snap)
+    host = painter.centres(snap, bounds).to_numpy()
+    src = ti.Vector.field(2, ti.f64, shape=500)
+    src.from_numpy(pos)
+    painter.positions_field = src
+    device = painter.centres(snap, bounds).to_numpy()
+    exact = world_to_canvas(pos, bounds, painter.size)
+    assert np.allclose(device, exact, rtol=0, atol=2e-7) and np.allclose(host, exact, rtol=0, atol=2e-7)
+    src.from_numpy(pos + 0.01)
+    moved = painter.centres(snap, bounds).to_numpy()
+    assert np.allclose(moved, world_to_canvas(pos + 0.01, bounds, painter.size), rtol=0, atol=2e-7)
+
+
+def test_auto_chunks_hold_the_frame_budget(state):
+    """Auto: as many of the session's fixed chunks as the drawing leaves of 1/30 s (at least one);
+    i doubles a fixed speed up to 64, then goes back to auto."""
+    from workbench.viewer import auto_chunks
+    assert auto_chunks(draw_s=0.010, chunk_s=0.002) == 11      # (1/30 - 0.010) / 0.002 = 11.7
+    assert auto_chunks(draw_s=0.050, chunk_s=0.020) == 1, "drawing alone over budget: one chunk a frame"
+    assert auto_chunks(draw_s=0.001, chunk_s=1e-5) == 64
+    state.auto_speed = True
+    state.handle("i")
+    assert not state.auto_speed and state.speed == 2
+    for _ in range(5):
+        state.handle("i")
+    assert state.speed == 64 and not state.auto_speed
+    state.handle("i")
+    assert state.auto_speed

@@ -367,6 +367,18 @@ def _rect_outline(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
     return np.stack([corners, np.roll(corners, -1, axis=0)], axis=1).reshape(8, 2)
 
 
+def _positions_to_canvas(src, dst, sx, ox, sy, oy):
+    """dst[i] = the canvas point of the world point src[i] (world_to_canvas's affine map, on the device)."""
+    for i in src:
+        dst[i] = ti.Vector([ti.cast(src[i][0] * sx + ox, ti.f32), ti.cast(src[i][1] * sy + oy, ti.f32)])
+
+
+# this module's annotations are strings (from __future__), which Taichi cannot read: given as objects
+_positions_to_canvas.__annotations__ = {"src": ti.template(), "dst": ti.template(),
+                                        **{k: ti.f32 for k in ("sx", "ox", "sy", "oy")}}   # f32: Vulkan too
+_positions_to_canvas = ti.kernel(_positions_to_canvas)
+
+
 class ScenePainter:
     """Draws a :class:`Snapshot` onto any GGUI canvas (offscreen renderer and viewer alike).
 
@@ -387,6 +399,10 @@ class ScenePainter:
         self.hud_px = 2 * (self.font_px + 6) + 8
         self.right_px = 0                 # a band on the right kept free (the live window's panel), px
         self.inset_clear = False          # fit the container beside or below the inset, never under it
+        # the engine's element-position field (the live window's world): the centres are copied
+        # from it on the device each frame instead of from the snapshot's arrays through the host
+        self.positions_field = None
+        self._radius_key: tuple | None = None
         self._fields: dict[str, object] = {}
         self._color_key: tuple | None = None
         self._legend = ""
@@ -505,7 +521,7 @@ class ScenePainter:
         if snapshot.n_elements == 0:
             return 0.0, element_colors(snapshot, self.color_mode)[1]
         colors, legend = self._color_field(snapshot)
-        centres = self._upload("centres", world_to_canvas(snapshot.element_position, bounds, self.size))
+        centres = self.centres(snapshot, bounds)
         radius = np.asarray(snapshot.element_radius, dtype=np.float64)
         scale = (coat_scale(snapshot.element_coat, radius, pixel_scale(bounds, self.size))
                  if self.show_coats else 0.0)
@@ -513,9 +529,27 @@ class ScenePainter:
             coat = radius + scale * np.asarray(snapshot.element_coat, dtype=np.float64)
             canvas.circles(centres, radius=0.0, color=COAT_COLOR,
                            per_vertex_radius=self._upload("coat_radius", radius_to_canvas(coat, bounds, self.size)))
-        canvas.circles(centres, radius=0.0, per_vertex_color=colors,
-                       per_vertex_radius=self._upload("radius", radius_to_canvas(radius, bounds, self.size)))
+        key = (tuple(bounds), self.size, radius.shape, zlib.crc32(np.ascontiguousarray(radius).data))
+        if key != self._radius_key or "radius" not in self._fields:   # the radii change with the view only
+            self._upload("radius", radius_to_canvas(radius, bounds, self.size))
+            self._radius_key = key
+        canvas.circles(centres, radius=0.0, per_vertex_color=colors, per_vertex_radius=self._fields["radius"])
         return scale, legend
+
+    def centres(self, snapshot: Snapshot, bounds):
+        """The f32 field of the element centres in canvas coordinates: from `positions_field` by a
+        kernel when it holds the snapshot's elements, else from the snapshot's positions."""
+        src, m = self.positions_field, snapshot.n_elements
+        if src is None or src.shape[0] != m:
+            return self._upload("centres", world_to_canvas(snapshot.element_position, bounds, self.size))
+        field = self._fields.get("centres")
+        if field is None or field.shape[0] != m:
+            field = self._fields["centres"] = ti.Vector.field(2, ti.f32, shape=m)
+        scale, off_x, off_y = _fit(bounds, self.size)
+        w, h = self.size
+        _positions_to_canvas(src, field, scale / w, (off_x - bounds[0] * scale) / w,
+                             scale / h, (off_y - bounds[1] * scale) / h)
+        return field
 
     def _draw_inset(self, canvas, snapshot: Snapshot):
         """Panel, frame and the phi and log10 E* curves; returns their (phi, log E*, t) ranges."""

@@ -35,6 +35,8 @@ KEY_HELP = ("keys: space pause/resume, n one chunk, i chunks per frame x2, u res
             "e d restitution, f v friction, y t Young x2 /2, k coats, l j coat factor, r release, "
             "a SAA ramp on/off, s save, x export, o record, c coats drawn, m colour, p frame, "
             "z w zoom, arrows or right drag pan, h fit, left click pick a grain, q quit")
+FRAME_BUDGET_S = 1 / 30                    # auto chunks per frame: stepping and drawing within this
+RATE_WINDOW_S = 1.0                        # the rates shown are over this last stretch of wall time
 MESSAGE_ROWS = 2                           # the last message, wrapped to at most this many rows
 PROFILE_ROWS = 8                           # rows of the packed bed's phi(y) profile shown in the panel
 ZOOM_STEP = 1.25                           # '=' / '-' zoom by this
@@ -116,7 +118,10 @@ class ViewerState:
         elif key in ("q", ti.ui.ESCAPE):
             self.quit = True
         elif key == "i":                    # GGUI reports letters, arrows and a few others only
-            self.speed = 1 if self.speed >= 64 else 2 * self.speed
+            if self.speed >= 64 and not self.auto_speed:      # 1, 2, 4, ... 64, then auto
+                self.auto_speed, self.speed = True, 1
+            else:
+                self.auto_speed, self.speed = False, min(64, 2 * self.speed)
         elif key == "o":
             self.recording = not self.recording
         elif key in ("z", "w"):
@@ -163,6 +168,15 @@ class ViewerState:
         while (self.out_dir / f"view_{index:04d}.png").exists():
             index += 1
         return self.out_dir / f"view_{index:04d}.png"
+
+
+def auto_chunks(draw_s: float, chunk_s: float, budget_s: float = FRAME_BUDGET_S) -> int:
+    """Chunks a frame that keep stepping plus drawing within the frame budget: as many chunks
+    of `chunk_s` as the time the drawing (`draw_s`) leaves, at least 1, at most 64. The chunks
+    themselves are the session's fixed ones, so a replay steps alike whatever was drawn."""
+    if not chunk_s > 0:
+        return 1
+    return int(max(1, min(64, (budget_s - draw_s) // chunk_s)))
 
 
 def command_value(session, name: str, factor):
@@ -301,8 +315,13 @@ def panel_rows(painter: ScenePainter, state: ViewerState, snapshot: Snapshot, in
     def set_speed(v):
         state.speed, state.auto_speed = max(1, min(64, int(v))), False
 
+    def auto():
+        state.auto_speed = not state.auto_speed
+
     rows += [Row("button", "pause / play (space)", on=toggle_pause), Row("button", "one chunk (n)", on=step_once),
-             Row("slider_int", "chunks/frame (i)", now=state.speed, lo=1, hi=64, on=set_speed)]
+             Row("slider_int", "chunks/frame (i)", now=state.speed, lo=1, hi=64, on=set_speed),
+             Row("button", f"auto chunks per frame, a frame in 1/{1 / FRAME_BUDGET_S:.0f} s: "
+                 + ("on" if state.auto_speed else "off"), on=auto)]
     if hasattr(session, "act"):
         rows += live_rows(session, state, chars)
     rows += legend_rows(info, snapshot, chars)
@@ -462,6 +481,9 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
     drag = None
     last, steps_then, frames_then, frames, rates = time.perf_counter(), _steps(session), 0, 0, (0.0, 0.0)
     started, steps_start = last, steps_then
+    chunk_s = draw_s = 0.0                  # smoothed wall time of a chunk and of a frame's drawing, s
+    state.auto_speed = hasattr(session, "chunks_per_frame")   # a live session: hold the frame budget
+    painter.positions_field = None
     try:
         while window.running and not state.quit:
             shape = tuple(int(v) for v in window.get_window_shape())
@@ -493,17 +515,25 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
                 over_scene = 0.0 <= cx * painter.size[0] < painter.size[0] - painter.right_px
                 state.zoom(state.zoom_request, _cursor_world(window, painter) if over_scene else None)
                 state.zoom_request = None
+            frame_start = time.perf_counter()
+            stepped = 0.0
             if state.should_advance(session):
                 if hasattr(session, "chunks_per_frame"):
                     session.chunks_per_frame = state.speed
+                steps_before = _steps(session)
                 session.advance()
+                stepped = time.perf_counter() - frame_start
+                if _steps(session) > steps_before:          # the time a chunk takes, smoothed
+                    chunk_s = 0.7 * chunk_s + 0.3 * stepped / state.speed if chunk_s else stepped / state.speed
             while state.commands and hasattr(session, "act"):
                 run_command(session, state, *state.commands.pop(0))
             state.commands.clear()
+            world = getattr(getattr(session, "run", None), "world", None)
+            painter.positions_field = getattr(world, "pos", None)    # new after a pour or restart
             snapshot = session.snapshot()
             info = painter.draw_scene(window.get_canvas(), snapshot)
             now = time.perf_counter()
-            if now - last > 0.5:            # steps/s and frames/s over the last half second
+            if now - last > RATE_WINDOW_S:  # the one steps/s and frames/s shown, over the last second
                 steps_now = _steps(session)
                 rates = ((steps_now - steps_then) / (now - last), (frames - frames_then) / (now - last))
                 last, steps_then, frames_then = now, steps_now, frames
@@ -525,6 +555,10 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
                 frames_dir = None
             window.show()
             frames += 1
+            drawn = time.perf_counter() - frame_start - stepped    # everything of the frame but stepping
+            draw_s = 0.7 * draw_s + 0.3 * drawn if draw_s else drawn
+            if state.auto_speed and chunk_s:
+                state.speed = auto_chunks(draw_s, chunk_s)
     finally:
         if frames_dir is not None:
             _stop_recording(state, frames_dir)
@@ -533,7 +567,9 @@ def run_viewer(session: Session, size=(1280, 720), title: str = "packing workben
         _write_rates(state.out_dir / "viewer_rates.json", {
             "frames": frames, "wall_s": wall, "frames_per_s": frames / wall if wall > 0 else None,
             "steps": _steps(session) - steps_start, "steps_per_s": (_steps(session) - steps_start) / wall if wall > 0 else None,
-            "last_half_second": {"steps_per_s": rates[0], "frames_per_s": rates[1]},
+            "last_second": {"steps_per_s": rates[0], "frames_per_s": rates[1]},
+            "chunks_per_frame": state.speed, "auto_chunks": state.auto_speed,
+            "chunk_s": chunk_s, "draw_s": draw_s,
             "size": list(painter.size), "elements": getattr(getattr(session, "run", None), "bed", None) and
             session.run.bed.n_elements})
     return state.saved
