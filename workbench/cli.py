@@ -192,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "any numeric key with --range)")
     t.add_argument("--range", type=_range, default=None, metavar="LO,HI",
                    help="the values searched (default: friction 0,1; coat_factor 0.3,6; ica restitution 0.02,0.9; "
-                        "material restitution 0.05,0.9)")
+                        "material restitution 0.05,0.9; a negative LO: --range=-1,1)")
     t.add_argument("--seeds", type=int, default=1, help="runs per value, seeds seed, seed+1, ...; phi is their "
                    "mean (default %(default)s)")
     t.add_argument("--max-runs", type=int, default=12, help="values tried at most, the range's ends included "

@@ -29,6 +29,7 @@ value, the target and its band) and, when hit, target.yaml (the found preset, re
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -161,17 +162,27 @@ class TargetMissed(WorkbenchError):
     """The search ended without a value within tol (its outputs are written)."""
 
 
-def _lookup(p, key: str):
-    """The value of dotted `key` in a loaded preset (grain groups by index: grains.0.count)."""
-    node = p
+def _lookup(p, key: str, source: str):
+    """The value of dotted `key` in a loaded preset (grain groups by index: grains.0.count);
+    PresetError naming the keys allowed where it is not one."""
+    node, done = p, []
     for part in key.split("."):
-        node = node[int(part)] if isinstance(node, tuple) and part.isdigit() else getattr(node, part)
+        if isinstance(node, tuple) and part.isdigit() and int(part) < len(node):
+            node = node[int(part)]
+        elif dataclasses.is_dataclass(node) and part in {f.name for f in dataclasses.fields(node)}:
+            node = getattr(node, part)
+        else:
+            here = ".".join(done) or "(top level)"
+            allowed = (f"a group index below {len(node)}" if isinstance(node, tuple) else
+                       ", ".join(f.name for f in dataclasses.fields(node) if not f.metadata.get("internal"))
+                       if dataclasses.is_dataclass(node) else "nothing: it is a value")
+            raise PresetError(source, key, key, f"--key: no such preset key; under {here}: {allowed}")
+        done.append(part)
     return node
 
 
-def _check_key(path: str, base, key: str, lo: float, hi: float, overrides: list[str]) -> None:
-    """PresetError / WorkbenchError unless `key` is a numeric key the preset's protocol reads and
-    both ends of the range are values it takes."""
+def _check_key(base, key: str) -> None:
+    """PresetError unless `key` is a key of the preset that its protocol reads (not a seed or name)."""
     source = base.source
     if key.split(".")[0] in NOT_SEARCHED:
         raise PresetError(source, key, key, f"--key must be a physical parameter, not {', '.join(NOT_SEARCHED)}; "
@@ -184,14 +195,15 @@ def _check_key(path: str, base, key: str, lo: float, hi: float, overrides: list[
             raise PresetError(source, key, key, f"protocol.kind '{base.protocol.kind}' does not read protocol."
                               f"{parts[1]} (it reads: {', '.join(sections) or 'no protocol section'}); "
                               f"use --key {default_key(base.protocol.kind)}")
+    _lookup(base, key, source)
+
+
+def _check_ends(path: str, base, key: str, lo: float, hi: float, overrides: list[str]) -> None:
+    """PresetError unless both ends of the range are values `key` takes (checked like --set) and numbers."""
     for end in (lo, hi):
-        p = preset.load(path, overrides + [f"{key}={end!r}"])     # the range's ends are checked like --set
-        try:
-            v = _lookup(p, key)
-        except (AttributeError, IndexError, ValueError):
-            raise PresetError(source, key, key, "no such preset key (workbench validate --keys)") from None
+        v = _lookup(preset.load(path, overrides + [f"{key}={end!r}"]), key, base.source)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise PresetError(source, key, v, "--key must name a numeric preset key")
+            raise PresetError(base.source, key, v, "--key must name a numeric preset key")
 
 
 def _slug(key: str, value: float, seed: int) -> str:
@@ -226,6 +238,7 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
     if max_runs < 3:
         raise WorkbenchError(f"--max-runs {max_runs}: must be an integer >= 3 (two ends and a step)")
     key = key or default_key(base.protocol.kind)
+    _check_key(base, key)
     if value_range is None:
         if key not in KEY_RANGES:
             raise WorkbenchError(f"--key {key}: give its range, --range LO,HI (documented keys with a default "
@@ -234,7 +247,7 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
     lo, hi = (float(v) for v in value_range)
     if not lo < hi:
         raise WorkbenchError(f"--range {lo:g},{hi:g}: must be LO,HI with LO < HI")
-    _check_key(path, base, key, lo, hi, overrides)
+    _check_ends(path, base, key, lo, hi, overrides)
     out = Path(out) if out is not None else Path("outputs") / "target" / base.name
     check_writable(out)
     seed_list = [base.seed + k for k in range(seeds)]
