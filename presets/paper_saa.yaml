@@ -1,7 +1,8 @@
 # paper_saa: the SAA run the ICA paper compares with (Sec. 5, Fig. 6; after Huang).
 #
 # The same 3000 glass ellipses as paper_ica.yaml, real stiffness and e = 0.2
-# throughout; gravity exaggerated 10 x and lowered at a uniform rate to 1 g
+# throughout, Coulomb friction as paper_ica.yaml (slip speed 1e-4 m/s, the
+# ramp implicit); gravity exaggerated 10 x and lowered at a uniform rate to 1 g
 # over 36 s, then held until packed. At real stiffness the time step is
 # ~1.6e-7 s: a cluster-scale run (see paper_saa_fast.yaml).
 name: paper_saa
@@ -9,7 +10,7 @@ seed: 2023
 gravity: 9.81
 container: {width: 0.5, height: 0.6}
 material: {density: 2600, young: 6.5e10, poisson: 0.25, restitution: 0.2, friction: 0.5}
-contact: {damping: tsuji, tangential: coulomb}
+contact: {damping: tsuji, tangential: coulomb, slip_velocity: 1.0e-4}
 grains:
   - shape: ellipse
     count: 3000

@@ -14,7 +14,8 @@ from workbench import physics, preset
 R1, R2, RHO, Y, NU, V = 2.0e-3, 1.5e-3, 2500.0, 2.0e7, 0.3, 0.7
 
 
-def _collide(e, clip=False, damping="tsuji", v=V, young=Y, steps_per_contact=50, dt=None, gap=1e-7, out=None):
+def _collide(e, clip=False, damping="tsuji", v=V, young=Y, steps_per_contact=50, dt=None, gap=1e-7, out=None,
+             friction=0.0):
     """COR, contact time, m* and R* of a head-on collision of two disks (R1 moving at v onto R2).
 
     dt: a fixed step instead of the rule's; out: a dict that receives the world's
@@ -23,7 +24,7 @@ def _collide(e, clip=False, damping="tsuji", v=V, young=Y, steps_per_contact=50,
     x1, x2 = 0.05 - R1 - gap, 0.05 + R2 + gap
     timestep = {"v_max": v, "steps_per_contact": steps_per_contact} if dt is None else {"dt": dt}
     tree = explicit_tree([[x1, 0.05], [x2, 0.05]], [[v, 0.0], [0.0, 0.0]], radius=R1,
-                         young=young, restitution=e, density=RHO, poisson=NU,
+                         young=young, restitution=e, density=RHO, poisson=NU, friction=friction,
                          contact={"clip_tensile": clip, "damping": damping}, timestep=timestep)
     tree["grains"][0]["radii"] = [R1, R2]
     del tree["grains"][0]["radius"]
@@ -77,19 +78,20 @@ def test_restitution_at_the_damping_limit(ti_cpu, e):
 
     In a dense bed the step is that limit, not the contact-time rule's (PHYSICS.md
     "Stability is per body"). The collision's own demand sum c/m (normal and Mindlin
-    tangential dashpots, at the contact point's masses) is measured at a small step;
+    tangential dashpots, at the contact point's masses: friction 0.5, as in a frictional
+    bed; head-on, the tangential dashpot counts but exerts nothing) is measured at a small step;
     then the same collision runs at dt = damping_number / (sum c/m), entering contact
     at four phases of a step. Measured: 0.1963-0.2035 for 0.2 and 0.0197-0.0205 for
     0.02 at the default 0.3; at 0.5, the guard's threshold, the guard acted in two phases.
     """
     demand = {}
-    _collide(e, steps_per_contact=200, out=demand)
+    _collide(e, steps_per_contact=200, out=demand, friction=0.5)
     dn = preset.Timestep().damping_number
     dt = dn / demand["damping_rate"]
     assert dt * math.sqrt(demand["spring_rate2"]) < 0.5, "the spring limit must not be the one tested"
     for phase in (0.0, 0.25, 0.5, 0.75):
         got = {}
-        cor, *_ = _collide(e, dt=dt, gap=1e-9 + phase * V * dt / 2, out=got)
+        cor, *_ = _collide(e, dt=dt, gap=1e-9 + phase * V * dt / 2, out=got, friction=0.5)
         assert got["guarded"] == 0, "the last-resort guard must not act at the damping limit"
         assert got["damping_rate"] * dt == pytest.approx(dn, rel=0.05), "the collision ran at the limit"
         assert cor == pytest.approx(e, rel=0.03), f"phase {phase}: realised COR {cor:.5f} at dt x sum c/m = {dn}, asked {e}"
