@@ -873,7 +873,10 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
       surface's grains resting in pockets are not rattlers; the mechanical coordination
       z_m is the mean over the other grains of their load-bearing contacts with
       other non-rattlers (walls excluded, as z); fractions and z_m for the bed
-      and for the window's grains;
+      and for the window's grains; z_maxwell_bed = 2 N_c / N over the bed's
+      non-rattlers with the wall contacts in N_c (a wall has no degrees of freedom:
+      its contact is a whole constraint on the grain), Maxwell's count: 2 d = 4
+      (+ O(1/N)) for frictionless disks jammed without gravity;
     - fabric (`fabric_tensor`, `grain_fabric`) of the load-bearing grain-grain contact
       normals, with standard errors over the grains (bed; window: the contacts of the grains
       whose centre lies in it, each half for each such grain);
@@ -898,6 +901,7 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
     live = ~r[la] & ~r[lb_]
     deg = np.bincount(la[live], minlength=n) + np.bincount(lb_[live], minlength=n)
     sel = ~r & in_win
+    wall_held = np.bincount(loaded[(loaded[:, 1] < 0) & ~r[loaded[:, 0]], 0], minlength=n)
     out = {"n_grain_contacts": int(gg.sum()), "n_wall_contacts": int((~gg).sum()),
            "n_element_contacts": int(len(contacts.element_pairs)),
            "coordination_bed": float(2.0 * gg.sum() / n) if n else math.nan,
@@ -913,6 +917,7 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
            "rattlers_bed": int(r.sum()), "rattler_fraction_bed": float(np.mean(r)) if n else math.nan,
            "rattler_fraction_window": float(np.mean(r[in_win])) if np.any(in_win) else math.nan,
            "z_mechanical_bed": float(np.mean(deg[~r])) if np.any(~r) else math.nan,
+           "z_maxwell_bed": float(np.mean((deg + 2 * wall_held)[~r])) if np.any(~r) else math.nan,
            "z_mechanical_window": float(np.mean(deg[sel])) if np.any(sel) else math.nan}
     out["fabric_bed"] = grain_fabric(contacts, gg & lb, np.ones(n, dtype=bool))
     out["fabric_window"] = grain_fabric(contacts, gg & lb, in_win)

@@ -258,8 +258,10 @@ def format_table(result: dict) -> str:
              + (" (fallback)" if w["fallback"] else ""),
              f"  phi bulk   {_pm(s['phi_bulk'], s['phi_bulk_se'])} over {s['phi_bulk_bins']} height bins",
              f"  S          {_f(s['nematic_order'], 3)} (director {_f(s['nematic_director_deg'], 1)} deg)",
-             f"  z          {_f(s['coordination'], 3)}  z_m {_f(s['z_mechanical'], 3)}  rattlers "
-             f"{_f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts"
+             f"  z          {_f(s['coordination'], 3)}  z_m {_f(s['z_mechanical'], 3)} (window); "
+             f"2 N_c / N {_f(c['z_maxwell_bed'], 3)} (bed's non-rattlers, wall contacts counted)",
+             f"  rattlers   {_f(s['rattler_fraction'], 3)} of the window, {_f(c['rattler_fraction_bed'], 3)} of the bed "
+             f"(< {c['rattler_contacts']} load-bearing contacts"
              + ("; gravity counts as one where they bear the weight)" if c["gravity_loaded"] else "; no gravity)"),
              f"  fabric     anisotropy {_pm(s['fabric_anisotropy'], s['fabric_anisotropy_se'], 3)} "
              f"(standard error over the window's grains; {c['fabric_window']['n']} {c['source']} contact ends"
