@@ -50,6 +50,49 @@ from .geometry import both
 # same bits (2-core AMD EPYC VM, session 11; bench/README.md).
 LIST_SLACK = 4   # spare slots after each element's list at a re-layout (fewer where that passes max_neighbours)
 
+# Wall joints. Segments that share an end point (within JOINT_TOLERANCE of the longest
+# segment) form a polyline; an element meets each joint once (NeighbourGrid._wall_vector).
+# A bend below JOINT_SMOOTH_DEGREES (the angle between one segment and the next one's
+# continuation) is a smooth joint, where only the nearer of the two faces touches: in a
+# crease that shallow the two contact points lie within one Hertz contact patch of each other
+# (the patch radius sqrt(R delta) is 0.04 r at delta / r = 1.5e-3), and counting both faces
+# makes the second contact appear at nearly full overlap where the element enters the second
+# face's region (the distances to the faces differ there by r bend^2 / 2 only).
+JOINT_TOLERANCE = 1e-9
+JOINT_SMOOTH_DEGREES = 10.0
+JOINT_SLOTS = 2   # segments joined at one end of a segment (three meeting at a point)
+
+
+def joint_partners(walls) -> list:
+    """For each segment of `walls` ((k, 2, 2), m) and each of its ends: the (segment, its end,
+    smooth) that share that end point, in segment order. ValueError where more than
+    JOINT_SLOTS + 1 segments meet at one point."""
+    import numpy as np
+    walls = np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2)
+    seg = walls[:, 1] - walls[:, 0]
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    tol = JOINT_TOLERANCE * float(np.max(length)) if len(walls) else 0.0
+    cos_smooth = math.cos(math.radians(JOINT_SMOOTH_DEGREES))
+    out = []
+    for w in range(len(walls)):
+        ends = []
+        for e in (0, 1):
+            here = []
+            away = (seg[w] if e == 0 else -seg[w]) / length[w]   # leaving the joint along w
+            for q in range(len(walls)):
+                for f in (0, 1):
+                    if q != w and np.hypot(*(walls[q, f] - walls[w, e])) <= tol:
+                        along = (seg[q] if f == 0 else -seg[q]) / length[q]
+                        # straight on: the two ways out of the joint point opposite ways
+                        here.append((q, f, bool(np.dot(away, along) <= -cos_smooth)))
+            if len(here) > JOINT_SLOTS:
+                x, y = walls[w, e]
+                raise ValueError(f"{len(here) + 1} wall segments meet at ({x:.6g}, {y:.6g}) m; "
+                                 f"at most {JOINT_SLOTS + 1} may share an end point")
+            ends.append(here)
+        out.append(ends)
+    return out
+
 
 class NeighbourGrid:
     WALL_SLOTS = 6   # wall segments listed per element (a corner needs 2; hoppers a few more)
@@ -71,9 +114,14 @@ class NeighbourGrid:
         self.wall_count = ti.field(ti.i32, m)
         self.touch_build = ti.field(ti.i32, m)   # its pairs and walls touching at the build (threads.py's balance)
         self.wall_nbr = ti.field(ti.i32, (m, self.wall_slots))
+        # the segments joined at each end of each wall (load_joints): 1 + 4 q + 2 f + smooth for
+        # segment q's end f, 0 for none; ends at [w, e * JOINT_SLOTS + k]
+        self.wall_joint = ti.field(ti.i32, (max(self.n_walls, 1), 2 * JOINT_SLOTS))
+        self.has_joints = False   # read when the kernels compile: no joints, no joint code
 
         r_c = max(opts.max_contact_radius, float(topo.element_radius.max()))
         self.cell_size = 2.0 * r_c + opts.skin
+        self.wall_far = 4.0 * self.cell_size   # a wall vector longer than any contact radius: no contact
         x0, y0, x1, y1 = bounds
         self.grid_origin = (float(x0), float(y0))
         self.ncx = max(1, int(math.ceil((x1 - x0) / self.cell_size)))
@@ -94,12 +142,75 @@ class NeighbourGrid:
         # Clamping is monotone, so neighbours within one cell stay within one cell.
         return ti.Vector([ti.min(ti.max(cx, 0), self.ncx - 1), ti.min(ti.max(cy, 0), self.ncy - 1)])
 
+    def load_joints(self, walls) -> None:
+        """The walls' joints (joint_partners) into wall_joint; before the first kernel compiles."""
+        import numpy as np
+        codes = np.zeros((max(self.n_walls, 1), 2 * JOINT_SLOTS), dtype=np.int32)
+        for w, ends in enumerate(joint_partners(walls) if self.n_walls else ()):
+            for e, here in enumerate(ends):
+                for k, (q, f, smooth) in enumerate(here):
+                    codes[w, e * JOINT_SLOTS + k] = 1 + 4 * q + 2 * f + int(smooth)
+        self.has_joints = bool(np.any(codes))
+        if self.has_joints:
+            self.wall_joint.from_numpy(codes)
+
     @ti.func
-    def _wall_vector(self, w, p):
-        """Vector from the closest point of wall segment w to p, m."""
+    def _segment_vector(self, w, p):
+        """Vector from the closest point of wall segment w to p, m (the segment alone)."""
         rel = p - self.wall_p0[w]
         s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
         return rel - s * self.wall_u[w]
+
+    @ti.func
+    def _wall_vector(self, w, p):
+        """Vector from the closest point of wall segment w to p, m, or one longer than any
+        contact radius (`wall_far`) where a segment joined to w takes the contact: the
+        contact and the overlap of an element with the walls.
+
+        An element meets a joint once (the face / vertex hierarchy of mesh-wall DEM codes,
+        e.g. Kremmer & Favier, Int. J. Numer. Meth. Eng. 51 (2001) 1407; Su, Gu & Xu, Chem.
+        Eng. Sci. 66 (2011) 6069): w's contact at its end vertex V goes to a segment q joined
+        at V where p lies in q's face region (q's face is at most |p - V| away), or to the
+        lower-numbered of the two where both touch p at V (one vertex, one contact). At a
+        smooth joint (JOINT_SMOOTH_DEGREES) where p lies in both face regions, the nearer face
+        keeps it (the lower-numbered at a tie). Each side computes the other's projection with
+        the other's own arithmetic, so exactly one of them keeps a contact.
+        """
+        rel = p - self.wall_p0[w]
+        t = rel.dot(self.wall_u[w])
+        s = ti.min(ti.max(t, 0.0), self.wall_len[w])
+        d = rel - s * self.wall_u[w]
+        if ti.static(self.has_joints):
+            if self._joint_takes(w, p, t, d) != 0:
+                d = ti.Vector([self.wall_far, 0.0])
+        return d
+
+    @ti.func
+    def _joint_takes(self, w, p, t, d):
+        """1 where a segment joined to w takes p's contact with w (_wall_vector); t: p's
+        projection on w's line from its start, m; d: p's vector from w's closest point."""
+        taken = 0
+        for e in ti.static(range(2)):
+            at_vertex = t <= 0.0
+            if ti.static(e == 1):
+                at_vertex = t >= self.wall_len[w]
+            for k in ti.static(range(JOINT_SLOTS)):
+                code = self.wall_joint[w, e * JOINT_SLOTS + k] - 1
+                if code >= 0:
+                    q, f, smooth = code // 4, (code // 2) % 2, code % 2
+                    rq = p - self.wall_p0[q]
+                    tq = rq.dot(self.wall_u[q])
+                    inside_q = both(tq > 0.0, tq < self.wall_len[q])
+                    if at_vertex:
+                        q_at_vertex = tq <= 0.0 if f == 0 else tq >= self.wall_len[q]
+                        if inside_q != 0 or (q_at_vertex and q < w):
+                            taken = 1
+                    elif smooth != 0 and inside_q != 0:
+                        dq2 = (rq - tq * self.wall_u[q]).norm_sqr()
+                        d2 = d.norm_sqr()
+                        if dq2 < d2 or (dq2 == d2 and q < w):
+                            taken = 1
+        return taken
 
     def _rebuild_phases(self):
         """The rebuild, in order: (what each phase runs over, its per-index function, when it
@@ -340,8 +451,8 @@ class NeighbourGrid:
         nw = 0
         cut_w = ri + skin
         for w in range(self.n_walls):
-            d2 = self._wall_vector(w, pi).norm_sqr()
-            if d2 < cut_w * cut_w:
+            d2 = self._segment_vector(w, pi).norm_sqr()   # listed by the segment alone: a joint's
+            if d2 < cut_w * cut_w:                          # contact may move to w before the next build
                 touching += ti.cast(d2 < ri * ri, ti.i32)
                 if nw < ti.static(self.wall_slots):
                     self.wall_nbr[i, nw] = w

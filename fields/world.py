@@ -62,6 +62,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         self._allocate_threads(min(cfg.cpu_max_num_threads, cores) if self.on_cpu else 1, topo)
         self.pair_n = ti.field(ti.i32, ())   # contacts(): touching pairs found so far
         self._upload(topo, walls)
+        self.load_joints(walls)
         self._load_cuts(*self._first_cuts)
         self.steps_done = 0
         self.thread_aborts = 0   # threaded chunks the pool could not staff (stepped serially)
