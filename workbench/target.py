@@ -317,9 +317,12 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
                            f"(runs in {out / 'runs.csv'})")
     found = preset.load(path, overrides + [f"{key}={s.value!r}"])
     from .rundir import resolved_text
+    own = next(r["phi"] for r in rows if r["value"] == s.value and r["seed"] == found.seed)
+    seeds_text = (f"the mean of seeds {', '.join(map(str, seed_list))}; this preset's seed {found.seed}: "
+                  f"phi = {own:.4f}" if seeds > 1 else f"seed {found.seed}")
     header = (f"# found by workbench target: {key} = {s.value:g} packs {base.name} to phi = {s.phi:.4f} "
-              f"(asked {phi:g} +- {tol:g}; mean of seeds {', '.join(map(str, seed_list))}; this preset: seed "
-              f"{found.seed}). Run it: workbench run {out / 'target.yaml'} --no-render\n")
+              f"(asked {phi:g} +- {tol:g}; {seeds_text}).\n# Run it: workbench run {out / 'target.yaml'} "
+              f"--no-render\n")
     atomic.write_text(out / "target.yaml", header + resolved_text(found))
     echo(f"target: {key} = {s.value:g} gives phi = {s.phi:.4f} (asked {phi:g} +- {tol:g}; reachable "
          f"{s.reach[0]:.4f} at {lo:g} to {s.reach[1]:.4f} at {hi:g}) after {len(rows)} runs; "
