@@ -118,3 +118,16 @@ def test_a_disk_sliding_across_a_joint_feels_no_bump(ti_cpu, bend):
     allowed = 2e-3 + v * abs(math.sin(th)) * (omega + c / MASS) / G
     worst = float(np.max(np.abs(np.array(forces) / (MASS * G * math.cos(th)) - 1.0)))
     assert worst < allowed, f"the wall's force strayed by {worst:.2%} of m g (allowed {allowed:.2%})"
+
+
+def test_too_many_segments_at_one_point_is_a_preset_error(ti_cpu):
+    """Four segments meeting at one point: one line naming container.segments and the point."""
+    from workbench.errors import PresetError
+    fan = [[0.05, 0.05, 0.02 + 0.01 * k, 0.09] for k in range(4)]
+    tree = explicit_tree([[0.05, 0.01]], radius=R, walls=["floor"])
+    tree["container"]["segments"] = fan
+    with pytest.raises(PresetError) as err:
+        make_run(tree)
+    msg = str(err.value)
+    assert msg.startswith("<test>: container.segments = ") and msg.endswith(
+        ": 4 wall segments meet at (0.05, 0.05) m; at most 3 may share an end point"), msg

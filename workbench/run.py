@@ -23,7 +23,7 @@ from fields.world import EngineOptions, NeighbourOverflow, World
 
 from . import atomic, rundir
 from .bed import Bed, auto_window, build_bed, size_reports
-from .errors import SimulationError, WorkbenchError
+from .errors import PresetError, SimulationError, WorkbenchError
 from .measure import (SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy,
                       love_stress, stress_summary, unbalanced_force)
 from .controls import Controls
@@ -91,7 +91,10 @@ class Run:
         coats = self.protocol.full_coat          # sized for this bed (prepare, or pour)
         self.window = self.p.measure.window or auto_window(bed, self.depth, self.p.measure.margin)
         self.window_source = "measure.window" if self.p.measure.window else "expected"   # then "measured"
-        self.world = World(bed.topology, bed.walls, self._grid_bounds(coats), self._engine_options(coats))
+        try:
+            self.world = World(bed.topology, bed.walls, self._grid_bounds(coats), self._engine_options(coats))
+        except ValueError as exc:   # the walls' geometry (a zero-length segment, too many at one point)
+            raise PresetError(self.p.source, "container.segments", self.p.container.segments, str(exc)) from None
         self.world.set_state(bed.position, bed.angle, bed.velocity, bed.omega)
         self.e_ref = reference_energy(bed, g) if g > 0 else 1.0
         topo = bed.topology   # reach of each cluster: its farthest element surface, m
