@@ -7,7 +7,10 @@ key (xdotool) and reads the window's own count (viewer_rates.json). Prints and w
 bench/results/live_window.json.
 
     .venv/bin/python bench/live_window.py [--elements 27000] [--seconds 20] [--size 1600x900]
-        [--paused] [--chunk STEPS] [--out bench/results/live_window.json]
+        [--paused] [--chunk STEPS] [--tree DIR] [--out bench/results/live_window.json]
+
+--tree runs the workbench package of another source tree (PYTHONPATH), for A/B timings of the
+window's code: interleave the tries, the machine's load moves.
 """
 from __future__ import annotations
 
@@ -40,6 +43,8 @@ def main(argv=None) -> int:
     ap.add_argument("--work", default="outputs/live_window", help="working folder (default %(default)s)")
     ap.add_argument("--paused", action="store_true", help="pause at once: the drawing alone")
     ap.add_argument("--chunk", type=int, default=None, help="engine.chunk_steps (default: the session's choice)")
+    ap.add_argument("--tree", default=None, help="a source tree whose workbench package runs the window "
+                                                 "(default this one)")
     ap.add_argument("--out", default="bench/results/live_window.json", help="JSON of the figures")
     a = ap.parse_args(argv)
     if not (shutil.which("xvfb-run") and shutil.which("xdotool")):
@@ -52,11 +57,13 @@ def main(argv=None) -> int:
     preset = work / "live_bench.yaml"
     preset.write_text(yaml.safe_dump(tree, sort_keys=False))
     (work / "display").unlink(missing_ok=True)
+    (work / "outputs" / "live_bench" / "live" / "viewer_rates.json").unlink(missing_ok=True)
     view = [sys.executable, "-m", "workbench", "view", str(preset), "--size", a.size,
             "--set", "checkpoint.enabled=false"] + (["--set", f"engine.chunk_steps={a.chunk}"] if a.chunk else [])
+    env = {**os.environ, "PYTHONPATH": str(Path(a.tree).resolve())} if a.tree else None
     proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24", "sh", "-c", LAUNCH, "sh", str(work),
                              *view], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True, cwd=ROOT)
+                            text=True, start_new_session=True, cwd=ROOT, env=env)
     env = window = None
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None and window is None:
@@ -76,13 +83,15 @@ def main(argv=None) -> int:
     subprocess.run(["xdotool", "key", "--window", window, "q"], env=env)
     output = proc.communicate(timeout=120)[0]
     rates_path = work / "outputs" / "live_bench" / "live" / "viewer_rates.json"
+    load = os.getloadavg()
     if not rates_path.is_file():
         sys.exit(f"live_window: no {rates_path}:\n{output}")
     rates = json.loads(rates_path.read_text())
     doc = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}",
            "renderer": "Mesa software Vulkan (lavapipe) under Xvfb", "command": " ".join(["bench/live_window.py",
                                                                                           *(argv or sys.argv[1:])]),
-           "elements": a.elements, "seconds": a.seconds, "paused": a.paused, "chunk_steps": a.chunk, **rates}
+           "elements": a.elements, "seconds": a.seconds, "paused": a.paused, "chunk_steps": a.chunk,
+           "tree": a.tree, "load_average_1_5_15": list(load), **rates}
     out = ROOT / a.out
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=2) + "\n")

@@ -22,7 +22,9 @@ from .actions import Action
 from .run import Run
 
 
-LIVE_CHUNK_ELEMENT_STEPS = 800_000   # measured: 27 000 elements, 29-step chunks, 24 frames/s (bench/live_window.py)
+# a chunk of at most this many element-steps: 27 000 elements step 29 a chunk, ~21 ms on 2 quiet
+# cores, less than drawing their 27 000 circles takes with lavapipe (bench/results/live_window_ab.json)
+LIVE_CHUNK_ELEMENT_STEPS = 800_000
 
 
 class LiveSession:

@@ -1,7 +1,8 @@
 """The live window: a session drawn with the offscreen renderer's code
 (:class:`workbench.render.ScenePainter`) left of an ImGui control panel.
 
-Run controls (pause, one chunk, speed in chunks per frame, restart), live physics through
+Run controls (pause, one chunk, speed in chunks per frame, fixed or adapted so that stepping and
+drawing hold FRAME_BUDGET_S a frame, restart), live physics through
 workbench.live / workbench.actions (gravity, restitution, friction, Young's modulus with the
 time step re-derived, ICA coats and coat factor, release now, an SAA ramp from the current
 gravity), the stage and what it waits for, picking a grain (left click), the camera (z and w
@@ -31,7 +32,7 @@ PANEL_MAX_FRACTION = 0.45                  # ... at most this fraction of a narr
 # ImGui's default font and style, measured on screenshots: 7 px a character, text rows 17 px,
 # buttons, sliders and checkboxes 23 px, the title bar 19 px, 8 px padding round the window
 CHAR_PX, TEXT_ROW_PX, WIDGET_ROW_PX, TITLE_PX, PAD_PX = 7, 17, 23, 19, 8
-KEY_HELP = ("keys: space pause/resume, n one chunk, i chunks per frame x2, u restart, g b gravity, "
+KEY_HELP = ("keys: space pause/resume, n one chunk, i chunks per frame x2 (past 64: auto), u restart, g b gravity, "
             "e d restitution, f v friction, y t Young x2 /2, k coats, l j coat factor, r release, "
             "a SAA ramp on/off, s save, x export, o record, c coats drawn, m colour, p frame, "
             "z w zoom, arrows or right drag pan, h fit, left click pick a grain, q quit")
