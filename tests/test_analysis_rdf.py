@@ -114,3 +114,16 @@ def test_cli_rdf_flags_and_first_peak_in_the_table(tmp_path, capsys):
         assert main(["analyze", str(run), "--no-plots", flag, value]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and flag in err[0], err
+
+
+def test_the_rdf_flags_state_the_analysis_defaults():
+    """--rdf-bin / --rdf-max default to the analysis's RDF_BIN / RDF_MAX, and their help says so."""
+    import re
+
+    from workbench.cli import build_parser
+    sub = build_parser()._subparsers._group_actions[0].choices["analyze"]
+    helps = {a.dest: a.help for a in sub._actions}
+    args = sub.parse_args(["somewhere"])
+    assert args.rdf_bin is None and args.rdf_max is None, "None: the analysis applies its own defaults"
+    assert float(re.search(r"default ([0-9.]+)", helps["rdf_bin"]).group(1)) == A.RDF_BIN
+    assert float(re.search(r"default ([0-9.]+)", helps["rdf_max"]).group(1)) == A.RDF_MAX

@@ -8,12 +8,15 @@ What a packed bed is made to be studied for, beyond one packing fraction:
    paper's refs. 1-3); the bulk value with its standard error over height bins;
 2. orientation of ellipses: angle histogram, 2-D nematic order S = |<exp(2i theta)>|
    and director, S against height;
-3. the contact network: coordination distribution, rattlers, the mechanical
-   coordination z_m, the fabric tensor of contact normals and its anisotropy, the
-   distribution of normal force magnitudes P(f/<f>) (when the run stored forces);
+3. the contact network: coordination distribution, rattlers (by the isostatic count,
+   gravity counting as a constraint in a gravity-loaded bed), the mechanical
+   coordination z_m, the fabric tensor of contact normals and its anisotropy with its
+   standard error, the distribution of normal force magnitudes P(f/<f>) (when the run
+   stored forces);
 4. overlaps against depth beside the corrected ICA paper Eq. (6)-(7) for the bed's
-   Y, density and packing (the paper's Fig. 4 measured on the bed itself);
-5. the radial distribution function g(r) of grain centres (disk beds);
+   Y, density and packing (the paper's Fig. 4 measured on the bed itself), for beds
+   under gravity;
+5. the radial distribution function g(r) of grain centres and its peaks (disk beds);
 6. a default window: the largest rectangle clear of the walls and of the measured
    free surface by a margin in grain sizes, with the standard error of its phi.
 

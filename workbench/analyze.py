@@ -12,9 +12,11 @@ For a finished run (its final.npz) or, failing that, its checkpoint.npz:
   normals' angles), force_distribution (P(f/<f>)),
   overlap_measured / overlap_expected / overlap_max / overlap_curve / overlap_curve_paper
   (delta/r against depth below the free surface), rdf (g(r) against r);
-- analysis_*.png: labelled plots of the same;
+- analysis_*.png: labelled plots of the same (unless plots are off: `--no-plots`; the
+  plots take most of a run's analysis time);
 and returns the result with a short text table. `analyze_all` does it for every run
-folder under a compare or batch folder.
+folder under a compare or batch folder; a run whose file cannot be read is one line
+(naming the file and what is wrong) and the others are analysed all the same.
 """
 from __future__ import annotations
 
