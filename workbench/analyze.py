@@ -438,7 +438,8 @@ def _contacts_figure(result: dict):
     ax.set_xlabel("grain contacts z (walls excluded)")
     ax.set_ylabel("fraction of grains (1)")
     ax.set_title(f"(a) coordination: z = {_f(c['coordination_window'], 2)}, "
-                 f"z_m = {_f(c['z_mechanical_window'], 2)} (window)", fontsize=10)
+                 f"z_m = {_f(c['z_mechanical_window'], 2)}, rattlers {_f(c['rattler_fraction_window'], 3)} (window)",
+                 fontsize=10)
     _grid(ax)
     fd = c.get("force_distribution")
     if fd:
@@ -460,10 +461,12 @@ def _contacts_figure(result: dict):
         a = fab["anisotropy"]
         order2, order4 = A.normal_density(fab, theta), A.normal_density(fab, theta, order=4)
         cx.plot(np.degrees(theta), order2, color="C4",
-                label=f"series to cos 2θ (fabric): a = {_pm(a, fab['anisotropy_se'], 3)}, θ_f = {fab['direction_deg']:.0f}°"
+                label=f"series to cos 2θ (fabric): a = {_pm(a, fab['anisotropy_se'], 3).replace('+-', '±')}, "
+                      f"θ_f = {fab['direction_deg']:.0f}°"
                       + (", < 0 as a > 1" if a > 1.0 else ""))
         cx.plot(np.degrees(theta), order4, color="C4", linestyle="--",
-                label=f"to cos 4θ: a₄ = {fab['a4']:.3f}, θ₄ = {fab['direction4_deg']:.0f}°")
+                label=f"to cos 4θ: a₄ = {_pm(fab['a4'], fab['a4_se'], 3).replace('+-', '±')}, "
+                      f"θ₄ = {fab['direction4_deg']:.0f}°")
         cx.axhline(0.0, color="0.5", linewidth=0.8)
         top = max(np.max(fab["angle_density"]), order2.max(), order4.max())
         cx.set_ylim(top=1.4 * top)   # room for the legend above the curves
