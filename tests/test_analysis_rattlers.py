@@ -153,3 +153,32 @@ def test_analyze_reports_the_rule_and_the_summary_scalars_follow_it(tmp_path):
     assert A.cheap_scalars(p, friction=0.0, gravity=G)["rattler_fraction"] == doc["scalars"]["rattler_fraction"] == 0.0
     assert A.analyse(p, friction=0.0)["contacts"]["rattlers_bed"] == n_top, \
         "no material (gravity unknown): the isostatic count, the sparse top layer"
+
+
+@pytest.mark.slow
+def test_a_settled_frictionless_bed_has_no_rattlers_at_its_free_surface(ti_cpu):
+    """120 frictionless disks poured by the engine until packed: every grain in the top layer (its
+    top within one grain size of the free surface above it) rests on contacts that bear its weight,
+    so none is a rattler; the isostatic count alone, blind to gravity, calls some of them rattlers
+    and the bed loses more grains to it than it does under gravity."""
+    from workbench.run import Run
+    p = preset.load("presets/tiny_disks.yaml", ["material.friction=0", "grains.0.count=120",
+                                                 "container.height=0.1", "stop.max_time=2.0"])
+    run = Run(p, None)
+    summary = run.run()
+    assert summary["packed"], "the pour must come to rest"
+    packing = A.packing_from_arrays(run.final_arrays())
+    c = A.find_contacts(packing)
+    assert c.source == "engine" and c.forces
+    win = A.default_window(packing)["window"]
+    net = A.contact_network(packing, c, win, friction=0.0, gravity=p.gravity)
+    flat = A.contact_network(packing, c, win, friction=0.0)
+    surf = A.surface_profile(packing)
+    top = packing.position[:, 1] + packing.semi_axes[:, 0]
+    column = np.clip(np.searchsorted(surf["edges"], packing.position[:, 0]) - 1, 0, len(surf["height"]) - 1)
+    surface_layer = top > surf["height"][column] - A.grain_size(packing)
+    assert surface_layer.sum() >= 8
+    assert not np.any(net["rattler_mask"] & surface_layer), \
+        f"surface grains called rattlers under gravity: {np.nonzero(net['rattler_mask'] & surface_layer)[0]}"
+    assert np.any(flat["rattler_mask"] & surface_layer), "the isostatic count alone takes surface grains"
+    assert net["rattlers_bed"] < flat["rattlers_bed"]
