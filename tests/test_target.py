@@ -230,3 +230,9 @@ def test_bad_target_input_is_one_line_before_any_run(tmp_path, capsys, args, nee
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
     assert not (tmp_path / "t" / "runs").exists()
+
+
+def test_default_key_is_the_coated_friction_where_the_protocol_coats():
+    from workbench.target import default_key
+    assert default_key("ica") == default_key("ica+saa") == "protocol.ica.friction"
+    assert default_key("pour") == default_key("saa") == "material.friction"

@@ -57,9 +57,14 @@ VALUE_DIGITS = 4         # values are rounded to the key's range / 10^VALUE_DIGI
 RUN_COLUMNS = ["value", "seed", "phi", "packed", "wall_time_s", "sim_time_s", "time_to_packed_s", "run_dir"]
 
 
+COATED_FRICTION = "protocol.ica.friction"
+
+
 def default_key(kind: str) -> str:
-    """The key searched when none is given: the coated stage's friction for ICA kinds, else the grains'."""
-    return "protocol.ica.friction" if kind in ("ica", "ica+saa") else "material.friction"
+    """The key searched when none is given: the coated stage's friction where the protocol reads
+    protocol.ica (ica, ica+saa), else the grains' friction."""
+    from .protocols import REGISTRY
+    return COATED_FRICTION if COATED_FRICTION.split(".")[1] in REGISTRY[kind].sections else "material.friction"
 
 
 # --------------------------------------------------------------------- the search, on any function
