@@ -2,7 +2,8 @@
 
 Each corruption a file can suffer on a full disk, an interrupted copy or a bad sector:
 an empty final.npz, one cut short, one with a byte flipped inside an array (the zip's
-CRC no longer matches), and a checkpoint.npz cut short. Through the CLI's own entry
+CRC no longer matches), one whose zip directory names an unknown compression method,
+and a checkpoint.npz cut short. Through the CLI's own entry
 point (`workbench.cli.main`), so a traceback fails the test.
 """
 import numpy as np
@@ -49,7 +50,17 @@ def _bit_flipped(path):
     path.write_bytes(bytes(data))
 
 
-CORRUPTIONS = {"empty": _empty, "truncated": _truncated, "bit-flipped": _bit_flipped}
+def _compression_flipped(path):
+    """The first member's compression method in the zip's central directory turned to an unknown one."""
+    data = bytearray(path.read_bytes())
+    at = bytes(data).find(b"PK\x01\x02")
+    assert at > 0
+    data[at + 10] = 99
+    path.write_bytes(bytes(data))
+
+
+CORRUPTIONS = {"empty": _empty, "truncated": _truncated, "bit-flipped": _bit_flipped,
+               "compression-flipped": _compression_flipped}
 
 
 @pytest.mark.parametrize("kind", list(CORRUPTIONS))
@@ -84,7 +95,7 @@ def test_all_reports_each_bad_run_and_tabulates_the_others(tmp_path, capsys):
     assert len(lines) == len(bad) + 1, f"one line per bad run and a count: {err!r}"
     for line, (kind, path) in zip(lines, sorted(bad.items(), key=lambda kv: str(kv[1]))):
         assert str(path) in line and "cannot be read" in line, f"{kind}: {line}"
-    assert "3 of 6 runs analysed" in lines[-1], lines[-1]
+    assert f"3 of {3 + len(bad)} runs analysed" in lines[-1], lines[-1]
     assert "Traceback" not in err
 
 
@@ -116,3 +127,13 @@ def test_a_truncated_checkpoint_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["analyze", str(run), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and str(ckpt) in err and "cannot be read" in err, err
+
+
+@pytest.mark.parametrize("flag, value", [("--margin", "-1"), ("--margin", "nan"), ("--bin-size", "0"),
+                                         ("--bin-size", "-0.01"), ("--rdf-bin", "inf")])
+def test_bad_options_are_one_line_naming_the_flag(flag, value, tmp_path, capsys):
+    _write_run(tmp_path / "run")
+    for args in (["analyze", str(tmp_path / "run")], ["analyze", str(tmp_path), "--all"]):
+        assert main(args + ["--no-plots", flag, value]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"workbench analyze: {flag} {value}"), err

@@ -76,7 +76,9 @@ def read_npz(path: Path, what: str, keys: tuple | None = None) -> dict:
         why = "an array's CRC-32 check failed (the file is corrupt)" if "CRC" in str(exc) \
             else "it is not a complete zip archive (cut short or not an .npz)"
         raise WorkbenchError(f"{path}: cannot be read as {what}: {why} ({exc})") from None
-    except (OSError, ValueError, zlib.error, KeyError) as exc:
+    except NotImplementedError as exc:       # zipfile: a compression method it does not know (a damaged directory)
+        raise WorkbenchError(f"{path}: cannot be read as {what}: its zip directory is damaged ({exc})") from None
+    except (OSError, ValueError, RuntimeError, zlib.error, KeyError) as exc:
         raise WorkbenchError(f"{path}: cannot be read as {what} ({exc.__class__.__name__}: {exc})") from None
 
 
@@ -171,7 +173,7 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise WorkbenchError(f"{run_dir}: no such run folder")
-    _check_rdf_options(rdf_bin, rdf_max)
+    _check_options(margin, bin_size, rdf_bin, rdf_max)
     t0 = time.perf_counter()
     arrays, source = load_arrays(run_dir)
     material, friction, material_source = bed_material(run_dir, arrays)
@@ -199,7 +201,12 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     return result | {"table": table}
 
 
-def _check_rdf_options(rdf_bin, rdf_max) -> None:
+def _check_options(margin, bin_size, rdf_bin, rdf_max) -> None:
+    """WorkbenchError naming the option, its value and what is allowed."""
+    if not (math.isfinite(margin) and margin >= 0):
+        raise WorkbenchError(f"--margin {margin:g}: must be a number of grain sizes >= 0")
+    if bin_size is not None and not (math.isfinite(bin_size) and bin_size > 0):
+        raise WorkbenchError(f"--bin-size {bin_size:g}: must be a positive length in m")
     for flag, v in (("--rdf-bin", rdf_bin), ("--rdf-max", rdf_max)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise WorkbenchError(f"{flag} {v:g}: must be a positive number of grain sizes")
@@ -220,7 +227,7 @@ def analyze_all(folder: str | Path, **kw) -> dict:
     folder = Path(folder)
     if not folder.is_dir():
         raise WorkbenchError(f"{folder}: no such folder")
-    _check_rdf_options(kw.get("rdf_bin"), kw.get("rdf_max"))
+    _check_options(kw.get("margin", A.DEFAULT_MARGIN), kw.get("bin_size"), kw.get("rdf_bin"), kw.get("rdf_max"))
     found = sorted({f.parent for name in ("final.npz", "checkpoint.npz") for f in folder.rglob(name)})
     if not found:
         raise WorkbenchError(f"{folder}: no run folder (one holding final.npz or checkpoint.npz) under it")
