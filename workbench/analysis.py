@@ -702,7 +702,9 @@ def rattlers(n_grains: int, grain_pairs: np.ndarray, min_contacts: int, grain_no
     a floor, a grain below), or two on either side of the vertical less than 180 degrees
     apart (a pocket; a wall and a grain below). A frictionless disk then rests on 2
     contacts and a frictional one on 1 beneath it; on a single contact off the vertical
-    it rolls off, friction or not (the force must pass through its centre). Removing a
+    it rolls off, friction or not (the force must pass through its centre). For grains that
+    are not disks the cone is taken on the grain contacts' mean normals and their torque is
+    not checked. Removing a
     rattler removes its contacts from its neighbours, which may then become rattlers
     too; repeated until none is found.
     """

@@ -11,7 +11,8 @@ For a finished run (its final.npz) or, failing that, its checkpoint.npz:
   (fraction of grains with z contacts), contact_normal_angles (density of the window's contact
   normals' angles), force_distribution (P(f/<f>)),
   overlap_measured / overlap_expected / overlap_max / overlap_curve / overlap_curve_paper
-  (delta/r against depth below the free surface), rdf (g(r) against r);
+  (delta/r against depth below the free surface), rdf (g(r) against r, count: the
+  reference pairs in the bin);
 - analysis_*.png: labelled plots of the same (unless plots are off: `--no-plots`; the
   plots take most of a run's analysis time);
 and returns the result with a short text table. `analyze_all` does it for every run
@@ -350,7 +351,8 @@ def profiles_csv(result: dict) -> str:
             rows += _rows(name, ov["depth_edges_m"], ov[key], "m (depth below the free surface)",
                           "1 (delta / r)", ov["count"])
     if result.get("rdf"):
-        rows += _rows("rdf", result["rdf"]["edges_m"], result["rdf"]["g"], "m (r)", "1 (g(r))")
+        rows += _rows("rdf", result["rdf"]["edges_m"], result["rdf"]["g"], "m (r)", "1 (g(r))",
+                      result["rdf"]["counts"])
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=PROFILE_COLUMNS, lineterminator="\n")
     w.writeheader()
