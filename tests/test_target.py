@@ -236,3 +236,29 @@ def test_default_key_is_the_coated_friction_where_the_protocol_coats():
     from workbench.target import default_key
     assert default_key("ica") == default_key("ica+saa") == "protocol.ica.friction"
     assert default_key("pour") == default_key("saa") == "material.friction"
+
+
+def test_lammps_deck_gives_the_coated_stage_its_friction(tmp_path):
+    """The LAMMPS deck translates the same stage plan: pair and wall mu 0.1 while coated, the
+    material's 0.3 from the release on."""
+    import re
+    from workbench import rundir
+    from workbench.exports import export_run
+    tree = {"name": "deck_mu", "seed": 1, "gravity": 9.81, "container": {"width": 0.06, "height": 0.1},
+            "material": {"density": 2600.0, "young": 6.5e6, "poisson": 0.25, "restitution": 0.2, "friction": 0.3},
+            "contact": {"tangential": "mindlin"},
+            "grains": [{"shape": "disk", "count": 40, "radius": [0.0015, 0.0025], "placement": "lattice"}],
+            "protocol": {"kind": "ica", "ica": {"friction": 0.1, "release": {"time": 0.2}}},
+            "stop": {"max_time": 0.4, "when_packed": False}, "checkpoint": {"enabled": False}}
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    rundir.write_config(run_dir / "config.resolved.yaml", preset.from_tree(tree, "<test>"))
+    export_run(run_dir, "lammps-deck")
+    deck = next(run_dir.rglob("in.deck.lammps")).read_text()
+    stages = re.split(r"^# ---- stage \d+: ", deck, flags=re.M)[1:]
+    assert [s.split(":", 1)[0] for s in stages] == ["coated", "released"]
+    for text, mu in zip(stages, (0.1, 0.3)):
+        pair = re.search(r"^pair_coeff\s+\* \* .* tangential mindlin \S+ \S+ (\S+)", text, re.M)
+        assert pair and float(pair.group(1)) == mu, text[:600]
+        walls = re.findall(r"^fix\s+\S+ all wall/gran .* tangential mindlin \S+ \S+ (\S+)", text, re.M)
+        assert walls and all(float(w) == mu for w in walls), text[:900]

@@ -27,6 +27,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -399,7 +400,8 @@ def _input(p, run_dir: Path, bed, state, protocol, window, ran: dict) -> str:
     wall_ids: list[str] = []
     for i, st in enumerate(plan):
         dt = _stage_dt(p, bed, protocol, st, ran)
-        pair, wall = lammps_laws(p, bed.topology, protocol.depth, float(st.young), st.restitution)
+        stage_p = p if st.friction is None else replace(p, material=replace(p.material, friction=st.friction))
+        pair, wall = lammps_laws(stage_p, bed.topology, protocol.depth, float(st.young), st.restitution)
         every = max(1, int(round(p.measure.every / dt)))
         t_end, _ = ends[i]
         if release is not None and i == release[0]:
