@@ -1,9 +1,9 @@
 """The time step's stability limit and the last-resort guard (PHYSICS.md "Stability is per body").
 
 A disk resting on a floor at its static Hertz overlap is the oracle throughout: at rest its
-contact's demands are closed-form (the contact point's masses m_n = m, m_t = m / 3.5 for a
-sphere-convention disk touched through its centre), so the step the run must take and the
-point where the guard must act are known before the run.
+contact's demands are closed-form (the contact point's masses: m_n = m through the centre,
+1 / m_t = 1 / m + l^2 / I with the lever l = r - delta / 2), so the step the run must take and
+the point where the guard must act are known before the run.
 """
 from __future__ import annotations
 
@@ -17,44 +17,53 @@ from workbench import physics, preset
 from workbench.errors import PresetError, SimulationError
 from workbench.run import GUARD_WARN, GUARD_WARN_SAMPLE
 
-R, RHO, Y, NU, E, G = 2.5e-3, 2600.0, 6.5e6, 0.25, 0.2, 9.81
+R, RHO, Y, NU, G = 2.5e-3, 2600.0, 6.5e6, 0.25, 9.81
 MASS = RHO * 4.0 / 3.0 * math.pi * R ** 3
 Y_EFF = physics.effective_young(Y, NU, Y, NU)
 DELTA0 = physics.hertz_static_overlap(MASS * G, R, Y_EFF)   # the wall: R* = r, m* = m
 
 
-def resting_demands(mu: float, v_reg: float) -> tuple[float, float, float]:
-    """(lam, ramp, om2) of the resting disk's floor contact: the tsuji dashpot's c / m_n, the
-    Coulomb ramp's mu F_n / v_reg / m_t and the Hertz stiffness over m_n (fields/laws.py); the
-    contact point lies r - delta / 2 below the centre, so 1 / m_t = 1 / m + (r - delta / 2)^2 / I."""
-    beta = physics.beta_of_restitution(E)
+def resting_demands(e: float, mindlin: bool) -> tuple[float, float]:
+    """(lam, om2) of the resting disk's floor contact (fields/laws.py): the explicit dashpots'
+    sum of c / m (tsuji normal, with m_n = m; Mindlin's tangential while it sticks, with m_t) and
+    the springs' k / m. The contact point lies r - delta / 2 below the centre, so
+    1 / m_t = 1 / m + (r - delta / 2)^2 / I."""
+    beta = physics.beta_of_restitution(e)
     eta = -2.0 * math.sqrt(5.0 / 6.0) * beta * math.sqrt(2.0 * Y_EFF * MASS) * (R * DELTA0) ** 0.25
-    fn = 4.0 / 3.0 * Y_EFF * math.sqrt(R) * DELTA0 ** 1.5
-    inv_mt = 1.0 / MASS + (R - 0.5 * DELTA0) ** 2 / (0.4 * MASS * R * R)
-    return eta / MASS, mu * fn / v_reg * inv_mt, 2.0 * Y_EFF * math.sqrt(R * DELTA0) / MASS
+    lam, om2 = eta / MASS, 2.0 * Y_EFF * math.sqrt(R * DELTA0) / MASS
+    if mindlin:
+        inv_mt = 1.0 / MASS + (R - 0.5 * DELTA0) ** 2 / (0.4 * MASS * R * R)
+        kt = 8.0 * physics.effective_shear(Y, NU, Y, NU) * math.sqrt(R * DELTA0)
+        lam += -2.0 * math.sqrt(5.0 / 6.0) * beta * math.sqrt(kt / inv_mt) * inv_mt
+        om2 += kt * inv_mt
+    return lam, om2
 
 
-def resting_tree(mu: float = 0.5, v_reg: float = 1e-4, max_time: float = 0.02, **sections):
+def resting_tree(e: float = 0.2, mu: float = 0.0, tangential: str = "coulomb", max_time: float = 0.02,
+                 **sections):
     """The disk at rest on a floor segment at y = DELTA0 (explicit grains may not overlap the box's
     own floor), its centre at y = r: it starts at its static overlap, as a `placement: file` bed does."""
     tree = explicit_tree([[0.05, R]], radius=R, gravity=(0.0, -G), walls=[], friction=mu, young=Y,
-                         restitution=E, max_time=max_time,
-                         contact={"tangential": "coulomb", "slip_velocity": v_reg}, **sections)
+                         restitution=e, max_time=max_time, contact={"tangential": tangential}, **sections)
     tree["container"]["segments"] = [[0.0, DELTA0, 0.1, DELTA0]]
     return tree
 
 
 def test_the_first_chunk_runs_within_the_stability_limit(ti_cpu):
     """The priming's measured demand sets the first chunk's step: dt = min(rule, damping_number /
-    (lam + ramp), 0.5 / sqrt(om2)) from the closed-form demands, and the guard never binds."""
-    run = make_run(resting_tree())
+    lam, 0.5 / sqrt(om2)) from the closed-form demands, and the guard never binds. (e = 0.02 and
+    a relaxed rule, so that the rule's own step would put dt x lam past GUARD_DEMAND.)"""
+    tree = resting_tree(e=0.02, timestep={"v_max": 0.01, "steps_per_contact": 5.0, "rayleigh_fraction": 0.9})
+    run = make_run(tree)
     run.start()
     run.begin()
-    lam, ramp, om2 = resting_demands(0.5, 1e-4)
+    lam, om2 = resting_demands(0.02, mindlin=False)
     dn = run.p.timestep.damping_number
-    want = min(run.ctl.timestep["dt_rule"], dn / (lam + ramp), 0.5 / math.sqrt(om2))
-    assert want < 0.2 * run.ctl.timestep["dt_rule"], "the oracle must be one where the limit binds"
+    rule = run.ctl.timestep["dt_rule"]
+    assert rule * lam > GUARD_DEMAND, "the oracle must be one where the rule's step would need the guard"
+    want = min(rule, dn / lam, 0.5 / math.sqrt(om2))
     assert float(run.world.dt[None]) == pytest.approx(want, rel=1e-6)
+    assert want == pytest.approx(dn / lam, rel=1e-12), "the damping limit is the one that binds"
     assert run.ctl.damping_number == pytest.approx(dn, rel=1e-6), "the first chunk's dt x sum c/m"
     run.advance()
     assert run.world.contact_steps == run.s.steps > 0
@@ -69,34 +78,37 @@ def test_damping_number_cannot_exceed_the_guard():
     preset.from_tree(resting_tree(timestep={"damping_number": GUARD_DEMAND}), "<test>")
 
 
-def _forced(fraction_each: float):
-    """The resting disk with mu chosen so that its ramp equals its dashpot, stepped at a forced
-    dt where each alone is `fraction_each` of the guard's threshold."""
-    lam, ramp_half, _ = resting_demands(0.5, 1e-4)
-    mu = 0.5 * lam / ramp_half                       # ramp = lam
-    dt = fraction_each * GUARD_DEMAND / lam
-    return resting_tree(mu=mu, max_time=400 * dt, timestep={"dt": dt}, measure={"every": 100 * dt}), dt
-
-
-def test_the_guard_acts_on_the_sum_of_the_demands(ti_cpu, capsys):
-    """dt x lam = dt x ramp = 0.7 x GUARD_DEMAND: neither alone passes the threshold, their sum
-    does, and the guard binds on every contact-step; the warning is printed once, naming the stage."""
-    tree, _dt = _forced(0.7)
+@pytest.mark.parametrize("demand", [0.9, 1.4])
+def test_the_guard_binds_past_its_threshold_and_warns_once(ti_cpu, capsys, demand):
+    """A Mindlin disk at rest stepped at a forced dt with dt x (normal + tangential dashpots) =
+    `demand` x GUARD_DEMAND: the guard binds on every contact-step past the threshold, and the
+    stage's warning is printed once (and listed in the summary); on none below it, unwarned."""
+    lam, om2 = resting_demands(0.2, mindlin=True)
+    dt = demand * GUARD_DEMAND / lam
+    assert dt * math.sqrt(om2) < 1.0, "the springs stay resolved"
+    tree = resting_tree(mu=0.5, tangential="mindlin", max_time=400 * dt, timestep={"dt": dt},
+                        measure={"every": 100 * dt})
     run = make_run(tree)
     summary = run.run()
     assert summary["contact_steps"] == summary["steps"] >= 400
-    assert summary["guarded_fraction_by_stage"] == {"pour": 1.0}
     err = capsys.readouterr().err
-    assert err.count("last-resort damping guard") == 1 and "stage 'pour'" in err, err
+    warned = [w for w in summary["warnings"] if "guard" in w]
+    if demand > 1.0:
+        assert summary["guarded_fraction_by_stage"] == {"pour": 1.0}
+        assert err.count("last-resort damping guard") == 1 and "stage 'pour'" in err, err
+        assert warned == [err.split("warning: ")[-1].strip()]
+    else:
+        assert summary["guarded_fraction_by_stage"] == {"pour": 0.0}
+        assert "damping guard" not in err and warned == []
 
 
 def test_a_safe_run_never_guards_nor_warns(ti_cpu, capsys):
-    """The same disk at the run's own step: no contact-step guarded in any stage, no warning."""
-    run = make_run(resting_tree(max_time=0.01))
+    """The same disk, Mindlin, at the run's own step: no contact-step guarded, no warning."""
+    run = make_run(resting_tree(mu=0.5, tangential="mindlin", max_time=0.03))
     summary = run.run()
     assert summary["contact_steps"] > 1000
     assert summary["guarded_fraction_by_stage"] == {"pour": 0.0}
-    assert "guard" not in capsys.readouterr().err
+    assert "guard" not in capsys.readouterr().err and summary["warnings"] == []
 
 
 def test_the_warning_waits_for_a_meaningful_sample_or_the_stage_end(ti_cpu, capsys):
@@ -133,7 +145,6 @@ def test_step_limit_messages_quote_the_preset(ti_cpu, capsys):
     """The unsafe-dt warning and the blow-up message give timestep.rayleigh_fraction and
     steps_per_contact as set, not the defaults."""
     tree = resting_tree(timestep={"dt": 1e-3, "rayleigh_fraction": 0.15, "steps_per_contact": 80.0})
-    tree["contact"]["tangential"] = "mindlin"
     run = make_run(tree)
     run.start()
     ts = run.ctl.timestep

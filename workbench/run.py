@@ -32,8 +32,8 @@ from .protocols import make_protocol
 from .snapshot import Snapshot
 
 GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps,
-GUARD_WARN_SAMPLE = 10_000   # once the stage has this many contact-steps (the first impacts alone say
-                             # little: one badly resolved collision is a few hundred), or at its end
+GUARD_WARN_SAMPLE = 10_000   # as soon as the stage has this many contact-steps, else at the stage's end (the
+                             # first impacts' few hundred contact-steps say little of a stage's fraction)
 
 
 @dataclass
@@ -336,10 +336,11 @@ class Run:
         n, g = self.s.stage_contacts.get(stage, [0, 0])
         if n > 0 and g > GUARD_WARN * n and stage not in self.s.guard_warned:
             self.s.guard_warned.append(stage)
-            print(f"warning: stage '{stage}': the last-resort damping guard bound on "
-                  f"{g / n:.2%} of {n} contact-steps {when} (more than {GUARD_WARN:.1%}); the result "
-                  "may depend on the time step. Lower timestep.damping_number or set timestep.dt smaller.",
-                  file=sys.stderr, flush=True)
+            msg = (f"stage '{stage}': the last-resort damping guard bound on {g / n:.2%} of {n} contact-steps "
+                   f"{when} (more than {GUARD_WARN:.1%}); the result may depend on the time step. Lower "
+                   "timestep.damping_number or set timestep.dt smaller.")
+            self.ctl.warnings.append(msg)   # (the summary's warnings)
+            print(f"warning: {msg}", file=sys.stderr, flush=True)
 
     def guarded_fraction(self) -> dict:
         """Per stage: the fraction of contact-steps whose force the last-resort guard changed."""
