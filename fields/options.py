@@ -50,10 +50,10 @@ class NeighbourOverflow(RuntimeError):
     """The neighbour list ran out of slots; raise `neighbour.max_per_element`."""
 
 
-# The last-resort guard: a body whose dashpots and Coulomb ramps together summed to
-# dt * sum c/m above this in the previous force pass has both scaled down by one factor,
-# to this (the explicit step diverges near dt * sum c/m = 1, PHYSICS.md "Stability is per
-# body"). The time step is chosen below it (timestep.damping_number, whose preset range
-# ends here) so that it never binds; World.guarded_contact_steps counts the contact-steps
-# whose force it changed.
+# The last-resort guard: a body whose explicit demands (the sum the contact law reports,
+# ContactLaw.guards: its dashpots' c/m) came to dt * sum c/m above this in the previous
+# force pass has them all scaled down by one factor, to this (the explicit step diverges
+# near dt * sum c/m = 1 of all of them together, PHYSICS.md "Stability is per body"). The
+# time step is chosen below it (timestep.damping_number, whose preset range ends here) so
+# that it never binds; World.guarded_contact_steps counts the contact-steps it changed.
 GUARD_DEMAND = 0.5

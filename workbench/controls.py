@@ -94,9 +94,9 @@ class Controls:
         """Bring dt within the stability limit measured over the last chunk of steps.
 
         damping_rate: the largest sum over one cluster's contacts of c/m (1/s:
-        normal and tangential dashpots with the contact point's masses, and the
-        Coulomb ramp's slope mu F_n / v_reg); spring_rate2: the same of k/m
-        (1/s^2). The limit is dt <= timestep.damping_number / damping_rate and
+        the explicit dashpots, normal and Mindlin tangential, with the contact
+        point's masses; the Coulomb ramp is implicit, fields/laws.py);
+        spring_rate2: the same of k/m (1/s^2). The limit is dt <= timestep.damping_number / damping_rate and
         dt <= 0.5 / sqrt(spring_rate2) (PHYSICS.md "Stability is per body"); it
         falls at once and rises by at most 25 % a chunk. `primed`: the demands
         are the priming's, of the bed as it starts (World.prime), so the first

@@ -341,10 +341,10 @@ class Timestep:
     adapt: bool = opt(False, boolean, "recompute dt at every measurement for the largest speed the grains "
                       "can reach before the next: 2 x (measured + g x measure.every), m/s")
     damping_number: float = opt(0.3, interval(0.01, GUARD_DEMAND),
-                                "dt <= this / (largest sum over one grain's contacts of c / m: normal and "
-                                "tangential dashpots, the Coulomb ramp), measured at the start and every "
-                                f"chunk of steps; at most {GUARD_DEMAND}, where the last-resort guard "
-                                "acts on the same sum")
+                                "dt <= this / (largest sum over one grain's contacts of c / m of the "
+                                "explicit dashpots, normal and Mindlin tangential), measured at the start "
+                                f"and every chunk of steps; at most {GUARD_DEMAND}, where the last-resort "
+                                "guard acts on the same sum")
     factor: float = opt(1.0, interval(0.0, 1.0, True, False),
                         "multiply the computed dt by this (0.25: the convergence check at a quarter step)")
 
