@@ -140,11 +140,12 @@ class ContactLaw:
 
     @ti.func
     def guards(self, dt, lam, ramp):
-        """The last-resort guard's scales of the dashpots and of the Coulomb ramps at a contact.
+        """The last-resort guard's scales of a contact's explicit dashpots and ramps.
 
-        lam, ramp: the busier body's sums of c/m in the previous force pass, 1/s (whatever
-        demands `force` returns). The explicit step diverges near dt x (lam + ramp) = 1 of
-        both together (PHYSICS.md "Stability is per body"), so the one limit is on their sum:
+        lam, ramp: the busier body's sums of c/m in the previous force pass, 1/s, of the
+        explicit demands `force` reports (ramp 0 where the ramp is implicit, as Coulomb's
+        is). The explicit step diverges near dt x (lam + ramp) = 1 of all of them together
+        (PHYSICS.md "Stability is per body"), so the one limit is on their sum:
         both scales are 1 unless dt x (lam + ramp) exceeded GUARD_DEMAND, then both are
         GUARD_DEMAND / (dt x (lam + ramp)), which brings the scaled sum to GUARD_DEMAND.
         """
