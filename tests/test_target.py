@@ -149,11 +149,13 @@ def test_a_jump_across_the_target_ends_with_a_narrow_bracket_not_a_hit():
 # ------------------------------------------------------------------ whole runs: workbench target
 @pytest.fixture(scope="module")
 def disks_target(tmp_path_factory):
-    """`workbench target tiny_disks --phi 0.80` (material.friction in [0, 1]) and its outputs."""
+    """`workbench target tiny_disks --phi 0.80` (material.friction in [0, 1]): its exit code, folder,
+    target.json and runs.csv as it left them (later tests search again in the folder, reusing its runs)."""
+    import json
     from workbench import cli
     out = tmp_path_factory.mktemp("target") / "disks"
     code = cli.main(["target", "presets/tiny_disks.yaml", "--phi", "0.80", "--out", str(out)])
-    return code, out
+    return code, out, json.loads((out / "target.json").read_text()), _runs(out)
 
 
 def _runs(out):
@@ -165,10 +167,8 @@ def _runs(out):
 @pytest.mark.slow
 def test_target_inside_the_range_is_hit_within_tol_in_few_runs(disks_target):
     import json
-    code, out = disks_target
+    code, out, res, rows = disks_target
     assert code == 0
-    res = json.loads((out / "target.json").read_text())
-    rows = _runs(out)
     assert res["hit"] and abs(res["phi"] - 0.80) <= 0.005
     assert len(rows) == res["runs"] <= 6                  # two ends and at most four steps
     lo, hi = res["reach"]["lo"], res["reach"]["hi"]
@@ -188,8 +188,7 @@ def test_target_inside_the_range_is_hit_within_tol_in_few_runs(disks_target):
 def test_found_preset_reproduces_its_phi_exactly(disks_target, tmp_path):
     import json
     from workbench import cli
-    code, out = disks_target
-    res = json.loads((out / "target.json").read_text())
+    code, out, res, _ = disks_target
     found = preset.load(out / "target.yaml")
     assert found.material.friction == res["value"] and found.seed == 1
     assert cli.main(["run", str(out / "target.yaml"), "--no-render", "--out", str(tmp_path / "again")]) == 0
@@ -202,14 +201,14 @@ def test_target_outside_the_range_is_refused_with_the_range(disks_target, capsys
     """A phi above the frictionless bed's is refused (exit 2) in one line naming the phi at both
     ends of the range (the finished ends are reused: no new runs)."""
     from workbench import cli
-    _, out = disks_target
-    before = len(_runs(out))
+    _, out, _, rows = disks_target
+    before = len(rows)
     capsys.readouterr()
     assert cli.main(["target", "presets/tiny_disks.yaml", "--phi", "0.95", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     ends = {float(r["value"]): float(r["phi"]) for r in _runs(out)}
     assert len(err.splitlines()) == 1 and "Traceback" not in err
-    assert "target phi 0.95 is outside" in err and "material.friction in [0, 1]" in err
+    assert "target phi 0.95 is outside" in err and "material.friction in [0, 1]" in err and "--range" in err
     assert f"{ends[0.0]:.4f} at 0" in err and f"{ends[1.0]:.4f} at 1" in err
     assert len(_runs(out)) == 2 and before >= 2           # only the two ends, reused
 
@@ -218,7 +217,8 @@ def test_target_outside_the_range_is_refused_with_the_range(disks_target, capsys
     (["--phi", "1.5"], "--phi 1.5: a solid fraction, in (0, 1)"),
     (["--phi", "0.8", "--key", "protocol.ica.friction"],
      "protocol.kind 'pour' does not read protocol.ica"),
-    (["--phi", "0.8", "--key", "material.frction"], "material.frction = 'material.frction': --key: no such preset key; under material: density, young"),
+    (["--phi", "0.8", "--key", "material.frction"],
+     "material.frction = 'material.frction': --key: no such preset key; under material: density, young"),
     (["--phi", "0.8", "--key", "material.density"], "--key material.density: give its range, --range LO,HI"),
     (["--phi", "0.8", "--key", "material.friction", "--range=-1,1"], "material.friction = -1.0: must be a number >= 0"),
     (["--phi", "0.8", "--key", "seed", "--range", "1,3"], "--key must be a physical parameter"),
@@ -262,3 +262,26 @@ def test_lammps_deck_gives_the_coated_stage_its_friction(tmp_path):
         assert pair and float(pair.group(1)) == mu, text[:600]
         walls = re.findall(r"^fix\s+\S+ all wall/gran .* tangential mindlin \S+ \S+ (\S+)", text, re.M)
         assert walls and all(float(w) == mu for w in walls), text[:900]
+
+
+@pytest.mark.slow
+def test_a_search_that_misses_exits_1_with_the_closest_value_and_its_outputs(disks_target, capsys):
+    """--max-runs 3 and a band of 1e-5: the ends and the first secant step (all reused), no hit;
+    exit 1, one line naming the closest value, runs.csv and target.json written, no target.yaml."""
+    import json
+    from workbench import cli
+    import shutil
+    _, done, _, _ = disks_target
+    out = done.parent / "miss"
+    shutil.copytree(done / "runs", out / "runs")          # finished runs are reused wherever they lie
+    capsys.readouterr()
+    code = cli.main(["target", "presets/tiny_disks.yaml", "--phi", "0.80", "--tol", "1e-5", "--max-runs", "3",
+                     "--out", str(out)])
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    res = json.loads((out / "target.json").read_text())
+    assert code == 1 and len(err.splitlines()) == 1 and "--max-runs" in err, err
+    assert captured.out.count("reusing the finished run") == 3
+    assert not res["hit"] and res["runs"] == 3 and not (out / "target.yaml").exists()
+    closest = min(res["steps"], key=lambda st: abs(st["phi"] - 0.80))
+    assert res["value"] == closest["value"] and f"{res['value']:g} gives phi {closest['phi']:.4f}" in err

@@ -264,7 +264,8 @@ def plot_target(runs: list[dict], steps: list[dict], key: str, target: float, to
     ax.plot([st["value"] for st in order], [st["phi"] for st in order], "-", color="C0", lw=1, alpha=0.6)
     se = [st.get("phi_se") or 0.0 for st in steps]
     ax.errorbar([st["value"] for st in steps], [st["phi"] for st in steps], yerr=se if any(se) else None,
-                fmt="s", color="C0", ms=6, capsize=3, label="mean over seeds" + (" ± standard error" if any(se) else ""))
+                fmt="s", color="C0", ms=6, capsize=3,
+                label="mean over seeds" + (" ± standard error" if any(se) else ""))
     for i, st in enumerate(steps, start=1):
         ax.annotate(str(i), (st["value"], st["phi"]), textcoords="offset points", xytext=(5, 5), fontsize=8,
                     color="C0")

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Callable
 
 from . import atomic, preset
-from .errors import PresetError, WorkbenchError
+from .errors import PresetError, SimulationError, WorkbenchError
 
 # The documented keys and the ranges searched by default (--range overrides; any other numeric key
 # needs --range). Friction 0 to 1 covers glass (0.1-0.5) to rough sand; coat_factor from a tenth of
@@ -227,8 +227,10 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
            key: str | None = None, tol: float = 0.005, seeds: int = 1, value_range: tuple[float, float] | None = None,
            max_runs: int = 12, echo: Callable[[str], None] = print) -> dict:
     """Search `key` of preset `path` for the bulk phi `phi` within `tol` (the module's steps), write
-    the outputs into `out` (None: outputs/target/NAME) and return target.json's content. OutOfReach (exit 2) for a target the
-    range's ends do not bracket; TargetMissed when the search ends without a hit."""
+    the outputs into `out` (None: outputs/target/NAME) and return target.json's content.
+
+    OutOfReach (exit 2) for a target the range's ends do not bracket; TargetMissed when the
+    search ends without a hit; SimulationError naming the value and seed of a run that blew up."""
     from .compare import _run_or_reuse
     from .session import check_writable
     overrides = list(overrides or [])
@@ -264,7 +266,10 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
         for s in seed_list:
             p = preset.load(path, overrides + [f"{key}={value!r}", f"seed={s}"])
             run_dir = out / "runs" / _slug(key, value, s)
-            summ = _run_or_reuse(p, run_dir, arch, render=False, reuse=True)
+            try:
+                summ = _run_or_reuse(p, run_dir, arch, render=False, reuse=True)
+            except SimulationError as exc:
+                raise SimulationError(f"{key} = {value:g}, seed {s} ({run_dir}): {exc}") from None
             y = summ.get("packing_fraction")
             if y is None or not math.isfinite(y):
                 raise WorkbenchError(f"{run_dir}: the run measured no packing fraction")
@@ -287,8 +292,8 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
     def describe(reach: tuple[float, float]) -> str:
         (y_lo, y_hi), (low, high) = reach, sorted(reach)
         return (f"target phi {phi:g} is outside what {base.name} reaches with {key} in [{lo:g}, {hi:g}]: "
-                f"phi {y_lo:.4f} at {lo:g} to {y_hi:.4f} at {hi:g} (asked within [{low - tol:.4f}, "
-                f"{high + tol:.4f}] with --tol {tol:g}); ask a phi in that range or widen --range")
+                f"phi {y_lo:.4f} at {lo:g} to {y_hi:.4f} at {hi:g} (with --tol {tol:g}: ask {low - tol:.4f} "
+                f"to {high + tol:.4f}), or widen --range")
 
     result: dict = {"preset": base.name, "preset_file": src, "key": key, "target": phi, "tol": tol,
                     "range": [lo, hi], "seeds": seed_list, "method": "bracket, then regula falsi (Illinois) "
@@ -307,15 +312,15 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
             result.update(reach={"lo": s.reach[0], "hi": s.reach[1]}, hit=s.hit, stopped=s.stopped,
                           value=s.value, phi=s.phi)
         result["runs"] = len(rows)
-        result["scatter_warning"] = _scatter_warning(steps, tol)
+        result["warnings"] = _warnings(steps, rows, tol, s.value if s is not None and s.hit else None)
         atomic.write_text(out / "target.json", json.dumps(result, indent=2) + "\n")
         _write_runs(out, rows)
         if rows:
             from .plots import plot_target
             plot_target(rows, steps, key, phi, tol, result.get("value") if result.get("hit") else None,
                         out / "target.png", title=f"{base.name}: phi against {key}")
-    if result["scatter_warning"]:
-        echo(f"warning: {result['scatter_warning']}")
+    for w in result["warnings"]:
+        echo(f"warning: {w}")
     if not s.hit:
         raise TargetMissed(f"no value of {key} in [{lo:g}, {hi:g}] packs {base.name} to phi {phi:g} +- {tol:g}: "
                            f"{s.stopped}; closest: {key} = {s.value:g} gives phi {s.phi:.4f} "
@@ -335,10 +340,16 @@ def target(path: str, phi: float, out: Path | None, arch: str = "cpu", overrides
     return result
 
 
-def _scatter_warning(steps: list[dict], tol: float) -> str:
-    """A warning when the seeds' standard error at some value exceeds tol / 2 (the hit may be luck)."""
+def _warnings(steps: list[dict], rows: list[dict], tol: float, found: float | None) -> list[str]:
+    """What may make the result luck: seeds scattering by more than tol / 2 (standard error) at
+    some value; runs at the value found that did not pack within stop.max_time."""
+    out = []
     worst = max((st for st in steps if st.get("phi_se") is not None), key=lambda st: st["phi_se"], default=None)
-    if worst is None or worst["phi_se"] <= 0.5 * tol:
-        return ""
-    return (f"phi's standard error over {worst['seeds']} seeds at {worst['value']:g} is {worst['phi_se']:.4f}, "
-            f"more than tol / 2 = {0.5 * tol:.4f}: raise --seeds")
+    if worst is not None and worst["phi_se"] > 0.5 * tol:
+        out.append(f"phi's standard error over {worst['seeds']} seeds at {worst['value']:g} is "
+                   f"{worst['phi_se']:.4f}, more than tol / 2 = {0.5 * tol:.4f}: raise --seeds")
+    loose = [r["seed"] for r in rows if found is not None and r["value"] == found and not r["packed"]]
+    if loose:
+        out.append(f"at the value found, {found:g}, seed {', '.join(map(str, loose))} did not pack within "
+                   "stop.max_time: its phi is that of a bed still settling (raise stop.max_time)")
+    return out
