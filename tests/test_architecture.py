@@ -186,3 +186,24 @@ def test_no_field_augmented_assignment_in_the_stepping_code():
                     found.add((path.name, base.attr))
     assert found == FIELD_AUGMENTED_ASSIGNMENTS, (
         f"new: {sorted(found - FIELD_AUGMENTED_ASSIGNMENTS)}; gone: {sorted(FIELD_AUGMENTED_ASSIGNMENTS - found)}")
+
+
+def _source_words() -> dict[Path, str]:
+    return {p: p.read_text() for d in ("workbench", "fields", "tests", "bench") for p in (ROOT / d).rglob("*.py")}
+
+
+def test_every_definition_is_used():
+    """Every function, method and class in workbench/ and fields/ is named somewhere besides its own
+    definition (a caller, a registry, a test): nothing defined only to lie unused."""
+    sources = _source_words()
+    everything = "\n".join(sources.values())
+    unused = []
+    for path, text in sources.items():
+        if path.relative_to(ROOT).parts[0] not in ("workbench", "fields"):
+            continue
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and not node.name.startswith("__"):
+                if len(re.findall(rf"\b{re.escape(node.name)}\b", everything)) < 2:
+                    unused.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}")
+    assert not unused, f"defined and never named elsewhere: {unused}"
+

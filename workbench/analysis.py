@@ -1209,12 +1209,6 @@ def cheap_scalars(p: Packing, margin: float = DEFAULT_MARGIN, friction: float | 
             "fabric_anisotropy_se": net["fabric_window"]["anisotropy_se"], "contacts_source": c.source}
 
 
-def scalars_from_arrays(arrays: dict, friction: float | None = None, margin: float = DEFAULT_MARGIN,
-                        gravity=None) -> dict:
-    """`cheap_scalars` of final.npz's arrays (a dict, as `output.final_arrays` returns): for the run loop."""
-    return cheap_scalars(packing_from_arrays(arrays), margin, friction, gravity=gravity)
-
-
 def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEFAULT_MARGIN,
             bin_size: float | None = None, wall_bin: float | None = None,
             friction: float | None = None, rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:

@@ -51,10 +51,6 @@ class Bed:
         """2 sqrt(A / pi) per cluster, m."""
         return 2.0 * np.sqrt(self.cluster_area / math.pi)
 
-    def grain_outline(self, c: int) -> np.ndarray:
-        """Outline polygon (body frame, m) of cluster c."""
-        return self.outlines[self.cluster_group[c]] * self.outline_scale[c]
-
 
 def box_walls(p: Preset) -> np.ndarray:
     """Wall segments of the open-top box and any extra segments, (k, 2, 2), m."""

@@ -204,11 +204,6 @@ def clipped_polygon_areas(poly: np.ndarray, rects: np.ndarray, which: np.ndarray
     return _rect_areas(_runs(list(poly)), which, np.ones(len(rects)), np.zeros(len(rects)), rects)
 
 
-def _clip_polygon_area(poly: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> float:
-    """Area of a polygon (k, 2) clipped to the rectangle [x0, x1] x [y0, y1], m^2."""
-    return float(clipped_polygon_areas(np.asarray(poly)[None], np.array([[x0, y0, x1, y1]]))[0])
-
-
 def outline_reach(outlines: GrainOutlines) -> np.ndarray:
     """Each grain's farthest outline vertex from its centre, m (a bounding circle of the polygon)."""
     reach = np.array([float(np.max(np.hypot(q[:, 0], q[:, 1]))) for q in outlines.polygons])

@@ -407,10 +407,6 @@ class Run:
                 f"{energy}  phi = {row['packing_fraction']:.4f}  "
                 f"{rate:.0f} steps/s  {eta}")
 
-    @property
-    def out_dir(self) -> Path | None:
-        return self.out
-
     def begin(self) -> None:
         """The t = 0 measurement (defines E_k(0)) and the first frame."""
         self._on_measure()
