@@ -41,8 +41,8 @@ class StateFields:
         self.rot = ti.field(vec, n)        # (cos theta, sin theta), multi-element clusters only
         # explicit-step demand of the cluster's contacts (PHYSICS.md "Stability is per body"):
         self.lam_prev = ti.field(real, n)  # sum_k c_k / m_k of its dashpots in the last force pass, 1/s
-        self.ramp_prev = ti.field(real, n) # ... of its Coulomb ramps' slopes mu F_n / v_reg, 1/s
-        self.stab_damp = ti.field(real, n) # max since the last stability() call of lam + ramp, 1/s
+        self.ramp_prev = ti.field(real, n) # ... of its Coulomb ramps' slopes mu F_n / v_reg (implicit: its Lambda), 1/s
+        self.stab_damp = ti.field(real, n) # max since the last stability() call of lam (the ramps need none), 1/s
         self.stab_spring = ti.field(real, n)  # ... of sum_k k_k / m_k of its springs, 1/s^2
         self.mass = ti.field(real, n)      # kg
         self.inertia = ti.field(real, n)   # kg m^2
