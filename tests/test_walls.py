@@ -37,10 +37,10 @@ def floor(bend_degrees: float | None) -> list:
     return [[0.0, YF + rise, XJ, YF], [XJ, YF, W, YF + rise]]
 
 
-def disk_run(segments, x, y, vx=0.0, friction=0.0, tangential="coulomb"):
+def disk_run(segments, x, y, vx=0.0, friction=0.0, tangential="coulomb", stepping="auto"):
     tree = explicit_tree([[x, y]], velocities=[[vx, 0.0]], radius=R, gravity=(0.0, -G), walls=[],
                          young=Y, friction=friction, restitution=0.2, max_time=1.0,
-                         contact={"tangential": tangential})
+                         contact={"tangential": tangential}, engine={"stepping": stepping})
     tree["container"]["segments"] = segments
     run = make_run(tree)
     run.start()
@@ -118,6 +118,20 @@ def test_a_disk_sliding_across_a_joint_feels_no_bump(ti_cpu, bend):
     allowed = 2e-3 + v * abs(math.sin(th)) * (omega + c / MASS) / G
     worst = float(np.max(np.abs(np.array(forces) / (MASS * G * math.cos(th)) - 1.0)))
     assert worst < allowed, f"the wall's force strayed by {worst:.2%} of m g (allowed {allowed:.2%})"
+
+
+@pytest.mark.parametrize("stepping", ["threads", "launches"])
+def test_every_stepping_path_meets_a_joint_alike(ti_cpu, stepping):
+    """Sliding with friction across a slight crease: the threads' and the launches' (the GPU's)
+    passes give the serial one's state bit for bit."""
+    states = []
+    for path in ("serial", stepping):
+        run = disk_run(floor(0.3), XJ - 1e-3, YF + R + 1e-6, vx=0.05, friction=0.5, stepping=path)
+        run.world.step(3000)
+        states.append(run.world.state())
+    for k in ("cluster_position", "cluster_velocity", "cluster_omega"):
+        assert np.array_equal(states[0][k], states[1][k]), k
+    assert states[0]["cluster_position"][0, 0] > XJ, "it crossed the joint"
 
 
 def test_too_many_segments_at_one_point_is_a_preset_error(ti_cpu):
