@@ -95,14 +95,17 @@ def test_saa_stiffness_variant_ramps_young_geometrically(ti_cpu):
 
 
 # ------------------------------------------------------------------ ICA, from the run's files
-def steady_time(t, ratio, phi, energy_ratio, drift, window):
+def steady_time(t, ratio, phi, energy_ratio, drift, window, unbalanced=None, balance=None):
     """SPEC.md's steady criterion re-derived over measurements (t, E_k / E_ref, phi), oldest first:
     the first t_k at which E_k / E_ref < energy_ratio at every measurement from the newest one
-    at or before t_k - window up to t_k, and phi's range over them < drift; None if never."""
+    at or before t_k - window up to t_k, and phi's range over them < drift, and (the packed
+    criterion, `balance` the rows' unbalanced force) balance[k] < unbalanced; None if never."""
     t, ratio, phi = (np.asarray(a, dtype=float) for a in (t, ratio, phi))
     for k in range(len(t)):
         back = np.flatnonzero(t[:k + 1] <= t[k] - window + 1e-12)
-        if len(back) and np.all(ratio[back[-1]:k + 1] < energy_ratio) and np.ptp(phi[back[-1]:k + 1]) < drift:
+        balanced = unbalanced is None or balance[k] < unbalanced
+        if len(back) and np.all(ratio[back[-1]:k + 1] < energy_ratio) and np.ptp(phi[back[-1]:k + 1]) < drift \
+                and balanced:
             return float(t[k])
     return None
 
@@ -264,7 +267,10 @@ def test_packed_only_in_the_final_stage(tmp_path):
     # a timed release comes at the end of the chunk that reaches it, before that time's measurement
     assert s["release_time_s"] == pytest.approx(0.45, abs=f.col("dt").max()) and t[released][0] == s["release_time_s"]
     assert t[coated][-1] < s["release_time_s"]
-    want = steady_time(t[released], ratio[released], phi[released], **packed)
+    limit = f.config["stop"]["packed"]["unbalanced"]
+    assert limit is not None, "the packed criterion asks for force balance by default"
+    want = steady_time(t[released], ratio[released], phi[released], **packed, unbalanced=limit,
+                       balance=f.col("unbalanced_force")[released])
     assert s["packed"], "tiny_ica packs within stop.max_time = 1.2 s"
     assert s["time_to_packed_s"] > s["release_time_s"]
     assert s["time_to_packed_s"] == want, \
