@@ -9,21 +9,42 @@ from dataclasses import dataclass
 import numpy as np
 
 
+# The product's defaults where the preset leaves a key unset (workbench.run._engine_options
+# resolves every EngineOptions field; the preset's `validate --keys` text states these).
+SKIN_PER_RADIUS = 0.25   # neighbour.skin unset: the Verlet skin is this x the mean element radius
+SLOTS_MULTI = 96         # neighbour.max_per_element unset, some grain of several elements
+SLOTS_SINGLE = 32        # neighbour.max_per_element unset, every grain one element
+SERIAL_BELOW = 1000      # engine.serial_below unset, CPU: beds up to this many elements step serially
+
+
+def default_skin(element_radius) -> float:
+    """The Verlet skin of a bed whose preset leaves neighbour.skin unset, m."""
+    return SKIN_PER_RADIUS * float(np.mean(element_radius))
+
+
+def default_slots(multi_element: bool) -> int:
+    """Neighbour-list slots per element (full lists: both directions) where the preset leaves
+    neighbour.max_per_element unset; `multi_element`: some grain has several elements."""
+    return SLOTS_MULTI if multi_element else SLOTS_SINGLE
+
+
 @dataclass(frozen=True)
 class EngineOptions:
-    precision: str = "f64"             # "f64" or "f32": float type of every field
-    damping: str = "tsuji"             # "tsuji" (delta^1/4 damping) or "kuwabara_kono" (delta^1/2)
-    tangential: str = "coulomb"        # "coulomb" (regularised sliding) or "mindlin" (history spring)
-    clip_tensile: bool = False         # clip the normal force at zero
-    max_neighbours: int = 48           # neighbour-list slots per element (every neighbour, both ways)
-    skin: float = 1e-4                 # Verlet skin, m
-    slip_velocity: float = 1e-4        # Coulomb regularisation speed, m/s
-    max_contact_radius: float = 0.0    # largest element radius + coat the grid must serve, m
-    serial_below: int = 1000           # beds with at most this many elements step in one serial kernel
-                                       # per chunk (no launch overhead; one thread); larger beds step
-                                       # on every thread (CPU) or the GPU
-    stepping: str = "auto"             # "auto" (by serial_below and the backend), or force "serial",
-                                       # "threads" (CPU) or "launches" (tests and benchmarks)
+    """Every choice the engine is built with, all resolved by the run layer (no defaults here:
+    the product's are the preset's and the constants above)."""
+    precision: str             # "f64" or "f32": float type of every field
+    damping: str               # "tsuji" (delta^1/4 damping) or "kuwabara_kono" (delta^1/2)
+    tangential: str            # "coulomb" (regularised sliding) or "mindlin" (history spring)
+    clip_tensile: bool         # clip the normal force at zero
+    max_neighbours: int        # neighbour-list slots per element (every neighbour, both ways)
+    skin: float                # Verlet skin, m
+    slip_velocity: float       # Coulomb regularisation speed, m/s
+    max_contact_radius: float  # largest element radius + coat the grid must serve, m
+    serial_below: int          # beds with at most this many elements step in one serial kernel
+                               # per chunk (no launch overhead; one thread); larger beds step
+                               # on every thread (CPU) or the GPU
+    stepping: str              # "auto" (by serial_below and the backend), or force "serial",
+                               # "threads" (CPU) or "launches" (tests and benchmarks)
 
 
 @dataclass(frozen=True)

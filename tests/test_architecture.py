@@ -207,3 +207,30 @@ def test_every_definition_is_used():
                     unused.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}")
     assert not unused, f"defined and never named elsewhere: {unused}"
 
+
+
+def test_engine_options_carry_no_defaults_of_their_own():
+    """The preset and fields.options' neighbour and stepping defaults are the product's; the
+    engine's options are all resolved from them (run._engine_options), none defaulted again."""
+    import dataclasses as dc
+    from fields.options import EngineOptions
+    defaulted = [f.name for f in dc.fields(EngineOptions)
+                 if f.default is not dc.MISSING or f.default_factory is not dc.MISSING]
+    assert not defaulted, f"EngineOptions defaults {defaulted}, a second home beside the preset's"
+
+
+def test_neighbour_and_stepping_defaults_live_in_fields_options(ti_cpu, monkeypatch):
+    """A run's unset neighbour.skin, neighbour.max_per_element and engine.serial_below are
+    fields.options' SKIN_PER_RADIUS x mean radius, SLOTS_* and SERIAL_BELOW: changing the home
+    changes the run."""
+    from fields import options
+    from workbench.run import Run
+    monkeypatch.setattr(options, "SKIN_PER_RADIUS", 0.5)
+    monkeypatch.setattr(options, "SLOTS_SINGLE", 40)
+    monkeypatch.setattr(options, "SLOTS_MULTI", 120)
+    monkeypatch.setattr(options, "SERIAL_BELOW", 777)
+    for name, slots in (("tiny_disks.yaml", 40), ("tiny_ica.yaml", 120)):
+        run = Run(preset.load(ROOT / "presets" / name), None)
+        opts, r = run.world.opts, run.bed.topology.element_radius
+        assert opts.skin == 0.5 * float(np.mean(r)), name
+        assert (opts.max_neighbours, opts.serial_below) == (slots, 777), name

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fields import options
 from fields.world import EngineOptions, NeighbourOverflow, World
 
 from . import atomic, rundir
@@ -143,9 +144,8 @@ class Run:
 
     def _engine_options(self, coats: np.ndarray) -> EngineOptions:
         p, r = self.p, self.bed.topology.element_radius
-        skin = p.neighbour.skin if p.neighbour.skin is not None else 0.25 * float(np.mean(r))
-        multi = bool(np.any(self.bed.cluster_shape == 1))
-        slots = p.neighbour.max_per_element or (96 if multi else 32)   # full lists: both directions
+        skin = p.neighbour.skin if p.neighbour.skin is not None else options.default_skin(r)
+        slots = p.neighbour.max_per_element or options.default_slots(bool(np.any(self.bed.cluster_shape == 1)))
         return EngineOptions(precision=p.precision, damping=p.contact.damping,
                              tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
                              max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,
@@ -153,15 +153,15 @@ class Run:
                              serial_below=self._serial_below(), stepping=self._stepping())
 
     def _serial_below(self) -> int:
-        """engine.serial_below, or its default: on the CPU, beds up to 1000 elements step on
-        one thread (a threaded chunk pays for waking the pool's threads; measured on 2 threads,
-        mid-pour: 0.021 against 0.018 ms a step at 300 disks, 0.049 against 0.069 at 1000,
-        0.18 against 0.22 at 3000, bench/README.md); GPUs never."""
+        """engine.serial_below, or its default, fields.options.SERIAL_BELOW: on the CPU, beds up
+        to that many elements step on one thread (a threaded chunk pays for waking the pool's
+        threads; measured on 2 threads, mid-pour: 0.021 against 0.018 ms a step at 300 disks,
+        0.049 against 0.069 at 1000, 0.18 against 0.22 at 3000, bench/README.md); GPUs never."""
         if self.arch != "cpu":
             return 0
         if self.p.engine.serial_below is not None:
             return self.p.engine.serial_below
-        return 1000
+        return options.SERIAL_BELOW
 
     def _stepping(self) -> str:
         """engine.stepping, checked against the backend (persistent threads are a CPU path)."""
