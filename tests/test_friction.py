@@ -193,3 +193,21 @@ def test_coulomb_ramp_adds_nothing_to_the_step_demand(ti_cpu):
     c_n = 2.0 * math.sqrt(5.0 / 6.0) * abs(law.beta) * math.sqrt(2.0 * law.y_eff * m) * (R * delta) ** 0.25
     assert damp == pytest.approx(c_n / m, rel=1e-3), \
         f"damping demand {damp:.5g} 1/s, expected the normal dashpot's c_n / m = {c_n / m:.5g} 1/s"
+
+
+@pytest.mark.slow
+def test_a_coulomb_bed_far_beyond_the_explicit_ramp_packs_in_force_balance(ti_cpu):
+    """tiny_ica with coulomb (v_reg = 1e-4 m/s) at its rule's step, where dt x a body's sum of
+    ramp slopes c / m_t (Lambda) is ~80: it packs at rest in force balance (Yade's unbalanced
+    force, workbench.measure), the guard idle. With each contact answering only for its own
+    slope (z = dt c / m_t) the ramps of one body over-correct it together: the bed chattered
+    (unbalanced force 0.18 at 1.2 s) and never packed."""
+    from workbench.run import Run
+    from workbench import preset
+    run = Run(preset.load("presets/tiny_ica.yaml", ["contact.tangential=coulomb"]), None)
+    s = run.run()
+    lam_dt = s["timestep"]["dt"] * float(np.max(run.world.ramp_prev.to_numpy()))
+    assert lam_dt > 10.0, f"the bed must be far beyond an explicit ramp's step: dt x Lambda = {lam_dt:.3g}"
+    assert s["packed"], f"not packed by {s['sim_time_s']:.2f} s (unbalanced force {s['unbalanced_force']:.3g})"
+    assert s["unbalanced_force"] < 0.03, f"unbalanced force {s['unbalanced_force']:.3g}, expected < 0.03"
+    assert s["guarded_contact_steps"] == 0
