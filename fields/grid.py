@@ -35,6 +35,7 @@ unconditionally and they cost one flag read per element when nothing moved.
 
 import math
 
+import numpy as np
 import taichi as ti
 
 from .geometry import both
@@ -67,30 +68,31 @@ def joint_partners(walls) -> list:
     """For each segment of `walls` ((k, 2, 2), m) and each of its ends: the (segment, its end,
     smooth) that share that end point, in segment order. ValueError where more than
     JOINT_SLOTS + 1 segments meet at one point."""
-    import numpy as np
     walls = np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2)
+    k = len(walls)
     seg = walls[:, 1] - walls[:, 0]
     length = np.hypot(seg[:, 0], seg[:, 1])
-    tol = JOINT_TOLERANCE * float(np.max(length)) if len(walls) else 0.0
+    tol = JOINT_TOLERANCE * float(np.max(length)) if k else 0.0
     cos_smooth = math.cos(math.radians(JOINT_SMOOTH_DEGREES))
-    out = []
-    for w in range(len(walls)):
-        ends = []
+    ends = walls.reshape(-1, 2)                                    # end e of segment w at row 2 w + e
+    away = np.stack([seg, -seg], axis=1).reshape(-1, 2) / np.repeat(length, 2)[:, None]  # leaving it
+    cell = max(tol, 1e-300)
+    buckets: dict = {}                                             # end points by cells of the tolerance
+    for a, key in enumerate(map(tuple, np.floor(ends / cell).astype(np.int64))):
+        buckets.setdefault(key, []).append(a)
+    out = [[[], []] for _ in range(k)]
+    for a, (cx, cy) in enumerate(np.floor(ends / cell).astype(np.int64)):
+        near = sorted(b for dx in (-1, 0, 1) for dy in (-1, 0, 1) for b in buckets.get((cx + dx, cy + dy), ()))
+        for b in near:
+            if b // 2 != a // 2 and math.hypot(*(ends[b] - ends[a])) <= tol:
+                # straight on: the two ways out of the joint point opposite ways
+                out[a // 2][a % 2].append((b // 2, b % 2, bool(np.dot(away[a], away[b]) <= -cos_smooth)))
+    for w in range(k):
         for e in (0, 1):
-            here = []
-            away = (seg[w] if e == 0 else -seg[w]) / length[w]   # leaving the joint along w
-            for q in range(len(walls)):
-                for f in (0, 1):
-                    if q != w and np.hypot(*(walls[q, f] - walls[w, e])) <= tol:
-                        along = (seg[q] if f == 0 else -seg[q]) / length[q]
-                        # straight on: the two ways out of the joint point opposite ways
-                        here.append((q, f, bool(np.dot(away, along) <= -cos_smooth)))
-            if len(here) > JOINT_SLOTS:
+            if len(out[w][e]) > JOINT_SLOTS:
                 x, y = walls[w, e]
-                raise ValueError(f"{len(here) + 1} wall segments meet at ({x:.6g}, {y:.6g}) m; "
+                raise ValueError(f"{len(out[w][e]) + 1} wall segments meet at ({x:.6g}, {y:.6g}) m; "
                                  f"at most {JOINT_SLOTS + 1} may share an end point")
-            ends.append(here)
-        out.append(ends)
     return out
 
 
@@ -144,7 +146,6 @@ class NeighbourGrid:
 
     def load_joints(self, walls) -> None:
         """The walls' joints (joint_partners) into wall_joint; before the first kernel compiles."""
-        import numpy as np
         codes = np.zeros((max(self.n_walls, 1), 2 * JOINT_SLOTS), dtype=np.int32)
         for w, ends in enumerate(joint_partners(walls) if self.n_walls else ()):
             for e, here in enumerate(ends):
