@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import physics
+from . import finalnpz, physics
 from .measure import GrainOutlines, areas_in_rectangles, outline_reach, unique_rows
 from .shapes import outline_polygon, union_integrals
 
@@ -54,10 +54,6 @@ MECHANICAL_CONTACTS = 3   # fewer than this (d + 1 in 2-D): excluded from the me
 LOAD_FLOOR = 1e-6         # a contact whose normal force is below this fraction of the mean carries no load
 VERTICAL_TOLERANCE = 1e-6  # rad: a lone contact this close to straight beneath a grain bears its weight
 AREA_TOLERANCE = 1e-9     # relative: a grain's recorded area is its target's or its union's to this
-
-REQUIRED = ("cluster_position", "cluster_angle", "cluster_shape", "cluster_semi_axes", "cluster_area",
-            "cluster_start", "cluster_end", "element_position", "element_radius", "element_cluster",
-            "element_offset")
 
 
 # ------------------------------------------------------------------ the packing
@@ -115,7 +111,11 @@ class Packing:
         return self.element_radius + self.element_coat
 
 
-def _array(arrays: dict, key: str, dtype, shape_tail: tuple, n: int | None = None) -> np.ndarray:
+def _array(arrays: dict, key: str, n: int | None = None) -> np.ndarray:
+    """final.npz's array `key` as its layout says (finalnpz: the shape after the first axis;
+    int64 for the integer keys, else float64), `n` long where given."""
+    dtype = np.int64 if key in finalnpz.INTEGER_KEYS else np.float64
+    shape_tail = finalnpz.WRITTEN_LAYOUT[key][1:]
     a = np.asarray(arrays[key], dtype=dtype)
     if a.shape[1:] != shape_tail or (n is not None and len(a) != n):
         want = ("n" if n is None else str(n),) + tuple(str(s) for s in shape_tail)
@@ -129,28 +129,29 @@ def packing_from_arrays(arrays: dict) -> Packing:
     Raises ValueError naming the missing or mis-shaped array, or the grain whose
     recorded area is neither its target shape's nor its elements' union's.
     """
-    missing = [k for k in REQUIRED if k not in arrays]
+    missing = finalnpz.missing_keys(arrays, finalnpz.GEOMETRY_KEYS)
     if missing:
         raise ValueError(f"final.npz lacks {', '.join(missing)}: not a packing written by the workbench")
-    pos = _array(arrays, "cluster_position", np.float64, (2,))
+    pos = _array(arrays, "cluster_position")
     n = len(pos)
-    angle = _array(arrays, "cluster_angle", np.float64, (), n)
-    shape = _array(arrays, "cluster_shape", np.int64, (), n)
-    axes = _array(arrays, "cluster_semi_axes", np.float64, (2,), n)
-    area = _array(arrays, "cluster_area", np.float64, (), n)
-    start = _array(arrays, "cluster_start", np.int64, (), n)
-    end = _array(arrays, "cluster_end", np.int64, (), n)
-    epos = _array(arrays, "element_position", np.float64, (2,))
+    angle = _array(arrays, "cluster_angle", n)
+    shape = _array(arrays, "cluster_shape", n)
+    axes = _array(arrays, "cluster_semi_axes", n)
+    area = _array(arrays, "cluster_area", n)
+    start = _array(arrays, "cluster_start", n)
+    end = _array(arrays, "cluster_end", n)
+    epos = _array(arrays, "element_position")
     m = len(epos)
-    radius = _array(arrays, "element_radius", np.float64, (), m)
-    ecl = _array(arrays, "element_cluster", np.int64, (), m)
-    offset = _array(arrays, "element_offset", np.float64, (2,), m)
-    coat = _array(arrays, "element_coat", np.float64, (), m) if "element_coat" in arrays else np.zeros(m)
-    mass = _array(arrays, "cluster_mass", np.float64, (), n) if "cluster_mass" in arrays else None
+    radius = _array(arrays, "element_radius", m)
+    ecl = _array(arrays, "element_cluster", m)
+    offset = _array(arrays, "element_offset", m)
+    coat = _array(arrays, "element_coat", m) if "element_coat" in arrays else np.zeros(m)
+    mass = _array(arrays, "cluster_mass", n) if "cluster_mass" in arrays else None
     if np.any(end <= start) or (n and (start[0] != 0 or end[-1] != m or np.any(start[1:] != end[:-1]))):
         raise ValueError("final.npz: cluster_start/cluster_end are not contiguous half-open element ranges")
-    if not set(np.unique(shape).tolist()) <= {0, 1}:
-        raise ValueError(f"final.npz: cluster_shape holds {sorted(set(shape.tolist()))}; allowed: 0 (disk), 1 (ellipse)")
+    if not set(np.unique(shape).tolist()) <= set(range(len(finalnpz.SHAPE_NAMES))):
+        allowed = ", ".join(f"{code} ({name})" for code, name in enumerate(finalnpz.SHAPE_NAMES))
+        raise ValueError(f"final.npz: cluster_shape holds {sorted(set(shape.tolist()))}; allowed: {allowed}")
     if np.any(area <= 0) or np.any(radius <= 0):
         raise ValueError("final.npz: every grain area and element radius must be positive")
     walls = np.asarray(arrays["walls"], dtype=np.float64).reshape(-1, 2, 2) if "walls" in arrays \
@@ -170,9 +171,9 @@ def packing_from_arrays(arrays: dict) -> Packing:
             raise ValueError(f"final.npz: contact_pairs row {int(np.argmax(bad))} = {pairs[np.argmax(bad)].tolist()} "
                              f"is not (i, j) with i < j < {m} or (i, -1 - w) with w < {len(walls)}")
         if "contact_force" in arrays:
-            force = _array(arrays, "contact_force", np.float64, (2,), k)
+            force = _array(arrays, "contact_force", k)
         if "contact_point" in arrays:
-            point = _array(arrays, "contact_point", np.float64, (2,), k)
+            point = _array(arrays, "contact_point", k)
     return Packing(pos, angle, shape, axes, area, mass, start, end, epos, radius, coat, ecl, offset,
                    walls, container, outlines, models, pairs, force, point)
 

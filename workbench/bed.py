@@ -14,6 +14,7 @@ import numpy as np
 
 from fields.world import Topology
 
+from . import finalnpz
 from .distributions import SizeDistribution, fixed_or_uniform, from_mapping, realised
 from .errors import PresetError
 from .preset import Grains, Preset
@@ -296,7 +297,12 @@ def _final_file(g: Grains, i: int, p: Preset, finals: dict | None = None) -> dic
         except (OSError, ValueError) as exc:
             raise PresetError(p.source, f"grains[{i}].from_run", g.from_run,
                               f"cannot read a run's final.npz there ({exc.__class__.__name__})") from None
-    sel = data.get("cluster_group", np.zeros(len(data["cluster_position"]), dtype=int)) == g.from_group
+    missing = finalnpz.missing_keys(data)
+    if missing:
+        raise PresetError(p.source, f"grains[{i}].from_run", g.from_run,
+                          f"{path} is not a run's final.npz: it lacks {', '.join(missing)}")
+    (group_key,) = finalnpz.GROUP_LAYOUT      # optional: without it, every grain is in group 0
+    sel = data.get(group_key, np.zeros(len(data["cluster_position"]), dtype=int)) == g.from_group
     if not np.any(sel):
         raise PresetError(p.source, f"grains[{i}].from_group", g.from_group, f"{path} has no grains in that group")
     n_el = (data["cluster_end"] - data["cluster_start"])[sel]

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import yaml
 
-from . import atomic
+from . import atomic, finalnpz
 from .preset import Preset, to_tree
 
 if TYPE_CHECKING:   # annotations only: the bed imports the engine (Taichi); the writers need neither
@@ -66,8 +66,9 @@ def write_config(path: Path, preset: Preset) -> None:
 def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tuple | None = None) -> dict:
     """Everything needed to reload the packing, export or analyse it (final.npz's arrays).
 
+    The keys and their order are workbench.finalnpz's layout (WRITTEN_LAYOUT with contacts).
     contacts: (pairs, forces, points) of World.contact_forces(), stored as contact_pairs,
-    contact_force and contact_point (workbench.exports.final.CONTACT_LAYOUT).
+    contact_force and contact_point (finalnpz.CONTACT_LAYOUT).
     """
     topo = bed.topology
     ang = state["cluster_angle"]
@@ -75,7 +76,7 @@ def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tupl
     rel = state["element_position"] - state["cluster_position"][e_cl]
     om = state["cluster_omega"][e_cl]
     element_velocity = state["cluster_velocity"][e_cl] + om[:, None] * np.stack([-rel[:, 1], rel[:, 0]], axis=1)
-    return {
+    values = {
         "cluster_position": state["cluster_position"], "cluster_angle": ang,
         "cluster_velocity": state["cluster_velocity"], "cluster_omega": state["cluster_omega"],
         "cluster_mass": topo.cluster_mass, "cluster_inertia": topo.cluster_inertia,
@@ -88,9 +89,14 @@ def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tupl
         "container": np.array(bed.container, dtype=np.float64), "walls": bed.walls,
         "t": np.float64(t), "density": np.float64(preset.material.density),
         "mass_model": np.array(preset.material.mass_model), "thickness": np.float64(preset.material.thickness),
-    } | ({} if contacts is None else {"contact_pairs": np.asarray(contacts[0], dtype=np.int64).reshape(-1, 2),
-                                     "contact_force": np.asarray(contacts[1], dtype=np.float64).reshape(-1, 2),
-                                     "contact_point": np.asarray(contacts[2], dtype=np.float64).reshape(-1, 2)})
+    }
+    layout = finalnpz.FINAL_LAYOUT | finalnpz.GROUP_LAYOUT
+    if contacts is not None:
+        layout = finalnpz.WRITTEN_LAYOUT
+        for key, value in zip(finalnpz.CONTACT_LAYOUT, contacts):
+            dtype = np.int64 if key in finalnpz.INTEGER_KEYS else np.float64
+            values[key] = np.asarray(value, dtype=dtype).reshape(-1, *finalnpz.CONTACT_LAYOUT[key][1:])
+    return {key: values[key] for key in layout}
 
 
 def write_final(path: Path, arrays: dict) -> None:

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .final import SHAPE_NAMES
+from workbench.finalnpz import SHAPE_NAMES
+
 from .text import lines
 
 CLUSTER_COLUMNS = ("id", "shape", "x", "y", "angle", "vx", "vy", "omega", "mass",

@@ -1,6 +1,5 @@
-"""A run's final packing, ``final.npz``: its layout, and reading it with every array checked.
-
-The writers (workbench.rundir) make it; every exporter and the analysis read it
+"""Reading a run's final packing, ``final.npz``, with every array checked against its layout
+(workbench.finalnpz, the one its writer, workbench.rundir, follows); every exporter reads it
 through :func:`load_final`.
 """
 from __future__ import annotations
@@ -11,26 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from workbench.errors import WorkbenchError
-
-SHAPE_NAMES = ("disk", "ellipse")          # index = the cluster_shape code
-MASS_MODELS = ("spheres", "lamina")
-
-# final.npz contents: key -> expected shape, "n" clusters, "m" elements, "k" walls.
-FINAL_LAYOUT: dict[str, tuple] = {
-    "cluster_position": ("n", 2), "cluster_angle": ("n",), "cluster_velocity": ("n", 2),
-    "cluster_omega": ("n",), "cluster_mass": ("n",), "cluster_inertia": ("n",),
-    "cluster_shape": ("n",), "cluster_semi_axes": ("n", 2), "cluster_area": ("n",),
-    "cluster_start": ("n",), "cluster_end": ("n",),
-    "element_position": ("m", 2), "element_radius": ("m",), "element_cluster": ("m",),
-    "element_offset": ("m", 2), "element_coat": ("m",), "element_velocity": ("m", 2),
-    "container": (2,), "walls": ("k", 2, 2),
-    "t": (), "density": (), "mass_model": (), "thickness": (),
-}
-# Optional: the contacts at the end and their forces ("c" contacts), written by runs since
-# the analysis (workbench.analysis) came; older runs lack them. contact_pairs holds element
-# pairs (i, j), i < j, or (i, -1 - w) for wall w; contact_force the force on i, N; contact_point, m.
-CONTACT_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 2), "contact_point": ("c", 2)}
-INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "element_cluster", "contact_pairs")
+from workbench.finalnpz import (CONTACT_LAYOUT, FINAL_LAYOUT, GROUP_LAYOUT, INTEGER_KEYS, MASS_MODELS,
+                                SHAPE_NAMES, STRING_KEYS, WRITTEN_LAYOUT)
 
 
 class ExportError(WorkbenchError, ValueError):
@@ -44,8 +25,8 @@ class ExportError(WorkbenchError, ValueError):
 def load_final(path: str | Path) -> dict:
     """Read and check a run's ``final.npz``.
 
-    Returns a dict with every key of :data:`FINAL_LAYOUT` (and of :data:`CONTACT_LAYOUT`
-    when the run wrote them): NumPy arrays (SI units; the
+    Returns a dict with every key of finalnpz.FINAL_LAYOUT (and of GROUP_LAYOUT and
+    CONTACT_LAYOUT when the run wrote them), in the layout's order: NumPy arrays (SI units; the
     integer keys as int64) and, for the 0-d entries, Python scalars (``t``,
     ``density``, ``thickness`` as float, ``mass_model`` as str).  Raises
     :class:`ExportError` naming the file when it is missing or unreadable, lacks a
@@ -60,7 +41,7 @@ def load_final(path: str | Path) -> dict:
     if contacts and len(contacts) != len(CONTACT_LAYOUT):
         raise ExportError(f"{path}: has {', '.join(contacts)} but not all of {', '.join(CONTACT_LAYOUT)}")
     _check_shapes(raw, path)
-    final = {key: raw[key] for key in [*FINAL_LAYOUT, *contacts]}
+    final = {key: raw[key] for key in WRITTEN_LAYOUT if key in raw}
     for key in INTEGER_KEYS:
         if key in final:
             final[key] = final[key].astype(np.int64)
@@ -94,12 +75,12 @@ def _check_shapes(raw: dict, path: Path) -> None:
     sizes = {dim: np.shape(raw[key])[0] if np.ndim(raw[key]) else -1 for dim, key in dims if key in raw}
     if sizes["n"] < 1:
         raise ExportError(f"{path}: the packing holds no grains (cluster_position is empty)")
-    layout_of = {**FINAL_LAYOUT, **{k: v for k, v in CONTACT_LAYOUT.items() if k in raw}}
+    layout_of = {**FINAL_LAYOUT, **{k: v for k, v in (GROUP_LAYOUT | CONTACT_LAYOUT).items() if k in raw}}
     for key, layout in layout_of.items():
         expected = tuple(sizes.get(dim, dim) for dim in layout)
         if raw[key].shape != expected:
             raise ExportError(f"{path}: {key} has shape {raw[key].shape}, expected {expected}")
-        kind = (np.integer if key in INTEGER_KEYS else np.str_ if key == "mass_model"
+        kind = (np.integer if key in INTEGER_KEYS else np.str_ if key in STRING_KEYS
                 else np.number)
         if not np.issubdtype(raw[key].dtype, kind):
             raise ExportError(f"{path}: {key} has dtype {raw[key].dtype}, expected "

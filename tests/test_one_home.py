@@ -1,0 +1,69 @@
+"""Each value has one home: final.npz's layout is the one its writer and every reader use.
+
+No Taichi needed: beds are built in NumPy and the arrays written and read back.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench import finalnpz, preset, rundir
+from workbench.bed import build_bed
+from workbench.errors import PresetError
+from workbench.exports import load_final
+
+ROOT = Path(__file__).parents[1]
+
+
+def _written(tmp_path: Path, name: str = "tiny_ica.yaml") -> tuple[dict, Path]:
+    """final.npz of a preset's bed as built (at rest, two engine contacts), written and its path."""
+    p = preset.load(ROOT / "presets" / name)
+    bed = build_bed(p)
+    topo = bed.topology
+    c, s = np.cos(bed.angle[topo.element_cluster]), np.sin(bed.angle[topo.element_cluster])
+    off = topo.element_offset
+    state = {"cluster_position": bed.position, "cluster_angle": bed.angle, "cluster_velocity": bed.velocity,
+             "cluster_omega": bed.omega, "element_coat": np.zeros(bed.n_elements),
+             "element_position": bed.position[topo.element_cluster]
+             + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], axis=1)}
+    contacts = ([[0, 1], [2, -1]], [[1.0, 2.0], [0.0, -3.0]], [[0.1, 0.2], [0.3, 0.0]])
+    arrays = rundir.final_arrays(bed, state, 0.5, p, contacts)
+    path = tmp_path / "final.npz"
+    rundir.write_final(path, arrays)
+    return arrays, path
+
+
+def test_a_run_writes_exactly_the_layout_and_load_final_reads_all_of_it(tmp_path):
+    arrays, path = _written(tmp_path)
+    assert list(arrays) == list(finalnpz.WRITTEN_LAYOUT), "the writer's keys, in the layout's order"
+    dims = {"n": len(arrays["cluster_position"]), "m": len(arrays["element_position"]),
+            "k": len(arrays["walls"]), "c": 2}
+    for key, layout in finalnpz.WRITTEN_LAYOUT.items():
+        assert np.shape(arrays[key]) == tuple(dims.get(d, d) for d in layout), key
+        kind = np.integer if key in finalnpz.INTEGER_KEYS else np.str_ if key in finalnpz.STRING_KEYS \
+            else np.floating
+        assert np.issubdtype(np.asarray(arrays[key]).dtype, kind), (key, np.asarray(arrays[key]).dtype)
+    loaded = load_final(path)
+    assert list(loaded) == list(finalnpz.WRITTEN_LAYOUT), "load_final returns every array the run wrote"
+    for key in finalnpz.WRITTEN_LAYOUT:
+        assert np.array_equal(loaded[key], arrays[key]), key
+
+
+def test_a_file_group_from_a_final_npz_lacking_an_array_is_one_preset_error(tmp_path):
+    arrays, path = _written(tmp_path, "tiny_disks.yaml")
+    del arrays["cluster_semi_axes"]
+    np.savez(path, **arrays)
+    p = preset.from_tree({"grains": [{"placement": "file", "from_run": str(tmp_path)}]})
+    with pytest.raises(PresetError) as info:
+        build_bed(p)
+    msg = str(info.value)
+    assert "grains[0].from_run" in msg and "cluster_semi_axes" in msg and "\n" not in msg, msg
+
+
+def test_a_file_group_reloads_the_written_bed_exactly(tmp_path):
+    arrays, _ = _written(tmp_path, "tiny_disks.yaml")
+    bed = build_bed(preset.from_tree({"grains": [{"placement": "file", "from_run": str(tmp_path)}]}))
+    assert np.array_equal(bed.position, arrays["cluster_position"])
+    assert np.array_equal(bed.topology.element_radius, arrays["element_radius"])

@@ -1,0 +1,43 @@
+"""final.npz, a run's final packing: the name, shape and kind of every array it holds.
+
+The one statement of the file's layout, read by its writer (workbench.rundir.final_arrays)
+and its readers (workbench.exports.final.load_final, workbench.analysis.packing_from_arrays,
+workbench.bed's `placement: file`). Plain Python: nothing to import.
+"""
+from __future__ import annotations
+
+SHAPE_NAMES = ("disk", "ellipse")          # index = the cluster_shape code
+MASS_MODELS = ("spheres", "lamina")
+
+# Every final.npz holds these: key -> shape, "n" clusters, "m" elements, "k" walls; SI units.
+FINAL_LAYOUT: dict[str, tuple] = {
+    "cluster_position": ("n", 2), "cluster_angle": ("n",), "cluster_velocity": ("n", 2),
+    "cluster_omega": ("n",), "cluster_mass": ("n",), "cluster_inertia": ("n",),
+    "cluster_shape": ("n",), "cluster_semi_axes": ("n", 2), "cluster_area": ("n",),
+    "cluster_start": ("n",), "cluster_end": ("n",),
+    "element_position": ("m", 2), "element_radius": ("m",), "element_cluster": ("m",),
+    "element_offset": ("m", 2), "element_coat": ("m",), "element_velocity": ("m", 2),
+    "container": (2,), "walls": ("k", 2, 2),
+    "t": (), "density": (), "mass_model": (), "thickness": (),
+}
+# Written by the workbench, optional to readers: each grain's preset group (a reader without
+# it takes every grain for group 0).
+GROUP_LAYOUT: dict[str, tuple] = {"cluster_group": ("n",)}
+# Written by the workbench, optional to readers, all three or none: the contacts at the end
+# ("c" contacts). contact_pairs holds element pairs (i, j), i < j, or (i, -1 - w) for wall w;
+# contact_force the force on i, N; contact_point, m.
+CONTACT_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 2), "contact_point": ("c", 2)}
+WRITTEN_LAYOUT: dict[str, tuple] = FINAL_LAYOUT | GROUP_LAYOUT | CONTACT_LAYOUT   # what a run writes
+INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "cluster_group", "element_cluster",
+                "contact_pairs")
+STRING_KEYS = ("mass_model",)
+# What a packing's geometry is rebuilt from (workbench.analysis): the rest it can do without.
+GEOMETRY_KEYS = ("cluster_position", "cluster_angle", "cluster_shape", "cluster_semi_axes", "cluster_area",
+                 "cluster_start", "cluster_end", "element_position", "element_radius", "element_cluster",
+                 "element_offset")
+
+
+def missing_keys(arrays, keys=FINAL_LAYOUT) -> list[str]:
+    """The keys of `keys` that `arrays` (a dict or an open NpzFile) lacks, in layout order."""
+    present = set(arrays.files if hasattr(arrays, "files") else arrays)
+    return [k for k in keys if k not in present]
