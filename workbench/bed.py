@@ -31,7 +31,7 @@ class Bed:
     velocity: np.ndarray          # (n, 2) m/s
     omega: np.ndarray             # (n,) rad/s
     cluster_group: np.ndarray     # (n,) grain group index
-    cluster_shape: np.ndarray     # (n,) 0 disk, 1 ellipse
+    cluster_shape: np.ndarray     # (n,) index into finalnpz.SHAPE_NAMES: 0 disk, 1 ellipse
     cluster_semi_axes: np.ndarray # (n, 2) [a, b] (disks: [r, r]), m
     cluster_area: np.ndarray      # (n,) area counted by the packing fraction, m^2
     outlines: list                # per group: (k, 2) outline polygon of unit scale (body frame)
@@ -313,10 +313,11 @@ def _final_file(g: Grains, i: int, p: Preset, finals: dict | None = None) -> dic
 
 def _file_shapes(g: Grains, i: int, p: Preset, f: dict) -> list[GrainShape]:
     mat = p.material
-    kinds = set(f["shape"].tolist())
-    if kinds == {0}:
+    names = dict(enumerate(finalnpz.SHAPE_NAMES))
+    kinds = {names.get(code) for code in f["shape"].tolist()}
+    if kinds == {"disk"}:
         return [make_disk(float(r), mat.density, mat.mass_model, mat.thickness) for r in f["semi_axes"][:, 0]]
-    if kinds == {1} and len({(a, b, n) for (a, b), n in zip(f["semi_axes"].tolist(), f["elements"].tolist())}) == 1:
+    if kinds == {"ellipse"} and len({(a, b, n) for (a, b), n in zip(f["semi_axes"].tolist(), f["elements"].tolist())}) == 1:
         (a, b), n = f["semi_axes"][0], int(f["elements"][0])
         return [make_ellipse(float(a), float(b), n, mat.density, mat.mass_model, g.shape_model, mat.thickness)] * len(f["shape"])
     raise PresetError(p.source, f"grains[{i}].from_group", g.from_group,
@@ -412,7 +413,7 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
         topology=topo, position=np.concatenate(pos_l), angle=np.concatenate(ang_l),
         velocity=np.concatenate(vel_l), omega=np.concatenate(om_l),
         cluster_group=np.concatenate(grp_l),
-        cluster_shape=np.array([0 if s.kind == "disk" else 1 for s in shapes_all]),
+        cluster_shape=np.array([finalnpz.SHAPE_NAMES.index(s.kind) for s in shapes_all]),
         cluster_semi_axes=np.array([[s.a, s.b] for s in shapes_all]),
         cluster_area=np.array([s.area for s in shapes_all]),
         outlines=outlines, outline_scale=np.concatenate(scales),
