@@ -4,6 +4,7 @@ No Taichi needed: beds are built in NumPy and the arrays written and read back.
 """
 from __future__ import annotations
 
+import ast
 from pathlib import Path
 
 import numpy as np
@@ -67,3 +68,25 @@ def test_a_file_group_reloads_the_written_bed_exactly(tmp_path):
     bed = build_bed(preset.from_tree({"grains": [{"placement": "file", "from_run": str(tmp_path)}]}))
     assert np.array_equal(bed.position, arrays["cluster_position"])
     assert np.array_equal(bed.topology.element_radius, arrays["element_radius"])
+
+
+def _literal_margin_defaults(tree: ast.AST) -> list[int]:
+    """Lines where a `margin` parameter or a `--margin` flag has a number for its default."""
+    lines = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.Lambda)):
+            a = node.args
+            pairs = list(zip(a.args[len(a.args) - len(a.defaults):], a.defaults)) + list(zip(a.kwonlyargs, a.kw_defaults))
+            lines += [d.lineno for arg, d in pairs if arg.arg == "margin" and isinstance(d, ast.Constant)]
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "add_argument" and node.args \
+                and isinstance(node.args[0], ast.Constant) and node.args[0].value == "--margin":
+            lines += [k.value.lineno for k in node.keywords if k.arg == "default" and isinstance(k.value, ast.Constant)]
+    return lines
+
+
+def test_the_default_window_margin_is_written_once():
+    """analysis.DEFAULT_MARGIN is the default window's margin in grain sizes: no function's
+    `margin` parameter and no `--margin` flag writes the number again."""
+    offenders = [f"{path.relative_to(ROOT)}:{line}" for path in sorted((ROOT / "workbench").rglob("*.py"))
+                 for line in _literal_margin_defaults(ast.parse(path.read_text()))]
+    assert not offenders, f"a margin default written beside analysis.DEFAULT_MARGIN: {offenders}"

@@ -15,6 +15,7 @@ import numpy as np
 from fields.world import Topology
 
 from . import finalnpz
+from .analysis import DEFAULT_MARGIN
 from .distributions import SizeDistribution, fixed_or_uniform, from_mapping, realised
 from .errors import PresetError
 from .preset import Grains, Preset
@@ -474,7 +475,7 @@ def _region(p: Preset, y_base: float, shapes) -> Preset:
     return dataclasses.replace(p, container=dataclasses.replace(p.container, height=top))
 
 
-def auto_window(bed: Bed, depth: float, margin: float = 2.0) -> tuple[float, float, float, float]:
+def auto_window(bed: Bed, depth: float, margin: float = DEFAULT_MARGIN) -> tuple[float, float, float, float]:
     """The window before the bed has settled, m: the largest rectangle `margin` grain sizes clear of
     the side walls, the floor and the expected free surface of a bed of depth D.
 

@@ -144,6 +144,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .analysis import DEFAULT_MARGIN
     from .exports import FORMATS
     ap = argparse.ArgumentParser(prog="workbench", description="Dense granular packings by ICA and SAA on a Taichi DEM.")
     ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
@@ -240,7 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="the structure of a finished bed: profiles, orientation, contact network")
     an.add_argument("run_dir", help="a run folder (final.npz, or else checkpoint.npz); with --all, a folder of runs")
     an.add_argument("--all", action="store_true", help="every run folder under RUN_DIR (a compare or batch folder)")
-    an.add_argument("--margin", type=float, default=2.0,
+    an.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
                     help="the window's clearance from walls and free surface, grain sizes (default %(default)s)")
     an.add_argument("--bin-size", type=float, default=None, help="height-profile bins, m (default one grain size)")
     an.add_argument("--no-plots", action="store_true", help="write analysis.json and profiles.csv only (no PNGs)")
