@@ -73,9 +73,12 @@ class ICA(Protocol):
         return c.bed_depth if c.bed_depth is not None else area / (self.p.container.width * c.expected_packing)
 
     def coat_ratio(self, depth: float) -> float:
-        """d_c / r for the coated stage's Young's modulus (ICA paper Eq. (6)-(7), corrected)."""
+        """d_c / r = coat_factor x delta_max / r for the coated stage's Young's modulus (ICA paper
+        Eq. (6)-(7), corrected): delta_max is linear in r, so this one ratio sizes every element's
+        coat, ratio x r (the elements of one ellipse differ, Section 5)."""
         m, c = self.p.material, self.params
-        return float(physics.coat_thickness([1.0], c.coat_factor, m.density, depth, self.g, c.young, m.poisson)[0])
+        overlap_per_radius = physics.column_overlap(1.0, m.density, depth, self.g, c.young, m.poisson)  # 1 m: delta / r
+        return c.coat_factor * overlap_per_radius
 
     def _release_end(self) -> End:
         c = self.params
