@@ -90,3 +90,21 @@ def test_the_default_window_margin_is_written_once():
     offenders = [f"{path.relative_to(ROOT)}:{line}" for path in sorted((ROOT / "workbench").rglob("*.py"))
                  for line in _literal_margin_defaults(ast.parse(path.read_text()))]
     assert not offenders, f"a margin default written beside analysis.DEFAULT_MARGIN: {offenders}"
+
+
+@pytest.mark.parametrize("young", [6.5e6, 6.5e8])
+def test_ica_coats_are_coat_factor_times_the_analytic_column_overlap_per_radius(young):
+    """d_c / r = coat_factor x delta_max / r with ICA Eq. (6)-(7) corrected (PHYSICS.md): Hertz
+    between like disks, R* = r/2, under F = 2/3 pi r^2 rho D g, gives delta / r =
+    (3 sqrt 2 (2/3) pi rho D g / (4 Y*))^(2/3), Y* = Y / (2 (1 - nu^2)), the same for every r;
+    the full coat of each element is that ratio x its radius."""
+    from workbench import protocols
+    p = preset.load(ROOT / "presets" / "tiny_ica.yaml", [f"protocol.ica.young={young}"])
+    proto = protocols.make_protocol(p)
+    bed = build_bed(p, proto.clearance_ratio)
+    proto.prepare(bed)
+    m, g = p.material, float(np.hypot(*p.gravity))
+    y_eff = young / (2.0 * (1.0 - m.poisson ** 2))
+    per_radius = (3.0 * np.sqrt(2.0) * (2.0 / 3.0) * np.pi * m.density * proto.depth * g / (4.0 * y_eff)) ** (2.0 / 3.0)
+    assert proto.ratio == pytest.approx(p.protocol.ica.coat_factor * per_radius, rel=1e-12)
+    assert np.allclose(proto.full_coat, proto.ratio * bed.topology.element_radius, rtol=1e-15, atol=0)
