@@ -153,25 +153,26 @@ def _creep(theta, mu, v_reg=V_REG):
 
 @pytest.mark.parametrize("theta_deg", [8.0, 16.0])
 def test_coulomb_creep_speed_is_v_reg_tan_theta_over_mu(ti_cpu, theta_deg):
-    """tan th < mu: the regularised block creeps at v_reg tan th / mu (2 %), without turning."""
+    """tan th < mu: the regularised block creeps at v_reg tan th / mu (0.5 %; measured: exact to 1e-5),
+    without turning."""
     th, mu = math.radians(theta_deg), 0.5
     assert math.tan(th) < mu
     speed, turn, _, _ = _creep(th, mu)
     expected = V_REG * math.tan(th) / mu
-    assert speed == pytest.approx(expected, rel=0.02), \
-        f"creep at {theta_deg} deg: {speed:.5e} m/s, expected v_reg tan th / mu = {expected:.5e} m/s +- 2 %"
+    assert speed == pytest.approx(expected, rel=0.005), \
+        f"creep at {theta_deg} deg: {speed:.5e} m/s, expected v_reg tan th / mu = {expected:.5e} m/s +- 0.5 %"
     assert turn < 1e-4, f"the block must creep without turning: {turn:.3e} rad in 0.1 s"
 
 
 def test_coulomb_creep_is_exact_at_steps_beyond_the_explicit_ramp(ti_cpu):
     """v_reg = 2 um/s: at the rule's step dt x mu F_n / (v_reg m_t) >> 1 (an explicit ramp's
-    limit is about 1), and the implicit ramp still gives the steady creep v_reg tan th / mu (2 %)."""
+    limit is about 1), and the implicit ramp still gives the steady creep v_reg tan th / mu (0.5 %)."""
     th, mu, v_reg = math.radians(12.0), 0.5, 2.0e-6
     speed, turn, run, x_max = _creep(th, mu, v_reg)
     assert x_max > 10.0, f"the step must be far beyond the explicit ramp's: dt x slope / m_t = {x_max:.3g}"
     expected = v_reg * math.tan(th) / mu
-    assert speed == pytest.approx(expected, rel=0.02), \
-        f"creep at dt x slope / m_t = {x_max:.3g}: {speed:.5e} m/s, expected v_reg tan th / mu = {expected:.5e} m/s +- 2 %"
+    assert speed == pytest.approx(expected, rel=0.005), \
+        f"creep at dt x slope / m_t = {x_max:.3g}: {speed:.5e} m/s, expected v_reg tan th / mu = {expected:.5e} m/s +- 0.5 %"
     assert turn < 1e-5, f"the block must creep without turning: {turn:.3e} rad in 0.1 s"
     assert run.world.guarded_contact_steps == 0, "the last-resort guard must not act"
 
