@@ -108,3 +108,14 @@ def test_ica_coats_are_coat_factor_times_the_analytic_column_overlap_per_radius(
     per_radius = (3.0 * np.sqrt(2.0) * (2.0 / 3.0) * np.pi * m.density * proto.depth * g / (4.0 * y_eff)) ** (2.0 / 3.0)
     assert proto.ratio == pytest.approx(p.protocol.ica.coat_factor * per_radius, rel=1e-12)
     assert np.allclose(proto.full_coat, proto.ratio * bed.topology.element_radius, rtol=1e-15, atol=0)
+
+
+def test_analyze_help_states_the_analysis_own_defaults():
+    """`workbench analyze --help` gives the margin and g(r) defaults from workbench.analysis."""
+    from workbench import analysis
+    from workbench.cli import build_parser
+    sub = build_parser()._subparsers._group_actions[0].choices["analyze"]
+    helps = {a.dest: a.help % {"default": a.default} for a in sub._actions if a.help}
+    assert f"(default {analysis.DEFAULT_MARGIN:g})" in helps["margin"]
+    assert f"(default {analysis.RDF_BIN:g})" in helps["rdf_bin"]
+    assert f"(default {analysis.RDF_MAX:g};" in helps["rdf_max"]

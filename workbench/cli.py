@@ -144,7 +144,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .analysis import DEFAULT_MARGIN
+    from .analysis import DEFAULT_MARGIN, RDF_BIN, RDF_MAX
     from .exports import FORMATS
     ap = argparse.ArgumentParser(prog="workbench", description="Dense granular packings by ICA and SAA on a Taichi DEM.")
     ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
@@ -242,13 +242,14 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("run_dir", help="a run folder (final.npz, or else checkpoint.npz); with --all, a folder of runs")
     an.add_argument("--all", action="store_true", help="every run folder under RUN_DIR (a compare or batch folder)")
     an.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
-                    help="the window's clearance from walls and free surface, grain sizes (default %(default)s)")
+                    help=f"the window's clearance from walls and free surface, grain sizes "
+                         f"(default {DEFAULT_MARGIN:g})")
     an.add_argument("--bin-size", type=float, default=None, help="height-profile bins, m (default one grain size)")
     an.add_argument("--no-plots", action="store_true", help="write analysis.json and profiles.csv only (no PNGs)")
     an.add_argument("--rdf-bin", type=float, default=None, metavar="DR",
-                    help="g(r) bin width, grain sizes (default 0.05)")
+                    help=f"g(r) bin width, grain sizes (default {RDF_BIN:g})")
     an.add_argument("--rdf-max", type=float, default=None, metavar="RMAX",
-                    help="g(r) range, grain sizes (default 3; shrinks to fit the bed)")
+                    help=f"g(r) range, grain sizes (default {RDF_MAX:g}; shrinks to fit the bed)")
     an.set_defaults(fn=cmd_analyze)
 
     m = sub.add_parser("movie", help="rebuild movie.mp4 from a run's frames")
