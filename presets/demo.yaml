@@ -5,8 +5,8 @@
 # packed), on a bed small enough to finish in about a minute on 2 cores. The
 # grains are softened to Y = 6.5e6 Pa throughout (a 100x longer time step than
 # real glass); `make demo` runs it with frames, a movie and plots. Mindlin
-# tangential friction (the default; the paper's Coulomb law needs a ~40x smaller
-# step to resolve its regularisation honestly, see README "Tangential").
+# tangential friction (the default; the paper's regularised Coulomb law, integrated
+# implicitly, steps at the same rule: docs/physics.md "Tangential").
 name: demo
 seed: 7
 gravity: 9.81

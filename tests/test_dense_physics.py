@@ -175,7 +175,7 @@ def test_tip_tip_contact_gets_its_steps(ti_cpu):
     run = make_run(tree)
     run.start()
     ts = run.ctl.timestep
-    assert ts["limit"] == "contact"
+    assert ts.limit == "contact"
     cor, steps, lever = _contact_point_cor(run, walls=False)
     assert steps >= 50, f"a tip-tip contact at v_max lasted {steps} steps, the rule promises 50"
     assert cor == pytest.approx(1.0, abs=2e-3)
@@ -183,7 +183,7 @@ def test_tip_tip_contact_gets_its_steps(ti_cpu):
     y_eff = physics.effective_young(Y, NU, Y, NU)
     dt_body_mass = physics.hertz_contact_time(0.5 * topo.cluster_mass.min(), 0.5 * topo.element_radius.min(),
                                               y_eff, V0) / 50.0
-    assert steps * ts["dt"] / dt_body_mass < 50, "the body-mass rule gives fewer steps (the test can fail)"
+    assert steps * ts.dt / dt_body_mass < 50, "the body-mass rule gives fewer steps (the test can fail)"
 
 
 # ------------------------------------------------------------------ priming
@@ -305,7 +305,7 @@ def _bed_tree(shape, tangential, seed, factor):
     return {"name": f"conv_{shape}", "seed": seed, "gravity": 9.81,
             "container": {"width": 0.05, "height": 0.12},
             "material": {"density": 2600, "young": 6.5e6, "poisson": 0.25, "restitution": 0.2, "friction": 0.5},
-            # coulomb: a slip speed of 5 mm/s (a physical input) keeps the ramp affordable to resolve
+            # coulomb: a slip speed of 5 mm/s (a physical input)
             "contact": {"tangential": tangential, "slip_velocity": 5e-3},
             "grains": [grain], "protocol": {"kind": "pour"},
             "stop": {"max_time": 0.45, "when_packed": False},
