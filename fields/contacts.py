@@ -95,8 +95,9 @@ class ContactForces:
         """One pass over every element's pairs and walls (`newton`: one thread, see _force_one)."""
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
         dt = self.dt[None]
-        for i in range(self.m):
-            self._force_one(i, y_eff, g_eff, beta, mu, dt, advance, newton, self.m)
+        m = self.m_live[None]
+        for i in range(m):
+            self._force_one(i, y_eff, g_eff, beta, mu, dt, advance, newton, m)
 
     @ti.func
     def _partner_share(self, j, f, cp, lam, ramp, om2):
@@ -170,22 +171,21 @@ class ContactForces:
             if ti.static(self._history):
                 if advance != 0:
                     self.hist[k] = h        # zero where they do not touch
-        if ti.static(self.n_walls > 0):
-            for k in range(self.wall_count[i]):
-                w = self.wall_nbr[i, k]
-                touch, f, h, lam, ramp, om2, hit, cp = self._wall_force(i, w, dt, advance)
-                if touch:
-                    touching += 1
-                    if hit:
-                        guarded += 1
-                    hi_f += f
-                    hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
-                    if ti.static(self._history):
-                        if advance != 0:
-                            self.wall_hist[i, w] = h
-                elif ti.static(self._history):
+        for k in range(self.wall_count[i]):   # (none where the bed has no walls)
+            w = self.wall_nbr[i, k]
+            touch, f, h, lam, ramp, om2, hit, cp = self._wall_force(i, w, dt, advance)
+            if touch:
+                touching += 1
+                if hit:
+                    guarded += 1
+                hi_f += f
+                hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
+                if ti.static(self._history):
                     if advance != 0:
-                        self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+                        self.wall_hist[i, w] = h
+            elif ti.static(self._history):
+                if advance != 0:
+                    self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
         if ti.static(newton):
             lo_f, lo_s = self.f_lo[i], self.s_lo[i]
             self.f_lo[i] = ti.Vector([0.0, 0.0])

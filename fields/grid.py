@@ -39,6 +39,7 @@ import numpy as np
 import taichi as ti
 
 from .geometry import both
+from .options import capacity
 
 # NOTE_COPIES: a list's copy loops have an exit that never happens (an element id below 0).
 # LLVM cannot rule it out, so it does not vectorize them. Taichi 1.7's offline cache keeps
@@ -100,38 +101,44 @@ class NeighbourGrid:
     WALL_SLOTS = 6   # wall segments listed per element (a corner needs 2; hoppers a few more)
 
     def _allocate_grid(self, topo, bounds, opts, vec) -> None:
-        m, K = self.m, opts.max_neighbours
-        self.pos_build = ti.field(vec, m)  # element centre at the last neighbour build, m
-        self.nbr_count = ti.field(ti.i32, m)
-        self.nbr_start = ti.field(ti.i32, m)       # element i's first slot in nbr and hist
-        self.nbr = ti.field(ti.i32, m * K)         # the lists, packed end to end
-        self.hist = ti.field(vec, m * K)           # Mindlin tangential displacement, m (lower side's slot)
+        K = opts.max_neighbours
+        self.pos_build = self._field(vec, "m")  # element centre at the last neighbour build, m
+        self.nbr_count = self._field(ti.i32, "m")
+        self.nbr_start = self._field(ti.i32, "m")       # element i's first slot in nbr and hist
+        self.nbr = self._field(ti.i32, "slots")         # the lists, packed end to end
+        self.hist = self._field(vec, "slots")           # Mindlin tangential displacement, m (lower side's slot)
         # the re-layout's staging rows (each element's new list, sorted, with its merged history)
-        self.new_count = ti.field(ti.i32, m)
-        self.new_nbr = ti.field(ti.i32, (m, K))
-        self.new_hist = ti.field(vec, (m, K) if self._history else (1, 1))
-        self.wall_hist = ti.field(vec, (m, max(self.n_walls, 1)))
+        self.new_count = self._field(ti.i32, "m")
+        self.new_nbr = self._field(ti.i32, "m", K)
+        self.new_hist = self._field(vec, "m", K) if self._history else ti.field(vec, (1, 1))
+        self.wall_hist = self._field(vec, "m", "w")
         # walls within reach of each element, listed at the same rebuilds as the pairs
-        self.wall_slots = max(1, min(self.n_walls, self.WALL_SLOTS))
-        self.wall_count = ti.field(ti.i32, m)
-        self.touch_build = ti.field(ti.i32, m)   # its pairs and walls touching at the build (threads.py's balance)
-        self.wall_nbr = ti.field(ti.i32, (m, self.wall_slots))
+        self.wall_slots = self.WALL_SLOTS
+        self.wall_count = self._field(ti.i32, "m")
+        self.touch_build = self._field(ti.i32, "m")   # its pairs and walls touching at the build (threads.py's balance)
+        self.wall_nbr = self._field(ti.i32, "m", "wall_slots")
         # the segments joined at each end of each wall (load_joints): 1 + 4 q + 2 f + smooth for
         # segment q's end f, 0 for none; ends at [w, e * JOINT_SLOTS + k]
-        self.wall_joint = ti.field(ti.i32, (max(self.n_walls, 1), 2 * JOINT_SLOTS))
+        self.wall_joint = self._field(ti.i32, "w", 2 * JOINT_SLOTS)
         self.has_joints = False   # read when the kernels compile: no joints, no joint code
 
         r_c = max(opts.max_contact_radius, float(topo.element_radius.max()))
         self.cell_size = 2.0 * r_c + opts.skin
-        self.wall_far = 4.0 * self.cell_size   # a wall vector longer than any contact radius: no contact
         x0, y0, x1, y1 = bounds
         self.grid_origin = (float(x0), float(y0))
         self.ncx = max(1, int(math.ceil((x1 - x0) / self.cell_size)))
         self.ncy = max(1, int(math.ceil((y1 - y0) / self.cell_size)))
-        self.cell_count = ti.field(ti.i32, self.ncx * self.ncy)
-        self.cell_first = ti.field(ti.i32, self.ncx * self.ncy)
-        self.cell_fill = ti.field(ti.i32, self.ncx * self.ncy)
-        self.cell_elems = ti.field(ti.i32, m)
+        # (the kernels read the cell size, origin and grid dimensions from these, at run time;
+        # the cells' fields hold a bucket of cells: capacity)
+        self.cell_live = ti.field(self.real, ())      # cell size, m
+        self.origin_live = ti.field(vec, ())          # the grid's lower left corner, m
+        self.ncx_live = ti.field(ti.i32, ())          # cells across
+        self.ncy_live = ti.field(ti.i32, ())          # cells up (cells are numbered cx * ncy + cy)
+        self.cap_cells = capacity(self.ncx * self.ncy + self.room)
+        self.cell_count = self._field(ti.i32, "cells")
+        self.cell_first = self._field(ti.i32, "cells")
+        self.cell_fill = self._field(ti.i32, "cells")
+        self.cell_elems = self._field(ti.i32, "m")
         # A build switch (read when the kernels compile): False stages every list and lays them
         # out again at every rebuild, as before the in-place lists (bench/ab_threads.py)
         self.in_place_lists = True
@@ -139,14 +146,15 @@ class NeighbourGrid:
 
     @ti.func
     def _cell_of(self, p):
-        cx = ti.cast(ti.floor((p[0] - self.grid_origin[0]) / self.cell_size), ti.i32)
-        cy = ti.cast(ti.floor((p[1] - self.grid_origin[1]) / self.cell_size), ti.i32)
+        o, size = self.origin_live[None], self.cell_live[None]
+        cx = ti.cast(ti.floor((p[0] - o[0]) / size), ti.i32)
+        cy = ti.cast(ti.floor((p[1] - o[1]) / size), ti.i32)
         # Clamping is monotone, so neighbours within one cell stay within one cell.
-        return ti.Vector([ti.min(ti.max(cx, 0), self.ncx - 1), ti.min(ti.max(cy, 0), self.ncy - 1)])
+        return ti.Vector([ti.min(ti.max(cx, 0), self.ncx_live[None] - 1), ti.min(ti.max(cy, 0), self.ncy_live[None] - 1)])
 
     def load_joints(self, walls) -> None:
         """The walls' joints (joint_partners) into wall_joint; before the first kernel compiles."""
-        codes = np.zeros((max(self.n_walls, 1), 2 * JOINT_SLOTS), dtype=np.int32)
+        codes = np.zeros((self.cap_w, 2 * JOINT_SLOTS), dtype=np.int32)
         for w, ends in enumerate(joint_partners(walls) if self.n_walls else ()):
             for e, here in enumerate(ends):
                 for k, (q, f, smooth) in enumerate(here):
@@ -165,7 +173,7 @@ class NeighbourGrid:
     @ti.func
     def _wall_vector(self, w, p):
         """Vector from the closest point of wall segment w to p, m, or one longer than any
-        contact radius (`wall_far`) where a segment joined to w takes the contact: the
+        contact radius (four cells) where a segment joined to w takes the contact: the
         contact and the overlap of an element with the walls.
 
         An element meets a joint once (the face / vertex hierarchy of mesh-wall DEM codes,
@@ -183,7 +191,7 @@ class NeighbourGrid:
         d = rel - s * self.wall_u[w]
         if ti.static(self.has_joints):
             if self._joint_takes(w, p, t, d) != 0:
-                d = ti.Vector([self.wall_far, 0.0])
+                d = ti.Vector([4.0 * self.cell_live[None], 0.0])   # longer than any contact radius
         return d
 
     @ti.func
@@ -224,8 +232,10 @@ class NeighbourGrid:
                 ("elements", self._stage_list, "relayout"), ("once", self._scan_lists, "relayout"),
                 ("elements", self._pack_list, "relayout"))
 
-    def _phase_size(self, over: str) -> int:
-        return {"cells": self.ncx * self.ncy, "elements": self.m, "once": 1}[over]
+    @ti.func
+    def _cells_live(self):
+        """The live grid's cells (a phase "over" cells runs over these)."""
+        return self.ncx_live[None] * self.ncy_live[None]
 
     @ti.func
     def _clear_cell(self, k):
@@ -235,21 +245,21 @@ class NeighbourGrid:
     @ti.func
     def _count_element(self, e):
         c = self._cell_of(self.pos[e])
-        ti.atomic_add(self.cell_count[c[0] * self.ncy + c[1]], 1)
+        ti.atomic_add(self.cell_count[c[0] * self.ncy_live[None] + c[1]], 1)
 
     @ti.func
     def _scan_cells(self, _):
         """Exclusive prefix sum of the cell counts, serially (PrefixSumExecutor does not run
         on ti.cpu); cheap next to the force pass. The argument is the phase index, unused."""
         acc = 0
-        for k in range(self.ncx * self.ncy):
+        for k in range(self._cells_live()):
             self.cell_first[k] = acc
             acc += self.cell_count[k]
 
     @ti.func
     def _scatter_element(self, e):
         c = self._cell_of(self.pos[e])
-        k = c[0] * self.ncy + c[1]
+        k = c[0] * self.ncy_live[None] + c[1]
         slot = ti.atomic_add(self.cell_fill[k], 1)
         self.cell_elems[self.cell_first[k] + slot] = e
 
@@ -274,7 +284,7 @@ class NeighbourGrid:
         element, so the lists fit), serially (as _scan_cells)."""
         K = ti.static(self.opts.max_neighbours)
         acc = 0
-        for i in range(self.m):
+        for i in range(self.m_live[None]):
             self.nbr_start[i] = acc
             c = self.new_count[i]
             self.nbr_count[i] = c
@@ -329,8 +339,9 @@ class NeighbourGrid:
     @ti.func
     def _slots_of(self, i):
         """Element i's slots in the packed lists: up to the next element's first (or the end)."""
-        end = self.m * ti.static(self.opts.max_neighbours)
-        if i + 1 < self.m:
+        m = self.m_live[None]
+        end = m * ti.static(self.opts.max_neighbours)
+        if i + 1 < m:
             end = self.nbr_start[i + 1]
         return end - self.nbr_start[i]
 
@@ -355,7 +366,12 @@ class NeighbourGrid:
         rebuild_needed is set (the serial chunk kernel decides in the kernel; the
         launch-per-step path decides on the host, where a skipped launch costs nothing)."""
         for over, phase, when in ti.static(self._rebuild_phases()):
-            for q in range(ti.static(self._phase_size(over))):
+            size = 1   # "once"
+            if ti.static(over == "cells"):
+                size = self._cells_live()
+            elif ti.static(over == "elements"):
+                size = self.m_live[None]
+            for q in range(size):
                 if self._rebuilding(gated) != 0:
                     if ti.static(when == "relayout"):
                         if self.relayout[None] != 0:
@@ -384,11 +400,12 @@ class NeighbourGrid:
         c = self._cell_of(pi)
         ids = ti.Vector.zero(ti.i32, K + 1)   # slot K takes the appends past the last slot
         cnt, touching = 0, 0
-        y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, self.ncy - 1)
+        ncx, ncy = self.ncx_live[None], self.ncy_live[None]
+        y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, ncy - 1)
         for dx in ti.static(range(-1, 2)):
             cx = c[0] + dx
-            if 0 <= cx < self.ncx:
-                k_lo, k_hi = cx * self.ncy + y_lo, cx * self.ncy + y_hi
+            if 0 <= cx < ncx:
+                k_lo, k_hi = cx * ncy + y_lo, cx * ncy + y_hi
                 for p in range(self.cell_first[k_lo], self.cell_first[k_hi] + self.cell_count[k_hi]):
                     j = self.cell_elems[p]
                     # (r_i + c_i) + (r_j + c_j): the same bits on both sides, so the lists
@@ -451,7 +468,7 @@ class NeighbourGrid:
         # no contact until the next rebuild, and so no tangential history.
         nw = 0
         cut_w = ri + skin
-        for w in range(self.n_walls):
+        for w in range(self.w_live[None]):
             d2 = self._segment_vector(w, pi).norm_sqr()   # listed by the segment alone: a joint's
             if d2 < cut_w * cut_w:                          # contact may move to w before the next build
                 touching += ti.cast(d2 < ri * ri, ti.i32)

@@ -36,7 +36,7 @@ class Integrator:
 
     @ti.func
     def _place_body(self):
-        for c in range(self.n):
+        for c in range(self.n_live[None]):
             self._place_one(c)
 
     @ti.func
@@ -99,7 +99,7 @@ class Integrator:
     def _kick_drift_body(self):
         dt = self.dt[None]
         half_skin2 = (0.5 * self.skin[None]) ** 2
-        for c in range(self.n):
+        for c in range(self.n_live[None]):
             if self._kick_drift_one(c, dt, half_skin2) != 0:
                 self.rebuild_needed[None] = 1     # a plain store: every writer writes 1
 
@@ -111,7 +111,7 @@ class Integrator:
         dt = self.dt[None]
         half_skin2 = (0.5 * self.skin[None]) ** 2
         g = self.gravity[None]
-        for c in range(self.n):
+        for c in range(self.n_live[None]):
             self._gather_one(c, dt, g, kick)
             if more:
                 if self._kick_drift_one(c, dt, half_skin2) != 0:
@@ -121,5 +121,5 @@ class Integrator:
     def _gather_body(self, kick):
         dt = self.dt[None]
         g = self.gravity[None]
-        for c in range(self.n):
+        for c in range(self.n_live[None]):
             self._gather_one(c, dt, g, kick)

@@ -17,6 +17,27 @@ SLOTS_SINGLE = 32        # neighbour.max_per_element unset, every grain one elem
 SERIAL_BELOW = 1000      # engine.serial_below unset, CPU: beds up to this many elements step serially
 
 
+# Field capacities. Taichi compiles every field's shape into every kernel, and its offline cache
+# keys a kernel by its source and the shapes of the fields (Taichi 1.7), so the fields are
+# allocated in buckets of a geometric ladder (2^k and 3 * 2^(k-1): steps of 1.5 and 1.33, about
+# sqrt 2 on average) and the kernels loop over the live counts, read from 0-d fields at run time
+# (fields/state.py): every bed whose counts fall in the same buckets runs the same compiled
+# kernels. The spare capacity is never read (tests/test_capacity.py).
+CAPACITY_LEAST = 64        # the smallest bucket of clusters, elements and grid cells
+WALL_CAPACITY_LEAST = 8    # ... of wall segments
+
+
+def capacity(count: int, least: int = CAPACITY_LEAST) -> int:
+    """The bucket `count` items are allocated in: the smallest 2^k or 3 * 2^(k-1) that holds
+    them, at least `least` (a power of two)."""
+    size = least
+    while size < count:
+        if size * 3 // 2 >= count and size % 2 == 0:
+            return size * 3 // 2
+        size *= 2
+    return size
+
+
 def default_skin(element_radius) -> float:
     """The Verlet skin of a bed whose preset leaves neighbour.skin unset, m."""
     return SKIN_PER_RADIUS * float(np.mean(element_radius))

@@ -21,18 +21,18 @@ class Reductions:
         self.e_rot[None] = 0.0
         self.overlap_max[None] = 0.0
         ti.loop_config(serialize=True)   # the energies summed in one order: the same bits on every run
-        for c in range(self.n):
+        for c in range(self.n_live[None]):
             clusters[c, 0], clusters[c, 1], clusters[c, 2] = self.x[c][0], self.x[c][1], self.theta[c]
             clusters[c, 3], clusters[c, 4], clusters[c, 5] = self.v[c][0], self.v[c][1], self.omega[c]
             self.e_trans[None] += 0.5 * self.mass[c] * self.v[c].norm_sqr()
             self.e_rot[None] += 0.5 * self.inertia[c] * self.omega[c] ** 2
-        for i in range(self.m):
+        for i in range(self.m_live[None]):
             elements[i, 0], elements[i, 1], elements[i, 2] = self.pos[i][0], self.pos[i][1], self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
                 ov = self.radius[i] + self.radius[j] - (self.pos[i] - self.pos[j]).norm()
                 ti.atomic_max(self.overlap_max[None], ov / ti.min(self.radius[i], self.radius[j]))
-            for w in range(self.n_walls):
+            for w in range(self.w_live[None]):
                 ov = self.radius[i] - self._wall_vector(w, self.pos[i]).norm()
                 ti.atomic_max(self.overlap_max[None], ov / self.radius[i])
         scalars[0] = self.e_trans[None]
@@ -45,13 +45,13 @@ class Reductions:
         the per-element contact counters into 32-bit block sums counts[b] (FOLD_BLOCK elements a
         block), the clusters' largest stability demands into demand (stab_damp, stab_spring),
         all of them zeroed; the overflow flag and the pool's verdict (worker_go) into flags."""
-        for e in range(self.m):
+        for e in range(self.m_live[None]):
             b = e // FOLD_BLOCK
             ti.atomic_add(counts[b, 0], self.touch_el[e])
             ti.atomic_add(counts[b, 1], self.guard_el[e])
             self.touch_el[e] = 0
             self.guard_el[e] = 0
-        for c in range(self.n):
+        for c in range(self.n_live[None]):
             ti.atomic_max(demand[0], self.stab_damp[c])
             ti.atomic_max(demand[1], self.stab_spring[c])
             self.stab_damp[c] = 0.0
@@ -76,7 +76,7 @@ class Reductions:
     def _collect_contacts(self, pairs: ti.types.ndarray()) -> ti.i32:
         """Touching pairs (contact radii, i < j) into pairs[:k]; walls as (i, -1 - w). Returns k."""
         self.pair_n[None] = 0
-        for i in range(self.m):
+        for i in range(self.m_live[None]):
             ri = self.radius[i] + self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
@@ -84,7 +84,7 @@ class Reductions:
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     pairs[slot, 0] = i
                     pairs[slot, 1] = j
-            for w in range(self.n_walls):
+            for w in range(self.w_live[None]):
                 if ri > self._wall_vector(w, self.pos[i]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     pairs[slot, 0] = i

@@ -10,10 +10,20 @@ kernel for each field they touch, about 15-25 ms each at a process's start
 (measured on the 2-core AMD EPYC VM: 21 uploads and 14 read-outs took 0.76 s of
 the 3000-disk benchmark run's 4.2 s start); one kernel for each group of fields,
 passed NumPy arrays, copies the same values for one such cost.
+
+The fields are allocated in capacity buckets (fields/options.py, `capacity`), the
+live counts held in 0-d fields (`n_live`, `m_live`, `w_live`, and the grid's in
+grid.py) that every kernel loop reads at run time: a bed of another size in the
+same buckets runs the same compiled kernels (Taichi's offline cache keys a kernel
+by its source and its fields' shapes). The kernels read and write only the live
+part of each field, the uploads fill only it, and every read-out (`live`)
+returns only it; the spare tail is never read.
 """
 
 import numpy as np
 import taichi as ti
+
+from .options import WALL_CAPACITY_LEAST, capacity
 
 FOLD_BLOCK = 1024   # elements a block of the count fold (32-bit block sums)
 
@@ -27,55 +37,63 @@ class StateFields:
         self.real = real
         self.np_real = np.float64 if opts.precision == "f64" else np.float32
         vec = ti.types.vector(2, real)
-        n, m, nw = self.n, self.m, max(self.n_walls, 1)
+        # the fields' capacities (the kernels' shapes); the live counts above are read from n_live,
+        # m_live and w_live by the kernels
+        room = self.room
+        self.cap_n, self.cap_m = capacity(self.n + room), capacity(self.m + room)
+        self.cap_w = capacity(self.n_walls + room, WALL_CAPACITY_LEAST)
+        self._live_axes: dict[int, tuple] = {}   # id of each field _field allocated: its axes
+        self.n_live = ti.field(ti.i32, ())   # clusters
+        self.m_live = ti.field(ti.i32, ())   # elements
+        self.w_live = ti.field(ti.i32, ())   # wall segments
 
         # --- cluster state (dynamic) and info (static) ---
-        self.x = ti.field(vec, n)          # mass centre, m
-        self.theta = ti.field(real, n)     # angle, rad
-        self.v = ti.field(vec, n)          # velocity, m/s
-        self.omega = ti.field(real, n)     # angular velocity, rad/s
-        self.acc = ti.field(vec, n)        # acceleration from the last force pass, m/s^2
-        self.alpha = ti.field(real, n)     # angular acceleration, rad/s^2
-        self.v_pred = ti.field(vec, n)     # predicted full-step velocity, m/s
-        self.w_pred = ti.field(real, n)    # predicted full-step angular velocity, rad/s
-        self.rot = ti.field(vec, n)        # (cos theta, sin theta), multi-element clusters only
+        self.x = self._field(vec, "n")          # mass centre, m
+        self.theta = self._field(real, "n")     # angle, rad
+        self.v = self._field(vec, "n")          # velocity, m/s
+        self.omega = self._field(real, "n")     # angular velocity, rad/s
+        self.acc = self._field(vec, "n")        # acceleration from the last force pass, m/s^2
+        self.alpha = self._field(real, "n")     # angular acceleration, rad/s^2
+        self.v_pred = self._field(vec, "n")     # predicted full-step velocity, m/s
+        self.w_pred = self._field(real, "n")    # predicted full-step angular velocity, rad/s
+        self.rot = self._field(vec, "n")        # (cos theta, sin theta), multi-element clusters only
         # explicit-step demand of the cluster's contacts (PHYSICS.md "Stability is per body"):
-        self.lam_prev = ti.field(real, n)  # sum_k c_k / m_k of its dashpots in the last force pass, 1/s
-        self.ramp_prev = ti.field(real, n) # ... of its Coulomb ramps' slopes mu F_n / v_reg (implicit: its Lambda), 1/s
-        self.stab_damp = ti.field(real, n) # max since the last stability() call of lam (the ramps need none), 1/s
-        self.stab_spring = ti.field(real, n)  # ... of sum_k k_k / m_k of its springs, 1/s^2
-        self.mass = ti.field(real, n)      # kg
-        self.inertia = ti.field(real, n)   # kg m^2
-        self.inv_mass = ti.field(real, n)     # 1/kg (the force pass multiplies)
-        self.inv_inertia = ti.field(real, n)  # 1/(kg m^2)
-        self.start = ti.field(ti.i32, n)   # first element
-        self.end = ti.field(ti.i32, n)     # one past the last element
+        self.lam_prev = self._field(real, "n")  # sum_k c_k / m_k of its dashpots in the last force pass, 1/s
+        self.ramp_prev = self._field(real, "n") # ... of its Coulomb ramps' slopes mu F_n / v_reg (implicit: its Lambda), 1/s
+        self.stab_damp = self._field(real, "n") # max since the last stability() call of lam (the ramps need none), 1/s
+        self.stab_spring = self._field(real, "n")  # ... of sum_k k_k / m_k of its springs, 1/s^2
+        self.mass = self._field(real, "n")      # kg
+        self.inertia = self._field(real, "n")   # kg m^2
+        self.inv_mass = self._field(real, "n")     # 1/kg (the force pass multiplies)
+        self.inv_inertia = self._field(real, "n")  # 1/(kg m^2)
+        self.start = self._field(ti.i32, "n")   # first element
+        self.end = self._field(ti.i32, "n")     # one past the last element
 
         # --- element state and info; each element's force pass writes only its own slots ---
-        self.pos = ti.field(vec, m)        # centre, m
-        self.offset = ti.field(vec, m)     # body-frame offset, m
-        self.radius = ti.field(real, m)    # real radius, m
-        self.coat = ti.field(real, m)      # imaginary coat d_c, m
-        self.cluster = ti.field(ti.i32, m) # owning cluster
-        self.f_el = ti.field(vec, m)       # contact force on the element, N
-        self.t_el = ti.field(real, m)      # moment of its contact forces about the element centre, N m
-        self.lam_el = ti.field(real, m)    # its contacts' sum of c/m (dashpots), 1/s
-        self.ramp_el = ti.field(real, m)   # ... of the Coulomb ramps, 1/s
-        self.om2_el = ti.field(real, m)    # ... of k/m (springs), 1/s^2
-        self.f_lo = ti.field(vec, m)       # serial path: its lower neighbours' share of f_el, N
-        self.s_lo = ti.field(ti.types.vector(4, real), m)   # ... of (t_el, lam_el, ramp_el, om2_el)
-        self.touch_el = ti.field(ti.i32, m)  # contact-steps since the last fold (World.contact_steps)
-        self.guard_el = ti.field(ti.i32, m)  # ... of them whose force the last-resort guard changed
+        self.pos = self._field(vec, "m")        # centre, m
+        self.offset = self._field(vec, "m")     # body-frame offset, m
+        self.radius = self._field(real, "m")    # real radius, m
+        self.coat = self._field(real, "m")      # imaginary coat d_c, m
+        self.cluster = self._field(ti.i32, "m") # owning cluster
+        self.f_el = self._field(vec, "m")       # contact force on the element, N
+        self.t_el = self._field(real, "m")      # moment of its contact forces about the element centre, N m
+        self.lam_el = self._field(real, "m")    # its contacts' sum of c/m (dashpots), 1/s
+        self.ramp_el = self._field(real, "m")   # ... of the Coulomb ramps, 1/s
+        self.om2_el = self._field(real, "m")    # ... of k/m (springs), 1/s^2
+        self.f_lo = self._field(vec, "m")       # serial path: its lower neighbours' share of f_el, N
+        self.s_lo = self._field(ti.types.vector(4, real), "m")   # ... of (t_el, lam_el, ramp_el, om2_el)
+        self.touch_el = self._field(ti.i32, "m")  # contact-steps since the last fold (World.contact_steps)
+        self.guard_el = self._field(ti.i32, "m")  # ... of them whose force the last-resort guard changed
 
         # --- walls and contact parameters (changed by protocols, no recompilation) ---
-        self.wall_p0 = ti.field(vec, nw)
-        self.wall_p1 = ti.field(vec, nw)
-        self.wall_u = ti.field(vec, nw)      # unit vector p0 -> p1
-        self.wall_len = ti.field(real, nw)   # segment length, m
-        self.wall_y = ti.field(real, nw)     # Y* grain-wall, Pa
-        self.wall_g = ti.field(real, nw)     # G* grain-wall, Pa
-        self.wall_beta = ti.field(real, nw)  # damping beta, 1
-        self.wall_mu = ti.field(real, nw)    # friction coefficient, 1
+        self.wall_p0 = self._field(vec, "w")
+        self.wall_p1 = self._field(vec, "w")
+        self.wall_u = self._field(vec, "w")      # unit vector p0 -> p1
+        self.wall_len = self._field(real, "w")   # segment length, m
+        self.wall_y = self._field(real, "w")     # Y* grain-wall, Pa
+        self.wall_g = self._field(real, "w")     # G* grain-wall, Pa
+        self.wall_beta = self._field(real, "w")  # damping beta, 1
+        self.wall_mu = self._field(real, "w")    # friction coefficient, 1
         self.pair_y = ti.field(real, ())     # grain-grain Y*, Pa
         self.pair_g = ti.field(real, ())     # grain-grain G*, Pa
         self.pair_beta = ti.field(real, ())  # grain-grain damping beta (<= 0), 1
@@ -96,13 +114,56 @@ class StateFields:
         # it, and an add to it changed the f32). A fold sums touch_el and guard_el into 32-bit
         # block sums (FOLD_BLOCK elements a block: no block can overflow), which the host adds
         # (Reductions._end_chunk, once a chunk).
-        self.fold_blocks = (m + FOLD_BLOCK - 1) // FOLD_BLOCK
+        self.fold_blocks = (self.m + FOLD_BLOCK - 1) // FOLD_BLOCK
         self.contact_total = 0   # contact-steps so far
         self.guarded_total = 0   # ... of them the guard changed
         self.demand_pending = np.zeros(2)   # stab_damp's and stab_spring's maxima folded since stability()
         self.e_trans = ti.field(real, ())           # reductions: translational kinetic energy, J
         self.e_rot = ti.field(real, ())             # rotational kinetic energy, J
         self.overlap_max = ti.field(real, ())       # largest overlap / smaller real radius, 1
+
+    # ------------------------------------------------------------------ capacities
+    def _axis(self, axis, live: bool) -> int:
+        """One axis of a field, by name: "n" clusters, "m" elements, "w" wall segments (at least
+        one), "wall_slots" an element's walls, "cells" grid cells, "slots" the packed lists' (elements x max_neighbours), or a
+        fixed size; its capacity or (`live`) the live bed's count."""
+        if not isinstance(axis, str):
+            return int(axis)
+        if axis == "slots":
+            return self._axis("m", live) * self.opts.max_neighbours
+        if axis == "cells":
+            return self.ncx * self.ncy if live else self.cap_cells
+        if axis == "w":
+            return max(self.n_walls, 1) if live else self.cap_w
+        if axis == "wall_slots":   # (an element lists at most this many walls: grid.py)
+            return max(1, min(self.n_walls, self.WALL_SLOTS)) if live else self.WALL_SLOTS
+        return getattr(self, axis if live else f"cap_{axis}")
+
+    def _field(self, dtype, *axes):
+        """A field of `dtype` whose axes (_axis) are allocated at their capacities; live() reads its
+        live part."""
+        field = ti.field(dtype, tuple(self._axis(a, False) for a in axes))
+        self._live_axes[id(field)] = axes
+        return field
+
+    def _live_part(self, field) -> tuple:
+        return tuple(slice(0, self._axis(a, True)) for a in self._live_axes.get(id(field), ()))
+
+    def live(self, field) -> np.ndarray:
+        """The live part of a field _field allocated (its to_numpy without the bucket's spare tail;
+        a 0-d field whole)."""
+        return np.array(field.to_numpy()[self._live_part(field)], order="C")
+
+    def store_live(self, field, values) -> None:
+        """Write `values` (the shape live() returns) into the live part of `field` (its tail zeroed)."""
+        values = np.asarray(values)
+        axes = self._live_axes.get(id(field), ())
+        live = tuple(self._axis(a, True) for a in axes)
+        if values.shape[:len(axes)] != live:
+            raise ValueError(f"store_live: values have shape {values.shape}, expected {live} first")
+        full = np.zeros(tuple(self._axis(a, False) for a in axes) + values.shape[len(axes):], dtype=values.dtype)
+        full[tuple(slice(0, k) for k in live)] = values
+        field.from_numpy(full)
 
     def _upload(self, topo, walls: np.ndarray) -> None:
         r = self.np_real
@@ -120,33 +181,41 @@ class StateFields:
                                                        length[:, None]], axis=1)
         self._radius_host = topo.element_radius.astype(r)   # (set_coats checks the contact radius)
         self._load_topology(clusters, bounds, elements, topo.element_cluster.astype(np.int32), wall_rows,
-                            np.array([self.opts.skin], dtype=r))
+                            np.array([self.opts.skin, self.cell_size, *self.grid_origin], dtype=r),
+                            np.array([self.n, self.m, self.n_walls, self.ncx, self.ncy], dtype=np.int32))
 
     @ti.kernel
     def _load_topology(self, clusters: ti.types.ndarray(), bounds: ti.types.ndarray(), elements: ti.types.ndarray(),
-                       owner: ti.types.ndarray(), wall_rows: ti.types.ndarray(), skin: ti.types.ndarray()):
+                       owner: ti.types.ndarray(), wall_rows: ti.types.ndarray(), reals: ti.types.ndarray(),
+                       counts: ti.types.ndarray()):
         """The bodies' fixed fields (mass, inertia and their inverses; element range), the
-        elements' (body-frame offset, radius; cluster) and the walls' (p0, p1, u, length), in one launch."""
-        for c in range(self.n):
+        elements' (body-frame offset, radius; cluster), the walls' (p0, p1, u, length), the
+        skin and the grid's geometry (reals: skin, cell size, origin) and the live counts
+        (counts: clusters, elements, walls, grid columns and rows), in one launch."""
+        self.n_live[None], self.m_live[None], self.w_live[None] = counts[0], counts[1], counts[2]
+        for c in range(clusters.shape[0]):
             self.mass[c], self.inertia[c] = clusters[c, 0], clusters[c, 1]
             self.inv_mass[c], self.inv_inertia[c] = clusters[c, 2], clusters[c, 3]
             self.start[c], self.end[c] = bounds[c, 0], bounds[c, 1]
-        for e in range(self.m):
+        for e in range(elements.shape[0]):
             self.offset[e] = ti.Vector([elements[e, 0], elements[e, 1]])
             self.radius[e] = elements[e, 2]
             self.cluster[e] = owner[e]
-        for w in range(self.n_walls):
+        for w in range(counts[2]):
             self.wall_p0[w] = ti.Vector([wall_rows[w, 0], wall_rows[w, 1]])
             self.wall_p1[w] = ti.Vector([wall_rows[w, 2], wall_rows[w, 3]])
             self.wall_u[w] = ti.Vector([wall_rows[w, 4], wall_rows[w, 5]])
             self.wall_len[w] = wall_rows[w, 6]
-        self.skin[None] = skin[0]
+        self.skin[None] = reals[0]
+        self.cell_live[None] = reals[1]
+        self.origin_live[None] = ti.Vector([reals[2], reals[3]])
+        self.ncx_live[None], self.ncy_live[None] = counts[3], counts[4]
         self.rebuild_needed[None] = 1
 
     @ti.kernel
     def _load_state(self, position: ti.types.ndarray(), angle: ti.types.ndarray(), velocity: ti.types.ndarray(),
                     omega: ti.types.ndarray()):
-        for c in range(self.n):
+        for c in range(position.shape[0]):
             self.x[c] = ti.Vector([position[c, 0], position[c, 1]])
             self.theta[c] = angle[c]
             self.v[c] = ti.Vector([velocity[c, 0], velocity[c, 1]])
@@ -154,7 +223,7 @@ class StateFields:
 
     @ti.kernel
     def _load_coats(self, coat: ti.types.ndarray()):
-        for e in range(self.m):
+        for e in range(coat.shape[0]):
             self.coat[e] = coat[e]
         self.rebuild_needed[None] = 1
 

@@ -124,7 +124,7 @@ class ThreadedSteps:
         self.list_part = ti.field(ti.i32, self.threads + 1)
         part = _equal_cuts(sizes, self.threads)
         self._first_cuts = (part, np.append(topo.cluster_start, self.m)[part].astype(np.int32))   # (_load_cuts)
-        self.shared = ti.field(ti.i32, self.n)   # 1: a cluster whose state another thread's force pass reads
+        self.shared = ti.field(ti.i32, self.cap_n)   # 1: a cluster whose state another thread's force pass reads
         self.step_rebuild = ti.field(ti.i32, 2)  # the rebuild flag of the steps of each parity
         # A test instrument: the role that trails the others at every barrier (-1: none, and
         # nothing compiled). Set before the first threaded chunk; read when the kernel compiles.
@@ -233,8 +233,8 @@ class ThreadedSteps:
     @ti.func
     def _first_element(self, c):
         """First element of cluster c, or m for c = n (clusters' elements are contiguous)."""
-        e = self.m
-        if c < self.n:
+        e = self.m_live[None]
+        if c < self.n_live[None]:
             e = self.start[c]
         return e
 
@@ -270,7 +270,7 @@ class ThreadedSteps:
     def _cut_steps(self):
         """The steps' ranges for the new lists: clusters of equal work; thread 0 runs it after
         a rebuild."""
-        self._cut(self.part, self.n, self._cluster_work)
+        self._cut(self.part, self.n_live[None], self._cluster_work)
 
     @ti.func
     def _cut_lists(self):
@@ -278,7 +278,7 @@ class ThreadedSteps:
         thread runs it after a rebuild. Ranges of their own, as a pour's dense bottom holds
         most contacts, its dilute top most elements, and the cell search costs about the
         same for each element (measured by counting the spins at each barrier)."""
-        self._cut(self.list_part, self.m, self._list_work)
+        self._cut(self.list_part, self.m_live[None], self._list_work)
 
     @ti.func
     def _mark_shared(self, c0, c1, e0, e1):
@@ -307,7 +307,7 @@ class ThreadedSteps:
         half_skin2 = (0.5 * self.skin[None]) ** 2
         g = self.gravity[None]
         y_eff, g_eff, beta, mu = self.pair_y[None], self.pair_g[None], self.pair_beta[None], self.pair_mu[None]
-        ncell = self.ncx * self.ncy
+        ncell = self._cells_live()
         self.barrier_count[None] = 0
         self.worker_claim[None] = 0
         self.worker_go[None] = 0

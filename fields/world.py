@@ -48,8 +48,11 @@ CHECKPOINT_LAYOUT = 3   # 2: full (both-way) sorted neighbour lists with reverse
 @ti.data_oriented
 class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, ThreadedSteps):
     def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
-                 options: EngineOptions):
+                 options: EngineOptions, room: int = 0):
+        """`room`: items of each kind (clusters, elements, wall segments, grid cells) the fields'
+        capacity buckets must hold beyond the bed's own (fields/options.py, capacity)."""
         self.opts = options
+        self.room = int(room)
         # per-contact tangential history kept: mindlin's displacement, coulomb's last force (fields/laws.py)
         self._history = options.tangential in ("mindlin", "coulomb")
         self.law = ContactLaw(options)
@@ -86,13 +89,13 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     def _exact_copies(self):
         """Every pair's history copy in its higher element's slot, from the canonical slot (the
         serial and threaded passes keep only the canonical one exact; owner-computes reads both)."""
-        for e in range(self.m):
+        for e in range(self.m_live[None]):
             self._copy_lower_histories(e, e)
 
     @ti.kernel
     def _prime_clusters(self):
         """The launches' priming before their rebuild: every cluster's _prime_one."""
-        for c in range(self.n):
+        for c in range(self.n_live[None]):
             self._prime_one(c)
 
     @ti.kernel
@@ -118,7 +121,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         for s in range(-prime, n):
             step = ti.cast(s >= 0, ti.i32)   # 0 at the priming
             if s < 0:
-                for c in range(self.n):
+                for c in range(self.n_live[None]):
                     self._prime_one(c)
                 self.rebuild_needed[None] = 1
             elif s == 0:
@@ -280,13 +283,13 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def neighbour_lists(self) -> list[list[int]]:
         """Each element's neighbour list, in list order (for tests against brute force)."""
-        nbr = self.nbr.to_numpy()
+        nbr = self.live(self.nbr)
         return [[int(j) for j in nbr[s:s + c]] for s, c in self._list_slots()]
 
     def neighbour_histories(self) -> list[np.ndarray]:
         """Each element's tangential histories ((count, 2), m), in the order of neighbour_lists(),
         each pair's read from its canonical slot (the lower element's, grid.py)."""
-        hist, nbr = self.hist.to_numpy().astype(np.float64), self.nbr.to_numpy()
+        hist, nbr = self.live(self.hist).astype(np.float64), self.live(self.nbr)
         slots = self._list_slots()
         out = []
         for i, (s, c) in enumerate(slots):
@@ -300,7 +303,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def _list_slots(self) -> list[tuple[int, int]]:
         """(first slot, count) of each element's packed list."""
-        return [(int(s), int(c)) for s, c in zip(self.nbr_start.to_numpy(), self.nbr_count.to_numpy())]
+        return [(int(s), int(c)) for s, c in zip(self.live(self.nbr_start), self.live(self.nbr_count))]
 
     def neighbour_pairs(self) -> set[tuple[int, int]]:
         """The neighbour list as a set of (i, j), i < j (every pair is listed on both sides)."""
@@ -308,8 +311,8 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def wall_pairs(self) -> set[tuple[int, int]]:
         """The wall list as a set of (element, wall) (for tests against brute force)."""
-        cnt = self.wall_count.to_numpy()
-        nbr = self.wall_nbr.to_numpy()
+        cnt = self.live(self.wall_count)
+        nbr = self.live(self.wall_nbr)
         return {(i, int(nbr[i, k])) for i in range(self.m) for k in range(cnt[i])}
 
     def state(self) -> dict:
@@ -350,11 +353,12 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
     def checkpoint(self) -> dict:
         """Everything the integrator carries between steps (with the contact history), as arrays.
 
-        Restoring it continues the run exactly (bit-identical on one thread).
+        Restoring it continues the run exactly (bit-identical on one thread). The fields' live
+        parts only: a checkpoint does not depend on the capacities the world was allocated in.
         """
         if not self._primed:
             self.prime()
-        data = {f"world_{k}": getattr(self, k).to_numpy() for k in self._CHECKPOINT_FIELDS}
+        data = {f"world_{k}": self.live(getattr(self, k)) for k in self._CHECKPOINT_FIELDS}
         data.update(world_contact_total=np.array(self.contact_total, dtype=np.int64),   # (host totals)
                     world_guarded_total=np.array(self.guarded_total, dtype=np.int64),
                     world_demand_pending=self.demand_pending.copy(),
@@ -371,7 +375,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
             if f"world_{k}" not in data:
                 raise KeyError(f"world_{k}")
         for k in self._CHECKPOINT_FIELDS:
-            getattr(self, k).from_numpy(np.asarray(data[f"world_{k}"]))
+            self.store_live(getattr(self, k), np.asarray(data[f"world_{k}"]))
         self.contact_total = int(data["world_contact_total"])
         self.guarded_total = int(data["world_guarded_total"])
         self.demand_pending = np.asarray(data.get("world_demand_pending", np.zeros(2)), dtype=np.float64)

@@ -51,10 +51,10 @@ def _run_gas(precision="f64", duration=0.2, chunk=20):
     run = make_run(_gas_tree(precision))
     run.start()
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     # a contact lasts >= ~40 steps (50 at v_max, shorter for faster relative speeds), so a
     # pair touching now and not `chunk` steps ago is a new collision
-    assert run.ctl.timestep["contact_time"] / dt > 2 * chunk
+    assert run.ctl.timestep.contact_time / dt > 2 * chunk
     e0 = sum(w.kinetic_energy())
     prev, n_pair, n_wall, samples = set(), 0, 0, []
     steps = 0
@@ -458,7 +458,7 @@ def _pour_state(tree, stepping: str, threads: int | None, steps: int, lag: int =
         cut = np.array([w.start[c] if c < w.n else w.m for c in w.part.to_numpy()[1:-1]])   # first elements
         crossing = {(i, j) for i, row in enumerate(lists) for j in row if j > i and np.any((i < cut) & (cut <= j))}
         assert len(crossing) >= 5, f"the check needs pairs across the threads' ranges: {len(crossing)}"
-    start, count, hist = w.nbr_start.to_numpy(), w.nbr_count.to_numpy(), w.hist.to_numpy()
+    start, count, hist = w.live(w.nbr_start), w.live(w.nbr_count), w.live(w.hist)
     slots = [hist[s:s + c] for s, c in zip(start, count)]   # as stored: each side's own slots
     return w.state(), w.rebuilds, w.contact_steps, w.neighbour_histories(), lists, slots, crossing, w.relayouts
 

@@ -36,8 +36,8 @@ def test_material_actions_reach_the_engine(live):
     w = live.settings()
     assert w["pair_y"] == pytest.approx(physics.effective_young(6.5e5, m.poisson, 6.5e5, m.poisson), rel=1e-12)
     ctl = live.run.ctl
-    rule = rule_time_step(live.preset.timestep, m, live.run.bed.topology, 6.5e5, ctl.timestep["v_max"], ctl.coat)
-    assert ctl.timestep["dt_rule"] == pytest.approx(rule["dt"], rel=1e-12)
+    rule = rule_time_step(live.preset.timestep, m, live.run.bed.topology, 6.5e5, ctl.timestep.v_max, ctl.coat)
+    assert ctl.timestep.dt_rule == pytest.approx(rule["dt"], rel=1e-12)
     assert w["dt"] == pytest.approx(min(rule["dt"], ctl.dt_stable), rel=1e-12)
     assert w["dt"] > 2.0 * live.run.s.rows[0]["dt"], "a tenth of Y: a time step about three times longer"
 
@@ -49,7 +49,7 @@ def test_gravity_coat_release_and_ramp_actions(live):
     full = live.run.protocol.full_coat
     assert live.settings()["coat_max"] == pytest.approx(float(full.max()), rel=1e-12)
     live.act("coat_factor", 1.5)                               # the preset's is 3: half the coat
-    assert live.run.world.coat.to_numpy() == pytest.approx(0.5 * full, rel=1e-12)
+    assert live.run.world.live(live.run.world.coat) == pytest.approx(0.5 * full, rel=1e-12)
     live.act("coats", False)
     assert live.settings()["coat_max"] == 0.0
     live.act("coats", True)
@@ -155,7 +155,7 @@ def test_pouring_a_layer_keeps_the_bed_and_replays(live, tmp_path):
     for key in ("cluster_position", "cluster_velocity", "cluster_angle", "cluster_omega"):
         assert np.array_equal(after[key][:n0], before[key]), f"{key}: the bed so far is kept exactly"
     assert np.min(after["cluster_position"][n0:, 1]) > top0, "the new layer starts above the bed"
-    coat = live.run.world.coat.to_numpy()
+    coat = live.run.world.live(live.run.world.coat)
     assert coat[-1] > 0.0, "new grains get the coated stage's coats"
     for _ in range(5):
         live.advance()
@@ -197,8 +197,8 @@ def test_a_refused_action_changes_nothing_and_the_session_replays_bit_for_bit(li
 
     def held():
         w = live.run.world
-        return (dict(live.run.protocol.overrides), live.settings(), live.run.ctl.state(),
-                live.run.ctl.coat.copy(), w.coat.to_numpy(), float(w.dt[None]), w.wall_y.to_numpy())
+        return (live.run.protocol.held(), live.settings(), live.run.ctl.state(),
+                live.run.ctl.coat.copy(), w.live(w.coat), float(w.dt[None]), w.live(w.wall_y))
 
     def same(a, b):
         for x, y in zip(a, b):
