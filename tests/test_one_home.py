@@ -119,3 +119,18 @@ def test_analyze_help_states_the_analysis_own_defaults():
     assert f"(default {analysis.DEFAULT_MARGIN:g})" in helps["margin"]
     assert f"(default {analysis.RDF_BIN:g})" in helps["rdf_bin"]
     assert f"(default {analysis.RDF_MAX:g};" in helps["rdf_max"]
+
+
+@pytest.mark.parametrize("name", ["tiny_disks.yaml", "tiny_ica.yaml"])
+def test_the_analysis_rebuilds_the_beds_own_outlines(tmp_path, name):
+    """Outlines rebuilt from final.npz alone are the bed's, vertex for vertex (shapes.OUTLINE_VERTICES
+    each), so a packing fraction measured on either is the same number."""
+    from workbench import analysis, shapes
+    arrays, _ = _written(tmp_path, name)
+    bed = build_bed(preset.load(ROOT / "presets" / name))
+    rebuilt = analysis.packing_from_arrays(arrays).outlines
+    for c in range(bed.n_clusters):
+        ours = bed.outlines[bed.cluster_group[c]] * bed.outline_scale[c]
+        theirs = rebuilt.polygons[rebuilt.index[c]] * rebuilt.scale[c]
+        assert ours.shape == (shapes.OUTLINE_VERTICES, 2)
+        assert np.allclose(theirs, ours, rtol=0, atol=1e-15 * float(np.max(np.abs(ours)))), c

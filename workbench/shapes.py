@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+OUTLINE_VERTICES = 256   # vertices of a grain's outline polygon (areas clipped exact to O(n^-2) of the clipped part)
+
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(32)
 
 
@@ -55,26 +57,28 @@ class GrainShape:
         """(union area - pi a b) / (pi a b): how closely the elements fill the ellipse."""
         return self.union_area / self.target_area - 1.0
 
-    def outline(self, n: int = 256) -> np.ndarray:
+    def outline(self, n: int | None = None) -> np.ndarray:
         """A closed polygon (n, 2) in the body frame whose area equals `area` exactly.
 
-        Vertices lie on the shape's boundary; the polygon is then scaled about
-        the centre to the exact area, so clipped areas are exact to O(n^-2) of
-        the clipped part only.
+        n: vertices (default OUTLINE_VERTICES). Vertices lie on the shape's boundary;
+        the polygon is then scaled about the centre to the exact area, so clipped
+        areas are exact to O(n^-2) of the clipped part only.
         """
         return outline_polygon(self.kind, self.a, self.b, self.offsets, self.radii, self.area,
                                self.shape_model, n)
 
 
 def outline_polygon(kind: str, a: float, b: float, offsets: np.ndarray, radii: np.ndarray,
-                    area: float, shape_model: str, n: int = 256) -> np.ndarray:
+                    area: float, shape_model: str, n: int | None = None) -> np.ndarray:
     """The outline (n, 2) of `GrainShape.outline`, from the shape's numbers alone, m (body frame).
 
     `union` ellipses: the union of the elements (offsets, radii on the body x
     axis); otherwise the ellipse (a, b) (a disk: a = b). Scaled about the centre
     so that its area is `area` exactly. Used to rebuild outlines from a run's
-    final.npz without its preset (workbench.analysis).
+    final.npz without its preset (workbench.analysis), with the same vertices (`n`, default
+    OUTLINE_VERTICES) as the run measured with.
     """
+    n = OUTLINE_VERTICES if n is None else n
     if shape_model == "union" and kind == "ellipse":
         poly = _union_outline(np.asarray(offsets, dtype=np.float64), np.asarray(radii, dtype=np.float64), n)
     else:
