@@ -3,6 +3,7 @@ registry, and documented defaults that match the code (no Taichi needed)."""
 from __future__ import annotations
 
 import ast
+import dataclasses
 import math
 import re
 import subprocess
@@ -234,3 +235,182 @@ def test_neighbour_and_stepping_defaults_live_in_fields_options(ti_cpu, monkeypa
         opts, r = run.world.opts, run.bed.topology.element_radius
         assert opts.skin == 0.5 * float(np.mean(r)), name
         assert (opts.max_neighbours, opts.serial_below) == (slots, 777), name
+
+
+# --------------------------------------------------------------------- the import graph
+def _module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _type_checking_only(node: ast.AST) -> bool:
+    test = getattr(node, "test", None)
+    return isinstance(node, ast.If) and (
+        (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+        or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+
+
+def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
+    """Module -> the modules of workbench/ and fields/ it imports, read from the source (ast):
+    every import statement, at the top or inside a function (a lazy import ties modules as
+    firmly), except annotations-only ones under `if TYPE_CHECKING:`. `from P import m` is an
+    arrow to the module P.m where there is one, else to P; importing a submodule is not counted
+    as importing its package's __init__ (the package's face)."""
+    files = [p for d in ("workbench", "fields") for p in sorted((root / d).rglob("*.py"))]
+    modules = {_module_name(p, root): p for p in files}
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found: set[str] = set()
+
+        def visit(node):
+            if _type_checking_only(node):
+                return
+            if isinstance(node, ast.Import):
+                found.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+                    base = ".".join(anchor + ([base] if base else []))
+                for a in node.names:
+                    found.add(f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base)
+            for child in ast.iter_child_nodes(node):
+                visit(child)
+        visit(ast.parse(path.read_text()))
+        graph[name] = {m for m in found if m in modules and m != name}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan): each is a circle."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def strong(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            part = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                part.append(w)
+                if w == v:
+                    break
+            if len(part) > 1:
+                out.append(sorted(part))
+    for v in sorted(graph):
+        if v not in index:
+            strong(v)
+    return out
+
+
+def test_import_cycle_finder_finds_a_planted_circle():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
+    assert import_cycles(graph) == [["a", "b", "c"]]
+    assert import_cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circle_and_the_preset_layer_imports_no_protocol_export_or_action():
+    graph = import_graph()
+    assert "workbench.preset" in graph and "workbench.protocols.ica" in graph and "fields.world" in graph
+    assert "workbench.preset" in graph["workbench.bed"], "the graph reads the imports it should"
+    assert import_cycles(graph) == []
+    above = ("workbench.protocols", "workbench.exports", "workbench.actions")
+    upward = sorted(m for m in graph["workbench.preset"] if m.startswith(above))
+    assert upward == [], f"workbench.preset imports {upward}: it learns their names through workbench.schema"
+    assert graph["workbench.schema"] <= {"workbench.distributions"}, "the registry sits below the preset"
+
+
+def test_a_fresh_interpreter_validates_a_preset_through_the_registry_alone():
+    """The preset layer imports no registrant: the registry imports them when it is first asked
+    (a preset naming a protocol, an export and an action validates in a fresh interpreter), and
+    the command line's parser imports none of them (`--help` stays cheap)."""
+    code = ("import sys\n"
+            "from workbench import preset\n"
+            "above = ('workbench.protocols', 'workbench.exports', 'workbench.actions')\n"
+            "before = [m for m in above if m in sys.modules]\n"
+            "p = preset.from_tree({'grains': [{'radius': 0.001}], 'protocol': {'kind': 'ica+saa'},\n"
+            "                      'output': {'exports': ['csv']}, 'schedule': [{'t': 0.1, 'action': 'release'}]})\n"
+            "import workbench.cli\n"
+            "print(before, p.protocol.kind, p.protocol.ica.coat_factor, p.protocol.saa.gravity_factor)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["[]", "ica+saa", "3.0", "10.0"]
+    cli = subprocess.run([sys.executable, "-c", "import sys, workbench.cli; print(sorted(m for m in sys.modules if "
+                          "m.startswith(('workbench.protocols', 'workbench.exports', 'workbench.actions'))))"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert cli.returncode == 0 and cli.stdout.strip() == "[]", cli.stdout + cli.stderr
+
+
+def test_the_registry_knows_every_protocol_section_format_and_action():
+    """Every name the preset checks against is registered by its owner (workbench.schema)."""
+    from workbench import actions, schema
+    assert schema.names("protocol.kind") == protocols.KINDS
+    assert schema.names("output.exports") == tuple(FORMATS)
+    assert schema.names("schedule[].action") == actions.NAMES
+    assert [s.name for s in schema.protocol_sections()] == ["saa", "ica"]
+    for kind, cls in protocols.REGISTRY.items():
+        assert tuple(s.name for s in schema.sections_read_by(kind)) == cls.sections
+    assert type(preset.Preset().protocol) is preset.ProtocolSection
+    with pytest.raises(preset.PresetError, match=r"protocol.kind = 'nope': must be one of pour, saa, ica, ica\+saa"):
+        preset.from_tree({"grains": [{"radius": 0.001}], "protocol": {"kind": "nope"}})
+    with pytest.raises(preset.PresetError, match=r"protocol.saa.young_start = None: the stiffness variant"):
+        preset.from_tree({"grains": [{"radius": 0.001}], "protocol": {"kind": "saa", "saa": {"variant": "stiffness"}}})
+    preset.from_tree({"grains": [{"radius": 0.001}], "protocol": {"kind": "ica", "saa": {"variant": "stiffness"}}})
+    with pytest.raises(preset.PresetError, match=r"schedule\[0\].value = 2: release takes no value"):
+        preset.from_tree({"grains": [{"radius": 0.001}], "schedule": [{"t": 0.1, "action": "release", "value": 2}]})
+
+
+# --------------------------------------------------------------------- whose state is whose
+def foreign_state_access(root: Path = ROOT) -> list[str]:
+    """Every place in workbench/ that touches another object's private member (`x._name`, x not
+    self or cls), or, outside workbench/protocols, the protocol's live settings (`overrides`,
+    `_overrides`) or writes its coats (`full_coat`): what the protocol and the controls offer
+    publicly (Protocol.held, coats_on, coat_factor, fit_coats; Controls.use_world) is the way in."""
+    found = []
+    for path in sorted((root / "workbench").rglob("*.py")):
+        inside_protocols = "protocols" in path.relative_to(root).parts
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Attribute):
+                continue
+            where = f"{path.relative_to(root)}:{node.lineno} {ast.unparse(node)}"
+            own = isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")
+            if node.attr.startswith("_") and not node.attr.startswith("__") and not own:
+                found.append(where)
+            elif not inside_protocols and (node.attr in ("overrides", "_overrides")
+                                           or (node.attr == "full_coat" and isinstance(node.ctx, ast.Store))):
+                found.append(where)
+    return found
+
+
+def test_no_object_touches_another_objects_private_state():
+    assert foreign_state_access() == []
+
+
+def test_the_time_step_is_one_frozen_record_named_as_the_summary():
+    """summary.json's `timestep` keys, in their order, are the record's fields (no dict renamed and
+    mutated on the way): the rule's result, the step taken, what bounds it."""
+    from workbench.controls import TimeStep
+    names = [f.name for f in dataclasses.fields(TimeStep)]
+    assert names == ["dt", "rayleigh_time", "contact_time", "limit", "v_max", "dt_rule", "rule_limit",
+                     "dt_stability"]
+    ts = TimeStep(1e-6, 5e-6, 1e-4, "rayleigh", 0.5, 1e-6, "rayleigh", None)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ts.dt = 2e-6
+    assert list(ts.to_dict()) == names and TimeStep(**ts.to_dict()) == ts
+
+
+def test_one_class_a_name():
+    """The preset's section, the runtime protocol and the viewer's session interface are three names."""
+    from workbench import viewer
+    assert preset.ProtocolSection.__name__ == "ProtocolSection" and not hasattr(preset, "Protocol")
+    assert protocols.Protocol.__module__ == "workbench.protocols.base"
+    assert not hasattr(viewer, "Protocol") and not hasattr(viewer, "Session") and hasattr(viewer, "SessionLike")

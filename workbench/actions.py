@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from . import preset
+from . import schema
 from .protocols import Ramp
 
 
@@ -36,11 +36,11 @@ class Action:
 
 
 def _number(name, check):
-    """A preset value check (workbench.preset's) as an action's: ValueError naming the action."""
+    """A preset value check (workbench.schema's) as an action's: ValueError naming the action."""
     def checked(v):
         try:
             return check(v)
-        except preset.BadValue as exc:
+        except schema.BadValue as exc:
             raise ValueError(f"{name} {exc}") from None
     return checked
 
@@ -60,7 +60,7 @@ def _nothing(v):
 def _ramp_time(v):
     if v is None:
         return 0.0
-    return _number("saa_ramp", preset.non_negative)(v)
+    return _number("saa_ramp", schema.non_negative)(v)
 
 
 def _group(v):
@@ -71,12 +71,12 @@ def _group(v):
 
 # action -> value check (the check raises ValueError saying what is allowed)
 CHECKS = {
-    "gravity_factor": _number("gravity_factor", preset.interval(0.0, 1000.0, lo_open=True)),
-    "restitution": _number("restitution", preset.interval(0.0, 1.0, lo_open=True)),
-    "friction": _number("friction", preset.non_negative),
-    "young": _number("young", preset.positive),
+    "gravity_factor": _number("gravity_factor", schema.interval(0.0, 1000.0, lo_open=True)),
+    "restitution": _number("restitution", schema.interval(0.0, 1.0, lo_open=True)),
+    "friction": _number("friction", schema.non_negative),
+    "young": _number("young", schema.positive),
     "coats": _boolean,
-    "coat_factor": _number("coat_factor", preset.positive),
+    "coat_factor": _number("coat_factor", schema.positive),
     "release": _nothing,
     "saa_ramp": _ramp_time,
     "pour": _group,
@@ -89,6 +89,9 @@ def check(name: str, value):
     if name not in CHECKS:
         raise ValueError(f"unknown action {name!r}; allowed: {', '.join(NAMES)}")
     return CHECKS[name](value)
+
+
+schema.register_names("schedule[].action", NAMES, check)      # a preset's schedule names these
 
 
 def apply(run, name: str, value) -> None:
@@ -107,7 +110,7 @@ def apply(run, name: str, value) -> None:
     elif name == "coat_factor":
         if proto.ratio <= 0.0:
             raise ValueError(f"coat_factor: the {proto.kind} protocol has no coats")
-        _override(proto, "coat_factor", value / proto.params.coat_factor, t, ctl, name, value)
+        _override(proto, "coat_factor", proto.coat_scale(value), t, ctl, name, value)
     else:
         _override(proto, name, value, t, ctl, name, value)
 

@@ -1,7 +1,9 @@
 """Presets: YAML parsed once, at the edge, into frozen dataclasses with every value checked.
 
-Every default lives in the dataclass fields below (one place); `docs()` lists
-them. Unknown keys and bad values raise :class:`PresetError` naming the file,
+Every default lives in the dataclass fields below (one place) or, for a
+protocol's own section (protocol.saa, protocol.ica), in that protocol's module,
+registered through workbench.schema, where the value checks live too; `docs()`
+lists them all. Unknown keys and bad values raise :class:`PresetError` naming the file,
 the dotted key, the value and what is allowed. After `load()` nothing reads
 dicts. `--set key=value` overrides are applied to the raw YAML tree before
 validation, so they are checked exactly like the file.
@@ -9,7 +11,7 @@ validation, so they are checked exactly like the file.
 from __future__ import annotations
 
 import dataclasses
-import math
+import functools
 import os
 import typing
 from dataclasses import dataclass, field
@@ -19,147 +21,11 @@ import yaml
 
 from fields.options import GUARD_DEMAND
 
+from . import schema
+from .contact_laws import NORMAL_LAWS, normal_law
 from .errors import PresetError
-
-
-# --------------------------------------------------------------------- checks
-class _Bad(Exception):
-    """A value failed a check; the text says what is allowed (`key`, `value`: the part of a
-    mapping value that failed, below the checked key)."""
-
-    def __init__(self, allowed: str, key: str | None = None, value=None):
-        super().__init__(allowed)
-        self.key, self.value = key, value
-
-
-BadValue = _Bad   # what the checks below raise, for the modules that reuse them (workbench.actions)
-
-
-def _num(v, what="a number"):
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        if isinstance(v, str):
-            try:
-                return float(v)
-            except ValueError:
-                pass
-        raise _Bad(f"must be {what}")
-    if not math.isfinite(float(v)):
-        raise _Bad(f"must be {what} (finite)")
-    return float(v)
-
-
-def positive(v):
-    v = _num(v, "a positive number")
-    if v <= 0:
-        raise _Bad("must be a positive number")
-    return v
-
-
-def non_negative(v):
-    v = _num(v, "a number >= 0")
-    if v < 0:
-        raise _Bad("must be a number >= 0")
-    return v
-
-
-def interval(lo, hi, lo_open=False, hi_open=False):
-    desc = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
-
-    def check(v):
-        v = _num(v, f"a number in {desc}")
-        if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
-            raise _Bad(f"must be in {desc}")
-        return v
-    return check
-
-
-def integer(lo=None, hi=None):
-    def check(v):
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise _Bad("must be an integer" + (f" >= {lo}" if lo is not None else ""))
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise _Bad(f"must be an integer in [{lo}, {hi}]" if hi is not None else f"must be an integer >= {lo}")
-        return v
-    return check
-
-
-def choice(*options):
-    def check(v):
-        if v not in options:
-            raise _Bad("must be one of " + ", ".join(map(str, options)))
-        return v
-    return check
-
-
-def _size(v):
-    """A size: a positive value, [min, max], or a distribution mapping (checked by drawing it up)."""
-    if isinstance(v, dict):
-        from .distributions import DistributionError, from_mapping
-        try:
-            from_mapping(v, "")
-        except DistributionError as exc:
-            raise _Bad(exc.allowed, key=exc.key.lstrip("."), value=exc.value) from None
-        return dict(v)
-    return vector(2)(v) if isinstance(v, (list, tuple)) else positive(v)
-
-
-def boolean(v):
-    if not isinstance(v, bool):
-        raise _Bad("must be true or false")
-    return v
-
-
-def text(v):
-    if not isinstance(v, str) or not v:
-        raise _Bad("must be a non-empty string")
-    return v
-
-
-def optional(check):
-    def wrapped(v):
-        return None if v is None else check(v)
-    return wrapped
-
-
-def vector(length, item=_num, what="numbers"):
-    def check(v):
-        if not isinstance(v, (list, tuple)) or len(v) != length:
-            raise _Bad(f"must be a list of {length} {what}")
-        return tuple(item(x) for x in v)
-    return check
-
-
-def points(v):
-    if not isinstance(v, (list, tuple)) or not v:
-        raise _Bad("must be a list of [x, y] pairs")
-    return tuple(vector(2)(p) for p in v)
-
-
-def numbers(v):
-    if not isinstance(v, (list, tuple)) or not v:
-        raise _Bad("must be a list of numbers")
-    return tuple(_num(x) for x in v)
-
-
-def opt(default, check, doc):
-    """A preset key: default value, validator, one-line documentation with units."""
-    return field(default=default, metadata={"check": check, "doc": doc})
-
-
-def section(cls, doc):
-    return field(default_factory=cls, metadata={"section": cls, "doc": doc})
-
-
-def file_path(v):
-    """A file or folder a preset names, made absolute: a relative one is the working directory's
-    (read_tree has already anchored the relative paths of a preset file at the file's folder)."""
-    return os.path.abspath(text(v))
-
-
-def path_opt(doc):
-    """A preset key naming a file or folder (unset by default): relative in a preset file, to
-    that file's folder; relative on the command line (--set), to the working directory."""
-    return field(default=None, metadata={"check": optional(file_path), "doc": doc, "path": True})
+from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
+                     path_opt, points, positive, section, section_class, size, text, vector)
 
 
 # --------------------------------------------------------------------- schema
@@ -197,7 +63,11 @@ class Container:
 
 @dataclass(frozen=True)
 class Contact:
-    damping: str = opt("tsuji", choice("tsuji", "kuwabara_kono"), "normal damping law")
+    normal: str = opt("hertz", choice(*NORMAL_LAWS), "normal law: hertz (Y* from material.young) or hooke "
+                      "(linear spring-dashpot, k_n = contact.stiffness; workbench.contact_laws)")
+    stiffness: float | None = opt(None, optional(positive), "hooke: grain-grain normal stiffness k_n, N/m "
+                                  "(k_t = k_n 2(1-nu)/(2-nu); walls: x Y*_wall / Y*; stages: x Y / material.young)")
+    damping: str = opt("tsuji", choice("tsuji", "kuwabara_kono"), "hertz: normal damping law")
     tangential: str = opt("mindlin", choice("coulomb", "mindlin"),
                           "tangential law (mindlin: history spring, the peers' default; coulomb: the paper's Eq. (5))")
     clip_tensile: bool = opt(False, boolean, "clip F_n at 0 (damping recalibrated so the COR stays e)")
@@ -208,7 +78,7 @@ class Contact:
 class Grains:
     shape: str = opt("disk", choice("disk", "ellipse"), "grain shape")
     count: int = opt(1, integer(1), "number of grains in this group")
-    radius: tuple | float | dict | None = opt(None, optional(_size), "disk radius, m: a value, [min, max] (uniform), "
+    radius: tuple | float | dict | None = opt(None, optional(size), "disk radius, m: a value, [min, max] (uniform), "
                                               "or a distribution mapping (workbench.distributions: uniform, normal, "
                                               "lognormal, discrete, sieve; by number or mass)")
     semi_axes: tuple | None = opt(None, optional(vector(2)), "ellipse semi-axes [a, b], a > b, m")
@@ -221,7 +91,7 @@ class Grains:
     from_group: int = opt(0, integer(0), "placement: file: which grain group of that run")
     spacing: tuple | None = opt(None, optional(lambda v: vector(2)(v) if isinstance(v, (list, tuple)) else (positive(v), positive(v))),
                                 "lattice pitch [sx, sy] or one value, m (default: grain size + 10 %)")
-    angle: float | str = opt(0.0, lambda v: v if v == "random" else _num(v, "a number (rad) or 'random'"),
+    angle: float | str = opt(0.0, lambda v: v if v == "random" else number(v, "a number (rad) or 'random'"),
                              "lattice/random: orientation, rad, or 'random'")
     jitter: float | None = opt(None, optional(non_negative),
                                "std of the random initial velocity components, m/s (default 0.01; explicit: 0)")
@@ -246,49 +116,26 @@ class Mixing:
                                        "(its height: their area / (width x this)); unset: the whole container")
 
 
-@dataclass(frozen=True)
-class SAA:
-    variant: str = opt("gravity", choice("gravity", "stiffness"),
-                       "gravity: g x k0 -> 1 (Huang); stiffness: Y soft -> real (Pickett et al.)")
-    gravity_factor: float = opt(10.0, interval(1.0, 1000.0), "k0: initial gravity factor (paper: 10)")
-    ramp_time: float = opt(36.0, non_negative, "duration of the uniform ramp to the real value, s (paper: 36)")
-    young_start: float | None = opt(None, optional(positive), "stiffness variant: initial Young's modulus, Pa")
-
-
-@dataclass(frozen=True)
-class Release:
-    time: float | None = opt(None, optional(positive), "release at this simulated time, s (paper: 20); unset: criterion")
-    energy_ratio: float = opt(1e-4, positive, "criterion: E_k / E_ref below this (E_ref = sum m g d)")
-    drift: float = opt(2e-3, positive, "criterion: packing-fraction range over the window below this")
-    window: float = opt(0.2, positive, "criterion: window over which both must hold, s")
-    max_time: float | None = opt(None, optional(positive), "release at the latest at this time, s")
-
-
-@dataclass(frozen=True)
-class ICA:
-    coat_factor: float = opt(3.0, positive, "d_c = coat_factor x delta_max (paper: 3)")
-    restitution: float = opt(0.02, interval(0.0, 1.0, True, False), "coated-stage restitution (paper: 0.02)")
-    young: float | None = opt(None, optional(positive), "coated-stage Young's modulus, Pa (unset: real)")
-    friction: float | None = opt(None, optional(non_negative),
-                                 "coated-stage Coulomb friction mu (unset: the material's; walls follow unless "
-                                 "container.material.friction is set); the release restores the material's")
-    bed_depth: float | None = opt(None, optional(positive), "bed depth D for Eq. (7), m (unset: estimated)")
-    expected_packing: float = opt(0.82, interval(0.3, 0.95), "packing fraction used to estimate D")
-    removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")
-    shrink_time: float = opt(0.1, positive, "removal: shrink: duration of the linear shrink, s")
-    release: Release = section(Release, "when the coated stage ends")
-
-
 def _protocol_kind(v):
-    from .protocols import KINDS      # the registry (imported late: protocols read presets)
-    return choice(*KINDS)(v)
+    return choice(*schema.names("protocol.kind"))(v)
 
 
-@dataclass(frozen=True)
-class Protocol:
-    kind: str = opt("pour", lambda v: _protocol_kind(v), "packing protocol: pour, saa, ica, ica+saa")
-    saa: SAA = section(SAA, "simulated annealing parameters (kinds saa, ica+saa)")
-    ica: ICA = section(ICA, "imaginary coating parameters (kinds ica, ica+saa)")
+@functools.cache
+def protocol_section() -> type:
+    """The `protocol` section: its kind and the section each registered protocol owns
+    (workbench.protocols registers them; built on first use, once they are)."""
+    kinds = schema.names("protocol.kind")
+    keys = [("kind", str, opt("pour", _protocol_kind, "packing protocol: " + ", ".join(kinds)))]
+    keys += [(s.name, s.cls, section(s.cls, s.doc)) for s in schema.protocol_sections()]
+    cls = dataclasses.make_dataclass("ProtocolSection", keys, frozen=True)
+    cls.__module__, cls.__doc__ = __name__, "The packing protocol: its kind and the protocols' own sections."
+    return cls
+
+
+def __getattr__(name: str):
+    if name == "ProtocolSection":      # the registry's section, for annotations and pickling
+        return protocol_section()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -379,33 +226,32 @@ class Checkpoint:
 
 
 def _export_formats(v):
-    from .exports import FORMATS      # the one list of format names
+    formats = schema.names("output.exports")      # workbench.exports' FORMATS
     if not isinstance(v, (list, tuple)):
-        raise _Bad("must be a list of formats: " + ", ".join(FORMATS))
-    return tuple(choice(*FORMATS)(x) for x in v)
+        raise BadValue("must be a list of formats: " + ", ".join(formats))
+    return tuple(choice(*formats)(x) for x in v)
 
 
 @dataclass(frozen=True)
 class Output:
-    exports: tuple = opt((), lambda v: _export_formats(v),
+    exports: tuple = opt((), _export_formats,
                          "formats written at the end of a run: csv, vtk, lammps, lammps-deck (workbench.exports)")
 
 
 def _action_name(v):
-    from .actions import NAMES
-    return choice(*NAMES)(v)
+    return choice(*schema.names("schedule[].action"))(v)      # workbench.actions' NAMES
 
 
 def _any_value(v):
     if not (v is None or isinstance(v, (bool, int, float))):
-        raise _Bad("must be a number, true/false or null (see workbench.actions)")
+        raise BadValue("must be a number, true/false or null (see workbench.actions)")
     return v
 
 
 @dataclass(frozen=True)
 class ScheduledAction:
     t: float = opt(0.0, non_negative, "simulated time of the action, s (applied at the first chunk end at or after it)")
-    action: str = opt("release", lambda v: _action_name(v),
+    action: str = opt("release", _action_name,
                       "gravity_factor, restitution, friction, young, coats, coat_factor, release, saa_ramp, "
                       "pour (workbench.actions)")
     value: object = opt(None, _any_value, "the action's value (release: none; saa_ramp: ramp time, s; "
@@ -427,7 +273,7 @@ class Preset:
     contact: Contact = section(Contact, "contact laws")
     grains: tuple = field(default=(), metadata={"list": Grains, "doc": "grain groups"})
     mixing: Mixing = section(Mixing, "how the grain groups share the container")
-    protocol: Protocol = section(Protocol, "packing protocol")
+    protocol: ProtocolSection = section(protocol_section, "packing protocol")
     stop: Stop = section(Stop, "when the run ends")
     measure: Measure = section(Measure, "measurements")
     render: Render = section(Render, "rendering")
@@ -460,7 +306,7 @@ def _build(cls, data, key: str, source: str):
             continue
         raw = data[name]
         if "section" in f.metadata:
-            values[name] = _build(f.metadata["section"], raw, dotted, source)
+            values[name] = _build(section_class(f), raw, dotted, source)
         elif "list" in f.metadata:
             if not isinstance(raw, list):      # an empty one is checked where it matters (grains)
                 raise PresetError(source, dotted, raw, "must be a list")
@@ -469,7 +315,7 @@ def _build(cls, data, key: str, source: str):
         else:
             try:
                 values[name] = f.metadata["check"](raw)
-            except _Bad as exc:
+            except BadValue as exc:
                 if exc.key:
                     raise PresetError(source, f"{dotted}.{exc.key}", exc.value, str(exc)) from None
                 raise PresetError(source, dotted, raw, str(exc)) from None
@@ -614,7 +460,7 @@ def docs(cls=Preset, prefix: str = "") -> list[str]:
             continue
         name = f"{prefix}{f.name}"
         if "section" in f.metadata:
-            lines += docs(f.metadata["section"], name + ".")
+            lines += docs(section_class(f), name + ".")
         elif "list" in f.metadata:
             lines += docs(f.metadata["list"], name + "[].")
         else:
@@ -685,11 +531,11 @@ def _cross_checks(p: Preset) -> None:
         if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > W * (1 + 1e-9) or y0 + h > H * (1 + 1e-9):
             raise PresetError(s, "measure.window", list(p.measure.window),
                               f"must be [x0, y0, width, height] inside the container [0, {W}] x [0, {H}]")
-    from . import actions, protocols
+    check_action = schema.value_check("schedule[].action")      # workbench.actions' check
     last = 0.0
     for i, a in enumerate(p.schedule):
         try:
-            actions.check(a.action, a.value)
+            check_action(a.action, a.value)
         except ValueError as exc:
             raise PresetError(s, f"schedule[{i}].value", a.value, str(exc)) from None
         if a.t < last:
@@ -698,7 +544,10 @@ def _cross_checks(p: Preset) -> None:
 
     def fail(key, value, allowed):
         raise PresetError(s, key, value, allowed)
-    protocols.check(p, fail)
+    for owned in schema.sections_read_by(p.protocol.kind):      # the protocol's own sections' checks
+        if owned.check is not None:
+            owned.check(p, fail)
+    normal_law(p.contact).check(fail)
     for key, e in (("material.restitution", p.material.restitution),
                    ("container.material.restitution", p.container.material.restitution)):
         check_restitution(p, key, e, fail)
@@ -726,8 +575,7 @@ def check_restitution(p: Preset, key: str, e: float | None, fail) -> None:
     """With contact.clip_tensile, a restitution the clipped law can realise (else `fail`)."""
     if e is None or not p.contact.clip_tensile:
         return
-    from .physics import calibrated_beta_clipped
     try:
-        calibrated_beta_clipped(e)
+        normal_law(p.contact).beta(e, True)
     except ValueError as exc:
         fail(key, e, str(exc))

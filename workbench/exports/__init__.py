@@ -12,6 +12,7 @@ from __future__ import annotations
 from importlib import import_module
 from pathlib import Path
 
+from workbench import schema
 from workbench.atomic import write_text
 
 from .final import ExportError, load_final
@@ -26,6 +27,7 @@ FORMATS: dict[str, str] = {
 }
 _WRITERS = {"csv": "csvfiles", "vtk": "vtkxml", "lammps": "lammps", "lammps-deck": "deck"}
 NEEDS_FINAL = {"csv": True, "vtk": True, "lammps": True, "lammps-deck": False}   # the deck needs only the preset
+schema.register_names("output.exports", FORMATS)      # a preset's output.exports names these
 
 
 def export_run(run_dir: str | Path, fmt: str, out_dir: str | Path | None = None) -> list[Path]:

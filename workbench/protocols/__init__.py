@@ -1,12 +1,16 @@
 """The packing protocols, by preset `protocol.kind`.
 
-Adding one: a module here with a `Protocol` subclass (its `kind`, parameters
-from its preset section, `stages()`), its section in workbench.preset's
-`Protocol`, and a line in REGISTRY. Nothing else tests the kind string: the
-run loop and the LAMMPS deck both consume the protocol's stage plan.
+Adding one: a module here with a `Protocol` subclass (its `kind`, the preset
+sections it reads, parameters from them, `stages()`), the module's own preset
+section where it has one (a frozen dataclass of `schema.opt` keys, its checks,
+`SECTION`), and a line in REGISTRY. Importing this package registers every kind
+and section with workbench.schema, where the preset layer reads them. Nothing
+else tests the kind string: the run loop and the LAMMPS deck both consume the
+protocol's stage plan.
 """
 from __future__ import annotations
 
+from .. import schema
 from . import ica, saa
 from .base import STAGE_NAMES, End, Protocol, Ramp, Settle, Stage, drop_speed, value_at
 from .ica import ICA
@@ -16,8 +20,12 @@ from .saa import SAA
 
 REGISTRY: dict[str, type[Protocol]] = {cls.kind: cls for cls in (Pour, SAA, ICA, ICASAA)}
 KINDS = tuple(REGISTRY)
-# preset section under `protocol` -> its cross-field checks, `check(preset, fail)`
-SECTION_CHECKS = {"saa": saa.check, "ica": ica.check}
+SECTIONS = (saa.SECTION, ica.SECTION)      # the preset sections under `protocol`, in the docs' order
+
+for _section in SECTIONS:
+    schema.register_section(_section)
+for _cls in REGISTRY.values():
+    schema.register_protocol(_cls.kind, _cls.sections)
 
 
 def make_protocol(preset) -> Protocol:
@@ -25,11 +33,5 @@ def make_protocol(preset) -> Protocol:
     return REGISTRY[preset.protocol.kind](preset)
 
 
-def check(preset, fail) -> None:
-    """The cross-field checks of the preset's protocol sections."""
-    for section in REGISTRY[preset.protocol.kind].sections:
-        SECTION_CHECKS[section](preset, fail)
-
-
-__all__ = ["KINDS", "REGISTRY", "STAGE_NAMES", "End", "Protocol", "Ramp", "Settle", "Stage",
-           "check", "drop_speed", "make_protocol", "value_at"]
+__all__ = ["KINDS", "REGISTRY", "SECTIONS", "STAGE_NAMES", "End", "Protocol", "Ramp", "Settle", "Stage",
+           "drop_speed", "make_protocol", "value_at"]

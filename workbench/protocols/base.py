@@ -157,7 +157,7 @@ class Protocol(abc.ABC):
         self.index = 0                          # the current stage
         self.entered: list[float] = []          # the time each stage began, s
         self.criteria: dict[str, SteadyCriterion] = {}
-        self.overrides: dict = {}               # the user's live settings (override), this stage only
+        self._overrides: dict = {}              # the user's live settings (override), this stage only
 
     # ---------------------------------------------------------- the protocol's own
     @staticmethod
@@ -186,7 +186,7 @@ class Protocol(abc.ABC):
         """Bed depth, coats and the stage plan for this bed: computed once, here."""
         self.depth = self.bed_depth(float(np.sum(bed.cluster_area)))
         self.ratio = self.coat_ratio(self.depth)
-        self.full_coat = self.ratio * np.asarray(bed.topology.element_radius, dtype=np.float64)
+        self.fit_coats(bed)
         self.plan = self.stages()
         for st in self.plan:
             if st.name not in STAGE_NAMES:
@@ -194,6 +194,11 @@ class Protocol(abc.ABC):
             if st.end.settled is not None:
                 s = st.end.settled
                 self.criteria[st.name] = SteadyCriterion(s.energy_ratio, s.drift, s.window)
+
+    def fit_coats(self, bed) -> None:
+        """The full coat of every element of `bed`, d_c = ratio x r: at preparation, and for the
+        larger bed of a pour (its coats keep the d_c / r sized for the first bed's depth)."""
+        self.full_coat = self.ratio * np.asarray(bed.topology.element_radius, dtype=np.float64)
 
     @property
     def max_gravity_factor(self) -> float:
@@ -235,7 +240,7 @@ class Protocol(abc.ABC):
     def _enter(self, i: int, t: float, ctl) -> None:
         self.index = i
         self.entered.append(t)
-        self.overrides = {}            # a stage change hands the world back to the plan
+        self._overrides = {}            # a stage change hands the world back to the plan
         self._apply(t, ctl)
 
     # the settings a user may override live (workbench.actions), each until the stage ends
@@ -243,7 +248,7 @@ class Protocol(abc.ABC):
 
     def _settings(self, t: float) -> dict:
         """What the world holds at t: the current stage's settings, overridden where the user said."""
-        st, o = self.current, self.overrides
+        st, o = self.current, self._overrides
         coat = st.coat_at(t - self.entered[-1]) * o.get("coat_factor", 1.0) if o.get("coats", True) else 0.0
         gravity = o.get("gravity_factor", st.gravity)
         return {"young": o.get("young", st.young), "restitution": o.get("restitution", st.restitution),
@@ -270,23 +275,52 @@ class Protocol(abc.ABC):
         they were (the controls' checkpoint path), so a refused action leaves no trace to replay."""
         if name not in self.OVERRIDES:
             raise ValueError(f"{name!r} cannot be overridden; allowed: {', '.join(self.OVERRIDES)}")
-        kept, controls = dict(self.overrides), copy.deepcopy(ctl.state())
+        kept, controls = dict(self._overrides), copy.deepcopy(ctl.state())
         coat, dt = ctl.coat.copy(), float(ctl.world.dt[None])
         if value is None:
-            self.overrides.pop(name, None)
+            self._overrides.pop(name, None)
         else:
-            self.overrides[name] = value
+            self._overrides[name] = value
         try:
             self._apply(t, ctl)
         except ValueError:
-            self.overrides = kept
+            self._overrides = kept
             ctl.restore(controls, coat)
             ctl.world.set_dt(dt)
             raise
 
+    # ---------------------------------------------------------- what the user holds (live)
+    def held(self) -> dict:
+        """The user's live settings, name (one of OVERRIDES) -> value, held until the stage ends."""
+        return dict(self._overrides)
+
+    @property
+    def coats_on(self) -> bool:
+        """False while the user holds the coats off (the `coats` action)."""
+        return bool(self._overrides.get("coats", True))
+
+    @property
+    def ramping(self) -> bool:
+        """A live gravity ramp (the `saa_ramp` action) is under way."""
+        return isinstance(self._overrides.get("gravity_factor"), Ramp)
+
+    @property
+    def coat_factor(self) -> float | None:
+        """The coats' d_c / delta_max now, the user's scale included; None: the protocol has none."""
+        return None
+
+    def coat_scale(self, factor: float) -> float:
+        """The `coat_factor` override that puts the coats at `factor` x delta_max (ValueError: no coats)."""
+        raise ValueError(f"the {self.kind} protocol has no coats")
+
+    @property
+    def last_stage(self) -> bool:
+        """The current stage is the plan's last (nothing to release)."""
+        return self.index + 1 >= len(self.plan)
+
     def release_now(self, t: float, ctl) -> bool:
         """End the current stage now (the user's "release"); False when it is the last."""
-        if self.index + 1 >= len(self.plan):
+        if self.last_stage:
             return False
         self._next(t, ctl)
         self._advance_timed(t, ctl)
@@ -343,7 +377,7 @@ class Protocol(abc.ABC):
 
     # ---------------------------------------------------------- checkpoints
     def state(self) -> dict:
-        over = {k: (dataclasses.asdict(v) if isinstance(v, Ramp) else v) for k, v in self.overrides.items()}
+        over = {k: (dataclasses.asdict(v) if isinstance(v, Ramp) else v) for k, v in self._overrides.items()}
         return {"kind": self.kind, "index": self.index, "entered": list(self.entered), "overrides": over,
                 "criteria": {k: {"samples": c.samples, "reached": c.reached} for k, c in self.criteria.items()}}
 
@@ -352,7 +386,7 @@ class Protocol(abc.ABC):
         if s["kind"] != self.kind:
             raise KeyError("kind")
         self.index, self.entered = int(s["index"]), [float(t) for t in s["entered"]]
-        self.overrides = {k: (Ramp(**v) if isinstance(v, dict) else v) for k, v in s["overrides"].items()}
+        self._overrides = {k: (Ramp(**v) if isinstance(v, dict) else v) for k, v in s["overrides"].items()}
         for k, crit in self.criteria.items():
             crit.samples = [tuple(x) for x in s["criteria"][k]["samples"]]
             crit.reached = s["criteria"][k]["reached"]

@@ -7,16 +7,45 @@ step) and the friction changed (protocol.ica.friction). Release, on a set time o
 when E_k/E_ref and the packing fraction's drift settle: real restitution, Young's
 modulus, friction and time step; coats removed at once (paper) or shrunk linearly
 over `shrink_time` (the paper's conclusion). Stages: coated, shrinking (removal:
-shrink only), released (final). Preset section: protocol.ica.
+shrink only), released (final). Preset section: protocol.ica (its keys and checks are this
+module's).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from .. import physics
+from ..preset import check_restitution
+from ..schema import OwnedSection, choice, interval, non_negative, opt, optional, positive, section
 from .base import End, Protocol, Settle, Stage, drop_speed
 
 DROP_SPEED_MIN = 0.01   # m/s: the release's impact-speed estimate never below this
+
+
+@dataclass(frozen=True)
+class ReleaseSection:
+    """The preset's protocol.ica.release."""
+    time: float | None = opt(None, optional(positive), "release at this simulated time, s (paper: 20); unset: criterion")
+    energy_ratio: float = opt(1e-4, positive, "criterion: E_k / E_ref below this (E_ref = sum m g d)")
+    drift: float = opt(2e-3, positive, "criterion: packing-fraction range over the window below this")
+    window: float = opt(0.2, positive, "criterion: window over which both must hold, s")
+    max_time: float | None = opt(None, optional(positive), "release at the latest at this time, s")
+
+
+@dataclass(frozen=True)
+class ICASection:
+    """The preset's protocol.ica."""
+    coat_factor: float = opt(3.0, positive, "d_c = coat_factor x delta_max (paper: 3)")
+    restitution: float = opt(0.02, interval(0.0, 1.0, True, False), "coated-stage restitution (paper: 0.02)")
+    young: float | None = opt(None, optional(positive), "coated-stage Young's modulus, Pa (unset: real)")
+    friction: float | None = opt(None, optional(non_negative),
+                                 "coated-stage Coulomb friction mu (unset: the material's; walls follow unless "
+                                 "container.material.friction is set); the release restores the material's")
+    bed_depth: float | None = opt(None, optional(positive), "bed depth D for Eq. (7), m (unset: estimated)")
+    expected_packing: float = opt(0.82, interval(0.3, 0.95), "packing fraction used to estimate D")
+    removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")
+    shrink_time: float = opt(0.1, positive, "removal: shrink: duration of the linear shrink, s")
+    release: ReleaseSection = section(ReleaseSection, "when the coated stage ends")
 
 
 @dataclass(frozen=True)
@@ -51,8 +80,10 @@ def check(preset, fail) -> None:
         fail("protocol.ica.removal", "shrink",
              f"cannot follow a softened stage (protocol.ica.young = {c.young:g} Pa, material.young = "
              f"{m.young:g} Pa): use removal: instant, or leave protocol.ica.young unset")
-    from ..preset import check_restitution
     check_restitution(preset, "protocol.ica.restitution", c.restitution, fail)
+
+
+SECTION = OwnedSection("ica", ICASection, "imaginary coating parameters (kinds ica, ica+saa)", check)
 
 
 class ICA(Protocol):
@@ -79,6 +110,15 @@ class ICA(Protocol):
         m, c = self.p.material, self.params
         overlap_per_radius = physics.column_overlap(1.0, m.density, depth, self.g, c.young, m.poisson)  # 1 m: delta / r
         return c.coat_factor * overlap_per_radius
+
+    @property
+    def coat_factor(self) -> float:
+        """protocol.ica.coat_factor, scaled by the user's live `coat_factor` action."""
+        return self.params.coat_factor * self._overrides.get("coat_factor", 1.0)
+
+    def coat_scale(self, factor: float) -> float:
+        """The scale of the preset's coat_factor that makes it `factor`."""
+        return factor / self.params.coat_factor
 
     def _release_end(self) -> End:
         c = self.params

@@ -3,13 +3,24 @@
 Gravity variant (Huang, 2009, as in the ICA paper Sec. 5): k(t) = k0 + (1 - k0) t / T
 for t < T, then 1 (the paper: 10 g -> 1 g over 36 s). Stiffness variant (Pickett
 et al., PRL 2000): Y(t) = Y0 (Y / Y0)^(t / T), uniform in log Y, the time step
-re-derived as Y changes. Preset section: protocol.saa.
+re-derived as Y changes. Preset section: protocol.saa (its keys and checks are this module's).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..schema import OwnedSection, choice, interval, non_negative, opt, optional, positive
 from .base import End, Protocol, Ramp, Stage
+
+
+@dataclass(frozen=True)
+class SAASection:
+    """The preset's protocol.saa."""
+    variant: str = opt("gravity", choice("gravity", "stiffness"),
+                       "gravity: g x k0 -> 1 (Huang); stiffness: Y soft -> real (Pickett et al.)")
+    gravity_factor: float = opt(10.0, interval(1.0, 1000.0), "k0: initial gravity factor (paper: 10)")
+    ramp_time: float = opt(36.0, non_negative, "duration of the uniform ramp to the real value, s (paper: 36)")
+    young_start: float | None = opt(None, optional(positive), "stiffness variant: initial Young's modulus, Pa")
 
 
 @dataclass(frozen=True)
@@ -40,6 +51,9 @@ def check(preset, fail) -> None:
     s = preset.protocol.saa
     if s.variant == "stiffness" and s.young_start is None:
         fail("protocol.saa.young_start", None, "the stiffness variant needs a starting Young's modulus")
+
+
+SECTION = OwnedSection("saa", SAASection, "simulated annealing parameters (kinds saa, ica+saa)", check)
 
 
 class SAA(Protocol):
