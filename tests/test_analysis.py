@@ -254,7 +254,7 @@ def test_settled_frictionless_columns_reproduce_eq_6_7(ti_cpu):
                          width=COLS * pitch + r * gap, height=0.1)
     run = make_run(tree)
     run.start()
-    w, dt = run.world, run.ctl.timestep["dt"]
+    w, dt = run.world, run.ctl.timestep.dt
     m = COL_RHO * 4.0 / 3.0 * math.pi * r ** 3
     e_ref = COLS * LAYERS * m * COL_G * r
     for _ in range(50):                      # at rest to E_k < 1e-12 m g r: overlaps then within 1e-5 of static

@@ -37,7 +37,7 @@ def _floor_disk(tangential, mu, v0, **sections):
     run = make_run(tree)
     run.start()
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     w.step(int(round(0.05 / dt)))              # settle on the floor
     s = w.state()
     w.set_state(s["cluster_position"], s["cluster_angle"], np.array([[v0, 0.0]]), np.zeros(1))
@@ -103,7 +103,7 @@ def test_mindlin_dashpot_keeps_the_force_within_mu_fn(ti_cpu):
     mu = 0.1
     run = _floor_disk("mindlin", mu, 0.01)
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     worst = 0.0
     for _ in range(int(round(0.002 / dt))):
         _, f, _ = w.contact_forces()
@@ -132,7 +132,7 @@ def _creep(theta, mu, v_reg=V_REG):
     run = make_run(tree)
     run.start()
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     w.step(int(round(0.15 / dt)))
     s1 = w.state()
     n = int(round(0.1 / dt))

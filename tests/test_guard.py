@@ -59,7 +59,7 @@ def test_the_first_chunk_runs_within_the_stability_limit(ti_cpu):
     run.begin()
     lam, om2 = resting_demands(0.02, mindlin=False)
     dn = run.p.timestep.damping_number
-    rule = run.ctl.timestep["dt_rule"]
+    rule = run.ctl.timestep.dt_rule
     assert rule * lam > GUARD_DEMAND, "the oracle must be one where the rule's step would need the guard"
     want = min(rule, dn / lam, 0.5 / math.sqrt(om2))
     assert float(run.world.dt[None]) == pytest.approx(want, rel=1e-6)
@@ -149,15 +149,15 @@ def test_step_limit_messages_quote_the_preset(ti_cpu, capsys):
     run.start()
     ts = run.ctl.timestep
     warned = run.ctl.warnings[0]
-    rule = min(0.15 * ts["rayleigh_time"], ts["contact_time"] / 80.0)
-    assert ts["dt_rule"] == pytest.approx(rule, rel=1e-12)
+    rule = min(0.15 * ts.rayleigh_time, ts.contact_time / 80.0)
+    assert ts.dt_rule == pytest.approx(rule, rel=1e-12)
     assert "0.15 x Rayleigh time" in warned and " / 80 at " in warned, warned
     assert "0.2 x" not in warned and "/ 50" not in warned
     with pytest.raises(SimulationError) as err:
         run._blow_up("a test")
     msg = str(err.value)
-    assert f"0.15 x Rayleigh time {0.15 * ts['rayleigh_time']:.4g} s" in msg, msg
-    assert f"contact time / 80 = {ts['contact_time'] / 80.0:.4g} s" in msg, msg
+    assert f"0.15 x Rayleigh time {0.15 * ts.rayleigh_time:.4g} s" in msg, msg
+    assert f"contact time / 80 = {ts.contact_time / 80.0:.4g} s" in msg, msg
 
 
 def test_progress_line_of_a_bed_at_rest_has_no_nan(ti_cpu):

@@ -43,8 +43,8 @@ def _track(run, chunks, steps):
 def test_history_survives_rebuilds_bit_for_bit(ti_cpu):
     assert math.tan(TILT) < MU
     usual, eager = _stack(None), _stack(1e-8)
-    dt = usual.ctl.timestep["dt"]
-    assert eager.ctl.timestep["dt"] == dt
+    dt = usual.ctl.timestep.dt
+    assert eager.ctl.timestep.dt == dt
     steps = int(round(0.01 / dt))
     a, b = _track(usual, 30, steps), _track(eager, 30, steps)      # 0.3 s: the stack falls, loads and settles
     rebuilds_usual, rebuilds_eager = usual.world.rebuilds, eager.world.rebuilds

@@ -50,7 +50,7 @@ def test_adaptive_time_step_follows_the_measured_speed(ti_cpu):
         assert rule[i + 1] == pytest.approx(want, rel=1e-12), f"row {i + 1}: the rule's dt for {bound:.3g} m/s"
         assert dt[i + 1] == pytest.approx(min(want, stab[i + 1]), rel=1e-12), "dt = min(rule, stability limit)"
         assert v[i + 1] <= bound, f"row {i + 1}: a grain reached {v[i + 1]:.3g} m/s, beyond the {bound:.3g} m/s bound"
-    rayleigh = 0.2 * run.ctl.timestep["rayleigh_time"]
+    rayleigh = 0.2 * run.ctl.timestep.rayleigh_time
     assert np.all(dt <= rayleigh * (1 + 1e-12)), "the Rayleigh limit still caps dt"
     assert rule[-1] > 1.25 * rule[0], f"the settled bed should step faster: dt {rule[0]:.3g} -> {rule[-1]:.3g} s"
     fixed, _ = _rows("presets/tiny_disks.yaml", [])
@@ -86,7 +86,7 @@ def test_saa_stiffness_variant_ramps_young_geometrically(ti_cpu):
     assert np.allclose(y[mid], expected, rtol=0.1), "Y(t) = Y0 (Y/Y0)^(t/T)"
     assert y[-1] == 6.5e6
     assert np.all(np.diff(dt) <= 1e-15), "dt shrinks as the grains stiffen (recomputed)"
-    topo, v_max = run.bed.topology, run.ctl.timestep["v_max"]
+    topo, v_max = run.bed.topology, run.ctl.timestep.v_max
     for young, got in ((y[0], dt[0]), (y[-1], dt[-1])):
         want = physics.stable_time_step(topo.element_radius.min(), lightest_contact_point(topo), 2600.0,
                                         young, 0.25, v_max)["dt"]

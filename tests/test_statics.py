@@ -46,7 +46,7 @@ def test_static_column_overlaps_follow_hertz(ti_cpu):
     run = make_run(tree)
     run.start()
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     m = COL_RHO * 4.0 / 3.0 * math.pi * r ** 3
     e_ref = n * m * G * r
     ek = float("inf")
@@ -127,7 +127,7 @@ def _incline_run(theta, mu, tangential, mass_model="spheres", wall=None):
 def _acceleration(run, t1=0.02, t2=0.1):
     """Downhill acceleration of the centre from the velocity change between t1 and t2 (after the transient)."""
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     n1, n2 = int(round(t1 / dt)), int(round(t2 / dt))
     w.step(n1)
     s1 = w.state()
@@ -199,7 +199,7 @@ def _ellipse_on_incline(tangential, theta=math.radians(15.0), mu=0.5):
     run = make_run(tree)
     run.start()
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     w.step(int(round(0.15 / dt)))             # fall 0.45 mm, settle
     s1 = w.state()
     contacts = w.contacts()
@@ -244,7 +244,7 @@ WALL_Y, WALL_NU = 4.0e8, 0.2     # a floor 20 x stiffer than the grain (COL_Y, C
 def _settle(run, e_ref, max_time=0.5):
     """Step 10 ms at a time until E_k < 1e-9 e_ref (at most max_time); the state then."""
     w = run.world
-    n = int(round(0.01 / run.ctl.timestep["dt"]))
+    n = int(round(0.01 / run.ctl.timestep.dt))
     ek = float("inf")
     for _ in range(int(round(max_time / 0.01))):
         w.step(n)

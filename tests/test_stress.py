@@ -25,7 +25,7 @@ def test_a_column_at_rest_carries_its_weight(ti_cpu):
     run = make_run(tree)
     run.start()
     w = run.world
-    dt = run.ctl.timestep["dt"]
+    dt = run.ctl.timestep.dt
     topo = run.bed.topology
     for _ in range(40):                       # to static equilibrium (Yade's measure, 1e-8)
         w.step(int(round(0.01 / dt)))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,6 +22,26 @@ from .laws import contact_laws, free_fall_speed, rule_time_step
 from .preset import Preset
 
 SPRING_NUMBER = 0.5  # dt x sqrt(largest sum k/m of a cluster's contacts) at most this (Verlet: < 2)
+
+
+@dataclass(frozen=True)
+class TimeStep:
+    """The time step the world runs with and what bounds it: summary.json's `timestep`, these names.
+
+    The rule's result (workbench.laws.rule_time_step: SPEC.md "Time step") at the
+    stage's Young's modulus and v_max, and the step taken within it and the
+    measured stability limit (Controls.stabilise)."""
+    dt: float                   # the step the world takes, s
+    rayleigh_time: float        # Rayleigh time of the smallest element, s
+    contact_time: float         # elastic contact time of the lightest contact points at v_max, s
+    limit: str                  # what bounds dt: rayleigh, contact or stability
+    v_max: float                # the impact speed the rule assumed, m/s
+    dt_rule: float              # the rule's dt, s
+    rule_limit: str             # what bounds the rule's dt: rayleigh or contact
+    dt_stability: float | None  # the measured stability limit, s (None: not measured yet)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 class Controls:
@@ -35,11 +56,11 @@ class Controls:
         self.friction = preset.material.friction
         self.gravity_factor = 1.0
         self.coat = np.zeros(bed.n_elements)
-        self.timestep: dict = {}
+        self.timestep: TimeStep | None = None   # set by the first retime
         self.v_measured: float | None = None   # timestep.adapt: speed bound from the last measurement, m/s
         self.dt_stable = math.inf        # stability limit measured over the last chunk, s
         self.damping_number = 0.0        # that chunk's largest dt x sum c/m of one cluster
-        self._dt_set: float | None = None
+        self._dt_set: float | None = None   # the dt last handed to the world
         self.laws = contact_laws(preset.material, preset.container.material, preset.contact,
                                  self.young, self.restitution)
         self.warnings: list[str] = []
@@ -52,9 +73,9 @@ class Controls:
         self.friction = material.friction
         self.laws = contact_laws(material, self.p.container.material, self.p.contact, young, restitution)
         pair, wall = self.laws.pair, self.laws.wall
-        self.world.set_pair_params(pair.y_eff, pair.g_eff, pair.beta, pair.mu)
+        self.world.set_pair_params(*pair.engine)
         for k in range(len(self.bed.walls)):
-            self.world.set_wall_params(k, wall.y_eff, wall.g_eff, wall.beta, wall.mu)
+            self.world.set_wall_params(k, *wall.engine)
 
     def set_gravity_factor(self, k: float) -> None:
         self.gravity_factor = k
@@ -85,9 +106,10 @@ class Controls:
             v_max = self.v_measured
         else:
             v_max = free_fall_speed(self.bed, self.g, gravity_factor)
-        info = rule_time_step(ts, self.p.material, self.bed.topology, self.young, v_max, self.coat)
-        info["dt_rule"], info["rule_limit"] = info["dt"], info["limit"]
-        self.timestep = info
+        rule = rule_time_step(ts, self.p.material, self.bed.topology, self.young, v_max, self.coat, self.laws)
+        self.timestep = TimeStep(dt=rule["dt"], rayleigh_time=rule["rayleigh_time"], contact_time=rule["contact_time"],
+                                 limit=rule["limit"], v_max=rule["v_max"], dt_rule=rule["dt"],
+                                 rule_limit=rule["limit"], dt_stability=None)
         return self._apply_dt()
 
     def stabilise(self, damping_rate: float, spring_rate2: float, primed: bool = False) -> float:
@@ -112,7 +134,7 @@ class Controls:
             limit = min(limit, 1.25 * self.dt_stable)
         self.dt_stable = limit
         # the chunk's damping number: its largest dt x sum c/m, at the dt it ran (or, primed, will run) with
-        ran_with = self.timestep.get("dt", math.nan) if self.timestep else math.nan
+        ran_with = self.timestep.dt if self.timestep is not None else math.nan
         dt = self._apply_dt()
         self.damping_number = (dt if primed else ran_with) * damping_rate
         return dt
@@ -120,23 +142,23 @@ class Controls:
     def _apply_dt(self) -> float:
         """dt = timestep.factor x min(rule, stability limit), or the user's timestep.dt (warned when unsafe)."""
         ts, info = self.p.timestep, self.timestep
-        if not info:
+        if info is None:
             return float("nan")
-        safe = min(info["dt_rule"], self.dt_stable)
-        info["dt_stability"] = self.dt_stable if math.isfinite(self.dt_stable) else None
-        info["limit"] = "stability" if self.dt_stable < info["dt_rule"] else info.get("rule_limit", info["limit"])
+        safe = min(info.dt_rule, self.dt_stable)
         dt = ts.factor * safe
         if ts.dt is not None:
             if ts.dt > safe * (1 + 1e-9):
-                why = (f"the measured stability limit {self.dt_stable:.4g} s" if self.dt_stable < info["dt_rule"] else
-                       f"{ts.rayleigh_fraction:g} x Rayleigh time {info['rayleigh_time']:.4g} s, contact time "
-                       f"{info['contact_time']:.4g} s / {ts.steps_per_contact:g} at {info['v_max']:.3g} m/s")
+                why = (f"the measured stability limit {self.dt_stable:.4g} s" if self.dt_stable < info.dt_rule else
+                       f"{ts.rayleigh_fraction:g} x Rayleigh time {info.rayleigh_time:.4g} s, contact time "
+                       f"{info.contact_time:.4g} s / {ts.steps_per_contact:g} at {info.v_max:.3g} m/s")
                 msg = f"timestep.dt = {ts.dt:.4g} s exceeds the safe {safe:.4g} s ({why})"
                 if not any(w.startswith(f"timestep.dt = {ts.dt:.4g} s exceeds") for w in self.warnings):
                     self.warnings.append(msg)
                     print(f"warning: {msg}", file=sys.stderr, flush=True)
             dt = ts.dt
-        info["dt"] = dt
+        self.timestep = dataclasses.replace(
+            info, dt=dt, limit="stability" if self.dt_stable < info.dt_rule else info.rule_limit,
+            dt_stability=self.dt_stable if math.isfinite(self.dt_stable) else None)
         if dt != self._dt_set:
             self.world.set_dt(dt)
             self._dt_set = dt
@@ -151,14 +173,20 @@ class Controls:
     def state(self) -> dict:
         return {"young": self.young, "restitution": self.restitution, "friction": self.friction,
                 "gravity_factor": self.gravity_factor,
-                "timestep": self.timestep, "v_measured": self.v_measured,
+                "timestep": self.timestep.to_dict() if self.timestep is not None else None,
+                "v_measured": self.v_measured,
                 "dt_stable": self.dt_stable if math.isfinite(self.dt_stable) else None}
 
     def restore(self, c: dict, coat: np.ndarray) -> None:
         self.set_material(c["young"], c["restitution"], c["friction"])
         self.set_gravity_factor(c["gravity_factor"])
         self.set_coats(coat)
-        self.timestep = c["timestep"]
+        self.timestep = TimeStep(**c["timestep"]) if c["timestep"] else None
         self.v_measured = c.get("v_measured")
         self.dt_stable = c["dt_stable"] if c.get("dt_stable") is not None else math.inf
-        self._dt_set = self.timestep.get("dt")   # the world's dt comes back with its checkpoint
+        self._dt_set = self.timestep.dt if self.timestep is not None else None   # the world's dt comes with its checkpoint
+
+    def use_world(self, world: World, bed: Bed) -> None:
+        """Drive `world`, built anew for `bed` (a pour's larger bed): the settings are the protocol's
+        to apply again (Protocol.apply), the time step is handed to the new world with them."""
+        self.world, self.bed, self._dt_set = world, bed, None

@@ -24,6 +24,7 @@ from fields.world import EngineOptions, NeighbourOverflow, World
 
 from . import atomic, rundir
 from .bed import Bed, auto_window, build_bed, size_reports
+from .contact_laws import normal_law
 from .errors import PresetError, SimulationError, WorkbenchError
 from .measure import (SteadyCriterion, contacts_per_cluster, coordination, packing_fraction, reference_energy,
                       love_stress, stress_summary, unbalanced_force)
@@ -132,10 +133,10 @@ class Run:
         except PresetError as exc:
             raise ValueError(f"pour: group {group} does not fit above the bed ({exc.allowed})") from None
         self.group_source.append(group)
-        self.protocol.full_coat = self.protocol.ratio * np.asarray(bed.topology.element_radius, dtype=np.float64)
+        self.protocol.fit_coats(bed)
         self._use_bed(bed)
         self.e_budget += ek_now                  # the bed's motion when the layer came, on top of t = 0's
-        self.ctl.world, self.ctl.bed, self.ctl._dt_set = self.world, bed, None
+        self.ctl.use_world(self.world, bed)
         self.protocol.apply(self.s.t, self.ctl)
         self.world.prime()
         self.ctl.stabilise(*self.world.stability(), primed=True)
@@ -146,7 +147,7 @@ class Run:
         p, r = self.p, self.bed.topology.element_radius
         skin = p.neighbour.skin if p.neighbour.skin is not None else options.default_skin(r)
         slots = p.neighbour.max_per_element or options.default_slots(bool(np.any(self.bed.cluster_shape == 1)))
-        return EngineOptions(precision=p.precision, damping=p.contact.damping,
+        return EngineOptions(precision=p.precision, normal=normal_law(p.contact).kernel, damping=p.contact.damping,
                              tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
                              max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,
                              max_contact_radius=float(np.max(r + coats)),
@@ -198,7 +199,7 @@ class Run:
                           f"{self.s.ek0 + self.e_budget:.3g} J")
         row = {
             "t": self.s.t, "stage": self.protocol.stage, "gravity_factor": self.ctl.gravity_factor,
-            "dt": float(self.ctl.timestep.get("dt", float("nan"))),
+            "dt": self.ctl.timestep.dt,
             "kinetic_energy": ek, "kinetic_energy_trans": ek_t, "kinetic_energy_rot": ek_r,
             "e_star": ek / self.s.ek0 if self.s.ek0 > 0 else float("nan"),
             "packing_fraction": phi, "packing_fraction_paper": phi_paper, "void_fraction": 1.0 - phi,
@@ -212,7 +213,7 @@ class Run:
             "restitution": self.ctl.restitution, "young": self.ctl.young,
             "coat_max": float(np.max(self.ctl.coat)) if len(self.ctl.coat) else 0.0,
             "speed_max": self._max_speed(st),
-            "dt_rule": float(self.ctl.timestep.get("dt_rule", float("nan"))),
+            "dt_rule": self.ctl.timestep.dt_rule,
             "dt_stability": self.ctl.dt_stable,
             "damping_number": self.ctl.damping_number,
             "contact_steps": self.world.contact_steps,
@@ -229,13 +230,12 @@ class Run:
 
     def _blow_up(self, what: str) -> None:
         ts, rule = self.ctl.timestep, self.p.timestep
-        nan = float("nan")
         raise SimulationError(
             f"the simulation became unphysical at t = {self.s.t:.6g} s ({what}). Time step "
-            f"{ts.get('dt', nan):.4g} s; safe limits: {rule.rayleigh_fraction:g} x Rayleigh time "
-            f"{rule.rayleigh_fraction * ts.get('rayleigh_time', nan):.4g} s, contact time / "
-            f"{rule.steps_per_contact:g} = {ts.get('contact_time', nan) / rule.steps_per_contact:.4g} s at v_max "
-            f"{ts.get('v_max', nan):.3g} m/s. Lower timestep.dt (or unset it), or raise timestep.steps_per_contact.")
+            f"{ts.dt:.4g} s; safe limits: {rule.rayleigh_fraction:g} x Rayleigh time "
+            f"{rule.rayleigh_fraction * ts.rayleigh_time:.4g} s, contact time / "
+            f"{rule.steps_per_contact:g} = {ts.contact_time / rule.steps_per_contact:.4g} s at v_max "
+            f"{ts.v_max:.3g} m/s. Lower timestep.dt (or unset it), or raise timestep.steps_per_contact.")
 
     def wall(self) -> float:
         return self.s.wall_offset + (time.perf_counter() - self.s.wall_start)
@@ -544,7 +544,7 @@ class Run:
             "kinetic_energy": last.get("kinetic_energy"), "e_star": last.get("e_star"),
             "reference_energy": self.e_ref, "window": list(self.window), "window_source": self.window_source,
             "bed_depth": self.depth,
-            "shapes": shapes, "size_distributions": size_reports(self.p, self.bed), "timestep": self.ctl.timestep, "warnings": self.ctl.warnings,
+            "shapes": shapes, "size_distributions": size_reports(self.p, self.bed), "timestep": self.ctl.timestep.to_dict(), "warnings": self.ctl.warnings,
             "release_time_s": self.protocol.release_time, "stage_times_s": self.protocol.stage_times(),
             "element_steps_per_s": self.bed.n_elements * self.s.steps / wall if wall > 0 else None,
             "neighbour_rebuilds": self.world.rebuilds, "precision": self.p.precision, "arch": self.arch,

@@ -15,14 +15,14 @@ from __future__ import annotations
 import math
 import os
 import textwrap
+import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol
+from typing import Callable
 
 import numpy as np
 import taichi as ti
 
-from workbench.protocols import Ramp
 from workbench.render import (ESTAR_COLOR, MEASURE_WINDOW_COLOR, MUTED_TEXT_COLOR, PHI_COLOR, ScenePainter,
                               canvas_to_world, destroy_window, open_window, quiet_taichi, require_vulkan)
 from workbench.snapshot import Snapshot
@@ -50,7 +50,7 @@ class DisplayUnavailable(Exception):
     """There is no display to open a window on (no DISPLAY or WAYLAND_DISPLAY)."""
 
 
-class Session(Protocol):
+class SessionLike(typing.Protocol):
     """What the viewer drives: a run that advances in chunks and can be looked at."""
     done: bool
     out_dir: Path
@@ -157,7 +157,7 @@ class ViewerState:
         if b is not None:
             self.painter.bounds = (b[0] + dx, b[1] + dy, b[2] + dx, b[3] + dy)
 
-    def should_advance(self, session: Session) -> bool:
+    def should_advance(self, session: SessionLike) -> bool:
         """Whether to advance the session this frame (consumes a pending single step)."""
         advance = not session.done and (not self.paused or self.step_once)
         self.step_once = False
@@ -192,14 +192,11 @@ def command_value(session, name: str, factor):
     if name == "young":
         return ctl.young * factor
     if name == "coat_factor":
-        proto = session.run.protocol
-        now = proto.params.coat_factor * proto.overrides.get("coat_factor", 1.0)
-        return max(COAT_STEP, now + factor)
+        return max(COAT_STEP, session.run.protocol.coat_factor + factor)
     if name == "coats":
-        return not session.run.protocol.overrides.get("coats", True)
+        return not session.run.protocol.coats_on
     if name == "saa_ramp":   # on: from the current gravity to 1 g over the preset's ramp time; off: stop
-        running = isinstance(session.run.protocol.overrides.get("gravity_factor"), Ramp)
-        return 0.0 if running else max(session.preset.protocol.saa.ramp_time, 0.1)
+        return 0.0 if session.run.protocol.ramping else max(session.preset.protocol.saa.ramp_time, 0.1)
     return None
 
 
@@ -375,17 +372,17 @@ def live_rows(session, state: ViewerState, chars: int) -> list[Row]:
                 ("young", "log10 Young, Pa", math.log10(ctl.young), 4.0, 11.0, lambda v: 10.0 ** v)):
             rows.append(Row("slider", label, now=now, lo=lo, hi=hi, on=act(name, to_value)))
         if _coated_stage(proto):
-            rows.append(Row("slider", "coat factor", now=proto.params.coat_factor * proto.overrides.get("coat_factor", 1.0),
+            rows.append(Row("slider", "coat factor", now=proto.coat_factor,
                             lo=0.5, hi=6.0, on=act("coat_factor")))
-            rows.append(Row("checkbox", "coats on (k)", now=bool(proto.overrides.get("coats", True)),
+            rows.append(Row("checkbox", "coats on (k)", now=proto.coats_on,
                             on=act("coats", bool)))
         for k, g in enumerate(session.preset.grains):
             if g.placement in ("lattice", "random"):
                 rows.append(Row("button", f"pour another layer of group {k} ({g.shape}s)",
                                 on=lambda k=k: state.commands.append(("pour", k))))
-        if proto.index + 1 < len(proto.plan):
+        if not proto.last_stage:
             rows.append(Row("button", f"release now: end stage {proto.stage} (r)", on=queue("r")))
-        ramping = isinstance(proto.overrides.get("gravity_factor"), Ramp)
+        ramping = proto.ramping
         if ramping or ctl.gravity_factor != 1.0:
             rows.append(Row("button", "stop the SAA ramp (a)" if ramping else "SAA ramp to 1 g (a)", on=queue("a")))
     rows += [Row("button", "save session (s)", on=queue("s")), Row("button", "export vtk + csv (x)", on=queue("x")),
@@ -460,7 +457,7 @@ def _stop_recording(state: ViewerState, frames: Path | None) -> None:
         state.message = f"recorded {write_movie(frames, frames.parent / (frames.name + '.mp4'), fps=30)}"
 
 
-def run_viewer(session: Session, size=(1280, 720), title: str = "packing workbench") -> list[Path]:
+def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing workbench") -> list[Path]:
     """Show ``session`` live in a window until q / Escape or the window is closed.
 
     Each frame advances the session by `speed` chunks (``session.advance()``) unless paused or
