@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from workbench import finalnpz, preset, rundir
-from workbench.bed import build_bed
+from workbench.bed import build_bed, element_positions
 from workbench.errors import PresetError
 from workbench.exports import load_final
 
@@ -22,13 +22,9 @@ def _written(tmp_path: Path, name: str = "tiny_ica.yaml") -> tuple[dict, Path]:
     """final.npz of a preset's bed as built (at rest, two engine contacts), written and its path."""
     p = preset.load(ROOT / "presets" / name)
     bed = build_bed(p)
-    topo = bed.topology
-    c, s = np.cos(bed.angle[topo.element_cluster]), np.sin(bed.angle[topo.element_cluster])
-    off = topo.element_offset
     state = {"cluster_position": bed.position, "cluster_angle": bed.angle, "cluster_velocity": bed.velocity,
              "cluster_omega": bed.omega, "element_coat": np.zeros(bed.n_elements),
-             "element_position": bed.position[topo.element_cluster]
-             + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], axis=1)}
+             "element_position": element_positions(bed.topology, bed.position, bed.angle)}
     contacts = ([[0, 1], [2, -1]], [[1.0, 2.0], [0.0, -3.0]], [[0.1, 0.2], [0.3, 0.0]])
     arrays = rundir.final_arrays(bed, state, 0.5, p, contacts)
     path = tmp_path / "final.npz"
@@ -134,3 +130,15 @@ def test_the_analysis_rebuilds_the_beds_own_outlines(tmp_path, name):
         theirs = rebuilt.polygons[rebuilt.index[c]] * rebuilt.scale[c]
         assert ours.shape == (shapes.OUTLINE_VERTICES, 2)
         assert np.allclose(theirs, ours, rtol=0, atol=1e-15 * float(np.max(np.abs(ours)))), c
+
+
+def test_element_positions_turn_each_offset_by_its_clusters_angle(tmp_path):
+    """A quarter turn carries the body-frame offset (x, 0) to (0, x); a disk's element is its centre."""
+    bed = build_bed(preset.load(ROOT / "presets" / "tiny_ica.yaml"))
+    topo, n = bed.topology, bed.n_clusters
+    centre = np.tile([[0.25, 0.5]], (n, 1))
+    got = element_positions(topo, centre, np.full(n, np.pi / 2))
+    off = topo.element_offset
+    assert np.allclose(off[:, 1], 0.0) and np.ptp(off[:, 0]) > 0, "ellipse elements lie on the body x axis"
+    assert np.allclose(got, np.stack([0.25 - off[:, 1], 0.5 + off[:, 0]], axis=1), rtol=0, atol=1e-15)
+    assert np.array_equal(element_positions(topo, centre, np.zeros(n)), centre[topo.element_cluster] + off)

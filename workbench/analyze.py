@@ -85,7 +85,7 @@ def read_npz(path: Path, what: str, keys: tuple | None = None) -> dict:
 
 def _checkpoint_arrays(run_dir: Path) -> dict:
     """final.npz's arrays from a checkpoint: the state it holds on the bed its preset builds."""
-    from .bed import build_bed      # starts nothing, but imports the engine (Taichi): only for checkpoints
+    from .bed import build_bed, element_positions   # starts nothing, but imports the engine (Taichi): checkpoints only
 
     path = run_dir / "checkpoint.npz"
     p = _preset(run_dir)
@@ -99,16 +99,12 @@ def _checkpoint_arrays(run_dir: Path) -> dict:
         raise WorkbenchError(f"{path}: cannot be read as a checkpoint: its meta record is damaged "
                              f"({exc.__class__.__name__}: {exc})") from None
     bed = build_bed(p)
-    topo = bed.topology
     if len(data["world_x"]) != bed.n_clusters or len(data["coat"]) != bed.n_elements:
         raise WorkbenchError(f"{path}: its state does not fit the bed of {run_dir / 'config.resolved.yaml'}")
     x, th = data["world_x"].astype(np.float64), data["world_theta"].astype(np.float64)
-    e_cl = topo.element_cluster
-    c, s = np.cos(th[e_cl]), np.sin(th[e_cl])
-    off = topo.element_offset
-    epos = x[e_cl] + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], axis=1)
     state = {"cluster_position": x, "cluster_angle": th, "cluster_velocity": data["world_v"].astype(np.float64),
-             "cluster_omega": data["world_omega"].astype(np.float64), "element_position": epos,
+             "cluster_omega": data["world_omega"].astype(np.float64),
+             "element_position": element_positions(bed.topology, x, th),
              "element_coat": data["coat"].astype(np.float64)}
     arrays = rundir.final_arrays(bed, state, float(meta["run"]["t"]), p)
     arrays["_controls"] = meta.get("controls", {})

@@ -54,6 +54,15 @@ class Bed:
         return 2.0 * np.sqrt(self.cluster_area / math.pi)
 
 
+def element_positions(topology: Topology, position: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(m, 2) each element's centre, m: its cluster's centre plus its body-frame offset turned by
+    the cluster's angle (the engine's own state holds these; this is for beds not in an engine)."""
+    owner = topology.element_cluster
+    c, s = np.cos(angle[owner]), np.sin(angle[owner])
+    off = topology.element_offset
+    return position[owner] + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], axis=1)
+
+
 def box_walls(p: Preset) -> np.ndarray:
     """Wall segments of the open-top box and any extra segments, (k, 2, 2), m."""
     W, H = p.container.width, p.container.height
