@@ -142,3 +142,14 @@ def test_element_positions_turn_each_offset_by_its_clusters_angle(tmp_path):
     assert np.allclose(off[:, 1], 0.0) and np.ptp(off[:, 0]) > 0, "ellipse elements lie on the body x axis"
     assert np.allclose(got, np.stack([0.25 - off[:, 1], 0.5 + off[:, 0]], axis=1), rtol=0, atol=1e-15)
     assert np.array_equal(element_positions(topo, centre, np.zeros(n)), centre[topo.element_cluster] + off)
+
+
+def test_a_finished_run_is_reused_only_for_the_same_resolved_preset(tmp_path):
+    """compare/batch reuse a run folder whose config.resolved.yaml (rundir.write_config's, header
+    and all) is the preset resolved; one override apart, they run it again."""
+    from workbench.compare import _finished
+    p = preset.load(ROOT / "presets" / "tiny_disks.yaml")
+    rundir.write_config(tmp_path / "config.resolved.yaml", p)
+    rundir.write_summary(tmp_path / "summary.json", {"preset": p.name, "packing_fraction": 0.8})
+    assert _finished(tmp_path, p) == {"preset": p.name, "packing_fraction": 0.8}
+    assert _finished(tmp_path, preset.load(ROOT / "presets" / "tiny_disks.yaml", ["seed=12345"])) is None

@@ -12,17 +12,14 @@ import json
 from pathlib import Path
 
 from . import atomic, preset
-from .rundir import resolved_text
+from .rundir import config_matches
 from .errors import PresetError, SimulationError
 
 
 def _finished(run_dir: Path, p) -> dict | None:
     """The summary of a finished run with the same resolved preset, else None."""
     cfg, summ = run_dir / "config.resolved.yaml", run_dir / "summary.json"
-    if not (cfg.exists() and summ.exists()):
-        return None
-    stored = cfg.read_text().split("\n", 1)[1] if cfg.read_text().startswith("#") else cfg.read_text()
-    if stored != resolved_text(p):
+    if not (cfg.exists() and summ.exists()) or not config_matches(cfg, p):
         return None
     return json.loads(summ.read_text())
 

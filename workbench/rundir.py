@@ -58,9 +58,15 @@ def resolved_text(preset: Preset) -> str:
 
 
 def write_config(path: Path, preset: Preset) -> None:
-    """config.resolved.yaml: the resolved preset, with a header naming its source."""
+    """config.resolved.yaml: the resolved preset, with a one-line header naming its source."""
     header = f"# resolved from {preset.source}: every default filled in, every override applied\n"
     atomic.write_text(path, header + resolved_text(preset))
+
+
+def config_matches(path: Path, preset: Preset) -> bool:
+    """Whether the config.resolved.yaml at `path` (write_config's) holds exactly `preset`, resolved."""
+    text = path.read_text()
+    return (text.split("\n", 1)[1] if text.startswith("#") else text) == resolved_text(preset)
 
 
 def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tuple | None = None) -> dict:
