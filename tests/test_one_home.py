@@ -153,3 +153,14 @@ def test_a_finished_run_is_reused_only_for_the_same_resolved_preset(tmp_path):
     rundir.write_summary(tmp_path / "summary.json", {"preset": p.name, "packing_fraction": 0.8})
     assert _finished(tmp_path, p) == {"preset": p.name, "packing_fraction": 0.8}
     assert _finished(tmp_path, preset.load(ROOT / "presets" / "tiny_disks.yaml", ["seed=12345"])) is None
+
+
+def test_the_expected_packing_is_written_once():
+    """The packing fraction assumed to estimate a bed's depth before it packs (protocols.base's
+    DEFAULT_PACKING, the default of protocol.ica.expected_packing too) is one number in the code."""
+    from workbench.protocols.base import DEFAULT_PACKING
+    places = [f"{path.relative_to(ROOT)}:{node.lineno}" for path in sorted((ROOT / "workbench").rglob("*.py"))
+              for node in ast.walk(ast.parse(path.read_text()))
+              if isinstance(node, ast.Constant) and type(node.value) is float and node.value == DEFAULT_PACKING]
+    assert len(places) == 1, f"{DEFAULT_PACKING} written at {places}"
+    assert preset.from_tree({"grains": [{"radius": 0.001}]}).protocol.ica.expected_packing == DEFAULT_PACKING

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from .. import physics
 from ..preset import check_restitution
 from ..schema import OwnedSection, choice, interval, non_negative, opt, optional, positive, section
-from .base import End, Protocol, Settle, Stage, drop_speed
+from .base import DEFAULT_PACKING, End, Protocol, Settle, Stage, drop_speed
 
 DROP_SPEED_MIN = 0.01   # m/s: the release's impact-speed estimate never below this
 
@@ -42,7 +42,7 @@ class ICASection:
                                  "coated-stage Coulomb friction mu (unset: the material's; walls follow unless "
                                  "container.material.friction is set); the release restores the material's")
     bed_depth: float | None = opt(None, optional(positive), "bed depth D for Eq. (7), m (unset: estimated)")
-    expected_packing: float = opt(0.82, interval(0.3, 0.95), "packing fraction used to estimate D")
+    expected_packing: float = opt(DEFAULT_PACKING, interval(0.3, 0.95), "packing fraction used to estimate D")
     removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")
     shrink_time: float = opt(0.1, positive, "removal: shrink: duration of the linear shrink, s")
     release: ReleaseSection = section(ReleaseSection, "when the coated stage ends")
