@@ -15,8 +15,9 @@ from .options import GUARD_DEMAND, EngineOptions
 
 @ti.data_oriented
 class ContactLaw:
-    """The normal law (Hertz with tsuji or kuwabara_kono damping) and the tangential law
-    (coulomb or mindlin) chosen by the options, compiled in as static branches."""
+    """The normal law (opts.normal: hertz with tsuji or kuwabara_kono damping, or hooke, the
+    linear spring-dashpot) and the tangential law (coulomb or mindlin) chosen by the options,
+    compiled in as static branches. The numbers of each law: workbench.contact_laws."""
 
     def __init__(self, opts: EngineOptions):
         self.opts = opts
@@ -26,11 +27,14 @@ class ContactLaw:
                  guard, ramp_body, advance):
         """Force on body i at one contact, its updated tangential history, and its explicit-step demand.
 
-        Normal (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
+        Normal, hertz (PHYSICS.md; ICA paper Eq. (4) with the Hertz exponent):
             F_n = 4/3 Y* sqrt(R*) delta^{3/2} - eta delta^{p} v_n,
             eta = -2 sqrt(5/6) beta sqrt(2 Y* sqrt(R*) m_n),
         p = 1/4 (tsuji: S_n = 2 Y* sqrt(R* delta) inside the square root) or
         p = 1/2 (kuwabara_kono, as the paper's code).
+        Normal, hooke (Cundall & Strack 1979; y_eff, g_eff are then k_n, k_t in N/m):
+            F_n = k_n delta - c_n v_n,   c_n = -2 beta sqrt(k_n m_n)
+        (zeta = -beta: the COR exp(-pi zeta / sqrt(1 - zeta^2)) = e unclipped).
 
         Tangential, never beyond the cap mu F_n (F_n >= 0), and none where the cap is 0
         (mu = 0 or no compression): no force, no history, no dashpot in the demand.
@@ -50,7 +54,7 @@ class ContactLaw:
           rate). Steady states are exact: F_t = -c v_t whatever z (a block on an incline
           creeps at v_reg tan th / mu at any step); as dt -> 0 it is the explicit ramp.
         - mindlin, k_t = 8 G* sqrt(R* delta) history spring with the dashpot
-          -2 sqrt(5/6) beta sqrt(k_t m_t): sliding (|k_t h| > mu F_n) the history is
+          -2 sqrt(5/6) beta sqrt(k_t m_t) (hooke: the constant k_t, dashpot -2 beta sqrt(k_t m_t)): sliding (|k_t h| > mu F_n) the history is
           rescaled to the cap, without the dashpot (LIGGGHTS tangential_history);
           sticking, the spring and the dashpot, their sum capped at mu F_n.
 
@@ -74,15 +78,24 @@ class ContactLaw:
         spring at its displacement, Coulomb's force as the last step applied it.
         """
         vn = vr.dot(n)
-        sqrt_rd = ti.sqrt(r_eff * delta)
-        s_n = 2.0 * y_eff * sqrt_rd                  # normal contact stiffness dF_n/d delta, N/m
-        fn = s_n * delta * (2.0 / 3.0)               # = 4/3 Y* sqrt(R*) delta^{3/2}
-        damp0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff / inv_mn)
-        eta = 0.0
-        if ti.static(self.opts.damping == "tsuji"):
-            eta = damp0 * ti.sqrt(sqrt_rd)           # (R* delta)^(1/4): sqrt(sqrt(R*)) delta^(1/4), no pow
-        else:
-            eta = damp0 * ti.sqrt(sqrt_rd * ti.sqrt(delta))   # R*^(1/4) delta^(1/2)
+        s_n, fn, eta, kt, t_damp = 0.0, 0.0, 0.0, 0.0, 0.0
+        if ti.static(self.opts.normal == "hertz"):
+            sqrt_rd = ti.sqrt(r_eff * delta)
+            s_n = 2.0 * y_eff * sqrt_rd                  # normal contact stiffness dF_n/d delta, N/m
+            fn = s_n * delta * (2.0 / 3.0)               # = 4/3 Y* sqrt(R*) delta^{3/2}
+            damp0 = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(2.0 * y_eff / inv_mn)
+            if ti.static(self.opts.damping == "tsuji"):
+                eta = damp0 * ti.sqrt(sqrt_rd)           # (R* delta)^(1/4): sqrt(sqrt(R*)) delta^(1/4), no pow
+            else:
+                eta = damp0 * ti.sqrt(sqrt_rd * ti.sqrt(delta))   # R*^(1/4) delta^(1/2)
+            kt = 8.0 * g_eff * sqrt_rd
+            t_damp = -2.0 * ti.sqrt(5.0 / 6.0) * beta
+        else:   # hooke: y_eff, g_eff carry k_n, k_t (N/m), workbench.contact_laws.Hooke
+            s_n = y_eff
+            fn = s_n * delta
+            eta = -2.0 * beta * ti.sqrt(y_eff / inv_mn)  # c_n = -2 beta sqrt(k_n m_n)
+            kt = g_eff
+            t_damp = -2.0 * beta
         lam = eta * inv_mn
         ramp = 0.0
         om2 = s_n * inv_mn
@@ -116,7 +129,6 @@ class ContactLaw:
                 h_new = ti.Vector([0.0, 0.0])
         else:
             if cap > 0.0:
-                kt = 8.0 * g_eff * sqrt_rd
                 om2 += kt * inv_mt
                 if advance != 0:
                     vt_half = vr_half - vr_half.dot(n) * n
@@ -127,7 +139,7 @@ class ContactLaw:
                     h_new *= cap / ti.sqrt(ft2)
                     f += -kt * h_new
                 else:
-                    gt = -2.0 * ti.sqrt(5.0 / 6.0) * beta * ti.sqrt(kt / inv_mt)
+                    gt = t_damp * ti.sqrt(kt / inv_mt)
                     lam += gt * inv_mt
                     ft = ft_el - guard * gt * vt
                     ft2 = ft.norm_sqr()

@@ -54,7 +54,8 @@ class EngineOptions:
     """Every choice the engine is built with, all resolved by the run layer (no defaults here:
     the product's are the preset's and the constants above)."""
     precision: str             # "f64" or "f32": float type of every field
-    damping: str               # "tsuji" (delta^1/4 damping) or "kuwabara_kono" (delta^1/2)
+    normal: str                # the normal law's kernel (fields/laws.py): "hertz" or "hooke"
+    damping: str               # hertz: "tsuji" (delta^1/4 damping) or "kuwabara_kono" (delta^1/2)
     tangential: str            # "coulomb" (regularised sliding) or "mindlin" (history spring)
     clip_tensile: bool         # clip the normal force at zero
     max_neighbours: int        # neighbour-list slots per element (every neighbour, both ways)

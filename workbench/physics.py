@@ -139,6 +139,81 @@ def hertz_static_overlap(force: float, r_eff: float, y_eff: float) -> float:
     return float(delta) if np.ndim(delta) == 0 else delta
 
 
+# --- the linear spring-dashpot (Cundall & Strack, Geotechnique 1979; LAMMPS `hooke`) -----
+#
+# F_n = k_n delta - c_n v_n.  With zeta = c_n / (2 sqrt(k_n m*)) = -beta and
+# omega_0 = sqrt(k_n / m*), omega_d = omega_0 sqrt(1 - zeta^2), the collision is the
+# damped oscillator delta(t) = v0 / omega_d exp(-zeta omega_0 t) sin(omega_d t):
+# unclipped it ends at t_c = pi / omega_d with e = exp(-pi zeta / sqrt(1 - zeta^2))
+# (so zeta = -ln e / sqrt(pi^2 + ln^2 e) = -beta_of_restitution(e)); clipped at F_n = 0
+# it ends earlier, where k_n delta = c_n v_n (Schwager & Poeschel, Granular Matter 2008).
+
+def hooke_damping(k_n: float, m_eff: float, beta: float) -> float:
+    """c_n = -2 beta sqrt(k_n m*) = 2 sqrt(k_n m*) (-ln e) / sqrt(pi^2 + ln^2 e) for beta(e), kg/s."""
+    return -2.0 * beta * math.sqrt(k_n * m_eff)
+
+
+def hooke_contact_time(k_n: float, m_eff: float, beta: float) -> float:
+    """t_c = pi / sqrt(k_n / m* - (c_n / 2 m*)^2) = pi / (omega_0 sqrt(1 - beta^2)), s (unclipped)."""
+    return math.pi / math.sqrt(k_n / m_eff * (1.0 - beta * beta))
+
+
+def hooke_restitution(beta: float) -> float:
+    """The COR of the unclipped linear spring-dashpot: exp(-pi zeta / sqrt(1 - zeta^2)), zeta = -beta."""
+    return math.exp(math.pi * beta / math.sqrt(1.0 - beta * beta))
+
+
+def _hooke_clipped(zeta: float) -> tuple[float, float]:
+    """(COR, duration x omega_0) of the linear collision whose force is clipped at 0 (zeta < 1).
+
+    In units omega_0 = v0 = 1: k delta + c v = exp(-zeta t) [(1 - 2 zeta^2) sin(w t) / w
+    + 2 zeta cos(w t)] = A sin(w t + phi), phi = atan2(2 zeta w, 1 - 2 zeta^2), vanishes
+    first at w t* = pi - phi; the bodies leave at v(t*).
+    """
+    w = math.sqrt(1.0 - zeta * zeta)
+    t = (math.pi - math.atan2(2.0 * zeta * w, 1.0 - 2.0 * zeta * zeta)) / w
+    v = math.exp(-zeta * t) * (math.cos(w * t) - zeta * math.sin(w * t) / w)
+    return -v, t
+
+
+def hooke_clipped_restitution(beta: float) -> float:
+    """Realised COR of a linear spring-dashpot collision with the force clipped at 0 (closed form)."""
+    return _hooke_clipped(-beta)[0]
+
+
+def hooke_clipped_contact_time(k_n: float, m_eff: float, beta: float) -> float:
+    """Duration of the clipped linear collision (until k_n delta = c_n v_n), s."""
+    return _hooke_clipped(-beta)[1] / math.sqrt(k_n / m_eff)
+
+
+# the clipped COR falls with zeta to exp(-2) at critical damping (zeta = 1: delta = t exp(-t),
+# the force (2 - t) exp(-t) vanishes at t = 2 with v = -exp(-2))
+HOOKE_CLIPPED_COR_FLOOR = math.exp(-2.0)
+
+
+@lru_cache(maxsize=256)
+def hooke_beta(e: float, clip_tensile: bool) -> float:
+    """beta (= -zeta) that makes the linear spring-dashpot realise the COR e, exactly.
+
+    Unclipped: beta_of_restitution(e). Clipped: bisection of the closed-form clipped
+    COR on its falling branch; ValueError below HOOKE_CLIPPED_COR_FLOOR.
+    """
+    if e >= 1.0:
+        return 0.0
+    if not clip_tensile:
+        return beta_of_restitution(e)
+    if e < HOOKE_CLIPPED_COR_FLOOR:
+        raise ValueError(
+            f"restitution {e} is below {HOOKE_CLIPPED_COR_FLOOR:.3f}, the lowest a clipped (non-tensile) "
+            "linear spring-dashpot can realise; set contact.clip_tensile: false")
+    return -solve_monotone(lambda z: _hooke_clipped(z)[0], e, 0.0, 1.0 - 1e-12, 60)
+
+
+def hooke_static_overlap(force, k_n: float):
+    """Overlap under a static normal load: delta = F / k_n, m (arrays too)."""
+    return force / k_n
+
+
 # --- time step ---------------------------------------------------------------------
 
 def rayleigh_time(r_min: float, density: float, young: float, poisson: float) -> float:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.contact_laws import normal_law
 from workbench.laws import free_fall_speed
 from workbench.protocols import Ramp, Stage, make_protocol
 
@@ -285,7 +286,7 @@ def _stage_dt(p, bed, protocol, st: Stage, ran: dict) -> float:
     v_max = ts.v_max if ts.v_max is not None else (
         st.v_expected if st.v_expected is not None else
         free_fall_speed(bed, protocol.g, st.dt_gravity))
-    dt = stage_time_step(p, bed.topology, float(st.young), v_max, st.coat * protocol.full_coat)
+    dt = stage_time_step(p, bed.topology, float(st.young), v_max, st.coat * protocol.full_coat, st.restitution)
     return min(dt, ran["dt"].get(st.name, math.inf))
 
 
@@ -318,12 +319,7 @@ def _input(p, run_dir: Path, bed, state, protocol, window, ran: dict) -> str:
         f"# Preset: {run_dir / 'config.resolved.yaml'}; {bed.n_clusters} grains, "
         f"{bed.n_elements} elements; mass model {m.mass_model!r}.\n"
         f"# Stages (the protocol's stage plan): {', '.join(st.name for st in plan)}.\n"
-        "# Contact: Hertz (Y* = Y/(2(1-nu^2))), Tsuji damping with the COR asked for, "
-        + ("Mindlin tangential spring k_t = 8 G* a capped at mu F_n (as the workbench's "
-           "mindlin).\n" if tangential == "mindlin" else
-           "Coulomb friction mu F_n: LAMMPS linear_nohistory, a viscous ramp up to mu F_n "
-           "standing in\n#   for the workbench's regularised coulomb (x_gamma,t matched at "
-           "the bed's bottom contact): an approximation.\n")
+        + normal_law(p.contact).lammps_comment(tangential)
         + ("# Forces are clipped at 0 (limit_damping), the damping calibrated for it "
            "(contact.clip_tensile).\n" if clip else "")
         + "# LAMMPS 29 Sep 2021 quirks handled here: `damping tsuji` takes a polynomial "
@@ -422,7 +418,7 @@ def _input(p, run_dir: Path, bed, state, protocol, window, ran: dict) -> str:
                            "reset yes; coats removed at once, as the paper)\n")
         out.append(f"# grain-grain: e = {num(st.restitution)} (tsuji coefficient "
                    f"{num(pair.damping)}), Y = {num(float(st.young))} Pa; walls: e = "
-                   f"{num(wall.restitution)}, E_wall = {num(wall.modulus)}\n"
+                   f"{num(wall.restitution)}, {wall.model.lammps_wall_label} = {num(wall.modulus)}\n"
                    f"pair_coeff      * * {pair.args(tangential, clip)}\n")
         walls = _walls(p, bed, wall)
         out.append("".join(f"unfix           {fid}\n" for fid in wall_ids)

@@ -33,7 +33,9 @@ from types import SimpleNamespace
 import numpy as np
 
 from workbench import physics
+from workbench.contact_laws import NormalLaw, normal_law
 from workbench.laws import contact_laws, rule_time_step
+from workbench.preset import Contact
 
 from .final import ExportError
 from .text import lines, num
@@ -69,34 +71,37 @@ def lammps_tsuji_coefficient(alpha: float) -> float:
     return physics.solve_monotone(tsuji_polynomial, alpha, lo, hi, 100)
 
 
-def lammps_damping_coefficient(restitution: float, clip_tensile: bool = False) -> float:
+def lammps_damping_coefficient(restitution: float, clip_tensile: bool = False, contact=None) -> float:
     """The `damping tsuji` coefficient that makes LAMMPS 29 Sep 2021 realise ``restitution``.
 
-    The workbench's damping is alpha = sqrt(5) |beta| with beta = contact_beta(e, clip)
-    (clip: calibrated for a force clipped at 0, LAMMPS's `limit_damping`).
+    The workbench's damping is alpha = the law's tsuji_alpha(beta) with beta = its beta(e, clip)
+    (workbench.contact_laws: hertz sqrt(5) |beta|, hooke 2 |beta|; clip: calibrated for a
+    force clipped at 0, LAMMPS's `limit_damping`); contact: the preset's section (None: hertz).
     """
-    return lammps_tsuji_coefficient(math.sqrt(5.0) * abs(physics.contact_beta(restitution,
-                                                                              clip_tensile)))
+    model = normal_law(contact if contact is not None else Contact())
+    return lammps_tsuji_coefficient(model.tsuji_alpha(model.beta(restitution, clip_tensile)))
 
 
 @dataclass(frozen=True)
 class LammpsLaw:
-    """One Hertz-Mindlin-Tsuji law in LAMMPS's terms (a pair_coeff or a fix wall/gran)."""
-    modulus: float        # E given to hertz/material, Pa (a wall: 2 (1-nu) Y*)
+    """One contact law in LAMMPS's terms (a pair_coeff or a fix wall/gran), with Tsuji damping."""
+    modulus: float        # the normal model's stiffness: hertz/material's E, Pa (a wall: 2 (1-nu) Y*); hooke's k_n, N/m
     poisson: float        # nu given to hertz/material
     restitution: float    # the COR asked for (realised), 1
     damping: float | str  # the `damping tsuji` coefficient that realises it (or a LAMMPS variable)
-    kt: float             # Mindlin 8 G*, Pa (k_t = kt a)
+    kt: float             # the history spring: Mindlin 8 G*, Pa (k_t = kt a); hooke's linear_history k_t, N/m
     xt: float             # tangential damping / normal damping prefactor
     mu: float             # friction coefficient
+    model: NormalLaw      # the workbench's law it translates (workbench.contact_laws)
+    history: str          # LAMMPS's tangential model of the history spring: mindlin or linear_history
 
     def args(self, tangential: str, clip: bool) -> str:
         """The law's arguments of pair_coeff / fix wall/gran (`damping` may be a variable: "${e}")."""
-        law = (f"tangential mindlin {num(self.kt)} {num(self.xt)} {num(self.mu)}"
+        law = (f"tangential {self.history} {num(self.kt)} {num(self.xt)} {num(self.mu)}"
                if tangential == "mindlin" else
                f"tangential linear_nohistory {num(self.xt)} {num(self.mu)}")
         damping = self.damping if isinstance(self.damping, str) else num(self.damping)
-        return (f"hertz/material {num(self.modulus)} {damping} {num(self.poisson)} "
+        return (f"{self.model.lammps_normal(num(self.modulus), damping, num(self.poisson))} "
                 f"{law} damping tsuji" + (" limit_damping" if clip else ""))
 
 
@@ -109,50 +114,55 @@ def lammps_laws(p, topology, depth: float, young: float,
     bed's depth, m (the coulomb stand-in's reference load).
     """
     laws = contact_laws(p.material, p.container.material, p.contact, young, restitution)
+    model = laws.model
     mass, inertia = float(np.mean(topology.cluster_mass)), float(np.mean(topology.cluster_inertia))
     r = float(np.mean(topology.element_radius))
     out = []
     for law, wall in ((laws.pair, False), (laws.wall, True)):
-        alpha = math.sqrt(5.0) * abs(law.beta)
+        alpha = model.tsuji_alpha(law.beta)
         m_eff, r_eff = (mass, r) if wall else (0.5 * mass, 0.5 * r)
         m_t = 1.0 / ((1 if wall else 2) * (1.0 / mass + r * r / inertia))
         # the engine's tangential dashpot is sqrt(k_t m_t) against the normal one's sqrt(S_n m_n)
-        # (contact-point masses; a disk's m_n is its m*): LAMMPS scales its normal one by xt
+        # (contact-point masses; a disk's m_n is its m*; k_t / S_n = 4 G* / Y* for either law):
+        # LAMMPS scales its normal one by xt
         xt = (math.sqrt(4.0 * law.g_eff / law.y_eff * m_t / m_eff) if p.contact.tangential == "mindlin" else
-              _coulomb_xt(p, r, depth, law.y_eff, alpha, m_eff, r_eff, law.mu))
-        modulus = 2.0 * (1.0 - p.material.poisson) * law.y_eff if wall else young
-        out.append(LammpsLaw(modulus, p.material.poisson, law.restitution, lammps_tsuji_coefficient(alpha),
-                             8.0 * law.g_eff, xt, law.mu))
+              _coulomb_xt(p, model, law, r, depth, alpha, m_eff, r_eff))
+        history, kt = model.lammps_tangential(law)
+        out.append(LammpsLaw(model.lammps_modulus(law, wall, p.material.poisson, young), p.material.poisson,
+                             law.restitution, lammps_tsuji_coefficient(alpha), kt, xt, law.mu, model, history))
     return out[0], out[1]
 
 
-def stage_time_step(p, topology, young: float, v_max: float, coat=0.0) -> float:
+def stage_time_step(p, topology, young: float, v_max: float, coat=0.0, restitution: float | None = None) -> float:
     """The engine's rule time step (workbench.laws.rule_time_step) x timestep.factor, or timestep.dt, s.
 
     The engine also keeps dt within the dashpots' measured stability limit, which a
-    fixed-step LAMMPS script cannot follow.
+    fixed-step LAMMPS script cannot follow. restitution: the stage's (None: material.restitution).
     """
+    if restitution is None:
+        restitution = p.material.restitution
     if p.timestep.dt is not None:
         return p.timestep.dt
-    return p.timestep.factor * rule_time_step(p.timestep, p.material, topology, young, v_max, coat)["dt"]
+    laws = contact_laws(p.material, p.container.material, p.contact, young, restitution)
+    return p.timestep.factor * rule_time_step(p.timestep, p.material, topology, young, v_max, coat, laws)["dt"]
 
 
-def _coulomb_xt(p, radius: float, depth: float, y_eff: float, alpha: float, m_eff: float,
-                r_eff: float, mu: float) -> float:
+def _coulomb_xt(p, model, law, radius: float, depth: float, alpha: float, m_eff: float,
+                r_eff: float) -> float:
     """x_gamma,t of LAMMPS's `linear_nohistory` standing in for the workbench's `coulomb`.
 
     The workbench ramps |F_t| = mu F_n min(1, v_t / v_reg) (slope mu F_n / v_reg, resolved
     by its step); LAMMPS gives min(mu F_n, x_t eta_n v_t).  x_t is set so that both
     slopes agree at the bed's bottom contact (the column load of the ICA paper's Eq. (7)
-    on an element of mean ``radius``; R*, m* of that contact): an approximation,
-    the two regularisations of Coulomb's law differ.
+    on an element of mean ``radius``; R*, m* of that contact, the law's static overlap):
+    an approximation, the two regularisations of Coulomb's law differ.
     """
-    if mu <= 0.0:
+    if law.mu <= 0.0:
         return 0.0
     force = physics.column_force(radius, p.material.density, depth, float(np.hypot(*p.gravity)))
-    delta = physics.hertz_static_overlap(force, r_eff, y_eff)
-    eta_n = alpha * math.sqrt(m_eff * 4.0 / 3.0 * y_eff * math.sqrt(r_eff * delta))
-    slope = mu * force / p.contact.slip_velocity
+    delta = model.static_overlap(law, force, r_eff)
+    eta_n = alpha * math.sqrt(model.lammps_mass_stiffness(law, m_eff, r_eff, delta))
+    slope = law.mu * force / p.contact.slip_velocity
     return slope / eta_n if eta_n > 0 else 0.0
 
 
