@@ -73,6 +73,7 @@ def test_damping_calibration_is_exact(e):
         return
     beta_c = physics.hooke_beta(e, True)
     assert beta_c < beta, "clipping loses the tensile end of the dashpot: more damping is needed"
+    assert physics.hooke_clipped_restitution(beta_c) == pytest.approx(e, rel=1e-12)
     cor, t_w = _rk4_clipped(-beta_c)
     assert cor == pytest.approx(e, rel=1e-6)
     assert physics.hooke_clipped_contact_time(k, m, beta_c) * math.sqrt(k / m) == pytest.approx(t_w, rel=1e-5)

@@ -99,9 +99,6 @@ class NormalLaw:
         """The deck's comment line on the contact law (starts "# Contact: ", ends with a newline)."""
         raise NotImplementedError
 
-    def tangential_dashpot(self) -> float:
-        """c_t = this x |beta| sqrt(k_t m_t): the tangential dashpot's prefactor (fields/laws.py)."""
-        raise NotImplementedError
 
 
 class Hertz(NormalLaw):
@@ -149,8 +146,6 @@ class Hertz(NormalLaw):
                 + ("Mindlin tangential spring k_t = 8 G* a capped at mu F_n (as the workbench's "
                    "mindlin).\n" if tangential == "mindlin" else _COULOMB_COMMENT))
 
-    def tangential_dashpot(self) -> float:
-        return 2.0 * math.sqrt(5.0 / 6.0)
 
 
 class Hooke(NormalLaw):
@@ -213,8 +208,6 @@ class Hooke(NormalLaw):
                 + ("a linear_history tangential spring k_t capped at mu F_n (as the workbench's "
                    "mindlin for hooke).\n" if tangential == "mindlin" else _COULOMB_COMMENT))
 
-    def tangential_dashpot(self) -> float:
-        return 2.0
 
 
 _COULOMB_COMMENT = ("Coulomb friction mu F_n: LAMMPS linear_nohistory, a viscous ramp up to mu F_n "
