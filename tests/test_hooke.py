@@ -21,7 +21,7 @@ from helpers import explicit_tree, make_run
 from workbench import physics, preset
 from workbench.contact_laws import NORMAL_LAWS, contact_laws, normal_law
 from workbench.errors import PresetError
-from workbench.exports.lammps import lammps_laws, lammps_tsuji_coefficient, tsuji_polynomial
+from workbench.exports.lammps import lammps_damping_coefficient, lammps_laws, lammps_tsuji_coefficient, tsuji_polynomial
 
 R1, R2, RHO, Y, NU, V, K_N = 2.0e-3, 1.5e-3, 2500.0, 2.0e7, 0.3, 0.7, 1.0e4
 G = 9.81
@@ -303,3 +303,28 @@ def test_lammps_realises_the_hooke_restitution(tmp_path, e, clip):
     assert done.returncode == 0 and "ERROR" not in done.stdout, done.stdout + done.stderr
     got = [float(v) for v in re.findall(r"^PAIR (\S+) WALL (\S+)$", done.stdout, re.M)[0]]
     assert got == pytest.approx([e, e], rel=1e-3)
+
+
+def test_exported_scripts_carry_the_hooke_law(tmp_path):
+    """in.packing.lammps and in.deck.lammps of a hooke run: `hooke k_n c` pair and wall lines (walls of
+    the grains' material: the same k_n), the law named in the header, dt = t_c / steps_per_contact."""
+    from test_export import config_only_run, deck_tree, make_final
+    from workbench import rundir
+    from workbench.exports import export_run
+    e = 0.2
+    c = lammps_damping_coefficient(e, contact=preset.Contact(normal="hooke", stiffness=K_N))
+    assert c == lammps_tsuji_coefficient(2.0 * abs(physics.beta_of_restitution(e)))
+    law = f"hooke 10000.0 {c!r} tangential linear_history "
+    tree = {**deck_tree("pour"), "contact": _hooke(tangential="mindlin")}
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    make_final(run_dir / "final.npz")
+    rundir.write_config(run_dir / "config.resolved.yaml", preset.from_tree(tree, "<test>"))
+    script = next(p for p in export_run(run_dir, "lammps") if p.suffix == ".lammps").read_text()
+    assert f"pair_coeff      * * {law}" in script and f"wall/gran granular {law}" in script
+    assert "linear spring-dashpot `hooke k_n`" in script and "hertz/material" not in script
+    assert "the contact time / timestep.steps_per_contact" in script
+    deck = next(p for p in export_run(config_only_run(tmp_path / "deck", tree), "lammps-deck")
+                if p.name == "in.deck.lammps").read_text()
+    assert f"pair_coeff      * * {law}" in deck and f"wall/gran granular {law}" in deck
+    assert "# Contact: linear spring-dashpot" in deck and "k_n,wall = 10000.0" in deck

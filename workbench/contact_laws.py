@@ -95,6 +95,10 @@ class NormalLaw:
         """(LAMMPS's tangential model with history, its stiffness number) of the law's history spring."""
         raise NotImplementedError
 
+    def lammps_header(self) -> str:
+        """in.packing.lammps's comment lines on the contact laws (each starts "# ", ends with a newline)."""
+        raise NotImplementedError
+
     def lammps_comment(self, tangential: str) -> str:
         """The deck's comment line on the contact law (starts "# Contact: ", ends with a newline)."""
         raise NotImplementedError
@@ -140,6 +144,11 @@ class Hertz(NormalLaw):
 
     def lammps_tangential(self, law) -> tuple[str, float]:
         return "mindlin", 8.0 * law.g_eff          # LAMMPS's k_t = kt a
+
+    def lammps_header(self) -> str:
+        return ("# Contact laws: the run's own (workbench.laws): Hertz, Tsuji damping with the COR asked for\n"
+                "#   (LAMMPS's tsuji coefficient c = P^-1(sqrt(5)|beta(e)|)), walls with their real stiffness\n"
+                "#   (E_wall = 2(1-nu) Y*) and explicit Mindlin stiffnesses k_t = 8 G* a.\n")
 
     def lammps_comment(self, tangential: str) -> str:
         return ("# Contact: Hertz (Y* = Y/(2(1-nu^2))), Tsuji damping with the COR asked for, "
@@ -201,6 +210,11 @@ class Hooke(NormalLaw):
 
     def lammps_tangential(self, law) -> tuple[str, float]:
         return "linear_history", law.stiffness[1]   # a constant k_t, N/m
+
+    def lammps_header(self) -> str:
+        return ("# Contact laws: the run's own (workbench.laws): the linear spring-dashpot `hooke k_n`, Tsuji\n"
+                "#   damping alpha sqrt(m* k_n) with alpha = 2|beta(e)| (the exact COR asked for; LAMMPS's\n"
+                "#   coefficient c = P^-1(alpha)), a linear_history tangential spring k_t = k_n 4 G*/Y*.\n")
 
     def lammps_comment(self, tangential: str) -> str:
         return ("# Contact: linear spring-dashpot (hooke k_n), Tsuji damping alpha = 2|beta(e)|: "

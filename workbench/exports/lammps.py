@@ -417,17 +417,17 @@ def _settings(final: dict, run_dir: Path, p, source: str, pair: LammpsLaw, dt: f
         "exported by the packing workbench.\n"
         f"# Checked with LAMMPS {LAMMPS_VERSION}:  lmp -in in.packing.lammps [-var nsteps N]\n"
         f"# Material: {source}.\n"
-        "# Contact laws: the run's own (workbench.laws): Hertz, Tsuji damping with the COR asked for\n"
-        "#   (LAMMPS's tsuji coefficient c = P^-1(sqrt(5)|beta(e)|)), walls with their real stiffness\n"
-        "#   (E_wall = 2(1-nu) Y*) and explicit Mindlin stiffnesses k_t = 8 G* a.\n\n"
+        + pair.model.lammps_header()
+        + "\n"
         f"variable E       equal {num(p.material.young)}   # Young's modulus, Pa\n"
         f"variable nu      equal {num(p.material.poisson)}   # Poisson ratio\n"
         f"variable e       equal {num(p.material.restitution)}   # restitution asked for; "
         f"realised by damping tsuji {num(pair.damping)}\n"
         f"variable mu      equal {num(p.material.friction)}   # Coulomb friction coefficient\n"
-        f"variable dt      equal {num(dt)}   # the workbench's rule: min(0.2 x Rayleigh time, Hertz "
-        f"contact time / 50) at {v_max:.3g} m/s, s\n"
-        "variable nsteps  index 1000\n")
+        f"variable dt      equal {num(dt)}   # the workbench's rule: "
+        + (f"min(0.2 x Rayleigh time, Hertz contact time / 50) at {v_max:.3g} m/s, s\n"
+           if pair.model.uses_rayleigh() else "the contact time / timestep.steps_per_contact, s\n")
+        + "variable nsteps  index 1000\n")
 
 
 def contacts_section(final: dict, p, pair: LammpsLaw, wall: LammpsLaw) -> str:
