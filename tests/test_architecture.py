@@ -327,6 +327,8 @@ def test_no_import_circle_and_the_preset_layer_imports_no_protocol_export_or_act
     upward = sorted(m for m in graph["workbench.preset"] if m.startswith(above))
     assert upward == [], f"workbench.preset imports {upward}: it learns their names through workbench.schema"
     assert graph["workbench.schema"] <= {"workbench.distributions"}, "the registry sits below the preset"
+    assert "fields.world" not in graph["workbench.bed"], \
+        "the bed is NumPy: its Topology is fields.options', not through the Taichi world"
 
 
 def test_a_fresh_interpreter_validates_a_preset_through_the_registry_alone():

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fields.world import Topology
+from fields.options import Topology
 
 from . import finalnpz
 from .analysis import DEFAULT_MARGIN
@@ -40,6 +40,12 @@ class Bed:
     walls: np.ndarray             # (k, 2, 2) wall segments, m
     container: tuple              # (width, height), m
     shapes: list                  # per group: a representative GrainShape (summary)
+    periodic: tuple = ()          # the periodic axes (container.periodic): ("x",) wraps x over [0, width)
+
+    @property
+    def period(self) -> float:
+        """The x period L, m (the container's width), or 0 where the sides are walls."""
+        return float(self.container[0]) if "x" in self.periodic else 0.0
 
     @property
     def n_clusters(self) -> int:
@@ -64,10 +70,13 @@ def element_positions(topology: Topology, position: np.ndarray, angle: np.ndarra
 
 
 def box_walls(p: Preset) -> np.ndarray:
-    """Wall segments of the open-top box and any extra segments, (k, 2, 2), m."""
+    """Wall segments of the open-top box and any extra segments, (k, 2, 2), m. With a periodic x
+    the floor and top run from -W to 2 W: an element of a grain across the seam lies outside
+    [0, W) (its cluster's centre is wrapped into it), and meets them in their faces there."""
     W, H = p.container.width, p.container.height
+    x0, x1 = (-W, 2 * W) if "x" in p.container.periodic else (0, W)
     box = {"left": [[0, 0], [0, H]], "right": [[W, 0], [W, H]],
-           "floor": [[0, 0], [W, 0]], "top": [[0, H], [W, H]]}
+           "floor": [[x0, 0], [x1, 0]], "top": [[x0, H], [x1, H]]}
     segs = [box[w] for w in p.container.walls]
     for s in p.container.segments or ():
         segs.append([[s[0], s[1]], [s[2], s[3]]])
@@ -162,6 +171,7 @@ def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng, clearance:
     faster at 27 000 disks (0.77 s against 1.64 s).
     """
     W, H = p.container.width, p.container.height
+    periodic = "x" in p.container.periodic   # x drawn over the period, overlaps tested with the images
     radii = (np.array([s.bounding_radius for s in shapes]) + 0.5 * clearance).tolist()
     cell = 2 * max(radii)
     stride = 1 << 20                     # a cell's key: cx * stride + cy
@@ -174,7 +184,7 @@ def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng, clearance:
         if not H - r > y_base + r:
             raise PresetError(p.source, f"grains[{i}].count", g.count,
                               f"only {k} fit at random without overlap in the container")
-        x0, wx = r, (W - r) - r
+        x0, wx = (0.0, W) if periodic else (r, (W - r) - r)
         y0, wy = y_base + r, (H - r) - (y_base + r)
         for _attempt in range(2000):
             if at + 2 > len(u):
@@ -182,18 +192,22 @@ def _random(g: Grains, i: int, shapes, p: Preset, y_base: float, rng, clearance:
             x, y = x0 + wx * u[at], y0 + wy * u[at + 1]
             at += 2
             used += 2
-            key = int(x // cell) * stride + int(y // cell)
             ok = True
-            for d in near:
-                q = grid.get(key + d)
-                if q is not None:
-                    for j in range(0, len(q), 3):
-                        if (x - q[j]) ** 2 + (y - q[j + 1]) ** 2 < (r + q[j + 2]) ** 2:
-                            ok = False
+            for xi in ((x, x - W, x + W) if periodic else (x,)):
+                key = int(xi // cell) * stride + int(y // cell)
+                for d in near:
+                    q = grid.get(key + d)
+                    if q is not None:
+                        for j in range(0, len(q), 3):
+                            if (xi - q[j]) ** 2 + (y - q[j + 1]) ** 2 < (r + q[j + 2]) ** 2:
+                                ok = False
+                                break
+                        if not ok:
                             break
-                    if not ok:
-                        break
+                if not ok:
+                    break
             if ok:
+                key = int(x // cell) * stride + int(y // cell)
                 grid.setdefault(key, []).extend((x, y, r))
                 out[k] = (x, y)
                 break
@@ -223,8 +237,15 @@ def _row_order(pos: np.ndarray, band: float) -> np.ndarray:
 def _explicit(g: Grains, i: int, shapes, angles, p: Preset) -> np.ndarray:
     pos = np.array(g.positions, dtype=np.float64)
     W = p.container.width
+    periodic = "x" in p.container.periodic
     for k, (s, (x, y)) in enumerate(zip(shapes, pos)):
         ex, ey = _extent(s, float(angles[k]))
+        if periodic:   # a centre in [0, W); the grain may cross the seam
+            if not 0.0 <= x < W or y - ey / 2 < -1e-12:
+                raise PresetError(p.source, f"grains[{i}].positions[{k}]", [float(x), float(y)],
+                                  f"a periodic container needs 0 <= x < {W} (the period) and the grain "
+                                  f"above the floor (its size is {ex:.4g} x {ey:.4g} m)")
+            continue
         if x - ex / 2 < -1e-12 or x + ex / 2 > W + 1e-12 or y - ey / 2 < -1e-12:
             raise PresetError(p.source, f"grains[{i}].positions[{k}]", [float(x), float(y)],
                               f"the grain must lie inside the box [0, {W}] x [0, ...) (its size is {ex:.4g} x {ey:.4g} m)")
@@ -429,6 +450,7 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
         outlines=outlines, outline_scale=np.concatenate(scales),
         walls=box_walls(p), container=(p.container.width, p.container.height),
         shapes=[shapes_all[int(np.argmax(np.concatenate(grp_l) == i))] for i in range(len(p.grains))],
+        periodic=tuple(p.container.periodic),
     )
 
 
@@ -486,7 +508,8 @@ def _region(p: Preset, y_base: float, shapes) -> Preset:
 
 def auto_window(bed: Bed, depth: float, margin: float = DEFAULT_MARGIN) -> tuple[float, float, float, float]:
     """The window before the bed has settled, m: the largest rectangle `margin` grain sizes clear of
-    the side walls, the floor and the expected free surface of a bed of depth D.
+    the side walls, the floor and the expected free surface of a bed of depth D (a periodic
+    x: the whole period across, Bed.period).
 
     d, the grain size, is the mean of the grains' largest dimension 2a (as workbench.analysis).
     A bed too small for a rectangle of at least d x d at that margin gets half the margin,
@@ -496,8 +519,9 @@ def auto_window(bed: Bed, depth: float, margin: float = DEFAULT_MARGIN) -> tuple
     W, H = bed.container
     d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
     top = min(depth, H)
+    side = 0.0 if bed.period else 1.0   # a periodic x: the whole period, no side walls to keep clear of
     for m in (margin * d, 0.5 * margin * d):
-        w, h = W - 2.0 * m, top - 2.0 * m
+        w, h = W - 2.0 * side * m, top - 2.0 * m
         if w >= d and h >= d:
-            return (m, m, w, h)
+            return (side * m, m, w, h)
     return (0.0, 0.0, W, top)
