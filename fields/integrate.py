@@ -59,7 +59,11 @@ class Integrator:
         w = self.omega[c] + 0.5 * dt * al
         self.v[c] = v
         self.omega[c] = w
-        self.x[c] = self.x[c] + dt * v
+        x = self.x[c] + dt * v
+        if ti.static(self.periodic_x):   # the centre wrapped into [0, L); its elements follow
+            L = self.period_live[None]
+            x = ti.Vector([x[0] - L * ti.floor(x[0] / L), x[1]])
+        self.x[c] = x
         self.theta[c] = self.theta[c] + dt * w
         self.v_pred[c] = v + 0.5 * dt * a
         self.w_pred[c] = w + 0.5 * dt * al
@@ -89,6 +93,14 @@ class Integrator:
         self.stab_spring[c] = ti.max(self.stab_spring[c], om2)
         a = f * self.inv_mass[c] + g
         al = t * self.inv_inertia[c]
+        damp = self.local_damping[None]
+        if damp > 0.0:
+            # Cundall's local non-viscous damping (Cundall 1987; Yade NewtonIntegrator.damping):
+            # F_d = -alpha |F| sign(v) per component, F the body's whole force (gravity included)
+            # and v its velocity at the half step, v_{n+1/2} (the first half kick's); a = F / m,
+            # so a's components scale by 1 - alpha sign(a v). Off (0), a is untouched bit for bit.
+            a = a * (1.0 - damp * ti.math.sign(a * self.v[c]))
+            al = al * (1.0 - damp * ti.math.sign(al * self.omega[c]))
         self.acc[c] = a
         self.alpha[c] = al
         if kick:

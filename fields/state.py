@@ -100,6 +100,7 @@ class StateFields:
         self.pair_mu = ti.field(real, ())    # grain-grain friction coefficient, 1
         self.gravity = ti.field(vec, ())     # m/s^2
         self.dt = ti.field(real, ())         # s
+        self.local_damping = ti.field(real, ())   # Cundall's local non-viscous damping alpha, 1 (0: off)
         self.skin = ti.field(real, ())       # m
 
         # --- flags, counters and reduction results ---
@@ -244,6 +245,13 @@ class StateFields:
 
     def set_dt(self, dt: float) -> None:
         self.dt[None] = dt
+
+    def set_local_damping(self, alpha: float) -> None:
+        """Cundall's local non-viscous damping: each cluster's force and moment component reduced
+        by alpha |F| against its velocity (fields/integrate.py, _gather_one); 0 turns it off."""
+        if not 0.0 <= alpha < 1.0:
+            raise ValueError(f"local damping {alpha!r}: allowed 0 <= alpha < 1")
+        self.local_damping[None] = alpha
 
     def set_pair_params(self, y_eff: float, g_eff: float, beta: float, mu: float) -> None:
         """Grain-grain Y* (Pa), G* (Pa), damping beta (<= 0) and friction mu."""
