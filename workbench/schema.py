@@ -182,7 +182,7 @@ REGISTRANTS = ("workbench.protocols", "workbench.exports", "workbench.actions")
 
 _NAMES: dict[str, tuple[str, ...]] = {}          # preset key -> the values it may take
 _VALUE_CHECKS: dict[str, Callable] = {}          # preset key -> check(name, value)
-_SECTIONS: dict[str, OwnedSection] = {}       # protocol.<name>, in registration order
+_SECTIONS: dict[str, OwnedSection] = {}          # protocol.<name>, in registration order
 _READS: dict[str, tuple[str, ...]] = {}          # protocol kind -> the sections it reads
 
 
