@@ -328,3 +328,10 @@ def test_exported_scripts_carry_the_hooke_law(tmp_path):
                 if p.name == "in.deck.lammps").read_text()
     assert f"pair_coeff      * * {law}" in deck and f"wall/gran granular {law}" in deck
     assert "# Contact: linear spring-dashpot" in deck and "k_n,wall = 10000.0" in deck
+
+
+@pytest.mark.parametrize("kind", ["ica", "ica+saa"])
+def test_ica_protocols_refuse_hooke(kind):
+    """ICA sizes its coats as one ratio d_c / r from the Hertz column overlap; hooke's is F / k_n."""
+    with pytest.raises(PresetError, match=rf"contact\.normal.*protocol\.kind {re.escape(kind)}.*contact\.normal: hertz"):
+        preset.from_tree({"contact": _hooke(), "protocol": {"kind": kind}, "grains": [{"radius": R1}]}, "<test>")

@@ -49,8 +49,8 @@ class NormalLaw:
     def __init__(self, contact):
         self.contact = contact
 
-    def check(self, fail) -> None:
-        """`fail(key, value, allowed)` for a contact key this law does not read or lacks."""
+    def check(self, p, fail) -> None:
+        """`fail(key, value, allowed)` for a contact key of preset `p` this law does not read or lacks."""
 
     def beta(self, e: float, clip: bool) -> float:
         """The damping parameter that makes the law realise the COR e (clip: the force clipped at 0)."""
@@ -112,7 +112,7 @@ class Hertz(NormalLaw):
     kernel = "hertz"
     lammps_wall_label = "E_wall"     # the deck's name of the wall's modulus number
 
-    def check(self, fail) -> None:
+    def check(self, p, fail) -> None:
         if self.contact.stiffness is not None:
             fail("contact.stiffness", self.contact.stiffness,
                  "only with contact.normal: hooke (hertz's stiffness is Young's modulus, material.young)")
@@ -170,12 +170,18 @@ class Hooke(NormalLaw):
     kernel = "hooke"
     lammps_wall_label = "k_n,wall"
 
-    def check(self, fail) -> None:
+    def check(self, p, fail) -> None:
         if self.contact.stiffness is None:
             fail("contact.stiffness", None, "contact.normal: hooke needs the normal stiffness k_n, N/m")
         if self.contact.damping != "tsuji":
             fail("contact.damping", self.contact.damping,
                  "only with contact.normal: hertz (hooke's dashpot is linear, c_n from the restitution)")
+        from .schema import sections_read_by
+        if any(s.name == "ica" for s in sections_read_by(p.protocol.kind)):
+            fail("contact.normal", "hooke",
+                 f"protocol.kind {p.protocol.kind} sizes its coats by the Hertz column overlap (ICA paper "
+                 "Eq. (6), one ratio d_c / r; a linear spring's F / k_n is not proportional to r): "
+                 "use contact.normal: hertz")
 
     def beta(self, e: float, clip: bool) -> float:
         return physics.hooke_beta(e, clip)

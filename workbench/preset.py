@@ -547,7 +547,7 @@ def _cross_checks(p: Preset) -> None:
     for owned in schema.sections_read_by(p.protocol.kind):      # the protocol's own sections' checks
         if owned.check is not None:
             owned.check(p, fail)
-    normal_law(p.contact).check(fail)
+    normal_law(p.contact).check(p, fail)
     for key, e in (("material.restitution", p.material.restitution),
                    ("container.material.restitution", p.container.material.restitution)):
         check_restitution(p, key, e, fail)
