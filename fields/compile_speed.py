@@ -46,10 +46,11 @@ PATCHED_VERSION = (1, 7)
 
 # Taichi's offline cache of compiled kernels keeps 100 MB by default and, past that, drops its
 # least recently used quarter (Taichi 1.7: offline_cache_max_size_of_files, cleaning policy
-# "lru", factor 0.25). Field shapes are compiled into the kernels, so every bed size has kernels
-# of its own (3 kB to 1 MB a file, median 21 kB): after several test suites and benchmarks the
-# cache held 3006 files (104 MB), and the 3000-disk benchmark run had been dropped from it and
-# compiled again, 21.2 s in the run against 7.4 s once cached (2-core AMD EPYC VM).
+# "lru", factor 0.25). Field shapes are compiled into the kernels, so every capacity bucket of
+# the fields (fields/options.py, capacity) has kernels of its own (3 kB to 1 MB a file, median
+# 21 kB): after several test suites and benchmarks, one size a bed, the cache had held 3006 files
+# (104 MB), and the 3000-disk benchmark run had been dropped from it and compiled again, 21.2 s
+# in the run against 7.4 s once cached (2-core AMD EPYC VM).
 # Passed to ti.init by workbench.session and the test fixtures.
 OFFLINE_CACHE_BYTES = 1 << 30
 
