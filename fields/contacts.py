@@ -26,14 +26,14 @@ class ContactForces:
         """1/m + (r x d)^2 / I for d = n and d = t = perp(n): inverse masses of body c for
         motion of its point cp along the contact's normal and tangent (one call for both: each
         call of a ti.func is translated and compiled anew, and the start pays for each)."""
-        r = cp - self.x[c]
+        r = self._image(cp - self.x[c])
         rn, rt = cross(r, n), cross(r, perp(n))
         return self.inv_mass[c] + rn * rn * self.inv_inertia[c], self.inv_mass[c] + rt * rt * self.inv_inertia[c]
 
     @ti.func
     def _velocity_at(self, c, p):
         """Predicted and half-step velocities of cluster c at point p."""
-        r = p - self.x[c]
+        r = self._image(p - self.x[c])
         return self.v_pred[c] + self.w_pred[c] * perp(r), self.v[c] + self.omega[c] * perp(r)
 
     @ti.func
@@ -41,7 +41,7 @@ class ContactForces:
         """The contact of elements a < b with its tangential history in hist[slot]:
         (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point);
         one contact point for both bodies. The history is read only where they touch."""
-        d = self.pos[a] - self.pos[b]
+        d = self._image(self.pos[a] - self.pos[b])   # (the minimum image across a period: grid.py)
         l2 = d.norm_sqr()
         ra = self.radius[a] + self.coat[a]
         rb = self.radius[b] + self.coat[b]
@@ -107,7 +107,7 @@ class ContactForces:
         += on a field to an atomic (a compare-and-swap loop for each f64 component), and only
         one thread ever writes j's sums (threads.py: j is in its own range)."""
         self.f_lo[j] = self.f_lo[j] - f
-        self.s_lo[j] = self.s_lo[j] + ti.Vector([cross(cp - self.pos[j], -f), lam, ramp, om2])
+        self.s_lo[j] = self.s_lo[j] + ti.Vector([cross(self._image(cp - self.pos[j]), -f), lam, ramp, om2])
 
     @ti.func
     def _cross_lower(self, j, own_start, y_eff, g_eff, beta, mu, dt, advance):
@@ -161,13 +161,13 @@ class ContactForces:
                     if hit:
                         guarded += 1
                     hi_f += f
-                    hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
+                    hi_s += ti.Vector([cross(self._image(cp - self.pos[i]), f), lam, ramp, om2])
                     if ti.static(newton):   # the partner's share of the pair, in its lower sum
                         if mine:
                             self._partner_share(j, f, cp, lam, ramp, om2)
                 else:
                     lo_f += -f
-                    lo_s += ti.Vector([cross(cp - self.pos[i], -f), lam, ramp, om2])
+                    lo_s += ti.Vector([cross(self._image(cp - self.pos[i]), -f), lam, ramp, om2])
             if ti.static(self._history):
                 if advance != 0:
                     self.hist[k] = h        # zero where they do not touch
@@ -179,7 +179,7 @@ class ContactForces:
                 if hit:
                     guarded += 1
                 hi_f += f
-                hi_s += ti.Vector([cross(cp - self.pos[i], f), lam, ramp, om2])
+                hi_s += ti.Vector([cross(self._image(cp - self.pos[i]), f), lam, ramp, om2])
                 if ti.static(self._history):
                     if advance != 0:
                         self.wall_hist[i, w] = h

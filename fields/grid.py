@@ -65,6 +65,20 @@ JOINT_SMOOTH_DEGREES = 10.0
 JOINT_SLOTS = 2   # segments joined at one end of a segment (three meeting at a point)
 
 
+PERIODIC_CELLS_LEAST = 3   # cells across a period: the three columns an element searches are distinct
+
+
+def periodic_cells(period: float, cell_least: float) -> tuple[int, float]:
+    """(cells across, cell width, m) of a grid that tiles the x period `period` exactly with cells
+    at least `cell_least` wide; ValueError where fewer than PERIODIC_CELLS_LEAST fit."""
+    count = int(math.floor(period / cell_least))
+    if count < PERIODIC_CELLS_LEAST:
+        raise ValueError(f"a periodic width of {period:.6g} m holds {count} neighbour cells of "
+                         f"{cell_least:.4g} m (twice the largest contact radius plus the skin); "
+                         f"at least {PERIODIC_CELLS_LEAST} are needed")
+    return count, period / count
+
+
 def joint_partners(walls) -> list:
     """For each segment of `walls` ((k, 2, 2), m) and each of its ends: the (segment, its end,
     smooth) that share that end point, in segment order. ValueError where more than
@@ -125,8 +139,12 @@ class NeighbourGrid:
         r_c = max(opts.max_contact_radius, float(topo.element_radius.max()))
         self.cell_size = 2.0 * r_c + opts.skin
         x0, y0, x1, y1 = bounds
+        if self.periodic_x:   # the cells tile the period exactly, from x = 0
+            self.ncx, self.cell_size = periodic_cells(self.period, self.cell_size)
+            x0 = 0.0
+        else:
+            self.ncx = max(1, int(math.ceil((x1 - x0) / self.cell_size)))
         self.grid_origin = (float(x0), float(y0))
-        self.ncx = max(1, int(math.ceil((x1 - x0) / self.cell_size)))
         self.ncy = max(1, int(math.ceil((y1 - y0) / self.cell_size)))
         # (the kernels read the cell size, origin and grid dimensions from these, at run time;
         # the cells' fields hold a bucket of cells: capacity)
@@ -134,6 +152,7 @@ class NeighbourGrid:
         self.origin_live = ti.field(vec, ())          # the grid's lower left corner, m
         self.ncx_live = ti.field(ti.i32, ())          # cells across
         self.ncy_live = ti.field(ti.i32, ())          # cells up (cells are numbered cx * ncy + cy)
+        self.period_live = ti.field(self.real, ())    # the x period L, m (periodic_x; 0 with side walls)
         self.cap_cells = capacity(self.ncx * self.ncy + self.room)
         self.cell_count = self._field(ti.i32, "cells")
         self.cell_first = self._field(ti.i32, "cells")
@@ -149,8 +168,23 @@ class NeighbourGrid:
         o, size = self.origin_live[None], self.cell_live[None]
         cx = ti.cast(ti.floor((p[0] - o[0]) / size), ti.i32)
         cy = ti.cast(ti.floor((p[1] - o[1]) / size), ti.i32)
-        # Clamping is monotone, so neighbours within one cell stay within one cell.
+        # Clamping is monotone, so neighbours within one cell stay within one cell. Across a
+        # period the column is taken modulo the columns (an element of a cluster whose centre
+        # was wrapped into [0, L) may lie just outside it).
+        if ti.static(self.periodic_x):
+            cx = cx % self.ncx_live[None]
         return ti.Vector([ti.min(ti.max(cx, 0), self.ncx_live[None] - 1), ti.min(ti.max(cy, 0), self.ncy_live[None] - 1)])
+
+    @ti.func
+    def _image(self, d):
+        """The minimum image of the relative vector d, m: d_x - L round(d_x / L) across the x
+        period L (Allen & Tildesley, Computer Simulation of Liquids, 2nd ed. (2017) Sec. 1.6);
+        d itself with side walls."""
+        out = d
+        if ti.static(self.periodic_x):
+            L = self.period_live[None]
+            out = ti.Vector([d[0] - L * ti.round(d[0] / L), d[1]])
+        return out
 
     def load_joints(self, walls) -> None:
         """The walls' joints (joint_partners) into wall_joint; before the first kernel compiles."""
@@ -404,6 +438,8 @@ class NeighbourGrid:
         y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, ncy - 1)
         for dx in ti.static(range(-1, 2)):
             cx = c[0] + dx
+            if ti.static(self.periodic_x):   # (at least 3 columns: the three are distinct)
+                cx = (cx + ncx) % ncx
             if 0 <= cx < ncx:
                 k_lo, k_hi = cx * ncy + y_lo, cx * ncy + y_hi
                 for p in range(self.cell_first[k_lo], self.cell_first[k_hi] + self.cell_count[k_hi]):
@@ -411,7 +447,7 @@ class NeighbourGrid:
                     # (r_i + c_i) + (r_j + c_j): the same bits on both sides, so the lists
                     # are symmetric even at the reach's last bit (the threads rely on it)
                     r_sum = ri + (self.radius[j] + self.coat[j])
-                    d2 = (pi - self.pos[j]).norm_sqr()
+                    d2 = self._image(pi - self.pos[j]).norm_sqr()
                     # same-cluster pairs never interact (nor i with itself)
                     near = both(d2 < (r_sum + skin) ** 2, self.cluster[j] != ci)
                     ids[ti.min(cnt, K)] = j

@@ -30,7 +30,7 @@ class Reductions:
             elements[i, 0], elements[i, 1], elements[i, 2] = self.pos[i][0], self.pos[i][1], self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
-                ov = self.radius[i] + self.radius[j] - (self.pos[i] - self.pos[j]).norm()
+                ov = self.radius[i] + self.radius[j] - self._image(self.pos[i] - self.pos[j]).norm()
                 ti.atomic_max(self.overlap_max[None], ov / ti.min(self.radius[i], self.radius[j]))
             for w in range(self.w_live[None]):
                 ov = self.radius[i] - self._wall_vector(w, self.pos[i]).norm()
@@ -80,7 +80,7 @@ class Reductions:
             ri = self.radius[i] + self.coat[i]
             for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                 j = self.nbr[k]
-                if j > i and ri + (self.radius[j] + self.coat[j]) > (self.pos[i] - self.pos[j]).norm():
+                if j > i and ri + (self.radius[j] + self.coat[j]) > self._image(self.pos[i] - self.pos[j]).norm():
                     slot = ti.atomic_add(self.pair_n[None], 1)
                     pairs[slot, 0] = i
                     pairs[slot, 1] = j

@@ -58,7 +58,36 @@ class Container:
                        "which box walls exist: left, right, floor, top")
     segments: tuple | None = opt(None, optional(lambda v: tuple(vector(4)(s) for s in v)),
                                  "extra wall segments [[x0, y0, x1, y1], ...], m (hoppers, slopes)")
+    periodic: tuple = opt((), lambda v: _periodic_axes(v),
+                          "periodic axes: [x] (or true) makes the sides periodic with period L = width "
+                          "(no left or right wall; grains leaving at x = L come back at x = 0)")
     material: WallMaterial = section(WallMaterial, "wall material (each unset value: the grains')")
+
+
+PERIODIC_AXES = ("x",)   # the axes a container may wrap (y holds the floor and gravity)
+
+
+def _periodic_axes(v) -> tuple:
+    """container.periodic: true (x), false, or a list of axes from PERIODIC_AXES."""
+    if v is True:
+        return ("x",)
+    if v is False or v is None:
+        return ()
+    axes = tuple(v) if isinstance(v, (list, tuple)) else (v,)
+    for a in axes:
+        if a not in PERIODIC_AXES:
+            raise BadValue("must be true, false or a list of axes from " + ", ".join(PERIODIC_AXES))
+    return tuple(dict.fromkeys(axes))
+
+
+def check_container(p) -> None:
+    """A periodic x has no side walls: container.walls may not name left or right with it."""
+    if "x" in p.container.periodic:
+        sides = [w for w in p.container.walls if w in ("left", "right")]
+        if sides:
+            raise PresetError(p.source, "container.walls", list(p.container.walls),
+                              f"{' and '.join(sides)}: a periodic x (container.periodic) has no side walls; "
+                              "allowed: floor, top")
 
 
 @dataclass(frozen=True)
@@ -471,6 +500,7 @@ def docs(cls=Preset, prefix: str = "") -> list[str]:
 # --------------------------------------------------------------------- cross-field checks
 def _cross_checks(p: Preset) -> None:
     s = p.source
+    check_container(p)
     if not p.grains:
         raise PresetError(s, "grains", None, "at least one grain group is required")
     for i, g in enumerate(p.grains):

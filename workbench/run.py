@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from fields import options
+from fields.grid import periodic_cells
 from fields.world import EngineOptions, NeighbourOverflow, World
 
 from . import atomic, rundir
@@ -94,7 +95,8 @@ class Run:
         self.window = self.p.measure.window or auto_window(bed, self.depth, self.p.measure.margin)
         self.window_source = "measure.window" if self.p.measure.window else "expected"   # then "measured"
         try:
-            self.world = World(bed.topology, bed.walls, self._grid_bounds(coats), self._engine_options(coats))
+            self.world = World(bed.topology, bed.walls, self._grid_bounds(coats), self._engine_options(coats),
+                               period=bed.period)
         except ValueError as exc:   # the walls' geometry (a zero-length segment, too many at one point)
             raise PresetError(self.p.source, "container.segments", self.p.container.segments, str(exc)) from None
         self.world.set_state(bed.position, bed.angle, bed.velocity, bed.omega)
@@ -173,9 +175,18 @@ class Run:
         return mode
 
     def _grid_bounds(self, coats) -> tuple:
+        """The neighbour grid's extent (x0, y0, x1, y1), m; across a periodic x exactly the period
+        [0, L), which its cells must tile at least PERIODIC_CELLS_LEAST times (fields/grid.py)."""
         W, H = self.bed.container
         top = max(H, float(np.max(self.bed.position[:, 1] + self.bed.cluster_semi_axes[:, 0])))
         pad = 2.0 * float(np.max(self.bed.topology.element_radius + coats))
+        if self.bed.period:
+            opts = self._engine_options(coats)
+            try:
+                periodic_cells(self.bed.period, 2.0 * opts.max_contact_radius + opts.skin)
+            except ValueError as exc:
+                raise PresetError(self.p.source, "container.width", W, str(exc)) from None
+            return (0.0, -pad, W, top + pad)
         wx = self.bed.walls[..., 0].ravel()
         x_lo = min([0.0, *wx, *(self.bed.position[:, 0] - self.bed.cluster_semi_axes[:, 0])]) - pad
         x_hi = max([W, *wx, *(self.bed.position[:, 0] + self.bed.cluster_semi_axes[:, 0])]) + pad

@@ -1,0 +1,172 @@
+"""Periodic sides (container.periodic: [x]): the engine's contacts against a brute force over
+the images, the seam crossing, momentum conservation, and the measurement across the seam."""
+import math
+
+import numpy as np
+import pytest
+
+from helpers import explicit_tree, make_run
+from workbench import preset
+from workbench.errors import PresetError
+
+W = 0.04   # the period, m
+R = 2.0e-3
+
+
+def _periodic(tree):
+    tree["container"]["periodic"] = ["x"]
+    return tree
+
+
+def _seam_bed(seed, n=40):
+    """n disks of radii R .. 1.4 R near both sides of the seam (some touching across it), no overlap
+    deeper than 20 % of the smaller radius."""
+    rng = np.random.default_rng(seed)
+    pos, radii = [], []
+    while len(pos) < n:
+        r = R * (1.0 + 0.4 * rng.random())
+        x = (rng.uniform(-0.012, 0.012)) % W
+        y = rng.uniform(r, 0.03)
+        ok = True
+        for (px, py), pr in zip(pos, radii):
+            dx = (x - px) - W * round((x - px) / W)
+            if math.hypot(dx, y - py) < 0.8 * (r + pr):
+                ok = False
+                break
+        if ok:
+            pos.append((x, y))
+            radii.append(r)
+    return np.array(pos), np.array(radii)
+
+
+def _brute_pairs(pos, radii):
+    """Touching pairs (i, j), i < j, by the minimum image, in NumPy."""
+    d = pos[:, None, :] - pos[None, :, :]
+    d[..., 0] -= W * np.round(d[..., 0] / W)
+    touch = np.hypot(d[..., 0], d[..., 1]) < radii[:, None] + radii[None, :]
+    return {(i, j) for i, j in zip(*np.nonzero(np.triu(touch, 1)))}
+
+
+def _disk_run(pos, vel, radii, width, periodic, **kw):
+    tree = explicit_tree(pos.tolist(), vel.tolist(), width=width, height=0.05, **kw)
+    if periodic:
+        _periodic(tree)
+    tree["grains"][0]["radii"] = radii.tolist()
+    del tree["grains"][0]["radius"]
+    run = make_run(tree)
+    run.start()
+    return run
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_periodic_contacts_and_forces_equal_a_brute_force_over_images(ti_cpu, seed):
+    """The engine's contact pairs are the minimum-image pairs of a NumPy brute force, and each
+    force is the one the same law gives between the disk and its partner's nearest image in a
+    bed with no period, made of the disks and their images at x - L and x + L."""
+    pos, radii = _seam_bed(seed)
+    n = len(pos)
+    vel = np.random.default_rng(seed + 10).normal(0.0, 0.05, pos.shape)
+    w = _disk_run(pos, vel, radii, W, True, friction=0.3).world
+    pairs, forces, _points = w.contact_forces()
+    got = {(int(i), int(j)): f for (i, j), f in zip(pairs, forces)}
+    want = _brute_pairs(pos, radii)
+    assert set(got) == want
+    assert any(abs(pos[i, 0] - pos[j, 0]) > W / 2 for i, j in want), "no contact across the seam"
+    shift = np.array([W, 0.0])
+    edge = np.array([0.01, 0.0])   # clear of the wide box's sides
+    images = np.concatenate([pos + shift, pos, pos + 2 * shift]) + edge   # the originals at [L, 2L)
+    ref = _disk_run(images, np.concatenate([vel] * 3), np.concatenate([radii] * 3), 3 * W + 0.02, False,
+                    friction=0.3).world
+    rp, rf, _ = ref.contact_forces()
+    ref_force = {}
+    for (a, b), f in zip(rp, rf):
+        if a < n:   # an original (first) and one of its partner's copies
+            ref_force[(int(a), int(b) % n)] = f
+    for (i, j) in want:
+        # (to round-off: the wide bed's coordinates are shifted by up to 0.1 m)
+        np.testing.assert_allclose(got[(i, j)], ref_force[(i, j)], rtol=0,
+                                   atol=1e-10 * float(np.hypot(*ref_force[(i, j)])))
+
+
+def test_a_disk_crossing_the_seam_keeps_its_velocity_and_reappears_at_x_minus_L(ti_cpu):
+    v = 0.5
+    x0 = W - 1.5 * R
+    tree = _periodic(explicit_tree([[x0, 0.02]], [[v, 0.0]], radius=R, width=W, height=0.05))
+    run = make_run(tree)
+    run.start()
+    w = run.world
+    dt = float(w.dt[None])
+    steps = int(round(4 * R / (v * dt)))
+    w.step(steps)
+    st = w.state()
+    x_free = x0 + v * steps * dt
+    assert x_free > W
+    np.testing.assert_allclose(st["cluster_position"][0], [x_free - W, 0.02], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(st["cluster_velocity"][0], [v, 0.0])
+
+
+def test_a_glued_ellipse_crossing_the_seam_stays_whole_and_meets_a_disk_beyond_it(ti_cpu):
+    """An ellipse moving across the seam: its elements keep their offsets (the shape is whole on
+    both sides), and it meets a disk resting just beyond the seam at the far side: a head-on
+    frictionless hit of a glued body on a disk moves the disk as the same hit far from the seam."""
+    a, b = 4e-3, 2e-3
+
+    def hit(x_ell, x_disk, width):
+        tree = explicit_tree([[x_ell, 0.02], [x_disk, 0.02]], [[0.3, 0.0], [0.0, 0.0]], shape="ellipse",
+                             semi_axes=[a, b], elements=5, width=width, height=0.05)
+        if width == W:
+            _periodic(tree)
+        tree["grains"] = [dict(tree["grains"][0], count=1, positions=[[x_ell, 0.02]], velocities=[[0.3, 0.0]]),
+                          {"shape": "disk", "count": 1, "radius": R, "placement": "explicit",
+                           "positions": [[x_disk, 0.02]], "velocities": [[0.0, 0.0]]}]
+        run = make_run(tree)
+        run.start()
+        w = run.world
+        before = w.state()
+        n_el = 5
+        w.step(600)
+        st = w.state()
+        rel = st["element_position"][:n_el] - st["cluster_position"][0]
+        rel[:, 0] -= width * np.round(rel[:, 0] / width) if width == W else 0.0
+        rel0 = before["element_position"][:n_el] - before["cluster_position"][0]
+        return st, rel, rel0
+
+    gap = 1e-4
+    # periodic: the ellipse's centre just left of the seam, the disk beyond it at x ~ 0
+    xe = W - 0.5 * a
+    xd = (xe + a + R + gap) - W
+    st_p, rel, rel0 = hit(xe, xd, W)
+    np.testing.assert_allclose(rel, rel0, rtol=0, atol=1e-13)   # the shape, whole across the seam
+    # the same hit in the middle of a walled-free wide box
+    xe2 = 0.05
+    st_f, _, _ = hit(xe2, xe2 + a + R + gap, 0.1)
+    assert st_f["cluster_velocity"][1, 0] > 0.05   # the disk was hit
+    np.testing.assert_allclose(st_p["cluster_velocity"], st_f["cluster_velocity"], rtol=1e-9, atol=1e-12)
+
+
+def test_momentum_of_a_periodic_bed_without_walls_or_gravity_is_conserved(ti_cpu):
+    pos, radii = _seam_bed(4, n=30)
+    vel = np.random.default_rng(7).normal(0.0, 0.2, pos.shape)
+    w = _disk_run(pos, vel, radii, W, True, friction=0.5).world
+    mass = w.live(w.mass)
+    p0 = (mass[:, None] * w.state()["cluster_velocity"]).sum(axis=0)
+    crossed = False
+    for _ in range(10):
+        w.step(200)
+        st = w.state()
+        crossed |= bool(np.any(np.abs(st["cluster_position"][:, 0] - pos[:, 0]) > W / 2))
+        p = (mass[:, None] * st["cluster_velocity"]).sum(axis=0)
+        np.testing.assert_allclose(p, p0, rtol=0, atol=1e-13 * np.sum(mass * np.hypot(*vel.T)))
+    assert w.contact_steps > 0 and crossed
+
+
+def test_periodic_x_with_a_side_wall_is_one_preset_error():
+    tree = _periodic(explicit_tree([[0.01, 0.01]], walls=["left", "floor"]))
+    with pytest.raises(PresetError, match=r"container.walls.*periodic.*allowed: floor, top"):
+        preset.from_tree(tree, "<test>")
+
+
+def test_a_period_of_fewer_than_three_cells_is_one_preset_error(ti_cpu):
+    tree = _periodic(explicit_tree([[0.005, 0.01]], radius=2e-3, width=0.012, walls=["floor"]))
+    with pytest.raises(PresetError, match=r"container.width = 0.012: .*holds 2 neighbour cells.*at least 3"):
+        make_run(tree)
