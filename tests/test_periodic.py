@@ -170,3 +170,31 @@ def test_a_period_of_fewer_than_three_cells_is_one_preset_error(ti_cpu):
     tree = _periodic(explicit_tree([[0.005, 0.01]], radius=2e-3, width=0.012, walls=["floor"]))
     with pytest.raises(PresetError, match=r"container.width = 0.012: .*holds 2 neighbour cells.*at least 3"):
         make_run(tree)
+
+
+def _hex_bed(per_row=8, rows=10, r=R, gap=1.1):
+    """A hexagonal lattice of disks (pitch a = 2 gap r) whose rows tile the period L = per_row a."""
+    a = 2.0 * gap * r
+    h = a * math.sqrt(3.0) / 2.0
+    pos = [((i + 0.5 * (j % 2) + 0.25) * a, r + j * h) for j in range(rows) for i in range(per_row)]
+    return np.array(pos), a, h, per_row * a
+
+
+def test_the_phi_of_a_hex_lattice_across_the_seam_is_exact():
+    """A window of one period by two lattice cells, across the seam: phi = 2 pi r^2 / (sqrt 3 a^2),
+    the lattice's own, exactly (each disk's part beyond the seam counted at its image)."""
+    from workbench.bed import build_bed
+    from workbench.measure import packing_fraction
+
+    pos, a, h, L = _hex_bed()
+    tree = _periodic(explicit_tree(pos.tolist(), radius=R, width=L, height=0.05, walls=["floor"]))
+    bed = build_bed(preset.from_tree(tree, "<test>"))
+    assert bed.period == L
+    want = 2.0 * math.pi * R ** 2 / (math.sqrt(3.0) * a * a)
+    for x0 in (0.37 * L, 0.9 * L, -0.2 * L):
+        window = (x0, 2 * h + 0.3 * a, L, 4 * h)
+        phi, paper = packing_fraction(bed, bed.position, bed.angle, window)
+        assert phi == pytest.approx(want, rel=1e-12)
+    # the paper's count, by centres: a window from row to row holds two disks a cell
+    phi, paper = packing_fraction(bed, bed.position, bed.angle, (0.37 * L, 2 * h - 1e-9, L, 4 * h))
+    assert paper == pytest.approx(want, rel=1e-12)

@@ -213,20 +213,43 @@ def outline_reach(outlines: GrainOutlines) -> np.ndarray:
 _FEW_RECTANGLES = 4   # areas_in_rectangles: up to this many, every grain is a candidate
 
 
+def periodic_images(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray, reach: np.ndarray,
+                    period: float, x_lo: float, x_hi: float):
+    """The grains and their images at x + k L for every k whose copies reach into [x_lo, x_hi]:
+    (outlines, positions, angles, reaches) of them all, the grains themselves first."""
+    position = np.asarray(position, dtype=np.float64)
+    r_max = float(np.max(reach)) if len(reach) else 0.0
+    lo = int(math.floor((x_lo - r_max - float(np.max(position[:, 0]))) / period))
+    hi = int(math.ceil((x_hi + r_max - float(np.min(position[:, 0]))) / period))
+    shifts = [0] + [k for k in range(lo, hi + 1) if k != 0]
+    n = len(position)
+    pos = np.concatenate([position + [k * period, 0.0] for k in shifts])
+    rep = len(shifts)
+    out = GrainOutlines(outlines.polygons, np.tile(np.asarray(outlines.index), rep),
+                        np.tile(np.asarray(outlines.scale, dtype=np.float64), rep),
+                        np.tile(np.asarray(outlines.area, dtype=np.float64), rep))
+    return out, pos, np.tile(np.asarray(angle, dtype=np.float64)[:n], rep), np.tile(reach, rep)
+
+
 def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray,
-                        rects, reach: np.ndarray | None = None) -> np.ndarray:
+                        rects, reach: np.ndarray | None = None, period: float = 0.0) -> np.ndarray:
     """Total grain area inside each rectangle (R, 4) [x0, y0, x1, y1], m^2, exactly.
 
     A grain whose bounding circle (`outline_reach`) lies inside a rectangle
     counts its whole area; one crossing an edge counts its outline polygon's
     area inside (`_rect_areas`: the polygon at the grain's angle and scale); the
-    rest count nothing.
+    rest count nothing. `period`: the x period L of a periodic bed (0: none): every grain's
+    images at x + k L count too (a grain across the seam counts in full, each part clipped where
+    it lies).
     """
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
     if np.any(rects[:, 2] < rects[:, 0]) or np.any(rects[:, 3] < rects[:, 1]):
         raise ValueError(f"areas_in_rectangles: every rectangle needs x0 <= x1 and y0 <= y1, got {rects.tolist()}")
     position = np.asarray(position, dtype=np.float64)
     rb = outline_reach(outlines) if reach is None else reach
+    if period > 0.0 and len(position) and len(rects):
+        outlines, position, angle, rb = periodic_images(outlines, position, angle, rb, period,
+                                                        float(np.min(rects[:, 0])), float(np.max(rects[:, 2])))
     out = np.zeros(len(rects))
     if len(position) == 0 or len(rects) == 0:
         return out
@@ -268,14 +291,17 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
 
 def packing_fraction(bed: Bed, position: np.ndarray, angle: np.ndarray,
                      window: tuple[float, float, float, float]) -> tuple[float, float]:
-    """(exact, paper) packing fraction in the window, 1."""
+    """(exact, paper) packing fraction in the window, 1 (a periodic bed's: with the images, Bed.period;
+    the paper's counts a centre at its image in the window)."""
     x0, y0, w, h = window
     x1, y1 = x0 + w, y0 + h
     area = bed.cluster_area
     cx, cy = position[:, 0], position[:, 1]
+    if bed.period:   # the centre's image at or after x0
+        cx = x0 + np.mod(cx - x0, bed.period)
     centre_in = (cx >= x0) & (cx < x1) & (cy >= y0) & (cy < y1)
     paper = float(np.sum(area[centre_in])) / (w * h)
-    total = float(areas_in_rectangles(bed_outlines(bed), position, angle, [[x0, y0, x1, y1]])[0])
+    total = float(areas_in_rectangles(bed_outlines(bed), position, angle, [[x0, y0, x1, y1]], period=bed.period)[0])
     return total / (w * h), paper
 
 
