@@ -328,6 +328,7 @@ def test_exported_scripts_carry_the_hooke_law(tmp_path):
                 if p.name == "in.deck.lammps").read_text()
     assert f"pair_coeff      * * {law}" in deck and f"wall/gran granular {law}" in deck
     assert "# Contact: linear spring-dashpot" in deck and "k_n,wall = 10000.0" in deck
+    assert "c = P^-1(2|beta(e)|)" in deck and "sqrt(5)" not in deck
 
 
 @pytest.mark.parametrize("kind", ["ica", "ica+saa"])

@@ -111,6 +111,7 @@ class Hertz(NormalLaw):
     name = "hertz"
     kernel = "hertz"
     lammps_wall_label = "E_wall"     # the deck's name of the wall's modulus number
+    tsuji_alpha_text = "sqrt(5)|beta(e)|"   # tsuji_alpha, as the scripts' comments write it
 
     def check(self, p, fail) -> None:
         if self.contact.stiffness is not None:
@@ -169,6 +170,7 @@ class Hooke(NormalLaw):
     name = "hooke"
     kernel = "hooke"
     lammps_wall_label = "k_n,wall"
+    tsuji_alpha_text = "2|beta(e)|"
 
     def check(self, p, fail) -> None:
         if self.contact.stiffness is None:

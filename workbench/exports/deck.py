@@ -323,7 +323,7 @@ def _input(p, run_dir: Path, bed, state, protocol, window, ran: dict) -> str:
         + ("# Forces are clipped at 0 (limit_damping), the damping calibrated for it "
            "(contact.clip_tensile).\n" if clip else "")
         + "# LAMMPS 29 Sep 2021 quirks handled here: `damping tsuji` takes a polynomial "
-        "coefficient, not e (c = P^-1(sqrt(5)|beta(e)|));\n"
+        f"coefficient, not e (c = P^-1({normal_law(p.contact).tsuji_alpha_text}));\n"
         "#   fix wall/gran re-applies that polynomial at every run (walls re-created before "
         "each run) and reads E/(2(1-nu))\n"
         "#   as Y* (E_wall = 2(1-nu) Y*); its Mindlin NULL stiffness is wrong (given "
