@@ -198,3 +198,52 @@ def test_the_phi_of_a_hex_lattice_across_the_seam_is_exact():
     # the paper's count, by centres: a window from row to row holds two disks a cell
     phi, paper = packing_fraction(bed, bed.position, bed.angle, (0.37 * L, 2 * h - 1e-9, L, 4 * h))
     assert paper == pytest.approx(want, rel=1e-12)
+
+
+def _hex_packing(gap):
+    """The hex lattice of _hex_bed as the analysis reads it (final.npz's arrays of its bed)."""
+    from workbench import analysis, rundir
+    from workbench.bed import build_bed, element_positions
+
+    pos, a, h, L = _hex_bed(per_row=10, rows=12, gap=gap)
+    p = preset.from_tree(_periodic(explicit_tree(pos.tolist(), radius=R, width=L, height=0.06, walls=["floor"])),
+                         "<test>")
+    bed = build_bed(p)
+    state = {"cluster_position": bed.position, "cluster_angle": bed.angle, "cluster_velocity": bed.velocity,
+             "cluster_omega": bed.omega, "element_position": element_positions(bed.topology, bed.position, bed.angle),
+             "element_coat": np.zeros(bed.n_elements)}
+    return analysis.packing_from_arrays(rundir.final_arrays(bed, state, 0.0, p)), a, h, L
+
+
+def test_g_of_r_and_the_fabric_see_the_neighbours_across_the_seam():
+    """A hexagonal lattice that tiles the period: every reference grain of g(r) has its 6
+    nearest neighbours at a (the grains at the seam too), and every grain of the interior rows 6
+    contacts whose fabric is isotropic (a = 0)."""
+    from workbench import analysis
+
+    p, a, h, L = _hex_packing(0.9995)   # touching: overlap 0.05 % of the diameter
+    assert p.period == pytest.approx(L)
+    region = (0.0, 2 * h, L, 7 * h)
+    rdf = analysis.radial_distribution(p, region, r_max=1.5 * a, dr=0.3 * a)   # a: in [0.9, 1.2] a
+    assert rdf["reference_rect_m"][0] == 0.0 and rdf["reference_rect_m"][2] == pytest.approx(L)
+    first = int(np.searchsorted(rdf["edges_m"], a) - 1)
+    assert rdf["counts"][first] == 6 * rdf["n_reference"]
+    assert rdf["n_reference"] % 10 == 0 and rdf["n_reference"] >= 20   # whole rows, the seam's grains in
+    c = analysis.find_contacts(p)
+    grain_pairs = c.grain_pairs[c.grain_pairs[:, 1] >= 0]
+    per_grain = np.bincount(grain_pairs.ravel(), minlength=p.n_grains)
+    interior = (p.position[:, 1] > 1.5 * h) & (p.position[:, 1] < 9.5 * h)
+    assert np.all(per_grain[interior] == 6)
+    fab = analysis.grain_fabric(c, c.grain_pairs[:, 1] >= 0, interior)
+    assert fab["anisotropy"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_default_window_spans_the_period():
+    """No side margin on a periodic bed: the default window is the whole period across."""
+    from workbench import analysis
+
+    p, a, h, L = _hex_packing(1.05)
+    win = analysis.default_window(p)
+    x0, y0, w, hh = win["window"]
+    assert x0 == 0.0 and w == pytest.approx(L, rel=1e-12)
+    assert y0 > 0.0 and hh > 0.0

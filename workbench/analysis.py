@@ -97,6 +97,16 @@ class Packing:
     contact_pairs: np.ndarray | None   # (k, 2) element pairs (i, j), i < j, or (i, -1 - w); None: not stored
     contact_force: np.ndarray | None   # (k, 2) force on element i from j (or the wall), engine units (N)
     contact_point: np.ndarray | None   # (k, 2) m
+    period: float = 0.0                # the x period L of a periodic bed, m (0: side walls)
+
+    def image(self, d: np.ndarray) -> np.ndarray:
+        """Relative vectors (k, 2) as their minimum images across the x period (as the engine);
+        unchanged without one."""
+        if not self.period:
+            return d
+        d = np.array(d, dtype=np.float64)
+        d[..., 0] -= self.period * np.round(d[..., 0] / self.period)
+        return d
 
     @property
     def n_grains(self) -> int:
@@ -174,8 +184,9 @@ def packing_from_arrays(arrays: dict) -> Packing:
             force = _array(arrays, "contact_force", k)
         if "contact_point" in arrays:
             point = _array(arrays, "contact_point", k)
+    period = float(np.asarray(arrays["period"])) if "period" in arrays else 0.0
     return Packing(pos, angle, shape, axes, area, mass, start, end, epos, radius, coat, ecl, offset,
-                   walls, container, outlines, models, pairs, force, point)
+                   walls, container, outlines, models, pairs, force, point, period)
 
 
 def _outlines(shape, axes, area, start, end, offset, radius):
@@ -263,6 +274,8 @@ def side_walls(p: Packing) -> dict:
     the bed's lower part; a side without one is bounded by the grains' extent
     (index None).
     """
+    if p.period:   # a periodic x: the period itself, no walls
+        return {"left": (None, 0.0), "right": (None, p.period)}
     hx, hy = grain_extents(p)
     xc = float(np.mean(p.position[:, 0]))
     bottom = float(np.min(p.position[:, 1] - hy))
@@ -295,12 +308,17 @@ def surface_profile(p: Packing, column: float | None = None, edges: np.ndarray |
         edges = _columns(walls["left"][1], walls["right"][1], COLUMN * grain_size(p) if column is None else float(column))
     n = len(edges) - 1
     hx, hy = grain_extents(p)
-    top = p.position[:, 1] + hy
-    bottom = float(np.min(p.position[:, 1] - hy))
-    k0 = np.clip(np.searchsorted(edges, p.position[:, 0] - hx, "right") - 1, 0, n - 1)
-    k1 = np.clip(np.searchsorted(edges, p.position[:, 0] + hx, "left") - 1, 0, n - 1)
-    span = k1 - k0 + 1
-    grains = np.repeat(np.arange(p.n_grains), span)
+    px, py = p.position[:, 0], p.position[:, 1]
+    if p.period:   # the grains' images beside the period reach its end columns too
+        px = np.concatenate([px, px - p.period, px + p.period])
+        py, hx, hy = np.tile(py, 3), np.tile(hx, 3), np.tile(hy, 3)
+    top = py + hy
+    bottom = float(np.min(py - hy))
+    k0 = np.clip(np.searchsorted(edges, px - hx, "right") - 1, 0, n - 1)
+    k1 = np.clip(np.searchsorted(edges, px + hx, "left") - 1, 0, n - 1)
+    inside = (px + hx > edges[0]) & (px - hx < edges[-1])   # (an image beyond the edges: none of its columns)
+    span = np.where(inside, k1 - k0 + 1, 0)
+    grains = np.repeat(np.arange(len(px)), span)
     cols = np.repeat(k0, span) + (np.arange(span.sum()) - np.repeat(np.cumsum(span) - span, span))
     height = np.full(n, bottom)
     np.maximum.at(height, cols, top[grains])
@@ -346,13 +364,14 @@ def largest_clear_rectangle(p: Packing, margin: float, column: float | None = No
     sideways as well as below)."""
     d = grain_size(p)
     walls = side_walls(p)
-    x_lo, x_hi = walls["left"][1] + margin, walls["right"][1] - margin
+    side = 0.0 if p.period else margin   # a periodic x: the whole period, no side walls to keep clear of
+    x_lo, x_hi = walls["left"][1] + side, walls["right"][1] - side
     if x_hi <= x_lo:
         return None
     edges = _columns(x_lo, x_hi, COLUMN * d if column is None else float(column))
     n = len(edges) - 1
     c = edges[1] - edges[0]
-    k_ext = int(math.ceil(margin / c - 1e-9))
+    k_ext = 0 if p.period else int(math.ceil(margin / c - 1e-9))
     ext = np.concatenate([edges[0] - c * np.arange(k_ext, 0, -1), edges, edges[-1] + c * np.arange(1, k_ext + 1)])
     surf = surface_profile(p, edges=ext)
     mid = 0.5 * (ext[:-1] + ext[1:])
@@ -443,7 +462,7 @@ def _strip_fractions(p: Packing, x_range, edges: np.ndarray) -> np.ndarray:
     """phi in the horizontal strips [x0, x1] x [edges[k], edges[k+1]], exact clipped areas."""
     x0, x1 = x_range
     rects = np.stack([np.full(len(edges) - 1, x0), edges[:-1], np.full(len(edges) - 1, x1), edges[1:]], axis=1)
-    area = areas_in_rectangles(p.outlines, p.position, p.angle, rects)
+    area = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period)
     return area / ((x1 - x0) * np.diff(edges))
 
 
@@ -492,7 +511,7 @@ def wall_profiles(p: Packing, y_range, bin_size: float | None = None, reach: flo
             continue
         xs = x + dist if side == "left" else x - dist[::-1]
         rects = np.stack([xs[:-1], np.full(n, y0), xs[1:], np.full(n, y1)], axis=1)
-        phi = areas_in_rectangles(p.outlines, p.position, p.angle, rects) / (np.diff(xs) * (y1 - y0))
+        phi = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period) / (np.diff(xs) * (y1 - y0))
         out[side] = {"wall": int(w), "x_m": float(x), "distance_edges_m": dist,
                      "phi": phi if side == "left" else phi[::-1]}
     return out
@@ -548,16 +567,28 @@ def orientation(p: Packing, window, bins: int = ORIENTATION_BINS, bin_size: floa
 
 
 # ------------------------------------------------------------------ contacts (item 3)
-def pairs_within(points: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+def pairs_within(points: np.ndarray, cutoff: float, period: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """All pairs (i, j), i < j, of points (n, 2) closer than `cutoff` (m): a cell list in NumPy.
 
     Cells of side `cutoff`; each cell against itself and four neighbours (a half
-    stencil), so every pair is found once.
+    stencil), so every pair is found once. `period`: an x period L (at least 2 cutoff): pairs
+    by their minimum image (the points near x = 0 join again as images at x + L).
     """
     points = np.asarray(points, dtype=np.float64)
     n = len(points)
     if n < 2 or not cutoff > 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if period:
+        if not period >= 2.0 * cutoff:
+            raise ValueError(f"pairs_within: a period of {period:g} m is below twice the cutoff {cutoff:g} m")
+        wrapped = points.copy()
+        wrapped[:, 0] = np.mod(wrapped[:, 0], period)
+        ghost = np.nonzero(wrapped[:, 0] < cutoff)[0]
+        i, j = pairs_within(np.concatenate([wrapped, wrapped[ghost] + [period, 0.0]]), cutoff)
+        j = np.where(j >= n, ghost[np.maximum(j - n, 0)], j)
+        keep = (i < n) & (i != j)
+        key = np.unique(np.minimum(i[keep], j[keep]) * n + np.maximum(i[keep], j[keep]))
+        return key // n, key % n
     cell = np.floor((points - points.min(axis=0)) / cutoff).astype(np.int64)
     ny = int(cell[:, 1].max()) + 2
     key = cell[:, 0] * ny + cell[:, 1]
@@ -634,8 +665,8 @@ def element_contacts(p: Packing) -> np.ndarray:
     (i, j), i < j, of different grains with r_i + r_j > l, and (i, -1 - w) for wall w, sorted
     as the engine's `World.contacts`."""
     rc = p.contact_radius
-    i, j = pairs_within(p.element_position, 2.0 * float(np.max(rc)))
-    d = p.element_position[i] - p.element_position[j]
+    i, j = pairs_within(p.element_position, 2.0 * float(np.max(rc)), p.period)
+    d = p.image(p.element_position[i] - p.element_position[j])
     keep = (p.element_cluster[i] != p.element_cluster[j]) & (rc[i] + rc[j] > np.hypot(d[:, 0], d[:, 1]))
     pairs = [np.stack([i[keep], j[keep]], axis=1)]
     if len(p.walls):
@@ -655,7 +686,7 @@ def find_contacts(p: Packing) -> Contacts:
     wall = j < 0
     rc = p.contact_radius
     vec = np.zeros((len(pairs), 2))
-    vec[~wall] = p.element_position[i[~wall]] - p.element_position[j[~wall]]
+    vec[~wall] = p.image(p.element_position[i[~wall]] - p.element_position[j[~wall]])
     if np.any(wall):
         v = _wall_vectors(p.element_position[i[wall]], p.walls)
         vec[wall] = v[np.arange(int(wall.sum())), -1 - j[wall]]
@@ -966,7 +997,7 @@ def mass_above(p: Packing, heights: np.ndarray, bin_size: float | None = None) -
     n = max(1, int(math.ceil((hi - lo) / b)))
     levels = np.linspace(lo, hi, n + 1)
     rects = np.stack([np.full(n + 1, x_lo), levels, np.full(n + 1, x_hi), np.full(n + 1, hi + d)], axis=1)
-    above = areas_in_rectangles(p.outlines, p.position, p.angle, rects, reach=reach)
+    above = areas_in_rectangles(p.outlines, p.position, p.angle, rects, reach=reach, period=p.period)
     walls = side_walls(p)
     width = walls["right"][1] - walls["left"][1]
     return np.interp(heights, levels, above) / width, width
@@ -1097,16 +1128,18 @@ def radial_distribution(p: Packing, region, r_max: float | None = None, dr: floa
     r_max = min(r_max, 0.5 * min(w, h) - dr)
     if r_max <= dr:
         return None
-    ref_rect = (x0 + r_max, y0 + r_max, w - 2 * r_max, h - 2 * r_max)
+    side = 0.0 if p.period else r_max   # a periodic x: the annuli wrap, every grain across is a reference
+    ref_rect = (x0 + side, y0 + r_max, w - 2 * side, h - 2 * r_max)
     ref = _in_rect(p.position, ref_rect)
     n_ref = int(ref.sum())
     if n_ref == 0:
         return None
     rx, ry, rw, rh = ref_rect
-    phi_ref = float(areas_in_rectangles(p.outlines, p.position, p.angle, [[rx, ry, rx + rw, ry + rh]])[0]) / (rw * rh)
+    phi_ref = float(areas_in_rectangles(p.outlines, p.position, p.angle, [[rx, ry, rx + rw, ry + rh]],
+                                        period=p.period)[0]) / (rw * rh)
     rho = phi_ref / float(np.mean(p.area[ref]))
-    i, j = pairs_within(p.position, r_max)
-    dist = np.hypot(*(p.position[i] - p.position[j]).T)
+    i, j = pairs_within(p.position, r_max, p.period)
+    dist = np.hypot(*p.image(p.position[i] - p.position[j]).T)
     nb = int(math.floor(r_max / dr + 1e-9))
     edges = np.arange(nb + 1) * dr
     seen = np.concatenate([dist[ref[i]], dist[ref[j]]])       # each pair once from each reference end

@@ -23,11 +23,14 @@ FINAL_LAYOUT: dict[str, tuple] = {
 # Written by the workbench, optional to readers: each grain's preset group (a reader without
 # it takes every grain for group 0).
 GROUP_LAYOUT: dict[str, tuple] = {"cluster_group": ("n",)}
+# Written by the workbench, optional to readers: the x period L of a periodic container, m (0 with
+# side walls; a reader without it takes 0).
+PERIOD_LAYOUT: dict[str, tuple] = {"period": ()}
 # Written by the workbench, optional to readers, all three or none: the contacts at the end
 # ("c" contacts). contact_pairs holds element pairs (i, j), i < j, or (i, -1 - w) for wall w;
 # contact_force the force on i, N; contact_point, m.
 CONTACT_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 2), "contact_point": ("c", 2)}
-WRITTEN_LAYOUT: dict[str, tuple] = FINAL_LAYOUT | GROUP_LAYOUT | CONTACT_LAYOUT   # what a run writes
+WRITTEN_LAYOUT: dict[str, tuple] = FINAL_LAYOUT | GROUP_LAYOUT | PERIOD_LAYOUT | CONTACT_LAYOUT   # what a run writes
 INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "cluster_group", "element_cluster",
                 "contact_pairs")
 STRING_KEYS = ("mass_model",)

@@ -93,10 +93,10 @@ def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tupl
         "element_cluster": e_cl, "element_offset": topo.element_offset,
         "element_coat": state["element_coat"], "element_velocity": element_velocity,
         "container": np.array(bed.container, dtype=np.float64), "walls": bed.walls,
-        "t": np.float64(t), "density": np.float64(preset.material.density),
+        "period": np.float64(bed.period), "t": np.float64(t), "density": np.float64(preset.material.density),
         "mass_model": np.array(preset.material.mass_model), "thickness": np.float64(preset.material.thickness),
     }
-    layout = finalnpz.FINAL_LAYOUT | finalnpz.GROUP_LAYOUT
+    layout = finalnpz.FINAL_LAYOUT | finalnpz.GROUP_LAYOUT | finalnpz.PERIOD_LAYOUT
     if contacts is not None:
         layout = finalnpz.WRITTEN_LAYOUT
         for key, value in zip(finalnpz.CONTACT_LAYOUT, contacts):
