@@ -153,7 +153,7 @@ class NeighbourGrid:
         self.ncx_live = ti.field(ti.i32, ())          # cells across
         self.ncy_live = ti.field(ti.i32, ())          # cells up (cells are numbered cx * ncy + cy)
         self.period_live = ti.field(self.real, ())    # the x period L, m (periodic_x; 0 with side walls)
-        self.cap_cells = capacity(self.ncx * self.ncy + self.room)
+        self.cap_cells = capacity(self.ncx * self.ncy + opts.room)
         self.cell_count = self._field(ti.i32, "cells")
         self.cell_first = self._field(ti.i32, "cells")
         self.cell_fill = self._field(ti.i32, "cells")

@@ -67,6 +67,8 @@ class EngineOptions:
                                # on every thread (CPU) or the GPU
     stepping: str              # "auto" (by serial_below and the backend), or force "serial",
                                # "threads" (CPU) or "launches" (tests and benchmarks)
+    room: int                  # clusters, elements and grid cells the fields' capacity buckets
+                               # hold beyond the bed's own (capacity): a later pour's grains
 
 
 @dataclass(frozen=True)

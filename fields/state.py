@@ -39,9 +39,9 @@ class StateFields:
         vec = ti.types.vector(2, real)
         # the fields' capacities (the kernels' shapes); the live counts above are read from n_live,
         # m_live and w_live by the kernels
-        room = self.room
+        room = opts.room
         self.cap_n, self.cap_m = capacity(self.n + room), capacity(self.m + room)
-        self.cap_w = capacity(self.n_walls + room, WALL_CAPACITY_LEAST)
+        self.cap_w = capacity(self.n_walls, WALL_CAPACITY_LEAST)
         self._live_axes: dict[int, tuple] = {}   # id of each field _field allocated: its axes
         self.n_live = ti.field(ti.i32, ())   # clusters
         self.m_live = ti.field(ti.i32, ())   # elements

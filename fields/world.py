@@ -48,16 +48,13 @@ CHECKPOINT_LAYOUT = 3   # 2: full (both-way) sorted neighbour lists with reverse
 @ti.data_oriented
 class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, ThreadedSteps):
     def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
-                 options: EngineOptions, room: int = 0, period: float = 0.0):
-        """`room`: items of each kind (clusters, elements, wall segments, grid cells) the fields'
-        capacity buckets must hold beyond the bed's own (fields/options.py, capacity).
-        `period`: the x period L, m, or 0 (no periodic side): the bed is periodic in x over
+                 options: EngineOptions, period: float = 0.0):
+        """`period`: the x period L, m, or 0 (no periodic side): the bed is periodic in x over
         [0, L), the neighbour grid wraps and every relative vector is a minimum image (grid.py).
         L is read at run time (one compile serves every width); whether the bed is periodic
         at all is read when the kernels compile (a bed with side walls runs the code it ran
         before, bit for bit)."""
         self.opts = options
-        self.room = int(room)
         self.period = float(period)
         self.periodic_x = self.period > 0.0   # read when the kernels compile
         # per-contact tangential history kept: mindlin's displacement, coulomb's last force (fields/laws.py)

@@ -2,16 +2,18 @@
 kernel reads the live counts at run time, so a bed's results do not depend on its bucket's spare
 capacity, the spare tail is never read, and two beds in one bucket run the same compiled kernels
 (Taichi's offline cache holds no more files after the second)."""
-import functools
+import dataclasses
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 import taichi as ti
 
 import workbench.run as run_module
+import yaml
+
 from fields.options import CAPACITY_LEAST, capacity
-from fields.world import World
 from tests.conftest import init_taichi
 from tests.helpers import explicit_tree, make_run
 
@@ -65,12 +67,12 @@ def _stepped(count, room, stepping, poison=False):
     """The pour of `count` disks in a world whose buckets hold `room` more of everything:
     state, checkpoint, contacts, counters after 16 000 steps in four chunks (the bed settles in contact)."""
     init_taichi("f64", threads=2)
-    original = run_module.World
-    run_module.World = functools.partial(World, room=room)
+    original = run_module.Run._engine_options
+    run_module.Run._engine_options = lambda self, coats: dataclasses.replace(original(self, coats), room=room)
     try:
         run = make_run(_pour_tree(count, stepping=stepping))
     finally:
-        run_module.World = original
+        run_module.Run._engine_options = original
     run.start()
     w = run.world
     if poison:
@@ -97,13 +99,15 @@ def _same_bits(a, b, where):
 
 @pytest.mark.parametrize("stepping", ["serial", "threads", "launches"])
 def test_results_do_not_depend_on_the_spare_capacity(stepping):
-    """The same bed in its own buckets and in buckets with 3000 spare places of every kind, its
+    """The same bed in its own buckets and in buckets with 3000 spare places (clusters, elements,
+    cells), its
     spare tail poisoned with NaN and live-looking indices: the same bits on every path (state,
     checkpoint, contacts and their forces, counters), and no read-out longer than the bed."""
     tight = _stepped(70, 0, stepping)
     roomy = _stepped(70, 3000, stepping, poison=True)
     assert tight["stepping"] == roomy["stepping"] == stepping
-    assert roomy["caps"][0] >= 3070 and tight["caps"][0] == 96, (tight["caps"], roomy["caps"])
+    assert roomy["caps"][0] >= 3070 and roomy["caps"][1] >= 3070 and tight["caps"][:2] == (96, 96), \
+        (tight["caps"], roomy["caps"])
     assert tight["steps"] > 0 and len(tight["contacts"]) > 40, "the check needs contacts"
     for k in ("caps",):
         tight.pop(k), roomy.pop(k)
@@ -145,3 +149,27 @@ def test_two_sizes_in_one_bucket_compile_once(tmp_path):
     assert after70, "the offline cache was written"
     assert after90 == after70, f"the second size compiled {len(after90 - after70)} new cache files"
     assert after130 - after90, "a bed in another bucket compiles kernels of its own"
+
+
+def test_a_scheduled_pour_finds_room_in_the_buckets(tmp_path):
+    """A preset whose schedule pours its group 0 again: the first world's buckets hold the poured
+    grains too, so the world built anew for the larger bed has the same capacities (its kernels
+    the ones the first compiled) and the live counts of the larger bed."""
+    tree = yaml.safe_load((Path(__file__).resolve().parents[1] / "presets" / "tiny_disks.yaml").read_text())
+    tree["grains"][0]["count"] = 40
+    tree["schedule"] = [{"t": 0.5, "action": "pour", "value": 0}]
+    init_taichi("f64")
+    run = make_run(tree)
+    run.start()
+    w0 = run.world
+    caps = (w0.cap_n, w0.cap_m, w0.cap_cells)
+    assert w0.m == 40 and w0.cap_m == capacity(40 + 40) == 96
+    run.world.step(100)
+    run.pour(0)
+    w1 = run.world
+    assert w1 is not w0 and (w1.n, w1.m) == (80, 80)
+    assert (w1.cap_n, w1.cap_m, w1.cap_cells) == caps
+    assert w1.state()["cluster_position"].shape == (80, 2)
+    w1.step(100)
+    assert np.all(np.isfinite(w1.state()["cluster_position"]))
+    ti.reset()

@@ -149,11 +149,19 @@ class Run:
         p, r = self.p, self.bed.topology.element_radius
         skin = p.neighbour.skin if p.neighbour.skin is not None else options.default_skin(r)
         slots = p.neighbour.max_per_element or options.default_slots(bool(np.any(self.bed.cluster_shape == 1)))
+        # the fields' buckets hold the grains the schedule has yet to pour (elements, at the most a
+        # grain has), so the world built anew for the larger bed finds its kernels compiled
+        # (fields.options.capacity); the pours done so far are the groups the bed gained
+        per_grain = int(np.max(self.bed.topology.cluster_end - self.bed.topology.cluster_start))
+        pours = [a.value for a in sorted(p.schedule, key=lambda a: a.t) if a.action == "pour"]
+        room = sum(p.grains[g].count * per_grain for g in pours[len(self.group_source) - len(p.grains):]
+                   if isinstance(g, int) and 0 <= g < len(p.grains))
         return EngineOptions(precision=p.precision, normal=normal_law(p.contact).kernel, damping=p.contact.damping,
                              tangential=p.contact.tangential, clip_tensile=p.contact.clip_tensile,
                              max_neighbours=slots, skin=skin, slip_velocity=p.contact.slip_velocity,
                              max_contact_radius=float(np.max(r + coats)),
-                             serial_below=self._serial_below(), stepping=self._stepping())
+                             serial_below=self._serial_below(), stepping=self._stepping(),
+                             room=room)
 
     def _serial_below(self) -> int:
         """engine.serial_below, or its default, fields.options.SERIAL_BELOW: on the CPU, beds up
