@@ -247,3 +247,44 @@ def test_the_default_window_spans_the_period():
     x0, y0, w, hh = win["window"]
     assert x0 == 0.0 and w == pytest.approx(L, rel=1e-12)
     assert y0 > 0.0 and hh > 0.0
+
+
+def test_exports_state_the_periodic_x():
+    """LAMMPS: boundary p fm p and the box's x the period exactly (read_data maps the elements
+    beyond the seam back in); VTK: BOX and PERIODIC in every file's FieldData. A walled bed keeps
+    boundary f fm p and PERIODIC 0 0."""
+    import re
+    from pathlib import Path
+
+    from workbench import rundir
+    from workbench.bed import build_bed, element_positions
+    from workbench.exports import lammps, vtkxml
+
+    pos, a, h, L = _hex_bed(per_row=6, rows=3)
+    pos[0, 0] = 0.1 * R   # across the seam
+    for periodic in (True, False):
+        width = L if periodic else L + 4 * R
+        tree = explicit_tree(pos.tolist(), radius=R, width=width, height=0.03, walls=["floor"] if periodic else
+                             ["left", "right", "floor"])
+        if periodic:
+            _periodic(tree)
+        else:   # the lattice moved clear of the left wall
+            tree["grains"][0]["positions"] = [[x + 2 * R, y] for x, y in pos.tolist()]
+            tree["grains"][0]["positions"][0][0] = 2 * R
+        p = preset.from_tree(tree, "<test>")
+        bed = build_bed(p)
+        state = {"cluster_position": bed.position, "cluster_angle": bed.angle, "cluster_velocity": bed.velocity,
+                 "cluster_omega": bed.omega, "element_coat": np.zeros(bed.n_elements),
+                 "element_position": element_positions(bed.topology, bed.position, bed.angle)}
+        final = rundir.final_arrays(bed, state, 0.0, p)
+        text = lammps.system_section(final)
+        assert re.search(r"^boundary +p fm p\b" if periodic else r"^boundary +f fm p\b", text, re.M)
+        box = lammps.lammps_box(final)
+        if periodic:
+            assert box[0].tolist() == [0.0, L]
+        else:
+            assert box[0, 0] < 0.0 and box[0, 1] > width
+        for name, doc in vtkxml.files(final, Path(".")):
+            assert f'Name="PERIODIC" NumberOfTuples="1" NumberOfComponents="2" format="ascii">{int(periodic)} 0<' in doc
+            m = re.search(r'Name="BOX"[^>]*>([^<]*)<', doc)
+            assert [float(v) for v in m.group(1).split()] == pytest.approx([0.0, 0.0, width, 0.03], rel=1e-12)

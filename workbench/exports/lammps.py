@@ -198,13 +198,25 @@ def lammps_box(final: dict) -> np.ndarray:
 
     The container [0, width] x [0, height] and every element, widened by the largest
     element radius r_max so that nothing sits on the edge; z spans [-r_max, r_max]
-    (a 2-D LAMMPS box must be periodic in z and contain z = 0).
+    (a 2-D LAMMPS box must be periodic in z and contain z = 0). A periodic x spans the
+    period [0, L] exactly.
     """
     pos, r = final["element_position"], final["element_radius"]
     margin = float(r.max())
     lo = np.minimum(0.0, (pos - r[:, None]).min(axis=0)) - margin
     hi = np.maximum(final["container"], (pos + r[:, None]).max(axis=0)) + margin
+    period = float(final.get("period", 0.0))
+    if period:   # a periodic x: the box is the period (read_data maps the elements beyond it back in)
+        lo[0], hi[0] = 0.0, period
     return np.array([[lo[0], hi[0]], [lo[1], hi[1]], [-margin, margin]])
+
+
+def boundary_line(period: float) -> str:
+    """The boundary command: x periodic where the container is (`period` > 0, m), else fixed; y
+    fixed below and shrink-wrapped above (the open top follows the grains); z periodic (2-D)."""
+    if period:
+        return "boundary        p fm p          # x periodic (container.periodic); open top\n"
+    return "boundary        f fm p          # open top: the upper y bound follows the grains\n"
 
 
 def _data_header(final: dict, run_dir: Path) -> str:
@@ -342,7 +354,7 @@ def system_section(final: dict) -> str:
             "dimension       2\n"
             "atom_style      sphere\n"
             "atom_modify     map array       # fix rigid/small needs an atom map\n"
-            "boundary        f fm p          # open top: the upper y bound follows the grains\n"
+            + boundary_line(float(final.get("period", 0.0)))
             + comm_line(reach) +
             "fix             mol all property/atom mol ghost yes\n"
             "read_data       packing.data fix mol NULL Molecules\n")

@@ -27,14 +27,26 @@ def _xyz(xy: np.ndarray) -> np.ndarray:
     return np.column_stack([xy, np.zeros(len(xy))])
 
 
+def box_fields(final: dict) -> str:
+    """FieldData arrays of the container: BOX [x0, y0, x1, y1] (m, the box [0, width] x [0, height])
+    and PERIODIC [x, y] (1 where that axis wraps, its period the box's extent: final.npz's period)."""
+    width, height = (float(v) for v in final["container"])
+    period = float(final.get("period", 0.0))
+    return ('      <DataArray type="Float64" Name="BOX" NumberOfTuples="1" NumberOfComponents="4" '
+            f'format="ascii">0 0 {num(width)} {num(height)}</DataArray>\n'
+            '      <DataArray type="Int32" Name="PERIODIC" NumberOfTuples="1" NumberOfComponents="2" '
+            f'format="ascii">{int(period > 0.0)} 0</DataArray>\n')
+
+
 def _vtp(points: np.ndarray, cell_kind: str, cell_size: int, t: float,
-         point_data: dict[str, np.ndarray]) -> str:
+         point_data: dict[str, np.ndarray], box: str = "") -> str:
     """A VTK XML PolyData document (file format version 0.1, ascii).
 
     ``points`` are (k, 2) positions in m, placed at z = 0; each run of ``cell_size``
     consecutive points forms one cell of ``cell_kind`` ("Verts" or "Lines").  The first
     point array is marked as the active scalars, a 3-component "velocity" as the active
-    vectors.  The simulated time ``t`` (s) is the ``TIME`` field ParaView reads.
+    vectors.  The simulated time ``t`` (s) is the ``TIME`` field ParaView reads; ``box``: more
+    FieldData arrays (box_fields).
     """
     k = len(points)
     ncells = k // cell_size
@@ -51,6 +63,7 @@ def _vtp(points: np.ndarray, cell_kind: str, cell_size: int, t: float,
             '    <FieldData>\n'
             '      <DataArray type="Float64" Name="TIME" NumberOfTuples="1" '
             f'format="ascii">{num(t)}</DataArray>\n'
+            + box +
             '    </FieldData>\n'
             f'    <Piece {_xml_attributes(piece)}>\n'
             f'      <PointData {_xml_attributes(active)}>\n'
@@ -72,20 +85,21 @@ def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
     """``packing.vtp`` (element centres), ``clusters.vtp`` (mass centres), ``walls.vtp``.
 
     Element arrays: radius (real, m), coat (m), cluster_id, velocity (m/s, 3 comps).
+    Every file's FieldData: TIME, BOX and PERIODIC (box_fields).
     Cluster arrays: angle (rad), velocity (m/s, 3 comps), omega (rad/s), mass (kg),
     inertia (kg m^2), area (m^2), semi_axes (m, [a, b]), shape (0 disk, 1 ellipse).
     """
-    t = final["t"]
+    t, box = final["t"], box_fields(final)
     elements = _vtp(final["element_position"], "Verts", 1, t, {
         "radius": final["element_radius"], "coat": final["element_coat"],
-        "cluster_id": final["element_cluster"], "velocity": _xyz(final["element_velocity"])})
+        "cluster_id": final["element_cluster"], "velocity": _xyz(final["element_velocity"])}, box)
     clusters = _vtp(final["cluster_position"], "Verts", 1, t, {
         "angle": final["cluster_angle"], "velocity": _xyz(final["cluster_velocity"]),
         "omega": final["cluster_omega"], "mass": final["cluster_mass"],
         "inertia": final["cluster_inertia"], "area": final["cluster_area"],
-        "semi_axes": final["cluster_semi_axes"], "shape": final["cluster_shape"]})
+        "semi_axes": final["cluster_semi_axes"], "shape": final["cluster_shape"]}, box)
     walls = _vtp(final["walls"].reshape(-1, 2), "Lines", 2, t, {
-        "wall_id": np.repeat(np.arange(len(final["walls"])), 2)})
+        "wall_id": np.repeat(np.arange(len(final["walls"])), 2)}, box)
     return [("packing.vtp", elements), ("clusters.vtp", clusters), ("walls.vtp", walls)]
 
 
