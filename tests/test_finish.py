@@ -13,8 +13,14 @@ import math
 
 import numpy as np
 import pytest
+import taichi as ti
+
+from conftest import init_taichi
 
 from helpers import explicit_tree, make_run
+from workbench import preset
+from workbench.errors import PresetError
+from workbench.run import Run
 
 R, RHO, Y, NU, K_N, G = 2.0e-3, 2500.0, 2.0e7, 0.3, 1.0e4, 9.81
 ALPHA = 0.3
@@ -151,3 +157,84 @@ def test_local_damping_outside_zero_to_one_is_refused(ti_cpu):
     w, _ = _free_disk((0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match="0 <= alpha < 1"):
         w.set_local_damping(1.0)
+
+
+# ------------------------------------------------------------------ the finishing stage (protocol.ica.finish)
+FINISH = ["protocol.ica.finish.damping=0.3"]
+
+
+@pytest.fixture(scope="module")
+def finished():
+    """presets/tiny_ica.yaml with finish.damping = 0.3 (then_relax: the default), run to packed."""
+    init_taichi("f64")
+    run = Run(preset.load("presets/tiny_ica.yaml", FINISH), None)
+    run.run()
+    yield run
+    ti.reset()
+
+
+def _cols(rows, *keys):
+    return [np.array([r[k] for r in rows]) for k in keys]
+
+
+def test_finish_damps_until_packed_then_relaxes_undamped(finished):
+    """coated -> finishing (alpha = 0.3) -> released (alpha = 0): finishing ends at the first
+    measurement where stop.packed's energy and drift criterion held over its rows; the bed is
+    packed by the full criterion over the released rows only; the world ends undamped."""
+    from test_protocols import steady_time
+    run = finished
+    sp = run.p.stop.packed
+    assert [st.name for st in run.protocol.plan] == ["coated", "finishing", "released"]
+    assert [st.local_damping for st in run.protocol.plan] == [0.0, 0.3, 0.0]
+    assert [st.final for st in run.protocol.plan] == [False, False, True]
+    t, stage, phi, ek, unb = _cols(run.s.rows, "t", "stage", "packing_fraction", "kinetic_energy",
+                                   "unbalanced_force")
+    ratio = ek / run.e_ref
+    fin, rel = stage == "finishing", stage == "released"
+    assert fin.any() and rel.any()
+    assert np.all(np.flatnonzero(fin) < np.flatnonzero(rel)[0])
+    t_fin = steady_time(t[fin], ratio[fin], phi[fin], sp.energy_ratio, sp.drift, sp.window)
+    times = run.protocol.stage_times()
+    assert times["released"] == t_fin, "the finishing stage ends when stop.packed's criterion holds"
+    want = steady_time(t[rel], ratio[rel], phi[rel], sp.energy_ratio, sp.drift, sp.window,
+                       unbalanced=sp.unbalanced, balance=unb[rel])
+    assert run.s.packed_time == want and want > t_fin
+    assert float(run.world.local_damping[None]) == 0.0 and run.ctl.local_damping == 0.0
+
+
+def test_finish_without_relax_reports_the_damped_bed(ti_cpu):
+    """then_relax: false: the release itself is damped (one final stage holding alpha)."""
+    run = Run(preset.load("presets/tiny_ica.yaml", FINISH + ["protocol.ica.finish.then_relax=false"]), None)
+    run.start()
+    plan = run.protocol.plan
+    assert [(st.name, st.local_damping, st.final) for st in plan] == [("coated", 0.0, False), ("released", 0.3, True)]
+    assert float(run.world.local_damping[None]) == 0.0, "the coated stage is undamped"
+
+
+def test_finish_off_leaves_the_plan_as_it_was(ti_cpu):
+    run = Run(preset.load("presets/tiny_ica.yaml", []), None)
+    assert run.p.protocol.ica.finish.damping == 0.0
+    run.start()
+    assert [(st.name, st.local_damping) for st in run.protocol.plan] == [("coated", 0.0), ("released", 0.0)]
+
+
+@pytest.mark.parametrize("value", ["1.0", "-0.1"])
+def test_finish_damping_outside_zero_to_one_is_one_preset_error(value):
+    with pytest.raises(PresetError) as exc:
+        preset.load("presets/tiny_ica.yaml", [f"protocol.ica.finish.damping={value}"])
+    assert "protocol.ica.finish.damping" in str(exc.value) and "[0.0, 1.0)" in str(exc.value)
+
+
+def test_lammps_deck_refuses_a_damped_stage(ti_cpu):
+    """The deck does not translate the local damping: one error naming the key and the stage."""
+    from pathlib import Path
+
+    from workbench.exports import ExportError
+    from workbench.exports.deck import _unsupported
+    run = Run(preset.load("presets/tiny_ica.yaml", FINISH), None)
+    run.start()
+    with pytest.raises(ExportError, match=r"protocol.ica.finish.damping: stage 'finishing'"):
+        _unsupported(run.p, run.protocol.plan, Path("run/config.resolved.yaml"))
+    plain = Run(preset.load("presets/tiny_ica.yaml", []), None)
+    plain.start()
+    _unsupported(plain.p, plain.protocol.plan, Path("run/config.resolved.yaml"))

@@ -55,6 +55,7 @@ class Controls:
         self.restitution = preset.material.restitution
         self.friction = preset.material.friction
         self.gravity_factor = 1.0
+        self.local_damping = 0.0          # Cundall's local damping alpha the world holds, 1
         self.coat = np.zeros(bed.n_elements)
         self.timestep: TimeStep | None = None   # set by the first retime
         self.v_measured: float | None = None   # timestep.adapt: speed bound from the last measurement, m/s
@@ -80,6 +81,12 @@ class Controls:
     def set_gravity_factor(self, k: float) -> None:
         self.gravity_factor = k
         self.world.set_gravity(*(k * self.g0))
+
+    def set_local_damping(self, alpha: float) -> None:
+        """Cundall's local non-viscous damping alpha (0: off); the time step does not depend on it
+        (it only ever lowers a body's acceleration)."""
+        self.local_damping = float(alpha)
+        self.world.set_local_damping(self.local_damping)
 
     def set_coats(self, coat: np.ndarray) -> None:
         self.coat = np.asarray(coat, dtype=np.float64)
@@ -172,7 +179,7 @@ class Controls:
 
     def state(self) -> dict:
         return {"young": self.young, "restitution": self.restitution, "friction": self.friction,
-                "gravity_factor": self.gravity_factor,
+                "gravity_factor": self.gravity_factor, "local_damping": self.local_damping,
                 "timestep": self.timestep.to_dict() if self.timestep is not None else None,
                 "v_measured": self.v_measured,
                 "dt_stable": self.dt_stable if math.isfinite(self.dt_stable) else None}
@@ -180,6 +187,7 @@ class Controls:
     def restore(self, c: dict, coat: np.ndarray) -> None:
         self.set_material(c["young"], c["restitution"], c["friction"])
         self.set_gravity_factor(c["gravity_factor"])
+        self.set_local_damping(c.get("local_damping", 0.0))
         self.set_coats(coat)
         self.timestep = TimeStep(**c["timestep"]) if c["timestep"] else None
         self.v_measured = c.get("v_measured")

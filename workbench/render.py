@@ -63,6 +63,7 @@ STAGE_COLORS = {    # one per stage name of the protocols' plans (workbench.prot
     "hold": (0.65, 0.85, 0.35),
     "coated": (0.75, 0.50, 0.95),
     "shrinking": (0.95, 0.45, 0.65),
+    "finishing": (0.95, 0.80, 0.30),
     "released": (0.35, 0.85, 0.75),
 }
 

@@ -78,6 +78,10 @@ def _unsupported(p, plan: tuple[Stage, ...], path: Path) -> None:
             "tsuji (LAMMPS's delta^1/2 `viscoelastic` damping takes one coefficient per "
             "type pair, the workbench's depends on every contact's R* and m*)")
     for st in plan:
+        if st.local_damping > 0.0:
+            raise ExportError(
+                f"{path}: protocol.ica.finish.damping: stage {st.name!r} runs Cundall's local damping, "
+                "which the lammps-deck export does not translate (export the run with finish.damping: 0)")
         if isinstance(st.young, Ramp):
             raise ExportError(
                 f"{path}: {st.young.key}: stage {st.name!r} ramps Young's modulus; the lammps-deck "

@@ -28,7 +28,7 @@ import numpy as np
 from ..measure import SteadyCriterion
 
 # Every stage name a plan may use (the renderer's stage colours are keyed by these).
-STAGE_NAMES = ("pour", "ramp", "hold", "coated", "shrinking", "released")
+STAGE_NAMES = ("pour", "ramp", "hold", "coated", "shrinking", "finishing", "released")
 DEFAULT_PACKING = 0.82   # packing fraction assumed to estimate a bed's depth before it is packed
 
 
@@ -111,7 +111,8 @@ class Stage:
     (the stage's largest); v_expected: the impact speed the rule assumes at entry,
     m/s (None: free fall); final: the real parameters (the packed criterion applies);
     friction: the grains' Coulomb mu while it lasts (None: the material's; walls follow
-    unless container.material.friction is set, workbench.laws).
+    unless container.material.friction is set, workbench.laws); local_damping: Cundall's
+    local non-viscous damping alpha while it lasts (0: off; fields/integrate.py).
     """
     name: str
     young: float | Ramp
@@ -125,6 +126,7 @@ class Stage:
     final: bool = False
     note: str = ""
     friction: float | None = None
+    local_damping: float = 0.0
 
     def coat_at(self, t_in: float) -> float:
         """The coat fraction t_in s after the stage began."""
@@ -265,6 +267,7 @@ class Protocol(abc.ABC):
         ctl.set_material(value_at(s["young"], t), s["restitution"], s["friction"])
         ctl.set_gravity_factor(value_at(s["gravity"], t))
         ctl.set_coats(s["coat"] * self.full_coat)
+        ctl.set_local_damping(self.current.local_damping)
         ctl.retime(gravity_factor=s["dt_gravity"], v_expected=self.current.v_expected)
 
     def override(self, name: str, value, t: float, ctl) -> None:
