@@ -333,6 +333,12 @@ def test_exported_scripts_carry_the_hooke_law(tmp_path):
 
 @pytest.mark.parametrize("kind", ["ica", "ica+saa"])
 def test_ica_protocols_refuse_hooke(kind):
-    """ICA sizes its coats as one ratio d_c / r from the Hertz column overlap; hooke's is F / k_n."""
-    with pytest.raises(PresetError, match=rf"contact\.normal.*protocol\.kind {re.escape(kind)}.*contact\.normal: hertz"):
+    """ICA sizes its coats as one ratio d_c / r of the column overlap (Hertz: delta ~ r); hooke's F / k_n
+    is not proportional to r, so the ICA protocols' checks name contact.normal."""
+    assert normal_law(preset.Contact(normal="hooke", stiffness=K_N)).overlap_per_radius(
+        preset.Material(), 0.05, G, 6.5e10) is None
+    p = preset.Material(density=2600.0, young=6.5e6, poisson=0.25)
+    assert normal_law(preset.Contact()).overlap_per_radius(p, 0.05, G, 6.5e6) == \
+        physics.column_overlap(1.0, 2600.0, 0.05, G, 6.5e6, 0.25)
+    with pytest.raises(PresetError, match=r"contact\.normal.*ICA protocols.*contact\.normal: hertz"):
         preset.from_tree({"contact": _hooke(), "protocol": {"kind": kind}, "grains": [{"radius": R1}]}, "<test>")

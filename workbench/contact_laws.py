@@ -50,7 +50,8 @@ class NormalLaw:
         self.contact = contact
 
     def check(self, p, fail) -> None:
-        """`fail(key, value, allowed)` for a contact key of preset `p` this law does not read or lacks."""
+        """`fail(key, value, allowed)` for a contact key of preset `p` this law does not read or lacks
+        (what a protocol needs of the law, its own checks ask: overlap_per_radius)."""
 
     def beta(self, e: float, clip: bool) -> float:
         """The damping parameter that makes the law realise the COR e (clip: the force clipped at 0)."""
@@ -62,8 +63,13 @@ class NormalLaw:
         raise NotImplementedError
 
     def contact_time(self, law: Law, m_eff: float, r_eff: float, v: float) -> float:
-        """The step rule's contact time of two bodies of m*, R* meeting at v, s."""
+        """The contact time of two bodies of m*, R* meeting at v under `law`, s."""
         raise NotImplementedError
+
+    def rule_contact_time(self, laws: Laws, m_point: float, r_contact: float, v: float) -> float:
+        """The step rule's t_c: the bed's shortest contact, of two of its lightest contact points
+        (m* = m_point / 2) through its smallest contact radius (R* = r_contact / 2) at v, s."""
+        return self.contact_time(laws.pair, 0.5 * m_point, 0.5 * r_contact, v)
 
     def uses_rayleigh(self) -> bool:
         """Whether the step rule also bounds dt by rayleigh_fraction x the Rayleigh time."""
@@ -72,6 +78,12 @@ class NormalLaw:
     def static_overlap(self, law: Law, force, r_eff):
         """The overlap under a static normal load `force` (N) at R* (m), m."""
         raise NotImplementedError
+
+    def overlap_per_radius(self, material, depth: float, g: float, young: float) -> float | None:
+        """delta / r between like grains under the column load of a bed of depth D (ICA paper
+        Eq. (6)-(7), corrected) at Young's modulus `young`, the ICA coats' one ratio; None where
+        delta / r depends on r (no one ratio sizes the coats)."""
+        return None
 
     def tsuji_alpha(self, beta: float) -> float:
         """LAMMPS's `damping tsuji` prefactor alpha (F_d = -alpha sqrt(m* k_n) v_n) that is this
@@ -130,6 +142,9 @@ class Hertz(NormalLaw):
     def static_overlap(self, law, force, r_eff):
         return physics.hertz_static_overlap(force, r_eff, law.y_eff)
 
+    def overlap_per_radius(self, material, depth, g, young) -> float | None:
+        return physics.column_overlap(1.0, material.density, depth, g, young, material.poisson)  # 1 m: delta / r
+
     def tsuji_alpha(self, beta: float) -> float:
         return math.sqrt(5.0) * abs(beta)
 
@@ -178,12 +193,6 @@ class Hooke(NormalLaw):
         if self.contact.damping != "tsuji":
             fail("contact.damping", self.contact.damping,
                  "only with contact.normal: hertz (hooke's dashpot is linear, c_n from the restitution)")
-        from .schema import sections_read_by
-        if any(s.name == "ica" for s in sections_read_by(p.protocol.kind)):
-            fail("contact.normal", "hooke",
-                 f"protocol.kind {p.protocol.kind} sizes its coats by the Hertz column overlap (ICA paper "
-                 "Eq. (6), one ratio d_c / r; a linear spring's F / k_n is not proportional to r): "
-                 "use contact.normal: hertz")
 
     def beta(self, e: float, clip: bool) -> float:
         return physics.hooke_beta(e, clip)
@@ -197,6 +206,11 @@ class Hooke(NormalLaw):
         if self.contact.clip_tensile:
             return physics.hooke_clipped_contact_time(k_n, m_eff, law.beta)
         return physics.hooke_contact_time(k_n, m_eff, law.beta)
+
+    def rule_contact_time(self, laws, m_point, r_contact, v) -> float:
+        # independent of R* and v: a wall of its own stiffness (m* = m_point) may be the shorter
+        return min(self.contact_time(laws.pair, 0.5 * m_point, 0.5 * r_contact, v),
+                   self.contact_time(laws.wall, m_point, r_contact, v))
 
     def uses_rayleigh(self) -> bool:
         return False     # k_n is not Young's modulus: the Rayleigh wave time of the grains says nothing of it

@@ -40,29 +40,23 @@ def rule_time_step(timestep, material, topology, young: float, v_max: float,
                    coat: np.ndarray | float = 0.0, laws: Laws | None = None) -> dict:
     """The rule dt = min(rayleigh_fraction x dt_R, t_c(v_max) / steps_per_contact) (SPEC.md "Time step").
 
-    timestep, material: the preset's sections; laws: the stage's (contact_laws), None
-    for Hertz's. t_c is the law's contact (NormalLaw.contact_time) of the two lightest
-    contact points of the bed through the smallest contact radii (element radius +
-    `coat`, m): Hertz's elastic one at v_max; a law whose time is independent of the
-    radii and speed (hooke) takes the shorter of the grain-grain and the grain-wall
-    contact, and no Rayleigh bound. Returns physics.stable_time_step's dict with
-    v_max added; the user's timestep.dt and timestep.factor are applied by the
-    caller (the engine also keeps dt within the measured stability limit).
+    timestep, material: the preset's sections; laws: the stage's (contact_laws; None: Hertz's). t_c is
+    the law's (NormalLaw.rule_contact_time) for the two lightest contact points of the
+    bed through the smallest contact radii (element radius + `coat`, m): Hertz's elastic
+    contact at v_max; hooke's, the shorter of the grain-grain and the grain-wall contact,
+    without the Rayleigh bound (NormalLaw.uses_rayleigh). Returns dt, rayleigh_time,
+    contact_time, limit and v_max; the user's timestep.dt and timestep.factor are applied
+    by the caller (the engine also keeps dt within the measured stability limit).
     """
+    if laws is None:
+        from .preset import Contact, WallMaterial
+        laws = contact_laws(material, WallMaterial(), Contact(), young, material.restitution)
     radius = topology.element_radius
-    m_point = lightest_contact_point(topology)
-    if laws is None or laws.model.uses_rayleigh():
-        info = physics.stable_time_step(float(np.min(radius)), m_point, material.density,
-                                        young, material.poisson, v_max, timestep.rayleigh_fraction,
-                                        timestep.steps_per_contact,
-                                        r_contact=float(np.min(radius + coat)))
+    t_r = physics.rayleigh_time(float(np.min(radius)), material.density, young, material.poisson)
+    t_c = laws.model.rule_contact_time(laws, lightest_contact_point(topology), float(np.min(radius + coat)), v_max)
+    by_contact = t_c / timestep.steps_per_contact
+    if laws.model.uses_rayleigh() and timestep.rayleigh_fraction * t_r <= by_contact:
+        dt, limit = timestep.rayleigh_fraction * t_r, "rayleigh"
     else:
-        r_c = float(np.min(radius + coat))
-        t_c = min(laws.model.contact_time(laws.pair, 0.5 * m_point, 0.5 * r_c, v_max),
-                  laws.model.contact_time(laws.wall, m_point, r_c, v_max))
-        info = {"dt": t_c / timestep.steps_per_contact,
-                "rayleigh_time": physics.rayleigh_time(float(np.min(radius)), material.density, young,
-                                                       material.poisson),
-                "contact_time": t_c, "limit": "contact"}
-    info["v_max"] = v_max
-    return info
+        dt, limit = by_contact, "contact"
+    return {"dt": dt, "rayleigh_time": t_r, "contact_time": t_c, "limit": limit, "v_max": v_max}
