@@ -6,9 +6,13 @@ modulus; restitution lowered (paper: 0.02); optionally Y softened (a longer time
 step) and the friction changed (protocol.ica.friction). Release, on a set time or
 when E_k/E_ref and the packing fraction's drift settle: real restitution, Young's
 modulus, friction and time step; coats removed at once (paper) or shrunk linearly
-over `shrink_time` (the paper's conclusion). Stages: coated, shrinking (removal:
-shrink only), released (final). Preset section: protocol.ica (its keys and checks are this
-module's).
+over `shrink_time` (the paper's conclusion). Optionally (protocol.ica.finish) the
+real-stiffness settling after the release runs with Cundall's local non-viscous
+damping (Cundall 1987; Yade's NewtonIntegrator.damping, PFC's default) until the
+packed criterion (stop.packed) holds, then without it to the packed criterion again,
+so the bed reported is an undamped equilibrium. Stages: coated, shrinking (removal:
+shrink only), finishing (finish.damping > 0 with then_relax), released (final).
+Preset section: protocol.ica (its keys and checks are this module's).
 """
 from __future__ import annotations
 
@@ -16,7 +20,7 @@ from dataclasses import dataclass
 
 from ..contact_laws import normal_law
 from ..preset import check_restitution
-from ..schema import OwnedSection, choice, interval, non_negative, opt, optional, positive, section
+from ..schema import OwnedSection, boolean, choice, interval, non_negative, opt, optional, positive, section
 from .base import DEFAULT_PACKING, End, Protocol, Settle, Stage, drop_speed
 
 DROP_SPEED_MIN = 0.01   # m/s: the release's impact-speed estimate never below this
@@ -33,6 +37,16 @@ class ReleaseSection:
 
 
 @dataclass(frozen=True)
+class FinishSection:
+    """The preset's protocol.ica.finish."""
+    damping: float = opt(0.0, interval(0.0, 1.0, False, True),
+                         "after the release, Cundall's local damping alpha (F_d = -alpha |F| sign(v)) until the "
+                         "packed criterion holds (Yade's NewtonIntegrator default 0.2); 0: off")
+    then_relax: bool = opt(True, boolean, "then relax without the damping to the packed criterion again "
+                                          "(false: the damped bed is the one reported)")
+
+
+@dataclass(frozen=True)
 class ICASection:
     """The preset's protocol.ica."""
     coat_factor: float = opt(3.0, positive, "d_c = coat_factor x delta_max (paper: 3)")
@@ -46,6 +60,7 @@ class ICASection:
     removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")
     shrink_time: float = opt(0.1, positive, "removal: shrink: duration of the linear shrink, s")
     release: ReleaseSection = section(ReleaseSection, "when the coated stage ends")
+    finish: FinishSection = section(FinishSection, "the real-stiffness settling after the release")
 
 
 @dataclass(frozen=True)
@@ -61,14 +76,19 @@ class ICAParams:
     release_at: float | None    # release.time, s
     release_latest: float | None   # release.max_time, s
     settle: Settle              # the release criterion
+    finish_damping: float       # finish.damping: local damping alpha after the release, 1 (0: off)
+    finish_relax: bool          # finish.then_relax
+    packed: Settle              # stop.packed's energy and drift (the finishing stage's end)
 
     @classmethod
     def from_preset(cls, preset) -> "ICAParams":
         c = preset.protocol.ica
-        r = c.release
+        r, sp = c.release, preset.stop.packed
         return cls(c.coat_factor, c.restitution, c.young if c.young is not None else preset.material.young,
                    c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, r.time, r.max_time,
-                   Settle(r.energy_ratio, r.drift, r.window, "protocol.ica.release"))
+                   Settle(r.energy_ratio, r.drift, r.window, "protocol.ica.release"),
+                   c.finish.damping, c.finish.then_relax,
+                   Settle(sp.energy_ratio, sp.drift, sp.window, "stop.packed"))
 
 
 def check(preset, fail) -> None:
@@ -139,11 +159,28 @@ class ICA(Protocol):
         coated = Stage("coated", c.young, c.restitution, gravity=gravity, coat=1.0, end=self._release_end(),
                        dt_gravity=k_max, friction=c.friction,
                        note=f"coats d_c = {self.ratio:.4g} r, e = {c.restitution:g}, Y = {c.young:g} Pa{mu}")
-        released = Stage("released", m.young, m.restitution, gravity=gravity, v_expected=v_drop, final=True,
-                         note="coats off, real e, Y and mu")
+        after = self._after_release(gravity, v_drop)
         if c.removal == "instant":
-            return coated, released
+            return (coated, *after)
         shrinking = Stage("shrinking", m.young, m.restitution, gravity=gravity, coat=1.0, coat_end=0.0,
                           end=End(after=c.shrink_time, after_key="protocol.ica.shrink_time"), v_expected=v_drop,
                           note=f"coats shrink linearly to 0 over {c.shrink_time:g} s, real e and Y")
-        return coated, shrinking, released
+        return (coated, shrinking, *after)
+
+    def _after_release(self, gravity, v_drop: float) -> tuple[Stage, ...]:
+        """The real-parameter stages: released (final); with finish.damping, first finishing
+        (local damping until stop.packed's energy and drift criterion holds), or a damped release
+        when finish.then_relax is false."""
+        m, c = self.p.material, self.params
+        alpha = c.finish_damping
+        if alpha > 0.0 and not c.finish_relax:
+            return (Stage("released", m.young, m.restitution, gravity=gravity, v_expected=v_drop, final=True,
+                          local_damping=alpha, note=f"coats off, real e, Y and mu; local damping {alpha:g}"),)
+        released = Stage("released", m.young, m.restitution, gravity=gravity, v_expected=v_drop, final=True,
+                         note="coats off, real e, Y and mu" + ("; local damping off" if alpha > 0.0 else ""))
+        if alpha == 0.0:
+            return (released,)
+        finishing = Stage("finishing", m.young, m.restitution, gravity=gravity, v_expected=v_drop,
+                          local_damping=alpha, end=End(settled=c.packed),
+                          note=f"coats off, real e, Y and mu; local damping {alpha:g} until stop.packed holds")
+        return finishing, released
