@@ -288,3 +288,62 @@ def test_exports_state_the_periodic_x():
             assert f'Name="PERIODIC" NumberOfTuples="1" NumberOfComponents="2" format="ascii">{int(periodic)} 0<' in doc
             m = re.search(r'Name="BOX"[^>]*>([^<]*)<', doc)
             assert [float(v) for v in m.group(1).split()] == pytest.approx([0.0, 0.0, width, 0.03], rel=1e-12)
+
+
+def _pour_tree(periodic: bool) -> dict:
+    """400 equal frictionless disks (equal disks layer most at a wall) poured into a box 20
+    diameters wide: walled, or periodic over the same width."""
+    tree = {"name": "pour", "seed": 3, "gravity": 9.81,
+            "container": {"width": 0.06, "height": 0.2, "walls": ["floor"] if periodic else ["left", "right", "floor"]},
+            "material": {"density": 2600, "young": 6.5e6, "poisson": 0.25, "restitution": 0.2, "friction": 0.0},
+            "grains": [{"shape": "disk", "count": 400, "radius": 0.0015, "placement": "random"}],
+            "mixing": {"solid_fraction": 0.3}, "protocol": {"kind": "pour"},
+            "stop": {"max_time": 1.5}, "measure": {"every": 0.02}}
+    if periodic:
+        tree["container"]["periodic"] = ["x"]
+    return tree
+
+
+def test_a_periodic_pour_has_no_wall_layering(tmp_path):
+    """The packing fraction of strips d/2 wide across the bed: beside a side wall the walled pour's
+    first strip is depleted (no centre comes closer than r to the wall, so the strip holds at most
+    the grains' outer caps), far below the strips of its middle; the periodic pour's strips at the
+    seam are the bulk's, within the strips' own scatter."""
+    from workbench import analysis
+
+    d = 0.003
+    out = {}
+    for periodic in (False, True):
+        f = run_to_files(tmp_path / f"p{int(periodic)}", _pour_tree(periodic))
+        p = analysis.packing_from_arrays(f.final)
+        top = float(np.min(analysis.surface_profile(p)["height"]))
+        edges = np.arange(0.0, 0.06 + 1e-12, d / 2)
+        rects = [[x0, 2 * d, x1, top - 2 * d] for x0, x1 in zip(edges[:-1], edges[1:])]
+        from workbench.measure import areas_in_rectangles
+        phi = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period) / (
+            (d / 2) * (top - 4 * d))
+        out[periodic] = phi
+    walled, periodic = out[False], out[True]
+    mid = slice(len(walled) // 3, 2 * len(walled) // 3)
+    spread = float(np.std(walled[mid]))
+    assert walled[0] < float(np.mean(walled[mid])) - 0.2 and walled[-1] < float(np.mean(walled[mid])) - 0.2
+    bulk, scatter = float(np.mean(periodic)), float(np.std(periodic))
+    assert abs(periodic[0] - bulk) < 3 * scatter and abs(periodic[-1] - bulk) < 3 * scatter
+    assert scatter < 2 * spread + 0.02
+
+
+def test_the_lammps_deck_of_a_periodic_bed_wraps_x(tmp_path):
+    """The deck's system: boundary p fm p, its data file's x bounds the period [0, L]; no side-wall fix."""
+    import re
+
+    from test_export import config_only_run, deck_tree
+    from workbench.exports import export_run
+
+    tree = deck_tree("pour")
+    tree["container"] = {"width": 0.08, "height": 0.2, "walls": ["floor"], "periodic": ["x"]}
+    paths = export_run(config_only_run(tmp_path / "deck", tree), "lammps-deck")
+    deck = next(q for q in paths if q.name == "in.deck.lammps").read_text()
+    data = next(q for q in paths if q.name == "deck.data").read_text()
+    assert re.search(r"^boundary +p fm p\b", deck, re.M)
+    assert re.search(r"^0(\.0)? 0\.08 xlo xhi$", data, re.M)
+    assert "xplane" not in deck

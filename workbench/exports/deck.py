@@ -37,8 +37,8 @@ from workbench.laws import free_fall_speed
 from workbench.protocols import Ramp, Stage, make_protocol
 
 from .final import ExportError
-from .lammps import (LAMMPS_VERSION, TYPE_RIGID, TYPE_SINGLE, LammpsLaw, atoms_sections, comm_line, lammps_laws,
-                     rigid_file, rigid_mask, run_preset, stage_time_step)
+from .lammps import (LAMMPS_VERSION, TYPE_RIGID, TYPE_SINGLE, LammpsLaw, atoms_sections, boundary_line, comm_line,
+                     lammps_laws, rigid_file, rigid_mask, run_preset, stage_time_step)
 from .text import lines, num
 
 DECK_INPUT, DECK_DATA, DECK_RIGID = "in.deck.lammps", "deck.data", "deck.rigid"
@@ -348,7 +348,7 @@ def _input(p, run_dir: Path, bed, state, protocol, window, ran: dict) -> str:
         + ("atom_style      sphere 1        # 1: diameters change during runs (coats)\n"
            if coats else "atom_style      sphere\n")
         + "atom_modify     map array\n"
-        "boundary        f fm p          # open top: the upper y bound follows the grains\n"
+        + boundary_line(bed.period)
         + comm_line(None if disks_only else 2.0 * float(np.max(bed.cluster_semi_axes[:, 0])) * (1 + ratio) + skin)
         + "fix             props all property/atom mol d_parea ghost yes\n"
         f"read_data       {DECK_DATA} fix props NULL Properties\n"
