@@ -238,3 +238,24 @@ def test_lammps_deck_refuses_a_damped_stage(ti_cpu):
     plain = Run(preset.load("presets/tiny_ica.yaml", []), None)
     plain.start()
     _unsupported(plain.p, plain.protocol.plan, Path("run/config.resolved.yaml"))
+
+
+def _damped_pour(stepping: str, threads: int, steps: int = 600):
+    from test_invariants import _dense_tree, _on_stepping
+    init_taichi("f64", threads)
+    run = _on_stepping(make_run(_dense_tree()), stepping)
+    run.world.set_local_damping(ALPHA)
+    run.world.step(steps)
+    return run.world.state(), run.world.contact_steps
+
+
+def test_damped_pour_is_the_same_on_every_stepping_path():
+    """The damping lives in the one gather every path runs: the serial chunk, two persistent
+    threads and the launches give the same damped dense pour bit for bit."""
+    ref, contacts = _damped_pour("serial", 1)
+    assert contacts > 1000, "the check needs contacts"
+    for stepping in ("threads", "launches"):
+        got, _ = _damped_pour(stepping, 2)
+        for k in ref:
+            assert np.array_equal(got[k], ref[k]), f"{k}: {stepping} differs from serial"
+    ti.reset()
