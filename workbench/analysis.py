@@ -38,9 +38,9 @@ import numpy as np
 
 from . import finalnpz, physics
 from .measure import GrainOutlines, areas_in_rectangles, outline_reach, unique_rows
+from .preset import DEFAULT_MARGIN
 from .shapes import outline_polygon, union_integrals
 
-DEFAULT_MARGIN = 2.0      # default window: grain sizes clear of the walls and the free surface
 COLUMN = 0.5              # free-surface columns, grain sizes
 WALL_BIN = 0.125          # wall-profile bins, grain sizes (the wall layering has period ~ d)
 WALL_REACH = 6.0          # wall profiles reach this far into the bed, grain sizes (at most half the width)

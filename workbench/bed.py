@@ -15,10 +15,9 @@ import numpy as np
 from fields.options import Topology
 
 from . import finalnpz
-from .analysis import DEFAULT_MARGIN
 from .distributions import SizeDistribution, fixed_or_uniform, from_mapping, realised
 from .errors import PresetError
-from .preset import Grains, Preset
+from .preset import DEFAULT_MARGIN, Grains, Preset
 from .shapes import GrainShape, make_disk, make_ellipse
 
 _UNIT_CIRCLE = make_disk(1.0, 1.0).outline()

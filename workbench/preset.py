@@ -184,13 +184,16 @@ class Stop:
     packed: Packed = section(Packed, "the packed criterion, the same for every protocol")
 
 
+DEFAULT_MARGIN = 2.0   # the default window's clearance, grain sizes (measure.margin, analyze --margin)
+
+
 @dataclass(frozen=True)
 class Measure:
     window: tuple | None = opt(None, optional(vector(4)),
                                "[x0, y0, width, height], m (unset: the largest rectangle `margin` grain sizes "
                                "clear of the walls and the free surface: expected at first, measured on the bed "
                                "whenever it starts to settle)")
-    margin: float = opt(2.0, non_negative, "the default window's clearance from walls and free surface, "
+    margin: float = opt(DEFAULT_MARGIN, non_negative, "the default window's clearance from walls and free surface, "
                         "grain sizes (mean largest dimension 2a)")
     every: float = opt(0.01, positive, "measurement interval, s")
 
