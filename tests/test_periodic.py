@@ -305,6 +305,7 @@ def _pour_tree(periodic: bool) -> dict:
 
 
 def test_a_periodic_pour_has_no_wall_layering(tmp_path):
+    from helpers import run_to_files
     """The packing fraction of strips d/2 wide across the bed: beside a side wall the walled pour's
     first strip is depleted (no centre comes closer than r to the wall, so the strip holds at most
     the grains' outer caps), far below the strips of its middle; the periodic pour's strips at the
@@ -347,3 +348,21 @@ def test_the_lammps_deck_of_a_periodic_bed_wraps_x(tmp_path):
     assert re.search(r"^boundary +p fm p\b", deck, re.M)
     assert re.search(r"^0(\.0)? 0\.08 xlo xhi$", data, re.M)
     assert "xplane" not in deck
+
+
+def test_serial_threads_and_launches_step_a_periodic_bed_to_the_same_bits(ti_cpu):
+    """The three ways to step share the wrapped grid and the minimum images: one state, bit for bit
+    (a fixed step, the same for the three)."""
+    pos, radii = _seam_bed(5, n=40)
+    vel = np.random.default_rng(9).normal(0.0, 0.2, pos.shape) + [1.0, 0.0]   # drifting across the seam
+    states = {}
+    for stepping in ("serial", "threads", "launches"):
+        run = _disk_run(pos, vel, radii, W, True, friction=0.4, gravity=(0.0, -9.81), walls=["floor"],
+                        contact={"tangential": "mindlin"}, engine={"stepping": stepping}, timestep={"dt": 2e-6})
+        assert run.world.stepping == stepping
+        run.world.step(3000)
+        states[stepping] = run.world.state()
+    assert np.any(np.abs(states["serial"]["cluster_position"][:, 0] - pos[:, 0]) > W / 2), "none crossed"
+    for stepping in ("threads", "launches"):
+        for key, value in states["serial"].items():
+            np.testing.assert_array_equal(states[stepping][key], value, err_msg=f"{stepping}: {key}")
