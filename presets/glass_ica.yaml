@@ -10,6 +10,9 @@
 # e = 0.2 and time step, coats removed at once; the run goes on at real
 # stiffness until the same packed criterion as glass_pour holds. Both presets
 # adapt dt to the measured speeds (timestep.adapt).
+# protocol.ica.finish (Cundall's local damping after the release) stays off:
+# on this bed at 300 grains it packed no sooner (0.97 to 1.22 x the CPU time)
+# and looser (phi lower by 0.0004 to 0.013); bench/results/finish_speed.json.
 name: glass_ica
 seed: 11
 gravity: 9.81
