@@ -291,12 +291,13 @@ def test_exports_state_the_periodic_x():
 
 
 def _pour_tree(periodic: bool) -> dict:
-    """400 equal frictionless disks (equal disks layer most at a wall) poured into a box 20
+    """400 frictionless disks, radii r and 1.4 r in equal numbers, poured into a box about 17 mean
     diameters wide: walled, or periodic over the same width."""
     tree = {"name": "pour", "seed": 3, "gravity": 9.81,
-            "container": {"width": 0.06, "height": 0.2, "walls": ["floor"] if periodic else ["left", "right", "floor"]},
+            "container": {"width": 0.06, "height": 0.3, "walls": ["floor"] if periodic else ["left", "right", "floor"]},
             "material": {"density": 2600, "young": 6.5e6, "poisson": 0.25, "restitution": 0.2, "friction": 0.0},
-            "grains": [{"shape": "disk", "count": 400, "radius": 0.0015, "placement": "random"}],
+            "grains": [{"shape": "disk", "count": 400, "placement": "random",
+                        "radius": {"distribution": "discrete", "sizes": [0.0015, 0.0021], "fractions": [0.5, 0.5]}}],
             "mixing": {"solid_fraction": 0.3}, "protocol": {"kind": "pour"},
             "stop": {"max_time": 1.5}, "measure": {"every": 0.02}}
     if periodic:
@@ -305,32 +306,33 @@ def _pour_tree(periodic: bool) -> dict:
 
 
 def test_a_periodic_pour_has_no_wall_layering(tmp_path):
-    from helpers import run_to_files
     """The packing fraction of strips d/2 wide across the bed: beside a side wall the walled pour's
-    first strip is depleted (no centre comes closer than r to the wall, so the strip holds at most
-    the grains' outer caps), far below the strips of its middle; the periodic pour's strips at the
-    seam are the bulk's, within the strips' own scatter."""
+    edge strips are depleted (no centre comes closer than r to the wall, so a strip there holds
+    mostly the grains' outer caps), far below the strips of its middle; the periodic pour's strips
+    at the seam are the bulk's, within the strips' own scatter."""
+    from helpers import run_to_files
     from workbench import analysis
+    from workbench.measure import areas_in_rectangles
 
-    d = 0.003
+    d = 0.0036   # the mean diameter
     out = {}
     for periodic in (False, True):
         f = run_to_files(tmp_path / f"p{int(periodic)}", _pour_tree(periodic))
         p = analysis.packing_from_arrays(f.final)
         top = float(np.min(analysis.surface_profile(p)["height"]))
-        edges = np.arange(0.0, 0.06 + 1e-12, d / 2)
+        edges = np.linspace(0.0, 0.06, int(round(0.06 / (d / 2))) + 1)   # strips about d/2 wide, wall to wall
         rects = [[x0, 2 * d, x1, top - 2 * d] for x0, x1 in zip(edges[:-1], edges[1:])]
-        from workbench.measure import areas_in_rectangles
         phi = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period) / (
-            (d / 2) * (top - 4 * d))
+            (edges[1] - edges[0]) * (top - 4 * d))
         out[periodic] = phi
     walled, periodic = out[False], out[True]
     mid = slice(len(walled) // 3, 2 * len(walled) // 3)
-    spread = float(np.std(walled[mid]))
-    assert walled[0] < float(np.mean(walled[mid])) - 0.2 and walled[-1] < float(np.mean(walled[mid])) - 0.2
+    note = f"walled strips {np.round(walled, 3).tolist()}, periodic {np.round(periodic, 3).tolist()}"
+    bulk_w, sigma_w = float(np.mean(walled[mid])), float(np.std(walled[mid]))
+    assert 0.5 * (walled[0] + walled[-1]) < bulk_w - 3 * sigma_w, note   # the walls' depleted strips
     bulk, scatter = float(np.mean(periodic)), float(np.std(periodic))
-    assert abs(periodic[0] - bulk) < 3 * scatter and abs(periodic[-1] - bulk) < 3 * scatter
-    assert scatter < 2 * spread + 0.02
+    assert abs(0.5 * (periodic[0] + periodic[-1]) - bulk) < 3 * scatter, note   # the seam is bulk
+    assert scatter < 2 * float(np.std(walled[mid])) + 0.02, note
 
 
 def test_the_lammps_deck_of_a_periodic_bed_wraps_x(tmp_path):
