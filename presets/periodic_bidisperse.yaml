@@ -3,7 +3,10 @@
 # period and poured onto the floor. No side walls: nothing orders the grains into wall layers,
 # and the packing fraction's window spans the whole period (no side margin). O'Hern et al.
 # (2003) find random close packing of this mixture at phi = 0.842 with the isostatic z = 4.
+# Packed here at phi 0.8442 +- 0.0027 (bulk, over the whole period) with z_m 4.13, no rattlers,
+# at t = 0.6 s simulated (the walled bed: 0.8443 +- 0.0020, z_m 4.08):
 #     workbench run presets/periodic_bidisperse.yaml --no-render
+#     workbench analyze outputs/periodic_bidisperse
 name: periodic_bidisperse
 seed: 1
 gravity: 9.81
