@@ -116,12 +116,12 @@ class LiveSession:
         """What the world holds now, read back from the engine's own fields (not from the panel)."""
         w = self.run.world
         g = np.asarray(w.gravity.to_numpy(), dtype=float)
-        coat = w.coat.to_numpy()
+        coat = w.live(w.coat)
         return {"t": self.run.s.t, "steps": self.run.s.steps, "stage": self.run.protocol.stage,
                 "gravity": g.tolist(), "gravity_factor": float(np.hypot(*g) / self.run.ctl.g) if self.run.ctl.g else 0.0,
                 "pair_y": float(w.pair_y[None]), "pair_g": float(w.pair_g[None]),
                 "pair_beta": float(w.pair_beta[None]), "pair_mu": float(w.pair_mu[None]),
-                "wall_beta": w.wall_beta.to_numpy().tolist(), "wall_mu": w.wall_mu.to_numpy().tolist(),
+                "wall_beta": w.live(w.wall_beta).tolist(), "wall_mu": w.live(w.wall_mu).tolist(),
                 "coat_max": float(coat.max()) if coat.size else 0.0, "dt": float(w.dt[None]),
                 "young": self.run.ctl.young, "restitution": self.run.ctl.restitution,
                 "friction": self.run.ctl.friction}
