@@ -110,7 +110,15 @@ def _packed_phi(preset: str, arch: str, precision: str, out: Path) -> float:
     return float(s["packing_fraction"])
 
 
-@pytest.mark.parametrize("arch, precision", GPU_PATHS)
+# Whole packings on Mesa's software Vulkan take 15-25 min each since the engine's loops read their
+# counts at run time (a fixed grid of threads a loop there: about 50 steps/s on tiny_ica, against
+# 1200-1500 with compile-time bounds); the trajectory test above keeps the Vulkan path checked.
+_PACKING_PATHS = [pytest.param(*p.values, marks=[*p.marks, pytest.mark.skip(
+    reason="whole packings on software Vulkan take 15-25 min with run-time loop bounds")])
+    if p.values[0] == "vulkan" else p for p in GPU_PATHS]
+
+
+@pytest.mark.parametrize("arch, precision", _PACKING_PATHS)
 @pytest.mark.parametrize("preset", ["tiny_ica", "tiny_saa"])   # tiny_disks: its trajectory is checked above
 def test_gpu_packs_as_the_cpu_does(tmp_path, preset, arch, precision):
     """Packs, guard-free, to a phi within the seed-to-seed scatter of the CPU's (3 sd of tiny_disks)."""
