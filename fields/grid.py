@@ -49,7 +49,7 @@ from .options import capacity
 # with the four here the threads' kernel of the 27 000-disk benchmark bed loaded in 0.70-0.72 s
 # instead of 0.82-0.85, the serial one (with 200 steps) in 0.27 s instead of 0.37. For lists of 5
 # to 10 entries the vector loops gained nothing: the steps and rebuilds timed the same, with the
-# same bits (2-core AMD EPYC VM, session 11; bench/README.md).
+# same bits (2-core AMD EPYC VM).
 LIST_SLACK = 4   # spare slots after each element's list at a re-layout (fewer where that passes max_neighbours)
 
 # Wall joints. Segments that share an end point (within JOINT_TOLERANCE of the longest
