@@ -134,4 +134,5 @@ def test_the_installed_wheel_runs_shipped_and_own_presets_outside_the_checkout(t
 
     r = subprocess.run([wb, "run", "nosuch"], cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert f"nor a shipped preset of that name; shipped presets (in {shipped}): demo, " in r.stderr
+    names = ", ".join(sorted(f.stem for f in (ROOT / "presets").glob("*.yaml")))
+    assert f"nor a shipped preset of that name; shipped presets (in {shipped}): {names}" in r.stderr
