@@ -13,6 +13,7 @@ Formulas: workbench.physics, PHYSICS.md (shared).
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 from . import physics
@@ -41,7 +42,7 @@ class Laws:
     model: "NormalLaw"    # the law they are of
 
 
-class NormalLaw:
+class NormalLaw(ABC):
     """What every normal law answers (the base: none of its own)."""
     name = ""
     kernel = ""       # EngineOptions.normal: the law's branch in fields/laws.py ContactLaw.force
@@ -53,18 +54,18 @@ class NormalLaw:
         """`fail(key, value, allowed)` for a contact key of preset `p` this law does not read or lacks
         (what a protocol needs of the law, its own checks ask: overlap_per_radius)."""
 
+    @abstractmethod
     def beta(self, e: float, clip: bool) -> float:
         """The damping parameter that makes the law realise the COR e (clip: the force clipped at 0)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def stiffness(self, y_eff: float, g_eff: float, pair_y_eff: float, young_scale: float) -> tuple:
         """The engine's two stiffness slots of a contact of moduli (Y*, G*); pair_y_eff: the
         grains' own Y*; young_scale: the stage's Young's modulus / material.young."""
-        raise NotImplementedError
 
+    @abstractmethod
     def contact_time(self, law: Law, m_eff: float, r_eff: float, v: float) -> float:
         """The contact time of two bodies of m*, R* meeting at v under `law`, s."""
-        raise NotImplementedError
 
     def rule_contact_time(self, laws: Laws, m_point: float, r_contact: float, v: float) -> float:
         """The step rule's t_c: the bed's shortest contact, of two of its lightest contact points
@@ -75,9 +76,9 @@ class NormalLaw:
         """Whether the step rule also bounds dt by rayleigh_fraction x the Rayleigh time."""
         return True
 
+    @abstractmethod
     def static_overlap(self, law: Law, force, r_eff):
         """The overlap under a static normal load `force` (N) at R* (m), m."""
-        raise NotImplementedError
 
     def overlap_per_radius(self, material, depth: float, g: float, young: float) -> float | None:
         """delta / r between like grains under the column load of a bed of depth D (ICA paper
@@ -88,32 +89,25 @@ class NormalLaw:
     def tsuji_alpha(self, beta: float) -> float:
         """LAMMPS's `damping tsuji` prefactor alpha (F_d = -alpha sqrt(m* k_n) v_n) that is this
         law's dashpot."""
-        raise NotImplementedError
 
     def lammps_modulus(self, law: Law, wall: bool, poisson: float, young: float) -> float:
         """The stiffness number LAMMPS's normal model takes (young: the stage's grain modulus, Pa)."""
-        raise NotImplementedError
 
     def lammps_normal(self, modulus: str, damping: str, poisson: str) -> str:
         """The normal model's words of pair_coeff / fix wall/gran granular, from the numbers'
         texts (`damping`: the tsuji coefficient, a number or a LAMMPS variable)."""
-        raise NotImplementedError
 
     def lammps_mass_stiffness(self, law: Law, m_eff: float, r_eff: float, delta: float) -> float:
         """m* k_n, LAMMPS's k_n at overlap delta: what its tsuji dashpot alpha sqrt(m* k_n) takes, kg N/m."""
-        raise NotImplementedError
 
     def lammps_tangential(self, law: Law) -> tuple[str, float]:
         """(LAMMPS's tangential model with history, its stiffness number) of the law's history spring."""
-        raise NotImplementedError
 
     def lammps_header(self) -> str:
         """in.packing.lammps's comment lines on the contact laws (each starts "# ", ends with a newline)."""
-        raise NotImplementedError
 
     def lammps_comment(self, tangential: str) -> str:
         """The deck's comment line on the contact law (starts "# Contact: ", ends with a newline)."""
-        raise NotImplementedError
 
 
 
