@@ -1,0 +1,368 @@
+"""From 3-D grain groups to a bed: shapes, a lattice tower in a box or cylinder, topology, walls (NumPy).
+
+The 3-D counterpart of `workbench.bed`: grains are rigid clusters of spheres
+(`workbench.shapes3d`), placed without overlap on a square lattice stacked layer
+on layer from the container's floor (the 2-D lattice's rows taken to 3-D: a
+pitch of the group's largest bounding diameter, its coat clearance and a gap of
+LATTICE_GAP of it), each group above the one before. Every grain gets a
+uniformly random orientation (`random_quaternions`) and zero velocities. All
+draws come from one generator seeded by the bed's seed, in a fixed order
+(sizes group by group, then the orientations), so a seed gives the same bed.
+
+Engine interface (fields/options.py Topology, the 3-D World state):
+element_offset (m, 3) body-frame (principal-frame) offsets, cluster_inertia
+(n, 3) principal moments; orientation (n, 4) unit quaternions (w, x, y, z),
+body -> world, v_world = q v_body q* (fields/rotation3d.py). Walls are rows
+[kind, px, py, pz, ux, uy, uz, radius]: kind 0 a plane through p with unit
+normal u into the bed, kind 1 the inside of a cylinder of `radius` about the
+axis through p along u. Gravity is along -z.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fields.options import Topology
+
+from .distributions import DistributionError, size_distribution
+from .errors import PresetError
+from .shapes3d import GrainShape3D, make_clump, make_ellipsoid, make_sphere, read_clump
+
+SHAPES3D = ("sphere", "prolate", "oblate", "ellipsoid", "clump")   # Bed3D.cluster_shape indexes this
+CONTAINERS3D = ("box", "cylinder")
+PLANE, CYLINDER = 0, 1       # a wall row's kind
+WALL_COLUMNS = 8             # [kind, px, py, pz, ux, uy, uz, radius]
+LATTICE_GAP = 0.1            # the lattice's gap between neighbours' bounding spheres, x their pitch
+                             # (workbench.bed's lattice rows: 0.1 of the extent)
+SIZE_MASS_EXPONENT = 3       # a sphere's mass goes as r^3 (by-mass size distributions)
+
+
+# ------------------------------------------------------------------ input
+@dataclass(frozen=True)
+class Container3D:
+    """A box [lo, hi] (open top unless lid) or a cylinder of `radius` about the z axis through
+    (0, 0), its floor at z = 0 and `height` tall (a lid closes it at z = height)."""
+    kind: str = "box"                  # "box" or "cylinder"
+    lo: tuple = (0.0, 0.0, 0.0)        # box: lower corner, m
+    hi: tuple | None = None            # box: upper corner, m (hi z: the tower's ceiling)
+    radius: float | None = None        # cylinder: inner radius, m
+    height: float | None = None        # cylinder: height above its floor, m
+    lid: bool = False                  # a plane closing the top
+
+    @property
+    def floor(self) -> float:
+        """z of the floor, m."""
+        return float(self.lo[2]) if self.kind == "box" else 0.0
+
+    @property
+    def top(self) -> float:
+        """z of the top (the lid, or where the tower must end), m."""
+        return float(self.hi[2]) if self.kind == "box" else float(self.height)
+
+    def walls(self) -> np.ndarray:
+        """The wall rows (k, 8): box, floor then x-, x+, y-, y+ sides (then the lid); cylinder, the
+        mantle then the floor (then the lid)."""
+        if self.kind == "box":
+            return box_walls(self.lo, self.hi, self.lid)
+        return cylinder_walls(self.radius, self.height, self.lid)
+
+    def volume(self) -> float:
+        """The container's inner volume up to its top, m^3."""
+        if self.kind == "box":
+            return float(np.prod(np.asarray(self.hi, dtype=np.float64) - np.asarray(self.lo, dtype=np.float64)))
+        return math.pi * self.radius ** 2 * self.height
+
+
+@dataclass(frozen=True)
+class Grains3D:
+    """One grain group: `count` grains of one shape kind."""
+    count: int
+    shape: str = "sphere"              # one of SHAPES3D
+    radius: object = None              # sphere: a value, [min, max] or a distribution mapping
+                                       # (workbench.distributions; by mass as r^3), m
+    semi_axes: tuple | None = None     # prolate (a, b), a > b; oblate (a, c), a > c; ellipsoid (a, b, c), m
+    elements: int = 9                  # prolate: spheres on the axis (shapes3d.make_prolate)
+    rings: int = 3                     # oblate, ellipsoid: rings of the medial placement
+    clump: str | None = None           # clump: a CSV of x,y,z,r (shapes3d.read_clump)
+    shape_model: str = "target"        # spheroids, ellipsoids: "target" or "union" mass properties
+
+
+# ------------------------------------------------------------------ output
+@dataclass(frozen=True)
+class Bed3D:
+    topology: Topology             # element_offset (m, 3), cluster_inertia (n, 3)
+    position: np.ndarray           # (n, 3) initial mass centres, m
+    orientation: np.ndarray        # (n, 4) unit quaternions (w, x, y, z), body -> world
+    velocity: np.ndarray           # (n, 3) m/s
+    omega: np.ndarray              # (n, 3) rad/s, world frame
+    cluster_group: np.ndarray      # (n,) grain group index
+    cluster_shape: np.ndarray      # (n,) index into SHAPES3D
+    cluster_semi_axes: np.ndarray  # (n, 3) (a, b, c), m (spheres: r, r, r; clumps: of the equivalent ellipsoid)
+    cluster_volume: np.ndarray     # (n,) the volume the solid fraction counts (GrainShape3D.volume), m^3
+    cluster_union_volume: np.ndarray   # (n,) the volume of each grain's union of spheres, m^3
+    walls: np.ndarray              # (k, 8) wall rows
+    container: Container3D
+    shapes: list                   # per group: a representative GrainShape3D
+
+    @property
+    def n_clusters(self) -> int:
+        return self.topology.n_clusters
+
+    @property
+    def n_elements(self) -> int:
+        return self.topology.n_elements
+
+    def element_positions(self) -> np.ndarray:
+        """(m, 3) each element's centre, m: its cluster's centre plus its offset turned to the world."""
+        t = self.topology
+        return element_positions(t, self.position, self.orientation)
+
+    def solid_fraction_inputs(self) -> dict:
+        """The arguments workbench.measure3d's window solid fractions take besides the window:
+        centres, radii (the elements'), and for `window_solid_fraction_clusters` cluster,
+        union_volume and volume (each grain's). A bed of spheres alone (one element a grain)
+        is exact with `window_solid_fraction(centres, radii, lo, hi)`."""
+        return {"centres": self.element_positions(), "radii": self.topology.element_radius.copy(),
+                "cluster": self.topology.element_cluster.copy(),
+                "union_volume": self.cluster_union_volume.copy(), "volume": self.cluster_volume.copy()}
+
+
+# ------------------------------------------------------------------ rotations
+def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
+    """n unit quaternions (w, x, y, z) uniform on SO(3) (the Haar measure), from three uniforms each.
+
+    Shoemake, "Uniform random rotations", Graphics Gems III (1992) 124-132: with u1, u2, u3
+    uniform on [0, 1), q = (sqrt(1 - u1) sin 2 pi u2, sqrt(1 - u1) cos 2 pi u2, sqrt(u1) sin 2 pi u3,
+    sqrt(u1) cos 2 pi u3) is uniform on the unit 3-sphere, so the rotation it gives is uniform.
+    """
+    u = rng.random((n, 3))
+    a, b = np.sqrt(1.0 - u[:, 0]), np.sqrt(u[:, 0])
+    t2, t3 = 2.0 * math.pi * u[:, 1], 2.0 * math.pi * u[:, 2]
+    return np.stack([a * np.sin(t2), a * np.cos(t2), b * np.sin(t3), b * np.cos(t3)], axis=1)
+
+
+def rotation_matrices(q) -> np.ndarray:
+    """(n, 3, 3) rotation matrices (body -> world) of unit quaternions q (n, 4) (w, x, y, z), the
+    matrix of fields/rotation3d.quat_to_matrix."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)
+
+
+def element_positions(topology: Topology, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:
+    """(m, 3) element centres, m: x_cluster + R(q) offset for every element."""
+    owner = topology.element_cluster
+    rot = rotation_matrices(orientation)[owner]
+    return np.asarray(position, dtype=np.float64)[owner] + np.einsum("mij,mj->mi", rot, topology.element_offset)
+
+
+# ------------------------------------------------------------------ walls
+def box_walls(lo, hi, lid: bool = False) -> np.ndarray:
+    """The planes of the box [lo, hi] (m), normals inward: floor, x-, x+, y-, y+ (and the lid)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    c = 0.5 * (lo + hi)
+    faces = [((c[0], c[1], lo[2]), (0, 0, 1)),
+             ((lo[0], c[1], c[2]), (1, 0, 0)), ((hi[0], c[1], c[2]), (-1, 0, 0)),
+             ((c[0], lo[1], c[2]), (0, 1, 0)), ((c[0], hi[1], c[2]), (0, -1, 0))]
+    if lid:
+        faces.append(((c[0], c[1], hi[2]), (0, 0, -1)))
+    return np.array([[PLANE, *p, *u, 0.0] for p, u in faces], dtype=np.float64)
+
+
+def cylinder_walls(radius: float, height: float, lid: bool = False) -> np.ndarray:
+    """The cylinder of `radius` about the z axis through (0, 0) and its floor at z = 0 (and a lid at
+    z = height), m."""
+    rows = [[CYLINDER, 0, 0, 0, 0, 0, 1, radius], [PLANE, 0, 0, 0, 0, 0, 1, 0]]
+    if lid:
+        rows.append([PLANE, 0, 0, height, 0, 0, -1, 0])
+    return np.array(rows, dtype=np.float64)
+
+
+def wall_distance(walls: np.ndarray, points) -> np.ndarray:
+    """(m, k) the distance of each point inside the container from each wall's surface, m
+    (negative: beyond it): a plane, (x - p) . u; a cylinder, radius - |(x - p) - ((x - p) . u) u|."""
+    x = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    walls = np.asarray(walls, dtype=np.float64).reshape(-1, WALL_COLUMNS)
+    d = x[:, None, :] - walls[None, :, 1:4]
+    u = walls[None, :, 4:7]
+    along = np.einsum("mkj,mkj->mk", d, u)
+    radial = np.linalg.norm(d - along[..., None] * u, axis=2)
+    return np.where(walls[None, :, 0] == CYLINDER, walls[None, :, 7] - radial, along)
+
+
+# ------------------------------------------------------------------ building
+def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, coat_ratio: float = 0.0,
+                source: str = "<bed3d>") -> Bed3D:
+    """Shapes, lattice-tower positions, random orientations, topology and walls of the 3-D bed.
+
+    groups: Grains3D each; density: the grains' material, kg/m^3; coat_ratio: d_c / r of the
+    protocol's coats, so the lattice keeps coated grains apart too (a coat is at most d_c / r
+    times the grain's largest element radius). Bad input: PresetError naming `source` and the key.
+    """
+    _check_container(container, source)
+    if not (isinstance(density, (int, float)) and density > 0 and math.isfinite(density)):
+        raise PresetError(source, "material.density", density, "must be a positive density, kg/m^3")
+    if not (coat_ratio >= 0 and math.isfinite(coat_ratio)):
+        raise PresetError(source, "coat_ratio", coat_ratio, "must be a non-negative d_c / r")
+    groups = tuple(groups)
+    if not groups:
+        raise PresetError(source, "grains", [], "must list at least one grain group")
+    rng = np.random.default_rng(seed)
+    group_shapes = [_group_shapes(g, i, density, rng, source) for i, g in enumerate(groups)]
+    pos_l, grp_l, shapes_all = [], [], []
+    z_base = container.floor
+    for i, shapes in enumerate(group_shapes):
+        clearance = 2.0 * coat_ratio * max(float(np.max(s.radii)) for s in shapes)
+        pos = _tower(i, shapes, container, z_base, clearance, source)
+        z_base = float(np.max(pos[:, 2] + [s.bounding_radius for s in shapes]))
+        pos_l.append(pos), grp_l.append(np.full(len(shapes), i))
+        shapes_all += shapes
+    n = len(shapes_all)
+    q = random_quaternions(n, rng)
+    counts = np.array([s.n_elements for s in shapes_all])
+    end = np.cumsum(counts)
+    topo = Topology(
+        cluster_start=end - counts, cluster_end=end,
+        cluster_mass=np.array([s.mass for s in shapes_all]),
+        cluster_inertia=np.array([s.inertia for s in shapes_all]),
+        element_cluster=np.repeat(np.arange(n), counts),
+        element_offset=np.concatenate([s.offsets for s in shapes_all]),
+        element_radius=np.concatenate([s.radii for s in shapes_all]))
+    return Bed3D(
+        topology=topo, position=np.concatenate(pos_l), orientation=q,
+        velocity=np.zeros((n, 3)), omega=np.zeros((n, 3)), cluster_group=np.concatenate(grp_l),
+        cluster_shape=np.array([SHAPES3D.index(s.kind) for s in shapes_all]),
+        cluster_semi_axes=np.array([s.axes for s in shapes_all], dtype=np.float64),
+        cluster_volume=np.array([s.volume for s in shapes_all]),
+        cluster_union_volume=np.array([s.union_volume for s in shapes_all]),
+        walls=container.walls(), container=container, shapes=[shapes[0] for shapes in group_shapes])
+
+
+def _check_container(c: Container3D, source: str) -> None:
+    if c.kind not in CONTAINERS3D:
+        raise PresetError(source, "container.kind", c.kind, f"must be one of {', '.join(CONTAINERS3D)}")
+    if c.kind == "box":
+        ok = (c.hi is not None and len(c.lo) == 3 and len(c.hi) == 3
+              and all(math.isfinite(a) and math.isfinite(b) and b > a for a, b in zip(c.lo, c.hi)))
+        if not ok:
+            raise PresetError(source, "container.hi", None if c.hi is None else list(c.hi),
+                              f"a box needs hi = [x, y, z] above lo = {list(c.lo)} on every axis, m")
+        return
+    for key, v in (("radius", c.radius), ("height", c.height)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
+            raise PresetError(source, f"container.{key}", v, "a cylinder needs a positive radius and height, m")
+
+
+def _group_shapes(g: Grains3D, i: int, density: float, rng, source: str) -> list[GrainShape3D]:
+    """Each grain's shape: spheres' radii drawn from their distribution (or one size); one shape
+    for a spheroid, ellipsoid or clump group."""
+    key = f"grains[{i}]"
+    if isinstance(g.count, bool) or not isinstance(g.count, (int, np.integer)) or g.count < 1:
+        raise PresetError(source, f"{key}.count", g.count, "must be a whole number of grains >= 1")
+    if g.shape not in SHAPES3D:
+        raise PresetError(source, f"{key}.shape", g.shape, f"must be one of {', '.join(SHAPES3D)}")
+    if g.shape == "sphere":
+        try:
+            if g.radius is None:
+                raise DistributionError(f"{key}.radius", None, "a sphere group needs a radius: a value, "
+                                        "[min, max] or a distribution mapping, m")
+            if not isinstance(g.radius, (dict, list, tuple)) and not (
+                    isinstance(g.radius, (int, float)) and not isinstance(g.radius, bool)
+                    and g.radius > 0 and math.isfinite(g.radius)):
+                raise DistributionError(f"{key}.radius", g.radius, "must be a positive radius, m, [min, max] "
+                                        "or a distribution mapping")
+            if isinstance(g.radius, (list, tuple)) and not (
+                    len(g.radius) == 2 and all(isinstance(v, (int, float)) and v > 0 for v in g.radius)
+                    and g.radius[1] > g.radius[0]):
+                raise DistributionError(f"{key}.radius", list(g.radius), "[min, max] needs 0 < min < max, m")
+            dist = size_distribution(g.radius, f"{key}.radius", SIZE_MASS_EXPONENT)
+        except DistributionError as exc:
+            raise PresetError(source, exc.key, exc.value, exc.allowed) from None
+        radii = dist.draw(g.count, rng) if dist is not None else np.full(g.count, float(g.radius))
+        return [make_sphere(float(r), density) for r in radii]
+    if g.shape_model not in ("target", "union"):
+        raise PresetError(source, f"{key}.shape_model", g.shape_model, "must be target or union")
+    if g.shape == "clump":
+        if g.clump is None:
+            raise PresetError(source, f"{key}.clump", None, "a clump group needs a CSV of x,y,z,r (m) a sphere")
+        centres, radii = read_clump(Path(g.clump))
+        return [make_clump(centres, radii, density)] * g.count
+    semi = _semi_axes(g, key, source)
+    kw = {"n_elements": g.elements} if g.shape == "prolate" else {"rings": g.rings}
+    for name, v in kw.items():
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (2 if name == "n_elements" else 1):
+            raise PresetError(source, f"{key}.{'elements' if name == 'n_elements' else 'rings'}", v,
+                              "must be a whole number >= 2 (spheres on the axis)" if name == "n_elements"
+                              else "must be a whole number >= 1 (rings of spheres)")
+    return [make_ellipsoid(*semi, density, shape_model=g.shape_model, **kw)] * g.count
+
+
+def _semi_axes(g: Grains3D, key: str, source: str) -> tuple[float, float, float]:
+    """(a, b, c) of a prolate (a, b), oblate (a, c) or ellipsoid (a, b, c) group, checked."""
+    want = {"prolate": ("(a, b), a > b", 2), "oblate": ("(a, c), a > c", 2),
+            "ellipsoid": ("(a, b, c), a > b > c", 3)}[g.shape]
+    v = g.semi_axes
+    ok = (isinstance(v, (list, tuple)) and len(v) == want[1]
+          and all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 and math.isfinite(x) for x in v)
+          and all(v[k] > v[k + 1] for k in range(len(v) - 1)))
+    if not ok:
+        raise PresetError(source, f"{key}.semi_axes", None if v is None else list(v),
+                          f"a {g.shape} group needs semi-axes {want[0]} > 0, m")
+    a, s = float(v[0]), float(v[1])
+    if g.shape == "prolate":
+        return a, s, s
+    if g.shape == "oblate":
+        return a, a, s
+    return a, s, float(v[2])
+
+
+def _tower(i: int, shapes, container: Container3D, z_base: float, clearance: float, source: str) -> np.ndarray:
+    """Lattice sites (count, 3) for the group: layers of one square lattice of pitch s = (1 +
+    LATTICE_GAP) (2 R + clearance), R the largest bounding radius, each site at least s / 2 from
+    every side wall, layer k at z_base + (k + 1/2) s; layer by layer, row by row."""
+    n = len(shapes)
+    s = (1.0 + LATTICE_GAP) * (2.0 * max(sh.bounding_radius for sh in shapes) + clearance)
+    xy = _layer_sites(container, s)
+    key = f"grains[{i}]"
+    if len(xy) == 0:
+        what = ("container.radius", container.radius) if container.kind == "cylinder" else \
+            ("container.hi", list(container.hi))
+        raise PresetError(source, what[0], what[1], f"must hold at least one grain of pitch {s:.4g} m "
+                          f"(grains[{i}]: bounding diameter and gaps)")
+    layers = -(-n // len(xy))
+    top = z_base + layers * s
+    if top > container.top * (1 + 1e-9) + 1e-15:
+        fit = len(xy) * int(max(0.0, container.top - z_base) // s)
+        raise PresetError(source, f"{key}.count", n,
+                          f"only {fit} fit on the lattice tower in the container (top at z = {container.top} m, "
+                          f"{len(xy)} a layer at pitch {s:.4g} m): make the container taller or lower the count")
+    k = np.arange(n)
+    site, layer = k % len(xy), k // len(xy)
+    return np.column_stack([xy[site], z_base + (layer + 0.5) * s])
+
+
+def _layer_sites(container: Container3D, s: float) -> np.ndarray:
+    """(k, 2) the lattice's sites in one layer, row by row (y, then x), each s / 2 or more from the sides."""
+    if container.kind == "box":
+        lo, hi = np.asarray(container.lo, dtype=np.float64), np.asarray(container.hi, dtype=np.float64)
+        nx, ny = int((hi[0] - lo[0]) // s), int((hi[1] - lo[1]) // s)
+        mx, my = 0.5 * (hi[0] - lo[0] - nx * s), 0.5 * (hi[1] - lo[1] - ny * s)
+        gx, gy = np.meshgrid(lo[0] + mx + (np.arange(nx) + 0.5) * s, lo[1] + my + (np.arange(ny) + 0.5) * s)
+        return np.column_stack([gx.reshape(-1), gy.reshape(-1)])
+    best = np.zeros((0, 2))
+    reach = container.radius - 0.5 * s
+    m = int(container.radius // s) + 1
+    for shift in (0.0, 0.5):           # sites on the axis, or a half pitch off it: the fuller
+        c = (np.arange(-m, m + 1) + shift) * s
+        gx, gy = np.meshgrid(c, c)
+        xy = np.column_stack([gx.reshape(-1), gy.reshape(-1)])
+        xy = xy[np.hypot(xy[:, 0], xy[:, 1]) <= reach * (1 + 1e-12)]
+        if len(xy) > len(best):
+            best = xy
+    return best
