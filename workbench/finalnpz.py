@@ -31,6 +31,20 @@ PERIOD_LAYOUT: dict[str, tuple] = {"period": ()}
 # contact_force the force on i, N; contact_point, m.
 CONTACT_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 2), "contact_point": ("c", 2)}
 WRITTEN_LAYOUT: dict[str, tuple] = FINAL_LAYOUT | GROUP_LAYOUT | PERIOD_LAYOUT | CONTACT_LAYOUT   # what a run writes
+# A 3-D packing's final.npz (fields.options Topology and World.state in 3-D): orientations are unit
+# quaternions (w, x, y, z), body -> world; omega in the world frame; cluster_inertia the principal
+# moments (I1, I2, I3) about the body x, y, z axes (workbench.shapes3d's frame); each wall a row
+# [kind, px, py, pz, ux, uy, uz, radius] (WALL3D_KINDS: a plane through p with unit normal u into
+# the bed; the inside of a cylinder of that radius about the axis through p along u).
+FINAL3D_LAYOUT: dict[str, tuple] = {
+    "cluster_position": ("n", 3), "cluster_orientation": ("n", 4), "cluster_velocity": ("n", 3),
+    "cluster_omega": ("n", 3), "cluster_mass": ("n",), "cluster_inertia": ("n", 3),
+    "cluster_start": ("n",), "cluster_end": ("n",),
+    "element_position": ("m", 3), "element_radius": ("m",), "element_cluster": ("m",),
+    "element_offset": ("m", 3), "element_coat": ("m",), "walls": ("k", 8),
+    "t": (), "density": (),
+}
+WALL3D_KINDS = ("plane", "cylinder")       # index = a 3-D wall row's kind code
 INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "cluster_group", "element_cluster",
                 "contact_pairs")
 STRING_KEYS = ("mass_model",)

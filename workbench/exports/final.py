@@ -1,17 +1,20 @@
 """Reading a run's final packing, ``final.npz``, with every array checked against its layout
 (workbench.finalnpz, the one its writer, workbench.rundir, follows); every exporter reads it
-through :func:`load_final`.
+through :func:`load_final` (2-D), :func:`load_final3d` (3-D) or :func:`load_packing` (either).
 """
 from __future__ import annotations
 
+import math
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from workbench.errors import WorkbenchError
-from workbench.finalnpz import (CONTACT_LAYOUT, FINAL_LAYOUT, GROUP_LAYOUT, INTEGER_KEYS, MASS_MODELS,
-                                SHAPE_NAMES, STRING_KEYS, WRITTEN_LAYOUT)
+from workbench.finalnpz import (CONTACT_LAYOUT, FINAL3D_LAYOUT, FINAL_LAYOUT, GROUP_LAYOUT, INTEGER_KEYS,
+                                MASS_MODELS, SHAPE_NAMES, STRING_KEYS, WALL3D_KINDS, WRITTEN_LAYOUT)
+
+UNIT_TOLERANCE = 1e-9     # |1 - |q||, |1 - |u||: a 3-D orientation or wall direction must be a unit vector
 
 
 class ExportError(WorkbenchError, ValueError):
@@ -40,7 +43,7 @@ def load_final(path: str | Path) -> dict:
     contacts = [key for key in CONTACT_LAYOUT if key in raw]
     if contacts and len(contacts) != len(CONTACT_LAYOUT):
         raise ExportError(f"{path}: has {', '.join(contacts)} but not all of {', '.join(CONTACT_LAYOUT)}")
-    _check_shapes(raw, path)
+    _check_shapes(raw, path, FINAL_LAYOUT, GROUP_LAYOUT | CONTACT_LAYOUT)
     final = {key: raw[key] for key in WRITTEN_LAYOUT if key in raw}
     for key in INTEGER_KEYS:
         if key in final:
@@ -68,14 +71,71 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
                           f"(a NumPy .npz archive is required): {exc}") from None
 
 
-def _check_shapes(raw: dict, path: Path) -> None:
-    """Raise ExportError unless there is a grain and every array has its FINAL_LAYOUT shape
-    and kind (integers for INTEGER_KEYS, a string for mass_model, numbers otherwise)."""
+def load_final3d(path: str | Path) -> dict:
+    """Read and check a 3-D run's ``final.npz`` (finalnpz.FINAL3D_LAYOUT).
+
+    Returns every key of the layout, in its order: NumPy arrays (SI; the integer keys as
+    int64), ``t`` and ``density`` as float.  Raises :class:`ExportError` naming the file
+    and the first offending grain or wall as load_final does, and where an orientation
+    is not a unit quaternion, a wall kind is not one of WALL3D_KINDS' codes, a wall's
+    direction is not a unit vector or a cylinder's radius is not positive.
+    """
+    path = Path(path)
+    return _checked3d(_read_npz(path), path)
+
+
+def load_packing(path: str | Path) -> dict:
+    """A run's ``final.npz`` in either dimension: load_final3d's dict where the file holds
+    cluster_orientation (a 3-D run's), else load_final's."""
+    path = Path(path)
+    raw = _read_npz(path)
+    return _checked3d(raw, path) if is_3d(raw) else load_final(path)
+
+
+def is_3d(final) -> bool:
+    """Whether a final packing (a loaded dict or a raw archive's arrays) is a 3-D run's."""
+    return "cluster_orientation" in final
+
+
+def _checked3d(raw: dict, path: Path) -> dict:
+    """The 3-D layout's arrays of ``raw``, checked (load_final3d)."""
+    missing = [key for key in FINAL3D_LAYOUT if key not in raw]
+    if missing:
+        raise ExportError(f"{path}: missing arrays {', '.join(missing)} (a 3-D final packing)")
+    _check_shapes(raw, path, FINAL3D_LAYOUT, {})
+    final = {key: raw[key] for key in FINAL3D_LAYOUT}
+    for key in INTEGER_KEYS:
+        if key in final:
+            final[key] = final[key].astype(np.int64)
+    for key in ("t", "density"):
+        final[key] = float(final[key])
+    _check_ranges(final, path)
+    norm = np.linalg.norm(final["cluster_orientation"], axis=1)
+    bad = np.flatnonzero(~(np.abs(norm - 1.0) <= UNIT_TOLERANCE))
+    if bad.size:
+        raise ExportError(f"{path}: cluster_orientation[{bad[0]}] has norm {norm[bad[0]]:.12g}: an orientation "
+                          f"is a unit quaternion (w, x, y, z), |q| = 1 within {UNIT_TOLERANCE:g}")
+    walls = final["walls"]
+    for i, (kind, *_, ux, uy, uz, radius) in enumerate(walls.tolist()):
+        if kind not in range(len(WALL3D_KINDS)):
+            raise ExportError(f"{path}: walls[{i}] kind = {kind!r}: allowed are "
+                              + ", ".join(f"{code} ({name})" for code, name in enumerate(WALL3D_KINDS)))
+        if not abs(math.hypot(ux, uy, uz) - 1.0) <= UNIT_TOLERANCE:
+            raise ExportError(f"{path}: walls[{i}] direction ({ux!r}, {uy!r}, {uz!r}) is not a unit vector")
+        if kind == 1 and not radius > 0.0:
+            raise ExportError(f"{path}: walls[{i}] is a cylinder of radius {radius!r}: it must be > 0")
+    return final
+
+
+def _check_shapes(raw: dict, path: Path, layout: dict, optional: dict) -> None:
+    """Raise ExportError unless there is a grain and every array has its ``layout`` shape (and the
+    arrays of ``optional`` present theirs) and kind (integers for INTEGER_KEYS, a string for
+    mass_model, numbers otherwise)."""
     dims = (("n", "cluster_position"), ("m", "element_position"), ("k", "walls"), ("c", "contact_pairs"))
     sizes = {dim: np.shape(raw[key])[0] if np.ndim(raw[key]) else -1 for dim, key in dims if key in raw}
     if sizes["n"] < 1:
         raise ExportError(f"{path}: the packing holds no grains (cluster_position is empty)")
-    layout_of = {**FINAL_LAYOUT, **{k: v for k, v in (GROUP_LAYOUT | CONTACT_LAYOUT).items() if k in raw}}
+    layout_of = {**layout, **{k: v for k, v in optional.items() if k in raw}}
     for key, layout in layout_of.items():
         expected = tuple(sizes.get(dim, dim) for dim in layout)
         if raw[key].shape != expected:
@@ -88,11 +148,7 @@ def _check_shapes(raw: dict, path: Path) -> None:
 
 
 def _check_contents(final: dict, path: Path) -> None:
-    """Raise ExportError on unknown shape codes or mass model, or broken cluster ranges.
-
-    Elements must be stored cluster by cluster: cluster c owns the half-open range
-    [cluster_start[c], cluster_end[c]) and element_cluster names that cluster.
-    """
+    """Raise ExportError on unknown shape codes or mass model, or broken cluster ranges."""
     codes = set(np.unique(final["cluster_shape"]).tolist())
     if not codes <= set(range(len(SHAPE_NAMES))):
         raise ExportError(f"{path}: cluster_shape codes {sorted(codes)}: allowed are "
@@ -100,6 +156,12 @@ def _check_contents(final: dict, path: Path) -> None:
     if final["mass_model"] not in MASS_MODELS:
         raise ExportError(f"{path}: mass_model = {final['mass_model']!r}: allowed are "
                           f"{', '.join(MASS_MODELS)}")
+    _check_ranges(final, path)
+
+
+def _check_ranges(final: dict, path: Path) -> None:
+    """Raise ExportError unless elements are stored cluster by cluster: cluster c owns the
+    half-open range [cluster_start[c], cluster_end[c]) and element_cluster names that cluster."""
     start, end = final["cluster_start"], final["cluster_end"]
     counts = end - start
     owners = np.repeat(np.arange(start.size), np.maximum(counts, 0))

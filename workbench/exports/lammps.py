@@ -248,17 +248,30 @@ def atoms_sections(state: dict) -> str:
     """Counts, box, Atoms (sphere: diameter = 2 x real radius, grain-mass density) and Velocities."""
     m = state["element_radius"].size
     owner = state["element_cluster"]
-    types = np.where(rigid_mask(state)[owner], TYPE_RIGID, TYPE_SINGLE)
-    ids, zeros = np.arange(1, m + 1), np.zeros(m)
+    zeros = np.zeros(m)
+    return sphere_atoms(state, lammps_box(state), np.column_stack([state["element_position"], zeros]),
+                        np.column_stack([state["element_velocity"], zeros]),
+                        np.column_stack([zeros, zeros, state["cluster_omega"][owner]]))
+
+
+def sphere_atoms(state: dict, box: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+                 omega: np.ndarray) -> str:
+    """The counts, box (3, 2), Atoms (atom_style sphere: id type diameter density x y z) and
+    Velocities (id vx vy vz wx wy wz) of one atom per element, in either dimension.
+
+    position, velocity, omega: (m, 3) per element, m, m/s, rad/s; the type is TYPE_RIGID for
+    the elements of multi-element grains (rigid_mask), TYPE_SINGLE otherwise; the density
+    column is atom_density's (each grain's atoms sum to its mass).
+    """
+    m = state["element_radius"].size
+    types = np.where(rigid_mask(state)[state["element_cluster"]], TYPE_RIGID, TYPE_SINGLE)
+    ids = np.arange(1, m + 1)
     return (f"\n{m} atoms\n2 atom types\n\n"
-            + "".join(f"{num(lo)} {num(hi)} {axis}lo {axis}hi\n"
-                      for (lo, hi), axis in zip(lammps_box(state), "xyz"))
+            + "".join(f"{num(lo)} {num(hi)} {axis}lo {axis}hi\n" for (lo, hi), axis in zip(box, "xyz"))
             + "\nAtoms # sphere\n\n"
-            + lines([ids, types, 2.0 * state["element_radius"], atom_density(state),
-                      *state["element_position"].T, zeros])
+            + lines([ids, types, 2.0 * state["element_radius"], atom_density(state), *position.T])
             + "\nVelocities\n\n"
-            + lines([ids, *state["element_velocity"].T, zeros, zeros, zeros,
-                      state["cluster_omega"][owner]]))
+            + lines([ids, *velocity.T, *omega.T]))
 
 
 def _data_file(final: dict, run_dir: Path) -> str:
@@ -295,23 +308,38 @@ def rigid_file(final: dict, run_dir: Path) -> str:
     inertia, centre velocity and angular momentum L_z = I omega.
     """
     rigid = rigid_mask(final)
-    ids = np.flatnonzero(rigid) + 1
-    count = ids.size
+    count = int(np.count_nonzero(rigid))
     zeros = np.zeros(count)
     izz = final["cluster_inertia"][rigid]
     ixx, iyy, _, ixy = planar_inertia(final, rigid).T
-    return (f"# fix rigid/small infile for the packing of {run_dir.name}: {count} rigid grains.\n"
+    return rigid_infile(
+        f"the packing of {run_dir.name}",
+        "# izz is the grain's moment of inertia; ixx, iyy, ixy split it as a planar "
+        "ellipse does and do not enter 2-D runs.\n",
+        final, rigid, np.column_stack([final["cluster_position"][rigid], zeros]),
+        np.column_stack([ixx, iyy, izz, ixy, zeros, zeros]),
+        np.column_stack([final["cluster_velocity"][rigid], zeros]),
+        np.column_stack([zeros, zeros, izz * final["cluster_omega"][rigid]]))
+
+
+def rigid_infile(title: str, note: str, final: dict, rigid: np.ndarray, centre: np.ndarray,
+                 inertia: np.ndarray, velocity: np.ndarray, angmom: np.ndarray) -> str:
+    """The text of a fix rigid/small ``infile``: one line per rigid grain (``rigid``, a mask).
+
+    ID = molecule ID (grain + 1); centre (r, 3), m; inertia (r, 6) the tensor's components
+    ixx iyy izz ixy ixz iyz about the centre in the box frame (ixy = -sum m x y), kg m^2;
+    velocity (r, 3), m/s; angmom (r, 3) the angular momentum about the centre, kg m^2/s;
+    image flags 0. ``note``: comment lines on how the columns were made.
+    """
+    ids = np.flatnonzero(rigid) + 1
+    count = ids.size
+    image = np.zeros(count, np.int64)
+    return (f"# fix rigid/small infile for {title}: {count} rigid grains.\n"
             "# ID = molecule ID.  Columns: ID masstotal xcm ycm zcm ixx iyy izz ixy ixz iyz "
             "vxcm vycm vzcm lx ly lz ixcm iycm izcm\n"
-            "# izz is the grain's moment of inertia; ixx, iyy, ixy split it as a planar "
-            "ellipse does and do not enter 2-D runs.\n"
-            f"{count}\n"
-            + lines([ids, final["cluster_mass"][rigid], *final["cluster_position"][rigid].T,
-                      zeros, ixx, iyy, izz, ixy, zeros, zeros,
-                      *final["cluster_velocity"][rigid].T, zeros, zeros, zeros,
-                      izz * final["cluster_omega"][rigid],
-                      np.zeros(count, np.int64), np.zeros(count, np.int64),
-                      np.zeros(count, np.int64)]))
+            + note + f"{count}\n"
+            + lines([ids, final["cluster_mass"][rigid], *centre.T, *inertia.T, *velocity.T, *angmom.T,
+                     image, image, image]))
 
 
 def _box_sides(final: dict) -> tuple[np.ndarray, dict[str, bool]]:
@@ -360,30 +388,31 @@ def system_section(final: dict) -> str:
             "read_data       packing.data fix mol NULL Molecules\n")
 
 
-def motion_section(final: dict, gravity: tuple[float, float]) -> str:
-    """Gravity, and the integrators: free spheres for disks, rigid bodies for ellipses.
+def motion_section(final: dict, gravity: tuple) -> str:
+    """Gravity (m/s^2, (gx, gy) in 2-D, (gx, gy, gz) in 3-D), and the integrators: free spheres
+    for one-element grains, rigid bodies for the others.
 
     A disk's inertia follows the run's mass model: 2/5 m r^2 (``spheres``, fix
-    nve/sphere) or m r^2 / 2 (``lamina``, fix nve/sphere disc).  Rigid grains take
-    gravity through fix rigid/small's ``gravity`` keyword, which applies each body's
-    weight at its mass centre whatever its elements' masses.
+    nve/sphere) or m r^2 / 2 (``lamina``, fix nve/sphere disc); a sphere's is 2/5 m r^2.
+    Rigid grains take gravity through fix rigid/small's ``gravity`` keyword, which applies
+    each body's weight at its mass centre whatever its elements' masses.
     """
     rigid = rigid_mask(final)
     g = math.hypot(*gravity)
-    lamina = final["mass_model"] == "lamina"
+    lamina = final.get("mass_model") == "lamina"
     text = (f"group           single type {TYPE_SINGLE}\n"
             f"group           rigid type {TYPE_RIGID}\n")
     if g > 0:
         text += (f"fix             weight single gravity {num(g)} vector "
-                 f"{num(gravity[0])} {num(gravity[1])} 0\n")
+                 + " ".join([num(v) for v in gravity] + ["0"] * (3 - len(gravity))) + "\n")
     if np.any(~rigid):
         text += ("fix             move_single single "
                  + ("nve/sphere disc   # disk inertia m r^2/2 (lamina)\n" if lamina
-                    else "nve/sphere   # disk inertia 2/5 m r^2 (spheres)\n")
+                    else f"nve/sphere   # {'disk' if len(gravity) == 2 else 'sphere'} inertia 2/5 m r^2 (spheres)\n")
                  + "compute         ke_single single ke\n"
                  "compute         erot_single single erotate/sphere\n")
     if np.any(rigid):
-        text += ("# Ellipses: exact mass and inertia from packing.rigid.  LAMMPS 29 Sep 2021 "
+        text += ("# Multi-element grains: exact mass and inertia from packing.rigid.  LAMMPS 29 Sep 2021 "
                  "leaves gravity out of\n# a body's first half-step (its velocity lags g dt/2).\n"
                  "fix             move_rigid rigid rigid/small molecule infile packing.rigid"
                  + (" gravity weight\n" if g > 0 else "\n")
@@ -410,7 +439,7 @@ def run_preset(run_dir: Path):
         raise ExportError(f"{path}: not a valid resolved preset: {exc}") from None
 
 
-def _placeholder_preset():
+def placeholder_preset():
     """The preset of a run without config.resolved.yaml: defaults, PLACEHOLDER_MATERIAL."""
     from workbench import preset as presets
     return presets.Preset(material=presets.Material(**PLACEHOLDER_MATERIAL))
@@ -422,7 +451,7 @@ def final_topology(final: dict) -> SimpleNamespace:
                                                     "element_offset", "element_cluster")})
 
 
-def _settings(final: dict, run_dir: Path, p, source: str, pair: LammpsLaw, dt: float, v_max: float) -> str:
+def settings_section(final: dict, run_dir: Path, p, source: str, pair: LammpsLaw, dt: float, v_max: float) -> str:
     """The script's header and its variables: what the laws below were made from."""
     return (
         f"# LAMMPS input: run on the packing of {run_dir.name} (t = {num(final['t'])} s), "
@@ -450,13 +479,7 @@ def contacts_section(final: dict, p, pair: LammpsLaw, wall: LammpsLaw) -> str:
     tangential, clip = p.contact.tangential, p.contact.clip_tensile
     fix = f"wall/gran granular {wall.args(tangential, clip)}"
     on_box, sides = _box_sides(final)
-    text = ("pair_style      granular\n"
-            f"pair_coeff      * * {pair.args(tangential, clip)}\n"
-            # delay 0: LAMMPS 29 Sep 2021 defaults to delay 10, which in a pour rebuilt too late
-            # (787 "dangerous builds" of 1138 on bench/lammps_compare.py's 27 000-disk pour)
-            "neigh_modify    exclude molecule/intra all delay 0 every 1 check yes   # elements of one "
-            "grain never interact; rebuild as soon as a grain moved half the skin\n"
-            f"neighbor        {num(float(final['element_radius'].min()))} bin\n")
+    text = pair_section(final, pair, tangential, clip)
     if sides["left"] or sides["right"]:
         lo = "0" if sides["left"] else "NULL"
         hi = num(final["container"][0]) if sides["right"] else "NULL"
@@ -469,13 +492,26 @@ def contacts_section(final: dict, p, pair: LammpsLaw, wall: LammpsLaw) -> str:
     return text
 
 
+def pair_section(final: dict, pair: LammpsLaw, tangential: str, clip: bool) -> str:
+    """pair_style and pair_coeff of the grain-grain law, the exclusion of a grain's own elements
+    and the neighbour list (skin: the smallest element radius)."""
+    return ("pair_style      granular\n"
+            f"pair_coeff      * * {pair.args(tangential, clip)}\n"
+            # delay 0: LAMMPS 29 Sep 2021 defaults to delay 10, which in a pour rebuilt too late
+            # (787 "dangerous builds" of 1138 on bench/lammps_compare.py's 27 000-disk pour)
+            "neigh_modify    exclude molecule/intra all delay 0 every 1 check yes   # elements of one "
+            "grain never interact; rebuild as soon as a grain moved half the skin\n"
+            f"neighbor        {num(float(final['element_radius'].min()))} bin\n")
+
+
 def run_section(final: dict) -> str:
-    """Plane constraint, time step, energies on the thermo line (J), and the run."""
+    """Plane constraint (2-D: final.npz without cluster_orientation), time step, energies on the
+    thermo line (J), and the run."""
     rigid = rigid_mask(final)
     energies = ((" c_ke_single c_erot_single" if np.any(~rigid) else "")
                 + (" c_ke_rigid c_erot_rigid" if np.any(rigid) else ""))
-    return ("fix             plane all enforce2d\n"
-            "timestep        ${dt}\n"
+    return (("" if "cluster_orientation" in final else "fix             plane all enforce2d\n")
+            + "timestep        ${dt}\n"
             f"thermo_style    custom step time atoms{energies}\n"
             "thermo          100\n"
             "run             ${nsteps}\n")
@@ -486,7 +522,7 @@ def _input(final: dict, run_dir: Path) -> str:
     p = run_preset(run_dir)
     source = "config.resolved.yaml of the run"
     if p is None:
-        p, source = _placeholder_preset(), "placeholders (no config.resolved.yaml in the run): edit them"
+        p, source = placeholder_preset(), "placeholders (no config.resolved.yaml in the run): edit them"
     topo = final_topology(final)
     top = float(np.max(final["element_position"][:, 1] + final["element_radius"]))
     g = float(np.hypot(*p.gravity))
@@ -494,7 +530,7 @@ def _input(final: dict, run_dir: Path) -> str:
                                  + math.sqrt(2.0 * g * max(top, 0.0)))
     pair, wall = lammps_laws(p, topo, top, p.material.young, p.material.restitution)
     dt = stage_time_step(p, topo, p.material.young, v_max)
-    return "\n".join([_settings(final, run_dir, p, source, pair, dt, v_max), system_section(final),
+    return "\n".join([settings_section(final, run_dir, p, source, pair, dt, v_max), system_section(final),
                       contacts_section(final, p, pair, wall), motion_section(final, tuple(p.gravity)), run_section(final)])
 
 

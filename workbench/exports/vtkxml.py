@@ -12,7 +12,7 @@ import numpy as np
 
 from .text import cells, num
 
-def _vtk_array(name: str, values: np.ndarray) -> str:
+def vtk_array(name: str, values: np.ndarray) -> str:
     """One ascii ``<DataArray>``; a 2-D ``values`` gives one component per column."""
     values = np.asarray(values)
     kind = "Int64" if np.issubdtype(values.dtype, np.integer) else "Float64"
@@ -38,11 +38,11 @@ def box_fields(final: dict) -> str:
             f'format="ascii">{int(period > 0.0)} 0</DataArray>\n')
 
 
-def _vtp(points: np.ndarray, cell_kind: str, cell_size: int, t: float,
+def vtp_document(points: np.ndarray, cell_kind: str, cell_size: int, t: float,
          point_data: dict[str, np.ndarray], box: str = "") -> str:
     """A VTK XML PolyData document (file format version 0.1, ascii).
 
-    ``points`` are (k, 2) positions in m, placed at z = 0; each run of ``cell_size``
+    ``points`` are (k, 3) positions in m, or (k, 2) placed at z = 0; each run of ``cell_size``
     consecutive points forms one cell of ``cell_kind`` ("Verts" or "Lines").  The first
     point array is marked as the active scalars, a 3-component "velocity" as the active
     vectors.  The simulated time ``t`` (s) is the ``TIME`` field ParaView reads; ``box``: more
@@ -55,8 +55,8 @@ def _vtp(points: np.ndarray, cell_kind: str, cell_size: int, t: float,
     active = {"Scalars": next(iter(point_data))}
     if "velocity" in point_data:
         active["Vectors"] = "velocity"
-    cells = (_vtk_array("connectivity", np.arange(k))
-             + _vtk_array("offsets", cell_size * np.arange(1, ncells + 1)))
+    cells = (vtk_array("connectivity", np.arange(k))
+             + vtk_array("offsets", cell_size * np.arange(1, ncells + 1)))
     return ('<?xml version="1.0"?>\n'
             '<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">\n'
             '  <PolyData>\n'
@@ -67,13 +67,23 @@ def _vtp(points: np.ndarray, cell_kind: str, cell_size: int, t: float,
             '    </FieldData>\n'
             f'    <Piece {_xml_attributes(piece)}>\n'
             f'      <PointData {_xml_attributes(active)}>\n'
-            + "".join(_vtk_array(name, v) for name, v in point_data.items())
+            + "".join(vtk_array(name, v) for name, v in point_data.items())
             + '      </PointData>\n'
-            '      <Points>\n' + _vtk_array("Points", _xyz(points)) + '      </Points>\n'
+            '      <Points>\n' + vtk_array("Points", points if points.shape[1] == 3 else _xyz(points))
+            + '      </Points>\n'
             f'      <{cell_kind}>\n' + cells + f'      </{cell_kind}>\n'
             '    </Piece>\n'
             '  </PolyData>\n'
             '</VTKFile>\n')
+
+
+def field_array(name: str, values: np.ndarray) -> str:
+    """One ascii FieldData ``<DataArray>``: a (tuples, components) or (tuples,) array."""
+    values = np.asarray(values)
+    kind = "Int64" if np.issubdtype(values.dtype, np.integer) else "Float64"
+    ncomp = 1 if values.ndim == 1 else values.shape[1]
+    return (f'      <DataArray type="{kind}" Name="{name}" NumberOfTuples="{len(values)}" '
+            f'NumberOfComponents="{ncomp}" format="ascii">{" ".join(cells(values.ravel()))}</DataArray>\n')
 
 
 def _xml_attributes(attributes: dict) -> str:
@@ -90,15 +100,15 @@ def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
     inertia (kg m^2), area (m^2), semi_axes (m, [a, b]), shape (0 disk, 1 ellipse).
     """
     t, box = final["t"], box_fields(final)
-    elements = _vtp(final["element_position"], "Verts", 1, t, {
+    elements = vtp_document(final["element_position"], "Verts", 1, t, {
         "radius": final["element_radius"], "coat": final["element_coat"],
         "cluster_id": final["element_cluster"], "velocity": _xyz(final["element_velocity"])}, box)
-    clusters = _vtp(final["cluster_position"], "Verts", 1, t, {
+    clusters = vtp_document(final["cluster_position"], "Verts", 1, t, {
         "angle": final["cluster_angle"], "velocity": _xyz(final["cluster_velocity"]),
         "omega": final["cluster_omega"], "mass": final["cluster_mass"],
         "inertia": final["cluster_inertia"], "area": final["cluster_area"],
         "semi_axes": final["cluster_semi_axes"], "shape": final["cluster_shape"]}, box)
-    walls = _vtp(final["walls"].reshape(-1, 2), "Lines", 2, t, {
+    walls = vtp_document(final["walls"].reshape(-1, 2), "Lines", 2, t, {
         "wall_id": np.repeat(np.arange(len(final["walls"])), 2)}, box)
     return [("packing.vtp", elements), ("clusters.vtp", clusters), ("walls.vtp", walls)]
 

@@ -1,0 +1,157 @@
+"""The ``lammps`` export of a 3-D packing: ``packing.data``, ``packing.rigid`` and ``in.packing.lammps``.
+
+The 2-D export's conventions (workbench.exports.lammps, where the LAMMPS 29 Sep 2021 facts
+relied on are stated) in 3-D: one atom per element (atom_style sphere: id type diameter
+density x y z), molecule ID = grain + 1 in a ``fix property/atom mol`` section, each grain
+of several elements (a clump) one body of ``fix rigid/small molecule`` with its own mass,
+centre, world-frame inertia tensor R diag(I1, I2, I3) R^T, velocity and angular momentum
+(``packing.rigid``), and the run's contact laws (workbench.laws via lammps_laws). Gravity is
+along -z. The walls (wall rows: planes, cylinders) become fix wall/gran: an axis-aligned
+plane ``xplane``/``yplane``/``zplane``, a cylinder about the z axis ``zcylinder``, and any other
+plane or axis-aligned cylinder ``fix wall/gran/region`` on a ``region plane`` or ``region
+cylinder`` (LAMMPS's zcylinder is centred on x = y = 0).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from .lammps import (TYPE_RIGID, TYPE_SINGLE, comm_line, lammps_laws, motion_section, pair_section,
+                     rigid_infile, rigid_mask, run_preset, run_section, settings_section, sphere_atoms,
+                     stage_time_step, placeholder_preset)
+from .rigid3d import AXIS_TOLERANCE, angular_momentum, element_velocity, tensor_components, wall_bounds, \
+    world_inertia
+from .text import lines, num
+
+
+def lammps_box3d(final: dict) -> np.ndarray:
+    """(3, 2) box bounds, m: the container the wall rows bound (rigid3d.wall_bounds) and every
+    element, widened by the largest element radius r_max on every side."""
+    pos, r = final["element_position"], final["element_radius"]
+    margin = float(r.max())
+    walls = wall_bounds(final["walls"])
+    lo = np.fmin(walls[:, 0], (pos - r[:, None]).min(axis=0)) - margin
+    hi = np.fmax(walls[:, 1], (pos + r[:, None]).max(axis=0)) + margin
+    return np.column_stack([lo, hi])
+
+
+def _data_file(final: dict, run_dir: Path) -> str:
+    """packing.data: one atom per element, atom_style sphere plus a Molecules section."""
+    m, n = final["element_radius"].size, final["cluster_mass"].size
+    owner = final["element_cluster"]
+    coat = float(final["element_coat"].max())
+    ids = np.arange(1, m + 1)
+    return (f"LAMMPS data file: 3-D packing of {run_dir.name}, t = {num(final['t'])} s, {n} grains, "
+            f"{m} elements (packing workbench)\n"
+            "# SI units, 3-D.  Read it as in.packing.lammps does:\n"
+            "#   atom_style sphere / atom_modify map array / fix mol all property/atom mol ghost yes\n"
+            "#   read_data packing.data fix mol NULL Molecules\n"
+            "# One atom per element; diameter = 2 x the element's real radius"
+            + (f" (imaginary coats, up to {num(coat)} m, left out)" if coat > 0 else "") + ".\n"
+            f"# Type {TYPE_SINGLE}: one-element grains (spheres), free spheres.\n"
+            f"# Type {TYPE_RIGID}: elements of multi-element grains (clumps), one rigid body per molecule "
+            "(packing.rigid).\n"
+            "# Molecule ID = grain index + 1.  Density column: m_grain / sum(4/3 pi r_i^3) over the grain's "
+            "elements,\n#   so a grain's atoms sum to its mass (material density "
+            f"{num(final['density'])} kg/m^3).\n"
+            "# Velocities: each element's, as a point of its rigid grain; angular velocity its grain's "
+            "(world frame).\n"
+            + sphere_atoms(final, lammps_box3d(final), final["element_position"], element_velocity(final),
+                           final["cluster_omega"][owner])
+            + "\nMolecules\n\n" + lines([ids, owner + 1]))
+
+
+def rigid_file3d(final: dict, run_dir: Path) -> str:
+    """packing.rigid: the fix rigid/small ``infile`` of every clump: its mass, mass centre, inertia
+    tensor in the world frame, velocity and angular momentum I_world omega."""
+    rigid = rigid_mask(final)
+    return rigid_infile(
+        f"the 3-D packing of {run_dir.name}",
+        "# The inertia tensor is R diag(I1, I2, I3) R^T: the grain's principal moments turned by its "
+        "orientation.\n",
+        final, rigid, final["cluster_position"][rigid], tensor_components(world_inertia(final)[rigid]),
+        final["cluster_velocity"][rigid], angular_momentum(final)[rigid])
+
+
+def system_section3d(final: dict) -> str:
+    """Reading packing.data: 3-D, SI, spheres with molecule IDs; x and y fixed, z shrink-wrapped above
+    (the open top follows the grains). Where there are clumps the ghost cutoff covers a whole one
+    (twice its bounding radius plus the neighbour skin, the smallest element radius)."""
+    rigid = rigid_mask(final)
+    reach = None
+    if np.any(rigid):
+        owner = final["element_cluster"]
+        extent = np.linalg.norm(final["element_offset"], axis=1) + final["element_radius"]
+        reach = 2.0 * float(np.max(extent[rigid[owner]])) + float(final["element_radius"].min())
+    return ("units           si\n"
+            "dimension       3\n"
+            "atom_style      sphere\n"
+            "atom_modify     map array       # fix rigid/small needs an atom map\n"
+            "boundary        f f fm          # open top: the upper z bound follows the grains\n"
+            + comm_line(reach)
+            + "fix             mol all property/atom mol ghost yes\n"
+            "read_data       packing.data fix mol NULL Molecules\n")
+
+
+def wall_fixes(walls: np.ndarray, args: str) -> str:
+    """One fix wall/gran per wall row (``args``: the wall law's, LammpsLaw.args), or a comment for a
+    cylinder whose axis is not along x, y or z (no LAMMPS wall takes it)."""
+    text = ""
+    for i, (kind, px, py, pz, ux, uy, uz, radius) in enumerate(walls):
+        p, u = np.array([px, py, pz]), np.array([ux, uy, uz])
+        axis = int(np.argmax(np.abs(u)))
+        aligned = abs(abs(u[axis]) - 1.0) <= AXIS_TOLERANCE
+        name, fix = f"wall_{i}", f"fix             wall_{i} all wall/gran"
+        if kind == 0 and aligned:
+            bound = [num(p[axis]), "NULL"] if u[axis] > 0 else ["NULL", num(p[axis])]
+            text += f"{fix} granular {args} {'xyz'[axis]}plane {' '.join(bound)}\n"
+        elif kind == 0:
+            text += (f"region          {name} plane {' '.join(num(v) for v in (*p, *u))} side in\n"
+                     f"{fix}/region granular {args} region {name}\n")
+        elif aligned and axis == 2 and px == 0.0 and py == 0.0:
+            text += f"{fix} granular {args} zcylinder {num(radius)}\n"
+        elif aligned:
+            centre = [num(v) for j, v in enumerate(p) if j != axis]
+            text += (f"region          {name} cylinder {'xyz'[axis]} {' '.join(centre)} {num(radius)} "
+                     "INF INF side in\n"
+                     f"{fix}/region granular {args} region {name}\n")
+        else:
+            text += f"# walls[{i}]: a cylinder about a tilted axis, not represented\n"
+    return text
+
+
+def _input(final: dict, run_dir: Path) -> str:
+    """in.packing.lammps: reads the packing and runs it on (``-var nsteps N``, default 1000)."""
+    p = run_preset(run_dir)
+    source = "config.resolved.yaml of the run"
+    if p is None:
+        p, source = placeholder_preset(), "placeholders (no config.resolved.yaml in the run): edit them"
+    g = float(np.hypot(*p.gravity))
+    pos, r = final["element_position"], final["element_radius"]
+    floor = float(np.fmin(wall_bounds(final["walls"])[2, 0], np.min(pos[:, 2] - r)))
+    depth = max(float(np.max(pos[:, 2] + r)) - floor, 0.0)
+    # the laws' and the dt rule's inertia per grain: the mean principal moment (a sphere's exactly)
+    topo = SimpleNamespace(cluster_mass=final["cluster_mass"], cluster_inertia=final["cluster_inertia"].mean(axis=1),
+                           element_radius=r, element_offset=final["element_offset"],
+                           element_cluster=final["element_cluster"])
+    v_max = p.timestep.v_max or (float(np.max(np.linalg.norm(element_velocity(final), axis=1)))
+                                 + math.sqrt(2.0 * g * depth))
+    pair, wall = lammps_laws(p, topo, depth, p.material.young, p.material.restitution)
+    dt = stage_time_step(p, topo, p.material.young, v_max)
+    tangential, clip = p.contact.tangential, p.contact.clip_tensile
+    return "\n".join([settings_section(final, run_dir, p, source, pair, dt, v_max), system_section3d(final),
+                      pair_section(final, pair, tangential, clip)
+                      + wall_fixes(final["walls"], wall.args(tangential, clip)),
+                      motion_section(final, (0.0, 0.0, -g)), run_section(final)])
+
+
+def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
+    """packing.data, packing.rigid (only when some grain has several elements), in.packing.lammps."""
+    out = [("packing.data", _data_file(final, run_dir))]
+    if np.any(rigid_mask(final)):
+        out.append(("packing.rigid", rigid_file3d(final, run_dir)))
+    out.append(("in.packing.lammps", _input(final, run_dir)))
+    return out

@@ -1,0 +1,88 @@
+"""What the 3-D writers derive from a 3-D final packing: rotation matrices, world-frame inertia,
+element velocities, each grain's major axis, its distinct clump shapes and the box the wall rows bound.
+
+Orientations are unit quaternions q = (w, x, y, z), body -> world (v_world = q v_body q*, the
+matrix of fields.rotation3d.quat_to_matrix); the body frame is the principal frame of
+workbench.shapes3d, its x axis the axis of least inertia (an ellipsoid's major axis).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+AXIS_TOLERANCE = 1e-12     # |1 - |u_i||: a wall direction this close to a box axis is taken along it
+
+
+def rotation_matrices(q: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotation matrices (body -> world) of the unit quaternions q (n, 4), (w, x, y, z)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)], axis=1)
+
+
+def world_inertia(final: dict) -> np.ndarray:
+    """(n, 3, 3) each grain's inertia tensor about its mass centre in the world frame,
+    R diag(I1, I2, I3) R^T, kg m^2."""
+    rot = rotation_matrices(final["cluster_orientation"])
+    return np.einsum("nij,nj,nkj->nik", rot, final["cluster_inertia"], rot)
+
+
+def tensor_components(tensor: np.ndarray) -> np.ndarray:
+    """(n, 6) the components ixx iyy izz ixy ixz iyz of (n, 3, 3) symmetric tensors."""
+    return np.stack([tensor[:, 0, 0], tensor[:, 1, 1], tensor[:, 2, 2],
+                     tensor[:, 0, 1], tensor[:, 0, 2], tensor[:, 1, 2]], axis=1)
+
+
+def angular_momentum(final: dict) -> np.ndarray:
+    """(n, 3) each grain's angular momentum about its mass centre, L = I_world omega, kg m^2/s."""
+    return np.einsum("nij,nj->ni", world_inertia(final), final["cluster_omega"])
+
+
+def element_velocity(final: dict) -> np.ndarray:
+    """(m, 3) each element's velocity as a point of its rigid grain, v + omega x (x_e - x_c), m/s."""
+    owner = final["element_cluster"]
+    arm = final["element_position"] - final["cluster_position"][owner]
+    return final["cluster_velocity"][owner] + np.cross(final["cluster_omega"][owner], arm)
+
+
+def director(final: dict) -> np.ndarray:
+    """(n, 3) each grain's major axis in the world frame: its body x axis, R e_x (unit; a sphere's is
+    its body x axis too)."""
+    return rotation_matrices(final["cluster_orientation"])[:, :, 0]
+
+
+def clump_shapes(final: dict) -> tuple[list[int], np.ndarray]:
+    """The distinct grain shapes (equal body-frame offsets and radii, bit for bit): the first grain
+    of each, in order of first appearance, and (n,) each grain's shape index."""
+    first: dict[bytes, int] = {}
+    index = np.empty(final["cluster_mass"].size, np.int64)
+    for c, (a, b) in enumerate(zip(final["cluster_start"], final["cluster_end"])):
+        key = final["element_offset"][a:b].tobytes() + b"|" + final["element_radius"][a:b].tobytes()
+        index[c] = first.setdefault(key, len(first))
+    reps = [int(np.flatnonzero(index == s)[0]) for s in range(len(first))]
+    return reps, index
+
+
+def wall_bounds(walls: np.ndarray) -> np.ndarray:
+    """(3, 2) the container's extent [[xlo, xhi], [ylo, yhi], [zlo, zhi]] its wall rows bound, m;
+    NaN where no wall bounds that side.
+
+    A plane whose normal is +-e_i bounds axis i at p_i (below for +e_i, the normal pointing
+    into the bed, above for -e_i); a cylinder about an axis along +-e_i bounds the two other
+    axes at p_j -+ radius. Tilted planes and cylinders bound nothing here.
+    """
+    out = np.full((3, 2), np.nan)
+    for kind, *p, ux, uy, uz, radius in walls:
+        u = np.array([ux, uy, uz])
+        axis = int(np.argmax(np.abs(u)))
+        if abs(abs(u[axis]) - 1.0) > AXIS_TOLERANCE:
+            continue
+        if kind == 0:
+            side = 0 if u[axis] > 0 else 1
+            out[axis, side] = p[axis] if np.isnan(out[axis, side]) else (
+                max(out[axis, side], p[axis]) if side == 0 else min(out[axis, side], p[axis]))
+        else:
+            for j in {0, 1, 2} - {axis}:
+                out[j] = [p[j] - radius, p[j] + radius]
+    return out
