@@ -25,7 +25,7 @@ from workbench.shapes3d import make_prolate, make_sphere
 RHO = 2500.0                      # kg/m^3
 PROLATE = (3e-3, 1e-3, 5)         # a, b (m), elements
 G = 9.81                          # m/s^2, the placeholder preset's gravity
-LMP = shutil.which("lmp")
+LMP, LIGGGHTS = shutil.which("lmp"), shutil.which("liggghts")
 needs_lmp = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) is not on PATH")
 
 
@@ -423,3 +423,60 @@ def test_lammps_walls_bounce_a_sphere_with_the_wall_restitution(tmp_path, wall):
     n = -np.array(towards)
     assert v @ n == pytest.approx(0.2 * e, rel=0.02), f"rebound {v @ n / 0.2:.4f} of the speed, want e = {e}"
     assert np.linalg.norm(v - (v @ n) * n) < 1e-12, "no tangential speed"
+
+
+# LIGGGHTS 3.8 inserts the templates (soft glass: it refuses Y > 1e9 Pa without hard_particles) and
+# dumps each multisphere body's mass and principal moments.
+LIGGGHTS_INSERT = """\
+atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+region reg block -0.05 0.05 -0.05 0.05 0.0 0.1 units box
+create_box 1 reg
+neighbor 0.001 bin
+neigh_modify delay 0
+fix m1 all property/global youngsModulus peratomtype 5e6
+fix m2 all property/global poissonsRatio peratomtype 0.25
+fix m3 all property/global coefficientRestitution peratomtypepair 1 0.3
+fix m4 all property/global coefficientFriction peratomtypepair 1 0.5
+pair_style gran model hertz tangential history
+pair_coeff * *
+timestep 1e-6
+include in.templates.liggghts
+fix ms all multisphere
+fix integr all nve/sphere
+region ins block -0.03 0.03 -0.03 0.03 0.01 0.09 units box
+fix ins all insert/pack seed 49979687 distributiontemplate pdd insert_every once overlapcheck yes all_in yes &
+    particles_in_region 40 region ins
+run 1
+compute bm all multisphere property masstotal
+compute bi all multisphere property inertia
+dump d all local 1 bodies.dump c_bm c_bi[1] c_bi[2] c_bi[3]
+dump_modify d format "%.17g %.17g %.17g %.17g"
+run 0
+"""
+
+
+@pytest.mark.skipif(LIGGGHTS is None, reason="LIGGGHTS (liggghts) is not on PATH")
+def test_liggghts_inserts_the_templates_with_the_grains_mass_and_inertia(tmp_path, clumps):
+    """40 grains inserted from the templates: by the bed's mass fractions (4 clumps, 4 spheres) as
+    many clumps as spheres, each clump a body of the prolate's mass and principal moments
+    (shapes3d's, not LIGGGHTS's Monte Carlo estimate of the spheres)."""
+    out = export_run(tmp_path, "liggghts")[0].parent
+    (out / "in.test").write_text(LIGGGHTS_INSERT)
+    done = subprocess.run([LIGGGHTS, "-in", "in.test", "-echo", "none", "-log", "none"], cwd=out,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "ERROR" not in done.stdout, done.stdout[-3000:] + done.stderr
+    a, b, k = PROLATE
+    shape = make_prolate(a, b, RHO, n_elements=k)
+    bodies = _rows(out / "bodies.dump")
+    assert "for 1 steps with 120 atoms" in done.stdout and bodies.shape == (20, 4), \
+        "20 clumps of 5 spheres and 20 spheres"
+    np.testing.assert_allclose(bodies[:, 0], shape.mass, rtol=1e-14)
+    np.testing.assert_allclose(np.sort(bodies[:, 1:], axis=1), np.tile(np.sort(shape.inertia), (20, 1)), rtol=1e-12)
+    total = 20 * (shape.mass + RHO * 4 / 3 * math.pi * 1.2e-3 ** 3)
+    inserted = float(re.findall(r"inserted 40 particle templates \(mass (\S+)\)", done.stdout)[0])
+    assert inserted == pytest.approx(total, rel=1e-6), "the printed mass has 7 digits"

@@ -68,8 +68,8 @@ def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
     names = " ".join(f"tpl{k} {num(f)}" for k, f in enumerate(fraction, start=1))
     script = (f"# LIGGGHTS particle templates of the 3-D packing of {run_dir.name} (packing workbench): "
               f"{len(reps)} distinct grain shapes, SI.\n"
-              "# Include after the atom style (atom_style sphere; fix multisphere for clumps) and before a "
-              "fix insert/* taking distributions pdd.\n"
+              "# Include after the materials and pair style (atom_style granular) and before fix multisphere "
+              "and a fix insert/* taking distributiontemplate pdd.\n"
               + "".join(fixes)
               + "# the bed's mass fraction of each template\n"
               f"fix             pdd all particledistribution/discrete {seeds[-1]} {len(reps)} {names}\n")
