@@ -76,6 +76,13 @@ def test_an_escaped_grain_widens_the_framing_and_its_sphere_joins_the_hull():
     assert np.isclose(c.hull[:, 0].max(), 0.31) and c.hull.shape == (8 + 8, 3), "only the outside sphere's cube"
 
 
+def test_without_walls_the_spheres_alone_are_framed():
+    c = container_from_walls(np.zeros((0, 8)), np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.3]]), 0.01)
+    assert c.kind == "open" and c.edges.shape == (0, 2, 3)
+    np.testing.assert_allclose(c.lo, [-0.01, -0.01, -0.01])
+    np.testing.assert_allclose(c.hi, [0.11, 0.21, 0.31])
+
+
 @pytest.mark.parametrize("walls, says", [
     (np.zeros((2, 7)), "must be (k, 8)"),
     ([[2, 0, 0, 0, 0, 0, 1, 0]], "kind must be 0 (plane) or 1 (cylinder)"),

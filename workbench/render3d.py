@@ -62,7 +62,7 @@ UNIT_TOL = 1e-6               # |u| may differ from 1 by this much
 
 
 @dataclass(frozen=True)
-class Container3D:
+class ContainerOutline:
     """What the renderer knows of a container: its framing box and the edges to draw.
 
     ``lo``, ``hi``: corners (3,) of the axis-aligned box that frames the container and the
@@ -152,7 +152,7 @@ def _default_span(box) -> float:
     return float(max(np.max(box[1] - box[0]), 1e-12))
 
 
-def container_from_walls(walls, element_position=None, element_radius=None) -> Container3D:
+def container_from_walls(walls, element_position=None, element_radius=None) -> ContainerOutline:
     """The container described by the 3-D wall rows ``walls`` (k, 8), framed with the elements.
 
     An upright cylinder row (axis along z) plus planes normal to z (the floor; a lid) is a
@@ -178,8 +178,9 @@ def container_from_walls(walls, element_position=None, element_radius=None) -> C
         container = _box(rows, elements)
     else:
         lo, hi = elements if elements is not None else (np.zeros(3), np.ones(3))
-        container = Container3D("open", lo, hi, np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]]),
-                                0.0, float(hi[2] - lo[2]), np.zeros((0, 2, 3)), _corners(lo, hi))
+        floor = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]])
+        container = ContainerOutline("open", lo, hi, floor, 0.0, float(hi[2] - lo[2]), np.zeros((0, 2, 3)),
+                                     _corners(lo, hi))
     if elements is None:
         return container
     cubes = _sphere_cubes(element_position, element_radius)
@@ -196,7 +197,7 @@ def _sphere_cubes(element_position, element_radius) -> np.ndarray:
     return (pos[:, None, :] + rad[:, None, None] * signs[None, :, :]).reshape(-1, 3)
 
 
-def _inside(container: Container3D, points) -> np.ndarray:
+def _inside(container: ContainerOutline, points) -> np.ndarray:
     """Mask of ``points`` (p, 3) inside the container's solid (with a relative slack of 1e-9)."""
     slack = 1e-9 * float(np.max(container.hi - container.lo))
     inside = np.all((points >= container.lo - slack) & (points <= container.hi + slack), axis=1)
@@ -224,7 +225,7 @@ def _reach(elements, k: int):
     return None if elements is None else (float(elements[0][k]), float(elements[1][k]))
 
 
-def _cylinder(rows, index, elements) -> Container3D:
+def _cylinder(rows, index, elements) -> ContainerOutline:
     row = rows[index]
     axis = row[4:7] / np.linalg.norm(row[4:7])
     if abs(abs(axis[2]) - 1.0) > AXIS_TOL:
@@ -254,10 +255,10 @@ def _cylinder(rows, index, elements) -> Container3D:
     edges = np.concatenate([_circle(bottom, up, radius), _circle(top, up, radius)])
     rim = _circle(np.zeros(3), up, radius / math.cos(math.pi / CIRCLE_SEGMENTS))[:, 0]   # circumscribed
     hull = np.concatenate([bottom + rim, top + rim])
-    return Container3D("cylinder", lo, hi, bottom, radius, hi_z - lo_z, edges, hull)
+    return ContainerOutline("cylinder", lo, hi, bottom, radius, hi_z - lo_z, edges, hull)
 
 
-def _box(rows, elements) -> Container3D:
+def _box(rows, elements) -> ContainerOutline:
     lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
     for i, row in enumerate(rows):
         normal = row[4:7] / np.linalg.norm(row[4:7])
@@ -278,7 +279,7 @@ def _box(rows, elements) -> Container3D:
     for k in range(3):
         lo[k], hi[k] = _open_side(lo[k], hi[k], _reach(elements, k), span)
     floor = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]])
-    return Container3D("box", lo, hi, floor, 0.0, float(hi[2] - lo[2]), _box_edges(lo, hi), _corners(lo, hi))
+    return ContainerOutline("box", lo, hi, floor, 0.0, float(hi[2] - lo[2]), _box_edges(lo, hi), _corners(lo, hi))
 
 
 # --- cameras ------------------------------------------------------------------------------------
@@ -342,7 +343,7 @@ def view_direction(azimuth_deg: float = AZIMUTH_DEG, elevation_deg: float = ELEV
     return np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
 
 
-def frame_camera(container: Container3D, view: str, size) -> Camera3D:
+def frame_camera(container: ContainerOutline, view: str, size) -> Camera3D:
     """The camera of ``view`` that frames ``container`` (its ``hull`` points) in an image of ``size``.
 
     Perspective: the camera looks at the framing box's centre from :func:`view_direction`;
@@ -390,7 +391,7 @@ def sprite_radius(camera: Camera3D, element_position, element_radius, size) -> n
     return np.asarray(element_radius, dtype=np.float64) * camera.pixels_per_metre(pos, size) * 2.0 * dist * t / width
 
 
-def cut_plane(container: Container3D, camera: Camera3D) -> tuple[np.ndarray, np.ndarray]:
+def cut_plane(container: ContainerOutline, camera: Camera3D) -> tuple[np.ndarray, np.ndarray]:
     """(point, unit normal) of the vertical plane through the container's centre (its axis, for
     a cylinder) facing the camera; the normal is the horizontal part of the direction towards
     the camera."""
@@ -409,7 +410,7 @@ def behind_cut(element_position, point, normal) -> np.ndarray:
     return (pos - point) @ normal <= 0.0
 
 
-def section_outline(container: Container3D, point, normal) -> np.ndarray:
+def section_outline(container: ContainerOutline, point, normal) -> np.ndarray:
     """Segments (4, 2, 3) of the vertical cut plane's rectangle within the container: a
     diameter of a cylinder, the chord of a box's footprint, from its floor to its top."""
     along = np.array([-normal[1], normal[0], 0.0])
@@ -428,7 +429,7 @@ def section_outline(container: Container3D, point, normal) -> np.ndarray:
     return np.array([[quad[i], quad[(i + 1) % 4]] for i in range(4)])
 
 
-def silhouette_lines(container: Container3D, camera: Camera3D) -> np.ndarray:
+def silhouette_lines(container: ContainerOutline, camera: Camera3D) -> np.ndarray:
     """The two generators (2, 2, 3) of a cylinder that outline its side as seen by ``camera``
     (none for a box or a top view)."""
     if container.kind != "cylinder" or camera.orthographic:
@@ -551,7 +552,7 @@ class Scene3D:
         m = pos.shape[0]
         radius = np.broadcast_to(np.asarray(element_radius, dtype=np.float64), (m,))
         rgb = _colour_array(colours, m)
-        if not isinstance(container, Container3D):
+        if not isinstance(container, ContainerOutline):
             container = container_from_walls(container, pos, radius)
         camera = frame_camera(container, view, self.size)
         edges = [container.edges, silhouette_lines(container, camera)]
@@ -598,7 +599,7 @@ class Scene3D:
 def frame3d(path, element_position, element_radius, colours, container, view: str = "perspective",
             size=(1280, 720)) -> Path:
     """Render one PNG of the spheres (``element_position`` (m, 3), ``element_radius`` (m,) m,
-    ``colours`` (m, 3) or (3,) RGB in [0, 1]) in ``container`` (a :class:`Container3D` or the
+    ``colours`` (m, 3) or (3,) RGB in [0, 1]) in ``container`` (a :class:`ContainerOutline` or the
     wall rows (k, 8)) seen in ``view`` (one of :data:`VIEWS`), ``size`` = (W, H) pixels."""
     if view not in VIEWS:
         raise WorkbenchError(f"view '{view}': must be one of {', '.join(VIEWS)}")
@@ -636,6 +637,6 @@ def movie3d(frames, path, fps: float = 30, *, element_radius, walls, element_clu
         return write_movie(folder, path, fps)
 
 
-__all__ = ["VIEWS", "COLOUR_MODES", "Container3D", "Camera3D", "Scene3D", "container_from_walls", "frame_camera",
+__all__ = ["VIEWS", "COLOUR_MODES", "ContainerOutline", "Camera3D", "Scene3D", "container_from_walls", "frame_camera",
            "sprite_radius", "cut_plane", "behind_cut", "section_outline", "element_colours", "frame3d", "movie3d",
            "view_direction"]
