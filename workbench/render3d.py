@@ -124,24 +124,16 @@ def _element_box(element_position, element_radius):
 
 
 def _box_edges(lo, hi) -> np.ndarray:
-    corners = np.array([[lo[0] if i & 1 == 0 else hi[0], lo[1] if i & 2 == 0 else hi[1],
-                         lo[2] if i & 4 == 0 else hi[2]] for i in range(8)])
+    """The 12 edges (12, 2, 3) of the box [lo, hi]: corner pairs differing in one coordinate."""
+    corners = _corners(lo, hi)
     pairs = [(a, a | bit) for a in range(8) for bit in (1, 2, 4) if not a & bit]
     return np.array([[corners[a], corners[b]] for a, b in pairs])
 
 
-def _perpendicular_frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors completing the unit ``axis`` to a right-handed orthonormal frame."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(axis, helper)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(axis, e1)
-
-
-def _circle(centre, axis, radius, segments=CIRCLE_SEGMENTS) -> np.ndarray:
-    e1, e2 = _perpendicular_frame(axis)
+def _circle(centre, radius, segments=CIRCLE_SEGMENTS) -> np.ndarray:
+    """Segments (segments, 2, 3) of the horizontal circle of ``radius`` about ``centre``."""
     angle = np.linspace(0.0, 2.0 * math.pi, segments + 1)
-    points = centre + radius * (np.cos(angle)[:, None] * e1 + np.sin(angle)[:, None] * e2)
+    points = centre + radius * np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=-1)
     return np.stack([points[:-1], points[1:]], axis=1)
 
 
@@ -251,9 +243,8 @@ def _cylinder(rows, index, elements) -> ContainerOutline:
     top = np.array([row[1], row[2], hi_z])
     lo = np.array([row[1] - radius, row[2] - radius, lo_z])
     hi = np.array([row[1] + radius, row[2] + radius, hi_z])
-    up = np.array([0.0, 0.0, 1.0])
-    edges = np.concatenate([_circle(bottom, up, radius), _circle(top, up, radius)])
-    rim = _circle(np.zeros(3), up, radius / math.cos(math.pi / CIRCLE_SEGMENTS))[:, 0]   # circumscribed
+    edges = np.concatenate([_circle(bottom, radius), _circle(top, radius)])
+    rim = _circle(np.zeros(3), radius / math.cos(math.pi / CIRCLE_SEGMENTS))[:, 0]   # circumscribed
     hull = np.concatenate([bottom + rim, top + rim])
     return ContainerOutline("cylinder", lo, hi, bottom, radius, hi_z - lo_z, edges, hull)
 
@@ -334,6 +325,7 @@ class Camera3D:
 
 
 def _corners(lo, hi) -> np.ndarray:
+    """The 8 corners (8, 3) of the box [lo, hi]; bit k of the index picks hi along axis k."""
     return np.array([[(lo, hi)[j >> k & 1][k] for k in range(3)] for j in range(8)], dtype=np.float64)
 
 
