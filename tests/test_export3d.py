@@ -376,6 +376,19 @@ def test_liggghts_templates_hold_each_shape_in_its_body_frame(tmp_path, clumps):
     assert float(dist[2]) + float(dist[4]) == pytest.approx(1.0, abs=1e-15)
 
 
+def test_liggghts_templates_of_a_polydisperse_bed_are_one_per_size(tmp_path, lattice):
+    """18 sphere radii: 18 sphere templates, their fractions the spheres' mass fractions (r^3 / sum r^3)."""
+    paths = export_run(tmp_path, "liggghts")
+    assert [p.name for p in paths] == ["in.templates.liggghts"]
+    script = paths[0].read_text()
+    radii = [float(v) for v in re.findall(r"particletemplate/sphere \d+ .* radius constant (\S+)$", script, re.M)]
+    assert radii == lattice["element_radius"].tolist()
+    dist = re.findall(r"particledistribution/discrete \d+ 18 (.*)$", script, re.M)[0].split()
+    assert dist[0::2] == [f"tpl{k}" for k in range(1, 19)]
+    r3 = lattice["element_radius"] ** 3
+    np.testing.assert_allclose([float(f) for f in dist[1::2]], r3 / r3.sum(), rtol=1e-13)
+
+
 def test_liggghts_export_of_a_2d_run_is_one_clear_error(tmp_path):
     from test_export import make_final
     make_final(tmp_path / "final.npz")

@@ -408,7 +408,8 @@ def motion_section(final: dict, gravity: tuple) -> str:
     if np.any(~rigid):
         text += ("fix             move_single single "
                  + ("nve/sphere disc   # disk inertia m r^2/2 (lamina)\n" if lamina
-                    else f"nve/sphere   # {'disk' if len(gravity) == 2 else 'sphere'} inertia 2/5 m r^2 (spheres)\n")
+                    else "nve/sphere   # " + ("disk inertia 2/5 m r^2 (spheres)\n" if len(gravity) == 2
+                                              else "sphere inertia 2/5 m r^2\n"))
                  + "compute         ke_single single ke\n"
                  "compute         erot_single single erotate/sphere\n")
     if np.any(rigid):
@@ -517,21 +518,39 @@ def run_section(final: dict) -> str:
             "run             ${nsteps}\n")
 
 
-def _input(final: dict, run_dir: Path) -> str:
-    """in.packing.lammps: reads the packing and runs it on (``-var nsteps N``, default 1000)."""
+@dataclass(frozen=True)
+class RunLaws:
+    """What an in.packing.lammps runs with: the preset, where it came from, both laws, dt and v_max."""
+    preset: object        # the run's resolved preset, or placeholder_preset()
+    source: str           # said in the script's header
+    pair: LammpsLaw
+    wall: LammpsLaw
+    dt: float             # s
+    v_max: float          # the speed the dt rule was taken at, m/s
+
+
+def run_laws(run_dir: Path, topology, depth: float, speed: float) -> RunLaws:
+    """The run's preset (or the placeholders), its laws (lammps_laws) and time step (stage_time_step)
+    for a bed of ``topology`` (fields.options names) and ``depth`` (m) whose fastest element moves at
+    ``speed`` (m/s): v_max is timestep.v_max, else speed + sqrt(2 g depth)."""
     p = run_preset(run_dir)
     source = "config.resolved.yaml of the run"
     if p is None:
         p, source = placeholder_preset(), "placeholders (no config.resolved.yaml in the run): edit them"
-    topo = final_topology(final)
-    top = float(np.max(final["element_position"][:, 1] + final["element_radius"]))
     g = float(np.hypot(*p.gravity))
-    v_max = p.timestep.v_max or (float(np.max(np.hypot(*final["element_velocity"].T)))
-                                 + math.sqrt(2.0 * g * max(top, 0.0)))
-    pair, wall = lammps_laws(p, topo, top, p.material.young, p.material.restitution)
-    dt = stage_time_step(p, topo, p.material.young, v_max)
-    return "\n".join([settings_section(final, run_dir, p, source, pair, dt, v_max), system_section(final),
-                      contacts_section(final, p, pair, wall), motion_section(final, tuple(p.gravity)), run_section(final)])
+    v_max = p.timestep.v_max or (speed + math.sqrt(2.0 * g * max(depth, 0.0)))
+    pair, wall = lammps_laws(p, topology, depth, p.material.young, p.material.restitution)
+    return RunLaws(p, source, pair, wall, stage_time_step(p, topology, p.material.young, v_max), v_max)
+
+
+def _input(final: dict, run_dir: Path) -> str:
+    """in.packing.lammps: reads the packing and runs it on (``-var nsteps N``, default 1000)."""
+    top = float(np.max(final["element_position"][:, 1] + final["element_radius"]))
+    law = run_laws(run_dir, final_topology(final), top, float(np.max(np.hypot(*final["element_velocity"].T))))
+    p = law.preset
+    return "\n".join([settings_section(final, run_dir, p, law.source, law.pair, law.dt, law.v_max),
+                      system_section(final), contacts_section(final, p, law.pair, law.wall),
+                      motion_section(final, tuple(p.gravity)), run_section(final)])
 
 
 def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:

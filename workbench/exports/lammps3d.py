@@ -13,15 +13,13 @@ cylinder`` (LAMMPS's zcylinder is centred on x = y = 0).
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
-from .lammps import (TYPE_RIGID, TYPE_SINGLE, comm_line, lammps_laws, motion_section, pair_section,
-                     rigid_infile, rigid_mask, run_preset, run_section, settings_section, sphere_atoms,
-                     stage_time_step, placeholder_preset)
+from .lammps import (TYPE_RIGID, TYPE_SINGLE, comm_line, motion_section, pair_section, rigid_infile, rigid_mask,
+                     run_laws, run_section, settings_section, sphere_atoms)
 from .rigid3d import AXIS_TOLERANCE, angular_momentum, element_velocity, tensor_components, wall_bounds, \
     world_inertia
 from .text import lines, num
@@ -125,27 +123,20 @@ def wall_fixes(walls: np.ndarray, args: str) -> str:
 
 def _input(final: dict, run_dir: Path) -> str:
     """in.packing.lammps: reads the packing and runs it on (``-var nsteps N``, default 1000)."""
-    p = run_preset(run_dir)
-    source = "config.resolved.yaml of the run"
-    if p is None:
-        p, source = placeholder_preset(), "placeholders (no config.resolved.yaml in the run): edit them"
-    g = float(np.hypot(*p.gravity))
     pos, r = final["element_position"], final["element_radius"]
     floor = float(np.fmin(wall_bounds(final["walls"])[2, 0], np.min(pos[:, 2] - r)))
-    depth = max(float(np.max(pos[:, 2] + r)) - floor, 0.0)
     # the laws' and the dt rule's inertia per grain: the mean principal moment (a sphere's exactly)
     topo = SimpleNamespace(cluster_mass=final["cluster_mass"], cluster_inertia=final["cluster_inertia"].mean(axis=1),
                            element_radius=r, element_offset=final["element_offset"],
                            element_cluster=final["element_cluster"])
-    v_max = p.timestep.v_max or (float(np.max(np.linalg.norm(element_velocity(final), axis=1)))
-                                 + math.sqrt(2.0 * g * depth))
-    pair, wall = lammps_laws(p, topo, depth, p.material.young, p.material.restitution)
-    dt = stage_time_step(p, topo, p.material.young, v_max)
+    law = run_laws(run_dir, topo, float(np.max(pos[:, 2] + r)) - floor,
+                   float(np.max(np.linalg.norm(element_velocity(final), axis=1))))
+    p = law.preset
     tangential, clip = p.contact.tangential, p.contact.clip_tensile
-    return "\n".join([settings_section(final, run_dir, p, source, pair, dt, v_max), system_section3d(final),
-                      pair_section(final, pair, tangential, clip)
-                      + wall_fixes(final["walls"], wall.args(tangential, clip)),
-                      motion_section(final, (0.0, 0.0, -g)), run_section(final)])
+    return "\n".join([settings_section(final, run_dir, p, law.source, law.pair, law.dt, law.v_max),
+                      system_section3d(final), pair_section(final, law.pair, tangential, clip)
+                      + wall_fixes(final["walls"], law.wall.args(tangential, clip)),
+                      motion_section(final, (0.0, 0.0, -float(np.hypot(*p.gravity)))), run_section(final)])
 
 
 def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
