@@ -291,3 +291,62 @@ def coat_thickness(radii: np.ndarray, coat_factor: float, density: float, depth:
     """
     ratio = column_overlap(1.0, density, depth, g, young, poisson)  # delta / r
     return coat_factor * ratio * np.asarray(radii, dtype=np.float64)
+
+
+# --- the imaginary coat in 3-D: the column's load from the bed's stress ---------------
+#
+# Under its own weight (no wall friction) the bed's vertical stress at depth H is
+# sigma_zz = phi rho g H. The Love-Weber stress of monodisperse spheres, sigma_ij =
+# (1/V) sum_c f_i l_j with l = 2 r n (Christoffersen, Mehrabadi & Nemat-Nasser, J. Appl.
+# Mech. 48 (1981) 339), with Z equally loaded contacts a grain and V = N (4/3 pi r^3) / phi,
+# gives sigma_zz = phi Z <n_z^2> F 3 / (4 pi r^2): phi cancels, and
+#
+#     F = 4 pi r^2 rho g H / (3 Z <n_z^2>),  i.e. Eq. (7)'s C = 4 / (3 Z <n_z^2>).
+#
+# The paper's C = 2/3 is Z <n_z^2> = 2: its 1-D column (two vertical contacts a grain),
+# and also an isotropic fabric (<n_z^2> = 1/3) at Z = 6, the isostatic coordination of
+# frictionless spheres. An fcc stack on its (111) layers: 6 inter-layer contacts at
+# n_z^2 = 2/3, C = 1/3; bcc on (001): 8 at 1/3, C = 1/2 (tests/test_coat3d.py).
+
+ISOSTATIC_COORDINATION_3D = 6.0   # 2 d contacts a frictionless sphere (d = 3): the ICA's dense bed
+ISOTROPIC_NZ2 = 1.0 / 3.0         # <n_z^2> of contact normals uniform on the sphere
+
+
+def column_coefficient_3d(coordination: float = ISOSTATIC_COORDINATION_3D, nz2: float = ISOTROPIC_NZ2) -> float:
+    """Eq. (7)'s C for a 3-D bed: 4 / (3 Z <n_z^2>), Z the load-carrying contacts a grain, equally
+    loaded, <n_z^2> the mean squared vertical component of their normals (defaults: 2/3)."""
+    if not (coordination > 0 and math.isfinite(coordination)):
+        raise ValueError(f"coordination = {coordination!r}: must be a positive number of contacts a grain")
+    if not 0.0 < nz2 <= 1.0:
+        raise ValueError(f"nz2 = {nz2!r}: the mean squared vertical component of the normals must be in (0, 1]")
+    return 4.0 / (3.0 * coordination * nz2)
+
+
+def column_overlap_3d(radius: float, density: float, depth: float, g: float, young: float, poisson: float,
+                      coordination: float = ISOSTATIC_COORDINATION_3D, nz2: float = ISOTROPIC_NZ2,
+                      wall: bool = False, wall_young: float | None = None,
+                      wall_poisson: float | None = None) -> float:
+    """Hertz overlap of a sphere's contact at depth `depth` in a 3-D bed under its own weight, m.
+
+    F = C pi r^2 rho g D with C = column_coefficient_3d (the bed's solid fraction cancels),
+    inverted as delta = (3F / (4 Y* sqrt(R*)))^(2/3): a like grain, R* = r/2, so
+    delta / r = (sqrt(2) pi rho g D / (Z <n_z^2> Y*))^(2/3); at a wall (R* = r; Y* with the
+    wall's material, default the grains') 2^(-1/3) of that at equal Y*.
+    """
+    y_eff = effective_young(young, poisson, young if wall_young is None else wall_young,
+                            poisson if wall_poisson is None else wall_poisson) if wall else \
+        effective_young(young, poisson, young, poisson)
+    force = column_force(radius, density, depth, g, column_coefficient_3d(coordination, nz2))
+    return hertz_static_overlap(force, radius if wall else 0.5 * radius, y_eff)
+
+
+def coat_thickness_3d(radii: np.ndarray, coat_factor: float, density: float, depth: float, g: float,
+                      young: float, poisson: float, coordination: float = ISOSTATIC_COORDINATION_3D,
+                      nz2: float = ISOTROPIC_NZ2) -> np.ndarray:
+    """d_c = coat_factor x delta_max(r) of every element radius in a 3-D bed of depth `depth`, m.
+
+    delta_max is the grain-grain contact's at the bottom (R* = r/2 overlaps 2^(1/3) more than
+    a like wall's R* = r under the same load), linear in r as in 2-D.
+    """
+    ratio = column_overlap_3d(1.0, density, depth, g, young, poisson, coordination, nz2)   # delta / r
+    return coat_factor * ratio * np.asarray(radii, dtype=np.float64)
