@@ -99,7 +99,12 @@ def test_wall_rows():
     lid = bed3d.box_walls((0.0, 0.0, 0.0), (0.1, 0.05, 0.2), lid=True)
     assert lid.shape == (6, 8)
     np.testing.assert_allclose(bed3d.wall_distance(lid, p)[0, 5], 0.17, atol=1e-16)
-    cyl = Container3D("cylinder", radius=0.02, height=0.1).walls()
+    c = Container3D("cylinder", radius=0.02, height=0.1)
+    assert math.isclose(c.floor_area(), math.pi * 4e-4, rel_tol=1e-15) and math.isclose(c.volume(), math.pi * 4e-5,
+                                                                                          rel_tol=1e-15)
+    b = Container3D("box", lo=(-0.01, 0.0, 0.005), hi=(0.03, 0.025, 0.3))
+    assert math.isclose(b.floor_area(), 1e-3, rel_tol=1e-12) and math.isclose(b.volume(), 2.95e-4, rel_tol=1e-12)
+    cyl = c.walls()
     np.testing.assert_array_equal(cyl, [[1, 0, 0, 0, 0, 0, 1, 0.02], [0, 0, 0, 0, 0, 0, 1, 0]])
     np.testing.assert_allclose(bed3d.wall_distance(cyl, [[0.003, 0.004, 0.01]])[0], [0.015, 0.01], atol=1e-16)
 
@@ -237,7 +242,8 @@ def test_solid_fraction_inputs(tmp_path):
     inp = spheres.solid_fraction_inputs()
     lo, hi = np.zeros(3), np.array([0.02, 0.02, 0.1])
     phi = measure3d.window_solid_fraction(inp["centres"], inp["radii"], lo, hi)
-    assert math.isclose(phi, np.sum(4 / 3 * math.pi * inp["radii"] ** 3) / 4e-5, rel_tol=1e-12)
+    assert math.isclose(box.volume(), 4e-5, rel_tol=1e-14)
+    assert math.isclose(phi, np.sum(4 / 3 * math.pi * inp["radii"] ** 3) / box.volume(), rel_tol=1e-12)
     bed = _mixed(tmp_path, Container3D("box", hi=(0.04, 0.04, 0.3)))
     inp = bed.solid_fraction_inputs()
     phi, se = measure3d.window_solid_fraction_clusters(inp["centres"], inp["radii"], inp["cluster"],

@@ -69,11 +69,16 @@ class Container3D:
             return box_walls(self.lo, self.hi, self.lid)
         return cylinder_walls(self.radius, self.height, self.lid)
 
+    def floor_area(self) -> float:
+        """The floor's area, m^2: a packed bed of solid volume V at solid fraction phi stands
+        V / (phi x floor_area) deep (the ICA's D, without wall friction)."""
+        if self.kind == "box":
+            return float((self.hi[0] - self.lo[0]) * (self.hi[1] - self.lo[1]))
+        return math.pi * self.radius ** 2
+
     def volume(self) -> float:
         """The container's inner volume up to its top, m^3."""
-        if self.kind == "box":
-            return float(np.prod(np.asarray(self.hi, dtype=np.float64) - np.asarray(self.lo, dtype=np.float64)))
-        return math.pi * self.radius ** 2 * self.height
+        return self.floor_area() * (self.top - self.floor)
 
 
 @dataclass(frozen=True)
