@@ -352,7 +352,7 @@ def frame_camera(container: ContainerOutline, view: str, size) -> Camera3D:
     width, height = (float(v) for v in size)
     aspect = width / height
     lo, hi = container.lo, container.hi
-    centre = 0.5 * (lo + hi)
+    centre = container.middle
     extent = np.maximum(hi - lo, 1e-12)
     keep = 1.0 - MARGIN
     rel = container.hull - centre
