@@ -37,7 +37,7 @@ from workbench.contact_laws import NormalLaw, normal_law
 from workbench.laws import contact_laws, rule_time_step
 from workbench.preset import Contact
 
-from .final import ExportError
+from .final import ExportError, is_3d
 from .text import lines, num
 
 LAMMPS_VERSION = "29 Sep 2021 - Update 2"
@@ -506,12 +506,12 @@ def pair_section(final: dict, pair: LammpsLaw, tangential: str, clip: bool) -> s
 
 
 def run_section(final: dict) -> str:
-    """Plane constraint (2-D: final.npz without cluster_orientation), time step, energies on the
+    """Plane constraint (2-D packings), time step, energies on the
     thermo line (J), and the run."""
     rigid = rigid_mask(final)
     energies = ((" c_ke_single c_erot_single" if np.any(~rigid) else "")
                 + (" c_ke_rigid c_erot_rigid" if np.any(rigid) else ""))
-    return (("" if "cluster_orientation" in final else "fix             plane all enforce2d\n")
+    return (("" if is_3d(final) else "fix             plane all enforce2d\n")
             + "timestep        ${dt}\n"
             f"thermo_style    custom step time atoms{energies}\n"
             "thermo          100\n"

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .final import ExportError
+from .final import ExportError, is_3d
 from .rigid3d import clump_shapes
 from .text import lines, num
 
@@ -36,7 +36,7 @@ def _primes(count: int, start: int = FIRST_SEED) -> list[int]:
 
 def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
     """``clumpK.multisphere`` for each distinct clump shape K = 1, 2, ... and ``in.templates.liggghts``."""
-    if "cluster_orientation" not in final:
+    if not is_3d(final):
         raise ExportError(f"{run_dir / 'final.npz'}: the liggghts export writes the multisphere templates of a "
                           "3-D packing; this run is 2-D (export it as lammps, vtk or csv)")
     reps, index = clump_shapes(final)
