@@ -156,6 +156,13 @@ def test_unknown_view_and_colour_are_one_line_with_the_choices():
         element_colours("rainbow", np.zeros((1, 3)))
 
 
+@pytest.mark.parametrize("size", [(0, 100), (100,), "big"])
+def test_a_bad_picture_size_is_one_line_before_any_window_opens(size, monkeypatch, tmp_path):
+    monkeypatch.setattr(render3d, "open_window", lambda *a, **k: pytest.fail("no window for a bad size"))
+    with pytest.raises(WorkbenchError, match=r"^size .*: (must be|width and height must be at least 16)"):
+        frame3d(tmp_path / "f.png", [[0, 0, 0]], 0.01, OUTER, box_walls(0.1, 0.1), "top", size)
+
+
 def test_height_and_speed_colours_follow_the_scale_ends():
     from matplotlib import colormaps
     pos = np.array([[0, 0, 0.0], [0, 0, 0.05], [0, 0, 0.1]])
