@@ -271,6 +271,15 @@ def test_lammps_reads_the_data_file_back(tmp_path, bed):
     paths = export_run(tmp_path, "lammps")
     assert [p.name for p in paths] == (["packing.data", "in.packing.lammps"] if bed == "lattice" else
                                        ["packing.data", "packing.rigid", "in.packing.lammps"])
+    # the box: the container the wall rows bound (the open box's planes; the cylinder's x, y extent and
+    # its floor) and the grains' top, r_max wider on every side
+    r_max = float(final["element_radius"].max())
+    container = ([[0.0, BOX[0]], [0.0, BOX[1]]] if bed == "lattice" else [[-CYLINDER, CYLINDER]] * 2)
+    top = float(np.max(final["element_position"][:, 2] + final["element_radius"]))
+    want = np.array([*container, [0.0, top]]) + [-r_max, r_max]
+    box = re.findall(r"^(\S+) (\S+) ([xyz])lo [xyz]hi$", paths[0].read_text(), re.M)
+    assert [b[2] for b in box] == ["x", "y", "z"]
+    np.testing.assert_allclose([[float(b[0]), float(b[1])] for b in box], want, rtol=1e-15, atol=1e-18)
     screen = _lmp(paths[0].parent, READ_BACK, warnings=True)
     m = len(final["element_radius"])
     atoms = _rows(paths[0].parent / "atoms.dump")
@@ -345,6 +354,17 @@ def test_lammps_input_runs_and_grains_fall_freely(tmp_path, bed):
     if bed != "lattice":
         bodies = _rows(out / "bodies.dump")
         np.testing.assert_allclose(bodies[:, 5:8], [[0.0, 0.0, -G * t + G * dt / 2]] * 4, rtol=0, atol=1e-3 * G * dt)
+
+
+def test_lammps_input_says_which_wall_it_cannot_represent(tmp_path):
+    """A cylinder about a tilted axis has no LAMMPS wall: the script says so, the other walls stay."""
+    tilted = [1.0, 0, 0, 0, 0.0, 0.6, 0.8, CYLINDER]
+    make_final3d(tmp_path / "final.npz", [make_sphere(1.2e-3, RHO)], [(0.0, 0.0, 0.005)],
+                 [tilted, plane((0, 0, 0), (0, 0, 1))])
+    script = next(p for p in export_run(tmp_path, "lammps") if p.suffix == ".lammps").read_text()
+    assert "# walls[0]: a cylinder about a tilted axis, not represented\n" in script
+    assert "wall_0" not in script and "fix             wall_1 all wall/gran granular" in script
+    assert script.count("wall/gran") == 1
 
 
 # --------------------------------------------------------------------------- LIGGGHTS templates

@@ -9,7 +9,8 @@ centre, world-frame inertia tensor R diag(I1, I2, I3) R^T, velocity and angular 
 along -z. The walls (wall rows: planes, cylinders) become fix wall/gran: an axis-aligned
 plane ``xplane``/``yplane``/``zplane``, a cylinder about the z axis ``zcylinder``, and any other
 plane or axis-aligned cylinder ``fix wall/gran/region`` on a ``region plane`` or ``region
-cylinder`` (LAMMPS's zcylinder is centred on x = y = 0).
+cylinder`` (LAMMPS's zcylinder is centred on x = y = 0); a cylinder about a tilted axis is only
+noted in the script.
 """
 from __future__ import annotations
 
