@@ -18,7 +18,7 @@ Two ways to sum, in one order:
 import numpy as np
 import taichi as ti
 
-from .geometry import both, cross, perp
+from .geometry import both, cross, perp, spin, tangent_basis, zeros_like
 
 
 class ContactForces:
@@ -26,16 +26,29 @@ class ContactForces:
     def _inv_point_masses(self, c, cp, n):
         """1/m + (r x d)^2 / I for d = n and d = t = perp(n): inverse masses of body c for
         motion of its point cp along the contact's normal and tangent (one call for both: each
-        call of a ti.func is translated and compiled anew, and the start pays for each)."""
+        call of a ti.func is translated and compiled anew, and the start pays for each).
+        3-D: 1/m + (r x d) . I_w^-1 (r x d), I_w^-1 = R I^-1 R^T; the tangential one the mean
+        over the tangent plane's directions (the mean of two orthonormal tangents: exact for
+        a sphere, whose r is along n, and independent of the basis)."""
         r = self._image(cp - self.x[c])
-        rn, rt = cross(r, n), cross(r, perp(n))
-        return self.inv_mass[c] + rn * rn * self.inv_inertia[c], self.inv_mass[c] + rt * rt * self.inv_inertia[c]
+        out_n, out_t = 0.0, 0.0
+        if ti.static(self.dim == 2):
+            rn, rt = cross(r, n), cross(r, perp(n))
+            out_n = self.inv_mass[c] + rn * rn * self.inv_inertia[c]
+            out_t = self.inv_mass[c] + rt * rt * self.inv_inertia[c]
+        else:
+            m_inv = self.inv_inertia_w[c]
+            t1, t2 = tangent_basis(n)
+            un, u1, u2 = r.cross(n), r.cross(t1), r.cross(t2)
+            out_n = self.inv_mass[c] + un.dot(m_inv @ un)
+            out_t = self.inv_mass[c] + 0.5 * (u1.dot(m_inv @ u1) + u2.dot(m_inv @ u2))
+        return out_n, out_t
 
     @ti.func
     def _velocity_at(self, c, p):
         """Predicted and half-step velocities of cluster c at point p."""
         r = self._image(p - self.x[c])
-        return self.v_pred[c] + self.w_pred[c] * perp(r), self.v[c] + self.omega[c] * perp(r)
+        return self.v_pred[c] + spin(self.w_pred[c], r), self.v[c] + spin(self.omega[c], r)
 
     @ti.func
     def _pair_force(self, a, b, slot, y_eff, g_eff, beta, mu, dt, advance):
@@ -47,7 +60,7 @@ class ContactForces:
         ra = self.radius[a] + self.coat[a]
         rb = self.radius[b] + self.coat[b]
         touch = both(l2 < (ra + rb) * (ra + rb), l2 > 0.0)   # no square root for listed pairs apart
-        f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[a]
+        f, h, cp = self._zero_vector(), self._zero_vector(), self.pos[a]
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
         if touch:
             l = ti.sqrt(l2)
@@ -76,7 +89,7 @@ class ContactForces:
         d = self._wall_vector(w, self.pos[i])
         l2 = d.norm_sqr()
         touch = both(l2 < ri * ri, l2 > 0.0)
-        f, h, cp = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0]), self.pos[i]
+        f, h, cp = self._zero_vector(), self._zero_vector(), self.pos[i]
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
         if touch:
             l = ti.sqrt(l2)
@@ -94,13 +107,13 @@ class ContactForces:
         return touch, f, h, lam, ramp, om2, hit, cp
 
     def wall_loads(self) -> np.ndarray:
-        """What the grains exert on each wall segment, (k, 4): the force (F_x, F_y) on the wall, N
+        """What the grains exert on each wall, (k, dim + 2): the force (F_x, F_y[, F_z]) on the wall, N
         as the engine's forces (the negative of the forces contact_forces() gives the elements
         from it), the number of touching contacts, and the sum of their normal stiffnesses
         dF_n / d delta, N/m. Each wall's sum runs over the elements in order (the same bits on
         every backend); the forces as contact_forces() evaluates them (the history as it
         stands, the dashpots at the current velocities)."""
-        out = np.zeros((max(self.n_walls, 1), 4), dtype=self.np_real)
+        out = np.zeros((max(self.n_walls, 1), self.dim + 2), dtype=self.np_real)
         if self.n_walls:
             if not self._primed:
                 self.prime()
@@ -111,7 +124,7 @@ class ContactForces:
     def _wall_loads(self, out: ti.types.ndarray()):
         dt = self.dt[None]
         for w in range(self.w_live[None]):
-            f = ti.Vector([0.0, 0.0])
+            f = self._zero_vector()
             count, stiff = 0, 0.0
             for i in range(self.m_live[None]):
                 for k in range(self.wall_count[i]):
@@ -125,8 +138,8 @@ class ContactForces:
                             # k/m of the contact's springs over its normal inverse mass: the normal
                             # stiffness (a frictional contact adds its tangential spring: an upper bound)
                             stiff += om2 / an
-            out[w, 0], out[w, 1] = f[0], f[1]
-            out[w, 2], out[w, 3] = ti.cast(count, self.real), stiff
+            self._put_vector(out, w, 0, f, self.dim)
+            out[w, self.dim], out[w, self.dim + 1] = ti.cast(count, self.real), stiff
 
     @ti.func
     def _forces_body(self, advance, newton: ti.template()):
@@ -146,7 +159,16 @@ class ContactForces:
         += on a field to an atomic (a compare-and-swap loop for each f64 component), and only
         one thread ever writes j's sums (threads.py: j is in its own range)."""
         self.f_lo[j] = self.f_lo[j] - f
-        self.s_lo[j] = self.s_lo[j] + ti.Vector([cross(self._image(cp - self.pos[j]), -f), lam, ramp, om2])
+        self.s_lo[j] = self.s_lo[j] + self._sums(cross(self._image(cp - self.pos[j]), -f), lam, ramp, om2)
+
+    @ti.func
+    def _sums(self, moment, lam, ramp, om2):
+        """A contact's share of an element's sums as one vector: (moment, lam, ramp, om2), the
+        moment a scalar (2-D) or three components (3-D)."""
+        if ti.static(self.dim == 2):
+            return ti.Vector([moment, lam, ramp, om2])
+        else:
+            return ti.Vector([moment[0], moment[1], moment[2], lam, ramp, om2])
 
     @ti.func
     def _cross_lower(self, j, own_start, y_eff, g_eff, beta, mu, dt, advance):
@@ -181,8 +203,8 @@ class ContactForces:
         (_cross_lower), so i writes nothing of it. With `advance` 0 (priming the forces at
         t) the Mindlin history is read, not advanced, and nothing is counted.
         """
-        lo_f, hi_f = ti.Vector([0.0, 0.0]), ti.Vector([0.0, 0.0])
-        lo_s, hi_s = ti.Vector([0.0, 0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0, 0.0])   # moment, lam, ramp, om2
+        lo_f, hi_f = self._zero_vector(), self._zero_vector()
+        lo_s, hi_s = zeros_like(self.s_lo[i]), zeros_like(self.s_lo[i])   # moment, lam, ramp, om2
         touching, guarded = 0, 0
         for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
             j = self.nbr[k]
@@ -200,13 +222,13 @@ class ContactForces:
                     if hit:
                         guarded += 1
                     hi_f += f
-                    hi_s += ti.Vector([cross(self._image(cp - self.pos[i]), f), lam, ramp, om2])
+                    hi_s += self._sums(cross(self._image(cp - self.pos[i]), f), lam, ramp, om2)
                     if ti.static(newton):   # the partner's share of the pair, in its lower sum
                         if mine:
                             self._partner_share(j, f, cp, lam, ramp, om2)
                 else:
                     lo_f += -f
-                    lo_s += ti.Vector([cross(self._image(cp - self.pos[i]), -f), lam, ramp, om2])
+                    lo_s += self._sums(cross(self._image(cp - self.pos[i]), -f), lam, ramp, om2)
             if ti.static(self._history):
                 if advance != 0:
                     self.hist[k] = h        # zero where they do not touch
@@ -218,23 +240,27 @@ class ContactForces:
                 if hit:
                     guarded += 1
                 hi_f += f
-                hi_s += ti.Vector([cross(self._image(cp - self.pos[i]), f), lam, ramp, om2])
+                hi_s += self._sums(cross(self._image(cp - self.pos[i]), f), lam, ramp, om2)
                 if ti.static(self._history):
                     if advance != 0:
                         self.wall_hist[i, w] = h
             elif ti.static(self._history):
                 if advance != 0:
-                    self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+                    self.wall_hist[i, w] = self._zero_vector()
         if ti.static(newton):
             lo_f, lo_s = self.f_lo[i], self.s_lo[i]
-            self.f_lo[i] = ti.Vector([0.0, 0.0])
-            self.s_lo[i] = ti.Vector([0.0, 0.0, 0.0, 0.0])
+            self.f_lo[i] = self._zero_vector()
+            self.s_lo[i] = zeros_like(self.s_lo[i])
         self.f_el[i] = lo_f + hi_f
         s = lo_s + hi_s
-        self.t_el[i] = s[0]
-        self.lam_el[i] = s[1]
-        self.ramp_el[i] = s[2]
-        self.om2_el[i] = s[3]
+        a = ti.static(self.dimension.angular_size)
+        if ti.static(a == 1):
+            self.t_el[i] = s[0]
+        else:
+            self.t_el[i] = ti.Vector([s[0], s[1], s[2]])
+        self.lam_el[i] = s[a]
+        self.ramp_el[i] = s[a + 1]
+        self.om2_el[i] = s[a + 2]
         if advance != 0:
             self.touch_el[i] = self.touch_el[i] + touching     # own slot: a store, not an atomic
             self.guard_el[i] = self.guard_el[i] + guarded

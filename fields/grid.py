@@ -144,22 +144,26 @@ class NeighbourGrid(MovingWalls):
 
         r_c = max(opts.max_contact_radius, float(topo.element_radius.max()))
         self.cell_size = 2.0 * r_c + opts.skin
-        x0, y0, x1, y1 = bounds
+        d = self.dim   # bounds: the lower corner, then the upper one
+        lo, hi = [float(b) for b in bounds[:d]], [float(b) for b in bounds[d:]]
+        cells = [max(1, int(math.ceil((hi[k] - lo[k]) / self.cell_size))) for k in range(d)]
         if self.periodic_x:   # the cells tile the period exactly, from x = 0
-            self.ncx, self.cell_size = periodic_cells(self.period, self.cell_size)
-            x0 = 0.0
-        else:
-            self.ncx = max(1, int(math.ceil((x1 - x0) / self.cell_size)))
-        self.grid_origin = (float(x0), float(y0))
-        self.ncy = max(1, int(math.ceil((y1 - y0) / self.cell_size)))
+            cells[0], self.cell_size = periodic_cells(self.period, self.cell_size)
+            lo[0] = 0.0
+            cells[1:] = [max(1, int(math.ceil((hi[k] - lo[k]) / self.cell_size))) for k in range(1, d)]
+        self.grid_origin = tuple(lo)
+        self.grid_cells = tuple(cells)
+        self.ncx, self.ncy = cells[0], cells[1]
+        self.ncz = cells[2] if d == 3 else 1
         # (the kernels read the cell size, origin and grid dimensions from these, at run time;
         # the cells' fields hold a bucket of cells: capacity)
         self.cell_live = ti.field(self.real, ())      # cell size, m
-        self.origin_live = ti.field(vec, ())          # the grid's lower left corner, m
+        self.origin_live = ti.field(vec, ())          # the grid's lower corner, m
         self.ncx_live = ti.field(ti.i32, ())          # cells across
-        self.ncy_live = ti.field(ti.i32, ())          # cells up (cells are numbered cx * ncy + cy)
+        self.ncy_live = ti.field(ti.i32, ())          # cells along y (2-D: up; cells are numbered cx * ncy + cy)
+        self.ncz_live = ti.field(ti.i32, ())          # 3-D: cells up (numbered (cx * ncy + cy) * ncz + cz)
         self.period_live = ti.field(self.real, ())    # the x period L, m (periodic_x; 0 with side walls)
-        self.cap_cells = capacity(self.ncx * self.ncy + opts.room)
+        self.cap_cells = capacity(self.ncx * self.ncy * self.ncz + opts.room)
         self.cell_count = self._field(ti.i32, "cells")
         self.cell_first = self._field(ti.i32, "cells")
         self.cell_fill = self._field(ti.i32, "cells")
@@ -179,7 +183,21 @@ class NeighbourGrid(MovingWalls):
         # was wrapped into [0, L) may lie just outside it).
         if ti.static(self.periodic_x):
             cx = cx % self.ncx_live[None]
-        return ti.Vector([ti.min(ti.max(cx, 0), self.ncx_live[None] - 1), ti.min(ti.max(cy, 0), self.ncy_live[None] - 1)])
+        cx, cy = ti.min(ti.max(cx, 0), self.ncx_live[None] - 1), ti.min(ti.max(cy, 0), self.ncy_live[None] - 1)
+        if ti.static(self.dim == 2):
+            return ti.Vector([cx, cy])
+        else:
+            cz = ti.cast(ti.floor((p[2] - o[2]) / size), ti.i32)
+            return ti.Vector([cx, cy, ti.min(ti.max(cz, 0), self.ncz_live[None] - 1)])
+
+    @ti.func
+    def _cell_index(self, c):
+        """The number of cell c: cx * ncy + cy (2-D), (cx * ncy + cy) * ncz + cz (3-D): the cells
+        along the last axis are contiguous."""
+        k = c[0] * self.ncy_live[None] + c[1]
+        if ti.static(self.dim == 3):
+            k = k * self.ncz_live[None] + c[2]
+        return k
 
     @ti.func
     def _image(self, d):
@@ -189,13 +207,14 @@ class NeighbourGrid(MovingWalls):
         out = d
         if ti.static(self.periodic_x):
             L = self.period_live[None]
-            out = ti.Vector([d[0] - L * ti.round(d[0] / L), d[1]])
+            out[0] = d[0] - L * ti.round(d[0] / L)
         return out
 
     def load_joints(self, walls) -> None:
-        """The walls' joints (joint_partners) into wall_joint; before the first kernel compiles."""
+        """The walls' joints (joint_partners) into wall_joint; before the first kernel compiles.
+        (2-D segments only: 3-D planes and cylinders have none.)"""
         codes = np.zeros((self.cap_w, 2 * JOINT_SLOTS), dtype=np.int32)
-        for w, ends in enumerate(joint_partners(walls) if self.n_walls else ()):
+        for w, ends in enumerate(joint_partners(walls) if self.n_walls and self.dim == 2 else ()):
             for e, here in enumerate(ends):
                 for k, (q, f, smooth) in enumerate(here):
                     codes[w, e * JOINT_SLOTS + k] = 1 + 4 * q + 2 * f + int(smooth)
@@ -205,10 +224,23 @@ class NeighbourGrid(MovingWalls):
 
     @ti.func
     def _segment_vector(self, w, p):
-        """Vector from the closest point of wall segment w to p, m (the segment alone)."""
+        """Vector from the closest point of wall segment w to p, m (the segment alone). 3-D:
+        from the closest point of the plane (kind 0) or of the cylinder's surface (kind 1)."""
         rel = p - self.wall_p0[w]
-        s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
-        return rel - s * self.wall_u[w]
+        out = rel
+        if ti.static(self.dim == 2):
+            s = ti.min(ti.max(rel.dot(self.wall_u[w]), 0.0), self.wall_len[w])
+            out = rel - s * self.wall_u[w]
+        else:
+            u = self.wall_u[w]
+            along = rel.dot(u)
+            if self.wall_kind[w] == 0:
+                out = along * u
+            else:   # radial part times (1 - R / rho): towards the axis from the surface inside it
+                radial = rel - along * u
+                rho = radial.norm()
+                out = radial * (1.0 - self.wall_len[w] / ti.max(rho, 1e-300))
+        return out
 
     @ti.func
     def _wall_vector(self, w, p):
@@ -225,13 +257,17 @@ class NeighbourGrid(MovingWalls):
         keeps it (the lower-numbered at a tie). Each side computes the other's projection with
         the other's own arithmetic, so exactly one of them keeps a contact.
         """
-        rel = p - self.wall_p0[w]
-        t = rel.dot(self.wall_u[w])
-        s = ti.min(ti.max(t, 0.0), self.wall_len[w])
-        d = rel - s * self.wall_u[w]
-        if ti.static(self.has_joints):
-            if self._joint_takes(w, p, t, d) != 0:
-                d = ti.Vector([4.0 * self.cell_live[None], 0.0])   # longer than any contact radius
+        d = self._zero_vector()
+        if ti.static(self.dim == 2):
+            rel = p - self.wall_p0[w]
+            t = rel.dot(self.wall_u[w])
+            s = ti.min(ti.max(t, 0.0), self.wall_len[w])
+            d = rel - s * self.wall_u[w]
+            if ti.static(self.has_joints):
+                if self._joint_takes(w, p, t, d) != 0:
+                    d = ti.Vector([4.0 * self.cell_live[None], 0.0])   # longer than any contact radius
+        else:
+            d = self._segment_vector(w, p)
         return d
 
     @ti.func
@@ -280,7 +316,10 @@ class NeighbourGrid(MovingWalls):
     @ti.func
     def _cells_live(self):
         """The live grid's cells (a phase "over" cells runs over these)."""
-        return self.ncx_live[None] * self.ncy_live[None]
+        k = self.ncx_live[None] * self.ncy_live[None]
+        if ti.static(self.dim == 3):
+            k *= self.ncz_live[None]
+        return k
 
     @ti.func
     def _clear_cell(self, k):
@@ -289,8 +328,7 @@ class NeighbourGrid(MovingWalls):
 
     @ti.func
     def _count_element(self, e):
-        c = self._cell_of(self.pos[e])
-        ti.atomic_add(self.cell_count[c[0] * self.ncy_live[None] + c[1]], 1)
+        ti.atomic_add(self.cell_count[self._cell_index(self._cell_of(self.pos[e]))], 1)
 
     @ti.func
     def _scan_cells(self, _):
@@ -303,8 +341,7 @@ class NeighbourGrid(MovingWalls):
 
     @ti.func
     def _scatter_element(self, e):
-        c = self._cell_of(self.pos[e])
-        k = c[0] * self.ncy_live[None] + c[1]
+        k = self._cell_index(self._cell_of(self.pos[e]))
         slot = ti.atomic_add(self.cell_fill[k], 1)
         self.cell_elems[self.cell_first[k] + slot] = e
 
@@ -439,7 +476,8 @@ class NeighbourGrid(MovingWalls):
 
         The candidates of the three cells of a grid column (cx, cy - 1 .. cy + 1) sit
         contiguously in cell_elems (cells are numbered cx * ncy + cy), so each column is one
-        loop; a candidate is appended branch-free.
+        loop; a candidate is appended branch-free. 3-D: nine columns (cx, cy) of the cells
+        cz - 1 .. cz + 1 (Dimension.columns).
         """
         K = ti.static(self.opts.max_neighbours)
         skin = self.skin[None]
@@ -450,13 +488,22 @@ class NeighbourGrid(MovingWalls):
         ids = ti.Vector.zero(ti.i32, K + 1)   # slot K takes the appends past the last slot
         cnt, touching = 0, 0
         ncx, ncy = self.ncx_live[None], self.ncy_live[None]
-        y_lo, y_hi = ti.max(c[1] - 1, 0), ti.min(c[1] + 1, ncy - 1)
-        for dx in ti.static(range(-1, 2)):
-            cx = c[0] + dx
+        up = ti.static(self.dim - 1)           # the last axis: each column's cells are contiguous along it
+        n_up = ncy
+        if ti.static(self.dim == 3):
+            n_up = self.ncz_live[None]
+        y_lo, y_hi = ti.max(c[up] - 1, 0), ti.min(c[up] + 1, n_up - 1)
+        for col in ti.static(self.dimension.columns):
+            cx = c[0] + col[0]
             if ti.static(self.periodic_x):   # (at least 3 columns: the three are distinct)
                 cx = (cx + ncx) % ncx
-            if 0 <= cx < ncx:
-                k_lo, k_hi = cx * ncy + y_lo, cx * ncy + y_hi
+            base, inside = cx, both(cx >= 0, cx < ncx)
+            if ti.static(self.dim == 3):
+                cy = c[1] + col[1]
+                base = cx * ncy + cy
+                inside = both(inside, both(cy >= 0, cy < ncy))
+            if inside:
+                k_lo, k_hi = base * n_up + y_lo, base * n_up + y_hi
                 for p in range(self.cell_first[k_lo], self.cell_first[k_hi] + self.cell_count[k_hi]):
                     j = self.cell_elems[p]
                     # (r_i + c_i) + (r_j + c_j): the same bits on both sides, so the lists
@@ -480,7 +527,7 @@ class NeighbourGrid(MovingWalls):
         # The sorted list and its histories gather in local rows first, as the merge reads the
         # old list where the new one may go.
         row = ti.Vector.zero(ti.i32, K)
-        row_h = ti.Matrix.zero(self.real, K if ti.static(self._history) else 1, 2)
+        row_h = ti.Matrix.zero(self.real, K if ti.static(self._history) else 1, self.dim)
         for p in range(cnt):
             j = ids[p]
             rank = 0
@@ -491,7 +538,9 @@ class NeighbourGrid(MovingWalls):
                 if j > i:
                     old = self._slot_in_list(i, j)
                     if old >= 0:
-                        row_h[rank, 0], row_h[rank, 1] = self.hist[old][0], self.hist[old][1]
+                        h_old = self.hist[old]
+                        for q in ti.static(range(self.dim)):
+                            row_h[rank, q] = h_old[q]
         fits = cnt <= self._slots_of(i)
         if ti.static(not self.in_place_lists):
             fits = False
@@ -502,7 +551,7 @@ class NeighbourGrid(MovingWalls):
                     break
                 self.nbr[s + r] = row[r]
                 if ti.static(self._history):
-                    self.hist[s + r] = ti.Vector([row_h[r, 0], row_h[r, 1]])
+                    self.hist[s + r] = ti.Vector([row_h[r, q] for q in ti.static(range(self.dim))])
             self.nbr_count[i] = cnt
             self.new_count[i] = -1
         else:
@@ -511,7 +560,7 @@ class NeighbourGrid(MovingWalls):
                     break
                 self.new_nbr[i, r] = row[r]
                 if ti.static(self._history):
-                    self.new_hist[i, r] = ti.Vector([row_h[r, 0], row_h[r, 1]])
+                    self.new_hist[i, r] = ti.Vector([row_h[r, q] for q in ti.static(range(self.dim))])
             self.new_count[i] = cnt
             self.relayout[None] = 1   # a plain store: every writer writes 1
         self.pos_build[i] = pi
@@ -529,7 +578,7 @@ class NeighbourGrid(MovingWalls):
                 else:
                     self.overflow[None] = 2
             elif ti.static(self._history):
-                self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+                self.wall_hist[i, w] = self._zero_vector()
         self.wall_count[i] = nw
         self.touch_build[i] = touching
 

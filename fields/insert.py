@@ -12,15 +12,18 @@ rebuilds the neighbour lists, which then list them.
 import numpy as np
 import taichi as ti
 
+from .geometry import zeros_like
+from .rotation3d import rotate, rotate_inverse
 from .state import FOLD_BLOCK
 from .threads import _equal_cuts
 
 
 class InsertVerbs:
     def insert(self, mass, inertia, sizes, offset, radius, coat, position, angle, velocity, omega) -> None:
-        """Append k clusters (mass, kg; inertia, kg m^2; sizes: elements each) and their elements
-        (body-frame offset, m; radius, m; coat d_c, m), with their poses (position, m; angle,
-        rad) and velocities (m/s, rad/s), past the live counts, which are then raised.
+        """Append k clusters (mass, kg; inertia, kg m^2, 3-D (k, 3) principal; sizes: elements
+        each) and their elements (body-frame offset, m; radius, m; coat d_c, m), with their poses
+        (position, m; angle, rad, 3-D unit quaternions (k, 4)) and velocities (m/s; rad/s, 3-D
+        world 3-vectors), past the live counts, which are then raised.
 
         ValueError where the buckets have no room for them (EngineOptions.room)."""
         r = self.np_real
@@ -32,12 +35,13 @@ class InsertVerbs:
         if n0 + k > self.cap_n or m0 + e > self.cap_m:
             raise ValueError(f"insert: {k} clusters of {e} elements do not fit: room for {self.cap_n - n0} "
                              f"clusters and {self.cap_m - m0} elements (EngineOptions.room)")
-        mass, inertia = np.asarray(mass, dtype=np.float64), np.asarray(inertia, dtype=np.float64)
-        clusters = np.stack([mass, inertia, 1.0 / mass, 1.0 / inertia], axis=1).astype(r)
+        mass = np.asarray(mass, dtype=np.float64).reshape(k, 1)
+        inertia = np.asarray(inertia, dtype=np.float64).reshape(k, -1)
+        clusters = np.concatenate([mass, inertia, 1.0 / mass, 1.0 / inertia], axis=1).astype(r)
         end = m0 + np.cumsum(sizes)
         bounds = np.stack([end - sizes, end], axis=1).astype(np.int32)
-        state = np.concatenate([np.asarray(position, np.float64).reshape(k, -1), np.reshape(angle, (k, 1)),
-                                np.asarray(velocity, np.float64).reshape(k, -1), np.reshape(omega, (k, 1))],
+        state = np.concatenate([np.asarray(position, np.float64).reshape(k, -1), np.reshape(angle, (k, -1)),
+                                np.asarray(velocity, np.float64).reshape(k, -1), np.reshape(omega, (k, -1))],
                                axis=1).astype(r)
         elements = np.concatenate([np.asarray(offset, np.float64).reshape(e, -1), np.reshape(radius, (e, 1)),
                                    np.reshape(coat, (e, 1))], axis=1).astype(r)
@@ -61,44 +65,51 @@ class InsertVerbs:
         and the raised live counts; the next step rebuilds the lists. counts: n0, m0 (the live
         counts before), k clusters, e elements."""
         K = ti.static(self.opts.max_neighbours)
+        d, a = ti.static(self.dim), ti.static(self.dimension.angular_size)
+        o = ti.static(1 if self.dim == 2 else 4)   # the orientation's columns
         n0, m0, k, e = counts[0], counts[1], counts[2], counts[3]
         g = self.gravity[None]
         damp = self.local_damping[None]
         for q in range(e):
             i = m0 + q
-            self.offset[i] = ti.Vector([elements[q, 0], elements[q, 1]])
-            self.radius[i] = elements[q, 2]
-            self.coat[i] = elements[q, 3]
+            self.offset[i] = self._row_vector(elements, q, 0, d)
+            self.radius[i] = elements[q, d]
+            self.coat[i] = elements[q, d + 1]
             self.cluster[i] = owner[q]
-            self.f_el[i] = ti.Vector([0.0, 0.0])
-            self.t_el[i], self.lam_el[i], self.ramp_el[i], self.om2_el[i] = 0.0, 0.0, 0.0, 0.0
-            self.f_lo[i] = ti.Vector([0.0, 0.0])
-            self.s_lo[i] = ti.Vector([0.0, 0.0, 0.0, 0.0])
+            self.f_el[i] = self._zero_vector()
+            self.t_el[i] = self._zero_angular()
+            self.lam_el[i], self.ramp_el[i], self.om2_el[i] = 0.0, 0.0, 0.0
+            self.f_lo[i] = self._zero_vector()
+            self.s_lo[i] = zeros_like(self.s_lo[i])
             self.touch_el[i], self.guard_el[i] = 0, 0
             self.nbr_count[i], self.new_count[i], self.wall_count[i], self.touch_build[i] = 0, 0, 0, 0
             self.nbr_start[i] = i * K   # (the old last list ends at m0 K at the latest, grid._slots_of)
             for s in range(K):
                 self.nbr[i * K + s] = 0
-                self.hist[i * K + s] = ti.Vector([0.0, 0.0])
+                self.hist[i * K + s] = self._zero_vector()
             for w in range(self.w_live[None]):
-                self.wall_hist[i, w] = ti.Vector([0.0, 0.0])
+                self.wall_hist[i, w] = self._zero_vector()
         for q in range(k):
             c = n0 + q
-            self.mass[c], self.inertia[c] = clusters[q, 0], clusters[q, 1]
-            self.inv_mass[c], self.inv_inertia[c] = clusters[q, 2], clusters[q, 3]
+            self.mass[c], self.inertia[c] = clusters[q, 0], self._row_angular(clusters, q, 1)
+            self.inv_mass[c], self.inv_inertia[c] = clusters[q, 1 + a], self._row_angular(clusters, q, 2 + a)
             self.start[c], self.end[c] = bounds[q, 0], bounds[q, 1]
-            v = ti.Vector([state[q, 3], state[q, 4]])
-            self.x[c] = ti.Vector([state[q, 0], state[q, 1]])
-            self.theta[c] = state[q, 2]
+            v = self._row_vector(state, q, d + o, d)
+            self.x[c] = self._row_vector(state, q, 0, d)
+            self.theta[c] = self._row_orientation(state, q, d)
             self.v[c] = v
-            self.omega[c] = state[q, 5]
+            w = self._row_angular(state, q, 2 * d + o)
+            self.omega[c] = w
             self.v_pred[c] = v
-            self.w_pred[c] = state[q, 5]
+            self.w_pred[c] = w
+            if ti.static(d == 3):   # L = R I R^T omega, and R I^-1 R^T
+                self.ang_mom[c] = rotate(self.theta[c], self.inertia[c] * rotate_inverse(self.theta[c], w))
+                self._update_rotation(c)
             a = g
             if damp > 0.0:
                 a = a * (1.0 - damp * ti.math.sign(a * v))
             self.acc[c] = a
-            self.alpha[c] = 0.0
+            self.alpha[c] = self._zero_angular()
             self.lam_prev[c], self.ramp_prev[c], self.stab_damp[c], self.stab_spring[c] = 0.0, 0.0, 0.0, 0.0
             self.shared[c] = 0
         for q in range(k):   # (after the loop above: a cluster's placement reads its elements' offsets)

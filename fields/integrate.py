@@ -2,29 +2,46 @@
 
 The gather sums each cluster's element forces, moments and explicit-step sums in
 one loop over clusters (its elements are contiguous), so no atomics are needed.
+
+In 3-D the rotation is NO_SQUISH (fields/rotation3d.py: Miller et al., J. Chem. Phys.
+116, 8649 (2002)): the kicks change the world angular momentum L by dt/2 the torque,
+the drift turns the orientation quaternion by the free rotor's symmetric splitting,
+and the angular velocity is R I^-1 R^T L at the current orientation.
 """
 
 import taichi as ti
 
 from .geometry import cross
+from .rotation3d import free_rotation, quat_to_matrix, rotate
 
 
 class Integrator:
     @ti.func
     def _update_rotation(self, c):
-        """cos and sin of cluster c's angle, kept only for clusters of several elements."""
-        if self.end[c] - self.start[c] > 1:
-            self.rot[c] = ti.Vector([ti.cos(self.theta[c]), ti.sin(self.theta[c])])
+        """2-D: cos and sin of cluster c's angle, kept only for clusters of several elements.
+        3-D: its world inverse inertia R I^-1 R^T from its orientation."""
+        if ti.static(self.dim == 2):
+            if self.end[c] - self.start[c] > 1:
+                self.rot[c] = ti.Vector([ti.cos(self.theta[c]), ti.sin(self.theta[c])])
+        else:
+            R = quat_to_matrix(self.theta[c])
+            inv_i = self.inv_inertia[c]
+            self.inv_inertia_w[c] = (R @ ti.Matrix([[inv_i[0], 0.0, 0.0], [0.0, inv_i[1], 0.0],
+                                                    [0.0, 0.0, inv_i[2]]])) @ R.transpose()
 
     @ti.func
     def _element_position(self, e):
-        """Element centre from its cluster's pose: x_c + R(theta) offset."""
+        """Element centre from its cluster's pose: x_c + R(theta) offset (3-D: R(q) offset)."""
         c = self.cluster[e]
         o = self.offset[e]
         p = self.x[c]
-        if o[0] != 0.0 or o[1] != 0.0:
-            r = self.rot[c]
-            p += ti.Vector([r[0] * o[0] - r[1] * o[1], r[1] * o[0] + r[0] * o[1]])
+        if ti.static(self.dim == 2):
+            if o[0] != 0.0 or o[1] != 0.0:
+                r = self.rot[c]
+                p += ti.Vector([r[0] * o[0] - r[1] * o[1], r[1] * o[0] + r[0] * o[1]])
+        else:
+            if o.norm_sqr() != 0.0:
+                p += rotate(self.theta[c], o)
         return p
 
     @ti.func
@@ -57,18 +74,26 @@ class Integrator:
         # loads and stores, not +=: a += on a field in a parallel loop may compile to an atomic
         a, al = self.acc[c], self.alpha[c]
         v = self.v[c] + 0.5 * dt * a
-        w = self.omega[c] + 0.5 * dt * al
         self.v[c] = v
-        self.omega[c] = w
         x = self.x[c] + dt * v
         if ti.static(self.periodic_x):   # the centre wrapped into [0, L); its elements follow
             L = self.period_live[None]
-            x = ti.Vector([x[0] - L * ti.floor(x[0] / L), x[1]])
+            x[0] = x[0] - L * ti.floor(x[0] / L)
         self.x[c] = x
-        self.theta[c] = self.theta[c] + dt * w
         self.v_pred[c] = v + 0.5 * dt * a
-        self.w_pred[c] = w + 0.5 * dt * al
-        self._update_rotation(c)
+        if ti.static(self.dim == 2):
+            w = self.omega[c] + 0.5 * dt * al
+            self.omega[c] = w
+            self.theta[c] = self.theta[c] + dt * w
+            self.w_pred[c] = w + 0.5 * dt * al
+            self._update_rotation(c)
+        else:   # al is the torque: L += dt/2 tau, the free rotor's drift, omega = R I^-1 R^T L
+            L = self.ang_mom[c] + 0.5 * dt * al
+            self.ang_mom[c] = L
+            self.theta[c] = free_rotation(self.theta[c], L, self.inv_inertia[c], dt)
+            self._update_rotation(c)
+            self.omega[c] = self.inv_inertia_w[c] @ L
+            self.w_pred[c] = self.inv_inertia_w[c] @ (L + 0.5 * dt * al)
         moved = 0
         for e in range(self.start[c], self.end[c]):
             p = self._element_position(e)
@@ -80,8 +105,9 @@ class Integrator:
     def _gather_one(self, c, dt, g, kick):
         """Sum cluster c's element forces, moments and step sums; a = F/m + g; then
         v += dt/2 a (the second half kick) when `kick`."""
-        f = ti.Vector([0.0, 0.0])
-        t, lam, ramp, om2 = 0.0, 0.0, 0.0, 0.0
+        f = self._zero_vector()
+        t = self._zero_angular()
+        lam, ramp, om2 = 0.0, 0.0, 0.0
         for e in range(self.start[c], self.end[c]):
             f += self.f_el[e]
             t += cross(self.pos[e] - self.x[c], self.f_el[e]) + self.t_el[e]
@@ -93,7 +119,9 @@ class Integrator:
         self.stab_damp[c] = ti.max(self.stab_damp[c], lam)   # the ramps are implicit (fields/laws.py)
         self.stab_spring[c] = ti.max(self.stab_spring[c], om2)
         a = f * self.inv_mass[c] + g
-        al = t * self.inv_inertia[c]
+        al = t * self.inv_inertia[c]   # (3-D: the torque itself; the kick changes L)
+        if ti.static(self.dim == 3):
+            al = t
         damp = self.local_damping[None]
         if damp > 0.0:
             # Cundall's local non-viscous damping (Cundall 1987; Yade NewtonIntegrator.damping):
@@ -106,7 +134,12 @@ class Integrator:
         self.alpha[c] = al
         if kick:
             self.v[c] = self.v[c] + 0.5 * dt * a
-            self.omega[c] = self.omega[c] + 0.5 * dt * al
+            if ti.static(self.dim == 2):
+                self.omega[c] = self.omega[c] + 0.5 * dt * al
+            else:
+                L = self.ang_mom[c] + 0.5 * dt * al
+                self.ang_mom[c] = L
+                self.omega[c] = self.inv_inertia_w[c] @ L
 
     @ti.func
     def _kick_drift_body(self):

@@ -9,7 +9,7 @@ v_n = v_r . n < 0 while approaching.
 
 import taichi as ti
 
-from .geometry import perp
+from .geometry import onto_tangent, zeros_like
 from .options import GUARD_DEMAND, EngineOptions
 
 
@@ -106,12 +106,7 @@ class ContactLaw:
         f = fn * n
         cap = mu * ti.max(fn, 0.0)
         vt = vr - vn * n
-        # the history rotated into the current tangent line t, keeping its length (2-D: h -> +-|h| t)
-        t = perp(n)
-        h_t = hist.dot(t)
-        h_new = ti.Vector([0.0, 0.0])
-        if h_t != 0.0:
-            h_new = (hist.norm() if h_t > 0.0 else -hist.norm()) * t
+        h_new = onto_tangent(hist, n)   # the history in the current tangent plane, its length kept
         if ti.static(self.opts.tangential == "coulomb"):
             if cap > 0.0:
                 c = cap / self.opts.slip_velocity
@@ -126,7 +121,7 @@ class ContactLaw:
                 h_new = ft
                 f += ft
             else:
-                h_new = ti.Vector([0.0, 0.0])
+                h_new = zeros_like(hist)
         else:
             if cap > 0.0:
                 om2 += kt * inv_mt
@@ -147,7 +142,7 @@ class ContactLaw:
                         ft *= cap / ti.sqrt(ft2)
                     f += ft
             else:
-                h_new = ti.Vector([0.0, 0.0])
+                h_new = zeros_like(hist)
         return f, h_new, lam, ramp, om2, guarded
 
     @ti.func

@@ -77,10 +77,15 @@ class Topology:
     cluster_start: np.ndarray     # (n,) first element of each cluster
     cluster_end: np.ndarray       # (n,) one past the last element (half-open)
     cluster_mass: np.ndarray      # (n,) kg
-    cluster_inertia: np.ndarray   # (n,) kg m^2
+    cluster_inertia: np.ndarray   # (n,) kg m^2; 3-D: (n, 3) principal moments
     element_cluster: np.ndarray   # (m,) owning cluster
-    element_offset: np.ndarray    # (m, 2) body-frame offset from the mass centre, m
+    element_offset: np.ndarray    # (m, dim) body-frame offset from the mass centre, m (3-D: principal frame)
     element_radius: np.ndarray    # (m,) real radius, m
+
+    @property
+    def dim(self) -> int:
+        """The bed's dimension, from the offsets' columns: 2 or 3."""
+        return int(np.shape(self.element_offset)[1])
 
     @property
     def n_clusters(self) -> int:

@@ -6,12 +6,22 @@ import taichi as ti
 from .state import FOLD_BLOCK
 
 
+def state_columns(dim: int) -> dict:
+    """The columns of _observe's cluster rows: position, orientation (the angle; the
+    quaternion in 3-D), velocity, angular velocity, as slices."""
+    o, a = (1, 1) if dim == 2 else (4, 3)
+    edges = np.cumsum([0, dim, o, dim, a])
+    return {k: slice(int(edges[q]), int(edges[q + 1]))
+            for q, k in enumerate(("position", "orientation", "velocity", "omega"))}
+
+
 class Reductions:
     @ti.kernel
     def _observe(self, clusters: ti.types.ndarray(), elements: ti.types.ndarray(), scalars: ti.types.ndarray()):
         """What a measurement reads, in one launch (each kernel costs its translation and load at
         a process's start, and each read of a field from the host is a launch of its own):
-        cluster (x, theta, v, omega) and element (pos, coat) state into (n, 6) and (m, 3) rows;
+        cluster (x, theta, v, omega) and element (pos, coat) state into rows (state_columns; the
+        elements' (m, dim + 1));
         the translational and rotational kinetic energy, J, and the largest overlap of the real
         radii relative to the smaller real radius (>= 0; over the current lists, so meaningful
         once primed) into scalars[0..2]. The energies are summed cluster by cluster in order
@@ -21,14 +31,25 @@ class Reductions:
         self.e_rot[None] = 0.0
         self.overlap_max[None] = 0.0
         ti.loop_config(serialize=True)   # the energies summed in one order: the same bits on every run
+        d = ti.static(self.dim)
+        o = ti.static(1 if self.dim == 2 else 4)
         for c in range(self.n_live[None]):
-            clusters[c, 0], clusters[c, 1], clusters[c, 2] = self.x[c][0], self.x[c][1], self.theta[c]
-            clusters[c, 3], clusters[c, 4], clusters[c, 5] = self.v[c][0], self.v[c][1], self.omega[c]
+            self._put_vector(clusters, c, 0, self.x[c], d)
+            if ti.static(d == 2):
+                clusters[c, d] = self.theta[c]
+            else:
+                self._put_vector(clusters, c, d, self.theta[c], 4)
+            self._put_vector(clusters, c, d + o, self.v[c], d)
+            self._put_angular(clusters, c, 2 * d + o, self.omega[c])
             self.e_trans[None] += 0.5 * self.mass[c] * self.v[c].norm_sqr()
-            self.e_rot[None] += 0.5 * self.inertia[c] * self.omega[c] ** 2
+            if ti.static(d == 2):
+                self.e_rot[None] += 0.5 * self.inertia[c] * self.omega[c] ** 2
+            else:
+                self.e_rot[None] += 0.5 * self.ang_mom[c].dot(self.omega[c])
         for i in range(self.pos.shape[0] if ti.static(self.fixed_grid) else self.m_live[None]):
             if i < self.m_live[None]:   # each element's largest overlap, then one atomic max (as above)
-                elements[i, 0], elements[i, 1], elements[i, 2] = self.pos[i][0], self.pos[i][1], self.coat[i]
+                self._put_vector(elements, i, 0, self.pos[i], d)
+                elements[i, d] = self.coat[i]
                 most = ti.cast(0.0, self.real)
                 for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):
                     j = self.nbr[k]
@@ -126,7 +147,7 @@ class Reductions:
         dt = self.dt[None]
         for s in range(pairs.shape[0]):
             i, j = pairs[s, 0], pairs[s, 1]
-            f, cp = ti.Vector([0.0, 0.0]), self.pos[i]
+            f, cp = self._zero_vector(), self.pos[i]
             if j >= 0:
                 kk = 0
                 for k in range(self.nbr_start[i], self.nbr_start[i] + self.nbr_count[i]):   # the pair's
@@ -135,5 +156,5 @@ class Reductions:
                 _t, f, _h, _l, _r, _o, _g, cp = self._pair_force(i, j, kk, y_eff, g_eff, beta, mu, dt, False)
             else:
                 _t, f, _h, _l, _r, _o, _g, cp = self._wall_force(i, -1 - j, dt, False)
-            force[s, 0], force[s, 1] = f[0], f[1]
-            point[s, 0], point[s, 1] = cp[0], cp[1]
+            self._put_vector(force, s, 0, f, self.dim)
+            self._put_vector(point, s, 0, cp, self.dim)

@@ -23,7 +23,9 @@ returns only it; the spare tail is never read.
 import numpy as np
 import taichi as ti
 
+from .geometry import Dimension
 from .options import WALL_CAPACITY_LEAST, capacity
+from .rotation3d import rotate, rotate_inverse
 
 FOLD_BLOCK = 1024   # elements a block of the count fold (32-bit block sums)
 
@@ -36,7 +38,14 @@ class StateFields:
         real = ti.f64 if opts.precision == "f64" else ti.f32
         self.real = real
         self.np_real = np.float64 if opts.precision == "f64" else np.float32
-        vec = ti.types.vector(2, real)
+        # the dimension (fields/geometry.py): positions and forces are vectors of dim; the
+        # orientation, angular velocity, moment and inertia scalars in 2-D and a quaternion and
+        # 3-vectors in 3-D (read when the kernels compile)
+        self.dimension = Dimension(topo.dim)
+        self.dim = topo.dim
+        vec = self.dimension.vector(real)
+        ang = self.dimension.angular(real)
+        self.vec = vec
         # the fields' capacities (the kernels' shapes); the live counts above are read from n_live,
         # m_live and w_live by the kernels
         room = opts.room
@@ -49,23 +58,27 @@ class StateFields:
 
         # --- cluster state (dynamic) and info (static) ---
         self.x = self._field(vec, "n")          # mass centre, m
-        self.theta = self._field(real, "n")     # angle, rad
+        self.theta = self._field(self.dimension.orientation(real), "n")   # angle, rad (2-D); unit quaternion (3-D)
         self.v = self._field(vec, "n")          # velocity, m/s
-        self.omega = self._field(real, "n")     # angular velocity, rad/s
+        self.omega = self._field(ang, "n")      # angular velocity, rad/s (3-D: world frame)
         self.acc = self._field(vec, "n")        # acceleration from the last force pass, m/s^2
-        self.alpha = self._field(real, "n")     # angular acceleration, rad/s^2
+        self.alpha = self._field(ang, "n")      # angular acceleration, rad/s^2 (3-D: the torque, N m)
         self.v_pred = self._field(vec, "n")     # predicted full-step velocity, m/s
-        self.w_pred = self._field(real, "n")    # predicted full-step angular velocity, rad/s
-        self.rot = self._field(vec, "n")        # (cos theta, sin theta), multi-element clusters only
+        self.w_pred = self._field(ang, "n")     # predicted full-step angular velocity, rad/s
+        if self.dim == 2:
+            self.rot = self._field(vec, "n")    # (cos theta, sin theta), multi-element clusters only
+        else:
+            self.ang_mom = self._field(ang, "n")   # angular momentum about the mass centre, world frame, kg m^2/s
+            self.inv_inertia_w = self._field(ti.types.matrix(3, 3, real), "n")   # R I^-1 R^T, 1/(kg m^2)
         # explicit-step demand of the cluster's contacts (PHYSICS.md "Stability is per body"):
         self.lam_prev = self._field(real, "n")  # sum_k c_k / m_k of its dashpots in the last force pass, 1/s
         self.ramp_prev = self._field(real, "n") # ... of its Coulomb ramps' slopes mu F_n / v_reg (implicit: its Lambda), 1/s
         self.stab_damp = self._field(real, "n") # max since the last stability() call of lam (the ramps need none), 1/s
         self.stab_spring = self._field(real, "n")  # ... of sum_k k_k / m_k of its springs, 1/s^2
         self.mass = self._field(real, "n")      # kg
-        self.inertia = self._field(real, "n")   # kg m^2
+        self.inertia = self._field(ang, "n")    # kg m^2 (3-D: the principal moments, body frame)
         self.inv_mass = self._field(real, "n")     # 1/kg (the force pass multiplies)
-        self.inv_inertia = self._field(real, "n")  # 1/(kg m^2)
+        self.inv_inertia = self._field(ang, "n")   # 1/(kg m^2)
         self.start = self._field(ti.i32, "n")   # first element
         self.end = self._field(ti.i32, "n")     # one past the last element
 
@@ -76,20 +89,24 @@ class StateFields:
         self.coat = self._field(real, "m")      # imaginary coat d_c, m
         self.cluster = self._field(ti.i32, "m") # owning cluster
         self.f_el = self._field(vec, "m")       # contact force on the element, N
-        self.t_el = self._field(real, "m")      # moment of its contact forces about the element centre, N m
+        self.t_el = self._field(ang, "m")       # moment of its contact forces about the element centre, N m
         self.lam_el = self._field(real, "m")    # its contacts' sum of c/m (dashpots), 1/s
         self.ramp_el = self._field(real, "m")   # ... of the Coulomb ramps, 1/s
         self.om2_el = self._field(real, "m")    # ... of k/m (springs), 1/s^2
         self.f_lo = self._field(vec, "m")       # serial path: its lower neighbours' share of f_el, N
-        self.s_lo = self._field(ti.types.vector(4, real), "m")   # ... of (t_el, lam_el, ramp_el, om2_el)
+        self.s_lo = self._field(ti.types.vector(self.dimension.angular_size + 3, real), "m")   # ... of (t_el, lam_el, ramp_el, om2_el)
         self.touch_el = self._field(ti.i32, "m")  # contact-steps since the last fold (World.contact_steps)
         self.guard_el = self._field(ti.i32, "m")  # ... of them whose force the last-resort guard changed
 
         # --- walls and contact parameters (changed by protocols, no recompilation) ---
+        # 2-D: segments p0 -> p1, wall_u the unit vector along, wall_len the length. 3-D: kind 0
+        # a plane through p0 with the unit normal wall_u into the bed, kind 1 the inside of a
+        # cylinder of radius wall_len about the axis through p0 along wall_u (p1 = p0)
         self.wall_p0 = self._field(vec, "w")
         self.wall_p1 = self._field(vec, "w")
-        self.wall_u = self._field(vec, "w")      # unit vector p0 -> p1
-        self.wall_len = self._field(real, "w")   # segment length, m
+        self.wall_u = self._field(vec, "w")
+        self.wall_len = self._field(real, "w")   # m
+        self.wall_kind = self._field(ti.i32, "w")
         self.wall_y = self._field(real, "w")     # Y* grain-wall, Pa
         self.wall_g = self._field(real, "w")     # G* grain-wall, Pa
         self.wall_beta = self._field(real, "w")  # damping beta, 1
@@ -133,7 +150,7 @@ class StateFields:
         if axis == "slots":
             return self._axis("m", live) * self.opts.max_neighbours
         if axis == "cells":
-            return self.ncx * self.ncy if live else self.cap_cells
+            return self.ncx * self.ncy * self.ncz if live else self.cap_cells
         if axis == "w":
             return max(self.n_walls, 1) if live else self.cap_w
         if axis == "wall_slots":   # (an element lists at most this many walls: grid.py)
@@ -166,61 +183,147 @@ class StateFields:
         full[tuple(slice(0, k) for k in live)] = values
         field.from_numpy(full)
 
-    def _upload(self, topo, walls: np.ndarray) -> None:
-        r = self.np_real
-        clusters = np.stack([topo.cluster_mass, topo.cluster_inertia,
-                             1.0 / topo.cluster_mass, 1.0 / topo.cluster_inertia], axis=1).astype(r)
-        bounds = np.stack([topo.cluster_start, topo.cluster_end], axis=1).astype(np.int32)
-        elements = np.concatenate([topo.element_offset, topo.element_radius[:, None]], axis=1).astype(r)
-        wall_rows = np.zeros((max(self.n_walls, 1), 7), dtype=r)   # p0, p1, unit vector, length
-        if self.n_walls:
+    # ------------------------------------------------------------------ rows of host arrays
+    @ti.func
+    def _row_vector(self, arr: ti.template(), i, first, size: ti.template()):
+        """arr[i, first .. first + size) as a vector (a kernel's NumPy argument)."""
+        return ti.Vector([arr[i, first + k] for k in ti.static(range(size))])
+
+    @ti.func
+    def _row_angular(self, arr: ti.template(), i, first):
+        """An angular quantity from arr[i, first ..]: the scalar (2-D) or the 3-vector (3-D)."""
+        if ti.static(self.dim == 2):
+            return arr[i, first]
+        else:
+            return self._row_vector(arr, i, first, 3)
+
+    @ti.func
+    def _row_orientation(self, arr: ti.template(), i, first):
+        """The angle (2-D) or the quaternion (3-D) from arr[i, first ..]."""
+        if ti.static(self.dim == 2):
+            return arr[i, first]
+        else:
+            return self._row_vector(arr, i, first, 4)
+
+    @ti.func
+    def _zero_vector(self):
+        return ti.Vector.zero(self.real, self.dim)
+
+    @ti.func
+    def _zero_angular(self):
+        """A zero angular quantity: 0 (2-D) or the zero 3-vector (3-D)."""
+        if ti.static(self.dim == 2):
+            return ti.cast(0.0, self.real)
+        else:
+            return ti.Vector.zero(self.real, 3)
+
+    @ti.func
+    def _put_vector(self, arr: ti.template(), i, first, v, size: ti.template()):
+        """The vector v (of `size`) into arr[i, first ..]."""
+        for k in ti.static(range(size)):
+            arr[i, first + k] = v[k]
+
+    @ti.func
+    def _put_angular(self, arr: ti.template(), i, first, value):
+        """An angular quantity into arr[i, first ..]: the scalar (2-D) or the 3-vector (3-D)."""
+        if ti.static(self.dim == 2):
+            arr[i, first] = value
+        else:
+            self._put_vector(arr, i, first, value, 3)
+
+    def wall_rows(self, walls) -> np.ndarray:
+        """The walls as the rows _load_topology reads: p0, p1, u (dim each), length, kind.
+
+        2-D: segments (k, 2, 2); 3-D: rows (k, 8) of kind, point, unit vector, radius
+        (kind 0 a plane through the point with the unit normal into the bed, 1 the inside of a
+        cylinder of that radius about the axis through the point along the unit vector)."""
+        d = self.dim
+        rows = np.zeros((max(self.n_walls, 1), 3 * d + 2))
+        if not self.n_walls:
+            return rows
+        walls = np.asarray(walls, dtype=np.float64)
+        if d == 2:
             seg = walls[:, 1, :] - walls[:, 0, :]
             length = np.hypot(seg[:, 0], seg[:, 1])
             if np.any(length <= 0):
                 raise ValueError("a wall segment has zero length")
-            wall_rows[:self.n_walls] = np.concatenate([walls[:, 0, :], walls[:, 1, :], seg / length[:, None],
-                                                       length[:, None]], axis=1)
+            rows[:self.n_walls] = np.concatenate([walls[:, 0, :], walls[:, 1, :], seg / length[:, None],
+                                                  length[:, None], np.zeros((self.n_walls, 1))], axis=1)
+            return rows
+        if walls.ndim != 2 or walls.shape[1] != 8:
+            raise ValueError(f"3-D walls: rows (kind, point, unit vector, radius), shape (k, 8); got {walls.shape}")
+        kind, point, u, radius = walls[:, 0], walls[:, 1:4], walls[:, 4:7], walls[:, 7]
+        if not np.all(np.isin(kind, (0, 1))):
+            raise ValueError(f"3-D walls: kind {sorted(set(kind.tolist()))}; allowed 0 (plane), 1 (cylinder)")
+        norm = np.linalg.norm(u, axis=1)
+        if np.any(norm <= 0):
+            raise ValueError("a 3-D wall has a zero normal or axis")
+        if np.any((kind == 1) & (radius <= 0)):
+            raise ValueError("a cylinder wall has a radius <= 0")
+        rows[:self.n_walls] = np.concatenate([point, point, u / norm[:, None], radius[:, None], kind[:, None]], axis=1)
+        return rows
+
+    def _upload(self, topo, walls: np.ndarray) -> None:
+        r = self.np_real
+        inertia = np.asarray(topo.cluster_inertia, dtype=np.float64).reshape(self.n, -1)   # (n, 1) or (n, 3)
+        clusters = np.concatenate([topo.cluster_mass[:, None], inertia, 1.0 / topo.cluster_mass[:, None],
+                                   1.0 / inertia], axis=1).astype(r)
+        bounds = np.stack([topo.cluster_start, topo.cluster_end], axis=1).astype(np.int32)
+        elements = np.concatenate([topo.element_offset, topo.element_radius[:, None]], axis=1).astype(r)
         self._radius_host = topo.element_radius.astype(r)   # (set_coats checks the contact radius)
-        self._load_topology(clusters, bounds, elements, topo.element_cluster.astype(np.int32), wall_rows,
+        self._load_topology(clusters, bounds, elements, topo.element_cluster.astype(np.int32),
+                            self.wall_rows(walls).astype(r),
                             np.array([self.opts.skin, self.cell_size, *self.grid_origin], dtype=r),
-                            np.array([self.n, self.m, self.n_walls, self.ncx, self.ncy], dtype=np.int32))
+                            np.array([self.n, self.m, self.n_walls, *self.grid_cells], dtype=np.int32))
 
     @ti.kernel
     def _load_topology(self, clusters: ti.types.ndarray(), bounds: ti.types.ndarray(), elements: ti.types.ndarray(),
                        owner: ti.types.ndarray(), wall_rows: ti.types.ndarray(), reals: ti.types.ndarray(),
                        counts: ti.types.ndarray()):
         """The bodies' fixed fields (mass, inertia and their inverses; element range), the
-        elements' (body-frame offset, radius; cluster), the walls' (p0, p1, u, length), the
+        elements' (body-frame offset, radius; cluster), the walls' (p0, p1, u, length, kind), the
         skin and the grid's geometry (reals: skin, cell size, origin) and the live counts
-        (counts: clusters, elements, walls, grid columns and rows), in one launch."""
+        (counts: clusters, elements, walls, the grid's cells along each axis), in one launch."""
+        d = ti.static(self.dim)
+        a = ti.static(self.dimension.angular_size)
         self.n_live[None], self.m_live[None], self.w_live[None] = counts[0], counts[1], counts[2]
         for c in range(clusters.shape[0]):
-            self.mass[c], self.inertia[c] = clusters[c, 0], clusters[c, 1]
-            self.inv_mass[c], self.inv_inertia[c] = clusters[c, 2], clusters[c, 3]
+            self.mass[c], self.inertia[c] = clusters[c, 0], self._row_angular(clusters, c, 1)
+            self.inv_mass[c], self.inv_inertia[c] = clusters[c, 1 + a], self._row_angular(clusters, c, 2 + a)
             self.start[c], self.end[c] = bounds[c, 0], bounds[c, 1]
         for e in range(elements.shape[0]):
-            self.offset[e] = ti.Vector([elements[e, 0], elements[e, 1]])
-            self.radius[e] = elements[e, 2]
+            self.offset[e] = self._row_vector(elements, e, 0, d)
+            self.radius[e] = elements[e, d]
             self.cluster[e] = owner[e]
         for w in range(counts[2]):
-            self.wall_p0[w] = ti.Vector([wall_rows[w, 0], wall_rows[w, 1]])
-            self.wall_p1[w] = ti.Vector([wall_rows[w, 2], wall_rows[w, 3]])
-            self.wall_u[w] = ti.Vector([wall_rows[w, 4], wall_rows[w, 5]])
-            self.wall_len[w] = wall_rows[w, 6]
+            self.wall_p0[w] = self._row_vector(wall_rows, w, 0, d)
+            self.wall_p1[w] = self._row_vector(wall_rows, w, d, d)
+            self.wall_u[w] = self._row_vector(wall_rows, w, 2 * d, d)
+            self.wall_len[w] = wall_rows[w, 3 * d]
+            self.wall_kind[w] = ti.cast(wall_rows[w, 3 * d + 1], ti.i32)
         self.skin[None] = reals[0]
         self.cell_live[None] = reals[1]
-        self.origin_live[None] = ti.Vector([reals[2], reals[3]])
+        self.origin_live[None] = ti.Vector([reals[2 + k] for k in ti.static(range(d))])
         self.ncx_live[None], self.ncy_live[None] = counts[3], counts[4]
+        if ti.static(d == 3):
+            self.ncz_live[None] = counts[5]
         self.rebuild_needed[None] = 1
 
     @ti.kernel
     def _load_state(self, position: ti.types.ndarray(), angle: ti.types.ndarray(), velocity: ti.types.ndarray(),
                     omega: ti.types.ndarray()):
+        d = ti.static(self.dim)
         for c in range(position.shape[0]):
-            self.x[c] = ti.Vector([position[c, 0], position[c, 1]])
-            self.theta[c] = angle[c]
-            self.v[c] = ti.Vector([velocity[c, 0], velocity[c, 1]])
-            self.omega[c] = omega[c]
+            self.x[c] = self._row_vector(position, c, 0, d)
+            self.v[c] = self._row_vector(velocity, c, 0, d)
+            if ti.static(d == 2):
+                self.theta[c] = angle[c]
+                self.omega[c] = omega[c]
+            else:   # L = R I R^T omega, and R I^-1 R^T
+                self.theta[c] = self._row_vector(angle, c, 0, 4)
+                self.omega[c] = self._row_vector(omega, c, 0, 3)
+                self.ang_mom[c] = rotate(self.theta[c], self.inertia[c] * rotate_inverse(self.theta[c], self.omega[c]))
+                self._update_rotation(c)
 
     @ti.kernel
     def _load_coats(self, coat: ti.types.ndarray()):
@@ -230,18 +333,29 @@ class StateFields:
 
     # ------------------------------------------------------------------ set-up verbs
     def set_state(self, position, angle, velocity, omega) -> None:
-        """Cluster poses (m, rad) and velocities (m/s, rad/s); the next step rebuilds everything."""
+        """Cluster poses (m; rad in 2-D, unit quaternions (w, x, y, z) body -> world in 3-D) and
+        velocities (m/s; rad/s, a world 3-vector in 3-D); the next step rebuilds everything."""
         r = self.np_real
-        arrays = [np.ascontiguousarray(a, dtype=r) for a in (position, angle, velocity, omega)]
-        for a, shape, what in zip(arrays, [(self.n, 2), (self.n,), (self.n, 2), (self.n,)],
-                                  ("position", "angle", "velocity", "omega")):
-            if a.shape != shape:
-                raise ValueError(f"set_state: {what} has shape {a.shape}, expected {shape}")
+        d = self.dim
+        arrays = [np.ascontiguousarray(v, dtype=r) for v in (position, angle, velocity, omega)]
+        for arr, shape, what in zip(arrays, [(self.n, d), (self.n,) if d == 2 else (self.n, 4), (self.n, d),
+                                             (self.n,) if d == 2 else (self.n, 3)],
+                                    ("position", "angle", "velocity", "omega")):
+            if arr.shape != shape:
+                raise ValueError(f"set_state: {what} has shape {arr.shape}, expected {shape}")
+        if d == 3:
+            norm = np.linalg.norm(arrays[1], axis=1)
+            if np.any(np.abs(norm - 1.0) > 1e-6):
+                raise ValueError("set_state: the orientations must be unit quaternions (w, x, y, z)")
+            arrays[1] = np.ascontiguousarray(arrays[1] / norm[:, None], dtype=r)
         self._load_state(*arrays)
         self._primed = False
 
-    def set_gravity(self, gx: float, gy: float) -> None:
-        self.gravity[None] = [gx, gy]
+    def set_gravity(self, *g: float) -> None:
+        """The gravitational acceleration, m/s^2, one component per axis (the last axis is up)."""
+        if len(g) != self.dim:
+            raise ValueError(f"set_gravity: {len(g)} components for a {self.dim}-D world")
+        self.gravity[None] = [float(v) for v in g]
 
     def set_dt(self, dt: float) -> None:
         self.dt[None] = dt

@@ -51,14 +51,16 @@ class MovingWalls:
         self.moving_walls = True
 
     def set_wall_velocity(self, w: int, velocity) -> None:
-        """Wall segment w's translation velocity (vx, vy), m/s, from the next step on."""
+        """Wall w's translation velocity (vx, vy[, vz]), m/s, from the next step on."""
         self._check_moving(w)
-        self.wall_vel[w] = [float(velocity[0]), float(velocity[1])]
+        if len(velocity) != self.dim:
+            raise ValueError(f"set_wall_velocity: {len(velocity)} components for a {self.dim}-D world")
+        self.wall_vel[w] = [float(v) for v in velocity]
 
     def wall_segments(self) -> np.ndarray:
-        """The wall segments where they stand now, (k, 2, 2), m."""
+        """The walls' two points where they stand now, (k, 2, dim), m (2-D: the segments' ends)."""
         if not self.n_walls:
-            return np.zeros((0, 2, 2))
+            return np.zeros((0, 2, self.dim))
         return np.stack([self.live(self.wall_p0), self.live(self.wall_p1)], axis=1).astype(np.float64)
 
     def wall_motion(self) -> dict:
@@ -71,13 +73,13 @@ class MovingWalls:
         """Restore `wall_motion()`'s state (the segments keep their directions and lengths)."""
         if not self.moving_walls:
             raise RuntimeError("set_wall_motion: the walls were not allowed to move (allow_moving_walls)")
-        seg = np.asarray(motion["segments"], dtype=self.np_real).reshape(-1, 2, 2)
+        seg = np.asarray(motion["segments"], dtype=self.np_real).reshape(-1, 2, self.dim)
         if len(seg) != self.n_walls:
             raise ValueError(f"set_wall_motion: {len(seg)} segments, the world has {self.n_walls}")
         self.store_live(self.wall_p0, np.ascontiguousarray(seg[:, 0]))
         self.store_live(self.wall_p1, np.ascontiguousarray(seg[:, 1]))
-        self.store_live(self.wall_vel, np.asarray(motion["velocity"], dtype=self.np_real).reshape(-1, 2))
-        self.store_live(self.wall_build, np.asarray(motion["build"], dtype=self.np_real).reshape(-1, 2))
+        self.store_live(self.wall_vel, np.asarray(motion["velocity"], dtype=self.np_real).reshape(-1, self.dim))
+        self.store_live(self.wall_build, np.asarray(motion["build"], dtype=self.np_real).reshape(-1, self.dim))
 
     def _check_moving(self, w: int) -> None:
         if not self.moving_walls:

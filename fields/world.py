@@ -34,7 +34,7 @@ from .insert import InsertVerbs
 from .integrate import Integrator
 from .laws import ContactLaw
 from .options import GUARD_DEMAND, EngineOptions, NeighbourOverflow, Topology   # noqa: F401 (re-exported)
-from .reduce import Reductions
+from .reduce import Reductions, state_columns
 from .state import StateFields
 from .threads import ThreadedSteps
 
@@ -48,9 +48,12 @@ CHECKPOINT_LAYOUT = 3   # 2: full (both-way) sorted neighbour lists with reverse
 
 @ti.data_oriented
 class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, ThreadedSteps, InsertVerbs):
-    def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, float, float, float],
+    def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, ...],
                  options: EngineOptions, period: float = 0.0):
-        """`period`: the x period L, m, or 0 (no periodic side): the bed is periodic in x over
+        """A world of topo.dim dimensions (2 or 3: the columns of its element offsets).
+        `walls`: 2-D segments (k, 2, 2); 3-D rows (k, 8) of kind, point, unit vector, radius
+        (StateFields.wall_rows). `bounds`: the grid's lower corner then its upper one, m.
+        `period`: the x period L, m, or 0 (no periodic side): the bed is periodic in x over
         [0, L), the neighbour grid wraps and every relative vector is a minimum image (grid.py).
         L is read at run time (one compile serves every width); whether the bed is periodic
         at all is read when the kernels compile (a bed with side walls runs the code it ran
@@ -62,7 +65,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         self._history = options.tangential in ("mindlin", "coulomb")
         self.law = ContactLaw(options)
         self._allocate_state(topo, walls, options)
-        self._allocate_grid(topo, bounds, options, ti.types.vector(2, self.real))
+        self._allocate_grid(topo, bounds, options, self.vec)
         cfg = ti.lang.impl.current_cfg()
         self.on_cpu = cfg.arch in (ti.x64, ti.arm64)
         # Taichi's SPIR-V code runs a loop whose count is read at run time on a fixed grid of
@@ -283,14 +286,15 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
     def contact_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every touching contact with its force: (pairs (k, 2) as contacts(), forces (k, 2) on the
-        first element from the second or the wall, N per unit thickness as the engine's, points (k, 2), m).
+        """Every touching contact with its force: (pairs (k, 2) as contacts(), forces (k, dim) on the
+        first element from the second or the wall, N (2-D: per unit thickness, as the engine's),
+        points (k, dim), m).
 
         The force the next force pass would apply with the Mindlin history as it stands (the
         dashpots at the current velocities included).
         """
         pairs = self.contacts()
-        forces, points = np.zeros((len(pairs), 2), self.np_real), np.zeros((len(pairs), 2), self.np_real)
+        forces, points = np.zeros((len(pairs), self.dim), self.np_real), np.zeros((len(pairs), self.dim), self.np_real)
         if len(pairs):
             self._contact_forces(pairs, forces, points)
         forces, points = forces.astype(np.float64), points.astype(np.float64)
@@ -302,7 +306,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         return [[int(j) for j in nbr[s:s + c]] for s, c in self._list_slots()]
 
     def neighbour_histories(self) -> list[np.ndarray]:
-        """Each element's tangential histories ((count, 2), m), in the order of neighbour_lists(),
+        """Each element's tangential histories ((count, dim), m), in the order of neighbour_lists(),
         each pair's read from its canonical slot (the lower element's, grid.py)."""
         hist, nbr = self.live(self.hist).astype(np.float64), self.live(self.nbr)
         slots = self._list_slots()
@@ -331,7 +335,10 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         return {(i, int(nbr[i, k])) for i in range(self.m) for k in range(cnt[i])}
 
     def state(self) -> dict:
-        """Cluster and element state as NumPy arrays (float64), SI units."""
+        """Cluster and element state as NumPy arrays (float64), SI units: cluster_position,
+        cluster_angle (2-D, rad) or cluster_orientation (3-D, unit quaternions (w, x, y, z) body
+        -> world), cluster_velocity, cluster_omega (3-D: world 3-vectors), element_position,
+        element_coat."""
         return self._read_out()[0]
 
     def observe(self, prime: bool = True) -> dict:
@@ -346,17 +353,22 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
 
     def _read_out(self) -> tuple[dict, tuple[float, float, float]]:
         """The state (as state() returns it) and the _observe kernel's three scalars."""
-        clusters, elements = np.empty((self.n, 6), self.np_real), np.empty((self.m, 3), self.np_real)
+        cols = state_columns(self.dim)
+        clusters = np.empty((self.n, cols["omega"].stop), self.np_real)
+        elements = np.empty((self.m, self.dim + 1), self.np_real)
         scalars = np.zeros(3, self.np_real)
         self._observe(clusters, elements, scalars)
         clusters, elements = clusters.astype(np.float64), elements.astype(np.float64)
+        omega = clusters[:, cols["omega"]]
         return {
-            "cluster_position": np.ascontiguousarray(clusters[:, 0:2]),
-            "cluster_angle": np.ascontiguousarray(clusters[:, 2]),
-            "cluster_velocity": np.ascontiguousarray(clusters[:, 3:5]),
-            "cluster_omega": np.ascontiguousarray(clusters[:, 5]),
-            "element_position": np.ascontiguousarray(elements[:, 0:2]),
-            "element_coat": np.ascontiguousarray(elements[:, 2]),
+            "cluster_position": np.ascontiguousarray(clusters[:, cols["position"]]),
+            "cluster_angle" if self.dim == 2 else "cluster_orientation":
+                np.ascontiguousarray(clusters[:, cols["orientation"]].squeeze(axis=1) if self.dim == 2
+                                     else clusters[:, cols["orientation"]]),
+            "cluster_velocity": np.ascontiguousarray(clusters[:, cols["velocity"]]),
+            "cluster_omega": np.ascontiguousarray(omega[:, 0] if self.dim == 2 else omega),
+            "element_position": np.ascontiguousarray(elements[:, :self.dim]),
+            "element_coat": np.ascontiguousarray(elements[:, self.dim]),
         }, tuple(float(v) for v in scalars)
 
     # ------------------------------------------------------------------ checkpoints
@@ -364,6 +376,11 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
                           "lam_prev", "ramp_prev", "stab_damp", "stab_spring",
                           "touch_el", "guard_el", "pos_build", "nbr_count", "nbr_start", "nbr", "hist",
                           "wall_count", "wall_nbr", "wall_hist", "rebuild_needed", "rebuild_count")
+
+    def _checkpoint_fields(self) -> tuple:
+        """The fields a checkpoint carries: 3-D adds the angular momenta (the world inverse
+        inertia follows from the orientations when the elements are placed)."""
+        return self._CHECKPOINT_FIELDS + (("ang_mom",) if self.dim == 3 else ())
 
     def checkpoint(self) -> dict:
         """Everything the integrator carries between steps (with the contact history), as arrays.
@@ -373,7 +390,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         """
         if not self._primed:
             self.prime()
-        data = {f"world_{k}": self.live(getattr(self, k)) for k in self._CHECKPOINT_FIELDS}
+        data = {f"world_{k}": self.live(getattr(self, k)) for k in self._checkpoint_fields()}
         data.update(world_contact_total=np.array(self.contact_total, dtype=np.int64),   # (host totals)
                     world_guarded_total=np.array(self.guarded_total, dtype=np.int64),
                     world_demand_pending=self.demand_pending.copy(),
@@ -386,10 +403,10 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         if layout != CHECKPOINT_LAYOUT:
             raise ValueError(f"the checkpoint has engine layout {layout}; this engine reads layout "
                              f"{CHECKPOINT_LAYOUT} (start the run again without --resume)")
-        for k in self._CHECKPOINT_FIELDS + ("contact_total", "guarded_total"):
+        for k in self._checkpoint_fields() + ("contact_total", "guarded_total"):
             if f"world_{k}" not in data:
                 raise KeyError(f"world_{k}")
-        for k in self._CHECKPOINT_FIELDS:
+        for k in self._checkpoint_fields():
             self.store_live(getattr(self, k), np.asarray(data[f"world_{k}"]))
         self.contact_total = int(data["world_contact_total"])
         self.guarded_total = int(data["world_guarded_total"])
