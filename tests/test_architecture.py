@@ -212,7 +212,7 @@ def test_every_definition_is_used():
 
 def test_engine_options_carry_no_defaults_of_their_own():
     """The preset and fields.options' neighbour and stepping defaults are the product's; the
-    engine's options are all resolved from them (run._engine_options), none defaulted again."""
+    engine's options are all resolved from them (workbench.engine.Engine.options), none defaulted again."""
     import dataclasses as dc
     from fields.options import EngineOptions
     defaulted = [f.name for f in dc.fields(EngineOptions)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-import workbench.run as run_module
+import workbench.engine as engine_module
 import yaml
 
 from fields.options import CAPACITY_LEAST, capacity
@@ -67,12 +67,12 @@ def _stepped(count, room, stepping, poison=False):
     """The pour of `count` disks in a world whose buckets hold `room` more of everything:
     state, checkpoint, contacts, counters after 16 000 steps in four chunks (the bed settles in contact)."""
     init_taichi("f64", threads=2)
-    original = run_module.Run._engine_options
-    run_module.Run._engine_options = lambda self, coats: dataclasses.replace(original(self, coats), room=room)
+    original = engine_module.Engine.options
+    engine_module.Engine.options = lambda self, coats: dataclasses.replace(original(self, coats), room=room)
     try:
         run = make_run(_pour_tree(count, stepping=stepping))
     finally:
-        run_module.Run._engine_options = original
+        engine_module.Engine.options = original
     run.start()
     w = run.world
     if poison:

@@ -14,7 +14,7 @@ import pytest
 
 from helpers import explicit_tree, make_run
 from workbench import physics, shapes
-from workbench.run import gravity_work_bound
+from workbench.engine import gravity_work_bound
 
 A, B, N_EL = 7.5e-3, 2.5e-3, 9          # the paper's grain
 RHO, Y, NU = 2600.0, 6.5e10, 0.25     # real glass: contacts short enough to be impulsive
@@ -289,11 +289,11 @@ def test_default_run_resolves_every_dashpot(ti_cpu):
         assert frac < 1e-3, f"stage {stage}: the guard bound on {frac:.3%} of contact-steps"
     from fields.world import GUARD_DEMAND
     for row in run.s.rows[1:]:
-        limit = min(row["dt_rule"], row["dt_stability"])
-        assert row["dt"] == pytest.approx(limit, rel=1e-12)
+        limit = min(row.dt_rule, row.dt_stability)
+        assert row.dt == pytest.approx(limit, rel=1e-12)
         # measured at the dt each chunk ran with: never where the guard would have to act
-        assert row["damping_number"] < GUARD_DEMAND, f"t = {row['t']:.3f} s: dt x sum c/m = {row['damping_number']:.3f}"
-    assert max(row["damping_number"] for row in run.s.rows) > 0.5 * run.p.timestep.damping_number, \
+        assert row.damping_number < GUARD_DEMAND, f"t = {row.t:.3f} s: dt x sum c/m = {row.damping_number:.3f}"
+    assert max(row.damping_number for row in run.s.rows) > 0.5 * run.p.timestep.damping_number, \
         "the stability limit is what sets dt in this bed"
 
 

@@ -174,7 +174,7 @@ def finished():
 
 
 def _cols(rows, *keys):
-    return [np.array([r[k] for r in rows]) for k in keys]
+    return [np.array([getattr(r, k) for r in rows]) for k in keys]
 
 
 def test_finish_damps_until_packed_then_relaxes_undamped(finished):

@@ -15,7 +15,7 @@ from fields.options import GUARD_DEMAND
 from helpers import explicit_tree, make_run
 from workbench import physics, preset
 from workbench.errors import PresetError, SimulationError
-from workbench.run import GUARD_WARN, GUARD_WARN_SAMPLE
+from workbench.computes import GUARD_WARN, GUARD_WARN_SAMPLE
 
 R, RHO, Y, NU, G = 2.5e-3, 2600.0, 6.5e6, 0.25, 9.81
 MASS = RHO * 4.0 / 3.0 * math.pi * R ** 3
@@ -118,25 +118,25 @@ def test_the_warning_waits_for_a_meaningful_sample_or_the_stage_end(ti_cpu, caps
     run = make_run(resting_tree())
     w = run.world
     w.contact_total, w.guarded_total = 200, 170          # 85 % of the first impacts
-    run._count_contacts("pour")
+    run.guard.count("pour")
     assert "guard" not in capsys.readouterr().err
     w.contact_total = int(2 * 170 / GUARD_WARN)          # the same 170, now half the threshold's fraction
     assert w.contact_total >= GUARD_WARN_SAMPLE
-    run._count_contacts("pour")
-    run._end_stage_guard("pour")
+    run.guard.count("pour")
+    run.guard.end_stage("pour")
     assert "guard" not in capsys.readouterr().err
     w.contact_total, w.guarded_total = w.contact_total + GUARD_WARN_SAMPLE, 170 + GUARD_WARN_SAMPLE // 10
-    run._count_contacts("pour")
+    run.guard.count("pour")
     err = capsys.readouterr().err
     assert err.count("last-resort damping guard") == 1 and "stage 'pour'" in err, err
-    run._count_contacts("pour")
-    run._end_stage_guard("pour")
+    run.guard.count("pour")
+    run.guard.end_stage("pour")
     assert "guard" not in capsys.readouterr().err, "one warning a stage"
     # a short stage that ends with a high fraction is warned about at its end
     w.contact_total, w.guarded_total = w.contact_total + 100, w.guarded_total + 90
-    run._count_contacts("hold")
+    run.guard.count("hold")
     assert "guard" not in capsys.readouterr().err
-    run._end_stage_guard("hold")
+    run.guard.end_stage("hold")
     err = capsys.readouterr().err
     assert err.count("last-resort damping guard") == 1 and "stage 'hold'" in err and "90.00%" in err, err
 
@@ -154,7 +154,7 @@ def test_step_limit_messages_quote_the_preset(ti_cpu, capsys):
     assert "0.15 x Rayleigh time" in warned and " / 80 at " in warned, warned
     assert "0.2 x" not in warned and "/ 50" not in warned
     with pytest.raises(SimulationError) as err:
-        run._blow_up("a test")
+        run.meter.unphysical("a test")
     msg = str(err.value)
     assert f"0.15 x Rayleigh time {0.15 * ts.rayleigh_time:.4g} s" in msg, msg
     assert f"contact time / 80 = {ts.contact_time / 80.0:.4g} s" in msg, msg
@@ -167,14 +167,14 @@ def test_progress_line_of_a_bed_at_rest_has_no_nan(ti_cpu):
     run.start()
     run.begin()
     row = run.s.rows[-1]
-    assert row["kinetic_energy"] == 0.0
-    line = run._progress_line(row)
+    assert row.kinetic_energy == 0.0
+    line = run.progress_line(row)
     assert "nan" not in line and "E* = -" in line and "E_k = 0 J" in line, line
     run.advance()
     run._on_measure()
-    line = run._progress_line(run.s.rows[-1])
-    assert f"E_k = {run.s.rows[-1]['kinetic_energy']:.3g} J" in line, line
+    line = run.progress_line(run.s.rows[-1])
+    assert f"E_k = {run.s.rows[-1].kinetic_energy:.3g} J" in line, line
     moving = make_run(explicit_tree([[0.05, 0.05]], velocities=[[0.1, 0.0]]))
     moving.start()
     moving.begin()
-    assert "E* = 1  " in moving._progress_line(moving.s.rows[-1])
+    assert "E* = 1  " in moving.progress_line(moving.s.rows[-1])

@@ -209,7 +209,7 @@ def test_until_height_stops_when_the_bed_reaches_it(ti_cpu):
         if run.rain.events > n or not run.rain.active:
             st = run.world.state()
             tops.append(bed_top(run.world.contacts(), run.bed.topology.element_cluster,
-                                st["cluster_position"][:, 1] + run._reach))
+                                st["cluster_position"][:, 1] + run.engine.reach))
     assert not run.rain.active, "the bed never reached the height"
     assert run.rain.inserted < 400
     assert tops[-1] >= h and all(t < h for t in tops[:-2]), tops

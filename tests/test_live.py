@@ -29,43 +29,43 @@ def test_material_actions_reach_the_engine(live):
     live.act("restitution", 0.5)
     live.act("friction", 0.1)
     w = live.settings()
-    assert w["pair_beta"] == pytest.approx(physics.beta_of_restitution(0.5), rel=1e-12)
-    assert w["pair_mu"] == 0.1 and all(mu == 0.1 for mu in w["wall_mu"]), "walls follow the grains' friction"
-    assert all(b == pytest.approx(physics.beta_of_restitution(0.5)) for b in w["wall_beta"])
+    assert w.world.pair_beta == pytest.approx(physics.beta_of_restitution(0.5), rel=1e-12)
+    assert w.world.pair_mu == 0.1 and all(mu == 0.1 for mu in w.world.wall_mu), "walls follow the grains' friction"
+    assert all(b == pytest.approx(physics.beta_of_restitution(0.5)) for b in w.world.wall_beta)
     live.act("young", 6.5e5)                                   # softening: dt re-derived for the soft grains
     w = live.settings()
-    assert w["pair_y"] == pytest.approx(physics.effective_young(6.5e5, m.poisson, 6.5e5, m.poisson), rel=1e-12)
+    assert w.world.pair_y == pytest.approx(physics.effective_young(6.5e5, m.poisson, 6.5e5, m.poisson), rel=1e-12)
     ctl = live.run.ctl
     rule = rule_time_step(live.preset.timestep, m, live.run.bed.topology, 6.5e5, ctl.timestep.v_max, ctl.coat)
     assert ctl.timestep.dt_rule == pytest.approx(rule["dt"], rel=1e-12)
-    assert w["dt"] == pytest.approx(min(rule["dt"], ctl.dt_stable), rel=1e-12)
-    assert w["dt"] > 2.0 * live.run.s.rows[0]["dt"], "a tenth of Y: a time step about three times longer"
+    assert w.world.dt == pytest.approx(min(rule["dt"], ctl.dt_stable), rel=1e-12)
+    assert w.world.dt > 2.0 * live.run.s.rows[0].dt, "a tenth of Y: a time step about three times longer"
 
 
 def test_gravity_coat_release_and_ramp_actions(live):
     g = np.hypot(*live.preset.gravity)
     live.act("gravity_factor", 2.0)
-    assert np.hypot(*live.settings()["gravity"]) == pytest.approx(2.0 * g, rel=1e-12)
+    assert np.hypot(*live.settings().world.gravity) == pytest.approx(2.0 * g, rel=1e-12)
     full = live.run.protocol.full_coat
-    assert live.settings()["coat_max"] == pytest.approx(float(full.max()), rel=1e-12)
+    assert live.settings().world.coat_max == pytest.approx(float(full.max()), rel=1e-12)
     live.act("coat_factor", 1.5)                               # the preset's is 3: half the coat
     assert live.run.world.live(live.run.world.coat) == pytest.approx(0.5 * full, rel=1e-12)
     live.act("coats", False)
-    assert live.settings()["coat_max"] == 0.0
+    assert live.settings().world.coat_max == 0.0
     live.act("coats", True)
     live.act("saa_ramp", 0.1)                                  # from 2 g to 1 g over 0.1 s
     t0 = live.run.s.t
     while live.run.s.t < t0 + 0.05 - 1e-9:
         live.advance()
-    k = np.hypot(*live.settings()["gravity"]) / g
+    k = np.hypot(*live.settings().world.gravity) / g
     expected = 2.0 - (live.run.s.t - t0) / 0.1
     assert k == pytest.approx(expected, abs=0.02), "the ramp at its midpoint (applied per chunk)"
     assert live.run.protocol.stage == "coated"
     live.act("release")
     w = live.settings()
-    assert w["stage"] == "released" and w["coat_max"] == 0.0
-    assert w["restitution"] == live.preset.material.restitution, "the plan's real values, overrides gone"
-    assert np.hypot(*w["gravity"]) == pytest.approx(g, rel=1e-12)
+    assert w.stage == "released" and w.world.coat_max == 0.0
+    assert w.world.restitution == live.preset.material.restitution, "the plan's real values, overrides gone"
+    assert np.hypot(*w.world.gravity) == pytest.approx(g, rel=1e-12)
     with pytest.raises(ValueError, match="last stage"):
         live.act("release")
     with pytest.raises(ValueError, match=r"restitution must be in \(0.0, 1.0\]"):
@@ -133,13 +133,13 @@ def test_a_hand_written_schedule_acts_at_its_times(tmp_path, ti_cpu):
     run = Run(preset.from_tree(tree, "<test>"), None)
     summary = run.run()
     rows = run.s.rows
-    g = [r["gravity_factor"] for r in rows]
-    t = np.array([r["t"] for r in rows])
+    g = [r.gravity_factor for r in rows]
+    t = np.array([r.t for r in rows])
     first = int(np.argmax(t >= 0.05 - 1e-9))      # the chunk ending there: measured, then the action
     assert all(k == 1.0 for k in g[:first + 1])
     assert all(k == 2.0 for k, tt in zip(g[first + 1:], t[first + 1:]) if tt < 0.1 - 1e-9), "gravity x 2 from 0.05 s"
     assert g[first + 1] == 2.0
-    assert summary["release_time_s"] == pytest.approx(0.1, abs=float(max(r["dt"] for r in rows)))
+    assert summary["release_time_s"] == pytest.approx(0.1, abs=float(max(r.dt for r in rows)))
     assert run.protocol.stage == "released" and g[-1] == 1.0, "the release hands gravity back to the plan"
 
 

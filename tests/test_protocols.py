@@ -26,7 +26,7 @@ def _rows(path, overrides):
 
 
 def _col(rows, k):
-    return np.array([r[k] for r in rows])
+    return np.array([getattr(r, k) for r in rows])
 
 
 def test_pour_holds_real_parameters(ti_cpu):
@@ -55,7 +55,7 @@ def test_adaptive_time_step_follows_the_measured_speed(ti_cpu):
     assert rule[-1] > 1.25 * rule[0], f"the settled bed should step faster: dt {rule[0]:.3g} -> {rule[-1]:.3g} s"
     fixed, _ = _rows("presets/tiny_disks.yaml", [])
     assert run.s.packed_time is not None and fixed.s.packed_time is not None
-    phi, phi_fixed = rows[-1]["packing_fraction"], fixed.s.rows[-1]["packing_fraction"]
+    phi, phi_fixed = rows[-1].packing_fraction, fixed.s.rows[-1].packing_fraction
     assert phi == pytest.approx(phi_fixed, abs=0.01), "the same bed packs to the same fraction"
     # (fewer steps overall is no longer promised: in the settled bed the dashpots' measured
     # stability limit, not the speed rule, sets both runs' dt)
@@ -71,8 +71,8 @@ def test_saa_gravity_ramps_uniformly_then_holds(ti_cpu):
     stages = _col(rows, "stage")
     assert stages[0] == "ramp" and stages[-1] == "hold"
     # the rule's time step is computed for the largest gravity of the run (free fall at 5 g)
-    assert np.all(_col(rows, "dt_rule") == rows[0]["dt_rule"])
-    assert np.all(_col(rows, "dt") <= rows[0]["dt_rule"] * (1 + 1e-12))
+    assert np.all(_col(rows, "dt_rule") == rows[0].dt_rule)
+    assert np.all(_col(rows, "dt") <= rows[0].dt_rule * (1 + 1e-12))
 
 
 def test_saa_stiffness_variant_ramps_young_geometrically(ti_cpu):

@@ -16,6 +16,7 @@ Oracles:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -164,14 +165,14 @@ def test_the_servo_holds_its_pressure_and_the_bed_balances_it(ti_cpu, periodic):
         run.advance()
     assert run.s.packed_time is not None, "the bed did not pack at the target pressure"
     last = run.s.rows[-1]
-    assert abs(last["piston_pressure"] - P_TARGET) <= 0.01 * P_TARGET
-    assert last["piston_position"] < 0.5 * run.bed.walls[top, 0, 1]    # it compressed the bed
+    assert abs(last.readings.piston_pressure - P_TARGET) <= 0.01 * P_TARGET
+    assert last.readings.piston_position < 0.5 * run.bed.walls[top, 0, 1]    # it compressed the bed
     packed_at = run.s.t
     while run.s.t < packed_at + 0.4:     # a long window after: the servo holds it
         run.advance()
-    window = [r for r in run.s.rows if r["t"] > packed_at]
+    window = [r for r in run.s.rows if r.t > packed_at]
     assert len(window) >= 35
-    err = np.array([r["piston_error"] for r in window])
+    err = np.array([r.readings.piston_error for r in window])
     assert np.max(err) <= 0.01, f"the piston's pressure left its tolerance: {np.max(err):.3g}"
     # force balance: the Love-Weber sigma_yy over the box up to the piston is -P (t = 1 m)
     st = run.world.state()
@@ -179,7 +180,7 @@ def test_the_servo_holds_its_pressure_and_the_bed_balances_it(ti_cpu, periodic):
     h = float(run.world.wall_segments()[top, 0, 1])
     stress = love_stress(pairs, forces, points, run.bed.topology.element_cluster, st["cluster_position"],
                          (0.0, 0.0, run.p.container.width, h), run.bed.period)
-    p_wall = run.protocol.readings(run.ctl)["piston_pressure"]
+    p_wall = run.protocol.readings(run.ctl).piston_pressure
     # the piston's load read back is the sum of its contacts' forces, reversed (its contacts in order)
     on_piston = pairs[:, 1] == -1 - top
     load = run.world.wall_loads()[top]
@@ -203,7 +204,7 @@ def test_the_packed_criterion_waits_for_the_pressure(ti_cpu):
     while not run.done:
         run.advance()
     assert run.s.packed_time is None
-    assert run.s.rows[-1]["piston_error"] > 1e-6
+    assert run.s.rows[-1].readings.piston_error > 1e-6
 
 
 @pytest.mark.parametrize("change, key, words", [
@@ -245,7 +246,7 @@ def test_a_compress_run_resumes_where_its_checkpoint_was_taken(ti_cpu, tmp_path)
     a.begin()
     for _ in range(60):
         a.advance()
-    assert a.s.rows[-1]["piston_position"] < a.bed.walls[3, 0, 1]   # the piston has moved
+    assert a.s.rows[-1].readings.piston_position < a.bed.walls[3, 0, 1]   # the piston has moved
     a.write_checkpoint()
     for _ in range(40):
         a.advance()
@@ -266,8 +267,12 @@ def test_the_time_series_carries_the_piston_where_the_rows_do(tmp_path):
     import csv
 
     from workbench import rundir
-    row = {k: 0.0 for k in rundir.TIMESERIES_COLUMNS}
-    rundir.write_timeseries(tmp_path / "a.csv", [dict(row, piston_pressure=12.5, piston_position=0.05)])
+    from workbench.protocols.compress import PistonReadings
+    from workbench.rows import Row
+    row = Row(**{k: 0.0 for k in rundir.TIMESERIES_COLUMNS})
+    piston = PistonReadings(piston_pressure=12.5, piston_position=0.05, piston_velocity=0.0, piston_error=0.0,
+                            piston_contacts=0)
+    rundir.write_timeseries(tmp_path / "a.csv", [dataclasses.replace(row, readings=piston)])
     rundir.write_timeseries(tmp_path / "b.csv", [row])
     with open(tmp_path / "a.csv") as f:
         (got,) = list(csv.DictReader(f))

@@ -46,7 +46,7 @@ def test_a_column_at_rest_carries_its_weight(ti_cpu):
     # the run's rows measure the same, in its own window
     row = run.measure()
     expect = love_stress(pairs, forces, points, run.bed.topology.element_cluster, st["cluster_position"], run.window)
-    assert row["pressure"] == pytest.approx(expect.pressure, rel=1e-9)
+    assert row.pressure == pytest.approx(expect.pressure, rel=1e-9)
 
 
 def test_a_squeezed_pair_by_hand():

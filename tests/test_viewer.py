@@ -475,13 +475,13 @@ def test_the_coats_checkbox_is_the_worlds_and_goes_with_the_release(tmp_path, ti
 
     assert [(r.label, r.now) for r in checkbox()] == [("coats on (k)", True)]
     checkbox()[0].on(False)                               # unticking it acts through the session
-    assert s.log[-1].action == "coats" and s.log[-1].value is False and s.settings()["coat_max"] == 0.0
+    assert s.log[-1].action == "coats" and s.log[-1].value is False and s.settings().world.coat_max == 0.0
     assert checkbox()[0].now is False
     checkbox()[0].on(True)
-    assert s.settings()["coat_max"] > 0.0 and checkbox()[0].now is True
+    assert s.settings().world.coat_max > 0.0 and checkbox()[0].now is True
     s.act("release")
     rows = rows_of(s)
-    assert s.settings()["coat_max"] == 0.0 and not checkbox(), "released: no coats to tick"
+    assert s.settings().world.coat_max == 0.0 and not checkbox(), "released: no coats to tick"
     assert "coat factor" not in labels(rows, "slider")
     assert not any("release" in b for b in labels(rows, "button")), "the last stage has no release"
 

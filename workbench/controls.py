@@ -44,6 +44,25 @@ class TimeStep:
         return dataclasses.asdict(self)
 
 
+@dataclass(frozen=True)
+class WorldSettings:
+    """What the world holds now, read back from the engine's own parameters (Controls.read_back),
+    and the physical values the controls set them from."""
+    gravity: list[float]        # the gravity vector the world applies, m/s^2
+    gravity_factor: float       # its magnitude / the preset's g, 1
+    pair_y: float               # grain-grain effective Young's modulus, Pa
+    pair_g: float               # grain-grain effective shear modulus, Pa
+    pair_beta: float            # grain-grain damping ratio beta(e), 1
+    pair_mu: float              # grain-grain Coulomb mu, 1
+    wall_beta: list[float]      # each wall's damping ratio, 1
+    wall_mu: list[float]        # each wall's Coulomb mu, 1
+    coat_max: float             # thickest coat the world holds, m
+    dt: float                   # the step the world takes, s
+    young: float                # grains' Young's modulus the controls set, Pa
+    restitution: float          # grain-grain COR the controls set, 1
+    friction: float             # grains' Coulomb mu the controls set, 1
+
+
 class Controls:
     """The protocols' only handle on the world: physical setters that keep dt consistent."""
 
@@ -192,6 +211,11 @@ class Controls:
             self._dt_set = dt
         return dt
 
+    def warn(self, msg: str) -> None:
+        """A warning for the summary's `warnings`, and on stderr."""
+        self.warnings.append(msg)
+        print(f"warning: {msg}", file=sys.stderr, flush=True)
+
     def adapt(self, speed: float, interval: float) -> None:
         """timestep.adapt: dt for 2 x (the measured largest speed + what gravity adds in
         one measurement interval); the Rayleigh limit still caps it (SPEC.md "Time step")."""
@@ -206,7 +230,9 @@ class Controls:
                 "dt_stable": self.dt_stable if math.isfinite(self.dt_stable) else None,
                 "walls": {"moving": self.moving, **self.world.wall_motion()} if self.moving else None}
 
-    def restore(self, c: dict, coat: np.ndarray) -> None:
+    def restore(self, c: dict, coat: np.ndarray, dt: float | None = None) -> None:
+        """Continue from `state()` and the coats `coat`, m; `dt`: the step the world took then, s,
+        handed to it again (None: the world's checkpoint brings its own)."""
         self.set_material(c["young"], c["restitution"], c["friction"])
         self.set_gravity_factor(c["gravity_factor"])
         self.set_local_damping(c.get("local_damping", 0.0))
@@ -218,6 +244,31 @@ class Controls:
         self.v_measured = c.get("v_measured")
         self.dt_stable = c["dt_stable"] if c.get("dt_stable") is not None else math.inf
         self._dt_set = self.timestep.dt if self.timestep is not None else None   # the world's dt comes with its checkpoint
+        if dt is not None:
+            self.world.set_dt(dt)
+            self._dt_set = dt
+
+    def read_back(self) -> WorldSettings:
+        """What the world holds now, read from the engine's own fields (not from the controls' values)."""
+        w = self.world
+        g = np.asarray(w.gravity.to_numpy(), dtype=float)
+        coat = w.live(w.coat)
+        return WorldSettings(gravity=g.tolist(), gravity_factor=float(np.hypot(*g) / self.g) if self.g else 0.0,
+                             pair_y=float(w.pair_y[None]), pair_g=float(w.pair_g[None]),
+                             pair_beta=float(w.pair_beta[None]), pair_mu=float(w.pair_mu[None]),
+                             wall_beta=w.live(w.wall_beta).tolist(), wall_mu=w.live(w.wall_mu).tolist(),
+                             coat_max=float(coat.max()) if coat.size else 0.0, dt=float(w.dt[None]),
+                             young=self.young, restitution=self.restitution, friction=self.friction)
+
+    def dt_now(self) -> float:
+        """The step the world takes now, s (its own field: a checkpoint's or the controls' last)."""
+        return float(self.world.dt[None])
+
+    def grow(self, bed: Bed, coat: np.ndarray) -> None:
+        """The bed the world was extended to (grains inserted past its live counts, fields/insert.py)
+        and the new elements' coats, m, appended to the coats the world holds."""
+        self.bed = bed
+        self.coat = np.concatenate([self.coat, np.asarray(coat, dtype=np.float64)])
 
     def use_world(self, world: World, bed: Bed) -> None:
         """Drive `world`, built anew for `bed` (a pour's larger bed): the settings are the protocol's

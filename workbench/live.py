@@ -10,8 +10,10 @@ chunk boundaries of their own, hence --no-render).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +21,26 @@ import yaml
 
 from . import actions, atomic, preset, rundir
 from .actions import Action
+from .controls import WorldSettings
 from .run import Run
 
 
 # a chunk of at most this many element-steps: 27 000 elements step 29 a chunk, ~21 ms on 2 quiet
 # cores, less than drawing their 27 000 circles takes with lavapipe (bench/results/live_window_ab.json)
 LIVE_CHUNK_ELEMENT_STEPS = 800_000
+
+
+@dataclass(frozen=True)
+class LiveSettings:
+    """Where a live session stands and what its world holds (live.json's `settings`, flat)."""
+    t: float               # simulated time, s
+    steps: int             # steps taken
+    stage: str             # the protocol's stage
+    world: WorldSettings   # the world's parameters read back from the engine (Controls.read_back)
+
+    def flat(self) -> dict:
+        """t, steps, stage, then the world's settings' fields, in order."""
+        return {"t": self.t, "steps": self.steps, "stage": self.stage, **dataclasses.asdict(self.world)}
 
 
 class LiveSession:
@@ -112,27 +128,17 @@ class LiveSession:
         else:
             self.log.append(entry)
 
-    def settings(self) -> dict:
+    def settings(self) -> LiveSettings:
         """What the world holds now, read back from the engine's own fields (not from the panel)."""
-        w = self.run.world
-        g = np.asarray(w.gravity.to_numpy(), dtype=float)
-        coat = w.live(w.coat)
-        return {"t": self.run.s.t, "steps": self.run.s.steps, "stage": self.run.protocol.stage,
-                "gravity": g.tolist(), "gravity_factor": float(np.hypot(*g) / self.run.ctl.g) if self.run.ctl.g else 0.0,
-                "pair_y": float(w.pair_y[None]), "pair_g": float(w.pair_g[None]),
-                "pair_beta": float(w.pair_beta[None]), "pair_mu": float(w.pair_mu[None]),
-                "wall_beta": w.live(w.wall_beta).tolist(), "wall_mu": w.live(w.wall_mu).tolist(),
-                "coat_max": float(coat.max()) if coat.size else 0.0, "dt": float(w.dt[None]),
-                "young": self.run.ctl.young, "restitution": self.run.ctl.restitution,
-                "friction": self.run.ctl.friction}
+        run = self.run
+        return LiveSettings(t=run.s.t, steps=run.s.steps, stage=run.protocol.stage, world=run.ctl.read_back())
 
     def status(self) -> list[str]:
         """The stage and what it waits for: the criteria's current values against their thresholds."""
         run, proto = self.run, self.run.protocol
         st = proto.current
         lines = [f"stage {st.name} ({proto.kind}, {proto.index + 1} of {len(proto.plan)})"]
-        row = run.s.rows[-1] if run.s.rows else {}
-        ratio = row.get("kinetic_energy", math.nan) / run.e_ref
+        ratio = run.s.rows[-1].kinetic_energy / run.e_ref if run.s.rows else math.nan
         end = st.end
         if end.at is not None:
             lines.append(f"ends at t = {end.at:.4g} s ({end.at_key})")
@@ -146,7 +152,7 @@ class LiveSession:
         if end.not_before is not None:
             lines.append(f"not before t = {end.not_before:.4g} s ({end.not_before_key})")
         if st.final:
-            lines.append(_criterion_line("packed", run.packed, ratio))
+            lines.append(_criterion_line("packed", run.settled.criterion, ratio))
         held = proto.held()
         if held:
             lines.append("overrides: " + ", ".join(f"{k}={_short(v)}" for k, v in held.items()))
@@ -235,7 +241,7 @@ class LiveSession:
         return folder
 
     def write_live_json(self, path: Path) -> None:
-        doc = {"log": [a.__dict__ for a in self.log], "settings": self.settings()}
+        doc = {"log": [dataclasses.asdict(a) for a in self.log], "settings": self.settings().flat()}
         atomic.write_text(path, json.dumps(doc, indent=2, default=_jsonable) + "\n")
 
     def export(self, formats=("vtk", "csv")) -> list[Path]:

@@ -12,25 +12,21 @@ import numpy as np
 import yaml
 
 from . import atomic, finalnpz
+from .rows import COLUMNS, Row
 from .preset import Preset, to_tree
 
 if TYPE_CHECKING:   # annotations only: the bed imports the engine (Taichi); the writers need neither
     from .bed import Bed
 
-TIMESERIES_COLUMNS = [
-    "t", "stage", "gravity_factor", "dt", "kinetic_energy", "kinetic_energy_trans", "kinetic_energy_rot",
-    "e_star", "packing_fraction", "packing_fraction_paper", "void_fraction", "coordination",
-    "max_overlap_ratio", "unbalanced_force", "pressure", "deviator", "stress_xx", "stress_yy", "stress_xy",
-    "speed_max", "restitution", "young", "coat_max",
-    "dt_rule", "dt_stability", "damping_number", "contact_steps", "guarded_fraction", "steps", "wall_s",
-]
+TIMESERIES_COLUMNS = COLUMNS   # a measurement row's fields, in order (workbench.rows.Row)
 PROTOCOL_COLUMNS = ["piston_pressure", "piston_position"]   # after those where the rows carry them (compress)
 
 
-def write_timeseries(path: Path, rows: list[dict]) -> None:
+def write_timeseries(path: Path, rows: list[Row]) -> None:
     """timeseries.csv: one row per measurement, header first (columns TIMESERIES_COLUMNS, then the
-    PROTOCOL_COLUMNS the rows carry)."""
+    PROTOCOL_COLUMNS the rows' readings carry)."""
     buf = io.StringIO()
+    rows = [r.columns() for r in rows]
     columns = TIMESERIES_COLUMNS + [k for k in PROTOCOL_COLUMNS if rows and k in rows[0]]
     w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
     w.writeheader()

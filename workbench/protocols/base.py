@@ -136,6 +136,18 @@ class Stage:
         return self.coat + (self.coat_end - self.coat) * frac
 
 
+@dataclass(frozen=True)
+class StageSettings:
+    """What the world holds at one instant: the current stage's settings with the user's live
+    overrides (Protocol.override) in their place."""
+    young: float | Ramp          # grains' Young's modulus, Pa
+    restitution: float           # grain-grain COR, 1
+    friction: float | None       # grains' Coulomb mu (None: the material's)
+    gravity: float | Ramp        # gravity factor, x the preset's g
+    coat: float                  # coat fraction of the full coat (Protocol.full_coat), 1
+    dt_gravity: float            # the gravity factor the time-step rule assumes, x g
+
+
 class Protocol(abc.ABC):
     """A packing protocol: parameters, preparation and stage plan; executes its plan.
 
@@ -147,6 +159,7 @@ class Protocol(abc.ABC):
     kind = "?"
     sections: tuple[str, ...] = ()   # the preset sections under `protocol` it reads
     release_stage: str | None = None  # the stage whose end is the protocol's release (summary.json)
+    readings_type = None              # the workbench.rows.Readings its rows carry (None: none)
 
     def __init__(self, preset):
         self.p = preset
@@ -248,14 +261,15 @@ class Protocol(abc.ABC):
     # the settings a user may override live (workbench.actions), each until the stage ends
     OVERRIDES = ("young", "restitution", "friction", "gravity_factor", "coats", "coat_factor")
 
-    def _settings(self, t: float) -> dict:
+    def _settings(self, t: float) -> StageSettings:
         """What the world holds at t: the current stage's settings, overridden where the user said."""
         st, o = self.current, self._overrides
         coat = st.coat_at(t - self.entered[-1]) * o.get("coat_factor", 1.0) if o.get("coats", True) else 0.0
         gravity = o.get("gravity_factor", st.gravity)
-        return {"young": o.get("young", st.young), "restitution": o.get("restitution", st.restitution),
-                "friction": o.get("friction", st.friction), "gravity": gravity, "coat": coat,
-                "dt_gravity": max(st.dt_gravity, gravity.largest if isinstance(gravity, Ramp) else float(gravity))}
+        return StageSettings(young=o.get("young", st.young), restitution=o.get("restitution", st.restitution),
+                             friction=o.get("friction", st.friction), gravity=gravity, coat=coat,
+                             dt_gravity=max(st.dt_gravity,
+                                            gravity.largest if isinstance(gravity, Ramp) else float(gravity)))
 
     def apply(self, t: float, ctl) -> None:
         """Put the current settings into the world again (a world built anew, after a pour)."""
@@ -264,11 +278,11 @@ class Protocol(abc.ABC):
     def _apply(self, t: float, ctl) -> None:
         """Put the settings at t into the world through the controls, the time step re-derived."""
         s = self._settings(t)
-        ctl.set_material(value_at(s["young"], t), s["restitution"], s["friction"])
-        ctl.set_gravity_factor(value_at(s["gravity"], t))
-        ctl.set_coats(s["coat"] * self.full_coat)
+        ctl.set_material(value_at(s.young, t), s.restitution, s.friction)
+        ctl.set_gravity_factor(value_at(s.gravity, t))
+        ctl.set_coats(s.coat * self.full_coat)
         ctl.set_local_damping(self.current.local_damping)
-        ctl.retime(gravity_factor=s["dt_gravity"], v_expected=self.current.v_expected)
+        ctl.retime(gravity_factor=s.dt_gravity, v_expected=self.current.v_expected)
 
     def override(self, name: str, value, t: float, ctl) -> None:
         """Hold `name` (one of OVERRIDES) at `value` until the current stage ends (None: the plan's again).
@@ -279,7 +293,7 @@ class Protocol(abc.ABC):
         if name not in self.OVERRIDES:
             raise ValueError(f"{name!r} cannot be overridden; allowed: {', '.join(self.OVERRIDES)}")
         kept, controls = dict(self._overrides), copy.deepcopy(ctl.state())
-        coat, dt = ctl.coat.copy(), float(ctl.world.dt[None])
+        coat, dt = ctl.coat.copy(), ctl.dt_now()
         if value is None:
             self._overrides.pop(name, None)
         else:
@@ -288,8 +302,7 @@ class Protocol(abc.ABC):
             self._apply(t, ctl)
         except ValueError:
             self._overrides = kept
-            ctl.restore(controls, coat)
-            ctl.world.set_dt(dt)
+            ctl.restore(controls, coat, dt)
             raise
 
     # ---------------------------------------------------------- what the user holds (live)
@@ -353,15 +366,15 @@ class Protocol(abc.ABC):
     def update(self, t: float, ctl) -> None:
         """Ramps of the current stage (and of the user's overrides) at t, then any timed stage end."""
         s, st = self._settings(t), self.current
-        if isinstance(s["young"], Ramp):
-            ctl.set_material(s["young"].at(t), s["restitution"], s["friction"])
-            ctl.retime(gravity_factor=s["dt_gravity"], v_expected=st.v_expected)
-        if isinstance(s["gravity"], Ramp):
-            k = s["gravity"].at(t)
+        if isinstance(s.young, Ramp):
+            ctl.set_material(s.young.at(t), s.restitution, s.friction)
+            ctl.retime(gravity_factor=s.dt_gravity, v_expected=st.v_expected)
+        if isinstance(s.gravity, Ramp):
+            k = s.gravity.at(t)
             if k != ctl.gravity_factor:
                 ctl.set_gravity_factor(k)
         if st.coat_end is not None:
-            ctl.set_coats(s["coat"] * self.full_coat)
+            ctl.set_coats(s.coat * self.full_coat)
         if st.end.settled is None:
             self._advance_timed(t, ctl)
         elif self._due(t, False):      # a settling stage's timed ends (release.time, max_time)
@@ -379,11 +392,12 @@ class Protocol(abc.ABC):
             self._advance_timed(t, ctl)
 
     # ---------------------------------------------------------- the protocol's own measurements
-    def readings(self, ctl) -> dict:
-        """The protocol's own columns of a measurement row (none; compress: the piston's)."""
-        return {}
+    def readings(self, ctl):
+        """The protocol's own columns of a measurement row, a workbench.rows.Readings (None: it
+        has none; compress: the piston's)."""
+        return None
 
-    def holds(self, row: dict) -> bool:
+    def holds(self, row) -> bool:
         """The protocol's own part of the packed criterion at a measurement row (none: True;
         compress: the piston's pressure within its tolerance)."""
         return True
@@ -393,8 +407,9 @@ class Protocol(abc.ABC):
         compress: the piston's (the run's energy budget, workbench.run)."""
         return 0.0
 
-    def summary(self, row: dict) -> dict:
-        """The protocol's own part of summary.json from the last measurement row (none)."""
+    def summary(self, row) -> dict:
+        """The protocol's own part of summary.json from the last measurement row (a
+        workbench.rows.Row; None before the first) (none)."""
         return {}
 
     # ---------------------------------------------------------- checkpoints

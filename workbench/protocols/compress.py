@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..rows import Readings, Row
 from ..schema import OwnedSection, interval, non_negative, opt, optional, positive
 from .base import Protocol, Stage
 
@@ -89,6 +90,16 @@ class Piston:
 
 
 @dataclass(frozen=True)
+class PistonReadings(Readings):
+    """The piston's columns of a measurement row."""
+    piston_pressure: float   # P, Pa (Piston.pressure_of)
+    piston_position: float   # its height, m
+    piston_velocity: float   # its speed into the bed, m/s
+    piston_error: float      # |P - P_target| / P_target, 1
+    piston_contacts: int     # the grain contacts on it
+
+
+@dataclass(frozen=True)
 class PistonStage(Stage):
     """A stage with a servo piston (None: none)."""
     piston: Piston | None = None
@@ -116,6 +127,7 @@ class Compress(Protocol):
 
     kind = "compress"
     sections = ("compress",)   # the preset sections under protocol it reads
+    readings_type = PistonReadings
 
     def __init__(self, preset):
         super().__init__(preset)
@@ -172,29 +184,31 @@ class Compress(Protocol):
         self.velocity = pc.speed(pc.pressure_of(load), float(load[3]), chunk_time)
         ctl.set_wall_velocity(pc.wall, (self.velocity * pc.normal[0], self.velocity * pc.normal[1]))
 
-    def readings(self, ctl) -> dict:
-        """The piston's columns of a measurement row: pressure (Pa), position (its height, m),
-        speed into the bed (m/s), relative error |P - P_target| / P_target, contacts."""
+    def readings(self, ctl) -> PistonReadings | None:
+        """The piston's columns of a measurement row (None: the stage has no piston)."""
         pc = self.current.piston
         if pc is None:
-            return {}
+            return None
         load = ctl.wall_load(pc.wall)
         seg = ctl.wall_segment(pc.wall)
         pressure = pc.pressure_of(load)
-        return {"piston_pressure": pressure,
-                "piston_position": -float(seg[0, 0] * pc.normal[0] + seg[0, 1] * pc.normal[1]),
-                "piston_velocity": self.velocity, "piston_error": abs(pressure - pc.pressure) / pc.pressure,
-                "piston_contacts": int(load[2])}
+        return PistonReadings(piston_pressure=pressure,
+                              piston_position=-float(seg[0, 0] * pc.normal[0] + seg[0, 1] * pc.normal[1]),
+                              piston_velocity=self.velocity, piston_error=abs(pressure - pc.pressure) / pc.pressure,
+                              piston_contacts=int(load[2]))
 
-    def holds(self, row: dict) -> bool:
+    def holds(self, row: Row) -> bool:
         pc = self.current.piston
-        return pc is None or row.get("piston_error", math.inf) <= pc.tolerance
+        return pc is None or (row.readings is not None and row.readings.piston_error <= pc.tolerance)
 
-    def summary(self, row: dict) -> dict:
+    def summary(self, row: Row | None) -> dict:
         pc = self.piston
-        return {"piston": {"pressure_target": pc.pressure, "pressure": row.get("piston_pressure"),
-                           "error": row.get("piston_error"), "tolerance": pc.tolerance,
-                           "position": row.get("piston_position"), "max_speed": pc.max_speed,
+        got = row.readings if row is not None else None
+        pressure, error, position = ((got.piston_pressure, got.piston_error, got.piston_position)
+                                     if got is not None else (None, None, None))
+        return {"piston": {"pressure_target": pc.pressure, "pressure": pressure,
+                           "error": error, "tolerance": pc.tolerance,
+                           "position": position, "max_speed": pc.max_speed,
                            "units": "Pa: the piston's normal force / (container.width x material.thickness); "
                                     "position: its height, m"}}
 

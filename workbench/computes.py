@@ -1,0 +1,201 @@
+"""The run's computes: what is measured off the world, and what is judged from the measurements.
+
+In HOOMD-blue's terms these are the computes the writers and the protocol read: `Meter` takes a
+measurement row (workbench.rows.Row) off the engine and holds the time series and the
+measurement window; `GuardTally` attributes the damping guard's contact-steps to the stages and
+warns where it binds; `PackedWatch` holds stop.packed's criterion and when it was reached. They
+read the engine (workbench.engine) and the protocol; nothing here changes the physics.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .bed import Bed, auto_window
+from .errors import SimulationError
+from .measure import SteadyCriterion, coordination, love_stress, packing_fraction, unbalanced_force
+from .rows import Row
+
+GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps,
+GUARD_WARN_SAMPLE = 10_000   # as soon as the stage has this many contact-steps, else at the stage's end (the
+                             # first impacts' few hundred contact-steps say little of a stage's fraction)
+
+
+class GuardTally:
+    """The contact-steps (and those whose force the last-resort damping guard changed) per stage."""
+
+    def __init__(self, engine):
+        self.engine = engine
+        self.seen = [0, 0]                       # the world's counters at the last count
+        self.by_stage: dict[str, list[int]] = {}   # stage -> [contact-steps, guarded contact-steps]
+        self.warned: list[str] = []              # stages already warned about
+
+    def count(self, stage: str) -> None:
+        """Attribute the contact-steps (and guarded ones) since the last call to `stage`."""
+        world = self.engine.world
+        total, guarded = world.contact_steps, world.guarded_contact_steps
+        seen = self.by_stage.setdefault(stage, [0, 0])
+        prev = self.seen
+        seen[0] += total - prev[0]
+        seen[1] += guarded - prev[1]
+        self.seen = [total, guarded]
+        if seen[0] >= GUARD_WARN_SAMPLE:
+            self._warn(stage, "so far")
+
+    def end_stage(self, stage: str) -> None:
+        """At a stage's end: its guarded fraction warned about if it is too high, whatever its sample."""
+        self._warn(stage, "in the stage")
+
+    def restart(self) -> None:
+        """The world's counters start from zero again (a world built anew, after a pour)."""
+        self.seen = [0, 0]
+
+    def _warn(self, stage: str, when: str) -> None:
+        """One warning a stage, where the guard bound on more than GUARD_WARN of its contact-steps."""
+        n, g = self.by_stage.get(stage, [0, 0])
+        if n > 0 and g > GUARD_WARN * n and stage not in self.warned:
+            self.warned.append(stage)
+            self.engine.ctl.warn(
+                f"stage '{stage}': the last-resort damping guard bound on {g / n:.2%} of {n} contact-steps "
+                f"{when} (more than {GUARD_WARN:.1%}); the result may depend on the time step. Lower "
+                "timestep.damping_number or set timestep.dt smaller.")
+
+    def fractions(self) -> dict:
+        """Per stage: the fraction of contact-steps whose force the last-resort guard changed."""
+        return {k: (g / n if n else 0.0) for k, (n, g) in self.by_stage.items()}
+
+    def state(self) -> dict:
+        return {"contacts_seen": self.seen, "stage_contacts": self.by_stage, "guard_warned": self.warned}
+
+    def restore(self, s: dict) -> None:
+        self.seen, self.by_stage, self.warned = s["contacts_seen"], s["stage_contacts"], s["guard_warned"]
+
+
+class PackedWatch:
+    """stop.packed's criterion over the final stages' rows, and when (simulated and wall-clock
+    seconds) it was first reached."""
+
+    def __init__(self, packed):
+        self.criterion = SteadyCriterion(packed.energy_ratio, packed.drift, packed.window, packed.unbalanced)
+        self.time: float | None = None
+        self.wall: float | None = None
+
+    def feed(self, row: Row, ratio: float, held: bool, wall: float) -> None:
+        """One final row, E_k / E_ref = `ratio`; `held`: the protocol's own condition (Protocol.holds)."""
+        if self.criterion.feed(row.t, ratio, row.packing_fraction, row.unbalanced_force, held) and self.time is None:
+            self.time, self.wall = row.t, wall
+
+    @property
+    def settling(self) -> bool:
+        """The criterion holds samples (the bed has begun to settle)."""
+        return bool(self.criterion.samples)
+
+    def restart(self) -> None:
+        """Settling is judged afresh from the next row on (the end of an insertion, a pour)."""
+        self.criterion.samples.clear()
+
+    def state(self) -> dict:
+        return {"samples": self.criterion.samples, "reached": self.criterion.reached}
+
+    def restore(self, s: dict, times: dict) -> None:
+        self.criterion.samples = [tuple(x) for x in s["samples"]]
+        self.criterion.reached = s["reached"]
+        self.time, self.wall = times["packed_time"], times["packed_wall"]
+
+
+class Meter:
+    """Measurement rows off the engine (Run.measure) and the window they are measured in."""
+
+    def __init__(self, preset, engine, protocol, guard: GuardTally, wall):
+        self.p, self.engine, self.protocol, self.guard, self.wall = preset, engine, protocol, guard, wall
+        self.rows: list[Row] = []
+        self.ek0 = float("nan")     # E_k(0), J
+        self.depth = math.nan       # the bed's expected depth, m
+        self.window: tuple = ()
+        self.window_source = ""
+
+    def use_bed(self, bed: Bed, area: np.ndarray) -> None:
+        """The expected depth of the bed of grain areas `area` (m^2) and the window before it has
+        settled: measure.window, else workbench.bed.auto_window."""
+        self.depth = self.protocol.bed_depth(float(np.sum(area)))
+        self.window = self.p.measure.window or auto_window(bed, self.depth, self.p.measure.margin)
+        self.window_source = "measure.window" if self.p.measure.window else "expected"   # then "measured"
+
+    def measure(self) -> Row:
+        """One row of the world now, appended to the time series; SimulationError when the state is
+        non-finite or holds more energy than the bed could ever gain."""
+        eng, ctl = self.engine, self.engine.ctl
+        bed, world = eng.bed, eng.world
+        st = world.observe()
+        ek_t, ek_r = st["kinetic_energy_trans"], st["kinetic_energy_rot"]
+        ek = ek_t + ek_r
+        if not math.isfinite(ek) or not np.all(np.isfinite(st["cluster_position"])):
+            self.unphysical("non-finite state")
+        phi, phi_paper = packing_fraction(bed, st["cluster_position"], st["cluster_angle"], self.window)
+        contacts, forces, points = world.contact_forces()
+        stress = love_stress(contacts, forces, points, bed.topology.element_cluster, st["cluster_position"],
+                             self.window, bed.period)
+        if math.isnan(self.ek0):
+            self.ek0 = ek
+        if ek > 2.0 * (self.ek0 + eng.e_budget) + 1e-300:
+            self.unphysical(f"kinetic energy {ek:.3g} J exceeds twice all the bed could gain, "
+                            f"{self.ek0 + eng.e_budget:.3g} J")
+        row = Row(
+            t=eng.t, stage=self.protocol.stage, gravity_factor=ctl.gravity_factor,
+            dt=ctl.timestep.dt,
+            kinetic_energy=ek, kinetic_energy_trans=ek_t, kinetic_energy_rot=ek_r,
+            e_star=ek / self.ek0 if self.ek0 > 0 else float("nan"),
+            packing_fraction=phi, packing_fraction_paper=phi_paper, void_fraction=1.0 - phi,
+            coordination=coordination(contacts, bed.topology.element_cluster, bed.n_clusters),
+            max_overlap_ratio=st["max_overlap_ratio"],
+            unbalanced_force=unbalanced_force(contacts, forces, bed.topology.element_cluster,
+                                              bed.topology.cluster_mass, ctl.gravity_factor * ctl.g0),
+            pressure=stress.pressure, deviator=stress.deviator,
+            stress_xx=stress.xx, stress_yy=stress.yy, stress_xy=stress.xy,
+            restitution=ctl.restitution, young=ctl.young,
+            coat_max=float(np.max(ctl.coat)) if len(ctl.coat) else 0.0,
+            speed_max=eng.max_speed(st),
+            dt_rule=ctl.timestep.dt_rule,
+            dt_stability=ctl.dt_stable,
+            damping_number=ctl.damping_number,
+            contact_steps=world.contact_steps,
+            guarded_fraction=self.guard.fractions().get(self.protocol.stage, 0.0),
+            steps=eng.steps, wall_s=self.wall(),
+            readings=self.protocol.readings(ctl))   # the protocol's own (compress: the piston's)
+        self.rows.append(row)
+        return row
+
+    def measure_window(self, arrays: dict) -> Row:
+        """Re-measure the default window on the bed of final.npz's `arrays` (walls and its measured
+        free surface, workbench.analysis.default_window) and the last row's packing fractions in
+        it; the last row is replaced by the one measured so."""
+        from . import analysis
+        win = analysis.default_window(analysis.packing_from_arrays(arrays), self.p.measure.margin)
+        self.window, self.window_source = tuple(win["window"]), "measured"
+        phi, phi_paper = packing_fraction(self.engine.bed, arrays["cluster_position"], arrays["cluster_angle"],
+                                          self.window)
+        row = dataclasses.replace(self.rows[-1], packing_fraction=phi, packing_fraction_paper=phi_paper,
+                                  void_fraction=1.0 - phi)
+        self.rows[-1] = row
+        return row
+
+    def unphysical(self, what: str) -> None:
+        """SimulationError: the state became unphysical (`what`), with the time step and its limits."""
+        ts, rule = self.engine.ctl.timestep, self.p.timestep
+        raise SimulationError(
+            f"the simulation became unphysical at t = {self.engine.t:.6g} s ({what}). Time step "
+            f"{ts.dt:.4g} s; safe limits: {rule.rayleigh_fraction:g} x Rayleigh time "
+            f"{rule.rayleigh_fraction * ts.rayleigh_time:.4g} s, contact time / "
+            f"{rule.steps_per_contact:g} = {ts.contact_time / rule.steps_per_contact:.4g} s at v_max "
+            f"{ts.v_max:.3g} m/s. Lower timestep.dt (or unset it), or raise timestep.steps_per_contact.")
+
+    def state(self) -> dict:
+        return {"rows": [r.columns() for r in self.rows], "ek0": self.ek0}
+
+    def restore(self, s: dict, window: dict) -> None:
+        """Rows, E_k(0) and the window from a checkpoint (KeyError naming what it lacks)."""
+        self.rows = [Row.from_columns(r, self.protocol.readings_type) for r in s["rows"]]
+        self.ek0 = s["ek0"]
+        self.window, self.window_source = tuple(window["window"]), window["source"]
