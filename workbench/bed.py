@@ -14,11 +14,12 @@ import numpy as np
 
 from fields.options import Topology
 
-from . import finalnpz
+from . import bed3d, finalnpz, physics, schema
 from . import distributions
+from .bed3d import Bed3D, Container3D, Grains3D
 from .distributions import SizeDistribution, draw_group
 from .errors import PresetError
-from .preset import DEFAULT_MARGIN, Grains, Preset
+from .preset import DEFAULT_MARGIN, Grains, Preset, container_bounds
 from .shapes import MASS_EXPONENT, GrainShape, make_disk, make_ellipse
 
 _UNIT_CIRCLE = make_disk(1.0, 1.0).outline()
@@ -406,7 +407,11 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
     (a live bed poured on, workbench.run.Run.pour).
     A `placement: rain` group (the last) gets its shapes and the asked velocity here, its
     positions NaN: workbench.insertion places its grains as they enter (Rain.live_bed).
+    dimension: 3: the 3-D bed (build_bed_3d); a coat_ratio callable then takes the grains'
+    total volume, m^3.
     """
+    if p.dimension == 3:
+        return build_bed_3d(p, coat_ratio)
     rng = np.random.default_rng(p.seed)
     groups = tuple(_with_table(g, i, p) if g.table is not None else g for i, g in enumerate(p.grains))
     p = dataclasses.replace(p, grains=groups)
@@ -558,7 +563,54 @@ def _region(p: Preset, y_base: float, shapes) -> Preset:
     return dataclasses.replace(p, container=dataclasses.replace(p.container, height=top))
 
 
-def auto_window(bed: Bed, depth: float, margin: float = DEFAULT_MARGIN) -> tuple[float, float, float, float]:
+def container_3d(p: Preset) -> Container3D:
+    """The 3-D container of a dimension-3 preset: a box [0, width] x [0, depth] x [0, height] or
+    a cylinder of `radius` about the z axis, floor at z = 0 (workbench.bed3d.Container3D)."""
+    c = p.container
+    if c.shape == "box":
+        lo, hi = container_bounds(p)
+        return Container3D("box", lo=lo, hi=hi, lid=c.lid)
+    return Container3D("cylinder", radius=c.radius, height=c.height, lid=c.lid)
+
+
+def groups_3d(p: Preset) -> tuple[Grains3D, ...]:
+    """The grain groups of a dimension-3 preset as workbench.bed3d reads them."""
+    return tuple(Grains3D(count=g.count, shape=g.shape, radius=g.radius, semi_axes=g.semi_axes,
+                          elements=g.elements, rings=g.rings, clump=g.file, shape_model=g.shape_model)
+                 for g in p.grains)
+
+
+def bed_depth_3d(p: Preset, volume: float) -> float:
+    """D of a 3-D ICA bed, m: protocol.ica.bed_depth, else V / (floor area x protocol.ica.expected_packing),
+    the grains' volume V standing on the container's floor (Container3D.floor_area)."""
+    c = p.protocol.ica
+    if c.bed_depth is not None:
+        return float(c.bed_depth)
+    return volume / (container_3d(p).floor_area() * c.expected_packing)
+
+
+def coat_ratio_3d(p: Preset, volume: float) -> float:
+    """d_c / r of a 3-D bed's full imaginary coat for grains of total volume `volume` (m^3): the
+    protocols that read protocol.ica, coat_factor x delta_max / r of the Love-Weber column load at
+    the bed's depth (workbench.physics.coat_thickness_3d) for the coated stage's Young's modulus
+    (protocol.ica.young, else material.young); the others, none."""
+    if type(p.protocol.ica) not in {s.cls for s in schema.sections_read_by(p.protocol.kind)}:
+        return 0.0
+    m, c = p.material, p.protocol.ica
+    young = c.young if c.young is not None else m.young
+    g = float(np.linalg.norm(p.gravity))
+    return float(physics.coat_thickness_3d(1.0, c.coat_factor, m.density, bed_depth_3d(p, volume), g, young,
+                                           m.poisson))
+
+
+def build_bed_3d(p: Preset, coat_ratio=None) -> Bed3D:
+    """The bed of a dimension-3 preset (workbench.bed3d.build_bed3d): its lattice tower keeps the
+    protocol's coated grains apart, coat_ratio(total volume) or, unset, coat_ratio_3d."""
+    ratio = coat_ratio if coat_ratio is not None else (lambda volume: coat_ratio_3d(p, volume))
+    return bed3d.build_bed3d(groups_3d(p), container_3d(p), p.material.density, p.seed, ratio, p.source)
+
+
+def auto_window(bed: Bed | Bed3D, depth: float, margin: float = DEFAULT_MARGIN) -> tuple:
     """The window before the bed has settled, m: the largest rectangle `margin` grain sizes clear of
     the side walls, the floor and the expected free surface of a bed of depth D (a periodic
     x: the whole period across, Bed.period).
@@ -567,7 +619,10 @@ def auto_window(bed: Bed, depth: float, margin: float = DEFAULT_MARGIN) -> tuple
     A bed too small for a rectangle of at least d x d at that margin gets half the margin,
     then the whole expected bed [0, W] x [0, min(D, H)]. Once the bed settles, the run
     measures the window on the bed itself (workbench.analysis.default_window).
+    A 3-D bed: the box [x0, y0, z0, width, depth, height] of the same rule (bed3d.auto_window3d).
     """
+    if isinstance(bed, Bed3D):
+        return bed3d.auto_window3d(bed, depth, margin)
     W, H = bed.container
     d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
     top = min(depth, H)

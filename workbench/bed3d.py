@@ -112,6 +112,13 @@ class Bed3D:
     container: Container3D
     shapes: list                   # per group: a representative GrainShape3D
 
+    periodic: tuple = ()           # no periodic axes in 3-D (the run layer reads Bed.periodic)
+
+    @property
+    def period(self) -> float:
+        """0: a 3-D container has walls all round (the run layer reads Bed.period)."""
+        return 0.0
+
     @property
     def n_clusters(self) -> int:
         return self.topology.n_clusters
@@ -119,6 +126,10 @@ class Bed3D:
     @property
     def n_elements(self) -> int:
         return self.topology.n_elements
+
+    def equivalent_diameter(self) -> np.ndarray:
+        """(6 V / pi)^(1/3) per cluster, the diameter of the sphere of its volume, m."""
+        return np.cbrt(6.0 * self.cluster_volume / math.pi)
 
     def element_positions(self) -> np.ndarray:
         """(m, 3) each element's centre, m: its cluster's centre plus its offset turned to the world."""
@@ -208,18 +219,22 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
 
     groups: Grains3D each; density: the grains' material, kg/m^3; coat_ratio: d_c / r of the
     protocol's coats, so the lattice keeps coated grains apart too (a coat is at most d_c / r
-    times the grain's largest element radius). Bad input: PresetError naming `source` and the key.
+    times the grain's largest element radius), or a callable taking the grains' total volume
+    (m^3, GrainShape3D.volume, once their sizes are drawn) and returning it (the ICA's ratio
+    depends on the bed's depth). Bad input: PresetError naming `source` and the key.
     """
     _check_container(container, source)
     if not (isinstance(density, (int, float)) and density > 0 and math.isfinite(density)):
         raise PresetError(source, "material.density", density, "must be a positive density, kg/m^3")
-    if not (coat_ratio >= 0 and math.isfinite(coat_ratio)):
-        raise PresetError(source, "coat_ratio", coat_ratio, "must be a non-negative d_c / r")
     groups = tuple(groups)
     if not groups:
         raise PresetError(source, "grains", [], "must list at least one grain group")
     rng = np.random.default_rng(seed)
     group_shapes = [_group_shapes(g, i, density, rng, source) for i, g in enumerate(groups)]
+    if callable(coat_ratio):
+        coat_ratio = coat_ratio(float(sum(s.volume for shapes in group_shapes for s in shapes)))
+    if not (coat_ratio >= 0 and math.isfinite(coat_ratio)):
+        raise PresetError(source, "coat_ratio", coat_ratio, "must be a non-negative d_c / r")
     pos_l, grp_l, shapes_all = [], [], []
     z_base = container.floor
     for i, shapes in enumerate(group_shapes):
@@ -284,8 +299,8 @@ def _group_shapes(g: Grains3D, i: int, density: float, rng, source: str) -> list
                                         "or a distribution mapping")
             if isinstance(g.radius, (list, tuple)) and not (
                     len(g.radius) == 2 and all(isinstance(v, (int, float)) and v > 0 for v in g.radius)
-                    and g.radius[1] > g.radius[0]):
-                raise DistributionError(f"{key}.radius", list(g.radius), "[min, max] needs 0 < min < max, m")
+                    and g.radius[1] >= g.radius[0]):
+                raise DistributionError(f"{key}.radius", list(g.radius), "[min, max] needs 0 < min <= max, m")
             dist = size_distribution(g.radius, f"{key}.radius", SIZE_MASS_EXPONENT)
         except DistributionError as exc:
             raise PresetError(source, exc.key, exc.value, exc.allowed) from None
@@ -371,3 +386,36 @@ def _layer_sites(container: Container3D, s: float) -> np.ndarray:
         if len(xy) > len(best):
             best = xy
     return best
+
+
+# ------------------------------------------------------------------ the measurement box
+def auto_window3d(bed: Bed3D, depth: float, margin: float) -> tuple[float, float, float, float, float, float]:
+    """The measurement box before the bed has settled, [x0, y0, z0, width, depth, height], m: the
+    largest axis-aligned box `margin` grain sizes clear of the side walls, the floor and the
+    expected free surface of a bed `depth` deep (workbench.bed.auto_window's rule in 3-D).
+
+    d, the grain size, is the mean of the grains' largest dimension 2a. In a cylinder of radius R
+    the box's cross-section is the square inscribed in the circle of radius R - m. A bed too small
+    for a box of at least d on every side at that margin gets half the margin, then the whole
+    expected bed: the container's bounding box inside the walls up to min(depth, top).
+    """
+    c = bed.container
+    d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
+    z0 = c.floor
+    top = min(z0 + depth, c.top)
+    for m in (margin * d, 0.5 * margin * d):
+        if c.kind == "box":
+            x0, y0 = c.lo[0] + m, c.lo[1] + m
+            wx, wy = c.hi[0] - c.lo[0] - 2.0 * m, c.hi[1] - c.lo[1] - 2.0 * m
+        else:
+            h = (c.radius - m) / math.sqrt(2.0)
+            x0 = y0 = -h
+            wx = wy = 2.0 * h
+        wz = top - z0 - 2.0 * m
+        if min(wx, wy, wz) >= d:
+            return (float(x0), float(y0), float(z0 + m), float(wx), float(wy), float(wz))
+    if c.kind == "box":
+        return (float(c.lo[0]), float(c.lo[1]), float(z0), float(c.hi[0] - c.lo[0]), float(c.hi[1] - c.lo[1]),
+                float(top - z0))
+    h = c.radius / math.sqrt(2.0)
+    return (-h, -h, float(z0), 2.0 * h, 2.0 * h, float(top - z0))

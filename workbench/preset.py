@@ -22,6 +22,7 @@ import yaml
 from fields.options import GUARD_DEMAND, SERIAL_BELOW, SKIN_PER_RADIUS, SLOTS_MULTI, SLOTS_SINGLE
 
 from . import schema
+from .bed3d import CONTAINERS3D, SHAPES3D
 from .contact_laws import NORMAL_LAWS, normal_law
 from .errors import PresetError
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
@@ -62,6 +63,11 @@ class Container:
                           "periodic axes: [x] (or true) makes the sides periodic with period L = width "
                           "(no left or right wall; grains leaving at x = L come back at x = 0)")
     material: WallMaterial = section(WallMaterial, "wall material (each unset value: the grains')")
+    shape: str = opt("box", choice(*CONTAINERS3D), "dimension 3: box (floor [0, width] x [0, depth] at z = 0, "
+                     "four side walls) or cylinder (radius about the z axis, floor at z = 0)")
+    depth: float | None = opt(None, optional(positive), "dimension 3, box: extent along y, m (unset: width)")
+    radius: float | None = opt(None, optional(positive), "dimension 3, cylinder: inner radius, m")
+    lid: bool = opt(False, boolean, "dimension 3: a wall closing the top at z = height (false: open top)")
 
 
 def _aspect(v):
@@ -151,15 +157,27 @@ class Rain:
                        "it) or {height: m} (the top of the grains in contact with the container reaches it)")
 
 
+SHAPES2D = ("disk", "ellipse")   # dimension 2's grain shapes (dimension 3's: workbench.bed3d.SHAPES3D)
+
+
+def _semi_axes_value(v):
+    """grains[].semi_axes: 2 numbers (ellipse, prolate, oblate) or 3 (ellipsoid); which, per shape: _cross_checks."""
+    if isinstance(v, (list, tuple)) and len(v) == 3:
+        return vector(3)(v)
+    return vector(2, what="numbers ([a, b]; an ellipsoid's [a, b, c])")(v)
+
+
 @dataclass(frozen=True)
 class Grains:
-    shape: str = opt("disk", choice("disk", "ellipse"), "grain shape")
+    shape: str = opt("disk", choice(*SHAPES2D, *SHAPES3D), "grain shape: disk, ellipse (dimension 2); sphere, "
+                     "prolate, oblate, ellipsoid, clump (dimension 3: workbench.shapes3d)")
     count: int = opt(1, integer(1), "number of grains in this group")
     radius: tuple | float | dict | None = opt(None, optional(size), "disk radius, m: a value, [min, max] (uniform), "
                                               "or a distribution mapping (workbench.distributions: uniform, normal, "
                                               "lognormal, discrete, sieve; by number or mass)")
-    semi_axes: tuple | None = opt(None, optional(vector(2)), "ellipse semi-axes [a, b], a > b, m "
-                                  "(or size and aspect)")
+    semi_axes: tuple | None = opt(None, optional(_semi_axes_value), "semi-axes, m: ellipse and prolate [a, b], "
+                                  "a > b (an ellipse: or size and aspect); oblate [a, c], a > c; ellipsoid "
+                                  "[a, b, c], a > b > c")
     size: tuple | float | dict | None = opt(None, optional(size), "ellipse: equivalent-area radius r = sqrt(a b), m "
                                             "(a = r sqrt(aspect), b = r / sqrt(aspect)): a value, [min, max] (uniform) "
                                             "or a distribution mapping as radius's (a sieve's d is 2 r)")
@@ -167,7 +185,12 @@ class Grains:
                                               "ellipse: aspect ratio a/b > 1: a value, [min, max] (uniform) or a "
                                               "distribution mapping (uniform, normal, lognormal, discrete; by number), "
                                               "drawn independently of size")
-    elements: int = opt(9, integer(3, 99), "ellipse: number of circular elements (odd: a host at the centre)")
+    elements: int = opt(9, integer(3, 99), "ellipse: number of circular elements (odd: a host at the centre); "
+                        "prolate: spheres on its axis")
+    rings: int = opt(3, integer(1, 99), "oblate, ellipsoid: rings of spheres of the medial placement "
+                     "(workbench.shapes3d.medial_elements)")
+    file: str | None = path_opt("clump: a CSV of its spheres, x,y,z,r a line, m, body frame (relative: to the "
+                                "preset file; workbench.shapes3d.read_clump)")
     shape_model: str = opt("target", choice("target", "union"),
                            "area, mass and inertia from the target ellipse/spheroid or the union of elements")
     placement: str = opt("lattice", choice("lattice", "random", "explicit", "file", "rain"),
@@ -245,12 +268,20 @@ class Stop:
 DEFAULT_MARGIN = 2.0   # the default window's clearance, grain sizes (measure.margin, analyze --margin)
 
 
+def _window_value(v):
+    """measure.window: 4 numbers (dimension 2) or 6 (dimension 3); which, per dimension: _cross_checks."""
+    if isinstance(v, (list, tuple)) and len(v) == 6:
+        return vector(6)(v)
+    return vector(4, what="numbers ([x0, y0, width, height]; dimension 3: [x0, y0, z0, width, depth, height])")(v)
+
+
 @dataclass(frozen=True)
 class Measure:
-    window: tuple | None = opt(None, optional(vector(4)),
-                               "[x0, y0, width, height], m (unset: the largest rectangle `margin` grain sizes "
-                               "clear of the walls and the free surface: expected at first, measured on the bed "
-                               "whenever it starts to settle)")
+    window: tuple | None = opt(None, optional(_window_value),
+                               "[x0, y0, width, height], m (dimension 3: [x0, y0, z0, width, depth, height], a "
+                               "box) (unset: the largest rectangle (box) `margin` grain sizes clear of the walls "
+                               "and the free surface: expected at first, measured on the bed whenever it starts "
+                               "to settle)")
     margin: float = opt(DEFAULT_MARGIN, non_negative, "the default window's clearance from walls and free surface, "
                         "grain sizes (mean largest dimension 2a)")
     every: float = opt(0.01, positive, "measurement interval, s")
@@ -350,15 +381,26 @@ class ScheduledAction:
                             "replays to the same step, bit for bit)")
 
 
+def _gravity(v) -> tuple:
+    """gravity: a magnitude, down (-y; from_tree turns it to -z in dimension 3), or 2 or 3 components."""
+    if not isinstance(v, (list, tuple)):
+        return (0.0, -positive(v))
+    if len(v) == 3:
+        return vector(3)(v)
+    return vector(2, what="numbers ([gx, gy]; dimension 3: [gx, gy, gz])")(v)
+
+
 @dataclass(frozen=True)
 class Preset:
     name: str = opt("run", text, "run name")
     seed: int = opt(0, integer(0), "random seed (placement, initial velocities)")
     precision: str = opt("f64", choice("f64", "f32"), "float type of the engine")
     threads: int | None = opt(None, optional(integer(1, 1024)), "CPU threads (unset: all)")
-    gravity: tuple = opt((0.0, -9.81), lambda v: (0.0, -positive(v)) if not isinstance(v, (list, tuple)) else vector(2)(v),
-                         "m/s^2: a magnitude (downward) or [gx, gy]")
-    container: Container = section(Container, "the open-top box")
+    dimension: int = opt(2, choice(2, 3), "2: disks and ellipses in a box, x across, y up; 3: spheres, spheroids, "
+                         "ellipsoids and clumps in a box or cylinder, z up (workbench.bed3d)")
+    gravity: tuple = opt((0.0, -9.81), lambda v: _gravity(v),
+                         "m/s^2: a magnitude (downward: -y, dimension 3: -z) or [gx, gy] (dimension 3: [gx, gy, gz])")
+    container: Container = section(Container, "the container: an open-top box (dimension 3: a box or a cylinder)")
     material: Material = section(Material, "grain material")
     contact: Contact = section(Contact, "contact laws")
     grains: tuple = field(default=(), metadata={"list": Grains, "doc": "grain groups"})
@@ -528,6 +570,8 @@ def load(path: str | Path, overrides: list[str] | None = None) -> Preset:
 def from_tree(tree: dict, source: str = "<preset>") -> Preset:
     preset = _build(Preset, tree, "", source)
     preset = dataclasses.replace(preset, source=source)
+    if preset.dimension == 3 and len(preset.gravity) == 2 and not isinstance(tree.get("gravity"), (list, tuple)):
+        preset = dataclasses.replace(preset, gravity=(0.0, 0.0, preset.gravity[1]))   # a magnitude: down is -z
     _cross_checks(preset)
     return preset
 
@@ -560,10 +604,19 @@ def docs(cls=Preset, prefix: str = "") -> list[str]:
 
 # --------------------------------------------------------------------- cross-field checks
 def _cross_checks(p: Preset) -> None:
-    s = p.source
-    check_container(p)
     if not p.grains:
-        raise PresetError(s, "grains", None, "at least one grain group is required")
+        raise PresetError(p.source, "grains", None, "at least one grain group is required")
+    if p.dimension == 3:
+        _checks_3d(p)
+    else:
+        _checks_2d(p)
+    _common_checks(p)
+
+
+def _checks_2d(p: Preset) -> None:
+    s = p.source
+    _no_3d_keys(p)
+    check_container(p)
     for i, g in enumerate(p.grains):
         k = f"grains[{i}]"
         _ignored_keys(p, g, k)
@@ -623,6 +676,11 @@ def _cross_checks(p: Preset) -> None:
         if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > W * (1 + 1e-9) or y0 + h > H * (1 + 1e-9):
             raise PresetError(s, "measure.window", list(p.measure.window),
                               f"must be [x0, y0, width, height] inside the container [0, {W}] x [0, {H}]")
+
+
+def _common_checks(p: Preset) -> None:
+    """The checks every dimension shares: the schedule, the protocol's sections, the contact law."""
+    s = p.source
     check_action = schema.value_check("schedule[].action")      # workbench.actions' check
     last = 0.0
     for i, a in enumerate(p.schedule):
@@ -729,3 +787,161 @@ def check_restitution(p: Preset, key: str, e: float | None, fail) -> None:
         normal_law(p.contact).beta(e, True)
     except ValueError as exc:
         fail(key, e, str(exc))
+
+
+# --------------------------------------------------------------------- dimension 3
+KINDS_3D = ("pour", "saa", "ica", "ica+saa")   # the protocols a 3-D bed runs (compress: dimension 2 only)
+_ONLY_3D = "only with dimension: 3"
+
+
+def _no_3d_keys(p: Preset) -> None:
+    """A 2-D preset sets none of the keys only dimension 3 reads."""
+    s, c, d = p.source, p.container, Container()
+    for name in ("shape", "depth", "radius", "lid"):
+        if getattr(c, name) != getattr(d, name):
+            raise PresetError(s, f"container.{name}", getattr(c, name),
+                              f"{_ONLY_3D} (a 2-D container is the box [0, width] x [0, height]; container.walls)")
+    if len(p.gravity) != 2:
+        raise PresetError(s, "gravity", list(p.gravity), "dimension 2 takes a magnitude or [gx, gy], m/s^2 "
+                          "([gx, gy, gz]: only with dimension: 3)")
+    if p.measure.window is not None and len(p.measure.window) != 4:
+        raise PresetError(s, "measure.window", list(p.measure.window),
+                          "dimension 2 takes [x0, y0, width, height], m (6 numbers: only with dimension: 3)")
+    for i, g in enumerate(p.grains):
+        k = f"grains[{i}]"
+        if g.shape not in SHAPES2D:
+            raise PresetError(s, f"{k}.shape", g.shape, f"{_ONLY_3D}; dimension 2's shapes: {', '.join(SHAPES2D)}")
+        if g.file is not None:
+            raise PresetError(s, f"{k}.file", g.file, f"{_ONLY_3D} (shape: clump)")
+        if g.rings != Grains().rings:
+            raise PresetError(s, f"{k}.rings", g.rings, f"{_ONLY_3D} (shape: oblate or ellipsoid)")
+        if g.semi_axes is not None and len(g.semi_axes) != 2:
+            raise PresetError(s, f"{k}.semi_axes", list(g.semi_axes), "an ellipse has [a, b], a > b > 0, m "
+                              "(three semi-axes: shape: ellipsoid, dimension: 3)")
+
+
+# keys dimension 3 does not read, with why (their defaults: the dataclasses'); the lattice tower
+# of workbench.bed3d places every 3-D group, at rest, in random orientations
+_ONLY_2D_GRAINS = {
+    "placement": "3-D groups are placed on the lattice tower (workbench.bed3d); lattice only",
+    "rain": "placement: rain is 2-D only", "from_run": "placement: file is 2-D only",
+    "from_group": "placement: file is 2-D only",
+    "spacing": "the 3-D lattice's pitch is the grains' bounding diameter and coat, plus 10 %",
+    "angle": "3-D grains start in uniformly random orientations",
+    "jitter": "3-D grains start at rest",
+    "size": "an ellipse's size; a 3-D group gives radius (sphere) or semi_axes",
+    "aspect": "an ellipse's aspect; a 3-D group gives semi_axes",
+    "positions": "placement: explicit is 2-D only", "table": "placement: explicit is 2-D only",
+    "velocities": "placement: explicit is 2-D only", "angles": "placement: explicit is 2-D only",
+    "omegas": "placement: explicit is 2-D only", "radii": "placement: explicit is 2-D only"}
+_ONLY_2D_TOP = {
+    "container.walls": lambda p: p.container.walls,
+    "container.segments": lambda p: p.container.segments,
+    "container.periodic": lambda p: p.container.periodic,
+    "material.mass_model": lambda p: p.material.mass_model,
+    "material.thickness": lambda p: p.material.thickness,
+    "mixing.arrangement": lambda p: p.mixing.arrangement,
+    "mixing.solid_fraction": lambda p: p.mixing.solid_fraction}
+_WHY_2D_TOP = {
+    "container.walls": "a 3-D box has its floor and four sides, a cylinder its mantle and floor "
+                       "(container.lid closes the top)",
+    "container.segments": "a 3-D container is a box or a cylinder (container.shape)",
+    "container.periodic": "periodic sides are refused in 3-D for now: a 3-D container has walls all round",
+    "material.mass_model": "3-D grains are solids (mass = density x volume)",
+    "material.thickness": "3-D grains are solids (mass = density x volume)",
+    "mixing.arrangement": "3-D groups stand in layers, each above the one before",
+    "mixing.solid_fraction": "3-D groups are placed on the lattice tower, not drawn at random"}
+
+
+def _checks_3d(p: Preset) -> None:
+    """dimension: 3: the container (box or cylinder), the grain groups (workbench.bed3d's shapes)
+    and no key only dimension 2 reads."""
+    s = p.source
+
+    def two_d_only(key, value, why):
+        raise PresetError(s, key, _shown(value), f"2-D only (dimension: 2): {why}")
+    defaults = Preset()
+    for key, get in _ONLY_2D_TOP.items():
+        if get(p) != get(defaults):
+            two_d_only(key, get(p), _WHY_2D_TOP[key])
+    if p.protocol.kind not in KINDS_3D:
+        two_d_only("protocol.kind", p.protocol.kind, "dimension 3 runs " + ", ".join(KINDS_3D))
+    if len(p.gravity) != 3:
+        raise PresetError(s, "gravity", list(p.gravity), "dimension 3 takes a magnitude (along -z) or "
+                          "[gx, gy, gz], m/s^2")
+    c, d = p.container, Container()
+    if c.shape == "box":
+        if c.radius is not None:
+            raise PresetError(s, "container.radius", c.radius, "only for shape: cylinder (a box has width, depth)")
+    else:
+        if c.radius is None:
+            raise PresetError(s, "container.radius", None, "a cylinder needs its inner radius, m")
+        for name in ("width", "depth"):
+            if getattr(c, name) != getattr(d, name):
+                raise PresetError(s, f"container.{name}", getattr(c, name),
+                                  "only for shape: box (a cylinder has radius and height)")
+    for i, g in enumerate(p.grains):
+        _group_3d(p, i, g)
+    if p.measure.window is not None:
+        w = p.measure.window
+        if len(w) != 6:
+            raise PresetError(s, "measure.window", list(w), "dimension 3 takes a box [x0, y0, z0, width, "
+                              "depth, height], m")
+        lo, hi = container_bounds(p)
+        inside = all(w[3 + k] > 0 and w[k] >= lo[k] - 1e-9 * abs(hi[k] - lo[k])
+                     and w[k] + w[3 + k] <= hi[k] + 1e-9 * abs(hi[k] - lo[k]) for k in range(3))
+        if not inside:
+            raise PresetError(s, "measure.window", list(w), "must be [x0, y0, z0, width, depth, height] inside "
+                              f"the container's bounding box {list(lo)} to {list(hi)}")
+
+
+def container_bounds(p: Preset) -> tuple[tuple, tuple]:
+    """The 3-D container's bounding box (lo, hi), m: a box [0, width] x [0, depth] x [0, height];
+    a cylinder [-radius, radius]^2 x [0, height]."""
+    c = p.container
+    if c.shape == "box":
+        return (0.0, 0.0, 0.0), (c.width, c.depth if c.depth is not None else c.width, c.height)
+    return (-c.radius, -c.radius, 0.0), (c.radius, c.radius, c.height)
+
+
+def _group_3d(p: Preset, i: int, g: Grains) -> None:
+    s, k, d = p.source, f"grains[{i}]", Grains()
+    if g.shape in SHAPES2D:
+        raise PresetError(s, f"{k}.shape", g.shape, "2-D only (dimension: 2); dimension 3's shapes: "
+                          + ", ".join(SHAPES3D) + (" (the default shape is 2-D's disk: give one)"
+                                                   if g.shape == d.shape else ""))
+    for name, why in _ONLY_2D_GRAINS.items():
+        if getattr(g, name) != getattr(d, name):
+            raise PresetError(s, f"{k}.{name}", _shown(getattr(g, name)), f"2-D only (dimension: 2): {why}")
+    keys = {"sphere": ("radius",), "prolate": ("semi_axes", "elements"), "oblate": ("semi_axes", "rings"),
+            "ellipsoid": ("semi_axes", "rings"), "clump": ("file",)}[g.shape]
+    for name in ("radius", "semi_axes", "elements", "rings", "file"):
+        if name not in keys and getattr(g, name) != getattr(d, name):
+            owners = [sh for sh, ks in (("sphere", ("radius",)), ("prolate", ("semi_axes", "elements")),
+                                        ("oblate", ("semi_axes", "rings")), ("ellipsoid", ("semi_axes", "rings")),
+                                        ("clump", ("file",))) if name in ks]
+            raise PresetError(s, f"{k}.{name}", _shown(getattr(g, name)),
+                              f"only for shape: {' or '.join(owners)} (this group is shape: {g.shape})")
+    if g.shape == "sphere":
+        if g.radius is None:
+            raise PresetError(s, f"{k}.radius", None, "a sphere group needs radius: a value, [min, max] or a "
+                              "distribution mapping, m")
+        if isinstance(g.radius, tuple) and not 0 < g.radius[0] <= g.radius[1]:
+            raise PresetError(s, f"{k}.radius", list(g.radius), "must be [min, max] with 0 < min <= max")
+    elif g.shape == "clump":
+        if g.file is None:
+            raise PresetError(s, f"{k}.file", None, "a clump group needs file: a CSV of x,y,z,r (m) a sphere")
+        from .errors import WorkbenchError
+        from .shapes3d import read_clump
+        try:
+            read_clump(g.file)
+        except WorkbenchError as exc:
+            raise PresetError(s, f"{k}.file", g.file, str(exc)) from None
+    else:
+        want = {"prolate": ("[a, b]", "a > b > 0"), "oblate": ("[a, c]", "a > c > 0"),
+                "ellipsoid": ("[a, b, c]", "a > b > c > 0")}[g.shape]
+        v = g.semi_axes
+        n = 3 if g.shape == "ellipsoid" else 2
+        if v is None or len(v) != n or not all(v[j] > v[j + 1] for j in range(n - 1)) or not v[-1] > 0:
+            raise PresetError(s, f"{k}.semi_axes", _shown(v), f"a {g.shape} group needs semi_axes {want[0]} "
+                              f"with {want[1]}, m")
