@@ -24,9 +24,10 @@ from fields.options import GUARD_DEMAND, SERIAL_BELOW, SKIN_PER_RADIUS, SLOTS_MU
 from . import schema
 from .bed3d import CONTAINERS3D, SHAPES3D
 from .contact_laws import NORMAL_LAWS, normal_law
-from .errors import PresetError
+from .errors import PresetError, WorkbenchError
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
                      path_opt, points, positive, section, section_class, size, text, vector)
+from .shapes3d import read_clump
 
 
 # --------------------------------------------------------------------- schema
@@ -931,8 +932,6 @@ def _group_3d(p: Preset, i: int, g: Grains) -> None:
     elif g.shape == "clump":
         if g.file is None:
             raise PresetError(s, f"{k}.file", None, "a clump group needs file: a CSV of x,y,z,r (m) a sphere")
-        from .errors import WorkbenchError
-        from .shapes3d import read_clump
         try:
             read_clump(g.file)
         except WorkbenchError as exc:
