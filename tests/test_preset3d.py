@@ -51,6 +51,11 @@ def test_shipped_3d_presets_validate_and_build(name, capsys):
     else:
         expect = [[CYLINDER, 0, 0, 0, 0, 0, 1, c.radius], [PLANE, 0, 0, 0, 0, 0, 1, 0]]
     np.testing.assert_allclose(bed.walls, expect, rtol=0, atol=1e-15)
+    lo, hi = bed.container.bounds()
+    np.testing.assert_allclose(bed.grid_bounds(0.01), [*(np.array(lo) - 0.01), *(np.array(hi) + 0.01)], rtol=1e-15)
+    extent = (np.array(lo), np.array(hi))
+    assert np.all(bed.element_positions() > extent[0]) and np.all(bed.element_positions() < extent[1])
+    assert hi == ((W, D, H) if c.shape == "box" else (c.radius, c.radius, c.height))
 
 
 def test_spheroid_bed_has_no_overlap_with_its_coats():

@@ -16,10 +16,10 @@ from fields.options import Topology
 
 from . import bed3d, finalnpz, physics, schema
 from . import distributions
-from .bed3d import Bed3D, Container3D, Grains3D
+from .bed3d import Bed3D, Grains3D
 from .distributions import SizeDistribution, draw_group
 from .errors import PresetError
-from .preset import DEFAULT_MARGIN, Grains, Preset, container_bounds
+from .preset import DEFAULT_MARGIN, Grains, Preset, container_3d
 from .shapes import MASS_EXPONENT, GrainShape, make_disk, make_ellipse
 
 _UNIT_CIRCLE = make_disk(1.0, 1.0).outline()
@@ -561,16 +561,6 @@ def _region(p: Preset, y_base: float, shapes) -> Preset:
                           f"the grains at this fraction need {top:.4g} m of height; the container "
                           f"has {p.container.height} m: raise the fraction or container.height")
     return dataclasses.replace(p, container=dataclasses.replace(p.container, height=top))
-
-
-def container_3d(p: Preset) -> Container3D:
-    """The 3-D container of a dimension-3 preset: a box [0, width] x [0, depth] x [0, height] or
-    a cylinder of `radius` about the z axis, floor at z = 0 (workbench.bed3d.Container3D)."""
-    c = p.container
-    if c.shape == "box":
-        lo, hi = container_bounds(p)
-        return Container3D("box", lo=lo, hi=hi, lid=c.lid)
-    return Container3D("cylinder", radius=c.radius, height=c.height, lid=c.lid)
 
 
 def groups_3d(p: Preset) -> tuple[Grains3D, ...]:

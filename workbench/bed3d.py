@@ -69,6 +69,14 @@ class Container3D:
             return box_walls(self.lo, self.hi, self.lid)
         return cylinder_walls(self.radius, self.height, self.lid)
 
+    def bounds(self) -> tuple[tuple, tuple]:
+        """The container's bounding box (lo, hi), m: a box's corners; a cylinder's [-radius, radius]^2
+        x [0, height]."""
+        if self.kind == "box":
+            return tuple(float(v) for v in self.lo), tuple(float(v) for v in self.hi)
+        r = float(self.radius)
+        return (-r, -r, 0.0), (r, r, float(self.height))
+
     def floor_area(self) -> float:
         """The floor's area, m^2: a packed bed of solid volume V at solid fraction phi stands
         V / (phi x floor_area) deep (the ICA's D, without wall friction)."""
@@ -130,6 +138,12 @@ class Bed3D:
     def equivalent_diameter(self) -> np.ndarray:
         """(6 V / pi)^(1/3) per cluster, the diameter of the sphere of its volume, m."""
         return np.cbrt(6.0 * self.cluster_volume / math.pi)
+
+    def grid_bounds(self, pad: float) -> tuple:
+        """The neighbour grid's extent (x0, y0, z0, x1, y1, z1), m: the container's bounding box (the
+        lattice tower stands inside it), `pad` beyond on every side."""
+        lo, hi = self.container.bounds()
+        return (lo[0] - pad, lo[1] - pad, lo[2] - pad, hi[0] + pad, hi[1] + pad, hi[2] + pad)
 
     def element_positions(self) -> np.ndarray:
         """(m, 3) each element's centre, m: its cluster's centre plus its offset turned to the world."""

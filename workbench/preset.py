@@ -22,7 +22,7 @@ import yaml
 from fields.options import GUARD_DEMAND, SERIAL_BELOW, SKIN_PER_RADIUS, SLOTS_MULTI, SLOTS_SINGLE
 
 from . import schema
-from .bed3d import CONTAINERS3D, SHAPES3D
+from .bed3d import CONTAINERS3D, SHAPES3D, Container3D
 from .contact_laws import NORMAL_LAWS, normal_law
 from .errors import PresetError, WorkbenchError
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
@@ -888,7 +888,7 @@ def _checks_3d(p: Preset) -> None:
         if len(w) != 6:
             raise PresetError(s, "measure.window", list(w), "dimension 3 takes a box [x0, y0, z0, width, "
                               "depth, height], m")
-        lo, hi = container_bounds(p)
+        lo, hi = container_3d(p).bounds()
         inside = all(w[3 + k] > 0 and w[k] >= lo[k] - 1e-9 * abs(hi[k] - lo[k])
                      and w[k] + w[3 + k] <= hi[k] + 1e-9 * abs(hi[k] - lo[k]) for k in range(3))
         if not inside:
@@ -896,13 +896,14 @@ def _checks_3d(p: Preset) -> None:
                               f"the container's bounding box {list(lo)} to {list(hi)}")
 
 
-def container_bounds(p: Preset) -> tuple[tuple, tuple]:
-    """The 3-D container's bounding box (lo, hi), m: a box [0, width] x [0, depth] x [0, height];
-    a cylinder [-radius, radius]^2 x [0, height]."""
+def container_3d(p: Preset) -> Container3D:
+    """The container of a dimension-3 preset: the box [0, width] x [0, depth] x [0, height] or the
+    cylinder of `radius` about the z axis, floor at z = 0 (workbench.bed3d.Container3D)."""
     c = p.container
     if c.shape == "box":
-        return (0.0, 0.0, 0.0), (c.width, c.depth if c.depth is not None else c.width, c.height)
-    return (-c.radius, -c.radius, 0.0), (c.radius, c.radius, c.height)
+        depth = c.depth if c.depth is not None else c.width
+        return Container3D("box", lo=(0.0, 0.0, 0.0), hi=(c.width, depth, c.height), lid=c.lid)
+    return Container3D("cylinder", radius=c.radius, height=c.height, lid=c.lid)
 
 
 def _group_3d(p: Preset, i: int, g: Grains) -> None:
