@@ -12,8 +12,8 @@
 # phi = 0.6 (protocol.ica.expected_packing: the 2-D default 0.82 would
 # underestimate a 3-D bed's depth). Release when E_k/E_ref < 1e-3 and phi is
 # steady, then real Y, e = 0.2 and coats removed at once, on to the packed
-# criterion. A cylinder of radius 25 mm, 0.4 m tall (the lattice tower of 37
-# grains a layer stands 0.36 m), open top, gravity along -z; the bed ~48 mm deep.
+# criterion. A cylinder of radius 25 mm, 0.4 m tall (the lattice tower of 34
+# grains a layer stands 0.39 m), open top, gravity along -z; the bed ~48 mm deep.
 name: spheroids_ica3d
 dimension: 3
 seed: 7

@@ -321,3 +321,21 @@ def test_validate_a_bad_3d_preset_prints_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "container.periodic" in err and "2-D only" in err
+
+
+def test_engine_finds_no_contact_in_a_fresh_cylinder_bed(ti_cpu):
+    """A bed built without overlap has no contact once the engine places it: none with the
+    cylinder's mantle either (whose radial direction is undefined on its axis)."""
+    from fields.options import EngineOptions, default_skin
+    from fields.world import World
+    p = preset.load("spheroids_ica3d", ["grains.0.count=60"])
+    bed = build_bed(p)
+    r = bed.topology.element_radius
+    opts = EngineOptions(precision="f64", normal="hertz", damping="tsuji", tangential="mindlin", clip_tensile=False,
+                         max_neighbours=96, skin=default_skin(r), slip_velocity=1e-4,
+                         max_contact_radius=float(r.max()), serial_below=1000, stepping="auto", room=0)
+    w = World(bed.topology, bed.walls, bed.grid_bounds(0.01), opts)
+    w.set_state(bed.position, bed.orientation, bed.velocity, bed.omega)
+    w.prime()
+    np.testing.assert_allclose(w.observe()["element_position"], bed.element_positions(), rtol=0, atol=1e-15)
+    assert w.max_overlap_ratio() == 0.0 and len(w.contacts()) == 0

@@ -392,9 +392,11 @@ def _layer_sites(container: Container3D, s: float) -> np.ndarray:
     best = np.zeros((0, 2))
     reach = container.radius - 0.5 * s
     m = int(container.radius // s) + 1
-    for shift in (0.0, 0.5):           # sites on the axis, or a half pitch off it: the fuller
-        c = (np.arange(-m, m + 1) + shift) * s
-        gx, gy = np.meshgrid(c, c)
+    # the square lattice a half pitch off the axis in x, y or both, the fullest; never one with a
+    # site on the axis, where a sphere has no radial direction to the cylinder's mantle (the
+    # engine's wall contact, fields/grid.py _segment_vector, is degenerate there)
+    for sx, sy in ((0.5, 0.5), (0.5, 0.0), (0.0, 0.5)):
+        gx, gy = np.meshgrid((np.arange(-m, m + 1) + sx) * s, (np.arange(-m, m + 1) + sy) * s)
         xy = np.column_stack([gx.reshape(-1), gy.reshape(-1)])
         xy = xy[np.hypot(xy[:, 0], xy[:, 1]) <= reach * (1 + 1e-12)]
         if len(xy) > len(best):
