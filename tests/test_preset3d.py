@@ -339,3 +339,26 @@ def test_engine_finds_no_contact_in_a_fresh_cylinder_bed(ti_cpu):
     w.prime()
     np.testing.assert_allclose(w.observe()["element_position"], bed.element_positions(), rtol=0, atol=1e-15)
     assert w.max_overlap_ratio() == 0.0 and len(w.contacts()) == 0
+
+
+def test_size_reports_of_a_3d_sphere_bed():
+    """A sphere group's drawn radii against the asked distribution, masses weighed as r^3; groups of
+    one size or of spheroids ask for none."""
+    from workbench.bed import size_reports
+    p = preset.from_tree(tree3d(grains=[
+        {"shape": "sphere", "count": 400, "radius": {"distribution": "uniform", "min": 0.0015, "max": 0.0025,
+                                                      "by": "mass"}},
+        {"shape": "sphere", "count": 20, "radius": 0.002},
+        {"shape": "prolate", "count": 20, "semi_axes": [0.003, 0.0015]}], container={"height": 0.3}))
+    bed = build_bed(p)
+    reports = size_reports(p, bed)
+    assert reports[1:] == [None, None]
+    rep = reports[0]["radius"]
+    r = bed.cluster_semi_axes[bed.cluster_group == 0, 0]
+    assert rep["count"] == 400 and rep["mean"] == pytest.approx(float(np.mean(r)), rel=1e-12)
+    assert 0.0015 <= rep["min"] and rep["max"] <= 0.0025
+    # by mass uniform on [r0, r1]: the number density goes as r^-3, its mean (r0 r1 / ... ) analytic
+    r0, r1 = 0.0015, 0.0025
+    number_mean = (1 / r0 - 1 / r1) / ((1 / r0 ** 2 - 1 / r1 ** 2) / 2)
+    assert rep["asked_mean"] == pytest.approx(number_mean, rel=1e-3)
+    assert rep["cdf_gap_number"] <= rep["gap_bound"] and rep["cdf_gap_mass"] <= rep["gap_bound_mass"]

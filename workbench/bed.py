@@ -124,15 +124,25 @@ def size_distribution(value, mass_model: str = "spheres") -> SizeDistribution | 
     return distributions.size_distribution(value, "radius", MASS_EXPONENT[mass_model])
 
 
-def size_reports(p: Preset, bed: Bed) -> list[dict | None]:
+def size_reports(p: Preset, bed: Bed | Bed3D) -> list[dict | None]:
     """Per grain group, {quantity: its drawn values against the asked distribution} (a disk's
     radius, an ellipse's size and aspect; workbench.distributions.realised, the masses the bed's),
     None where the group asked for none (one size, explicit radii, a file)."""
     return distributions.group_reports(size_samples(p, bed))
 
 
-def size_samples(p: Preset, bed: Bed) -> list[dict]:
-    """workbench.distributions.group_samples of the bed's grains."""
+def size_samples(p: Preset, bed: Bed | Bed3D) -> list[dict]:
+    """workbench.distributions.group_samples of the bed's grains (a 3-D bed: a sphere group's
+    radius, where it is a distribution, masses weighed as r^3, bed3d.SIZE_MASS_EXPONENT)."""
+    if isinstance(bed, Bed3D):
+        out = []
+        for i, g in enumerate(p.grains):
+            dist = distributions.size_distribution(g.radius, "radius", bed3d.SIZE_MASS_EXPONENT) \
+                if g.shape == "sphere" else None
+            sel = bed.cluster_group == i
+            out.append({"radius": (bed.cluster_semi_axes[sel, 0], bed.topology.cluster_mass[sel], dist)}
+                       if dist is not None and np.any(sel) else {})
+        return out
     return distributions.group_samples(p.grains, p.material.mass_model, bed.cluster_group, bed.cluster_semi_axes,
                                        bed.topology.cluster_mass)
 
