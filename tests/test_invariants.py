@@ -27,7 +27,6 @@ from conftest import init_taichi
 from fields.world import World
 from helpers import explicit_tree, floor_rebound, make_run
 from workbench import physics
-from workbench.controls import Controls
 
 
 # ------------------------------------------------------------------ elastic gas
@@ -337,8 +336,7 @@ def _on_stepping(run, stepping: str):
         bounds = (gx, gy, gx + w0.ncx * w0.cell_size, gy + w0.ncy * w0.cell_size)
         w = World(run.bed.topology, run.bed.walls, bounds, dataclasses.replace(w0.opts, stepping=stepping))
         w.set_state(run.bed.position, run.bed.angle, run.bed.velocity, run.bed.omega)
-        run.world = w
-        run.ctl = Controls(w, run.p, run.bed)
+        run.engine.drive(w)
     run.start()
     assert run.world.stepping == stepping
     return run

@@ -102,8 +102,8 @@ def test_picking_a_grain_reports_its_contacts(live):
     c = 7
     x, y = st["cluster_position"][c]
     info = live.pick(float(x), float(y))
-    assert info["grain"] == c
-    assert info["speed"] == pytest.approx(math.hypot(*st["cluster_velocity"][c]))
+    assert info.grain == c
+    assert info.speed == pytest.approx(math.hypot(*st["cluster_velocity"][c]))
     assert live.pick(-1.0, -1.0) is None
 
 

@@ -128,3 +128,28 @@ def test_the_run_is_a_thin_facade_over_its_parts():
     assert all(hasattr(Run, m) for m in ("start", "begin", "advance", "run", "resume", "measure", "snapshot",
                                          "summary", "finish", "pour", "write_checkpoint", "final_arrays",
                                          "packing", "done", "wall"))
+
+
+def test_a_picked_grain_is_one_frozen_record_of_its_contacts(tmp_path, ti_cpu):
+    """LiveSession.pick: the grain under the point, its partners counted from the engine's contact
+    pairs (brute force here), its speed the norm of its velocity."""
+    from workbench.live import GrainInfo, LiveSession
+    s = LiveSession(ICA, ["checkpoint.enabled=false"], out_dir=tmp_path / "live")
+    for _ in range(5):
+        s.advance()
+    st, topo = s.run.world.state(), s.run.bed.topology
+    c = int(np.argmin(st["cluster_position"][:, 1]))          # a grain on the floor
+    info = s.pick(*(float(v) for v in st["cluster_position"][c]))
+    assert isinstance(info, GrainInfo) and info.grain == c
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        info.grain = 0
+    owner = topo.element_cluster
+    partners = set()
+    for i, j in s.run.world.contacts():
+        a, b = owner[i], (owner[j] if j >= 0 else f"wall {-1 - j}")
+        if a == c:
+            partners.add(b if isinstance(b, str) else int(b))
+        elif j >= 0 and b == c:
+            partners.add(int(a))
+    assert set(info.touching) == partners and info.contacts == len(partners) > 0
+    assert info.speed == pytest.approx(float(np.hypot(*st["cluster_velocity"][c])), rel=1e-12)

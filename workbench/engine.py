@@ -71,6 +71,12 @@ class Engine:
         self.e_budget += ek_now
         self.ctl.use_world(self.world, bed)
 
+    def drive(self, world: World) -> None:
+        """Drive `world`, built for the same bed (another stepping path, say), with controls of its
+        own: the protocol's start (Protocol.start) puts its settings in."""
+        self.world = world
+        self.ctl = Controls(world, self.p, self.bed)
+
     def options(self, coats: np.ndarray) -> EngineOptions:
         """The engine's options for the bed and its coats `coats`, m (the preset's, or fields.options' defaults)."""
         p, r = self.p, self.bed.topology.element_radius

@@ -43,6 +43,19 @@ class LiveSettings:
         return {"t": self.t, "steps": self.steps, "stage": self.stage, **dataclasses.asdict(self.world)}
 
 
+@dataclass(frozen=True)
+class GrainInfo:
+    """A picked grain as the engine holds it now."""
+    grain: int                  # its cluster id
+    contacts: int               # the grains and walls it touches
+    touching: list              # their ids (walls as "wall k"), sorted as text
+    velocity: list[float]       # its centre's velocity, m/s
+    speed: float                # |velocity|, m/s
+    omega: float                # its angular velocity, rad/s
+    max_overlap_ratio: float    # its largest overlap with a grain / the smaller radius, 1
+    coat: float                 # its thickest element coat, m
+
+
 class LiveSession:
     """One preset's run, steered live. `tree` is the preset's raw tree (overrides applied)."""
 
@@ -159,7 +172,7 @@ class LiveSession:
         return lines
 
     # ---------------------------------------------------------------- grains
-    def pick(self, x: float, y: float) -> dict | None:
+    def pick(self, x: float, y: float) -> GrainInfo | None:
         """The grain under the world point (x, y), m: its id, contacts, velocity, largest overlap."""
         st = self.run.world.state()
         pos, r = st["element_position"], self.run.bed.topology.element_radius
@@ -172,7 +185,7 @@ class LiveSession:
         self.picked = c
         return self.grain_info(c)
 
-    def grain_info(self, c: int) -> dict:
+    def grain_info(self, c: int) -> GrainInfo:
         topo, w = self.run.bed.topology, self.run.world
         st = w.state()
         pairs = w.contacts()
@@ -191,10 +204,10 @@ class LiveSession:
             overlap = rad[a] + rad[b] - float(np.hypot(*(pos[a] - pos[b])))
             worst = max(worst, overlap / min(rad[a], rad[b]))
         v = st["cluster_velocity"][c]
-        return {"grain": c, "contacts": len(others), "touching": sorted(others, key=str),
-                "velocity": [float(v[0]), float(v[1])], "speed": float(np.hypot(*v)),
-                "omega": float(st["cluster_omega"][c]), "max_overlap_ratio": worst,
-                "coat": float(np.max(coat[topo.cluster_start[c]:topo.cluster_end[c]]))}
+        return GrainInfo(grain=c, contacts=len(others), touching=sorted(others, key=str),
+                         velocity=[float(v[0]), float(v[1])], speed=float(np.hypot(*v)),
+                         omega=float(st["cluster_omega"][c]), max_overlap_ratio=worst,
+                         coat=float(np.max(coat[topo.cluster_start[c]:topo.cluster_end[c]])))
 
     # ---------------------------------------------------------------- keeping it
     def session_tree(self) -> dict:

@@ -390,8 +390,8 @@ def live_rows(session, state: ViewerState, chars: int) -> list[Row]:
     if session.picked is not None:
         info = session.grain_info(session.picked)
         rows += [Row("text", line) for line in pack(
-            [f"grain {info['grain']}: {info['contacts']} contacts", f"|v| {info['speed']:.3g} m/s",
-             f"largest overlap {info['max_overlap_ratio']:.3g} r", f"coat {info['coat']:.3g} m"], chars)]
+            [f"grain {info.grain}: {info.contacts} contacts", f"|v| {info.speed:.3g} m/s",
+             f"largest overlap {info.max_overlap_ratio:.3g} r", f"coat {info.coat:.3g} m"], chars)]
     if session.done and session.structure is not None:
         st = session.structure
         fields = [f"bulk phi {st['phi_bulk']:.4f} +- {st['phi_bulk_se']:.4f}", f"z_m {st['z_mechanical']:.2f}"]
@@ -494,7 +494,7 @@ def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing wor
                     if cx * painter.size[0] < painter.size[0] - painter.right_px:
                         x, y = _cursor_world(window, painter)
                         got = session.pick(x, y)
-                        state.message = (f"picked grain {got['grain']}" if got else
+                        state.message = (f"picked grain {got.grain}" if got is not None else
                                          f"no grain at ({x:.4g}, {y:.4g}) m")
                 elif event.key == ti.ui.RMB and painter.bounds is not None:
                     drag = _cursor_world(window, painter)
