@@ -18,12 +18,15 @@ PRESETS_3D = {"spheres_pour3d": (3000, 1), "spheroids_ica3d": (2000, 5),
               "spheres_ica3d": (2000, 1), "spheres_saa3d": (2000, 1)}   # grains, elements a grain
 
 
-def tree3d(**sections):
+def tree3d(container=None, **sections):
     """A small 3-D preset tree: 60 spheres of 2 mm in a 40 x 30 mm box 0.1 m tall."""
     tree = {"name": "t3", "dimension": 3, "seed": 3,
             "container": {"shape": "box", "width": 0.04, "depth": 0.03, "height": 0.1},
             "grains": [{"shape": "sphere", "count": 60, "radius": 0.002}]}
     tree.update(copy.deepcopy(sections))
+    if container is not None:      # a cylinder's keys alone, else the box's with these
+        tree["container"] = dict(container) if container.get("shape") == "cylinder" else \
+            {**tree["container"], **container}
     return tree
 
 
@@ -362,3 +365,13 @@ def test_size_reports_of_a_3d_sphere_bed():
     number_mean = (1 / r0 - 1 / r1) / ((1 / r0 ** 2 - 1 / r1 ** 2) / 2)
     assert rep["asked_mean"] == pytest.approx(number_mean, rel=1e-3)
     assert rep["cdf_gap_number"] <= rep["gap_bound"] and rep["cdf_gap_mass"] <= rep["gap_bound_mass"]
+
+
+def test_a_lid_closes_the_top():
+    box = build_bed(preset.from_tree(tree3d(container={"lid": True})))
+    np.testing.assert_allclose(box.walls[-1], [PLANE, 0.02, 0.015, 0.1, 0, 0, -1, 0], atol=1e-15)
+    assert len(box.walls) == 6
+    cyl = build_bed(preset.from_tree(tree3d(container={"shape": "cylinder", "radius": 0.02, "height": 0.1,
+                                                        "lid": True})))
+    np.testing.assert_allclose(cyl.walls, [[CYLINDER, 0, 0, 0, 0, 0, 1, 0.02], [PLANE, 0, 0, 0, 0, 0, 1, 0],
+                                           [PLANE, 0, 0, 0.1, 0, 0, -1, 0]], atol=1e-15)
