@@ -54,8 +54,9 @@ class WallMaterial:
 
 @dataclass(frozen=True)
 class Container:
-    width: float = opt(0.1, positive, "box width, m (the box spans [0, width] x [0, height])")
-    height: float = opt(0.2, positive, "wall height, m (open top)")
+    width: float = opt(0.1, positive, "box width, m (the box spans [0, width] x [0, height]; dimension 3: "
+                       "[0, width] along x)")
+    height: float = opt(0.2, positive, "wall height, m (open top; dimension 3: along z, a box's or a cylinder's)")
     walls: tuple = opt(("left", "right", "floor"), lambda v: tuple(choice("left", "right", "floor", "top")(w) for w in (v if isinstance(v, (list, tuple)) else [v])),
                        "which box walls exist: left, right, floor, top")
     segments: tuple | None = opt(None, optional(lambda v: tuple(vector(4)(s) for s in v)),
