@@ -911,7 +911,7 @@ def _group_3d(p: Preset, i: int, g: Grains) -> None:
     s, k, d = p.source, f"grains[{i}]", Grains()
     if g.shape in SHAPES2D:
         raise PresetError(s, f"{k}.shape", g.shape, "2-D only (dimension: 2); dimension 3's shapes: "
-                          + ", ".join(SHAPES3D) + (" (the default shape is 2-D's disk: give one)"
+                          + ", ".join(SHAPES3D) + (" (disk is also the default: a 3-D group names its shape)"
                                                    if g.shape == d.shape else ""))
     for name, why in _ONLY_2D_GRAINS.items():
         if getattr(g, name) != getattr(d, name):
