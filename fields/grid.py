@@ -38,7 +38,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .geometry import both
+from .geometry import both, tangent_basis
 from .options import capacity
 from .walls import MovingWalls
 
@@ -239,7 +239,11 @@ class NeighbourGrid(MovingWalls):
             else:   # radial part times (1 - R / rho): towards the axis from the surface inside it
                 radial = rel - along * u
                 rho = radial.norm()
-                out = radial * (1.0 - self.wall_len[w] / ti.max(rho, 1e-300))
+                if rho > 0.0:
+                    out = radial * (1.0 - self.wall_len[w] / rho)
+                else:   # on the axis: every direction is radial, the wall R away in each
+                    e, _e2 = tangent_basis(u)
+                    out = -self.wall_len[w] * e
         return out
 
     @ti.func

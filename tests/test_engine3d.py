@@ -297,3 +297,14 @@ def test_bad_walls_are_refused(ti_cpu):
         world3d([sphere(1e-3)], [[0, 0, 0.01]], orientation=[[2.0, 0, 0, 0]])
     with pytest.raises(ValueError, match="components"):
         world3d([sphere(1e-3)], [[0, 0, 0.01]], gravity=(0.0, -9.81))
+
+
+def test_sphere_on_a_cylinders_axis_is_clear_of_it(ti_cpu):
+    """An element exactly on the cylinder's axis (no radial direction) is the radius away from
+    the wall: no contact, no overlap, not listed with it."""
+    r, big = 2.0e-3, 0.02
+    w = world3d([sphere(r)], [[0.0, 0.0, 0.005]], walls=[cylinder([0, 0, 0], [0, 0, 1], big)],
+                bounds=(-big, -big, -0.01, big, big, 0.02))
+    w.step(10)
+    assert w.max_overlap_ratio() == 0.0
+    assert w.wall_pairs() == set() and len(w.contacts()) == 0
