@@ -31,8 +31,8 @@ def free_fall_speed(bed, g: float, gravity_factor: float = 1.0) -> float:
     """The fastest initial speed plus free fall from the highest grain under gravity_factor x g, m/s."""
     if bed.n_clusters == 0:
         return 0.0
-    top = float(np.max(bed.position[:, 1] + bed.cluster_semi_axes[:, 0]))
-    v0 = float(np.max(np.hypot(bed.velocity[:, 0], bed.velocity[:, 1])))
+    top = float(np.max(bed.position[:, -1] + bed.cluster_semi_axes[:, 0]))   # (the last axis is up)
+    v0 = float(np.max(physics.lengths(bed.velocity)))
     return v0 + math.sqrt(2.0 * g * gravity_factor * max(top, 0.0))
 
 

@@ -1,5 +1,6 @@
 """Measurements on a bed's state: packing fraction two ways, coordination, reference energy,
-the unbalanced force and the Love-Weber stress.
+the unbalanced force and the Love-Weber stress, of 2-D and 3-D beds (3-D volumes:
+workbench.measure3d).
 
 The paper (Sec. 5) calls alpha = sum A_e,i / A_s the "void fraction"; it is
 the *solid* (packing) fraction phi. We report phi (and 1 - phi), computed
@@ -17,6 +18,8 @@ import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+
+from .physics import lengths
 
 if TYPE_CHECKING:   # annotations only: importing the bed would start Taichi (fields.world)
     from .bed import Bed
@@ -291,9 +294,12 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
 
 
 def packing_fraction(bed: Bed, position: np.ndarray, angle: np.ndarray,
-                     window: tuple[float, float, float, float]) -> tuple[float, float]:
+                     window: tuple[float, ...]) -> tuple[float, float]:
     """(exact, paper) packing fraction in the window, 1 (a periodic bed's: with the images, Bed.period;
-    the paper's counts a centre at its image in the window)."""
+    the paper's counts a centre at its image in the window). 3-D (`angle` the orientations,
+    window (x0, y0, z0, width, depth, height)): solid_fraction_3d."""
+    if len(window) == 6:
+        return solid_fraction_3d(bed, position, angle, window)
     x0, y0, w, h = window
     x1, y1 = x0 + w, y0 + h
     area = bed.cluster_area
@@ -304,6 +310,27 @@ def packing_fraction(bed: Bed, position: np.ndarray, angle: np.ndarray,
     paper = float(np.sum(area[centre_in])) / (w * h)
     total = float(areas_in_rectangles(bed_outlines(bed), position, angle, [[x0, y0, x1, y1]], period=bed.period)[0])
     return total / (w * h), paper
+
+
+def solid_fraction_3d(bed, position: np.ndarray, orientation: np.ndarray, window) -> tuple[float, float]:
+    """(exact, paper) solid fraction of a 3-D bed in the box window (x0, y0, z0, width, depth,
+    height), 1: spheres clipped exactly (measure3d.window_solid_fraction); grains of several
+    spheres, their unions clipped (measure3d.window_solid_fraction_clusters, a quadrature
+    with a standard error of about 1e-4). The paper's rule counts each grain whose centre
+    lies in the window whole."""
+    from . import measure3d
+    from .bed3d import element_positions
+    lo = np.asarray(window[:3], dtype=np.float64)
+    hi = lo + np.asarray(window[3:], dtype=np.float64)
+    topo = bed.topology
+    centres = element_positions(topo, position, orientation)
+    if topo.n_elements == topo.n_clusters:
+        exact = measure3d.window_solid_fraction(centres, topo.element_radius, lo, hi)
+    else:
+        exact = measure3d.window_solid_fraction_clusters(centres, topo.element_radius, topo.element_cluster, lo, hi,
+                                                         bed.cluster_union_volume, bed.cluster_volume)
+    inside = np.all((position >= lo) & (position < hi), axis=1)
+    return float(exact), float(np.sum(bed.cluster_volume[inside]) / np.prod(hi - lo))
 
 
 def coordination(contacts: np.ndarray, element_cluster: np.ndarray, n_clusters: int) -> float:
@@ -384,17 +411,17 @@ def unbalanced_force(pairs: np.ndarray, forces: np.ndarray, element_cluster: np.
     documentation, 3rd ed., 2021). nan where the bed has no contact.
     """
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-    forces = np.asarray(forces, dtype=np.float64).reshape(-1, 2)
+    forces = np.asarray(forces, dtype=np.float64).reshape(len(pairs), -1) if len(pairs) else np.zeros((0, 2))
     if len(pairs) == 0 or len(cluster_mass) == 0:
         return float("nan")
-    mean_contact = float(np.mean(np.hypot(forces[:, 0], forces[:, 1])))
+    mean_contact = float(np.mean(lengths(forces)))
     if not mean_contact > 0.0:
         return float("nan")
     net = np.outer(np.asarray(cluster_mass, dtype=np.float64), np.asarray(gravity, dtype=np.float64))
     np.add.at(net, element_cluster[pairs[:, 0]], forces)
     pp = pairs[:, 1] >= 0
     np.subtract.at(net, element_cluster[pairs[pp, 1]], forces[pp])
-    return float(np.mean(np.hypot(net[:, 0], net[:, 1]))) / mean_contact
+    return float(np.mean(lengths(net))) / mean_contact
 
 
 class Stress(NamedTuple):
@@ -422,28 +449,64 @@ class Stress(NamedTuple):
         return ang - math.pi if ang > 0.5 * math.pi else ang
 
 
+class Stress3D(NamedTuple):
+    """The mean stress of a 3-D bed's grains in a box window (Love-Weber), tension positive, Pa."""
+    tensor: tuple   # ((xx, xy, xz), (xy, yy, yz), (xz, yz, zz)), symmetric
+
+    @property
+    def pressure(self) -> float:
+        """p = -tr(sigma) / 3: positive in compression."""
+        return -float(np.trace(np.asarray(self.tensor))) / 3.0
+
+    @property
+    def deviator(self) -> float:
+        """q = (sigma_1 - sigma_3) / 2, the largest shear stress (the radius of Mohr's largest circle), >= 0."""
+        w = np.linalg.eigvalsh(np.asarray(self.tensor))
+        return 0.5 * float(w[-1] - w[0])
+
+    @property
+    def xx(self) -> float:
+        return float(self.tensor[0][0])
+
+    @property
+    def yy(self) -> float:
+        return float(self.tensor[1][1])
+
+    @property
+    def zz(self) -> float:
+        return float(self.tensor[2][2])
+
+    @property
+    def xy(self) -> float:
+        return float(self.tensor[0][1])
+
+
 def love_stress(pairs: np.ndarray, forces: np.ndarray, points: np.ndarray, element_cluster: np.ndarray,
-                cluster_position: np.ndarray, window, period: float = 0.0) -> Stress:
+                cluster_position: np.ndarray, window, period: float = 0.0) -> Stress | Stress3D:
     """sigma_ij = (1 / A) sum over the grains whose centre is in the window of sum over their
     contacts c of (x_c - x_p)_i f_j^c (Love 1927, Weber 1966; Christoffersen, Mehrabadi &
-    Nemat-Nasser 1981): f^c the force on grain p at contact point x_c, A the window's area.
+    Nemat-Nasser 1981): f^c the force on grain p at contact point x_c, A the window's area
+    (3-D: its volume; the window (x0, y0, z0, width, depth, height), a Stress3D).
     `pairs`, `forces`, `points` as World.contact_forces (the force on the first element from
     the second or the wall). Symmetric for grains in moment balance; the symmetric part is
     returned. `period`: the bed's x period L, m (0: none): each branch vector x_c - x_p is then
     its minimum image (a contact across the seam lies a period from one of its grains' centres)."""
-    x0, y0, w, h = (float(v) for v in window)
     pos = np.asarray(cluster_position, dtype=np.float64)
-    inside = (pos[:, 0] >= x0) & (pos[:, 0] < x0 + w) & (pos[:, 1] >= y0) & (pos[:, 1] < y0 + h)
+    d = pos.shape[1]
+    lo, size = [float(v) for v in window[:d]], [float(v) for v in window[d:]]
+    inside = np.ones(len(pos), dtype=bool)
+    for k in range(d):
+        inside &= (pos[:, k] >= lo[k]) & (pos[:, k] < lo[k] + size[k])
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-    forces = np.asarray(forces, dtype=np.float64).reshape(-1, 2)
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    forces = np.asarray(forces, dtype=np.float64).reshape(-1, d)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, d)
     def branch(x_c, x_p):
-        d = x_c - x_p
+        v = x_c - x_p
         if period > 0.0:
-            d[:, 0] -= period * np.round(d[:, 0] / period)
-        return d
+            v[:, 0] -= period * np.round(v[:, 0] / period)
+        return v
 
-    s = np.zeros((2, 2))
+    s = np.zeros((d, d))
     a = element_cluster[pairs[:, 0]]
     sel = inside[a]
     s += np.einsum("ki,kj->ij", branch(points[sel], pos[a[sel]]), forces[sel])
@@ -451,7 +514,10 @@ def love_stress(pairs: np.ndarray, forces: np.ndarray, points: np.ndarray, eleme
     b = element_cluster[pairs[pp, 1]]
     sel = inside[b]
     s -= np.einsum("ki,kj->ij", branch(points[pp][sel], pos[b[sel]]), forces[pp][sel])
-    s /= w * h
+    s /= size[0] * size[1] if d == 2 else size[0] * size[1] * size[2]
+    if d == 3:
+        sym = 0.5 * (s + s.T)
+        return Stress3D(tuple(tuple(float(v) for v in row) for row in sym))
     return Stress(float(s[0, 0]), float(s[1, 1]), float(0.5 * (s[0, 1] + s[1, 0])))
 
 

@@ -233,11 +233,26 @@ def contact_point_mass(mass: np.ndarray, inertia: np.ndarray, element_offset: np
     centre, so r x n = o_e x n, largest (|o_e|) for n normal to the offset: an
     ellipse's tip element touched on its side (about m / 4.5 for the paper's
     grain). A disk's is its mass. PHYSICS.md "Clumps respond with the contact
-    point's mass".
+    point's mass". In 3-D (inertia (n, 3), the principal moments) the bound takes the
+    smallest moment: about the axis of least inertia a moment arm lightens the point most.
     """
     reach2 = np.zeros(len(mass))
     np.maximum.at(reach2, element_cluster, np.einsum("ij,ij->i", element_offset, element_offset))
-    return 1.0 / (1.0 / np.asarray(mass) + reach2 / np.asarray(inertia))
+    inertia = np.asarray(inertia)
+    least = inertia if inertia.ndim == 1 else np.min(inertia, axis=1)
+    return 1.0 / (1.0 / np.asarray(mass) + reach2 / least)
+
+
+def lengths(v) -> np.ndarray:
+    """|v| of each row of v ((k, 2) or (k, 3)): np.hypot for 2-vectors (the 2-D code's own
+    arithmetic, to the last bit), the Euclidean norm otherwise."""
+    v = np.asarray(v, dtype=np.float64)
+    return np.hypot(v[..., 0], v[..., 1]) if v.shape[-1] == 2 else np.linalg.norm(v, axis=-1)
+
+
+def length(v) -> float:
+    """|v| of one vector (lengths)."""
+    return float(lengths(np.asarray(v, dtype=np.float64)))
 
 
 def stable_time_step(r_min: float, m_point_min: float, density: float, young: float,
