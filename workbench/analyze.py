@@ -36,9 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis as A
+from . import analysis3d as A3
 from . import atomic, distributions, finalnpz, preset, rundir
 from .errors import WorkbenchError
-from .plots import _figure, _grid, _no_data, _save, plot_size_distributions
+from .exports.final import is_3d, load_packing
+from .plots import _figure, _grid, _no_data, _save, plot_analysis3d, plot_size_distributions
 
 FILES = ("analysis.json", "profiles.csv")
 
@@ -193,6 +195,8 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     _check_options(margin, bin_size, rdf_bin, rdf_max)
     t0 = time.perf_counter()
     arrays, source = load_arrays(run_dir)
+    if is_3d(arrays):
+        return _analyze_run3d(run_dir, source, margin, bin_size, plots, rdf_bin, rdf_max, t0)
     material, friction, material_source = bed_material(run_dir, arrays)
     t1 = time.perf_counter()
     try:
@@ -220,6 +224,32 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     rundir.write_summary(run_dir / "analysis.json", _jsonable(result))
     table = format_table(result)
     return result | {"table": table}
+
+
+def _analyze_run3d(run_dir: Path, source: str, margin, bin_size, plots, rdf_bin, rdf_max, t0) -> dict:
+    """`analyze_run` of a 3-D run's final.npz (workbench.analysis3d): analysis.json, profiles.csv, plots."""
+    path = run_dir / source
+    if source != "final.npz":
+        raise WorkbenchError(f"{path}: a 3-D run is analysed from its final.npz (a 3-D checkpoint is not rebuilt)")
+    final = load_packing(path)
+    t1 = time.perf_counter()
+    try:
+        d = A3.packing_from_final(final).size
+        result = A3.analyse(final, margin=margin, bin_size=bin_size,
+                            rdf_bin=None if rdf_bin is None else rdf_bin * d,
+                            rdf_max=None if rdf_max is None else rdf_max * d)
+    except ValueError as exc:
+        raise WorkbenchError(f"{path}: {exc}") from None
+    t2 = time.perf_counter()
+    result = {"run_dir": str(run_dir), "source": source, "t_s": float(final["t"])} | result
+    files = [atomic.write_text(run_dir / "profiles.csv", _csv_text(A3.profile_rows(result)))]
+    if plots:
+        files += plot_analysis3d(result, run_dir)
+    t3 = time.perf_counter()
+    result["timing_s"] = {"load": t1 - t0, "analysis": t2 - t1, "write_and_plot": t3 - t2}
+    result["files"] = [str(f) for f in [run_dir / "analysis.json", *files]]
+    rundir.write_summary(run_dir / "analysis.json", _jsonable(result))
+    return result | {"table": A3.format_table(result)}
 
 
 def _check_options(margin, bin_size, rdf_bin, rdf_max) -> None:
@@ -379,6 +409,11 @@ def profiles_csv(result: dict) -> str:
     if result.get("rdf"):
         rows += _rows("rdf", result["rdf"]["edges_m"], result["rdf"]["g"], "m (r)", "1 (g(r))",
                       result["rdf"]["counts"])
+    return _csv_text(rows)
+
+
+def _csv_text(rows) -> str:
+    """Rows of PROFILE_COLUMNS as CSV text (floats by repr: read back bit for bit)."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=PROFILE_COLUMNS, lineterminator="\n")
     w.writeheader()

@@ -342,3 +342,113 @@ def plot_size_distributions(samples: list[dict], out_path: str | os.PathLike) ->
     `out_path`; None (nothing written) where no group asked for a distribution."""
     panels = size_distribution_panels(samples)
     return _save(size_distribution_figure(panels), Path(out_path)) if panels else None
+
+
+# ------------------------------------------------------------------ a 3-D packing's analysis (workbench.analysis3d)
+def _edges_centres(edges) -> np.ndarray:
+    e = np.asarray(edges, dtype=float)
+    return 0.5 * (e[:-1] + e[1:])
+
+
+def plot_analysis3d(result: dict, out_dir: str | os.PathLike) -> list[Path]:
+    """analysis_profiles.png (solid fraction against height and against the distance to the side wall),
+    analysis_contacts.png (coordination and bond-order distributions), and where they apply
+    analysis_orientation.png (|cos| of the major axes to the vertical) and analysis_rdf.png; returns the paths."""
+    out_dir = Path(out_dir)
+    paths = [_save(_profiles3d_figure(result), out_dir / "analysis_profiles.png"),
+             _save(_contacts3d_figure(result), out_dir / "analysis_contacts.png")]
+    if result["orientation"]:
+        paths.append(_save(_orientation3d_figure(result), out_dir / "analysis_orientation.png"))
+    if result["rdf"]:
+        paths.append(_save(_rdf3d_figure(result), out_dir / "analysis_rdf.png"))
+    return paths
+
+
+def _profiles3d_figure(result: dict) -> Figure:
+    figure, axes = _figure(1, 2, (11.0, 4.8))
+    ax, bx = axes[0, 0], axes[0, 1]
+    hp, w, d = result["height_profile"], result["window"], result["grain_size_m"]
+    ax.step(np.repeat(hp["phi"], 2), np.repeat(hp["edges_m"], 2)[1:-1], color="C0", label="φ in slabs")
+    ax.axhspan(w["lo_m"][2], w["hi_m"][2], color="C2", alpha=0.12, label="default window")
+    se = "" if w["phi_se"] is None else f" ± {w['phi_se']:.4f}"
+    ax.axvline(w["phi"], color="C2", linestyle="--", linewidth=1, label=f"bulk φ = {w['phi']:.4f}{se}")
+    ax.set_xlabel("solid fraction φ (1)")
+    ax.set_ylabel("height z (m)")
+    ax.set_title("(a) solid fraction against height (window footprint)", fontsize=10)
+    ax.legend(fontsize=8)
+    _grid(ax)
+    wp = result["wall_profile"]
+    if wp:
+        bx.step(np.repeat(np.asarray(wp["distance_edges_m"]) / d, 2)[1:-1], np.repeat(wp["phi"], 2), color="C0",
+                label="φ in shells")
+        bx.axvline(w["margin_m"] / d, color="C2", linestyle=":", linewidth=1, label="window margin")
+        bx.axhline(w["phi"], color="C2", linestyle="--", linewidth=1, label="bulk φ")
+        bx.legend(fontsize=8)
+    else:
+        _no_data(bx, "box of side planes")
+    bx.set_xlabel("distance to the nearest side wall s / d (1)")
+    bx.set_ylabel("solid fraction φ (1)")
+    bx.set_title("(b) solid fraction against the distance to the wall (window heights)", fontsize=10)
+    _grid(bx)
+    return figure
+
+
+def _contacts3d_figure(result: dict) -> Figure:
+    figure, axes = _figure(1, 2, (11.0, 4.6))
+    ax, bx = axes[0, 0], axes[0, 1]
+    c, s = result["contacts"], result["scalars"]
+    dist = np.asarray(c["coordination_distribution_window"], dtype=float)
+    if dist.size:
+        ax.bar(np.arange(dist.size), dist, color="C0", width=0.8)
+    else:
+        _no_data(ax, "grains in the window")
+    ax.set_xlabel("grain-grain contacts z (1)")
+    ax.set_ylabel("fraction of the window's grains (1)")
+    ax.set_title(f"(a) coordination: z = {s['coordination']:.3f}, z without rattlers = {s['z_mechanical']:.3f}",
+                 fontsize=10)
+    _grid(ax)
+    bo = result["bond_order"]
+    x = _edges_centres(bo["q_edges"])
+    for name, colour in (("q6", "C1"), ("qbar6", "C0")):
+        bx.step(x, bo[f"{name}_counts"], where="mid", color=colour, label=f"{name}, mean {bo[name + '_mean']:.3f}")
+    bx.set_xlim(0.0, 1.0)
+    bx.set_xlabel("local bond order (1)")
+    bx.set_ylabel("grains (1)")
+    bx.set_title(f"(b) Steinhardt bond order: Q4 = {bo['Q4']:.4f}, Q6 = {bo['Q6']:.4f}", fontsize=10)
+    bx.legend(fontsize=8)
+    _grid(bx)
+    return figure
+
+
+def _orientation3d_figure(result: dict) -> Figure:
+    figure, axes = _figure(1, 1, (7.0, 4.6))
+    ax = axes[0, 0]
+    o = result["orientation"]
+    e = np.asarray(o["cos_edges"], dtype=float)
+    ax.bar(_edges_centres(e), o["cos_density"], width=np.diff(e) * 0.9, color="C0", label="grains' major axes")
+    ax.axhline(1.0, color="0.4", linestyle="--", linewidth=1, label="isotropic axes")
+    ax.set_xlabel("|cos| of the major axis to the vertical (1)")
+    ax.set_ylabel("probability density (1)")
+    ax.set_title(f"Orientation of {o['n']} grains: P2 = {o['P2']:.3f}, director ("
+                 + ", ".join(f"{v:.2f}" for v in o["director"]) + ")", fontsize=10)
+    ax.legend(fontsize=8)
+    _grid(ax)
+    return figure
+
+
+def _rdf3d_figure(result: dict) -> Figure:
+    figure, axes = _figure(1, 1, (8.0, 4.8))
+    ax = axes[0, 0]
+    r, d = result["rdf"], result["grain_size_m"]
+    ax.plot(_edges_centres(r["edges_m"]) / d, r["g"], color="C0", label=f"g(r), bins {r['bin_m'] / d:.3g} d")
+    for k, pk in enumerate(r["peaks"][:5]):
+        ax.axvline(pk["r_m"] / d, color="C3", linestyle=":", linewidth=1,
+                   label="peaks (mean pair distance in each)" if k == 0 else None)
+    ax.axhline(1.0, color="0.5", linewidth=0.8)
+    ax.legend(fontsize=8)
+    ax.set_xlabel("r / grain size d (1)")
+    ax.set_ylabel("g(r) (1)")
+    ax.set_title(f"Radial distribution of grain centres, 3-D shells ({r['n_reference']} reference grains)",
+                 fontsize=10)
+    _grid(ax)
+    return figure

@@ -1,0 +1,186 @@
+"""`workbench analyze` on a 3-D run's final.npz (workbench.analysis3d), against lattices and references.
+
+Perfect SC, BCC and FCC lattices of touching spheres fill a box of side planes; the walls sit one
+cell and a radius outside a window of whole cells, and the top layer one cell above it, so the
+default window's rule (margin (a + r) / d grain sizes) lands on whole cells: there the solid
+fraction is the lattice's, pi/6, pi sqrt(3)/8, pi/(3 sqrt 2), the coordination 6, 8, 12, and the
+bond order the lattice's Q6 (measure3d.steinhardt's values). A jittered sphere bed is checked
+against an independent Monte-Carlo estimate, and its profiles against the window; aligned prolate
+clumps read P2 = 1 along x.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench import analysis3d as A3
+from workbench.analyze import analyze_run
+from workbench.errors import WorkbenchError
+from workbench.shapes3d import make_prolate, make_sphere
+
+RHO = 2500.0
+R = 1e-3                                            # sphere radius, m (grain size d = 2 mm)
+
+
+def plane(p, u) -> list[float]:
+    return [0.0, *p, *u, 0.0]
+
+
+def box_walls(lo, hi) -> list[list[float]]:
+    """Four side planes and a floor bounding [lo, hi] (no lid)."""
+    return [plane((lo[0], 0, 0), (1, 0, 0)), plane((hi[0], 0, 0), (-1, 0, 0)),
+            plane((0, lo[1], 0), (0, 1, 0)), plane((0, hi[1], 0), (0, -1, 0)), plane((0, 0, lo[2]), (0, 0, 1))]
+
+
+def write_final3d(run: Path, shapes: list, centres, walls, q=None) -> Path:
+    """A consistent 3-D final.npz (finalnpz.FINAL3D_LAYOUT) in the folder `run`; orientations q
+    (n, 4) (default identity: body axes along the world's)."""
+    run.mkdir(parents=True, exist_ok=True)
+    centres = np.asarray(centres, float)
+    n = len(shapes)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)) if q is None else np.asarray(q, float)
+    w, u = q[:, :1], q[:, 1:]
+    counts = np.array([s.n_elements for s in shapes])
+    end = np.cumsum(counts)
+    owner = np.repeat(np.arange(n), counts)
+    offset = np.concatenate([s.offsets for s in shapes])
+    qo, uo, wo = q[owner], u[owner], w[owner]
+    rotated = (wo * wo - np.sum(uo * uo, 1, keepdims=True)) * offset + 2 * np.sum(uo * offset, 1, keepdims=True) * uo \
+        + 2 * wo * np.cross(uo, offset)
+    assert qo.shape[0] == len(offset)
+    np.savez(run / "final.npz", cluster_position=centres, cluster_orientation=q, cluster_velocity=np.zeros((n, 3)),
+             cluster_omega=np.zeros((n, 3)), cluster_mass=np.array([s.mass for s in shapes]),
+             cluster_inertia=np.array([s.inertia for s in shapes]), cluster_start=end - counts, cluster_end=end,
+             element_position=centres[owner] + rotated, element_radius=np.concatenate([s.radii for s in shapes]),
+             element_cluster=owner, element_offset=offset, element_coat=np.zeros(int(end[-1])),
+             walls=np.array(walls, float), t=np.array(1.0), density=np.array(RHO))
+    return run
+
+
+LATTICES = {   # cell a / r, basis, solid fraction, z, Q6 (measure3d.steinhardt's docstring)
+    "sc": (2.0, [(0, 0, 0)], math.pi / 6, 6, 0.3536),
+    "bcc": (4 / math.sqrt(3), [(0, 0, 0), (0.5, 0.5, 0.5)], math.pi * math.sqrt(3) / 8, 8, 0.5106),
+    "fcc": (2 * math.sqrt(2), [(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)], math.pi / (3 * math.sqrt(2)),
+            12, 0.5745),
+}
+CELLS = 3                                           # the window: CELLS^3 whole cells from the origin
+
+
+def lattice_run(tmp_path: Path, name: str) -> tuple[Path, float]:
+    """The lattice `name` of touching spheres in its box; returns the run folder and the margin in grain sizes."""
+    a = LATTICES[name][0] * R
+    reach = a + R                                   # walls this far outside the window; top layer one cell above it
+    lo, hi = np.full(3, -reach), np.array([CELLS * a + reach, CELLS * a + reach, CELLS * a + a])
+    k = np.arange(-2, CELLS + 3)
+    cells = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    sites = np.concatenate([(cells + b) * a for b in LATTICES[name][1]])
+    keep = np.all(sites >= lo - 1e-12 * a, axis=1) & np.all(sites[:, :2] <= hi[:2] + 1e-12 * a, axis=1) \
+        & (sites[:, 2] <= hi[2] + 1e-12 * a)
+    sites = sites[keep]
+    run = write_final3d(tmp_path / name, [make_sphere(R, RHO)] * len(sites), sites, box_walls(lo, hi))
+    return run, reach / (2 * R)
+
+
+@pytest.mark.parametrize("name", ["sc", "bcc", "fcc"])
+def test_lattice_bulk_fraction_coordination_and_bond_order(tmp_path, name):
+    a_over_r, _, phi, z, q6 = LATTICES[name]
+    run, margin = lattice_run(tmp_path, name)
+    res = analyze_run(run, margin=margin, plots=False, rdf_max=1.5)
+    w, s = res["window"], res["scalars"]
+    a = a_over_r * R
+    assert np.allclose(w["lo_m"], 0.0, atol=1e-15) and np.allclose(w["hi_m"], CELLS * a, rtol=1e-12)
+    assert not w["fallback"]
+    assert s["phi_bulk"] == pytest.approx(phi, abs=1e-9)
+    assert s["coordination"] == z and s["z_mechanical"] == z
+    assert s["rattler_fraction"] == 0.0
+    assert s["Q6"] == pytest.approx(q6, abs=1e-4)
+    assert res["contacts"]["overlaps"]["grain_max_ratio"] == pytest.approx(0.0, abs=1e-9)
+    assert s["fabric_anisotropy"] == pytest.approx(0.0, abs=1e-12)       # cubic symmetry: F = I / 3
+    assert res["rdf"]["peaks"][0]["r_m"] == pytest.approx(2 * R, rel=1e-12)  # touching neighbours at d
+    assert res["orientation"] is None and s["nematic_order"] is None
+
+
+def jittered_bed(tmp_path: Path) -> tuple[Path, list, np.ndarray]:
+    """7 x 7 x 7 spheres of radii 0.85-1 R on a pitch of 2.5 R, each moved by up to 0.24 R per axis:
+    gaps of at least 0.02 R, no overlaps."""
+    rng = np.random.default_rng(4)
+    pitch = 2.5 * R
+    k = np.arange(7)
+    sites = (np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3) + 0.5) * pitch
+    centres = sites + rng.uniform(-0.24 * R, 0.24 * R, sites.shape)
+    radii = rng.uniform(0.85 * R, R, len(sites))
+    walls = box_walls(np.zeros(3), np.full(3, 7 * pitch))
+    return write_final3d(tmp_path / "jitter", [make_sphere(r, RHO) for r in radii], centres, walls), radii, centres
+
+
+def test_random_bed_against_monte_carlo_and_profiles_integrate_to_the_window(tmp_path):
+    run, radii, centres = jittered_bed(tmp_path)
+    res = analyze_run(run, plots=False)
+    w = res["window"]
+    lo, hi = w["lo_m"], w["hi_m"]
+    rng = np.random.default_rng(11)
+    n = 400_000
+    pts = lo + (hi - lo) * rng.random((n, 3))
+    inside = np.zeros(n, bool)
+    for c, r in zip(centres, radii):
+        inside |= np.sum((pts - c) ** 2, axis=1) < r * r
+    mc = inside.mean()
+    se = math.sqrt(mc * (1 - mc) / n)
+    assert abs(w["phi"] - mc) < 4 * se, (w["phi"], mc, se)
+    assert w["phi_quadrature_se"] == 0.0           # spheres: exact volumes
+    hp = res["height_profile"]
+    assert np.count_nonzero(hp["in_window"]) == w["bins"]
+    assert np.mean(hp["phi"][hp["in_window"]]) == pytest.approx(w["phi"], rel=1e-12)
+    wp = res["wall_profile"]
+    far = wp["beyond_margin"]
+    assert np.sum(wp["phi"][far] * wp["volume_m3"][far]) / np.sum(wp["volume_m3"][far]) \
+        == pytest.approx(w["phi"], rel=1e-12)
+    assert np.sum(wp["volume_m3"][far]) == pytest.approx(np.prod(hi - lo), rel=1e-12)
+    # the whole shell set tiles the box of side walls over the window's heights
+    assert np.sum(wp["volume_m3"]) == pytest.approx((7 * 2.5 * R) ** 2 * (hi[2] - lo[2]), rel=1e-12)
+    # no contacts between grains (gaps >= 0.02 R): every grain a rattler, z = 0
+    assert res["scalars"]["coordination"] == 0.0 and res["scalars"]["rattler_fraction"] == 1.0
+    with open(run / "profiles.csv", newline="") as handle:
+        rows = [r for r in csv.DictReader(handle) if r["profile"] == "phi_height"]
+    assert [float(r["value"]) for r in rows] == list(hp["phi"])
+
+
+def test_aligned_prolate_clumps_read_p2_one_along_x(tmp_path):
+    a, b = 3e-3, 1e-3
+    k = np.arange(4)
+    grid = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    centres = (grid + 0.5) * [2.2 * a, 2.4 * b, 2.4 * b]
+    span = 4 * np.array([2.2 * a, 2.4 * b, 2.4 * b])
+    shape = make_prolate(a, b, RHO, n_elements=5)
+    run = write_final3d(tmp_path / "prolate", [shape] * len(centres), centres, box_walls(np.zeros(3), span))
+    res = analyze_run(run, margin=0.0, plots=True)
+    o = res["orientation"]
+    assert o["n"] == len(centres)
+    assert o["P2"] == pytest.approx(1.0, abs=1e-12)
+    assert abs(abs(o["director"][0]) - 1.0) < 1e-12
+    assert o["cos_counts"][0] == len(centres)      # every major axis horizontal: |cos| to z = 0
+    # no clump cut by the window (margin 0: the box): phi is the grains' volumes over the box, exactly
+    w = res["window"]
+    assert w["phi"] == pytest.approx(len(centres) * shape.volume / np.prod(w["hi_m"] - w["lo_m"]), rel=1e-12)
+    names = {Path(f).name for f in res["files"]}
+    assert {"analysis_orientation.png", "analysis_profiles.png", "analysis_contacts.png"} <= names
+
+
+def test_missing_key_is_one_line_naming_the_file_and_the_key(tmp_path):
+    run, _ = lattice_run(tmp_path, "sc")
+    with np.load(run / "final.npz") as f:
+        arrays = {k: f[k] for k in f.files if k != "element_coat"}
+    np.savez(run / "final.npz", **arrays)
+    with pytest.raises(WorkbenchError) as err:
+        analyze_run(run, plots=False)
+    msg = str(err.value)
+    assert "\n" not in msg and str(run / "final.npz") in msg and "element_coat" in msg
+
+
+def test_steinhardt_cutoff_takes_the_lattice_shells():
+    """The bond cutoff (STEINHARDT_CUTOFF d) lies between the shells the lattice Q6 values count and the next."""
+    assert 2 / math.sqrt(3) < A3.STEINHARDT_CUTOFF < math.sqrt(2)

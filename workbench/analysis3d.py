@@ -1,0 +1,577 @@
+"""The structure of a finished 3-D packing, from its final.npz (finalnpz.FINAL3D_LAYOUT): pure NumPy.
+
+The 2-D analysis (workbench.analysis) carried over to spheres and glued-sphere grains in a
+container of wall rows (planes and cylinders), z up:
+
+1. a default window: the box clear of the side walls, the floor and the measured free
+   surface by a margin in grain sizes (the 2-D rule, `default_window`), its solid fraction
+   from equal horizontal slabs with the standard error over them; solid-fraction profiles
+   against height (slabs over the window's footprint, aligned with the window's slabs) and
+   against the distance to the nearest side wall (shells between nested boxes, over the
+   window's heights; box containers). Volumes: spheres exactly (measure3d.sphere_box_volume),
+   clusters as their unions clipped to the box with a standard error
+   (measure3d.window_solid_fraction_clusters);
+2. contacts from the geometry (radius + coat, walls included), coordination z of the
+   window's grains, z without rattlers (fewer than d + 1 = 4 contacts, measure3d.rattlers),
+   the rattler fraction, overlaps (delta / r, mean and largest), the fabric tensor of the
+   contact normals and its anisotropy (measure3d.fabric_tensor);
+3. orientation of non-spherical grains (their body x axis, the major axis): nematic P2 and
+   director, the distribution of |cos| of the axis to the vertical (uniform for isotropic axes);
+4. Steinhardt Q4, Q6 of the window's grains' bonds, and the distributions of the local q6 and
+   of Lechner & Dellago's averaged qbar6 (measure3d.steinhardt);
+5. g(r) of grain centres with its peaks (workbench.analysis.rdf_peaks).
+
+Grain size d: the mean of the grains' largest dimension, twice the radius of the smallest
+sphere about the grain's centre holding its elements (a sphere's diameter, a prolate's 2a).
+Each grain counts the volume mass / density (the volume its mass was made from).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import measure3d as M
+from .analysis import COLUMN, RDF_BIN, RDF_MAX, WALL_BIN, rdf_peaks
+from .exports.rigid3d import clump_shapes, director, wall_bounds
+from .preset import DEFAULT_MARGIN
+from .shapes3d import union_moments
+
+STEINHARDT_CUTOFF = 1.2   # bonds to centres closer than this, grain sizes: the touching shell of a dense bed,
+                          # and BCC's second shell (1.155 d), not SC's or FCC's (1.414 d)
+COS_BINS = 10             # |cos| of the major axis to the vertical: bins over [0, 1]
+Q_BINS = 20               # local q6 and qbar6 histograms: bins over [0, 1]
+AXIS_TOLERANCE = 1e-9     # |1 - |u_z||: a cylinder this close to vertical bounds the bed sideways
+
+
+@dataclass(frozen=True)
+class Packing3D:
+    """A 3-D packing's arrays (exports.final.load_final3d's dict), with what the analysis derives."""
+    final: dict
+    position: np.ndarray        # (n, 3) grain centres, m
+    element_position: np.ndarray
+    element_radius: np.ndarray
+    contact_radius: np.ndarray  # radius + coat, m
+    element_cluster: np.ndarray
+    volume: np.ndarray          # (n,) mass / density, m^3
+    union_volume: np.ndarray    # (n,) the union of each grain's elements, m^3
+    single: np.ndarray          # (n,) bool: a one-sphere grain
+    lo: np.ndarray              # (n, 3) each grain's bounding box, m
+    hi: np.ndarray
+    size: float                 # grain size d, m
+    walls: np.ndarray           # (k, 8) wall rows
+
+    @property
+    def n_grains(self) -> int:
+        return len(self.position)
+
+
+def packing_from_final(final: dict) -> Packing3D:
+    """The analysis' view of a loaded 3-D final packing (exports.final.load_final3d)."""
+    pos = np.asarray(final["cluster_position"], dtype=np.float64)
+    ep = np.asarray(final["element_position"], dtype=np.float64)
+    er = np.asarray(final["element_radius"], dtype=np.float64)
+    owner = np.asarray(final["element_cluster"], dtype=np.int64)
+    start = np.asarray(final["cluster_start"], dtype=np.int64)
+    n = len(pos)
+    density = float(final["density"])
+    if not density > 0:
+        raise ValueError(f"density = {density!r}: a grain's volume is its mass / density, so it must be > 0")
+    volume = np.asarray(final["cluster_mass"], dtype=np.float64) / density
+    single = np.bincount(owner, minlength=n) == 1
+    union = np.zeros(n)
+    union[single] = 4.0 / 3.0 * math.pi * er[start[single]] ** 3
+    if not np.all(single):
+        reps, index = clump_shapes(final)
+        for s, c in enumerate(reps):
+            if single[c]:
+                continue
+            a, b = start[c], final["cluster_end"][c]
+            union[index == s] = union_moments(final["element_offset"][a:b], er[a:b]).volume
+    lo = np.minimum.reduceat(ep - er[:, None], start, axis=0)
+    hi = np.maximum.reduceat(ep + er[:, None], start, axis=0)
+    reach = np.maximum.reduceat(np.linalg.norm(ep - pos[owner], axis=1) + er, start)
+    return Packing3D(final, pos, ep, er, er + np.asarray(final["element_coat"], dtype=np.float64), owner,
+                     volume, union, single, lo, hi, float(np.mean(2.0 * reach)),
+                     np.asarray(final["walls"], dtype=np.float64).reshape(-1, 8))
+
+
+# ------------------------------------------------------------------ solid fraction of boxes
+def box_fraction(p: Packing3D, lo, hi) -> tuple[float, float]:
+    """Solid fraction of the box [lo, hi] (m) and its standard error (0 for sphere grains: exact).
+
+    One-sphere grains: the exact part of the sphere inside (measure3d.sphere_box_volume), scaled
+    to the grain's volume; the others: measure3d.window_solid_fraction_clusters.
+    """
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    box = float(np.prod(hi - lo))
+    el = p.single[p.element_cluster]
+    grain = p.element_cluster[el]
+    part = M.sphere_box_volume(p.element_position[el], p.element_radius[el], lo, hi)
+    phi = float(np.sum(part * p.volume[grain] / p.union_volume[grain])) / box
+    se = 0.0
+    if not np.all(el):
+        clumps = np.flatnonzero(~p.single)
+        renumber = np.full(p.n_grains, -1)
+        renumber[clumps] = np.arange(len(clumps))
+        phi_c, se = M.window_solid_fraction_clusters(p.element_position[~el], p.element_radius[~el],
+                                                     renumber[p.element_cluster[~el]], lo, hi,
+                                                     p.union_volume[clumps], p.volume[clumps])
+        phi += phi_c
+    return phi, se
+
+
+# ------------------------------------------------------------------ container, surface, window
+def container(p: Packing3D) -> dict:
+    """The bed's lateral bounds, floor and lid from its wall rows, m.
+
+    box: [[xlo, xhi], [ylo, yhi]] of the innermost axis-aligned side planes (a side without one:
+    the grains' extent, `open` names it); cylinder: (cx, cy, R) of a vertical cylinder, or None;
+    floor: the innermost plane facing +z (else the grains' lowest point); lid: one facing -z, or None.
+    """
+    b = wall_bounds(p.walls) if len(p.walls) else np.full((3, 2), np.nan)
+    cyl = None
+    for kind, px, py, pz, ux, uy, uz, radius in p.walls.tolist():
+        if kind == 1 and abs(abs(uz) - 1.0) <= AXIS_TOLERANCE and (cyl is None or radius < cyl[2]):
+            cyl = (px, py, radius)
+    planes = np.full((2, 2), np.nan)
+    for kind, *pt, ux, uy, uz, radius in p.walls.tolist():
+        u = np.array([ux, uy, uz])
+        axis = int(np.argmax(np.abs(u)))
+        if kind == 0 and axis < 2 and abs(abs(u[axis]) - 1.0) <= AXIS_TOLERANCE:
+            side = 0 if u[axis] > 0 else 1
+            old = planes[axis, side]
+            planes[axis, side] = pt[axis] if np.isnan(old) else (max(old, pt[axis]) if side == 0 else min(old, pt[axis]))
+    box = planes.copy()
+    grains = np.stack([p.lo.min(axis=0)[:2], p.hi.max(axis=0)[:2]], axis=1)
+    if cyl is not None:
+        circle = np.array([[cyl[0] - cyl[2], cyl[0] + cyl[2]], [cyl[1] - cyl[2], cyl[1] + cyl[2]]])
+        box = np.where(np.isnan(box), circle, box)
+    open_sides = [f"{'xy'[a]} {('low', 'high')[s]}" for a in range(2) for s in range(2) if np.isnan(box[a, s])]
+    box = np.where(np.isnan(box), grains, box)
+    floor = float(b[2, 0]) if np.isfinite(b[2, 0]) else float(p.lo[:, 2].min())
+    lid = float(b[2, 1]) if np.isfinite(b[2, 1]) else None
+    return {"box": box, "planes": planes, "cylinder": cyl, "floor": floor, "lid": lid, "open": open_sides}
+
+
+def _edges(lo: float, hi: float, width: float) -> np.ndarray:
+    return np.linspace(lo, hi, max(1, int(math.ceil((hi - lo) / width - 1e-9))) + 1)
+
+
+def surface_grid(p: Packing3D, x_range, y_range, column: float | None = None) -> dict:
+    """The free surface over [x_range] x [y_range] (m): in square-ish columns of about `column` (m,
+    default COLUMN d), the highest top of any grain whose bounding box overlaps the column; a
+    column no grain reaches has the bed's lowest point (the 2-D `analysis.surface_profile`)."""
+    w = COLUMN * p.size if column is None else float(column)
+    ex, ey = _edges(*x_range, w), _edges(*y_range, w)
+    nx, ny = len(ex) - 1, len(ey) - 1
+    bottom = float(p.lo[:, 2].min())
+    inside = (p.hi[:, 0] > ex[0]) & (p.lo[:, 0] < ex[-1]) & (p.hi[:, 1] > ey[0]) & (p.lo[:, 1] < ey[-1])
+    i0 = np.clip(np.searchsorted(ex, p.lo[inside, 0], "right") - 1, 0, nx - 1)
+    i1 = np.clip(np.searchsorted(ex, p.hi[inside, 0], "left") - 1, 0, nx - 1)
+    j0 = np.clip(np.searchsorted(ey, p.lo[inside, 1], "right") - 1, 0, ny - 1)
+    j1 = np.clip(np.searchsorted(ey, p.hi[inside, 1], "left") - 1, 0, ny - 1)
+    top = p.hi[inside, 2]
+    height = np.full(nx * ny, bottom)
+    for g in range(len(top)):
+        cols = (np.arange(i0[g], i1[g] + 1)[:, None] * ny + np.arange(j0[g], j1[g] + 1)[None]).ravel()
+        height[cols] = np.maximum(height[cols], top[g])
+    return {"x_edges_m": ex, "y_edges_m": ey, "height_m": height.reshape(nx, ny), "bottom_m": bottom}
+
+
+def clear_box(p: Packing3D, margin: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The window [lo, hi] (m) `margin` (m) clear of the side walls (a vertical cylinder: the square
+    inscribed in the circle of radius R - margin), the floor, a lid and the free surface over the
+    window's footprint widened by the margin (`surface_grid`); None when it has no volume."""
+    c = container(p)
+    box = c["box"].copy()
+    lo_xy, hi_xy = box[:, 0] + margin, box[:, 1] - margin
+    if c["cylinder"] is not None:
+        cx, cy, radius = c["cylinder"]
+        half = (radius - margin) / math.sqrt(2.0)
+        lo_xy = np.maximum(lo_xy, [cx - half, cy - half])
+        hi_xy = np.minimum(hi_xy, [cx + half, cy + half])
+    if np.any(hi_xy <= lo_xy):
+        return None
+    reach_lo, reach_hi = np.maximum(lo_xy - margin, box[:, 0]), np.minimum(hi_xy + margin, box[:, 1])
+    surf = surface_grid(p, (reach_lo[0], reach_hi[0]), (reach_lo[1], reach_hi[1]))
+    top = float(np.min(surf["height_m"])) - margin
+    if c["lid"] is not None:
+        top = min(top, c["lid"] - margin)
+    z0 = c["floor"] + margin
+    if not top > z0:
+        return None
+    return np.array([lo_xy[0], lo_xy[1], z0]), np.array([hi_xy[0], hi_xy[1], top])
+
+
+def slab_fractions(p: Packing3D, lo, hi, edges) -> tuple[np.ndarray, np.ndarray]:
+    """Solid fraction (and standard error) of the horizontal slabs of [lo, hi] cut at heights `edges`, m."""
+    out = [box_fraction(p, [lo[0], lo[1], a], [hi[0], hi[1], b]) for a, b in zip(edges[:-1], edges[1:])]
+    return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+
+def default_window(p: Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float | None = None) -> dict:
+    """The default window and its solid fraction with standard error (the 2-D `analysis.default_window`).
+
+    The box `margin` grain sizes clear of the walls and the free surface (`clear_box`); a bed
+    too small for a box of at least one grain size each way falls back to half the margin, then
+    none, then the whole bed up to its lowest surface column. phi is the mean of equal slabs of
+    about `bin_size` (m, default d) tiling the window (exactly the window's phi), phi_se their
+    standard error (std / sqrt(n); None for one slab) combined with the clusters' quadrature error.
+    """
+    if not margin >= 0:
+        raise ValueError(f"window margin must be >= 0 grain sizes, got {margin}")
+    d = p.size
+    rect, used = None, margin
+    for used in (margin, 0.5 * margin, 0.0):
+        rect = clear_box(p, used * d)
+        if rect is not None and np.all(rect[1] - rect[0] >= d):
+            break
+        rect = None
+    fallback = used != margin or rect is None
+    if rect is None:
+        used = 0.0
+        rect = clear_box(p, 0.0) or (p.lo.min(axis=0), p.hi.max(axis=0))
+        note = "no box of at least one grain size fits even without a margin: the whole bed below its lowest surface column"
+    elif fallback:
+        note = f"the bed is too small for a {margin:g}-grain margin: {used:g} grain sizes used"
+    else:
+        note = f"the box {margin:g} grain sizes clear of the side walls, the floor and the free surface"
+    lo, hi = (np.asarray(v, dtype=np.float64) for v in rect)
+    b = d if bin_size is None else float(bin_size)
+    n = max(1, int(round((hi[2] - lo[2]) / b)))
+    edges = np.linspace(lo[2], hi[2], n + 1)
+    phi, se = slab_fractions(p, lo, hi, edges)
+    quad = float(np.sqrt(np.sum(se ** 2))) / n
+    spread = float(np.std(phi, ddof=1) / math.sqrt(n)) if n > 1 else None
+    total_se = None if spread is None else math.hypot(spread, quad)
+    return {"lo_m": lo, "hi_m": hi, "margin_grains": float(used), "margin_m": float(used * d),
+            "fallback": bool(fallback), "note": note, "phi": float(np.mean(phi)), "phi_se": total_se,
+            "phi_quadrature_se": quad, "bins": n, "edges_m": edges, "phi_bins": phi, "grain_size_m": d,
+            "volume_method": "exact sphere-box volumes" if np.all(p.single)
+            else "exact for spheres, clusters' unions on stratified lines (standard error)"}
+
+
+# ------------------------------------------------------------------ profiles
+def height_profile(p: Packing3D, window: dict) -> dict:
+    """phi against height over the window's footprint, floor to the highest grain top: the window's
+    own slabs, and slabs of the same height below and above it (the end ones cut at the floor and the top)."""
+    lo, hi, e = window["lo_m"], window["hi_m"], window["edges_m"]
+    b = e[1] - e[0]
+    bottom, top = container(p)["floor"], float(p.hi[:, 2].max())
+    below = e[0] - b * np.arange(int(math.ceil((e[0] - bottom) / b - 1e-9)), 0, -1)
+    above = e[-1] + b * np.arange(1, int(math.ceil((top - e[-1]) / b - 1e-9)) + 1)
+    edges = np.concatenate([below, e, above])
+    if len(below):
+        edges[0] = bottom
+    if len(above):
+        edges[-1] = top
+    phi, se = slab_fractions(p, lo, hi, edges)
+    in_window = (edges[:-1] >= e[0] - 1e-12 * b) & (edges[1:] <= e[-1] + 1e-12 * b)
+    return {"edges_m": edges, "phi": phi, "phi_se": se, "in_window": in_window,
+            "footprint_m": [[float(lo[0]), float(hi[0])], [float(lo[1]), float(hi[1])]]}
+
+
+def wall_profile(p: Packing3D, window: dict, bin_size: float | None = None) -> dict | None:
+    """phi against the distance s to the nearest side wall, over the window's heights, for a bed in a
+    box of four side planes (None otherwise): shells between the boxes shrunk by s_k and s_k+1,
+    from the walls to the centre (edges every `bin_size`, m, default WALL_BIN d, and at the window's
+    margin, so the shells beyond the margin tile the window). phi_k = (solid volume in box(s_k) -
+    in box(s_k+1)) / (the shell's volume); `volume_m3` the shells' volumes."""
+    c = container(p)
+    if np.any(np.isnan(c["planes"])):
+        return None
+    box = c["planes"]
+    half = 0.5 * float(np.min(box[:, 1] - box[:, 0]))
+    b = WALL_BIN * p.size if bin_size is None else float(bin_size)
+    s = np.unique(np.concatenate([np.arange(0.0, half, b), [min(window["margin_m"], half), half]]))
+    z0, z1 = window["lo_m"][2], window["hi_m"][2]
+    solid, err = [], []
+    for sk in s:
+        lo, hi = np.array([box[0, 0] + sk, box[1, 0] + sk, z0]), np.array([box[0, 1] - sk, box[1, 1] - sk, z1])
+        if np.any(hi[:2] <= lo[:2]):
+            solid.append(0.0)
+            err.append(0.0)
+            continue
+        phi, se = box_fraction(p, lo, hi)
+        v = float(np.prod(hi - lo))
+        solid.append(phi * v)
+        err.append(se * v)
+    vol = np.array([max(float(np.prod(box[:, 1] - box[:, 0] - 2 * sk)), 0.0) for sk in s]) * (z1 - z0)
+    shell = vol[:-1] - vol[1:]
+    solid, err = np.array(solid), np.array(err)
+    return {"distance_edges_m": s, "phi": (solid[:-1] - solid[1:]) / shell,
+            "phi_se": np.hypot(err[:-1], err[1:]) / shell, "volume_m3": shell,
+            "beyond_margin": s[:-1] >= window["margin_m"] - 1e-12 * b}
+
+
+# ------------------------------------------------------------------ contacts
+def contacts(p: Packing3D, gap: float = M.CONTACT_GAP) -> dict:
+    """Element contacts by contact radii (radius + coat): pairs of different grains closer than
+    (1 + gap)(rc_i + rc_j), and elements within (1 + gap) rc of a wall (a plane's signed
+    distance (x - p).u; a cylinder's R - the distance from its axis). Grain contacts: each
+    grain pair (A, B), A < B, or grain and wall (A, -1 - w) once, its normal (from B to A) the
+    normalised sum of its element pairs' normals."""
+    x, rc, g = p.element_position, p.contact_radius, p.element_cluster
+    i, j = M.pairs_within(x, (1.0 + gap) * 2.0 * float(np.max(rc)) * (1.0 + 1e-12))
+    vec = x[i] - x[j]
+    dist = np.linalg.norm(vec, axis=1)
+    keep = (g[i] != g[j]) & (dist < (1.0 + gap) * (rc[i] + rc[j]))
+    i, j, vec, dist = i[keep], j[keep], vec[keep], dist[keep]
+    normal = vec / np.maximum(dist, 1e-300)[:, None]
+    overlap = rc[i] + rc[j] - dist
+    rel = overlap / np.minimum(p.element_radius[i], p.element_radius[j])
+    a, b = g[i], g[j]
+    flip = a > b
+    a, b = np.where(flip, b, a), np.where(flip, a, b)
+    normal = np.where(flip[:, None], -normal, normal)
+    we, ww, wd, wn = [], [], [], []
+    for w, (kind, px, py, pz, ux, uy, uz, radius) in enumerate(p.walls.tolist()):
+        u, pt = np.array([ux, uy, uz]), np.array([px, py, pz])
+        if kind == 0:
+            d = (x - pt) @ u
+            n = np.tile(u, (len(x), 1))
+        else:
+            rel_x = x - pt
+            radial = rel_x - np.outer(rel_x @ u, u)
+            rho = np.linalg.norm(radial, axis=1)
+            d = radius - rho
+            n = -radial / np.maximum(rho, 1e-300)[:, None]
+        hit = np.flatnonzero(d < (1.0 + gap) * rc)
+        we.append(hit)
+        ww.append(np.full(len(hit), w))
+        wd.append(rc[hit] - d[hit])
+        wn.append(n[hit])
+    we = np.concatenate(we).astype(np.int64) if we else np.zeros(0, np.int64)
+    ww = np.concatenate(ww).astype(np.int64) if ww else np.zeros(0, np.int64)
+    wall_overlap = np.concatenate(wd) if wd else np.zeros(0)
+    wall_normal = np.concatenate(wn) if wn else np.zeros((0, 3))
+    grain_a = np.concatenate([a, g[we]])
+    grain_b = np.concatenate([b, -1 - ww])
+    nw = len(p.walls)
+    key = grain_a * (p.n_grains + nw + 1) + (grain_b + nw + 1)
+    uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    nsum = np.stack([np.bincount(inv, weights=v, minlength=len(uniq))
+                     for v in np.concatenate([normal, wall_normal]).T], axis=1)
+    pairs = np.stack([grain_a[first], grain_b[first]], axis=1)
+    return {"element_pairs": np.stack([i, j], axis=1), "element_overlap": overlap, "element_overlap_ratio": rel,
+            "wall_elements": np.stack([we, ww], axis=1), "wall_overlap": wall_overlap,
+            "wall_overlap_ratio": wall_overlap / p.element_radius[we] if len(we) else np.zeros(0),
+            "grain_pairs": pairs, "grain_normal": nsum / np.maximum(np.linalg.norm(nsum, axis=1), 1e-300)[:, None]}
+
+
+def in_box(points, lo, hi) -> np.ndarray:
+    return np.all((points >= lo) & (points < hi), axis=1)
+
+
+def contact_network(p: Packing3D, c: dict, window: dict) -> dict:
+    """Coordination of the window's grains (centres in the window): z (grain-grain contacts a grain),
+    z_m (without rattlers, among non-rattlers), rattlers (fewer than 4 contacts with held grains or
+    walls, measure3d.rattlers, over the whole bed), overlaps of their contacts, fabric of their
+    grain-grain contact normals (each end in the window counted)."""
+    n = p.n_grains
+    win = in_box(p.position, window["lo_m"], window["hi_m"])
+    pairs, normal = c["grain_pairs"], c["grain_normal"]
+    gg = pairs[:, 1] >= 0
+    a, b = pairs[gg, 0], pairs[gg, 1]
+    rat = M.rattlers(n, pairs, M.RATTLER_CONTACTS_3D)
+    deg = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    held = ~rat[a] & ~rat[b]
+    deg_m = np.bincount(a[held], minlength=n) + np.bincount(b[held], minlength=n)
+    nwin, use = int(win.sum()), win & ~rat
+    ends = np.concatenate([normal[gg][win[a]], normal[gg][win[b]]])
+    fab = M.fabric_tensor(ends)
+    ei, ej = c["element_pairs"].T if len(c["element_pairs"]) else (np.zeros(0, int), np.zeros(0, int))
+    touch = win[p.element_cluster[ei]] | win[p.element_cluster[ej]]
+    gr = c["element_overlap_ratio"][touch]
+    wr = c["wall_overlap_ratio"][win[p.element_cluster[c["wall_elements"][:, 0]]]] if len(c["wall_elements"]) \
+        else np.zeros(0)
+    bed = M.coordination(n, pairs)
+    return {"n_window": nwin, "rattler_contacts": M.RATTLER_CONTACTS_3D,
+            "coordination_window": float(np.mean(deg[win])) if nwin else math.nan,
+            "z_mechanical_window": float(np.mean(deg_m[use])) if np.any(use) else math.nan,
+            "rattlers_window": int(np.count_nonzero(rat & win)),
+            "rattler_fraction_window": float(np.mean(rat[win])) if nwin else math.nan,
+            "coordination_bed": bed["z"], "z_mechanical_bed": bed["z_mechanical"],
+            "rattler_fraction_bed": bed["rattler_fraction"],
+            "coordination_distribution_window": np.bincount(deg[win]) / nwin if nwin else np.zeros(0),
+            "grain_contacts": int(np.count_nonzero(gg)), "wall_contacts": int(np.count_nonzero(~gg)),
+            "overlaps": {"grain_mean_ratio": float(np.mean(gr)) if len(gr) else math.nan,
+                         "grain_max_ratio": float(np.max(gr)) if len(gr) else math.nan,
+                         "wall_mean_ratio": float(np.mean(wr)) if len(wr) else math.nan,
+                         "wall_max_ratio": float(np.max(wr)) if len(wr) else math.nan,
+                         "note": "delta / r over the window's grains' element contacts: delta = rc_i + rc_j - "
+                                 "distance (contact radii, radius + coat), r the smaller element radius"},
+            "fabric_window": {k: fab[k] for k in ("tensor", "eigenvalues", "directions", "deviator", "anisotropy", "n")},
+            "rattler_mask": rat}
+
+
+# ------------------------------------------------------------------ orientation, bond order, g(r)
+def orientation(p: Packing3D, window: dict, bins: int = COS_BINS) -> dict | None:
+    """Nematic order of the window's non-spherical grains' major axes (body x, exports.rigid3d.director):
+    P2 and director (measure3d.nematic_order), and the density of |cos| of the axis to the vertical in
+    `bins` bins over [0, 1] (1 everywhere for isotropic axes); None without such grains."""
+    use = ~p.single & in_box(p.position, window["lo_m"], window["hi_m"])
+    if not np.any(use):
+        return None
+    axes = director(p.final)[use]
+    nem = M.nematic_order(axes)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    counts = np.histogram(np.abs(axes[:, 2]), bins=edges)[0]
+    return {"n": int(use.sum()), "P2": nem["P2"], "director": nem["director"], "Q": nem["Q"],
+            "cos_edges": edges, "cos_counts": counts, "cos_density": counts / (len(axes) / bins)}
+
+
+def bond_order(p: Packing3D, window: dict, cutoff: float | None = None) -> dict:
+    """Steinhardt Q4, Q6 of the window's grains' bonds (to every centre within `cutoff`, m, default
+    STEINHARDT_CUTOFF d), and the means and distributions of their local q6 and averaged qbar6
+    (measure3d.steinhardt)."""
+    cut = STEINHARDT_CUTOFF * p.size if cutoff is None else float(cutoff)
+    win = in_box(p.position, window["lo_m"], window["hi_m"])
+    st = M.steinhardt(p.position, (4, 6), cutoff=cut)
+    a, b, vec = M.bonds(p.position, cutoff=cut)
+    keep = win[a]
+    out = {"cutoff_m": cut, "n": int(win.sum()), "bonds_window": int(keep.sum()),
+           "neighbours_mean": float(np.mean(st["neighbours"][win])) if np.any(win) else math.nan}
+    edges = np.linspace(0.0, 1.0, Q_BINS + 1)
+    for l in (4, 6):
+        out[f"Q{l}"] = float(M._q_invariant(M.spherical_harmonics(l, vec[keep]).mean(axis=0), l)) \
+            if np.any(keep) else math.nan
+        for name in (f"q{l}", f"qbar{l}"):
+            v = st[name][win]
+            v = v[np.isfinite(v)]
+            out[f"{name}_mean"] = float(np.mean(v)) if len(v) else math.nan
+            if l == 6:
+                out[f"{name}_counts"] = np.histogram(v, bins=edges)[0]
+    out["q_edges"] = edges
+    return out
+
+
+def radial_distribution(p: Packing3D, region: dict, r_max: float | None = None, dr: float | None = None) -> dict | None:
+    """g(r) of grain centres (measure3d.radial_distribution) in `region` (the bed clear of the walls
+    and the surface, no margin): reference centres r_max inside it, number density phi / <V> of the
+    reference box, peaks by workbench.analysis.rdf_peaks; r_max (default RDF_MAX d) shrinks to fit.
+    None when the region has no room."""
+    d = p.size
+    lo, hi = region["lo_m"], region["hi_m"]
+    dr = RDF_BIN * d if dr is None else float(dr)
+    asked = RDF_MAX * d if r_max is None else float(r_max)
+    r_max = min(asked, 0.5 * float(np.min(hi - lo)) - dr)
+    r_max = math.floor(r_max / dr + 1e-9) * dr
+    if r_max <= dr:
+        return None
+    ref = in_box(p.position, lo + r_max, hi - r_max)
+    if not np.any(ref):
+        return None
+    phi_ref = box_fraction(p, lo + r_max, hi - r_max)[0]
+    rho = phi_ref / float(np.mean(p.volume[ref]))
+    g = M.radial_distribution(p.position, lo, hi, r_max, dr, number_density=rho)
+    i, j = M.pairs_within(p.position, r_max)
+    dist = np.linalg.norm(p.position[j] - p.position[i], axis=1)
+    seen = np.concatenate([dist[ref[i]], dist[ref[j]]])
+    dsum = np.histogram(seen, bins=g["edges_m"], weights=seen)[0]
+    return {"edges_m": g["edges_m"], "g": g["g"], "counts": g["counts"], "n_reference": g["n_reference"],
+            "number_density_m3": rho, "phi_reference": phi_ref, "r_max_m": float(g["edges_m"][-1]),
+            "r_max_asked_m": asked, "bin_m": dr,
+            "peaks": rdf_peaks(g["edges_m"], g["g"], g["counts"], dsum, g["n_reference"])}
+
+
+# ------------------------------------------------------------------ everything
+def analyse(final: dict, margin: float = DEFAULT_MARGIN, bin_size: float | None = None,
+            rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:
+    """Every item of the 3-D analysis of a loaded final packing (exports.final.load_final3d), as a dict.
+
+    margin: the window's clearance, grain sizes; bin_size: slab height, m (default d);
+    rdf_bin, rdf_max: g(r)'s bin and range, m (default RDF_BIN d, RDF_MAX d).
+    """
+    p = packing_from_final(final)
+    notes = []
+    win = default_window(p, margin, bin_size)
+    hp = height_profile(p, win)
+    wp = wall_profile(p, win)
+    if wp is None:
+        notes.append("the bed is not in a box of four side planes: no profile against the distance to the wall")
+    c = contacts(p)
+    net = contact_network(p, c, win)
+    orient = orientation(p, win)
+    if orient is None:
+        notes.append("no non-spherical grains in the window: orientation order does not apply")
+    bo = bond_order(p, win)
+    region = clear_box(p, 0.0)
+    rdf = None if region is None else radial_distribution(p, {"lo_m": region[0], "hi_m": region[1]}, rdf_max, rdf_bin)
+    if rdf is None:
+        notes.append("g(r): the bed clear of walls and surface has no room for r_max: left out")
+    notes.append("contacts from the geometry (final.npz holds no 3-D contact forces); overlaps against depth "
+                 "(ICA Eq. (6)-(7)) and grain-size distributions are 2-D analyses")
+    scalars = {"phi_bulk": win["phi"], "phi_bulk_se": win["phi_se"], "phi_bulk_bins": win["bins"],
+               "window_fallback": win["fallback"],
+               "nematic_order": None if orient is None else orient["P2"],
+               "nematic_director": None if orient is None else [float(v) for v in orient["director"]],
+               "coordination": net["coordination_window"], "z_mechanical": net["z_mechanical_window"],
+               "rattler_fraction": net["rattler_fraction_window"], "rattler_contacts": net["rattler_contacts"],
+               "fabric_anisotropy": net["fabric_window"]["anisotropy"], "fabric_anisotropy_se": None,
+               "Q4": bo["Q4"], "Q6": bo["Q6"], "qbar6_mean": bo["qbar6_mean"], "contacts_source": "geometry"}
+    return {"dimension": 3, "n_grains": p.n_grains, "n_elements": len(p.element_radius), "grain_size_m": p.size,
+            "grain_size_note": "d = mean of the grains' largest dimension (twice the bounding radius about the centre)",
+            "container": {k: v for k, v in container(p).items()}, "window": win, "height_profile": hp,
+            "wall_profile": wp, "contacts": net | {"source": "geometry"}, "orientation": orient,
+            "bond_order": bo, "rdf": rdf, "scalars": scalars, "notes": notes}
+
+
+def profile_rows(result: dict) -> list[dict]:
+    """The 3-D profiles as rows of analyze.PROFILE_COLUMNS: phi_height, phi_wall (distance to the
+    nearest side wall), coordination_window, cos_vertical_density, qbar6_histogram, q6_histogram, rdf."""
+    def rows(name, edges, values, x_unit, value_unit, counts=None):
+        edges, values = np.asarray(edges, dtype=float), np.asarray(values, dtype=float)
+        return [{"profile": name, "x": 0.5 * (edges[k] + edges[k + 1]), "x_lo": edges[k], "x_hi": edges[k + 1],
+                 "x_unit": x_unit, "value": v, "value_unit": value_unit,
+                 "count": "" if counts is None else int(counts[k])} for k, v in enumerate(values)]
+    hp, out = result["height_profile"], []
+    out += rows("phi_height", hp["edges_m"], hp["phi"], "m (height)", "1 (solid fraction)")
+    if result["wall_profile"]:
+        wp = result["wall_profile"]
+        out += rows("phi_wall", wp["distance_edges_m"], wp["phi"], "m (distance to the nearest side wall)",
+                    "1 (solid fraction)")
+    dist = np.asarray(result["contacts"]["coordination_distribution_window"])
+    out += rows("coordination_window", np.arange(len(dist) + 1) - 0.5, dist, "contacts (z)", "1 (fraction of grains)")
+    o = result["orientation"]
+    if o:
+        out += rows("cos_vertical_density", o["cos_edges"], o["cos_density"], "1 (|cos| of the major axis to z)",
+                    "1 (probability density)", o["cos_counts"])
+    bo = result["bond_order"]
+    for name in ("q6", "qbar6"):
+        out += rows(f"{name}_histogram", bo["q_edges"], bo[f"{name}_counts"], f"1 ({name})", "grains",
+                    bo[f"{name}_counts"])
+    if result["rdf"]:
+        out += rows("rdf", result["rdf"]["edges_m"], result["rdf"]["g"], "m (r)", "1 (g(r))", result["rdf"]["counts"])
+    return out
+
+
+def format_table(result: dict) -> str:
+    """A short text table of one 3-D analysis."""
+    s, w, c = result["scalars"], result["window"], result["contacts"]
+    lo, hi = w["lo_m"], w["hi_m"]
+
+    def f(v, k):
+        return "-" if v is None or not math.isfinite(v) else f"{v:.{k}f}"
+    se = "" if w["phi_se"] is None else f" +- {w['phi_se']:.4f}"
+    lines = [f"{result.get('run_dir', '')} ({result.get('source', 'final.npz')}, 3-D, {result['n_grains']} grains)",
+             "  window     [" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in zip(lo, hi)) + f"] m, "
+             f"{w['margin_grains']:g} grain sizes clear" + (" (fallback)" if w["fallback"] else ""),
+             f"  phi bulk   {w['phi']:.4f}{se} over {w['bins']} slabs ({w['volume_method']})",
+             f"  z          {f(s['coordination'], 3)}  z_m {f(s['z_mechanical'], 3)} (window); rattlers "
+             f"{f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts)",
+             f"  overlaps   delta/r mean {f(c['overlaps']['grain_mean_ratio'], 4)}, largest "
+             f"{f(c['overlaps']['grain_max_ratio'], 4)} (grain-grain)",
+             f"  fabric     anisotropy {f(s['fabric_anisotropy'], 3)} ({c['fabric_window']['n']} contact ends)",
+             f"  bond order Q4 {f(s['Q4'], 4)}  Q6 {f(s['Q6'], 4)}  <qbar6> {f(s['qbar6_mean'], 4)}"]
+    if s["nematic_order"] is not None:
+        lines.append(f"  P2         {s['nematic_order']:.3f} (director "
+                     + ", ".join(f"{v:.3f}" for v in s["nematic_director"]) + ")")
+    rdf = result.get("rdf")
+    if rdf and rdf["peaks"]:
+        d = result["grain_size_m"]
+        lines.append(f"  g(r)       first peak {rdf['peaks'][0]['g']:.2f} at r = {rdf['peaks'][0]['r_m'] / d:.3f} d")
+    return "\n".join(lines)
