@@ -184,3 +184,72 @@ def test_missing_key_is_one_line_naming_the_file_and_the_key(tmp_path):
 def test_steinhardt_cutoff_takes_the_lattice_shells():
     """The bond cutoff (STEINHARDT_CUTOFF d) lies between the shells the lattice Q6 values count and the next."""
     assert 2 / math.sqrt(3) < A3.STEINHARDT_CUTOFF < math.sqrt(2)
+
+
+def polar_oracle(c, r, rho, n=1_600_000) -> float:
+    """The volume of a sphere (centre c, radius r) inside the vertical cylinder of radius rho about the z
+    axis, as chords summed in polar coordinates about the sphere's centre: for each direction theta the
+    cylinder holds t in [t1, t2], and int 2 sqrt(r^2 - t^2) t dt = 2/3 [(r^2 - t1^2)^1.5 - (r^2 - t2^2)^1.5];
+    theta by the midpoint rule."""
+    th = (np.arange(n) + 0.5) / n * 2 * np.pi
+    b = c[0] * np.cos(th) + c[1] * np.sin(th)
+    disc = b * b - (c[0] ** 2 + c[1] ** 2 - rho * rho)
+    sq = np.sqrt(np.clip(disc, 0, None))
+    t1, t2 = np.clip(-b - sq, 0, r), np.clip(-b + sq, 0, r)
+    return float(np.mean(np.where(disc > 0, 2 / 3 * ((r * r - t1 * t1) ** 1.5 - (r * r - t2 * t2) ** 1.5), 0.0))
+                 * 2 * np.pi)
+
+
+def test_sphere_cylinder_volume_against_closed_forms_and_an_independent_quadrature():
+    for rho in (0.3, 0.7, 0.99):   # on the axis: the sphere less the napkin ring of half-height sqrt(r^2 - rho^2)
+        v = A3.sphere_cylinder_volume([[0, 0, 0]], [1.0], (0, 0), rho, -2, 2)[0]
+        assert v == pytest.approx(4 / 3 * math.pi * (1 - (1 - rho * rho) ** 1.5), rel=1e-13)
+    for c, rho in (((0.5, 0.2, 0.0), 1.0), ((2.0, 0.3, 0.0), 1.5), ((0.05, 0.0, 0.0), 0.5)):
+        v = A3.sphere_cylinder_volume([c], [1.0], (0, 0), rho, -2, 2)[0]
+        assert v == pytest.approx(polar_oracle(c, 1.0, rho), abs=1e-10)
+    c, rho = (0.5, 0.2, 0.1), 0.9    # slabs add up
+    cuts = (-2, -0.3, 0.85, 1.0999999, 2)
+    parts = sum(A3.sphere_cylinder_volume([c], [1.0], (0, 0), rho, a, b)[0] for a, b in zip(cuts[:-1], cuts[1:]))
+    assert parts == pytest.approx(A3.sphere_cylinder_volume([c], [1.0], (0, 0), rho, -2, 2)[0], rel=1e-13)
+    assert A3.sphere_cylinder_volume([(3.0, 0, 0)], [1.0], (0, 0), 2.0, -2, 2)[0] == 0.0
+
+
+def test_cylinder_lattice_window_is_the_inscribed_square_on_whole_cells(tmp_path):
+    """SC spheres (pitch a = d) in a vertical cylinder of radius a + 1.5 sqrt(2) a on a floor: at a margin
+    of one grain size the window is the square of 3 x 3 cells inscribed in the circle of radius R - d."""
+    a = 2 * R
+    radius = a + 1.5 * math.sqrt(2) * a
+    k = np.arange(-4, 5)
+    sites = np.stack(np.meshgrid(k, k, np.arange(0, 6), indexing="ij"), -1).reshape(-1, 3) * a
+    sites = sites[np.hypot(sites[:, 0], sites[:, 1]) < radius + a]     # the lattice cut by the mantle
+    walls = [[1.0, 0, 0, 0, 0, 0, 1.0, radius], plane((0, 0, -R), (0, 0, 1))]
+    run = write_final3d(tmp_path / "cyl", [make_sphere(R, RHO)] * len(sites), sites, walls)
+    res = analyze_run(run, margin=1.0, plots=False, rdf_max=1.0)
+    w = res["window"]
+    assert np.allclose(w["lo_m"], [-1.5 * a, -1.5 * a, R], rtol=1e-12)
+    assert np.allclose(w["hi_m"], [1.5 * a, 1.5 * a, 4 * a + R], rtol=1e-12)
+    assert res["scalars"]["phi_bulk"] == pytest.approx(math.pi / 6, abs=1e-9)
+    assert res["scalars"]["coordination"] == 6 and res["scalars"]["Q6"] == pytest.approx(0.3536, abs=1e-4)
+    wp = res["wall_profile"]
+    assert wp["wall"] == "cylinder"
+    # the shells tile the cylinder over the window's heights; the solid in them is the spheres' parts there
+    assert np.sum(wp["volume_m3"]) == pytest.approx(math.pi * radius ** 2 * (w["hi_m"][2] - w["lo_m"][2]), rel=1e-12)
+    solid = np.sum(wp["phi"] * wp["volume_m3"])
+    direct = A3.sphere_cylinder_volume(sites, np.full(len(sites), R), (0, 0), radius, w["lo_m"][2], w["hi_m"][2])
+    assert solid == pytest.approx(np.sum(direct), rel=1e-12)
+
+
+def test_clump_cylinder_volumes_within_their_standard_error(tmp_path):
+    """A two-sphere clump wholly inside a cylinder counts its volume (within 4 standard errors of the
+    lines); clumps beyond it count nothing."""
+    from workbench.shapes3d import make_clump
+    clump = make_clump([[0, 0, 0], [1.2e-3, 0, 0]], [1e-3, 0.7e-3], RHO)
+    run = write_final3d(tmp_path / "c", [clump] * 3, [(0, 0, 5e-3), (0.05, 0, 5e-3), (0.02, 0.02, 5e-3)],
+                        box_walls(np.full(3, -0.1), np.full(3, 0.1)))
+    from workbench.exports.final import load_final3d
+    p = A3.packing_from_final(load_final3d(run / "final.npz"))
+    vol, se = A3.clump_cylinder_volumes(p, (0.0, 0.0), [0.01], 0.0, 0.01)
+    assert abs(vol[0] - clump.volume) < 4 * se[0] and se[0] < 0.01 * clump.volume
+    # about the third clump's centre: a cylinder of (nearly) no radius holds nothing, one of 0.01 m all of it
+    vol, se = A3.clump_cylinder_volumes(p, (0.02, 0.02), [1e-12, 0.01], 0.0, 0.01)
+    assert vol[0] == 0.0 and abs(vol[1] - clump.volume) < 4 * se[1]

@@ -42,6 +42,7 @@ STEINHARDT_CUTOFF = 1.2   # bonds to centres closer than this, grain sizes: the 
                           # and BCC's second shell (1.155 d), not SC's or FCC's (1.414 d)
 COS_BINS = 10             # |cos| of the major axis to the vertical: bins over [0, 1]
 Q_BINS = 20               # local q6 and qbar6 histograms: bins over [0, 1]
+CYLINDER_NODES = 32       # Gauss-Legendre nodes per piece of `sphere_cylinder_volume`
 AXIS_TOLERANCE = 1e-9     # |1 - |u_z||: a cylinder this close to vertical bounds the bed sideways
 
 
@@ -122,6 +123,97 @@ def box_fraction(p: Packing3D, lo, hi) -> tuple[float, float]:
     return phi, se
 
 
+# ------------------------------------------------------------------ solid volume in a vertical cylinder
+def disk_lens_area(s, e, rho) -> np.ndarray:
+    """Area of a disk of radius s, its centre e from the centre of a disk of radius rho, inside that disk.
+
+    The circle-circle intersection: s^2 acos((e^2 + s^2 - rho^2) / (2 e s)) + rho^2 acos((e^2 + rho^2 - s^2)
+    / (2 e rho)) - sqrt((-e + s + rho)(e + s - rho)(e - s + rho)(e + s + rho)) / 2 where they cross,
+    pi s^2 inside, pi rho^2 covering, 0 apart.
+    """
+    s, e, rho = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (s, e, rho)))
+    inside, covers, apart = e + s <= rho, e + rho <= s, e >= s + rho
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c1 = np.clip((e * e + s * s - rho * rho) / (2.0 * e * s), -1.0, 1.0)
+        c2 = np.clip((e * e + rho * rho - s * s) / (2.0 * e * rho), -1.0, 1.0)
+        k = np.sqrt(np.clip((-e + s + rho) * (e + s - rho) * (e - s + rho) * (e + s + rho), 0.0, None))
+        lens = s * s * np.arccos(c1) + rho * rho * np.arccos(c2) - 0.5 * k
+    return np.where(inside, math.pi * s * s, np.where(covers, math.pi * rho * rho,
+                                                       np.where(apart, 0.0, np.nan_to_num(lens))))
+
+
+_CYL_X, _CYL_W = np.polynomial.legendre.leggauss(CYLINDER_NODES)
+_CYL_PHI = 0.5 * math.pi * (_CYL_X + 1.0)
+_CYL_S = 0.5 * (1.0 - np.cos(_CYL_PHI))                       # u = a + (b - a)(1 - cos phi) / 2
+_CYL_SW = 0.25 * math.pi * np.sin(_CYL_PHI) * _CYL_W          # du / dphi dphi, per unit length
+
+
+def sphere_cylinder_volume(centres, radii, axis_xy, rho: float, z0: float, z1: float) -> np.ndarray:
+    """Volume (n,) of each sphere inside the vertical cylinder of radius rho about axis_xy between the
+    heights z0 and z1, m^3: int A(z) dz, A the lens area of the slice (`disk_lens_area`), by
+    CYLINDER_NODES-point Gauss-Legendre on the pieces between the heights where A's formula changes
+    (the slice's radius reaching |rho - e| or rho + e, e the centre's distance from the axis), each
+    piece mapped by u = a + (b - a)(1 - cos phi)/2 so the square-root branches at its ends are smooth.
+    """
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(radii, dtype=np.float64).reshape(-1)
+    e = np.hypot(c[:, 0] - axis_xy[0], c[:, 1] - axis_xy[1])
+    ua, ub = np.maximum(z0 - c[:, 2], -r), np.minimum(z1 - c[:, 2], r)
+    out = np.zeros(len(r))
+    whole = (e + r <= rho) & (ua <= -r) & (ub >= r)
+    out[whole] = 4.0 / 3.0 * math.pi * r[whole] ** 3
+    cut = np.flatnonzero(~whole & (ub > ua) & (e - r < rho))
+    if len(cut) == 0:
+        return out
+    rr, ee, a, b = r[cut, None], e[cut, None], ua[cut, None], ub[cut, None]
+    with np.errstate(invalid="ignore"):
+        t = np.sqrt(rr * rr - np.concatenate([np.abs(rho - ee), rho + ee], axis=1) ** 2)   # NaN: never reached
+    br = np.concatenate([t, -t], axis=1)
+    pts = np.sort(np.concatenate([a, b, np.where(np.isnan(br), a, np.clip(br, a, b))], axis=1), axis=1)
+    lo, hi = pts[:, :-1, None], pts[:, 1:, None]
+    u = lo + (hi - lo) * _CYL_S                                  # (spheres, pieces, nodes)
+    slice_r = np.sqrt(np.clip(rr[:, :, None] ** 2 - u * u, 0.0, None))
+    area = disk_lens_area(slice_r, ee[:, :, None], rho)
+    out[cut] = np.sum(area * (hi - lo) * _CYL_SW, axis=(1, 2))
+    return out
+
+
+def clump_cylinder_volumes(p: Packing3D, axis_xy, radii_out, z0: float, z1: float,
+                           lines_per_radius: float = M.WINDOW_LINES, shifts: int = M.WINDOW_SHIFTS,
+                           seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Solid volume of the glued-sphere grains inside vertical cylinders of the radii `radii_out` (k,) about
+    axis_xy between the heights z0 and z1, and its standard error, m^3 (each grain counted at its volume
+    over its union's). Vertical lines, one at a uniformly random point of each square cell (side the
+    grain's smallest radius / lines_per_radius) over each grain's footprint: along a line the union of
+    its elements' chords clipped to [z0, z1] is exact (shapes3d.interval_union_moments), so each of the
+    `shifts` draws is unbiased; a line counts for the cylinders it lies in."""
+    from .shapes3d import interval_union_moments
+    radii_out = np.asarray(radii_out, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    draws = np.zeros((shifts, len(radii_out)))
+    x, r = p.element_position, p.element_radius
+    start, end = p.final["cluster_start"], p.final["cluster_end"]
+    for g in np.flatnonzero(~p.single):
+        xe, re = x[start[g]:end[g]], r[start[g]:end[g]]
+        if p.lo[g, 2] >= z1 or p.hi[g, 2] <= z0:
+            continue
+        h = float(np.min(re)) / lines_per_radius
+        nx, ny = (max(1, int(math.ceil((p.hi[g, k] - p.lo[g, k]) / h))) for k in (0, 1))
+        scale = p.volume[g] / p.union_volume[g] * h * h
+        for t in range(shifts):
+            px = p.lo[g, 0] + (np.arange(nx)[:, None] + rng.random((nx, ny))) * h
+            py = p.lo[g, 1] + (np.arange(ny)[None] + rng.random((nx, ny))) * h
+            px, py = px.ravel(), py.ravel()
+            w2 = re[None] ** 2 - (px[:, None] - xe[None, :, 0]) ** 2 - (py[:, None] - xe[None, :, 1]) ** 2
+            w = np.sqrt(np.clip(w2, 0.0, None))
+            s0 = np.where(w2 > 0, np.clip(xe[None, :, 2] - w, z0, z1), z0)
+            s1 = np.where(w2 > 0, np.clip(xe[None, :, 2] + w, z0, z1), z0)
+            length = interval_union_moments(s0, s1, 1)[:, 0]
+            rho = np.hypot(px - axis_xy[0], py - axis_xy[1])
+            draws[t] += scale * np.array([np.sum(length[rho < ro]) for ro in radii_out])
+    return draws.mean(axis=0), draws.std(axis=0, ddof=1) / math.sqrt(shifts)
+
+
 # ------------------------------------------------------------------ container, surface, window
 def container(p: Packing3D) -> dict:
     """The bed's lateral bounds, floor and lid from its wall rows, m.
@@ -153,6 +245,10 @@ def container(p: Packing3D) -> dict:
     floor = float(b[2, 0]) if np.isfinite(b[2, 0]) else float(p.lo[:, 2].min())
     lid = float(b[2, 1]) if np.isfinite(b[2, 1]) else None
     return {"box": box, "planes": planes, "cylinder": cyl, "floor": floor, "lid": lid, "open": open_sides}
+
+
+def _centres(edges: np.ndarray) -> np.ndarray:
+    return 0.5 * (edges[:-1] + edges[1:])
 
 
 def _edges(lo: float, hi: float, width: float) -> np.ndarray:
@@ -196,7 +292,12 @@ def clear_box(p: Packing3D, margin: float) -> tuple[np.ndarray, np.ndarray] | No
         return None
     reach_lo, reach_hi = np.maximum(lo_xy - margin, box[:, 0]), np.minimum(hi_xy + margin, box[:, 1])
     surf = surface_grid(p, (reach_lo[0], reach_hi[0]), (reach_lo[1], reach_hi[1]))
-    top = float(np.min(surf["height_m"])) - margin
+    height = surf["height_m"]
+    if c["cylinder"] is not None:   # columns whose centre lies outside the container bound nothing
+        cx, cy, radius = c["cylinder"]
+        mx, my = _centres(surf["x_edges_m"]), _centres(surf["y_edges_m"])
+        height = np.where(np.hypot(mx[:, None] - cx, my[None] - cy) < radius, height, np.inf)
+    top = float(np.min(height)) - margin
     if c["lid"] is not None:
         top = min(top, c["lid"] - margin)
     z0 = c["floor"] + margin
@@ -280,6 +381,8 @@ def wall_profile(p: Packing3D, window: dict, bin_size: float | None = None) -> d
     margin, so the shells beyond the margin tile the window). phi_k = (solid volume in box(s_k) -
     in box(s_k+1)) / (the shell's volume); `volume_m3` the shells' volumes."""
     c = container(p)
+    if c["cylinder"] is not None and np.any(np.isnan(c["planes"])):
+        return cylinder_wall_profile(p, window, c["cylinder"], bin_size)
     if np.any(np.isnan(c["planes"])):
         return None
     box = c["planes"]
@@ -303,7 +406,33 @@ def wall_profile(p: Packing3D, window: dict, bin_size: float | None = None) -> d
     solid, err = np.array(solid), np.array(err)
     return {"distance_edges_m": s, "phi": (solid[:-1] - solid[1:]) / shell,
             "phi_se": np.hypot(err[:-1], err[1:]) / shell, "volume_m3": shell,
-            "beyond_margin": s[:-1] >= window["margin_m"] - 1e-12 * b}
+            "beyond_margin": s[:-1] >= window["margin_m"] - 1e-12 * b, "wall": "box"}
+
+
+def cylinder_wall_profile(p: Packing3D, window: dict, cylinder, bin_size: float | None = None) -> dict:
+    """phi against the distance s = R - rho to a vertical cylinder's mantle, over the window's heights:
+    shells between the coaxial cylinders of radii R - s_k (edges every `bin_size`, m, default WALL_BIN d,
+    out to the axis). One-sphere grains exactly (`sphere_cylinder_volume`), clusters on vertical lines
+    (`clump_cylinder_volumes`, with its standard error)."""
+    cx, cy, radius = cylinder
+    b = WALL_BIN * p.size if bin_size is None else float(bin_size)
+    s = np.unique(np.concatenate([np.arange(0.0, radius, b), [radius]]))
+    rho = radius - s
+    z0, z1 = window["lo_m"][2], window["hi_m"][2]
+    el = p.single[p.element_cluster]
+    grain = p.element_cluster[el]
+    weight = p.volume[grain] / p.union_volume[grain]
+    solid = np.array([float(np.sum(weight * sphere_cylinder_volume(p.element_position[el], p.element_radius[el],
+                                                                     (cx, cy), ro, z0, z1))) for ro in rho])
+    err = np.zeros(len(rho))
+    if not np.all(p.single):
+        extra, err = clump_cylinder_volumes(p, (cx, cy), rho, z0, z1)
+        solid = solid + extra
+    vol = math.pi * rho ** 2 * (z1 - z0)
+    shell = vol[:-1] - vol[1:]
+    return {"distance_edges_m": s, "phi": (solid[:-1] - solid[1:]) / shell,
+            "phi_se": np.hypot(err[:-1], err[1:]) / shell, "volume_m3": shell,
+            "beyond_margin": s[:-1] >= window["margin_m"] - 1e-12 * b, "wall": "cylinder"}
 
 
 # ------------------------------------------------------------------ contacts
@@ -492,7 +621,8 @@ def analyse(final: dict, margin: float = DEFAULT_MARGIN, bin_size: float | None 
     hp = height_profile(p, win)
     wp = wall_profile(p, win)
     if wp is None:
-        notes.append("the bed is not in a box of four side planes: no profile against the distance to the wall")
+        notes.append("the bed is in neither a box of four side planes nor a vertical cylinder: "
+                     "no profile against the distance to the wall")
     c = contacts(p)
     net = contact_network(p, c, win)
     orient = orientation(p, win)
