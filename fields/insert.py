@@ -65,7 +65,8 @@ class InsertVerbs:
         and the raised live counts; the next step rebuilds the lists. counts: n0, m0 (the live
         counts before), k clusters, e elements."""
         K = ti.static(self.opts.max_neighbours)
-        d, a = ti.static(self.dim), ti.static(self.dimension.angular_size)
+        d = ti.static(self.dim)
+        na = ti.static(self.dimension.angular_size)
         o = ti.static(1 if self.dim == 2 else 4)   # the orientation's columns
         n0, m0, k, e = counts[0], counts[1], counts[2], counts[3]
         g = self.gravity[None]
@@ -92,7 +93,7 @@ class InsertVerbs:
         for q in range(k):
             c = n0 + q
             self.mass[c], self.inertia[c] = clusters[q, 0], self._row_angular(clusters, q, 1)
-            self.inv_mass[c], self.inv_inertia[c] = clusters[q, 1 + a], self._row_angular(clusters, q, 2 + a)
+            self.inv_mass[c], self.inv_inertia[c] = clusters[q, 1 + na], self._row_angular(clusters, q, 2 + na)
             self.start[c], self.end[c] = bounds[q, 0], bounds[q, 1]
             v = self._row_vector(state, q, d + o, d)
             self.x[c] = self._row_vector(state, q, 0, d)
