@@ -202,10 +202,13 @@ def pour(grains: int, friction: float, dt_factor: float, seed: int, shape: str, 
             if t > 0.2 and e < 1e-7 * e_peak:
                 break
     wall = time.perf_counter() - t0
+    damp, spring = w.stability()
+    bound = min(0.3 / damp if damp > 0 else math.inf, 0.5 / math.sqrt(spring) if spring > 0 else math.inf)
     st = w.observe()
     row = {"grains": grains, "shape": shape, "elements": int(topo.n_elements // grains), "friction": friction,
            "dt_factor": None if fixed_dt is not None else dt_factor, "fixed_dt": fixed_dt, "dt": dt, "seed": seed,
-           "threads": threads, "t": t, "steps": w.steps_done, "prime_s": t0 - t_prime, "wall_s": wall}
+           "threads": threads, "t": t, "steps": w.steps_done,
+           "stability_bound_dt": bound if math.isfinite(bound) else None, "prime_s": t0 - t_prime, "wall_s": wall}
     row.update(measure(bed, width, shape, st["element_position"], st["cluster_position"]))
     row.update({"max_overlap_ratio": st["max_overlap_ratio"], "kinetic_energy": sum(w.kinetic_energy()),
                 "total_mass": float(topo.cluster_mass.sum()),

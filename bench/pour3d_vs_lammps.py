@@ -47,7 +47,8 @@ sys.path.insert(0, str(REPO))
 
 import pour3d  # noqa: E402
 from fields.options import default_skin  # noqa: E402
-from peer_compare import BED, DT_TOLERANCE, REFERENCE_RANKS, load_average, median_range, peer_lammps, ratio  # noqa: E402
+from peer_compare import (BED, DT_TOLERANCE, REFERENCE_RANKS, load_average, median_range,  # noqa: E402
+                          peer_lammps, ratio)
 from workbench import preset as presets  # noqa: E402
 from workbench.exports.lammps import lammps_laws  # noqa: E402
 
@@ -159,7 +160,8 @@ def compare_bed(b: dict, args: argparse.Namespace) -> dict:
     threads = sorted(args.threads)
     first = workbench_try(b, threads[-1])
     print(f"{b['name']}: workbench first run of the size, {threads[-1]} threads: process "
-          f"{first['process_wall_s']:.1f} s (loop {first['loop_s']:.1f} s)", flush=True)
+          f"{first['process_wall_s']:.1f} s (loop {first['loop_s']:.1f} s); the engine's own stability bound "
+          f"at the end {first['stability_bound_dt']!r} s against the decks' dt {b['dt']!r} s", flush=True)
     for n in threads[:-1]:
         workbench_try(b, n, steps=1)
     tries = []
@@ -173,7 +175,8 @@ def compare_bed(b: dict, args: argparse.Namespace) -> dict:
             print(f"  round {k} {label(engine, n)}: process {r['process_wall_s']:.2f} s, loop {r['loop_s']:.2f} s, "
                   f"phi {phi_value(r):.4f}, KE {r['kinetic_energy']:.4g} J (load {load:.2f})", flush=True)
     return {"shape": b["shape"], "grains": b["grains"], "elements": b["elements"], "steps": b["steps"], "dt": b["dt"],
-            "name": b["name"], "friction": b["friction"], "seed": b["seed"], "deck": str(DECKS[b["shape"]].relative_to(REPO)), "total_mass": b["mass"],
+            "name": b["name"], "friction": b["friction"], "seed": b["seed"],
+            "deck": str(DECKS[b["shape"]].relative_to(REPO)), "total_mass": b["mass"],
             "variables": {k: v for k, v in b["variables"].items() if k not in ("data", "rigid")},
             "lammps_ranks": list(args.ranks), "workbench_threads": threads, "workbench_first_run": first,
             "tries": tries}
