@@ -253,3 +253,32 @@ def test_clump_cylinder_volumes_within_their_standard_error(tmp_path):
     # about the third clump's centre: a cylinder of (nearly) no radius holds nothing, one of 0.01 m all of it
     vol, se = A3.clump_cylinder_volumes(p, (0.02, 0.02), [1e-12, 0.01], 0.0, 0.01)
     assert vol[0] == 0.0 and abs(vol[1] - clump.volume) < 4 * se[1]
+
+
+def test_a_loose_sphere_is_a_rattler_and_leaves_its_neighbours_five_contacts(tmp_path):
+    """The SC lattice with the sphere nearest the window's middle shrunk to 0.9 r: it touches nothing (a
+    rattler); its six neighbours keep five contacts (held). With n grains in the window and k of those
+    neighbours among them: z = (6 n - 6 - k) / n, z_m = (6 n - 6 - k) / (n - 1), rattlers 1 / n."""
+    run, margin = lattice_run(tmp_path, "sc")
+    with np.load(run / "final.npz") as f:
+        arrays = {k: f[k] for k in f.files}
+    a = 2 * R
+    x = arrays["cluster_position"]
+    c = int(np.argmin(np.linalg.norm(x - 1.5 * a, axis=1)))
+    small = make_sphere(0.9 * R, RHO)
+    arrays["element_radius"][c] = 0.9 * R
+    arrays["cluster_mass"][c], arrays["cluster_inertia"][c] = small.mass, small.inertia
+    np.savez(run / "final.npz", **arrays)
+    margin *= 2 * R / np.mean(2 * arrays["element_radius"])     # the same clearance in the smaller mean grain size
+    res = analyze_run(run, margin=margin, plots=False, rdf_max=1.5)
+    s, w = res["scalars"], res["window"]
+    inside = A3.in_box(x, w["lo_m"], w["hi_m"])
+    n = int(inside.sum())
+    touching = np.isclose(np.linalg.norm(x - x[c], axis=1), a, rtol=1e-9)
+    k = int(np.count_nonzero(touching & inside))
+    assert inside[c] and np.count_nonzero(touching) == 6 and n == res["contacts"]["n_window"]
+    assert s["coordination"] == pytest.approx((6 * n - 6 - k) / n, rel=1e-14)
+    assert s["z_mechanical"] == pytest.approx((6 * n - 6 - k) / (n - 1), rel=1e-14)
+    assert s["rattler_fraction"] == pytest.approx(1 / n, rel=1e-14)
+    lost = (1 - 0.9 ** 3) * 4 / 3 * math.pi * R ** 3      # the shrunk sphere lies wholly in the window
+    assert s["phi_bulk"] == pytest.approx(math.pi / 6 - lost / np.prod(w["hi_m"] - w["lo_m"]), abs=1e-9)

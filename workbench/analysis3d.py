@@ -200,17 +200,18 @@ def clump_cylinder_volumes(p: Packing3D, axis_xy, radii_out, z0: float, z1: floa
         h = float(np.min(re)) / lines_per_radius
         nx, ny = (max(1, int(math.ceil((p.hi[g, k] - p.lo[g, k]) / h))) for k in (0, 1))
         scale = p.volume[g] / p.union_volume[g] * h * h
-        for t in range(shifts):
-            px = p.lo[g, 0] + (np.arange(nx)[:, None] + rng.random((nx, ny))) * h
-            py = p.lo[g, 1] + (np.arange(ny)[None] + rng.random((nx, ny))) * h
-            px, py = px.ravel(), py.ravel()
-            w2 = re[None] ** 2 - (px[:, None] - xe[None, :, 0]) ** 2 - (py[:, None] - xe[None, :, 1]) ** 2
-            w = np.sqrt(np.clip(w2, 0.0, None))
-            s0 = np.where(w2 > 0, np.clip(xe[None, :, 2] - w, z0, z1), z0)
-            s1 = np.where(w2 > 0, np.clip(xe[None, :, 2] + w, z0, z1), z0)
-            length = interval_union_moments(s0, s1, 1)[:, 0]
-            rho = np.hypot(px - axis_xy[0], py - axis_xy[1])
-            draws[t] += scale * np.array([np.sum(length[rho < ro]) for ro in radii_out])
+        px = (p.lo[g, 0] + (np.arange(nx)[None, :, None] + rng.random((shifts, nx, ny))) * h).reshape(shifts, -1)
+        py = (p.lo[g, 1] + (np.arange(ny)[None, None] + rng.random((shifts, nx, ny))) * h).reshape(shifts, -1)
+        w2 = re ** 2 - (px[..., None] - xe[:, 0]) ** 2 - (py[..., None] - xe[:, 1]) ** 2      # (shifts, lines, k)
+        w = np.sqrt(np.clip(w2, 0.0, None))
+        s0 = np.where(w2 > 0, np.clip(xe[:, 2] - w, z0, z1), z0).reshape(-1, len(re))
+        s1 = np.where(w2 > 0, np.clip(xe[:, 2] + w, z0, z1), z0).reshape(-1, len(re))
+        length = interval_union_moments(s0, s1, 1)[:, 0].reshape(shifts, -1)
+        rho = np.hypot(px - axis_xy[0], py - axis_xy[1])
+        for t in range(shifts):          # each cylinder's lines: those nearer the axis than its radius
+            order = np.argsort(rho[t])
+            total = np.concatenate([[0.0], np.cumsum(length[t, order])])
+            draws[t] += scale * total[np.searchsorted(rho[t, order], radii_out, "left")]
     return draws.mean(axis=0), draws.std(axis=0, ddof=1) / math.sqrt(shifts)
 
 
@@ -355,11 +356,12 @@ def default_window(p: Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float
 
 
 # ------------------------------------------------------------------ profiles
-def height_profile(p: Packing3D, window: dict) -> dict:
+def height_profile(p: Packing3D, window: dict, bin_size: float | None = None) -> dict:
     """phi against height over the window's footprint, floor to the highest grain top: the window's
-    own slabs, and slabs of the same height below and above it (the end ones cut at the floor and the top)."""
+    own slabs, and slabs of `bin_size` (m, default d) below and above it (the end ones cut at the floor
+    and the top)."""
     lo, hi, e = window["lo_m"], window["hi_m"], window["edges_m"]
-    b = e[1] - e[0]
+    b = p.size if bin_size is None else float(bin_size)
     bottom, top = container(p)["floor"], float(p.hi[:, 2].max())
     below = e[0] - b * np.arange(int(math.ceil((e[0] - bottom) / b - 1e-9)), 0, -1)
     above = e[-1] + b * np.arange(1, int(math.ceil((top - e[-1]) / b - 1e-9)) + 1)
@@ -608,17 +610,18 @@ def radial_distribution(p: Packing3D, region: dict, r_max: float | None = None, 
 
 
 # ------------------------------------------------------------------ everything
-def analyse(final: dict, margin: float = DEFAULT_MARGIN, bin_size: float | None = None,
+def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float | None = None,
             rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:
-    """Every item of the 3-D analysis of a loaded final packing (exports.final.load_final3d), as a dict.
+    """Every item of the 3-D analysis of a loaded final packing (exports.final.load_final3d, or its
+    `packing_from_final`), as a dict.
 
     margin: the window's clearance, grain sizes; bin_size: slab height, m (default d);
     rdf_bin, rdf_max: g(r)'s bin and range, m (default RDF_BIN d, RDF_MAX d).
     """
-    p = packing_from_final(final)
+    p = final if isinstance(final, Packing3D) else packing_from_final(final)
     notes = []
     win = default_window(p, margin, bin_size)
-    hp = height_profile(p, win)
+    hp = height_profile(p, win, bin_size)
     wp = wall_profile(p, win)
     if wp is None:
         notes.append("the bed is in neither a box of four side planes nor a vertical cylinder: "

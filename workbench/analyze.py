@@ -234,8 +234,9 @@ def _analyze_run3d(run_dir: Path, source: str, margin, bin_size, plots, rdf_bin,
     final = load_packing(path)
     t1 = time.perf_counter()
     try:
-        d = A3.packing_from_final(final).size
-        result = A3.analyse(final, margin=margin, bin_size=bin_size,
+        packing = A3.packing_from_final(final)
+        d = packing.size
+        result = A3.analyse(packing, margin=margin, bin_size=bin_size,
                             rdf_bin=None if rdf_bin is None else rdf_bin * d,
                             rdf_max=None if rdf_max is None else rdf_max * d)
     except ValueError as exc:
