@@ -556,9 +556,10 @@ def orientation(p: Packing3D, window: dict, bins: int = COS_BINS) -> dict | None
 
 
 def bond_order(p: Packing3D, window: dict, cutoff: float | None = None) -> dict:
-    """Steinhardt Q4, Q6 of the window's grains' bonds (to every centre within `cutoff`, m, default
-    STEINHARDT_CUTOFF d), and the means and distributions of their local q6 and averaged qbar6
-    (measure3d.steinhardt)."""
+    """Steinhardt Q4, Q6 of the window's grains' bonds (Steinhardt, Nelson & Ronchetti, PRB 28, 784 (1983):
+    bonds to every centre within `cutoff`, m, default STEINHARDT_CUTOFF d; the mean Y_lm over the bonds
+    from the window's grains, so grains beyond it with missing neighbours do not count), and the means
+    and distributions of their local q6 and averaged qbar6 (measure3d.steinhardt)."""
     cut = STEINHARDT_CUTOFF * p.size if cutoff is None else float(cutoff)
     win = in_box(p.position, window["lo_m"], window["hi_m"])
     st = M.steinhardt(p.position, (4, 6), cutoff=cut)
@@ -568,8 +569,12 @@ def bond_order(p: Packing3D, window: dict, cutoff: float | None = None) -> dict:
            "neighbours_mean": float(np.mean(st["neighbours"][win])) if np.any(win) else math.nan}
     edges = np.linspace(0.0, 1.0, Q_BINS + 1)
     for l in (4, 6):
-        out[f"Q{l}"] = float(M._q_invariant(M.spherical_harmonics(l, vec[keep]).mean(axis=0), l)) \
-            if np.any(keep) else math.nan
+        if np.any(keep):   # Q_l = sqrt(4 pi / (2l + 1) sum_m |Q_lm|^2), |Q_l,-m| = |Q_lm| (ibid., eq. 1.5)
+            qlm = M.spherical_harmonics(l, vec[keep]).mean(axis=0)
+            out[f"Q{l}"] = math.sqrt(4.0 * math.pi / (2 * l + 1)
+                                     * float(abs(qlm[0]) ** 2 + 2.0 * np.sum(np.abs(qlm[1:]) ** 2)))
+        else:
+            out[f"Q{l}"] = math.nan
         for name in (f"q{l}", f"qbar{l}"):
             v = st[name][win]
             v = v[np.isfinite(v)]
