@@ -334,6 +334,11 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         nbr = self.live(self.wall_nbr)
         return {(i, int(nbr[i, k])) for i in range(self.m) for k in range(cnt[i])}
 
+    @property
+    def orientation_key(self) -> str:
+        """The key of the orientations in state(): cluster_angle (2-D), cluster_orientation (3-D)."""
+        return "cluster_angle" if self.dim == 2 else "cluster_orientation"
+
     def state(self) -> dict:
         """Cluster and element state as NumPy arrays (float64), SI units: cluster_position,
         cluster_angle (2-D, rad) or cluster_orientation (3-D, unit quaternions (w, x, y, z) body

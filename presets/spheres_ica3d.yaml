@@ -6,7 +6,7 @@
 # Coated stage: the paper's e = 0.02 and coats of 3 x delta_max, delta_max
 # from the 3-D column load at the expected depth (Love-Weber stress,
 # workbench.physics coat_thickness_3d), the depth from the grains' volume over
-# the floor at phi = 0.6 (protocol.ica.expected_packing). Release when E_k/E_ref
+# the floor at phi = 0.6 (protocol.ica.expected_packing's 3-D default). Release when E_k/E_ref
 # < 1e-3 and phi is steady, then e = 0.2, coats removed at once, on to the
 # packed criterion. Compare:
 #   workbench compare presets/spheres_ica3d.yaml presets/spheres_saa3d.yaml
@@ -26,7 +26,6 @@ protocol:
   ica:
     coat_factor: 3.0
     restitution: 0.02
-    expected_packing: 0.6
     release: {energy_ratio: 1.0e-3, drift: 3.0e-3, window: 0.1, max_time: 4.0}
 stop:
   max_time: 8.0

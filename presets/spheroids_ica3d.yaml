@@ -7,12 +7,11 @@
 # throughout (as bench/pour3d.py's 3-D pours; static overlaps at the bottom
 # ~0.7 % of r), a step of 0.2 x the Rayleigh time of the 0.75 mm tip spheres,
 # 1.6e-5 s, and about 1 s of simulated time: a 0.26 m fall, the coated bed's
-# settling, the release's. Time its steps: bench/preset3d_rate.py.
+# settling, the release's.
 # Coats of 1.2 x delta_max (as glass_ica.yaml), delta_max from the 3-D column
 # load at the expected depth (Love-Weber stress, C = 4 / (3 Z <n_z^2>);
 # workbench.physics coat_thickness_3d); the depth from the grains' volume over
-# the floor at phi = 0.6 (protocol.ica.expected_packing: the 2-D default 0.82
-# would underestimate a 3-D bed's depth), ~33 mm. Coated stage e = 0.02;
+# the floor at phi = 0.6 (protocol.ica.expected_packing's 3-D default), ~33 mm. Coated stage e = 0.02;
 # release when E_k/E_ref < 1e-3 and phi is steady, then e = 0.2 and coats
 # removed at once, on to the packed criterion. A cylinder of radius 30 mm,
 # 0.3 m tall (the lattice tower, ~50 grains a layer, stands 0.26 m), open top,
@@ -35,7 +34,6 @@ protocol:
   ica:
     coat_factor: 1.2
     restitution: 0.02
-    expected_packing: 0.6
     release: {energy_ratio: 1.0e-3, drift: 2.0e-3, window: 0.1, max_time: 0.8}
 stop:
   max_time: 1.5

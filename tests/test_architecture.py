@@ -18,6 +18,7 @@ from workbench.bed import build_bed
 from workbench.exports import FORMATS
 from workbench.laws import contact_laws
 from workbench.protocols import STAGE_NAMES, Ramp
+from workbench.protocols.base import DEFAULT_PACKING
 from workbench.render import STAGE_COLORS
 
 ROOT = Path(__file__).parents[1]
@@ -73,7 +74,7 @@ def test_saa_plan_ramps_gravity_then_holds():
 def test_ica_plan_sizes_the_coats_once_from_eq_6_7():
     p, proto, bed = _plan("tiny_ica.yaml")
     m, c = p.material, p.protocol.ica
-    depth = float(np.sum(bed.cluster_area)) / (p.container.width * c.expected_packing)
+    depth = float(np.sum(bed.cluster_area)) / (p.container.width * (c.expected_packing or DEFAULT_PACKING))
     assert proto.depth == pytest.approx(depth, rel=1e-12)
     ratio = c.coat_factor * physics.column_overlap(1.0, m.density, depth, 9.81, c.young or m.young, m.poisson)
     assert proto.ratio == pytest.approx(ratio, rel=1e-12)

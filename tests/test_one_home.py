@@ -163,4 +163,6 @@ def test_the_expected_packing_is_written_once():
               for node in ast.walk(ast.parse(path.read_text()))
               if isinstance(node, ast.Constant) and type(node.value) is float and node.value == DEFAULT_PACKING]
     assert len(places) == 1, f"{DEFAULT_PACKING} written at {places}"
-    assert preset.from_tree({"grains": [{"radius": 0.001}]}).protocol.ica.expected_packing == DEFAULT_PACKING
+    from workbench.protocols import make_protocol
+    p = preset.from_tree({"grains": [{"radius": 0.001}], "protocol": {"kind": "ica"}})
+    assert p.protocol.ica.expected_packing is None and make_protocol(p).default_packing() == DEFAULT_PACKING

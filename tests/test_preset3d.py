@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from workbench import cli, preset
-from workbench.bed import Bed, auto_window, build_bed, coat_ratio_3d
+from workbench.bed import Bed, auto_window, build_bed
+from workbench.protocols import make_protocol
+from workbench.protocols.base import DEFAULT_PACKING_3D
 from workbench.bed3d import CYLINDER, LATTICE_GAP, PLANE, Bed3D, wall_distance
 from workbench.errors import PresetError
 from workbench.preset import DEFAULT_MARGIN
@@ -31,18 +33,23 @@ def tree3d(container=None, **sections):
 
 
 # ------------------------------------------------------------------ the shipped 3-D presets
+def _ratio(p, volume: float) -> float:
+    """The protocol's full d_c / r for grains of total volume `volume`, m^3 (the lattice's clearance)."""
+    return make_protocol(p).clearance_ratio(volume)
+
+
 @pytest.mark.parametrize("name", sorted(PRESETS_3D))
 def test_shipped_3d_presets_validate_and_build(name, capsys):
     assert cli.main(["validate", name]) == 0
     n, per = PRESETS_3D[name]
     assert f"{n} grains, {n * per} elements" in capsys.readouterr().out
     p = preset.load(name)
-    bed = build_bed(p)
+    bed = build_bed(p, make_protocol(p).clearance_ratio)
     assert isinstance(bed, Bed3D) and p.dimension == 3 and p.gravity == (0.0, 0.0, -9.81)
     assert bed.n_clusters == n and bed.n_elements == n * per and bed.period == 0.0 and bed.periodic == ()
     assert bed.topology.element_offset.shape == (n * per, 3) and bed.topology.cluster_inertia.shape == (n, 3)
     # every element inside every wall by its radius and its coat
-    ratio = coat_ratio_3d(p, float(bed.cluster_volume.sum()))
+    ratio = _ratio(p, float(bed.cluster_volume.sum()))
     gap = wall_distance(bed.walls, bed.element_positions()) - (bed.topology.element_radius * (1 + ratio))[:, None]
     assert gap.min() > 0.0
     c = p.container
@@ -64,8 +71,8 @@ def test_shipped_3d_presets_validate_and_build(name, capsys):
 def test_spheroid_bed_has_no_overlap_with_its_coats():
     """Brute force over every pair of elements of different grains: d >= (r_i + r_j)(1 + d_c / r)."""
     p = preset.load("spheroids_ica3d")
-    bed = build_bed(p)
-    ratio = coat_ratio_3d(p, float(bed.cluster_volume.sum()))
+    bed = build_bed(p, make_protocol(p).clearance_ratio)
+    ratio = _ratio(p, float(bed.cluster_volume.sum()))
     assert ratio > 0
     x, r, owner = bed.element_positions(), bed.topology.element_radius * (1 + ratio), bed.topology.element_cluster
     worst = np.inf
@@ -87,19 +94,19 @@ def test_ica_coat_is_the_love_weber_column_overlap_and_spaces_the_tower():
     """d_c / r = k (sqrt(2) pi rho g D / (Z <n_z^2> Y*))^(2/3), Z = 6, <n_z^2> = 1/3, Y* = Y / (2 (1 - nu^2)),
     D = V / (floor x phi); the lattice pitch 1.1 (2 r_max)(1 + d_c / r) (the SAA bed: no coat)."""
     p = preset.load("spheres_ica3d")
-    bed = build_bed(p)
+    bed = build_bed(p, make_protocol(p).clearance_ratio)
     m, c = p.material, p.protocol.ica
     V = float(np.sum(4.0 / 3.0 * math.pi * bed.topology.element_radius ** 3))
-    depth = V / (p.container.width * p.container.depth * c.expected_packing)
-    assert c.young is None
+    depth = V / (p.container.width * p.container.depth * DEFAULT_PACKING_3D)
+    assert c.young is None and c.expected_packing is None
     y_star = m.young / (2 * (1 - m.poisson ** 2))
     expect = c.coat_factor * (math.sqrt(2) * math.pi * m.density * 9.81 * depth / (6 * (1 / 3) * y_star)) ** (2 / 3)
-    ratio = coat_ratio_3d(p, V)
+    ratio = _ratio(p, V)
     assert ratio == pytest.approx(expect, rel=1e-12)
     r_max = float(bed.topology.element_radius.max())
     for q, k in ((p, ratio), (preset.load("spheres_saa3d"), 0.0)):
         pitch = (1 + LATTICE_GAP) * 2 * r_max * (1 + k)
-        z = build_bed(q).position[:, 2]
+        z = build_bed(q, make_protocol(q).clearance_ratio).position[:, 2]
         layer = np.round(z / pitch - 0.5)
         np.testing.assert_allclose(z, (layer + 0.5) * pitch, rtol=1e-12)
         assert np.array_equal(np.unique(layer), np.arange(layer.max() + 1))
@@ -107,7 +114,7 @@ def test_ica_coat_is_the_love_weber_column_overlap_and_spaces_the_tower():
     soft = preset.from_tree({**preset.to_tree(p), "protocol": {"kind": "ica", "ica": {"bed_depth": 0.02,
                                                                                        "young": m.young / 8}}})
     expect = 3.0 * (math.sqrt(2) * math.pi * m.density * 9.81 * 0.02 / (2 * y_star / 8)) ** (2 / 3)
-    assert coat_ratio_3d(soft, V) == pytest.approx(expect, rel=1e-12)
+    assert _ratio(soft, V) == pytest.approx(expect, rel=1e-12)
     # a coat_ratio callable is given the grains' total volume
     seen = []
     build_bed(p, lambda volume: seen.append(volume) or 0.0)

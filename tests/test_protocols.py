@@ -14,6 +14,7 @@ import pytest
 from helpers import run_to_files
 from workbench import physics, preset
 from workbench.laws import lightest_contact_point
+from workbench.protocols.base import DEFAULT_PACKING
 from workbench.run import Run
 
 G = 9.81
@@ -183,7 +184,8 @@ def test_ica_coated_stage_then_release(tiny_ica):
     assert np.all(coat[~coated] == 0.0)
     # the coat on the largest element: 3 x delta_max(b) at the estimated depth (corrected Eq. (6)-(7))
     cfg = f.config
-    depth = float(np.sum(f.final["cluster_area"])) / (cfg["container"]["width"] * cfg["protocol"]["ica"]["expected_packing"])
+    packing = cfg["protocol"]["ica"]["expected_packing"] or DEFAULT_PACKING   # (unset: the protocol's default)
+    depth = float(np.sum(f.final["cluster_area"])) / (cfg["container"]["width"] * packing)
     assert f.summary["bed_depth"] == pytest.approx(depth, rel=1e-12), "D = total grain area / (width x expected phi)"
     expected = 3.0 * physics.column_overlap(0.0015, 2600, depth, 9.81, 6.5e6, 0.25)
     assert coat[0] == pytest.approx(expected, rel=1e-9)

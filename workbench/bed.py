@@ -14,7 +14,7 @@ import numpy as np
 
 from fields.options import Topology
 
-from . import bed3d, finalnpz, physics, schema
+from . import bed3d, finalnpz
 from . import distributions
 from .bed3d import Bed3D, Grains3D
 from .distributions import SizeDistribution, draw_group
@@ -44,10 +44,22 @@ class Bed:
     periodic: tuple = ()          # the periodic axes (container.periodic): ("x",) wraps x over [0, width)
     outline_index: np.ndarray | None = None   # (n,) which of `outlines` each cluster uses (None: its group's)
 
+    dim = 2   # the bed's dimension (a 3-D bed: workbench.bed3d.Bed3D)
+
     @property
     def period(self) -> float:
         """The x period L, m (the container's width), or 0 where the sides are walls."""
         return float(self.container[0]) if "x" in self.periodic else 0.0
+
+    @property
+    def orientation(self) -> np.ndarray:
+        """The grains' initial orientations, as the engine takes them: the angles, rad."""
+        return self.angle
+
+    @property
+    def cluster_measure(self) -> np.ndarray:
+        """Each grain's size as the packing fraction counts it: its area, m^2 (3-D: volume)."""
+        return self.cluster_area
 
     @property
     def n_clusters(self) -> int:
@@ -580,34 +592,12 @@ def groups_3d(p: Preset) -> tuple[Grains3D, ...]:
                  for g in p.grains)
 
 
-def bed_depth_3d(p: Preset, volume: float) -> float:
-    """D of a 3-D ICA bed, m: protocol.ica.bed_depth, else V / (floor area x protocol.ica.expected_packing),
-    the grains' volume V standing on the container's floor (Container3D.floor_area)."""
-    c = p.protocol.ica
-    if c.bed_depth is not None:
-        return float(c.bed_depth)
-    return volume / (container_3d(p).floor_area() * c.expected_packing)
-
-
-def coat_ratio_3d(p: Preset, volume: float) -> float:
-    """d_c / r of a 3-D bed's full imaginary coat for grains of total volume `volume` (m^3): the
-    protocols that read protocol.ica, coat_factor x delta_max / r of the Love-Weber column load at
-    the bed's depth (workbench.physics.coat_thickness_3d) for the coated stage's Young's modulus
-    (protocol.ica.young, else material.young); the others, none."""
-    if type(p.protocol.ica) not in {s.cls for s in schema.sections_read_by(p.protocol.kind)}:
-        return 0.0
-    m, c = p.material, p.protocol.ica
-    young = c.young if c.young is not None else m.young
-    g = float(np.linalg.norm(p.gravity))
-    return float(physics.coat_thickness_3d(1.0, c.coat_factor, m.density, bed_depth_3d(p, volume), g, young,
-                                           m.poisson))
-
-
 def build_bed_3d(p: Preset, coat_ratio=None) -> Bed3D:
     """The bed of a dimension-3 preset (workbench.bed3d.build_bed3d): its lattice tower keeps the
-    protocol's coated grains apart, coat_ratio(total volume) or, unset, coat_ratio_3d."""
-    ratio = coat_ratio if coat_ratio is not None else (lambda volume: coat_ratio_3d(p, volume))
-    return bed3d.build_bed3d(groups_3d(p), container_3d(p), p.material.density, p.seed, ratio, p.source)
+    protocol's coated grains apart, coat_ratio(total volume) (the protocol's clearance_ratio; unset,
+    no coats)."""
+    return bed3d.build_bed3d(groups_3d(p), container_3d(p), p.material.density, p.seed,
+                             coat_ratio if coat_ratio is not None else 0.0, p.source)
 
 
 def auto_window(bed: Bed | Bed3D, depth: float, margin: float = DEFAULT_MARGIN) -> tuple:

@@ -121,6 +121,12 @@ class Bed3D:
     shapes: list                   # per group: a representative GrainShape3D
 
     periodic: tuple = ()           # no periodic axes in 3-D (the run layer reads Bed.periodic)
+    dim = 3
+
+    @property
+    def cluster_measure(self) -> np.ndarray:
+        """Each grain's size as the solid fraction counts it: its volume, m^3 (2-D: area)."""
+        return self.cluster_volume
 
     @property
     def period(self) -> float:

@@ -133,7 +133,7 @@ class Meter:
         ek = ek_t + ek_r
         if not math.isfinite(ek) or not np.all(np.isfinite(st["cluster_position"])):
             self.unphysical("non-finite state")
-        phi, phi_paper = packing_fraction(bed, st["cluster_position"], st["cluster_angle"], self.window)
+        phi, phi_paper = packing_fraction(bed, st["cluster_position"], st[world.orientation_key], self.window)
         contacts, forces, points = world.contact_forces()
         stress = love_stress(contacts, forces, points, bed.topology.element_cluster, st["cluster_position"],
                              self.window, bed.period)
@@ -171,11 +171,17 @@ class Meter:
         """Re-measure the default window on the bed of final.npz's `arrays` (walls and its measured
         free surface, workbench.analysis.default_window) and the last row's packing fractions in
         it; the last row is replaced by the one measured so."""
-        from . import analysis
-        win = analysis.default_window(analysis.packing_from_arrays(arrays), self.p.measure.margin)
-        self.window, self.window_source = tuple(win["window"]), "measured"
-        phi, phi_paper = packing_fraction(self.engine.bed, arrays["cluster_position"], arrays["cluster_angle"],
-                                          self.window)
+        if self.engine.bed.dim == 3:
+            from . import analysis3d
+            win = analysis3d.default_window(analysis3d.packing_from_final(arrays), self.p.measure.margin)
+            lo, hi = (np.asarray(win[k], dtype=np.float64) for k in ("lo_m", "hi_m"))
+            self.window, orientation = (*lo.tolist(), *(hi - lo).tolist()), arrays["cluster_orientation"]
+        else:
+            from . import analysis
+            win = analysis.default_window(analysis.packing_from_arrays(arrays), self.p.measure.margin)
+            self.window, orientation = tuple(win["window"]), arrays["cluster_angle"]
+        self.window_source = "measured"
+        phi, phi_paper = packing_fraction(self.engine.bed, arrays["cluster_position"], orientation, self.window)
         row = dataclasses.replace(self.rows[-1], packing_fraction=phi, packing_fraction_paper=phi_paper,
                                   void_fraction=1.0 - phi)
         self.rows[-1] = row

@@ -80,10 +80,11 @@ class NormalLaw(ABC):
     def static_overlap(self, law: Law, force, r_eff):
         """The overlap under a static normal load `force` (N) at R* (m), m."""
 
-    def overlap_per_radius(self, material, depth: float, g: float, young: float) -> float | None:
+    def overlap_per_radius(self, material, depth: float, g: float, young: float, dim: int = 2) -> float | None:
         """delta / r between like grains under the column load of a bed of depth D (ICA paper
-        Eq. (6)-(7), corrected) at Young's modulus `young`, the ICA coats' one ratio; None where
-        delta / r depends on r (no one ratio sizes the coats)."""
+        Eq. (6)-(7), corrected; 3-D, `dim` 3: its Love-Weber form, physics.column_overlap_3d) at
+        Young's modulus `young`, the ICA coats' one ratio; None where delta / r depends on r (no
+        one ratio sizes the coats)."""
         return None
 
     def tsuji_alpha(self, beta: float) -> float:
@@ -136,7 +137,9 @@ class Hertz(NormalLaw):
     def static_overlap(self, law, force, r_eff):
         return physics.hertz_static_overlap(force, r_eff, law.y_eff)
 
-    def overlap_per_radius(self, material, depth, g, young) -> float | None:
+    def overlap_per_radius(self, material, depth, g, young, dim=2) -> float | None:
+        if dim == 3:
+            return physics.column_overlap_3d(1.0, material.density, depth, g, young, material.poisson)
         return physics.column_overlap(1.0, material.density, depth, g, young, material.poisson)  # 1 m: delta / r
 
     def tsuji_alpha(self, beta: float) -> float:

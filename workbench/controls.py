@@ -19,6 +19,7 @@ from fields.world import World
 
 from .bed import Bed
 from .laws import contact_laws, free_fall_speed, rule_time_step
+from .physics import length
 from .preset import Preset
 
 SPRING_NUMBER = 0.5  # dt x sqrt(largest sum k/m of a cluster's contacts) at most this (Verlet: < 2)
@@ -69,7 +70,7 @@ class Controls:
     def __init__(self, world: World, preset: Preset, bed: Bed):
         self.world, self.p, self.bed = world, preset, bed
         self.g0 = np.array(preset.gravity, dtype=np.float64)
-        self.g = float(np.hypot(*self.g0))
+        self.g = length(self.g0)
         self.young = preset.material.young
         self.restitution = preset.material.restitution
         self.friction = preset.material.friction
@@ -253,7 +254,7 @@ class Controls:
         w = self.world
         g = np.asarray(w.gravity.to_numpy(), dtype=float)
         coat = w.live(w.coat)
-        return WorldSettings(gravity=g.tolist(), gravity_factor=float(np.hypot(*g) / self.g) if self.g else 0.0,
+        return WorldSettings(gravity=g.tolist(), gravity_factor=length(g) / self.g if self.g else 0.0,
                              pair_y=float(w.pair_y[None]), pair_g=float(w.pair_g[None]),
                              pair_beta=float(w.pair_beta[None]), pair_mu=float(w.pair_mu[None]),
                              wall_beta=w.live(w.wall_beta).tolist(), wall_mu=w.live(w.wall_mu).tolist(),

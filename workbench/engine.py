@@ -22,6 +22,7 @@ from .contact_laws import normal_law
 from .controls import Controls
 from .errors import PresetError, SimulationError, WorkbenchError
 from .measure import reference_energy
+from .physics import length, lengths
 from .preset import Preset
 
 
@@ -46,14 +47,14 @@ class Engine:
         """A world for `bed` (its state as the bed holds it, the protocol's coats already sized
         for it), and what is derived from the bed: reference energy, reach, energy budget."""
         self.bed = bed
-        g = float(np.hypot(*self.p.gravity))
+        g = length(self.p.gravity)
         coats = self.protocol.full_coat          # sized for this bed (prepare, or pour)
         try:
             self.world = World(bed.topology, bed.walls, self.grid_bounds(coats), self.options(coats),
                                period=bed.period)
         except ValueError as exc:   # the walls' geometry (a zero-length segment, too many at one point)
             raise PresetError(self.p.source, "container.segments", self.p.container.segments, str(exc)) from None
-        self.world.set_state(bed.position, bed.angle, bed.velocity, bed.omega)
+        self.world.set_state(bed.position, bed.orientation, bed.velocity, bed.omega)
         self.e_ref = reference_energy(bed, g) if g > 0 else 1.0
         self.reach = cluster_reach(bed)
         # all the energy the bed can ever gain: kinetic at t = 0 plus the work gravity can do
@@ -81,7 +82,9 @@ class Engine:
         """The engine's options for the bed and its coats `coats`, m (the preset's, or fields.options' defaults)."""
         p, r = self.p, self.bed.topology.element_radius
         skin = p.neighbour.skin if p.neighbour.skin is not None else options.default_skin(r)
-        slots = p.neighbour.max_per_element or options.default_slots(bool(np.any(self.bed.cluster_shape == 1)))
+        multi = (np.any(self.bed.cluster_shape == 1) if self.bed.dim == 2 else   # (ellipses)
+                 np.any(self.bed.topology.cluster_end - self.bed.topology.cluster_start > 1))
+        slots = p.neighbour.max_per_element or options.default_slots(bool(multi))
         # the fields' buckets hold the grains the schedule has yet to pour (elements, at the most a
         # grain has), so the world built anew for the larger bed finds its kernels compiled
         # (fields.options.capacity); the pours done so far are the groups the bed gained
@@ -121,7 +124,10 @@ class Engine:
 
     def grid_bounds(self, coats) -> tuple:
         """The neighbour grid's extent (x0, y0, x1, y1), m; across a periodic x exactly the period
-        [0, L), which its cells must tile at least PERIODIC_CELLS_LEAST times (fields/grid.py)."""
+        [0, L), which its cells must tile at least PERIODIC_CELLS_LEAST times (fields/grid.py).
+        3-D: (x0, y0, z0, x1, y1, z1), the container's bounding box (Bed3D.grid_bounds)."""
+        if self.bed.dim == 3:
+            return self.bed.grid_bounds(2.0 * float(np.max(self.bed.topology.element_radius + coats)))
         W, H = self.bed.container
         top = max(H, float(np.max(self.bed.position[:, 1] + self.bed.cluster_semi_axes[:, 0])))
         pad = 2.0 * float(np.max(self.bed.topology.element_radius + coats))
@@ -194,8 +200,9 @@ class Engine:
 
     def max_speed(self, st: dict) -> float:
         """Largest speed of any element's surface in the world state `st`: |v| + |omega| x reach, m/s."""
-        v = np.hypot(st["cluster_velocity"][:, 0], st["cluster_velocity"][:, 1])
-        return float(np.max(v + np.abs(st["cluster_omega"]) * self.reach)) if len(v) else 0.0
+        v = lengths(st["cluster_velocity"])
+        w = st["cluster_omega"]
+        return float(np.max(v + (np.abs(w) if w.ndim == 1 else lengths(w)) * self.reach)) if len(v) else 0.0
 
     # ----------------------------------------------------------- checkpoints
     def clock(self) -> dict:
@@ -221,7 +228,7 @@ def cluster_reach(bed: Bed) -> np.ndarray:
     topo = bed.topology
     reach = np.zeros(bed.n_clusters)
     np.maximum.at(reach, topo.element_cluster,
-                  np.hypot(topo.element_offset[:, 0], topo.element_offset[:, 1]) + topo.element_radius)
+                  lengths(topo.element_offset) + topo.element_radius)
     return reach
 
 
@@ -233,12 +240,18 @@ def gravity_work_bound(bed: Bed, gravity: np.ndarray) -> float:
     g): W = sum m |g| max(0, max_q g^.q - g^.x). Tilted gravity included; with no
     walls the fall is unbounded (inf).
     """
-    g = float(np.hypot(*gravity))
+    g = length(gravity)
     if g == 0.0:
         return 0.0
     if len(bed.walls) == 0:
         return math.inf
     down = gravity / g
-    lowest = float(np.max(bed.walls.reshape(-1, 2) @ down))
+    if bed.dim == 3:   # the lowest plane along g (3-D wall rows: kind, point, normal, radius)
+        planes = bed.walls[bed.walls[:, 0] == 0]
+        if not len(planes) or not np.any(planes[:, 4:7] @ down < 0.0):
+            return math.inf
+        lowest = float(np.max(planes[planes[:, 4:7] @ down < 0.0, 1:4] @ down))
+    else:
+        lowest = float(np.max(bed.walls.reshape(-1, 2) @ down))
     drop = np.maximum(lowest - bed.position @ down, 0.0)
     return g * float(np.sum(bed.topology.cluster_mass * drop))

@@ -44,6 +44,15 @@ FINAL3D_LAYOUT: dict[str, tuple] = {
     "element_offset": ("m", 3), "element_coat": ("m",), "walls": ("k", 8),
     "t": (), "density": (),
 }
+# Written by the workbench for a 3-D run, optional to readers: each grain's shape (workbench.bed3d.SHAPES3D),
+# semi-axes, the volume its solid fraction counts and its union of spheres' volume, m^3, its group,
+# and the contacts at the end (as CONTACT_LAYOUT, forces and points 3-vectors).
+RUN3D_LAYOUT: dict[str, tuple] = {
+    "cluster_shape": ("n",), "cluster_semi_axes": ("n", 3), "cluster_volume": ("n",),
+    "cluster_union_volume": ("n",), "cluster_group": ("n",),
+}
+CONTACT3D_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 3), "contact_point": ("c", 3)}
+WRITTEN3D_LAYOUT: dict[str, tuple] = FINAL3D_LAYOUT | RUN3D_LAYOUT | CONTACT3D_LAYOUT   # what a 3-D run writes
 WALL3D_KINDS = ("plane", "cylinder")       # index = a 3-D wall row's kind code
 INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "cluster_group", "element_cluster",
                 "contact_pairs")

@@ -289,14 +289,23 @@ class Measure:
     every: float = opt(0.01, positive, "measurement interval, s")
 
 
+VIEWS_3D = ("perspective", "top", "cutaway")   # render.view of a 3-D bed (workbench.render3d draws them)
+COLOURS_3D = ("cluster", "height", "speed")      # render.color of a 3-D bed
+
+
 @dataclass(frozen=True)
 class Render:
     enabled: bool = opt(False, boolean, "write frames, a movie and plots")
     every: float = opt(0.05, positive, "frame interval, s of simulated time")
     size: tuple = opt((1280, 720), vector(2, integer(16, 8192), "integers"), "frame size [w, h], px")
     coats: bool = opt(True, boolean, "draw imaginary coats")
-    color: str = opt("cluster", choice("cluster", "speed", "contacts", "orientation", "stage"),
-                     "colour mode: cluster, speed, contacts (grain contact count), orientation (major axis), stage")
+    color: str = opt("cluster", choice("cluster", "speed", "contacts", "orientation", "stage", "height"),
+                     "colour mode: cluster, speed, contacts (grain contact count), orientation (major axis), stage "
+                     "(dimension 3: cluster, speed or height)")
+    view: str | None = opt(None, optional(choice(*VIEWS_3D)),
+                           "dimension 3: the camera, perspective (a 3/4 view framing the container), top, or "
+                           "cutaway (the bed behind the vertical plane through the container's centre); "
+                           "unset: perspective")
     max_frames: int = opt(600, integer(1), "frame budget: the interval grows to keep within it")
     fps: int = opt(30, integer(1, 240), "movie frame rate")
     gif: bool = opt(False, boolean, "also write movie.gif")
@@ -803,6 +812,11 @@ def _no_3d_keys(p: Preset) -> None:
         if getattr(c, name) != getattr(d, name):
             raise PresetError(s, f"container.{name}", getattr(c, name),
                               f"{_ONLY_3D} (a 2-D container is the box [0, width] x [0, height]; container.walls)")
+    if p.render.view is not None:
+        raise PresetError(s, "render.view", p.render.view, f"{_ONLY_3D} (a 2-D frame shows the whole box)")
+    if p.render.color == "height":
+        raise PresetError(s, "render.color", "height", f"{_ONLY_3D}; dimension 2: cluster, speed, contacts, "
+                          "orientation, stage")
     if len(p.gravity) != 2:
         raise PresetError(s, "gravity", list(p.gravity), "dimension 2 takes a magnitude or [gx, gy], m/s^2 "
                           "([gx, gy, gz]: only with dimension: 3)")
@@ -868,6 +882,8 @@ def _checks_3d(p: Preset) -> None:
             two_d_only(key, get(p), _WHY_2D_TOP[key])
     if p.protocol.kind not in KINDS_3D:
         two_d_only("protocol.kind", p.protocol.kind, "dimension 3 runs " + ", ".join(KINDS_3D))
+    if p.render.color not in COLOURS_3D:
+        two_d_only("render.color", p.render.color, "dimension 3 colours by " + ", ".join(COLOURS_3D))
     if len(p.gravity) != 3:
         raise PresetError(s, "gravity", list(p.gravity), "dimension 3 takes a magnitude (along -z) or "
                           "[gx, gy, gz], m/s^2")

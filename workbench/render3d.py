@@ -39,11 +39,12 @@ import taichi as ti
 from workbench.atomic import write_bytes
 from workbench.errors import WorkbenchError
 from workbench.movie import frame_path, write_movie
+from workbench.preset import COLOURS_3D, VIEWS_3D
 from workbench.render import (BACKGROUND, WALL_COLOR, _lookup, _speed_scale, cluster_colors, destroy_window,
                               open_window, png_bytes, quiet_taichi, readback)
 
-VIEWS = ("perspective", "top", "cutaway")
-COLOUR_MODES = ("cluster", "height", "speed")
+VIEWS = VIEWS_3D   # (their home: the preset, which offers them)
+COLOUR_MODES = COLOURS_3D
 
 AZIMUTH_DEG = -60.0           # perspective camera: direction from the bed's centre, about +z from +x
 ELEVATION_DEG = 30.0          # ... and above the horizontal
@@ -632,3 +633,42 @@ def movie3d(frames, path, fps: float = 30, *, element_radius, walls, element_clu
 __all__ = ["VIEWS", "COLOUR_MODES", "ContainerOutline", "Camera3D", "Scene3D", "container_from_walls", "frame_camera",
            "sprite_radius", "cut_plane", "behind_cut", "section_outline", "element_colours", "frame3d", "movie3d",
            "view_direction"]
+
+
+class Renderer3D:
+    """The run's frames of a 3-D bed (the interface of render.Renderer: `save(snapshot, path)`): the
+    snapshot's spheres coloured by ``color_mode`` (COLOUR_MODES), seen in ``view`` (VIEWS), the
+    container from its wall rows, one camera for the whole run (framed on the first frame, so the
+    movie does not jump)."""
+
+    def __init__(self, size=(1280, 720), color_mode: str = "cluster", view: str = "perspective"):
+        if color_mode not in COLOUR_MODES:
+            raise WorkbenchError(f"colour '{color_mode}': a 3-D frame colours by {', '.join(COLOUR_MODES)}")
+        if view not in VIEWS:
+            raise WorkbenchError(f"view '{view}': must be one of {', '.join(VIEWS)}")
+        self.scene = Scene3D(size)
+        self.color_mode, self.view = color_mode, view
+        self.container: ContainerOutline | None = None
+        self.z_range: tuple | None = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.scene.size
+
+    def save(self, snapshot, path) -> Path:
+        pos = np.asarray(snapshot.element_position, dtype=np.float64)
+        if self.container is None:
+            self.container = container_from_walls(snapshot.walls, pos, snapshot.element_radius)
+            self.z_range = (float(self.container.lo[2]), float(self.container.hi[2]))
+        colours, _legend = element_colours(self.color_mode, pos, snapshot.element_cluster,
+                                           snapshot.cluster_velocity, self.z_range)
+        return self.scene.save(path, pos, snapshot.element_radius, colours, self.container, self.view)
+
+    def close(self) -> None:
+        self.scene.close()
+
+    def __enter__(self) -> "Renderer3D":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -94,8 +94,9 @@ class Run:
                         packed_time=self.settled.time, packed_wall=self.settled.wall)
 
     def _grain_areas(self):
-        """The grains' areas, m^2: the finished bed's with rain (its depth is the expected one)."""
-        return self.rain.full.cluster_area if self.rain is not None else self.bed.cluster_area
+        """The grains' areas, m^2 (3-D: volumes, m^3): the finished bed's with rain (its depth is the
+        expected one)."""
+        return self.rain.full.cluster_area if self.rain is not None else self.bed.cluster_measure
 
     def wall(self) -> float:
         return self.wall_offset + (time.perf_counter() - self.wall_start)
@@ -188,7 +189,7 @@ class Run:
             t=self.engine.t, stage=self.protocol.stage, gravity_factor=self.ctl.gravity_factor,
             element_position=st["element_position"], element_radius=topo.element_radius,
             element_coat=st["element_coat"], element_cluster=topo.element_cluster,
-            cluster_position=st["cluster_position"], cluster_angle=st["cluster_angle"],
+            cluster_position=st["cluster_position"], cluster_angle=st[self.world.orientation_key],
             cluster_velocity=st["cluster_velocity"], cluster_omega=st["cluster_omega"],
             cluster_contacts=contacts_per_cluster(self.world.contacts(), topo.element_cluster, self.bed.n_clusters),
             walls=self.world.wall_segments() if self.ctl.moving else self.bed.walls,
@@ -367,8 +368,13 @@ class Run:
         self.guard.end_stage(self.protocol.stage)
         summary = self.summary()
         arrays = self.final_arrays()
-        summary["structure"] = analysis.cheap_scalars(analysis.packing_from_arrays(arrays), self.p.measure.margin,
-                                                      self.p.material.friction, gravity=self.ctl.gravity_factor * self.ctl.g0)
+        if self.bed.dim == 3:
+            from . import analysis3d
+            summary["structure"] = analysis3d.analyse(arrays, self.p.measure.margin)["scalars"]
+        else:
+            summary["structure"] = analysis.cheap_scalars(analysis.packing_from_arrays(arrays), self.p.measure.margin,
+                                                          self.p.material.friction,
+                                                          gravity=self.ctl.gravity_factor * self.ctl.g0)
         if self.out is not None:
             rundir.write_timeseries(self.out / "timeseries.csv", self.meter.rows)
             rundir.write_final(self.out / "final.npz", arrays)

@@ -75,6 +75,8 @@ def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tupl
     contacts: (pairs, forces, points) of World.contact_forces(), stored as contact_pairs,
     contact_force and contact_point (finalnpz.CONTACT_LAYOUT).
     """
+    if bed.dim == 3:
+        return _final_arrays_3d(bed, state, t, preset, contacts)
     topo = bed.topology
     ang = state["cluster_angle"]
     e_cl = topo.element_cluster
@@ -101,6 +103,32 @@ def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tupl
         for key, value in zip(finalnpz.CONTACT_LAYOUT, contacts):
             dtype = np.int64 if key in finalnpz.INTEGER_KEYS else np.float64
             values[key] = np.asarray(value, dtype=dtype).reshape(-1, *finalnpz.CONTACT_LAYOUT[key][1:])
+    return {key: values[key] for key in layout}
+
+
+def _final_arrays_3d(bed, state: dict, t: float, preset: Preset, contacts: tuple | None) -> dict:
+    """A 3-D bed's final.npz arrays (finalnpz.WRITTEN3D_LAYOUT; without contacts, FINAL3D_LAYOUT and
+    RUN3D_LAYOUT)."""
+    topo = bed.topology
+    values = {
+        "cluster_position": state["cluster_position"], "cluster_orientation": state["cluster_orientation"],
+        "cluster_velocity": state["cluster_velocity"], "cluster_omega": state["cluster_omega"],
+        "cluster_mass": topo.cluster_mass, "cluster_inertia": topo.cluster_inertia,
+        "cluster_start": topo.cluster_start, "cluster_end": topo.cluster_end,
+        "element_position": state["element_position"], "element_radius": topo.element_radius,
+        "element_cluster": topo.element_cluster, "element_offset": topo.element_offset,
+        "element_coat": state["element_coat"], "walls": bed.walls,
+        "t": np.float64(t), "density": np.float64(preset.material.density),
+        "cluster_shape": bed.cluster_shape, "cluster_semi_axes": bed.cluster_semi_axes,
+        "cluster_volume": bed.cluster_volume, "cluster_union_volume": bed.cluster_union_volume,
+        "cluster_group": bed.cluster_group,
+    }
+    layout = finalnpz.FINAL3D_LAYOUT | finalnpz.RUN3D_LAYOUT
+    if contacts is not None:
+        layout = finalnpz.WRITTEN3D_LAYOUT
+        for key, value in zip(finalnpz.CONTACT3D_LAYOUT, contacts):
+            dtype = np.int64 if key in finalnpz.INTEGER_KEYS else np.float64
+            values[key] = np.asarray(value, dtype=dtype).reshape(-1, *finalnpz.CONTACT3D_LAYOUT[key][1:])
     return {key: values[key] for key in layout}
 
 

@@ -53,6 +53,9 @@ def make_renderer(p, enabled: bool):
     from .render import VULKAN_HELP, Renderer, vulkan_available
     if not vulkan_available():
         raise WorkbenchError(VULKAN_HELP)
+    if p.dimension == 3:
+        from .render3d import Renderer3D
+        return Renderer3D(size=tuple(p.render.size), color_mode=p.render.color, view=p.render.view or "perspective")
     return Renderer(size=tuple(p.render.size), color_mode=p.render.color, show_coats=p.render.coats)
 
 

@@ -21,7 +21,7 @@ class Snapshot:
     element_coat: np.ndarray          # (m,) imaginary-coat thickness d_c, m (0 when no coat)
     element_cluster: np.ndarray       # (m,) owning cluster id, int
     cluster_position: np.ndarray      # (n, 2) mass centres, m
-    cluster_angle: np.ndarray         # (n,) rad
+    cluster_angle: np.ndarray         # (n,) rad; 3-D: (n, 4) unit quaternions (w, x, y, z), body -> world
     cluster_velocity: np.ndarray      # (n, 2) m/s
     cluster_omega: np.ndarray         # (n,) rad/s
     cluster_contacts: np.ndarray      # (n,) number of element contacts (particles and walls)

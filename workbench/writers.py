@@ -80,13 +80,22 @@ def summary_of(run) -> dict:
     def of(name: str):   # the last row's value (None before the first measurement)
         return getattr(last, name) if last is not None else None
     wall = run.wall()
-    shapes = [{"group": i, "kind": s.kind, "semi_axes": [s.a, s.b], "elements": s.n_elements,
-               "area_model": s.shape_model, "mass_model": s.mass_model,
-               "union_area_over_target": s.union_area / s.target_area}
-              for i, s in enumerate(bed.shapes)]
+    if bed.dim == 3:
+        shapes = [{"group": i, "kind": s.kind, "semi_axes": list(s.axes), "elements": s.n_elements,
+                   "volume_model": s.shape_model, "union_volume_over_target": s.union_volume / s.target_volume}
+                  for i, s in enumerate(bed.shapes)]
+        stress = ({"pressure": last.pressure, "deviator": last.deviator, "units": "Pa",
+                   "convention": "tension positive; pressure = -tr / 3; deviator = (sigma_1 - sigma_3) / 2"}
+                  if last is not None else None)
+    else:
+        shapes = [{"group": i, "kind": s.kind, "semi_axes": [s.a, s.b], "elements": s.n_elements,
+                   "area_model": s.shape_model, "mass_model": s.mass_model,
+                   "union_area_over_target": s.union_area / s.target_area}
+                  for i, s in enumerate(bed.shapes)]
+        stress = stress_summary(last.columns() if last is not None else {})
     return {
         "preset": p.name, "preset_file": p.source, "protocol": p.protocol.kind,
-        "n_clusters": bed.n_clusters, "n_elements": bed.n_elements,
+        "dimension": bed.dim, "n_clusters": bed.n_clusters, "n_elements": bed.n_elements,
         "steps": run.engine.steps, "sim_time_s": run.engine.t, "wall_time_s": wall,
         "cpu_time_s": time.process_time(),
         "packed": run.settled.time is not None,
@@ -98,7 +107,7 @@ def summary_of(run) -> dict:
                          "void_fraction is 1 - phi",
         "max_overlap_ratio": of("max_overlap_ratio"), "coordination": of("coordination"),
         "unbalanced_force": of("unbalanced_force"),
-        "stress": stress_summary(last.columns() if last is not None else {}),
+        "stress": stress,
         "kinetic_energy": of("kinetic_energy"), "e_star": of("e_star"),
         "reference_energy": run.e_ref, "window": list(meter.window), "window_source": meter.window_source,
         "bed_depth": meter.depth,

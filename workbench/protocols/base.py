@@ -26,10 +26,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..measure import SteadyCriterion
+from ..physics import length
+from ..preset import container_3d
 
 # Every stage name a plan may use (the renderer's stage colours are keyed by these).
 STAGE_NAMES = ("pour", "ramp", "hold", "coated", "shrinking", "finishing", "released")
-DEFAULT_PACKING = 0.82   # packing fraction assumed to estimate a bed's depth before it is packed
+DEFAULT_PACKING = 0.82      # packing fraction assumed to estimate a 2-D bed's depth before it is packed
+DEFAULT_PACKING_3D = 0.60   # ... a 3-D bed's (random packings of spheres: 0.55-0.64)
 
 
 @dataclass(frozen=True)
@@ -164,7 +167,8 @@ class Protocol(abc.ABC):
     def __init__(self, preset):
         self.p = preset
         self.params = self.params_from(preset)
-        self.g = float(np.hypot(*preset.gravity))
+        self.g = length(preset.gravity)
+        self.dim = preset.dimension
         self.depth = math.nan                  # bed depth D, m (prepare)
         self.ratio = 0.0                        # d_c / r of the full coat (prepare)
         self.full_coat: np.ndarray | None = None
@@ -185,8 +189,17 @@ class Protocol(abc.ABC):
         """The stage plan, in order (each protocol module writes its own)."""
 
     def bed_depth(self, area: float) -> float:
-        """The packed bed's expected depth D from the grains' total area (m^2), m."""
-        return area / (self.p.container.width * DEFAULT_PACKING)
+        """The packed bed's expected depth D from the grains' total area (m^2; 3-D: volume, m^3), m."""
+        return area / (self.floor_size() * self.default_packing())
+
+    def floor_size(self) -> float:
+        """The container's floor: its width, m (3-D: its area, m^2); a bed of grains of total
+        area (volume) A at packing phi stands A / (phi x floor) deep."""
+        return self.p.container.width if self.dim == 2 else container_3d(self.p).floor_area()
+
+    def default_packing(self) -> float:
+        """The packing fraction assumed for the expected depth (DEFAULT_PACKING, 3-D DEFAULT_PACKING_3D)."""
+        return DEFAULT_PACKING if self.dim == 2 else DEFAULT_PACKING_3D
 
     def coat_ratio(self, depth: float) -> float:
         """d_c / r of the full imaginary coat for a bed of depth `depth` (none)."""
@@ -199,7 +212,7 @@ class Protocol(abc.ABC):
     # ---------------------------------------------------------- preparation
     def prepare(self, bed) -> None:
         """Bed depth, coats and the stage plan for this bed: computed once, here."""
-        self.depth = self.bed_depth(float(np.sum(bed.cluster_area)))
+        self.depth = self.bed_depth(float(np.sum(bed.cluster_measure)))
         self.ratio = self.coat_ratio(self.depth)
         self.fit_coats(bed)
         self.plan = self.stages()

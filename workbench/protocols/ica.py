@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from ..contact_laws import normal_law
 from ..preset import check_restitution
 from ..schema import OwnedSection, boolean, choice, interval, non_negative, opt, optional, positive, section
-from .base import DEFAULT_PACKING, End, Protocol, Settle, Stage, drop_speed
+from .base import DEFAULT_PACKING, DEFAULT_PACKING_3D, End, Protocol, Settle, Stage, drop_speed
 
 DROP_SPEED_MIN = 0.01   # m/s: the release's impact-speed estimate never below this
 
@@ -56,7 +56,9 @@ class ICASection:
                                  "coated-stage Coulomb friction mu (unset: the material's; walls follow unless "
                                  "container.material.friction is set); the release restores the material's")
     bed_depth: float | None = opt(None, optional(positive), "bed depth D for Eq. (7), m (unset: estimated)")
-    expected_packing: float = opt(DEFAULT_PACKING, interval(0.3, 0.95), "packing fraction used to estimate D")
+    expected_packing: float | None = opt(None, optional(interval(0.3, 0.95)),
+                                         f"packing fraction used to estimate D (unset: {DEFAULT_PACKING:g}; "
+                                         f"dimension 3: {DEFAULT_PACKING_3D:g})")
     removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")
     shrink_time: float = opt(0.1, positive, "removal: shrink: duration of the linear shrink, s")
     release: ReleaseSection = section(ReleaseSection, "when the coated stage ends")
@@ -70,7 +72,7 @@ class ICAParams:
     young: float                # coated-stage Young's modulus (the real one unless softened), Pa
     friction: float | None      # coated-stage Coulomb friction (None: the material's), 1
     bed_depth: float | None     # D given by the user, m
-    expected_packing: float     # phi assumed to estimate D, 1
+    expected_packing: float | None   # phi assumed to estimate D, 1 (None: the protocol's default_packing)
     removal: str                # instant or shrink
     shrink_time: float          # s
     release_at: float | None    # release.time, s
@@ -123,16 +125,21 @@ class ICA(Protocol):
         return ICAParams.from_preset(preset)
 
     def bed_depth(self, area: float) -> float:
-        """D for Eq. (7): protocol.ica.bed_depth, else area / (width x expected_packing), m."""
+        """D for Eq. (7): protocol.ica.bed_depth, else area / (width x expected_packing), m (3-D:
+        volume / (floor area x expected_packing))."""
         c = self.params
-        return c.bed_depth if c.bed_depth is not None else area / (self.p.container.width * c.expected_packing)
+        if c.bed_depth is not None:
+            return c.bed_depth
+        packing = c.expected_packing if c.expected_packing is not None else self.default_packing()
+        return area / (self.floor_size() * packing)
 
     def coat_ratio(self, depth: float) -> float:
         """d_c / r = coat_factor x delta_max / r for the coated stage's Young's modulus (ICA paper
         Eq. (6)-(7), corrected): delta_max is linear in r, so this one ratio sizes every element's
         coat, ratio x r (the elements of one ellipse differ, Section 5)."""
         m, c = self.p.material, self.params
-        overlap_per_radius = normal_law(self.p.contact).overlap_per_radius(m, depth, self.g, c.young)  # delta / r
+        overlap_per_radius = normal_law(self.p.contact).overlap_per_radius(m, depth, self.g, c.young,
+                                                                           self.dim)  # delta / r
         return c.coat_factor * overlap_per_radius
 
     @property
