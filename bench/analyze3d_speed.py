@@ -44,7 +44,8 @@ def write_bed(run: Path, n: int, container: str, clumps: float, seed: int = 0) -
     if container == "cylinder":
         mid = 0.5 * side * pitch
         radius = mid
-        sites = sites[np.hypot(sites[:, 0] - mid, sites[:, 1] - mid) < radius - 0.6 * pitch]
+        sites = sites[np.hypot(sites[:, 0] - mid, sites[:, 1] - mid) < radius - 1.7e-3]
+        radius = float(np.max(np.hypot(sites[:, 0] - mid, sites[:, 1] - mid))) + 1.7e-3   # the mantle close round them
         walls = [[1.0, mid, mid, 0.0, 0.0, 0.0, 1.0, radius], [0.0, 0, 0, 0, 0, 0, 1, 0]]
     else:
         width = side * pitch

@@ -280,7 +280,8 @@ def surface_grid(p: Packing3D, x_range, y_range, column: float | None = None) ->
 def clear_box(p: Packing3D, margin: float) -> tuple[np.ndarray, np.ndarray] | None:
     """The window [lo, hi] (m) `margin` (m) clear of the side walls (a vertical cylinder: the square
     inscribed in the circle of radius R - margin), the floor, a lid and the free surface over the
-    window's footprint widened by the margin (`surface_grid`); None when it has no volume."""
+    window's footprint widened by the margin (`surface_grid`; in a cylinder its columns wholly inside
+    the mantle); None when it has no volume."""
     c = container(p)
     box = c["box"].copy()
     lo_xy, hi_xy = box[:, 0] + margin, box[:, 1] - margin
@@ -294,10 +295,12 @@ def clear_box(p: Packing3D, margin: float) -> tuple[np.ndarray, np.ndarray] | No
     reach_lo, reach_hi = np.maximum(lo_xy - margin, box[:, 0]), np.minimum(hi_xy + margin, box[:, 1])
     surf = surface_grid(p, (reach_lo[0], reach_hi[0]), (reach_lo[1], reach_hi[1]))
     height = surf["height_m"]
-    if c["cylinder"] is not None:   # columns whose centre lies outside the container bound nothing
+    if c["cylinder"] is not None:   # only the columns wholly inside the mantle bound the window
         cx, cy, radius = c["cylinder"]
-        mx, my = _centres(surf["x_edges_m"]), _centres(surf["y_edges_m"])
-        height = np.where(np.hypot(mx[:, None] - cx, my[None] - cy) < radius, height, np.inf)
+        ex, ey = surf["x_edges_m"], surf["y_edges_m"]
+        fx = np.maximum(np.abs(ex[:-1] - cx), np.abs(ex[1:] - cx))
+        fy = np.maximum(np.abs(ey[:-1] - cy), np.abs(ey[1:] - cy))
+        height = np.where(np.hypot(fx[:, None], fy[None]) <= radius, height, np.inf)
     top = float(np.min(height)) - margin
     if c["lid"] is not None:
         top = min(top, c["lid"] - margin)
