@@ -282,3 +282,15 @@ def test_a_loose_sphere_is_a_rattler_and_leaves_its_neighbours_five_contacts(tmp
     assert s["rattler_fraction"] == pytest.approx(1 / n, rel=1e-14)
     lost = (1 - 0.9 ** 3) * 4 / 3 * math.pi * R ** 3      # the shrunk sphere lies wholly in the window
     assert s["phi_bulk"] == pytest.approx(math.pi / 6 - lost / np.prod(w["hi_m"] - w["lo_m"]), abs=1e-9)
+
+
+def test_a_3d_run_with_only_a_checkpoint_is_one_line_naming_it(tmp_path):
+    """A 3-D run's checkpoint is not rebuilt into a final packing (the 2-D bed builder's path): one line."""
+    run = tmp_path / "ck"
+    run.mkdir()
+    (run / "config.resolved.yaml").write_text((Path(__file__).parents[1] / "presets" / "spheres_ica3d.yaml").read_text())
+    np.savez(run / "checkpoint.npz", world_x=np.zeros((2, 3)), world_q=np.tile([1.0, 0, 0, 0], (2, 1)))
+    with pytest.raises(WorkbenchError) as err:
+        analyze_run(run, plots=False)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(str(run / "checkpoint.npz")) and "3-D" in msg and "final.npz" in msg

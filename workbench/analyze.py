@@ -96,6 +96,9 @@ def _checkpoint_arrays(run_dir: Path) -> dict:
     p = _preset(run_dir)
     if p is None:
         raise WorkbenchError(f"{path}: a checkpoint needs its run's config.resolved.yaml beside it")
+    if p.dimension == 3:
+        raise WorkbenchError(f"{path}: a 3-D run is analysed from its final.npz, written when the run finishes "
+                             "(its checkpoint is not rebuilt into one)")
     data = read_npz(path, "a checkpoint", ("world_x", "world_theta", "world_v", "world_omega", "coat", "meta"))
     try:
         meta = json.loads(str(data.pop("meta")))
@@ -229,8 +232,6 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
 def _analyze_run3d(run_dir: Path, source: str, margin, bin_size, plots, rdf_bin, rdf_max, t0) -> dict:
     """`analyze_run` of a 3-D run's final.npz (workbench.analysis3d): analysis.json, profiles.csv, plots."""
     path = run_dir / source
-    if source != "final.npz":
-        raise WorkbenchError(f"{path}: a 3-D run is analysed from its final.npz (a 3-D checkpoint is not rebuilt)")
     final = load_packing(path)
     t1 = time.perf_counter()
     try:
