@@ -18,7 +18,11 @@ For a finished run (its final.npz) or, failing that, its checkpoint.npz:
   (Kolmogorov-Smirnov D) and the bound n stratified draws keep (workbench.distributions);
 - analysis_*.png: labelled plots of the same (unless plots are off: `--no-plots`; the
   plots take most of a run's analysis time);
-and returns the result with a short text table. `analyze_all` does it for every run
+and returns the result with a short text table. A 3-D run's final.npz (finalnpz.FINAL3D_LAYOUT,
+read by exports.final.load_packing) is analysed by workbench.analysis3d into the same files:
+its profiles phi_height, phi_wall (distance to the nearest side plane or a cylinder's mantle),
+coordination_window, cos_vertical_density (|cos| of the major axes to z), q6_histogram,
+qbar6_histogram and rdf; its plots by plots.plot_analysis3d. `analyze_all` does it for every run
 folder under a compare or batch folder; a run whose file cannot be read is one line
 (naming the file and what is wrong) and the others are analysed all the same.
 """
