@@ -25,6 +25,9 @@ from .shapes import MASS_EXPONENT, GrainShape, make_disk, make_ellipse
 _UNIT_CIRCLE = make_disk(1.0, 1.0).outline()
 
 
+JITTER_DEFAULT = 0.01   # grains.jitter unset: the std of each initial velocity component, m/s (explicit: 0)
+
+
 @dataclass(frozen=True)
 class Bed:
     topology: Topology
@@ -454,7 +457,7 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
                 vel = np.zeros((len(shapes), 2))
                 for k in mix:    # each group's jitter, drawn in group order
                     gk, sel = p.grains[k], grp == k
-                    jitter = gk.jitter if gk.jitter is not None else 0.01
+                    jitter = gk.jitter if gk.jitter is not None else JITTER_DEFAULT
                     if jitter > 0:
                         vel[sel] = rng.normal(0.0, jitter, (int(sel.sum()), 2))
                 pos_l.append(pos), ang_l.append(angles), vel_l.append(vel), om_l.append(np.zeros(len(shapes)))
@@ -491,7 +494,7 @@ def build_bed(p: Preset, coat_ratio=None, finals: dict | None = None) -> Bed:
             pos = _explicit(g, i, shapes, angles, p)
         if g.placement != "explicit":
             y_base = float(np.max(pos[:, 1] + [s.bounding_radius for s in shapes]))
-        jitter = g.jitter if g.jitter is not None else (0.0 if g.placement == "explicit" else 0.01)
+        jitter = g.jitter if g.jitter is not None else (0.0 if g.placement == "explicit" else JITTER_DEFAULT)
         vel = np.array(g.velocities, dtype=np.float64) if g.velocities is not None else np.zeros((g.count, 2))
         vel = vel + rng.normal(0.0, jitter, (g.count, 2)) if jitter > 0 else vel
         om = np.array(g.omegas, dtype=np.float64) if g.omegas is not None else np.zeros(g.count)
@@ -588,7 +591,8 @@ def _region(p: Preset, y_base: float, shapes) -> Preset:
 def groups_3d(p: Preset) -> tuple[Grains3D, ...]:
     """The grain groups of a dimension-3 preset as workbench.bed3d reads them."""
     return tuple(Grains3D(count=g.count, shape=g.shape, radius=g.radius, semi_axes=g.semi_axes,
-                          elements=g.elements, rings=g.rings, clump=g.file, shape_model=g.shape_model)
+                          elements=g.elements, rings=g.rings, clump=g.file, shape_model=g.shape_model,
+                          jitter=g.jitter if g.jitter is not None else JITTER_DEFAULT)
                  for g in p.grains)
 
 

@@ -5,9 +5,11 @@ The 3-D counterpart of `workbench.bed`: grains are rigid clusters of spheres
 on layer from the container's floor (the 2-D lattice's rows taken to 3-D: a
 pitch of the group's largest bounding diameter, its coat clearance and a gap of
 LATTICE_GAP of it), each group above the one before. Every grain gets a
-uniformly random orientation (`random_quaternions`) and zero velocities. All
-draws come from one generator seeded by the bed's seed, in a fixed order
-(sizes group by group, then the orientations), so a seed gives the same bed.
+uniformly random orientation (`random_quaternions`) and random velocities of
+its group's `jitter` (normal components; a tower of grains at rest would fall
+into straight columns). All draws come from one generator seeded by the bed's
+seed, in a fixed order (sizes group by group, then the orientations, then the
+velocities), so a seed gives the same bed.
 
 Engine interface (fields/options.py Topology, the 3-D World state):
 element_offset (m, 3) body-frame (principal-frame) offsets, cluster_inertia
@@ -101,6 +103,8 @@ class Grains3D:
     rings: int = 3                     # oblate, ellipsoid: rings of the medial placement
     clump: str | None = None           # clump: a CSV of x,y,z,r (shapes3d.read_clump)
     shape_model: str = "target"        # spheroids, ellipsoids: "target" or "union" mass properties
+    jitter: float = 0.0                # std of each initial velocity component, m/s (a lattice tower
+                                       # of grains at rest falls into straight columns)
 
 
 # ------------------------------------------------------------------ output
@@ -265,6 +269,9 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
         shapes_all += shapes
     n = len(shapes_all)
     q = random_quaternions(n, rng)
+    # each group's velocity jitter, drawn after the orientations (no draw for a group without)
+    velocity = np.concatenate([rng.normal(0.0, g.jitter, (len(shapes), 3)) if g.jitter > 0 else np.zeros((len(shapes), 3))
+                               for g, shapes in zip(groups, group_shapes)])
     counts = np.array([s.n_elements for s in shapes_all])
     end = np.cumsum(counts)
     topo = Topology(
@@ -276,7 +283,7 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
         element_radius=np.concatenate([s.radii for s in shapes_all]))
     return Bed3D(
         topology=topo, position=np.concatenate(pos_l), orientation=q,
-        velocity=np.zeros((n, 3)), omega=np.zeros((n, 3)), cluster_group=np.concatenate(grp_l),
+        velocity=velocity, omega=np.zeros((n, 3)), cluster_group=np.concatenate(grp_l),
         cluster_shape=np.array([SHAPES3D.index(s.kind) for s in shapes_all]),
         cluster_semi_axes=np.array([s.axes for s in shapes_all], dtype=np.float64),
         cluster_volume=np.array([s.volume for s in shapes_all]),

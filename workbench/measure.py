@@ -327,8 +327,8 @@ def solid_fraction_3d(bed, position: np.ndarray, orientation: np.ndarray, window
     if topo.n_elements == topo.n_clusters:
         exact = measure3d.window_solid_fraction(centres, topo.element_radius, lo, hi)
     else:
-        exact = measure3d.window_solid_fraction_clusters(centres, topo.element_radius, topo.element_cluster, lo, hi,
-                                                         bed.cluster_union_volume, bed.cluster_volume)
+        exact, _se = measure3d.window_solid_fraction_clusters(centres, topo.element_radius, topo.element_cluster,
+                                                              lo, hi, bed.cluster_union_volume, bed.cluster_volume)
     inside = np.all((position >= lo) & (position < hi), axis=1)
     return float(exact), float(np.sum(bed.cluster_volume[inside]) / np.prod(hi - lo))
 

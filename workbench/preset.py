@@ -844,7 +844,6 @@ _ONLY_2D_GRAINS = {
     "from_group": "placement: file is 2-D only",
     "spacing": "the 3-D lattice's pitch is the grains' bounding diameter and coat, plus 10 %",
     "angle": "3-D grains start in uniformly random orientations",
-    "jitter": "3-D grains start at rest",
     "size": "an ellipse's size; a 3-D group gives radius (sphere) or semi_axes",
     "aspect": "an ellipse's aspect; a 3-D group gives semi_axes",
     "positions": "placement: explicit is 2-D only", "table": "placement: explicit is 2-D only",
