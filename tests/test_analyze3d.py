@@ -288,7 +288,8 @@ def test_a_3d_run_with_only_a_checkpoint_is_one_line_naming_it(tmp_path):
     """A 3-D run's checkpoint is not rebuilt into a final packing (the 2-D bed builder's path): one line."""
     run = tmp_path / "ck"
     run.mkdir()
-    (run / "config.resolved.yaml").write_text((Path(__file__).parents[1] / "presets" / "spheres_ica3d.yaml").read_text())
+    preset = Path(__file__).parents[1] / "presets" / "spheres_ica3d.yaml"
+    (run / "config.resolved.yaml").write_text(preset.read_text())
     np.savez(run / "checkpoint.npz", world_x=np.zeros((2, 3)), world_q=np.tile([1.0, 0, 0, 0], (2, 1)))
     with pytest.raises(WorkbenchError) as err:
         analyze_run(run, plots=False)

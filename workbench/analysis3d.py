@@ -235,7 +235,8 @@ def container(p: Packing3D) -> dict:
         if kind == 0 and axis < 2 and abs(abs(u[axis]) - 1.0) <= AXIS_TOLERANCE:
             side = 0 if u[axis] > 0 else 1
             old = planes[axis, side]
-            planes[axis, side] = pt[axis] if np.isnan(old) else (max(old, pt[axis]) if side == 0 else min(old, pt[axis]))
+            inner = max(old, pt[axis]) if side == 0 else min(old, pt[axis])
+            planes[axis, side] = pt[axis] if np.isnan(old) else inner
     box = planes.copy()
     grains = np.stack([p.lo.min(axis=0)[:2], p.hi.max(axis=0)[:2]], axis=1)
     if cyl is not None:
@@ -338,7 +339,8 @@ def default_window(p: Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float
     if rect is None:
         used = 0.0
         rect = clear_box(p, 0.0) or (p.lo.min(axis=0), p.hi.max(axis=0))
-        note = "no box of at least one grain size fits even without a margin: the whole bed below its lowest surface column"
+        note = ("no box of at least one grain size fits even without a margin: "
+                "the whole bed below its lowest surface column")
     elif fallback:
         note = f"the bed is too small for a {margin:g}-grain margin: {used:g} grain sizes used"
     else:
@@ -538,7 +540,8 @@ def contact_network(p: Packing3D, c: dict, window: dict) -> dict:
                          "wall_max_ratio": float(np.max(wr)) if len(wr) else math.nan,
                          "note": "delta / r over the window's grains' element contacts: delta = rc_i + rc_j - "
                                  "distance (contact radii, radius + coat), r the smaller element radius"},
-            "fabric_window": {k: fab[k] for k in ("tensor", "eigenvalues", "directions", "deviator", "anisotropy", "n")},
+            "fabric_window": {k: fab[k] for k in ("tensor", "eigenvalues", "directions", "deviator",
+                                                  "anisotropy", "n")},
             "rattler_mask": rat}
 
 
