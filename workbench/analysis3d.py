@@ -664,32 +664,29 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
             "bond_order": bo, "rdf": rdf, "scalars": scalars, "notes": notes}
 
 
-def profile_rows(result: dict) -> list[dict]:
-    """The 3-D profiles as rows of analyze.PROFILE_COLUMNS: phi_height, phi_wall (distance to the
-    nearest side wall), coordination_window, cos_vertical_density, qbar6_histogram, q6_histogram, rdf."""
-    def rows(name, edges, values, x_unit, value_unit, counts=None):
-        edges, values = np.asarray(edges, dtype=float), np.asarray(values, dtype=float)
-        return [{"profile": name, "x": 0.5 * (edges[k] + edges[k + 1]), "x_lo": edges[k], "x_hi": edges[k + 1],
-                 "x_unit": x_unit, "value": v, "value_unit": value_unit,
-                 "count": "" if counts is None else int(counts[k])} for k, v in enumerate(values)]
+def profiles(result: dict) -> list[tuple]:
+    """The 3-D profiles, each (name, edges, values, x_unit, value_unit, counts or None) for profiles.csv
+    (analyze.PROFILE_COLUMNS): phi_height, phi_wall (distance to the nearest side wall), coordination_window,
+    cos_vertical_density, q6_histogram, qbar6_histogram, rdf."""
     hp, out = result["height_profile"], []
-    out += rows("phi_height", hp["edges_m"], hp["phi"], "m (height)", "1 (solid fraction)")
-    if result["wall_profile"]:
-        wp = result["wall_profile"]
-        out += rows("phi_wall", wp["distance_edges_m"], wp["phi"], "m (distance to the nearest side wall)",
-                    "1 (solid fraction)")
+    out.append(("phi_height", hp["edges_m"], hp["phi"], "m (height)", "1 (solid fraction)", None))
+    wp = result["wall_profile"]
+    if wp:
+        out.append(("phi_wall", wp["distance_edges_m"], wp["phi"], "m (distance to the nearest side wall)",
+                    "1 (solid fraction)", None))
     dist = np.asarray(result["contacts"]["coordination_distribution_window"])
-    out += rows("coordination_window", np.arange(len(dist) + 1) - 0.5, dist, "contacts (z)", "1 (fraction of grains)")
+    out.append(("coordination_window", np.arange(len(dist) + 1) - 0.5, dist, "contacts (z)",
+                "1 (fraction of grains)", None))
     o = result["orientation"]
     if o:
-        out += rows("cos_vertical_density", o["cos_edges"], o["cos_density"], "1 (|cos| of the major axis to z)",
-                    "1 (probability density)", o["cos_counts"])
+        out.append(("cos_vertical_density", o["cos_edges"], o["cos_density"], "1 (|cos| of the major axis to z)",
+                    "1 (probability density)", o["cos_counts"]))
     bo = result["bond_order"]
     for name in ("q6", "qbar6"):
-        out += rows(f"{name}_histogram", bo["q_edges"], bo[f"{name}_counts"], f"1 ({name})", "grains",
-                    bo[f"{name}_counts"])
+        out.append((f"{name}_histogram", bo["q_edges"], bo[f"{name}_counts"], f"1 ({name})", "grains",
+                    bo[f"{name}_counts"]))
     if result["rdf"]:
-        out += rows("rdf", result["rdf"]["edges_m"], result["rdf"]["g"], "m (r)", "1 (g(r))", result["rdf"]["counts"])
+        out.append(("rdf", result["rdf"]["edges_m"], result["rdf"]["g"], "m (r)", "1 (g(r))", result["rdf"]["counts"]))
     return out
 
 

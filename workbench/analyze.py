@@ -248,7 +248,8 @@ def _analyze_run3d(run_dir: Path, source: str, margin, bin_size, plots, rdf_bin,
         raise WorkbenchError(f"{path}: {exc}") from None
     t2 = time.perf_counter()
     result = {"run_dir": str(run_dir), "source": source, "t_s": float(final["t"])} | result
-    files = [atomic.write_text(run_dir / "profiles.csv", _csv_text(A3.profile_rows(result)))]
+    rows = [row for profile in A3.profiles(result) for row in _rows(*profile)]
+    files = [atomic.write_text(run_dir / "profiles.csv", _csv_text(rows))]
     if plots:
         files += plot_analysis3d(result, run_dir)
     t3 = time.perf_counter()
