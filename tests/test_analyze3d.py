@@ -295,3 +295,20 @@ def test_a_3d_run_with_only_a_checkpoint_is_one_line_naming_it(tmp_path):
         analyze_run(run, plots=False)
     msg = str(err.value)
     assert "\n" not in msg and msg.startswith(str(run / "checkpoint.npz")) and "3-D" in msg and "final.npz" in msg
+
+
+def test_vertical_stacks_have_axial_fabric_and_bond_order_one(tmp_path):
+    """Columns of touching spheres, 2.5 r apart sideways: every contact normal and every bond is vertical, so
+    the fabric is diag(0, 0, 1) with anisotropy 15/2 (measure3d.fabric_tensor), Q4 = Q6 = 1, and a column's
+    inner spheres have z = 2 (all rattlers: fewer than 4 contacts)."""
+    k = np.arange(6)
+    xy = np.stack(np.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2) * 2.5 * R + 1.25 * R
+    centres = np.array([(x, y, R + 2 * R * j) for x, y in xy for j in range(8)])
+    walls = box_walls(np.zeros(3), [15 * R, 15 * R, 1.0])
+    run = write_final3d(tmp_path / "stacks", [make_sphere(R, RHO)] * len(centres), centres, walls)
+    res = analyze_run(run, margin=1.0, plots=False)
+    s, fab = res["scalars"], res["contacts"]["fabric_window"]
+    assert np.allclose(fab["tensor"], np.diag([0.0, 0.0, 1.0]), atol=1e-15)
+    assert s["fabric_anisotropy"] == pytest.approx(7.5, rel=1e-12)
+    assert s["Q4"] == pytest.approx(1.0, rel=1e-12) and s["Q6"] == pytest.approx(1.0, rel=1e-12)
+    assert s["coordination"] == 2.0 and s["rattler_fraction"] == 1.0
