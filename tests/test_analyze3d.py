@@ -312,3 +312,55 @@ def test_vertical_stacks_have_axial_fabric_and_bond_order_one(tmp_path):
     assert s["fabric_anisotropy"] == pytest.approx(7.5, rel=1e-12)
     assert s["Q4"] == pytest.approx(1.0, rel=1e-12) and s["Q6"] == pytest.approx(1.0, rel=1e-12)
     assert s["coordination"] == 2.0 and s["rattler_fraction"] == 1.0
+
+
+def test_stored_contacts_without_load_make_a_rattler(tmp_path):
+    """The SC lattice with its contacts stored as a run stores them (contact_pairs, contact_force,
+    contact_point; found here by brute force) and every contact of the sphere nearest the window's middle
+    carrying no force: z counts it touching all six (z = 6), but it is a rattler and z_m drops its contacts,
+    z_m = (6 (n - 1) - k) / (n - 1), k of its neighbours in the window's n grains."""
+    run, margin = lattice_run(tmp_path, "sc")
+    with np.load(run / "final.npz") as f:
+        arrays = {k: f[k] for k in f.files}
+    x, walls = arrays["element_position"], arrays["walls"]
+    i, j = np.triu_indices(len(x), 1)
+    d = np.linalg.norm(x[i] - x[j], axis=1)
+    touch = d < 2 * R * (1 + 1e-9)
+    pairs = [np.stack([i[touch], j[touch]], axis=1)]
+    for w, row in enumerate(walls):
+        e = np.flatnonzero((x - row[1:4]) @ row[4:7] < R * (1 + 1e-9))
+        pairs.append(np.stack([e, np.full(len(e), -1 - w)], axis=1))
+    pairs = np.concatenate(pairs)
+    wall = pairs[:, 1] < 0
+    normal = np.where(wall[:, None], walls[np.where(wall, -1 - pairs[:, 1], 0), 4:7],
+                      x[pairs[:, 0]] - x[np.where(wall, 0, pairs[:, 1])])
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    a = 2 * R
+    c = int(np.argmin(np.linalg.norm(arrays["cluster_position"] - 1.5 * a, axis=1)))
+    loose = (pairs[:, 0] == c) | (pairs[:, 1] == c)
+    force = np.where(loose[:, None], 0.0, 1e-3 * normal)       # compressive along the normal, on i
+    arrays |= {"contact_pairs": pairs, "contact_force": force, "contact_point": x[pairs[:, 0]] - R * normal}
+    np.savez(run / "final.npz", **arrays)
+    res = analyze_run(run, margin=margin, plots=False, rdf_max=1.5)
+    s, w = res["scalars"], res["window"]
+    inside = A3.in_box(arrays["cluster_position"], w["lo_m"], w["hi_m"])
+    n = int(inside.sum())
+    k = int(np.count_nonzero(inside[np.concatenate([pairs[loose & ~wall, 0], pairs[loose & ~wall, 1]])]) - 6)
+    assert s["contacts_source"] == "engine" and inside[c]
+    assert s["coordination"] == 6.0
+    assert s["rattler_fraction"] == pytest.approx(1 / n, rel=1e-14)
+    assert s["z_mechanical"] == pytest.approx((6 * (n - 1) - k) / (n - 1), rel=1e-14)
+    assert res["contacts"]["load_bearing_contacts"] == len(pairs) - 6
+
+
+def test_stored_contacts_out_of_range_are_one_line(tmp_path):
+    run, _ = lattice_run(tmp_path, "sc")
+    with np.load(run / "final.npz") as f:
+        arrays = {k: f[k] for k in f.files}
+    m = len(arrays["element_position"])
+    arrays |= {"contact_pairs": np.array([[0, m]]), "contact_force": np.zeros((1, 3)), "contact_point": np.zeros((1, 3))}
+    np.savez(run / "final.npz", **arrays)
+    with pytest.raises(WorkbenchError) as err:
+        analyze_run(run, plots=False)
+    msg = str(err.value)
+    assert "\n" not in msg and str(run / "final.npz") in msg and f"contact_pairs[0] = [0, {m}]" in msg

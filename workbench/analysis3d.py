@@ -23,7 +23,9 @@ container of wall rows (planes and cylinders), z up:
 
 Grain size d: the mean of the grains' largest dimension, twice the radius of the smallest
 sphere about the grain's centre holding its elements (a sphere's diameter, a prolate's 2a).
-Each grain counts the volume mass / density (the volume its mass was made from).
+Each grain counts the volume a run wrote (cluster_volume), else mass / density (the volume its mass was
+made from). Contacts: final.npz's (contact_pairs, contact_force) where the run stored them, else the
+geometry's; with forces, rattlers and z_m count only the load-bearing ones (as 2-D).
 """
 from __future__ import annotations
 
@@ -33,8 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import measure3d as M
-from .analysis import COLUMN, RDF_BIN, RDF_MAX, WALL_BIN, rdf_peaks
+from .analysis import COLUMN, LOAD_FLOOR, RDF_BIN, RDF_MAX, WALL_BIN, rdf_peaks
 from .exports.rigid3d import clump_shapes, director, wall_bounds
+from .finalnpz import CONTACT3D_LAYOUT, RUN3D_LAYOUT
 from .preset import DEFAULT_MARGIN
 from .shapes3d import union_moments
 
@@ -69,7 +72,9 @@ class Packing3D:
 
 
 def packing_from_final(final: dict) -> Packing3D:
-    """The analysis' view of a loaded 3-D final packing (exports.final.load_final3d)."""
+    """The analysis' view of a loaded 3-D final packing (exports.final.load_final3d; a run's arrays with
+    finalnpz.RUN3D_LAYOUT's cluster_volume and cluster_union_volume take those, else mass / density and
+    the union of each distinct clump shape, shapes3d.union_moments)."""
     pos = np.asarray(final["cluster_position"], dtype=np.float64)
     ep = np.asarray(final["element_position"], dtype=np.float64)
     er = np.asarray(final["element_radius"], dtype=np.float64)
@@ -79,11 +84,17 @@ def packing_from_final(final: dict) -> Packing3D:
     density = float(final["density"])
     if not density > 0:
         raise ValueError(f"density = {density!r}: a grain's volume is its mass / density, so it must be > 0")
-    volume = np.asarray(final["cluster_mass"], dtype=np.float64) / density
+    for key, shape in ((k, (n,)) for k in ("cluster_volume", "cluster_union_volume")):
+        if key in final and np.shape(final[key]) != shape:
+            raise ValueError(f"{key} has shape {np.shape(final[key])}, expected {shape}")
+    volume = np.asarray(final["cluster_volume"], dtype=np.float64) if "cluster_volume" in final \
+        else np.asarray(final["cluster_mass"], dtype=np.float64) / density
     single = np.bincount(owner, minlength=n) == 1
     union = np.zeros(n)
     union[single] = 4.0 / 3.0 * math.pi * er[start[single]] ** 3
-    if not np.all(single):
+    if "cluster_union_volume" in final:
+        union = np.asarray(final["cluster_union_volume"], dtype=np.float64)
+    elif not np.all(single):
         reps, index = clump_shapes(final)
         for s, c in enumerate(reps):
             if single[c]:
@@ -96,6 +107,36 @@ def packing_from_final(final: dict) -> Packing3D:
     return Packing3D(final, pos, ep, er, er + np.asarray(final["element_coat"], dtype=np.float64), owner,
                      volume, union, single, lo, hi, float(np.mean(2.0 * reach)),
                      np.asarray(final["walls"], dtype=np.float64).reshape(-1, 8))
+
+
+def optional_arrays(raw: dict, final: dict) -> dict:
+    """The arrays of finalnpz.RUN3D_LAYOUT and CONTACT3D_LAYOUT in `raw` (a 3-D final.npz's) beside its
+    checked FINAL3D_LAYOUT arrays `final`, checked in turn: their shapes, the contacts all three or none,
+    their element indices within the elements and walls. ValueError naming the key otherwise."""
+    sizes = {"n": len(final["cluster_position"]), "m": len(final["element_position"])}
+    if "contact_pairs" in raw:
+        sizes["c"] = len(raw["contact_pairs"])
+    contacts = [k for k in CONTACT3D_LAYOUT if k in raw]
+    if contacts and len(contacts) != len(CONTACT3D_LAYOUT):
+        raise ValueError(f"holds {', '.join(contacts)} but not all of {', '.join(CONTACT3D_LAYOUT)}")
+    out = {}
+    for key, layout in (RUN3D_LAYOUT | CONTACT3D_LAYOUT).items():
+        if key not in raw:
+            continue
+        shape = tuple(sizes.get(dim, dim) for dim in layout)
+        if np.shape(raw[key]) != shape:
+            raise ValueError(f"{key} has shape {np.shape(raw[key])}, expected {shape}")
+        out[key] = np.asarray(raw[key])
+    if contacts:
+        pairs = out["contact_pairs"].astype(np.int64)
+        k = len(final["walls"])
+        bad = np.flatnonzero((pairs[:, 0] < 0) | (pairs[:, 0] >= sizes["m"]) | (pairs[:, 1] >= sizes["m"])
+                             | (pairs[:, 1] < -k))
+        if bad.size:
+            raise ValueError(f"contact_pairs[{bad[0]}] = {pairs[bad[0]].tolist()}: allowed are element indices "
+                             f"0 .. {sizes['m'] - 1} and walls -1 .. -{k}")
+        out["contact_pairs"] = pairs
+    return out
 
 
 # ------------------------------------------------------------------ solid fraction of boxes
@@ -443,59 +484,81 @@ def cylinder_wall_profile(p: Packing3D, window: dict, cylinder, bin_size: float 
 
 
 # ------------------------------------------------------------------ contacts
-def contacts(p: Packing3D, gap: float = M.CONTACT_GAP) -> dict:
-    """Element contacts by contact radii (radius + coat): pairs of different grains closer than
-    (1 + gap)(rc_i + rc_j), and elements within (1 + gap) rc of a wall (a plane's signed
-    distance (x - p).u; a cylinder's R - the distance from its axis). Grain contacts: each
-    grain pair (A, B), A < B, or grain and wall (A, -1 - w) once, its normal (from B to A) the
-    normalised sum of its element pairs' normals."""
+def _wall_geometry(x: np.ndarray, wall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (m) of the points x (k, 3) from a wall row inside the bed, and the unit normals from the
+    wall to them: a plane's signed distance (x - p).u; a cylinder's R - the distance from its axis."""
+    kind, px, py, pz, ux, uy, uz, radius = wall.tolist()
+    u, pt = np.array([ux, uy, uz]), np.array([px, py, pz])
+    if kind == 0:
+        return (x - pt) @ u, np.tile(u, (len(x), 1))
+    rel = x - pt
+    radial = rel - np.outer(rel @ u, u)
+    rho = np.linalg.norm(radial, axis=1)
+    return radius - rho, -radial / np.maximum(rho, 1e-300)[:, None]
+
+
+def element_contacts(p: Packing3D, gap: float = M.CONTACT_GAP) -> np.ndarray:
+    """Touching element pairs from the geometry (contact radii, radius + coat): (i, j), i < j, of different
+    grains closer than (1 + gap)(rc_i + rc_j), and (i, -1 - w) for an element within (1 + gap) rc of wall w
+    (`_wall_geometry`); the layout of final.npz's contact_pairs (finalnpz.CONTACT3D_LAYOUT)."""
     x, rc, g = p.element_position, p.contact_radius, p.element_cluster
     i, j = M.pairs_within(x, (1.0 + gap) * 2.0 * float(np.max(rc)) * (1.0 + 1e-12))
-    vec = x[i] - x[j]
+    keep = (g[i] != g[j]) & (np.linalg.norm(x[i] - x[j], axis=1) < (1.0 + gap) * (rc[i] + rc[j]))
+    out = [np.stack([i[keep], j[keep]], axis=1)]
+    for w, row in enumerate(p.walls):
+        hit = np.flatnonzero(_wall_geometry(x, row)[0] < (1.0 + gap) * rc)
+        out.append(np.stack([hit, np.full(len(hit), -1 - w)], axis=1))
+    return np.concatenate(out).astype(np.int64)
+
+
+def contacts(p: Packing3D, gap: float = M.CONTACT_GAP) -> dict:
+    """The packing's contacts: final.npz's contact_pairs and contact_force where it holds them (source
+    "engine"), else `element_contacts` (source "geometry"). Overlaps delta = rc_i + rc_j - distance (a
+    wall: rc - its distance), relative to the smaller element radius. Grain contacts: each grain pair
+    (A, B), A < B, or grain and wall (A, -1 - w) once, its normal (from B to A) the normalised sum of its
+    element pairs' normals; with forces, its normal force f_n the summed force on A along it, and it bears
+    load where f_n > analysis.LOAD_FLOOR times the mean compressive f_n (else every touching one does)."""
+    x, rc, r, g = p.element_position, p.contact_radius, p.element_radius, p.element_cluster
+    stored = "contact_pairs" in p.final and "contact_force" in p.final
+    pairs = np.asarray(p.final["contact_pairs"], dtype=np.int64).reshape(-1, 2) if stored else element_contacts(p, gap)
+    force = np.asarray(p.final["contact_force"], dtype=np.float64).reshape(-1, 3) if stored else None
+    i, j = pairs[:, 0], pairs[:, 1]
+    wall = j < 0
+    jj = np.where(wall, 0, j)
+    vec = x[i] - x[jj]
+    normal = np.zeros((len(pairs), 3))
     dist = np.linalg.norm(vec, axis=1)
-    keep = (g[i] != g[j]) & (dist < (1.0 + gap) * (rc[i] + rc[j]))
-    i, j, vec, dist = i[keep], j[keep], vec[keep], dist[keep]
-    normal = vec / np.maximum(dist, 1e-300)[:, None]
-    overlap = rc[i] + rc[j] - dist
-    rel = overlap / np.minimum(p.element_radius[i], p.element_radius[j])
-    a, b = g[i], g[j]
-    flip = a > b
+    normal[~wall] = vec[~wall] / np.maximum(dist[~wall], 1e-300)[:, None]
+    overlap = rc[i] + rc[jj] - dist
+    for w in np.unique(-1 - j[wall]):
+        on = np.flatnonzero(j == -1 - w)
+        d, n = _wall_geometry(x[i[on]], p.walls[w])
+        normal[on], overlap[on] = n, rc[i[on]] - d
+    ratio = overlap / np.where(wall, r[i], np.minimum(r[i], r[jj]))
+    a = g[i]
+    b = np.where(wall, j, g[jj])
+    flip = ~wall & (a > b)
     a, b = np.where(flip, b, a), np.where(flip, a, b)
-    normal = np.where(flip[:, None], -normal, normal)
-    we, ww, wd, wn = [], [], [], []
-    for w, (kind, px, py, pz, ux, uy, uz, radius) in enumerate(p.walls.tolist()):
-        u, pt = np.array([ux, uy, uz]), np.array([px, py, pz])
-        if kind == 0:
-            d = (x - pt) @ u
-            n = np.tile(u, (len(x), 1))
-        else:
-            rel_x = x - pt
-            radial = rel_x - np.outer(rel_x @ u, u)
-            rho = np.linalg.norm(radial, axis=1)
-            d = radius - rho
-            n = -radial / np.maximum(rho, 1e-300)[:, None]
-        hit = np.flatnonzero(d < (1.0 + gap) * rc)
-        we.append(hit)
-        ww.append(np.full(len(hit), w))
-        wd.append(rc[hit] - d[hit])
-        wn.append(n[hit])
-    we = np.concatenate(we).astype(np.int64) if we else np.zeros(0, np.int64)
-    ww = np.concatenate(ww).astype(np.int64) if ww else np.zeros(0, np.int64)
-    wall_overlap = np.concatenate(wd) if wd else np.zeros(0)
-    wall_normal = np.concatenate(wn) if wn else np.zeros((0, 3))
-    grain_a = np.concatenate([a, g[we]])
-    grain_b = np.concatenate([b, -1 - ww])
+    sign = np.where(flip, -1.0, 1.0)[:, None]
     nw = len(p.walls)
-    key = grain_a * (p.n_grains + nw + 1) + (grain_b + nw + 1)
+    key = a * (p.n_grains + nw + 1) + (b + nw + 1)
     uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
     inv = inv.reshape(-1)
-    nsum = np.stack([np.bincount(inv, weights=v, minlength=len(uniq))
-                     for v in np.concatenate([normal, wall_normal]).T], axis=1)
-    pairs = np.stack([grain_a[first], grain_b[first]], axis=1)
-    return {"element_pairs": np.stack([i, j], axis=1), "element_overlap": overlap, "element_overlap_ratio": rel,
-            "wall_elements": np.stack([we, ww], axis=1), "wall_overlap": wall_overlap,
-            "wall_overlap_ratio": wall_overlap / p.element_radius[we] if len(we) else np.zeros(0),
-            "grain_pairs": pairs, "grain_normal": nsum / np.maximum(np.linalg.norm(nsum, axis=1), 1e-300)[:, None]}
+
+    def total(v):
+        return np.stack([np.bincount(inv, weights=v[:, k], minlength=len(uniq)) for k in range(3)], axis=1)
+    nsum = total(sign * normal)
+    grain_normal = nsum / np.maximum(np.linalg.norm(nsum, axis=1), 1e-300)[:, None]
+    load = np.ones(len(uniq), dtype=bool)
+    fn = None
+    if force is not None:
+        fn = np.einsum("ij,ij->i", total(sign * force), grain_normal)
+        pushing = fn > 0.0
+        floor = LOAD_FLOOR * float(np.mean(fn[pushing])) if np.any(pushing) else 0.0
+        load = pushing & (fn > floor)
+    return {"source": "engine" if stored else "geometry", "element_pairs": pairs, "element_overlap": overlap,
+            "element_overlap_ratio": ratio, "wall": wall, "grain_pairs": np.stack([a[first], b[first]], axis=1),
+            "grain_normal": grain_normal, "grain_fn": fn, "load_bearing": load}
 
 
 def in_box(points, lo, hi) -> np.ndarray:
@@ -503,43 +566,48 @@ def in_box(points, lo, hi) -> np.ndarray:
 
 
 def contact_network(p: Packing3D, c: dict, window: dict) -> dict:
-    """Coordination of the window's grains (centres in the window): z (grain-grain contacts a grain),
-    z_m (without rattlers, among non-rattlers), rattlers (fewer than 4 contacts with held grains or
-    walls, measure3d.rattlers, over the whole bed), overlaps of their contacts, fabric of their
-    grain-grain contact normals (each end in the window counted)."""
+    """Coordination of the window's grains (centres in the window): z (grain-grain contacts a grain, every
+    touching one), rattlers (fewer than 4 load-bearing contacts with held grains or walls, measure3d.rattlers,
+    over the whole bed), z_m (the non-rattlers' load-bearing contacts with non-rattlers), overlaps of their
+    element contacts, fabric of their load-bearing grain-grain contact normals (each end in the window counted)."""
     n = p.n_grains
     win = in_box(p.position, window["lo_m"], window["hi_m"])
-    pairs, normal = c["grain_pairs"], c["grain_normal"]
+    pairs, normal, load = c["grain_pairs"], c["grain_normal"], c["load_bearing"]
     gg = pairs[:, 1] >= 0
     a, b = pairs[gg, 0], pairs[gg, 1]
-    rat = M.rattlers(n, pairs, M.RATTLER_CONTACTS_3D)
+    rat = M.rattlers(n, pairs[load], M.RATTLER_CONTACTS_3D)
     deg = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
-    held = ~rat[a] & ~rat[b]
+    held = ~rat[a] & ~rat[b] & load[gg]
     deg_m = np.bincount(a[held], minlength=n) + np.bincount(b[held], minlength=n)
     nwin, use = int(win.sum()), win & ~rat
-    ends = np.concatenate([normal[gg][win[a]], normal[gg][win[b]]])
+    lb = load[gg]
+    ends = np.concatenate([normal[gg][lb & win[a]], normal[gg][lb & win[b]]])
     fab = M.fabric_tensor(ends)
-    ei, ej = c["element_pairs"].T if len(c["element_pairs"]) else (np.zeros(0, int), np.zeros(0, int))
-    touch = win[p.element_cluster[ei]] | win[p.element_cluster[ej]]
-    gr = c["element_overlap_ratio"][touch]
-    wr = c["wall_overlap_ratio"][win[p.element_cluster[c["wall_elements"][:, 0]]]] if len(c["wall_elements"]) \
-        else np.zeros(0)
-    bed = M.coordination(n, pairs)
+    ep, wall = c["element_pairs"], c["wall"]
+    mine = win[p.element_cluster[ep[:, 0]]] | (~wall & win[p.element_cluster[np.where(wall, 0, ep[:, 1])]])
+    gr, wr = c["element_overlap_ratio"][mine & ~wall], c["element_overlap_ratio"][mine & wall]
+    lpairs = pairs[load]
+    n_held = int(np.count_nonzero(~rat))
+    lgg = lpairs[lpairs[:, 1] >= 0]
     return {"n_window": nwin, "rattler_contacts": M.RATTLER_CONTACTS_3D,
             "coordination_window": float(np.mean(deg[win])) if nwin else math.nan,
             "z_mechanical_window": float(np.mean(deg_m[use])) if np.any(use) else math.nan,
             "rattlers_window": int(np.count_nonzero(rat & win)),
             "rattler_fraction_window": float(np.mean(rat[win])) if nwin else math.nan,
-            "coordination_bed": bed["z"], "z_mechanical_bed": bed["z_mechanical"],
-            "rattler_fraction_bed": bed["rattler_fraction"],
+            "coordination_bed": 2.0 * int(np.count_nonzero(gg)) / n,
+            "z_mechanical_bed": 2.0 * int(np.count_nonzero(~rat[lgg[:, 0]] & ~rat[lgg[:, 1]])) / n_held
+            if n_held else math.nan,
+            "rattler_fraction_bed": float(np.mean(rat)),
             "coordination_distribution_window": np.bincount(deg[win]) / nwin if nwin else np.zeros(0),
             "grain_contacts": int(np.count_nonzero(gg)), "wall_contacts": int(np.count_nonzero(~gg)),
+            "load_bearing_contacts": int(np.count_nonzero(load)),
             "overlaps": {"grain_mean_ratio": float(np.mean(gr)) if len(gr) else math.nan,
                          "grain_max_ratio": float(np.max(gr)) if len(gr) else math.nan,
                          "wall_mean_ratio": float(np.mean(wr)) if len(wr) else math.nan,
                          "wall_max_ratio": float(np.max(wr)) if len(wr) else math.nan,
                          "note": "delta / r over the window's grains' element contacts: delta = rc_i + rc_j - "
-                                 "distance (contact radii, radius + coat), r the smaller element radius"},
+                                 "distance (contact radii, radius + coat; a wall: rc - its distance), r the "
+                                 "smaller element radius"},
             "fabric_window": {k: fab[k] for k in ("tensor", "eigenvalues", "directions", "deviator",
                                                   "anisotropy", "n")},
             "rattler_mask": rat}
@@ -647,8 +715,10 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
     rdf = None if region is None else radial_distribution(p, {"lo_m": region[0], "hi_m": region[1]}, rdf_max, rdf_bin)
     if rdf is None:
         notes.append("g(r): the bed clear of walls and surface has no room for r_max: left out")
-    notes.append("contacts from the geometry (final.npz holds no 3-D contact forces); overlaps against depth "
-                 "(ICA Eq. (6)-(7)) and grain-size distributions are 2-D analyses")
+    if c["source"] == "geometry":
+        notes.append("final.npz holds no contacts: contacts found from the overlaps (radius + coat), every "
+                     "touching contact counted as load-bearing")
+    notes.append("overlaps against depth (ICA Eq. (6)-(7)) and grain-size distributions are 2-D analyses")
     scalars = {"phi_bulk": win["phi"], "phi_bulk_se": win["phi_se"], "phi_bulk_bins": win["bins"],
                "window_fallback": win["fallback"],
                "nematic_order": None if orient is None else orient["P2"],
@@ -656,11 +726,12 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
                "coordination": net["coordination_window"], "z_mechanical": net["z_mechanical_window"],
                "rattler_fraction": net["rattler_fraction_window"], "rattler_contacts": net["rattler_contacts"],
                "fabric_anisotropy": net["fabric_window"]["anisotropy"], "fabric_anisotropy_se": None,
-               "Q4": bo["Q4"], "Q6": bo["Q6"], "qbar6_mean": bo["qbar6_mean"], "contacts_source": "geometry"}
+               "Q4": bo["Q4"], "Q6": bo["Q6"], "qbar6_mean": bo["qbar6_mean"], "contacts_source": c["source"]}
     return {"dimension": 3, "n_grains": p.n_grains, "n_elements": len(p.element_radius), "grain_size_m": p.size,
             "grain_size_note": "d = mean of the grains' largest dimension (twice the bounding radius about the centre)",
             "container": {k: v for k, v in container(p).items()}, "window": win, "height_profile": hp,
-            "wall_profile": wp, "contacts": net | {"source": "geometry"}, "orientation": orient,
+            "wall_profile": wp, "contacts": net | {"source": c["source"], "forces_available": c["grain_fn"] is not None},
+            "orientation": orient,
             "bond_order": bo, "rdf": rdf, "scalars": scalars, "notes": notes}
 
 

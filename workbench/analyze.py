@@ -203,7 +203,7 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     t0 = time.perf_counter()
     arrays, source = load_arrays(run_dir)
     if is_3d(arrays):
-        return _analyze_run3d(run_dir, source, margin, bin_size, plots, rdf_bin, rdf_max, t0)
+        return _analyze_run3d(run_dir, source, arrays, margin, bin_size, plots, rdf_bin, rdf_max, t0)
     material, friction, material_source = bed_material(run_dir, arrays)
     t1 = time.perf_counter()
     try:
@@ -233,12 +233,14 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     return result | {"table": table}
 
 
-def _analyze_run3d(run_dir: Path, source: str, margin, bin_size, plots, rdf_bin, rdf_max, t0) -> dict:
+def _analyze_run3d(run_dir: Path, source: str, arrays: dict, margin, bin_size, plots, rdf_bin, rdf_max,
+                   t0) -> dict:
     """`analyze_run` of a 3-D run's final.npz (workbench.analysis3d): analysis.json, profiles.csv, plots."""
     path = run_dir / source
-    final = load_packing(path)
+    final = load_packing(path)     # FINAL3D_LAYOUT, checked
     t1 = time.perf_counter()
     try:
+        final |= A3.optional_arrays(arrays, final)   # the run's RUN3D and CONTACT3D arrays, checked
         packing = A3.packing_from_final(final)
         d = packing.size
         result = A3.analyse(packing, margin=margin, bin_size=bin_size,
