@@ -358,7 +358,8 @@ def test_stored_contacts_out_of_range_are_one_line(tmp_path):
     with np.load(run / "final.npz") as f:
         arrays = {k: f[k] for k in f.files}
     m = len(arrays["element_position"])
-    arrays |= {"contact_pairs": np.array([[0, m]]), "contact_force": np.zeros((1, 3)), "contact_point": np.zeros((1, 3))}
+    arrays |= {"contact_pairs": np.array([[0, m]]), "contact_force": np.zeros((1, 3)),
+               "contact_point": np.zeros((1, 3))}
     np.savez(run / "final.npz", **arrays)
     with pytest.raises(WorkbenchError) as err:
         analyze_run(run, plots=False)

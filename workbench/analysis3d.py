@@ -730,7 +730,8 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
     return {"dimension": 3, "n_grains": p.n_grains, "n_elements": len(p.element_radius), "grain_size_m": p.size,
             "grain_size_note": "d = mean of the grains' largest dimension (twice the bounding radius about the centre)",
             "container": {k: v for k, v in container(p).items()}, "window": win, "height_profile": hp,
-            "wall_profile": wp, "contacts": net | {"source": c["source"], "forces_available": c["grain_fn"] is not None},
+            "wall_profile": wp,
+            "contacts": net | {"source": c["source"], "forces_available": c["grain_fn"] is not None},
             "orientation": orient,
             "bond_order": bo, "rdf": rdf, "scalars": scalars, "notes": notes}
 
@@ -777,7 +778,8 @@ def format_table(result: dict) -> str:
              f"{f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts)",
              f"  overlaps   delta/r mean {f(c['overlaps']['grain_mean_ratio'], 4)}, largest "
              f"{f(c['overlaps']['grain_max_ratio'], 4)} (grain-grain)",
-             f"  fabric     anisotropy {f(s['fabric_anisotropy'], 3)} ({c['fabric_window']['n']} contact ends)",
+             f"  fabric     anisotropy {f(s['fabric_anisotropy'], 3)} ({c['fabric_window']['n']} load-bearing "
+             f"contact ends; contacts from the {'run (forces)' if c['source'] == 'engine' else 'geometry'})",
              f"  bond order Q4 {f(s['Q4'], 4)}  Q6 {f(s['Q6'], 4)}  <qbar6> {f(s['qbar6_mean'], 4)}"]
     if s["nematic_order"] is not None:
         lines.append(f"  P2         {s['nematic_order']:.3f} (director "
