@@ -28,8 +28,8 @@ class ContactForces:
         motion of its point cp along the contact's normal and tangent (one call for both: each
         call of a ti.func is translated and compiled anew, and the start pays for each).
         3-D: 1/m + (r x d) . I_w^-1 (r x d), I_w^-1 = R I^-1 R^T; the tangential one the mean
-        over the tangent plane's directions (the mean of two orthonormal tangents: exact for
-        a sphere, whose r is along n, and independent of the basis)."""
+        over the tangent plane's directions (the mean of two orthonormal tangents, independent
+        of the basis). A sphere's r is along n: 1/m and 1/m + |r|^2 / I, without the basis."""
         r = self._image(cp - self.x[c])
         out_n, out_t = 0.0, 0.0
         if ti.static(self.dim == 2):
@@ -37,11 +37,15 @@ class ContactForces:
             out_n = self.inv_mass[c] + rn * rn * self.inv_inertia[c]
             out_t = self.inv_mass[c] + rt * rt * self.inv_inertia[c]
         else:
-            m_inv = self.inv_inertia_w[c]
-            t1, t2 = tangent_basis(n)
-            un, u1, u2 = r.cross(n), r.cross(t1), r.cross(t2)
-            out_n = self.inv_mass[c] + un.dot(m_inv @ un)
-            out_t = self.inv_mass[c] + 0.5 * (u1.dot(m_inv @ u1) + u2.dot(m_inv @ u2))
+            if self.end[c] - self.start[c] == 1:   # a sphere: its lever arm lies along n, I isotropic
+                out_n = self.inv_mass[c]
+                out_t = self.inv_mass[c] + r.norm_sqr() * self.inv_inertia[c][0]
+            else:
+                m_inv = self.inv_inertia_w[c]
+                t1, t2 = tangent_basis(n)
+                un, u1, u2 = r.cross(n), r.cross(t1), r.cross(t2)
+                out_n = self.inv_mass[c] + un.dot(m_inv @ un)
+                out_t = self.inv_mass[c] + 0.5 * (u1.dot(m_inv @ u1) + u2.dot(m_inv @ u2))
         return out_n, out_t
 
     @ti.func
