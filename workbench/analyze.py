@@ -44,7 +44,8 @@ from . import analysis3d as A3
 from . import atomic, distributions, finalnpz, preset, rundir
 from .errors import WorkbenchError
 from .exports.final import is_3d, load_packing
-from .plots import _figure, _grid, _no_data, _save, plot_analysis3d, plot_size_distributions
+from .plots import (_figure, _grid, _no_data, _save, bin_centres, plot_analysis3d, plot_size_distributions,
+                    rdf_figure)
 
 FILES = ("analysis.json", "profiles.csv")
 
@@ -432,9 +433,6 @@ def _csv_text(rows) -> str:
 
 
 # ------------------------------------------------------------------ plots
-def _centres(edges):
-    e = np.asarray(edges, dtype=float)
-    return 0.5 * (e[:-1] + e[1:])
 
 
 def plot_analysis(result: dict, out_dir: str | Path) -> list[Path]:
@@ -448,7 +446,7 @@ def plot_analysis(result: dict, out_dir: str | Path) -> list[Path]:
     if result.get("overlaps"):
         paths.append(_save(_overlap_figure(result), out_dir / "analysis_overlaps.png"))
     if result.get("rdf"):
-        paths.append(_save(_rdf_figure(result), out_dir / "analysis_rdf.png"))
+        paths.append(_save(rdf_figure(result), out_dir / "analysis_rdf.png"))
     return paths
 
 
@@ -468,7 +466,7 @@ def _profiles_figure(result: dict):
     _grid(ax)
     drawn = False
     for k, (side, wp) in enumerate(result["wall_profiles"].items()):
-        bx.plot(_centres(wp["distance_edges_m"]) / result["grain_size_m"], wp["phi"], color=f"C{k}",
+        bx.plot(bin_centres(wp["distance_edges_m"]) / result["grain_size_m"], wp["phi"], color=f"C{k}",
                 label=f"{side} wall (x = {wp['x_m']:.3g} m)")
         drawn = True
     if drawn:
@@ -489,7 +487,7 @@ def _orientation_figure(result: dict):
     ax, bx = axes[0, 0], axes[0, 1]
     o = result["orientation"]
     e = np.asarray(o["histogram_edges_deg"])
-    ax.bar(_centres(e), o["histogram_counts"], width=np.diff(e), color="C0", edgecolor="white")
+    ax.bar(bin_centres(e), o["histogram_counts"], width=np.diff(e), color="C0", edgecolor="white")
     ax.set_xlabel("major-axis angle from +x (deg)")
     ax.set_ylabel("grains (count)")
     ax.set_title(f"(a) orientations: S = {o['S_bed']:.3f}, director {o['director_bed_deg']:.1f} deg (bed)",
@@ -497,7 +495,7 @@ def _orientation_figure(result: dict):
     _grid(ax)
     s = np.asarray(o["S_height"], dtype=float)
     keep = np.isfinite(s)
-    bx.plot(s[keep], _centres(o["S_height_edges_m"])[keep], marker="o", color="C1")
+    bx.plot(s[keep], bin_centres(o["S_height_edges_m"])[keep], marker="o", color="C1")
     bx.set_xlim(0.0, 1.0)
     bx.set_xlabel("nematic order S = |<exp(2iθ)>| (1)")
     bx.set_ylabel("height y (m)")
@@ -523,7 +521,7 @@ def _contacts_figure(result: dict):
     fd = c.get("force_distribution")
     if fd:
         e = np.asarray(fd["edges"])
-        bx.bar(_centres(e), fd["density"], width=np.diff(e), color="C3", edgecolor="white")
+        bx.bar(bin_centres(e), fd["density"], width=np.diff(e), color="C3", edgecolor="white")
         bx.set_yscale("log")
     else:
         _no_data(bx, "contact forces (not stored in final.npz)")
@@ -534,7 +532,7 @@ def _contacts_figure(result: dict):
     fab = c["fabric_window"]
     if fab["n"]:
         e = np.asarray(fab["angle_edges_deg"])
-        cx.bar(_centres(e), fab["angle_density"], width=np.diff(e), color="C4", alpha=0.35, edgecolor="white",
+        cx.bar(bin_centres(e), fab["angle_density"], width=np.diff(e), color="C4", alpha=0.35, edgecolor="white",
                label=f"contact normals ({fab['n']})")
         theta = np.linspace(0.0, math.pi, 181)
         a = fab["anisotropy"]
@@ -563,7 +561,7 @@ def _overlap_figure(result: dict):
     figure, axes = _figure(1, 1, (8.0, 5.4))
     ax = axes[0, 0]
     o = result["overlaps"]
-    D = _centres(o["depth_edges_m"])
+    D = bin_centres(o["depth_edges_m"])
     for key, style in (("measured_mean", dict(color="C0", marker="o", linestyle="", label="measured, mean per bin")),
                        ("measured_max", dict(color="C0", marker=".", linestyle="", alpha=0.4, label="measured, largest")),
                        ("expected_mean", dict(color="C1", marker="x", linestyle="",
@@ -581,23 +579,5 @@ def _overlap_figure(result: dict):
     ax.set_title(f"Overlaps against depth (ICA paper Fig. 4 on this bed): Y = {o['young_Pa']:.3g} Pa, "
                  f"ρ = {o['density_kg_m3']:g} kg/m³, g = {o['g_m_s2']:.3g} m/s²", fontsize=9)
     ax.legend(fontsize=8)
-    _grid(ax)
-    return figure
-
-
-def _rdf_figure(result: dict):
-    figure, axes = _figure(1, 1, (8.0, 4.8))
-    ax = axes[0, 0]
-    r = result["rdf"]
-    d = result["grain_size_m"]
-    ax.plot(_centres(r["edges_m"]) / d, r["g"], color="C0", label=f"g(r), bins {r['bin_m'] / d:.3g} d")
-    for k, pk in enumerate(r["peaks"][:5]):
-        ax.axvline(pk["r_m"] / d, color="C3", linestyle=":", linewidth=1,
-                   label="peaks (mean pair distance in each)" if k == 0 else None)
-    ax.axhline(1.0, color="0.5", linewidth=0.8)
-    ax.legend(fontsize=8)
-    ax.set_xlabel("r / grain size d (1)")
-    ax.set_ylabel("g(r) (1)")
-    ax.set_title(f"Radial distribution of grain centres ({r['n_reference']} reference grains)", fontsize=10)
     _grid(ax)
     return figure

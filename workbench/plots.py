@@ -345,7 +345,8 @@ def plot_size_distributions(samples: list[dict], out_path: str | os.PathLike) ->
 
 
 # ------------------------------------------------------------------ a 3-D packing's analysis (workbench.analysis3d)
-def _edges_centres(edges) -> np.ndarray:
+def bin_centres(edges) -> np.ndarray:
+    """The centres of the bins between consecutive `edges`."""
     e = np.asarray(edges, dtype=float)
     return 0.5 * (e[:-1] + e[1:])
 
@@ -360,7 +361,7 @@ def plot_analysis3d(result: dict, out_dir: str | os.PathLike) -> list[Path]:
     if result["orientation"]:
         paths.append(_save(_orientation3d_figure(result), out_dir / "analysis_orientation.png"))
     if result["rdf"]:
-        paths.append(_save(_rdf3d_figure(result), out_dir / "analysis_rdf.png"))
+        paths.append(_save(rdf_figure(result, ", 3-D shells"), out_dir / "analysis_rdf.png"))
     return paths
 
 
@@ -408,7 +409,7 @@ def _contacts3d_figure(result: dict) -> Figure:
                  fontsize=10)
     _grid(ax)
     bo = result["bond_order"]
-    x = _edges_centres(bo["q_edges"])
+    x = bin_centres(bo["q_edges"])
     for name, colour in (("q6", "C1"), ("qbar6", "C0")):
         bx.step(x, bo[f"{name}_counts"], where="mid", color=colour, label=f"{name}, mean {bo[name + '_mean']:.3f}")
     bx.set_xlim(0.0, 1.0)
@@ -425,7 +426,7 @@ def _orientation3d_figure(result: dict) -> Figure:
     ax = axes[0, 0]
     o = result["orientation"]
     e = np.asarray(o["cos_edges"], dtype=float)
-    ax.bar(_edges_centres(e), o["cos_density"], width=np.diff(e) * 0.9, color="C0", label="grains' major axes")
+    ax.bar(bin_centres(e), o["cos_density"], width=np.diff(e) * 0.9, color="C0", label="grains' major axes")
     ax.axhline(1.0, color="0.4", linestyle="--", linewidth=1, label="isotropic axes")
     ax.set_xlabel("|cos| of the major axis to the vertical (1)")
     ax.set_ylabel("probability density (1)")
@@ -436,11 +437,12 @@ def _orientation3d_figure(result: dict) -> Figure:
     return figure
 
 
-def _rdf3d_figure(result: dict) -> Figure:
+def rdf_figure(result: dict, shells: str = "") -> Figure:
+    """g(r) of an analysis result (2-D or 3-D: `shells` names the 3-D case in the title), with its peaks."""
     figure, axes = _figure(1, 1, (8.0, 4.8))
     ax = axes[0, 0]
     r, d = result["rdf"], result["grain_size_m"]
-    ax.plot(_edges_centres(r["edges_m"]) / d, r["g"], color="C0", label=f"g(r), bins {r['bin_m'] / d:.3g} d")
+    ax.plot(bin_centres(r["edges_m"]) / d, r["g"], color="C0", label=f"g(r), bins {r['bin_m'] / d:.3g} d")
     for k, pk in enumerate(r["peaks"][:5]):
         ax.axvline(pk["r_m"] / d, color="C3", linestyle=":", linewidth=1,
                    label="peaks (mean pair distance in each)" if k == 0 else None)
@@ -448,7 +450,6 @@ def _rdf3d_figure(result: dict) -> Figure:
     ax.legend(fontsize=8)
     ax.set_xlabel("r / grain size d (1)")
     ax.set_ylabel("g(r) (1)")
-    ax.set_title(f"Radial distribution of grain centres, 3-D shells ({r['n_reference']} reference grains)",
-                 fontsize=10)
+    ax.set_title(f"Radial distribution of grain centres{shells} ({r['n_reference']} reference grains)", fontsize=10)
     _grid(ax)
     return figure
