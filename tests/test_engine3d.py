@@ -308,3 +308,47 @@ def test_sphere_on_a_cylinders_axis_is_clear_of_it(ti_cpu):
     w.step(10)
     assert w.max_overlap_ratio() == 0.0
     assert w.wall_pairs() == set() and len(w.contacts()) == 0
+
+
+@pytest.mark.parametrize("e", [0.05, 0.3, 0.7])
+def test_tilted_clump_on_the_floor_realises_e_at_the_contact_point(ti_cpu, e):
+    """A prolate clump tilted 35 degrees falls onto the floor on its lower tip, frictionless: the
+    normal velocity of the contact point, v_z + (omega x r)_z, comes back at e (the dashpot is
+    sized with the contact point's effective mass 1/m + (r x n) . I_w^-1 (r x n), not the body's).
+    Slowly (0.01 m/s): the clump turns during the contact and the lever with it, an error that
+    grows with the speed (measured at e = 0.05: -6.5 % at 0.05 m/s, within 2 % at 0.01), as in 2-D
+    (tests/test_dense_physics.py)."""
+    clump = shapes3d.make_prolate(3e-3, 1.5e-3, RHO, n_elements=5)
+    tilt = math.radians(35.0)
+    q = np.array([math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0])   # about y: the tip x goes down
+    R = _matrix(q)
+    world_offsets = clump.offsets @ R.T
+    low = int(np.argmin(world_offsets[:, 2] - clump.radii))
+    z0 = -(world_offsets[low, 2] - clump.radii[low]) + 1e-7
+    v0 = 0.01
+    w = world3d([clump], [[0.0, 0.0, z0]], walls=[plane([0, 0, 0], [0, 0, 1])], orientation=[q],
+                velocity=[[0.0, 0.0, -v0]], bounds=(-0.01, -0.01, -0.002, 0.01, 0.01, 0.01), e=e)
+    lever = world_offsets[low] - np.array([0.0, 0.0, clump.radii[low]])   # centre -> contact point
+    s0 = w.state()
+    touched, free = False, 0
+    for _ in range(20000):
+        w.step(1)
+        if len(w.contacts()):
+            touched, free = True, 0
+        elif touched:
+            free += 1
+            if free >= 20:
+                break
+    assert touched and free >= 20
+    s1 = w.state()
+
+    def u(s):
+        return s["cluster_velocity"][0, 2] + np.cross(s["cluster_omega"][0], lever)[2]
+    cor = -u(s1) / u(s0)
+    assert cor == pytest.approx(e, rel=0.02)
+    assert np.linalg.norm(s1["cluster_omega"][0]) > 1.0, "the eccentric impact must spin the clump"
+    # damping sized with the body's mass would realise another e: the test can fail
+    inv_i = R @ np.diag(1.0 / np.asarray(clump.inertia)) @ R.T
+    u_n = np.cross(lever, [0.0, 0.0, 1.0])
+    m_point = 1.0 / (1.0 / clump.mass + u_n @ inv_i @ u_n)
+    assert m_point < 0.7 * clump.mass
