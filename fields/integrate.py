@@ -23,11 +23,20 @@ class Integrator:
         if ti.static(self.dim == 2):
             if self.end[c] - self.start[c] > 1:
                 self.rot[c] = ti.Vector([ti.cos(self.theta[c]), ti.sin(self.theta[c])])
-        else:
-            R = quat_to_matrix(self.theta[c])
-            inv_i = self.inv_inertia[c]
-            self.inv_inertia_w[c] = (R @ ti.Matrix([[inv_i[0], 0.0, 0.0], [0.0, inv_i[1], 0.0],
-                                                    [0.0, 0.0, inv_i[2]]])) @ R.transpose()
+        else:   # (a sphere's is 1 / I itself: the contacts and omega read inv_inertia for it)
+            if self.end[c] - self.start[c] > 1:
+                R = quat_to_matrix(self.theta[c])
+                inv_i = self.inv_inertia[c]
+                self.inv_inertia_w[c] = (R @ ti.Matrix([[inv_i[0], 0.0, 0.0], [0.0, inv_i[1], 0.0],
+                                                        [0.0, 0.0, inv_i[2]]])) @ R.transpose()
+
+    @ti.func
+    def _angular_velocity(self, c, L):
+        """3-D: omega = R I^-1 R^T L of cluster c (a sphere's L / I)."""
+        w = L * self.inv_inertia[c][0]
+        if self.end[c] - self.start[c] > 1:
+            w = self.inv_inertia_w[c] @ L
+        return w
 
     @ti.func
     def _element_position(self, e):
@@ -92,8 +101,8 @@ class Integrator:
             self.ang_mom[c] = L
             self.theta[c] = free_rotation(self.theta[c], L, self.inv_inertia[c], dt)
             self._update_rotation(c)
-            self.omega[c] = self.inv_inertia_w[c] @ L
-            self.w_pred[c] = self.inv_inertia_w[c] @ (L + 0.5 * dt * al)
+            self.omega[c] = self._angular_velocity(c, L)
+            self.w_pred[c] = self._angular_velocity(c, L + 0.5 * dt * al)
         moved = 0
         for e in range(self.start[c], self.end[c]):
             p = self._element_position(e)
@@ -139,7 +148,7 @@ class Integrator:
             else:
                 L = self.ang_mom[c] + 0.5 * dt * al
                 self.ang_mom[c] = L
-                self.omega[c] = self.inv_inertia_w[c] @ L
+                self.omega[c] = self._angular_velocity(c, L)
 
     @ti.func
     def _kick_drift_body(self):
