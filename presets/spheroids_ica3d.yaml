@@ -3,11 +3,11 @@
 # Each grain a prolate spheroid of semi-axes a = 3 mm, b = c = 1.5 mm (aspect
 # 2) as 5 spheres on its axis (workbench.shapes3d.make_prolate), mass and
 # inertia of the target spheroid (shape_model: target): 10 000 elements.
-# Sized to pack in about a minute on 2 cores: Y softened to 6.5e6 Pa
-# throughout (as bench/pour3d.py's 3-D pours; static overlaps at the bottom
-# ~0.7 % of r), a step of 0.2 x the Rayleigh time of the 0.75 mm tip spheres,
-# 1.6e-5 s, and about 1 s of simulated time: a 0.26 m fall, the coated bed's
-# settling, the release's.
+# Y softened to 6.5e6 Pa throughout (as bench/pour3d.py's 3-D pours; static
+# overlaps at the bottom ~0.7 % of r); about 0.6 s of simulated time: a 0.26 m
+# fall, the coated bed's settling, the release's. Measured on 2 cores: packed
+# at t = 0.57 s after 614 s, phi 0.671, z_m 6.04 (the step is held at 2.8e-6 s
+# by the stability of the dashpots, 0.4 x the contact rule's).
 # Coats of 1.2 x delta_max (as glass_ica.yaml), delta_max from the 3-D column
 # load at the expected depth (Love-Weber stress, C = 4 / (3 Z <n_z^2>);
 # workbench.physics coat_thickness_3d); the depth from the grains' volume over
