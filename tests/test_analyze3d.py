@@ -365,3 +365,25 @@ def test_stored_contacts_out_of_range_are_one_line(tmp_path):
         analyze_run(run, plots=False)
     msg = str(err.value)
     assert "\n" not in msg and str(run / "final.npz") in msg and f"contact_pairs[0] = [0, {m}]" in msg
+
+
+def test_rattlers_count_two_contacts_with_friction_four_without(tmp_path):
+    """A tetrahedron of touching spheres on the floor: the top one rests on three. With friction three
+    load-bearing contacts hold it (fewer than 2 make a rattler, analysis.rattler_threshold); frictionless
+    it needs d + 1 = 4, so it rattles and, removed, leaves the three below with three each."""
+    from workbench import analysis, analysis3d
+    assert analysis.rattler_threshold(0.5, 3) == 2 and analysis.rattler_threshold(0.0, 3) == 4
+    assert analysis.rattler_threshold(None, 3) == 2 and analysis.rattler_threshold(0.0) == 3
+    s = 2 * R
+    base = np.array([[0.0, 0.0], [s, 0.0], [0.5 * s, s * math.sqrt(3) / 2]]) + 3 * R
+    centres = np.array([[x, y, R] for x, y in base] + [[*base.mean(axis=0), R + s * math.sqrt(2.0 / 3.0)]])
+    walls = box_walls(np.zeros(3), [10 * R, 10 * R, 1.0])
+    run = write_final3d(tmp_path / "tetra", [make_sphere(R, RHO)] * 4, centres, walls)
+    with np.load(run / "final.npz") as f:
+        p = analysis3d.packing_from_final(dict(f))
+    c = analysis3d.contacts(p)
+    window = {"lo_m": np.zeros(3), "hi_m": np.array([10 * R, 10 * R, 1.0])}
+    frictional = analysis3d.contact_network(p, c, window, analysis.rattler_threshold(0.5, 3))
+    frictionless = analysis3d.contact_network(p, c, window, analysis.rattler_threshold(0.0, 3))
+    assert frictional["rattlers_window"] == 0 and frictional["z_mechanical_window"] == pytest.approx(3.0)
+    assert frictionless["rattlers_window"] == 4

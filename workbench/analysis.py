@@ -859,16 +859,20 @@ def _in_rect(xy: np.ndarray, window) -> np.ndarray:
     return (xy[:, 0] >= x0) & (xy[:, 0] < x0 + w) & (xy[:, 1] >= y0) & (xy[:, 1] < y0 + h)
 
 
-def rattler_threshold(friction: float | None) -> int:
+def rattler_threshold(friction: float | None, dim: int = 2) -> int:
     """Fewest load-bearing contacts a grain needs to be held without gravity's help: 2 with friction,
-    3 (d + 1) without (in a gravity-loaded bed fewer may hold it: `rattlers`).
+    3 (d + 1) without (in a gravity-loaded bed fewer may hold it: `rattlers`); 3-D (`dim` 3):
+    2 with friction (a frictional sphere on two grains under its weight), d + 1 = 4 without.
 
     The issue's "fewer than 2 load-bearing contacts, or 3 for the mechanical
     count": two frictional contacts can hold a grain against gravity, a
     frictionless one needs d + 1 = 3 (the isostatic counting). Unknown friction
     (None): frictional.
     """
-    return MECHANICAL_CONTACTS if friction is not None and friction == 0.0 else RATTLER_CONTACTS
+    frictionless = friction is not None and friction == 0.0
+    if dim == 3:
+        return 4 if frictionless else RATTLER_CONTACTS
+    return MECHANICAL_CONTACTS if frictionless else RATTLER_CONTACTS
 
 
 def grain_fabric(contacts: Contacts, use: np.ndarray, grains: np.ndarray) -> dict:

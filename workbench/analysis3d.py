@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import measure3d as M
-from .analysis import COLUMN, LOAD_FLOOR, RDF_BIN, RDF_MAX, WALL_BIN, rdf_peaks
+from .analysis import COLUMN, LOAD_FLOOR, RDF_BIN, RDF_MAX, WALL_BIN, rattler_threshold, rdf_peaks
 from .exports.rigid3d import clump_shapes, director, wall_bounds
 from .finalnpz import CONTACT3D_LAYOUT, RUN3D_LAYOUT
 from .preset import DEFAULT_MARGIN
@@ -565,7 +565,7 @@ def in_box(points, lo, hi) -> np.ndarray:
     return np.all((points >= lo) & (points < hi), axis=1)
 
 
-def contact_network(p: Packing3D, c: dict, window: dict) -> dict:
+def contact_network(p: Packing3D, c: dict, window: dict, min_contacts: int = M.RATTLER_CONTACTS_3D) -> dict:
     """Coordination of the window's grains (centres in the window): z (grain-grain contacts a grain, every
     touching one), rattlers (fewer than 4 load-bearing contacts with held grains or walls, measure3d.rattlers,
     over the whole bed), z_m (the non-rattlers' load-bearing contacts with non-rattlers), overlaps of their
@@ -575,7 +575,7 @@ def contact_network(p: Packing3D, c: dict, window: dict) -> dict:
     pairs, normal, load = c["grain_pairs"], c["grain_normal"], c["load_bearing"]
     gg = pairs[:, 1] >= 0
     a, b = pairs[gg, 0], pairs[gg, 1]
-    rat = M.rattlers(n, pairs[load], M.RATTLER_CONTACTS_3D)
+    rat = M.rattlers(n, pairs[load], min_contacts)
     deg = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
     held = ~rat[a] & ~rat[b] & load[gg]
     deg_m = np.bincount(a[held], minlength=n) + np.bincount(b[held], minlength=n)
@@ -589,7 +589,7 @@ def contact_network(p: Packing3D, c: dict, window: dict) -> dict:
     lpairs = pairs[load]
     n_held = int(np.count_nonzero(~rat))
     lgg = lpairs[lpairs[:, 1] >= 0]
-    return {"n_window": nwin, "rattler_contacts": M.RATTLER_CONTACTS_3D,
+    return {"n_window": nwin, "rattler_contacts": int(min_contacts),
             "coordination_window": float(np.mean(deg[win])) if nwin else math.nan,
             "z_mechanical_window": float(np.mean(deg_m[use])) if np.any(use) else math.nan,
             "rattlers_window": int(np.count_nonzero(rat & win)),
@@ -690,12 +690,14 @@ def radial_distribution(p: Packing3D, region: dict, r_max: float | None = None, 
 
 # ------------------------------------------------------------------ everything
 def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float | None = None,
-            rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:
+            rdf_bin: float | None = None, rdf_max: float | None = None, friction: float | None = None) -> dict:
     """Every item of the 3-D analysis of a loaded final packing (exports.final.load_final3d, or its
     `packing_from_final`), as a dict.
 
     margin: the window's clearance, grain sizes; bin_size: slab height, m (default d);
-    rdf_bin, rdf_max: g(r)'s bin and range, m (default RDF_BIN d, RDF_MAX d).
+    rdf_bin, rdf_max: g(r)'s bin and range, m (default RDF_BIN d, RDF_MAX d); friction: the grains'
+    (rattlers: fewer than 2 load-bearing contacts with friction, 4 without, analysis.rattler_threshold;
+    None, unknown: frictional).
     """
     p = final if isinstance(final, Packing3D) else packing_from_final(final)
     notes = []
@@ -706,7 +708,7 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
         notes.append("the bed is in neither a box of four side planes nor a vertical cylinder: "
                      "no profile against the distance to the wall")
     c = contacts(p)
-    net = contact_network(p, c, win)
+    net = contact_network(p, c, win, rattler_threshold(friction, 3))
     orient = orientation(p, win)
     if orient is None:
         notes.append("no non-spherical grains in the window: orientation order does not apply")

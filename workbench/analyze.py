@@ -244,9 +244,11 @@ def _analyze_run3d(run_dir: Path, source: str, arrays: dict, margin, bin_size, p
         final |= A3.optional_arrays(arrays, final)   # the run's RUN3D and CONTACT3D arrays, checked
         packing = A3.packing_from_final(final)
         d = packing.size
+        p = _preset(run_dir)   # the run's friction (the rattlers' threshold), where its config is there
         result = A3.analyse(packing, margin=margin, bin_size=bin_size,
                             rdf_bin=None if rdf_bin is None else rdf_bin * d,
-                            rdf_max=None if rdf_max is None else rdf_max * d)
+                            rdf_max=None if rdf_max is None else rdf_max * d,
+                            friction=p.material.friction if p is not None else None)
     except ValueError as exc:
         raise WorkbenchError(f"{path}: {exc}") from None
     t2 = time.perf_counter()

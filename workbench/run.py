@@ -370,7 +370,8 @@ class Run:
         arrays = self.final_arrays()
         if self.bed.dim == 3:
             from . import analysis3d
-            summary["structure"] = analysis3d.analyse(arrays, self.p.measure.margin)["scalars"]
+            summary["structure"] = analysis3d.analyse(arrays, self.p.measure.margin,
+                                                      friction=self.p.material.friction)["scalars"]
         else:
             summary["structure"] = analysis.cheap_scalars(analysis.packing_from_arrays(arrays), self.p.measure.margin,
                                                           self.p.material.friction,
