@@ -290,10 +290,6 @@ def container(p: Packing3D) -> dict:
     return {"box": box, "planes": planes, "cylinder": cyl, "floor": floor, "lid": lid, "open": open_sides}
 
 
-def _centres(edges: np.ndarray) -> np.ndarray:
-    return 0.5 * (edges[:-1] + edges[1:])
-
-
 def _edges(lo: float, hi: float, width: float) -> np.ndarray:
     return np.linspace(lo, hi, max(1, int(math.ceil((hi - lo) / width - 1e-9))) + 1)
 
