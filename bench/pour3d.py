@@ -147,9 +147,10 @@ def measure(bed, width: float, shape: str, centres: np.ndarray, cluster_position
 
 def pour(grains: int, friction: float, dt_factor: float, seed: int, shape: str, max_time: float,
          threads: int, elements: int = PROLATE_ELEMENTS, fixed_dt: float | None = None, steps: int | None = None,
-         data: Path | None = None) -> dict:
+         data: Path | None = None, slots: int | None = None) -> dict:
     """One pour: to rest (the run layer's step rule x dt_factor, max_time at most) or, with fixed_dt,
-    exactly `steps` steps of fixed_dt s. data: write the initial bed there first (write_data)."""
+    exactly `steps` steps of fixed_dt s. data: write the initial bed there first (write_data);
+    slots: neighbour-list slots an element (default: fields.options.default_slots, 32 or 96)."""
     bed, width = make_bed(grains, shape, seed, elements)
     position, velocity = initial_state(bed, seed)
     if data is not None:
@@ -160,7 +161,7 @@ def pour(grains: int, friction: float, dt_factor: float, seed: int, shape: str, 
     topo = bed.topology
     top = float(bed.position[:, 2].max()) + 4 * RADIUS
     opts = EngineOptions(precision="f64", normal="hertz", damping="tsuji", tangential=tangential(friction),
-                         clip_tensile=False, max_neighbours=32 if shape == "sphere" else 96,
+                         clip_tensile=False, max_neighbours=slots or (32 if shape == "sphere" else 96),
                          skin=default_skin(topo.element_radius), slip_velocity=SLIP_VELOCITY, max_contact_radius=0.0,
                          serial_below=1000, stepping="auto", room=0)
     w = World(topo, bed.walls, (0.0, 0.0, 0.0, width, width, top), opts)
@@ -207,7 +208,7 @@ def pour(grains: int, friction: float, dt_factor: float, seed: int, shape: str, 
     st = w.observe()
     row = {"grains": grains, "shape": shape, "elements": int(topo.n_elements // grains), "friction": friction,
            "dt_factor": None if fixed_dt is not None else dt_factor, "fixed_dt": fixed_dt, "dt": dt, "seed": seed,
-           "threads": threads, "t": t, "steps": w.steps_done,
+           "threads": threads, "slots": opts.max_neighbours, "t": t, "steps": w.steps_done,
            "stability_bound_dt": bound if math.isfinite(bound) else None, "prime_s": t0 - t_prime, "wall_s": wall}
     row.update(measure(bed, width, shape, st["element_position"], st["cluster_position"]))
     row.update({"max_overlap_ratio": st["max_overlap_ratio"], "kinetic_energy": sum(w.kinetic_energy()),
@@ -238,6 +239,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--max-time", type=float, default=2.0, help="simulated seconds at most")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--slots", type=int, default=None,
+                    help="neighbour-list slots an element (default 32 for spheres, 96 for clumps)")
     ap.add_argument("--out", default=str(ROOT / "bench/results/pour3d.json"))
     args = ap.parse_args(argv)
     if args.grains < 1:
@@ -256,7 +259,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     for f in factors:
         row = pour(args.grains, args.friction, f, args.seed, args.shape, args.max_time, args.threads,
-                   args.elements, args.fixed_dt, args.steps, args.write_data)
+                   args.elements, args.fixed_dt, args.steps, args.write_data, args.slots)
         print(json.dumps(row), flush=True)
         rows.append(row)
     out = Path(args.out)
