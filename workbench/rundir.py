@@ -97,13 +97,8 @@ def final_arrays(bed: Bed, state: dict, t: float, preset: Preset, contacts: tupl
         "period": np.float64(bed.period), "t": np.float64(t), "density": np.float64(preset.material.density),
         "mass_model": np.array(preset.material.mass_model), "thickness": np.float64(preset.material.thickness),
     }
-    layout = finalnpz.FINAL_LAYOUT | finalnpz.GROUP_LAYOUT | finalnpz.PERIOD_LAYOUT
-    if contacts is not None:
-        layout = finalnpz.WRITTEN_LAYOUT
-        for key, value in zip(finalnpz.CONTACT_LAYOUT, contacts):
-            dtype = np.int64 if key in finalnpz.INTEGER_KEYS else np.float64
-            values[key] = np.asarray(value, dtype=dtype).reshape(-1, *finalnpz.CONTACT_LAYOUT[key][1:])
-    return {key: values[key] for key in layout}
+    return _in_layout(values, finalnpz.FINAL_LAYOUT | finalnpz.GROUP_LAYOUT | finalnpz.PERIOD_LAYOUT,
+                      finalnpz.CONTACT_LAYOUT, contacts)
 
 
 def _final_arrays_3d(bed, state: dict, t: float, preset: Preset, contacts: tuple | None) -> dict:
@@ -123,12 +118,17 @@ def _final_arrays_3d(bed, state: dict, t: float, preset: Preset, contacts: tuple
         "cluster_volume": bed.cluster_volume, "cluster_union_volume": bed.cluster_union_volume,
         "cluster_group": bed.cluster_group,
     }
-    layout = finalnpz.FINAL3D_LAYOUT | finalnpz.RUN3D_LAYOUT
+    return _in_layout(values, finalnpz.FINAL3D_LAYOUT | finalnpz.RUN3D_LAYOUT, finalnpz.CONTACT3D_LAYOUT, contacts)
+
+
+def _in_layout(values: dict, layout: dict, contact_layout: dict, contacts: tuple | None) -> dict:
+    """`values` in the order of `layout`, followed by the contacts (pairs, forces, points) in
+    `contact_layout`'s keys, shapes and kinds where they are given."""
     if contacts is not None:
-        layout = finalnpz.WRITTEN3D_LAYOUT
-        for key, value in zip(finalnpz.CONTACT3D_LAYOUT, contacts):
+        layout = layout | contact_layout
+        for key, value in zip(contact_layout, contacts):
             dtype = np.int64 if key in finalnpz.INTEGER_KEYS else np.float64
-            values[key] = np.asarray(value, dtype=dtype).reshape(-1, *finalnpz.CONTACT3D_LAYOUT[key][1:])
+            values[key] = np.asarray(value, dtype=dtype).reshape(-1, *contact_layout[key][1:])
     return {key: values[key] for key in layout}
 
 
