@@ -352,22 +352,48 @@ def frame_camera(container: ContainerOutline, view: str, size) -> Camera3D:
         raise WorkbenchError(f"view '{view}': must be one of {', '.join(VIEWS)}")
     width, height = (float(v) for v in size)
     aspect = width / height
-    lo, hi = container.lo, container.hi
     centre = container.middle
-    extent = np.maximum(hi - lo, 1e-12)
-    keep = 1.0 - MARGIN
-    rel = container.hull - centre
     if view == "top":
-        half = max(float(np.max(np.abs(rel[:, 1]))), float(np.max(np.abs(rel[:, 0]))) / aspect) / keep
-        eye = np.array([centre[0], centre[1], hi[2] + 2.0 * float(np.max(extent))])
-        return Camera3D(eye, centre, np.array([0.0, 1.0, 0.0]), FOV_DEG, orthographic=True, half_height=half)
+        return top_camera(container, top_half_height(container, aspect))
     back = view_direction()
-    probe = Camera3D(centre + back, centre, np.array([0.0, 0.0, 1.0]), FOV_DEG)
-    r, u, f = probe.basis()
+    distance = fit_distance(container.hull - centre, view_basis(back), aspect)
+    return Camera3D(centre + distance * back, centre, np.array([0.0, 0.0, 1.0]), FOV_DEG)
+
+
+def view_basis(back) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(right, up, forward) of a perspective camera looking along -``back`` with +z up."""
+    centre = np.zeros(3)
+    return Camera3D(centre + np.asarray(back, dtype=np.float64), centre, np.array([0.0, 0.0, 1.0]), FOV_DEG).basis()
+
+
+def fit_distance(rel, basis, aspect: float) -> float:
+    """The least distance d along -forward from the framing centre at which a perspective camera
+    of :data:`FOV_DEG` with ``basis`` (right, up, forward) keeps the points ``rel`` (p, 3;
+    offsets from the centre, m) inside an image of ``aspect`` (W/H) less the margin: with x, y a
+    point's offsets across the view and s its depth beyond the centre, |x| <= (1 - MARGIN) t
+    aspect (d + s) and |y| <= (1 - MARGIN) t (d + s), t = tan(fov/2)."""
+    r, u, f = basis
+    rel = np.asarray(rel, dtype=np.float64)
+    keep = 1.0 - MARGIN
     t = math.tan(math.radians(0.5 * FOV_DEG))
     needed = np.maximum(np.abs(rel @ r) / (keep * t * aspect), np.abs(rel @ u) / (keep * t)) - rel @ f
-    distance = float(np.max(needed))
-    return Camera3D(centre + distance * back, centre, np.array([0.0, 0.0, 1.0]), FOV_DEG)
+    return float(np.max(needed))
+
+
+def top_half_height(container: ContainerOutline, aspect: float) -> float:
+    """Half-height (m) of the orthographic plan view that fits the hull's footprint into an image
+    of ``aspect`` (W/H) less the margin: the largest of the |y| offsets and |x| offsets / aspect."""
+    rel = container.hull - container.middle
+    return max(float(np.max(np.abs(rel[:, 1]))), float(np.max(np.abs(rel[:, 0]))) / aspect) / (1.0 - MARGIN)
+
+
+def top_camera(container: ContainerOutline, half_height: float, shift=(0.0, 0.0)) -> Camera3D:
+    """The orthographic plan view down -z (+y up in the image) over the framing box's centre
+    moved by ``shift`` (dx, dy) m, of ``half_height`` m."""
+    lo, hi = container.lo, container.hi
+    centre = container.middle + np.array([shift[0], shift[1], 0.0])
+    eye = np.array([centre[0], centre[1], hi[2] + 2.0 * float(np.max(np.maximum(hi - lo, 1e-12)))])
+    return Camera3D(eye, centre, np.array([0.0, 1.0, 0.0]), FOV_DEG, orthographic=True, half_height=half_height)
 
 
 def sprite_radius(camera: Camera3D, element_position, element_radius, size) -> np.ndarray:
@@ -404,12 +430,17 @@ def behind_cut(element_position, point, normal) -> np.ndarray:
 
 
 def section_outline(container: ContainerOutline, point, normal) -> np.ndarray:
-    """Segments (4, 2, 3) of the vertical cut plane's rectangle within the container: a
-    diameter of a cylinder, the chord of a box's footprint, from its floor to its top."""
+    """Segments (4, 2, 3) of the vertical cut plane's rectangle within the container: the chord
+    of a cylinder at the plane's distance from its axis (a diameter through it), the chord of a
+    box's footprint, from its floor to its top."""
     along = np.array([-normal[1], normal[0], 0.0])
     base = np.array([point[0], point[1], 0.0])
-    if container.kind == "cylinder":
-        t0, t1 = -container.radius, container.radius
+    if container.kind == "cylinder":      # the chord at the plane's distance o from the axis
+        o = float((np.asarray(point[:2]) - container.centre[:2]) @ np.asarray(normal[:2]))
+        half = math.sqrt(max(container.radius ** 2 - o ** 2, 0.0))
+        foot = container.centre[:2] + o * np.asarray(normal[:2])
+        base = np.array([foot[0], foot[1], 0.0])
+        t0, t1 = -half, half
     else:
         t0, t1 = -np.inf, np.inf
         for k in range(2):
@@ -498,9 +529,11 @@ class Scene3D:
     ``size`` = (W, H) pixels. Raises :class:`workbench.render.RenderUnavailable` without Vulkan.
     """
 
-    def __init__(self, size=(1280, 720)):
+    def __init__(self, size=(1280, 720), window=None):
         self.size = _check_size(size)
-        self._window = open_window("packing workbench 3-D (offscreen)", self.size, show_window=False)
+        self._owned = window is None         # a window handed in (the live one) is its owner's to close
+        self._window = open_window("packing workbench 3-D (offscreen)", self.size, show_window=False) \
+            if window is None else window
         self._scene = self._window.get_scene()
         self._camera = ti.ui.Camera()
         self._fields: dict[str, object] = {}
@@ -542,15 +575,25 @@ class Scene3D:
     def draw(self, element_position, element_radius, colours, container, view: str = "perspective") -> np.ndarray:
         """Draw the spheres and the container in ``view``; return the uint8 (H, W, 3) image."""
         pos = np.asarray(element_position, dtype=np.float64).reshape(-1, 3)
-        m = pos.shape[0]
-        radius = np.broadcast_to(np.asarray(element_radius, dtype=np.float64), (m,))
-        rgb = _colour_array(colours, m)
+        radius = np.broadcast_to(np.asarray(element_radius, dtype=np.float64), pos.shape[:1])
         if not isinstance(container, ContainerOutline):
             container = container_from_walls(container, pos, radius)
         camera = frame_camera(container, view, self.size)
+        self.paint(pos, radius, colours, container, camera, cut_plane(container, camera) if view == "cutaway" else None)
+        return readback(self._window)
+
+    def paint(self, element_position, element_radius, colours, container: ContainerOutline, camera: Camera3D,
+              cut=None) -> int:
+        """Draw the spheres and the container's edges seen by ``camera`` onto the window's canvas
+        (no readback); ``cut`` (point, normal) leaves out the elements in front of that vertical
+        plane and outlines its section. Returns the number of spheres drawn."""
+        pos = np.asarray(element_position, dtype=np.float64).reshape(-1, 3)
+        m = pos.shape[0]
+        radius = np.broadcast_to(np.asarray(element_radius, dtype=np.float64), (m,))
+        rgb = _colour_array(colours, m)
         edges = [container.edges, silhouette_lines(container, camera)]
-        if view == "cutaway":
-            point, normal = cut_plane(container, camera)
+        if cut is not None:
+            point, normal = cut
             keep = behind_cut(pos, point, normal)
             pos, radius, rgb = pos[keep], radius[keep], rgb[keep]
             section = section_outline(container, point, normal)
@@ -567,7 +610,7 @@ class Scene3D:
             self._lines("edges", np.concatenate(edges), WALL_COLOR)
             self._lines("section", section, SECTION_COLOR)
             self._window.get_canvas().scene(self._scene)
-        return readback(self._window)
+        return int(pos.shape[0])
 
     def _lines(self, name: str, segments: np.ndarray, colour) -> None:
         if segments.shape[0]:
@@ -578,9 +621,9 @@ class Scene3D:
         return write_bytes(path, png_bytes(self.draw(*args, **kwargs)))
 
     def close(self) -> None:
-        if self._window is not None:
+        if self._window is not None and self._owned:
             destroy_window(self._window)
-            self._window = None
+        self._window = None
 
     def __enter__(self) -> "Scene3D":
         return self
