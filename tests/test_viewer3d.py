@@ -1,0 +1,176 @@
+"""The live window in 3-D: the orbit camera's maths (pure NumPy), the 3-D keys (no window), the
+live session's 3-D branches, and `workbench view` on a 3-D preset in a real window under Xvfb
+(a screenshot whose pixels show the bed's spheres; the saved session replays bit for bit)."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from test_render3d import box_walls
+from test_viewer import launch_under_xvfb, quit_window, shown_on_failure, wait_for, xdotool
+from workbench import render
+from workbench.render3d import MARGIN, container_from_walls
+from workbench.viewer3d import (CUT_LIMIT, ELEVATION_LIMIT_DEG, Orbit, ViewerState3D, bounding_radius, cut_reach,
+                                orbit_camera, orbit_cut, orbit_distance, scene_band)
+
+ROOT = Path(__file__).parents[1]
+SIZE, PANEL = (1000, 650), 440
+
+
+def cylinder_walls(radius, x=0.0, y=0.0):
+    return np.array([[1, x, y, 0, 0, 0, 1, radius], [0, x, y, 0, 0, 0, 1, 0]], dtype=np.float64)
+
+
+def corners(c):
+    return np.array([[(c.lo, c.hi)[j >> k & 1][k] for k in range(3)] for j in range(8)])
+
+
+CONTAINERS = {"tall box": lambda: container_from_walls(box_walls(0.06, 0.06, 0.2)),
+              "flat box": lambda: container_from_walls(box_walls(0.3, 0.1, 0.05)),
+              "cylinder": lambda: container_from_walls(cylinder_walls(0.03, 0.1, -0.2),
+                                                       np.array([[0.1, -0.2, 0.25]]), 0.002)}
+
+
+def in_band(camera, points, size, panel):
+    """Whether every point lies in front of the camera and projects into the band left of the panel."""
+    px = camera.project(points, size)
+    front = camera.orthographic or np.all(camera.to_camera(points)[:, 2] > 0)
+    return front and np.all((px[:, 0] >= 0) & (px[:, 0] <= size[0] - panel) & (px[:, 1] >= 0) & (px[:, 1] <= size[1]))
+
+
+# --- the orbit camera (pure) --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", CONTAINERS)
+@pytest.mark.parametrize("size, panel", [(SIZE, PANEL), ((800, 800), 0), ((1600, 500), 440)])
+def test_the_orbit_frames_all_eight_corners_from_any_angle(name, size, panel):
+    c = CONTAINERS[name]()
+    box = corners(c)
+    for az in np.linspace(0.0, 360.0, 13):
+        for el in (-80.0, -30.0, 0.0, 30.0, 60.0, 85.0):
+            cam = orbit_camera(c, Orbit(az, el), size, panel)
+            assert in_band(cam, box, size, panel), (name, az, el)
+    top = orbit_camera(c, Orbit(top=True), size, panel)
+    assert in_band(top, box, size, panel)
+
+
+def test_the_framing_is_tight_the_ball_touches_the_bands_edge():
+    """At the orbit distance the bounding ball's picture reaches the band less the margin: a little
+    nearer and some point of the ball leaves it."""
+    c = CONTAINERS["tall box"]()
+    R = bounding_radius(c)
+    aspect, k = scene_band(SIZE, PANEL)
+    d = orbit_distance(R, aspect, k)
+    cam = orbit_camera(c, Orbit(20.0, 40.0), SIZE, PANEL)
+    assert np.linalg.norm(cam.eye - cam.target) == pytest.approx(d, rel=1e-12)
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(200_000, 3))
+    ball = c.middle + R * u / np.linalg.norm(u, axis=1)[:, None]
+    px = cam.project(ball, SIZE)
+    keep = 1.0 - MARGIN
+    band_w = SIZE[0] - PANEL
+    dx = np.abs(px[:, 0] - 0.5 * band_w) / (0.5 * band_w)
+    dy = np.abs(px[:, 1] - 0.5 * SIZE[1]) / (0.5 * SIZE[1])
+    assert max(dx.max(), dy.max()) <= keep + 1e-9
+    assert max(dx.max(), dy.max()) == pytest.approx(keep, abs=2e-3), "the least such distance"
+
+
+def test_orbiting_keeps_the_distance_to_the_centre_and_zoom_divides_it():
+    c = CONTAINERS["cylinder"]()
+    o = Orbit()
+    first = orbit_camera(c, o, SIZE, PANEL)
+    dist = np.linalg.norm(first.eye - c.middle)
+    for d_az, d_el in ((15, 0), (0, 10), (-40, 25), (200, -70)):
+        o = o.orbited(d_az, d_el)
+        cam = orbit_camera(c, o, SIZE, PANEL)
+        assert np.linalg.norm(cam.eye - c.middle) == pytest.approx(dist, rel=1e-12)
+        assert -ELEVATION_LIMIT_DEG <= o.elevation_deg <= ELEVATION_LIMIT_DEG and 0 <= o.azimuth_deg < 360
+        centre_px = cam.project(c.middle[None], SIZE)[0]      # the centre in the band's middle
+        assert centre_px == pytest.approx([0.5 * (SIZE[0] - PANEL), 0.5 * SIZE[1]], abs=1e-6)
+        direction = (cam.eye - cam.target) / np.linalg.norm(cam.eye - cam.target)
+        a, e = math.radians(o.azimuth_deg), math.radians(o.elevation_deg)
+        assert direction == pytest.approx([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+    assert o.orbited(0, 500).elevation_deg == ELEVATION_LIMIT_DEG
+    near = orbit_camera(c, o.zoomed(2.0), SIZE, PANEL)
+    assert np.linalg.norm(near.eye - c.middle) == pytest.approx(dist / 2.0, rel=1e-12)
+
+
+def test_the_top_view_looks_down_minus_z_at_the_containers_centre():
+    c = CONTAINERS["flat box"]()
+    cam = orbit_camera(c, Orbit(top=True), SIZE, PANEL)
+    assert cam.orthographic and cam.forward == pytest.approx([0.0, 0.0, -1.0])
+    assert cam.eye[2] > c.hi[2]
+    assert cam.project(c.middle[None], SIZE)[0] == pytest.approx([0.5 * (SIZE[0] - PANEL), 0.5 * SIZE[1]], abs=1e-6)
+    # the footprint fills the band's width less the margin (the box is wider than the band is)
+    px = cam.project(corners(c), SIZE)
+    assert px[:, 0].max() - px[:, 0].min() == pytest.approx((1 - MARGIN) * (SIZE[0] - PANEL), rel=1e-9)
+    zoomed = orbit_camera(c, Orbit(top=True).zoomed(2.0), SIZE, PANEL)
+    assert zoomed.half_height == pytest.approx(cam.half_height / 2.0, rel=1e-12)
+
+
+def test_the_cut_plane_moves_along_its_normal_within_the_container():
+    for name in CONTAINERS:
+        c = CONTAINERS[name]()
+        cam = orbit_camera(c, Orbit(30.0, 20.0), SIZE, PANEL)
+        p0, n = orbit_cut(c, cam, 0.0)
+        p1, n1 = orbit_cut(c, cam, 0.5)
+        assert n1 == pytest.approx(n) and n[2] == 0.0
+        assert (cam.eye - cam.target)[:2] @ n[:2] > 0, "the normal points towards the camera"
+        assert (p1 - p0) == pytest.approx(0.5 * cut_reach(c, n) * n)
+    cyl = CONTAINERS["cylinder"]()
+    assert cut_reach(cyl, np.array([0.6, 0.8, 0.0])) == pytest.approx(0.03)
+    box = CONTAINERS["flat box"]()
+    assert cut_reach(box, np.array([0.6, 0.8, 0.0])) == pytest.approx(0.5 * (0.6 * 0.3 + 0.8 * 0.1))
+
+
+# --- keys (no window) ---------------------------------------------------------------------------
+
+
+class Painter:
+    """The parts of viewer3d.Painter3D that its keys change, without a window."""
+
+    def __init__(self):
+        from workbench.viewer3d import Painter3D
+        self.orbit, self.cut, self.cut_offset, self.color_mode, self.container = Orbit(), False, 0.0, "cluster", "set"
+        self.fit = lambda: Painter3D.fit(self)
+        self.move_cut = lambda step: Painter3D.move_cut(self, step)
+        self.cycle_color_mode = lambda: Painter3D.cycle_color_mode(self)
+
+
+def test_3d_keys_orbit_zoom_top_cut_and_colour_and_the_session_keys_queue_as_in_2d(tmp_path):
+    state = ViewerState3D(Painter(), tmp_path)
+    p = state.painter
+    state.handle(ti.ui.RIGHT)
+    state.handle(ti.ui.UP)
+    assert (p.orbit.azimuth_deg, p.orbit.elevation_deg) == pytest.approx(((Orbit().azimuth_deg + 15) % 360,
+                                                                         Orbit().elevation_deg + 10))
+    state.handle("z")
+    assert p.orbit.zoom == pytest.approx(1.25)
+    state.handle(ti.ui.TAB)
+    assert p.orbit.top
+    state.handle("c")
+    for _ in range(20):
+        state.handle(ti.ui.BACKSPACE)
+    assert p.cut and p.cut_offset == CUT_LIMIT, "the plane stops short of the wall"
+    state.handle(ti.ui.RETURN)
+    assert p.cut_offset == pytest.approx(CUT_LIMIT - 0.1)
+    state.handle("m")
+    assert p.color_mode == "height"
+    state.handle("h")
+    assert p.orbit == Orbit(top=True) and p.container is None, "h: the start's angles, framed anew, the view kept"
+    for key in ("g", "e", "k", "s", " "):
+        state.handle(key)
+    assert [c[0] for c in state.commands] == ["gravity_factor", "restitution", "coats", "save"] and state.paused
+    state.drag_orbit(0.1, 0.0)
+    assert p.orbit.azimuth_deg == pytest.approx(Orbit().azimuth_deg - 18.0 + 360.0)
+    state.drag_zoom(0.5)
+    assert p.orbit.zoom == pytest.approx(2.0)
