@@ -322,7 +322,8 @@ def panel_rows(painter: ScenePainter, state: ViewerState, snapshot: Snapshot, in
                  + ("on" if state.auto_speed else "off"), on=auto)]
     if hasattr(session, "act"):
         rows += live_rows(session, state, chars)
-    rows += legend_rows(info, snapshot, chars)
+    view_rows = getattr(painter, "view_rows", None)        # the 3-D scene's camera and cut (workbench.viewer3d)
+    rows += view_rows(state, chars) if view_rows is not None else legend_rows(info, snapshot, chars)
 
     def fit():
         state.fit_requested = True
@@ -336,7 +337,7 @@ def panel_rows(painter: ScenePainter, state: ViewerState, snapshot: Snapshot, in
         rows.append(Row("text", f"frame {state.saved[-1].name}"[:chars]))
     if state.message:
         rows += [Row("text", line) for line in wrap(state.message, chars)[-MESSAGE_ROWS:]]
-    rows += [Row("text", line, MUTED_TEXT_COLOR) for line in wrap(KEY_HELP, chars)]
+    rows += [Row("text", line, MUTED_TEXT_COLOR) for line in wrap(getattr(painter, "key_help", KEY_HELP), chars)]
     return rows
 
 
@@ -376,7 +377,7 @@ def live_rows(session, state: ViewerState, chars: int) -> list[Row]:
                             lo=0.5, hi=6.0, on=act("coat_factor")))
             rows.append(Row("checkbox", "coats on (k)", now=proto.coats_on,
                             on=act("coats", bool)))
-        for k, g in enumerate(session.preset.grains):
+        for k, g in enumerate(session.preset.grains if session.preset.dimension == 2 else ()):   # 3-D: no pour
             if g.placement in ("lattice", "random"):
                 rows.append(Row("button", f"pour another layer of group {k} ({g.shape}s)",
                                 on=lambda k=k: state.commands.append(("pour", k))))
@@ -451,6 +452,65 @@ def _cursor_world(window, painter: ScenePainter):
     return float(x), float(y)
 
 
+def _events_2d(window, painter: ScenePainter, state: ViewerState, session, drag):
+    """The 2-D scene's mouse and keys: a left click picks a grain, a right drag pans, z / w zoom
+    about the cursor, h fits; other keys go to ``state``. Returns the drag's anchor (None: none)."""
+    for event in window.get_events(ti.ui.PRESS):
+        if event.key == ti.ui.LMB and hasattr(session, "pick") and painter.bounds is not None:
+            cx, _ = window.get_cursor_pos()
+            if cx * painter.size[0] < painter.size[0] - painter.right_px:
+                x, y = _cursor_world(window, painter)
+                got = session.pick(x, y)
+                state.message = (f"picked grain {got.grain}" if got is not None else
+                                 f"no grain at ({x:.4g}, {y:.4g}) m")
+        elif event.key == ti.ui.RMB and painter.bounds is not None:
+            drag = _cursor_world(window, painter)
+        else:
+            state.handle(event.key)
+    for event in window.get_events(ti.ui.RELEASE):
+        if event.key == ti.ui.RMB:
+            drag = None
+    if drag is not None and painter.bounds is not None:     # drag with the right button: pan
+        x, y = _cursor_world(window, painter)
+        state.pan(drag[0] - x, drag[1] - y)
+    if state.fit_requested:
+        painter.bounds, state.fit_requested = None, False
+    if state.zoom_request is not None and painter.bounds is not None:
+        cx, _ = window.get_cursor_pos()
+        over_scene = 0.0 <= cx * painter.size[0] < painter.size[0] - painter.right_px
+        state.zoom(state.zoom_request, _cursor_world(window, painter) if over_scene else None)
+        state.zoom_request = None
+    return drag
+
+
+def _events_3d(window, painter, state, drag):
+    """The 3-D scene's mouse and keys (workbench.viewer3d): a left drag over the scene orbits, a
+    right drag zooms; keys go to ``state``. Returns the drag: (button, last cursor) or None."""
+    cursor = tuple(float(v) for v in window.get_cursor_pos())     # window fractions, y up
+    over_scene = 0.0 <= cursor[0] * painter.size[0] < painter.size[0] - painter.right_px
+    for event in window.get_events(ti.ui.PRESS):
+        if event.key in (ti.ui.LMB, ti.ui.RMB):
+            if over_scene:
+                drag = (event.key, cursor)
+        else:
+            state.handle(event.key)
+    for event in window.get_events(ti.ui.RELEASE):
+        if drag is not None and event.key == drag[0]:
+            drag = None
+    if drag is not None:
+        dx, dy = cursor[0] - drag[1][0], cursor[1] - drag[1][1]
+        if dx or dy:
+            if drag[0] == ti.ui.LMB:
+                state.drag_orbit(dx, dy)
+            else:
+                state.drag_zoom(dy)
+        drag = (drag[0], cursor)
+    if state.fit_requested:
+        painter.fit()
+        state.fit_requested = False
+    return drag
+
+
 def _stop_recording(state: ViewerState, frames: Path | None) -> None:
     if frames is not None and any(frames.glob("frame_*.png")):
         from workbench.movie import write_movie
@@ -469,11 +529,19 @@ def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing wor
     import time
     require_display()
     require_vulkan()
-    painter = ScenePainter(size, inset=True)
-    painter.right_px, painter.inset_clear = panel_width_px(painter.size), True
-    painter.hud_px = PAD_PX                # the heads-up values are the panel's first rows here
-    state = ViewerState(painter, session.out_dir)
-    window = open_window(title, painter.size, show_window=True)
+    three_d = session.snapshot().dimension == 3
+    if three_d:                             # the orbit camera's scene (workbench.viewer3d)
+        from workbench.viewer3d import Painter3D, ViewerState3D
+        window = open_window(title, tuple(int(v) for v in size), show_window=True)
+        painter = Painter3D(window, size)
+        painter.right_px = panel_width_px(painter.size)
+        state: ViewerState = ViewerState3D(painter, session.out_dir)
+    else:
+        painter = ScenePainter(size, inset=True)
+        painter.right_px, painter.inset_clear = panel_width_px(painter.size), True
+        painter.hud_px = PAD_PX            # the heads-up values are the panel's first rows here
+        state = ViewerState(painter, session.out_dir)
+        window = open_window(title, painter.size, show_window=True)
     frames_dir: Path | None = None
     frame_index = 0
     drag = None
@@ -485,34 +553,16 @@ def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing wor
     try:
         while window.running and not state.quit:
             shape = tuple(int(v) for v in window.get_window_shape())
-            if shape != painter.size and min(shape) > 0:      # resized: keep the aspect, refit
-                painter.size, painter.bounds = shape, None
-                painter.right_px = panel_width_px(shape)
-            for event in window.get_events(ti.ui.PRESS):
-                if event.key == ti.ui.LMB and hasattr(session, "pick") and painter.bounds is not None:
-                    cx, _ = window.get_cursor_pos()
-                    if cx * painter.size[0] < painter.size[0] - painter.right_px:
-                        x, y = _cursor_world(window, painter)
-                        got = session.pick(x, y)
-                        state.message = (f"picked grain {got.grain}" if got is not None else
-                                         f"no grain at ({x:.4g}, {y:.4g}) m")
-                elif event.key == ti.ui.RMB and painter.bounds is not None:
-                    drag = _cursor_world(window, painter)
-                else:
-                    state.handle(event.key)
-            for event in window.get_events(ti.ui.RELEASE):
-                if event.key == ti.ui.RMB:
-                    drag = None
-            if drag is not None and painter.bounds is not None:     # drag with the right button: pan
-                x, y = _cursor_world(window, painter)
-                state.pan(drag[0] - x, drag[1] - y)
-            if state.fit_requested:
-                painter.bounds, state.fit_requested = None, False
-            if state.zoom_request is not None and painter.bounds is not None:
-                cx, _ = window.get_cursor_pos()
-                over_scene = 0.0 <= cx * painter.size[0] < painter.size[0] - painter.right_px
-                state.zoom(state.zoom_request, _cursor_world(window, painter) if over_scene else None)
-                state.zoom_request = None
+            if three_d:
+                if shape != painter.size and min(shape) > 0:
+                    painter.resize(shape)
+                    painter.right_px = panel_width_px(shape)
+                drag = _events_3d(window, painter, state, drag)
+            else:
+                if shape != painter.size and min(shape) > 0:      # resized: keep the aspect, refit
+                    painter.size, painter.bounds = shape, None
+                    painter.right_px = panel_width_px(shape)
+                drag = _events_2d(window, painter, state, session, drag)
             frame_start = time.perf_counter()
             stepped = 0.0
             if state.should_advance(session):
@@ -568,7 +618,7 @@ def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing wor
             "last_second": {"steps_per_s": rates[0], "frames_per_s": rates[1]},
             "chunks_per_frame": state.speed, "auto_chunks": state.auto_speed,
             "chunk_s": chunk_s, "draw_s": draw_s,
-            "size": list(painter.size), "elements": getattr(getattr(session, "run", None), "bed", None) and
+            "size": list(painter.size), "dimension": 3 if three_d else 2, "elements": getattr(getattr(session, "run", None), "bed", None) and
             session.run.bed.n_elements})
     return state.saved
 

@@ -27,7 +27,7 @@ from workbench.render import FrameInfo
 from workbench.render3d import (AZIMUTH_DEG, COLOUR_MODES, ELEVATION_DEG, FOV_DEG, MARGIN, Camera3D,
                                 ContainerOutline, Scene3D, container_from_walls, cut_plane, element_colours,
                                 top_camera, top_half_height, view_basis, view_direction)
-from workbench.viewer import ViewerState
+from workbench.viewer import Row, ViewerState, wrap
 
 ORBIT_STEP_DEG = 15.0          # an arrow key turns the azimuth by this ...
 TILT_STEP_DEG = 10.0           # ... or the elevation by this
@@ -193,6 +193,27 @@ class Painter3D:
                  f"phi = {fmt(phi, '.4f')} (1-phi = {fmt(1.0 - phi, '.4f')})", f"E* = {fmt(snapshot.e_star, '.3e')}"],
                 [info.legend, f"g x {fmt(snapshot.gravity_factor, '.3g')}",
                  f"{snapshot.n_clusters} grains / {snapshot.n_elements} spheres"]]
+
+    key_help = KEY_HELP_3D
+
+    def view_rows(self, state, chars: int) -> list[Row]:
+        """The panel's camera rows: where it looks from, the top view, the cut-away and the colour."""
+        def toggle_top():
+            self.orbit = replace(self.orbit, top=not self.orbit.top)
+
+        def toggle_cut():
+            self.cut = not self.cut
+
+        def set_cut(v):
+            self.cut_offset = min(CUT_LIMIT, max(-CUT_LIMIT, float(v)))
+
+        rows = [Row("text", line) for line in wrap(f"camera: {self.view_name()}", chars)]
+        rows += [Row("button", "top view (Tab): " + ("on" if self.orbit.top else "off"), on=toggle_top),
+                 Row("button", "cut-away (c): " + ("on" if self.cut else "off"), on=toggle_cut)]
+        if self.cut and not self.orbit.top:
+            rows.append(Row("slider", "cut plane", now=self.cut_offset, lo=-CUT_LIMIT, hi=CUT_LIMIT, on=set_cut))
+        rows.append(Row("button", f"colour (m): {self.color_mode}", on=self.cycle_color_mode))
+        return rows
 
     def close(self) -> None:
         self.scene.close()
