@@ -15,7 +15,8 @@ import numpy as np
 
 from .bed import Bed, auto_window
 from .errors import SimulationError
-from .measure import SteadyCriterion, coordination, love_stress, packing_fraction, unbalanced_force
+from .measure import (SteadyCriterion, coordination, love_stress, packed_window, packing_fraction,
+                      unbalanced_force)
 from .rows import Row
 
 GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps,
@@ -77,8 +78,10 @@ class PackedWatch:
     """stop.packed's criterion over the final stages' rows, and when (simulated and wall-clock
     seconds) it was first reached."""
 
-    def __init__(self, packed):
-        self.criterion = SteadyCriterion(packed.energy_ratio, packed.drift, packed.window, packed.unbalanced)
+    def __init__(self, packed, window: float | None = None):
+        """`window`: the criterion's window, s (workbench.measure.packed_window; None: packed.window)."""
+        self.criterion = SteadyCriterion(packed.energy_ratio, packed.drift,
+                                         packed.window if window is None else window, packed.unbalanced)
         self.time: float | None = None
         self.wall: float | None = None
 
@@ -86,6 +89,12 @@ class PackedWatch:
         """One final row, E_k / E_ref = `ratio`; `held`: the protocol's own condition (Protocol.holds)."""
         if self.criterion.feed(row.t, ratio, row.packing_fraction, row.unbalanced_force, held) and self.time is None:
             self.time, self.wall = row.t, wall
+
+    @classmethod
+    def of(cls, preset, depth: float) -> "PackedWatch":
+        """stop.packed's criterion for a bed of expected depth `depth`, m (its window in seconds, or in
+        bed periods: workbench.measure.packed_window)."""
+        return cls(preset.stop.packed, packed_window(preset, depth))
 
     @property
     def settling(self) -> bool:

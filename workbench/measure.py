@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from .physics import lengths
+from .contact_laws import normal_law
+from .physics import length, lengths
 
 if TYPE_CHECKING:   # annotations only: importing the bed would start Taichi (fields.world)
     from .bed import Bed
@@ -357,6 +358,37 @@ def contacts_per_cluster(contacts: np.ndarray, element_cluster: np.ndarray, n_cl
 def reference_energy(bed: Bed, g: float) -> float:
     """E_ref = sum m g d (d the equivalent diameter), J: the packed criterion's yardstick."""
     return float(np.sum(bed.topology.cluster_mass * g * bed.equivalent_diameter()))
+
+
+# The bed's fundamental vertical elastic mode, by Rayleigh's quotient with the static deflection as
+# the trial shape (Rayleigh, Theory of Sound, 1877, Sec. 88; Timoshenko, Vibration Problems in
+# Engineering, Ch. 1): a column of like grains (the ICA paper's Eq. (7) column, F = m g D / 2r at
+# the foot) on Hertz contacts, the overlap at depth s delta(s) = delta_max (s / D)^(2/3), the
+# strain delta / 2r; oscillations about the loaded state see the tangent stiffness dF/d delta
+# = (3/2) F / delta. The static displacement at height h is u = (3/10) D (delta_max / r)
+# (1 - (1 - h/D)^(5/3)), and omega^2 = (3/2) g int u / int u^2 = 6.5 g / (D delta_max / r).
+# A discrete chain's lowest mode agrees within 2 % from 40 grains up (tests/test_glass_finish.py).
+BED_PERIOD_RAYLEIGH = 6.5
+
+
+def bed_period(depth: float, overlap_ratio: float, g: float) -> float:
+    """T = 2 pi sqrt(D (delta_max / r) / (6.5 g)), s: the fundamental vertical period of a bed of
+    depth D whose grains overlap delta_max / r = `overlap_ratio` at its foot (see above). It
+    scales as Y^(-1/3) D^(5/6) (delta_max / r ∝ (D / Y)^(2/3), Hertz)."""
+    return 2.0 * math.pi * math.sqrt(depth * overlap_ratio / (BED_PERIOD_RAYLEIGH * g))
+
+
+def packed_window(preset, depth: float) -> float:
+    """stop.packed's window, s: `window`, or with `window_periods` set that many bed_period of
+    the bed of depth `depth` (m) at the material's Young's modulus (the real one, whatever a
+    protocol's stage softens), delta_max / r from the normal law (ICA paper Eq. (6)-(7))."""
+    packed = preset.stop.packed
+    if packed.window_periods is None:
+        return packed.window
+    m = preset.material
+    ratio = normal_law(preset.contact).overlap_per_radius(m, depth, length(preset.gravity), m.young,
+                                                          preset.dimension)
+    return packed.window_periods * bed_period(depth, ratio, length(preset.gravity))
 
 
 class SteadyCriterion:

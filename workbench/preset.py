@@ -258,6 +258,10 @@ class Packed:
     unbalanced: float | None = opt(0.01, optional(positive),
                                    "and the unbalanced force (mean |net force on a grain, its weight included| / "
                                    "mean |contact force|, as Yade's) below this at the window's end; null: not asked")
+    window_periods: float | None = opt(None, optional(positive),
+                                       "the window in the bed's own elastic time instead: this many of its "
+                                       "fundamental vertical periods T = 2 pi sqrt(D (delta_max/r) / (6.5 g)) at "
+                                       "material.young (workbench.measure.bed_period); null: `window` seconds")
 
 
 @dataclass(frozen=True)
@@ -709,9 +713,25 @@ def _common_checks(p: Preset) -> None:
         if owned.check is not None:
             owned.check(p, fail)
     normal_law(p.contact).check(p, fail)
+    _check_packed(p, fail)
     for key, e in (("material.restitution", p.material.restitution),
                    ("container.material.restitution", p.container.material.restitution)):
         check_restitution(p, key, e, fail)
+
+
+def _check_packed(p: Preset, fail) -> None:
+    """stop.packed.window_periods: the window is then in bed periods, the seconds' window unset, and the
+    bed period needs delta_max / r, one ratio of r (workbench.measure.packed_window)."""
+    sp = p.stop.packed
+    if sp.window_periods is None:
+        return
+    if sp.window != Packed().window:
+        fail("stop.packed.window", sp.window, f"not read when stop.packed.window_periods is set "
+             f"({sp.window_periods:g} bed periods); remove one of them")
+    if normal_law(p.contact).overlap_per_radius(p.material, 1.0, 1.0, p.material.young) is None:
+        fail("stop.packed.window_periods", sp.window_periods,
+             f"needs the bed's column overlap delta_max / r, which contact.normal: {p.contact.normal} does not "
+             "give as one ratio of r: use contact.normal: hertz, or stop.packed.window in seconds")
 
 
 def _check_rain(p: Preset, i: int, g: Grains) -> None:

@@ -68,7 +68,7 @@ class Run:
         self.guard = GuardTally(self.engine)
         self.meter = Meter(preset, self.engine, self.protocol, self.guard, self.wall)
         self.meter.use_bed(bed, self._grain_areas())
-        self.settled = PackedWatch(preset.stop.packed)
+        self.settled = PackedWatch.of(preset, self.meter.depth)
         self.schedule = Schedule(preset.schedule)
         self.wall_start, self.wall_offset = 0.0, 0.0   # wall seconds: the start's clock, those before a resume
         self.measuring = Periodic(preset.measure.every)

@@ -16,9 +16,11 @@ Preset section: protocol.ica (its keys and checks are this module's).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from ..contact_laws import normal_law
+from ..measure import packed_window
 from ..preset import check_restitution
 from ..schema import OwnedSection, boolean, choice, interval, non_negative, opt, optional, positive, section
 from .base import DEFAULT_PACKING, DEFAULT_PACKING_3D, End, Protocol, Settle, Stage, drop_speed
@@ -187,7 +189,8 @@ class ICA(Protocol):
                          note="coats off, real e, Y and mu" + ("; local damping off" if alpha > 0.0 else ""))
         if alpha == 0.0:
             return (released,)
+        packed = dataclasses.replace(c.packed, window=packed_window(self.p, self.depth))   # as stop.packed's
         finishing = Stage("finishing", m.young, m.restitution, gravity=gravity, v_expected=v_drop,
-                          local_damping=alpha, end=End(settled=c.packed),
+                          local_damping=alpha, end=End(settled=packed),
                           note=f"coats off, real e, Y and mu; local damping {alpha:g} until stop.packed holds")
         return finishing, released
