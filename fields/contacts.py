@@ -55,16 +55,45 @@ class ContactForces:
         return self.v_pred[c] + spin(self.w_pred[c], r), self.v[c] + spin(self.omega[c], r)
 
     @ti.func
+    def _inv_spin(self, c):
+        """1 / I of body c for a couple (3-D: its largest principal 1 / I, a bound on its response
+        to a couple of any direction; a sphere's exact)."""
+        out = 0.0
+        if ti.static(self.dim == 2):
+            out = self.inv_inertia[c]
+        else:
+            i = self.inv_inertia[c]
+            out = ti.max(i[0], i[1], i[2])
+        return out
+
+    @ti.func
+    def _rolled(self, moment, tr):
+        """A contact's moment on an element plus its rolling couple tr where rolling resistance is
+        compiled in (StateFields.set_rolling); the moment itself, untouched, where not."""
+        out = moment
+        if ti.static(self.rolling):
+            out = moment + tr
+        return out
+
+    @ti.func
     def _pair_force(self, a, b, slot, y_eff, g_eff, beta, mu, dt, advance):
+        """_pair_contact without the rolling couple: the contact's force (contact_forces())."""
+        touch, f, h, lam, ramp, om2, hit, cp, _tr = self._pair_contact(a, b, slot, y_eff, g_eff, beta, mu, dt,
+                                                                       advance)
+        return touch, f, h, lam, ramp, om2, hit, cp
+
+    @ti.func
+    def _pair_contact(self, a, b, slot, y_eff, g_eff, beta, mu, dt, advance):
         """The contact of elements a < b with its tangential history in hist[slot]:
-        (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point);
+        (touching, force on a from b, new history, lam, ramp, om2, guarded, contact point, the
+        rolling couple on a (b takes its negative; zero where rolling resistance is off));
         one contact point for both bodies. The history is read only where they touch."""
         d = self._image(self.pos[a] - self.pos[b])   # (the minimum image across a period: grid.py)
         l2 = d.norm_sqr()
         ra = self.radius[a] + self.coat[a]
         rb = self.radius[b] + self.coat[b]
         touch = both(l2 < (ra + rb) * (ra + rb), l2 > 0.0)   # no square root for listed pairs apart
-        f, h, cp = self._zero_vector(), self._zero_vector(), self.pos[a]
+        f, h, cp, tr = self._zero_vector(), self._zero_vector(), self.pos[a], self._zero_angular()
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
         if touch:
             l = ti.sqrt(l2)
@@ -82,18 +111,30 @@ class ContactForces:
             f, h, lam, ramp, om2, hit = self.law.force(
                 delta, n, ra * rb / (ra + rb), inv_mn, inv_mt, va - vb, va_h - vb_h, self.hist[slot],
                 y_eff, g_eff, beta, mu, dt, guard, ti.max(self.ramp_prev[ca], self.ramp_prev[cb]), advance)
-        return touch, f, h, lam, ramp, om2, hit, cp
+            if ti.static(self.rolling):
+                tr, r_ramp = self.law.rolling(
+                    n, ra * rb / (ra + rb), f.dot(n), self.w_pred[ca] - self.w_pred[cb],
+                    self._inv_spin(ca) + self._inv_spin(cb), self.pair_mu_r[None], self.opts.slip_velocity, dt,
+                    ti.max(self.ramp_prev[ca], self.ramp_prev[cb]))
+                ramp += r_ramp
+        return touch, f, h, lam, ramp, om2, hit, cp, tr
 
     @ti.func
     def _wall_force(self, i, w, dt, advance):
-        """The contact of element i with wall w, as _pair_force (the wall: infinite radius and
-        mass, R* = r, PHYSICS.md; m_n of the body alone)."""
+        """_wall_contact without the rolling couple: the contact's force (contact_forces())."""
+        touch, f, h, lam, ramp, om2, hit, cp, _tr = self._wall_contact(i, w, dt, advance)
+        return touch, f, h, lam, ramp, om2, hit, cp
+
+    @ti.func
+    def _wall_contact(self, i, w, dt, advance):
+        """The contact of element i with wall w, as _pair_contact (the wall: infinite radius,
+        mass and inertia, at rest in rotation; R* = r, PHYSICS.md; m_n of the body alone)."""
         ri = self.radius[i] + self.coat[i]
         c = self.cluster[i]
         d = self._wall_vector(w, self.pos[i])
         l2 = d.norm_sqr()
         touch = both(l2 < ri * ri, l2 > 0.0)
-        f, h, cp = self._zero_vector(), self._zero_vector(), self.pos[i]
+        f, h, cp, tr = self._zero_vector(), self._zero_vector(), self.pos[i], self._zero_angular()
         lam, ramp, om2, hit = 0.0, 0.0, 0.0, False
         if touch:
             l = ti.sqrt(l2)
@@ -108,7 +149,11 @@ class ContactForces:
             f, h, lam, ramp, om2, hit = self.law.force(
                 delta, n, ri, inv_mn, inv_mt, vi, vi_h, self.wall_hist[i, w], self.wall_y[w], self.wall_g[w],
                 self.wall_beta[w], self.wall_mu[w], dt, guard, self.ramp_prev[c], advance)
-        return touch, f, h, lam, ramp, om2, hit, cp
+            if ti.static(self.rolling):
+                tr, r_ramp = self.law.rolling(n, ri, f.dot(n), self.w_pred[c], self._inv_spin(c), self.wall_mu_r[w],
+                                              self.opts.slip_velocity, dt, self.ramp_prev[c])
+                ramp += r_ramp
+        return touch, f, h, lam, ramp, om2, hit, cp, tr
 
     def wall_loads(self) -> np.ndarray:
         """What the grains exert on each wall, (k, dim + 2): the force (F_x, F_y[, F_z]) on the wall, N
@@ -156,14 +201,16 @@ class ContactForces:
                 self._force_one(i, y_eff, g_eff, beta, mu, dt, advance, newton, m)
 
     @ti.func
-    def _partner_share(self, j, f, cp, lam, ramp, om2):
-        """Add the pair's share to element j's lower sum (f_lo, s_lo): -f at the contact point cp.
+    def _partner_share(self, j, f, cp, lam, ramp, om2, tr):
+        """Add the pair's share to element j's lower sum (f_lo, s_lo): -f at the contact point cp
+        (and the rolling couple -tr).
 
         A load and a store, not +=: in the threads' kernel, a parallel loop, Taichi compiles a
         += on a field to an atomic (a compare-and-swap loop for each f64 component), and only
         one thread ever writes j's sums (threads.py: j is in its own range)."""
         self.f_lo[j] = self.f_lo[j] - f
-        self.s_lo[j] = self.s_lo[j] + self._sums(cross(self._image(cp - self.pos[j]), -f), lam, ramp, om2)
+        self.s_lo[j] = self.s_lo[j] + self._sums(self._rolled(cross(self._image(cp - self.pos[j]), -f), -tr),
+                                                 lam, ramp, om2)
 
     @ti.func
     def _sums(self, moment, lam, ramp, om2):
@@ -184,9 +231,10 @@ class ContactForces:
             i = self.nbr[k]
             if i >= own_start:
                 break
-            touch, f, h, lam, ramp, om2, _hit, cp = self._pair_force(i, j, k, y_eff, g_eff, beta, mu, dt, advance)
+            touch, f, h, lam, ramp, om2, _hit, cp, tr = self._pair_contact(i, j, k, y_eff, g_eff, beta, mu, dt,
+                                                                           advance)
             if touch:
-                self._partner_share(j, f, cp, lam, ramp, om2)
+                self._partner_share(j, f, cp, lam, ramp, om2, tr)
             if ti.static(self._history):
                 if advance != 0:
                     self.hist[k] = h   # zero where they do not touch
@@ -216,7 +264,7 @@ class ContactForces:
                 if j < i:
                     continue           # evaluated by j (or _cross_lower), added to our lower sum
             a, b = ti.min(i, j), ti.max(i, j)
-            touch, f, h, lam, ramp, om2, hit, cp = self._pair_force(a, b, k, y_eff, g_eff, beta, mu, dt, advance)
+            touch, f, h, lam, ramp, om2, hit, cp, tr = self._pair_contact(a, b, k, y_eff, g_eff, beta, mu, dt, advance)
             mine = True
             if ti.static(newton):
                 mine = j < own_end
@@ -226,25 +274,25 @@ class ContactForces:
                     if hit:
                         guarded += 1
                     hi_f += f
-                    hi_s += self._sums(cross(self._image(cp - self.pos[i]), f), lam, ramp, om2)
+                    hi_s += self._sums(self._rolled(cross(self._image(cp - self.pos[i]), f), tr), lam, ramp, om2)
                     if ti.static(newton):   # the partner's share of the pair, in its lower sum
                         if mine:
-                            self._partner_share(j, f, cp, lam, ramp, om2)
+                            self._partner_share(j, f, cp, lam, ramp, om2, tr)
                 else:
                     lo_f += -f
-                    lo_s += self._sums(cross(self._image(cp - self.pos[i]), -f), lam, ramp, om2)
+                    lo_s += self._sums(self._rolled(cross(self._image(cp - self.pos[i]), -f), -tr), lam, ramp, om2)
             if ti.static(self._history):
                 if advance != 0:
                     self.hist[k] = h        # zero where they do not touch
         for k in range(self.wall_count[i]):   # (none where the bed has no walls)
             w = self.wall_nbr[i, k]
-            touch, f, h, lam, ramp, om2, hit, cp = self._wall_force(i, w, dt, advance)
+            touch, f, h, lam, ramp, om2, hit, cp, tr = self._wall_contact(i, w, dt, advance)
             if touch:
                 touching += 1
                 if hit:
                     guarded += 1
                 hi_f += f
-                hi_s += self._sums(cross(self._image(cp - self.pos[i]), f), lam, ramp, om2)
+                hi_s += self._sums(self._rolled(cross(self._image(cp - self.pos[i]), f), tr), lam, ramp, om2)
                 if ti.static(self._history):
                     if advance != 0:
                         self.wall_hist[i, w] = h

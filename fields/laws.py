@@ -161,3 +161,41 @@ class ContactLaw:
         if demand > GUARD_DEMAND:
             g = GUARD_DEMAND / demand
         return g, g
+
+    @ti.func
+    def rolling(self, n, r_eff, fn, dw, inv_i, mu_r, v_reg, dt, ramp_body):
+        """The rolling resistance couple on body a at one contact and its ramp's c / I, 1/s.
+
+        The constant directional torque (Ai, Chen, Rotter & Ooi, Powder Technol. 206 (2011)
+        269, model type A; Zhou, Wright, Yang, Xu & Yu, Physica A 269 (1999) 536; LIGGGHTS
+        `rolling_friction cdt`): M_a = -mu_r R* F_n w_t / |w_t| against the relative rolling
+        angular velocity w_t, the tangential part of w_a - w_b (2-D: w_a - w_b itself, about
+        z); body b takes -M_a (a pure couple: no force, the momenta untouched). The rolling
+        velocity R* w_t x n has the length R* |w_t|.
+
+        Regularised as the coulomb law is: below the rolling speed R* |w_t| = v_reg (the slip
+        speed, `slip_velocity`) the couple ramps to 0, a rotational dashpot of slope
+        c = mu_r R*^2 F_n / v_reg; without a history it is taken as c / (1 + z), z = dt Lambda,
+        Lambda >= c / I the busier body's sum of ramps in the previous pass (`ramp_body`, the
+        Coulomb ramps' Lambda, fields/laws.py force) or this contact's own, the larger: the
+        explicit response dt c / ((1 + z) I) = z / (1 + z) < 1 of a body's ramps together, so
+        no step ever outruns it. Steady states: a sphere held by it on an incline creeps at
+        R* |w_t| = (1 + z) v_reg tan th / mu_r; rolling (R* |w_t| >= (1 + z) v_reg) the couple is
+        mu_r R* F_n exactly. inv_i: 1 / I of the two bodies summed (3-D clumps: each body's
+        largest principal 1 / I, which bounds its response to a couple of any direction)."""
+        wt = dw
+        if ti.static(n.n == 3):
+            wt = dw - dw.dot(n) * n
+        cap = mu_r * r_eff * ti.max(fn, 0.0)
+        c = cap * r_eff / v_reg
+        ramp = c * inv_i
+        z = dt * ti.max(ramp, ramp_body)
+        m = -(c / (1.0 + z)) * wt
+        if ti.static(n.n == 3):
+            m2 = m.norm_sqr()
+            if m2 > cap * cap:   # rolling: the constant torque (the square root only here)
+                m *= cap / ti.sqrt(m2)
+        else:
+            if ti.abs(m) > cap:
+                m = cap if m > 0.0 else -cap
+        return m, ramp

@@ -115,6 +115,10 @@ class StateFields:
         self.pair_g = ti.field(real, ())     # grain-grain G*, Pa
         self.pair_beta = ti.field(real, ())  # grain-grain damping beta (<= 0), 1
         self.pair_mu = ti.field(real, ())    # grain-grain friction coefficient, 1
+        # rolling resistance (fields/laws.py ContactLaw.rolling), compiled in by set_rolling only
+        self.rolling = False
+        self.pair_mu_r = ti.field(real, ())  # grain-grain rolling resistance coefficient mu_r, 1
+        self.wall_mu_r = self._field(real, "w")   # ... grain-wall, 1
         self.gravity = ti.field(vec, ())     # m/s^2
         self.dt = ti.field(real, ())         # s
         self.local_damping = ti.field(real, ())   # Cundall's local non-viscous damping alpha, 1 (0: off)
@@ -374,6 +378,26 @@ class StateFields:
     def set_wall_params(self, k: int, y_eff: float, g_eff: float, beta: float, mu: float) -> None:
         """Grain-wall Y*, G*, beta and mu of wall k."""
         self.wall_y[k], self.wall_g[k], self.wall_beta[k], self.wall_mu[k] = y_eff, g_eff, beta, mu
+
+    def set_rolling(self, pair_mu_r: float, wall_mu_r) -> None:
+        """Rolling resistance coefficients mu_r, grain-grain and of each wall (fields/laws.py
+        ContactLaw.rolling). Nonzero ones compile the rolling couple in, before the first step
+        (RuntimeError after: the kernels are compiled without it); all zero leave a world that
+        never had it as it was, bit for bit."""
+        wall_mu_r = [float(v) for v in wall_mu_r]
+        if len(wall_mu_r) != self.n_walls:
+            raise ValueError(f"set_rolling: {len(wall_mu_r)} wall coefficients for {self.n_walls} walls")
+        values = [float(pair_mu_r), *wall_mu_r]
+        if any(not (v >= 0.0) for v in values):
+            raise ValueError(f"set_rolling: coefficients {values}; allowed mu_r >= 0")
+        if any(v > 0.0 for v in values) and not self.rolling:
+            if getattr(self, "_primed", False) or self.rebuild_count[None] > 0:   # (compiled without it)
+                raise RuntimeError("set_rolling: the world has stepped without rolling resistance; "
+                                   "set it before the first step")
+            self.rolling = True
+        self.pair_mu_r[None] = values[0]
+        for k, v in enumerate(wall_mu_r):
+            self.wall_mu_r[k] = v
 
     def set_coats(self, coat: np.ndarray) -> None:
         """Per-element imaginary coat d_c, m; contact radius becomes r + d_c (ICA paper Sec. 4)."""
