@@ -174,3 +174,63 @@ def test_3d_keys_orbit_zoom_top_cut_and_colour_and_the_session_keys_queue_as_in_
     assert p.orbit.azimuth_deg == pytest.approx(Orbit().azimuth_deg - 18.0 + 360.0)
     state.drag_zoom(0.5)
     assert p.orbit.zoom == pytest.approx(2.0)
+
+
+# --- the live session and its panel in 3-D -------------------------------------------------------
+
+POUR3D = str(ROOT / "presets" / "spheres_pour3d.yaml")
+SMALL = ["grains.0.count=60", "checkpoint.enabled=false"]
+
+
+@pytest.fixture
+def live3d(tmp_path, ti_cpu):
+    from workbench.live import LiveSession
+    s = LiveSession(POUR3D, SMALL, out_dir=tmp_path / "live")
+    for _ in range(2):
+        s.advance()
+    return s
+
+
+def test_a_3d_session_acts_saves_and_replays_to_the_same_state(live3d, tmp_path):
+    from workbench import preset
+    from workbench.run import Run
+    s = live3d
+    s.act("gravity_factor", 1.5)
+    s.act("restitution", 0.4)
+    s.advance()
+    s.act("friction", 0.3)
+    s.act("young", 1.3e8)
+    for _ in range(2):
+        s.advance()
+    w = s.settings().world
+    assert np.linalg.norm(w.gravity) == pytest.approx(1.5 * 9.81, rel=1e-12) and w.pair_mu == 0.3
+    folder = s.save()
+    saved = preset.load(folder / "session.yaml")
+    assert saved.dimension == 3 and [a.action for a in saved.schedule] == ["gravity_factor", "restitution",
+                                                                           "friction", "young"]
+    replay = Run(saved, tmp_path / "replay")
+    summary = replay.run()
+    mine, theirs = s.run.world.state(), replay.world.state()
+    assert summary["steps"] == s.run.s.steps and summary["sim_time_s"] == s.run.s.t
+    for key in ("cluster_position", "cluster_velocity", "cluster_omega", "element_position"):
+        assert np.array_equal(mine[key], theirs[key]), f"{key} differs after the replay"
+
+
+def test_a_packed_3d_session_reports_the_3d_analysis_structure(live3d, monkeypatch):
+    from workbench import analysis3d
+    from workbench.viewer import live_rows
+    from workbench.viewer3d import ViewerState3D
+    s = live3d
+    buttons = [r.label for r in live_rows(s, ViewerState3D(None, s.out_dir), 60) if r.kind == "button"]
+    assert buttons and not any("pour" in b for b in buttons), "a 3-D bed pours no layer live"
+    monkeypatch.setattr(type(s.run), "done", property(lambda self: True))
+    st = s.structure
+    ref = analysis3d.analyse(s.run.final_arrays(contacts=True), s.preset.measure.margin,
+                             friction=s.preset.material.friction)
+    for key in ("phi_bulk", "z_mechanical", "coordination", "Q6"):
+        assert st[key] == pytest.approx(ref["scalars"][key], nan_ok=True, rel=0, abs=0), key
+    e, phi = ref["height_profile"]["edges_m"], ref["height_profile"]["phi"]
+    assert st["profile"] == [(float(e[k]), float(e[k + 1]), float(v)) for k, v in enumerate(phi)]
+    assert st["profile"][0][0] == pytest.approx(0.0, abs=1e-12) and max(phi) > 0.05, "the tower's first layer"
+    text = " ".join(r.label for r in live_rows(s, ViewerState3D(None, s.out_dir), 60))
+    assert "bulk phi" in text and "phi against height, top 3 of 3 bins" in text

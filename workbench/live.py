@@ -111,6 +111,8 @@ class LiveSession:
     def structure(self) -> dict | None:
         """The packed bed's structure once the run is done: workbench.analysis.cheap_scalars, and
         "profile", phi against height over the default window's columns as (y_lo, y_hi, phi) rows, m."""
+        if self._structure is None and self.run.done and self.preset.dimension == 3:
+            self._structure = _structure_3d(self.run.final_arrays(contacts=True), self.preset)
         if self._structure is None and self.run.done:
             from . import analysis
             packing = self.run.packing(contacts=True)
@@ -262,6 +264,16 @@ class LiveSession:
         from .exports import export_run
         folder = self.save()
         return [path for fmt in formats for path in export_run(folder / "state", fmt)]
+
+
+def _structure_3d(final: dict, p) -> dict:
+    """A packed 3-D bed's structure as `LiveSession.structure` gives it: workbench.analysis3d.analyse's
+    scalars (what `workbench analyze` reports) and "profile", its phi against height over the
+    window's footprint as (z_lo, z_hi, phi) rows, m."""
+    from . import analysis3d
+    result = analysis3d.analyse(final, p.measure.margin, friction=p.material.friction)
+    e, phi = result["height_profile"]["edges_m"], result["height_profile"]["phi"]
+    return {**result["scalars"], "profile": [(float(e[k]), float(e[k + 1]), float(v)) for k, v in enumerate(phi)]}
 
 
 def _absolute_paths(tree: dict, cwd: Path) -> dict:

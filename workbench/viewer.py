@@ -395,7 +395,8 @@ def live_rows(session, state: ViewerState, chars: int) -> list[Row]:
              f"largest overlap {info.max_overlap_ratio:.3g} r", f"coat {info.coat:.3g} m"], chars)]
     if session.done and session.structure is not None:
         st = session.structure
-        fields = [f"bulk phi {st['phi_bulk']:.4f} +- {st['phi_bulk_se']:.4f}", f"z_m {st['z_mechanical']:.2f}"]
+        se = f" +- {st['phi_bulk_se']:.4f}" if st["phi_bulk_se"] is not None else ""   # None: one 3-D slab
+        fields = [f"bulk phi {st['phi_bulk']:.4f}{se}", f"z_m {st['z_mechanical']:.2f}"]
         if st["nematic_order"] is not None:
             fields += [f"S {st['nematic_order']:.3f}", f"fabric anisotropy {st['fabric_anisotropy']:.3f}"]
         rows += [Row("text", line) for line in pack(fields, chars)]
