@@ -234,3 +234,75 @@ def test_a_packed_3d_session_reports_the_3d_analysis_structure(live3d, monkeypat
     assert st["profile"][0][0] == pytest.approx(0.0, abs=1e-12) and max(phi) > 0.05, "the tower's first layer"
     text = " ".join(r.label for r in live_rows(s, ViewerState3D(None, s.out_dir), 60))
     assert "bulk phi" in text and "phi against height, top 3 of 3 bins" in text
+
+
+# --- the 3-D painter's pictures (offscreen GGUI, checked against a ray-cast of the same spheres) -----
+
+needs_vulkan = pytest.mark.skipif(not render.vulkan_available(), reason="no Vulkan driver")
+BOX = (0.06, 0.06, 0.05)
+
+
+def bed_snapshot(k: int = 3, t: float = 0.0):
+    """k^3 spheres of radius 4 mm on a lattice in the open box BOX, in three clusters (three
+    well-separated colours: ids 0, 1, 2 in turn)."""
+    from workbench.snapshot import Snapshot
+    spacing = 0.06 / k
+    index = np.stack(np.meshgrid(*[np.arange(k)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    pos = (index + 0.5) * spacing
+    n = len(pos)
+    return Snapshot(t=t, stage="pour", gravity_factor=1.0, element_position=pos, element_radius=np.full(n, 0.004),
+                    element_coat=np.zeros(n), element_cluster=np.arange(n) % 3, cluster_position=pos[:3],
+                    cluster_angle=np.tile([1.0, 0, 0, 0], (3, 1)), cluster_velocity=np.zeros((3, 3)),
+                    cluster_omega=np.zeros((3, 3)), cluster_contacts=np.zeros(3, dtype=int),
+                    walls=box_walls(*BOX[:2]), container=None, window=(0, 0, 0, *BOX),
+                    packing_fraction=float("nan"), e_star=float("nan"), history={})
+
+
+def agreement(image, camera, centres, radii, labels, band_w):
+    """Over the band left of the panel: of the pixels where the ray-cast oracle hits a sphere, the
+    fraction drawn in that sphere's cluster colour (shaded), and of the pixels it sees no sphere
+    at, the number drawn in a cluster colour."""
+    from test_render3d import classify, ray_cast
+    from workbench.render import cluster_colors
+    want = ray_cast(camera, SIZE, centres, radii, labels)[:, :band_w]
+    got = classify(image, cluster_colors(np.arange(3)))[:, :band_w]
+    hit = want >= 0
+    return float(np.mean(got[hit] == want[hit])), int(np.sum(got[~hit] >= 0))
+
+
+@pytest.mark.render
+@needs_vulkan
+def test_the_3d_painter_draws_what_the_orbit_camera_sees(ti_cpu):
+    """GGUI draws a sphere as a disc where the exact perspective of an off-axis sphere is an
+    ellipse, a few per cent of its pixels: the perspective views agree to 85 %, the plan view to 98 %."""
+    from workbench.render import BACKGROUND, readback
+    from workbench.viewer3d import Painter3D
+    painter = Painter3D(None, SIZE)           # no window handed in: render3d's offscreen one
+    try:
+        painter.right_px = PANEL
+        snap = bed_snapshot()
+        pos, rad, lab = snap.element_position, snap.element_radius, snap.element_cluster
+        band_w = SIZE[0] - PANEL
+        for view, least in (("orbit", 0.85), ("turned", 0.85), ("top", 0.98), ("cut", 0.85)):
+            if view == "turned":
+                painter.orbit = painter.orbit.orbited(100.0, 30.0).zoomed(1.3)
+            elif view == "top":
+                painter.orbit = Orbit(top=True)
+            elif view == "cut":
+                painter.orbit, painter.cut, painter.cut_offset = Orbit(), True, 0.3
+            info = painter.draw_scene(None, snap)
+            image = readback(painter.scene._window)
+            camera = painter.camera()
+            kept = np.ones(len(pos), dtype=bool)
+            if view == "cut":                   # the spheres in front of the plane are left out
+                point, normal = orbit_cut(painter.container, camera, 0.3)
+                kept = (pos - point) @ normal <= 0
+                assert 0 < kept.sum() < len(pos)
+            assert painter.drawn == kept.sum()
+            share, stray = agreement(image, camera, pos[kept], rad[kept], lab[kept], band_w)
+            assert share > least and stray < 0.002 * band_w * SIZE[1], (view, share, stray)
+            corner = image[:8, :8].reshape(-1, 3).astype(float) / 255
+            assert np.abs(corner - np.array(BACKGROUND)).max() < 0.02, "background at the corner"
+            assert info.legend == "colour: cluster"
+    finally:
+        painter.close()
