@@ -69,12 +69,13 @@ JOINT_SLOTS = 2   # segments joined at one end of a segment (three meeting at a 
 PERIODIC_CELLS_LEAST = 3   # cells across a period: the three columns an element searches are distinct
 
 
-def periodic_cells(period: float, cell_least: float) -> tuple[int, float]:
-    """(cells across, cell width, m) of a grid that tiles the x period `period` exactly with cells
-    at least `cell_least` wide; ValueError where fewer than PERIODIC_CELLS_LEAST fit."""
+def periodic_cells(period: float, cell_least: float, what: str = "width") -> tuple[int, float]:
+    """(cells across, cell width, m) of a grid that tiles the period `period` exactly with cells
+    at least `cell_least` wide; ValueError where fewer than PERIODIC_CELLS_LEAST fit (`what`:
+    the extent the message names)."""
     count = int(math.floor(period / cell_least))
     if count < PERIODIC_CELLS_LEAST:
-        raise ValueError(f"a periodic width of {period:.6g} m holds {count} neighbour cells of "
+        raise ValueError(f"a periodic {what} of {period:.6g} m holds {count} neighbour cells of "
                          f"{cell_least:.4g} m (twice the largest contact radius plus the skin); "
                          f"at least {PERIODIC_CELLS_LEAST} are needed")
     return count, period / count
@@ -147,10 +148,17 @@ class NeighbourGrid(MovingWalls):
         d = self.dim   # bounds: the lower corner, then the upper one
         lo, hi = [float(b) for b in bounds[:d]], [float(b) for b in bounds[d:]]
         cells = [max(1, int(math.ceil((hi[k] - lo[k]) / self.cell_size))) for k in range(d)]
+        least = self.cell_size
         if self.periodic_x:   # the cells tile the period exactly, from x = 0
             cells[0], self.cell_size = periodic_cells(self.period, self.cell_size)
             lo[0] = 0.0
             cells[1:] = [max(1, int(math.ceil((hi[k] - lo[k]) / self.cell_size))) for k in range(1, d)]
+        # 3-D, a periodic y: its cells tile [0, Ly) exactly too, at a width of their own (cell_y_live),
+        # at least the least cell size; x and z keep cell_size
+        self.cell_size_y = self.cell_size
+        if self.periodic_y:
+            cells[1], self.cell_size_y = periodic_cells(self.period_y, least, "depth")
+            lo[1] = 0.0
         self.grid_origin = tuple(lo)
         self.grid_cells = tuple(cells)
         self.ncx, self.ncy = cells[0], cells[1]
@@ -163,6 +171,8 @@ class NeighbourGrid(MovingWalls):
         self.ncy_live = ti.field(ti.i32, ())          # cells along y (2-D: up; cells are numbered cx * ncy + cy)
         self.ncz_live = ti.field(ti.i32, ())          # 3-D: cells up (numbered (cx * ncy + cy) * ncz + cz)
         self.period_live = ti.field(self.real, ())    # the x period L, m (periodic_x; 0 with side walls)
+        self.period_y_live = ti.field(self.real, ())  # 3-D: the y period, m (periodic_y)
+        self.cell_y_live = ti.field(self.real, ())    # 3-D, periodic_y: the cells' width along y, m
         self.cap_cells = capacity(self.ncx * self.ncy * self.ncz + opts.room)
         self.cell_count = self._field(ti.i32, "cells")
         self.cell_first = self._field(ti.i32, "cells")
@@ -177,12 +187,17 @@ class NeighbourGrid(MovingWalls):
     def _cell_of(self, p):
         o, size = self.origin_live[None], self.cell_live[None]
         cx = ti.cast(ti.floor((p[0] - o[0]) / size), ti.i32)
-        cy = ti.cast(ti.floor((p[1] - o[1]) / size), ti.i32)
+        size_y = size
+        if ti.static(self.periodic_y):
+            size_y = self.cell_y_live[None]
+        cy = ti.cast(ti.floor((p[1] - o[1]) / size_y), ti.i32)
         # Clamping is monotone, so neighbours within one cell stay within one cell. Across a
         # period the column is taken modulo the columns (an element of a cluster whose centre
         # was wrapped into [0, L) may lie just outside it).
         if ti.static(self.periodic_x):
             cx = cx % self.ncx_live[None]
+        if ti.static(self.periodic_y):
+            cy = cy % self.ncy_live[None]
         cx, cy = ti.min(ti.max(cx, 0), self.ncx_live[None] - 1), ti.min(ti.max(cy, 0), self.ncy_live[None] - 1)
         if ti.static(self.dim == 2):
             return ti.Vector([cx, cy])
@@ -202,12 +217,28 @@ class NeighbourGrid(MovingWalls):
     @ti.func
     def _image(self, d):
         """The minimum image of the relative vector d, m: d_x - L round(d_x / L) across the x
-        period L (Allen & Tildesley, Computer Simulation of Liquids, 2nd ed. (2017) Sec. 1.6);
-        d itself with side walls."""
+        period L (Allen & Tildesley, Computer Simulation of Liquids, 2nd ed. (2017) Sec. 1.6),
+        and so along a periodic y (3-D); d itself with side walls."""
         out = d
         if ti.static(self.periodic_x):
             L = self.period_live[None]
             out[0] = d[0] - L * ti.round(d[0] / L)
+        if ti.static(self.periodic_y):
+            L = self.period_y_live[None]
+            out[1] = d[1] - L * ti.round(d[1] / L)
+        return out
+
+    @ti.func
+    def _wrap(self, x):
+        """The point x taken into the period on each periodic axis: x_k - L floor(x_k / L), in
+        [0, L) (x itself along a walled axis)."""
+        out = x
+        if ti.static(self.periodic_x):
+            L = self.period_live[None]
+            out[0] = x[0] - L * ti.floor(x[0] / L)
+        if ti.static(self.periodic_y):
+            L = self.period_y_live[None]
+            out[1] = x[1] - L * ti.floor(x[1] / L)
         return out
 
     def load_joints(self, walls) -> None:
@@ -504,6 +535,8 @@ class NeighbourGrid(MovingWalls):
             base, inside = cx, both(cx >= 0, cx < ncx)
             if ti.static(self.dim == 3):
                 cy = c[1] + col[1]
+                if ti.static(self.periodic_y):   # (at least 3 rows of columns along y, as along x)
+                    cy = (cy + ncy) % ncy
                 base = cx * ncy + cy
                 inside = both(inside, both(cy >= 0, cy < ncy))
             if inside:

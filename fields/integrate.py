@@ -85,9 +85,8 @@ class Integrator:
         v = self.v[c] + 0.5 * dt * a
         self.v[c] = v
         x = self.x[c] + dt * v
-        if ti.static(self.periodic_x):   # the centre wrapped into [0, L); its elements follow
-            L = self.period_live[None]
-            x[0] = x[0] - L * ti.floor(x[0] / L)
+        if ti.static(self.periodic_x or self.periodic_y):   # the centre wrapped into [0, L); its elements follow
+            x = self._wrap(x)
         self.x[c] = x
         self.v_pred[c] = v + 0.5 * dt * a
         if ti.static(self.dim == 2):

@@ -49,18 +49,26 @@ CHECKPOINT_LAYOUT = 3   # 2: full (both-way) sorted neighbour lists with reverse
 @ti.data_oriented
 class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, ThreadedSteps, InsertVerbs):
     def __init__(self, topo: Topology, walls: np.ndarray, bounds: tuple[float, ...],
-                 options: EngineOptions, period: float = 0.0):
+                 options: EngineOptions, period=0.0):
         """A world of topo.dim dimensions (2 or 3: the columns of its element offsets).
         `walls`: 2-D segments (k, 2, 2); 3-D rows (k, 8) of kind, point, unit vector, radius
         (StateFields.wall_rows). `bounds`: the grid's lower corner then its upper one, m.
         `period`: the x period L, m, or 0 (no periodic side): the bed is periodic in x over
         [0, L), the neighbour grid wraps and every relative vector is a minimum image (grid.py).
+        3-D: also a sequence of the periods along x and y (0 for a walled axis; z holds the
+        floor): (Lx, Ly) wraps y over [0, Ly) too.
         L is read at run time (one compile serves every width); whether the bed is periodic
         at all is read when the kernels compile (a bed with side walls runs the code it ran
         before, bit for bit)."""
         self.opts = options
-        self.period = float(period)
-        self.periodic_x = self.period > 0.0   # read when the kernels compile
+        periods = [float(v) for v in (period if isinstance(period, (tuple, list, np.ndarray)) else (period,))]
+        if len(periods) > 2 or any(not (v >= 0.0) for v in periods) or (periods[1:] and periods[1] > 0.0
+                                                                          and topo.dim != 3):
+            raise ValueError(f"period {periods}: the periods along x (and y in 3-D), m, each 0 (walls) or above")
+        self.period = periods[0]
+        self.period_y = periods[1] if len(periods) > 1 else 0.0
+        self.periodic_x = self.period > 0.0     # read when the kernels compile
+        self.periodic_y = self.period_y > 0.0   # (3-D only: 2-D's y holds the floor)
         # per-contact tangential history kept: mindlin's displacement, coulomb's last force (fields/laws.py)
         self._history = options.tangential in ("mindlin", "coulomb")
         self.law = ContactLaw(options)
@@ -79,6 +87,9 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         self.pair_n = ti.field(ti.i32, ())   # contacts(): touching pairs found so far
         self._upload(topo, walls)
         self.period_live[None] = self.period
+        if self.periodic_y:
+            self.period_y_live[None] = self.period_y
+            self.cell_y_live[None] = self.cell_size_y
         self.load_joints(walls)
         self._load_cuts(*self._first_cuts)
         self.steps_done = 0

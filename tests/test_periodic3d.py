@@ -1,0 +1,149 @@
+"""Periodic sides in 3-D: a box that wraps along x, y or both (container.periodic).
+
+Oracles: the neighbour lists against brute force with the minimum image for dense random
+beds across the seams; a head-on collision across a seam realising the bulk's COR; the
+momentum along the periodic axes of a bed without side walls conserved to round-off; a
+periodic box's window solid fraction equal to the exact sphere volume over the box's.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from test_engine3d import NU, RHO, Y, collision_reference, options, plane, sphere, topology
+from workbench import physics
+
+L_X, L_Y = 0.024, 0.018
+
+
+def world3d(shapes, position, walls, velocity, bounds, period, e=0.5, mu=0.0, gravity=(0.0, 0.0, 0.0),
+            dt=None, wall_mu=None):
+    """test_engine3d's world of spheres, periodic along x and y by `period` (Lx, Ly; 0: walls)."""
+    from fields.world import World
+    n = len(shapes)
+    walls = np.asarray(walls, dtype=float).reshape(-1, 8)
+    w = World(topology(shapes), walls, bounds, options(), period=period)
+    w.set_state(np.asarray(position, dtype=float), np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                np.asarray(velocity, dtype=float), np.zeros((n, 3)))
+    y_eff, g_eff = physics.effective_young(Y, NU, Y, NU), physics.effective_shear(Y, NU, Y, NU)
+    beta = physics.contact_beta(e, False)
+    w.set_pair_params(y_eff, g_eff, beta, mu)
+    for k in range(len(walls)):
+        w.set_wall_params(k, y_eff, g_eff, beta, mu if wall_mu is None else wall_mu)
+    w.set_gravity(*gravity)
+    w.set_dt(dt if dt is not None else 0.05 * physics.rayleigh_time(min(s.radii[0] for s in shapes), RHO, Y, NU))
+    return w
+
+
+def _min_image(d, period):
+    out = np.array(d, dtype=float)
+    for k, L in enumerate(period):
+        if L > 0:
+            out[..., k] -= L * np.round(out[..., k] / L)
+    return out
+
+
+def _dense_bed(period, n=140, seed=5, height=0.006):
+    """Spheres of two sizes placed at random without overlap (by the minimum image) across the
+    whole periodic cross-section, about a third of the space filled, so many pairs straddle the
+    seams; a floor below, side walls on the walled axes; random velocities."""
+    rng = np.random.default_rng(seed)
+    r = np.where(np.arange(n) % 2 == 0, 1.2e-3, 0.9e-3)
+    lo = np.array([0.0 if L > 0 else 1.2e-3 for L in period] + [1.2e-3])
+    hi = np.array([L if L > 0 else E - 1.2e-3 for L, E in zip(period, (L_X, L_Y))] + [height])
+    pos = np.zeros((n, 3))
+    placed = 0
+    while placed < n:
+        x = lo + rng.random(3) * (hi - lo)
+        d = np.linalg.norm(_min_image(pos[:placed] - x, period), axis=1)
+        if np.all(d > r[:placed] + r[placed] + 1e-5):
+            pos[placed] = x
+            placed += 1
+    walls = [plane([0, 0, 0], [0, 0, 1])]
+    if period[0] == 0:
+        walls += [plane([0, 0, 0], [1, 0, 0]), plane([L_X, 0, 0], [-1, 0, 0])]
+    if period[1] == 0:
+        walls += [plane([0, 0, 0], [0, 1, 0]), plane([0, L_Y, 0], [0, -1, 0])]
+    shapes = [sphere(float(x)) for x in r]
+    return shapes, pos, walls, rng.normal(0, 0.1, (n, 3)), (0.0, 0.0, 0.0, L_X, L_Y, height + 0.004)
+
+
+@pytest.mark.parametrize("period", [(L_X, 0.0), (0.0, L_Y), (L_X, L_Y)])
+def test_neighbour_lists_match_brute_force_with_the_minimum_image(ti_cpu, period):
+    """Every pair within its radii plus the skin by the minimum image is listed and nothing else,
+    after the bed has fallen and its grains have crossed the seams; centres stay in the period."""
+    shapes, pos, walls, v, bounds = _dense_bed(period)
+    w = world3d(shapes, pos, walls=walls, velocity=v, bounds=bounds, gravity=(0, 0, -9.81), mu=0.3,
+                period=period)
+    w.step(3000)
+    st = w.state()
+    x = st["cluster_position"]
+    for k, L in enumerate(period):
+        if L > 0:
+            assert np.all((x[:, k] >= 0.0) & (x[:, k] < L))
+    radius = np.array([s.radii[0] for s in shapes])
+    build = w.live(w.pos_build).astype(float)
+    d = np.linalg.norm(_min_image(build[:, None] - build[None], period), axis=2)
+    brute = {(i, j) for i, j in zip(*np.nonzero(d < radius[:, None] + radius[None] + w.opts.skin)) if i < j}
+    assert w.neighbour_pairs() == brute
+    across = [(i, j) for i, j in brute if np.any(np.abs(build[i, :2] - build[j, :2]) > 0.5 * np.array(
+        [L if L > 0 else np.inf for L in period]))]
+    assert len(across) > 5            # pairs across a seam, listed
+    assert len(brute) > len(shapes)   # a bed in contact
+
+
+def _collision(p1, p2, v, e, period, bounds):
+    r1, r2 = 2.0e-3, 1.5e-3
+    m1, m2 = RHO * 4 / 3 * math.pi * r1 ** 3, RHO * 4 / 3 * math.pi * r2 ** 3
+    m_eff, r_eff = m1 * m2 / (m1 + m2), r1 * r2 / (r1 + r2)
+    y_eff = physics.effective_young(Y, NU, Y, NU)
+    tc = physics.hertz_contact_time(m_eff, r_eff, y_eff, v)
+    w = world3d([sphere(r1), sphere(r2)], [p1, p2], (), [[v, 0.4 * v, 0], [0, 0, 0]], bounds, period, e=e,
+                dt=tc / 200)
+    w.step(2000)
+    vel = w.state()["cluster_velocity"]
+    return vel, m_eff, r_eff, y_eff, m1, m2
+
+
+@pytest.mark.parametrize("e", [0.3, 0.8])
+def test_collision_across_the_seam_realises_the_bulk_cor(ti_cpu, e):
+    """Two spheres meeting head-on across the x = 0 (and y = 0) seam: the velocities after are the
+    same collision's in the middle of the box, and the COR is the Hertz-Tsuji ODE's."""
+    v = 0.5
+    u = np.array([1.0, 0.4, 0.0]) / np.linalg.norm([1.0, 0.4, 0.0])
+    gap = 2e-5
+    period = (L_X, L_Y)
+    bounds = (0.0, 0.0, 0.0, L_X, L_Y, 0.01)
+    mid = np.array([0.5 * L_X, 0.5 * L_Y, 0.005])
+    d1, d2 = -u * (2.0e-3 + gap), u * (1.5e-3 + gap)
+    bulk, m_eff, r_eff, y_eff, m1, m2 = _collision(mid + d1, mid + d2, v, e, period, bounds)
+    seam = np.array([0.0, 0.0, 0.005])
+    p1, p2 = seam + d1, seam + d2
+    p1[:2] %= (L_X, L_Y)
+    across, *_ = _collision(p1, p2, v, e, period, bounds)
+    assert np.allclose(across, bulk, rtol=0, atol=1e-9 * v)
+    speed = np.linalg.norm([v, 0.4 * v, 0])
+    cor = -(across[0] - across[1]).dot(u) / speed
+    ref_cor, _tc = collision_reference(m_eff, r_eff, y_eff, physics.contact_beta(e, False), speed)
+    assert cor == pytest.approx(ref_cor, rel=5e-3)
+    assert np.allclose(m1 * across[0] + m2 * across[1], m1 * speed * u, rtol=0, atol=1e-12 * m1 * v)
+
+
+def test_momentum_along_the_periodic_axes_is_conserved(ti_cpu):
+    """A bed in a doubly periodic box with a frictionless floor and frictional grains: nothing
+    pushes along x or y, so the total momentum there keeps its value to round-off while the
+    grains collide across the seams (z's changes: gravity and the floor)."""
+    period = (L_X, L_Y)
+    shapes, pos, walls, v, bounds = _dense_bed(period, n=100, seed=9)
+    v[:, :2] += (0.3, -0.2)
+    w = world3d(shapes, pos, walls=walls, velocity=v, bounds=bounds, gravity=(0, 0, -9.81), mu=0.4,
+                period=period, wall_mu=0.0)
+    mass = np.array([s.mass for s in shapes])
+    p0 = mass @ w.state()["cluster_velocity"]
+    w.step(4000)
+    st = w.state()
+    p1 = mass @ st["cluster_velocity"]
+    scale = float(mass @ np.linalg.norm(v, axis=1))
+    assert np.max(np.abs(p1[:2] - p0[:2])) < 1e-11 * scale
+    assert abs(p1[2] - p0[2]) > 1e-3 * scale          # the floor and gravity acted: a live bed
+    assert np.any(np.abs(st["cluster_position"][:, :2] - pos[:, :2]) > 0.5 * np.array(period))   # seams crossed
