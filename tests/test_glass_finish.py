@@ -124,3 +124,47 @@ def test_the_ica_finishing_stage_ends_on_stop_packeds_window_in_periods():
     ratio = physics.column_overlap(1.0, 2600, proto.depth, G, 6.5e10, 0.25)   # the real Y, not the coated
     assert finishing.end.settled.window == pytest.approx(2.0 * bed_period(proto.depth, ratio, G), rel=1e-12)
     assert finishing.end.settled.window < 0.01
+
+
+# ------------------------------------------------------------------ protocol.ica.stiffen_time
+SOFT = ["protocol.ica.young=6.5e4", "protocol.ica.release.max_time=0.4", "stop.max_time=1.0"]
+
+
+@pytest.fixture(scope="module")
+def stiffened(tmp_path_factory):
+    """tiny_ica softened 100 x in its coated stage, then stiffened over 0.05 s."""
+    return run_to_files(tmp_path_factory.mktemp("stiffen") / "run", str(ROOT / "presets" / "tiny_ica.yaml"),
+                        SOFT + ["protocol.ica.stiffen_time=0.05"])
+
+
+def test_stiffen_time_ramps_young_in_log_and_the_coats_follow_delta_max(stiffened):
+    """In the ramp, Y(t) = Y0 (Y / Y0)^((t - t_r) / T) and the coat d_c = coat_factor x delta_max(Y):
+    Hertz, so the coat is the full one times (Y / Y0)^(-2/3); then real Y and no coats."""
+    f = stiffened
+    stage, t, young, coat = f.col("stage"), f.col("t"), f.col("young"), f.col("coat_max")
+    ramp = stage == "shrinking"
+    assert ramp.sum() >= 3, "the 0.05 s ramp spans measurements"
+    t_r = f.summary["stage_times_s"]["shrinking"]
+    y0, y1, full = 6.5e4, 6.5e6, coat[stage == "coated"][-1]
+    want = y0 * (y1 / y0) ** ((t[ramp] - t_r) / 0.05)
+    assert young[ramp] == pytest.approx(want, rel=1e-9)
+    assert coat[ramp] == pytest.approx(full * (young[ramp] / y0) ** (-2.0 / 3.0), rel=1e-9)
+    t_off = f.summary["stage_times_s"]["released"]      # at the end of the chunk (200 steps) the ramp ends in
+    assert t_r + 0.05 - 1e-12 <= t_off <= t_r + 0.05 + 200 * f.col("dt")[ramp].max()
+    after = stage == "released"
+    assert np.all(young[after] == y1) and np.all(coat[after] == 0.0)
+    assert np.all(f.col("restitution")[after] == 0.2) and np.all(f.col("restitution")[ramp] == 0.02)
+
+
+@pytest.mark.parametrize("sets, words", [
+    (["protocol.ica.stiffen_time=0.05"], "protocol.ica.young"),
+    (["protocol.ica.young=6.5e9", "protocol.ica.stiffen_time=0.05"], "below it"),
+    (["protocol.ica.young=6.5e4", "protocol.ica.stiffen_time=0.05", "protocol.ica.removal=shrink"],
+     "removal"),
+    (["protocol.ica.young=6.5e4", "protocol.ica.stiffen_time=-1"], "positive"),
+])
+def test_stiffen_time_misuse_is_one_line_naming_the_key(sets, words):
+    with pytest.raises(PresetError) as e:
+        preset.load(str(ROOT / "presets" / "tiny_ica.yaml"), sets)
+    msg = str(e.value)
+    assert "protocol.ica" in msg and words in msg and "\n" not in msg

@@ -63,6 +63,11 @@ class ICASection:
                                          f"dimension 3: {DEFAULT_PACKING_3D:g})")
     removal: str = opt("instant", choice("instant", "shrink"), "coats removed at once (paper) or shrunk")
     shrink_time: float = opt(0.1, positive, "removal: shrink: duration of the linear shrink, s")
+    stiffen_time: float | None = opt(None, optional(positive),
+                                     "after the release criterion, Y rises from protocol.ica.young to material.young "
+                                     "uniformly in log over this time, s, the coats following the overlap they were "
+                                     "sized for (d_c = coat_factor x delta_max(Y)), then come off (needs a softened "
+                                     "young, removal: instant); unset: Y and coats at once (paper)")
     release: ReleaseSection = section(ReleaseSection, "when the coated stage ends")
     finish: FinishSection = section(FinishSection, "the real-stiffness settling after the release")
 
@@ -77,6 +82,7 @@ class ICAParams:
     expected_packing: float | None   # phi assumed to estimate D, 1 (None: the protocol's default_packing)
     removal: str                # instant or shrink
     shrink_time: float          # s
+    stiffen_time: float | None  # stiffen_time: the log ramp of Y with coats following delta_max(Y), s (None: off)
     release_at: float | None    # release.time, s
     release_latest: float | None   # release.max_time, s
     settle: Settle              # the release criterion
@@ -89,7 +95,7 @@ class ICAParams:
         c = preset.protocol.ica
         r, sp = c.release, preset.stop.packed
         return cls(c.coat_factor, c.restitution, c.young if c.young is not None else preset.material.young,
-                   c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, r.time, r.max_time,
+                   c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, c.stiffen_time, r.time, r.max_time,
                    Settle(r.energy_ratio, r.drift, r.window, "protocol.ica.release"),
                    c.finish.damping, c.finish.then_relax,
                    Settle(sp.energy_ratio, sp.drift, sp.window, "stop.packed"))
@@ -104,6 +110,13 @@ def check(preset, fail) -> None:
         fail("protocol.ica.removal", "shrink",
              f"cannot follow a softened stage (protocol.ica.young = {c.young:g} Pa, material.young = "
              f"{m.young:g} Pa): use removal: instant, or leave protocol.ica.young unset")
+    if c.stiffen_time is not None and (c.young is None or not c.young < m.young):
+        fail("protocol.ica.stiffen_time", c.stiffen_time,
+             f"ramps Y from a softened coated stage up to material.young = {m.young:g} Pa: set protocol.ica.young "
+             f"below it (now {'unset' if c.young is None else f'{c.young:g} Pa'}), or unset stiffen_time")
+    if c.stiffen_time is not None and c.removal != "instant":
+        fail("protocol.ica.stiffen_time", c.stiffen_time, "its coats follow delta_max(Y) and come off at its end: "
+             "use removal: instant, or unset stiffen_time")
     check_restitution(preset, "protocol.ica.restitution", c.restitution, fail)
     if normal_law(preset.contact).overlap_per_radius(m, 1.0, 1.0, m.young) is None:
         fail("contact.normal", preset.contact.normal,
@@ -153,6 +166,39 @@ class ICA(Protocol):
         """The scale of the preset's coat_factor that makes it `factor`."""
         return factor / self.params.coat_factor
 
+    @property
+    def stiffening(self) -> bool:
+        """The current stage is stiffen_time's ramp (Y up in log, coats following delta_max(Y))."""
+        return self.params.stiffen_time is not None and self.stage == "shrinking"
+
+    def stiffened(self, t_in: float) -> tuple[float, float]:
+        """(Y, coat fraction) t_in s into the stiffen_time ramp: Y = Y0 (Y / Y0)^(t_in / T) and the coat
+        the fraction delta_max(Y) / delta_max(Y0) of the full one (Hertz: (Y / Y0)^(-2/3)), as the
+        coated stage's coat_factor x delta_max sizing applied at every Y (ICA paper Eq. (6)-(7))."""
+        m, c = self.p.material, self.params
+        frac = min(1.0, max(0.0, t_in / c.stiffen_time))
+        young = c.young * (m.young / c.young) ** frac if frac < 1.0 else m.young
+        law = normal_law(self.p.contact)
+        ratio = law.overlap_per_radius(m, self.depth, self.g, young, self.dim) / \
+            law.overlap_per_radius(m, self.depth, self.g, c.young, self.dim)
+        return young, ratio
+
+    def _settings(self, t: float):
+        s = super()._settings(t)
+        if not self.stiffening:
+            return s
+        young, ratio = self.stiffened(t - self.entered[-1])
+        return dataclasses.replace(s, young=self._overrides.get("young", young), coat=s.coat * ratio)
+
+    def update(self, t: float, ctl) -> None:
+        """stiffen_time's ramp at t (Y, coats and the time step), then the base's ramps and stage ends."""
+        if self.stiffening:
+            s = self._settings(t)
+            ctl.set_material(s.young, s.restitution, s.friction)
+            ctl.set_coats(s.coat * self.full_coat)
+            ctl.retime(gravity_factor=s.dt_gravity, v_expected=self.current.v_expected)
+        super().update(t, ctl)
+
     def _release_end(self) -> End:
         c = self.params
         if c.release_at is not None:
@@ -169,6 +215,14 @@ class ICA(Protocol):
                        dt_gravity=k_max, friction=c.friction,
                        note=f"coats d_c = {self.ratio:.4g} r, e = {c.restitution:g}, Y = {c.young:g} Pa{mu}")
         after = self._after_release(gravity, v_drop)
+        if c.stiffen_time is not None:
+            stiffening = Stage("shrinking", c.young, c.restitution, gravity=gravity, coat=1.0,
+                               end=End(after=c.stiffen_time, after_key="protocol.ica.stiffen_time"),
+                               dt_gravity=k_max, friction=c.friction,
+                               note=f"Y from {c.young:g} to {m.young:g} Pa uniformly in log over "
+                                    f"{c.stiffen_time:g} s, coats d_c = coat_factor x delta_max(Y), e = "
+                                    f"{c.restitution:g}{mu}; then coats off")
+            return (coated, stiffening, *after)
         if c.removal == "instant":
             return (coated, *after)
         shrinking = Stage("shrinking", m.young, m.restitution, gravity=gravity, coat=1.0, coat_end=0.0,
