@@ -10,8 +10,12 @@ over `shrink_time` (the paper's conclusion). Optionally (protocol.ica.finish) th
 real-stiffness settling after the release runs with Cundall's local non-viscous
 damping (Cundall 1987; Yade's NewtonIntegrator.damping, PFC's default) until the
 packed criterion (stop.packed) holds, then without it to the packed criterion again,
-so the bed reported is an undamped equilibrium. Stages: coated, shrinking (removal:
-shrink only), finishing (finish.damping > 0 with then_relax), released (final).
+so the bed reported is an undamped equilibrium. Optionally (protocol.ica.stiffen_time, after a
+softened coated stage) the release ramps Y up to the real one uniformly in log while the coats
+follow the overlap they were sized for, d_c = coat_factor x delta_max(Y), and takes them off at
+its end: the bed closes the coats' gaps as the stiffness rises, not in one drop at the real
+time step. Stages: coated, shrinking (removal: shrink, or stiffen_time's ramp), finishing
+(finish.damping > 0 with then_relax), released (final).
 Preset section: protocol.ica (its keys and checks are this module's).
 """
 from __future__ import annotations
@@ -23,7 +27,7 @@ from ..contact_laws import normal_law
 from ..measure import packed_window
 from ..preset import check_restitution
 from ..schema import OwnedSection, boolean, choice, interval, non_negative, opt, optional, positive, section
-from .base import DEFAULT_PACKING, DEFAULT_PACKING_3D, End, Protocol, Settle, Stage, drop_speed
+from .base import DEFAULT_PACKING, DEFAULT_PACKING_3D, End, Protocol, Ramp, Settle, Stage, drop_speed
 
 DROP_SPEED_MIN = 0.01   # m/s: the release's impact-speed estimate never below this
 
@@ -216,7 +220,10 @@ class ICA(Protocol):
                        note=f"coats d_c = {self.ratio:.4g} r, e = {c.restitution:g}, Y = {c.young:g} Pa{mu}")
         after = self._after_release(gravity, v_drop)
         if c.stiffen_time is not None:
-            stiffening = Stage("shrinking", c.young, c.restitution, gravity=gravity, coat=1.0,
+            # young a Ramp, so that what reads the plan knows Y is not constant (the LAMMPS deck refuses
+            # it); its times count from the stage's start, applied by _settings (stiffened)
+            young = Ramp(c.young, m.young, c.stiffen_time, log=True, key="protocol.ica.stiffen_time")
+            stiffening = Stage("shrinking", young, c.restitution, gravity=gravity, coat=1.0,
                                end=End(after=c.stiffen_time, after_key="protocol.ica.stiffen_time"),
                                dt_gravity=k_max, friction=c.friction,
                                note=f"Y from {c.young:g} to {m.young:g} Pa uniformly in log over "
