@@ -156,3 +156,70 @@ def test_rolling_coefficients_are_checked(ti_cpu):
     w.step(10)
     with pytest.raises(RuntimeError, match="before the first step"):
         w.set_rolling(0.1, [0.1])
+
+
+def _floor_disk_run(mu_r, v0):
+    """A 2-D run (contact.rolling cdt) of one disk settled on a floor, then given v0 along it, spin matched."""
+    from helpers import explicit_tree, make_run
+    rolling = {"model": "cdt", "friction": mu_r} if mu_r else {}
+    tree = explicit_tree([[0.05, 2.5e-3]], radius=2.5e-3, young=5.0e7, restitution=0.2, density=2500.0,
+                         poisson=0.3, friction=0.5, gravity=(0.0, -G), walls=["floor"], width=1.0, height=0.05,
+                         contact={"tangential": "mindlin", "slip_velocity": 1e-4, "rolling": rolling})
+    tree["grains"][0]["jitter"] = 0.0
+    run = make_run(tree)
+    run.start()
+    w = run.world
+    dt = run.ctl.timestep.dt
+    w.step(int(round(0.02 / dt)))
+    s = w.state()
+    lever = 2.5e-3 - 0.5 * (2.5e-3 - s["cluster_position"][0, 1])
+    w.set_state(s["cluster_position"], s["cluster_angle"], np.array([[v0, 0.0]]), np.array([-v0 / lever]))
+    return run, dt, lever, s["cluster_position"][0, 0]
+
+
+def test_disk_rolling_on_a_floor_stops_at_the_analytic_distance(ti_cpu):
+    """2-D, a preset's contact.rolling {model: cdt, friction: 0.1}: a disk rolling on the floor
+    decelerates at mu_r g m r l / (I + m l^2) (its own mass model's I) and stops v0^2 / (2 |a|) on."""
+    v0, mu_r, r = 0.03, 0.1, 2.5e-3
+    run, dt, lever, x0 = _floor_disk_run(mu_r, v0)
+    assert run.world.rolling
+    topo = run.bed.topology
+    m, inertia = float(topo.cluster_mass[0]), float(np.ravel(topo.cluster_inertia)[0])
+    a_ref = -mu_r * r * m * G * lever / (inertia + m * lever ** 2)
+    t_stop = v0 / -a_ref
+    chunk = int(0.1 * t_stop / dt)
+    times, speeds = [], []
+    for k in range(8):
+        run.world.step(chunk)
+        times.append((k + 1) * chunk * dt)
+        speeds.append(run.world.state()["cluster_velocity"][0, 0])
+    assert np.polyfit(times, speeds, 1)[0] == pytest.approx(a_ref, rel=5e-3)
+    run.world.step(int(0.5 * t_stop / dt))
+    st = run.world.state()
+    assert abs(st["cluster_velocity"][0, 0]) < 1e-4 * v0
+    assert st["cluster_position"][0, 0] - x0 == pytest.approx(v0 ** 2 / (2.0 * -a_ref), rel=5e-3)
+
+
+def test_rolling_preset_keys_are_checked():
+    from workbench import preset
+    from workbench.errors import PresetError
+
+    grains = [{"count": 10, "radius": 1e-3}]
+
+    def load(rolling):
+        return preset.from_tree({"grains": grains, "contact": {"rolling": rolling}}, "<test>")
+    p = load({"model": "cdt", "friction": 0.1})
+    from workbench.contact_laws import rolling_coefficients
+    assert rolling_coefficients(p.contact) == (0.1, 0.1)
+    assert rolling_coefficients(load({"model": "cdt", "friction": 0.1, "wall_friction": 0.3}).contact) == (0.1, 0.3)
+    assert rolling_coefficients(preset.from_tree({"grains": grains}, "<test>").contact) == (0.0, 0.0)
+    cases = [({"model": "epsd"}, "contact.rolling.model"),
+             ({"model": "cdt", "friction": -0.1}, "contact.rolling.friction"),
+             ({"model": "cdt"}, "contact.rolling.friction"),
+             ({"friction": 0.1}, "contact.rolling.friction"),
+             ({"model": "cdt", "friction": 0.1, "spin": 1}, "contact.rolling.spin")]
+    for rolling, key in cases:
+        with pytest.raises(PresetError) as err:
+            load(rolling)
+        text = str(err.value)
+        assert key in text and "\n" not in text, text

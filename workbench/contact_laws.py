@@ -28,6 +28,7 @@ class Law:
     mu: float             # Coulomb friction coefficient, 1
     restitution: float    # the COR the law realises, 1
     stiffness: tuple      # the engine's two stiffness slots: hertz (Y*, G*), Pa; hooke (k_n, k_t), N/m
+    rolling: float = 0.0  # rolling resistance coefficient mu_r (contact.rolling, model cdt; 0: none), 1
 
     @property
     def engine(self) -> tuple:
@@ -249,6 +250,35 @@ _COULOMB_COMMENT = ("Coulomb friction mu F_n: LAMMPS linear_nohistory, a viscous
 
 NORMAL_LAWS = {"hertz": Hertz, "hooke": Hooke}
 
+# Rolling resistance (contact.rolling.model): off, or cdt, the constant directional torque
+# M = -mu_r R* F_n w_t / |w_t| on the relative rolling angular velocity w_t (Ai, Chen, Rotter &
+# Ooi, Powder Technol. 206 (2011) 269, model type A; LIGGGHTS rolling_friction cdt), ramped to 0
+# below the rolling speed R* |w_t| = contact.slip_velocity (fields/laws.py ContactLaw.rolling).
+# Type A keeps no history (the elastic-plastic spring-dashpot, type C, needs a rolling
+# displacement per contact beside the tangential one); its ramp holds a sphere on a slope below
+# atan(mu_r) but for a creep of (1 + z) v_reg tan th / mu_r.
+ROLLING_MODELS = ("off", "cdt")
+
+
+def check_rolling(rolling, fail) -> None:
+    """`fail(key, value, allowed)` for contact.rolling keys that contradict its model."""
+    if rolling.model == "off":
+        for name in ("friction", "wall_friction"):
+            value = getattr(rolling, name)
+            if value not in (None, 0.0):
+                fail(f"contact.rolling.{name}", value, "only with contact.rolling.model: cdt (rolling resistance is off)")
+    elif not rolling.friction > 0.0 and not (rolling.wall_friction or 0.0) > 0.0:
+        fail("contact.rolling.friction", rolling.friction,
+             "model cdt needs a coefficient mu_r > 0 (friction, or wall_friction for the walls alone)")
+
+
+def rolling_coefficients(contact) -> tuple[float, float]:
+    """(grain-grain, grain-wall) mu_r of the preset's contact section (0, 0 with rolling off)."""
+    r = contact.rolling
+    if r.model == "off":
+        return 0.0, 0.0
+    return r.friction, r.friction if r.wall_friction is None else r.wall_friction
+
 
 def normal_law(contact) -> NormalLaw:
     """The law of the preset's `contact` section (contact.normal)."""
@@ -264,14 +294,16 @@ def contact_laws(material, wall_material, contact, young: float, restitution: fl
     have their own modulus). beta = the law's beta(e, clip) (PHYSICS.md "Contact damping").
     """
     model = normal_law(contact)
+    roll_pair, roll_wall = rolling_coefficients(contact)
     nu, clip = material.poisson, contact.clip_tensile
     scale = young / material.young
     y, g = physics.effective_young(young, nu, young, nu), physics.effective_shear(young, nu, young, nu)
-    pair = Law(y, g, model.beta(restitution, clip), material.friction, restitution, model.stiffness(y, g, y, scale))
+    pair = Law(y, g, model.beta(restitution, clip), material.friction, restitution, model.stiffness(y, g, y, scale),
+               roll_pair)
     wy = wall_material.young if wall_material.young is not None else young
     wn = wall_material.poisson if wall_material.poisson is not None else nu
     we = wall_material.restitution if wall_material.restitution is not None else restitution
     wmu = wall_material.friction if wall_material.friction is not None else material.friction
     y_w, g_w = physics.effective_young(young, nu, wy, wn), physics.effective_shear(young, nu, wy, wn)
-    wall = Law(y_w, g_w, model.beta(we, clip), wmu, we, model.stiffness(y_w, g_w, y, scale))
+    wall = Law(y_w, g_w, model.beta(we, clip), wmu, we, model.stiffness(y_w, g_w, y, scale), roll_wall)
     return Laws(pair, wall, model)

@@ -98,6 +98,7 @@ class Controls:
         self.world.set_pair_params(*pair.engine)
         for k in range(len(self.bed.walls)):
             self.world.set_wall_params(k, *wall.engine)
+        self.world.set_rolling(pair.rolling, [wall.rolling] * len(self.bed.walls))
 
     def set_gravity_factor(self, k: float) -> None:
         self.gravity_factor = k

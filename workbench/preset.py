@@ -23,7 +23,7 @@ from fields.options import GUARD_DEMAND, SERIAL_BELOW, SKIN_PER_RADIUS, SLOTS_MU
 
 from . import schema
 from .bed3d import CONTAINERS3D, SHAPES3D, Container3D
-from .contact_laws import NORMAL_LAWS, normal_law
+from .contact_laws import NORMAL_LAWS, ROLLING_MODELS, check_rolling, normal_law
 from .errors import PresetError, WorkbenchError
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
                      path_opt, points, positive, section, section_class, size, text, vector)
@@ -111,6 +111,17 @@ def check_container(p) -> None:
 
 
 @dataclass(frozen=True)
+class Rolling:
+    model: str = opt("off", choice(*ROLLING_MODELS), "rolling resistance: off, or cdt, the constant directional "
+                     "torque mu_r R* F_n against the relative rolling of the two bodies (Ai et al., Powder "
+                     "Technol. 206 (2011) 269, type A; LIGGGHTS rolling_friction cdt), at pair and wall "
+                     "contacts, ramped to 0 below the rolling speed contact.slip_velocity (workbench.contact_laws)")
+    friction: float = opt(0.0, non_negative, "cdt: grain-grain rolling resistance coefficient mu_r, 1 "
+                          "(a sphere on a plane rolls down slopes steeper than atan(mu_r))")
+    wall_friction: float | None = opt(None, optional(non_negative), "cdt: grain-wall mu_r, 1 (unset: friction)")
+
+
+@dataclass(frozen=True)
 class Contact:
     normal: str = opt("hertz", choice(*NORMAL_LAWS), "normal law: hertz (Y* from material.young) or hooke "
                       "(linear spring-dashpot, k_n = contact.stiffness; workbench.contact_laws)")
@@ -120,7 +131,9 @@ class Contact:
     tangential: str = opt("mindlin", choice("coulomb", "mindlin"),
                           "tangential law (mindlin: history spring, the peers' default; coulomb: the paper's Eq. (5))")
     clip_tensile: bool = opt(False, boolean, "clip F_n at 0 (damping recalibrated so the COR stays e)")
-    slip_velocity: float = opt(1e-4, positive, "coulomb: slip speed below which friction ramps to 0, m/s")
+    slip_velocity: float = opt(1e-4, positive, "coulomb: slip speed below which friction ramps to 0, m/s "
+                               "(rolling.model cdt: the rolling speed below which its torque ramps to 0)")
+    rolling: Rolling = section(Rolling, "rolling resistance (off by default)")
 
 
 RAIN_UNTIL = ("count", "mass", "height")   # rain.until: what ends the insertion
@@ -713,6 +726,7 @@ def _common_checks(p: Preset) -> None:
         if owned.check is not None:
             owned.check(p, fail)
     normal_law(p.contact).check(p, fail)
+    check_rolling(p.contact.rolling, fail)
     _check_packed(p, fail)
     for key, e in (("material.restitution", p.material.restitution),
                    ("container.material.restitution", p.container.material.restitution)):
