@@ -127,12 +127,12 @@ def test_the_ica_finishing_stage_ends_on_stop_packeds_window_in_periods():
 
 
 # ------------------------------------------------------------------ protocol.ica.stiffen_time
-SOFT = ["protocol.ica.young=6.5e4", "protocol.ica.release.max_time=0.4", "stop.max_time=1.0"]
+SOFT = ["protocol.ica.young=6.5e5", "stop.max_time=1.5"]
 
 
 @pytest.fixture(scope="module")
 def stiffened(tmp_path_factory):
-    """tiny_ica softened 100 x in its coated stage, then stiffened over 0.05 s."""
+    """tiny_ica softened 10 x in its coated stage, then stiffened over 0.05 s."""
     return run_to_files(tmp_path_factory.mktemp("stiffen") / "run", str(ROOT / "presets" / "tiny_ica.yaml"),
                         SOFT + ["protocol.ica.stiffen_time=0.05"])
 
@@ -145,7 +145,7 @@ def test_stiffen_time_ramps_young_in_log_and_the_coats_follow_delta_max(stiffene
     ramp = stage == "shrinking"
     assert ramp.sum() >= 3, "the 0.05 s ramp spans measurements"
     t_r = f.summary["stage_times_s"]["shrinking"]
-    y0, y1, full = 6.5e4, 6.5e6, coat[stage == "coated"][-1]
+    y0, y1, full = 6.5e5, 6.5e6, coat[stage == "coated"][-1]
     want = y0 * (y1 / y0) ** ((t[ramp] - t_r) / 0.05)
     assert young[ramp] == pytest.approx(want, rel=1e-9)
     assert coat[ramp] == pytest.approx(full * (young[ramp] / y0) ** (-2.0 / 3.0), rel=1e-9)
@@ -168,3 +168,22 @@ def test_stiffen_time_misuse_is_one_line_naming_the_key(sets, words):
         preset.load(str(ROOT / "presets" / "tiny_ica.yaml"), sets)
     msg = str(e.value)
     assert "protocol.ica" in msg and words in msg and "\n" not in msg
+
+
+def _overlaps(final: dict) -> np.ndarray:
+    """(r_i + r_j - l) / min(r_i, r_j) of every grain-grain contact of final.npz's arrays."""
+    pairs, pos, r = final["contact_pairs"], final["element_position"], final["element_radius"]
+    pairs = pairs[pairs[:, 1] >= 0]
+    i, j = pairs[:, 0], pairs[:, 1]
+    return (r[i] + r[j] - np.hypot(*(pos[i] - pos[j]).T)) / np.minimum(r[i], r[j])
+
+
+def test_stiffen_time_packs_the_bed_the_instant_release_packs(stiffened, tmp_path):
+    """The same softened tiny_ica released at once (the paper) and through the ramp: both packed, the
+    same phi within 0.005 and the same overlap distribution at the real stiffness (mean and max
+    within 25 %)."""
+    plain = run_to_files(tmp_path / "plain", str(ROOT / "presets" / "tiny_ica.yaml"), SOFT)
+    assert plain.summary["packed"] and stiffened.summary["packed"]
+    assert stiffened.summary["packing_fraction"] == pytest.approx(plain.summary["packing_fraction"], abs=0.005)
+    a, b = _overlaps(plain.final), _overlaps(stiffened.final)
+    assert np.mean(b) == pytest.approx(np.mean(a), rel=0.25) and np.max(b) == pytest.approx(np.max(a), rel=0.25)
