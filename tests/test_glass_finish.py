@@ -187,3 +187,19 @@ def test_stiffen_time_packs_the_bed_the_instant_release_packs(stiffened, tmp_pat
     assert stiffened.summary["packing_fraction"] == pytest.approx(plain.summary["packing_fraction"], abs=0.005)
     a, b = _overlaps(plain.final), _overlaps(stiffened.final)
     assert np.mean(b) == pytest.approx(np.mean(a), rel=0.25) and np.max(b) == pytest.approx(np.max(a), rel=0.25)
+
+
+def test_stiffen_damping_damps_the_ramp_only():
+    """Cundall's local damping in stiffen_time's ramp, none in the real-stiffness stage the bed packs in."""
+    from workbench.bed import build_bed
+    from workbench.protocols import make_protocol
+    p = preset.load(str(ROOT / "presets" / "tiny_ica.yaml"),
+                    SOFT + ["protocol.ica.stiffen_time=0.05", "protocol.ica.stiffen_damping=0.4"])
+    proto = make_protocol(p)
+    proto.prepare(build_bed(p, proto.clearance_ratio))
+    assert [(st.name, st.local_damping, st.final) for st in proto.plan] == [
+        ("coated", 0.0, False), ("shrinking", 0.4, False), ("released", 0.0, True)]
+    with pytest.raises(PresetError) as e:
+        preset.load(str(ROOT / "presets" / "tiny_ica.yaml"), SOFT + ["protocol.ica.stiffen_damping=0.4"])
+    assert "protocol.ica.stiffen_damping" in str(e.value) and "stiffen_time" in str(e.value)
+    assert "\n" not in str(e.value)

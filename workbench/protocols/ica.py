@@ -72,6 +72,9 @@ class ICASection:
                                      "uniformly in log over this time, s, the coats following the overlap they were "
                                      "sized for (d_c = coat_factor x delta_max(Y)), then come off (needs a softened "
                                      "young, removal: instant); unset: Y and coats at once (paper)")
+    stiffen_damping: float = opt(0.0, interval(0.0, 1.0, False, True),
+                                 "stiffen_time: Cundall's local damping alpha during the ramp only (F_d = -alpha "
+                                 "|F| sign(v); the real-stiffness bed after it relaxes undamped); 0: off")
     release: ReleaseSection = section(ReleaseSection, "when the coated stage ends")
     finish: FinishSection = section(FinishSection, "the real-stiffness settling after the release")
 
@@ -87,6 +90,7 @@ class ICAParams:
     removal: str                # instant or shrink
     shrink_time: float          # s
     stiffen_time: float | None  # stiffen_time: the log ramp of Y with coats following delta_max(Y), s (None: off)
+    stiffen_damping: float      # stiffen_damping: local damping alpha during that ramp, 1
     release_at: float | None    # release.time, s
     release_latest: float | None   # release.max_time, s
     settle: Settle              # the release criterion
@@ -99,7 +103,7 @@ class ICAParams:
         c = preset.protocol.ica
         r, sp = c.release, preset.stop.packed
         return cls(c.coat_factor, c.restitution, c.young if c.young is not None else preset.material.young,
-                   c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, c.stiffen_time, r.time, r.max_time,
+                   c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, c.stiffen_time, c.stiffen_damping, r.time, r.max_time,
                    Settle(r.energy_ratio, r.drift, r.window, "protocol.ica.release"),
                    c.finish.damping, c.finish.then_relax,
                    Settle(sp.energy_ratio, sp.drift, sp.window, "stop.packed"))
@@ -118,6 +122,9 @@ def check(preset, fail) -> None:
         fail("protocol.ica.stiffen_time", c.stiffen_time,
              f"ramps Y from a softened coated stage up to material.young = {m.young:g} Pa: set protocol.ica.young "
              f"below it (now {'unset' if c.young is None else f'{c.young:g} Pa'}), or unset stiffen_time")
+    if c.stiffen_damping > 0.0 and c.stiffen_time is None:
+        fail("protocol.ica.stiffen_damping", c.stiffen_damping, "damps stiffen_time's ramp: set "
+             "protocol.ica.stiffen_time, or leave stiffen_damping 0")
     if c.stiffen_time is not None and c.removal != "instant":
         fail("protocol.ica.stiffen_time", c.stiffen_time, "its coats follow delta_max(Y) and come off at its end: "
              "use removal: instant, or unset stiffen_time")
@@ -225,10 +232,12 @@ class ICA(Protocol):
             young = Ramp(c.young, m.young, c.stiffen_time, log=True, key="protocol.ica.stiffen_time")
             stiffening = Stage("shrinking", young, c.restitution, gravity=gravity, coat=1.0,
                                end=End(after=c.stiffen_time, after_key="protocol.ica.stiffen_time"),
-                               dt_gravity=k_max, friction=c.friction,
+                               dt_gravity=k_max, friction=c.friction, local_damping=c.stiffen_damping,
                                note=f"Y from {c.young:g} to {m.young:g} Pa uniformly in log over "
                                     f"{c.stiffen_time:g} s, coats d_c = coat_factor x delta_max(Y), e = "
-                                    f"{c.restitution:g}{mu}; then coats off")
+                                    f"{c.restitution:g}{mu}"
+                                    + (f", local damping {c.stiffen_damping:g}" if c.stiffen_damping else "")
+                                    + "; then coats off")
             return (coated, stiffening, *after)
         if c.removal == "instant":
             return (coated, *after)
