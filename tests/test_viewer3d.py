@@ -306,3 +306,91 @@ def test_the_3d_painter_draws_what_the_orbit_camera_sees(ti_cpu):
             assert info.legend == "colour: cluster"
     finally:
         painter.close()
+
+
+# --- workbench view on a 3-D preset, a real window under Xvfb -----------------------------------
+
+LIVE_LAUNCH = ('printf "%s\\n%s\\n" "$DISPLAY" "$XAUTHORITY" > "$1/display"; cd "$1"; exec "$2" -m workbench view '
+               '"$3" --size 1000x650 --set grains.0.count=60 --set checkpoint.enabled=false --out chosen')
+
+
+def bed_pixels(path: Path, n_clusters: int, region) -> int:
+    """Pixels of the screenshot within ``region`` (row0, row1, col0, col1) drawn in a shade of one
+    of the bed's cluster colours."""
+    from test_render3d import classify, read_png
+    from workbench.render import cluster_colors
+    r0, r1, c0, c1 = region
+    return int(np.sum(classify(read_png(path)[r0:r1, c0:c1], cluster_colors(np.arange(n_clusters))) >= 0))
+
+
+def background_corners(path: Path, band_w: int) -> bool:
+    from test_render3d import read_png
+    image = read_png(path).astype(float) / 255
+    corners = [image[:10, :10], image[-10:, :10], image[-10:, band_w - 10:band_w]]
+    return all(np.abs(c.reshape(-1, 3) - np.array(render.BACKGROUND)).max() < 0.02 for c in corners)
+
+
+@pytest.mark.render
+@pytest.mark.skipif(not (shutil.which("xvfb-run") and shutil.which("xdotool")), reason="needs xvfb-run and xdotool")
+@pytest.mark.skipif(not render.vulkan_available(), reason="no Vulkan driver")
+def test_view_on_a_3d_preset_draws_the_bed_steers_it_and_its_saved_session_replays(tmp_path):
+    """workbench view on spheres_pour3d (60 spheres): screenshots in the orbit, top and cut-away views
+    show the bed's colours in the scene and background at its corners; keys steer the run (read back
+    in live.json); a drag orbits; `workbench run session.yaml --no-render` reaches the saved state bit
+    for bit."""
+    proc, env, window = launch_under_xvfb(tmp_path, LIVE_LAUNCH, [sys.executable, POUR3D], "packing workbench", 240)
+    live = tmp_path / "chosen"
+    with shown_on_failure(proc):
+        xdotool(env, "mousemove", "--window", window, "280", "320")
+        for key in ("g", "e"):
+            xdotool(env, "key", key)
+            time.sleep(0.3)
+        shots = []
+        for keys in ((), ("Tab",), ("Tab", "c"), ("c",)):
+            for key in keys:
+                xdotool(env, "key", key)
+                time.sleep(0.3)
+            xdotool(env, "key", "p")
+            shots.append(live / f"view_{len(shots):04d}.png")
+            wait_for(shots[-1].is_file, 20, shots[-1].name)
+        xdotool(env, "mousedown", "1")                        # a left drag: orbit
+        for x in range(300, 420, 20):
+            xdotool(env, "mousemove", "--window", window, str(x), "320")
+            time.sleep(0.1)
+        xdotool(env, "mouseup", "1")
+        time.sleep(0.5)
+        xdotool(env, "key", "p")
+        shots.append(live / "view_0004.png")
+        wait_for(shots[-1].is_file, 20, shots[-1].name)
+        xdotool(env, "key", "s")
+        wait_for(lambda: (live / "session_000" / "live.json").is_file(), 30, "the saved session")
+        xdotool(env, "key", "o")
+        time.sleep(1.5)
+        xdotool(env, "key", "o")
+        wait_for(lambda: (live / "record_000.mp4").is_file(), 30, "the recorded movie")
+        output = quit_window(proc, env, 30)
+    assert proc.returncode == 0, output
+    from workbench.viewer import panel_width_px
+    band_w = 1000 - panel_width_px((1000, 650))
+    middle = (int(0.2 * 650), int(0.8 * 650), int(0.2 * band_w), int(0.8 * band_w))
+    for shot in shots:
+        assert bed_pixels(shot, 60, middle) > 300, f"{shot.name}: the bed's colours in the middle of the scene"
+        assert background_corners(shot, band_w), f"{shot.name}: background at the scene's corners"
+    from test_render3d import read_png
+    perspective, top, drag = (read_png(shots[k])[:, :band_w].astype(int) for k in (0, 1, 4))
+    assert np.abs(perspective - top).max(axis=-1).mean() > 0.01 * 255, "Tab changes the picture"
+    assert np.abs(perspective - drag).max(axis=-1).mean() > 0.005 * 255, "the drag turns the view"
+    rates = json.loads((live / "viewer_rates.json").read_text())
+    assert rates["dimension"] == 3 and rates["frames"] > 10
+    doc = json.loads((live / "session_000" / "live.json").read_text())
+    assert [a["action"] for a in doc["log"]] == ["gravity_factor", "restitution"], doc["log"]
+    assert np.linalg.norm(doc["settings"]["gravity"]) == pytest.approx(1.25 * 9.81, rel=1e-12)
+    assert len(sorted((live / "record_000").glob("frame_*.png"))) >= 3
+    replay = tmp_path / "replay"
+    done = subprocess.run([sys.executable, "-m", "workbench", "run", str(live / "session_000" / "session.yaml"),
+                           "--no-render", "--out", str(replay)], capture_output=True, text=True, timeout=300,
+                          cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    ours, theirs = np.load(live / "session_000" / "state" / "final.npz"), np.load(replay / "final.npz")
+    for key in ("cluster_position", "cluster_velocity", "cluster_orientation", "cluster_omega", "element_position", "t"):
+        assert np.array_equal(ours[key], theirs[key]), f"{key}: the replay differs from the live session"
