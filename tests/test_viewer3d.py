@@ -171,7 +171,7 @@ def test_3d_keys_orbit_zoom_top_cut_and_colour_and_the_session_keys_queue_as_in_
         state.handle(key)
     assert [c[0] for c in state.commands] == ["gravity_factor", "restitution", "coats", "save"] and state.paused
     state.drag_orbit(0.1, 0.0)
-    assert p.orbit.azimuth_deg == pytest.approx(Orbit().azimuth_deg - 18.0 + 360.0)
+    assert p.orbit.azimuth_deg == pytest.approx((Orbit().azimuth_deg - 18.0) % 360.0)
     state.drag_zoom(0.5)
     assert p.orbit.zoom == pytest.approx(2.0)
 
@@ -394,3 +394,34 @@ def test_view_on_a_3d_preset_draws_the_bed_steers_it_and_its_saved_session_repla
     ours, theirs = np.load(live / "session_000" / "state" / "final.npz"), np.load(replay / "final.npz")
     for key in ("cluster_position", "cluster_velocity", "cluster_orientation", "cluster_omega", "element_position", "t"):
         assert np.array_equal(ours[key], theirs[key]), f"{key}: the replay differs from the live session"
+
+
+@pytest.mark.render
+@needs_vulkan
+def test_the_3d_panel_has_the_camera_rows_and_fits_the_default_window(live3d):
+    from test_viewer import assert_fits
+    from workbench.viewer import panel_rows, panel_width_px
+    from workbench.viewer3d import KEY_HELP_3D, Painter3D
+    size = (1600, 900)
+    painter = Painter3D(None, size)
+    try:
+        painter.right_px = panel_width_px(size)
+        state = ViewerState3D(painter, live3d.out_dir)
+        snapshot = live3d.snapshot()
+        info = painter.draw_scene(None, snapshot)
+        state.message = "restitution = 0.25"
+        state.saved.append(live3d.out_dir / "view_0000.png")
+        for cut in (False, True):
+            painter.cut = cut
+            rows = panel_rows(painter, state, snapshot, info, live3d, (1234.0, 29.6))
+            assert_fits(rows, size)
+            labels = [r.label for r in rows]
+            assert ("cut plane" in labels) == cut and "top view (Tab): off" in labels
+            assert "camera: azimuth 300, elevation 30 deg, zoom x1.00" + (", cut +0.0" if cut else "") in labels
+            text = " ".join(" ".join(r.label.split()) for r in rows if r.kind == "text")
+            assert " ".join(KEY_HELP_3D.split()) in text and "60 grains / 60 spheres" in text
+        buttons = [r for r in rows if r.kind == "button"]
+        next(r for r in buttons if r.label.startswith("top view")).on()
+        assert painter.orbit.top
+    finally:
+        painter.close()

@@ -49,7 +49,7 @@ KEY_HELP_3D = ("keys: space pause/resume, n one chunk, i chunks per frame x2 (pa
 class Orbit:
     """Where the orbit camera stands: azimuth (about +z from +x) and elevation of the direction
     from the centre to the camera, deg; the zoom factor; the top view instead."""
-    azimuth_deg: float = AZIMUTH_DEG
+    azimuth_deg: float = AZIMUTH_DEG % 360.0     # render3d's perspective view, within [0, 360)
     elevation_deg: float = ELEVATION_DEG
     zoom: float = 1.0
     top: bool = False
