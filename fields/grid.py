@@ -40,7 +40,7 @@ import taichi as ti
 
 from .geometry import both, tangent_basis
 from .options import capacity
-from .walls import MovingWalls
+from .walls import MovingWalls, cone_vector
 
 # NOTE_COPIES: a list's copy loops have an exit that never happens (an element id below 0).
 # LLVM cannot rule it out, so it does not vectorize them. Taichi 1.7's offline cache keeps
@@ -256,7 +256,8 @@ class NeighbourGrid(MovingWalls):
     @ti.func
     def _segment_vector(self, w, p):
         """Vector from the closest point of wall segment w to p, m (the segment alone). 3-D:
-        from the closest point of the plane (kind 0) or of the cylinder's surface (kind 1)."""
+        from the closest point of the plane (kind 0), of the cylinder's surface (kind 1) or of
+        the cone's (kind 2)."""
         rel = p - self.wall_p0[w]
         out = rel
         if ti.static(self.dim == 2):
@@ -267,6 +268,8 @@ class NeighbourGrid(MovingWalls):
             along = rel.dot(u)
             if self.wall_kind[w] == 0:
                 out = along * u
+            elif self.wall_kind[w] == 2:   # a cone (fields/walls.py)
+                out = cone_vector(rel, u, self.wall_cone[w])
             else:   # radial part times (1 - R / rho): towards the axis from the surface inside it
                 radial = rel - along * u
                 rho = radial.norm()

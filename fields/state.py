@@ -26,6 +26,7 @@ import taichi as ti
 from .geometry import Dimension
 from .options import WALL_CAPACITY_LEAST, capacity
 from .rotation3d import rotate, rotate_inverse
+from .walls import cone_numbers
 
 FOLD_BLOCK = 1024   # elements a block of the count fold (32-bit block sums)
 
@@ -101,12 +102,15 @@ class StateFields:
         # --- walls and contact parameters (changed by protocols, no recompilation) ---
         # 2-D: segments p0 -> p1, wall_u the unit vector along, wall_len the length. 3-D: kind 0
         # a plane through p0 with the unit normal wall_u into the bed, kind 1 the inside of a
-        # cylinder of radius wall_len about the axis through p0 along wall_u (p1 = p0)
+        # cylinder of radius wall_len about the axis through p0 along wall_u (p1 = p0), kind 2 the
+        # inside of a cone with its apex at p0 opening along wall_u, cut at the outlet of radius
+        # wall_len (fields/walls.py cone_vector; its numbers in wall_cone)
         self.wall_p0 = self._field(vec, "w")
         self.wall_p1 = self._field(vec, "w")
         self.wall_u = self._field(vec, "w")
         self.wall_len = self._field(real, "w")   # m
         self.wall_kind = self._field(ti.i32, "w")
+        self.wall_cone = self._field(ti.types.vector(3, real), "w")   # kind 2: cos, sin of the half angle; s_out, m
         self.wall_y = self._field(real, "w")     # Y* grain-wall, Pa
         self.wall_g = self._field(real, "w")     # G* grain-wall, Pa
         self.wall_beta = self._field(real, "w")  # damping beta, 1
@@ -236,13 +240,17 @@ class StateFields:
             self._put_vector(arr, i, first, value, 3)
 
     def wall_rows(self, walls) -> np.ndarray:
-        """The walls as the rows _load_topology reads: p0, p1, u (dim each), length, kind.
+        """The walls as the rows _load_topology reads: p0, p1, u (dim each), length, kind (3-D:
+        then the cone's numbers, fields/walls.py cone_numbers).
 
         2-D: segments (k, 2, 2); 3-D: rows (k, 8) of kind, point, unit vector, radius
         (kind 0 a plane through the point with the unit normal into the bed, 1 the inside of a
-        cylinder of that radius about the axis through the point along the unit vector)."""
+        cylinder of that radius about the axis through the point along the unit vector), or
+        (k, 9) with a ninth column, a cone's half angle (rad): kind 2 the inside of the cone
+        with its apex at the point, opening along the unit vector, cut at the outlet of that
+        radius (0: to the apex)."""
         d = self.dim
-        rows = np.zeros((max(self.n_walls, 1), 3 * d + 2))
+        rows = np.zeros((max(self.n_walls, 1), 3 * d + 2 + (3 if d == 3 else 0)))
         if not self.n_walls:
             return rows
         walls = np.asarray(walls, dtype=np.float64)
@@ -254,17 +262,27 @@ class StateFields:
             rows[:self.n_walls] = np.concatenate([walls[:, 0, :], walls[:, 1, :], seg / length[:, None],
                                                   length[:, None], np.zeros((self.n_walls, 1))], axis=1)
             return rows
-        if walls.ndim != 2 or walls.shape[1] != 8:
-            raise ValueError(f"3-D walls: rows (kind, point, unit vector, radius), shape (k, 8); got {walls.shape}")
+        if walls.ndim != 2 or walls.shape[1] not in (8, 9):
+            raise ValueError("3-D walls: rows (kind, point, unit vector, radius[, half angle]), shape (k, 8) "
+                             f"or (k, 9); got {walls.shape}")
         kind, point, u, radius = walls[:, 0], walls[:, 1:4], walls[:, 4:7], walls[:, 7]
-        if not np.all(np.isin(kind, (0, 1))):
-            raise ValueError(f"3-D walls: kind {sorted(set(kind.tolist()))}; allowed 0 (plane), 1 (cylinder)")
+        angle = walls[:, 8] if walls.shape[1] == 9 else np.zeros(len(walls))
+        if not np.all(np.isin(kind, (0, 1, 2))):
+            raise ValueError(f"3-D walls: kind {sorted(set(kind.tolist()))}; allowed 0 (plane), 1 (cylinder), "
+                             "2 (cone)")
+        cone = kind == 2
+        if np.any(cone & ~((angle > 0.0) & (angle < 0.5 * np.pi))):
+            raise ValueError(f"a cone wall has the half angle {angle[cone].tolist()} rad; allowed 0 < angle < pi/2")
+        if np.any(cone & ~(radius >= 0.0)):
+            raise ValueError(f"a cone wall has the outlet radius {radius[cone].tolist()} m; allowed >= 0")
         norm = np.linalg.norm(u, axis=1)
         if np.any(norm <= 0):
             raise ValueError("a 3-D wall has a zero normal or axis")
         if np.any((kind == 1) & (radius <= 0)):
             raise ValueError("a cylinder wall has a radius <= 0")
-        rows[:self.n_walls] = np.concatenate([point, point, u / norm[:, None], radius[:, None], kind[:, None]], axis=1)
+        numbers = np.array([cone_numbers(a, r) if c else (0.0, 0.0, 0.0) for a, r, c in zip(angle, radius, cone)])
+        rows[:self.n_walls] = np.concatenate([point, point, u / norm[:, None], radius[:, None], kind[:, None],
+                                              numbers.reshape(-1, 3)], axis=1)
         return rows
 
     def _upload(self, topo, walls: np.ndarray) -> None:
@@ -305,6 +323,8 @@ class StateFields:
             self.wall_u[w] = self._row_vector(wall_rows, w, 2 * d, d)
             self.wall_len[w] = wall_rows[w, 3 * d]
             self.wall_kind[w] = ti.cast(wall_rows[w, 3 * d + 1], ti.i32)
+            if ti.static(d == 3):
+                self.wall_cone[w] = self._row_vector(wall_rows, w, 3 * d + 2, 3)
         self.skin[None] = reals[0]
         self.cell_live[None] = reals[1]
         self.origin_live[None] = ti.Vector([reals[2 + k] for k in ti.static(range(d))])

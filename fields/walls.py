@@ -1,8 +1,45 @@
-"""Walls that move at run time: the moving-wall verbs and per-step functions of the world
-(a mixin of fields.grid.NeighbourGrid, which lists the walls)."""
+"""Walls: the 3-D cone wall's geometry, and the walls that move at run time (the moving-wall verbs
+and per-step functions of the world, a mixin of fields.grid.NeighbourGrid, which lists the walls)."""
+
+import math
 
 import numpy as np
 import taichi as ti
+
+from .geometry import tangent_basis
+
+WALL_KINDS_3D = {0: "plane", 1: "cylinder", 2: "cone"}   # a 3-D wall row's kind
+
+
+def cone_numbers(half_angle: float, outlet: float) -> tuple[float, float, float]:
+    """A cone wall's numbers as the kernels read them (wall_cone): cos and sin of its half angle
+    (rad) and the slant distance from the apex to the outlet's rim, outlet / sin, m."""
+    return math.cos(half_angle), math.sin(half_angle), outlet / math.sin(half_angle)
+
+
+@ti.func
+def cone_vector(rel, u, cone):
+    """Vector from the closest point of a truncated cone's surface to the point at rel from its
+    apex, m: the surface {apex + s (cos a u + sin a e) : s >= s_out, e a unit vector normal to
+    the axis u}, `cone` = (cos a, sin a, s_out) (cone_numbers): the cone about u opening from the
+    apex with half angle a, cut at the outlet circle of radius s_out sin a (0: none).
+
+    Exact: the squared distance to the surface point at slant s and azimuth phi from p's own,
+    (z - s cos a)^2 + rho^2 + s^2 sin^2 a - 2 rho s sin a cos phi (z along u, rho off it), is
+    least at phi = 0 for every s >= 0, so the closest point lies on p's own generator (the
+    meridian half-plane), at the projection s = z cos a + rho sin a clamped to s >= s_out (the
+    rim where p lies beyond the outlet's edge). On the axis every generator is as near: one is
+    taken. The radial part is taken off the axis twice (Gram-Schmidt): near the axis one
+    subtraction leaves it a component along u of the rounding of rel, a large part of its own. Inside the cone the vector points from the surface into it (the bed's side)."""
+    along = rel.dot(u)
+    radial = rel - along * u
+    radial -= radial.dot(u) * u   # again: off the axis to the rounding of radial itself, not of rel
+    rho = radial.norm()
+    e = tangent_basis(u)[0]
+    if rho > 0.0:
+        e = radial * (1.0 / rho)
+    s = ti.max(along * cone[0] + rho * cone[1], cone[2])
+    return rel - s * (cone[0] * u + cone[1] * e)
 
 
 class MovingWalls:

@@ -54,7 +54,7 @@ def world3d(shapes, position, walls=(), velocity=None, omega=None, orientation=N
     topo = topology(shapes)
     n = len(shapes)
     position = np.asarray(position, dtype=float)
-    walls = np.asarray(walls, dtype=float).reshape(-1, 8)
+    walls = np.asarray(walls, dtype=float).reshape(len(walls), -1) if len(walls) else np.zeros((0, 8))
     if bounds is None:
         reach = max(float(np.max(s.radii) + np.max(np.linalg.norm(s.offsets, axis=1))) for s in shapes)
         bounds = (*(position.min(axis=0) - 3 * reach), *(position.max(axis=0) + 3 * reach))
@@ -290,7 +290,7 @@ def test_checkpoint_continues_bit_for_bit(ti_cpu):
 
 def test_bad_walls_are_refused(ti_cpu):
     with pytest.raises(ValueError, match="kind"):
-        world3d([sphere(1e-3)], [[0, 0, 0.01]], walls=[[2.0, 0, 0, 0, 0, 0, 1, 0]])
+        world3d([sphere(1e-3)], [[0, 0, 0.01]], walls=[[3.0, 0, 0, 0, 0, 0, 1, 0]])
     with pytest.raises(ValueError, match="radius"):
         world3d([sphere(1e-3)], [[0, 0, 0.01]], walls=[cylinder([0, 0, 0], [0, 0, 1], 0.0)])
     with pytest.raises(ValueError, match="unit quaternions"):
