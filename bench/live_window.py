@@ -8,6 +8,11 @@ bench/results/live_window.json.
 
     .venv/bin/python bench/live_window.py [--elements 27000] [--seconds 20] [--size 1600x900]
         [--paused] [--chunk STEPS] [--tree DIR] [--out bench/results/live_window.json]
+    .venv/bin/python bench/live_window.py --3d [--elements 3000] [--view perspective|top|cutaway] ...
+
+--3d opens presets/spheres_pour3d.yaml with --elements spheres instead (the orbit camera's window,
+workbench.viewer3d; --view: the view the window is switched to, Tab for top, c for the cut-away);
+its figures go to bench/results/live_window3d.json unless --out says otherwise.
 
 --tree runs the workbench package of another source tree (PYTHONPATH), for A/B timings of the
 window's code: interleave the tries, the machine's load moves.
@@ -29,6 +34,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from workbench.preset import VIEWS_3D  # noqa: E402
 from workbench.throughput import reference_tree  # noqa: E402
 
 LAUNCH = ('printf "%s\\n%s\\n" "$DISPLAY" "$XAUTHORITY" > "$1/display"; cd "$1"; shift 1; '
@@ -37,7 +43,11 @@ LAUNCH = ('printf "%s\\n%s\\n" "$DISPLAY" "$XAUTHORITY" > "$1/display"; cd "$1";
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--elements", type=int, default=27000, help="disks in the bed (default %(default)s)")
+    ap.add_argument("--elements", type=int, default=None, help="disks in the bed (default 27000; --3d: spheres, "
+                                                                "default 3000)")
+    ap.add_argument("--3d", dest="three_d", action="store_true", help="a 3-D bed: spheres_pour3d's spheres")
+    ap.add_argument("--view", choices=VIEWS_3D, default="perspective", help="--3d: the view shown (default "
+                                                                            "%(default)s)")
     ap.add_argument("--seconds", type=float, default=20.0, help="how long the window runs, s (default %(default)s)")
     ap.add_argument("--size", default="1600x900", help="window size (default %(default)s)")
     ap.add_argument("--work", default="outputs/live_window", help="working folder (default %(default)s)")
@@ -45,13 +55,20 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk", type=int, default=None, help="engine.chunk_steps (default: the session's choice)")
     ap.add_argument("--tree", default=None, help="a source tree whose workbench package runs the window "
                                                  "(default this one)")
-    ap.add_argument("--out", default="bench/results/live_window.json", help="JSON of the figures")
+    ap.add_argument("--out", default=None, help="JSON of the figures (default bench/results/live_window.json; "
+                                                "--3d: live_window3d.json)")
     a = ap.parse_args(argv)
+    a.elements = a.elements or (3000 if a.three_d else 27000)
+    a.out = a.out or f"bench/results/live_window{'3d' if a.three_d else ''}.json"
     if not (shutil.which("xvfb-run") and shutil.which("xdotool")):
         sys.exit("live_window: needs xvfb-run and xdotool (make system-test-deps)")
     work = (ROOT / a.work).resolve()
     work.mkdir(parents=True, exist_ok=True)
-    tree = reference_tree("disk", a.elements, "f64", None)
+    if a.three_d:
+        tree = yaml.safe_load((ROOT / "presets" / "spheres_pour3d.yaml").read_text())
+        tree["grains"][0]["count"] = a.elements
+    else:
+        tree = reference_tree("disk", a.elements, "f64", None)
     tree["name"] = "live_bench"
     tree["stop"] = {"max_time": 100.0}
     preset = work / "live_bench.yaml"
@@ -79,6 +96,8 @@ def main(argv=None) -> int:
         sys.exit(f"live_window: the window did not open:\n{out}")
     if a.paused:
         subprocess.run(["xdotool", "key", "--window", window, "space"], env=env)
+    if a.three_d and a.view != "perspective":
+        subprocess.run(["xdotool", "key", "--window", window, {"top": "Tab", "cutaway": "c"}[a.view]], env=env)
     time.sleep(a.seconds)
     subprocess.run(["xdotool", "key", "--window", window, "q"], env=env)
     output = proc.communicate(timeout=120)[0]
@@ -90,14 +109,15 @@ def main(argv=None) -> int:
     doc = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}",
            "renderer": "Mesa software Vulkan (lavapipe) under Xvfb", "command": " ".join(["bench/live_window.py",
                                                                                           *(argv or sys.argv[1:])]),
-           "elements": a.elements, "seconds": a.seconds, "paused": a.paused, "chunk_steps": a.chunk,
+           "elements": a.elements, "view": a.view if a.three_d else None, "seconds": a.seconds, "paused": a.paused,
+           "chunk_steps": a.chunk,
            "tree": a.tree, "load_average_1_5_15": list(load), **rates}
     out = ROOT / a.out
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=2) + "\n")
     split = (f"; a chunk {1e3 * rates['chunk_s']:.0f} ms, the rest of a frame (drawing) {1e3 * rates['draw_s']:.0f} ms"
              if rates.get("chunk_s") else "")
-    print(f"{a.elements} elements at {a.size}: {rates['frames_per_s']:.1f} frames/s, "
+    print(f"{a.elements} {'spheres' if a.three_d else 'elements'} at {a.size}{f' ({a.view})' if a.three_d else ''}: {rates['frames_per_s']:.1f} frames/s, "
           f"{rates['steps_per_s']:.0f} steps/s over {rates['wall_s']:.1f} s{split}, load {load[0]:.1f} (written {out})")
     return 0
 
