@@ -19,8 +19,9 @@ from test_render3d import box_walls
 from test_viewer import launch_under_xvfb, quit_window, shown_on_failure, wait_for, xdotool
 from workbench import render
 from workbench.render3d import MARGIN, container_from_walls
-from workbench.viewer3d import (CUT_LIMIT, ELEVATION_LIMIT_DEG, Orbit, ViewerState3D, bounding_radius, cut_reach,
-                                orbit_camera, orbit_cut, orbit_distance, scene_band)
+from workbench.viewer import ViewerState3D
+from workbench.viewer3d import (CUT_LIMIT, ELEVATION_LIMIT_DEG, Orbit, bounding_radius, cut_reach, orbit_camera,
+                                orbit_cut, orbit_distance, scene_band)
 
 ROOT = Path(__file__).parents[1]
 SIZE, PANEL = (1000, 650), 440
@@ -141,9 +142,8 @@ class Painter:
     def __init__(self):
         from workbench.viewer3d import Painter3D
         self.orbit, self.cut, self.cut_offset, self.color_mode, self.container = Orbit(), False, 0.0, "cluster", "set"
-        self.fit = lambda: Painter3D.fit(self)
-        self.move_cut = lambda step: Painter3D.move_cut(self, step)
-        self.cycle_color_mode = lambda: Painter3D.cycle_color_mode(self)
+        for name in ("fit", "move_cut", "set_cut", "toggle_top", "toggle_cut", "cycle_color_mode"):
+            setattr(self, name, getattr(Painter3D, name).__get__(self))
 
 
 def test_3d_keys_orbit_zoom_top_cut_and_colour_and_the_session_keys_queue_as_in_2d(tmp_path):
@@ -219,7 +219,6 @@ def test_a_3d_session_acts_saves_and_replays_to_the_same_state(live3d, tmp_path)
 def test_a_packed_3d_session_reports_the_3d_analysis_structure(live3d, monkeypatch):
     from workbench import analysis3d
     from workbench.viewer import live_rows
-    from workbench.viewer3d import ViewerState3D
     s = live3d
     buttons = [r.label for r in live_rows(s, ViewerState3D(None, s.out_dir), 60) if r.kind == "button"]
     assert buttons and not any("pour" in b for b in buttons), "a 3-D bed pours no layer live"
@@ -401,7 +400,8 @@ def test_view_on_a_3d_preset_draws_the_bed_steers_it_and_its_saved_session_repla
 def test_the_3d_panel_has_the_camera_rows_and_fits_the_default_window(live3d):
     from test_viewer import assert_fits
     from workbench.viewer import panel_rows, panel_width_px
-    from workbench.viewer3d import KEY_HELP_3D, Painter3D
+    from workbench.viewer import KEY_HELP_3D
+    from workbench.viewer3d import Painter3D
     size = (1600, 900)
     painter = Painter3D(None, size)
     try:

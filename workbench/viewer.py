@@ -9,6 +9,13 @@ gravity), the stage and what it waits for, picking a grain (left click), the cam
 zoom, arrows or a right-button drag pan, h fits), saving the session as a preset, recording
 frames and a movie, exporting. Keys: KEY_HELP. Taichi 1.7's GGUI reports no mouse wheel and
 no digit or punctuation keys, so zoom and speed are on letters and panel controls.
+
+A 3-D bed (a snapshot with (m, 3) positions) is drawn by workbench.viewer3d's Painter3D (the
+spheres as workbench.render3d draws them, seen by its orbit camera) with the same loop, panel
+and session keys; its camera's keys and drags are ViewerState3D's (KEY_HELP_3D): arrows or a
+left drag orbit, z / w or a right drag up / down zoom, h refits, Tab the top view, c the
+cut-away, Return / BackSpace move the cut plane away from / towards the camera, m the colour.
+There is no picking in 3-D (the left button orbits).
 """
 from __future__ import annotations
 
@@ -26,6 +33,9 @@ import taichi as ti
 from workbench.render import (ESTAR_COLOR, MEASURE_WINDOW_COLOR, MUTED_TEXT_COLOR, PHI_COLOR, ScenePainter,
                               canvas_to_world, destroy_window, open_window, quiet_taichi, require_vulkan)
 from workbench.snapshot import Snapshot
+from workbench.viewer3d import (CUT_LIMIT, CUT_STEP, DRAG_AZIMUTH_DEG, DRAG_ELEVATION_DEG, DRAG_ZOOM, ORBIT_STEP_DEG,
+                                TILT_STEP_DEG, Painter3D)
+from workbench.viewer3d import ZOOM_STEP as ORBIT_ZOOM_STEP
 
 PANEL_WIDTH_PX = 440                       # the panel's band on the right (the scene is drawn left of it) ...
 PANEL_MAX_FRACTION = 0.45                  # ... at most this fraction of a narrow window's width
@@ -36,6 +46,10 @@ KEY_HELP = ("keys: space pause/resume, n one chunk, i chunks per frame x2 (past 
             "e d restitution, f v friction, y t Young x2 /2, k coats, l j coat factor, r release, "
             "a SAA ramp on/off, s save, x export, o record, c coats drawn, m colour, p frame, "
             "z w zoom, arrows or right drag pan, h fit, left click pick a grain, q quit")
+KEY_HELP_3D = ("keys: space pause/resume, n one chunk, i chunks per frame x2 (past 64: auto), u restart, g b gravity, "
+               "e d restitution, f v friction, y t Young x2 /2, k coats, l j coat factor, r release, "
+               "a SAA ramp on/off, s save, x export, o record, p frame, m colour, arrows or left drag orbit, "
+               "z w or right drag zoom, h fit, Tab top view, c cut-away, Return BackSpace move the cut, q quit")
 FRAME_BUDGET_S = 1 / 30                    # auto chunks per frame: stepping and drawing within this
 RATE_WINDOW_S = 1.0                        # the rates shown are over this last stretch of wall time
 MESSAGE_ROWS = 2                           # the last message, wrapped to at most this many rows
@@ -169,6 +183,51 @@ class ViewerState:
         while (self.out_dir / f"view_{index:04d}.png").exists():
             index += 1
         return self.out_dir / f"view_{index:04d}.png"
+
+
+class ViewerState3D(ViewerState):
+    """The viewer's key-driven state for a 3-D bed: the orbit camera's keys and drags move the
+    painter's camera (workbench.viewer3d.Painter3D); the session keys are the 2-D viewer's."""
+
+    def handle(self, key: str) -> None:
+        p = self.painter
+        if key in (ti.ui.LEFT, ti.ui.RIGHT):
+            p.orbit = p.orbit.orbited(ORBIT_STEP_DEG if key == ti.ui.RIGHT else -ORBIT_STEP_DEG, 0.0)
+        elif key in (ti.ui.UP, ti.ui.DOWN):
+            p.orbit = p.orbit.orbited(0.0, TILT_STEP_DEG if key == ti.ui.UP else -TILT_STEP_DEG)
+        elif key in ("z", "w"):
+            p.orbit = p.orbit.zoomed(ORBIT_ZOOM_STEP if key == "z" else 1.0 / ORBIT_ZOOM_STEP)
+        elif key == "h":
+            p.fit()
+        elif key == ti.ui.TAB:
+            p.toggle_top()
+        elif key == "c":
+            p.toggle_cut()
+        elif key in (ti.ui.RETURN, ti.ui.BACKSPACE):      # Return: away from the camera (a deeper cut)
+            p.move_cut(-CUT_STEP if key == ti.ui.RETURN else CUT_STEP)
+        else:
+            super().handle(key)
+
+    def drag_orbit(self, dx: float, dy: float) -> None:
+        """A left drag by (dx, dy) window fractions (y up): the scene turns with the cursor."""
+        self.painter.orbit = self.painter.orbit.orbited(-DRAG_AZIMUTH_DEG * dx, -DRAG_ELEVATION_DEG * dy)
+
+    def drag_zoom(self, dy: float) -> None:
+        """A right drag by dy window fractions (y up): up zooms in."""
+        self.painter.orbit = self.painter.orbit.zoomed(DRAG_ZOOM ** dy)
+
+
+def camera_rows(painter: Painter3D, chars: int) -> list["Row"]:
+    """The 3-D panel's camera rows: where it looks from, the top view, the cut-away and its plane,
+    the colour."""
+    rows = [Row("text", line) for line in wrap(f"camera: {painter.view_name()}", chars)]
+    rows += [Row("button", "top view (Tab): " + ("on" if painter.orbit.top else "off"), on=painter.toggle_top),
+             Row("button", "cut-away (c): " + ("on" if painter.cut else "off"), on=painter.toggle_cut)]
+    if painter.cut and not painter.orbit.top:
+        rows.append(Row("slider", "cut plane", now=painter.cut_offset, lo=-CUT_LIMIT, hi=CUT_LIMIT,
+                        on=painter.set_cut))
+    rows.append(Row("button", f"colour (m): {painter.color_mode}", on=painter.cycle_color_mode))
+    return rows
 
 
 def auto_chunks(draw_s: float, chunk_s: float, budget_s: float = FRAME_BUDGET_S) -> int:
@@ -322,8 +381,8 @@ def panel_rows(painter: ScenePainter, state: ViewerState, snapshot: Snapshot, in
                  + ("on" if state.auto_speed else "off"), on=auto)]
     if hasattr(session, "act"):
         rows += live_rows(session, state, chars)
-    view_rows = getattr(painter, "view_rows", None)        # the 3-D scene's camera and cut (workbench.viewer3d)
-    rows += view_rows(state, chars) if view_rows is not None else legend_rows(info, snapshot, chars)
+    three_d = isinstance(painter, Painter3D)
+    rows += camera_rows(painter, chars) if three_d else legend_rows(info, snapshot, chars)
 
     def fit():
         state.fit_requested = True
@@ -337,7 +396,7 @@ def panel_rows(painter: ScenePainter, state: ViewerState, snapshot: Snapshot, in
         rows.append(Row("text", f"frame {state.saved[-1].name}"[:chars]))
     if state.message:
         rows += [Row("text", line) for line in wrap(state.message, chars)[-MESSAGE_ROWS:]]
-    rows += [Row("text", line, MUTED_TEXT_COLOR) for line in wrap(getattr(painter, "key_help", KEY_HELP), chars)]
+    rows += [Row("text", line, MUTED_TEXT_COLOR) for line in wrap(KEY_HELP_3D if three_d else KEY_HELP, chars)]
     return rows
 
 
@@ -532,7 +591,6 @@ def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing wor
     require_vulkan()
     three_d = session.snapshot().dimension == 3
     if three_d:                             # the orbit camera's scene (workbench.viewer3d)
-        from workbench.viewer3d import Painter3D, ViewerState3D
         window = open_window(title, tuple(int(v) for v in size), show_window=True)
         painter = Painter3D(window, size)
         painter.right_px = panel_width_px(painter.size)

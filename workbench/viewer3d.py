@@ -10,10 +10,8 @@ so that the container's centre sits in the middle of the scene's band (:func:`or
 The cut-away plane is render3d's (vertical, through the centre, facing the camera) moved along
 its normal by a fraction of the container's reach that way (:func:`orbit_cut`).
 
-Keys (ViewerState3D, beside the 2-D viewer's session keys): arrows orbit, z and w zoom, h
-refits, Tab the top view, c the cut-away on / off, Return and BackSpace move the cut plane
-away from / towards the camera, m the colour; a left-button drag orbits, a right-button drag
-up / down zooms (Taichi 1.7's GGUI reports no mouse wheel).
+The keys and the mouse that move this camera are workbench.viewer's (ViewerState3D); the
+steps they move it by are here.
 """
 from __future__ import annotations
 
@@ -21,13 +19,11 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-import taichi as ti
 
 from workbench.render import FrameInfo
 from workbench.render3d import (AZIMUTH_DEG, COLOUR_MODES, ELEVATION_DEG, FOV_DEG, MARGIN, Camera3D,
                                 ContainerOutline, Scene3D, container_from_walls, cut_plane, element_colours,
                                 top_camera, top_half_height, view_basis, view_direction)
-from workbench.viewer import Row, ViewerState, wrap
 
 ORBIT_STEP_DEG = 15.0          # an arrow key turns the azimuth by this ...
 TILT_STEP_DEG = 10.0           # ... or the elevation by this
@@ -39,10 +35,7 @@ ZOOM_STEP = 1.25               # z / w zoom by this
 ZOOM_LIMITS = (0.1, 50.0)      # the zoom factor stays within these
 CUT_STEP = 0.1                 # Return / BackSpace move the cut plane by this fraction of its reach
 CUT_LIMIT = 0.9                # the cut plane stays within this fraction of the reach from the centre
-KEY_HELP_3D = ("keys: space pause/resume, n one chunk, i chunks per frame x2 (past 64: auto), u restart, g b gravity, "
-               "e d restitution, f v friction, y t Young x2 /2, k coats, l j coat factor, r release, "
-               "a SAA ramp on/off, s save, x export, o record, p frame, m colour, arrows or left drag orbit, "
-               "z w or right drag zoom, h fit, Tab top view, c cut-away, Return BackSpace move the cut, q quit")
+
 
 
 @dataclass(frozen=True)
@@ -157,7 +150,17 @@ class Painter3D:
         self.color_mode = COLOUR_MODES[(COLOUR_MODES.index(self.color_mode) + 1) % len(COLOUR_MODES)]
 
     def move_cut(self, step: float) -> None:
-        self.cut_offset = min(CUT_LIMIT, max(-CUT_LIMIT, round(self.cut_offset + step, 6)))
+        self.set_cut(self.cut_offset + step)
+
+    def set_cut(self, offset: float) -> None:
+        """The cut plane at ``offset`` x its reach towards the camera, within +- CUT_LIMIT."""
+        self.cut_offset = min(CUT_LIMIT, max(-CUT_LIMIT, round(float(offset), 6)))
+
+    def toggle_top(self) -> None:
+        self.orbit = replace(self.orbit, top=not self.orbit.top)
+
+    def toggle_cut(self) -> None:
+        self.cut = not self.cut
 
     def camera(self) -> Camera3D:
         return orbit_camera(self.container, self.orbit, self.size, self.right_px)
@@ -194,60 +197,5 @@ class Painter3D:
                 [info.legend, f"g x {fmt(snapshot.gravity_factor, '.3g')}",
                  f"{snapshot.n_clusters} grains / {snapshot.n_elements} spheres"]]
 
-    key_help = KEY_HELP_3D
-
-    def view_rows(self, state, chars: int) -> list[Row]:
-        """The panel's camera rows: where it looks from, the top view, the cut-away and the colour."""
-        def toggle_top():
-            self.orbit = replace(self.orbit, top=not self.orbit.top)
-
-        def toggle_cut():
-            self.cut = not self.cut
-
-        def set_cut(v):
-            self.cut_offset = min(CUT_LIMIT, max(-CUT_LIMIT, float(v)))
-
-        rows = [Row("text", line) for line in wrap(f"camera: {self.view_name()}", chars)]
-        rows += [Row("button", "top view (Tab): " + ("on" if self.orbit.top else "off"), on=toggle_top),
-                 Row("button", "cut-away (c): " + ("on" if self.cut else "off"), on=toggle_cut)]
-        if self.cut and not self.orbit.top:
-            rows.append(Row("slider", "cut plane", now=self.cut_offset, lo=-CUT_LIMIT, hi=CUT_LIMIT, on=set_cut))
-        rows.append(Row("button", f"colour (m): {self.color_mode}", on=self.cycle_color_mode))
-        return rows
-
     def close(self) -> None:
         self.scene.close()
-
-
-class ViewerState3D(ViewerState):
-    """The viewer's key-driven state with the orbit camera's keys (the session keys as in 2-D)."""
-
-    def __init__(self, painter: Painter3D, out_dir):
-        super().__init__(painter, out_dir)
-
-    def handle(self, key: str) -> None:
-        p = self.painter
-        if key in (ti.ui.LEFT, ti.ui.RIGHT):
-            p.orbit = p.orbit.orbited(ORBIT_STEP_DEG if key == ti.ui.RIGHT else -ORBIT_STEP_DEG, 0.0)
-        elif key in (ti.ui.UP, ti.ui.DOWN):
-            p.orbit = p.orbit.orbited(0.0, TILT_STEP_DEG if key == ti.ui.UP else -TILT_STEP_DEG)
-        elif key in ("z", "w"):
-            p.orbit = p.orbit.zoomed(ZOOM_STEP if key == "z" else 1.0 / ZOOM_STEP)
-        elif key == "h":
-            p.fit()
-        elif key == ti.ui.TAB:
-            p.orbit = replace(p.orbit, top=not p.orbit.top)
-        elif key == "c":
-            p.cut = not p.cut
-        elif key in (ti.ui.RETURN, ti.ui.BACKSPACE):
-            p.move_cut(-CUT_STEP if key == ti.ui.RETURN else CUT_STEP)
-        else:
-            super().handle(key)
-
-    def drag_orbit(self, dx: float, dy: float) -> None:
-        """A left drag by (dx, dy) window fractions (y up): the scene turns with the cursor."""
-        self.painter.orbit = self.painter.orbit.orbited(-DRAG_AZIMUTH_DEG * dx, -DRAG_ELEVATION_DEG * dy)
-
-    def drag_zoom(self, dy: float) -> None:
-        """A right drag by dy window fractions (y up): up zooms in."""
-        self.painter.orbit = self.painter.orbit.zoomed(DRAG_ZOOM ** dy)
