@@ -223,3 +223,19 @@ def test_rolling_preset_keys_are_checked():
             load(rolling)
         text = str(err.value)
         assert key in text and "\n" not in text, text
+
+
+def test_the_lammps_deck_refuses_rolling_resistance():
+    """The deck translates the engine's own laws; LAMMPS has no constant directional torque."""
+    from workbench import preset
+    from workbench.errors import WorkbenchError
+    from workbench.exports.lammps import lammps_laws
+    p = preset.from_tree({"grains": [{"count": 10, "radius": 1e-3}],
+                          "contact": {"rolling": {"model": "cdt", "friction": 0.1}}}, "<test>")
+    with pytest.raises(WorkbenchError, match="contact.rolling.model = cdt"):
+        lammps_laws(p, None, 0.01, p.material.young, p.material.restitution)
+    for export in ("lammps", "lammps-deck"):    # refused with the preset, before the run
+        with pytest.raises(WorkbenchError, match="output.exports") as err:
+            preset.from_tree({"grains": [{"count": 10, "radius": 1e-3}], "output": {"exports": [export]},
+                              "contact": {"rolling": {"model": "cdt", "friction": 0.1}}}, "<test>")
+        assert "\n" not in str(err.value)

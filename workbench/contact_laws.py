@@ -260,8 +260,16 @@ NORMAL_LAWS = {"hertz": Hertz, "hooke": Hooke}
 ROLLING_MODELS = ("off", "cdt")
 
 
-def check_rolling(rolling, fail) -> None:
-    """`fail(key, value, allowed)` for contact.rolling keys that contradict its model."""
+LAMMPS_EXPORTS = ("lammps", "lammps-deck")   # output.exports that write LAMMPS's contact laws
+
+
+def check_rolling(rolling, fail, exports=()) -> None:
+    """`fail(key, value, allowed)` for contact.rolling keys that contradict its model, and for a
+    LAMMPS export of a run with rolling resistance (LAMMPS's granular styles have no constant
+    directional torque: their `rolling sds` is a spring, Ai et al.'s type C)."""
+    if rolling.model != "off" and any(e in LAMMPS_EXPORTS for e in exports):
+        fail("output.exports", list(exports), f"{' and '.join(LAMMPS_EXPORTS)} cannot translate "
+             f"contact.rolling.model {rolling.model} (LAMMPS has no constant directional rolling torque)")
     if rolling.model == "off":
         for name in ("friction", "wall_friction"):
             value = getattr(rolling, name)

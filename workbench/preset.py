@@ -726,7 +726,7 @@ def _common_checks(p: Preset) -> None:
         if owned.check is not None:
             owned.check(p, fail)
     normal_law(p.contact).check(p, fail)
-    check_rolling(p.contact.rolling, fail)
+    check_rolling(p.contact.rolling, fail, p.output.exports)
     _check_packed(p, fail)
     for key, e in (("material.restitution", p.material.restitution),
                    ("container.material.restitution", p.container.material.restitution)):

@@ -114,6 +114,9 @@ def lammps_laws(p, topology, depth: float, young: float,
     bed's depth, m (the coulomb stand-in's reference load).
     """
     laws = contact_laws(p.material, p.container.material, p.contact, young, restitution)
+    if laws.pair.rolling or laws.wall.rolling:   # (LAMMPS's `rolling sds` is a spring, Ai et al.'s type C)
+        raise ExportError(f"contact.rolling.model = {p.contact.rolling.model}: LAMMPS's granular styles have no "
+                          "constant directional rolling torque (theirs is `rolling sds`); the deck is refused")
     model = laws.model
     mass, inertia = float(np.mean(topology.cluster_mass)), float(np.mean(topology.cluster_inertia))
     r = float(np.mean(topology.element_radius))
