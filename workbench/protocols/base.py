@@ -279,10 +279,15 @@ class Protocol(abc.ABC):
         st, o = self.current, self._overrides
         coat = st.coat_at(t - self.entered[-1]) * o.get("coat_factor", 1.0) if o.get("coats", True) else 0.0
         gravity = o.get("gravity_factor", st.gravity)
-        return StageSettings(young=o.get("young", st.young), restitution=o.get("restitution", st.restitution),
-                             friction=o.get("friction", st.friction), gravity=gravity, coat=coat,
-                             dt_gravity=max(st.dt_gravity,
-                                            gravity.largest if isinstance(gravity, Ramp) else float(gravity)))
+        return self._in_stage(StageSettings(
+            young=o.get("young", st.young), restitution=o.get("restitution", st.restitution),
+            friction=o.get("friction", st.friction), gravity=gravity, coat=coat,
+            dt_gravity=max(st.dt_gravity, gravity.largest if isinstance(gravity, Ramp) else float(gravity))),
+            t - self.entered[-1])
+
+    def _in_stage(self, s: StageSettings, t_in: float) -> StageSettings:
+        """The protocol's own settings t_in s into the current stage (none; ICA: stiffen_time's ramp)."""
+        return s
 
     def apply(self, t: float, ctl) -> None:
         """Put the current settings into the world again (a world built anew, after a pour)."""

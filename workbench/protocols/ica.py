@@ -194,11 +194,11 @@ class ICA(Protocol):
             law.overlap_per_radius(m, self.depth, self.g, c.young, self.dim)
         return young, ratio
 
-    def _settings(self, t: float):
-        s = super()._settings(t)
+    def _in_stage(self, s, t_in: float):
+        """stiffen_time's ramp: Y (unless the user holds it) and the coats t_in s into it."""
         if not self.stiffening:
             return s
-        young, ratio = self.stiffened(t - self.entered[-1])
+        young, ratio = self.stiffened(t_in)
         return dataclasses.replace(s, young=self._overrides.get("young", young), coat=s.coat * ratio)
 
     def update(self, t: float, ctl) -> None:
