@@ -203,7 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(t)
     t.set_defaults(fn=cmd_target)
 
-    v = sub.add_parser("view", help="steer a packing live in a window (needs a display); save it as a preset")
+    v = sub.add_parser("view", help="steer a packing live in a window (needs a display; a 3-D bed with an orbit "
+                                    "camera); save it as a preset")
     v.add_argument("preset", help="preset YAML file")
     v.add_argument("--size", type=_size, default=None, metavar="WxH",
                    help="window size in pixels (default 1600x900)")
