@@ -25,6 +25,7 @@ import csv
 import json
 import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -78,14 +79,18 @@ def run_one(preset_file: str, sets: list[str], out: Path) -> dict:
     for s in sets:
         cmd += ["--set", s]
     t0 = time.perf_counter()
-    import subprocess
     subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    return {**read_run(out, sets), "process_s": time.perf_counter() - t0}
+
+
+def read_run(out: Path, sets: list[str]) -> dict:
+    """One run folder's figures (summary.json, final.npz's overlaps, the stages from timeseries.csv)."""
     s = json.loads((out / "summary.json").read_text())
     mean_ov, max_ov = overlaps(out / "final.npz")
     rows = rows_of(out)
     return {"sets": sets, "run_dir": str(out), "packed": s["packed"], "time_to_packed_s": s["time_to_packed_s"],
             "wall_to_packed_s": s["wall_to_packed_s"], "wall_time_s": s["wall_time_s"],
-            "process_s": time.perf_counter() - t0, "cpu_time_s": s["cpu_time_s"], "steps": s["steps"],
+            "cpu_time_s": s["cpu_time_s"], "steps": s["steps"],
             "phi": s["packing_fraction"], "coordination": s["coordination"], "mean_overlap_ratio": mean_ov,
             "max_overlap_ratio": max_ov, "bed_depth_m": s["bed_depth"], "reference_energy_j": s["reference_energy"],
             "stages": stages(rows)}
