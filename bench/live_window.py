@@ -117,7 +117,8 @@ def main(argv=None) -> int:
     out.write_text(json.dumps(doc, indent=2) + "\n")
     split = (f"; a chunk {1e3 * rates['chunk_s']:.0f} ms, the rest of a frame (drawing) {1e3 * rates['draw_s']:.0f} ms"
              if rates.get("chunk_s") else "")
-    print(f"{a.elements} {'spheres' if a.three_d else 'elements'} at {a.size}{f' ({a.view})' if a.three_d else ''}: {rates['frames_per_s']:.1f} frames/s, "
+    what = f"{a.elements} spheres at {a.size} ({a.view})" if a.three_d else f"{a.elements} elements at {a.size}"
+    print(f"{what}: {rates['frames_per_s']:.1f} frames/s, "
           f"{rates['steps_per_s']:.0f} steps/s over {rates['wall_s']:.1f} s{split}, load {load[0]:.1f} (written {out})")
     return 0
 

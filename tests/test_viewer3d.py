@@ -391,7 +391,8 @@ def test_view_on_a_3d_preset_draws_the_bed_steers_it_and_its_saved_session_repla
                           cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     ours, theirs = np.load(live / "session_000" / "state" / "final.npz"), np.load(replay / "final.npz")
-    for key in ("cluster_position", "cluster_velocity", "cluster_orientation", "cluster_omega", "element_position", "t"):
+    for key in ("cluster_position", "cluster_velocity", "cluster_orientation", "cluster_omega", "element_position",
+                "t"):
         assert np.array_equal(ours[key], theirs[key]), f"{key}: the replay differs from the live session"
 
 

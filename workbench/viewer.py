@@ -677,8 +677,8 @@ def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing wor
             "last_second": {"steps_per_s": rates[0], "frames_per_s": rates[1]},
             "chunks_per_frame": state.speed, "auto_chunks": state.auto_speed,
             "chunk_s": chunk_s, "draw_s": draw_s,
-            "size": list(painter.size), "dimension": 3 if three_d else 2, "elements": getattr(getattr(session, "run", None), "bed", None) and
-            session.run.bed.n_elements})
+            "size": list(painter.size), "dimension": 3 if three_d else 2,
+            "elements": getattr(getattr(session, "run", None), "bed", None) and session.run.bed.n_elements})
     return state.saved
 
 
