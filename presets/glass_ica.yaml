@@ -13,6 +13,10 @@
 # protocol.ica.finish (Cundall's local damping after the release) stays off:
 # on this bed at 300 grains it packed no sooner (0.97 to 1.22 x the CPU time)
 # and looser (phi lower by 0.0004 to 0.013); bench/results/finish_speed.json.
+# protocol.ica.stiffen_time (Y raised in log to the real one over that time, the coats
+# following delta_max(Y)) stays off too: at 800 grains (box 0.08 m) it packed in 0.82 x the
+# steps of the instant release only with stop.packed.window_periods: 5 (both relaxed to the
+# same phi within 0.001), and in 1.03 x the steps with this window; bench/results/glass_finish.json.
 name: glass_ica
 seed: 11
 gravity: 9.81
