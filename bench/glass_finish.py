@@ -148,8 +148,9 @@ def main(argv=None) -> int:
         for label, pour in (("seconds", "seconds"), ("periods", "periods"), ("stiffen", "periods")):
             i, p = runs[f"ica_{label}"], runs[f"pour_{pour}"]
             if i["wall_to_packed_s"] and p["wall_to_packed_s"]:
-                print(f"ICA {label:>8} against pour {pour:>8}: pour / ICA wall = {p['wall_to_packed_s'] / i['wall_to_packed_s']:.2f}, "
-                      f"steps {p['steps'] / i['steps']:.2f}; phi ICA - pour = {i['phi'] - p['phi']:+.4f}, CPU {p['cpu_time_s'] / i['cpu_time_s']:.2f}")
+                print(f"ICA {label:>8} against pour {pour:>8}: pour / ICA wall = "
+                      f"{p['wall_to_packed_s'] / i['wall_to_packed_s']:.2f}, steps {p['steps'] / i['steps']:.2f}, "
+                      f"CPU {p['cpu_time_s'] / i['cpu_time_s']:.2f}; phi ICA - pour = {i['phi'] - p['phi']:+.4f}")
     print(f"load average {os.getloadavg()}")
     if a.out is not None:
         a.out.write_text(json.dumps(result, indent=1) + "\n")

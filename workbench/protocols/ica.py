@@ -103,7 +103,8 @@ class ICAParams:
         c = preset.protocol.ica
         r, sp = c.release, preset.stop.packed
         return cls(c.coat_factor, c.restitution, c.young if c.young is not None else preset.material.young,
-                   c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, c.stiffen_time, c.stiffen_damping, r.time, r.max_time,
+                   c.friction, c.bed_depth, c.expected_packing, c.removal, c.shrink_time, c.stiffen_time,
+                   c.stiffen_damping, r.time, r.max_time,
                    Settle(r.energy_ratio, r.drift, r.window, "protocol.ica.release"),
                    c.finish.damping, c.finish.then_relax,
                    Settle(sp.energy_ratio, sp.drift, sp.window, "stop.packed"))
