@@ -147,3 +147,89 @@ def test_momentum_along_the_periodic_axes_is_conserved(ti_cpu):
     assert np.max(np.abs(p1[:2] - p0[:2])) < 1e-11 * scale
     assert abs(p1[2] - p0[2]) > 1e-3 * scale          # the floor and gravity acted: a live bed
     assert np.any(np.abs(st["cluster_position"][:, :2] - pos[:, :2]) > 0.5 * np.array(period))   # seams crossed
+
+
+# ------------------------------------------------------------------ the preset, the bed, the measurement
+def _tree(periodic, shape="box", **kw):
+    tree = {"name": "p3", "dimension": 3, "seed": 4,
+            "container": {"shape": shape, "width": 0.03, "depth": 0.024, "height": 0.08, "periodic": periodic},
+            "grains": [{"shape": "sphere", "count": 150, "radius": [0.0015, 0.002]}]}
+    if shape == "cylinder":
+        tree["container"] = {"shape": "cylinder", "radius": 0.02, "height": 0.08, "periodic": periodic}
+    tree.update(kw)
+    return tree
+
+
+@pytest.mark.parametrize("periodic", [["x"], ["y"], ["x", "y"]])
+def test_a_periodic_box_bed_wraps_and_its_tower_fills_the_period(periodic):
+    """No side walls along a periodic axis; the lattice sites tile the period evenly (the pitch
+    across the seam the same as inside) and no two grains overlap by the minimum image."""
+    from workbench import preset
+    from workbench.bed import build_bed
+    from workbench.bed3d import LATTICE_GAP
+    p = preset.from_tree(_tree(periodic))
+    bed = build_bed(p)
+    L = (0.03, 0.024)
+    assert bed.periodic == tuple(periodic)
+    assert bed.periods == tuple(L[k] if a in periodic else 0.0 for k, a in enumerate("xy")) + (0.0,)
+    normals = {tuple(np.abs(row[4:7]).astype(int)) for row in bed.walls}
+    assert ((1, 0, 0) in normals) == ("x" not in periodic) and ((0, 1, 0) in normals) == ("y" not in periodic)
+    x = bed.position
+    r = bed.cluster_semi_axes[:, 0]
+    s = (1.0 + LATTICE_GAP) * 2.0 * float(r.max())
+    for k, a in enumerate("xy"):
+        if a in periodic:
+            first = np.sort(np.unique(np.round(x[:, k], 12)))
+            pitch = L[k] / int(L[k] // s)
+            assert np.allclose(np.diff(first), pitch) and first[0] == pytest.approx(0.5 * pitch)
+            assert np.all((x[:, k] >= 0) & (x[:, k] < L[k]))
+    d = np.linalg.norm(_min_image(x[:, None] - x[None], bed.periods), axis=2) + np.eye(len(x))
+    assert np.all(d >= r[:, None] + r[None])
+
+
+def test_periodic_sides_of_a_cylinder_are_one_preset_error():
+    from workbench import preset
+    from workbench.errors import PresetError
+    with pytest.raises(PresetError) as exc:
+        preset.from_tree(_tree(["x"], shape="cylinder"))
+    assert exc.value.key == "container.periodic" and "only a box" in exc.value.allowed
+    with pytest.raises(PresetError) as exc:
+        preset.from_tree({**_tree(["y"]), "dimension": 2, "container": {"width": 0.03, "periodic": ["y"],
+                                                                        "walls": ["floor"]},
+                          "grains": [{"count": 10, "radius": 0.002}]})
+    assert exc.value.key == "container.periodic" and "x only" in exc.value.allowed
+
+
+def _straddling_spheres(period, n=60, seed=2):
+    """Spheres at random without overlap by the minimum image in [0, Lx) x [0, Ly) x [r, 0.01 - r]."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(1.0e-3, 1.6e-3, n)
+    box = np.array([period[0], period[1], 0.01])
+    pos = np.zeros((n, 3))
+    k = 0
+    while k < n:
+        x = rng.random(3) * box
+        x[2] = r[k] + (0.01 - 2 * r[k]) * rng.random()
+        if np.all(np.linalg.norm(_min_image(pos[:k] - x, (*period, 0.0)), axis=1) > r[:k] + r[k]):
+            pos[k] = x
+            k += 1
+    return pos, r
+
+
+def test_window_of_a_whole_periodic_box_counts_the_exact_sphere_volume():
+    """The window spanning the whole period in x and y and the bed's height: phi is the spheres'
+    volume over the box's, exactly, though many spheres cross the seams (their images count);
+    without the period the seams' spheres would count only in part."""
+    from workbench import measure3d
+    period = (0.02, 0.016)
+    pos, r = _straddling_spheres(period)
+    cross = np.any((pos[:, :2] - r[:, None] < 0) | (pos[:, :2] + r[:, None] > period), axis=1)
+    assert cross.sum() > 10
+    exact = float(np.sum(4.0 / 3.0 * math.pi * r ** 3)) / (period[0] * period[1] * 0.01)
+    lo, hi = [0, 0, 0], [period[0], period[1], 0.01]
+    assert measure3d.window_solid_fraction(pos, r, lo, hi, (*period, 0.0)) == pytest.approx(exact, rel=1e-12)
+    assert measure3d.window_solid_fraction(pos, r, lo, hi) < 0.97 * exact
+    # the glued-sphere path (each grain one sphere here): the unions over the images
+    phi, se = measure3d.window_solid_fraction_clusters(pos, r, np.arange(len(r)), lo, hi, 4 / 3 * math.pi * r ** 3,
+                                                       period=(*period, 0.0))
+    assert phi == pytest.approx(exact, abs=4 * se + 1e-12)

@@ -257,8 +257,8 @@ BAD_3D = [
     ("rain in 3-D", _grain(placement="rain", rain={"rate": 100.0}), "grains[0].placement", "2-D only"),
     ("random placement in 3-D", _grain(placement="random"), "grains[0].placement", "2-D only"),
     ("angle in 3-D", _grain(angle=0.5), "grains[0].angle", "2-D only"),
-    ("periodic in 3-D", {"container": {"shape": "box", "width": 0.04, "periodic": True}}, "container.periodic",
-     "2-D only"),
+    ("periodic cylinder", {"container": {"shape": "cylinder", "radius": 0.02, "periodic": True}},
+     "container.periodic", "only a box"),
     ("walls in 3-D", {"container": {"shape": "box", "width": 0.04, "walls": ["floor"]}}, "container.walls",
      "2-D only"),
     ("segments in 3-D", {"container": {"width": 0.04, "segments": [[0, 0, 0.01, 0.01]]}}, "container.segments",
@@ -325,12 +325,12 @@ def test_too_many_grains_for_the_container_names_the_count():
 
 def test_validate_a_bad_3d_preset_prints_one_line(tmp_path, capsys):
     path = tmp_path / "bad.yaml"
-    path.write_text("dimension: 3\ncontainer: {shape: box, width: 0.05, periodic: true}\n"
+    path.write_text("dimension: 3\ncontainer: {shape: box, width: 0.05, walls: [floor]}\n"
                     "grains:\n  - {shape: sphere, count: 10, radius: 0.002}\n")
     assert cli.main(["validate", str(path)]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
-    assert "container.periodic" in err and "2-D only" in err
+    assert "container.walls" in err and "2-D only" in err
 
 
 def test_engine_finds_no_contact_in_a_fresh_cylinder_bed(ti_cpu):

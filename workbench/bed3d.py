@@ -35,6 +35,7 @@ from .shapes3d import GrainShape3D, make_clump, make_ellipsoid, make_sphere, rea
 
 SHAPES3D = ("sphere", "prolate", "oblate", "ellipsoid", "clump")   # Bed3D.cluster_shape indexes this
 CONTAINERS3D = ("box", "cylinder")
+PERIODIC_AXES3D = ("x", "y")  # the axes a box may wrap (z holds the floor and gravity)
 PLANE, CYLINDER = 0, 1       # a wall row's kind
 WALL_COLUMNS = 8             # [kind, px, py, pz, ux, uy, uz, radius]
 LATTICE_GAP = 0.1            # the lattice's gap between neighbours' bounding spheres, x their pitch
@@ -53,6 +54,8 @@ class Container3D:
     radius: float | None = None        # cylinder: inner radius, m
     height: float | None = None        # cylinder: height above its floor, m
     lid: bool = False                  # a plane closing the top
+    periodic: tuple = ()               # box: the axes that wrap, from PERIODIC_AXES3D (no side walls
+                                       # there; a grain leaving at hi comes back at lo)
 
     @property
     def floor(self) -> float:
@@ -68,8 +71,16 @@ class Container3D:
         """The wall rows (k, 8): box, floor then x-, x+, y-, y+ sides (then the lid); cylinder, the
         mantle then the floor (then the lid)."""
         if self.kind == "box":
-            return box_walls(self.lo, self.hi, self.lid)
+            return box_walls(self.lo, self.hi, self.lid, self.periodic)
         return cylinder_walls(self.radius, self.height, self.lid)
+
+    @property
+    def periods(self) -> tuple[float, float, float]:
+        """(Lx, Ly, Lz), m: a periodic axis's extent, 0 along a walled one (z holds the floor)."""
+        if self.kind != "box":
+            return (0.0, 0.0, 0.0)
+        return tuple(float(self.hi[k] - self.lo[k]) if a in self.periodic else 0.0
+                     for k, a in enumerate("xyz"))
 
     def bounds(self) -> tuple[tuple, tuple]:
         """The container's bounding box (lo, hi), m: a box's corners; a cylinder's [-radius, radius]^2
@@ -124,8 +135,12 @@ class Bed3D:
     container: Container3D
     shapes: list                   # per group: a representative GrainShape3D
 
-    periodic: tuple = ()           # no periodic axes in 3-D (the run layer reads Bed.periodic)
     dim = 3
+
+    @property
+    def periodic(self) -> tuple:
+        """The axes that wrap (Container3D.periodic; the run layer reads Bed.periodic)."""
+        return tuple(self.container.periodic)
 
     @property
     def cluster_measure(self) -> np.ndarray:
@@ -134,8 +149,14 @@ class Bed3D:
 
     @property
     def period(self) -> float:
-        """0: a 3-D container has walls all round (the run layer reads Bed.period)."""
-        return 0.0
+        """The x period, m, or 0 (the run layer reads Bed.period; `periods` has every axis's)."""
+        return self.container.periods[0]
+
+    @property
+    def periods(self) -> tuple[float, float, float]:
+        """(Lx, Ly, Lz), m, 0 along a walled axis (Container3D.periods): the engine's periods and
+        the measurement's images."""
+        return self.container.periods
 
     @property
     def n_clusters(self) -> int:
@@ -151,9 +172,13 @@ class Bed3D:
 
     def grid_bounds(self, pad: float) -> tuple:
         """The neighbour grid's extent (x0, y0, z0, x1, y1, z1), m: the container's bounding box (the
-        lattice tower stands inside it), `pad` beyond on every side."""
+        lattice tower stands inside it), `pad` beyond on every side; along a periodic axis exactly
+        the period (the grid's cells tile it, fields/grid.py)."""
         lo, hi = self.container.bounds()
-        return (lo[0] - pad, lo[1] - pad, lo[2] - pad, hi[0] + pad, hi[1] + pad, hi[2] + pad)
+        per = self.periods
+        lo = [lo[k] - (0.0 if per[k] else pad) for k in range(3)]
+        hi = [hi[k] + (0.0 if per[k] else pad) for k in range(3)]
+        return (*lo, *hi)
 
     def element_positions(self) -> np.ndarray:
         """(m, 3) each element's centre, m: its cluster's centre plus its offset turned to the world."""
@@ -203,13 +228,16 @@ def element_positions(topology: Topology, position: np.ndarray, orientation: np.
 
 
 # ------------------------------------------------------------------ walls
-def box_walls(lo, hi, lid: bool = False) -> np.ndarray:
-    """The planes of the box [lo, hi] (m), normals inward: floor, x-, x+, y-, y+ (and the lid)."""
+def box_walls(lo, hi, lid: bool = False, periodic=()) -> np.ndarray:
+    """The planes of the box [lo, hi] (m), normals inward: floor, x-, x+, y-, y+ (and the lid);
+    no sides along the `periodic` axes."""
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     c = 0.5 * (lo + hi)
-    faces = [((c[0], c[1], lo[2]), (0, 0, 1)),
-             ((lo[0], c[1], c[2]), (1, 0, 0)), ((hi[0], c[1], c[2]), (-1, 0, 0)),
-             ((c[0], lo[1], c[2]), (0, 1, 0)), ((c[0], hi[1], c[2]), (0, -1, 0))]
+    faces = [((c[0], c[1], lo[2]), (0, 0, 1))]
+    if "x" not in periodic:
+        faces += [((lo[0], c[1], c[2]), (1, 0, 0)), ((hi[0], c[1], c[2]), (-1, 0, 0))]
+    if "y" not in periodic:
+        faces += [((c[0], lo[1], c[2]), (0, 1, 0)), ((c[0], hi[1], c[2]), (0, -1, 0))]
     if lid:
         faces.append(((c[0], c[1], hi[2]), (0, 0, -1)))
     return np.array([[PLANE, *p, *u, 0.0] for p, u in faces], dtype=np.float64)
@@ -294,12 +322,20 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
 def _check_container(c: Container3D, source: str) -> None:
     if c.kind not in CONTAINERS3D:
         raise PresetError(source, "container.kind", c.kind, f"must be one of {', '.join(CONTAINERS3D)}")
+    bad = [a for a in c.periodic if a not in PERIODIC_AXES3D]
+    if bad or (c.periodic and c.kind != "box"):
+        raise PresetError(source, "container.periodic", list(c.periodic),
+                          f"a box may wrap {' and '.join(PERIODIC_AXES3D)} (z holds the floor)" if bad else
+                          "only a box has periodic sides (a cylinder's mantle is a wall all round)")
     if c.kind == "box":
         ok = (c.hi is not None and len(c.lo) == 3 and len(c.hi) == 3
               and all(math.isfinite(a) and math.isfinite(b) and b > a for a, b in zip(c.lo, c.hi)))
         if not ok:
             raise PresetError(source, "container.hi", None if c.hi is None else list(c.hi),
                               f"a box needs hi = [x, y, z] above lo = {list(c.lo)} on every axis, m")
+        if any(c.lo[PERIODIC_AXES3D.index(a)] != 0.0 for a in c.periodic):
+            raise PresetError(source, "container.lo", list(c.lo), "a periodic axis spans [0, L): lo must be 0 "
+                              "along " + " and ".join(c.periodic))
         return
     for key, v in (("radius", c.radius), ("height", c.height)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
@@ -395,12 +431,20 @@ def _tower(i: int, shapes, container: Container3D, z_base: float, clearance: flo
 
 
 def _layer_sites(container: Container3D, s: float) -> np.ndarray:
-    """(k, 2) the lattice's sites in one layer, row by row (y, then x), each s / 2 or more from the sides."""
+    """(k, 2) the lattice's sites in one layer, row by row (y, then x), each s / 2 or more from the sides.
+    Along a periodic axis the sites tile the period evenly, at a pitch L / floor(L / s) >= s (the
+    pitch across the seam the same)."""
     if container.kind == "box":
         lo, hi = np.asarray(container.lo, dtype=np.float64), np.asarray(container.hi, dtype=np.float64)
-        nx, ny = int((hi[0] - lo[0]) // s), int((hi[1] - lo[1]) // s)
-        mx, my = 0.5 * (hi[0] - lo[0] - nx * s), 0.5 * (hi[1] - lo[1] - ny * s)
-        gx, gy = np.meshgrid(lo[0] + mx + (np.arange(nx) + 0.5) * s, lo[1] + my + (np.arange(ny) + 0.5) * s)
+        rows = []
+        for k, axis in enumerate("xy"):
+            extent = hi[k] - lo[k]
+            count = int(extent // s)
+            if axis in container.periodic and count:
+                rows.append(lo[k] + (np.arange(count) + 0.5) * (extent / count))
+            else:
+                rows.append(lo[k] + 0.5 * (extent - count * s) + (np.arange(count) + 0.5) * s)
+        gx, gy = np.meshgrid(*rows)
         return np.column_stack([gx.reshape(-1), gy.reshape(-1)])
     best = np.zeros((0, 2))
     reach = container.radius - 0.5 * s
@@ -432,10 +476,11 @@ def auto_window3d(bed: Bed3D, depth: float, margin: float) -> tuple[float, float
     d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
     z0 = c.floor
     top = min(z0 + depth, c.top)
+    mx, my = ("x" not in c.periodic, "y" not in c.periodic)   # a periodic axis: the whole period, no wall
     for m in (margin * d, 0.5 * margin * d):
         if c.kind == "box":
-            x0, y0 = c.lo[0] + m, c.lo[1] + m
-            wx, wy = c.hi[0] - c.lo[0] - 2.0 * m, c.hi[1] - c.lo[1] - 2.0 * m
+            x0, y0 = c.lo[0] + mx * m, c.lo[1] + my * m
+            wx, wy = c.hi[0] - c.lo[0] - 2.0 * mx * m, c.hi[1] - c.lo[1] - 2.0 * my * m
         else:
             h = (c.radius - m) / math.sqrt(2.0)
             x0 = y0 = -h

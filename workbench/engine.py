@@ -51,7 +51,7 @@ class Engine:
         coats = self.protocol.full_coat          # sized for this bed (prepare, or pour)
         try:
             self.world = World(bed.topology, bed.walls, self.grid_bounds(coats), self.options(coats),
-                               period=bed.period)
+                               period=bed.periods[:2] if bed.dim == 3 else bed.period)
         except ValueError as exc:   # the walls' geometry (a zero-length segment, too many at one point)
             raise PresetError(self.p.source, "container.segments", self.p.container.segments, str(exc)) from None
         self.world.set_state(bed.position, bed.orientation, bed.velocity, bed.omega)
@@ -127,6 +127,13 @@ class Engine:
         [0, L), which its cells must tile at least PERIODIC_CELLS_LEAST times (fields/grid.py).
         3-D: (x0, y0, z0, x1, y1, z1), the container's bounding box (Bed3D.grid_bounds)."""
         if self.bed.dim == 3:
+            opts = self.options(coats)
+            for L, key in zip(self.bed.periods, ("container.width", "container.depth")):
+                try:
+                    if L:
+                        periodic_cells(L, 2.0 * opts.max_contact_radius + opts.skin, key.split(".")[1])
+                except ValueError as exc:
+                    raise PresetError(self.p.source, key, L, str(exc)) from None
             return self.bed.grid_bounds(2.0 * float(np.max(self.bed.topology.element_radius + coats)))
         W, H = self.bed.container
         top = max(H, float(np.max(self.bed.position[:, 1] + self.bed.cluster_semi_axes[:, 0])))

@@ -244,7 +244,7 @@ def _clipped_unions(centres, r, group, n_groups, lo, hi, lines_per_radius, shift
 
 def window_solid_fraction_clusters(centres, radii, cluster, lo, hi, union_volume, volume=None,
                                    lines_per_radius: float = WINDOW_LINES, shifts: int = WINDOW_SHIFTS,
-                                   seed: int = 0) -> tuple[float, float]:
+                                   seed: int = 0, period=None) -> tuple[float, float]:
     """Solid fraction of the box [lo, hi] (m) of glued-sphere grains, and its standard error.
 
     cluster (k,): each element's grain; union_volume (n,): each grain's union volume
@@ -254,14 +254,22 @@ def window_solid_fraction_clusters(centres, radii, cluster, lo, hi, union_volume
     inside the box over `union_volume` (`union_box_volume`'s lines, each grain's
     union apart: grains' overlaps count twice, as their volumes do), as the 2-D
     outlines are scaled to the grain's area. The standard error is the draws'.
+    period: as `window_solid_fraction`'s; each image of a grain (its elements shifted together)
+    counts as a grain of its own, so a grain across a seam counts its parts on both sides.
     """
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
     r = np.asarray(radii, dtype=np.float64).reshape(-1)
     g = np.asarray(cluster, dtype=np.int64).reshape(-1)
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     uv = np.asarray(union_volume, dtype=np.float64).reshape(-1)
-    n = len(uv)
     vol = uv if volume is None else np.asarray(volume, dtype=np.float64).reshape(-1)
+    if period is not None:   # copy k of grain q is grain k n + q
+        c, src = _images(c, period)
+        copies = len(src) // max(len(r), 1)
+        g = np.repeat(np.arange(copies), len(r)) * len(uv) + g[src]
+        r = r[src]
+        uv, vol = np.tile(uv, copies), np.tile(vol, copies)
+    n = len(uv)
     el_in = np.all((c - r[:, None] >= lo) & (c + r[:, None] <= hi), axis=1)
     el_out = np.any((c + r[:, None] <= lo) | (c - r[:, None] >= hi), axis=1)
     whole = np.bincount(g, weights=~el_in, minlength=n) == 0

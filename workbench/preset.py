@@ -63,7 +63,8 @@ class Container:
                                  "extra wall segments [[x0, y0, x1, y1], ...], m (hoppers, slopes)")
     periodic: tuple = opt((), lambda v: _periodic_axes(v),
                           "periodic axes: [x] (or true) makes the sides periodic with period L = width "
-                          "(no left or right wall; grains leaving at x = L come back at x = 0)")
+                          "(no left or right wall; grains leaving at x = L come back at x = 0); "
+                          "dimension 3, box: [x], [y] or [x, y] (y's period: depth)")
     material: WallMaterial = section(WallMaterial, "wall material (each unset value: the grains')")
     shape: str = opt("box", choice(*CONTAINERS3D), "dimension 3: box (floor [0, width] x [0, depth] at z = 0, "
                      "four side walls) or cylinder (radius about the z axis, floor at z = 0)")
@@ -84,7 +85,7 @@ def _aspect(v):
     return dict(v) if isinstance(v, dict) else v
 
 
-PERIODIC_AXES = ("x",)   # the axes a container may wrap (y holds the floor and gravity)
+PERIODIC_AXES = ("x", "y")   # the axes a container may wrap (2-D: x only, y holds the floor; 3-D: z does)
 
 
 def _periodic_axes(v) -> tuple:
@@ -101,7 +102,11 @@ def _periodic_axes(v) -> tuple:
 
 
 def check_container(p) -> None:
-    """A periodic x has no side walls: container.walls may not name left or right with it."""
+    """A periodic x has no side walls: container.walls may not name left or right with it. Only x
+    wraps in 2-D (y holds the floor and gravity)."""
+    if "y" in p.container.periodic:
+        raise PresetError(p.source, "container.periodic", list(p.container.periodic),
+                          "dimension 2 wraps x only (y holds the floor); [x, y]: dimension 3's box")
     if "x" in p.container.periodic:
         sides = [w for w in p.container.walls if w in ("left", "right")]
         if sides:
@@ -886,7 +891,6 @@ _ONLY_2D_GRAINS = {
 _ONLY_2D_TOP = {
     "container.walls": lambda p: p.container.walls,
     "container.segments": lambda p: p.container.segments,
-    "container.periodic": lambda p: p.container.periodic,
     "material.mass_model": lambda p: p.material.mass_model,
     "material.thickness": lambda p: p.material.thickness,
     "mixing.arrangement": lambda p: p.mixing.arrangement,
@@ -895,7 +899,6 @@ _WHY_2D_TOP = {
     "container.walls": "a 3-D box has its floor and four sides, a cylinder its mantle and floor "
                        "(container.lid closes the top)",
     "container.segments": "a 3-D container is a box or a cylinder (container.shape)",
-    "container.periodic": "periodic sides are refused in 3-D for now: a 3-D container has walls all round",
     "material.mass_model": "3-D grains are solids (mass = density x volume)",
     "material.thickness": "3-D grains are solids (mass = density x volume)",
     "mixing.arrangement": "3-D groups stand in layers, each above the one before",
@@ -921,6 +924,9 @@ def _checks_3d(p: Preset) -> None:
         raise PresetError(s, "gravity", list(p.gravity), "dimension 3 takes a magnitude (along -z) or "
                           "[gx, gy, gz], m/s^2")
     c, d = p.container, Container()
+    if c.periodic and c.shape != "box":
+        raise PresetError(s, "container.periodic", list(c.periodic), "only a box has periodic sides "
+                          "(a cylinder's mantle is a wall all round); remove it or use shape: box")
     if c.shape == "box":
         if c.radius is not None:
             raise PresetError(s, "container.radius", c.radius, "only for shape: cylinder (a box has width, depth)")
@@ -952,7 +958,8 @@ def container_3d(p: Preset) -> Container3D:
     c = p.container
     if c.shape == "box":
         depth = c.depth if c.depth is not None else c.width
-        return Container3D("box", lo=(0.0, 0.0, 0.0), hi=(c.width, depth, c.height), lid=c.lid)
+        return Container3D("box", lo=(0.0, 0.0, 0.0), hi=(c.width, depth, c.height), lid=c.lid,
+                           periodic=tuple(c.periodic))
     return Container3D("cylinder", radius=c.radius, height=c.height, lid=c.lid)
 
 
