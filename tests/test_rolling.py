@@ -239,3 +239,22 @@ def test_the_lammps_deck_refuses_rolling_resistance():
             preset.from_tree({"grains": [{"count": 10, "radius": 1e-3}], "output": {"exports": [export]},
                               "contact": {"rolling": {"model": "cdt", "friction": 0.1}}}, "<test>")
         assert "\n" not in str(err.value)
+
+
+def test_stepping_paths_give_the_same_bits_with_rolling_resistance(ti_cpu):
+    """Serial, threads and launches with the rolling couples at pairs and walls: the same state,
+    bit for bit (each pair's couple is summed in the one order of its force, on both sides)."""
+    from test_engine3d import _random_bed
+    shapes, pos, q, v, om, walls, bounds = _random_bed(80)
+    states = []
+    for stepping in ("serial", "threads", "launches"):
+        w = world3d(shapes, pos, walls=walls, velocity=v, omega=om, orientation=q, bounds=bounds,
+                    gravity=(0, 0, -9.81), mu=0.3, tangential="mindlin", stepping=stepping)
+        w.set_rolling(0.2, [0.3] * len(walls))
+        w.step(20000)   # (0.07 s: the lowest layer on the floor, the bed colliding)
+        pairs = w.contact_forces()[0]
+        assert np.any(pairs[:, 1] >= 0) and np.any(pairs[:, 1] < 0)   # touching pairs and walls
+        states.append({**w.state(), "L": w.live(w.ang_mom)})
+    for k in states[0]:
+        for other in states[1:]:
+            assert np.array_equal(states[0][k], other[k]), k
