@@ -233,3 +233,43 @@ def test_window_of_a_whole_periodic_box_counts_the_exact_sphere_volume():
     phi, se = measure3d.window_solid_fraction_clusters(pos, r, np.arange(len(r)), lo, hi, 4 / 3 * math.pi * r ** 3,
                                                        period=(*period, 0.0))
     assert phi == pytest.approx(exact, abs=4 * se + 1e-12)
+
+
+def _cubic_final(period, layers=3, r=1.0e-3):
+    """A simple cubic lattice of touching spheres of radius r filling the period (pitch 2 r across the
+    seams too) on a floor, as final.npz holds it: each sphere touches its 4 horizontal neighbours
+    (2 across a seam for the edge columns), the one above and below (the floor for the first layer)."""
+    nx, ny = (int(round(L / (2 * r))) for L in period)
+    g = np.array([(i, j, k) for k in range(layers) for j in range(ny) for i in range(nx)], float)
+    pos = (g + 0.5) * 2 * r
+    pos[:, :2] = (pos[:, :2] + 0.37 * r) % period   # slid across the seams
+    n = len(pos)
+    return {"cluster_position": pos, "element_position": pos.copy(), "element_radius": np.full(n, r),
+            "element_cluster": np.arange(n), "cluster_start": np.arange(n), "cluster_end": np.arange(1, n + 1),
+            "cluster_mass": np.full(n, RHO * 4 / 3 * math.pi * r ** 3), "element_coat": np.zeros(n),
+            "element_offset": np.zeros((n, 3)), "density": np.float64(RHO),
+            "walls": np.array([plane([0, 0, 0], [0, 0, 1])]), "period": np.array([*period, 0.0])}
+
+
+def test_analysis_reads_a_periodic_packing_through_its_seams():
+    """A cubic lattice across the seams of a doubly periodic box: every sphere has 4 horizontal
+    contacts by the minimum image, so the mean coordination is 6 - 2 / layers (the top layer has none
+    above; the floor counts as the first layer's below); the window spans the whole period (no side
+    walls to keep clear of) and its phi is the lattice's pi / 6, exactly."""
+    from workbench import analysis3d
+    period = (0.012, 0.010)
+    final = _cubic_final(period)
+    p = analysis3d.packing_from_final(final)
+    pairs = analysis3d.element_contacts(p, gap=1e-6)
+    grain = pairs[pairs[:, 1] >= 0]
+    per = np.bincount(grain.ravel(), minlength=p.n_grains)
+    floor = pairs[pairs[:, 1] < 0, 0]
+    assert sorted(floor) == list(np.flatnonzero(p.position[:, 2] < 2e-3))   # the first layer, on the floor
+    total = per + np.bincount(floor, minlength=p.n_grains)
+    top = p.position[:, 2] > 4e-3
+    assert np.all(total[~top] == 6) and np.all(total[top] == 5)
+    c = analysis3d.container(p)
+    assert np.allclose(c["box"], [[0, period[0]], [0, period[1]]]) and c["open"] == []
+    lo, hi = [0, 0, 0], [period[0], period[1], 6e-3]
+    phi, se = analysis3d.box_fraction(p, lo, hi)
+    assert phi == pytest.approx(math.pi / 6, rel=1e-12) and se == 0.0

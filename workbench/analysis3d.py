@@ -70,6 +70,16 @@ class Packing3D:
     def n_grains(self) -> int:
         return len(self.position)
 
+    @property
+    def period(self) -> np.ndarray | None:
+        """(Lx, Ly, Lz), m, 0 along a walled axis (final.npz's period), or None where nothing wraps."""
+        L = np.asarray(self.final.get("period", np.zeros(3)), dtype=np.float64).reshape(-1)
+        return L if L.size == 3 and np.any(L > 0) else None
+
+    def image(self, d: np.ndarray) -> np.ndarray:
+        """Separation vectors (.., 3) by the minimum image across the periodic axes (d itself without)."""
+        return d if self.period is None else M.minimum_image(d, self.period)
+
 
 def packing_from_final(final: dict) -> Packing3D:
     """The analysis' view of a loaded 3-D final packing (exports.final.load_final3d; a run's arrays with
@@ -145,12 +155,15 @@ def box_fraction(p: Packing3D, lo, hi) -> tuple[float, float]:
 
     One-sphere grains: the exact part of the sphere inside (measure3d.sphere_box_volume), scaled
     to the grain's volume; the others: measure3d.window_solid_fraction_clusters.
+    A periodic packing's grains count with their images one period either way (a box at most one
+    period wide: measure3d.periodic_images).
     """
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     box = float(np.prod(hi - lo))
     el = p.single[p.element_cluster]
-    grain = p.element_cluster[el]
-    part = M.sphere_box_volume(p.element_position[el], p.element_radius[el], lo, hi)
+    centres, src = M.periodic_images(p.element_position[el], p.period)
+    grain = p.element_cluster[el][src]
+    part = M.sphere_box_volume(centres, p.element_radius[el][src], lo, hi)
     phi = float(np.sum(part * p.volume[grain] / p.union_volume[grain])) / box
     se = 0.0
     if not np.all(el):
@@ -159,7 +172,7 @@ def box_fraction(p: Packing3D, lo, hi) -> tuple[float, float]:
         renumber[clumps] = np.arange(len(clumps))
         phi_c, se = M.window_solid_fraction_clusters(p.element_position[~el], p.element_radius[~el],
                                                      renumber[p.element_cluster[~el]], lo, hi,
-                                                     p.union_volume[clumps], p.volume[clumps])
+                                                     p.union_volume[clumps], p.volume[clumps], period=p.period)
         phi += phi_c
     return phi, se
 
@@ -279,6 +292,9 @@ def container(p: Packing3D) -> dict:
             inner = max(old, pt[axis]) if side == 0 else min(old, pt[axis])
             planes[axis, side] = pt[axis] if np.isnan(old) else inner
     box = planes.copy()
+    if p.period is not None:   # a periodic axis spans its period, [0, L)
+        for a in np.flatnonzero(p.period[:2] > 0):
+            box[a] = (0.0, p.period[a])
     grains = np.stack([p.lo.min(axis=0)[:2], p.hi.max(axis=0)[:2]], axis=1)
     if cyl is not None:
         circle = np.array([[cyl[0] - cyl[2], cyl[0] + cyl[2]], [cyl[1] - cyl[2], cyl[1] + cyl[2]]])
@@ -322,7 +338,8 @@ def clear_box(p: Packing3D, margin: float) -> tuple[np.ndarray, np.ndarray] | No
     the mantle); None when it has no volume."""
     c = container(p)
     box = c["box"].copy()
-    lo_xy, hi_xy = box[:, 0] + margin, box[:, 1] - margin
+    side = np.ones(2) if p.period is None else (p.period[:2] == 0).astype(float)   # no wall across a period
+    lo_xy, hi_xy = box[:, 0] + side * margin, box[:, 1] - side * margin
     if c["cylinder"] is not None:
         cx, cy, radius = c["cylinder"]
         half = (radius - margin) / math.sqrt(2.0)
@@ -498,8 +515,8 @@ def element_contacts(p: Packing3D, gap: float = M.CONTACT_GAP) -> np.ndarray:
     grains closer than (1 + gap)(rc_i + rc_j), and (i, -1 - w) for an element within (1 + gap) rc of wall w
     (`_wall_geometry`); the layout of final.npz's contact_pairs (finalnpz.CONTACT3D_LAYOUT)."""
     x, rc, g = p.element_position, p.contact_radius, p.element_cluster
-    i, j = M.pairs_within(x, (1.0 + gap) * 2.0 * float(np.max(rc)) * (1.0 + 1e-12))
-    keep = (g[i] != g[j]) & (np.linalg.norm(x[i] - x[j], axis=1) < (1.0 + gap) * (rc[i] + rc[j]))
+    i, j = M.pairs_within(x, (1.0 + gap) * 2.0 * float(np.max(rc)) * (1.0 + 1e-12), p.period)
+    keep = (g[i] != g[j]) & (np.linalg.norm(p.image(x[i] - x[j]), axis=1) < (1.0 + gap) * (rc[i] + rc[j]))
     out = [np.stack([i[keep], j[keep]], axis=1)]
     for w, row in enumerate(p.walls):
         hit = np.flatnonzero(_wall_geometry(x, row)[0] < (1.0 + gap) * rc)
@@ -521,7 +538,7 @@ def contacts(p: Packing3D, gap: float = M.CONTACT_GAP) -> dict:
     i, j = pairs[:, 0], pairs[:, 1]
     wall = j < 0
     jj = np.where(wall, 0, j)
-    vec = x[i] - x[jj]
+    vec = p.image(x[i] - x[jj])
     normal = np.zeros((len(pairs), 3))
     dist = np.linalg.norm(vec, axis=1)
     normal[~wall] = vec[~wall] / np.maximum(dist[~wall], 1e-300)[:, None]
@@ -632,8 +649,8 @@ def bond_order(p: Packing3D, window: dict, cutoff: float | None = None) -> dict:
     and distributions of their local q6 and averaged qbar6 (measure3d.steinhardt)."""
     cut = STEINHARDT_CUTOFF * p.size if cutoff is None else float(cutoff)
     win = in_box(p.position, window["lo_m"], window["hi_m"])
-    st = M.steinhardt(p.position, (4, 6), cutoff=cut)
-    a, b, vec = M.bonds(p.position, cutoff=cut)
+    st = M.steinhardt(p.position, (4, 6), cutoff=cut, period=p.period)
+    a, b, vec = M.bonds(p.position, cutoff=cut, period=p.period)
     keep = win[a]
     out = {"cutoff_m": cut, "n": int(win.sum()), "bonds_window": int(keep.sum()),
            "neighbours_mean": float(np.mean(st["neighbours"][win])) if np.any(win) else math.nan}

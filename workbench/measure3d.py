@@ -138,6 +138,13 @@ def _cut_volumes(cc: np.ndarray, rr: np.ndarray, lo: np.ndarray, hi: np.ndarray)
     return np.bincount(ps, weights=np.sum(area * w, axis=1), minlength=len(rr))
 
 
+def periodic_images(centres, period) -> tuple[np.ndarray, np.ndarray]:
+    """Copies of the centres (n, 3) shifted by -L, 0, +L on each periodic axis of `period` (Lx, Ly,
+    Lz; 0 for a bounded axis; None: none), and each copy's source index: what a window at most one
+    period wide sees of a periodic bed."""
+    return _images(np.asarray(centres, dtype=np.float64).reshape(-1, 3), period)
+
+
 def _images(c: np.ndarray, period) -> tuple[np.ndarray, np.ndarray]:
     """Copies of the centres shifted by -L, 0, +L on each periodic axis (L > 0), and each copy's source index."""
     if period is None:
