@@ -17,7 +17,9 @@ element_offset (m, 3) body-frame (principal-frame) offsets, cluster_inertia
 body -> world, v_world = q v_body q* (fields/rotation3d.py). Walls are rows
 [kind, px, py, pz, ux, uy, uz, radius]: kind 0 a plane through p with unit
 normal u into the bed, kind 1 the inside of a cylinder of `radius` about the
-axis through p along u. Gravity is along -z.
+axis through p along u; with a funnel the rows take a ninth column, kind 2 the
+inside of a cone with its apex at p opening along u, cut at the outlet of
+`radius`, the ninth its half angle (rad; 0 for the other kinds). Gravity is along -z.
 """
 from __future__ import annotations
 
@@ -36,8 +38,9 @@ from .shapes3d import GrainShape3D, make_clump, make_ellipsoid, make_sphere, rea
 SHAPES3D = ("sphere", "prolate", "oblate", "ellipsoid", "clump")   # Bed3D.cluster_shape indexes this
 CONTAINERS3D = ("box", "cylinder")
 PERIODIC_AXES3D = ("x", "y")  # the axes a box may wrap (z holds the floor and gravity)
-PLANE, CYLINDER = 0, 1       # a wall row's kind
+PLANE, CYLINDER, CONE = 0, 1, 2   # a wall row's kind (fields/walls.py WALL_KINDS_3D)
 WALL_COLUMNS = 8             # [kind, px, py, pz, ux, uy, uz, radius]
+CONE_COLUMNS = 9             # ... and a cone's half angle, rad (the rows of a container with a funnel)
 LATTICE_GAP = 0.1            # the lattice's gap between neighbours' bounding spheres, x their pitch
                              # (workbench.bed's lattice rows: 0.1 of the extent)
 SIZE_MASS_EXPONENT = 3       # a sphere's mass goes as r^3 (by-mass size distributions)
@@ -56,6 +59,26 @@ class Container3D:
     lid: bool = False                  # a plane closing the top
     periodic: tuple = ()               # box: the axes that wrap, from PERIODIC_AXES3D (no side walls
                                        # there; a grain leaving at hi comes back at lo)
+    funnel: tuple | None = None        # cylinder: (half angle from the axis, rad; outlet radius, m;
+                                       # the outlet's height above the floor, m): a cone down to the outlet
+
+    @property
+    def funnel_apex(self) -> float:
+        """z of the funnel's apex, m: the outlet's height less outlet / tan(half angle)."""
+        a, outlet, h = self.funnel
+        return float(h - outlet / math.tan(a))
+
+    @property
+    def funnel_rim(self) -> float:
+        """z where the funnel meets the cylinder's mantle, m: the outlet's height plus
+        (radius - outlet) / tan(half angle)."""
+        a, outlet, h = self.funnel
+        return float(h + (self.radius - outlet) / math.tan(a))
+
+    @property
+    def tower_base(self) -> float:
+        """z the lattice tower stands on, m: the floor, or the funnel's rim (the tower above the cone)."""
+        return self.funnel_rim if self.funnel is not None else self.floor
 
     @property
     def floor(self) -> float:
@@ -69,10 +92,15 @@ class Container3D:
 
     def walls(self) -> np.ndarray:
         """The wall rows (k, 8): box, floor then x-, x+, y-, y+ sides (then the lid); cylinder, the
-        mantle then the floor (then the lid)."""
+        mantle then the floor (then the lid); with a funnel (k, 9), the cone last."""
         if self.kind == "box":
             return box_walls(self.lo, self.hi, self.lid, self.periodic)
-        return cylinder_walls(self.radius, self.height, self.lid)
+        rows = cylinder_walls(self.radius, self.height, self.lid)
+        if self.funnel is None:
+            return rows
+        a, outlet, _ = self.funnel
+        cone = [CONE, 0.0, 0.0, self.funnel_apex, 0.0, 0.0, 1.0, float(outlet), float(a)]
+        return np.vstack([np.column_stack([rows, np.zeros(len(rows))]), cone])
 
     @property
     def periods(self) -> tuple[float, float, float]:
@@ -254,14 +282,26 @@ def cylinder_walls(radius: float, height: float, lid: bool = False) -> np.ndarra
 
 def wall_distance(walls: np.ndarray, points) -> np.ndarray:
     """(m, k) the distance of each point inside the container from each wall's surface, m
-    (negative: beyond it): a plane, (x - p) . u; a cylinder, radius - |(x - p) - ((x - p) . u) u|."""
+    (negative: beyond it): a plane, (x - p) . u; a cylinder, radius - |(x - p) - ((x - p) . u) u|;
+    a cone, the distance to its truncated surface (fields/walls.py cone_vector: the foot on the
+    point's own generator at slant max(z cos a + rho sin a, outlet / sin a)), negative outside
+    the cone (rho > z tan a)."""
     x = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    walls = np.asarray(walls, dtype=np.float64).reshape(-1, WALL_COLUMNS)
+    walls = np.asarray(walls, dtype=np.float64)
+    walls = walls.reshape(-1, walls.shape[-1] if walls.size else WALL_COLUMNS)
     d = x[:, None, :] - walls[None, :, 1:4]
     u = walls[None, :, 4:7]
     along = np.einsum("mkj,mkj->mk", d, u)
     radial = np.linalg.norm(d - along[..., None] * u, axis=2)
-    return np.where(walls[None, :, 0] == CYLINDER, walls[None, :, 7] - radial, along)
+    out = np.where(walls[None, :, 0] == CYLINDER, walls[None, :, 7] - radial, along)
+    if walls.shape[1] == CONE_COLUMNS and np.any(walls[:, 0] == CONE):
+        a = walls[None, :, 8]
+        cos, sin = np.cos(a), np.sin(a)
+        s = np.maximum(along * cos + radial * sin, walls[None, :, 7] / np.where(sin > 0, sin, 1.0))
+        gap = np.hypot(along - s * cos, radial - s * sin)
+        cone = np.where(radial <= along * np.tan(a), gap, -gap)
+        out = np.where(walls[None, :, 0] == CONE, cone, out)
+    return out
 
 
 # ------------------------------------------------------------------ building
@@ -288,7 +328,7 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
     if not (coat_ratio >= 0 and math.isfinite(coat_ratio)):
         raise PresetError(source, "coat_ratio", coat_ratio, "must be a non-negative d_c / r")
     pos_l, grp_l, shapes_all = [], [], []
-    z_base = container.floor
+    z_base = container.tower_base
     for i, shapes in enumerate(group_shapes):
         clearance = 2.0 * coat_ratio * max(float(np.max(s.radii)) for s in shapes)
         pos = _tower(i, shapes, container, z_base, clearance, source)
@@ -327,6 +367,8 @@ def _check_container(c: Container3D, source: str) -> None:
         raise PresetError(source, "container.periodic", list(c.periodic),
                           f"a box may wrap {' and '.join(PERIODIC_AXES3D)} (z holds the floor)" if bad else
                           "only a box has periodic sides (a cylinder's mantle is a wall all round)")
+    if c.funnel is not None and c.kind != "cylinder":
+        raise PresetError(source, "container.funnel", c.funnel, "only a cylinder has a funnel (shape: cylinder)")
     if c.kind == "box":
         ok = (c.hi is not None and len(c.lo) == 3 and len(c.hi) == 3
               and all(math.isfinite(a) and math.isfinite(b) and b > a for a, b in zip(c.lo, c.hi)))
@@ -340,6 +382,23 @@ def _check_container(c: Container3D, source: str) -> None:
     for key, v in (("radius", c.radius), ("height", c.height)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
             raise PresetError(source, f"container.{key}", v, "a cylinder needs a positive radius and height, m")
+    if c.funnel is not None:
+        check_funnel(c, source)
+
+
+def check_funnel(c: Container3D, source: str) -> None:
+    """A funnel: 0 < half angle < pi/2, 0 < outlet < radius, 0 <= outlet height, rim below the top."""
+    a, outlet, h = c.funnel
+    if not 0.0 < a < 0.5 * math.pi:
+        raise PresetError(source, "container.funnel.half_angle", math.degrees(a),
+                          "must be 0 < half_angle < 90 (degrees from the axis)")
+    if not 0.0 < outlet < c.radius:
+        raise PresetError(source, "container.funnel.outlet", outlet,
+                          f"must be 0 < outlet < container.radius ({c.radius} m): the outlet's radius, m")
+    if not 0.0 <= h or not c.funnel_rim < c.height:
+        raise PresetError(source, "container.funnel.height", h,
+                          f"the outlet's height above the floor, m: >= 0, with the cone's rim (z = "
+                          f"{c.funnel_rim:.4g} m) below container.height ({c.height} m)")
 
 
 def _group_shapes(g: Grains3D, i: int, density: float, rng, source: str) -> list[GrainShape3D]:

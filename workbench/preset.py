@@ -11,6 +11,7 @@ validation, so they are checked exactly like the file.
 from __future__ import annotations
 
 import dataclasses
+import math
 import functools
 import os
 import typing
@@ -22,7 +23,7 @@ import yaml
 from fields.options import GUARD_DEMAND, SERIAL_BELOW, SKIN_PER_RADIUS, SLOTS_MULTI, SLOTS_SINGLE
 
 from . import schema
-from .bed3d import CONTAINERS3D, SHAPES3D, Container3D
+from .bed3d import CONTAINERS3D, SHAPES3D, Container3D, check_funnel
 from .contact_laws import NORMAL_LAWS, ROLLING_MODELS, check_rolling, normal_law
 from .errors import PresetError, WorkbenchError
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
@@ -71,6 +72,37 @@ class Container:
     depth: float | None = opt(None, optional(positive), "dimension 3, box: extent along y, m (unset: width)")
     radius: float | None = opt(None, optional(positive), "dimension 3, cylinder: inner radius, m")
     lid: bool = opt(False, boolean, "dimension 3: a wall closing the top at z = height (false: open top)")
+    funnel: dict | None = opt(None, optional(lambda v: _funnel(v)),
+                              "dimension 3, cylinder: a hopper, {half_angle: degrees from the axis, in (0, 90); "
+                              "outlet: the outlet's radius, m, in (0, radius); height: the outlet's height above "
+                              "the floor, m (default 0)}: a cone about the axis from the outlet up to the mantle "
+                              "(its rim at height + (radius - outlet) / tan(half_angle)), above the floor, which "
+                              "catches what runs out; the lattice tower starts above the rim")
+
+
+FUNNEL_KEYS = ("half_angle", "outlet", "height")   # container.funnel's keys
+
+
+def _funnel(v) -> dict:
+    """container.funnel: a mapping of FUNNEL_KEYS (half_angle and outlet required, height 0 by default)."""
+    if not isinstance(v, dict):
+        raise BadValue("must be a mapping {half_angle: degrees, outlet: m, height: m}")
+    for k in v:
+        if k not in FUNNEL_KEYS:
+            raise BadValue("unknown key; allowed here: " + ", ".join(FUNNEL_KEYS), key=k, value=v[k])
+    for k in ("half_angle", "outlet"):
+        if k not in v:
+            raise BadValue(f"container.funnel needs {k} (keys: " + ", ".join(FUNNEL_KEYS) + ")")
+    out = {k: number(v.get(k, 0.0)) for k in FUNNEL_KEYS}
+    if not 0.0 < out["half_angle"] < 90.0:
+        raise BadValue("must be 0 < half_angle < 90 (degrees from the axis)", key="half_angle",
+                       value=out["half_angle"])
+    if not out["outlet"] > 0.0:
+        raise BadValue("must be 0 < outlet < container.radius: the outlet's radius, m", key="outlet",
+                       value=out["outlet"])
+    if not out["height"] >= 0.0:
+        raise BadValue("must be >= 0: the outlet's height above the floor, m", key="height", value=out["height"])
+    return out
 
 
 def _aspect(v):
@@ -847,7 +879,7 @@ _ONLY_3D = "only with dimension: 3"
 def _no_3d_keys(p: Preset) -> None:
     """A 2-D preset sets none of the keys only dimension 3 reads."""
     s, c, d = p.source, p.container, Container()
-    for name in ("shape", "depth", "radius", "lid"):
+    for name in ("shape", "depth", "radius", "lid", "funnel"):
         if getattr(c, name) != getattr(d, name):
             raise PresetError(s, f"container.{name}", getattr(c, name),
                               f"{_ONLY_3D} (a 2-D container is the box [0, width] x [0, height]; container.walls)")
@@ -930,6 +962,9 @@ def _checks_3d(p: Preset) -> None:
     if c.shape == "box":
         if c.radius is not None:
             raise PresetError(s, "container.radius", c.radius, "only for shape: cylinder (a box has width, depth)")
+        if c.funnel is not None:
+            raise PresetError(s, "container.funnel", c.funnel, "only for shape: cylinder (a hopper is a cylinder "
+                              "with a cone down to its outlet)")
     else:
         if c.radius is None:
             raise PresetError(s, "container.radius", None, "a cylinder needs its inner radius, m")
@@ -937,6 +972,8 @@ def _checks_3d(p: Preset) -> None:
             if getattr(c, name) != getattr(d, name):
                 raise PresetError(s, f"container.{name}", getattr(c, name),
                                   "only for shape: box (a cylinder has radius and height)")
+        if c.funnel is not None:
+            check_funnel(container_3d(p), s)
     for i, g in enumerate(p.grains):
         _group_3d(p, i, g)
     if p.measure.window is not None:
@@ -960,7 +997,9 @@ def container_3d(p: Preset) -> Container3D:
         depth = c.depth if c.depth is not None else c.width
         return Container3D("box", lo=(0.0, 0.0, 0.0), hi=(c.width, depth, c.height), lid=c.lid,
                            periodic=tuple(c.periodic))
-    return Container3D("cylinder", radius=c.radius, height=c.height, lid=c.lid)
+    funnel = None if c.funnel is None else \
+        (math.radians(c.funnel["half_angle"]), c.funnel["outlet"], c.funnel["height"])
+    return Container3D("cylinder", radius=c.radius, height=c.height, lid=c.lid, funnel=funnel)
 
 
 def _group_3d(p: Preset, i: int, g: Grains) -> None:
