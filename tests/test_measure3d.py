@@ -325,3 +325,25 @@ def test_union_box_volume_in_slabs_of_rows_is_still_the_union(monkeypatch):
     centres = np.array([[0, 0, 0], [0, d, 0]]) @ _rotation(5).T     # across the rows
     v, se = m.union_box_volume(centres, [r1, r2], [-3, -3, -3], [3, 3, 3])
     assert 0 < se < 1e-3 * union and abs(v - union) < 4 * se, (v, union, se)
+
+
+def test_a_window_of_five_sphere_grains_at_the_default_lines_agrees_with_twice_as_many():
+    """Randomly oriented 5-sphere chains (spheroid-like radii) across a window: at the default
+    GRAIN_WINDOW_LINES the clusters' solid fraction has a standard error below 2e-4 of phi and
+    agrees with the estimate at 16 lines within 4 of their combined standard errors."""
+    rng = np.random.default_rng(4)
+    n, k = 150, 5
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    centre = rng.uniform(0.0, 6.0, (n, 3))
+    t = np.linspace(-0.6, 0.6, k)
+    centres = (centre[:, None, :] + t[None, :, None] * axis[:, None, :]).reshape(-1, 3)
+    radii = np.tile(0.5 - 0.3 * np.abs(t), n)
+    cluster = np.repeat(np.arange(n), k)
+    from workbench.shapes3d import chain_moments
+    union = np.full(n, chain_moments(t, radii[:k]).volume)          # exact: spheres on one line
+    lo, hi = np.array([0.7, 0.4, 1.1]), np.array([5.3, 5.6, 4.9])
+    phi, se = m.window_solid_fraction_clusters(centres, radii, cluster, lo, hi, union)
+    fine, fine_se = m.window_solid_fraction_clusters(centres, radii, cluster, lo, hi, union, lines_per_radius=16)
+    assert m.GRAIN_WINDOW_LINES == 8 and 0 < se < 2e-4 * phi, (phi, se)
+    assert abs(phi - fine) < 4 * math.hypot(se, fine_se), (phi, fine, se, fine_se)

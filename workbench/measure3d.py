@@ -29,6 +29,10 @@ CONTACT_GAP = 1e-9        # relative to the pair's radius sum: spheres this clos
 RATTLER_CONTACTS_3D = 4   # fewer contacts than d + 1 = 4: a rattler
 WINDOW_LINES = 16         # `union_box_volume`'s lines across the smallest sphere's radius
 WINDOW_SHIFTS = 8         # its independent stratified draws of the lines (the standard error's sample)
+GRAIN_WINDOW_LINES = 8    # `window_solid_fraction_clusters`' lines across the smallest radius: each grain's
+                          # union is cut by few faces and the window sums hundreds, so its standard error is
+                          # a few 1e-5 of phi (bench/profile3d.py --unions: 300 five-sphere grains, 5.6e-5 of
+                          # their clipped volume at 8 against 1.4e-5 at 16 lines, at a sixth of the CPU time)
 STEINHARDT_NEAREST = 12   # `bonds`' default neighbour count when no cutoff is given
 _CHUNK = 4096             # spheres a batch of `sphere_box_volume` (memory: ~100 floats a sphere a node)
 _LINE_BATCH = 1 << 21     # sphere-line pairs a batch of `union_box_volume` (memory: ~20 floats each)
@@ -250,7 +254,7 @@ def _clipped_unions(centres, r, group, n_groups, lo, hi, lines_per_radius, shift
 
 
 def window_solid_fraction_clusters(centres, radii, cluster, lo, hi, union_volume, volume=None,
-                                   lines_per_radius: float = WINDOW_LINES, shifts: int = WINDOW_SHIFTS,
+                                   lines_per_radius: float = GRAIN_WINDOW_LINES, shifts: int = WINDOW_SHIFTS,
                                    seed: int = 0, period=None) -> tuple[float, float]:
     """Solid fraction of the box [lo, hi] (m) of glued-sphere grains, and its standard error.
 
