@@ -151,20 +151,25 @@ def test_the_exports_carry_the_cone(poured, tmp_path):
     assert "ERROR" not in run.stdout
 
 
-def test_the_liggghts_export_refuses_the_cone_in_one_line(poured, tmp_path):
-    from workbench.exports import ExportError
+def test_the_liggghts_templates_do_not_depend_on_the_walls(poured, tmp_path):
+    """The liggghts export writes particle templates only (no walls): one sphere template per size."""
     out, _ = poured
-    try:
-        export_run(out, "liggghts", tmp_path / "lg")
-    except ExportError as exc:
-        assert "\n" not in str(exc) and "cone" in str(exc)
+    text = {p.name: p for p in export_run(out, "liggghts", tmp_path / "lg")}["in.templates.liggghts"].read_text()
+    assert "particletemplate/sphere" in text and "wall" not in text
 
 
 def test_the_analysis_reads_the_cone_rows(poured):
-    out, _ = poured
-    from workbench.analysis3d import analyse
-    result = analyse(load_final3d(out / "final.npz"))
-    assert result["container"]["kind"] == "cylinder"
+    """analysis3d: the packed region's floor is the funnel's rim (the cylinder part above the cone),
+    and the geometry's wall contacts with the cone are the engine's (final.npz's contact_pairs)."""
+    out, files = poured
+    from workbench.analysis3d import container, element_contacts, packing_from_final
+    final = load_final3d(out / "final.npz")
+    p = packing_from_final(final)
+    c = container(p)
+    assert c["funnel_rim"] == pytest.approx(Z_RIM, rel=1e-12) and c["floor"] == pytest.approx(Z_RIM, rel=1e-12)
+    engine = {int(i) for i, j in np.asarray(files.final["contact_pairs"]) if j == -3}
+    geometry = {int(i) for i, j in element_contacts(p, gap=0.0) if j == -3}
+    assert engine and geometry == engine
 
 
 @pytest.mark.render

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import measure3d as M
+from .bed3d import cone_geometry
 from .analysis import COLUMN, LOAD_FLOOR, RDF_BIN, RDF_MAX, WALL_BIN, rattler_threshold, rdf_peaks
 from .exports.rigid3d import clump_shapes, director, wall_bounds
 from .finalnpz import CONTACT3D_LAYOUT, RUN3D_LAYOUT
@@ -64,7 +65,7 @@ class Packing3D:
     lo: np.ndarray              # (n, 3) each grain's bounding box, m
     hi: np.ndarray
     size: float                 # grain size d, m
-    walls: np.ndarray           # (k, 8) wall rows
+    walls: np.ndarray           # (k, 8) wall rows, (k, 9) with a cone (finalnpz.WALL3D_COLUMNS)
 
     @property
     def n_grains(self) -> int:
@@ -116,7 +117,13 @@ def packing_from_final(final: dict) -> Packing3D:
     reach = np.maximum.reduceat(np.linalg.norm(ep - pos[owner], axis=1) + er, start)
     return Packing3D(final, pos, ep, er, er + np.asarray(final["element_coat"], dtype=np.float64), owner,
                      volume, union, single, lo, hi, float(np.mean(2.0 * reach)),
-                     np.asarray(final["walls"], dtype=np.float64).reshape(-1, 8))
+                     _wall_rows(final["walls"]))
+
+
+def _wall_rows(walls) -> np.ndarray:
+    """The wall rows (k, 8) or, with a cone, (k, 9) (finalnpz.WALL3D_COLUMNS)."""
+    walls = np.asarray(walls, dtype=np.float64)
+    return walls.reshape(-1, walls.shape[-1] if walls.ndim == 2 and walls.shape[-1] == 9 else 8)
 
 
 def optional_arrays(raw: dict, final: dict) -> dict:
@@ -276,14 +283,17 @@ def container(p: Packing3D) -> dict:
     box: [[xlo, xhi], [ylo, yhi]] of the innermost axis-aligned side planes (a side without one:
     the grains' extent, `open` names it); cylinder: (cx, cy, R) of a vertical cylinder, or None;
     floor: the innermost plane facing +z (else the grains' lowest point); lid: one facing -z, or None.
+    A hopper (an upright cone coaxial with the cylinder, kind 2): funnel_rim, the height where the
+    cone meets the mantle, apex z + R / tan(half angle), is the floor of the packed region the
+    window and the profiles read (the cylinder part, above the cone); None without one.
     """
     b = wall_bounds(p.walls) if len(p.walls) else np.full((3, 2), np.nan)
     cyl = None
-    for kind, px, py, pz, ux, uy, uz, radius in p.walls.tolist():
+    for kind, px, py, pz, ux, uy, uz, radius in p.walls[:, :8].tolist():
         if kind == 1 and abs(abs(uz) - 1.0) <= AXIS_TOLERANCE and (cyl is None or radius < cyl[2]):
             cyl = (px, py, radius)
     planes = np.full((2, 2), np.nan)
-    for kind, *pt, ux, uy, uz, radius in p.walls.tolist():
+    for kind, *pt, ux, uy, uz, radius in p.walls[:, :8].tolist():
         u = np.array([ux, uy, uz])
         axis = int(np.argmax(np.abs(u)))
         if kind == 0 and axis < 2 and abs(abs(u[axis]) - 1.0) <= AXIS_TOLERANCE:
@@ -303,7 +313,13 @@ def container(p: Packing3D) -> dict:
     box = np.where(np.isnan(box), grains, box)
     floor = float(b[2, 0]) if np.isfinite(b[2, 0]) else float(p.lo[:, 2].min())
     lid = float(b[2, 1]) if np.isfinite(b[2, 1]) else None
-    return {"box": box, "planes": planes, "cylinder": cyl, "floor": floor, "lid": lid, "open": open_sides}
+    rim = None
+    for row in (p.walls[p.walls[:, 0] == 2] if cyl is not None and p.walls.shape[1] == 9 else ()):
+        if abs(row[6] - 1.0) <= AXIS_TOLERANCE and math.hypot(row[1] - cyl[0], row[2] - cyl[1]) <= AXIS_TOLERANCE:
+            rim = float(row[3] + cyl[2] / math.tan(row[8]))
+            floor = max(floor, rim)
+    return {"box": box, "planes": planes, "cylinder": cyl, "floor": floor, "lid": lid, "open": open_sides,
+            "funnel_rim": rim}
 
 
 def _edges(lo: float, hi: float, width: float) -> np.ndarray:
@@ -499,8 +515,11 @@ def cylinder_wall_profile(p: Packing3D, window: dict, cylinder, bin_size: float 
 # ------------------------------------------------------------------ contacts
 def _wall_geometry(x: np.ndarray, wall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance (m) of the points x (k, 3) from a wall row inside the bed, and the unit normals from the
-    wall to them: a plane's signed distance (x - p).u; a cylinder's R - the distance from its axis."""
-    kind, px, py, pz, ux, uy, uz, radius = wall.tolist()
+    wall to them: a plane's signed distance (x - p).u; a cylinder's R - the distance from its axis; a
+    cone's, bed3d.cone_geometry (the engine's closest point)."""
+    if wall[0] == 2:
+        return cone_geometry(x, wall)
+    kind, px, py, pz, ux, uy, uz, radius = wall[:8].tolist()
     u, pt = np.array([ux, uy, uz]), np.array([px, py, pz])
     if kind == 0:
         return (x - pt) @ u, np.tile(u, (len(x), 1))

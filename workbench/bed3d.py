@@ -294,26 +294,50 @@ def wall_distance(walls: np.ndarray, points) -> np.ndarray:
     along = np.einsum("mkj,mkj->mk", d, u)
     radial = np.linalg.norm(d - along[..., None] * u, axis=2)
     out = np.where(walls[None, :, 0] == CYLINDER, walls[None, :, 7] - radial, along)
-    if walls.shape[1] == CONE_COLUMNS and np.any(walls[:, 0] == CONE):
-        a = walls[None, :, 8]
-        cos, sin = np.cos(a), np.sin(a)
-        s = np.maximum(along * cos + radial * sin, walls[None, :, 7] / np.where(sin > 0, sin, 1.0))
-        gap = np.hypot(along - s * cos, radial - s * sin)
-        cone = np.where(radial <= along * np.tan(a), gap, -gap)
-        out = np.where(walls[None, :, 0] == CONE, cone, out)
+    for k in np.flatnonzero(walls[:, 0] == CONE):
+        out[:, k] = cone_geometry(x, walls[k])[0]
     return out
+
+
+def cone_geometry(points, row) -> tuple[np.ndarray, np.ndarray]:
+    """The distance (m, negative outside the cone: rho > z tan a) of points (m, 3) from a cone row's
+    truncated surface and the unit normals from the surface towards the bed's side. The foot lies
+    on the point's own generator at the slant s = max(z cos a + rho sin a, outlet / sin a), z
+    along the axis from the apex, rho off it (fields/walls.py cone_vector, the engine's)."""
+    x = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    apex, u, outlet, a = np.asarray(row[1:4]), np.asarray(row[4:7]), float(row[7]), float(row[8])
+    rel = x - apex
+    along = rel @ u
+    radial = rel - along[:, None] * u
+    rho = np.linalg.norm(radial, axis=1)
+    e = np.where(rho[:, None] > 0, radial / np.where(rho > 0, rho, 1.0)[:, None], _normal_to(u))
+    s = np.maximum(along * math.cos(a) + rho * math.sin(a), outlet / math.sin(a))
+    d = rel - s[:, None] * (math.cos(a) * u + math.sin(a) * e)
+    gap = np.linalg.norm(d, axis=1)
+    sign = np.where(rho <= along * math.tan(a), 1.0, -1.0)
+    inward = math.sin(a) * u - math.cos(a) * e               # the surface's normal into the cone
+    normal = np.where(gap[:, None] > 0, sign[:, None] * d / np.where(gap > 0, gap, 1.0)[:, None], inward)
+    return sign * gap, normal
+
+
+def _normal_to(u) -> np.ndarray:
+    """A unit vector normal to the unit vector u."""
+    t = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    return t / np.linalg.norm(t)
 
 
 # ------------------------------------------------------------------ building
 def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, coat_ratio: float = 0.0,
-                source: str = "<bed3d>") -> Bed3D:
+                source: str = "<bed3d>", arrangement: str = "layers") -> Bed3D:
     """Shapes, lattice-tower positions, random orientations, topology and walls of the 3-D bed.
 
     groups: Grains3D each; density: the grains' material, kg/m^3; coat_ratio: d_c / r of the
     protocol's coats, so the lattice keeps coated grains apart too (a coat is at most d_c / r
     times the grain's largest element radius), or a callable taking the grains' total volume
     (m^3, GrainShape3D.volume, once their sizes are drawn) and returning it (the ICA's ratio
-    depends on the bed's depth). Bad input: PresetError naming `source` and the key.
+    depends on the bed's depth). arrangement: "layers", each group's tower above the one before, or
+    "mixed", every grain on one tower (the pitch of the largest grain) at sites in a random order
+    (a permutation drawn after the sizes). Bad input: PresetError naming `source` and the key.
     """
     _check_container(container, source)
     if not (isinstance(density, (int, float)) and density > 0 and math.isfinite(density)):
@@ -329,7 +353,15 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
         raise PresetError(source, "coat_ratio", coat_ratio, "must be a non-negative d_c / r")
     pos_l, grp_l, shapes_all = [], [], []
     z_base = container.tower_base
-    for i, shapes in enumerate(group_shapes):
+    if arrangement not in ("layers", "mixed"):
+        raise PresetError(source, "mixing.arrangement", arrangement, "must be layers or mixed")
+    if arrangement == "mixed":
+        shapes_all = [s for shapes in group_shapes for s in shapes]
+        clearance = 2.0 * coat_ratio * max(float(np.max(s.radii)) for s in shapes_all)
+        sites = _tower(0, shapes_all, container, z_base, clearance, source)
+        pos_l = [sites[rng.permutation(len(shapes_all))]]
+        grp_l = [np.full(len(shapes), i) for i, shapes in enumerate(group_shapes)]
+    for i, shapes in enumerate(group_shapes if arrangement == "layers" else ()):
         clearance = 2.0 * coat_ratio * max(float(np.max(s.radii)) for s in shapes)
         pos = _tower(i, shapes, container, z_base, clearance, source)
         z_base = float(np.max(pos[:, 2] + [s.bounding_radius for s in shapes]))

@@ -35,7 +35,10 @@ WRITTEN_LAYOUT: dict[str, tuple] = FINAL_LAYOUT | GROUP_LAYOUT | PERIOD_LAYOUT |
 # quaternions (w, x, y, z), body -> world; omega in the world frame; cluster_inertia the principal
 # moments (I1, I2, I3) about the body x, y, z axes (workbench.shapes3d's frame); each wall a row
 # [kind, px, py, pz, ux, uy, uz, radius] (WALL3D_KINDS: a plane through p with unit normal u into
-# the bed; the inside of a cylinder of that radius about the axis through p along u).
+# the bed; the inside of a cylinder of that radius about the axis through p along u), or, where a
+# cone is among them, every row with a ninth column (WALL3D_COLUMNS): kind 2 the inside of a cone
+# with its apex at p opening along u, cut at the outlet of that radius, its half angle (rad) the
+# ninth (0 for the other kinds; fields/walls.py).
 FINAL3D_LAYOUT: dict[str, tuple] = {
     "cluster_position": ("n", 3), "cluster_orientation": ("n", 4), "cluster_velocity": ("n", 3),
     "cluster_omega": ("n", 3), "cluster_mass": ("n",), "cluster_inertia": ("n", 3),
@@ -53,7 +56,8 @@ RUN3D_LAYOUT: dict[str, tuple] = {
 }
 CONTACT3D_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 3), "contact_point": ("c", 3)}
 WRITTEN3D_LAYOUT: dict[str, tuple] = FINAL3D_LAYOUT | RUN3D_LAYOUT | CONTACT3D_LAYOUT   # what a 3-D run writes
-WALL3D_KINDS = ("plane", "cylinder")       # index = a 3-D wall row's kind code
+WALL3D_KINDS = ("plane", "cylinder", "cone")   # index = a 3-D wall row's kind code
+WALL3D_COLUMNS = (8, 9)                    # a 3-D wall row's width: without a cone, with one
 INTEGER_KEYS = ("cluster_shape", "cluster_start", "cluster_end", "cluster_group", "element_cluster",
                 "contact_pairs")
 STRING_KEYS = ("mass_model",)

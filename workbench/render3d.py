@@ -55,6 +55,8 @@ LIGHT_LIFT = 0.5              # the point light sits above the camera by this x 
 EDGE_WIDTH_PX = 2.0           # container edges
 SECTION_COLOR = (0.95, 0.75, 0.20)  # outline of the cut-away plane
 CIRCLE_SEGMENTS = 96          # segments of a drawn cylinder rim
+FUNNEL_GENERATORS = 12        # a hopper's cone: generators drawn from the outlet to the rim
+SECTION_SEGMENTS = 16         # segments of each branch of a cone's section by the cut-away plane
 AXIS_TOL = 1e-6               # a normal this close to an axis (or to a cylinder's axis) is along it
 UNIT_TOL = 1e-6               # |u| may differ from 1 by this much
 
@@ -71,7 +73,8 @@ class ContainerOutline:
     ``centre`` (3,): the centre of the floor (a cylinder's bottom disk), m; ``radius`` (a
     cylinder's, else 0) and ``height`` in metres. ``edges`` (k, 2, 3): the segments drawn, m.
     ``hull`` (p, 3): points whose convex hull holds the container and every sphere (the
-    cameras frame these), m.
+    cameras frame these), m. ``funnel``: a hopper's cone (z of the outlet, the outlet's radius,
+    z of the rim where it meets the mantle, z of its apex), m, or None.
     """
     kind: str
     lo: np.ndarray
@@ -81,6 +84,7 @@ class ContainerOutline:
     height: float
     edges: np.ndarray
     hull: np.ndarray
+    funnel: tuple | None = None
 
     @property
     def middle(self) -> np.ndarray:
@@ -97,14 +101,17 @@ def _check_walls(walls) -> np.ndarray:
     rows = np.asarray(walls, dtype=np.float64)
     if rows.size == 0:
         return rows.reshape(0, 8)
-    if rows.ndim != 2 or rows.shape[1] != 8:
+    if rows.ndim != 2 or rows.shape[1] not in (8, 9):
         raise WorkbenchError(f"walls: array of shape {rows.shape}: must be (k, 8) rows "
-                             "[kind, px, py, pz, ux, uy, uz, radius]")
+                             "[kind, px, py, pz, ux, uy, uz, radius] or (k, 9) with a cone's half angle, rad")
     for i, row in enumerate(rows):
         if not np.all(np.isfinite(row)):
             raise _wall_error(i, row, "every entry must be finite")
-        if row[0] not in (0.0, 1.0):
-            raise _wall_error(i, row, "kind must be 0 (plane) or 1 (cylinder)")
+        if row[0] not in ((0.0, 1.0, 2.0) if rows.shape[1] == 9 else (0.0, 1.0)):
+            raise _wall_error(i, row, "kind must be 0 (plane) or 1 (cylinder)" + (
+                ", or 2 (cone)" if rows.shape[1] == 9 else "; a cone, 2, takes a row of 9 (its half angle)"))
+        if row[0] == 2.0 and not (0.0 < row[8] < 0.5 * math.pi and row[7] >= 0.0):
+            raise _wall_error(i, row, "a cone's half angle must be in (0, pi/2) rad, its outlet radius >= 0")
         if abs(np.linalg.norm(row[4:7]) - 1.0) > UNIT_TOL:
             raise _wall_error(i, row, "(ux, uy, uz) must be a unit vector")
         if row[0] == 1.0 and not row[7] > 0.0:
@@ -161,6 +168,10 @@ def container_from_walls(walls, element_position=None, element_radius=None) -> C
     """
     rows = _check_walls(walls)
     elements = _element_box(element_position, element_radius)
+    cones = [i for i in range(rows.shape[0]) if rows[i, 0] == 2.0]
+    if cones and not any(rows[:, 0] == 1.0):
+        raise _wall_error(cones[0], rows[cones[0]], "the renderer draws a cone as a hopper's funnel, inside a "
+                          "cylinder (none found)")
     cylinders = [i for i in range(rows.shape[0]) if rows[i, 0] == 1.0]
     if len(cylinders) > 1:
         raise _wall_error(cylinders[1], rows[cylinders[1]], "one cylinder per container (found another at "
@@ -225,8 +236,12 @@ def _cylinder(rows, index, elements) -> ContainerOutline:
         raise _wall_error(index, row, "the renderer draws upright cylinders only: (ux, uy, uz) must be (0, 0, +-1)")
     radius = float(row[7])
     lo_z, hi_z = -np.inf, np.inf
+    funnel = None
     for i, other in enumerate(rows):
         if i == index:
+            continue
+        if other[0] == 2.0:
+            funnel = _funnel(rows, i, index)
             continue
         normal = other[4:7] / np.linalg.norm(other[4:7])
         if abs(abs(normal[2]) - 1.0) > AXIS_TOL:
@@ -245,9 +260,35 @@ def _cylinder(rows, index, elements) -> ContainerOutline:
     lo = np.array([row[1] - radius, row[2] - radius, lo_z])
     hi = np.array([row[1] + radius, row[2] + radius, hi_z])
     edges = np.concatenate([_circle(bottom, radius), _circle(top, radius)])
+    if funnel is not None:
+        edges = np.concatenate([edges, _funnel_edges(np.array([row[1], row[2]]), radius, funnel)])
     rim = _circle(np.zeros(3), radius / math.cos(math.pi / CIRCLE_SEGMENTS))[:, 0]   # circumscribed
     hull = np.concatenate([bottom + rim, top + rim])
-    return ContainerOutline("cylinder", lo, hi, bottom, radius, hi_z - lo_z, edges, hull)
+    return ContainerOutline("cylinder", lo, hi, bottom, radius, hi_z - lo_z, edges, hull, funnel)
+
+
+def _funnel(rows, index, cylinder) -> tuple[float, float, float, float]:
+    """A hopper's cone row: (z of the outlet, outlet radius, z of the rim, z of the apex), m. The
+    cone must open upwards about the cylinder's axis (a funnel, not some other cone)."""
+    row, cyl = rows[index], rows[cylinder]
+    if not (row[6] > 0 and abs(row[6] - 1.0) <= AXIS_TOL and abs(row[1] - cyl[1]) <= AXIS_TOL * max(1.0, cyl[7])
+            and abs(row[2] - cyl[2]) <= AXIS_TOL * max(1.0, cyl[7])):
+        raise _wall_error(index, row, "the renderer draws a cone as a funnel opening upwards about the "
+                          "cylinder's axis: (ux, uy, uz) = (0, 0, 1), apex on the axis")
+    tan = math.tan(row[8])
+    apex, outlet = float(row[3]), float(row[7])
+    return apex + outlet / tan, outlet, apex + float(cyl[7]) / tan, apex
+
+
+def _funnel_edges(axis_xy, radius, funnel) -> np.ndarray:
+    """The funnel's outlet circle, its rim circle (where it meets the mantle) and FUNNEL_GENERATORS
+    generators between them (k, 2, 3), m."""
+    z_out, outlet, z_rim, _ = funnel
+    low, high = np.array([*axis_xy, z_out]), np.array([*axis_xy, z_rim])
+    phi = np.arange(FUNNEL_GENERATORS) * 2.0 * math.pi / FUNNEL_GENERATORS
+    e = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=-1)
+    generators = np.stack([low + outlet * e, high + radius * e], axis=1)
+    return np.concatenate([_circle(low, outlet), _circle(high, radius), generators])
 
 
 def _box(rows, elements) -> ContainerOutline:
@@ -432,7 +473,8 @@ def behind_cut(element_position, point, normal) -> np.ndarray:
 def section_outline(container: ContainerOutline, point, normal) -> np.ndarray:
     """Segments (4, 2, 3) of the vertical cut plane's rectangle within the container: the chord
     of a cylinder at the plane's distance from its axis (a diameter through it), the chord of a
-    box's footprint, from its floor to its top."""
+    box's footprint, from its floor to its top; a hopper's cone adds its section by the plane
+    (2 SECTION_SEGMENTS segments)."""
     along = np.array([-normal[1], normal[0], 0.0])
     base = np.array([point[0], point[1], 0.0])
     if container.kind == "cylinder":      # the chord at the plane's distance o from the axis
@@ -450,7 +492,24 @@ def section_outline(container: ContainerOutline, point, normal) -> np.ndarray:
     a, b = base + t0 * along, base + t1 * along
     z0, z1 = np.array([0.0, 0.0, container.lo[2]]), np.array([0.0, 0.0, container.hi[2]])
     quad = [a + z0, b + z0, b + z1, a + z1]
-    return np.array([[quad[i], quad[(i + 1) % 4]] for i in range(4)])
+    rect = np.array([[quad[i], quad[(i + 1) % 4]] for i in range(4)])
+    if container.kind != "cylinder" or container.funnel is None:
+        return rect
+    # a hopper's cone cut by the plane at distance o from the axis: at height z the chord's half
+    # (r(z)^2 - o^2)^(1/2), r(z) = (z - z_apex) tan a, a pair of lines through the axis (o = 0),
+    # else a hyperbola's two branches, from the outlet (or where the plane first meets the cone) to the rim
+    z_out, outlet, z_rim, apex = container.funnel
+    cot = (z_rim - apex) / container.radius     # 1 / tan a
+    z_lo = max(z_out, apex + abs(o) * cot)
+    if not z_rim > z_lo:
+        return rect
+    z = np.linspace(z_lo, z_rim, SECTION_SEGMENTS + 1)
+    half_z = np.sqrt(np.maximum(((z - apex) / cot) ** 2 - o ** 2, 0.0))
+    branches = []
+    for side in (-1.0, 1.0):
+        pts = base + side * half_z[:, None] * along + z[:, None] * np.array([0.0, 0.0, 1.0])
+        branches.append(np.stack([pts[:-1], pts[1:]], axis=1))
+    return np.concatenate([rect, *branches])
 
 
 def silhouette_lines(container: ContainerOutline, camera: Camera3D) -> np.ndarray:
@@ -464,8 +523,14 @@ def silhouette_lines(container: ContainerOutline, camera: Camera3D) -> np.ndarra
         return np.zeros((0, 2, 3))
     across /= np.linalg.norm(across)
     top = container.centre + container.height * axis
-    return np.array([[container.centre + s * container.radius * across, top + s * container.radius * across]
-                     for s in (-1.0, 1.0)])
+    lines = [[container.centre + s * container.radius * across, top + s * container.radius * across]
+             for s in (-1.0, 1.0)]
+    if container.funnel is not None:   # the cone's outline: its generators across the view (near enough)
+        z_out, outlet, z_rim, _ = container.funnel
+        low, high = container.centre.copy(), container.centre.copy()
+        low[2], high[2] = z_out, z_rim
+        lines += [[low + s * outlet * across, high + s * container.radius * across] for s in (-1.0, 1.0)]
+    return np.array(lines)
 
 
 # --- colours ------------------------------------------------------------------------------------

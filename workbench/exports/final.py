@@ -12,7 +12,8 @@ import numpy as np
 
 from workbench.errors import WorkbenchError
 from workbench.finalnpz import (CONTACT_LAYOUT, FINAL3D_LAYOUT, FINAL_LAYOUT, GROUP_LAYOUT, INTEGER_KEYS,
-                                MASS_MODELS, SHAPE_NAMES, STRING_KEYS, WALL3D_KINDS, WRITTEN_LAYOUT)
+                                MASS_MODELS, SHAPE_NAMES, STRING_KEYS, WALL3D_COLUMNS, WALL3D_KINDS,
+                                WRITTEN_LAYOUT)
 
 UNIT_TOLERANCE = 1e-9     # |1 - |q||, |1 - |u||: a 3-D orientation or wall direction must be a unit vector
 
@@ -78,7 +79,8 @@ def load_final3d(path: str | Path) -> dict:
     int64), ``t`` and ``density`` as float.  Raises :class:`ExportError` naming the file
     and the first offending grain or wall as load_final does, and where an orientation
     is not a unit quaternion, a wall kind is not one of WALL3D_KINDS' codes, a wall's
-    direction is not a unit vector or a cylinder's radius is not positive.
+    direction is not a unit vector, a cylinder's radius is not positive, or a cone (kind 2, rows of
+    9 columns: finalnpz.WALL3D_COLUMNS) has a half angle outside (0, pi/2) or a negative outlet.
     """
     path = Path(path)
     return _checked3d(_read_npz(path), path)
@@ -102,7 +104,9 @@ def _checked3d(raw: dict, path: Path) -> dict:
     missing = [key for key in FINAL3D_LAYOUT if key not in raw]
     if missing:
         raise ExportError(f"{path}: missing arrays {', '.join(missing)} (a 3-D final packing)")
-    _check_shapes(raw, path, FINAL3D_LAYOUT, {})
+    columns = np.shape(raw["walls"])[1] if np.ndim(raw["walls"]) == 2 else None
+    layout = {**FINAL3D_LAYOUT, "walls": ("k", columns if columns in WALL3D_COLUMNS else WALL3D_COLUMNS[0])}
+    _check_shapes(raw, path, layout, {})
     final = {key: raw[key] for key in FINAL3D_LAYOUT}
     for key in INTEGER_KEYS:
         if key in final:
@@ -116,14 +120,17 @@ def _checked3d(raw: dict, path: Path) -> dict:
         raise ExportError(f"{path}: cluster_orientation[{bad[0]}] has norm {norm[bad[0]]:.12g}: an orientation "
                           f"is a unit quaternion (w, x, y, z), |q| = 1 within {UNIT_TOLERANCE:g}")
     walls = final["walls"]
-    for i, (kind, *_, ux, uy, uz, radius) in enumerate(walls.tolist()):
-        if kind not in range(len(WALL3D_KINDS)):
+    for i, (kind, *_, ux, uy, uz, radius) in enumerate(walls[:, :8].tolist()):
+        if kind not in range(len(WALL3D_KINDS)) or (kind == 2 and walls.shape[1] != WALL3D_COLUMNS[1]):
             raise ExportError(f"{path}: walls[{i}] kind = {kind!r}: allowed are "
                               + ", ".join(f"{code} ({name})" for code, name in enumerate(WALL3D_KINDS)))
         if not abs(math.hypot(ux, uy, uz) - 1.0) <= UNIT_TOLERANCE:
             raise ExportError(f"{path}: walls[{i}] direction ({ux!r}, {uy!r}, {uz!r}) is not a unit vector")
         if kind == 1 and not radius > 0.0:
             raise ExportError(f"{path}: walls[{i}] is a cylinder of radius {radius!r}: it must be > 0")
+        if kind == 2 and not (0.0 < walls[i, 8] < 0.5 * math.pi and radius >= 0.0):
+            raise ExportError(f"{path}: walls[{i}] is a cone of half angle {walls[i, 8]!r} rad and outlet radius "
+                              f"{radius!r} m: allowed 0 < half angle < pi/2, outlet >= 0")
     return final
 
 

@@ -10,10 +10,14 @@ along -z. The walls (wall rows: planes, cylinders) become fix wall/gran: an axis
 plane ``xplane``/``yplane``/``zplane``, a cylinder about the z axis ``zcylinder``, and any other
 plane or axis-aligned cylinder ``fix wall/gran/region`` on a ``region plane`` or ``region
 cylinder`` (LAMMPS's zcylinder is centred on x = y = 0); a cylinder about a tilted axis is only
-noted in the script.
+noted in the script. A hopper's cone (kind 2, about an axis along +-x, y or z) is ``fix
+wall/gran/region`` on a ``region cone`` from its outlet to the top of the box (its end faces
+open, so only the mantle is a wall; LAMMPS skips the grains outside the region, those run out
+below the outlet); a cone about a tilted axis is only noted.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -95,11 +99,16 @@ def system_section3d(final: dict) -> str:
             "read_data       packing.data fix mol NULL Molecules\n")
 
 
-def wall_fixes(walls: np.ndarray, args: str) -> str:
+def wall_fixes(walls: np.ndarray, args: str, box: np.ndarray | None = None) -> str:
     """One fix wall/gran per wall row (``args``: the wall law's, LammpsLaw.args), or a comment for a
-    cylinder whose axis is not along x, y or z (no LAMMPS wall takes it)."""
+    cylinder or cone whose axis is not along x, y or z (no LAMMPS wall takes it). A cone needs the
+    box ((3, 2) bounds, m, lammps_box3d): its region runs from the outlet to the box's far side."""
     text = ""
-    for i, (kind, px, py, pz, ux, uy, uz, radius) in enumerate(walls):
+    for i, row in enumerate(walls):
+        kind, px, py, pz, ux, uy, uz, radius = row[:8]
+        if kind == 2:
+            text += _cone_fix(i, row, args, box)
+            continue
         p, u = np.array([px, py, pz]), np.array([ux, uy, uz])
         axis = int(np.argmax(np.abs(u)))
         aligned = abs(abs(u[axis]) - 1.0) <= AXIS_TOLERANCE
@@ -122,6 +131,28 @@ def wall_fixes(walls: np.ndarray, args: str) -> str:
     return text
 
 
+def _cone_fix(i: int, row, args: str, box) -> str:
+    """fix wall/gran/region on ``region cone dim c1 c2 radlo radhi lo hi`` (LAMMPS 29 Sep 2021),
+    the cone row's mantle from its outlet (radius radlo) to the box's far side along its axis,
+    where its radius is radhi = (distance from the apex) tan(half angle); ``open 1 open 2``
+    leaves the end faces out."""
+    apex, u, outlet, half = np.asarray(row[1:4]), np.asarray(row[4:7]), float(row[7]), float(row[8])
+    axis = int(np.argmax(np.abs(u)))
+    if abs(abs(u[axis]) - 1.0) > AXIS_TOLERANCE or box is None:
+        return f"# walls[{i}]: a cone about a tilted axis, not represented\n"
+    sign, tan = float(np.sign(u[axis])), math.tan(half)
+    near = apex[axis] + sign * outlet / tan                            # the outlet's plane
+    far = float(box[axis, 1] if sign > 0 else box[axis, 0])
+    rad_far = abs(far - apex[axis]) * tan
+    (lo, r_lo), (hi, r_hi) = sorted([(near, outlet), (far, rad_far)])
+    centre = [num(v) for j, v in enumerate(apex) if j != axis]
+    name = f"wall_{i}"
+    return (f"region          {name} cone {'xyz'[axis]} {' '.join(centre)} {num(r_lo)} {num(r_hi)} {num(lo)} "
+            f"{num(hi)} side in open 1 open 2   # a hopper's funnel: apex {num(apex[axis])}, half angle "
+            f"{num(math.degrees(half))} deg\n"
+            f"fix             {name} all wall/gran/region granular {args} region {name}\n")
+
+
 def _input(final: dict, run_dir: Path) -> str:
     """in.packing.lammps: reads the packing and runs it on (``-var nsteps N``, default 1000)."""
     pos, r = final["element_position"], final["element_radius"]
@@ -136,7 +167,7 @@ def _input(final: dict, run_dir: Path) -> str:
     tangential, clip = p.contact.tangential, p.contact.clip_tensile
     return "\n".join([settings_section(final, run_dir, p, law.source, law.pair, law.dt, law.v_max),
                       system_section3d(final), pair_section(final, law.pair, tangential, clip)
-                      + wall_fixes(final["walls"], law.wall.args(tangential, clip)),
+                      + wall_fixes(final["walls"], law.wall.args(tangential, clip), lammps_box3d(final)),
                       motion_section(final, (0.0, 0.0, -float(np.hypot(*p.gravity)))), run_section(final)])
 
 

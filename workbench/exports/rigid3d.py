@@ -70,10 +70,12 @@ def wall_bounds(walls: np.ndarray) -> np.ndarray:
 
     A plane whose normal is +-e_i bounds axis i at p_i (below for +e_i, the normal pointing
     into the bed, above for -e_i); a cylinder about an axis along +-e_i bounds the two other
-    axes at p_j -+ radius. Tilted planes and cylinders bound nothing here.
+    axes at p_j -+ radius. Tilted planes and cylinders, and cones (kind 2: a hopper's funnel, inside
+    its cylinder), bound nothing here.
     """
     out = np.full((3, 2), np.nan)
-    for kind, *p, ux, uy, uz, radius in walls:
+    walls = np.asarray(walls, dtype=np.float64)
+    for kind, *p, ux, uy, uz, radius in walls.reshape(-1, walls.shape[-1] if walls.size else 8)[:, :8]:
         u = np.array([ux, uy, uz])
         axis = int(np.argmax(np.abs(u)))
         if abs(abs(u[axis]) - 1.0) > AXIS_TOLERANCE:
@@ -82,7 +84,7 @@ def wall_bounds(walls: np.ndarray) -> np.ndarray:
             side = 0 if u[axis] > 0 else 1
             out[axis, side] = p[axis] if np.isnan(out[axis, side]) else (
                 max(out[axis, side], p[axis]) if side == 0 else min(out[axis, side], p[axis]))
-        else:
+        elif kind == 1:
             for j in {0, 1, 2} - {axis}:
                 out[j] = [p[j] - radius, p[j] + radius]
     return out
