@@ -271,7 +271,7 @@ BAD_3D = [
     ("box with radius", {"container": {"shape": "box", "radius": 0.02}}, "container.radius", "cylinder"),
     ("compress in 3-D", {"protocol": {"kind": "compress"}}, "protocol.kind", "2-D only"),
     ("lamina in 3-D", {"material": {"mass_model": "lamina"}}, "material.mass_model", "2-D only"),
-    ("mixed groups in 3-D", {"mixing": {"arrangement": "mixed"}}, "mixing.arrangement", "2-D only"),
+    ("mixed fraction in 3-D", {"mixing": {"solid_fraction": 0.3}}, "mixing.solid_fraction", "2-D only"),
     ("2-D gravity in 3-D", {"gravity": [0.0, -9.81]}, "gravity", "[gx, gy, gz]"),
     ("2-D window in 3-D", {"measure": {"window": [0.0, 0.0, 0.01, 0.01]}}, "measure.window", "z0"),
     ("window outside the box", {"measure": {"window": [0.0, 0.0, 0.0, 0.05, 0.01, 0.01]}}, "measure.window",

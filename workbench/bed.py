@@ -601,7 +601,8 @@ def build_bed_3d(p: Preset, coat_ratio=None) -> Bed3D:
     protocol's coated grains apart, coat_ratio(total volume) (the protocol's clearance_ratio; unset,
     no coats)."""
     return bed3d.build_bed3d(groups_3d(p), container_3d(p), p.material.density, p.seed,
-                             coat_ratio if coat_ratio is not None else 0.0, p.source)
+                             coat_ratio if coat_ratio is not None else 0.0, p.source,
+                             "mixed" if p.mixing.arrangement == "mixed" else "layers")
 
 
 def auto_window(bed: Bed | Bed3D, depth: float, margin: float = DEFAULT_MARGIN) -> tuple:

@@ -318,18 +318,23 @@ def solid_fraction_3d(bed, position: np.ndarray, orientation: np.ndarray, window
     height), 1: spheres clipped exactly (measure3d.window_solid_fraction); grains of several
     spheres, their unions clipped (measure3d.window_solid_fraction_clusters, a quadrature
     with a standard error of about 1e-4). The paper's rule counts each grain whose centre
-    lies in the window whole."""
+    lies in the window whole. A periodic box (Bed3D.periods): the grains count with their images
+    one period either way, a centre by its image at or after the window's corner."""
     from . import measure3d
     from .bed3d import element_positions
     lo = np.asarray(window[:3], dtype=np.float64)
     hi = lo + np.asarray(window[3:], dtype=np.float64)
     topo = bed.topology
     centres = element_positions(topo, position, orientation)
+    period = np.asarray(bed.periods, dtype=np.float64) if any(bed.periods) else None
     if topo.n_elements == topo.n_clusters:
-        exact = measure3d.window_solid_fraction(centres, topo.element_radius, lo, hi)
+        exact = measure3d.window_solid_fraction(centres, topo.element_radius, lo, hi, period)
     else:
         exact, _se = measure3d.window_solid_fraction_clusters(centres, topo.element_radius, topo.element_cluster,
-                                                              lo, hi, bed.cluster_union_volume, bed.cluster_volume)
+                                                              lo, hi, bed.cluster_union_volume, bed.cluster_volume,
+                                                              period=period)
+    if period is not None:
+        position = np.where(period > 0, lo + np.mod(position - lo, np.where(period > 0, period, 1.0)), position)
     inside = np.all((position >= lo) & (position < hi), axis=1)
     return float(exact), float(np.sum(bed.cluster_volume[inside]) / np.prod(hi - lo))
 

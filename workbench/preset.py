@@ -925,7 +925,6 @@ _ONLY_2D_TOP = {
     "container.segments": lambda p: p.container.segments,
     "material.mass_model": lambda p: p.material.mass_model,
     "material.thickness": lambda p: p.material.thickness,
-    "mixing.arrangement": lambda p: p.mixing.arrangement,
     "mixing.solid_fraction": lambda p: p.mixing.solid_fraction}
 _WHY_2D_TOP = {
     "container.walls": "a 3-D box has its floor and four sides, a cylinder its mantle and floor "
@@ -933,7 +932,6 @@ _WHY_2D_TOP = {
     "container.segments": "a 3-D container is a box or a cylinder (container.shape)",
     "material.mass_model": "3-D grains are solids (mass = density x volume)",
     "material.thickness": "3-D grains are solids (mass = density x volume)",
-    "mixing.arrangement": "3-D groups stand in layers, each above the one before",
     "mixing.solid_fraction": "3-D groups are placed on the lattice tower, not drawn at random"}
 
 

@@ -116,7 +116,7 @@ def _final_arrays_3d(bed, state: dict, t: float, preset: Preset, contacts: tuple
         "t": np.float64(t), "density": np.float64(preset.material.density),
         "cluster_shape": bed.cluster_shape, "cluster_semi_axes": bed.cluster_semi_axes,
         "cluster_volume": bed.cluster_volume, "cluster_union_volume": bed.cluster_union_volume,
-        "cluster_group": bed.cluster_group,
+        "cluster_group": bed.cluster_group, "period": np.asarray(bed.periods, dtype=np.float64),
     }
     return _in_layout(values, finalnpz.FINAL3D_LAYOUT | finalnpz.RUN3D_LAYOUT, finalnpz.CONTACT3D_LAYOUT, contacts)
 

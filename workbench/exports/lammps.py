@@ -162,7 +162,7 @@ def _coulomb_xt(p, model, law, radius: float, depth: float, alpha: float, m_eff:
     """
     if law.mu <= 0.0:
         return 0.0
-    force = physics.column_force(radius, p.material.density, depth, float(np.hypot(*p.gravity)))
+    force = physics.column_force(radius, p.material.density, depth, gravity_magnitude(p))
     delta = model.static_overlap(law, force, r_eff)
     eta_n = alpha * math.sqrt(model.lammps_mass_stiffness(law, m_eff, r_eff, delta))
     slope = law.mu * force / p.contact.slip_velocity
@@ -532,6 +532,12 @@ class RunLaws:
     v_max: float          # the speed the dt rule was taken at, m/s
 
 
+def gravity_magnitude(p) -> float:
+    """|g| of the preset, m/s^2: [gx, gy] (2-D) or [gx, gy, gz] (3-D)."""
+    g = p.gravity
+    return float(np.hypot(*g)) if len(g) == 2 else float(np.linalg.norm(np.asarray(g, dtype=np.float64)))
+
+
 def run_laws(run_dir: Path, topology, depth: float, speed: float) -> RunLaws:
     """The run's preset (or the placeholders), its laws (lammps_laws) and time step (stage_time_step)
     for a bed of ``topology`` (fields.options names) and ``depth`` (m) whose fastest element moves at
@@ -540,7 +546,7 @@ def run_laws(run_dir: Path, topology, depth: float, speed: float) -> RunLaws:
     source = "config.resolved.yaml of the run"
     if p is None:
         p, source = placeholder_preset(), "placeholders (no config.resolved.yaml in the run): edit them"
-    g = float(np.hypot(*p.gravity))
+    g = gravity_magnitude(p)
     v_max = p.timestep.v_max or (speed + math.sqrt(2.0 * g * max(depth, 0.0)))
     pair, wall = lammps_laws(p, topology, depth, p.material.young, p.material.restitution)
     return RunLaws(p, source, pair, wall, stage_time_step(p, topology, p.material.young, v_max), v_max)
