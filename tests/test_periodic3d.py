@@ -5,6 +5,7 @@ beds across the seams; a head-on collision across a seam realising the bulk's CO
 momentum along the periodic axes of a bed without side walls conserved to round-off; a
 periodic box's window solid fraction equal to the exact sphere volume over the box's.
 """
+import json
 import math
 
 import numpy as np
@@ -273,3 +274,31 @@ def test_analysis_reads_a_periodic_packing_through_its_seams():
     lo, hi = [0, 0, 0], [period[0], period[1], 6e-3]
     phi, se = analysis3d.box_fraction(p, lo, hi)
     assert phi == pytest.approx(math.pi / 6, rel=1e-12) and se == 0.0
+
+
+def test_a_periodic_run_measures_images_and_exports_a_periodic_box(tmp_path):
+    """A short pour in a doubly periodic box: final.npz holds the periods, every centre lies in them;
+    the run's window over the whole container counts exactly the spheres' volume over the box's
+    (their images across the seams included) at every row; analyze reads it and the LAMMPS input
+    declares x and y periodic over [0, L]."""
+    from helpers import run_to_files
+    from workbench import cli
+    from workbench.exports import export_run
+    L = (0.03, 0.024)
+    tree = _tree(["x", "y"], grains=[{"shape": "sphere", "count": 60, "radius": [0.0015, 0.002], "jitter": 0.1}],
+                 stop={"max_time": 0.03}, measure={"every": 0.01, "window": [0, 0, 0, L[0], L[1], 0.08]})
+    run = run_to_files(tmp_path / "run", tree)
+    f = run.final
+    assert np.array_equal(f["period"], [L[0], L[1], 0.0])
+    x = f["cluster_position"]
+    assert np.all((x[:, :2] >= 0) & (x[:, :2] < L))
+    crossing = np.any((x[:, :2] - f["element_radius"][:, None] < 0) | (x[:, :2] + f["element_radius"][:, None] > L))
+    exact = float(np.sum(4 / 3 * math.pi * f["element_radius"] ** 3)) / (L[0] * L[1] * 0.08)
+    assert run.col("packing_fraction") == pytest.approx(np.full(len(run.rows), exact), rel=1e-12)
+    assert crossing.any()
+    assert cli.main(["analyze", str(tmp_path / "run")]) == 0
+    window = json.loads((tmp_path / "run" / "analysis.json").read_text())["window"]
+    assert window["lo_m"][:2] == [0.0, 0.0] and window["hi_m"][:2] == pytest.approx(L, rel=1e-12)
+    text = {p.name: p.read_text() for p in export_run(tmp_path / "run", "lammps")}
+    assert "\nboundary        p p fm " in text["in.packing.lammps"]
+    assert f"\n0.0 {L[0]!r} xlo xhi\n0.0 {L[1]!r} ylo yhi\n" in text["packing.data"]

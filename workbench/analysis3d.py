@@ -45,6 +45,7 @@ from .shapes3d import union_moments
 STEINHARDT_CUTOFF = 1.2   # bonds to centres closer than this, grain sizes: the touching shell of a dense bed,
                           # and BCC's second shell (1.155 d), not SC's or FCC's (1.414 d)
 COS_BINS = 10             # |cos| of the major axis to the vertical: bins over [0, 1]
+MIX_CELL = 3.0            # `mixing`'s cells, grain sizes a side: some 15-30 grains a cell in a dense bed
 Q_BINS = 20               # local q6 and qbar6 histograms: bins over [0, 1]
 CYLINDER_NODES = 32       # Gauss-Legendre nodes per piece of `sphere_cylinder_volume`
 AXIS_TOLERANCE = 1e-9     # |1 - |u_z||: a cylinder this close to vertical bounds the bed sideways
@@ -409,6 +410,8 @@ def default_window(p: Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float
     if rect is None:
         used = 0.0
         rect = clear_box(p, 0.0) or (p.lo.min(axis=0), p.hi.max(axis=0))
+        if p.period is not None:   # at most the period along a periodic axis (the images count once)
+            rect = tuple(np.where(p.period > 0, edge, v) for v, edge in zip(rect, (0.0, p.period)))
         note = ("no box of at least one grain size fits even without a margin: "
                 "the whole bed below its lowest surface column")
     elif fallback:
@@ -721,6 +724,48 @@ def radial_distribution(p: Packing3D, region: dict, r_max: float | None = None, 
 
 
 # ------------------------------------------------------------------ everything
+# ------------------------------------------------------------------ mixtures
+def mixing(p: Packing3D, window: dict, cell: float | None = None) -> dict | None:
+    """Lacey's mixing index of each grain group against the rest in the window's cells (Lacey, J. Appl.
+    Chem. 4 (1954) 257; the index of Fan, Chen & Lai, Powder Technol. 61 (1990) 255):
+    M = (sigma_0^2 - sigma^2) / (sigma_0^2 - sigma_R^2), with p the group's volume fraction of the
+    window's grains, sigma^2 = sum_i V_i (c_i - p)^2 / sum_i V_i over the cells (c_i the group's volume
+    fraction of cell i's grains, V_i their volume), sigma_0^2 = p (1 - p) (fully segregated: M = 0) and
+    sigma_R^2 = p (1 - p) / N, N the mean count a non-empty cell (a random mixture: M ~ 1). Grains count
+    by their centres; cubes of about `cell` (m, default MIX_CELL d) tile the window. None for fewer than
+    two groups (final.npz's cluster_group; without it every grain is group 0) or empty groups.
+    Also each group's mean centre height, m (segregation by size: the larger ones rise)."""
+    group = np.asarray(p.final.get("cluster_group", np.zeros(p.n_grains, dtype=np.int64)), dtype=np.int64)
+    lo, hi = np.asarray(window["lo_m"], dtype=np.float64), np.asarray(window["hi_m"], dtype=np.float64)
+    x = p.position if p.period is None else \
+        np.where(p.period > 0, lo + np.mod(p.position - lo, np.where(p.period > 0, p.period, 1.0)), p.position)
+    inside = in_box(x, lo, hi)
+    groups = np.unique(group[inside])
+    if len(groups) < 2:
+        return None
+    size = MIX_CELL * p.size if cell is None else float(cell)
+    n = np.maximum(1, np.round((hi - lo) / size).astype(np.int64))
+    k = np.minimum(np.floor((x[inside] - lo) / ((hi - lo) / n)).astype(np.int64), n - 1)
+    index = (k[:, 0] * n[1] + k[:, 1]) * n[2] + k[:, 2]
+    vol, g = p.volume[inside], group[inside]
+    count = np.bincount(index, minlength=int(np.prod(n)))
+    total = np.bincount(index, weights=vol, minlength=len(count))
+    full = count > 0
+    lacey, fraction, height = [], [], []
+    for q in groups:
+        mine = np.bincount(index, weights=vol * (g == q), minlength=len(count))
+        frac = float(np.sum(vol[g == q]) / np.sum(vol))
+        c = mine[full] / total[full]
+        sigma2 = float(np.sum(total[full] * (c - frac) ** 2) / np.sum(total[full]))
+        s0 = frac * (1.0 - frac)
+        s_r = s0 / float(np.mean(count[full]))
+        lacey.append((s0 - sigma2) / (s0 - s_r) if s0 > s_r else math.nan)
+        fraction.append(frac)
+        height.append(float(np.mean(x[inside][g == q, 2])))
+    return {"groups": [int(q) for q in groups], "lacey": lacey, "fraction": fraction, "mean_height_m": height,
+            "cells": int(full.sum()), "grains_per_cell": float(np.mean(count[full])), "cell_m": float(size)}
+
+
 def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float | None = None,
             rdf_bin: float | None = None, rdf_max: float | None = None, friction: float | None = None) -> dict:
     """Every item of the 3-D analysis of a loaded final packing (exports.final.load_final3d, or its
@@ -745,6 +790,7 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
     if orient is None:
         notes.append("no non-spherical grains in the window: orientation order does not apply")
     bo = bond_order(p, win)
+    mix = mixing(p, win)
     region = clear_box(p, 0.0)
     rdf = None if region is None else radial_distribution(p, {"lo_m": region[0], "hi_m": region[1]}, rdf_max, rdf_bin)
     if rdf is None:
@@ -760,14 +806,15 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
                "coordination": net["coordination_window"], "z_mechanical": net["z_mechanical_window"],
                "rattler_fraction": net["rattler_fraction_window"], "rattler_contacts": net["rattler_contacts"],
                "fabric_anisotropy": net["fabric_window"]["anisotropy"], "fabric_anisotropy_se": None,
-               "Q4": bo["Q4"], "Q6": bo["Q6"], "qbar6_mean": bo["qbar6_mean"], "contacts_source": c["source"]}
+               "Q4": bo["Q4"], "Q6": bo["Q6"], "qbar6_mean": bo["qbar6_mean"], "contacts_source": c["source"],
+               "mixing_index": None if mix is None else float(np.mean(mix["lacey"]))}
     return {"dimension": 3, "n_grains": p.n_grains, "n_elements": len(p.element_radius), "grain_size_m": p.size,
             "grain_size_note": "d = mean of the grains' largest dimension (twice the bounding radius about the centre)",
             "container": {k: v for k, v in container(p).items()}, "window": win, "height_profile": hp,
             "wall_profile": wp,
             "contacts": net | {"source": c["source"], "forces_available": c["grain_fn"] is not None},
             "orientation": orient,
-            "bond_order": bo, "rdf": rdf, "scalars": scalars, "notes": notes}
+            "bond_order": bo, "mixing": mix, "rdf": rdf, "scalars": scalars, "notes": notes}
 
 
 def profiles(result: dict) -> list[tuple]:

@@ -49,10 +49,11 @@ FINAL3D_LAYOUT: dict[str, tuple] = {
 }
 # Written by the workbench for a 3-D run, optional to readers: each grain's shape (workbench.bed3d.SHAPES3D),
 # semi-axes, the volume its solid fraction counts and its union of spheres' volume, m^3, its group,
-# and the contacts at the end (as CONTACT_LAYOUT, forces and points 3-vectors).
+# the periods (Lx, Ly, Lz) of a periodic box, m (0 along a walled axis; a reader without it takes
+# zeros), and the contacts at the end (as CONTACT_LAYOUT, forces and points 3-vectors).
 RUN3D_LAYOUT: dict[str, tuple] = {
     "cluster_shape": ("n",), "cluster_semi_axes": ("n", 3), "cluster_volume": ("n",),
-    "cluster_union_volume": ("n",), "cluster_group": ("n",),
+    "cluster_union_volume": ("n",), "cluster_group": ("n",), "period": (3,),
 }
 CONTACT3D_LAYOUT: dict[str, tuple] = {"contact_pairs": ("c", 2), "contact_force": ("c", 3), "contact_point": ("c", 3)}
 WRITTEN3D_LAYOUT: dict[str, tuple] = FINAL3D_LAYOUT | RUN3D_LAYOUT | CONTACT3D_LAYOUT   # what a 3-D run writes

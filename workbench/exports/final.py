@@ -113,6 +113,12 @@ def _checked3d(raw: dict, path: Path) -> dict:
             final[key] = final[key].astype(np.int64)
     for key in ("t", "density"):
         final[key] = float(final[key])
+    if "period" in raw:   # a periodic box's (Lx, Ly, Lz), 0 along a walled axis (finalnpz.RUN3D_LAYOUT)
+        period = np.asarray(raw["period"], dtype=np.float64)
+        if period.shape != (3,) or not np.all(np.isfinite(period) & (period >= 0.0)):
+            raise ExportError(f"{path}: period = {period.tolist()}: a 3-D packing's periods are 3 lengths "
+                              "(Lx, Ly, Lz) >= 0, m (0: a walled axis)")
+        final["period"] = period
     _check_ranges(final, path)
     norm = np.linalg.norm(final["cluster_orientation"], axis=1)
     bad = np.flatnonzero(~(np.abs(norm - 1.0) <= UNIT_TOLERANCE))

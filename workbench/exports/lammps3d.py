@@ -23,8 +23,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .lammps import (TYPE_RIGID, TYPE_SINGLE, comm_line, motion_section, pair_section, rigid_infile, rigid_mask,
-                     run_laws, run_section, settings_section, sphere_atoms)
+from .lammps import (TYPE_RIGID, TYPE_SINGLE, comm_line, gravity_magnitude, motion_section, pair_section,
+                     rigid_infile, rigid_mask, run_laws, run_section, settings_section, sphere_atoms)
 from .rigid3d import AXIS_TOLERANCE, angular_momentum, element_velocity, tensor_components, wall_bounds, \
     world_inertia
 from .text import lines, num
@@ -32,13 +32,29 @@ from .text import lines, num
 
 def lammps_box3d(final: dict) -> np.ndarray:
     """(3, 2) box bounds, m: the container the wall rows bound (rigid3d.wall_bounds) and every
-    element, widened by the largest element radius r_max on every side."""
+    element, widened by the largest element radius r_max on every side; a periodic axis (final's
+    period) spans its period [0, L] exactly (read_data maps the elements beyond it back in)."""
     pos, r = final["element_position"], final["element_radius"]
     margin = float(r.max())
     walls = wall_bounds(final["walls"])
     lo = np.fmin(walls[:, 0], (pos - r[:, None]).min(axis=0)) - margin
     hi = np.fmax(walls[:, 1], (pos + r[:, None]).max(axis=0)) + margin
+    period = _period(final)
+    lo, hi = np.where(period > 0, 0.0, lo), np.where(period > 0, period, hi)
     return np.column_stack([lo, hi])
+
+
+def _period(final: dict) -> np.ndarray:
+    """(Lx, Ly, Lz), m, 0 along a walled axis (final.npz's period; zeros without it)."""
+    return np.asarray(final.get("period", np.zeros(3)), dtype=np.float64).reshape(3)
+
+
+def boundary_line3d(final: dict) -> str:
+    """The boundary command: p along a periodic axis, else f; z fixed below and shrink-wrapped above."""
+    x, y = ("p" if L > 0 else "f" for L in _period(final)[:2])
+    what = "x, y periodic where the box wraps (container.periodic); open top" if "p" in (x, y) else \
+        "open top: the upper z bound follows the grains"
+    return f"boundary        {x} {y} fm          # {what}\n"
 
 
 def _data_file(final: dict, run_dir: Path) -> str:
@@ -80,9 +96,10 @@ def rigid_file3d(final: dict, run_dir: Path) -> str:
 
 
 def system_section3d(final: dict) -> str:
-    """Reading packing.data: 3-D, SI, spheres with molecule IDs; x and y fixed, z shrink-wrapped above
-    (the open top follows the grains). Where there are clumps the ghost cutoff covers a whole one
-    (twice its bounding radius plus the neighbour skin, the smallest element radius)."""
+    """Reading packing.data: 3-D, SI, spheres with molecule IDs; x and y fixed (periodic where the box
+    wraps), z shrink-wrapped above (the open top follows the grains). Where there are clumps the ghost
+    cutoff covers a whole one (twice its bounding radius plus the neighbour skin, the smallest element
+    radius)."""
     rigid = rigid_mask(final)
     reach = None
     if np.any(rigid):
@@ -93,7 +110,7 @@ def system_section3d(final: dict) -> str:
             "dimension       3\n"
             "atom_style      sphere\n"
             "atom_modify     map array       # fix rigid/small needs an atom map\n"
-            "boundary        f f fm          # open top: the upper z bound follows the grains\n"
+            + boundary_line3d(final)
             + comm_line(reach)
             + "fix             mol all property/atom mol ghost yes\n"
             "read_data       packing.data fix mol NULL Molecules\n")
@@ -168,7 +185,15 @@ def _input(final: dict, run_dir: Path) -> str:
     return "\n".join([settings_section(final, run_dir, p, law.source, law.pair, law.dt, law.v_max),
                       system_section3d(final), pair_section(final, law.pair, tangential, clip)
                       + wall_fixes(final["walls"], law.wall.args(tangential, clip), lammps_box3d(final)),
-                      motion_section(final, (0.0, 0.0, -float(np.hypot(*p.gravity)))), run_section(final)])
+                      motion_section(final, _gravity3d(p)), run_section(final)])
+
+
+def _gravity3d(p) -> tuple[float, float, float]:
+    """The preset's gravity as a 3-vector, m/s^2: a 3-D preset's [gx, gy, gz]; the placeholders'
+    magnitude along -z."""
+    if len(p.gravity) == 3:
+        return tuple(float(v) for v in p.gravity)
+    return (0.0, 0.0, -gravity_magnitude(p))
 
 
 def files(final: dict, run_dir: Path) -> list[tuple[str, str]]:
