@@ -212,3 +212,31 @@ def test_a_frame_shows_the_cone(poured, tmp_path):
     plain, _ = results["plain"]
     assert walled(plain, rim).mean() <= 0.3
     shutil.copy(tmp_path / "cone.png", out.parent / "hopper_frame.png")
+
+
+def test_the_shipped_hopper_is_the_geometry_its_header_states():
+    """presets/hopper3d.yaml: the rim at z = 0.03 + (0.025 - 0.004) / tan 30 deg = 66.4 mm, 400
+    spheres on the tower above it, inside the mantle."""
+    p = preset.load("hopper3d")
+    c = preset.container_3d(p)
+    assert c.funnel_rim == pytest.approx(0.03 + 0.021 / math.tan(math.radians(30.0)), rel=1e-12)
+    assert round(c.funnel_rim * 1e3, 1) == 66.4
+    bed = build_bed3d(groups_3d(p), c, p.material.density, seed=p.seed)
+    assert len(bed.position) == 400
+    assert np.min(bed.position[:, 2]) - 0.002 >= c.funnel_rim
+    assert np.all(np.hypot(bed.position[:, 0], bed.position[:, 1]) + 0.002 <= 0.025)
+
+
+def test_the_cut_away_section_of_the_funnel_is_its_two_generators():
+    """The vertical cut plane through the axis meets the cone in two generators: the section's
+    segments beyond the rectangle run from (+-outlet, z_outlet) to (+-R, z_rim) on straight lines."""
+    from workbench.render3d import container_from_walls, section_outline
+    walls = preset.container_3d(preset.from_tree(tree())).walls()
+    c = container_from_walls(walls, np.array([[0.0, 0.001, 0.05]]), 0.002)
+    seg = section_outline(c, np.array([0.0, 0.0, 0.05]), np.array([0.0, -1.0, 0.0]))
+    cone = seg[4:].reshape(-1, 3)
+    x, z = cone[:, 0], cone[:, 2]
+    assert np.all(np.abs(cone[:, 1]) < 1e-15)
+    assert np.abs(x) == pytest.approx((z - Z_APEX) * math.tan(ALPHA), abs=1e-12)
+    assert z.min() == pytest.approx(OUTLET_Z) and z.max() == pytest.approx(Z_RIM)
+    assert sorted({round(v, 9) for v in x[z == z.min()]}) == [-OUTLET, OUTLET]
