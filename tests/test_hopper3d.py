@@ -240,3 +240,16 @@ def test_the_cut_away_section_of_the_funnel_is_its_two_generators():
     assert np.abs(x) == pytest.approx((z - Z_APEX) * math.tan(ALPHA), abs=1e-12)
     assert z.min() == pytest.approx(OUTLET_Z) and z.max() == pytest.approx(Z_RIM)
     assert sorted({round(v, 9) for v in x[z == z.min()]}) == [-OUTLET, OUTLET]
+
+
+def test_the_measurement_box_of_a_hopper_stands_on_the_rim():
+    """Before the bed settles, the window is the box `margin` grain sizes clear of the mantle, of
+    the funnel's rim (the cylinder part, as analysis3d's floor) and of the expected surface."""
+    from workbench.bed3d import auto_window3d
+    p = preset.from_tree(tree())
+    bed = build_bed3d(groups_3d(p), preset.container_3d(p), 2600.0, seed=3)
+    d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
+    x0, y0, z0, wx, wy, wz = auto_window3d(bed, 0.04, 0.5)
+    m = 0.5 * d
+    assert z0 == pytest.approx(Z_RIM + m, rel=1e-12) and wz == pytest.approx(0.04 - 2 * m, rel=1e-12)
+    assert wx == pytest.approx(2 * (R - m) / math.sqrt(2.0), rel=1e-12) and x0 == pytest.approx(-wx / 2)

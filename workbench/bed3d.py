@@ -561,11 +561,12 @@ def auto_window3d(bed: Bed3D, depth: float, margin: float) -> tuple[float, float
     d, the grain size, is the mean of the grains' largest dimension 2a. In a cylinder of radius R
     the box's cross-section is the square inscribed in the circle of radius R - m. A bed too small
     for a box of at least d on every side at that margin gets half the margin, then the whole
-    expected bed: the container's bounding box inside the walls up to min(depth, top).
+    expected bed: the container's bounding box inside the walls up to min(depth, top). A hopper's
+    box stands on the funnel's rim (Container3D.tower_base), as analysis3d's window does.
     """
     c = bed.container
     d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
-    z0 = c.floor
+    z0 = c.tower_base   # a hopper's packed region: the cylinder part, above the funnel's rim
     top = min(z0 + depth, c.top)
     mx, my = ("x" not in c.periodic, "y" not in c.periodic)   # a periodic axis: the whole period, no wall
     for m in (margin * d, 0.5 * margin * d):
