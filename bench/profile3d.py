@@ -18,6 +18,8 @@ rebuild, the owner-computes force pass, the gather and the kick-drift.
     .venv/bin/python bench/profile3d.py presets/demo3d.yaml --until 0.02 --states 0.01 --steps 50   # a check
 
     .venv/bin/python bench/profile3d.py --unions     # the clusters' window quadrature alone (no Taichi)
+    .venv/bin/python bench/profile3d.py presets/demo3d.yaml --resume outputs/demo3d   # part 2 only, from a
+                                     # run folder's checkpoint.npz (the same --set values as that run's)
 
 With --unions, only the clusters' window quadrature (measure3d.window_solid_fraction_clusters'
 clipped unions): 300 randomly oriented 5-sphere chains (spheroid-like radii) across a window, CPU
@@ -197,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=300, help="timed steps from each state")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None, help="Taichi's CPU threads (unset: the preset's)")
+    ap.add_argument("--resume", type=Path, default=None,
+                    help="part 2 only: the step from this run folder's checkpoint.npz (the run's own --set values)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "profile3d.json")
     a = ap.parse_args(argv)
     if a.unions:
@@ -213,6 +217,20 @@ def main(argv: list[str] | None = None) -> int:
         sys.exit(f"profile3d: {a.preset} is a {p.dimension}-D preset; this profiles 3-D runs")
     start_taichi("cpu", p.precision, a.threads or p.threads)
     load_before = load_average()
+    if a.resume is not None:
+        from workbench.writers import CheckpointWriter
+        meta, data = CheckpointWriter(a.resume / "checkpoint.npz").read()
+        run = Run(p, None, arch="cpu")   # the state only: the folder's configuration is not compared
+        run.engine.restore_controls(meta["controls"], data)
+        run.protocol.restore(meta["protocol"])
+        run.engine.restore_world(data, meta["run"])
+        saved = [{"t": run.engine.t, "stage": run.protocol.stage, "dt": run.engine.dt, "data": run.world.checkpoint()}]
+        rows = step_profile(run, saved, a.steps, a.repeats)
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps({"preset": a.preset, "resume": str(a.resume), "overrides": overrides,
+                                     "load_before": load_before, "load_after": load_average(), "steps": rows},
+                                    indent=2, default=float) + "\n")
+        return 0
     figures, saved, run = run_profile(p, a.states)
     steps = step_profile(run, saved, a.steps, a.repeats)
     result = {"preset": a.preset, "overrides": overrides, "load_before": load_before, "load_after": load_average(),
