@@ -1,16 +1,19 @@
 # hopper3d: 400 glass-like spheres poured into a hopper -- a cylinder whose lower part
-# is a cone down to an outlet, above a floor.
+# is a cone down to an outlet, standing on a floor.
 #
 # container.funnel: the engine's cone wall (kind 2) about the cylinder's axis, half
-# angle 30 deg from the axis, the outlet of radius 4 mm (D/d ~ 2.3 for the mean grain,
-# narrow enough to arch: a few grains run out before the bed jams, and the floor 30 mm
-# below the outlet catches them), the cone meeting the 25 mm mantle at its rim,
-# z = 0.03 + (0.025 - 0.004) / tan 30 deg = 66.4 mm. The lattice tower starts above the
-# rim, inside the cylinder; the grains fall into the cone. Glass (rho = 2600 kg/m^3,
-# nu = 0.25, e = 0.2, mu = 0.5, Mindlin tangential so the arch can stand) with Y softened
-# to 6.5e7 Pa as spheres_pour3d.yaml, for a ~30x longer time step. Radii uniform in
-# 1.5-2.0 mm (by number). The analysis reads the packed region above the rim (the
-# cylinder part) as the bed's floor (workbench.analysis3d container's funnel_rim).
+# angle 30 deg from the axis, the outlet of radius 4 mm (D/d ~ 2.3 for the mean grain),
+# 2 mm above the floor: a gap narrower than the smallest grain (3 mm), so the floor
+# closes the outlet (a hopper with its gate shut; with a wider gap the grains that run
+# out roll on the floor for seconds, and rolling resistance, which would stop them,
+# has no LAMMPS export). The cone meets the 25 mm mantle at its rim,
+# z = 0.002 + (0.025 - 0.004) / tan 30 deg = 38.4 mm. The lattice tower starts above the
+# rim, inside the cylinder; the grains fall into the cone and fill it to about 30 mm
+# (the cone holds ~740 such grains at phi = 0.6 up to its rim). Glass (rho = 2600 kg/m^3, nu = 0.25,
+# e = 0.2, mu = 0.5, Mindlin tangential) with Y softened to 6.5e7 Pa as
+# spheres_pour3d.yaml, for a ~30x longer time step. Radii uniform in 1.5-2.0 mm (by
+# number). analysis3d measures the cylinder part, above the rim (its funnel_rim): the
+# bed in the cone is below it, so read the frames, the grains and the contacts here.
 #   workbench run presets/hopper3d.yaml
 #   workbench export runs/hopper3d lammps     (the cone as fix wall/gran/region on a region cone)
 name: hopper3d
@@ -21,7 +24,7 @@ container:
   shape: cylinder
   radius: 0.025
   height: 0.15
-  funnel: {half_angle: 30, outlet: 0.004, height: 0.03}
+  funnel: {half_angle: 30, outlet: 0.004, height: 0.002}
 material: {density: 2600, young: 6.5e7, poisson: 0.25, restitution: 0.2, friction: 0.5}
 contact: {damping: tsuji, tangential: mindlin}
 grains:

@@ -215,12 +215,12 @@ def test_a_frame_shows_the_cone(poured, tmp_path):
 
 
 def test_the_shipped_hopper_is_the_geometry_its_header_states():
-    """presets/hopper3d.yaml: the rim at z = 0.03 + (0.025 - 0.004) / tan 30 deg = 66.4 mm, 400
+    """presets/hopper3d.yaml: the rim at z = 0.002 + (0.025 - 0.004) / tan 30 deg = 38.4 mm, 400
     spheres on the tower above it, inside the mantle."""
     p = preset.load("hopper3d")
     c = preset.container_3d(p)
-    assert c.funnel_rim == pytest.approx(0.03 + 0.021 / math.tan(math.radians(30.0)), rel=1e-12)
-    assert round(c.funnel_rim * 1e3, 1) == 66.4
+    assert c.funnel_rim == pytest.approx(0.002 + 0.021 / math.tan(math.radians(30.0)), rel=1e-12)
+    assert round(c.funnel_rim * 1e3, 1) == 38.4
     bed = build_bed3d(groups_3d(p), c, p.material.density, seed=p.seed)
     assert len(bed.position) == 400
     assert np.min(bed.position[:, 2]) - 0.002 >= c.funnel_rim
