@@ -315,3 +315,15 @@ def test_a_period_too_short_for_the_grid_is_one_line(tmp_path, capsys):
     assert cli.main(["run", str(path), "--no-render", "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "container.depth" in err[0] and "at least 3" in err[0] and "Traceback" not in err[0]
+
+
+def test_the_2d_deck_export_of_a_3d_run_is_one_line(tmp_path, capsys):
+    """lammps-deck rebuilds 2-D protocols: a 3-D run's is refused in one line, not a traceback."""
+    from helpers import run_to_files
+    from workbench import cli
+    tree = _tree(["x"], grains=[{"shape": "sphere", "count": 20, "radius": 0.002}], stop={"max_time": 0.002})
+    run_to_files(tmp_path / "run", tree)
+    capsys.readouterr()
+    assert cli.main(["export", str(tmp_path / "run"), "--format", "lammps-deck"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dimension = 3" in err[0] and "--format lammps" in err[0]

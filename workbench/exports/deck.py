@@ -55,6 +55,9 @@ def files(final, run_dir: Path) -> list[tuple[str, str]]:
     if p is None:
         raise ExportError(f"{path}: no such file: the lammps-deck export needs the run's resolved preset "
                           "(config.resolved.yaml, written when a run starts)")
+    if p.dimension == 3:
+        raise ExportError(f"{path}: dimension = 3: the lammps-deck export rebuilds 2-D protocols only; "
+                          "a 3-D run exports its packing with --format lammps (or liggghts)")
     from workbench.bed import auto_window, build_bed
     protocol = make_protocol(p)
     bed = build_bed(p, protocol.clearance_ratio)
