@@ -115,7 +115,7 @@ def run_profile(p, states: list[float]) -> tuple[dict, list[dict], Run]:
     rows = run.meter.rows
     figures = {"build_s": built, "start_s": started, "loop_s": looped, "finish_s": finished,
                "t_end": run.engine.t, "steps": run.engine.steps, "rows": len(rows),
-               "packed_time": summary.get("packed_time"), "elements": int(run.bed.topology.n_elements),
+               "packed_time": summary.get("time_to_packed_s"), "elements": int(run.bed.topology.n_elements),
                "clusters": int(run.bed.n_clusters), "dt_last": rows[-1].dt, "dt_stability_last": rows[-1].dt_stability,
                "dt_rule_last": rows[-1].dt_rule, "phi": rows[-1].packing_fraction,
                "structure": summary.get("structure", {}), "parts": clock.rows(),
