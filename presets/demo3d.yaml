@@ -24,7 +24,7 @@
 # c/m over one grain's contacts) falls from 4e-5 s in the tower to 3.7e-6 s as the bed closes
 # (measured at timestep.factor 0.25), and binds: most steps are taken at that bound.
 # Measured at the default step (bench/profile3d.py presets/demo3d.yaml --states 0.15 0.3, 2 cores
-# shared at a load of 5-7): released at t = 0.31 s, packed at t = 0.45 s after 118 229 steps,
+# shared at a load of 5-7): released at t = 0.30-0.33 s, packed at t = 0.45 s after 118 229 steps,
 # phi 0.630 +- 0.004 (window of 2 slabs), z_m 5.48, no rattlers, nematic P2 0.13. At about 1-3 ms a
 # step that is minutes, not one: the steps, held by the dashpots' stability at 2.6-3.9e-6 s, are
 # what the run costs.
