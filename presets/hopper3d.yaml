@@ -12,8 +12,11 @@
 # (the cone holds ~740 such grains at phi = 0.6 up to its rim). Glass (rho = 2600 kg/m^3, nu = 0.25,
 # e = 0.2, mu = 0.5, Mindlin tangential) with Y softened to 6.5e7 Pa as
 # spheres_pour3d.yaml, for a ~30x longer time step. Radii uniform in 1.5-2.0 mm (by
-# number). analysis3d measures the cylinder part, above the rim (its funnel_rim): the
-# bed in the cone is below it, so read the frames, the grains and the contacts here.
+# number). The bed stays in the cone, below the rim where the default window (the
+# cylinder part, analysis3d's funnel_rim) starts, so measure.window is a box in the
+# cone: |x|, |y| < 7 mm, z in 16-26 mm (its corners 9.9 mm from the axis, where the
+# cone's radius is 12.1 mm at the box's foot; the surface near 30 mm). Its phi keeps the
+# layering of the cone's wall a grain away: a hopper's figure, not a bulk one.
 #   workbench run presets/hopper3d.yaml
 #   workbench export runs/hopper3d lammps     (the cone as fix wall/gran/region on a region cone)
 name: hopper3d
@@ -35,6 +38,6 @@ protocol: {kind: pour}
 stop:
   max_time: 2.0
   packed: {energy_ratio: 1.0e-5, drift: 1.0e-3, window: 0.05}
-measure: {every: 0.005}
+measure: {every: 0.005, window: [-0.007, -0.007, 0.016, 0.014, 0.014, 0.010]}
 timestep: {adapt: true}
 render: {every: 0.05, size: [720, 720]}
