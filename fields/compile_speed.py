@@ -54,6 +54,18 @@ PATCHED_VERSION = (1, 7)
 # Passed to ti.init by workbench.session and the test fixtures.
 OFFLINE_CACHE_BYTES = 1 << 30
 
+# Taichi's own CFG optimisation (store-to-load forwarding and dead-store elimination over each
+# offloaded task's control-flow graph, run inside every full_simplify) costs the square of a
+# task's size, and a stepping kernel is one task holding the whole step: the 3-D serial kernel
+# of a 200-sphere bed spent 14.0 of its 16.2 s of offload_to_executable there (reaching
+# definitions 8.1 s, live variables 3.3 s; Taichi's scoped profiler, bench/compile3d.py
+# --passes). LLVM's own passes (mem2reg, SROA, GVN, DSE) do the same work on the code Taichi
+# hands them, so the compiled steps are as fast (bench/compile3d.py's docstring has the A/B),
+# and the same arithmetic in the same order gives the same bits: the forwarding replaces a
+# load by the value stored, never an expression by another. Passed to ti.init with the cache
+# size.
+CFG_OPTIMIZATION = False
+
 
 _PLAIN = frozenset(" !\"#$%&'()*+,-./0123456789:;<=>?@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_`"
                    "abcdefghijklmnopqrstuvwxyz{|}~")

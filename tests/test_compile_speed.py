@@ -145,3 +145,43 @@ def test_short_line_wrapper_wraps_as_textwrap_does():
         assert short.wrap(text) == plain.wrap(text), repr(text)
         shortcut += len(text) <= 80 and text.isascii() and text.isprintable()
     assert shortcut > len(cases) // 2, "most lines take the shortcut"
+
+
+def test_the_product_and_the_fixtures_start_taichi_without_its_cfg_optimization(ti_cpu):
+    """workbench.session and the test fixtures start Taichi with CFG_OPTIMIZATION (False: LLVM's
+    passes do that work, in a quarter of the compile; fields/compile_speed.py)."""
+    from fields.compile_speed import CFG_OPTIMIZATION
+    from workbench.session import start_taichi
+    assert CFG_OPTIMIZATION is False
+    assert ti.lang.impl.current_cfg().cfg_optimization == CFG_OPTIMIZATION   # the fixture's ti.init
+    start_taichi("cpu", "f64")
+    assert ti.lang.impl.current_cfg().cfg_optimization == CFG_OPTIMIZATION
+
+
+def test_cfg_optimization_changes_no_bit():
+    """The same 3-D pour of spheres and clumps with friction and the Mindlin history, compiled with
+    Taichi's CFG optimisation and without it, ends in the same state bit for bit (the
+    forwarding and the dead-store elimination move no arithmetic)."""
+    import numpy as np
+    from conftest import init_taichi
+    from test_engine3d import _random_bed, world3d
+
+    import fields.compile_speed as cs
+    states = []
+    for on in (True, False):
+        saved = cs.CFG_OPTIMIZATION
+        cs.CFG_OPTIMIZATION = on
+        try:
+            init_taichi("f64")
+        finally:
+            cs.CFG_OPTIMIZATION = saved
+        assert ti.lang.impl.current_cfg().cfg_optimization == on
+        shapes, pos, q, v, om, walls, bounds = _random_bed(40)
+        w = world3d(shapes, pos, walls=walls, velocity=v, omega=om, orientation=q, bounds=bounds,
+                    gravity=(0, 0, -9.81), mu=0.3, tangential="mindlin", stepping="serial")
+        w.step(20000)   # (the bed on the floor, in contact)
+        states.append({**w.state(), "hist": np.concatenate(w.neighbour_histories())})
+        ti.reset()
+    assert np.count_nonzero(states[0]["hist"]) > 0   # contacts with a history
+    for k in states[0]:
+        assert np.array_equal(states[0][k], states[1][k]), k
