@@ -592,7 +592,9 @@ def groups_3d(p: Preset) -> tuple[Grains3D, ...]:
     """The grain groups of a dimension-3 preset as workbench.bed3d reads them."""
     return tuple(Grains3D(count=g.count, shape=g.shape, radius=g.radius, semi_axes=g.semi_axes,
                           elements=g.elements, rings=g.rings, clump=g.file, shape_model=g.shape_model,
-                          jitter=g.jitter if g.jitter is not None else JITTER_DEFAULT)
+                          jitter=g.jitter if g.jitter is not None else JITTER_DEFAULT,
+                          rain=(g.rain.velocity if len(g.rain.velocity) == 3 else (0.0, 0.0, 0.0))
+                          if g.placement == "rain" else None)
                  for g in p.grains)
 
 

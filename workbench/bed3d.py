@@ -144,6 +144,9 @@ class Grains3D:
     shape_model: str = "target"        # spheroids, ellipsoids: "target" or "union" mass properties
     jitter: float = 0.0                # std of each initial velocity component, m/s (a lattice tower
                                        # of grains at rest falls into straight columns)
+    rain: tuple | None = None          # placement rain: every grain's velocity at insertion (vx, vy, vz),
+                                       # m/s; off the tower, its positions NaN and its orientations
+                                       # drawn as it enters (workbench.insertion); None: on the tower
 
 
 # ------------------------------------------------------------------ output
@@ -355,23 +358,34 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
     z_base = container.tower_base
     if arrangement not in ("layers", "mixed"):
         raise PresetError(source, "mixing.arrangement", arrangement, "must be layers or mixed")
+    # a rain group (the last, workbench.preset) stays off the tower: it enters over time
+    towered = [k for k, g in enumerate(groups) if g.rain is None]
     if arrangement == "mixed":
-        shapes_all = [s for shapes in group_shapes for s in shapes]
+        shapes_all = [s for k in towered for s in group_shapes[k]]
         clearance = 2.0 * coat_ratio * max(float(np.max(s.radii)) for s in shapes_all)
         sites = _tower(0, shapes_all, container, z_base, clearance, source)
         pos_l = [sites[rng.permutation(len(shapes_all))]]
-        grp_l = [np.full(len(shapes), i) for i, shapes in enumerate(group_shapes)]
-    for i, shapes in enumerate(group_shapes if arrangement == "layers" else ()):
+        grp_l = [np.full(len(group_shapes[k]), k) for k in towered]
+    for i in (towered if arrangement == "layers" else ()):
+        shapes = group_shapes[i]
         clearance = 2.0 * coat_ratio * max(float(np.max(s.radii)) for s in shapes)
         pos = _tower(i, shapes, container, z_base, clearance, source)
         z_base = float(np.max(pos[:, 2] + [s.bounding_radius for s in shapes]))
         pos_l.append(pos), grp_l.append(np.full(len(shapes), i))
         shapes_all += shapes
-    n = len(shapes_all)
-    q = random_quaternions(n, rng)
+    q = random_quaternions(len(shapes_all), rng)
     # each group's velocity jitter, drawn after the orientations (no draw for a group without)
-    velocity = np.concatenate([rng.normal(0.0, g.jitter, (len(shapes), 3)) if g.jitter > 0 else np.zeros((len(shapes), 3))
-                               for g, shapes in zip(groups, group_shapes)])
+    velocity = [rng.normal(0.0, groups[k].jitter, (len(group_shapes[k]), 3)) if groups[k].jitter > 0
+                else np.zeros((len(group_shapes[k]), 3)) for k in towered]
+    for k, g in enumerate(groups):
+        if g.rain is not None:
+            m = len(group_shapes[k])
+            pos_l.append(np.full((m, 3), np.nan)), grp_l.append(np.full(m, k))
+            q = np.concatenate([q, np.full((m, 4), np.nan)])
+            velocity.append(np.tile(np.asarray(g.rain, dtype=np.float64), (m, 1)))
+            shapes_all += group_shapes[k]
+    velocity = np.concatenate(velocity)
+    n = len(shapes_all)
     counts = np.array([s.n_elements for s in shapes_all])
     end = np.cumsum(counts)
     topo = Topology(

@@ -164,7 +164,7 @@ class Engine:
         try:
             self.world.insert(topo.cluster_mass[k0:], topo.cluster_inertia[k0:],
                               topo.cluster_end[k0:] - topo.cluster_start[k0:], topo.element_offset[m0:], radius, coat,
-                              bed.position[k0:], bed.angle[k0:], bed.velocity[k0:], bed.omega[k0:])
+                              bed.position[k0:], bed.orientation[k0:], bed.velocity[k0:], bed.omega[k0:])
         except ValueError as exc:
             raise SimulationError(f"{key}: {exc}") from None
         self.bed = bed

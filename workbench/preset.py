@@ -189,17 +189,32 @@ def _rain_until(v) -> tuple:
     raise BadValue("must be count, {mass: kg} or {height: m} (a positive number)")
 
 
+def _rain_region(v) -> tuple:
+    """rain.region: 4 numbers (dimension 2) or 6 (dimension 3); which, per dimension: _check_rain."""
+    if isinstance(v, (list, tuple)) and len(v) == 6:
+        return vector(6)(v)
+    return vector(4, what="numbers ([x0, x1, y0, y1]; dimension 3: [x0, x1, y0, y1, z0, z1])")(v)
+
+
+def _rain_velocity(v) -> tuple:
+    """rain.velocity: 2 numbers (dimension 2) or 3 (dimension 3); which, per dimension: _check_rain."""
+    if isinstance(v, (list, tuple)) and len(v) == 3:
+        return vector(3)(v)
+    return vector(2, what="numbers ([vx, vy]; dimension 3: [vx, vy, vz])")(v)
+
+
 @dataclass(frozen=True)
 class Rain:
-    region: tuple | None = opt(None, optional(vector(4)),
-                               "the region grains enter in, [x0, x1, y0, y1], m (LIGGGHTS fix insert/rate/region's "
-                               "region, LAMMPS fix pour's block); default: the container's width, a band 4 grain "
-                               "diameters high, 2 diameters above the expected top of the finished bed")
+    region: tuple | None = opt(None, optional(_rain_region),
+                               "the region grains enter in, [x0, x1, y0, y1], m (dimension 3: [x0, x1, y0, y1, z0, "
+                               "z1]) (LIGGGHTS fix insert/rate/region's region, LAMMPS fix pour's block); default: "
+                               "the container's width (3-D: its floor's bounding box), a band 4 grain diameters high, "
+                               "2 diameters above the expected top of the finished bed")
     rate: float | None = opt(None, optional(positive), "grains inserted per second (LIGGGHTS particlerate); "
                              "exactly one of rate and mass_rate")
     mass_rate: float | None = opt(None, optional(positive), "mass inserted per second, kg/s (LIGGGHTS massrate)")
-    velocity: tuple = opt((0.0, 0.0), vector(2), "every inserted grain's initial velocity [vx, vy], m/s "
-                          "(LIGGGHTS vel constant, LAMMPS fix pour vel)")
+    velocity: tuple = opt((0.0, 0.0), _rain_velocity, "every inserted grain's initial velocity [vx, vy], m/s "
+                          "(dimension 3: [vx, vy, vz]) (LIGGGHTS vel constant, LAMMPS fix pour vel)")
     every: float | None = opt(None, optional(positive),
                               "seconds between insertions, each of the grains due by the next one (LIGGGHTS "
                               "insert_every); default: the time a grain takes to fall through the region, as "
@@ -800,7 +815,13 @@ def _check_rain(p: Preset, i: int, g: Grains) -> None:
     if (r.rate is None) == (r.mass_rate is None):
         raise PresetError(s, f"{k}.rain.rate", r.rate, "give exactly one of rain.rate (grains/s) and "
                           "rain.mass_rate (kg/s)")
-    if r.region is not None:
+    if p.dimension == 3:
+        _check_rain_3d(p, k, r)
+    elif r.region is not None or len(r.velocity) != 2:
+        if len(r.velocity) != 2:
+            raise PresetError(s, f"{k}.rain.velocity", list(r.velocity), "dimension 2 takes [vx, vy], m/s")
+        if len(r.region) != 4:
+            raise PresetError(s, f"{k}.rain.region", list(r.region), "dimension 2 takes [x0, x1, y0, y1], m")
         x0, x1, y0, y1 = r.region
         W, H = p.container.width, p.container.height
         if not (0.0 <= x0 < x1 <= W * (1 + 1e-9) and 0.0 <= y0 < y1 <= H * (1 + 1e-9)):
@@ -811,6 +832,23 @@ def _check_rain(p: Preset, i: int, g: Grains) -> None:
     if what == "height" and value > p.container.height:
         raise PresetError(s, f"{k}.rain.until", {what: value}, f"the height must be within the container "
                           f"(height {p.container.height} m)")
+
+
+def _check_rain_3d(p: Preset, k: str, r: Rain) -> None:
+    """dimension 3's rain: a velocity [vx, vy, vz] (unset: at rest), a region [x0, x1, y0, y1, z0, z1]
+    inside the container's bounding box."""
+    s = p.source
+    if len(r.velocity) != 3 and r.velocity != Rain().velocity:
+        raise PresetError(s, f"{k}.rain.velocity", list(r.velocity), "dimension 3 takes [vx, vy, vz], m/s")
+    if r.region is None:
+        return
+    lo, hi = container_3d(p).bounds()
+    ok = len(r.region) == 6 and all(
+        lo[a] - 1e-9 * (hi[a] - lo[a]) <= r.region[2 * a] < r.region[2 * a + 1] <= hi[a] + 1e-9 * (hi[a] - lo[a])
+        for a in range(3))
+    if not ok:
+        raise PresetError(s, f"{k}.rain.region", list(r.region), "must be [x0, x1, y0, y1, z0, z1], m, with "
+                          f"x0 < x1, y0 < y1, z0 < z1 inside the container's bounding box {list(lo)} to {list(hi)}")
 
 
 def _shown(v):
@@ -910,8 +948,7 @@ def _no_3d_keys(p: Preset) -> None:
 # keys dimension 3 does not read, with why (their defaults: the dataclasses'); the lattice tower
 # of workbench.bed3d places every 3-D group, at rest, in random orientations
 _ONLY_2D_GRAINS = {
-    "placement": "3-D groups are placed on the lattice tower (workbench.bed3d); lattice only",
-    "rain": "placement: rain is 2-D only", "from_run": "placement: file is 2-D only",
+    "from_run": "placement: file is 2-D only",
     "from_group": "placement: file is 2-D only",
     "spacing": "the 3-D lattice's pitch is the grains' bounding diameter and coat, plus 10 %",
     "angle": "3-D grains start in uniformly random orientations",
@@ -1009,6 +1046,13 @@ def _group_3d(p: Preset, i: int, g: Grains) -> None:
     for name, why in _ONLY_2D_GRAINS.items():
         if getattr(g, name) != getattr(d, name):
             raise PresetError(s, f"{k}.{name}", _shown(getattr(g, name)), f"2-D only (dimension: 2): {why}")
+    if g.placement not in ("lattice", "rain"):
+        raise PresetError(s, f"{k}.placement", g.placement, "2-D only (dimension: 2): 3-D groups are placed on "
+                          "the lattice tower (workbench.bed3d; lattice) or rained in (rain)")
+    _check_rain(p, i, g)
+    if g.placement == "rain" and g.jitter is not None:
+        raise PresetError(s, f"{k}.jitter", g.jitter, "only for placement: lattice (a rain group enters at "
+                          "rain.velocity)")
     keys = {"sphere": ("radius",), "prolate": ("semi_axes", "elements"), "oblate": ("semi_axes", "rings"),
             "ellipsoid": ("semi_axes", "rings"), "clump": ("file",)}[g.shape]
     for name in ("radius", "semi_axes", "elements", "rings", "file"):

@@ -96,7 +96,7 @@ class Run:
     def _grain_areas(self):
         """The grains' areas, m^2 (3-D: volumes, m^3): the finished bed's with rain (its depth is the
         expected one)."""
-        return self.rain.full.cluster_area if self.rain is not None else self.bed.cluster_measure
+        return self.rain.full.cluster_measure if self.rain is not None else self.bed.cluster_measure
 
     def wall(self) -> float:
         return self.wall_offset + (time.perf_counter() - self.wall_start)
