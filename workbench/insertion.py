@@ -16,6 +16,11 @@ checkpoint carries, so a resumed run inserts the grains an uninterrupted one doe
 The bed the run measures, renders and writes is the live part (`live_bed`): the grains placed
 at the start and those inserted so far, in that order; the engine (fields/insert.py) holds the
 same. Dimension-free where the preset is: vectors and regions are lists, positions (n, dim).
+In 3-D (dimension: 3, workbench.bed3d) the region is a slab [x0, x1, y0, y1, z0, z1] under the
+container's top, gravity along -z; each grain's bounding sphere keeps clear of the elements there
+(a 3-D cell grid, images across periodic x and y) and of the walls (bed3d.wall_distance), and its
+orientation is a uniformly random quaternion (Shoemake, bed3d.random_quaternions) from the rain's
+generator.
 """
 from __future__ import annotations
 
@@ -26,6 +31,7 @@ import numpy as np
 
 from fields.options import Topology
 
+from . import bed3d
 from .bed import Bed, element_positions
 from .errors import PresetError
 from .preset import Preset
@@ -42,8 +48,9 @@ def rain_group(p: Preset) -> int | None:
 
 
 def live_part(bed: Bed, n: int, position: np.ndarray, angle: np.ndarray) -> Bed:
-    """The bed of its first n clusters, with their initial poses `position`, `angle` ((n, dim), (n,)):
-    the topology cut at the n-th cluster's last element, every per-cluster array at n."""
+    """The bed of its first n clusters, with their initial poses `position`, `angle` ((n, dim), (n,);
+    3-D: the orientations (n, 4)): the topology cut at the n-th cluster's last element, every
+    per-cluster array at n."""
     t = bed.topology
     m = int(t.cluster_end[n - 1]) if n else 0
     topo = Topology(cluster_start=t.cluster_start[:n], cluster_end=t.cluster_end[:n],
@@ -52,8 +59,8 @@ def live_part(bed: Bed, n: int, position: np.ndarray, angle: np.ndarray) -> Bed:
                     element_radius=t.element_radius[:m])
     per_cluster = {f.name: getattr(bed, f.name)[:n] for f in dataclasses.fields(bed)
                    if f.name not in _NOT_PER_CLUSTER and isinstance(getattr(bed, f.name), np.ndarray)}
-    per_cluster.update(topology=topo, position=np.asarray(position, dtype=np.float64),
-                       angle=np.asarray(angle, dtype=np.float64))
+    per_cluster.update({"topology": topo, "position": np.asarray(position, dtype=np.float64),
+                        "orientation" if bed.dim == 3 else "angle": np.asarray(angle, dtype=np.float64)})
     return dataclasses.replace(bed, **per_cluster)
 
 
@@ -112,8 +119,10 @@ class Rain:
         el_max = np.zeros(len(sizes))
         np.maximum.at(el_max, topo.element_cluster, topo.element_radius)
         reach = np.zeros(len(sizes))
-        np.maximum.at(reach, topo.element_cluster,
-                      np.hypot(topo.element_offset[:, 0], topo.element_offset[:, 1]) + topo.element_radius)
+        self.dim = full.dim
+        offset = topo.element_offset
+        along = np.hypot(offset[:, 0], offset[:, 1]) if self.dim == 2 else np.linalg.norm(offset, axis=1)
+        np.maximum.at(reach, topo.element_cluster, along + topo.element_radius)
         self.bound = (reach + self.coat_ratio * el_max)[self.first:]
         what, value = self.r.until
         if what == "mass":
@@ -127,8 +136,9 @@ class Rain:
         self.region = self._region(bed_depth)
         self.every = self.r.every if self.r.every is not None else self._fall_time()
         self.rng = np.random.default_rng([p.seed, RAIN_STREAM])
-        self.position = np.full((g.count, 2), np.nan)   # each pool grain's position at insertion, m
-        self.angle = np.zeros(g.count)                   # ... angle, rad
+        self.position = np.full((g.count, self.dim), np.nan)   # each pool grain's position at insertion, m
+        # ... angle, rad (3-D: orientation, a unit quaternion (w, x, y, z))
+        self.angle = np.zeros(g.count) if self.dim == 2 else np.full((g.count, 4), np.nan)
         self.inserted = 0          # pool grains in the world
         self.events = 0            # insertion events done
         self.finished_at: float | None = None   # when insertion ended, s
@@ -140,6 +150,8 @@ class Rain:
         REGION_GAP diameters above the finished bed's expected top (until height: the height)."""
         if self.r.region is not None:
             return tuple(self.r.region)
+        if self.dim == 3:
+            return self._region_3d(bed_depth)
         W, H = self.p.container.width, self.p.container.height
         d = 2.0 * float(np.max(self.bound))
         what, value = self.r.until
@@ -157,13 +169,36 @@ class Rain:
                               f"{top:.4g} m) needs container.height >= {y1:.4g} m: raise it or give the region")
         return (0.0, W, y0, y1)
 
+    def _region_3d(self, bed_depth) -> tuple:
+        """The default 3-D region: the container's floor's bounding box (the side walls' margin is
+        _place_3d's), REGION_BAND diameters high, REGION_GAP diameters above the finished bed's
+        expected top over the floor (until height: the height)."""
+        c = self.full.container
+        (x0, y0, _), (x1, y1, _) = c.bounds()
+        d = 2.0 * float(np.max(self.bound))
+        what, value = self.r.until
+        if what == "height":
+            top = value
+        else:
+            measure = self.full.cluster_measure
+            top = c.floor + bed_depth(float(np.sum(measure[:self.first])) +
+                                      float(np.sum(measure[self.first:self.first + self.total])))
+        z0 = top + REGION_GAP * d
+        z1 = z0 + REGION_BAND * d
+        if z1 > c.top:
+            raise PresetError(self.p.source, f"{self.key}.region", None,
+                              f"the default region [{x0}, {x1}, {y0}, {y1}, {z0:.4g}, {z1:.4g}] (above the bed's "
+                              f"expected top {top:.4g} m) needs container.height >= {z1:.4g} m: raise it or give "
+                              "the region")
+        return (x0, x1, y0, y1, z0, z1)
+
     def _fall_time(self) -> float:
         """The time a grain takes to fall through the region at the asked velocity under the
         preset's gravity (LAMMPS fix pour's insertion period), s."""
-        h = self.region[3] - self.region[2]
-        g = float(np.hypot(*self.p.gravity))
-        gy = -float(self.p.gravity[1]) if g > 0 else 0.0
-        u = -float(self.r.velocity[1])   # downward speed, m/s
+        h = self.region[-1] - self.region[-2]   # (the up axis: y, 3-D z)
+        g = float(np.linalg.norm(self.p.gravity))
+        gy = -float(self.p.gravity[-1]) if g > 0 else 0.0
+        u = -float(self.full.velocity[self.first, -1])   # downward speed, m/s (rain.velocity's, as the bed has it)
         if gy > 0:
             return (-u + math.sqrt(u * u + 2.0 * gy * h)) / gy
         if u > 0:
@@ -206,7 +241,7 @@ class Rain:
         """The bed of the grains placed at the start and those inserted so far."""
         n = self.first + self.inserted
         pos = np.concatenate([self.full.position[:self.first], self.position[:self.inserted]])
-        ang = np.concatenate([self.full.angle[:self.first], self.angle[:self.inserted]])
+        ang = np.concatenate([self.full.orientation[:self.first], self.angle[:self.inserted]])
         return live_part(self.full, n, pos, ang)
 
     # ------------------------------------------------------------------ an event
@@ -214,7 +249,8 @@ class Rain:
         """Event 0, at t = 0: its grains placed among those placed at the start (their elements at
         the start's poses). Returns a warning or None."""
         start = self.live_bed()
-        pos = element_positions(start.topology, start.position, start.angle)
+        pos = element_positions(start.topology, start.position, start.angle) if self.dim == 2 else \
+            start.element_positions()
         return self.event(0.0, pos, start.topology.element_radius * (1.0 + self.coat_ratio))[1]
 
     def event(self, t: float, element_pos: np.ndarray, element_reach: np.ndarray, bed_top_now=None) -> tuple[int, str | None]:
@@ -244,6 +280,8 @@ class Rain:
 
     def _place(self, want: int, element_pos: np.ndarray, element_reach: np.ndarray) -> int:
         """Up to `want` of the pool's next grains at random non-overlapping positions; returns how many."""
+        if self.dim == 3:
+            return self._place_3d(want, element_pos, element_reach)
         x0, x1, y0, y1 = self.region
         W = self.p.container.width
         periodic = "x" in self.p.container.periodic
@@ -292,6 +330,54 @@ class Rain:
                             return False
         return True
 
+    def _place_3d(self, want: int, element_pos: np.ndarray, element_reach: np.ndarray) -> int:
+        """_place in 3-D: each grain's orientation, then up to PLACE_TRIES positions in the region
+        (inside it by the grain's bounding radius, along a periodic axis the region spans: the whole
+        period) until its bounding sphere clears every element near the region (their images across
+        periodic x and y included) and every wall."""
+        region = self.region
+        c = self.full.container
+        lo, hi = c.bounds()
+        per = c.periods
+        wrap = [per[a] > 0 and region[2 * a + 1] - region[2 * a] >= per[a] * (1 - 1e-12) for a in range(3)]
+        radii = self.bound[self.inserted:self.inserted + want]
+        cell = 2.0 * max(float(np.max(radii)), float(np.max(element_reach)) if len(element_reach) else 0.0)
+        grid: dict = {}
+        def add(x, r):
+            grid.setdefault(tuple(int(math.floor(v / cell)) for v in x), []).append((x, r))
+        z0, z1 = region[4], region[5]
+        near = (element_pos[:, 2] > z0 - cell) & (element_pos[:, 2] < z1 + cell) if len(element_pos) else []
+        for x, r in zip(element_pos[near], element_reach[near]):
+            add(np.asarray(x, dtype=np.float64), float(r))
+        shifts = [np.array([i * per[0], j * per[1], 0.0]) for i in ((-1, 0, 1) if per[0] else (0,))
+                  for j in ((-1, 0, 1) if per[1] else (0,))]
+        walls = self.full.walls
+        placed = 0
+        for k in range(want):
+            R = float(radii[k])
+            box = [(region[2 * a], region[2 * a + 1]) if wrap[a] else (region[2 * a] + R, region[2 * a + 1] - R)
+                   for a in range(3)]
+            if any(b < a for a, b in box):
+                break
+            q = bed3d.random_quaternions(1, self.rng)[0]
+            for _ in range(PLACE_TRIES):
+                x = np.array([self.rng.uniform(a, b) for a, b in box])
+                for a in range(2):
+                    if wrap[a]:
+                        x[a] = lo[a] + (x[a] - lo[a]) % per[a]
+                if _clear_3d(grid, cell, x, R, shifts) and \
+                        (len(walls) == 0 or bool(np.all(bed3d.wall_distance(walls, x) >= R))):
+                    break
+            else:
+                break   # the region is full: the rest wait
+            add(x, R)
+            i = self.inserted
+            self.position[i] = x
+            self.angle[i] = q
+            self.inserted += 1
+            placed += 1
+        return placed
+
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict:
         """What a checkpoint carries (JSON), with `arrays()`."""
@@ -314,6 +400,21 @@ class Rain:
                 "mass_kg": float(self.cum_mass[self.inserted - 1]) if self.inserted else 0.0,
                 "finished_at_s": self.finished_at, "events": self.events, "every_s": self.every,
                 "region": list(self.region), "until": list(self.r.until)}
+
+
+def _clear_3d(grid: dict, cell: float, x: np.ndarray, R: float, shifts) -> bool:
+    """The sphere (x, R) meets none of the spheres in `grid` (cells of side `cell`, keyed by their
+    integer corner), nor their images at x + each of `shifts` (the periodic images, m)."""
+    for s in shifts:
+        xi = x + s
+        cx, cy, cz = (int(math.floor(v / cell)) for v in xi)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    for (qx, qr) in grid.get((cx + dx, cy + dy, cz + dz), ()):
+                        if float(np.sum((xi - qx) ** 2)) < (R + qr) ** 2:
+                            return False
+    return True
 
 
 def _clear_of_walls(walls: np.ndarray, x: float, y: float, R: float) -> bool:

@@ -63,7 +63,7 @@ class RainFeed:
         world, bed = engine.world, engine.bed
         st = world.state()
         reach = bed.topology.element_radius * (1.0 + rain.coat_ratio)
-        tops = st["cluster_position"][:, 1] + engine.reach
+        tops = st["cluster_position"][:, -1] + engine.reach   # (the up axis: y, 3-D z)
         element_cluster = bed.topology.element_cluster
         placed, msg = rain.event(engine.t, st["element_position"], reach,
                                  lambda: bed_top(world.contacts(), element_cluster, tops))
