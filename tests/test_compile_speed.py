@@ -185,3 +185,40 @@ def test_cfg_optimization_changes_no_bit():
     assert np.count_nonzero(states[0]["hist"]) > 0   # contacts with a history
     for k in states[0]:
         assert np.array_equal(states[0][k], states[1][k]), k
+
+
+_CLUMP_PROCESS = """
+import sys
+sys.path[:0] = [sys.argv[1]]
+import taichi as ti
+from conftest import init_taichi
+from test_engine3d import _random_bed, world3d
+init_taichi("f64")
+shapes, pos, q, v, om, walls, bounds = _random_bed(30)
+w = world3d(shapes, pos, walls=walls, velocity=v, omega=om, orientation=q, bounds=bounds,
+            gravity=(0, 0, -9.81), mu=0.3, tangential="mindlin", stepping="serial")
+w.step(50)
+w.observe()
+ti.reset()   # (Taichi writes its offline cache as the program ends)
+"""
+
+
+def test_a_second_process_on_the_same_clump_bed_compiles_nothing(tmp_path):
+    """Two processes stepping the same bed of spheres and three-sphere clumps, one kernel cache:
+    the second loads every kernel the first compiled and compiles none (the cache gains no
+    file); nothing of a run's own making (a float of the bed, an allocation order) is compiled
+    into a kernel's key."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    cache = tmp_path / "ticache"
+    env = {**os.environ, "TI_OFFLINE_CACHE_FILE_PATH": str(cache)}
+    tests = str(Path(__file__).parent)
+    counts = []
+    for _ in range(2):
+        subprocess.run([sys.executable, "-c", _CLUMP_PROCESS, tests], env=env, check=True,
+                       cwd=Path(tests).parent, capture_output=True)
+        counts.append(sorted(p.name for p in cache.rglob("*.tic")))
+    assert len(counts[0]) > 5, counts[0]   # the stepping kernel and its loaders, compiled
+    assert counts[1] == counts[0]
