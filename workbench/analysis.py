@@ -457,6 +457,20 @@ def default_window(p: Packing, margin: float = DEFAULT_MARGIN, bin_size: float |
             "bins": wf["bins"], "grain_size_m": d}
 
 
+RUN_WINDOW_WHY = "the run's own window (its preset's measure.window, config.resolved.yaml)"
+
+
+def given_window(p: Packing, window, source: str, why: str, margin: float = DEFAULT_MARGIN,
+                 bin_size: float | None = None) -> dict:
+    """The rectangle [x0, y0, w, h] (m) measured as given, with `default_window`'s keys: `source`
+    "asked" (analyze's --window) or "run" (the run's measure.window), `why` the sentence saying so."""
+    wf = window_fraction(p, window, bin_size)
+    d = grain_size(p)
+    return {"window": [float(v) for v in window], "margin_grains": float(margin), "margin_m": float(margin * d),
+            "fallback": False, "note": why, "phi": wf["phi"], "phi_se": wf["phi_se"], "bins": wf["bins"],
+            "grain_size_m": d, "source": source, "why": why}
+
+
 # ------------------------------------------------------------------ packing-fraction profiles (item 1)
 def _strip_fractions(p: Packing, x_range, edges: np.ndarray) -> np.ndarray:
     """phi in the horizontal strips [x0, x1] x [edges[k], edges[k+1]], exact clipped areas."""
@@ -1249,8 +1263,12 @@ def cheap_scalars(p: Packing, margin: float = DEFAULT_MARGIN, friction: float | 
 
 def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEFAULT_MARGIN,
             bin_size: float | None = None, wall_bin: float | None = None,
-            friction: float | None = None, rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:
+            friction: float | None = None, rdf_bin: float | None = None, rdf_max: float | None = None,
+            window: dict | None = None) -> dict:
     """Every item of the analysis for one packing, as a dict (NumPy arrays where a profile is).
+
+    window: the window to read (`default_window`'s keys, measured on a given rectangle), else
+    `default_window`'s.
 
     margin: default-window margin, grain sizes; bin_size: height bins (m,
     default d); wall_bin: wall-profile bins (m, default WALL_BIN d); friction:
@@ -1262,7 +1280,7 @@ def analyse(p: Packing, material: BedMaterial | None = None, margin: float = DEF
     """
     notes = []
     d = grain_size(p)
-    win = default_window(p, margin, bin_size)
+    win = default_window(p, margin, bin_size) if window is None else window
     x0, y0, w, h = win["window"]
     surf = surface_profile(p)
     top = float(np.max(surf["height"]))

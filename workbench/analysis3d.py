@@ -36,7 +36,8 @@ import numpy as np
 
 from . import measure3d as M
 from .bed3d import cone_geometry
-from .analysis import COLUMN, LOAD_FLOOR, RDF_BIN, RDF_MAX, WALL_BIN, rattler_threshold, rdf_peaks
+from .analysis import (COLUMN, LOAD_FLOOR, RDF_BIN, RDF_MAX, RUN_WINDOW_WHY, WALL_BIN, rattler_threshold,
+                       rdf_peaks)
 from .exports.rigid3d import clump_shapes, director, wall_bounds
 from .finalnpz import CONTACT3D_LAYOUT, RUN3D_LAYOUT
 from .preset import DEFAULT_MARGIN
@@ -49,6 +50,9 @@ MIX_CELL = 3.0            # `mixing`'s cells, grain sizes a side: some 15-30 gra
 Q_BINS = 20               # local q6 and qbar6 histograms: bins over [0, 1]
 CYLINDER_NODES = 32       # Gauss-Legendre nodes per piece of `sphere_cylinder_volume`
 AXIS_TOLERANCE = 1e-9     # |1 - |u_z||: a cylinder this close to vertical bounds the bed sideways
+CONE_BOX_SIDE = 2.0       # a hopper's window in its cone: at least this many grain sizes each way (on the
+                          # hopper preset's bed, margin 2 d leaves a box 1.9 x 1.9 x 1.2 d reading phi 0.446, 1 d
+                          # one 3.5 x 3.5 x 2.2 d reading 0.582, its measure.window box 0.585)
 
 
 @dataclass(frozen=True)
@@ -388,49 +392,173 @@ def slab_fractions(p: Packing3D, lo, hi, edges) -> tuple[np.ndarray, np.ndarray]
     return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
 
-def default_window(p: Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float | None = None) -> dict:
-    """The default window and its solid fraction with standard error (the 2-D `analysis.default_window`).
+class NoWindow(ValueError):
+    """No box of at least a grain size each way fits the bed inside its container: the bulk phi is
+    refused (a hopper's bed in its cone; the caller names where to give a window)."""
 
-    The box `margin` grain sizes clear of the walls and the free surface (`clear_box`); a bed
-    too small for a box of at least one grain size each way falls back to half the margin, then
-    none, then the whole bed up to its lowest surface column. phi is the mean of equal slabs of
-    about `bin_size` (m, default d) tiling the window (exactly the window's phi), phi_se their
-    standard error (std / sqrt(n); None for one slab) combined with the clusters' quadrature error.
+
+def _cone_row(p: Packing3D, c: dict) -> np.ndarray | None:
+    """The cone row of a hopper (container's funnel_rim set), else None."""
+    if c["funnel_rim"] is None:
+        return None
+    return p.walls[p.walls[:, 0] == 2][0]
+
+
+def cone_box(row, margin: float, z_top: float, radius_cap: float | None = None) -> tuple | None:
+    """The largest axis-aligned box on a vertical cone's axis `margin` (m) clear of its wall, its foot
+    at least `margin` above the outlet and its top at `z_top` (m): (lo, hi), or None without volume.
+
+    The cone (row: kind 2, apex, axis +z, outlet radius, half angle a; finalnpz.WALL3D_COLUMNS) widens
+    upwards, so a square box of half-width h fits from its foot z_b up when h sqrt(2) <= u(z_b), u(z) =
+    (z - z_apex) tan a - margin / cos a (the wall `margin` away along its normal), capped by
+    `radius_cap` (a cylinder above the rim: R - margin). Its volume 2 u(z_b)^2 (z_top - z_b) is
+    largest at z_top - z_b = u(z_top) / (3 tan a) (d/dz_b = 0), where u(z_b) = 2 u(z_top) / 3,
+    clipped to [z_out + margin, where u reaches the cap].
     """
-    if not margin >= 0:
-        raise ValueError(f"window margin must be >= 0 grain sizes, got {margin}")
-    d = p.size
-    rect, used = None, margin
-    for used in (margin, 0.5 * margin, 0.0):
-        rect = clear_box(p, used * d)
-        if rect is not None and np.all(rect[1] - rect[0] >= d):
+    apex, a, outlet = float(row[3]), float(row[8]), float(row[7])
+    t = math.tan(a)
+    z_out = apex + outlet / t
+
+    def u(z):
+        v = (z - apex) * t - margin / math.cos(a)
+        return v if radius_cap is None else min(v, radius_cap)
+    z_b = z_top - u(z_top) / (3.0 * t)
+    if radius_cap is not None:
+        z_b = min(z_b, apex + (radius_cap + margin / math.cos(a)) / t)
+    z_b = max(z_b, z_out + margin)
+    half = u(z_b) / math.sqrt(2.0)
+    if not (half > 0 and z_top > z_b):
+        return None
+    cx, cy = float(row[1]), float(row[2])
+    return np.array([cx - half, cy - half, z_b]), np.array([cx + half, cy + half, float(z_top)])
+
+
+def cone_clear_box(p: Packing3D, margin: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """A hopper's window in its cone: `cone_box` `margin` (m) clear of the cone and the outlet, its
+    top `margin` below the measured free surface (and a lid); None when it has no volume.
+
+    The free surface in a cone: the highest z at which every `surface_grid` column wholly inside the
+    cone's section at z (at most the mantle's) reaches z -- the columns beyond where the surface
+    meets the wall hold no grain, and those inside the section below it all count."""
+    c = container(p)
+    row = _cone_row(p, c)
+    cx, cy, radius = c["cylinder"]
+    reach = radius
+    surf = surface_grid(p, (cx - reach, cx + reach), (cy - reach, cy + reach))
+    ex, ey = surf["x_edges_m"], surf["y_edges_m"]
+    fx = np.maximum(np.abs(ex[:-1] - cx), np.abs(ex[1:] - cx))
+    fy = np.maximum(np.abs(ey[:-1] - cy), np.abs(ey[1:] - cy))
+    far, height = np.hypot(fx[:, None], fy[None]).ravel(), surf["height_m"].ravel()
+    surface = None
+    for z in np.unique(height)[::-1]:
+        inside = far <= min((z - row[3]) * math.tan(row[8]), radius)
+        if np.any(inside) and np.min(height[inside]) >= z:
+            surface = float(z)
             break
-        rect = None
-    fallback = used != margin or rect is None
-    if rect is None:
-        used = 0.0
-        rect = clear_box(p, 0.0) or (p.lo.min(axis=0), p.hi.max(axis=0))
-        if p.period is not None:   # at most the period along a periodic axis (the images count once)
-            rect = tuple(np.where(p.period > 0, edge, v) for v, edge in zip(rect, (0.0, p.period)))
-        note = ("no box of at least one grain size fits even without a margin: "
-                "the whole bed below its lowest surface column")
-    elif fallback:
-        note = f"the bed is too small for a {margin:g}-grain margin: {used:g} grain sizes used"
-    else:
-        note = f"the box {margin:g} grain sizes clear of the side walls, the floor and the free surface"
-    lo, hi = (np.asarray(v, dtype=np.float64) for v in rect)
-    b = d if bin_size is None else float(bin_size)
+    if surface is None:
+        return None
+    top = surface - margin
+    if c["lid"] is not None:
+        top = min(top, c["lid"] - margin)
+    return cone_box(row, margin, top, radius - margin)
+
+
+def window_fraction3d(p: Packing3D, lo, hi, bin_size: float | None = None) -> dict:
+    """The solid fraction of the box [lo, hi] (m) with its standard error: the mean of equal slabs of
+    about `bin_size` (m, default d) tiling it (exactly the box's phi), phi_se their standard error
+    (std / sqrt(n); None for one slab) combined with the clusters' quadrature error."""
+    lo, hi = (np.asarray(v, dtype=np.float64) for v in (lo, hi))
+    b = p.size if bin_size is None else float(bin_size)
     n = max(1, int(round((hi[2] - lo[2]) / b)))
     edges = np.linspace(lo[2], hi[2], n + 1)
     phi, se = slab_fractions(p, lo, hi, edges)
     quad = float(np.sqrt(np.sum(se ** 2))) / n
     spread = float(np.std(phi, ddof=1) / math.sqrt(n)) if n > 1 else None
     total_se = None if spread is None else math.hypot(spread, quad)
-    return {"lo_m": lo, "hi_m": hi, "margin_grains": float(used), "margin_m": float(used * d),
-            "fallback": bool(fallback), "note": note, "phi": float(np.mean(phi)), "phi_se": total_se,
-            "phi_quadrature_se": quad, "bins": n, "edges_m": edges, "phi_bins": phi, "grain_size_m": d,
+    return {"lo_m": lo, "hi_m": hi, "phi": float(np.mean(phi)), "phi_se": total_se,
+            "phi_quadrature_se": quad, "bins": n, "edges_m": edges, "phi_bins": phi, "grain_size_m": p.size,
             "volume_method": "exact sphere-box volumes" if np.all(p.single)
             else "exact for spheres, clusters' unions on stratified lines (standard error)"}
+
+
+def given_window(p: Packing3D, box, source: str, why: str, margin: float = DEFAULT_MARGIN,
+                 bin_size: float | None = None) -> dict:
+    """The window [x0, y0, z0, width, depth, height] (m) measured as given: `source` "asked" (analyze's
+    --window) or "run" (the run's measure.window), `why` the sentence saying so; margin (grain
+    sizes) only marks the wall profile's shells beyond it."""
+    box = np.asarray(box, dtype=np.float64).reshape(-1)
+    if box.size != 6 or not np.all(np.isfinite(box)) or not np.all(box[3:] > 0):
+        raise ValueError(f"window {box.tolist()}: must be [x0, y0, z0, width, depth, height] in m, "
+                         "the sizes > 0")
+    return window_fraction3d(p, box[:3], box[:3] + box[3:], bin_size) | {
+        "margin_grains": float(margin), "margin_m": float(margin * p.size), "fallback": False,
+        "source": source, "why": why, "note": why}
+
+
+def default_window(p: Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float | None = None) -> dict:
+    """The default window and its solid fraction with standard error (the 2-D `analysis.default_window`).
+
+    The box `margin` grain sizes clear of the walls and the free surface (`clear_box`); a hopper
+    whose bed lies in its cone, below the rim: the largest box in the cone as clear of it, the outlet
+    and the surface (`cone_clear_box`). A bed too small for a box of at least one grain size each
+    way (in a cone, CONE_BOX_SIDE) falls back to half the margin, then none; then a box or cylinder
+    bed to the whole bed inside the walls (`_whole_bed`: in a cylinder the inscribed square), and a
+    hopper's is refused (NoWindow: no box that size fits inside its cone). phi and its error: `window_fraction3d`.
+    source: "default" at the asked margin, else "fallback"; why: the sentence saying which.
+    """
+    if not margin >= 0:
+        raise ValueError(f"window margin must be >= 0 grain sizes, got {margin}")
+    d = p.size
+    c = container(p)
+    hopper = _cone_row(p, c) is not None
+    rect, used, where = None, margin, "box"
+    for used in (margin, 0.5 * margin, 0.0):
+        for where, find, side in (("box", clear_box, 1.0), ("cone", cone_clear_box if hopper else None, CONE_BOX_SIDE)):
+            rect = find(p, used * d) if find is not None else None
+            if rect is not None and np.all(rect[1] - rect[0] >= side * d):
+                break
+            rect = None
+        if rect is not None:
+            break
+    fallback = used != margin or rect is None
+    if rect is None and hopper:
+        raise NoWindow(f"the bed lies in the hopper's cone and no box of {CONE_BOX_SIDE:g} grain sizes a side "
+                       f"(d = {d:.4g} m) fits inside the cone below its free surface, even without a margin: "
+                       "give the box to measure, --window x0 y0 z0 width depth height (m)")
+    if rect is None:
+        used = 0.0
+        rect = clear_box(p, 0.0) or _whole_bed(p, c)
+        note = ("no box of at least one grain size fits even without a margin: "
+                "the whole bed below its lowest surface column")
+    elif fallback:
+        note = f"the bed is too small for a {margin:g}-grain margin: {used:g} grain sizes used"
+    elif where == "cone":
+        note = (f"the largest box in the hopper's cone {margin:g} grain sizes clear of the cone, the outlet "
+                "and the free surface (the bed lies below the rim)")
+    else:
+        note = f"the box {margin:g} grain sizes clear of the side walls, the floor and the free surface"
+    if fallback and where == "cone":
+        note += " (in the hopper's cone)"
+    return window_fraction3d(p, rect[0], rect[1], bin_size) | {
+        "margin_grains": float(used), "margin_m": float(used * d), "fallback": bool(fallback),
+        "source": "fallback" if fallback else "default", "why": note, "note": note}
+
+
+def _whole_bed(p: Packing3D, c: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The grains' extent inside the walls: across, clipped to the side planes' box (in a cylinder,
+    to its inscribed square, never the bounding one), at most the period along a periodic axis (the
+    images count once); up, the grains' lowest point to their highest top."""
+    lo, hi = p.lo.min(axis=0), p.hi.max(axis=0)
+    box = c["box"]
+    lo_xy, hi_xy = np.maximum(lo[:2], box[:, 0]), np.minimum(hi[:2], box[:, 1])
+    if c["cylinder"] is not None:
+        cx, cy, radius = c["cylinder"]
+        half = radius / math.sqrt(2.0)
+        lo_xy, hi_xy = np.maximum(lo_xy, [cx - half, cy - half]), np.minimum(hi_xy, [cx + half, cy + half])
+    lo, hi = np.array([*lo_xy, lo[2]]), np.array([*hi_xy, hi[2]])
+    if p.period is not None:
+        lo, hi = (np.where(p.period > 0, edge, v) for v, edge in zip((lo, hi), (0.0, p.period)))
+    return lo, hi
 
 
 # ------------------------------------------------------------------ profiles
@@ -767,18 +895,22 @@ def mixing(p: Packing3D, window: dict, cell: float | None = None) -> dict | None
 
 
 def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: float | None = None,
-            rdf_bin: float | None = None, rdf_max: float | None = None, friction: float | None = None) -> dict:
+            rdf_bin: float | None = None, rdf_max: float | None = None, friction: float | None = None,
+            window: dict | tuple | None = None) -> dict:
     """Every item of the 3-D analysis of a loaded final packing (exports.final.load_final3d, or its
     `packing_from_final`), as a dict.
 
     margin: the window's clearance, grain sizes; bin_size: slab height, m (default d);
     rdf_bin, rdf_max: g(r)'s bin and range, m (default RDF_BIN d, RDF_MAX d); friction: the grains'
     (rattlers: fewer than 2 load-bearing contacts with friction, 4 without, analysis.rattler_threshold;
-    None, unknown: frictional).
+    None, unknown: frictional); window: the window to read (`given_window`'s, or a run's measure.window,
+    [x0, y0, z0, width, depth, height], m), else `default_window`'s.
     """
     p = final if isinstance(final, Packing3D) else packing_from_final(final)
     notes = []
-    win = default_window(p, margin, bin_size)
+    if window is not None and not isinstance(window, dict):
+        window = given_window(p, window, "run", RUN_WINDOW_WHY, margin, bin_size)
+    win = default_window(p, margin, bin_size) if window is None else window
     hp = height_profile(p, win, bin_size)
     wp = wall_profile(p, win)
     if wp is None:
@@ -800,7 +932,7 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
                      "touching contact counted as load-bearing")
     notes.append("overlaps against depth (ICA Eq. (6)-(7)) and grain-size distributions are 2-D analyses")
     scalars = {"phi_bulk": win["phi"], "phi_bulk_se": win["phi_se"], "phi_bulk_bins": win["bins"],
-               "window_fallback": win["fallback"],
+               "window_fallback": win["fallback"], "window_source": win["source"],
                "nematic_order": None if orient is None else orient["P2"],
                "nematic_director": None if orient is None else [float(v) for v in orient["director"]],
                "coordination": net["coordination_window"], "z_mechanical": net["z_mechanical_window"],
@@ -853,7 +985,7 @@ def format_table(result: dict) -> str:
     se = "" if w["phi_se"] is None else f" +- {w['phi_se']:.4f}"
     lines = [f"{result.get('run_dir', '')} ({result.get('source', 'final.npz')}, 3-D, {result['n_grains']} grains)",
              "  window     [" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in zip(lo, hi)) + f"] m, "
-             f"{w['margin_grains']:g} grain sizes clear" + (" (fallback)" if w["fallback"] else ""),
+             f"{w['source']}: {w['why']}",
              f"  phi bulk   {w['phi']:.4f}{se} over {w['bins']} slabs ({w['volume_method']})",
              f"  z          {f(s['coordination'], 3)}  z_m {f(s['z_mechanical'], 3)} (window); rattlers "
              f"{f(s['rattler_fraction'], 3)} (< {c['rattler_contacts']} contacts)",

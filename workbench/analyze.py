@@ -188,14 +188,17 @@ def bed_material(run_dir: str | Path, arrays: dict | None = None) -> tuple[A.Bed
 
 # ------------------------------------------------------------------ the report
 def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size: float | None = None,
-                plots: bool = True, rdf_bin: float | None = None, rdf_max: float | None = None) -> dict:
+                plots: bool = True, rdf_bin: float | None = None, rdf_max: float | None = None,
+                window: tuple | None = None) -> dict:
     """Analyse one run folder; write analysis.json, profiles.csv and (unless `plots` is off) the plots into it.
 
     margin: default-window margin in grain sizes; bin_size: height bins, m
     (default one grain size); rdf_bin, rdf_max: g(r)'s bin width and range in
-    grain sizes (default A.RDF_BIN, A.RDF_MAX). Returns the analysis
-    (analysis.json's content) with "table" (a short text table) and "files"
-    (the paths written).
+    grain sizes (default A.RDF_BIN, A.RDF_MAX); window: the window to measure,
+    (x0, y0, w, h) in 2-D, (x0, y0, z0, w, d, h) in 3-D, m (`--window`); unset,
+    the run's own measure.window (`run_window`), else the default rule. Returns the
+    analysis (analysis.json's content) with "table" (a short text table) and "files"
+    (the paths written); its window's "source" and "why" say which window and why.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -203,8 +206,9 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
     _check_options(margin, bin_size, rdf_bin, rdf_max)
     t0 = time.perf_counter()
     arrays, source = load_arrays(run_dir)
+    asked = _window_choice(run_dir, window, 3 if is_3d(arrays) else 2)
     if is_3d(arrays):
-        return _analyze_run3d(run_dir, source, arrays, margin, bin_size, plots, rdf_bin, rdf_max, t0)
+        return _analyze_run3d(run_dir, source, arrays, margin, bin_size, plots, rdf_bin, rdf_max, t0, asked)
     material, friction, material_source = bed_material(run_dir, arrays)
     t1 = time.perf_counter()
     try:
@@ -212,10 +216,15 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
         d = A.grain_size(packing)
         result = A.analyse(packing, material, margin=margin, bin_size=bin_size, friction=friction,
                            rdf_bin=None if rdf_bin is None else rdf_bin * d,
-                           rdf_max=None if rdf_max is None else rdf_max * d)
+                           rdf_max=None if rdf_max is None else rdf_max * d,
+                           window=None if asked is None else A.given_window(packing, *asked, margin, bin_size))
     except ValueError as exc:
         raise WorkbenchError(f"{run_dir / source}: {exc}") from None
     t2 = time.perf_counter()
+    w = result["window"]
+    w.setdefault("source", "fallback" if w["fallback"] else "default")
+    w.setdefault("why", w["note"])
+    result["scalars"]["window_source"] = w["source"]
     result = {"run_dir": str(run_dir), "source": source, "t_s": float(arrays.get("t", math.nan)),
               "material_source": material_source} | result
     samples = size_samples(run_dir, arrays)
@@ -235,7 +244,7 @@ def analyze_run(run_dir: str | Path, margin: float = A.DEFAULT_MARGIN, bin_size:
 
 
 def _analyze_run3d(run_dir: Path, source: str, arrays: dict, margin, bin_size, plots, rdf_bin, rdf_max,
-                   t0) -> dict:
+                   t0, asked: tuple | None = None) -> dict:
     """`analyze_run` of a 3-D run's final.npz (workbench.analysis3d): analysis.json, profiles.csv, plots."""
     path = run_dir / source
     final = load_packing(path)     # FINAL3D_LAYOUT, checked
@@ -245,10 +254,11 @@ def _analyze_run3d(run_dir: Path, source: str, arrays: dict, margin, bin_size, p
         packing = A3.packing_from_final(final)
         d = packing.size
         p = _preset(run_dir)   # the run's friction (the rattlers' threshold), where its config is there
+        win = None if asked is None else A3.given_window(packing, asked[0], asked[1], asked[2], margin, bin_size)
         result = A3.analyse(packing, margin=margin, bin_size=bin_size,
                             rdf_bin=None if rdf_bin is None else rdf_bin * d,
                             rdf_max=None if rdf_max is None else rdf_max * d,
-                            friction=p.material.friction if p is not None else None)
+                            friction=p.material.friction if p is not None else None, window=win)
     except ValueError as exc:
         raise WorkbenchError(f"{path}: {exc}") from None
     t2 = time.perf_counter()
@@ -262,6 +272,36 @@ def _analyze_run3d(run_dir: Path, source: str, arrays: dict, margin, bin_size, p
     result["files"] = [str(f) for f in [run_dir / "analysis.json", *files]]
     rundir.write_summary(run_dir / "analysis.json", _jsonable(result))
     return result | {"table": A3.format_table(result)}
+
+
+WINDOW_KEYS = {2: "x0 y0 w h", 3: "x0 y0 z0 w d h"}   # --window's numbers, m, by dimension
+
+
+def run_window(run_dir: Path) -> tuple | None:
+    """The run's own measurement window, the measure.window its preset set (config.resolved.yaml,
+    which every run folder keeps), or None: none set, or no config (then the default rule)."""
+    p = _preset(run_dir)
+    return None if p is None or p.measure.window is None else tuple(float(v) for v in p.measure.window)
+
+
+def _window_choice(run_dir: Path, window, dim: int) -> tuple | None:
+    """(box, source, why) of the window to measure -- `window` asked (--window), else the run's
+    (`run_window`) -- or None for the default rule; WorkbenchError naming --window for a box that
+    is not `dim`'s numbers with positive sizes."""
+    if window is not None:
+        box = tuple(float(v) for v in window)
+        n = 2 * dim
+        if len(box) != n:
+            raise WorkbenchError(f"--window {' '.join(f'{v:g}' for v in box)}: a {dim}-D run takes {n} numbers, "
+                                 f"{WINDOW_KEYS[dim]} (m)")
+        if not (all(math.isfinite(v) for v in box) and all(v > 0 for v in box[dim:])):
+            raise WorkbenchError(f"--window {' '.join(f'{v:g}' for v in box)}: {WINDOW_KEYS[dim]} (m) must be "
+                                 f"finite, the sizes {WINDOW_KEYS[dim].split(maxsplit=dim)[-1]} > 0")
+        return box, "asked", "the window asked (--window)"
+    box = run_window(run_dir)
+    if box is not None and len(box) == 2 * dim:
+        return box, "run", A.RUN_WINDOW_WHY
+    return None
 
 
 def _check_options(margin, bin_size, rdf_bin, rdf_max) -> None:
@@ -326,8 +366,9 @@ def format_table(result: dict) -> str:
     x0, y0, ww, hh = w["window"]
     c = result["contacts"]
     lines = [f"{result['run_dir']} ({result['source']}, {result['n_grains']} grains, areas: {result['area_model']})",
-             f"  window     [{x0:.4g}, {y0:.4g}, {ww:.4g}, {hh:.4g}] m, {w['margin_grains']:g} grain sizes clear"
-             + (" (fallback)" if w["fallback"] else ""),
+             f"  window     [{x0:.4g}, {y0:.4g}, {ww:.4g}, {hh:.4g}] m, "
+             + (f"{w['source']}: {w['why']}" if w.get("source") in ("asked", "run")
+                else f"{w['margin_grains']:g} grain sizes clear" + (" (fallback)" if w["fallback"] else "")),
              f"  phi bulk   {_pm(s['phi_bulk'], s['phi_bulk_se'])} over {s['phi_bulk_bins']} height bins",
              f"  S          {_f(s['nematic_order'], 3)} (director {_f(s['nematic_director_deg'], 1)} deg)",
              f"  z          {_f(s['coordination'], 3)}  z_m {_f(s['z_mechanical'], 3)} (window); "

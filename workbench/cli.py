@@ -61,7 +61,8 @@ def cmd_export(a) -> int:
 
 def cmd_analyze(a) -> int:
     from .analyze import analyze_all, analyze_run
-    kw = dict(margin=a.margin, bin_size=a.bin_size, plots=not a.no_plots, rdf_bin=a.rdf_bin, rdf_max=a.rdf_max)
+    kw = dict(margin=a.margin, bin_size=a.bin_size, plots=not a.no_plots, rdf_bin=a.rdf_bin, rdf_max=a.rdf_max,
+              window=a.window)
     if a.all:
         res = analyze_all(Path(a.run_dir), **kw)
         print(res["table"])
@@ -246,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"the window's clearance from walls and free surface, grain sizes "
                          f"(default {DEFAULT_MARGIN:g})")
     an.add_argument("--bin-size", type=float, default=None, help="height-profile bins, m (default one grain size)")
+    an.add_argument("--window", type=float, nargs="+", default=None, metavar="X",
+                    help="the window to measure, m: x0 y0 w h (2-D) or x0 y0 z0 w d h (3-D) (default: the run's "
+                         "measure.window, else the box --margin grain sizes clear of walls and free surface)")
     an.add_argument("--no-plots", action="store_true", help="write analysis.json and profiles.csv only (no PNGs)")
     an.add_argument("--rdf-bin", type=float, default=None, metavar="DR",
                     help=f"g(r) bin width, grain sizes (default {RDF_BIN:g})")

@@ -182,7 +182,10 @@ class Meter:
         it; the last row is replaced by the one measured so."""
         if self.engine.bed.dim == 3:
             from . import analysis3d
-            win = analysis3d.default_window(analysis3d.packing_from_final(arrays), self.p.measure.margin)
+            try:
+                win = analysis3d.default_window(analysis3d.packing_from_final(arrays), self.p.measure.margin)
+            except analysis3d.NoWindow:   # no box fits the bed in its hopper's cone: the expected window stays
+                return self.rows[-1]
             lo, hi = (np.asarray(win[k], dtype=np.float64) for k in ("lo_m", "hi_m"))
             self.window, orientation = (*lo.tolist(), *(hi - lo).tolist()), arrays["cluster_orientation"]
         else:

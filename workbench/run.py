@@ -370,12 +370,18 @@ class Run:
         arrays = self.final_arrays()
         if self.bed.dim == 3:
             from . import analysis3d
-            summary["structure"] = analysis3d.analyse(arrays, self.p.measure.margin,
-                                                      friction=self.p.material.friction)["scalars"]
+            try:   # the window analyze reads: the run's measure.window, else the default rule
+                summary["structure"] = analysis3d.analyse(arrays, self.p.measure.margin,
+                                                          friction=self.p.material.friction,
+                                                          window=self.p.measure.window)["scalars"]
+            except analysis3d.NoWindow as exc:
+                summary["structure"] = {"note": f"not measured: {exc}"}
         else:
-            summary["structure"] = analysis.cheap_scalars(analysis.packing_from_arrays(arrays), self.p.measure.margin,
-                                                          self.p.material.friction,
-                                                          gravity=self.ctl.gravity_factor * self.ctl.g0)
+            packing = analysis.packing_from_arrays(arrays)
+            given = None if self.p.measure.window is None else analysis.given_window(   # the window analyze reads
+                packing, self.p.measure.window, "run", analysis.RUN_WINDOW_WHY, self.p.measure.margin)
+            summary["structure"] = analysis.cheap_scalars(packing, self.p.measure.margin, self.p.material.friction,
+                                                          given, gravity=self.ctl.gravity_factor * self.ctl.g0)
         if self.out is not None:
             rundir.write_timeseries(self.out / "timeseries.csv", self.meter.rows)
             rundir.write_final(self.out / "final.npz", arrays)
