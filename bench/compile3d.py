@@ -15,7 +15,17 @@ second run loads (its "compiled" column counts the cache's new files).
     .venv/bin/python bench/compile3d.py --grains 300 --shape prolate --elements 9 --cache /tmp/c3d
 
 Prints the table kernel -> seconds and writes bench/results/compile3d.json (one row a
-(grains, shape, elements, threads, cached) case, merged with the file's other rows).
+(grains, shape, elements, threads, slots, --init, cached) case, merged with the file's other
+rows). `--passes` adds Taichi's scoped profiler (each compiler pass, all kernels together);
+`--init KEY=VALUE` passes a setting to ti.init, e.g. cfg_optimization=True for Taichi's own
+CFG optimisation, which the project turns off (fields/compile_speed.py, CFG_OPTIMIZATION).
+
+Measured (2-core AMD EPYC VM, shared; the load beside each), `--grains 1500 --steps 50`: the
+threaded stepping kernel is nearly the whole compile. With Taichi's CFG optimisation it
+compiled in 58.7 s (the first launches' CPU time 39.3 s, load 2.6), without it in 6.6 s
+(7.3 s CPU, load 2.0); the other kernels 0.1-0.3 s each, the Python front end 2-3 s. The
+200-sphere serial kernel: 26.9 s of CPU with it, 7.6 s without (load 4); --passes put 14.0 of
+its 16.2 s of offload_to_executable in cfg_optimization (reaching definitions 8.1 s).
 """
 import argparse
 import json
@@ -165,11 +175,12 @@ def main(argv: list[str] | None = None) -> None:
         ti.profiler.print_scoped_profiler_info()
     ti.reset()   # Taichi writes its offline cache as the program ends
     rows = compile_rows(table)
-    result = {"init": dict(parse_setting(kv, ap) for kv in args.init), "grains": args.grains, "shape": args.shape, "elements": row["elements"], "threads": args.threads,
-              "slots": row["slots"],
-              "steps": args.steps, "cached_files_before": before, "compiled_files": cache_files(cache) - before,
+    result = {"init": dict(parse_setting(kv, ap) for kv in args.init), "grains": args.grains, "shape": args.shape,
+              "elements": row["elements"], "threads": args.threads, "slots": row["slots"], "steps": args.steps,
+              "cached_files_before": before, "compiled_files": cache_files(cache) - before,
               "wall_s": wall, "prime_s": row["prime_s"], "step_wall_s": row["wall_s"],
-              "frontend_s": sum(r["frontend_s"] for r in rows), "compile_s": sum(r["compile_s"] for r in rows),
+              "frontend_s": sum(r["frontend_s"] for r in rows),
+              "compile_s": sum(r["compile_s"] for r in rows),
               "first_launch_cpu_s": sum(r.get("first_launch_cpu_s", 0.0) for r in rows),
               "kernels": rows, "load": os.getloadavg()[0]}
     print(f"{'kernel':48s} {'inst':>4s} {'front s':>8s} {'compile s':>9s} {'launch ms':>9s}")
@@ -178,7 +189,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{r['kernel'][:48]:48s} {r['instances']:4d} {r['frontend_s']:8.2f} {r['compile_s']:9.2f} {least:>9s}")
     print(f"{'total':48s} {'':4s} {result['frontend_s']:8.2f} {result['compile_s']:9.2f}   "
           f"(first launches' CPU time {result['first_launch_cpu_s']:.2f} s)")
-    print(f"{args.grains} {args.shape} ({row['elements']} elements, {row['slots']} slots), {args.threads} threads: run {wall:.1f} s, "
+    print(f"{args.grains} {args.shape} ({row['elements']} elements, {row['slots']} slots), {args.threads} threads: "
+          f"run {wall:.1f} s, "
           f"cache files {before} -> {before + result['compiled_files']} ({result['compiled_files']} new), "
           f"load {result['load']:.1f}")
     key = lambda r: (r["grains"], r["shape"], r["elements"], r["threads"], r.get("slots"), str(r.get("init")),

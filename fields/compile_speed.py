@@ -60,10 +60,12 @@ OFFLINE_CACHE_BYTES = 1 << 30
 # of a 200-sphere bed spent 14.0 of its 16.2 s of offload_to_executable there (reaching
 # definitions 8.1 s, live variables 3.3 s; Taichi's scoped profiler, bench/compile3d.py
 # --passes). LLVM's own passes (mem2reg, SROA, GVN, DSE) do the same work on the code Taichi
-# hands them, so the compiled steps are as fast (bench/compile3d.py's docstring has the A/B),
-# and the same arithmetic in the same order gives the same bits: the forwarding replaces a
-# load by the value stored, never an expression by another. Passed to ti.init with the cache
-# size.
+# hands them, so the compiled steps are as fast, and the same arithmetic in the same order
+# gives the same bits: the forwarding replaces a load by the value stored, never an expression
+# by another (tests/test_compile_speed.py steps a 3-D bed of clumps both ways). Without it the
+# 1500-sphere threaded kernel compiled in 6.6 s against 58.7 s (7.3 s of CPU against 39.3 s;
+# bench/compile3d.py --grains 1500). Passed to ti.init with the cache size; it is part of the
+# offline cache's key, so kernels cached with it on compile again once.
 CFG_OPTIMIZATION = False
 
 
