@@ -177,3 +177,69 @@ def test_bad_3d_rain_keys_name_the_key(rain, key, allowed):
         preset.from_tree(rain3d_tree(10, rain=rain))
     msg = str(exc.value)
     assert key in msg and allowed in msg and "\n" not in msg
+
+
+def test_a_resumed_3d_run_inserts_the_same_grains(ti_cpu, tmp_path):
+    """A checkpoint between events: the resumed run inserts the grains, orientations included, and
+    steps the bits an uninterrupted one does."""
+    from workbench import rundir
+    tree = rain3d_tree(60, rain={"rate": 1000.0, "every": 0.02, "velocity": [0.0, 0.0, -0.2]}, max_time=0.08)
+    p = preset.from_tree(tree, "<test>")
+    ref = Run(p, tmp_path / "ref")
+    ref.run()
+    cut = Run(p, tmp_path / "cut")
+    cut.out.mkdir(parents=True)
+    rundir.write_config(cut.out / "config.resolved.yaml", p)
+    cut.start()
+    cut.begin()
+    _advance_to(cut, 0.03)   # between events: 1 of 3 still to come
+    cut.write_checkpoint()
+    assert 0 < cut.rain.inserted < 60
+    again = Run(p, tmp_path / "cut")
+    again.run(resume=True)
+    assert again.rain.inserted == ref.rain.inserted == 60
+    np.testing.assert_array_equal(again.rain.position, ref.rain.position)
+    np.testing.assert_array_equal(again.rain.angle, ref.rain.angle)
+    sa, sb = again.world.state(), ref.world.state()
+    np.testing.assert_array_equal(sa["cluster_position"], sb["cluster_position"])
+    np.testing.assert_array_equal(sa["cluster_orientation"], sb["cluster_orientation"])
+    with np.load(tmp_path / "cut" / "final.npz") as f:
+        assert len(f["cluster_position"]) == 60
+
+
+@pytest.mark.parametrize("arrangement", ["layers", "mixed"])
+def test_rain_onto_a_tower_group_keeps_clear_of_it(ti_cpu, monkeypatch, arrangement):
+    """A lattice group placed at the start, then the rain group: the tower holds the first group
+    only (the rain's grains off it, NaN until they enter), the region lies above the finished bed's
+    expected top, and no grain enters overlapping the tower's."""
+    tree = rain3d_tree(20, max_time=0.06)
+    tree["grains"].insert(0, {"shape": "sphere", "count": 30, "radius": 1.5e-3})
+    tree["mixing"] = {"arrangement": arrangement}
+    run = make_run(tree)
+    full = run.rain.full
+    assert np.all(np.isfinite(full.position[:30])) and np.all(np.isnan(full.position[30:]))
+    assert np.all(np.isnan(full.orientation[30:])) and np.array_equal(full.cluster_group, [0] * 30 + [1] * 20)
+    depth = run.protocol.bed_depth(float(np.sum(full.cluster_volume)))
+    assert run.rain.region[4] == pytest.approx(depth + 2.0 * 2.0 * float(np.max(run.rain.bound)))
+    events = _watch(monkeypatch)
+    run.start()
+    run.begin()
+    first = run.bed
+    assert first.n_clusters == 30 + 20   # event 0 brings them all (1000/s x 0.02 s)
+    assert _clearance(first.element_positions(), first.topology.element_radius, first.topology.element_cluster,
+                      first.walls, int(first.topology.cluster_start[30]), first.periods) >= 0.0
+
+
+def test_until_height_stops_a_3d_rain_when_the_bed_reaches_it(ti_cpu):
+    h = 0.006
+    tree = rain3d_tree(400, rain={"rate": 2000.0, "every": 0.02, "velocity": [0.0, 0.0, -0.2],
+                                  "until": {"height": h}}, max_time=1.0)
+    run = make_run(tree)
+    run.start()
+    run.begin()
+    while run.rain.active and run.s.t < 1.0:
+        run.advance()
+    assert not run.rain.active, "the bed never reached the height"
+    assert 0 < run.rain.inserted < 400
+    z = run.world.state()["cluster_position"][:, 2] + run.engine.reach
+    assert float(np.max(z)) >= h
