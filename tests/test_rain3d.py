@@ -243,3 +243,18 @@ def test_until_height_stops_a_3d_rain_when_the_bed_reaches_it(ti_cpu):
     assert 0 < run.rain.inserted < 400
     z = run.world.state()["cluster_position"][:, 2] + run.engine.reach
     assert float(np.max(z)) >= h
+
+
+def test_a_hoppers_default_region_lies_above_its_filled_cone():
+    """fill_height: the bulk volume depth x floor area fills the cone first (pi tan^2 a h^3 / 3 above
+    the apex), then the cylinder; without a funnel, floor + depth."""
+    from workbench.bed3d import Container3D
+    from workbench.insertion import fill_height
+    a, R = math.radians(30.0), 0.025
+    c = Container3D("cylinder", radius=R, height=0.15, funnel=(a, 0.004, 0.002))
+    z_a, z_r = c.funnel_apex, c.funnel_rim
+    cone = math.pi * math.tan(a) ** 2 * (z_r - z_a) ** 3 / 3.0
+    h = 0.5 * (z_r - z_a)   # half the cone's height holds an eighth of its volume
+    assert fill_height(c, cone / 8.0 / (math.pi * R * R)) == pytest.approx(z_a + h, rel=1e-12)
+    assert fill_height(c, (cone + math.pi * R * R * 0.01) / (math.pi * R * R)) == pytest.approx(z_r + 0.01, rel=1e-12)
+    assert fill_height(Container3D("cylinder", radius=R, height=0.15), 0.02) == 0.02
