@@ -28,6 +28,7 @@ from workbench import analysis as A
 from workbench import analysis3d as A3
 from workbench import cli, preset
 from workbench.analyze import analyze_run
+from workbench.bed3d import CONE_BOX_SIDE, cone_box
 from workbench.errors import WorkbenchError
 from workbench.shapes3d import make_sphere
 
@@ -116,7 +117,7 @@ def test_the_cone_box_is_the_largest_inscribed_square_box():
     a, outlet, z_out, m, z_top = math.radians(30.0), 0.004, 0.002, 0.003, 0.03
     apex = z_out - outlet / math.tan(a)
     row = np.array([2.0, 0, 0, apex, 0, 0, 1.0, outlet, a])
-    lo, hi = A3.cone_box(row, m, z_top)
+    lo, hi = cone_box(row, m, z_top)
     zb = np.linspace(z_out + m, z_top, 200001)
     half = ((zb - apex) * math.tan(a) - m / math.cos(a)) / math.sqrt(2)
     vol = np.where(half > 0, 4 * half ** 2 * (z_top - zb), 0.0)
@@ -125,7 +126,7 @@ def test_the_cone_box_is_the_largest_inscribed_square_box():
     assert hi[2] == z_top and lo[2] >= z_out + m - 1e-15
     assert math.hypot(hi[0], hi[1]) == pytest.approx(cone_radius(row, lo[2]) - m / math.cos(a), rel=1e-12)
     # a foot limited by the outlet: a steep, narrow cone puts the best foot below z_out + m
-    lo2, hi2 = A3.cone_box(row, m, z_out + m + 0.001)
+    lo2, hi2 = cone_box(row, m, z_out + m + 0.001)
     assert lo2[2] == pytest.approx(z_out + m, abs=1e-15)
 
 
@@ -197,3 +198,27 @@ def test_a_2d_runs_measure_window_is_what_analyze_reads(tmp_path):
     (run / "config.resolved.yaml").unlink()     # an old folder: the default rule
     res = analyze_run(run, plots=False)
     assert res["window"]["source"] == "default" and res["window"]["window"] == A.default_window(p)["window"]
+
+
+def test_the_expected_window_of_a_bed_in_the_cone_lies_in_the_cone():
+    """Before the bed settles: a bed whose bulk volume (depth x the cylinder's floor) the cone holds
+    fills it to z_f, pi tan^2 a / 3 ((z_f - z_apex)^3 - (z_out - z_apex)^3) = depth pi R^2, and the
+    window is the cone's box below z_f less the margin (bed3d.cone_box), not a box above the rim."""
+    from workbench.bed import groups_3d
+    from workbench.bed3d import auto_window3d, build_bed3d
+    p = preset.load(HOPPER)
+    c = preset.container_3d(p)
+    bed = build_bed3d(groups_3d(p), c, 2600.0, seed=3)
+    d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
+    row = cone_row(c.walls())
+    a, apex, depth = row[8], row[3], 0.008
+    h_out = (0.002 - apex)
+    z_fill = apex + (h_out ** 3 + 3 * depth * c.radius ** 2 / math.tan(a) ** 2) ** (1 / 3)
+    assert z_fill < c.funnel_rim
+    x0, y0, z0, wx, wy, wz = auto_window3d(bed, depth, 2.0)
+    lo, hi = np.array([x0, y0, z0]), np.array([x0 + wx, y0 + wy, z0 + wz])
+    boxes = [cone_box(row, m * d, z_fill - m * d, c.radius - m * d) for m in (2.0, 1.0)]   # margin, half
+    want = next(b for b in boxes if b is not None and np.all(b[1] - b[0] >= CONE_BOX_SIDE * d))
+    assert np.allclose(lo, want[0], rtol=0, atol=1e-12) and np.allclose(hi, want[1], rtol=0, atol=1e-12)
+    cn = corners(lo, hi)
+    assert np.all(np.hypot(cn[:, 0], cn[:, 1]) < cone_radius(row, cn[:, 2]))

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import measure3d as M
-from .bed3d import cone_geometry
+from .bed3d import CONE_BOX_SIDE, cone_box, cone_geometry
 from .analysis import (COLUMN, LOAD_FLOOR, RDF_BIN, RDF_MAX, RUN_WINDOW_WHY, WALL_BIN, rattler_threshold,
                        rdf_peaks)
 from .exports.rigid3d import clump_shapes, director, wall_bounds
@@ -50,9 +50,7 @@ MIX_CELL = 3.0            # `mixing`'s cells, grain sizes a side: some 15-30 gra
 Q_BINS = 20               # local q6 and qbar6 histograms: bins over [0, 1]
 CYLINDER_NODES = 32       # Gauss-Legendre nodes per piece of `sphere_cylinder_volume`
 AXIS_TOLERANCE = 1e-9     # |1 - |u_z||: a cylinder this close to vertical bounds the bed sideways
-CONE_BOX_SIDE = 2.0       # a hopper's window in its cone: at least this many grain sizes each way (on the
-                          # hopper preset's bed, margin 2 d leaves a box 1.9 x 1.9 x 1.2 d reading phi 0.446, 1 d
-                          # one 3.5 x 3.5 x 2.2 d reading 0.582, its measure.window box 0.585)
+
 
 
 @dataclass(frozen=True)
@@ -402,35 +400,6 @@ def _cone_row(p: Packing3D, c: dict) -> np.ndarray | None:
     if c["funnel_rim"] is None:
         return None
     return p.walls[p.walls[:, 0] == 2][0]
-
-
-def cone_box(row, margin: float, z_top: float, radius_cap: float | None = None) -> tuple | None:
-    """The largest axis-aligned box on a vertical cone's axis `margin` (m) clear of its wall, its foot
-    at least `margin` above the outlet and its top at `z_top` (m): (lo, hi), or None without volume.
-
-    The cone (row: kind 2, apex, axis +z, outlet radius, half angle a; finalnpz.WALL3D_COLUMNS) widens
-    upwards, so a square box of half-width h fits from its foot z_b up when h sqrt(2) <= u(z_b), u(z) =
-    (z - z_apex) tan a - margin / cos a (the wall `margin` away along its normal), capped by
-    `radius_cap` (a cylinder above the rim: R - margin). Its volume 2 u(z_b)^2 (z_top - z_b) is
-    largest at z_top - z_b = u(z_top) / (3 tan a) (d/dz_b = 0), where u(z_b) = 2 u(z_top) / 3,
-    clipped to [z_out + margin, where u reaches the cap].
-    """
-    apex, a, outlet = float(row[3]), float(row[8]), float(row[7])
-    t = math.tan(a)
-    z_out = apex + outlet / t
-
-    def u(z):
-        v = (z - apex) * t - margin / math.cos(a)
-        return v if radius_cap is None else min(v, radius_cap)
-    z_b = z_top - u(z_top) / (3.0 * t)
-    if radius_cap is not None:
-        z_b = min(z_b, apex + (radius_cap + margin / math.cos(a)) / t)
-    z_b = max(z_b, z_out + margin)
-    half = u(z_b) / math.sqrt(2.0)
-    if not (half > 0 and z_top > z_b):
-        return None
-    cx, cy = float(row[1]), float(row[2])
-    return np.array([cx - half, cy - half, z_b]), np.array([cx + half, cy + half, float(z_top)])
 
 
 def cone_clear_box(p: Packing3D, margin: float) -> tuple[np.ndarray, np.ndarray] | None:

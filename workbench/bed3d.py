@@ -567,6 +567,11 @@ def _layer_sites(container: Container3D, s: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ the measurement box
+CONE_BOX_SIDE = 2.0       # a hopper's window in its cone: at least this many grain sizes each way (on the
+                          # hopper preset's bed, margin 2 d leaves a box 1.9 x 1.9 x 1.2 d reading phi 0.446, 1 d
+                          # one 3.5 x 3.5 x 2.2 d reading 0.582, its measure.window box 0.585)
+
+
 def auto_window3d(bed: Bed3D, depth: float, margin: float) -> tuple[float, float, float, float, float, float]:
     """The measurement box before the bed has settled, [x0, y0, z0, width, depth, height], m: the
     largest axis-aligned box `margin` grain sizes clear of the side walls, the floor and the
@@ -576,10 +581,16 @@ def auto_window3d(bed: Bed3D, depth: float, margin: float) -> tuple[float, float
     the box's cross-section is the square inscribed in the circle of radius R - m. A bed too small
     for a box of at least d on every side at that margin gets half the margin, then the whole
     expected bed: the container's bounding box inside the walls up to min(depth, top). A hopper's
-    box stands on the funnel's rim (Container3D.tower_base), as analysis3d's window does.
+    box stands on the funnel's rim (Container3D.tower_base), as analysis3d's window does; a hopper
+    whose cone holds the bed's bulk volume (depth x floor area) lies in the cone: its box is the
+    largest in the cone below that fill, `margin` clear of the cone and the fill (`_cone_window`).
     """
     c = bed.container
     d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
+    if c.funnel is not None:
+        box = _cone_window(c, depth, margin * d, d)
+        if box is not None:
+            return box
     z0 = c.tower_base   # a hopper's packed region: the cylinder part, above the funnel's rim
     top = min(z0 + depth, c.top)
     mx, my = ("x" not in c.periodic, "y" not in c.periodic)   # a periodic axis: the whole period, no wall
@@ -599,3 +610,53 @@ def auto_window3d(bed: Bed3D, depth: float, margin: float) -> tuple[float, float
                 float(top - z0))
     h = c.radius / math.sqrt(2.0)
     return (-h, -h, float(z0), 2.0 * h, 2.0 * h, float(top - z0))
+
+
+def _cone_window(c: Container3D, depth: float, margin: float, d: float) -> tuple | None:
+    """auto_window3d's box for a hopper's bed in its cone: the cone, between the outlet (z_o) and
+    the rim (z_r), holds pi tan^2 a / 3 ((z - z_apex)^3 - (z_o - z_apex)^3) up to z, so a bed of bulk
+    volume V = depth x pi R^2 fills it to z_f = z_apex + ((z_o - z_apex)^3 + 3 V / (pi tan^2 a))^(1/3);
+    the box: `cone_box` below z_f less `margin` (m), then half of it, at least CONE_BOX_SIDE grain
+    sizes (d, m) each way; None when the cone does not hold the bed
+    or no such box fits."""
+    a, outlet, _ = c.funnel
+    row = c.walls()[-1]
+    apex = c.funnel_apex
+    h_fill = ((outlet / math.tan(a)) ** 3 + 3.0 * depth * c.radius ** 2 / math.tan(a) ** 2) ** (1.0 / 3.0)
+    if not apex + h_fill < c.funnel_rim:
+        return None
+    for m in (margin, 0.5 * margin):
+        box = cone_box(row, m, apex + h_fill - m, c.radius - m)
+        if box is not None and np.all(box[1] - box[0] >= CONE_BOX_SIDE * d):
+            lo, hi = box
+            return (*(float(v) for v in lo), *(float(v) for v in hi - lo))
+    return None
+
+
+def cone_box(row, margin: float, z_top: float, radius_cap: float | None = None) -> tuple | None:
+    """The largest axis-aligned box on a vertical cone's axis `margin` (m) clear of its wall, its foot
+    at least `margin` above the outlet and its top at `z_top` (m): (lo, hi), or None without volume.
+
+    The cone (row: kind 2, apex, axis +z, outlet radius, half angle a; finalnpz.WALL3D_COLUMNS) widens
+    upwards, so a square box of half-width h fits from its foot z_b up when h sqrt(2) <= u(z_b), u(z) =
+    (z - z_apex) tan a - margin / cos a (the wall `margin` away along its normal), capped by
+    `radius_cap` (a cylinder above the rim: R - margin). Its volume 2 u(z_b)^2 (z_top - z_b) is
+    largest at z_top - z_b = u(z_top) / (3 tan a) (d/dz_b = 0), where u(z_b) = 2 u(z_top) / 3,
+    clipped to [z_out + margin, where u reaches the cap].
+    """
+    apex, a, outlet = float(row[3]), float(row[8]), float(row[7])
+    t = math.tan(a)
+    z_out = apex + outlet / t
+
+    def u(z):
+        v = (z - apex) * t - margin / math.cos(a)
+        return v if radius_cap is None else min(v, radius_cap)
+    z_b = z_top - u(z_top) / (3.0 * t)
+    if radius_cap is not None:
+        z_b = min(z_b, apex + (radius_cap + margin / math.cos(a)) / t)
+    z_b = max(z_b, z_out + margin)
+    half = u(z_b) / math.sqrt(2.0)
+    if not (half > 0 and z_top > z_b):
+        return None
+    cx, cy = float(row[1]), float(row[2])
+    return np.array([cx - half, cy - half, z_b]), np.array([cx + half, cy + half, float(z_top)])
