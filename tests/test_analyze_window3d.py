@@ -67,7 +67,7 @@ def test_analyze_measures_the_runs_own_window(hopper):
     assert np.allclose(w["lo_m"], asked[:3], rtol=0, atol=1e-15)
     assert np.allclose(w["hi_m"], np.add(asked[:3], asked[3:]), rtol=0, atol=1e-15)
     # the same box, the same exact sphere-box volumes, the same final state: equal to rounding
-    assert res["scalars"]["phi_bulk"] == pytest.approx(summary["packing_fraction"], abs=1e-9)
+    assert res["scalars"]["phi_bulk"] == pytest.approx(summary["packing_fraction"], abs=1e-12)
     saved = json.loads((run / "analysis.json").read_text())
     assert saved["window"]["source"] == "run" and saved["scalars"]["window_source"] == "run"
     assert "measure.window" in res["table"]
