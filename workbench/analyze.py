@@ -499,7 +499,7 @@ def _profiles_figure(result: dict):
     hp, w = result["height_profile"], result["window"]
     ax.step(np.repeat(hp["phi"], 2), np.repeat(hp["edges_m"], 2)[1:-1], color="C0", label="φ in height bins")
     x0, y0, ww, hh = w["window"]
-    ax.axhspan(y0, y0 + hh, color="C2", alpha=0.12, label="default window")
+    ax.axhspan(y0, y0 + hh, color="C2", alpha=0.12, label=f"window ({w.get('source', 'default')})")
     ax.axvline(w["phi"], color="C2", linestyle="--", linewidth=1,
                label=f"bulk φ = {_pm(w['phi'], w['phi_se'])}")
     ax.set_xlabel("packing fraction φ (1)")

@@ -370,7 +370,7 @@ def _profiles3d_figure(result: dict) -> Figure:
     ax, bx = axes[0, 0], axes[0, 1]
     hp, w, d = result["height_profile"], result["window"], result["grain_size_m"]
     ax.step(np.repeat(hp["phi"], 2), np.repeat(hp["edges_m"], 2)[1:-1], color="C0", label="φ in slabs")
-    ax.axhspan(w["lo_m"][2], w["hi_m"][2], color="C2", alpha=0.12, label="default window")
+    ax.axhspan(w["lo_m"][2], w["hi_m"][2], color="C2", alpha=0.12, label=f"window ({w.get('source', 'default')})")
     se = "" if w["phi_se"] is None else f" ± {w['phi_se']:.4f}"
     ax.axvline(w["phi"], color="C2", linestyle="--", linewidth=1, label=f"bulk φ = {w['phi']:.4f}{se}")
     ax.set_xlabel("solid fraction φ (1)")
