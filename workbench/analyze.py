@@ -18,7 +18,10 @@ For a finished run (its final.npz) or, failing that, its checkpoint.npz:
   (Kolmogorov-Smirnov D) and the bound n stratified draws keep (workbench.distributions);
 - analysis_*.png: labelled plots of the same (unless plots are off: `--no-plots`; the
   plots take most of a run's analysis time);
-and returns the result with a short text table. A 3-D run's final.npz (finalnpz.FINAL3D_LAYOUT,
+and returns the result with a short text table. The window read: the one asked (`--window`), else
+the run's own measure.window (its config.resolved.yaml), else the default rule (its fallback inside
+the container); analysis.json's window says which (source: asked, run, default, fallback) and why.
+A 3-D run's final.npz (finalnpz.FINAL3D_LAYOUT,
 read by exports.final.load_packing) is analysed by workbench.analysis3d into the same files:
 its profiles phi_height, phi_wall (distance to the nearest side plane or a cylinder's mantle),
 coordination_window, cos_vertical_density (|cos| of the major axes to z), q6_histogram,
