@@ -17,8 +17,8 @@ second run loads (its "compiled" column counts the cache's new files).
 Prints the table kernel -> seconds and writes bench/results/compile3d.json (one row a
 (grains, shape, elements, threads, slots, --init, cached) case, merged with the file's other
 rows). `--passes` adds Taichi's scoped profiler (each compiler pass, all kernels together);
-`--init KEY=VALUE` passes a setting to ti.init, e.g. cfg_optimization=True for Taichi's own
-CFG optimisation, which the project turns off (fields/compile_speed.py, CFG_OPTIMIZATION).
+`--init KEY=VALUE` passes a setting to ti.init; cfg_optimization=True or False sets Taichi's
+own CFG optimisation for every world (the engine's choice: off in 3-D, fields/compile_speed.py).
 
 Measured (2-core AMD EPYC VM, shared; the load beside each), `--grains 1500 --steps 50`: the
 threaded stepping kernel is nearly the whole compile. With Taichi's CFG optimisation it
@@ -163,7 +163,12 @@ def main(argv: list[str] | None = None) -> None:
     table = install_timers()
     import pour3d
     if args.init:
-        install_init(dict(parse_setting(kv, ap) for kv in args.init))
+        extra = dict(parse_setting(kv, ap) for kv in args.init)
+        if "cfg_optimization" in extra:   # (World sets it by its dimension: the table it reads)
+            from fields import compile_speed
+            on = bool(extra.pop("cfg_optimization"))
+            compile_speed.CFG_OPTIMIZATION = {dim: on for dim in compile_speed.CFG_OPTIMIZATION}
+        install_init(extra)
     t0 = time.perf_counter()
     # two step calls at least: the second launches the stepping kernels again, for their least launch
     pour3d.CHUNK = max(1, args.steps // 2)

@@ -33,7 +33,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fields.compile_speed import CFG_OPTIMIZATION  # noqa: E402
 from fields.options import EngineOptions, default_skin  # noqa: E402
 from workbench import measure3d, physics  # noqa: E402
 from workbench.bed3d import LATTICE_GAP, Container3D, Grains3D, build_bed3d  # noqa: E402
@@ -157,8 +156,7 @@ def pour(grains: int, friction: float, dt_factor: float, seed: int, shape: str, 
     if data is not None:
         write_data(Path(data), bed, position, velocity)
     import taichi as ti
-    ti.init(arch=ti.cpu, default_fp=ti.f64, cpu_max_num_threads=threads, log_level=ti.WARN,
-            cfg_optimization=CFG_OPTIMIZATION)
+    ti.init(arch=ti.cpu, default_fp=ti.f64, cpu_max_num_threads=threads, log_level=ti.WARN)
     from fields.world import World
     topo = bed.topology
     top = float(bed.position[:, 2].max()) + 4 * RADIUS

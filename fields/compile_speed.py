@@ -59,14 +59,26 @@ OFFLINE_CACHE_BYTES = 1 << 30
 # task's size, and a stepping kernel is one task holding the whole step: the 3-D serial kernel
 # of a 200-sphere bed spent 14.0 of its 16.2 s of offload_to_executable there (reaching
 # definitions 8.1 s, live variables 3.3 s; Taichi's scoped profiler, bench/compile3d.py
-# --passes). LLVM's own passes (mem2reg, SROA, GVN, DSE) do the same work on the code Taichi
-# hands them, so the compiled steps are as fast, and the same arithmetic in the same order
-# gives the same bits: the forwarding replaces a load by the value stored, never an expression
-# by another (tests/test_compile_speed.py steps a 3-D bed of clumps both ways). Without it the
-# 1500-sphere threaded kernel compiled in 6.6 s against 58.7 s (7.3 s of CPU against 39.3 s;
-# bench/compile3d.py --grains 1500). Passed to ti.init with the cache size; it is part of the
-# offline cache's key, so kernels cached with it on compile again once.
-CFG_OPTIMIZATION = False
+# --passes). Without it LLVM's own passes (mem2reg, SROA, GVN, DSE) do that work on the code
+# Taichi hands them, and the same arithmetic in the same order gives the same bits: the
+# forwarding replaces a load by the value stored, never an expression by another
+# (tests/test_compile_speed.py steps a 3-D bed of clumps both ways). The 1500-sphere 3-D
+# threaded kernel compiled in 6.6 s against 58.7 s (7.3 s of CPU against 39.3 s;
+# bench/compile3d.py --grains 1500), and its serial steps kept their speed (1500 spheres, 1
+# thread, 20 000 steps: 0.21-0.30 ms a step against 0.23-0.41 ms, interleaved, load 2.6-3.0).
+# The 2-D stepping kernel lost speed without it (27 000 disks, serial, six interleaved pairs:
+# 30-38 ns an element-step, median 33.9, against 24-49 ns, median 29.5, load 2.6-3.1) for a
+# compile of 5.5 s of CPU against 12.7 s (presets/tiny_disks.yaml, an empty cache): 2-D keeps it.
+# The setting is the process's; World sets its dimension's before its kernels compile
+# (use_cfg_optimization_of), and it is part of the offline cache's key.
+CFG_OPTIMIZATION = {2: True, 3: False}   # by the world's dimension
+
+
+def use_cfg_optimization_of(dim: int) -> None:
+    """Taichi's CFG optimisation on or off for the kernels compiled from now on, as
+    CFG_OPTIMIZATION says for a world of `dim` dimensions."""
+    import taichi as ti
+    ti.lang.impl.current_cfg().cfg_optimization = CFG_OPTIMIZATION[dim]
 
 
 _PLAIN = frozenset(" !\"#$%&'()*+,-./0123456789:;<=>?@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_`"

@@ -28,6 +28,7 @@ import os
 import numpy as np
 import taichi as ti
 
+from .compile_speed import use_cfg_optimization_of
 from .contacts import ContactForces
 from .grid import NeighbourGrid
 from .insert import InsertVerbs
@@ -61,6 +62,7 @@ class World(StateFields, NeighbourGrid, ContactForces, Integrator, Reductions, T
         at all is read when the kernels compile (a bed with side walls runs the code it ran
         before, bit for bit)."""
         self.opts = options
+        use_cfg_optimization_of(topo.dim)   # (fields/compile_speed.py: 3-D compiles without Taichi's)
         periods = [float(v) for v in (period if isinstance(period, (tuple, list, np.ndarray)) else (period,))]
         if len(periods) > 2 or any(not (v >= 0.0) for v in periods) or (periods[1:] and periods[1] > 0.0
                                                                           and topo.dim != 3):

@@ -2,7 +2,6 @@
 import pytest
 import taichi as ti
 
-from fields import compile_speed
 from fields.compile_speed import OFFLINE_CACHE_BYTES, memoize_source_positions
 
 
@@ -12,8 +11,7 @@ def init_taichi(precision: str = "f64", threads: int | None = None) -> None:
     ti.reset()
     kwargs = {"arch": ti.cpu, "default_fp": ti.f64 if precision == "f64" else ti.f32,
               "log_level": ti.WARN, "random_seed": 0, "fast_math": False,
-              "offline_cache_max_size_of_files": OFFLINE_CACHE_BYTES,
-              "cfg_optimization": compile_speed.CFG_OPTIMIZATION}
+              "offline_cache_max_size_of_files": OFFLINE_CACHE_BYTES}
     if threads:
         kwargs["cpu_max_num_threads"] = threads
     ti.init(**kwargs)

@@ -147,15 +147,18 @@ def test_short_line_wrapper_wraps_as_textwrap_does():
     assert shortcut > len(cases) // 2, "most lines take the shortcut"
 
 
-def test_the_product_and_the_fixtures_start_taichi_without_its_cfg_optimization(ti_cpu):
-    """workbench.session and the test fixtures start Taichi with CFG_OPTIMIZATION (False: LLVM's
-    passes do that work, in a quarter of the compile; fields/compile_speed.py)."""
+def test_a_3d_world_compiles_without_taichis_cfg_optimization_and_a_2d_world_with_it(ti_cpu):
+    """World sets Taichi's CFG optimisation by its dimension (fields/compile_speed.py: off in 3-D,
+    a quarter of the compile; on in 2-D, whose steps it makes faster)."""
+    from test_engine3d import sphere, world3d
+
     from fields.compile_speed import CFG_OPTIMIZATION
-    from workbench.session import start_taichi
-    assert CFG_OPTIMIZATION is False
-    assert ti.lang.impl.current_cfg().cfg_optimization == CFG_OPTIMIZATION   # the fixture's ti.init
-    start_taichi("cpu", "f64")
-    assert ti.lang.impl.current_cfg().cfg_optimization == CFG_OPTIMIZATION
+    from helpers import explicit_tree, make_run
+    assert CFG_OPTIMIZATION == {2: True, 3: False}
+    world3d([sphere(1e-3)], [[0.0, 0.0, 0.01]])
+    assert ti.lang.impl.current_cfg().cfg_optimization is False
+    make_run(explicit_tree([[0.05, 0.01]]))
+    assert ti.lang.impl.current_cfg().cfg_optimization is True
 
 
 def test_cfg_optimization_changes_no_bit():
@@ -166,19 +169,13 @@ def test_cfg_optimization_changes_no_bit():
     from conftest import init_taichi
     from test_engine3d import _random_bed, world3d
 
-    import fields.compile_speed as cs
     states = []
     for on in (True, False):
-        saved = cs.CFG_OPTIMIZATION
-        cs.CFG_OPTIMIZATION = on
-        try:
-            init_taichi("f64")
-        finally:
-            cs.CFG_OPTIMIZATION = saved
-        assert ti.lang.impl.current_cfg().cfg_optimization == on
+        init_taichi("f64")
         shapes, pos, q, v, om, walls, bounds = _random_bed(40)
         w = world3d(shapes, pos, walls=walls, velocity=v, omega=om, orientation=q, bounds=bounds,
                     gravity=(0, 0, -9.81), mu=0.3, tangential="mindlin", stepping="serial")
+        ti.lang.impl.current_cfg().cfg_optimization = on   # (before the stepping kernel compiles)
         w.step(20000)   # (the bed on the floor, in contact)
         states.append({**w.state(), "hist": np.concatenate(w.neighbour_histories())})
         ti.reset()

@@ -16,7 +16,7 @@ def start_taichi(arch: str = "cpu", precision: str = "f64", threads: int | None 
     compiler's source excerpts memoized: fields/compile_speed.py)."""
     import taichi as ti
 
-    from fields.compile_speed import CFG_OPTIMIZATION, OFFLINE_CACHE_BYTES, memoize_source_positions
+    from fields.compile_speed import OFFLINE_CACHE_BYTES, memoize_source_positions
     memoize_source_positions()
     archs = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}
     if arch == "vulkan" and precision == "f64":
@@ -24,7 +24,6 @@ def start_taichi(arch: str = "cpu", precision: str = "f64", threads: int | None 
                              "cos, sin or sqrt; use --set precision=f32 (or --arch cpu / cuda for f64)")
     kwargs = dict(arch=archs[arch], default_fp=ti.f64 if precision == "f64" else ti.f32,
                   log_level=ti.WARN, random_seed=0, offline_cache_max_size_of_files=OFFLINE_CACHE_BYTES,
-                  cfg_optimization=CFG_OPTIMIZATION,
                   fast_math=False)   # no reassociation: every path and thread count sums the same way
     if threads:
         kwargs["cpu_max_num_threads"] = threads
