@@ -246,15 +246,21 @@ def test_until_height_stops_a_3d_rain_when_the_bed_reaches_it(ti_cpu):
 
 
 def test_a_hoppers_default_region_lies_above_its_filled_cone():
-    """fill_height: the bulk volume depth x floor area fills the cone first (pi tan^2 a h^3 / 3 above
-    the apex), then the cylinder; without a funnel, floor + depth."""
+    """Container3D.fill_height: the bulk volume depth x floor area fills the truncated cone first
+    (pi tan^2 a ((z - z_A)^3 - (z_o - z_A)^3) / 3 from the outlet z_o up to z), then the cylinder;
+    without a funnel, floor + depth."""
     from workbench.bed3d import Container3D
-    from workbench.insertion import fill_height
     a, R = math.radians(30.0), 0.025
     c = Container3D("cylinder", radius=R, height=0.15, funnel=(a, 0.004, 0.002))
     z_a, z_r = c.funnel_apex, c.funnel_rim
-    cone = math.pi * math.tan(a) ** 2 * (z_r - z_a) ** 3 / 3.0
-    h = 0.5 * (z_r - z_a)   # half the cone's height holds an eighth of its volume
-    assert fill_height(c, cone / 8.0 / (math.pi * R * R)) == pytest.approx(z_a + h, rel=1e-12)
-    assert fill_height(c, (cone + math.pi * R * R * 0.01) / (math.pi * R * R)) == pytest.approx(z_r + 0.01, rel=1e-12)
-    assert fill_height(Container3D("cylinder", radius=R, height=0.15), 0.02) == 0.02
+    z_o = z_a + 0.004 / math.tan(a)
+    assert z_o == pytest.approx(0.002, abs=1e-15)   # the outlet at its stated height
+
+    def cone_volume(z):   # the truncated cone's volume from the outlet up to z
+        return math.pi * math.tan(a) ** 2 * ((z - z_a) ** 3 - (z_o - z_a) ** 3) / 3.0
+    z_h = 0.5 * (z_o + z_r)
+    assert c.fill_height(cone_volume(z_h) / (math.pi * R * R)) == pytest.approx(z_h, rel=1e-12)
+    assert c.fill_height(0.0) == pytest.approx(z_o, rel=1e-12)
+    full = cone_volume(z_r) + math.pi * R * R * 0.01
+    assert c.fill_height(full / (math.pi * R * R)) == pytest.approx(z_r + 0.01, rel=1e-12)
+    assert Container3D("cylinder", radius=R, height=0.15).fill_height(0.02) == 0.02

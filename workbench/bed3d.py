@@ -125,6 +125,23 @@ class Container3D:
             return float((self.hi[0] - self.lo[0]) * (self.hi[1] - self.lo[1]))
         return math.pi * self.radius ** 2
 
+    def fill_height(self, depth: float) -> float:
+        """The top of a bed `depth` deep over the floor (its bulk volume V = depth x floor_area), m:
+        floor + depth; a hopper fills its cone first, the truncated cone from the outlet z_o up to
+        z holding pi tan^2(a) ((z - z_A)^3 - (z_o - z_A)^3) / 3 (z_A the apex), then the cylinder
+        above the rim z_R (the bulk below the outlet, between it and the floor, is not counted)."""
+        if self.funnel is None:
+            return self.floor + depth
+        a, outlet, _ = self.funnel
+        t = math.tan(a)
+        z_a, z_r = self.funnel_apex, self.funnel_rim
+        bulk = depth * self.floor_area()
+        below = (outlet / t) ** 3   # (z_o - z_A)^3
+        cone = math.pi * t * t * ((z_r - z_a) ** 3 - below) / 3.0
+        if bulk <= cone:
+            return z_a + (below + 3.0 * bulk / (math.pi * t * t)) ** (1.0 / 3.0)
+        return z_r + (bulk - cone) / self.floor_area()
+
     def volume(self) -> float:
         """The container's inner volume up to its top, m^3."""
         return self.floor_area() * (self.top - self.floor)
@@ -614,19 +631,15 @@ def auto_window3d(bed: Bed3D, depth: float, margin: float) -> tuple[float, float
 
 def _cone_window(c: Container3D, depth: float, margin: float, d: float) -> tuple | None:
     """auto_window3d's box for a hopper's bed in its cone: the cone, between the outlet (z_o) and
-    the rim (z_r), holds pi tan^2 a / 3 ((z - z_apex)^3 - (z_o - z_apex)^3) up to z, so a bed of bulk
-    volume V = depth x pi R^2 fills it to z_f = z_apex + ((z_o - z_apex)^3 + 3 V / (pi tan^2 a))^(1/3);
-    the box: `cone_box` below z_f less `margin` (m), then half of it, at least CONE_BOX_SIDE grain
-    sizes (d, m) each way; None when the cone does not hold the bed
-    or no such box fits."""
-    a, outlet, _ = c.funnel
+    the rim (z_r), holds the bed up to z_f (Container3D.fill_height); the box: `cone_box` below z_f
+    less `margin` (m), then half of it, at least CONE_BOX_SIDE grain sizes (d, m) each way; None
+    when the cone does not hold the bed or no such box fits."""
     row = c.walls()[-1]
-    apex = c.funnel_apex
-    h_fill = ((outlet / math.tan(a)) ** 3 + 3.0 * depth * c.radius ** 2 / math.tan(a) ** 2) ** (1.0 / 3.0)
-    if not apex + h_fill < c.funnel_rim:
+    z_f = c.fill_height(depth)
+    if not z_f < c.funnel_rim:
         return None
     for m in (margin, 0.5 * margin):
-        box = cone_box(row, m, apex + h_fill - m, c.radius - m)
+        box = cone_box(row, m, z_f - m, c.radius - m)
         if box is not None and np.all(box[1] - box[0] >= CONE_BOX_SIDE * d):
             lo, hi = box
             return (*(float(v) for v in lo), *(float(v) for v in hi - lo))

@@ -181,7 +181,7 @@ class Rain:
             top = value
         else:
             measure = self.full.cluster_measure
-            top = fill_height(c, bed_depth(float(np.sum(measure[:self.first])) +
+            top = c.fill_height(bed_depth(float(np.sum(measure[:self.first])) +
                                            float(np.sum(measure[self.first:self.first + self.total]))))
         z0 = top + REGION_GAP * d
         z1 = z0 + REGION_BAND * d
@@ -400,22 +400,6 @@ class Rain:
                 "mass_kg": float(self.cum_mass[self.inserted - 1]) if self.inserted else 0.0,
                 "finished_at_s": self.finished_at, "events": self.events, "every_s": self.every,
                 "region": list(self.region), "until": list(self.r.until)}
-
-
-def fill_height(c: bed3d.Container3D, depth: float) -> float:
-    """The top of a bed `depth` deep over the container's floor area (its bulk volume V = depth x
-    floor area), m: floor + depth; a hopper's (funnel) fills its cone first, the cone from its apex
-    z_A holding pi tan^2(a) (z - z_A)^3 / 3 up to z (the outlet's truncation neglected), the
-    cylinder above the rim z_R the rest."""
-    if c.funnel is None:
-        return c.floor + depth
-    a = c.funnel[0]
-    z_a, z_r = c.funnel_apex, c.funnel_rim
-    bulk = depth * c.floor_area()
-    cone = math.pi * math.tan(a) ** 2 * (z_r - z_a) ** 3 / 3.0
-    if bulk <= cone:
-        return z_a + (3.0 * bulk / (math.pi * math.tan(a) ** 2)) ** (1.0 / 3.0)
-    return z_r + (bulk - cone) / c.floor_area()
 
 
 def _clear_3d(grid: dict, cell: float, x: np.ndarray, R: float, shifts) -> bool:
