@@ -387,3 +387,28 @@ def test_rattlers_count_two_contacts_with_friction_four_without(tmp_path):
     frictionless = analysis3d.contact_network(p, c, window, analysis.rattler_threshold(0.0, 3))
     assert frictional["rattlers_window"] == 0 and frictional["z_mechanical_window"] == pytest.approx(3.0)
     assert frictionless["rattlers_window"] == 4
+
+
+def test_the_runs_structure_is_analyses_scalars_without_its_profiles(tmp_path, monkeypatch):
+    """summary.json's `structure` of a 3-D run is analyse's scalars, the same numbers, computed
+    without the profiles and g(r) that only analyze's files show (on a clump bed the profile
+    against the wall distance was most of the run's final step)."""
+    from workbench.exports.final import load_final3d
+    k = np.arange(3)
+    grid = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(3)
+    centres = (grid + 0.5) * 7e-3 + rng.uniform(-5e-4, 5e-4, grid.shape)
+    shape = make_prolate(3e-3, 1e-3, RHO, n_elements=5)
+    run = write_final3d(tmp_path / "prolate", [shape] * len(centres), centres,
+                        box_walls(np.zeros(3), np.full(3, 21e-3)))
+    final = load_final3d(run / "final.npz")
+    full = A3.analyse(final, 0.5, friction=0.5)["scalars"]
+    for name in ("wall_profile", "height_profile", "radial_distribution"):
+        monkeypatch.setattr(A3, name, lambda *a, name=name, **k: pytest.fail(f"{name} computed for the scalars"))
+    assert A3.cheap_scalars(final, 0.5, friction=0.5) == full
+    from helpers import run_to_files   # a run's final step reads the scalars alone
+    done = run_to_files(tmp_path / "pour", "presets/demo3d.yaml",
+                        ["grains.0.count=12", "container.width=0.03", "container.depth=0.03", "stop.max_time=0.01"])
+    again = A3.cheap_scalars(load_final3d(tmp_path / "pour" / "final.npz"), friction=0.5)
+    assert set(done.summary["structure"]) == set(again)
+    assert done.summary["structure"]["window_source"] == again["window_source"]

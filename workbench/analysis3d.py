@@ -876,22 +876,15 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
     [x0, y0, z0, width, depth, height], m), else `default_window`'s.
     """
     p = final if isinstance(final, Packing3D) else packing_from_final(final)
+    win, c, net, orient, bo, mix, scalars = _structure(p, margin, bin_size, friction, window)
     notes = []
-    if window is not None and not isinstance(window, dict):
-        window = given_window(p, window, "run", RUN_WINDOW_WHY, margin, bin_size)
-    win = default_window(p, margin, bin_size) if window is None else window
     hp = height_profile(p, win, bin_size)
     wp = wall_profile(p, win)
     if wp is None:
         notes.append("the bed is in neither a box of four side planes nor a vertical cylinder: "
                      "no profile against the distance to the wall")
-    c = contacts(p)
-    net = contact_network(p, c, win, rattler_threshold(friction, 3))
-    orient = orientation(p, win)
     if orient is None:
         notes.append("no non-spherical grains in the window: orientation order does not apply")
-    bo = bond_order(p, win)
-    mix = mixing(p, win)
     region = clear_box(p, 0.0)
     rdf = None if region is None else radial_distribution(p, {"lo_m": region[0], "hi_m": region[1]}, rdf_max, rdf_bin)
     if rdf is None:
@@ -900,6 +893,35 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
         notes.append("final.npz holds no contacts: contacts found from the overlaps (radius + coat), every "
                      "touching contact counted as load-bearing")
     notes.append("overlaps against depth (ICA Eq. (6)-(7)) and grain-size distributions are 2-D analyses")
+    return {"dimension": 3, "n_grains": p.n_grains, "n_elements": len(p.element_radius), "grain_size_m": p.size,
+            "grain_size_note": "d = mean of the grains' largest dimension (twice the bounding radius about the centre)",
+            "container": {k: v for k, v in container(p).items()}, "window": win, "height_profile": hp,
+            "wall_profile": wp,
+            "contacts": net | {"source": c["source"], "forces_available": c["grain_fn"] is not None},
+            "orientation": orient,
+            "bond_order": bo, "mixing": mix, "rdf": rdf, "scalars": scalars, "notes": notes}
+
+
+def cheap_scalars(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, friction: float | None = None,
+                  window: dict | tuple | None = None) -> dict:
+    """`analyse`'s scalars alone (summary.json's `structure`), without the profiles and g(r) that
+    only analyze's files show (a clump bed's profile against the wall distance is most of
+    analyse's time: a window fraction of every grain's union on each nested box)."""
+    p = final if isinstance(final, Packing3D) else packing_from_final(final)
+    return _structure(p, margin, None, friction, window)[-1]
+
+
+def _structure(p: Packing3D, margin: float, bin_size: float | None, friction: float | None, window):
+    """The window and what the scalars read of it: (window, contacts, network, orientation, bond
+    order, mixing, scalars)."""
+    if window is not None and not isinstance(window, dict):
+        window = given_window(p, window, "run", RUN_WINDOW_WHY, margin, bin_size)
+    win = default_window(p, margin, bin_size) if window is None else window
+    c = contacts(p)
+    net = contact_network(p, c, win, rattler_threshold(friction, 3))
+    orient = orientation(p, win)
+    bo = bond_order(p, win)
+    mix = mixing(p, win)
     scalars = {"phi_bulk": win["phi"], "phi_bulk_se": win["phi_se"], "phi_bulk_bins": win["bins"],
                "window_fallback": win["fallback"], "window_source": win["source"],
                "nematic_order": None if orient is None else orient["P2"],
@@ -909,13 +931,7 @@ def analyse(final: dict | Packing3D, margin: float = DEFAULT_MARGIN, bin_size: f
                "fabric_anisotropy": net["fabric_window"]["anisotropy"], "fabric_anisotropy_se": None,
                "Q4": bo["Q4"], "Q6": bo["Q6"], "qbar6_mean": bo["qbar6_mean"], "contacts_source": c["source"],
                "mixing_index": None if mix is None else float(np.mean(mix["lacey"]))}
-    return {"dimension": 3, "n_grains": p.n_grains, "n_elements": len(p.element_radius), "grain_size_m": p.size,
-            "grain_size_note": "d = mean of the grains' largest dimension (twice the bounding radius about the centre)",
-            "container": {k: v for k, v in container(p).items()}, "window": win, "height_profile": hp,
-            "wall_profile": wp,
-            "contacts": net | {"source": c["source"], "forces_available": c["grain_fn"] is not None},
-            "orientation": orient,
-            "bond_order": bo, "mixing": mix, "rdf": rdf, "scalars": scalars, "notes": notes}
+    return win, c, net, orient, bo, mix, scalars
 
 
 def profiles(result: dict) -> list[tuple]:

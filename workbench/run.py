@@ -371,9 +371,9 @@ class Run:
         if self.bed.dim == 3:
             from . import analysis3d
             try:   # the window analyze reads: the run's measure.window, else the default rule
-                summary["structure"] = analysis3d.analyse(arrays, self.p.measure.margin,
-                                                          friction=self.p.material.friction,
-                                                          window=self.p.measure.window)["scalars"]
+                summary["structure"] = analysis3d.cheap_scalars(arrays, self.p.measure.margin,
+                                                                friction=self.p.material.friction,
+                                                                window=self.p.measure.window)
             except analysis3d.NoWindow as exc:
                 summary["structure"] = {"note": f"not measured: {exc}"}
         else:
