@@ -23,15 +23,16 @@
 # 9e-6 s, but the dashpots' per-body stability (timestep.damping_number over the largest sum of
 # c/m over one grain's contacts) falls from 4e-5 s in the tower to 3.7e-6 s as the bed closes
 # (measured at timestep.factor 0.25), and binds: most steps are taken at that bound.
-# Measured at the default step (bench/profile3d.py presets/demo3d.yaml --states 0.15 0.3, 2 cores
-# shared at a load of 5-7): released at t = 0.30-0.33 s, packed at t = 0.45 s after 118 229 steps,
-# phi 0.630 +- 0.004 (window of 2 slabs), z_m 5.48, no rattlers, nematic P2 0.13. At about 1-3 ms a
-# step that is minutes, not one: the steps, held by the dashpots' stability at 2.6-3.9e-6 s, are
-# what the run costs.
-# The numerics check: run it at the default step and at a quarter of it,
-#   workbench run presets/demo3d.yaml --no-render
-#   workbench run presets/demo3d.yaml --no-render --set timestep.factor=0.25
-# and compare phi and z_m in their summary.json (within the window's standard error).
+# Measured, `workbench run presets/demo3d.yaml --no-render` on the idle 2-core VM with its kernels
+# cached: packed at t = 0.45 s after 118 229 steps, the whole process 64 s (61.6 s of it the run;
+# 95 s in another try, the VM's drift); phi 0.630 +- 0.004 (3 slabs of the fallback window), z_m
+# 5.48, no rattlers, nematic P2 0.13. The steps, held by the dashpots' stability at 2.6-3.9e-6 s,
+# are what the run costs (bench/profile3d.py presets/demo3d.yaml --states 0.15 0.3).
+# The numerics check, on a quarter of the bed (300 grains in a 35 x 35 mm box: the same depth),
+#   workbench run presets/demo3d.yaml --no-render --set grains.0.count=300 --set container.width=0.035 \
+#       --set container.depth=0.035 --set timestep.factor=F
+# phi 0.6219 +- 0.0100 at F = 1 and 0.6209 +- 0.0054 at F = 0.25, z_m 5.46 and 5.68 (summary.json's
+# structure; the window is 3 slabs of a 20 mm box).
 name: demo3d
 dimension: 3
 seed: 11
