@@ -48,6 +48,9 @@ from workbench import computes, preset  # noqa: E402
 from workbench.run import Run  # noqa: E402
 from workbench.session import start_taichi  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from step_profile import _timed  # noqa: E402  (one timer for both profiles)
+
 
 class Clock:
     """Wall seconds and calls per named part."""
@@ -121,22 +124,6 @@ def run_profile(p, states: list[float]) -> tuple[dict, list[dict], Run]:
                "structure": summary.get("structure", {}), "parts": clock.rows(),
                "stages": [(r.t, r.stage, r.dt, r.dt_rule, r.dt_stability) for r in rows[:: max(1, len(rows) // 12)]]}
     return figures, saved, run
-
-
-def _timed(f, reps: int, setup=None) -> float:
-    """Median wall time of f() over reps calls after one warm-up, ms; setup() (untimed) before each."""
-    import taichi as ti
-    times = []
-    for k in range(reps + 1):
-        if setup is not None:
-            setup()
-        ti.sync()
-        t0 = time.perf_counter()
-        f()
-        ti.sync()
-        if k > 0:
-            times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
 
 
 def step_profile(run: Run, saved: list[dict], steps: int, repeats: int) -> list[dict]:
