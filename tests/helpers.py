@@ -229,3 +229,30 @@ def floor_rebound(world, max_steps: int = 5000):
         if v_in is None:
             prev = world.state()
     return v_in, float(world.state()["cluster_velocity"][0, 1]), prev, touching
+
+
+def resumed_rain_matches(p, tmp_path: Path, t_cut: float, count: int) -> tuple[Run, Run]:
+    """A raining run checkpointed at `t_cut` (between insertion events) and resumed inserts the
+    grains an uninterrupted run does, at the same poses, and ends on the same grain positions bit
+    for bit, all `count` grains in its final.npz; returns (resumed, uninterrupted) for more checks."""
+    from workbench import rundir
+    ref = Run(p, tmp_path / "ref")
+    ref.run()
+    cut = Run(p, tmp_path / "cut")
+    cut.out.mkdir(parents=True)
+    rundir.write_config(cut.out / "config.resolved.yaml", p)
+    cut.start()
+    cut.begin()
+    while cut.s.t < t_cut - 1e-12:
+        cut.advance()
+    cut.write_checkpoint()
+    assert 0 < cut.rain.inserted < count
+    again = Run(p, tmp_path / "cut")
+    again.run(resume=True)
+    assert again.rain.inserted == ref.rain.inserted == count
+    np.testing.assert_array_equal(again.rain.position, ref.rain.position)
+    np.testing.assert_array_equal(again.rain.angle, ref.rain.angle)
+    np.testing.assert_array_equal(again.world.state()["cluster_position"], ref.world.state()["cluster_position"])
+    with np.load(tmp_path / "cut" / "final.npz") as f:
+        assert len(f["cluster_position"]) == count
+    return again, ref

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.helpers import make_run
+from tests.helpers import make_run, resumed_rain_matches
 from workbench import preset
 from workbench.bed import element_positions
 from workbench.errors import PresetError
@@ -228,27 +228,7 @@ def test_bed_top_counts_only_grains_joined_to_the_walls():
 
 def test_a_resumed_run_inserts_the_same_grains(ti_cpu, tmp_path):
     tree = rain_tree(count=90, rain={"rate": 900.0, "every": 0.02, "velocity": [0.0, -0.2]}, max_time=0.12)
-    p = preset.from_tree(tree, "<test>")
-    ref = Run(p, tmp_path / "ref")
-    ref.run()
-    cut = Run(p, tmp_path / "cut")
-    cut.out.mkdir(parents=True)
-    from workbench import rundir
-    rundir.write_config(cut.out / "config.resolved.yaml", p)
-    cut.start()
-    cut.begin()
-    _advance_to(cut, 0.05)   # between events: 2 of 6 still to come
-    cut.write_checkpoint()
-    assert 0 < cut.rain.inserted < 90
-    again = Run(p, tmp_path / "cut")
-    again.run(resume=True)
-    assert again.rain.inserted == ref.rain.inserted == 90
-    np.testing.assert_array_equal(again.rain.position, ref.rain.position)
-    np.testing.assert_array_equal(again.rain.angle, ref.rain.angle)
-    sa, sb = again.world.state(), ref.world.state()
-    np.testing.assert_array_equal(sa["cluster_position"], sb["cluster_position"])
-    with np.load(tmp_path / "cut" / "final.npz") as f:
-        assert len(f["cluster_position"]) == 90
+    resumed_rain_matches(preset.from_tree(tree, "<test>"), tmp_path, 0.05, 90)   # 2 of 6 events still to come
 
 
 def test_outputs_see_only_the_grains_inserted_so_far(ti_cpu, tmp_path):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tests.helpers import make_run
+from tests.helpers import make_run, resumed_rain_matches
 from workbench import preset
 from workbench.bed3d import element_positions, wall_distance
 from workbench.errors import PresetError
@@ -182,29 +182,9 @@ def test_bad_3d_rain_keys_name_the_key(rain, key, allowed):
 def test_a_resumed_3d_run_inserts_the_same_grains(ti_cpu, tmp_path):
     """A checkpoint between events: the resumed run inserts the grains, orientations included, and
     steps the bits an uninterrupted one does."""
-    from workbench import rundir
     tree = rain3d_tree(60, rain={"rate": 1000.0, "every": 0.02, "velocity": [0.0, 0.0, -0.2]}, max_time=0.08)
-    p = preset.from_tree(tree, "<test>")
-    ref = Run(p, tmp_path / "ref")
-    ref.run()
-    cut = Run(p, tmp_path / "cut")
-    cut.out.mkdir(parents=True)
-    rundir.write_config(cut.out / "config.resolved.yaml", p)
-    cut.start()
-    cut.begin()
-    _advance_to(cut, 0.03)   # between events: 1 of 3 still to come
-    cut.write_checkpoint()
-    assert 0 < cut.rain.inserted < 60
-    again = Run(p, tmp_path / "cut")
-    again.run(resume=True)
-    assert again.rain.inserted == ref.rain.inserted == 60
-    np.testing.assert_array_equal(again.rain.position, ref.rain.position)
-    np.testing.assert_array_equal(again.rain.angle, ref.rain.angle)
-    sa, sb = again.world.state(), ref.world.state()
-    np.testing.assert_array_equal(sa["cluster_position"], sb["cluster_position"])
-    np.testing.assert_array_equal(sa["cluster_orientation"], sb["cluster_orientation"])
-    with np.load(tmp_path / "cut" / "final.npz") as f:
-        assert len(f["cluster_position"]) == 60
+    again, ref = resumed_rain_matches(preset.from_tree(tree, "<test>"), tmp_path, 0.03, 60)   # 1 of 3 events to come
+    np.testing.assert_array_equal(again.world.state()["cluster_orientation"], ref.world.state()["cluster_orientation"])
 
 
 @pytest.mark.parametrize("arrangement", ["layers", "mixed"])
