@@ -188,12 +188,17 @@ class ICA(Protocol):
         the fraction delta_max(Y) / delta_max(Y0) of the full one (Hertz: (Y / Y0)^(-2/3)), as the
         coated stage's coat_factor x delta_max sizing applied at every Y (ICA paper Eq. (6)-(7))."""
         m, c = self.p.material, self.params
-        frac = min(1.0, max(0.0, t_in / c.stiffen_time))
-        young = c.young * (m.young / c.young) ** frac if frac < 1.0 else m.young
+        young = self._stiffen_ramp().at(t_in)
         law = normal_law(self.p.contact)
         ratio = law.overlap_per_radius(m, self.depth, self.g, young, self.dim) / \
             law.overlap_per_radius(m, self.depth, self.g, c.young, self.dim)
         return young, ratio
+
+    def _stiffen_ramp(self) -> Ramp:
+        """stiffen_time's Y, from protocol.ica.young to material.young uniformly in log, its time
+        counted from the stage's start."""
+        c = self.params
+        return Ramp(c.young, self.p.material.young, c.stiffen_time, log=True, key="protocol.ica.stiffen_time")
 
     def _in_stage(self, s, t_in: float):
         """stiffen_time's ramp: Y (unless the user holds it) and the coats t_in s into it."""
@@ -230,7 +235,7 @@ class ICA(Protocol):
         if c.stiffen_time is not None:
             # young a Ramp, so that what reads the plan knows Y is not constant (the LAMMPS deck refuses
             # it); its times count from the stage's start, applied by _settings (stiffened)
-            young = Ramp(c.young, m.young, c.stiffen_time, log=True, key="protocol.ica.stiffen_time")
+            young = self._stiffen_ramp()
             stiffening = Stage("shrinking", young, c.restitution, gravity=gravity, coat=1.0,
                                end=End(after=c.stiffen_time, after_key="protocol.ica.stiffen_time"),
                                dt_gravity=k_max, friction=c.friction, local_damping=c.stiffen_damping,
