@@ -326,23 +326,25 @@ def rigid_file(final: dict, run_dir: Path) -> str:
 
 
 def rigid_infile(title: str, note: str, final: dict, rigid: np.ndarray, centre: np.ndarray,
-                 inertia: np.ndarray, velocity: np.ndarray, angmom: np.ndarray) -> str:
+                 inertia: np.ndarray, velocity: np.ndarray, angmom: np.ndarray,
+                 image: np.ndarray | None = None) -> str:
     """The text of a fix rigid/small ``infile``: one line per rigid grain (``rigid``, a mask).
 
     ID = molecule ID (grain + 1); centre (r, 3), m; inertia (r, 6) the tensor's components
     ixx iyy izz ixy ixz iyz about the centre in the box frame (ixy = -sum m x y), kg m^2;
     velocity (r, 3), m/s; angmom (r, 3) the angular momentum about the centre, kg m^2/s;
-    image flags 0. ``note``: comment lines on how the columns were made.
+    image (r, 3) the centre's image flags ixcm iycm izcm (LAMMPS places the body at centre +
+    image x box length), 0 without it. ``note``: comment lines on how the columns were made.
     """
     ids = np.flatnonzero(rigid) + 1
     count = ids.size
-    image = np.zeros(count, np.int64)
+    image = np.zeros((count, 3), np.int64) if image is None else np.asarray(image, np.int64).reshape(count, 3)
     return (f"# fix rigid/small infile for {title}: {count} rigid grains.\n"
             "# ID = molecule ID.  Columns: ID masstotal xcm ycm zcm ixx iyy izz ixy ixz iyz "
             "vxcm vycm vzcm lx ly lz ixcm iycm izcm\n"
             + note + f"{count}\n"
             + lines([ids, final["cluster_mass"][rigid], *centre.T, *inertia.T, *velocity.T, *angmom.T,
-                     image, image, image]))
+                     *image.T]))
 
 
 def _box_sides(final: dict) -> tuple[np.ndarray, dict[str, bool]]:

@@ -6,7 +6,10 @@ density x y z), molecule ID = grain + 1 in a ``fix property/atom mol`` section, 
 of several elements (a clump) one body of ``fix rigid/small molecule`` with its own mass,
 centre, world-frame inertia tensor R diag(I1, I2, I3) R^T, velocity and angular momentum
 (``packing.rigid``), and the run's contact laws (workbench.laws via lammps_laws). Gravity is
-along -z. The walls (wall rows: planes, cylinders) become fix wall/gran: an axis-aligned
+along -z. Along a periodic axis each grain comes out whole: its atoms about its centre (past the
+box's side where it crosses the seam; read_data maps them in and keeps the periods in their image
+flags) and its body's centre in the box with the image flags that take it back to the grain's.
+The walls (wall rows: planes, cylinders) become fix wall/gran: an axis-aligned
 plane ``xplane``/``yplane``/``zplane``, a cylinder about the z axis ``zcylinder``, and any other
 plane or axis-aligned cylinder ``fix wall/gran/region`` on a ``region plane`` or ``region
 cylinder`` (LAMMPS's zcylinder is centred on x = y = 0); a cylinder about a tilted axis is only
@@ -25,8 +28,8 @@ import numpy as np
 
 from .lammps import (TYPE_RIGID, TYPE_SINGLE, comm_line, gravity_magnitude, motion_section, pair_section,
                      rigid_infile, rigid_mask, run_laws, run_section, settings_section, sphere_atoms)
-from .rigid3d import AXIS_TOLERANCE, angular_momentum, element_velocity, tensor_components, wall_bounds, \
-    world_inertia
+from .rigid3d import AXIS_TOLERANCE, angular_momentum, centre_images, element_velocity, periods, tensor_components, \
+    wall_bounds, whole_elements, world_inertia
 from .text import lines, num
 
 
@@ -39,26 +42,30 @@ def lammps_box3d(final: dict) -> np.ndarray:
     walls = wall_bounds(final["walls"])
     lo = np.fmin(walls[:, 0], (pos - r[:, None]).min(axis=0)) - margin
     hi = np.fmax(walls[:, 1], (pos + r[:, None]).max(axis=0)) + margin
-    period = _period(final)
+    period = periods(final)
     lo, hi = np.where(period > 0, 0.0, lo), np.where(period > 0, period, hi)
     return np.column_stack([lo, hi])
 
 
-def _period(final: dict) -> np.ndarray:
-    """(Lx, Ly, Lz), m, 0 along a walled axis (final.npz's period; zeros without it)."""
-    return np.asarray(final.get("period", np.zeros(3)), dtype=np.float64).reshape(3)
-
-
 def boundary_line3d(final: dict) -> str:
     """The boundary command: p along a periodic axis, else f; z fixed below and shrink-wrapped above."""
-    x, y = ("p" if L > 0 else "f" for L in _period(final)[:2])
+    x, y = ("p" if L > 0 else "f" for L in periods(final)[:2])
     what = "x, y periodic where the box wraps (container.periodic); open top" if "p" in (x, y) else \
         "open top: the upper z bound follows the grains"
     return f"boundary        {x} {y} fm          # {what}\n"
 
 
+def _periodic_axes(final: dict) -> str:
+    """The periodic axes' names ("x", "x and y"), or "" where every side is walled."""
+    return " and ".join(a for a, L in zip("xyz", periods(final)) if L > 0)
+
+
 def _data_file(final: dict, run_dir: Path) -> str:
-    """packing.data: one atom per element, atom_style sphere plus a Molecules section."""
+    """packing.data: one atom per element, atom_style sphere plus a Molecules section. Along a periodic
+    axis a grain's elements are written in one piece about its centre (rigid3d.whole_elements), past
+    the box's side where it crosses the seam: LAMMPS builds a rigid body from its atoms' unwrapped
+    coordinates (x + image L), and read_data maps an atom beyond a periodic side into the box and
+    counts the periods in its image flag (LAMMPS 29 Sep 2021: read_data), so each body is whole."""
     m, n = final["element_radius"].size, final["cluster_mass"].size
     owner = final["element_cluster"]
     coat = float(final["element_coat"].max())
@@ -78,21 +85,30 @@ def _data_file(final: dict, run_dir: Path) -> str:
             f"{num(final['density'])} kg/m^3).\n"
             "# Velocities: each element's, as a point of its rigid grain; angular velocity its grain's "
             "(world frame).\n"
-            + sphere_atoms(final, lammps_box3d(final), final["element_position"], element_velocity(final),
+            + (f"# Periodic along {_periodic_axes(final)}: each grain's elements in one piece about its centre, "
+               "past the box's side where it crosses the seam;\n#   read_data maps them into the box and keeps "
+               "the periods in their image flags.\n" if _periodic_axes(final) else "")
+            + sphere_atoms(final, lammps_box3d(final), whole_elements(final), element_velocity(final),
                            final["cluster_omega"][owner])
             + "\nMolecules\n\n" + lines([ids, owner + 1]))
 
 
 def rigid_file3d(final: dict, run_dir: Path) -> str:
-    """packing.rigid: the fix rigid/small ``infile`` of every clump: its mass, mass centre, inertia
-    tensor in the world frame, velocity and angular momentum I_world omega."""
+    """packing.rigid: the fix rigid/small ``infile`` of every clump: its mass, mass centre (in the box,
+    with the image flags that take it to the grain's centre, the frame of its atoms' unwrapped
+    coordinates in packing.data: rigid3d.centre_images), inertia tensor in the world frame, velocity
+    and angular momentum I_world omega."""
     rigid = rigid_mask(final)
+    centre, image = centre_images(final)
+    periodic = _periodic_axes(final)
     return rigid_infile(
         f"the 3-D packing of {run_dir.name}",
         "# The inertia tensor is R diag(I1, I2, I3) R^T: the grain's principal moments turned by its "
-        "orientation.\n",
-        final, rigid, final["cluster_position"][rigid], tensor_components(world_inertia(final)[rigid]),
-        final["cluster_velocity"][rigid], angular_momentum(final)[rigid])
+        "orientation.\n"
+        + (f"# Periodic along {periodic}: xcm ycm zcm in the box; xcm + ixcm L (and so on) is the grain's "
+           "centre, about which packing.data holds its elements.\n" if periodic else ""),
+        final, rigid, centre[rigid], tensor_components(world_inertia(final)[rigid]),
+        final["cluster_velocity"][rigid], angular_momentum(final)[rigid], image[rigid])
 
 
 def system_section3d(final: dict) -> str:

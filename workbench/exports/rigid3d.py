@@ -1,9 +1,13 @@
 """What the 3-D writers derive from a 3-D final packing: rotation matrices, world-frame inertia,
-element velocities, each grain's major axis, its distinct clump shapes and the box the wall rows bound.
+the periods, each grain in one piece across a periodic seam and its centre's image, element
+velocities, each grain's major axis, its distinct clump shapes and the box the wall rows bound.
 
 Orientations are unit quaternions q = (w, x, y, z), body -> world (v_world = q v_body q*, the
 matrix of fields.rotation3d.quat_to_matrix); the body frame is the principal frame of
 workbench.shapes3d, its x axis the axis of least inertia (an ellipsoid's major axis).
+Along a periodic axis of period L a position x stands for x + k L for every whole k (its images);
+the image flag of a point x in the box [0, L) is the k that takes it there, x + k L (LAMMPS's
+convention: unwrapped coordinate = x + image L).
 """
 from __future__ import annotations
 
@@ -39,10 +43,51 @@ def angular_momentum(final: dict) -> np.ndarray:
     return np.einsum("nij,nj->ni", world_inertia(final), final["cluster_omega"])
 
 
-def element_velocity(final: dict) -> np.ndarray:
-    """(m, 3) each element's velocity as a point of its rigid grain, v + omega x (x_e - x_c), m/s."""
+def periods(final: dict) -> np.ndarray:
+    """(Lx, Ly, Lz), m, 0 along a walled axis (final.npz's period; zeros without it)."""
+    return np.asarray(final.get("period", np.zeros(3)), dtype=np.float64).reshape(3)
+
+
+def whole_elements(final: dict) -> np.ndarray:
+    """(m, 3) the element centres with every grain in one piece about its centre, m: along a periodic
+    axis each element moved by the whole periods that bring it to its grain's centre plus its turned
+    offset, x_c + R d (an element wrapped into the period on its own, its grain torn across the seam,
+    comes back beside the others); along a walled axis, and where it lies there already (the engine
+    keeps x_c + R d, reaching past the seam), as final.npz holds it, bit for bit."""
+    pos = final["element_position"]
+    period = periods(final)
+    if not np.any(period > 0):
+        return pos
     owner = final["element_cluster"]
-    arm = final["element_position"] - final["cluster_position"][owner]
+    arm = np.einsum("mij,mj->mi", rotation_matrices(final["cluster_orientation"])[owner], final["element_offset"])
+    gap = pos - final["cluster_position"][owner] - arm
+    whole = np.where(period > 0, np.rint(gap / np.where(period > 0, period, 1.0)), 0.0)
+    return pos - whole * period
+
+
+def centre_images(final: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Each grain's centre in the box and its image flags: (n, 3) x in [0, L) along a periodic axis
+    (x_c itself along a walled one, image 0) and (n, 3) the whole periods k with x + k L = x_c."""
+    x = np.array(final["cluster_position"], dtype=np.float64)
+    period = periods(final)
+    image = np.zeros(x.shape, np.int64)
+    for axis in np.flatnonzero(period > 0):
+        L = period[axis]
+        k = np.floor(x[:, axis] / L)
+        inside = x[:, axis] - k * L
+        top = inside >= L                  # a centre a rounding below a whole period: at 0 of the next
+        k[top] += 1.0
+        inside[top] = 0.0
+        image[:, axis] = k.astype(np.int64)
+        x[:, axis] = np.where(k == 0.0, x[:, axis], inside)
+    return x, image
+
+
+def element_velocity(final: dict) -> np.ndarray:
+    """(m, 3) each element's velocity as a point of its rigid grain, v + omega x (x_e - x_c), m/s
+    (x_e in one piece with its grain: whole_elements)."""
+    owner = final["element_cluster"]
+    arm = whole_elements(final) - final["cluster_position"][owner]
     return final["cluster_velocity"][owner] + np.cross(final["cluster_omega"][owner], arm)
 
 
