@@ -1,4 +1,4 @@
-"""LAMMPS exports of glued-sphere clumps in a box periodic along x, some of them across its seam.
+"""LAMMPS exports of glued-sphere clumps in a box periodic along x (or x and y), some across its seams.
 
 LAMMPS builds each rigid body of ``fix rigid/small`` from its atoms' unwrapped coordinates
 (x + image L) and places the body's centre at the infile's xcm + image L; a clump whose
@@ -29,7 +29,7 @@ from workbench.shapes3d import make_prolate, make_sphere
 RHO = 2500.0                      # kg/m^3
 A, B, K = 3e-3, 1e-3, 5           # the prolate's semi-axes (m) and elements
 L = 0.02                          # m, the x period
-DEPTH = 0.016                     # m, between the y walls
+DEPTH = 0.016                     # m, between the y walls (the y period where y wraps)
 LMP, LIGGGHTS = shutil.which("lmp"), shutil.which("liggghts")
 needs_lmp = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) is not on PATH")
 
@@ -58,37 +58,45 @@ VELOCITY = np.array([[0.05, -0.02, 0.01], [-0.03, 0.04, 0.0], [0.0, 0.0, -0.06],
 OMEGA = np.array([[0.0, 3.0, 0.0], [1.0, -2.0, 4.0], [0.0, 0.0, -5.0], [2.0, 0.0, 1.0], [0.0, 7.0, 0.0]])
 
 
-def _walls(periodic: bool) -> np.ndarray:
-    """Planes (kind 0, point, inward normal, 0): the floor, the y sides and, unless periodic, the x sides."""
-    planes = [((0, 0, 0), (0, 0, 1)), ((0, 0, 0), (0, 1, 0)), ((0, DEPTH, 0), (0, -1, 0))]
-    if not periodic:
+def _walls(periodic: str) -> np.ndarray:
+    """Planes (kind 0, point, inward normal, 0): the floor, the y sides unless y is in ``periodic``, the
+    x sides unless x is."""
+    planes = [((0, 0, 0), (0, 0, 1))]
+    if "y" not in periodic:
+        planes += [((0, 0, 0), (0, 1, 0)), ((0, DEPTH, 0), (0, -1, 0))]
+    if "x" not in periodic:
         planes += [((-0.004, 0, 0), (1, 0, 0)), ((L + 0.004, 0, 0), (-1, 0, 0))]
     return np.array([[0.0, *p, *u, 0.0] for p, u in planes])
 
 
-def write_final(run: Path, stored: str = "as run", periodic: bool = True) -> dict:
-    """A 3-D final.npz in the folder ``run``: four prolates and a sphere (CENTRES ...), periodic along x
-    by L or walled; ``stored`` how its elements are kept: "as run" (x_c + R d, the engine's), "wrapped"
-    (each element's x wrapped into [0, L)) or "centre outside" (grain 1's centre and elements one
-    period down, its centre below x = 0)."""
+def write_final(run: Path, stored: str = "as run", periodic: str = "x") -> dict:
+    """A 3-D final.npz in the folder ``run``: four prolates and a sphere (CENTRES ...), periodic along the
+    axes of ``periodic`` ("x": by L; "xy": and by DEPTH along y, grain 1 across the y seam too; "":
+    walled); ``stored`` how its elements are kept: "as run" (x_c + R d, the engine's), "wrapped" (each
+    element wrapped into the period on its own) or "centre outside" (grain 1's centre and elements one
+    x period down, its centre below x = 0)."""
     shapes = [make_prolate(A, B, RHO, n_elements=K) for _ in range(4)] + [make_sphere(1.2e-3, RHO)]
     counts = np.array([s.n_elements for s in shapes])
     end = np.cumsum(counts)
     owner = np.repeat(np.arange(len(shapes)), counts)
     offset = np.concatenate([s.offsets for s in shapes])
     centres = CENTRES.copy()
+    period = np.array([L if "x" in periodic else 0.0, DEPTH if "y" in periodic else 0.0, 0.0])
+    if "y" in periodic:
+        centres[1, 1] = 0.0005
     if stored == "centre outside":
         centres[1, 0] -= L
     element = centres[owner] + turn(QUATS[owner], offset)
     if stored == "wrapped":
-        element[:, 0] = np.mod(element[:, 0], L)
+        element[:, :2] = np.where(period[:2] > 0, np.mod(element[:, :2], np.where(period[:2] > 0, period[:2], 1.0)),
+                                  element[:, :2])
     arrays = dict(cluster_position=centres, cluster_orientation=QUATS, cluster_velocity=VELOCITY,
                   cluster_omega=OMEGA, cluster_mass=np.array([s.mass for s in shapes]),
                   cluster_inertia=np.array([s.inertia for s in shapes]), cluster_start=end - counts, cluster_end=end,
                   element_position=element, element_radius=np.concatenate([s.radii for s in shapes]),
                   element_cluster=owner, element_offset=offset, element_coat=np.zeros(int(end[-1])),
                   walls=_walls(periodic), t=np.array(0.25), density=np.array(RHO),
-                  period=np.array([L if periodic else 0.0, 0.0, 0.0]))
+                  period=period)
     run.mkdir(parents=True, exist_ok=True)
     np.savez(run / "final.npz", **arrays)
     return arrays
@@ -136,10 +144,11 @@ def _com(path: Path) -> np.ndarray:
     return block[np.argsort(block[:, 0]), 1:4]
 
 
-def _to_period(x: np.ndarray) -> np.ndarray:
-    """x (.., 3) with its x component wrapped into [0, L)."""
+def _to_period(x: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """x (.., 3) wrapped into [0, L) along each axis of period L > 0."""
     out = np.array(x, dtype=np.float64)
-    out[..., 0] -= L * np.floor(out[..., 0] / L)
+    for axis in np.flatnonzero(period > 0):
+        out[..., axis] -= period[axis] * np.floor(out[..., axis] / period[axis])
     return out
 
 
@@ -160,14 +169,15 @@ def assert_one_piece(out: Path, final: dict) -> None:
     bodies = bodies[np.argsort(bodies[:, 0])]
     assert bodies[:, 0].tolist() == (np.flatnonzero(rigid) + 1).tolist()
     np.testing.assert_allclose(bodies[:, 1], final["cluster_mass"][rigid], rtol=1e-13)
-    np.testing.assert_allclose(bodies[:, 2:5], _to_period(final["cluster_position"][rigid]), rtol=0, atol=1e-17)
+    np.testing.assert_allclose(bodies[:, 2:5], _to_period(final["cluster_position"][rigid], final["period"]), rtol=0, atol=1e-17)
     np.testing.assert_allclose(np.sort(bodies[:, 5:8], axis=1), np.sort(final["cluster_inertia"][rigid], axis=1),
                                rtol=1e-9)
     com = _com(out / "com.txt")
     assert com.shape == (n, 3)
-    shift = (com[:, 0] - final["cluster_position"][:, 0]) / L
+    wraps = final["period"] > 0
+    shift = (com[:, wraps] - final["cluster_position"][:, wraps]) / final["period"][wraps]
     np.testing.assert_allclose(shift, np.round(shift), rtol=0, atol=1e-13)
-    np.testing.assert_allclose(com[:, 1:], final["cluster_position"][:, 1:], rtol=0, atol=1e-17)
+    np.testing.assert_allclose(com[:, ~wraps], final["cluster_position"][:, ~wraps], rtol=0, atol=1e-17)
     atoms = _rows(out / "atoms.dump")              # id mol radius xu yu zu vx vy vz
     assert atoms.shape == (m, 9)
     owner = final["element_cluster"]
@@ -186,12 +196,13 @@ def assert_one_piece(out: Path, final: dict) -> None:
 
 
 @needs_lmp
+@pytest.mark.parametrize("periodic", ["x", "xy"])
 @pytest.mark.parametrize("stored", ["as run", "wrapped", "centre outside"])
-def test_clumps_across_the_x_seam_are_compact_rigid_bodies_in_lammps(tmp_path, stored):
-    final = write_final(tmp_path / "bed", stored)
+def test_clumps_across_the_seams_are_compact_rigid_bodies_in_lammps(tmp_path, stored, periodic):
+    final = write_final(tmp_path / "bed", stored, periodic)
     paths = export_run(tmp_path / "bed", "lammps")
     assert [p.name for p in paths] == ["packing.data", "packing.rigid", "in.packing.lammps"]
-    assert "\nboundary        p f fm " in paths[2].read_text()
+    assert f"\nboundary        p {'p' if 'y' in periodic else 'f'} fm " in paths[2].read_text()
     # packing.data's own velocities: each element as a point of its grain, v + omega x R d
     data = paths[0].read_text()
     rows = np.array([line.split() for line in data[data.index("Velocities\n\n") + 12:
@@ -246,7 +257,7 @@ def _sha(text: str) -> str:
 
 @pytest.mark.parametrize("fmt", ["lammps", "liggghts"])
 def test_a_walled_beds_export_is_byte_for_byte_the_reference(tmp_path, fmt):
-    write_final(tmp_path / "bed", "as run", periodic=False)
+    write_final(tmp_path / "bed", "as run", periodic="")
     got = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in export_run(tmp_path / "bed", fmt)}
     assert got == REFERENCE[fmt]
 
