@@ -30,7 +30,7 @@ RHO = 2500.0                      # kg/m^3
 A, B, K = 3e-3, 1e-3, 5           # the prolate's semi-axes (m) and elements
 L = 0.02                          # m, the x period
 DEPTH = 0.016                     # m, between the y walls (the y period where y wraps)
-LMP, LIGGGHTS = shutil.which("lmp"), shutil.which("liggghts")
+LMP = shutil.which("lmp")
 needs_lmp = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) is not on PATH")
 
 
@@ -231,7 +231,18 @@ def test_the_rigid_infile_holds_each_centre_in_the_period_with_its_image(tmp_pat
     assert np.all((rows[:, 2] >= 0.0) & (rows[:, 2] < L))
     np.testing.assert_allclose(rows[:, 2] + rows[:, 17] * L, centre[:, 0], rtol=0, atol=1e-17)
     assert np.array_equal(rows[:, 3:5], centre[:, 1:]) and np.all(rows[:, 18:] == 0)
-    assert rows[:, 17].tolist() == [0, 0, 0, 0] if stored != "centre outside" else [0, -1, 0, 0]
+    assert rows[:, 17].tolist() == ([0, -1, 0, 0] if stored == "centre outside" else [0, 0, 0, 0])
+
+
+def test_a_centre_goes_into_the_box_by_whole_periods_and_its_image_counts_them():
+    """x in [0, L) and k with x + k L = x_c: a rounding below 0 is 0 (not L), L is 0 of the next period;
+    a walled axis (y) keeps its coordinate, image 0."""
+    from workbench.exports.rigid3d import centre_images
+    x_c = np.array([[-1e-20, 0.3, 0.0], [L, -0.2, 0.0], [2.5 * L, 0.0, 0.0], [-0.25 * L, 5.0, 0.0], [0.7 * L, 0.0, 0.0]])
+    centre, image = centre_images({"cluster_position": x_c, "period": np.array([L, 0.0, 0.0])})
+    np.testing.assert_allclose(centre[:, 0], [0.0, 0.0, 0.5 * L, 0.75 * L, 0.7 * L], rtol=1e-15, atol=0)
+    assert image[:, 0].tolist() == [0, 1, 2, -1, 0] and not image[:, 1:].any()
+    assert np.array_equal(centre[:, 1:], x_c[:, 1:]) and centre[4, 0] == x_c[4, 0], "inside: bit for bit"
 
 
 # --------------------------------------------------------------------------- unchanged where nothing wraps

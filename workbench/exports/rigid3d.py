@@ -72,14 +72,15 @@ def centre_images(final: dict) -> tuple[np.ndarray, np.ndarray]:
     period = periods(final)
     image = np.zeros(x.shape, np.int64)
     for axis in np.flatnonzero(period > 0):
-        L = period[axis]
-        k = np.floor(x[:, axis] / L)
-        inside = x[:, axis] - k * L
-        top = inside >= L                  # a centre a rounding below a whole period: at 0 of the next
+        L, c = period[axis], x[:, axis]
+        inside = (c >= 0.0) & (c < L)      # kept bit for bit, image 0
+        k = np.where(inside, 0.0, np.floor(c / L))
+        wrapped = np.where(inside, c, c - k * L)
+        top = wrapped >= L                 # a centre a rounding below a whole period: at 0 of the next
         k[top] += 1.0
-        inside[top] = 0.0
+        wrapped[top] = 0.0
         image[:, axis] = k.astype(np.int64)
-        x[:, axis] = np.where(k == 0.0, x[:, axis], inside)
+        x[:, axis] = wrapped
     return x, image
 
 
