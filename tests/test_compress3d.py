@@ -288,7 +288,7 @@ def _digest(run) -> str:
     return h.hexdigest()[:16]
 
 
-@pytest.mark.parametrize("thickness, digest", [(None, "87bf103e1a85a603"), (0.02, "c92ae3da9674f2ad")])
+@pytest.mark.parametrize("thickness, digest", [(None, "1e081619c15f9a08"), (0.02, "2929ebe015807169")])
 def test_2d_compress_steps_the_same_bits(ti_cpu, thickness, digest):
     """test_servo's box of 60 disks, 1500 chunks (the servo at work on its contacts), with the
     default spheres mass model and with laminae 0.02 m thick (the piston's area L t)."""

@@ -185,6 +185,56 @@ def test_the_servo_holds_its_pressure_and_the_bed_balances_it(ti_cpu, periodic):
     assert abs(summary["piston"]["pressure"] - P_TARGET) <= 0.01 * P_TARGET
 
 
+def test_the_speed_cap_holds_the_inertial_number_against_the_height_the_bed_has_now(ti_cpu):
+    """The cap is I = (v / H) d sqrt(rho / P_target) with H the piston's height now, not where it
+    started: the piston slows as it closes on the bed (a cap from the starting height lets it meet
+    a bed a tenth as tall at ten times the asked I). Every row's speed within 2 % of that bound
+    (the cap is set at each chunk's start, the piston then moves on for one chunk)."""
+    I = 0.05
+    run = make_run(compress_tree(inertial_number=I, max_time=0.3))
+    d = float(np.mean(2.0 * run.bed.cluster_semi_axes[:, 0]))
+    run.start()
+    run.begin()
+    while not run.done:
+        run.advance()
+    rows = [r.readings for r in run.s.rows if r.readings.piston_contacts == 0]
+    h0 = float(run.bed.walls[run.protocol.piston.wall, 0, 1])
+    assert len(rows) > 5 and rows[-1].piston_position < 0.8 * h0     # it closed in on the bed
+    bound = np.array([I * r.piston_position * math.sqrt(P_TARGET / RHO) / d for r in rows])
+    speed = np.array([r.piston_velocity for r in rows])
+    assert np.all(speed <= 1.02 * bound), f"the cap exceeded I {I} by {np.max(speed / bound):.3g}x"
+    assert np.all(speed[1:] >= 0.98 * bound[1:])     # and without contacts the cap is the speed
+
+
+def _servo_response_time(factor: float) -> float:
+    """A row of 10 disks on the floor under the piston, no gravity, a periodic x: the simulated time
+    from the first contact on the piston to the first row within 20 % of the target pressure.
+    Inertial number 1: the cap never binds once the piston touches, the servo alone sets the pace."""
+    n, r = 10, R
+    tree = explicit_tree([[(2 * k + 1) * r, r] for k in range(n)], radius=r, width=2 * n * r, height=2.1 * r,
+                         walls=["floor", "top"], max_time=0.03, young=Y, density=RHO, poisson=NU)
+    tree["container"]["periodic"] = ["x"]
+    tree["protocol"] = {"kind": "compress", "compress": {"pressure": 200.0, "inertial_number": 1.0}}
+    tree["timestep"] = {"factor": factor}
+    tree["measure"] = {"every": 2e-5}
+    run = make_run(tree)
+    run.start()
+    run.begin()
+    while not run.done:
+        run.advance()
+    rows = [(r.t, r.readings) for r in run.s.rows]
+    touched = next(t for t, g in rows if g.piston_contacts > 0)
+    return next(t for t, g in rows if g.piston_error < 0.2) - touched
+
+
+def test_the_servo_takes_the_same_time_to_its_pressure_at_any_step(ti_cpu):
+    """The servo's gain is a physical rate: the piston reaches its pressure in the same simulated
+    time at a quarter of the step. (A gain per chunk of steps, alpha A / (K x chunk_steps x dt),
+    reaches it in a quarter of the time, and the bed's preparation follows the step.)"""
+    full, quarter = _servo_response_time(1.0), _servo_response_time(0.25)
+    assert quarter == pytest.approx(full, rel=0.15), (full, quarter)
+
+
 def test_the_packed_criterion_waits_for_the_pressure(ti_cpu):
     """A tolerance the servo cannot reach in the time given keeps the bed from being called packed
     although it is quiet: the pressure is part of the criterion."""

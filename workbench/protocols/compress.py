@@ -20,17 +20,26 @@ is the normal force the grains exert on it over its area, P = F . (-n) / A:
 The servo (PFC's wall servo, Itasca PFC 2D manual, "servo-control" of a wall; the same
 law as Yade's TriaxialStressController with its wallDamping = 1 - alpha): after each
 chunk of steps the piston's speed along n is
-    v = G (P_target - P),   G = alpha A / (K T),
+    v = G (P_target - P),   G = alpha A / (K tau),
 capped at |v| <= v_max. K is the sum of the normal stiffnesses dF_n/d delta of the
-contacts on the piston (N/m; fields/contacts.py wall_loads), T the longest chunk
-(engine.chunk_steps x dt): in one chunk the piston then corrects at most alpha of the
-force error through its own contacts, and less through the softer bed behind them, so
-the control neither overshoots nor oscillates for alpha < 1 (PFC: alpha = 0.5). No
-contact (K = 0): the cap. The cap keeps the compression quasi-static: the inertial
+contacts on the piston (N/m; fields/contacts.py wall_loads); tau the servo's response
+time, SERVO_STEPS steps of the time-step rule's dt (workbench.laws.rule_time_step:
+min(0.2 t_Rayleigh, t_c / 50), so tau = min(40 t_Rayleigh, 4 t_c), a few contact
+durations: physical, whatever timestep.factor or the stability limit make the step), or
+the chunk T = engine.chunk_steps x dt where a chunk is longer. In tau the piston corrects
+at most alpha of the force error through its own contacts, and less through the softer bed
+behind them; it is updated every chunk T <= tau by T / tau of that, so the control neither
+overshoots nor oscillates for alpha < 1 (PFC: alpha = 0.5). PFC and Yade correct alpha
+per step, so their piston's pace in simulated time follows dt (a quarter of the step
+compresses the bed four times faster); here a smaller step resolves the same compression.
+No contact (K = 0): the cap. The cap keeps the compression quasi-static: the inertial
 number of the bed strained at v / H, I = (v / H) d sqrt(rho / P_target) (GDR MiDi, Eur.
 Phys. J. E 14 (2004) 341: quasi-static below about 1e-3), is held at
 protocol.compress.inertial_number, so v_max = I H sqrt(P_target / rho) / d with H the
-piston's starting height and d the mean grain size (twice the major semi-axis).
+piston's height now (set with the servo's speed after each chunk) and d the mean grain
+size (twice the major semi-axis): the piston slows as it closes on the bed, and meets it
+at the asked I. The stage's time step is ruled for the cap at the starting height, the
+largest (Piston.max_speed).
 
 One stage ("hold", final): the material's own parameters, gravity x gravity_factor (0:
 none, as the jamming literature), the servo on throughout. The run's packed criterion
@@ -53,6 +62,7 @@ from ..rows import Readings, Row
 from ..schema import OwnedSection, interval, non_negative, opt, optional, positive
 from .base import Protocol, Stage
 
+SERVO_STEPS = 200     # the servo's response time in steps of the rule's dt (the default chunk)
 PISTON_WALL = "top"   # the 2-D box wall the servo drives (container.walls); 3-D: container.lid
 LID_NORMAL = (0.0, 0.0, -1.0)   # a 3-D lid's inward normal (workbench.bed3d.box_walls)
 
@@ -66,8 +76,8 @@ class CompressSection:
     tolerance: float = opt(0.01, interval(0.0, 1.0, True, True),
                            "packed only while |P - P_target| / P_target is within this")
     gain: float = opt(0.5, interval(0.0, 1.0, True, False),
-                      "servo alpha: the fraction of the force error the piston's contacts take up in one chunk "
-                      "(PFC: 0.5; below 1)")
+                      "servo alpha: the fraction of the force error the piston's contacts take up in the servo's "
+                      "response time, 200 steps of the time-step rule's dt (PFC: 0.5, per step; below 1)")
     inertial_number: float = opt(1e-3, positive, "the piston's speed cap as the bed's inertial number "
                                  "I = (v / H) d sqrt(rho / P_target) (quasi-static: about 1e-3)")
     gravity_factor: float = opt(0.0, non_negative, "gravity while compressing, x the preset's g "
@@ -96,7 +106,8 @@ class Piston:
     pressure: float       # P_target, Pa
     tolerance: float      # |P - P_target| / P_target allowed when packed, 1
     gain: float           # alpha, 1
-    max_speed: float      # v_max, m/s
+    max_speed: float      # v_max at the starting height, m/s: the largest the cap allows
+    rate: float           # v_max / H: I sqrt(P_target / rho) / d, 1/s
     extent: tuple         # the piston's two lengths, m: 2-D (L, t): the width and material.thickness;
                           # 3-D (W, D): the lid's sides (its area A, their product)
     normal: tuple         # the piston's inward unit normal (into the bed), dim components
@@ -137,14 +148,21 @@ class Piston:
         """The wall's velocity for `speed` along the inward normal, m/s."""
         return tuple(speed * n for n in self.normal)
 
-    def speed(self, pressure: float, stiffness: float, chunk_time: float) -> float:
-        """The servo's speed along the inward normal, m/s: G (P_target - P), G = alpha A / (K T), capped."""
+    def speed(self, pressure: float, stiffness: float, response_time: float, height: float) -> float:
+        """The servo's speed along the inward normal, m/s: G (P_target - P), G = alpha A / (K tau),
+        tau = `response_time` (s), capped at the inertial number's speed for the piston's height
+        now, `height` (m)."""
         error = self.pressure - pressure
-        if stiffness > 0.0 and chunk_time > 0.0:
-            v = self.scaled(self.gain) * error / (stiffness * chunk_time)
+        if stiffness > 0.0 and response_time > 0.0:
+            v = self.scaled(self.gain) * error / (stiffness * response_time)
         else:
             v = math.copysign(math.inf, error) if error != 0.0 else 0.0
-        return float(min(self.max_speed, max(-self.max_speed, v)))
+        cap = min(self.max_speed, self.rate * max(height, 0.0))
+        return float(min(cap, max(-cap, v)))
+
+    def height(self, segment) -> float:
+        """The piston's height, m, from where its wall stands now (World.wall_segments' row)."""
+        return -self.along(segment[0])
 
 
 @dataclass(frozen=True)
@@ -217,8 +235,8 @@ class Compress(Protocol):
             extent = (p.container.width, p.material.thickness)
         d = float(np.mean(2.0 * bed.cluster_semi_axes[:, 0]))
         height = wall_height(bed, wall, normal)
-        v_max = c.inertial_number * height * math.sqrt(c.pressure / p.material.density) / d
-        self.piston = Piston(wall, c.pressure, c.tolerance, c.gain, v_max, extent, normal)
+        rate = c.inertial_number * math.sqrt(c.pressure / p.material.density) / d
+        self.piston = Piston(wall, c.pressure, c.tolerance, c.gain, rate * height, rate, extent, normal)
         super().prepare(bed)
 
     def stages(self) -> tuple[Stage, ...]:
@@ -253,8 +271,11 @@ class Compress(Protocol):
         if pc is None:
             return
         load = ctl.wall_load(pc.wall)
-        chunk_time = self.p.engine.chunk_steps * ctl.timestep.dt   # the longest the next chunk runs
-        self.velocity = pc.speed(pc.pressure_of(load), pc.stiffness_of(load), chunk_time)
+        ts = ctl.timestep
+        chunk_time = self.p.engine.chunk_steps * ts.dt   # the longest the next chunk runs
+        response_time = max(SERVO_STEPS * ts.dt_rule, chunk_time)
+        self.velocity = pc.speed(pc.pressure_of(load), pc.stiffness_of(load), response_time,
+                                 pc.height(ctl.wall_segment(pc.wall)))
         ctl.set_wall_velocity(pc.wall, pc.velocity(self.velocity))
 
     def readings(self, ctl) -> PistonReadings | None:
@@ -265,7 +286,7 @@ class Compress(Protocol):
         load = ctl.wall_load(pc.wall)
         seg = ctl.wall_segment(pc.wall)
         pressure = pc.pressure_of(load)
-        return PistonReadings(piston_pressure=pressure, piston_position=-pc.along(seg[0]),
+        return PistonReadings(piston_pressure=pressure, piston_position=pc.height(seg),
                               piston_velocity=self.velocity, piston_error=abs(pressure - pc.pressure) / pc.pressure,
                               piston_contacts=pc.contacts_of(load))
 
