@@ -24,7 +24,7 @@ import yaml
 
 from fields.options import GUARD_DEMAND, SERIAL_BELOW, SKIN_PER_RADIUS, SLOTS_MULTI, SLOTS_SINGLE
 
-from . import schema
+from . import schema, yamlfast
 from .bed3d import CONTAINERS3D, QUATERNION_TOLERANCE, SHAPES3D, Container3D, check_funnel
 from .contact_laws import NORMAL_LAWS, ROLLING_MODELS, check_rolling, normal_law
 from .errors import PresetError, WorkbenchError
@@ -698,8 +698,8 @@ def read_tree(path: str | Path) -> dict:
         raise PresetError(source, "(file)", source, "no such preset file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise PresetError(source, "(file)", source, f"cannot be read ({exc.__class__.__name__})") from None
-    try:
-        tree = yaml.load(content, Loader=YAML_LOADER)
+    try:        # yaml.load's tree, its long lists of numbers read by splitting (yamlfast)
+        tree = yamlfast.load(content, YAML_LOADER)
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
