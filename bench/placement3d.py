@@ -2,12 +2,16 @@
 against the same grains in a table file (NPZ and CSV), and to build the bed from either.
 
 The spheres sit on a cubic grid of pitch 2.2 r (r = 1 mm) in a box just holding them, with
-orientations and velocities given too. The parse: the preset tree checked (workbench.preset.
-from_tree), with the table's rows read (workbench.bed.read_table) for a table; the build:
-workbench.bed.build_bed from the checked preset (its shapes, its checks of the container and of
-overlaps, the topology). Each the median of `--rounds`; the YAML text's own parse (yaml's C loader
-where it has one, as a preset file's) apart. The beds are checked equal. Prints and writes JSON
-(bench/results/placement3d.json or --out).
+orientations and velocities given too. The YAML text: the preset file as the workbench writes it
+(YAML_DUMPER, block style), read the way a preset is (workbench.preset.read_tree: its number lists
+by workbench.yamlfast, the rest by yaml's C loader where it has one), `yaml_text_s`; the same
+text by plain yaml.load, `yaml_plain_s`; the hand-written flow form (`positions: [[x, y, z],
+...]`, a row a line) by read_tree, `yaml_flow_text_s`; the trees checked equal to yaml.load's,
+types included. The parse: the preset tree checked (workbench.preset.from_tree), with the table's
+rows read (workbench.bed.read_table) for a table; the build: workbench.bed.build_bed from the
+checked preset (its shapes, its checks of the container and of overlaps, the topology). Each the
+median of `--rounds` (yaml_plain_s: of min(rounds, 3), seconds each at 27 000). The beds are
+checked equal. Prints and writes JSON (bench/results/placement3d.json or --out).
 
     .venv/bin/python bench/placement3d.py [--n 27000] [--rounds 5]
 """
@@ -48,6 +52,25 @@ def tree(n: int, group: dict, side: float) -> dict:
             "protocol": {"kind": "pour"}}
 
 
+def flow_text(t: dict) -> str:
+    """The preset as one writes it by hand: the explicit group's lists in flow style, a row a line
+    (floats as YAML 1.1 reads them: a dot before any exponent, as yaml's dumper writes them)."""
+    def number(v: float) -> str:
+        text = repr(v)
+        return text if "." in text or "e" not in text else text.replace("e", ".0e")
+    group = dict(t["grains"][0])
+    lists = {k: group.pop(k) for k in ("positions", "orientations", "velocities")}
+    keys = list(t)
+    at = keys.index("grains")
+
+    def dump(part: dict) -> str:
+        return yaml.dump(part, Dumper=preset.YAML_DUMPER, sort_keys=False) if part else ""
+    rows = "".join(f"  {k}: [" + ",\n    ".join("[" + ", ".join(map(number, r)) + "]" for r in v) + "]\n"
+                   for k, v in lists.items())
+    return (dump({k: t[k] for k in keys[:at]}) + dump({"grains": [group]}) + rows
+            + dump({k: t[k] for k in keys[at + 1:]}))
+
+
 def timed(make, rounds: int):
     """(median seconds, the last bed) of make() over `rounds` calls."""
     seconds, bed = [], None
@@ -67,7 +90,7 @@ def main(argv=None) -> dict:
     g = grains(args.n)
     inline = {"positions": g["positions"].tolist(), "orientations": g["orientations"].tolist(),
               "velocities": g["velocities"].tolist()}
-    text = yaml.safe_dump(tree(args.n, inline, g["side"]))
+    text = yaml.dump(tree(args.n, inline, g["side"]), Dumper=preset.YAML_DUMPER, sort_keys=False)
     out = {"n": args.n, "rounds": args.rounds, "machine": platform.processor() or platform.machine()}
     with tempfile.TemporaryDirectory() as tmp:
         cols = {"x": g["positions"][:, 0], "y": g["positions"][:, 1], "z": g["positions"][:, 2],
@@ -78,8 +101,13 @@ def main(argv=None) -> dict:
         names = list(cols)
         csv.write_text(",".join(names) + "\n" + "\n".join(
             ",".join(repr(v) for v in row) for row in zip(*(cols[c].tolist() for c in names))) + "\n")
-        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-        out["yaml_text_s"], _ = timed(lambda: yaml.load(text, Loader=loader), args.rounds)
+        written, flow = Path(tmp) / "inline.yaml", Path(tmp) / "inline_flow.yaml"
+        written.write_text(text)
+        flow.write_text(flow_text(tree(args.n, inline, g["side"])))
+        out["yaml_text_s"], fast = timed(lambda: preset.read_tree(written), args.rounds)
+        out["yaml_flow_text_s"], fast_flow = timed(lambda: preset.read_tree(flow), args.rounds)
+        out["yaml_plain_s"], plain = timed(lambda: yaml.load(text, Loader=preset.YAML_LOADER), min(args.rounds, 3))
+        assert repr(fast) == repr(plain) == repr(fast_flow), "read_tree's tree is not yaml.load's"
         beds = {}
         for way, group in (("inline", inline), ("table_npz", {"table": str(npz)}), ("table_csv", {"table": str(csv)})):
             t = tree(args.n, group, g["side"])

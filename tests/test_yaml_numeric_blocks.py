@@ -1,4 +1,4 @@
-"""A preset's large number lists read by numpy-free string splitting (workbench.yamlfast) give
+"""A preset's large number lists read by string splitting and numpy (workbench.yamlfast) give
 exactly the tree yaml.load gives: the same values, the same Python types (YAML 1.1 as PyYAML
 resolves it), the same errors at the same line and column; and the fast path is the one taken."""
 from __future__ import annotations

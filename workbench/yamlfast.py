@@ -1,4 +1,5 @@
-"""YAML text to tree with its large lists of numbers read by string splitting, the rest by yaml.
+"""YAML text to tree with its large lists of numbers read by string splitting and numpy, the rest
+by yaml.
 
 A preset that gives a bed inline (`positions`, `orientations`, `velocities`, ... of 10^4 rows)
 is mostly numbers, and yaml builds a node, an event and a resolver match for each one. Here a
@@ -6,7 +7,9 @@ block value that is a list of numbers or of lists of numbers — flow (`key: [[x
 any number of lines) or block (`key:` then `- - x` / `  - y` lines, as the workbench's dumper
 writes it, or `- [x, y]` lines, or `- x` lines) — is cut out of the text, a placeholder scalar
 put in its place (padded with the same line breaks, so every later mark keeps its line and
-column), the rest loaded by the given yaml Loader and the lists put back.
+column), the rest loaded by the given yaml Loader and the lists put back. All-float lists and
+tables of equal rows (what the workbench writes) are read by np.fromstring and built by tolist();
+lists with ints, or ragged tables, token by token against the two patterns below.
 
 The tree is exactly `yaml.load(text, Loader)`'s: a token is taken only where it matches the YAML
 1.1 int or float pattern PyYAML resolves (yaml/resolver.py) in a form its constructor turns into
