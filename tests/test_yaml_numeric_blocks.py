@@ -206,6 +206,18 @@ def test_generated_presets_load_exactly_as_yaml_does():
     assert counts["errors"] > 100 and counts["fast blocks"] > 700 and counts["slow blocks"] > 300, counts
 
 
+def test_the_pure_python_loader_too():
+    """Where PyYAML has no libyaml, its SafeLoader reads presets: the same exactness, mark for mark."""
+    taken = 0
+    for seed in range(300):
+        text, _ = document(seed)
+        expected = outcome(lambda t: yaml.load(t, Loader=yaml.SafeLoader), text)
+        assert outcome(lambda t: yamlfast.parse(t, yaml.SafeLoader, min_chars=0)[0], text) == expected, seed
+        if expected[0] == "tree":
+            taken += len(yamlfast.parse(text, yaml.SafeLoader, min_chars=0)[1])
+    assert taken > 200, taken
+
+
 def random_tree(r):
     rows = [[r.uniform(-1, 1) * 10.0 ** r.randrange(-25, 25) for _ in range(3)] for _ in range(r.randrange(1, 40))]
     return {"dimension": 3, "seed": r.randrange(100), "gravity": [0.0, 0.0, -9.81], "note": "positions: [[1, 2]]",

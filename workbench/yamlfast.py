@@ -76,8 +76,8 @@ def _floats(compact: str) -> list | None:
     """The fast reading of `compact` (see _numbers) where it is a list of floats or a table of
     rows of floats, all rows as long; None where it is anything else or not surely so.
 
-    numpy reads the tokens (np.fromstring, by CPython's own PyOS_string_to_double, which float()
-    is too) or raises at one that is not a number or holds a stray bracket or an empty slot; as
+    numpy reads the tokens (np.fromstring: NumPyOS_ascii_strtod, numpy/_core/src/common/numpyos.c,
+    is CPython's PyOS_string_to_double, as float() is) or raises at one that is not a number or holds a stray bracket or an empty slot; as
     many values as commas + 1 (no empty last slot), as many dots as tokens (one each: none holds
     two, numpy took them all), no sign before a dot (`-.5`) and a sign after every exponent mark:
     then each token is of PyYAML's float pattern and the value its constructor's float()."""
