@@ -52,6 +52,8 @@ _HAS_INT = re.compile(r"[\[,][-+]?[0-9]+[,\]]")
 # the characters of a list of numbers without white space
 _LIST_CHARS = np.zeros(256, dtype=bool)
 _LIST_CHARS[np.frombuffer(b"-+.0123456789eE,[]", dtype=np.uint8)] = True
+_TOKEN_CHARS = np.zeros(256, dtype=bool)
+_TOKEN_CHARS[np.frombuffer(b"-+.0123456789eE", dtype=np.uint8)] = True
 _SPACES = re.compile(r"[ ]*")
 
 
@@ -145,14 +147,21 @@ def _squeeze(text: str) -> str | None:
     return None if " " in text else text
 
 
-def _flow_end(content: str, start: int) -> int | None:
-    """The end of the flow sequence opening at content[start] ('['), where it is made of list
-    characters only; None where a character outside them comes first."""
+def _flow(content: str, start: int) -> tuple[int, str | None] | None:
+    """The flow sequence opening at content[start] ('['), made of list characters only: (where it
+    ends, its text without spaces and line breaks, or None where one of them separates two token
+    characters: `[1 2]` holds the one string '1 2'); None where another character comes first."""
     stretch = _FLOW_CHARS.match(content, start).group()
     codes = np.frombuffer(stretch.encode("ascii"), dtype=np.uint8)
-    depth = np.cumsum((codes == ord("[")).astype(np.int64) - (codes == ord("]")))
+    depth = np.cumsum((codes == ord("[")).astype(np.int32) - (codes == ord("]")))
     closed = np.flatnonzero(depth == 0)
-    return start + int(closed[0]) + 1 if closed.size else None
+    if not closed.size:
+        return None
+    codes = codes[:closed[0] + 1]
+    kept = np.flatnonzero((codes != ord(" ")) & (codes != ord("\n")))
+    gaps = np.flatnonzero(np.diff(kept) > 1)
+    split = (_TOKEN_CHARS[codes[kept[gaps]]] & _TOKEN_CHARS[codes[kept[gaps + 1]]]).any()
+    return start + int(closed[0]) + 1, None if split else codes[kept].tobytes().decode("ascii")
 
 
 @functools.lru_cache(maxsize=64)
@@ -188,13 +197,13 @@ def _cuts(content: str, min_chars: int) -> list[_Cut]:
         column = len(m.group("lead"))
         if m.group("gap") is not None:              # key: [ ...
             start = m.end() - 1
-            end = _flow_end(content, start)
-            if end is None:
+            flow = _flow(content, start)
+            if flow is None:
                 continue
+            (end, compact), block = flow, False
             nl = content.find("\n", end)
             if content[end:nl if nl >= 0 else len(content)].strip(" "):
                 continue                             # a comment or more after the list
-            compact, block = _squeeze(content[start:end]), False
         else:                                        # key: then block entries
             if m.end() >= len(content) or content[m.end()] != "\n":
                 continue
