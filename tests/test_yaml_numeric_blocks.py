@@ -202,7 +202,6 @@ def test_generated_presets_load_exactly_as_yaml_does():
         counts["fast blocks"] += len(got)
         counts["slow blocks"] += state["blocks"] - len(got)
     # the generator reaches every outcome often: errors, fast lists and lists left to yaml
-    print(counts)
     assert counts["errors"] > 100 and counts["fast blocks"] > 700 and counts["slow blocks"] > 300, counts
 
 
