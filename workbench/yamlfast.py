@@ -79,10 +79,11 @@ def _floats(compact: str) -> list | None:
     rows of floats, all rows as long; None where it is anything else or not surely so.
 
     numpy reads the tokens (np.fromstring: NumPyOS_ascii_strtod, numpy/_core/src/common/numpyos.c,
-    is CPython's PyOS_string_to_double, as float() is) or raises at one that is not a number or holds a stray bracket or an empty slot; as
-    many values as commas + 1 (no empty last slot), as many dots as tokens (one each: none holds
-    two, numpy took them all), no sign before a dot (`-.5`) and a sign after every exponent mark:
-    then each token is of PyYAML's float pattern and the value its constructor's float()."""
+    is CPython's PyOS_string_to_double, as float() is) or raises at one that is not a number or
+    holds a stray bracket or an empty slot; as many values as commas + 1 (no empty last slot), as
+    many dots as tokens (one each: none holds two, numpy took them all), no sign before a dot
+    (`-.5`) and a sign after every exponent mark: then each token is of PyYAML's float pattern
+    and the value its constructor's float()."""
     if len(compact) < 3 or not compact.isascii():
         return None
     codes = np.frombuffer(compact.encode("ascii"), dtype=np.uint8)
