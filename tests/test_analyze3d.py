@@ -427,3 +427,26 @@ def test_the_default_windows_note_names_the_lid_where_the_lid_bounds_it(tmp_path
     run = write_final3d(tmp_path / "box", [make_sphere(R, RHO)] * len(sites), sites, walls)
     note = analyze_run(run, margin=1.0, plots=False, rdf_max=1.0)["window"]["note"]
     assert ("the lid" in note) == lid and ("free surface" in note) != lid, note
+
+
+def test_the_free_surface_of_a_periodic_bed_sees_the_grains_across_the_seam(tmp_path):
+    """Spheres on a grid of pitch 3 r across (2 r up, 6 layers) in a box periodic in x and y, the
+    last of each row centred 0.4 r before the seam: the column at the seam's near side is reached
+    only by that sphere's image, one period away. Every column's surface is the top layer's top,
+    and the default window under a lid reaches the lid's margin below it (not down to the empty
+    column's floor)."""
+    n_across, layers = 4, 6
+    L = 3 * R * n_across
+    x = (np.arange(n_across) * 3 + 2.6) * R            # 2.6 r ... 11.6 r: boxes from 1.6 r to 12.6 r
+    z = (np.arange(layers) * 2 + 1) * R
+    sites = np.stack(np.meshgrid(x, x, z, indexing="ij"), -1).reshape(-1, 3)
+    top = 2 * layers * R
+    walls = [plane((0, 0, 0), (0, 0, 1)), plane((0, 0, top), (0, 0, -1))]
+    run = write_final3d(tmp_path / "seam", [make_sphere(R, RHO)] * len(sites), sites, walls)
+    final = dict(np.load(run / "final.npz"))
+    np.savez(run / "final.npz", **final, period=np.array([L, L, 0.0]))
+    p = A3.packing_from_final(dict(np.load(run / "final.npz")))
+    surface = A3.surface_grid(p, (0.0, L), (0.0, L))["height_m"]
+    np.testing.assert_allclose(surface, top, rtol=0, atol=1e-12 * R)
+    win = analyze_run(run, margin=1.0, plots=False, rdf_max=1.0)["window"]
+    assert win["hi_m"][2] == pytest.approx(top - p.size, rel=1e-12) and "the lid" in win["note"], win

@@ -336,17 +336,26 @@ def _edges(lo: float, hi: float, width: float) -> np.ndarray:
 def surface_grid(p: Packing3D, x_range, y_range, column: float | None = None) -> dict:
     """The free surface over [x_range] x [y_range] (m): in square-ish columns of about `column` (m,
     default COLUMN d), the highest top of any grain whose bounding box overlaps the column; a
-    column no grain reaches has the bed's lowest point (the 2-D `analysis.surface_profile`)."""
+    column no grain reaches has the bed's lowest point (the 2-D `analysis.surface_profile`). Along a
+    periodic axis the grains' images one period either way reach the columns too (a grain whose
+    centre lies just before the seam covers the columns just after it)."""
     w = COLUMN * p.size if column is None else float(column)
     ex, ey = _edges(*x_range, w), _edges(*y_range, w)
     nx, ny = len(ex) - 1, len(ey) - 1
     bottom = float(p.lo[:, 2].min())
-    inside = (p.hi[:, 0] > ex[0]) & (p.lo[:, 0] < ex[-1]) & (p.hi[:, 1] > ey[0]) & (p.lo[:, 1] < ey[-1])
-    i0 = np.clip(np.searchsorted(ex, p.lo[inside, 0], "right") - 1, 0, nx - 1)
-    i1 = np.clip(np.searchsorted(ex, p.hi[inside, 0], "left") - 1, 0, nx - 1)
-    j0 = np.clip(np.searchsorted(ey, p.lo[inside, 1], "right") - 1, 0, ny - 1)
-    j1 = np.clip(np.searchsorted(ey, p.hi[inside, 1], "left") - 1, 0, ny - 1)
-    top = p.hi[inside, 2]
+    lo, hi = p.lo, p.hi
+    period = p.period
+    for axis in range(2) if period is not None else ():
+        if period[axis] > 0:
+            shift = np.zeros(3)
+            shift[axis] = period[axis]
+            lo, hi = np.concatenate([lo, lo - shift, lo + shift]), np.concatenate([hi, hi - shift, hi + shift])
+    inside = (hi[:, 0] > ex[0]) & (lo[:, 0] < ex[-1]) & (hi[:, 1] > ey[0]) & (lo[:, 1] < ey[-1])
+    i0 = np.clip(np.searchsorted(ex, lo[inside, 0], "right") - 1, 0, nx - 1)
+    i1 = np.clip(np.searchsorted(ex, hi[inside, 0], "left") - 1, 0, nx - 1)
+    j0 = np.clip(np.searchsorted(ey, lo[inside, 1], "right") - 1, 0, ny - 1)
+    j1 = np.clip(np.searchsorted(ey, hi[inside, 1], "left") - 1, 0, ny - 1)
+    top = hi[inside, 2]
     height = np.full(nx * ny, bottom)
     for g in range(len(top)):
         cols = (np.arange(i0[g], i1[g] + 1)[:, None] * ny + np.arange(j0[g], j1[g] + 1)[None]).ravel()
