@@ -302,3 +302,30 @@ def test_2d_compress_steps_the_same_bits(ti_cpu, thickness, digest):
         run.advance()
     assert run.s.rows[-1].readings.piston_contacts > 3
     assert _digest(run) == digest
+
+
+def test_the_window_is_measured_on_the_compressed_bed_not_the_gas_before_it(ti_cpu):
+    """80 spheres rained in at rest over a box 4 x taller than their bed: quiet long before the
+    lid reaches them (no gravity). The window the packed criterion watches is measured on the bed
+    once the lid holds its pressure, so it lies under the lid and reads the bed's phi; measured
+    on the still gas it would reach far above the packed lid and read the gas's."""
+    grains = [{"shape": "sphere", "count": 80, "placement": "rain",
+               "radius": {"distribution": "discrete", "sizes": [1.0e-3, 1.4e-3], "fractions": [0.5, 0.5]},
+               "rain": {"rate": 1.0e9, "every": 1.0, "velocity": [0.0, 0.0, 0.0],
+                        "region": [0.0, 0.01, 0.0, 0.01, 0.0, 0.04]}}]
+    tree = _tree3d(grains, 0.01, 0.04, P_BED, inertial_number=0.05, max_time=3.0,
+                   packed={"energy_ratio": 1e-6, "drift": 1e-3, "window": 0.05})
+    run = make_run(tree)
+    run.start()
+    run.begin()
+    while len(run.s.rows) < 2:
+        run.advance()
+    assert run.s.rows[-1].kinetic_energy == 0.0        # the gas at rest: quiet, but the lid is far off
+    assert run.meter.window_source == "expected"
+    while not run.done:
+        run.advance()
+    assert run.s.packed_time is not None and run.bed.n_clusters == 80
+    lid = float(run.world.wall_segments()[run.protocol.piston.wall, 0, 2])
+    x0, y0, z0, w, d, h = run.meter.window
+    assert run.meter.window_source == "measured" and z0 + h < lid, (run.meter.window, lid)
+    assert run.s.rows[-1].packing_fraction > 0.55

@@ -417,11 +417,12 @@ class SteadyCriterion:
     def feed(self, t: float, energy_ratio: float, phi: float, unbalanced: float = float("nan"),
              held: bool = True) -> bool:
         """One measurement; `held`: the protocol's own condition at this sample (the compress
-        piston's pressure within its tolerance), asked, as the unbalanced force, of the sample
-        that closes the window."""
+        piston's pressure within its tolerance), asked of every sample in the window: a bed
+        not yet at its protocol's condition is not settling, however quiet (a gas at rest
+        before the piston reaches it)."""
         if self.reached is not None:
             return True
-        if not energy_ratio < self.energy_ratio:
+        if not (energy_ratio < self.energy_ratio and held):
             self.samples.clear()
             return False
         self.samples.append((t, energy_ratio, phi))
@@ -429,7 +430,7 @@ class SteadyCriterion:
         while len(self.samples) > 1 and self.samples[1][0] <= t - self.window + 1e-12:
             self.samples.pop(0)
         phis = [s[2] for s in self.samples]
-        balanced = (self.unbalanced is None or unbalanced < self.unbalanced) and held
+        balanced = self.unbalanced is None or unbalanced < self.unbalanced
         if self.samples[0][0] <= t - self.window + 1e-12 and max(phis) - min(phis) < self.drift and balanced:
             self.reached = t
             return True

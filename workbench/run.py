@@ -154,11 +154,12 @@ class Run:
             self.ctl.adapt(row.speed_max, self.p.measure.every)   # a stage change keeps its estimate
         if row.max_overlap_ratio > UNPHYSICAL_OVERLAP:
             self.meter.unphysical(f"an overlap of {row.max_overlap_ratio:.2f} x the radius")
+        held = self.protocol.holds(row)   # the protocol's own condition (a piston at its pressure)
         if final and self.p.measure.window is None and not self.settled.settling \
-                and ratio < self.p.stop.packed.energy_ratio:   # settling begins: the window from the bed
-            row = self.meter.measure_window(self.final_arrays(contacts=False))   # itself, held while it settles
+                and ratio < self.p.stop.packed.energy_ratio and held:   # settling begins: the window from
+            row = self.meter.measure_window(self.final_arrays(contacts=False))   # the bed, held while it settles
         if final:   # a row measured before a release (coats still on) does not count as packed
-            self.settled.feed(row, ratio, self.protocol.holds(row), self.wall())
+            self.settled.feed(row, ratio, held, self.wall())
         if self.out is not None and self.partial_due.due():
             self._write_partial()
         if self.progress is not None and self.progress_due.due():
