@@ -21,6 +21,13 @@ container's top, gravity along -z; each grain's bounding sphere keeps clear of t
 (a 3-D cell grid, images across periodic x and y) and of the walls (bed3d.wall_distance), and its
 orientation is a uniformly random quaternion (Shoemake, bed3d.random_quaternions) from the rain's
 generator.
+
+Where walls move (a compress run's servo piston: the 2-D top wall, the 3-D lid) the grains keep
+clear of the walls where they stand at the event (Engine.standing_walls), and the region stops at
+the ceiling over it as it stands (`Rain.ceiling`): each grain's bounding circle or sphere lies
+below the piston, never on its far side, outside the container. Where no room is left below it,
+the grains wait as for a full region, and one warning names the piston and its height. Walls that
+stand still are taken as built: such a run places the grains it placed before.
 """
 from __future__ import annotations
 
@@ -143,6 +150,7 @@ class Rain:
         self.events = 0            # insertion events done
         self.finished_at: float | None = None   # when insertion ended, s
         self.full_warned = False   # the region-full warning given
+        self.piston_warned = False   # the warning that a ceiling come down (a piston) cuts the region given
 
     # ------------------------------------------------------------------ set-up
     def _region(self, bed_depth) -> tuple[float, float, float, float]:
@@ -253,12 +261,16 @@ class Rain:
             start.element_positions()
         return self.event(0.0, pos, start.topology.element_radius * (1.0 + self.coat_ratio))[1]
 
-    def event(self, t: float, element_pos: np.ndarray, element_reach: np.ndarray, bed_top_now=None) -> tuple[int, str | None]:
+    def event(self, t: float, element_pos: np.ndarray, element_reach: np.ndarray, bed_top_now=None,
+              walls=None) -> tuple[int, str | None]:
         """Insertion event `events` (due at t): the grains due placed at random in the region clear
-        of the elements at `element_pos` (contact radii `element_reach`, m) and of each other.
-        bed_top_now: a callable giving the bed's top, m (until height: checked first). Returns
-        (grains placed, a warning or None); the placed grains are the pool's next ones
-        (self.position/angle), the caller writes them into the world."""
+        of the elements at `element_pos` (contact radii `element_reach`, m), of each other and of the
+        walls where they stand (`walls`, the bed's form: Engine.standing_walls; None: as built), the
+        region cut off at the ceiling over it (`ceiling`: a piston come down; no room left under it,
+        the grains wait and one warning names it). bed_top_now: a
+        callable giving the bed's top, m (until height: checked first). Returns (grains placed, a
+        warning or None); the placed grains are the pool's next ones (self.position/angle), the
+        caller writes them into the world."""
         warning = None
         what, value = self.r.until
         if what == "height" and bed_top_now is not None and self.inserted > 0 and bed_top_now() >= value:
@@ -266,8 +278,24 @@ class Rain:
             return 0, None
         want = self.target(self.events) - self.inserted
         self.events += 1
-        placed = self._place(want, element_pos, element_reach) if want > 0 else 0
-        if placed < want and not self.full_warned:
+        walls = self.full.walls if walls is None else np.asarray(walls, dtype=np.float64)
+        cut = self.ceiling(walls)
+        clipped = cut is not None and cut[0] < self.region[-1]   # the region's part below the ceiling
+        region = (*self.region[:-1], cut[0]) if clipped else self.region
+        placed = self._place(want, element_pos, element_reach, region, walls) if want > 0 else 0
+        if placed < want and clipped and not self.piston_warned:
+            self.piston_warned = True
+            height, name = cut
+            at = f"the {name} (at {'yz'[self.dim - 2]} = {height:.4g} m now)"
+            room = region[-1] - region[-2] >= 2.0 * float(self.bound[self.inserted])
+            warning = (f"{self.key}: " + (f"the part of the region {list(self.region)} below {at} held only "
+                                          f"{placed} of the {want} grains due at t = {t:.4g} s; the rest wait"
+                                          if room else
+                                          f"the region {list(self.region)} lies above {at}: none of the {want} "
+                                          f"grains due at t = {t:.4g} s fits below it; they wait") +
+                       f" for the next insertions (raise rain.rate or enlarge rain.region so that the grains are "
+                       f"in before the {name} comes down)")
+        elif placed < want and not clipped and not self.full_warned:
             self.full_warned = True
             warning = (f"{self.key}: the region {list(self.region)} held only {placed} of the {want} grains due at "
                        f"t = {t:.4g} s; the rest wait for the next insertions (lower rain.rate or enlarge rain.region)")
@@ -278,11 +306,26 @@ class Rain:
                            f"bed reached {value} m; raise the count")
         return placed, warning
 
-    def _place(self, want: int, element_pos: np.ndarray, element_reach: np.ndarray) -> int:
-        """Up to `want` of the pool's next grains at random non-overlapping positions; returns how many."""
+    def ceiling(self, walls: np.ndarray) -> tuple[float, str] | None:
+        """The lowest wall over the region where it stands (`walls`, the bed's form; those built
+        over it: 3-D, the planes facing down, the lid; 2-D, the horizontal segments at or above the
+        region's top, the top wall), as (its height, m; its name), or None where none is."""
+        built = self.full.walls
+        if len(built) == 0:
+            return None
         if self.dim == 3:
-            return self._place_3d(want, element_pos, element_reach)
-        x0, x1, y0, y1 = self.region
+            over = (built[:, 0] == bed3d.PLANE) & (built[:, 6] <= -1.0 + 1e-12)
+            return (float(np.min(walls[over, 3])), "lid") if np.any(over) else None
+        over = (built[:, 0, 1] == built[:, 1, 1]) & (built[:, 0, 1] >= self.region[3])
+        return (float(np.min(walls[over, :, 1])), "top wall") if np.any(over) else None
+
+    def _place(self, want: int, element_pos: np.ndarray, element_reach: np.ndarray, region: tuple,
+               walls: np.ndarray) -> int:
+        """Up to `want` of the pool's next grains at random non-overlapping positions in `region`
+        (the rain's, cut at a ceiling), clear of `walls`; returns how many."""
+        if self.dim == 3:
+            return self._place_3d(want, element_pos, element_reach, region, walls)
+        x0, x1, y0, y1 = region
         W = self.p.container.width
         periodic = "x" in self.p.container.periodic
         wrap = periodic and x1 - x0 >= W * (1 - 1e-12)   # the region spans the period: no side margin in x
@@ -294,7 +337,6 @@ class Rain:
         near = (element_pos[:, 1] > y0 - cell) & (element_pos[:, 1] < y1 + cell) if len(element_pos) else []
         for (x, y), r in zip(element_pos[near], element_reach[near]):
             add(float(x), float(y), float(r))
-        walls = self.full.walls
         placed = 0
         for k in range(want):
             R = float(radii[k])
@@ -330,12 +372,12 @@ class Rain:
                             return False
         return True
 
-    def _place_3d(self, want: int, element_pos: np.ndarray, element_reach: np.ndarray) -> int:
+    def _place_3d(self, want: int, element_pos: np.ndarray, element_reach: np.ndarray, region: tuple,
+                  walls: np.ndarray) -> int:
         """_place in 3-D: each grain's orientation, then up to PLACE_TRIES positions in the region
         (inside it by the grain's bounding radius, along a periodic axis the region spans: the whole
         period) until its bounding sphere clears every element near the region (their images across
         periodic x and y included) and every wall."""
-        region = self.region
         c = self.full.container
         lo, hi = c.bounds()
         per = c.periods
@@ -351,7 +393,6 @@ class Rain:
             add(np.asarray(x, dtype=np.float64), float(r))
         shifts = [np.array([i * per[0], j * per[1], 0.0]) for i in ((-1, 0, 1) if per[0] else (0,))
                   for j in ((-1, 0, 1) if per[1] else (0,))]
-        walls = self.full.walls
         placed = 0
         for k in range(want):
             R = float(radii[k])
@@ -382,7 +423,8 @@ class Rain:
     def state(self) -> dict:
         """What a checkpoint carries (JSON), with `arrays()`."""
         return {"inserted": self.inserted, "events": self.events, "finished_at": self.finished_at,
-                "full_warned": self.full_warned, "rng": self.rng.bit_generator.state}
+                "full_warned": self.full_warned, "piston_warned": self.piston_warned,
+                "rng": self.rng.bit_generator.state}
 
     def arrays(self) -> dict:
         return {"rain_position": self.position[:self.inserted].copy(), "rain_angle": self.angle[:self.inserted].copy()}
@@ -390,6 +432,7 @@ class Rain:
     def restore(self, state: dict, arrays: dict) -> None:
         self.inserted, self.events = int(state["inserted"]), int(state["events"])
         self.finished_at, self.full_warned = state["finished_at"], bool(state["full_warned"])
+        self.piston_warned = bool(state.get("piston_warned", False))
         self.rng.bit_generator.state = state["rng"]
         self.position[:self.inserted] = arrays["rain_position"]
         self.angle[:self.inserted] = arrays["rain_angle"]

@@ -65,8 +65,9 @@ class RainFeed:
         reach = bed.topology.element_radius * (1.0 + rain.coat_ratio)
         tops = st["cluster_position"][:, -1] + engine.reach   # (the up axis: y, 3-D z)
         element_cluster = bed.topology.element_cluster
+        walls = engine.standing_walls() if engine.ctl.moving else None   # a piston where it stands now
         placed, msg = rain.event(engine.t, st["element_position"], reach,
-                                 lambda: bed_top(world.contacts(), element_cluster, tops))
+                                 lambda: bed_top(world.contacts(), element_cluster, tops), walls)
         self._note(msg)
         if not rain.active:
             settled.restart()   # settling is judged from the end of the insertion on
