@@ -316,7 +316,8 @@ class Rain:
         if self.dim == 3:
             over = (built[:, 0] == bed3d.PLANE) & (built[:, 6] <= -1.0 + 1e-12)
             return (float(np.min(walls[over, 3])), "lid") if np.any(over) else None
-        over = (built[:, 0, 1] == built[:, 1, 1]) & (built[:, 0, 1] >= self.region[3])
+        over = (built[:, 0, 1] == built[:, 1, 1]) & \
+            (built[:, 0, 1] >= self.region[3] - 1e-9 * self.p.container.height)   # (_check_rain's tolerance)
         return (float(np.min(walls[over, :, 1])), "top wall") if np.any(over) else None
 
     def _place(self, want: int, element_pos: np.ndarray, element_reach: np.ndarray, region: tuple,
