@@ -10,19 +10,21 @@
 # whole box (placement rain: all 400 in one insertion at t = 0, no jitter), so the bed has no
 # momentum to keep: between a frictionless floor and lid a periodic bed keeps any it is given
 # (a lattice tower's jitter), sliding along for ever.
-# Packed here (seed 3, the preset's own) at P = 99.3 Pa (the servo's tolerance 1 %) and phi
-# 0.644 +- 0.004 (bulk, summary.json's structure.phi_bulk) with z 6.13, z_m 6.28 (rattlers 2.6 %),
-# at t = 1.375 s simulated (216 547 steps), `workbench run presets/compress_spheres3d.yaml --no-render`.
-# The step does not change the bed: seeds 1 2 3 (mean +- the seeds' sd; the window 5 slabs high)
-#     factor 1      phi_bulk 0.6452 +- 0.0017   z_m 6.25 +- 0.04   rattlers 1.6 %
-#     factor 0.25   phi_bulk 0.6449 +- 0.0044   z_m 6.19 +- 0.09   rattlers 2.9 %
-#     factor 0.999  phi_bulk 0.6449 +- 0.0018   z_m 6.26 +- 0.05   rattlers 2.7 %   (the control)
-# phi within 0.0003 between the steps (PHYSICS.md "Dense beds": 0.005), z_m within the seeds'
-# scatter; every run packed (bench/results/convergence_compress_spheres3d.json):
+# Packed here (seed 3, the preset's own) at P = 99.8 Pa (the servo's tolerance 1 %) and phi
+# 0.645 +- 0.006 (bulk, summary.json's structure.phi_bulk, the window 5 slabs high) with z 6.03,
+# z_m 6.26 (rattlers 3.8 %), at t = 2.03 s simulated (318 950 steps, 39 s on 2 shared cores),
+# `workbench run presets/compress_spheres3d.yaml --no-render`.
+# Seeds 1 2 3 at the default step, a quarter of it and the 0.999 control (mean +- the seeds' sd):
+#     factor 1      phi_bulk 0.6475 +- 0.0024   z_m 6.21 +- 0.05   rattlers 2.8 %
+#     factor 0.25   phi_bulk 0.6440 +- 0.0012   z_m 6.31 +- 0.05   rattlers 3.3 %
+#     factor 0.999  phi_bulk 0.6463 +- 0.0036   z_m 6.28 +- 0.03   rattlers 1.9 %   (the control)
+# A quarter of the step packs 0.0035 looser than the default (PHYSICS.md "Dense beds": 0.005), the
+# control 0.0012: the lid stands 22.28-22.30 mm high at a quarter against 22.08-22.24 mm; z_m
+# within the seeds' scatter; every run packed (bench/results/convergence_compress_spheres3d.json):
 #     .venv/bin/python bench/convergence.py presets/compress_spheres3d.yaml --seeds 1 2 3 \
 #         --factors 1 0.25 0.999 --out bench/results/convergence_compress_spheres3d.json
-# The lid's speed cap (protocol.compress.inertial_number) is set against its starting height: the
-# bed, packed 2.7 x lower, is strained at I ~ 0.055 as the lid meets it.
+# The lid's speed is capped at the inertial number 0.02 against the height it has
+# (protocol.compress), so it slows as it closes on the bed and meets it at I = 0.02.
 name: compress_spheres3d
 dimension: 3
 seed: 3
