@@ -77,7 +77,7 @@ class CompressSection:
                            "packed only while |P - P_target| / P_target is within this")
     gain: float = opt(0.5, interval(0.0, 1.0, True, False),
                       "servo alpha: the fraction of the force error the piston's contacts take up in the servo's "
-                      "response time, 200 steps of the time-step rule's dt (PFC: 0.5, per step; below 1)")
+                      f"response time, {SERVO_STEPS} steps of the time-step rule's dt (PFC: 0.5, per step; below 1)")
     inertial_number: float = opt(1e-3, positive, "the piston's speed cap as the bed's inertial number "
                                  "I = (v / H) d sqrt(rho / P_target) (quasi-static: about 1e-3)")
     gravity_factor: float = opt(0.0, non_negative, "gravity while compressing, x the preset's g "
