@@ -79,7 +79,7 @@ class CompressSection:
                       "servo alpha: the fraction of the force error the piston's contacts take up in the servo's "
                       f"response time, {SERVO_STEPS} steps of the time-step rule's dt (PFC: 0.5, per step; below 1)")
     inertial_number: float = opt(1e-3, positive, "the piston's speed cap as the bed's inertial number "
-                                 "I = (v / H) d sqrt(rho / P_target) (quasi-static: about 1e-3)")
+                                 "I = (v / H) d sqrt(rho / P_target), H the piston's height now (quasi-static: about 1e-3)")
     gravity_factor: float = opt(0.0, non_negative, "gravity while compressing, x the preset's g "
                                 "(0: none, as the jamming literature; the energy yardstick keeps the preset's g)")
 
