@@ -25,9 +25,10 @@
 # 990: a maximum ~0.716 near aspect 1.5, Z below the isostatic 10);
 # counted as the union of its spheres (x 0.906) the bed is 0.677 (default step) and 0.675
 # (a quarter). With 15 spheres a grain (--set grains.0.elements=15, the union 0.992 of the
-# spheroid) the bed packs to the smooth spheroids' phi 0.7068 +- 0.0032, z_m 9.94 (seeds 1 2,
-# the default step: bench/results/convergence_compress_spheroids3d_elements15.json, the command
-# above with that --set, --seeds 1 2 --factors 1 and that --out).
+# spheroid) the bed packs to the smooth spheroids' phi 0.7068 +- 0.0032, z_m 9.94 at the default
+# step and 0.7063 +- 0.0035, z_m 9.92 at a quarter (seeds 1 2:
+# bench/results/convergence_compress_spheroids3d_elements15.json, the command above with that
+# --set, --seeds 1 2 and that --out).
 # z_m counts grain pairs (one contact where two elements of one grain touch another).
 # The lid lays the grains down: nematic P2 0.12-0.24 about a horizontal director (structure's
 # nematic_order); isotropic axes of the window's ~100 grains read P2 0.08 (95 % of draws below
