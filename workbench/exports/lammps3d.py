@@ -70,6 +70,7 @@ def _data_file(final: dict, run_dir: Path) -> str:
     owner = final["element_cluster"]
     coat = float(final["element_coat"].max())
     ids = np.arange(1, m + 1)
+    periodic = _periodic_axes(final)
     return (f"LAMMPS data file: 3-D packing of {run_dir.name}, t = {num(final['t'])} s, {n} grains, "
             f"{m} elements (packing workbench)\n"
             "# SI units, 3-D.  Read it as in.packing.lammps does:\n"
@@ -85,9 +86,9 @@ def _data_file(final: dict, run_dir: Path) -> str:
             f"{num(final['density'])} kg/m^3).\n"
             "# Velocities: each element's, as a point of its rigid grain; angular velocity its grain's "
             "(world frame).\n"
-            + (f"# Periodic along {_periodic_axes(final)}: each grain's elements in one piece about its centre, "
+            + (f"# Periodic along {periodic}: each grain's elements in one piece about its centre, "
                "past the box's side where it crosses the seam;\n#   read_data maps them into the box and keeps "
-               "the periods in their image flags.\n" if _periodic_axes(final) else "")
+               "the periods in their image flags.\n" if periodic else "")
             + sphere_atoms(final, lammps_box3d(final), whole_elements(final), element_velocity(final),
                            final["cluster_omega"][owner])
             + "\nMolecules\n\n" + lines([ids, owner + 1]))
