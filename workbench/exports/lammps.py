@@ -38,6 +38,7 @@ from workbench.laws import contact_laws, rule_time_step
 from workbench.preset import Contact
 
 from .final import ExportError, is_3d
+from .rigid3d import centre_images, whole_elements
 from .text import lines, num
 
 LAMMPS_VERSION = "29 Sep 2021 - Update 2"
@@ -248,11 +249,19 @@ def _data_header(final: dict, run_dir: Path) -> str:
 
 
 def atoms_sections(state: dict) -> str:
-    """Counts, box, Atoms (sphere: diameter = 2 x real radius, grain-mass density) and Velocities."""
+    """Counts, box, Atoms (sphere: diameter = 2 x real radius, grain-mass density) and Velocities.
+
+    A periodic x writes each grain's elements in one piece about its centre (rigid3d.whole_elements:
+    an element wrapped into the period on its own, its ellipse torn across the seam, comes back
+    beside the others, past the box's side; the engine's own, x_c + R d, bit for bit as stored):
+    fix rigid/small builds a body from its atoms' unwrapped coordinates (x + image L), and
+    read_data maps an atom beyond a periodic side into the box and counts the period in its image
+    flag (LAMMPS 29 Sep 2021).
+    """
     m = state["element_radius"].size
     owner = state["element_cluster"]
     zeros = np.zeros(m)
-    return sphere_atoms(state, lammps_box(state), np.column_stack([state["element_position"], zeros]),
+    return sphere_atoms(state, lammps_box(state), np.column_stack([whole_elements(state), zeros]),
                         np.column_stack([state["element_velocity"], zeros]),
                         np.column_stack([zeros, zeros, state["cluster_omega"][owner]]))
 
@@ -308,21 +317,26 @@ def rigid_file(final: dict, run_dir: Path) -> str:
 
     The elements of a grain overlap, so the mass and inertia LAMMPS would sum from them
     are wrong; this file gives the grain's own (from final.npz): mass, mass centre,
-    inertia, centre velocity and angular momentum L_z = I omega.
+    inertia, centre velocity and angular momentum L_z = I omega. A periodic x puts each
+    centre in the box [0, L) with the image flag that takes it back to the grain's
+    (rigid3d.centre_images: xcm + ixcm L = x_c, the frame of its atoms in packing.data;
+    a centre in the period bit for bit, image 0).
     """
     rigid = rigid_mask(final)
     count = int(np.count_nonzero(rigid))
     zeros = np.zeros(count)
+    centre, image = centre_images(final)
     izz = final["cluster_inertia"][rigid]
     ixx, iyy, _, ixy = planar_inertia(final, rigid).T
     return rigid_infile(
         f"the packing of {run_dir.name}",
         "# izz is the grain's moment of inertia; ixx, iyy, ixy split it as a planar "
         "ellipse does and do not enter 2-D runs.\n",
-        final, rigid, np.column_stack([final["cluster_position"][rigid], zeros]),
+        final, rigid, np.column_stack([centre[rigid], zeros]),
         np.column_stack([ixx, iyy, izz, ixy, zeros, zeros]),
         np.column_stack([final["cluster_velocity"][rigid], zeros]),
-        np.column_stack([zeros, zeros, izz * final["cluster_omega"][rigid]]))
+        np.column_stack([zeros, zeros, izz * final["cluster_omega"][rigid]]),
+        np.column_stack([image[rigid], np.zeros(count, np.int64)]))
 
 
 def rigid_infile(title: str, note: str, final: dict, rigid: np.ndarray, centre: np.ndarray,

@@ -1,6 +1,8 @@
 """What the 3-D writers derive from a 3-D final packing: rotation matrices, world-frame inertia,
 the periods, each grain in one piece across a periodic seam and its centre's image, element
 velocities, each grain's major axis, its distinct clump shapes and the box the wall rows bound.
+The periods, the grains in one piece and their centres' images serve a 2-D packing too (its
+grains turned by cluster_angle, its x period final.npz's scalar period: finalnpz.PERIOD_LAYOUT).
 
 Orientations are unit quaternions q = (w, x, y, z), body -> world (v_world = q v_body q*, the
 matrix of fields.rotation3d.quat_to_matrix); the body frame is the principal frame of
@@ -44,12 +46,26 @@ def angular_momentum(final: dict) -> np.ndarray:
 
 
 def periods(final: dict) -> np.ndarray:
-    """(Lx, Ly, Lz), m, 0 along a walled axis (final.npz's period; zeros without it)."""
-    return np.asarray(final.get("period", np.zeros(3)), dtype=np.float64).reshape(3)
+    """(Lx, Ly, Lz), m, 0 along a walled axis (final.npz's period; zeros without it); a 2-D packing's
+    (Lx, 0), its scalar period the x one."""
+    dim = np.shape(final["cluster_position"])[1]
+    period = np.asarray(final.get("period", np.zeros(dim)), dtype=np.float64)
+    return np.array([float(period), 0.0]) if period.ndim == 0 else period.reshape(dim)
+
+
+def turned_offsets(final: dict) -> np.ndarray:
+    """(m, 3) each element's body-frame offset turned into the world frame by its grain's
+    orientation, R d (a 2-D packing's (m, 2), R the turn by cluster_angle), m."""
+    owner, d = final["element_cluster"], final["element_offset"]
+    if "cluster_orientation" not in final:
+        angle = final["cluster_angle"][owner]
+        c, s = np.cos(angle), np.sin(angle)
+        return np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]])
+    return np.einsum("mij,mj->mi", rotation_matrices(final["cluster_orientation"])[owner], d)
 
 
 def whole_elements(final: dict) -> np.ndarray:
-    """(m, 3) the element centres with every grain in one piece about its centre, m: along a periodic
+    """(m, 3) (2-D: (m, 2)) the element centres with every grain in one piece about its centre, m: along a periodic
     axis each element moved by the whole periods that bring it to its grain's centre plus its turned
     offset, x_c + R d (an element wrapped into the period on its own, its grain torn across the seam,
     comes back beside the others); along a walled axis, and where it lies there already (the engine
@@ -58,16 +74,15 @@ def whole_elements(final: dict) -> np.ndarray:
     period = periods(final)
     if not np.any(period > 0):
         return pos
-    owner = final["element_cluster"]
-    arm = np.einsum("mij,mj->mi", rotation_matrices(final["cluster_orientation"])[owner], final["element_offset"])
-    gap = pos - final["cluster_position"][owner] - arm
+    gap = pos - final["cluster_position"][final["element_cluster"]] - turned_offsets(final)
     whole = np.where(period > 0, np.rint(gap / np.where(period > 0, period, 1.0)), 0.0)
     return pos - whole * period
 
 
 def centre_images(final: dict) -> tuple[np.ndarray, np.ndarray]:
     """Each grain's centre in the box and its image flags: (n, 3) x in [0, L) along a periodic axis
-    (x_c itself along a walled one, image 0) and (n, 3) the whole periods k with x + k L = x_c."""
+    (x_c itself along a walled one, image 0) and (n, 3) the whole periods k with x + k L = x_c
+    (a 2-D packing's (n, 2) each)."""
     x = np.array(final["cluster_position"], dtype=np.float64)
     period = periods(final)
     image = np.zeros(x.shape, np.int64)
