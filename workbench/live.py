@@ -49,10 +49,11 @@ class GrainInfo:
     grain: int                  # its cluster id
     contacts: int               # the grains and walls it touches
     touching: list              # their ids (walls as "wall k"), sorted as text
-    velocity: list[float]       # its centre's velocity, m/s
+    velocity: list[float]       # its centre's velocity (2 or 3 components), m/s
     speed: float                # |velocity|, m/s
-    omega: float                # its angular velocity, rad/s
-    max_overlap_ratio: float    # its largest overlap with a grain / the smaller radius, 1
+    omega: float | list[float]  # its angular velocity, rad/s (3-D: the world-frame vector)
+    max_overlap_ratio: float    # its largest overlap with a grain / the smaller radius, 1 (the
+                                # distance by the minimum image across a periodic side)
     coat: float                 # its thickest element coat, m
 
 
@@ -187,7 +188,21 @@ class LiveSession:
         self.picked = c
         return self.grain_info(c)
 
+    def pick_ray(self, origin, direction, cut=None) -> GrainInfo | None:
+        """3-D: the grain whose sphere the ray from ``origin`` along the unit ``direction`` meets
+        first, among the spheres the window draws (with ``cut`` (point, normal), those on or behind
+        the cut-away plane; workbench.viewer3d.pick_element); None where it meets none."""
+        from .viewer3d import pick_element
+        pos = self.run.world.state()["element_position"]
+        e = pick_element(origin, direction, pos, self.run.bed.topology.element_radius, cut)
+        self.picked = None if e is None else int(self.run.bed.topology.element_cluster[e])
+        return None if self.picked is None else self.grain_info(self.picked)
+
     def grain_info(self, c: int) -> GrainInfo:
+        """Grain ``c`` as the engine holds it now (2-D or 3-D): the grains and walls it touches by
+        the engine's contact pairs, its largest overlap with a grain (the centres' distance by the
+        minimum image across a periodic side, as the engine pairs them), velocity and spin."""
+        from .measure3d import minimum_image
         topo, w = self.run.bed.topology, self.run.world
         st = w.state()
         pairs = w.contacts()
@@ -197,18 +212,20 @@ class LiveSession:
         others = set()
         worst = 0.0
         pos, rad, coat = st["element_position"], topo.element_radius, st["element_coat"]
+        bed = self.run.bed
+        period = getattr(bed, "periods", None) or (bed.period, 0.0)     # 3-D (Lx, Ly, Lz); 2-D the x period
         for (i, j) in pairs[mine]:
             if j < 0:
                 others.add(f"wall {-1 - j}")
                 continue
             a, b = (i, j) if topo.element_cluster[i] == c else (j, i)
             others.add(int(topo.element_cluster[b]))
-            overlap = rad[a] + rad[b] - float(np.hypot(*(pos[a] - pos[b])))
+            overlap = rad[a] + rad[b] - float(np.linalg.norm(minimum_image(pos[a] - pos[b], period)))
             worst = max(worst, overlap / min(rad[a], rad[b]))
-        v = st["cluster_velocity"][c]
+        v, om = np.asarray(st["cluster_velocity"][c]), np.asarray(st["cluster_omega"][c])
         return GrainInfo(grain=c, contacts=len(others), touching=sorted(others, key=str),
-                         velocity=[float(v[0]), float(v[1])], speed=float(np.hypot(*v)),
-                         omega=float(st["cluster_omega"][c]), max_overlap_ratio=worst,
+                         velocity=[float(x) for x in v], speed=float(np.linalg.norm(v)),
+                         omega=float(om) if om.ndim == 0 else [float(x) for x in om], max_overlap_ratio=worst,
                          coat=float(np.max(coat[topo.cluster_start[c]:topo.cluster_end[c]])))
 
     # ---------------------------------------------------------------- keeping it

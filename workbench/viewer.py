@@ -13,9 +13,10 @@ no digit or punctuation keys, so zoom and speed are on letters and panel control
 A 3-D bed (a snapshot with (m, 3) positions) is drawn by workbench.viewer3d's Painter3D (the
 spheres as workbench.render3d draws them, seen by its orbit camera) with the same loop, panel
 and session keys; its camera's keys and drags are ViewerState3D's (KEY_HELP_3D): arrows or a
-left drag orbit, z / w or a right drag up / down zoom, h refits, Tab the top view, c the
-cut-away, Return / BackSpace move the cut plane away from / towards the camera, m the colour.
-There is no picking in 3-D (the left button orbits).
+left drag orbit, a left click (no drag) picks the grain under the cursor (the nearest drawn
+sphere along the camera's ray, workbench.viewer3d.pick_element), z / w or a right drag up / down
+zoom, h refits, Tab the top view, c the cut-away, Return / BackSpace move the cut plane away
+from / towards the camera, m the colour.
 """
 from __future__ import annotations
 
@@ -33,8 +34,8 @@ import taichi as ti
 from workbench.render import (ESTAR_COLOR, MEASURE_WINDOW_COLOR, MUTED_TEXT_COLOR, PHI_COLOR, ScenePainter,
                               canvas_to_world, destroy_window, open_window, quiet_taichi, require_vulkan)
 from workbench.snapshot import Snapshot
-from workbench.viewer3d import (CUT_LIMIT, CUT_STEP, DRAG_AZIMUTH_DEG, DRAG_ELEVATION_DEG, DRAG_ZOOM, ORBIT_STEP_DEG,
-                                TILT_STEP_DEG, Painter3D)
+from workbench.viewer3d import (CLICK_PX, CUT_LIMIT, CUT_STEP, DRAG_AZIMUTH_DEG, DRAG_ELEVATION_DEG, DRAG_ZOOM,
+                                ORBIT_STEP_DEG, TILT_STEP_DEG, Painter3D)
 from workbench.viewer3d import ZOOM_STEP as ORBIT_ZOOM_STEP
 
 PANEL_WIDTH_PX = 440                       # the panel's band on the right (the scene is drawn left of it) ...
@@ -49,7 +50,8 @@ KEY_HELP = ("keys: space pause/resume, n one chunk, i chunks per frame x2 (past 
 KEY_HELP_3D = ("keys: space pause/resume, n one chunk, i chunks per frame x2 (past 64: auto), u restart, g b gravity, "
                "e d restitution, f v friction, y t Young x2 /2, k coats, l j coat factor, r release, "
                "a SAA ramp on/off, s save, x export, o record, p frame, m colour, arrows or left drag orbit, "
-               "z w or right drag zoom, h fit, Tab top view, c cut-away, Return BackSpace move the cut, q quit")
+               "left click pick a grain, z w or right drag zoom, h fit, Tab top view, c cut-away, "
+               "Return BackSpace move the cut, q quit")
 FRAME_BUDGET_S = 1 / 30                    # auto chunks per frame: stepping and drawing within this
 RATE_WINDOW_S = 1.0                        # the rates shown are over this last stretch of wall time
 MESSAGE_ROWS = 2                           # the last message, wrapped to at most this many rows
@@ -185,9 +187,58 @@ class ViewerState:
         return self.out_dir / f"view_{index:04d}.png"
 
 
+@dataclass
+class Drag3D:
+    """A mouse button held over the 3-D scene: which, where it went down and where the cursor was
+    last (window fractions, y up), and whether it has left CLICK_PX of where it went down (a drag)."""
+    button: object
+    start: tuple
+    last: tuple
+    moved: bool = False
+
+
 class ViewerState3D(ViewerState):
     """The viewer's key-driven state for a 3-D bed: the orbit camera's keys and drags move the
-    painter's camera (workbench.viewer3d.Painter3D); the session keys are the 2-D viewer's."""
+    painter's camera (workbench.viewer3d.Painter3D); the session keys are the 2-D viewer's.
+
+    The mouse (:meth:`press`, :meth:`move`, :meth:`release`): a button moved past CLICK_PX from
+    where it went down drags (left: orbit, right: zoom) by the whole motion from there; a left
+    press released before that is a click, which picks where it went down.
+    """
+
+    drag: Drag3D | None = None
+
+    def press(self, button, cursor) -> None:
+        """A mouse button went down over the scene at ``cursor`` (window fractions, y up)."""
+        self.drag = Drag3D(button, tuple(cursor), tuple(cursor))
+
+    def move(self, cursor) -> None:
+        """The cursor is at ``cursor``: a held button past CLICK_PX orbits (left) or zooms (right)."""
+        d = self.drag
+        if d is None:
+            return
+        if not d.moved:
+            w, h = self.painter.size
+            if math.hypot((cursor[0] - d.start[0]) * w, (cursor[1] - d.start[1]) * h) <= CLICK_PX:
+                return
+            d.moved = True
+        dx, dy = cursor[0] - d.last[0], cursor[1] - d.last[1]
+        if dx or dy:
+            if d.button == ti.ui.LMB:
+                self.drag_orbit(dx, dy)
+            else:
+                self.drag_zoom(dy)
+        d.last = tuple(cursor)
+
+    def release(self, button, cursor):
+        """``button`` went up at ``cursor``: the window point to pick at (where the left button
+        went down) for a click, else None."""
+        d = self.drag
+        if d is None or button != d.button:
+            return None
+        self.move(cursor)
+        self.drag = None
+        return d.start if button == ti.ui.LMB and not d.moved else None
 
     def handle(self, key: str) -> None:
         p = self.painter
@@ -543,32 +594,29 @@ def _events_2d(window, painter: ScenePainter, state: ViewerState, session, drag)
     return drag
 
 
-def _events_3d(window, painter, state, drag):
-    """The 3-D scene's mouse and keys (workbench.viewer3d): a left drag over the scene orbits, a
-    right drag zooms; keys go to ``state``. Returns the drag: (button, last cursor) or None."""
+def _events_3d(window, painter, state: ViewerState3D, session) -> None:
+    """The 3-D scene's mouse and keys (workbench.viewer3d): a left click over the scene picks a
+    grain (the nearest drawn sphere along the camera's ray through the cursor), a left drag orbits,
+    a right drag zooms (ViewerState3D's press, move, release); keys go to ``state``."""
     cursor = tuple(float(v) for v in window.get_cursor_pos())     # window fractions, y up
     over_scene = 0.0 <= cursor[0] * painter.size[0] < painter.size[0] - painter.right_px
     for event in window.get_events(ti.ui.PRESS):
         if event.key in (ti.ui.LMB, ti.ui.RMB):
             if over_scene:
-                drag = (event.key, cursor)
+                state.press(event.key, cursor)
         else:
             state.handle(event.key)
     for event in window.get_events(ti.ui.RELEASE):
-        if drag is not None and event.key == drag[0]:
-            drag = None
-    if drag is not None:
-        dx, dy = cursor[0] - drag[1][0], cursor[1] - drag[1][1]
-        if dx or dy:
-            if drag[0] == ti.ui.LMB:
-                state.drag_orbit(dx, dy)
-            else:
-                state.drag_zoom(dy)
-        drag = (drag[0], cursor)
+        click = state.release(event.key, cursor)
+        if click is not None and hasattr(session, "pick_ray"):
+            ray = painter.ray(click)
+            if ray is not None:
+                got = session.pick_ray(*ray, painter.cut_now())
+                state.message = f"picked grain {got.grain}" if got is not None else "no grain under the cursor"
+    state.move(cursor)
     if state.fit_requested:
         painter.fit()
         state.fit_requested = False
-    return drag
 
 
 def _stop_recording(state: ViewerState, frames: Path | None) -> None:
@@ -616,7 +664,7 @@ def run_viewer(session: SessionLike, size=(1280, 720), title: str = "packing wor
                 if shape != painter.size and min(shape) > 0:
                     painter.resize(shape)
                     painter.right_px = panel_width_px(shape)
-                drag = _events_3d(window, painter, state, drag)
+                _events_3d(window, painter, state, session)
             else:
                 if shape != painter.size and min(shape) > 0:      # resized: keep the aspect, refit
                     painter.size, painter.bounds = shape, None

@@ -10,6 +10,12 @@ so that the container's centre sits in the middle of the scene's band (:func:`or
 The cut-away plane is render3d's (vertical, through the centre, facing the camera) moved along
 its normal by a fraction of the container's reach that way (:func:`orbit_cut`).
 
+A left click (a press released within :data:`CLICK_PX` of where it went down) picks a grain: the
+ray from the camera through the cursor (:func:`camera_ray`, the inverse of the camera's own
+projection, Camera3D.project, over the whole window the scene is drawn in) meets the drawn
+spheres (the cut-away's hidden side left out, as render3d.Scene3D.paint leaves it out) and the
+nearest along it wins (:func:`pick_element`).
+
 The keys and the mouse that move this camera are workbench.viewer's (ViewerState3D); the
 steps they move it by are here.
 """
@@ -22,7 +28,7 @@ import numpy as np
 
 from workbench.render import FrameInfo
 from workbench.render3d import (AZIMUTH_DEG, COLOUR_MODES, ELEVATION_DEG, FOV_DEG, MARGIN, Camera3D,
-                                ContainerOutline, Scene3D, cut_plane, element_colours, framed_container,
+                                ContainerOutline, Scene3D, behind_cut, cut_plane, element_colours, framed_container,
                                 top_camera, top_half_height, view_basis, view_direction)
 
 ORBIT_STEP_DEG = 15.0          # an arrow key turns the azimuth by this ...
@@ -35,6 +41,7 @@ ZOOM_STEP = 1.25               # z / w zoom by this
 ZOOM_LIMITS = (0.1, 50.0)      # the zoom factor stays within these
 CUT_STEP = 0.1                 # Return / BackSpace move the cut plane by this fraction of its reach
 CUT_LIMIT = 0.9                # the cut plane stays within this fraction of the reach from the centre
+CLICK_PX = 4.0                 # a left press released within this many pixels of where it went down picks
 
 
 
@@ -120,6 +127,62 @@ def orbit_cut(container: ContainerOutline, camera: Camera3D, offset: float) -> t
     return point + offset * cut_reach(container, normal) * normal, normal
 
 
+def window_pixel(cursor, size) -> np.ndarray:
+    """The cursor's window fractions (x right, y up, as GGUI reports them) as the (column, row)
+    of the top-down image that Camera3D.project maps points to."""
+    return np.array([float(cursor[0]) * float(size[0]), (1.0 - float(cursor[1])) * float(size[1])])
+
+
+def camera_ray(camera: Camera3D, size, pixel) -> tuple[np.ndarray, np.ndarray]:
+    """(origin, unit direction) of the ray that ``camera`` sees at ``pixel`` (column, row) of a
+    window of ``size`` (W, H): the points Camera3D.project maps to that pixel.
+
+    With (right, up, forward) the camera's basis and (a, b) = ((col - W/2), (H/2 - row)) / (H/2):
+    perspective, from the eye along a t r + b t u + f, t = tan(fov/2); orthographic, from
+    eye + h (a r + b u) along f, h the half-height.
+    """
+    width, height = (float(v) for v in size)
+    a, b = (float(pixel[0]) - 0.5 * width) / (0.5 * height), (0.5 * height - float(pixel[1])) / (0.5 * height)
+    r, u, f = camera.basis()
+    if camera.orthographic:
+        return camera.eye + camera.half_height * (a * r + b * u), f
+    t = math.tan(math.radians(0.5 * camera.fov_deg))
+    direction = a * t * r + b * t * u + f
+    return np.asarray(camera.eye, dtype=np.float64).copy(), direction / np.linalg.norm(direction)
+
+
+def nearest_hit(origin, direction, centres, radii) -> tuple[int, float]:
+    """(index, distance) of the sphere that the ray from ``origin`` along the unit ``direction``
+    enters first, and where along it, m; (-1, inf) when it meets none ahead.
+
+    The ray meets the sphere |x - c| = r at s = -b -+ sqrt(b^2 - (|o - c|^2 - r^2)), b = (o - c).d;
+    a sphere that holds the origin counts from s = 0.
+    """
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    r = np.broadcast_to(np.asarray(radii, dtype=np.float64), c.shape[:1])
+    if not c.shape[0]:
+        return -1, math.inf
+    oc = np.asarray(origin, dtype=np.float64) - c
+    b = oc @ np.asarray(direction, dtype=np.float64)
+    disc = b * b - (np.einsum("ij,ij->i", oc, oc) - r * r)
+    root = np.sqrt(np.where(disc >= 0.0, disc, 0.0))
+    enter = np.maximum(-b - root, 0.0)
+    enter = np.where((disc >= 0.0) & (-b + root > 0.0), enter, np.inf)
+    k = int(np.argmin(enter))
+    return (k, float(enter[k])) if math.isfinite(enter[k]) else (-1, math.inf)
+
+
+def pick_element(origin, direction, element_position, element_radius, cut=None) -> int | None:
+    """The element whose sphere (``element_radius``, as drawn) the ray meets first among those the
+    scene draws: with ``cut`` (point, normal), those on or behind the plane (render3d.behind_cut,
+    as Scene3D.paint keeps them); None where the ray meets none."""
+    pos = np.asarray(element_position, dtype=np.float64).reshape(-1, 3)
+    rad = np.broadcast_to(np.asarray(element_radius, dtype=np.float64), pos.shape[:1])
+    drawn = np.arange(pos.shape[0]) if cut is None else np.flatnonzero(behind_cut(pos, *cut))
+    k, _ = nearest_hit(origin, direction, pos[drawn], rad[drawn])
+    return int(drawn[k]) if k >= 0 else None
+
+
 class Painter3D:
     """The live window's 3-D scene: the snapshot's spheres and container seen by the orbit camera,
     drawn into the window's canvas by render3d's :class:`Scene3D` (the interface the viewer's loop
@@ -166,6 +229,19 @@ class Painter3D:
     def camera(self) -> Camera3D:
         return orbit_camera(self.container, self.orbit, self.size, self.right_px)
 
+    def cut_now(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The cut-away plane (point, normal) the scene is drawn with, None when there is none."""
+        if not self.cut or self.orbit.top or self.container is None:
+            return None
+        return orbit_cut(self.container, self.camera(), self.cut_offset)
+
+    def ray(self, cursor) -> tuple[np.ndarray, np.ndarray] | None:
+        """(origin, direction) of the ray through the cursor (window fractions, y up) seen by the
+        camera the scene is drawn with; None before the first frame has framed the container."""
+        if self.container is None:
+            return None
+        return camera_ray(self.camera(), self.size, window_pixel(cursor, self.size))
+
     def view_name(self) -> str:
         view = "top view" if self.orbit.top else (f"azimuth {self.orbit.azimuth_deg:.0f}, "
                                                   f"elevation {self.orbit.elevation_deg:.0f} deg")
@@ -187,10 +263,9 @@ class Painter3D:
         self._walls = walls
         colours, legend = element_colours(self.color_mode, pos, snapshot.element_cluster,
                                           snapshot.cluster_velocity, self.z_range)
-        camera = self.camera()
-        cut = orbit_cut(self.container, camera, self.cut_offset) if self.cut and not self.orbit.top else None
         self.scene.size = self.size
-        self.drawn = self.scene.paint(pos, snapshot.element_radius, colours, self.container, camera, cut)
+        self.drawn = self.scene.paint(pos, snapshot.element_radius, colours, self.container, self.camera(),
+                                      self.cut_now())
         return FrameInfo(0.0, legend, None, None, None)
 
     def hud_fields(self, snapshot, info: FrameInfo) -> list[list[str]]:
