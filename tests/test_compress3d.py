@@ -288,7 +288,7 @@ def _digest(run) -> str:
     return h.hexdigest()[:16]
 
 
-@pytest.mark.parametrize("thickness, digest", [(None, "1e081619c15f9a08"), (0.02, "2929ebe015807169")])
+@pytest.mark.parametrize("thickness, digest", [(None, "eea9f4191341fd8d"), (0.02, "8d0f218b65268c50")])
 def test_2d_compress_steps_the_same_bits(ti_cpu, thickness, digest):
     """test_servo's box of 60 disks, 1500 chunks (the servo at work on its contacts), with the
     default spheres mass model and with laminae 0.02 m thick (the piston's area L t)."""
@@ -305,14 +305,14 @@ def test_2d_compress_steps_the_same_bits(ti_cpu, thickness, digest):
 
 
 def test_the_window_is_measured_on_the_compressed_bed_not_the_gas_before_it(ti_cpu):
-    """80 spheres rained in at rest over a box 4 x taller than their bed: quiet long before the
-    lid reaches them (no gravity). The window the packed criterion watches is measured on the bed
+    """80 spheres rained in at rest over the lower 3/4 of a box 4 x taller than their bed: quiet
+    long before the lid reaches them (no gravity). The window the packed criterion watches is measured on the bed
     once the lid holds its pressure, so it lies under the lid and reads the bed's phi; measured
     on the still gas it would reach far above the packed lid and read the gas's."""
     grains = [{"shape": "sphere", "count": 80, "placement": "rain",
                "radius": {"distribution": "discrete", "sizes": [1.0e-3, 1.4e-3], "fractions": [0.5, 0.5]},
                "rain": {"rate": 1.0e9, "every": 1.0, "velocity": [0.0, 0.0, 0.0],
-                        "region": [0.0, 0.01, 0.0, 0.01, 0.0, 0.04]}}]
+                        "region": [0.0, 0.01, 0.0, 0.01, 0.0, 0.03]}}]
     tree = _tree3d(grains, 0.01, 0.04, P_BED, inertial_number=0.05, max_time=3.0,
                    packed={"energy_ratio": 1e-6, "drift": 1e-3, "window": 0.05})
     run = make_run(tree)

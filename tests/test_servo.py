@@ -235,6 +235,31 @@ def test_the_servo_takes_the_same_time_to_its_pressure_at_any_step(ti_cpu):
     assert quarter == pytest.approx(full, rel=0.15), (full, quarter)
 
 
+@pytest.mark.parametrize("factor", [1.0, 0.25])
+def test_the_piston_sets_off_at_the_first_step(ti_cpu, factor):
+    """The servo's speed is set from the primed bed at t = 0, not after the first chunk: with no
+    grain on it, the piston starts at its cap, rate x H0, so after the first chunk of T seconds it
+    stands at H0 - rate H0 T, at any step. (A piston at rest for its first chunk lags by a
+    chunk's travel, and a chunk's length follows the step.)"""
+    n, r = 10, R
+    tree = explicit_tree([[(2 * k + 1) * r, r] for k in range(n)], radius=r, width=2 * n * r, height=4 * r,
+                         walls=["floor", "top"], max_time=0.03, young=Y, density=RHO, poisson=NU)
+    tree["container"]["periodic"] = ["x"]
+    tree["protocol"] = {"kind": "compress", "compress": {"pressure": 200.0, "inertial_number": 0.05}}
+    tree["timestep"] = {"factor": factor}
+    run = make_run(tree)
+    run.start()
+    run.begin()
+    pc = run.protocol.piston
+    h0 = pc.height(run.world.wall_segments()[pc.wall])
+    assert run.protocol.velocity == pytest.approx(pc.rate * h0, rel=1e-12)
+    t0 = run.engine.t
+    run.advance()
+    h1 = pc.height(run.world.wall_segments()[pc.wall])
+    assert run.world.wall_loads()[pc.wall][2] == 0      # still clear of the grains
+    assert h1 == pytest.approx(h0 - pc.rate * h0 * (run.engine.t - t0), rel=1e-9)
+
+
 def test_the_packed_criterion_waits_for_the_pressure(ti_cpu):
     """A tolerance the servo cannot reach in the time given keeps the bed from being called packed
     although it is quiet: the pressure is part of the criterion."""

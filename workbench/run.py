@@ -207,6 +207,7 @@ class Run:
         self.protocol.start(self.ctl)
         self.wall_start = time.perf_counter()
         self.engine.prime()
+        self.protocol.primed(self.ctl)
 
     def begin(self) -> None:
         """The t = 0 measurement (defines E_k(0)) and the first frame."""

@@ -289,6 +289,10 @@ class Protocol(abc.ABC):
         """The protocol's own settings t_in s into the current stage (none; ICA: stiffen_time's ramp)."""
         return s
 
+    def primed(self, ctl) -> None:
+        """The world is primed (its forces at t = 0 known): what the protocol reads of the bed
+        before the first step (a servo's first speed). Nothing here."""
+
     def apply(self, t: float, ctl) -> None:
         """Put the current settings into the world again (a world built anew, after a pour)."""
         self._apply(t, ctl)

@@ -264,9 +264,17 @@ class Compress(Protocol):
             ctl.move_walls([pc.wall])
             ctl.set_wall_velocity(pc.wall, pc.velocity(self.velocity))
 
+    def primed(self, ctl) -> None:
+        """The servo's first speed, from the bed at t = 0 (a piston clear of the grains sets off at
+        its cap from the first step, whatever the step)."""
+        self._servo(ctl)
+
     def update(self, t: float, ctl) -> None:
         """The stage's own updates, then the servo's speed for the next chunk from the load now."""
         super().update(t, ctl)
+        self._servo(ctl)
+
+    def _servo(self, ctl) -> None:
         pc = self.current.piston
         if pc is None:
             return
