@@ -16,6 +16,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -346,6 +347,61 @@ def test_ggui_draws_each_sphere_where_the_pick_casts_its_ray(tmp_path):
                 want = nearest_hit(*camera_ray(cam, SIZE, pixel), pos, rad)[0]
                 assert want >= 0 and labels[row, col] == want, (name, k, offset, image[row, col], palette[want])
         assert seen >= 5, (name, seen)
+
+
+# --- workbench view on a 3-D preset: a click picks, a drag orbits (a real window under Xvfb) ------------
+
+
+@pytest.mark.render
+@pytest.mark.skipif(not (shutil.which("xvfb-run") and shutil.which("xdotool")), reason="needs xvfb-run and xdotool")
+def test_in_the_live_window_a_click_on_a_grain_picks_it_and_a_drag_orbits(tmp_path):
+    """workbench view on spheres_pour3d (60 spheres), paused: a click on a pixel showing a sphere
+    leaves the scene as it was (no turn) and adds the picked grain's rows to the panel; a drag from
+    there turns the scene."""
+    from test_render3d import classify, read_png
+    from test_viewer import launch_under_xvfb, quit_window, shown_on_failure, wait_for, xdotool
+    from test_viewer3d import LIVE_LAUNCH, POUR3D
+    from workbench import render
+    from workbench.render import cluster_colors
+    from workbench.viewer import panel_width_px
+    if not render.vulkan_available():
+        pytest.skip("no Vulkan driver")
+    proc, env, window = launch_under_xvfb(tmp_path, LIVE_LAUNCH, [sys.executable, POUR3D], "packing workbench", 240)
+    live = tmp_path / "chosen"
+    band_w = 1000 - panel_width_px((1000, 650))
+
+    def shot(k: int) -> np.ndarray:
+        xdotool(env, "key", "p")
+        wait_for((live / f"view_{k:04d}.png").is_file, 20, f"view_{k:04d}.png")
+        time.sleep(0.3)                        # written whole (window.save_image, then the next frame)
+        return read_png(live / f"view_{k:04d}.png").astype(int)
+
+    with shown_on_failure(proc):
+        xdotool(env, "mousemove", "--window", window, "900", "600")     # over the panel
+        time.sleep(2.0)                        # the grains fall a while
+        xdotool(env, "key", "space")
+        time.sleep(0.5)
+        before = shot(0)
+        labels = classify(before[:, :band_w].astype(np.uint8), cluster_colors(np.arange(60)))
+        rows, cols = np.nonzero(labels >= 0)
+        k = int(np.argmin(np.hypot(rows - 325, cols - 0.5 * band_w)))   # the sphere pixel nearest the middle
+        xdotool(env, "mousemove", "--window", window, str(cols[k]), str(rows[k]))
+        time.sleep(0.3)
+        xdotool(env, "click", "1")
+        time.sleep(0.5)
+        picked = shot(1)
+        xdotool(env, "mousedown", "1")
+        for dx in range(20, 140, 20):
+            xdotool(env, "mousemove", "--window", window, str(cols[k] + dx), str(rows[k]))
+            time.sleep(0.1)
+        xdotool(env, "mouseup", "1")
+        time.sleep(0.5)
+        turned = shot(2)
+        output = quit_window(proc, env, 30)
+    assert proc.returncode == 0, output
+    assert np.array_equal(picked[:, :band_w], before[:, :band_w]), "a click does not turn the view"
+    assert np.abs(picked[:, band_w:] - before[:, band_w:]).max() > 100, "the panel shows the picked grain"
+    assert np.abs(turned[:, :band_w] - before[:, :band_w]).max(axis=-1).mean() > 0.005 * 255, "a drag turns it"
 
 
 if __name__ == "__main__":
