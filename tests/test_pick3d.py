@@ -238,6 +238,24 @@ def test_grain_info_counts_the_overlap_across_a_periodic_seam_as_the_engine_does
     assert info.max_overlap_ratio == pytest.approx(OVERLAP / R, rel=1e-9)
 
 
+def test_the_same_grain_info_counts_a_2d_overlap_across_the_periodic_seam(tmp_path, ti_cpu):
+    """One grain_info for both dimensions: two disks touching across a 2-D periodic x seam overlap
+    by OVERLAP there (the minimum image), velocity and spin as in 2-D (two components, a scalar)."""
+    import yaml
+    from helpers import explicit_tree
+    from workbench.live import LiveSession
+    width = 0.02
+    tree = explicit_tree([[0.0015, 0.02], [width - (2 * R - OVERLAP - 0.0015), 0.02]], [[0.3, 0.4], [0.0, 0.0]],
+                         radius=R, width=width, height=0.04, omegas=[2.5, 0.0], protocol={"kind": "pour"},
+                         checkpoint={"enabled": False})
+    tree["container"]["periodic"] = ["x"]
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(tree))
+    info = LiveSession(tmp_path / "p.yaml", out_dir=tmp_path / "live").grain_info(0)
+    assert info.touching == [1] and info.max_overlap_ratio == pytest.approx(OVERLAP / R, rel=1e-9)
+    assert info.velocity == pytest.approx([0.3, 0.4], rel=1e-12) and info.speed == pytest.approx(0.5, rel=1e-12)
+    assert info.omega == pytest.approx(2.5, rel=1e-12) and isinstance(info.omega, float)
+
+
 def test_a_ray_picks_the_grain_the_window_draws(tmp_path, ti_cpu):
     """LiveSession.pick_ray: the grain whose sphere the ray meets first, none where it meets none;
     the pick is kept for the panel."""
