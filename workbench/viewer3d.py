@@ -14,7 +14,7 @@ A left click (a press released within :data:`CLICK_PX` of where it went down) pi
 ray from the camera through the cursor (:func:`camera_ray`, the inverse of the camera's own
 projection, Camera3D.project, over the whole window the scene is drawn in) meets the drawn
 spheres (the cut-away's hidden side left out, as render3d.Scene3D.paint leaves it out) and the
-nearest along it wins (:func:`pick_element`).
+nearest along it wins (:func:`pick_element`). The scene draws no periodic images, so none is picked.
 
 The keys and the mouse that move this camera are workbench.viewer's (ViewerState3D); the
 steps they move it by are here.
