@@ -16,13 +16,12 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from lammps_bodies import chunk_centres, dump_rows, needs_lmp, run_check
 from workbench.exports import export_run
 from workbench.shapes3d import make_prolate, make_sphere
 
@@ -30,8 +29,6 @@ RHO = 2500.0                      # kg/m^3
 A, B, K = 3e-3, 1e-3, 5           # the prolate's semi-axes (m) and elements
 L = 0.02                          # m, the x period
 DEPTH = 0.016                     # m, between the y walls (the y period where y wraps)
-LMP = shutil.which("lmp")
-needs_lmp = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) is not on PATH")
 
 
 def _about(axis, angle: float) -> list[float]:
@@ -118,32 +115,6 @@ run 0
 """
 
 
-def _lmp(cwd: Path) -> str:
-    """CHECK run by ``lmp`` (serial) in ``cwd`` after the export's in.packing.lammps (0 steps): its screen
-    output; fails on an error (a body torn across the box stops fix rigid/small: its extent exceeds
-    the ghost cutoff)."""
-    (cwd / "in.check").write_text(CHECK)
-    done = subprocess.run([LMP, "-in", "in.check", "-log", "none", "-echo", "none", "-var", "nsteps", "0"],
-                          cwd=cwd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and "ERROR" not in done.stdout, done.stdout[-2000:] + done.stderr
-    return done.stdout
-
-
-def _rows(path: Path) -> np.ndarray:
-    """The rows after the last 'ITEM: ...' header of a LAMMPS text dump."""
-    text = path.read_text().splitlines()
-    start = max(i for i, line in enumerate(text) if line.startswith(("ITEM: ATOMS", "ITEM: ENTRIES")))
-    return np.array([line.split() for line in text[start + 1:]], dtype=float).reshape(-1, len(text[start].split()) - 2)
-
-
-def _com(path: Path) -> np.ndarray:
-    """(n, 3) the last block of fix ave/time's com.txt: chunk (molecule) index, then x y z."""
-    rows = [line.split() for line in path.read_text().splitlines() if line and not line.startswith("#")]
-    last = max(i for i, row in enumerate(rows) if len(row) == 2)    # "step rows"
-    block = np.array(rows[last + 1:], dtype=float)
-    return block[np.argsort(block[:, 0]), 1:4]
-
-
 def _to_period(x: np.ndarray, period: np.ndarray) -> np.ndarray:
     """x (.., 3) wrapped into [0, L) along each axis of period L > 0."""
     out = np.array(x, dtype=np.float64)
@@ -158,27 +129,27 @@ def assert_one_piece(out: Path, final: dict) -> None:
     to a whole period, each atom at that centre plus its turned offset R d (unwrapped), no atom farther
     than a from its body's centre and the body 2a long along its axis (the prolates' a = A), the grain's
     mass and principal moments, and every atom moving as a point of its grain, v + omega x R d."""
-    screen = _lmp(out)
+    screen = run_check(out, CHECK)
     n, m = final["cluster_mass"].size, final["element_radius"].size
     rigid = final["cluster_end"] - final["cluster_start"] > 1
     counts = final["cluster_end"] - final["cluster_start"]
     assert f"{int(rigid.sum())} rigid bodies with {int(counts[rigid].sum())} atoms" in screen
     reach = float(re.findall(r"(\S+) = max distance from body owner to body atom", screen)[0])
     assert reach <= 2 * A, "a body no longer than the grain, not across the box"
-    bodies = _rows(out / "bodies.dump")            # mol mass x y z I1 I2 I3
+    bodies = dump_rows(out / "bodies.dump")            # mol mass x y z I1 I2 I3
     bodies = bodies[np.argsort(bodies[:, 0])]
     assert bodies[:, 0].tolist() == (np.flatnonzero(rigid) + 1).tolist()
     np.testing.assert_allclose(bodies[:, 1], final["cluster_mass"][rigid], rtol=1e-13)
     np.testing.assert_allclose(bodies[:, 2:5], _to_period(final["cluster_position"][rigid], final["period"]), rtol=0, atol=1e-17)
     np.testing.assert_allclose(np.sort(bodies[:, 5:8], axis=1), np.sort(final["cluster_inertia"][rigid], axis=1),
                                rtol=1e-9)
-    com = _com(out / "com.txt")
+    com = chunk_centres(out / "com.txt", 3)
     assert com.shape == (n, 3)
     wraps = final["period"] > 0
     shift = (com[:, wraps] - final["cluster_position"][:, wraps]) / final["period"][wraps]
     np.testing.assert_allclose(shift, np.round(shift), rtol=0, atol=1e-13)
     np.testing.assert_allclose(com[:, ~wraps], final["cluster_position"][:, ~wraps], rtol=0, atol=1e-17)
-    atoms = _rows(out / "atoms.dump")              # id mol radius xu yu zu vx vy vz
+    atoms = dump_rows(out / "atoms.dump")              # id mol radius xu yu zu vx vy vz
     assert atoms.shape == (m, 9)
     owner = final["element_cluster"]
     assert np.array_equal(atoms[:, 1], owner + 1)

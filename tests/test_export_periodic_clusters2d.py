@@ -16,13 +16,12 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from lammps_bodies import chunk_centres, dump_rows, needs_lmp, run_check
 from workbench.exports import export_run
 
 RHO = 2600.0                      # kg/m^3
@@ -31,8 +30,6 @@ SLAVE = A - 0.6 * B               # the two slave elements' distance from the ho
 R_DISK = 2e-3                     # m
 L = 0.05                          # m, the x period (the container's width)
 H = 0.04                          # m, the container's height
-LMP = shutil.which("lmp")
-needs_lmp = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) is not on PATH")
 
 # grains 0-3 ellipses: 0 across the seam at x = 0 (an element at x < 0), 1 reaching past x = L, 2 inside
 # the period, 3 turned across x = 0; 4 a disk across x = L. Centres, angles, velocities, spins.
@@ -112,38 +109,12 @@ run 0
 """
 
 
-def _lmp(cwd: Path) -> str:
-    """CHECK run by ``lmp`` (serial) in ``cwd`` after the export's in.packing.lammps (0 steps): its screen
-    output; fails on an error (a body torn across the box stops fix rigid/small: its extent exceeds
-    the ghost cutoff)."""
-    (cwd / "in.check").write_text(CHECK)
-    done = subprocess.run([LMP, "-in", "in.check", "-log", "none", "-echo", "none", "-var", "nsteps", "0"],
-                          cwd=cwd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and "ERROR" not in done.stdout, done.stdout[-2000:] + done.stderr
-    return done.stdout
-
-
-def _rows(path: Path) -> np.ndarray:
-    """The rows after the last 'ITEM: ...' header of a LAMMPS text dump."""
-    text = path.read_text().splitlines()
-    start = max(i for i, line in enumerate(text) if line.startswith(("ITEM: ATOMS", "ITEM: ENTRIES")))
-    return np.array([line.split() for line in text[start + 1:]], dtype=float).reshape(-1, len(text[start].split()) - 2)
-
-
-def _com(path: Path) -> np.ndarray:
-    """(n, 2) the last block of fix ave/time's com.txt: each molecule's x y (unwrapped)."""
-    rows = [line.split() for line in path.read_text().splitlines() if line and not line.startswith("#")]
-    last = max(i for i, row in enumerate(rows) if len(row) == 2)    # "step rows"
-    block = np.array(rows[last + 1:], dtype=float)
-    return block[np.argsort(block[:, 0]), 1:3]
-
-
 def lammps_view(out: Path) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
     """LAMMPS's screen, bodies (mol mass x y I1 I2 I3 vx vy omegaz, by molecule), molecule centres of mass
     (n, 2) and atoms (id mol radius xu yu vx vy) of the export in ``out``."""
-    screen = _lmp(out)
-    bodies = _rows(out / "bodies.dump")
-    return screen, bodies[np.argsort(bodies[:, 0])], _com(out / "com.txt"), _rows(out / "atoms.dump")
+    screen = run_check(out, CHECK)
+    bodies = dump_rows(out / "bodies.dump")
+    return screen, bodies[np.argsort(bodies[:, 0])], chunk_centres(out / "com.txt", 2), dump_rows(out / "atoms.dump")
 
 
 def assert_one_piece(out: Path, final: dict) -> None:
