@@ -206,16 +206,23 @@ def test_the_speed_cap_holds_the_inertial_number_against_the_height_the_bed_has_
     assert np.all(speed[1:] >= 0.98 * bound[1:])     # and without contacts the cap is the speed
 
 
+def _row_under_piston(height: float, inertial_number: float, factor: float) -> dict:
+    """A row of 10 disks of radius R on the floor, a periodic x, no gravity, under the piston at
+    `height` x R, compressed to 200 Pa at `inertial_number`, at `factor` x the step."""
+    n = 10
+    tree = explicit_tree([[(2 * k + 1) * R, R] for k in range(n)], radius=R, width=2 * n * R, height=height * R,
+                         walls=["floor", "top"], max_time=0.03, young=Y, density=RHO, poisson=NU)
+    tree["container"]["periodic"] = ["x"]
+    tree["protocol"] = {"kind": "compress", "compress": {"pressure": 200.0, "inertial_number": inertial_number}}
+    tree["timestep"] = {"factor": factor}
+    return tree
+
+
 def _servo_response_time(factor: float) -> float:
     """A row of 10 disks on the floor under the piston, no gravity, a periodic x: the simulated time
     from the first contact on the piston to the first row within 20 % of the target pressure.
     Inertial number 1: the cap never binds once the piston touches, the servo alone sets the pace."""
-    n, r = 10, R
-    tree = explicit_tree([[(2 * k + 1) * r, r] for k in range(n)], radius=r, width=2 * n * r, height=2.1 * r,
-                         walls=["floor", "top"], max_time=0.03, young=Y, density=RHO, poisson=NU)
-    tree["container"]["periodic"] = ["x"]
-    tree["protocol"] = {"kind": "compress", "compress": {"pressure": 200.0, "inertial_number": 1.0}}
-    tree["timestep"] = {"factor": factor}
+    tree = _row_under_piston(2.1, 1.0, factor)
     tree["measure"] = {"every": 2e-5}
     run = make_run(tree)
     run.start()
@@ -241,13 +248,7 @@ def test_the_piston_sets_off_at_the_first_step(ti_cpu, factor):
     grain on it, the piston starts at its cap, rate x H0, so after the first chunk of T seconds it
     stands at H0 - rate H0 T, at any step. (A piston at rest for its first chunk lags by a
     chunk's travel, and a chunk's length follows the step.)"""
-    n, r = 10, R
-    tree = explicit_tree([[(2 * k + 1) * r, r] for k in range(n)], radius=r, width=2 * n * r, height=4 * r,
-                         walls=["floor", "top"], max_time=0.03, young=Y, density=RHO, poisson=NU)
-    tree["container"]["periodic"] = ["x"]
-    tree["protocol"] = {"kind": "compress", "compress": {"pressure": 200.0, "inertial_number": 0.05}}
-    tree["timestep"] = {"factor": factor}
-    run = make_run(tree)
+    run = make_run(_row_under_piston(4.0, 0.05, factor))
     run.start()
     run.begin()
     pc = run.protocol.piston
