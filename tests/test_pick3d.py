@@ -25,6 +25,7 @@ import taichi as ti
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from workbench.bed3d import box_walls  # noqa: E402
 from workbench.render3d import Camera3D, container_from_walls  # noqa: E402
 from workbench.viewer3d import (CLICK_PX, Orbit, camera_ray, nearest_hit, orbit_camera, orbit_cut,  # noqa: E402
                                 pick_element, window_pixel)
@@ -33,16 +34,8 @@ SIZE, PANEL = (1000, 650), 440
 BOX = (0.06, 0.06, 0.05)
 
 
-def box_rows(lx, ly, lz=None) -> np.ndarray:
-    rows = [[0, 0, 0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 1, 0, 0, 0], [0, lx, 0, 0, -1, 0, 0, 0],
-            [0, 0, 0, 0, 0, 1, 0, 0], [0, 0, ly, 0, 0, -1, 0, 0]]
-    if lz is not None:
-        rows.append([0, 0, 0, lz, 0, 0, -1, 0])
-    return np.array(rows, dtype=np.float64)
-
-
 def container():
-    return container_from_walls(box_rows(*BOX))
+    return container_from_walls(box_walls((0.0, 0.0, 0.0), BOX, lid=True))
 
 
 CAMERAS = {"start": Orbit(), "turned": Orbit(130.0, 55.0), "below": Orbit(250.0, -40.0, zoom=1.7),
