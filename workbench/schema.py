@@ -68,11 +68,13 @@ def interval(lo, hi, lo_open=False, hi_open=False):
 
 
 def integer(lo=None, hi=None):
+    allowed = "must be an integer" + (f" in [{lo}, {hi}]" if hi is not None else f" >= {lo}" if lo is not None else "")
+
     def check(v):
         if isinstance(v, bool) or not isinstance(v, int):
-            raise BadValue("must be an integer" + (f" >= {lo}" if lo is not None else ""))
+            raise BadValue(allowed)
         if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise BadValue(f"must be an integer in [{lo}, {hi}]" if hi is not None else f"must be an integer >= {lo}")
+            raise BadValue(allowed)
         return v
     return check
 

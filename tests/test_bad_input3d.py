@@ -1,0 +1,116 @@
+"""Bad input in a 3-D preset: one line naming the key (or file), the value and what is allowed,
+exit 2, no traceback, and a run folder that already holds a finished run left as it was."""
+import copy
+import hashlib
+
+import pytest
+import yaml
+
+from workbench import cli, preset
+from workbench.bed import build_bed
+from workbench.errors import PresetError
+
+
+def tree3d(**sections):
+    """40 spheres of 2 mm in a 20 x 20 x 40 mm box."""
+    tree = {"name": "bad3d", "dimension": 3, "seed": 1,
+            "container": {"shape": "box", "width": 0.02, "depth": 0.02, "height": 0.04},
+            "grains": [{"shape": "sphere", "count": 10, "radius": 0.002}],
+            "stop": {"max_time": 0.001}}
+    tree.update(copy.deepcopy(sections))
+    return tree
+
+
+def _one_line(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def _digest(folder) -> dict:
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(folder.iterdir())}
+
+
+OBLATE = {"shape": "oblate", "count": 1, "semi_axes": [0.003, 0.0015]}
+PROLATE = {"shape": "prolate", "count": 10, "semi_axes": [0.003, 0.0015]}
+RAIN = {"shape": "sphere", "count": 10, "radius": 0.002, "placement": "rain", "rain": {"rate": 1000.0}}
+
+# (what, preset sections, key, words of what is allowed): refused by the preset before a bed is built
+BAD_PRESET_3D = [
+    # a count past any bed: numpy asked for 8 TB before the lattice's fit check
+    ("a trillion spheres", {"grains": [{"shape": "sphere", "count": 10 ** 12, "radius": 0.002}]},
+     "grains[0].count", "in [1, 10000000]"),
+    # 1 + 2 K (K + 1) spheres a grain: K = 99 asked union_moments for tens of GB
+    ("oblate rings 99", {"grains": [dict(OBLATE, rings=99)]}, "grains[0].rings", "in [1, 20]"),
+    ("oblate rings 21", {"grains": [dict(OBLATE, rings=21)]}, "grains[0].rings", "in [1, 20]"),
+    # the type error names the whole range, as the range error does
+    ("prolate elements as text", {"grains": [dict(PROLATE, elements="five")]}, "grains[0].elements",
+     "must be an integer in [3, 99]"),
+    ("rings as text", {"grains": [dict(OBLATE, rings="3")]}, "grains[0].rings", "must be an integer in [1, 20]"),
+    # the deck rebuilds 2-D protocols only: refused after the whole run before
+    ("lammps-deck on a 3-D run", {"output": {"exports": ["csv", "lammps-deck"]}}, "output.exports",
+     "lammps-deck"),
+]
+
+
+@pytest.mark.parametrize("what,sections,key,allowed", BAD_PRESET_3D, ids=[b[0] for b in BAD_PRESET_3D])
+def test_bad_3d_keys_say_which_in_one_line(what, sections, key, allowed):
+    with pytest.raises(PresetError) as info:
+        preset.from_tree(tree3d(**sections), "bad3d.yaml")
+    e = info.value
+    assert e.key == key, (what, str(e))
+    assert allowed in e.allowed, (what, str(e))
+    assert len(str(e).splitlines()) == 1 and str(e).startswith(f"bad3d.yaml: {key} = ")
+
+
+def test_the_largest_rings_and_count_still_validate():
+    """The bounds are the largest values taken, not below them."""
+    p = preset.from_tree(tree3d(grains=[dict(OBLATE, rings=20)]), "ok.yaml")
+    assert p.grains[0].rings == 20
+    p = preset.from_tree(tree3d(grains=[{"shape": "sphere", "count": 10 ** 7, "radius": 0.002}]), "ok.yaml")
+    assert p.grains[0].count == 10 ** 7
+    with pytest.raises(PresetError) as info:   # ... and the lattice's fit check speaks for it
+        build_bed(p)
+    assert info.value.key == "grains[0].count" and "fit" in info.value.allowed
+
+
+# rain regions that hold no grain of the group: the run's one line, without the insertion warning first
+RAIN_NO_ROOM = [
+    ("a region thinner than a grain", tree3d(grains=[dict(RAIN, rain={"rate": 1000.0, "region":
+                                                                      [0, 0.02, 0, 0.02, 0.03, 0.0301]})])),
+    ("a region narrower than a grain", tree3d(grains=[dict(RAIN, rain={"rate": 1000.0, "region":
+                                                                       [0.01, 0.011, 0.01, 0.011, 0.03, 0.04]})])),
+    ("a region outside the cylinder's mantle",
+     tree3d(container={"shape": "cylinder", "radius": 0.012, "height": 0.05},
+            grains=[dict(RAIN, rain={"rate": 1000.0, "region": [0.009, 0.012, 0.009, 0.012, 0.03, 0.04]})])),
+]
+
+
+@pytest.mark.parametrize("what,tree", RAIN_NO_ROOM, ids=[b[0] for b in RAIN_NO_ROOM])
+def test_a_rain_region_without_room_is_one_line(what, tree, tmp_path, capsys):
+    path = tmp_path / "rain.yaml"
+    path.write_text(yaml.safe_dump(tree))
+    out = tmp_path / "run"
+    assert cli.main(["run", str(path), "--no-render", "--set", "stop.max_time=0.001", "--out", str(out)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"workbench run: {path}: grains[0].rain.region = "), line
+    assert "fits in the region" in line, line
+
+
+def test_a_bad_set_on_a_finished_run_leaves_it_as_it_was(tmp_path, capsys):
+    """--out holding a finished run: an override refused (at load, or one only a run's end would
+    have refused) writes nothing there."""
+    path = tmp_path / "ok.yaml"
+    path.write_text(yaml.safe_dump(tree3d()))
+    out = tmp_path / "run"
+    assert cli.main(["run", str(path), "--no-render", "--out", str(out)]) == 0
+    before = _digest(out)
+    assert {"config.resolved.yaml", "final.npz", "summary.json", "timeseries.csv"} <= set(before)
+    capsys.readouterr()
+    for bad, key in (("grains.0.radius=-0.002", "grains[0].radius"),
+                     ("container.periodic=[z]", "container.periodic"),
+                     ("output.exports=[lammps-deck]", "output.exports")):
+        assert cli.main(["run", str(path), "--no-render", "--set", bad, "--out", str(out)]) == 2, bad
+        line = _one_line(capsys.readouterr().err)
+        assert f": {key} = " in line, line
+        assert _digest(out) == before, bad
