@@ -15,8 +15,8 @@ import numpy as np
 
 from .bed import Bed, auto_window
 from .errors import SimulationError
-from .measure import (SteadyCriterion, coordination, love_stress, packed_window, packing_fraction,
-                      unbalanced_force)
+from .measure import (SteadyCriterion, coordination, grain_kinetic_energies, live_rattlers, love_stress,
+                      packed_energy_ratio, packed_window, packing_fraction, unbalanced_force)
 from .rows import Row
 
 GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps,
@@ -76,19 +76,54 @@ class GuardTally:
 
 class PackedWatch:
     """stop.packed's criterion over the final stages' rows, and when (simulated and wall-clock
-    seconds) it was first reached."""
+    seconds) it was first reached. With stop.packed.rattlers: exclude the criterion's energy ratio
+    sums the grains that are not rattlers at each measurement (`energy_ratio`), and what it left
+    out is kept for the summary (`summary`)."""
 
     def __init__(self, packed, window: float | None = None):
         """`window`: the criterion's window, s (workbench.measure.packed_window; None: packed.window)."""
         self.criterion = SteadyCriterion(packed.energy_ratio, packed.drift,
                                          packed.window if window is None else window, packed.unbalanced)
+        self.rattlers, self.rattler_fraction = packed.rattlers, packed.rattler_fraction
         self.time: float | None = None
         self.wall: float | None = None
+        self.left_out: dict | None = None     # exclude: the last final row's rattlers and their energy
+        self.left_at_packed: dict | None = None   # ... at the row that packed
+
+    def energy_ratio(self, meter: "Meter", ratio: float, e_ref: float) -> float:
+        """The packed criterion's E_k / E_ref of the meter's last row, whose whole bed's is `ratio`:
+        that one (include), or the non-rattlers' (exclude; workbench.measure.packed_energy_ratio, inf
+        where the rattlers are more than stop.packed.rattler_fraction of the grains)."""
+        if self.rattlers == "include":
+            return ratio
+        rattler, energy = meter.rattlers(), meter.grain_energies()
+        left = float(np.sum(energy[rattler]))
+        packed_ratio = packed_energy_ratio(energy, rattler, e_ref, self.rattler_fraction)
+        row = meter.rows[-1]
+        self.left_out = {"t": row.t, "rattlers": int(np.count_nonzero(rattler)),
+                         "rattler_fraction": float(np.mean(rattler)) if len(rattler) else math.nan,
+                         "kinetic_energy": row.kinetic_energy, "rattler_kinetic_energy": left,
+                         "non_rattler_kinetic_energy": float(np.sum(energy[~rattler])),
+                         "non_rattler_energy_ratio": packed_ratio}
+        return packed_ratio
 
     def feed(self, row: Row, ratio: float, held: bool, wall: float) -> None:
-        """One final row, E_k / E_ref = `ratio`; `held`: the protocol's own condition (Protocol.holds)."""
+        """One final row, E_k / E_ref = `ratio` (`energy_ratio`); `held`: the protocol's own condition
+        (Protocol.holds)."""
         if self.criterion.feed(row.t, ratio, row.packing_fraction, row.unbalanced_force, held) and self.time is None:
             self.time, self.wall = row.t, wall
+            self.left_at_packed = self.left_out
+
+    def summary(self) -> dict:
+        """summary.json's `packed_rattlers` (exclude only; include adds nothing): the rule, the guard and
+        the rattlers left out of the energy ratio at the packed row and at the last final row (their
+        count and fraction of the grains, their kinetic energy, J, the rest's, and the ratio judged)."""
+        if self.rattlers == "include":
+            return {}
+        return {"packed_rattlers": {
+            "rattlers": self.rattlers, "rattler_fraction_limit": self.rattler_fraction,
+            "rule": "workbench.analysis.rattlers on the load-bearing contacts, gravity's cone included",
+            "at_packed": self.left_at_packed, "last": self.left_out}}
 
     @classmethod
     def of(cls, preset, depth: float) -> "PackedWatch":
@@ -106,12 +141,14 @@ class PackedWatch:
         self.criterion.samples.clear()
 
     def state(self) -> dict:
-        return {"samples": self.criterion.samples, "reached": self.criterion.reached}
+        return {"samples": self.criterion.samples, "reached": self.criterion.reached,
+                "left_out": self.left_out, "left_at_packed": self.left_at_packed}
 
     def restore(self, s: dict, times: dict) -> None:
         self.criterion.samples = [tuple(x) for x in s["samples"]]
         self.criterion.reached = s["reached"]
         self.time, self.wall = times["packed_time"], times["packed_wall"]
+        self.left_out, self.left_at_packed = s.get("left_out"), s.get("left_at_packed")
 
 
 class Meter:
@@ -124,6 +161,7 @@ class Meter:
         self.depth = math.nan       # the bed's expected depth, m
         self.window: tuple = ()
         self.window_source = ""
+        self.observed: tuple = ()   # the last row's (state, contacts (pairs, forces, points)), as read
 
     def use_bed(self, bed: Bed, area: np.ndarray) -> None:
         """The expected depth of the bed of grain areas `area` (m^2) and the window before it has
@@ -144,6 +182,7 @@ class Meter:
             self.unphysical("non-finite state")
         phi, phi_paper = packing_fraction(bed, st["cluster_position"], st[world.orientation_key], self.window)
         contacts, forces, points = world.contact_forces()
+        self.observed = (st, (contacts, forces, points))
         stress = love_stress(contacts, forces, points, bed.topology.element_cluster, st["cluster_position"],
                              self.window, bed.period)
         if math.isnan(self.ek0):
@@ -175,6 +214,21 @@ class Meter:
             readings=self.protocol.readings(ctl))   # the protocol's own (compress: the piston's)
         self.rows.append(row)
         return row
+
+    def grain_energies(self) -> np.ndarray:
+        """Each grain's kinetic energy at the last row, J (workbench.measure.grain_kinetic_energies)."""
+        st, topo = self.observed[0], self.engine.bed.topology
+        return grain_kinetic_energies(topo.cluster_mass, topo.cluster_inertia, st["cluster_velocity"],
+                                      st["cluster_omega"])
+
+    def rattlers(self) -> np.ndarray:
+        """The rattlers at the last row (bool (n,), workbench.measure.live_rattlers: the rule of
+        `workbench analyze`, with the gravity acting then and the walls where they stood)."""
+        eng = self.engine
+        st, contacts = self.observed
+        walls = eng.standing_walls() if eng.ctl.moving else eng.bed.walls
+        return live_rattlers(eng.bed, st, walls, contacts, self.p.material.friction,
+                             eng.ctl.gravity_factor * eng.ctl.g0)
 
     def measure_window(self, arrays: dict) -> Row:
         """Re-measure the default window on the bed of final.npz's `arrays` (walls and its measured

@@ -28,6 +28,7 @@ from . import schema, yamlfast
 from .bed3d import CONTAINERS3D, QUATERNION_TOLERANCE, SHAPES3D, Container3D, check_funnel
 from .contact_laws import NORMAL_LAWS, ROLLING_MODELS, check_rolling, normal_law
 from .errors import PresetError, WorkbenchError
+from .measure import PACKED_RATTLERS
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
                      path_opt, positive, section, section_class, size, text, vector)
 from .shapes3d import read_clump
@@ -401,6 +402,14 @@ class Packed:
                                        "the window in the bed's own elastic time instead: this many of its "
                                        "fundamental vertical periods T = 2 pi sqrt(D (delta_max/r) / (6.5 g)) at "
                                        "material.young (workbench.measure.bed_period); null: `window` seconds")
+    rattlers: str = opt("include", choice(*PACKED_RATTLERS),
+                        "whose kinetic energy E_k sums: include, every grain's; exclude, the grains that are not "
+                        "rattlers at that measurement (the rule of workbench analyze: workbench.analysis.rattlers, "
+                        "gravity's cone included; dimension 2), E_ref still the whole bed's (summary.json's "
+                        "packed_rattlers: the energy left out)")
+    rattler_fraction: float = opt(0.2, interval(0.0, 1.0, True, True),
+                                  "rattlers: exclude: a measurement whose rattlers are more than this fraction of "
+                                  "the grains is not packed (a pour in free fall has every grain a rattler)")
 
 
 @dataclass(frozen=True)
@@ -861,9 +870,16 @@ def _common_checks(p: Preset) -> None:
 
 
 def _check_packed(p: Preset, fail) -> None:
-    """stop.packed.window_periods: the window is then in bed periods, the seconds' window unset, and the
+    """stop.packed.rattler_fraction only with rattlers: exclude, and exclude only in dimension 2;
+    stop.packed.window_periods: the window is then in bed periods, the seconds' window unset, and the
     bed period needs delta_max / r, one ratio of r (workbench.measure.packed_window)."""
     sp = p.stop.packed
+    if sp.rattlers == "include" and sp.rattler_fraction != Packed().rattler_fraction:
+        fail("stop.packed.rattler_fraction", sp.rattler_fraction,
+             "read only with stop.packed.rattlers: exclude; set that too, or remove this")
+    if sp.rattlers == "exclude" and p.dimension == 3:
+        fail("stop.packed.rattlers", sp.rattlers, "exclude is for dimension 2 (the 2-D rattler rule, "
+             "workbench.analysis.rattlers); use include in dimension 3")
     if sp.window_periods is None:
         return
     if sp.window != Packed().window:

@@ -155,6 +155,8 @@ class Run:
         if row.max_overlap_ratio > UNPHYSICAL_OVERLAP:
             self.meter.unphysical(f"an overlap of {row.max_overlap_ratio:.2f} x the radius")
         held = self.protocol.holds(row)   # the protocol's own condition (a piston at its pressure)
+        if final:   # the packed criterion's ratio: without the rattlers' energy where stop.packed.rattlers says
+            ratio = self.settled.energy_ratio(self.meter, ratio, self.e_ref)
         if final and self.p.measure.window is None and not self.settled.settling \
                 and ratio < self.p.stop.packed.energy_ratio and held:   # settling begins: the window from
             row = self.meter.measure_window(self.final_arrays(contacts=False))   # the bed, held while it settles

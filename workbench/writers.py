@@ -123,5 +123,6 @@ def summary_of(run) -> dict:
         "guarded_fraction_by_stage": run.guard.fractions(),
         **run.protocol.summary(last),
         "rain": run.rain.report() if run.rain is not None else None,
+        **run.settled.summary(),   # stop.packed.rattlers: exclude's energy left out
     }
 
