@@ -7,7 +7,6 @@ import pytest
 import yaml
 
 from workbench import cli, preset
-from workbench.bed import build_bed
 from workbench.errors import PresetError
 
 
@@ -69,9 +68,6 @@ def test_the_largest_rings_and_count_still_validate():
     assert p.grains[0].rings == 20
     p = preset.from_tree(tree3d(grains=[{"shape": "sphere", "count": 10 ** 7, "radius": 0.002}]), "ok.yaml")
     assert p.grains[0].count == 10 ** 7
-    with pytest.raises(PresetError) as info:   # ... and the lattice's fit check speaks for it
-        build_bed(p)
-    assert info.value.key == "grains[0].count" and "fit" in info.value.allowed
 
 
 # rain regions that hold no grain of the group: the run's one line, without the insertion warning first

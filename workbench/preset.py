@@ -31,7 +31,7 @@ from .errors import PresetError, WorkbenchError
 from .measure import PACKED_RATTLERS
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
                      path_opt, positive, section, section_class, size, text, vector)
-from .shapes3d import read_clump
+from .shapes3d import RINGS_MAX, read_clump
 
 # libyaml's parser and emitter where PyYAML has them (its wheels do): the same trees and text as
 # the pure-Python ones, several times faster on a bed given inline (bench/placement3d.py)
@@ -231,6 +231,7 @@ class Rain:
                        "it) or {height: m} (the top of the grains in contact with the container reaches it)")
 
 
+GRAINS_MAX = 10_000_000   # grains[].count at most: beyond any bed one machine steps (a typo's count, not a bed)
 SHAPES2D = ("disk", "ellipse")   # dimension 2's grain shapes (dimension 3's: workbench.bed3d.SHAPES3D)
 
 
@@ -305,7 +306,7 @@ def _numbers_or_rows(name: str):
 class Grains:
     shape: str = opt("disk", choice(*SHAPES2D, *SHAPES3D), "grain shape: disk, ellipse (dimension 2); sphere, "
                      "prolate, oblate, ellipsoid, clump (dimension 3: workbench.shapes3d)")
-    count: int = opt(1, integer(1), "number of grains in this group")
+    count: int = opt(1, integer(1, GRAINS_MAX), "number of grains in this group")
     radius: tuple | float | dict | None = opt(None, optional(size), "disk radius, m: a value, [min, max] (uniform), "
                                               "or a distribution mapping (workbench.distributions: uniform, normal, "
                                               "lognormal, discrete, sieve; by number or mass)")
@@ -321,8 +322,8 @@ class Grains:
                                               "drawn independently of size")
     elements: int = opt(9, integer(3, 99), "ellipse: number of circular elements (odd: a host at the centre); "
                         "prolate: spheres on its axis")
-    rings: int = opt(3, integer(1, 99), "oblate, ellipsoid: rings of spheres of the medial placement "
-                     "(workbench.shapes3d.medial_elements)")
+    rings: int = opt(3, integer(1, RINGS_MAX), "oblate, ellipsoid: rings K of spheres of the medial placement, "
+                     "1 + 2K(K + 1) spheres (workbench.shapes3d.medial_elements)")
     file: str | None = path_opt("clump: a CSV of its spheres, x,y,z,r a line, m, body frame (relative: to the "
                                 "preset file; workbench.shapes3d.read_clump)")
     shape_model: str = opt("target", choice("target", "union"),

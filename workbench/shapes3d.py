@@ -65,6 +65,8 @@ from .shapes import axis_pieces, inscribed_elements
 UNION_LINES = 192     # lines per side of the (y, z) grid of `union_moments`
 UNION_SHIFTS = 16     # independent random shifts of that grid (the standard error's sample)
 CLUMP_COLUMNS = ("x", "y", "z", "r")
+RINGS_MAX = 20        # the most rings of `medial_elements`: 1 + 2K(K + 1) = 841 spheres; `union_moments`
+                      # holds (UNION_LINES^2, spheres) arrays, about 1.2 MB a sphere (1 GB at K = 20)
 
 
 @dataclass(frozen=True)
