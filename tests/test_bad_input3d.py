@@ -48,7 +48,7 @@ BAD_PRESET_3D = [
     ("rings as text", {"grains": [dict(OBLATE, rings="3")]}, "grains[0].rings", "must be an integer in [1, 20]"),
     # the deck rebuilds 2-D protocols only: refused after the whole run before
     ("lammps-deck on a 3-D run", {"output": {"exports": ["csv", "lammps-deck"]}}, "output.exports",
-     "lammps-deck"),
+     "lammps-deck exports dimension 2 runs only; dimension 3: lammps, vtk, csv, liggghts"),
 ]
 
 
@@ -68,6 +68,17 @@ def test_the_largest_rings_and_count_still_validate():
     assert p.grains[0].rings == 20
     p = preset.from_tree(tree3d(grains=[{"shape": "sphere", "count": 10 ** 7, "radius": 0.002}]), "ok.yaml")
     assert p.grains[0].count == 10 ** 7
+
+
+def test_a_3d_only_export_in_a_2d_preset_says_which_in_one_line():
+    """liggghts writes a 3-D run's multisphere templates: a 2-D preset naming it is refused before the run."""
+    tree = {"grains": [{"radius": 0.002, "count": 5}], "output": {"exports": ["liggghts"]}}
+    with pytest.raises(PresetError) as info:
+        preset.from_tree(tree, "bad2d.yaml")
+    e = info.value
+    assert e.key == "output.exports" and e.value == ["liggghts"], str(e)
+    assert "dimension 3" in e.allowed and "lammps, vtk, csv, lammps-deck" in e.allowed, str(e)
+    assert len(str(e).splitlines()) == 1
 
 
 # rain regions that hold no grain of the group: the run's one line, without the insertion warning first

@@ -864,6 +864,12 @@ def _common_checks(p: Preset) -> None:
             owned.check(p, fail)
     normal_law(p.contact).check(p, fail)
     check_rolling(p.contact.rolling, fail, p.output.exports)
+    check_export = schema.value_check("output.exports")      # workbench.exports' check
+    for fmt in p.output.exports:
+        try:
+            check_export(fmt, p.dimension)
+        except ValueError as exc:
+            fail("output.exports", list(p.output.exports), str(exc))
     _check_packed(p, fail)
     for key, e in (("material.restitution", p.material.restitution),
                    ("container.material.restitution", p.container.material.restitution)):

@@ -33,7 +33,18 @@ _WRITERS = {"csv": "csvfiles", "vtk": "vtkxml", "lammps": "lammps", "lammps-deck
 _WRITERS_3D = {"csv": "csv3d", "vtk": "vtk3d", "lammps": "lammps3d", "liggghts": "liggghts"}
 NEEDS_FINAL = {"csv": True, "vtk": True, "lammps": True, "lammps-deck": False,   # the deck needs only the preset
                "liggghts": True}
-schema.register_names("output.exports", FORMATS)      # a preset's output.exports names these
+DIMENSIONS = {"lammps": (2, 3), "vtk": (2, 3), "csv": (2, 3), "lammps-deck": (2,), "liggghts": (3,)}   # runs exported
+
+
+def check_dimension(fmt: str, dimension: int) -> None:
+    """ValueError unless format `fmt` exports a run of `dimension` (a preset's output.exports)."""
+    if dimension not in DIMENSIONS[fmt]:
+        takes = [name for name, dims in DIMENSIONS.items() if dimension in dims]
+        raise ValueError(f"{fmt} exports dimension {' and '.join(map(str, DIMENSIONS[fmt]))} runs only; "
+                         f"dimension {dimension}: {', '.join(takes)}")
+
+
+schema.register_names("output.exports", FORMATS, check_dimension)      # a preset's output.exports names these
 
 
 def export_run(run_dir: str | Path, fmt: str, out_dir: str | Path | None = None) -> list[Path]:
