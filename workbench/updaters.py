@@ -29,11 +29,13 @@ class RainFeed:
         """The rain schedule for the bed built with every grain; its first event's grains placed at
         t = 0 among the grains placed at the start. Returns the live bed the world is built for."""
         self.rain = Rain(preset, full, protocol.ratio, protocol.bed_depth)
-        self._note(self.rain.first_event())
+        warning = self.rain.first_event()
         bed = self.rain.live_bed()
-        if bed.n_clusters == 0:
+        if bed.n_clusters == 0:      # (the first event's warning would say it twice)
             raise PresetError(preset.source, f"{self.rain.key}.region", list(self.rain.region),
-                              "not one grain of the group fits in the region: enlarge it")
+                              f"not one grain of the group (bounding diameter {2.0 * self.rain.bound[0]:.4g} m, "
+                              "its coat included) fits in the region clear of the walls: enlarge it")
+        self._note(warning)
         protocol.fit_coats(bed)
         return bed
 
