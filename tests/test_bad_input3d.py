@@ -121,3 +121,22 @@ def test_a_bad_set_on_a_finished_run_leaves_it_as_it_was(tmp_path, capsys):
         line = _one_line(capsys.readouterr().err)
         assert f": {key} = " in line, line
         assert _digest(out) == before, bad
+
+
+@pytest.mark.parametrize("checkpoint", [False, True], ids=["without a checkpoint", "with a checkpoint"])
+def test_a_refused_resume_leaves_the_run_folder_as_it_was(checkpoint, tmp_path, capsys):
+    """--resume with another configuration (or with no checkpoint to resume) is refused in one line
+    before config.resolved.yaml is written: the folder's files still describe its run."""
+    path = tmp_path / "ok.yaml"
+    path.write_text(yaml.safe_dump(tree3d(checkpoint={"every": 1e-9, "enabled": checkpoint})))
+    out = tmp_path / "run"
+    assert cli.main(["run", str(path), "--no-render", "--out", str(out)]) == 0
+    before = _digest(out)
+    assert ("checkpoint.npz" in before) == checkpoint
+    capsys.readouterr()
+    assert cli.main(["run", str(path), "--no-render", "--resume", "--set", "material.friction=0.3",
+                     "--out", str(out)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("workbench run: --resume: ") and \
+        ("another configuration" if checkpoint else "no checkpoint") in line, line
+    assert _digest(out) == before

@@ -265,10 +265,11 @@ class Run:
         """
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
-            rundir.write_config(self.out / "config.resolved.yaml", self.p)
         if resume:
-            self.resume()
-        else:
+            self.resume()      # its checks first: a refused resume leaves the run folder as it was
+        if self.out is not None:
+            rundir.write_config(self.out / "config.resolved.yaml", self.p)
+        if not resume:
             self.start()
             self.begin()
         keep = self.out is not None and self.p.checkpoint.enabled
