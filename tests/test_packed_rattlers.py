@@ -183,6 +183,24 @@ def test_the_measurement_finds_the_rattlers_analyze_finds(ti_cpu):
         pytest.approx(last["kinetic_energy"], rel=1e-12)
 
 
+def test_what_exclude_left_out_survives_a_resume(ti_cpu, tmp_path):
+    """A checkpoint taken after the packed row, resumed: the same packed time and packed_rattlers."""
+    from workbench.run import Run
+    sets = ["stop.packed.rattlers=exclude", "stop.when_packed=false", "stop.max_time=0.45"]
+    whole = Run(preset.load("presets/tiny_disks.yaml", sets), tmp_path / "whole").run()
+    assert whole["packed"] and whole["time_to_packed_s"] < 0.4
+    cut = Run(preset.load("presets/tiny_disks.yaml", sets), tmp_path / "cut")
+    cut.start()
+    cut.begin()
+    while cut.engine.t < 0.4:
+        cut.advance()
+    cut.write_checkpoint()
+    resumed = Run(preset.load("presets/tiny_disks.yaml", sets), tmp_path / "cut").run(resume=True)
+    assert resumed["time_to_packed_s"] == whole["time_to_packed_s"]
+    assert resumed["packed_rattlers"]["at_packed"] == whole["packed_rattlers"]["at_packed"]
+    assert resumed["packed_rattlers"]["last"]["t"] == pytest.approx(whole["packed_rattlers"]["last"]["t"])
+
+
 BAD = [
     (["stop.packed.rattlers=sometimes"], "stop.packed.rattlers", "include, exclude"),
     (["stop.packed.rattlers=exclude", "stop.packed.rattler_fraction=0"], "stop.packed.rattler_fraction", "(0"),
