@@ -33,6 +33,7 @@ def _digest(run) -> str:
     return h.hexdigest()
 
 
+@pytest.mark.slow
 def test_include_is_the_criterion_as_it_was_bit_for_bit(tmp_path):
     pour = run_to_files(tmp_path / "pour", "presets/tiny_disks.yaml")      # the default
     assert pour.summary["packed"] and _digest(pour) == TINY_DISKS_DIGEST
@@ -90,6 +91,7 @@ def _run(tree):
     return run, summary
 
 
+@pytest.mark.slow
 def test_a_grain_in_flight_keeps_include_from_packing_and_exclude_packs_when_the_bed_does(ti_cpu):
     at_rest, s_rest = _run(_flight_tree(0.0, None))
     assert s_rest["packed"], "the bed settles, the other grain resting on its compartment's floor"
@@ -183,6 +185,7 @@ def test_the_measurement_finds_the_rattlers_analyze_finds(ti_cpu):
         pytest.approx(last["kinetic_energy"], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_what_exclude_left_out_survives_a_resume(ti_cpu, tmp_path):
     """A checkpoint taken after the packed row, resumed: the same packed time and packed_rattlers."""
     from workbench.run import Run
