@@ -7,6 +7,7 @@
 - the fraction guard: grains in free fall are all rattlers (non-rattler energy 0), never packed;
 - the measurement's rattlers are the ones `workbench analyze` finds (workbench.analysis.rattlers with
   gravity's cone) on the same bed;
+- what exclude left out (summary.json's packed_rattlers) survives a checkpoint and resume;
 - bad values of both keys: one line naming the key.
 """
 import hashlib

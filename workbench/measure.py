@@ -454,7 +454,8 @@ def packed_energy_ratio(grain_energy: np.ndarray, rattler: np.ndarray, e_ref: fl
     """stop.packed.rattlers: exclude's energy ratio: the kinetic energy of the grains that are not
     rattlers over E_ref (the whole bed's), 1; inf (not packed) where the rattlers are more than
     `limit` of the grains (a pour in free fall: every grain without contacts, its non-rattler
-    energy 0) or there is no grain."""
+    energy 0) or there is no grain. Jamming judged on the load-bearing network, the rattlers
+    removed, as packing generators do (O'Hern, Silbert, Liu & Nagel, Phys. Rev. E 68, 011306, 2003)."""
     rattler = np.asarray(rattler, dtype=bool)
     if len(rattler) == 0 or np.count_nonzero(rattler) > limit * len(rattler):
         return math.inf
