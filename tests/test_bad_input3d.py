@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from workbench import cli, preset
+from workbench.bed import build_bed
 from workbench.errors import PresetError
 
 
@@ -60,6 +61,42 @@ def test_bad_3d_keys_say_which_in_one_line(what, sections, key, allowed):
     assert e.key == key, (what, str(e))
     assert allowed in e.allowed, (what, str(e))
     assert len(str(e).splitlines()) == 1 and str(e).startswith(f"bad3d.yaml: {key} = ")
+
+
+# lengths not in m (a box of 200 for 200 mm): the lattice's layer of 2e9 sites, and the engine's grid
+# of as many cells, asked for tens of GB
+CONTAINER_OUT_OF_SCALE = [
+    ("a box in mm", {"container": {"shape": "box", "width": 200, "depth": 200, "height": 0.04}},
+     "container.width", 200),
+    ("a tall box in mm", {"container": {"shape": "box", "width": 0.02, "depth": 0.02, "height": 40000}},
+     "container.height", 40000),
+    ("a cylinder in mm", {"container": {"shape": "cylinder", "radius": 150.0, "height": 0.05}},
+     "container.radius", 150.0),
+    ("grains of 1e-300 m", {"grains": [{"shape": "sphere", "count": 10, "radius": 1e-300}]},
+     "container.height", 0.04),
+]
+
+
+@pytest.mark.parametrize("what,sections,key,value", CONTAINER_OUT_OF_SCALE, ids=[b[0] for b in CONTAINER_OUT_OF_SCALE])
+def test_a_container_out_of_scale_with_its_grains_is_one_line(what, sections, key, value):
+    from workbench.bed3d import CELLS_MAX
+    with pytest.raises(PresetError) as info:
+        build_bed(preset.from_tree(tree3d(**sections), "bad3d.yaml"))
+    e = info.value
+    assert e.key == key and e.value == value, (what, str(e))
+    assert f"at most {CELLS_MAX:.0e}" in e.allowed and "in m" in e.allowed, (what, str(e))
+    assert len(str(e).splitlines()) == 1
+
+
+def test_a_container_of_cells_max_grain_diameters_still_builds():
+    """The bound is on the container's volume in cubes of the largest grain's diameter d: a
+    container just inside it builds (the lattice's few layers only)."""
+    from workbench.bed3d import CELLS_MAX
+    d = 0.004
+    side = 0.999 * CELLS_MAX / (2.5 * 10) * d      # 2.5 diameters deep, 10 tall
+    bed = build_bed(preset.from_tree(tree3d(container={"shape": "box", "width": side, "depth": d * 2.5,
+                                                       "height": 10 * d}), "ok.yaml"))
+    assert bed.n_clusters == 10
 
 
 def test_the_largest_rings_and_count_still_validate():

@@ -44,6 +44,9 @@ CONE_COLUMNS = 9             # ... and a cone's half angle, rad (the rows of a c
 LATTICE_GAP = 0.1            # the lattice's gap between neighbours' bounding spheres, x their pitch
                              # (workbench.bed's lattice rows: 0.1 of the extent)
 SIZE_MASS_EXPONENT = 3       # a sphere's mass goes as r^3 (by-mass size distributions)
+CELLS_MAX = 1e8              # a container's bounding box at most this many cubes of the largest grain's
+                             # diameter: the lattice's layers and the engine's neighbour grid hold about one
+                             # entry a cube (a box given in mm, 1000 times too long, asks for 10^9 times as many)
 
 
 # ------------------------------------------------------------------ input
@@ -380,6 +383,7 @@ def build_bed3d(groups, container: Container3D, density: float, seed: int = 0, c
     rng = np.random.default_rng(seed)
     group_shapes = [file_shapes(g.state) if g.placement == "file" else _group_shapes(g, i, density, rng, source)
                     for i, g in enumerate(groups)]
+    _check_scale(container, max(max(s.bounding_radius for s in shapes) for shapes in group_shapes), source)
     if callable(coat_ratio):
         coat_ratio = coat_ratio(float(sum(s.volume for shapes in group_shapes for s in shapes)))
     if not (coat_ratio >= 0 and math.isfinite(coat_ratio)):
@@ -480,6 +484,24 @@ def _check_container(c: Container3D, source: str) -> None:
             raise PresetError(source, f"container.{key}", v, "a cylinder needs a positive radius and height, m")
     if c.funnel is not None:
         check_funnel(c, source)
+
+
+def _check_scale(c: Container3D, bounding_radius: float, source: str) -> None:
+    """PresetError naming the container's longest length (in grain diameters) unless its bounding
+    box holds at most CELLS_MAX cubes of the largest grain's bounding diameter."""
+    d = 2.0 * bounding_radius
+    lo, hi = c.bounds()
+    spans = [max(1.0, (hi[k] - lo[k]) / d) for k in range(3)]
+    if math.prod(spans) <= CELLS_MAX:
+        return
+    if c.kind == "box":
+        k = int(np.argmax(spans))
+        key, value = f"container.{('width', 'depth', 'height')[k]}", hi[k] - lo[k]
+    else:
+        key, value = ("container.radius", c.radius) if spans[0] >= spans[2] else ("container.height", c.height)
+    raise PresetError(source, key, value, f"the container spans {spans[0]:.3g} x {spans[1]:.3g} x {spans[2]:.3g} "
+                      f"diameters of its largest grain ({d:.4g} m): at most {CELLS_MAX:.0e} of them in all "
+                      "(are the lengths in m?)")
 
 
 def check_funnel(c: Container3D, source: str) -> None:
