@@ -47,6 +47,15 @@ BAD_PRESET_3D = [
     ("prolate elements as text", {"grains": [dict(PROLATE, elements="five")]}, "grains[0].elements",
      "must be an integer in [3, 99]"),
     ("rings as text", {"grains": [dict(OBLATE, rings="3")]}, "grains[0].rings", "must be an integer in [1, 20]"),
+    # a funnel key of the wrong type is named, not the whole mapping
+    ("a funnel angle as text", {"container": {"shape": "cylinder", "radius": 0.012, "height": 0.05,
+                                              "funnel": {"half_angle": "steep", "outlet": 0.004}}},
+     "container.funnel.half_angle", "degrees from the axis"),
+    ("a funnel outlet as a list", {"container": {"shape": "cylinder", "radius": 0.012, "height": 0.05,
+                                                 "funnel": {"half_angle": 30, "outlet": [0.004]}}},
+     "container.funnel.outlet", "the outlet's radius, m"),
+    # gravity as text: a magnitude or the components, not only "a positive number"
+    ("gravity as text", {"gravity": "down"}, "gravity", "[gx, gy, gz]"),
     # the deck rebuilds 2-D protocols only: refused after the whole run before
     ("lammps-deck on a 3-D run", {"output": {"exports": ["csv", "lammps-deck"]}}, "output.exports",
      "lammps-deck exports dimension 2 runs only; dimension 3: lammps, vtk, csv, liggghts"),
@@ -61,6 +70,38 @@ def test_bad_3d_keys_say_which_in_one_line(what, sections, key, allowed):
     assert e.key == key, (what, str(e))
     assert allowed in e.allowed, (what, str(e))
     assert len(str(e).splitlines()) == 1 and str(e).startswith(f"bad3d.yaml: {key} = ")
+
+
+# a floor narrower than one grain: the preset's key (width or depth), not the bed's container.hi
+FLOOR_TOO_NARROW = [
+    ("a box narrower than a grain", {"container": {"shape": "box", "width": 0.003, "depth": 0.02, "height": 0.04}},
+     "container.width", 0.003),
+    ("a box shallower than a grain", {"container": {"shape": "box", "width": 0.02, "depth": 0.003, "height": 0.04}},
+     "container.depth", 0.003),
+    ("a periodic box narrower than a grain", {"container": {"shape": "box", "width": 0.003, "depth": 0.02,
+                                                            "height": 0.04, "periodic": ["x", "y"]}},
+     "container.width", 0.003),
+    ("grains wider than the box", {"grains": [{"shape": "sphere", "count": 10, "radius": 0.02}]},
+     "container.width", 0.02),
+]
+
+
+@pytest.mark.parametrize("what,sections,key,value", FLOOR_TOO_NARROW, ids=[b[0] for b in FLOOR_TOO_NARROW])
+def test_a_floor_narrower_than_a_grain_names_the_preset_key(what, sections, key, value):
+    with pytest.raises(PresetError) as info:
+        build_bed(preset.from_tree(tree3d(**sections), "bad3d.yaml"))
+    e = info.value
+    assert e.key == key and e.value == value, (what, str(e))
+    assert "at least one grain of pitch" in e.allowed and len(str(e).splitlines()) == 1
+
+
+@pytest.mark.parametrize("shape,axes,an", [("ellipsoid", [0.003, 0.002], "an ellipsoid group"),
+                                            ("oblate", [0.003, 0.003], "an oblate group"),
+                                            ("prolate", [0.001, 0.003], "a prolate group")])
+def test_the_semi_axes_line_reads(shape, axes, an):
+    with pytest.raises(PresetError) as info:
+        preset.from_tree(tree3d(grains=[{"shape": shape, "count": 2, "semi_axes": axes}]), "bad3d.yaml")
+    assert info.value.key == "grains[0].semi_axes" and info.value.allowed.startswith(f"{an} needs semi_axes ")
 
 
 # lengths not in m (a box of 200 for 200 mm): the lattice's layer of 2e9 sites, and the engine's grid

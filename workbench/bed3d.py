@@ -605,9 +605,10 @@ def _tower(i: int, shapes, container: Container3D, z_base: float, clearance: flo
     s = (1.0 + LATTICE_GAP) * (2.0 * max(sh.bounding_radius for sh in shapes) + clearance)
     xy = _layer_sites(container, s)
     key = f"grains[{i}]"
-    if len(xy) == 0:
+    if len(xy) == 0:      # named by the preset's key: the radius, or the box's narrower side
+        side = int(np.argmin(np.subtract(container.hi, container.lo)[:2])) if container.kind == "box" else 0
         what = ("container.radius", container.radius) if container.kind == "cylinder" else \
-            ("container.hi", list(container.hi))
+            (f"container.{('width', 'depth')[side]}", float(container.hi[side] - container.lo[side]))
         raise PresetError(source, what[0], what[1], f"must hold at least one grain of pitch {s:.4g} m "
                           f"(grains[{i}]: bounding diameter and gaps)")
     layers = -(-n // len(xy))
