@@ -100,7 +100,14 @@ def _funnel(v) -> dict:
     for k in ("half_angle", "outlet"):
         if k not in v:
             raise BadValue(f"container.funnel needs {k} (keys: " + ", ".join(FUNNEL_KEYS) + ")")
-    out = {k: number(v.get(k, 0.0)) for k in FUNNEL_KEYS}
+    what = {"half_angle": "degrees from the axis, 0 < half_angle < 90", "outlet": "the outlet's radius, m",
+            "height": "the outlet's height above the floor, m"}
+    out = {}
+    for k in FUNNEL_KEYS:
+        try:
+            out[k] = number(v.get(k, 0.0))
+        except BadValue as exc:
+            raise BadValue(f"{exc}: {what[k]}", key=k, value=v[k]) from None
     if not 0.0 < out["half_angle"] < 90.0:
         raise BadValue("must be 0 < half_angle < 90 (degrees from the axis)", key="half_angle",
                        value=out["half_angle"])
@@ -548,7 +555,10 @@ class ScheduledAction:
 def _gravity(v) -> tuple:
     """gravity: a magnitude, down (-y; from_tree turns it to -z in dimension 3), or 2 or 3 components."""
     if not isinstance(v, (list, tuple)):
-        return (0.0, -positive(v))
+        try:
+            return (0.0, -positive(v))
+        except BadValue:
+            raise BadValue("must be a magnitude > 0, m/s^2 (down), or [gx, gy] (dimension 3: [gx, gy, gz])") from None
     if len(v) == 3:
         return vector(3)(v)
     return vector(2, what="numbers ([gx, gy]; dimension 3: [gx, gy, gz])")(v)
@@ -1258,5 +1268,6 @@ def _group_3d(p: Preset, i: int, g: Grains) -> None:
         v = g.semi_axes
         n = 3 if g.shape == "ellipsoid" else 2
         if v is None or len(v) != n or not all(v[j] > v[j + 1] for j in range(n - 1)) or not v[-1] > 0:
-            raise PresetError(s, f"{k}.semi_axes", _shown(v), f"a {g.shape} group needs semi_axes {want[0]} "
-                              f"with {want[1]}, m")
+            article = "an" if g.shape[0] in "aeiou" else "a"
+            raise PresetError(s, f"{k}.semi_axes", _shown(v), f"{article} {g.shape} group needs semi_axes "
+                              f"{want[0]} with {want[1]}, m")
