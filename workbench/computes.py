@@ -15,13 +15,39 @@ import numpy as np
 
 from .bed import Bed, auto_window
 from .errors import SimulationError
-from .measure import (SteadyCriterion, coordination, grain_kinetic_energies, live_rattlers, love_stress,
+from .measure import (SteadyCriterion, bed_outlines, coordination, grain_kinetic_energies, love_stress,
                       packed_energy_ratio, packed_window, packing_fraction, unbalanced_force)
 from .rows import Row
 
 GUARD_WARN = 1e-3   # warn when the damping guard binds on more than this fraction of a stage's contact-steps,
 GUARD_WARN_SAMPLE = 10_000   # as soon as the stage has this many contact-steps, else at the stage's end (the
                              # first impacts' few hundred contact-steps say little of a stage's fraction)
+
+
+def live_rattlers(bed: Bed, state: dict, walls: np.ndarray, contacts: tuple, friction: float,
+                  gravity) -> np.ndarray:
+    """The rattlers of a 2-D bed as it stands (bool (n,)): `workbench.analysis`'s rule, on the bed's
+    load-bearing grain contacts (analysis.find_contacts, Contacts.load_bearing), fewer than
+    analysis.rattler_threshold(friction) of them, gravity's cone counting as a constraint
+    (analysis.rattlers, `gravity` the vector acting now, m/s^2); what `workbench analyze` calls a
+    rattler on the same bed's final.npz. `state`: World.state(); `walls` the walls where they stand;
+    `contacts` (pairs, forces, points) of World.contact_forces()."""
+    from . import analysis   # imported when first asked (as the run's structure: Run.finish)
+    topo = bed.topology
+    pairs, forces, points = contacts
+    packing = analysis.Packing(
+        position=state["cluster_position"], angle=state["cluster_angle"], shape=bed.cluster_shape,
+        semi_axes=bed.cluster_semi_axes, area=bed.cluster_area, mass=topo.cluster_mass,
+        start=topo.cluster_start, end=topo.cluster_end, element_position=state["element_position"],
+        element_radius=topo.element_radius, element_coat=state["element_coat"],
+        element_cluster=np.asarray(topo.element_cluster, dtype=np.int64), element_offset=topo.element_offset,
+        walls=np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2), container=tuple(bed.container),
+        outlines=bed_outlines(bed), area_model=[], contact_pairs=np.asarray(pairs, dtype=np.int64).reshape(-1, 2),
+        contact_force=forces, contact_point=points, period=float(bed.period))
+    c = analysis.find_contacts(packing)
+    lb = c.load_bearing
+    return analysis.rattlers(packing.n_grains, c.grain_pairs[lb], analysis.rattler_threshold(friction),
+                             c.grain_normal[lb], analysis.gravity_up(gravity))
 
 
 class GuardTally:
@@ -222,7 +248,7 @@ class Meter:
                                       st["cluster_omega"])
 
     def rattlers(self) -> np.ndarray:
-        """The rattlers at the last row (bool (n,), workbench.measure.live_rattlers: the rule of
+        """The rattlers at the last row (bool (n,), `live_rattlers`: the rule of
         `workbench analyze`, with the gravity acting then and the walls where they stood)."""
         eng = self.engine
         st, contacts = self.observed

@@ -437,9 +437,6 @@ class SteadyCriterion:
         return False
 
 
-PACKED_RATTLERS = ("include", "exclude")   # stop.packed.rattlers: whose kinetic energy the packed ratio sums
-
-
 def grain_kinetic_energies(mass: np.ndarray, inertia: np.ndarray, velocity: np.ndarray,
                            omega: np.ndarray) -> np.ndarray:
     """Each 2-D grain's kinetic energy m |v|^2 / 2 + I omega^2 / 2, J (the terms the measurement's
@@ -460,32 +457,6 @@ def packed_energy_ratio(grain_energy: np.ndarray, rattler: np.ndarray, e_ref: fl
     if len(rattler) == 0 or np.count_nonzero(rattler) > limit * len(rattler):
         return math.inf
     return float(np.sum(np.asarray(grain_energy, dtype=np.float64)[~rattler])) / e_ref
-
-
-def live_rattlers(bed: Bed, state: dict, walls: np.ndarray, contacts: tuple, friction: float,
-                  gravity) -> np.ndarray:
-    """The rattlers of a 2-D bed as it stands (bool (n,)): `workbench.analysis`'s rule, on the bed's
-    load-bearing grain contacts (analysis.find_contacts, Contacts.load_bearing), fewer than
-    analysis.rattler_threshold(friction) of them, gravity's cone counting as a constraint
-    (analysis.rattlers, `gravity` the vector acting now, m/s^2); what `workbench analyze` calls a
-    rattler on the same bed's final.npz. `state`: World.state(); `walls` the walls where they stand;
-    `contacts` (pairs, forces, points) of World.contact_forces()."""
-    from . import analysis   # analysis reads this module's clipped areas: imported when first asked
-    topo = bed.topology
-    pairs, forces, points = contacts
-    packing = analysis.Packing(
-        position=state["cluster_position"], angle=state["cluster_angle"], shape=bed.cluster_shape,
-        semi_axes=bed.cluster_semi_axes, area=bed.cluster_area, mass=topo.cluster_mass,
-        start=topo.cluster_start, end=topo.cluster_end, element_position=state["element_position"],
-        element_radius=topo.element_radius, element_coat=state["element_coat"],
-        element_cluster=np.asarray(topo.element_cluster, dtype=np.int64), element_offset=topo.element_offset,
-        walls=np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2), container=tuple(bed.container),
-        outlines=bed_outlines(bed), area_model=[], contact_pairs=np.asarray(pairs, dtype=np.int64).reshape(-1, 2),
-        contact_force=forces, contact_point=points, period=float(bed.period))
-    c = analysis.find_contacts(packing)
-    lb = c.load_bearing
-    return analysis.rattlers(packing.n_grains, c.grain_pairs[lb], analysis.rattler_threshold(friction),
-                             c.grain_normal[lb], analysis.gravity_up(gravity))
 
 
 def unbalanced_force(pairs: np.ndarray, forces: np.ndarray, element_cluster: np.ndarray,

@@ -28,7 +28,6 @@ from . import schema, yamlfast
 from .bed3d import CONTAINERS3D, QUATERNION_TOLERANCE, SHAPES3D, Container3D, check_funnel
 from .contact_laws import NORMAL_LAWS, ROLLING_MODELS, check_rolling, normal_law
 from .errors import PresetError, WorkbenchError
-from .measure import PACKED_RATTLERS
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
                      path_opt, positive, section, section_class, size, text, vector)
 from .shapes3d import RINGS_MAX, read_clump
@@ -396,6 +395,9 @@ def __getattr__(name: str):
     if name == "ProtocolSection":      # the registry's section, for annotations and pickling
         return protocol_section()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+PACKED_RATTLERS = ("include", "exclude")   # stop.packed.rattlers: whose kinetic energy the packed ratio sums
 
 
 @dataclass(frozen=True)
