@@ -218,3 +218,19 @@ def test_a_refused_resume_leaves_the_run_folder_as_it_was(checkpoint, tmp_path, 
     assert line.startswith("workbench run: --resume: ") and \
         ("another configuration" if checkpoint else "no checkpoint") in line, line
     assert _digest(out) == before
+
+
+@pytest.mark.parametrize("override,key", [("material.young=nan", "material.young"),
+                                          ("stop.max_time=inf", "stop.max_time"),
+                                          ("container.width=inf", "container.width"),
+                                          ("container.height=1e999", "container.height"),
+                                          ("material.friction=-inf", "material.friction"),
+                                          ("grains.0.radius=[nan, 0.002]", "grains[0].radius")])
+def test_a_number_given_as_text_must_be_finite(override, key, tmp_path, capsys):
+    """--set values are YAML: nan, inf and 1e999 arrive as text, float() reads them as nan and inf;
+    they are refused as the file's .nan and .inf are."""
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(tree3d()))
+    assert cli.main(["validate", str(path), "--set", override]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"workbench validate: {path}: {key} = ") and "(finite)" in line, line

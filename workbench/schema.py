@@ -31,11 +31,14 @@ class BadValue(Exception):
 
 def number(v, what="a number"):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        if isinstance(v, str):
+        if isinstance(v, str):      # a --set value YAML left as text: 1e-3, and nan, inf, 1e999
             try:
-                return float(v)
+                v = float(v)
             except ValueError:
-                pass
+                raise BadValue(f"must be {what}") from None
+            if not math.isfinite(v):
+                raise BadValue(f"must be {what} (finite)")
+            return v
         raise BadValue(f"must be {what}")
     if not math.isfinite(float(v)):
         raise BadValue(f"must be {what} (finite)")
