@@ -10,18 +10,18 @@
 # whole box (placement rain: all 400 in one insertion at t = 0, no jitter), so the bed has no
 # momentum to keep: between a frictionless floor and lid a periodic bed keeps any it is given
 # (a lattice tower's jitter), sliding along for ever.
-# Packed here (seed 3, the preset's own) at P = 99.8 Pa (the servo's tolerance 1 %) and phi
-# 0.645 +- 0.006 (bulk, summary.json's structure.phi_bulk, the window 5 slabs high) with z 6.03,
-# z_m 6.26 (rattlers 3.8 %), at t = 2.03 s simulated (318 950 steps, 39 s on 2 shared cores),
+# Packed here (seed 3, the preset's own) at P = 99.6 Pa (the servo's tolerance 1 %) and phi
+# 0.644 +- 0.003 (bulk, summary.json's structure.phi_bulk, the window 5 slabs high) with z 6.08,
+# z_m 6.26 (rattlers 3.6 %), at t = 1.68 s simulated (266 650 steps),
 # `workbench run presets/compress_spheres3d.yaml --no-render`.
-# Seeds 1 2 3 at the default step, a quarter of it and the 0.999 control (mean +- the seeds' sd):
-#     factor 1      phi_bulk 0.6475 +- 0.0024   z_m 6.21 +- 0.05   rattlers 2.8 %
-#     factor 0.25   phi_bulk 0.6440 +- 0.0012   z_m 6.31 +- 0.05   rattlers 3.3 %
-#     factor 0.999  phi_bulk 0.6463 +- 0.0036   z_m 6.28 +- 0.03   rattlers 1.9 %   (the control)
-# A quarter of the step packs 0.0035 looser than the default (PHYSICS.md "Dense beds": 0.005), the
-# control 0.0012: the lid stands 22.28-22.30 mm high at a quarter against 22.08-22.24 mm; z_m
-# within the seeds' scatter; every run packed (bench/results/convergence_compress_spheres3d.json):
-#     .venv/bin/python bench/convergence.py presets/compress_spheres3d.yaml --seeds 1 2 3 \
+# Seeds 1-8 at the default step, a quarter of it and the 0.999 control (mean +- the seeds' sd):
+#     factor 1      phi_bulk 0.6457 +- 0.0020   z_m 6.27 +- 0.07   rattlers 2.9 %
+#     factor 0.25   phi_bulk 0.6445 +- 0.0027   z_m 6.24 +- 0.05   rattlers 3.5 %
+#     factor 0.999  phi_bulk 0.6446 +- 0.0021   z_m 6.27 +- 0.06   rattlers 3.0 %   (the control)
+# Paired by seed, a quarter of the step packs 0.0012 +- 0.0009 (standard error) looser than the
+# default, the control 0.0011 +- 0.0009 (PHYSICS.md "Dense beds": 0.005); every run packed
+# (bench/results/convergence_compress_spheres3d.json):
+#     .venv/bin/python bench/convergence.py presets/compress_spheres3d.yaml --seeds 1 2 3 4 5 6 7 8 \
 #         --factors 1 0.25 0.999 --out bench/results/convergence_compress_spheres3d.json
 # The lid's speed is capped at the inertial number 0.02 against the height it has
 # (protocol.compress), so it slows as it closes on the bed and meets it at I = 0.02.
