@@ -6,7 +6,7 @@ For each protocol (presets/glass_ica.yaml, presets/glass_pour.yaml; --count grai
 phi, z and z_m (summary.json's structure), the grain-grain overlaps of the packed bed (mean and
 max of (r_i + r_j - l) / min(r_i, r_j), final.npz: bench/finish_speed.overlaps), the rattler
 fraction, and for `exclude` the energy left out at the packed row (summary.json's packed_rattlers).
---cost N also times the live rattler rule (workbench.measure.live_rattlers' find_contacts and
+--cost N also times the live rattler rule (workbench.computes.live_rattlers' find_contacts and
 analysis.rattlers, with and without gravity's cone) on a synthetic N-disk hexagonal bed, per row.
 
     .venv/bin/python bench/packed_rattlers.py --work /tmp/packed_rattlers --out bench/results/packed_rattlers.json
