@@ -194,7 +194,9 @@ def test_a_bad_set_on_a_finished_run_leaves_it_as_it_was(tmp_path, capsys):
     capsys.readouterr()
     for bad, key in (("grains.0.radius=-0.002", "grains[0].radius"),
                      ("container.periodic=[z]", "container.periodic"),
-                     ("output.exports=[lammps-deck]", "output.exports")):
+                     ("output.exports=[lammps-deck]", "output.exports"),
+                     ("grains.0.count=100000", "grains[0].count"),     # refused by the bed's build
+                     ("container.height=40000", "container.height")):   # mm: past CELLS_MAX
         assert cli.main(["run", str(path), "--no-render", "--set", bad, "--out", str(out)]) == 2, bad
         line = _one_line(capsys.readouterr().err)
         assert f": {key} = " in line, line
