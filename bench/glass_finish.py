@@ -17,6 +17,7 @@ and how much phi moved after (the bed relaxed without it). --factors 0.25 adds t
 
     .venv/bin/python bench/glass_finish.py --work /tmp/glass_finish --out bench/results/glass_finish.json
     .venv/bin/python bench/glass_finish.py --count 3000 --work /tmp/glass_finish3000 --out ...
+    .venv/bin/python bench/glass_finish.py --set stop.packed.rattlers=exclude --variants periods stiffen ...
 """
 from __future__ import annotations
 
@@ -106,12 +107,17 @@ def main(argv=None) -> int:
                                                                          "`stiffen` variant")
     ap.add_argument("--protocols", nargs="+", default=["ica", "pour"], choices=sorted(PRESETS))
     ap.add_argument("--max-time", type=float, default=None, help="stop.max_time (default: the presets')")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="a preset setting for every run (e.g. stop.packed.rattlers=exclude); repeatable")
+    ap.add_argument("--variants", nargs="+", default=None, metavar="LABEL",
+                    help="only these runs (seconds, periods, stiffen, stiffen_seconds, stiffen_fF); default all")
     ap.add_argument("--work", type=Path, required=True, help="folder for the run folders")
     ap.add_argument("--out", type=Path, default=None, help="JSON results file")
     a = ap.parse_args(argv)
     width = FULL_WIDTH * a.count / FULL_COUNT
     base = [f"grains.0.count={a.count}", f"container.width={width!r}"]
     base += [f"stop.max_time={a.max_time!r}"] if a.max_time is not None else []
+    base += a.sets
     periods = ["stop.packed.window=0.1", f"stop.packed.window_periods={a.periods!r}"]   # 0.1: the default
     result = {"count": a.count, "width_m": width, "periods": a.periods, "load": os.getloadavg(),
               "command": "bench/glass_finish.py " + " ".join(argv if argv is not None else sys.argv[1:]),
@@ -123,6 +129,8 @@ def main(argv=None) -> int:
             variants += [("stiffen", stiffen), ("stiffen_seconds", [f"protocol.ica.stiffen_time={a.stiffen!r}"])]
             variants += [(f"stiffen_f{f:g}", stiffen + [f"timestep.factor={f!r}"]) for f in a.factors]
         for label, extra in variants:
+            if a.variants is not None and label not in a.variants:
+                continue
             r = run_one(PRESETS[proto], base + extra, a.work / f"{proto}_{label}")
             result["runs"][f"{proto}_{label}"] = r
             print(f"{proto:>4} {label:>12}: packed={r['packed']} t={r['time_to_packed_s']} s "
@@ -133,6 +141,8 @@ def main(argv=None) -> int:
                 print(f"{'':>18}{name:>10}: {st['sim_s']:.4f} s simulated, {st['steps']} steps, "
                       f"{st['wall_s']:.1f} s wall, dt {st['dt_median_s']:.3g} s", flush=True)
         # the `periods` criterion on the `seconds` run's own rows: where the same trajectory stops
+        if f"{proto}_seconds" not in result["runs"]:
+            continue
         p = presets.load(PRESETS[proto], base + periods)
         s = result["runs"][f"{proto}_seconds"]
         window = packed_window(p, s["bed_depth_m"])
@@ -144,8 +154,8 @@ def main(argv=None) -> int:
                   f"{rep['steps']} steps, wall {rep['wall_s']:.1f} s, phi {rep['phi']:.4f} "
                   f"(then {s['phi'] - rep['phi']:+.5f} to the seconds criterion's bed)", flush=True)
     runs = result["runs"]
-    if {"ica_periods", "pour_periods", "ica_seconds", "pour_seconds", "ica_stiffen"} <= set(runs):
-        for label, pour in (("seconds", "seconds"), ("periods", "periods"), ("stiffen", "periods")):
+    for label, pour in (("seconds", "seconds"), ("periods", "periods"), ("stiffen", "periods")):
+        if {f"ica_{label}", f"pour_{pour}"} <= set(runs):
             i, p = runs[f"ica_{label}"], runs[f"pour_{pour}"]
             if i["wall_to_packed_s"] and p["wall_to_packed_s"]:
                 print(f"ICA {label:>8} against pour {pour:>8}: pour / ICA wall = "
