@@ -80,9 +80,13 @@ def cmd_analyze(a) -> int:
 
 
 def cmd_movie(a) -> int:
+    from .errors import WorkbenchError
     from .movie import write_movie
     d = Path(a.run_dir)
-    print(write_movie(d / "frames", d / "movie.mp4", fps=a.fps))
+    try:
+        print(write_movie(d / "frames", d / "movie.mp4", fps=a.fps))
+    except ValueError as exc:       # no frames, or frames of two sizes
+        raise WorkbenchError(f"{exc} (a run writes frames with --set render.enabled=true)") from None
     return 0
 
 
@@ -156,10 +160,20 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the workbench's convention for bad input: one line on stderr, exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message}; {self.prog} --help lists the arguments\n")
+
+
+PRESET_HELP = "preset YAML file, or a shipped preset by name, e.g. demo (an unknown name lists them)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .analysis import DEFAULT_MARGIN, RDF_BIN, RDF_MAX
     from .exports import FORMATS
-    ap = argparse.ArgumentParser(prog="workbench", description="Dense granular packings by ICA and SAA on a Taichi DEM.")
+    ap = _Parser(prog="workbench", description="Dense granular packings by ICA and SAA on a Taichi DEM.")
     ap.add_argument("--version", action=_VersionAction, help="show the version and exit")
     sub = ap.add_subparsers(dest="command", required=True)
 
@@ -172,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help="Taichi backend (default cpu; vulkan needs precision=f32)")
 
     r = sub.add_parser("run", help="run a preset")
-    r.add_argument("preset", help="preset YAML file, or a shipped preset by name, e.g. demo (an unknown name lists them)")
+    r.add_argument("preset", help=PRESET_HELP)
     r.add_argument("--out", help="run directory (default outputs/NAME)")
     r.add_argument("--no-render", action="store_true", help="no frames, movie or plots")
     r.add_argument("--resume", action="store_true", help="continue from the run directory's checkpoint")
@@ -180,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(fn=cmd_run)
 
     c = sub.add_parser("compare", help="run several presets on the same bed and compare (paper Fig. 6)")
-    c.add_argument("presets", nargs="+", help="preset YAML files, with different names")
+    c.add_argument("presets", nargs="+", help="preset YAML files or shipped preset names, with different names")
     c.add_argument("--out", default="outputs/compare", help="folder of the runs and the comparison (default %(default)s)")
     c.add_argument("--no-render", action="store_true", help="no frames, movies or per-run plots")
     c.add_argument("--rerun", action="store_true", help="rerun presets that already finished")
@@ -188,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(fn=cmd_compare)
 
     b = sub.add_parser("batch", help="run presets over a sweep grid, write batch.csv")
-    b.add_argument("presets", nargs="+", help="preset YAML files")
+    b.add_argument("presets", nargs="+", help="preset YAML files or shipped preset names")
     b.add_argument("--out", default="outputs/batch", help="folder of the runs and batch.csv (default %(default)s)")
     b.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2,...",
                    help="a preset key and its values (repeatable: the grid is every combination)")
@@ -218,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("view", help="steer a packing live in a window (needs a display; a 3-D bed with an orbit "
                                     "camera); save it as a preset")
-    v.add_argument("preset", help="preset YAML file")
+    v.add_argument("preset", help=PRESET_HELP)
     v.add_argument("--size", type=_size, default=None, metavar="WxH",
                    help="window size in pixels (default 1600x900)")
     v.add_argument("--out", default=None, metavar="DIR",
@@ -227,7 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(fn=cmd_view)
 
     va = sub.add_parser("validate", help="check a preset, run nothing")
-    va.add_argument("preset", nargs="?", help="preset YAML file")
+    va.add_argument("preset", nargs="?", help=PRESET_HELP)
     va.add_argument("--keys", action="store_true", help="list every preset key with its default")
     common(va, arch=False)
     va.set_defaults(fn=cmd_validate)

@@ -16,6 +16,22 @@ from .rundir import config_matches
 from .errors import PresetError, SimulationError
 
 
+def run_line(s: dict, point: str = "") -> str:
+    """One compared or swept run as the terminal shows it: `s` a summary.json or comparison row,
+    `point` the sweep point's overrides."""
+    name = s.get("preset", "?") + (f" ({s['protocol']})" if s.get("protocol") else "") + (f" {point}" if point else "")
+    if s.get("error"):
+        return f"{name}: failed: {s['error']}"
+    if s.get("packed"):
+        line = f"{name}: packed at t = {s['time_to_packed_s']:.4g} s, wall {s['wall_to_packed_s']:.1f} s"
+    else:
+        line = f"{name}: not packed by t = {s['sim_time_s']:.4g} s, wall {s['wall_time_s']:.1f} s"
+    line += f", phi = {s['packing_fraction']:.4f}"
+    if s.get("wall_ratio_to_first") is not None:
+        line += f", wall to packed {s['wall_ratio_to_first']:.2f} x the first run's"
+    return line
+
+
 def _finished(run_dir: Path, p) -> dict | None:
     """The summary of a finished run with the same resolved preset, else None."""
     cfg, summ = run_dir / "config.resolved.yaml", run_dir / "summary.json"
@@ -65,8 +81,8 @@ def compare(paths: list[str], out: Path, arch: str, overrides: list[str], render
         analyze_run(run_dir, plots=False)        # profiles.csv of this very run (under 2 s a bed)
     plot_profile_comparison(labels, out / "profiles.png")
     for r in rows:
-        print(f"{r['preset']:>20}: packed={r['packed']} t={r['time_to_packed_s']} s wall={r['wall_to_packed_s']} s "
-              f"phi={r['packing_fraction']:.4f} ratio={r['wall_ratio_to_first']}")
+        print(run_line(r))
+    print(f"written in {out}: comparison.json, comparison.png, profiles.png")
     return result
 
 
@@ -103,8 +119,8 @@ def batch(paths: list[str], out: Path, arch: str, overrides: list[str], sweeps: 
         try:
             s = _run_or_reuse(p, run_dir, arch, render=False, reuse=True)
         except SimulationError as exc:      # one bad grid point must not stop the sweep
-            print(f"{p.name} {' '.join(combo)}: {exc}")
             s = {"preset": p.name, "packed": False, "error": str(exc)}
+        print(run_line(s, " ".join(combo)))
         row = {k: s.get(k) for k in BATCH_COLUMNS if k in s}
         row.update({k: s["structure"].get(k) for k in STRUCTURE_COLUMNS if k in s.get("structure", {})})
         row.update({"sweep": " ".join(combo), "run_dir": str(run_dir)})
@@ -113,6 +129,7 @@ def batch(paths: list[str], out: Path, arch: str, overrides: list[str], sweeps: 
             row[k] = v
         rows.append(row)
         _write_batch(out / "batch.csv", rows)
+    print(f"batch.csv: {len(rows)} run{'' if len(rows) == 1 else 's'} in {out / 'batch.csv'}")
     return rows
 
 

@@ -30,7 +30,7 @@ from .contact_laws import NORMAL_LAWS, ROLLING_MODELS, check_rolling, normal_law
 from .errors import PresetError, WorkbenchError
 from .schema import (BadValue, boolean, choice, integer, interval, non_negative, number, numbers, opt, optional,
                      path_opt, positive, section, section_class, size, text, vector)
-from .shapes3d import RINGS_MAX, read_clump
+from .shapes3d import LENGTH_RANGE, RINGS_MAX, read_clump
 
 # libyaml's parser and emitter where PyYAML has them (its wheels do): the same trees and text as
 # the pure-Python ones, several times faster on a bed given inline (bench/placement3d.py)
@@ -708,6 +708,18 @@ def _anchor_paths(tree: dict, folder: str) -> None:
                 g[k] = os.path.normpath(os.path.join(folder, v))
 
 
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """YAML's diagnosis of a file it cannot parse, on one line: what it found, the construct it
+    was in and where that opens, then where it stopped."""
+    def at(mark) -> str:
+        return f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    problem = " ".join(str(getattr(exc, "problem", None) or "").split())
+    context = " ".join(str(getattr(exc, "context", None) or "").split())
+    if context:
+        problem += f" ({context}{at(getattr(exc, 'context_mark', None))})"
+    return f"{problem + ': ' if problem else ''}is not valid YAML{at(getattr(exc, 'problem_mark', None))}"
+
+
 def read_tree(path: str | Path) -> dict:
     """The raw YAML mapping of a preset file (a path or a shipped preset's name: `locate`), with
     clear errors for unreadable or non-YAML files; its relative file paths (grains[].table,
@@ -723,9 +735,7 @@ def read_tree(path: str | Path) -> dict:
     try:        # yaml.load's tree, its long lists of numbers read by splitting (yamlfast)
         tree = yamlfast.load(content, YAML_LOADER)
     except yaml.YAMLError as exc:
-        where = getattr(exc, "problem_mark", None)
-        at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
-        raise PresetError(source, "(file)", source, f"is not valid YAML{at}") from None
+        raise PresetError(source, "(file)", source, _yaml_problem(exc)) from None
     if tree is None:
         tree = {}
     if not isinstance(tree, dict):
@@ -1273,3 +1283,7 @@ def _group_3d(p: Preset, i: int, g: Grains) -> None:
             article = "an" if g.shape[0] in "aeiou" else "a"
             raise PresetError(s, f"{k}.semi_axes", _shown(v), f"{article} {g.shape} group needs semi_axes "
                               f"{want[0]} with {want[1]}, m")
+        lo, hi = LENGTH_RANGE
+        if not all(lo <= x <= hi for x in v):
+            raise PresetError(s, f"{k}.semi_axes", _shown(v), f"each within {lo:g} to {hi:g} m (the grain's "
+                              "volume and inertia in floating point)")

@@ -40,7 +40,7 @@ def progress_line(row: Row, kind: str, max_time: float, steps: int, wall: float)
     """The progress line for `row` of a `kind` protocol's run of max_time s, after `steps` steps in `wall` s."""
     rate = steps / wall if wall > 0 else 0.0
     frac = row.t / max_time
-    eta = f"ETA <= {wall * (1 - frac) / frac:.0f} s" if frac > 0 else "ETA -"
+    eta = f"ETA <= {max(0.0, wall * (1 - frac) / frac):.0f} s" if frac > 0 else "ETA -"   # the last row lies past max_time
     # E* = E_k / E_k(0) is undefined for a bed that starts at rest: then E_k itself
     energy = (f"E* = {row.e_star:.3g}" if math.isfinite(row.e_star) else
               f"E* = -  E_k = {row.kinetic_energy:.3g} J")
