@@ -236,3 +236,27 @@ def test_a_number_given_as_text_must_be_finite(override, key, tmp_path, capsys):
     assert cli.main(["validate", str(path), "--set", override]) == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith(f"workbench validate: {path}: {key} = ") and "(finite)" in line, line
+
+
+# lengths whose volume or inertia (L^3, rho L^5) leave float64: a clump's spheres, a spheroid's axes
+@pytest.mark.parametrize("line,says", [("0,0,0,1e-300", "r = 1e-300"), ("0,0,0,1e300", "r = 1e+300"),
+                                       ("1e200,0,0,0.001", "x = 1e+200")])
+def test_a_clump_of_lengths_out_of_float_range_is_one_line(line, says, tmp_path):
+    from workbench.shapes3d import LENGTH_RANGE
+    clump = tmp_path / "c.csv"
+    clump.write_text(f"x,y,z,r\n{line}\n")
+    with pytest.raises(PresetError) as info:
+        build_bed(preset.from_tree(tree3d(grains=[{"shape": "clump", "count": 2, "file": str(clump)}]), "bad3d.yaml"))
+    e = info.value
+    assert e.key == "grains[0].file" and f"{clump}:2: {says}" in e.allowed, str(e)
+    assert f"{LENGTH_RANGE[0]:g} to {LENGTH_RANGE[1]:g} m" in e.allowed and len(str(e).splitlines()) == 1
+
+
+@pytest.mark.parametrize("shape,axes", [("prolate", [1e-300, 1e-301]), ("ellipsoid", [1e300, 1e299, 1e298])])
+def test_semi_axes_out_of_float_range_are_one_line(shape, axes):
+    from workbench.shapes3d import LENGTH_RANGE
+    with pytest.raises(PresetError) as info:
+        build_bed(preset.from_tree(tree3d(grains=[{"shape": shape, "count": 2, "semi_axes": axes}]), "bad3d.yaml"))
+    e = info.value
+    assert e.key == "grains[0].semi_axes" and e.value == axes, str(e)
+    assert f"{LENGTH_RANGE[0]:g} to {LENGTH_RANGE[1]:g} m" in e.allowed and len(str(e).splitlines()) == 1

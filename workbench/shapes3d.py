@@ -65,6 +65,7 @@ from .shapes import axis_pieces, inscribed_elements
 UNION_LINES = 192     # lines per side of the (y, z) grid of `union_moments`
 UNION_SHIFTS = 16     # independent random shifts of that grid (the standard error's sample)
 CLUMP_COLUMNS = ("x", "y", "z", "r")
+LENGTH_RANGE = (1e-30, 1e30)   # m: a grain's lengths, its volume and inertia (L^3, rho L^5) within float64
 RINGS_MAX = 20        # the most rings of `medial_elements`: 1 + 2K(K + 1) = 841 spheres; `union_moments`
                       # holds (UNION_LINES^2, spheres) arrays, about 1.2 MB a sphere (1 GB at K = 20)
 
@@ -437,6 +438,12 @@ def read_clump(path) -> tuple[np.ndarray, np.ndarray]:
             raise WorkbenchError(f"{path}:{number}: '{line}': the values must be finite")
         if not vals[3] > 0.0:
             raise WorkbenchError(f"{path}:{number}: r = {vals[3]:g}: a sphere's radius must be > 0")
+        lo, hi = LENGTH_RANGE
+        far = max(range(3), key=lambda k: abs(vals[k]))
+        if not lo <= vals[3] <= hi or abs(vals[far]) > hi:
+            name, v = ("r", vals[3]) if not lo <= vals[3] <= hi else ("xyz"[far], vals[far])
+            raise WorkbenchError(f"{path}:{number}: {name} = {v:g}: a clump's lengths lie within {lo:g} to {hi:g} m "
+                                 "(its volume and inertia in floating point)")
         rows.append(vals)
     if not rows:
         raise WorkbenchError(f"{path}: no spheres: a clump file has one line x,y,z,r (m) a sphere")
