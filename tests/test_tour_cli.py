@@ -131,3 +131,18 @@ def test_the_progress_line_never_counts_down_past_zero():
     assert progress_line(row, "pour", 0.12, 51705, 192.1).endswith("269 steps/s  ETA <= 0 s")
     row.t = 0.25
     assert progress_line(row, "pour", 1.0, 1000, 10.0).endswith("100 steps/s  ETA <= 30 s")
+
+
+def test_plots_follow_no_render_and_the_key_says_what_it_writes(tmp_path):
+    """render.enabled adds frames and a movie; the time-series plots come with every run unless
+    --no-render, whatever render.enabled says (workbench.session.run_one): the key's line in
+    `validate --keys` must say so."""
+    from workbench import preset
+    sets = ["--set", "stop.max_time=0.03"]
+    plain, bare = tmp_path / "plain", tmp_path / "bare"
+    assert _run(["run", "presets/tiny_disks.yaml", "--out", str(plain)] + sets).returncode == 0
+    assert _run(["run", "presets/tiny_disks.yaml", "--no-render", "--out", str(bare)] + sets).returncode == 0
+    assert (plain / "packing_fraction.png").is_file() and not (plain / "frames").exists()
+    assert not (bare / "packing_fraction.png").exists()
+    line = next(l for l in preset.docs() if l.startswith("render.enabled = "))
+    assert "frames and a movie" in line and "--no-render" in line, line

@@ -457,7 +457,8 @@ COLOURS_3D = ("cluster", "height", "speed")      # render.color of a 3-D bed
 
 @dataclass(frozen=True)
 class Render:
-    enabled: bool = opt(False, boolean, "write frames, a movie and plots")
+    enabled: bool = opt(False, boolean, "write frames and a movie (the time-series plots come with every run "
+                                        "unless --no-render)")
     every: float = opt(0.05, positive, "frame interval, s of simulated time")
     size: tuple = opt((1280, 720), vector(2, integer(16, 8192), "integers"), "frame size [w, h], px")
     coats: bool = opt(True, boolean, "draw imaginary coats")
