@@ -260,3 +260,20 @@ def test_semi_axes_out_of_float_range_are_one_line(shape, axes):
     e = info.value
     assert e.key == "grains[0].semi_axes" and e.value == axes, str(e)
     assert f"{LENGTH_RANGE[0]:g} to {LENGTH_RANGE[1]:g} m" in e.allowed and len(str(e).splitlines()) == 1
+
+
+def test_an_explicit_grain_on_a_lattice_grain_is_one_line():
+    """An explicit grain where the lattice tower stands a grain: refused with the preset, as an
+    overlap with another explicit grain is (the run stopped as unphysical at t = 0 before)."""
+    tree = tree3d(grains=[{"shape": "sphere", "count": 5, "radius": 0.002}])
+    site = build_bed(preset.from_tree(tree, "ok.yaml")).position[0].tolist()
+    tree["grains"].append({"shape": "sphere", "count": 1, "radius": 0.002, "placement": "explicit",
+                           "positions": [site]})
+    with pytest.raises(PresetError) as info:
+        build_bed(preset.from_tree(tree, "bad3d.yaml"))
+    e = info.value
+    assert e.key == "grains[1].positions[0]" and e.value == site, str(e)
+    assert e.allowed.startswith("overlaps grains[0]") and "by 2 x the smaller radius" in e.allowed, str(e)
+    assert len(str(e).splitlines()) == 1
+    tree["grains"][1]["positions"] = [[site[0], site[1], site[2] + 1.6 * 0.002]]    # 0.4 r: allowed
+    assert build_bed(preset.from_tree(tree, "ok.yaml")).n_clusters == 6

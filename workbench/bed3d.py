@@ -686,8 +686,8 @@ def _explicit_fault(g: Grains3D, i: int, k: int, row, why: str, source: str, nam
 
 def _grain_name(groups, i: int, k: int) -> str:
     g = groups[i]
-    if g.placement == "file":
-        return f"grains[{i}] (from_run) grain {k}"
+    if g.placement in ("file", "lattice"):
+        return f"grains[{i}] ({'from_run' if g.placement == 'file' else 'the lattice'}) grain {k}"
     return f"grains[{i}].table row {k}" if g.table is not None else f"grains[{i}].positions[{k}]"
 
 
@@ -713,7 +713,7 @@ def check_explicit(bed: Bed3D, groups, source: str) -> None:
     container (Container3D.walls by wall_distance, below its top) within PLACE_TOLERANCE, none across
     a funnel's cone (inside it or below it, the engine's wall meets an element from either side:
     fields/walls.py cone_vector), and no overlap beyond UNPHYSICAL_OVERLAP x the smaller radius with
-    another explicit or file grain. PresetError naming the grain (its row) and the wall or the other
+    another explicit, file or lattice grain. PresetError naming the grain (its row) and the wall or the other
     grain."""
     c = bed.container
 
@@ -749,7 +749,7 @@ def check_explicit(bed: Bed3D, groups, source: str) -> None:
         names = wall_names(c) + [f"top (z = {c.top:g} m)"]
         fault(int(t.element_cluster[np.flatnonzero(el)[e]]), "the grain must lie inside the container: it "
               f"reaches {reach[e, wall]:.4g} m beyond the {names[wall]}")
-    given = explicit | placed("file")
+    given = explicit | placed("file") | placed("lattice")
     sel = np.flatnonzero(given[t.element_cluster])
     i, j, d = close_pairs(centres[sel], 2.0 * float(radii[sel].max()), bed.periods)
     i, j = sel[i], sel[j]
