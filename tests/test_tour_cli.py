@@ -146,3 +146,16 @@ def test_plots_follow_no_render_and_the_key_says_what_it_writes(tmp_path):
     assert not (bare / "packing_fraction.png").exists()
     line = next(l for l in preset.docs() if l.startswith("render.enabled = "))
     assert "frames and a movie" in line and "--no-render" in line, line
+
+
+def test_compare_says_when_the_beds_are_not_the_same():
+    """`compare` is meant for protocols on the same bed; where the presets' beds differ (grains,
+    container, material, contact law, seed, mixing, dimension) it names what differs."""
+    from workbench import preset
+    ica, saa = preset.load("presets/tiny_ica.yaml"), preset.load("presets/tiny_saa.yaml")
+    assert compare.bed_differences(ica, saa) == ["seed", "container", "grains"]
+    twin = preset.load("presets/tiny_ica.yaml", ["name=tiny_ica_saa", "protocol.kind=saa"])
+    assert compare.bed_differences(ica, twin) == []
+    other = preset.load("presets/tiny_ica.yaml", ["name=b", "material.friction=0.3", "seed=4",
+                                                  "contact.tangential=coulomb"])
+    assert compare.bed_differences(ica, other) == ["seed", "material", "contact"]

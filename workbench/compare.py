@@ -16,6 +16,15 @@ from .rundir import config_matches
 from .errors import PresetError, SimulationError
 
 
+BED_KEYS = ("seed", "dimension", "gravity", "container", "material", "contact", "grains", "mixing")
+
+
+def bed_differences(first, other) -> list[str]:
+    """The preset sections, in BED_KEYS' order, in which `other`'s bed differs from `first`'s:
+    empty when the two run their protocols on the same bed."""
+    return [k for k in BED_KEYS if getattr(first, k) != getattr(other, k)]
+
+
 def run_line(s: dict, point: str = "") -> str:
     """One compared or swept run as the terminal shows it: `s` a summary.json or comparison row,
     `point` the sweep point's overrides."""
@@ -57,6 +66,11 @@ def compare(paths: list[str], out: Path, arch: str, overrides: list[str], render
     names = [p.name for p in presets]
     if len(set(names)) != len(names):
         raise PresetError(paths[0], "name", names, "presets compared must have different names")
+    differs = [bed_differences(presets[0], p) for p in presets]
+    for p, keys in zip(presets, differs):
+        if keys:
+            print(f"{p.name}: not the same bed as {names[0]}'s (it differs in {', '.join(keys)}); "
+                  f"compared as given")
     runs = []
     for p in presets:
         s = _run_or_reuse(p, out / p.name, arch, render, reuse)
@@ -70,7 +84,8 @@ def compare(paths: list[str], out: Path, arch: str, overrides: list[str], render
         rows.append({k: s.get(k) for k in (
             "preset", "protocol", "packed", "time_to_packed_s", "wall_to_packed_s", "sim_time_s",
             "wall_time_s", "packing_fraction", "packing_fraction_paper", "max_overlap_ratio", "coordination")}
-            | {"wall_ratio_to_first": ratio, "run_dir": str(out / p.name)})
+            | {"wall_ratio_to_first": ratio, "bed_differs_from_first": bed_differences(presets[0], p),
+               "run_dir": str(out / p.name)})
     result = {"first": names[0], "runs": rows}
     atomic.write_text(out / "comparison.json", json.dumps(result, indent=2) + "\n")
     from .analyze import analyze_run
