@@ -159,3 +159,42 @@ def test_compare_says_when_the_beds_are_not_the_same():
     other = preset.load("presets/tiny_ica.yaml", ["name=b", "material.friction=0.3", "seed=4",
                                                   "contact.tangential=coulomb"])
     assert compare.bed_differences(ica, other) == ["seed", "material", "contact"]
+
+
+class _FakeRenderer:
+    """Writes a frame file as the renderer would: a PNG of the given name."""
+
+    def save(self, snapshot, path):
+        Image.fromarray(np.full((8, 8, 3), snapshot, np.uint8)).save(path)
+
+
+def test_a_fresh_run_starts_its_frames_afresh_and_a_resumed_one_after_its_checkpoint(tmp_path):
+    from workbench.movie import frame_files
+    from workbench.writers import FrameWriter
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    old = FrameWriter(_FakeRenderer(), folder)
+    for k in range(5):
+        old.write(k)
+    fresh = FrameWriter(_FakeRenderer(), folder)
+    fresh.start()
+    fresh.write(7)
+    assert [f.name for f in frame_files(folder)] == ["frame_000000.png"], "no frame of the run before"
+    for k in range(3):
+        fresh.write(8 + k)
+    resumed = FrameWriter(_FakeRenderer(), folder)
+    resumed.resume_at(2)        # the checkpoint was taken after frame 1: frames 2 and 3 are redrawn
+    assert [f.name for f in frame_files(folder)] == ["frame_000000.png", "frame_000001.png"]
+    assert np.asarray(Image.open(folder / "frame_000001.png"))[0, 0, 0] == 8
+    FrameWriter(None, None).start()       # no renderer, no folder: nothing to do
+
+
+def test_a_rerun_into_a_run_folder_makes_its_movie_of_its_own_frames(tmp_path):
+    import imageio.v3 as iio
+    out = tmp_path / "run"
+    sets = ["--set", "render.enabled=true", "--set", "render.every=0.02", "--set", "render.size=[160,96]"]
+    assert _run(["run", "presets/tiny_disks.yaml", "--out", str(out), "--set", "stop.max_time=0.1"] + sets).returncode == 0
+    assert len(list((out / "frames").glob("frame_*.png"))) == 6
+    assert _run(["run", "presets/tiny_disks.yaml", "--out", str(out), "--set", "stop.max_time=0.04"] + sets).returncode == 0
+    assert len(list((out / "frames").glob("frame_*.png"))) == 3, "frames at t = 0, 0.02, 0.04"
+    assert iio.imread(out / "movie.mp4", plugin="FFMPEG").shape[0] == 3

@@ -26,14 +26,28 @@ class FrameWriter:
     def __init__(self, renderer, folder: Path):
         self.renderer, self.folder = renderer, folder
         self.index = 0
+        self.started = False
 
     def write(self, snapshot) -> None:
+        if not self.started:        # a fresh run's first frame: the folder's older frames go
+            self.start(self.index)
         self.renderer.save(snapshot, self.folder / f"frame_{self.index:06d}.png")
         self.index += 1
 
+    def start(self, index: int = 0) -> None:
+        """The next frame is number `index`; the folder's frames from there on, another run's or
+        the interrupted part of this one's, are removed, so that the movie is this run's alone."""
+        self.index, self.started = index, True
+        if self.renderer is None or self.folder is None or not self.folder.is_dir():
+            return
+        from .movie import FRAME_GLOB
+        for f in self.folder.glob(FRAME_GLOB):
+            if int(f.stem.split("_")[1]) >= index:
+                f.unlink()
+
     def resume_at(self, index: int) -> None:
         """The next frame is number `index` (a checkpoint's)."""
-        self.index = index
+        self.start(index)
 
 
 def progress_line(row: Row, kind: str, max_time: float, steps: int, wall: float) -> str:
