@@ -226,12 +226,6 @@ def test_bad_values_get_one_line(capsys, sets, key, allowed):
     assert key in err and allowed in err, err
 
 
-def test_exclude_is_refused_in_three_dimensions(capsys):
-    assert cli.main(["validate", "presets/spheres_pour3d.yaml", "--set", "stop.packed.rattlers=exclude"]) == 2
-    err = capsys.readouterr().err
-    assert "stop.packed.rattlers" in err and "dimension" in err and len(err.strip().splitlines()) == 1
-
-
 def test_the_keys_are_listed(capsys):
     assert cli.main(["validate", "--keys"]) == 0
     out = capsys.readouterr().out

@@ -15,7 +15,8 @@ import numpy as np
 
 from .bed import Bed, auto_window
 from .errors import SimulationError
-from .measure import (SteadyCriterion, bed_outlines, coordination, grain_kinetic_energies, love_stress,
+from .measure import (SteadyCriterion, bed_outlines, coordination, grain_kinetic_energies,
+                      grain_kinetic_energies3d, love_stress,
                       packed_energy_ratio, packed_window, packing_fraction, unbalanced_force)
 from .rows import Row
 
@@ -26,12 +27,20 @@ GUARD_WARN_SAMPLE = 10_000   # as soon as the stage has this many contact-steps,
 
 def live_rattlers(bed: Bed, state: dict, walls: np.ndarray, contacts: tuple, friction: float,
                   gravity) -> np.ndarray:
-    """The rattlers of a 2-D bed as it stands (bool (n,)): `workbench.analysis`'s rule, on the bed's
-    load-bearing grain contacts (analysis.find_contacts, Contacts.load_bearing), fewer than
-    analysis.rattler_threshold(friction) of them, gravity's cone counting as a constraint
-    (analysis.rattlers, `gravity` the vector acting now, m/s^2); what `workbench analyze` calls a
-    rattler on the same bed's final.npz. `state`: World.state(); `walls` the walls where they stand;
-    `contacts` (pairs, forces, points) of World.contact_forces()."""
+    """The rattlers of a bed as it stands (bool (n,)): what `workbench analyze` calls a rattler on the
+    same bed's final.npz, by the rule of the bed's dimension (`_rattlers_2d`, `_rattlers_3d`).
+    `state`: World.state(); `walls` the walls where they stand; `contacts` (pairs, forces, points) of
+    World.contact_forces(); `friction` the grains'; `gravity` the vector acting now, m/s^2 (2-D only)."""
+    if bed.dim == 3:
+        return _rattlers_3d(bed, state, walls, contacts, friction)
+    return _rattlers_2d(bed, state, walls, contacts, friction, gravity)
+
+
+def _rattlers_2d(bed: Bed, state: dict, walls: np.ndarray, contacts: tuple, friction: float,
+                 gravity) -> np.ndarray:
+    """`workbench.analysis`'s rule, on the bed's load-bearing grain contacts (analysis.find_contacts,
+    Contacts.load_bearing), fewer than analysis.rattler_threshold(friction) of them, gravity's cone
+    counting as a constraint (analysis.rattlers)."""
     from . import analysis   # imported when first asked (as the run's structure: Run.finish)
     topo = bed.topology
     pairs, forces, points = contacts
@@ -48,6 +57,31 @@ def live_rattlers(bed: Bed, state: dict, walls: np.ndarray, contacts: tuple, fri
     lb = c.load_bearing
     return analysis.rattlers(packing.n_grains, c.grain_pairs[lb], analysis.rattler_threshold(friction),
                              c.grain_normal[lb], analysis.gravity_up(gravity))
+
+
+def _rattlers_3d(bed: Bed, state: dict, walls: np.ndarray, contacts: tuple, friction: float) -> np.ndarray:
+    """`workbench.analysis3d`'s rule (contact_network's): measure3d.rattlers on the load-bearing grain
+    contacts of analysis3d.contacts (the engine's pairs and forces, each grain pair once, its normal across
+    the periodic images as the analysis takes them), fewer than analysis.rattler_threshold(friction, 3) of
+    them; no gravity cone in 3-D. The packing is final.npz's arrays of the bed now (rundir's 3-D layout)."""
+    from . import analysis3d   # imported when first asked (as the run's structure: Run.finish)
+    from .analysis import rattler_threshold
+    from .measure3d import rattlers
+    topo = bed.topology
+    pairs, forces, points = contacts
+    final = {"cluster_position": state["cluster_position"], "element_position": state["element_position"],
+             "element_radius": topo.element_radius, "element_cluster": topo.element_cluster,
+             "cluster_start": topo.cluster_start, "cluster_end": topo.cluster_end,
+             "element_offset": topo.element_offset, "element_coat": state["element_coat"],
+             "cluster_mass": topo.cluster_mass, "cluster_volume": bed.cluster_volume,
+             "cluster_union_volume": bed.cluster_union_volume, "density": 1.0,   # read only without volumes
+             "walls": np.asarray(walls, dtype=np.float64), "period": np.asarray(bed.periods, dtype=np.float64),
+             "contact_pairs": np.asarray(pairs, dtype=np.int64).reshape(-1, 2),
+             "contact_force": np.asarray(forces, dtype=np.float64).reshape(-1, 3),
+             "contact_point": np.asarray(points, dtype=np.float64).reshape(-1, 3)}
+    packing = analysis3d.packing_from_final(final)
+    c = analysis3d.contacts(packing)
+    return rattlers(packing.n_grains, c["grain_pairs"][c["load_bearing"]], rattler_threshold(friction, 3))
 
 
 class GuardTally:
@@ -106,11 +140,16 @@ class PackedWatch:
     sums the grains that are not rattlers at each measurement (`energy_ratio`), and what it left
     out is kept for the summary (`summary`)."""
 
-    def __init__(self, packed, window: float | None = None):
-        """`window`: the criterion's window, s (workbench.measure.packed_window; None: packed.window)."""
+    RULES = {2: "workbench.analysis.rattlers on the load-bearing contacts, gravity's cone included",
+             3: "workbench.measure3d.rattlers on the load-bearing contacts (workbench.analysis3d's rule)"}
+
+    def __init__(self, packed, window: float | None = None, dim: int = 2):
+        """`window`: the criterion's window, s (workbench.measure.packed_window; None: packed.window);
+        `dim`: the bed's dimension (the rattler rule summary.json names)."""
         self.criterion = SteadyCriterion(packed.energy_ratio, packed.drift,
                                          packed.window if window is None else window, packed.unbalanced)
         self.rattlers, self.rattler_fraction = packed.rattlers, packed.rattler_fraction
+        self.rule = self.RULES[dim]
         self.time: float | None = None
         self.wall: float | None = None
         self.left_out: dict | None = None     # exclude: the last final row's rattlers and their energy
@@ -148,14 +187,14 @@ class PackedWatch:
             return {}
         return {"packed_rattlers": {
             "rattlers": self.rattlers, "rattler_fraction_limit": self.rattler_fraction,
-            "rule": "workbench.analysis.rattlers on the load-bearing contacts, gravity's cone included",
+            "rule": self.rule,
             "at_packed": self.left_at_packed, "last": self.left_out}}
 
     @classmethod
     def of(cls, preset, depth: float) -> "PackedWatch":
         """stop.packed's criterion for a bed of expected depth `depth`, m (its window in seconds, or in
         bed periods: workbench.measure.packed_window)."""
-        return cls(preset.stop.packed, packed_window(preset, depth))
+        return cls(preset.stop.packed, packed_window(preset, depth), preset.dimension)
 
     @property
     def settling(self) -> bool:
@@ -244,6 +283,9 @@ class Meter:
     def grain_energies(self) -> np.ndarray:
         """Each grain's kinetic energy at the last row, J (workbench.measure.grain_kinetic_energies)."""
         st, topo = self.observed[0], self.engine.bed.topology
+        if self.engine.bed.dim == 3:   # (workbench.measure.grain_kinetic_energies3d)
+            return grain_kinetic_energies3d(topo.cluster_mass, topo.cluster_inertia, st["cluster_velocity"],
+                                            st["cluster_omega"], st["cluster_orientation"])
         return grain_kinetic_energies(topo.cluster_mass, topo.cluster_inertia, st["cluster_velocity"],
                                       st["cluster_omega"])
 

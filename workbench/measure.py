@@ -447,6 +447,20 @@ def grain_kinetic_energies(mass: np.ndarray, inertia: np.ndarray, velocity: np.n
         0.5 * np.asarray(inertia, dtype=np.float64) * w * w
 
 
+def grain_kinetic_energies3d(mass: np.ndarray, inertia: np.ndarray, velocity: np.ndarray, omega: np.ndarray,
+                             orientation: np.ndarray) -> np.ndarray:
+    """Each 3-D grain's kinetic energy m |v|^2 / 2 + sum_k I_k wb_k^2 / 2, J, wb = R^T omega the body-frame
+    spin of the world-frame omega, I_k the principal moments about the body axes and R the unit
+    quaternion's rotation (exports.rigid3d.rotation_matrices): the terms the measurement's E_k sums
+    (fields.rotation3d.rotational_energy, sum_k Lb_k^2 / (2 I_k) with Lb = I wb)."""
+    from .exports.rigid3d import rotation_matrices
+    v = np.asarray(velocity, dtype=np.float64).reshape(-1, 3)
+    w = np.asarray(omega, dtype=np.float64).reshape(-1, 3)
+    wb = np.einsum("nji,nj->ni", rotation_matrices(np.asarray(orientation, dtype=np.float64).reshape(-1, 4)), w)
+    return 0.5 * np.asarray(mass, dtype=np.float64) * np.einsum("ij,ij->i", v, v) + \
+        0.5 * np.einsum("ij,ij->i", np.asarray(inertia, dtype=np.float64).reshape(-1, 3), wb * wb)
+
+
 def packed_energy_ratio(grain_energy: np.ndarray, rattler: np.ndarray, e_ref: float, limit: float) -> float:
     """stop.packed.rattlers: exclude's energy ratio: the kinetic energy of the grains that are not
     rattlers over E_ref (the whole bed's), 1; inf (not packed) where the rattlers are more than

@@ -415,7 +415,8 @@ class Packed:
     rattlers: str = opt("include", choice(*PACKED_RATTLERS),
                         "whose kinetic energy E_k sums: include, every grain's; exclude, the grains that are not "
                         "rattlers at that measurement (the rule of workbench analyze: workbench.analysis.rattlers, "
-                        "gravity's cone included; dimension 2), E_ref still the whole bed's (summary.json's "
+                        "gravity's cone included; dimension 3: workbench.measure3d.rattlers, no cone), E_ref "
+                        "still the whole bed's (summary.json's "
                         "packed_rattlers: the energy left out)")
     rattler_fraction: float = opt(0.2, interval(0.0, 1.0, True, True),
                                   "rattlers: exclude: a measurement whose rattlers are more than this fraction of "
@@ -900,16 +901,13 @@ def _common_checks(p: Preset) -> None:
 
 
 def _check_packed(p: Preset, fail) -> None:
-    """stop.packed.rattler_fraction only with rattlers: exclude, and exclude only in dimension 2;
+    """stop.packed.rattler_fraction only with rattlers: exclude;
     stop.packed.window_periods: the window is then in bed periods, the seconds' window unset, and the
     bed period needs delta_max / r, one ratio of r (workbench.measure.packed_window)."""
     sp = p.stop.packed
     if sp.rattlers == "include" and sp.rattler_fraction != Packed().rattler_fraction:
         fail("stop.packed.rattler_fraction", sp.rattler_fraction,
              "read only with stop.packed.rattlers: exclude; set that too, or remove this")
-    if sp.rattlers == "exclude" and p.dimension == 3:
-        fail("stop.packed.rattlers", sp.rattlers, "exclude is for dimension 2 (the 2-D rattler rule, "
-             "workbench.analysis.rattlers); use include in dimension 3")
     if sp.window_periods is None:
         return
     if sp.window != Packed().window:
