@@ -97,12 +97,13 @@ def test_the_measurement_finds_the_rattlers_analyze_finds_clumps(ti_cpu, tmp_pat
 
 
 # ------------------------------------------------------------------ a sphere in flight beside a settling bed
-# The bed: a pyramid of spheres (rows of 6, 5, 4, 3 in the x-z plane, each in the hollows of the row below,
-# against the wall x = 0) in a box one sphere deep (y walls GAP away): each sphere held by two contacts
-# or more. Beyond the pyramid's foot, a small sphere on the floor, thrown straight up: it touches nothing
-# for the whole run. Without a compartment (there are no inner walls in 3-D) it sits clear of the bed on
-# the floor. Resting, it is held by its one floor contact only: a rattler of the 3-D rule (no gravity cone),
-# its kinetic energy nil; thrown, a rattler too, its energy all of the flight's.
+# The bed: spheres stacked as the 2-D test's disks (rows of 6, 5, 6, 5 in the x-z plane, each row in the
+# hollows of the one below, the box's x walls GAP beyond the rows of 6), their centres on the plane
+# y = R + GAP: every force among them and the walls lies in that plane, so the stack stays in it. There
+# are no inner walls in 3-D: a small sphere on the floor beside the stack (further along y), thrown
+# straight up, touches nothing for the whole run. Resting, it is held by its one floor contact only: a
+# rattler of the 3-D rule (no gravity cone), its kinetic energy nil; thrown, a rattler too, its energy
+# all the flight's.
 R = 2.5e-3
 N_ROW = 6
 GAP = 1e-6
@@ -111,30 +112,30 @@ V_FLY = 1.5           # up, m/s: in flight for 2 V_FLY / g = 0.306 s, up to V^2 
 MAX_TIME = 0.28
 ENERGY_RATIO = 1e-5
 MEASURE_EVERY = 0.005
-ROWS = (6, 5, 4, 3)
+ROWS = 4
 
 
 def _flight_tree(speed: float, rattlers: str | None) -> dict:
     pitch = 2.0 * R + GAP
-    depth = 2.0 * R + 2.0 * GAP
-    bed_width = N_ROW * pitch + GAP
+    width = N_ROW * pitch + GAP
+    depth = 2.0 * R + 8.0 * R_FLY
     pos = []
-    for j, n in enumerate(ROWS):
+    for j in range(ROWS):
         z = R + GAP + j * math.sqrt(3.0) * (R + GAP)
-        pos += [[GAP + R + (k + 0.5 * j) * pitch, R + GAP, z] for k in range(n)]
-    width = bed_width + 6.0 * R
+        k0 = j % 2
+        pos += [[GAP + R + (k + 0.5 * k0) * pitch, R + GAP, z] for k in range(N_ROW - k0)]
+    top = (ROWS - 1) * math.sqrt(3.0) * (R + GAP) + 2.0 * R + GAP
     tree = {"name": "flight", "dimension": 3, "seed": 1, "gravity": 9.81,
             "container": {"shape": "box", "width": width, "depth": depth, "height": 0.15},
             "material": {"density": DENSITY, "young": 6.5e6, "poisson": 0.25, "restitution": 0.2, "friction": 0.5},
             "contact": {"damping": "tsuji", "tangential": "mindlin"},
             "grains": [{"shape": "sphere", "radius": R, "count": len(pos), "placement": "explicit", "positions": pos},
                        {"shape": "sphere", "radius": R_FLY, "count": 1, "placement": "explicit",
-                        "positions": [[width - 3.0 * R, 0.5 * depth, R_FLY]], "velocities": [[0.0, 0.0, speed]]}],
+                        "positions": [[0.5 * width, depth - 2.0 * R_FLY, R_FLY]], "velocities": [[0.0, 0.0, speed]]}],
             "protocol": {"kind": "pour"},
             "stop": {"max_time": MAX_TIME, "when_packed": False,
                      "packed": {"energy_ratio": ENERGY_RATIO, "drift": 1e-3, "window": 0.05}},
-            "measure": {"every": MEASURE_EVERY,
-                        "window": [0.0, 0.0, 0.0, bed_width, depth, (len(ROWS) - 1) * math.sqrt(3.0) * (R + GAP) + 2 * R]},
+            "measure": {"every": MEASURE_EVERY, "window": [0.0, 0.0, 0.0, width, 2.0 * R + GAP, top]},
             "timestep": {"v_max": 2.0}}   # one time step for both throws
     if rattlers is not None:
         tree["stop"]["packed"]["rattlers"] = rattlers
@@ -148,7 +149,7 @@ def _run(tree):
 
 @pytest.mark.slow
 def test_a_sphere_in_flight_keeps_include_from_packing_and_exclude_packs_when_the_bed_does(ti_cpu):
-    n = sum(ROWS) + 1
+    n = N_ROW * ROWS - ROWS // 2 + 1
     _, s_rest = _run(_flight_tree(0.0, None))
     assert s_rest["packed"], "the pyramid settles, the small sphere resting on the floor beside it"
     t_rest = s_rest["time_to_packed_s"]
@@ -161,9 +162,9 @@ def test_a_sphere_in_flight_keeps_include_from_packing_and_exclude_packs_when_th
     assert s_exc["packed"]
     # the flying sphere never touches the bed: the bed's spheres move as they do beside the resting one
     # (to the rounding of their force sums, which the neighbour lists' rebuilds may order otherwise); phi
-    # is the bed's window's, and the mean unbalanced force differs by the flying sphere's weight, 1/19 of
-    # its grains at 1/125 of a bed sphere's: the criterion holds at the same measurement, or within one
-    # where a sample sits on a threshold
+    # is the bed's window's, and the mean unbalanced force differs by the flying sphere's (one of 23 grains,
+    # 1/125 of a bed sphere's weight): the criterion holds at the same measurement, or within one where a
+    # sample sits on a threshold
     assert abs(s_exc["time_to_packed_s"] - t_rest) <= MEASURE_EVERY * (1 + 1e-9)
     left = s_exc["packed_rattlers"]
     assert left["rattlers"] == "exclude" and left["rule"].startswith("workbench.measure3d.rattlers")
