@@ -4,14 +4,14 @@
 # to a pressure P = 12.5 Pa: P t / (Y* d) = 1e-4 (t = material.thickness = 1 m, Y* = Y / (2 (1 - nu^2))
 # the grain-grain modulus, d = 3.6 mm the mean diameter): contacts overlap a few 1e-3 d.
 # O'Hern et al. (2003): phi_J = 0.842 for this mixture, z -> 4 as P -> 0. Packed here at
-# P = 12.4995 Pa (the servo's tolerance 1 %) and phi 0.840 +- 0.005 (bulk, summary.json's
-# structure.phi_bulk) with z 3.99, z_m 4.08 (rattlers 2.3 %), at t = 3.49 s simulated (768 146
-# steps, 28 s on 2 shared cores):
+# P = 12.4994 Pa (the servo's tolerance 1 %) and phi 0.840 +- 0.005 (bulk, summary.json's
+# structure.phi_bulk) with z 3.95, z_m 4.12 (rattlers 4.1 %), at t = 3.30 s simulated (692 805
+# steps):
 #     workbench run presets/compress_pressure.yaml --no-render
 # Seeds 1-4 at the default step and a quarter of it (mean +- the seeds' sd):
-#     factor 1      phi_bulk 0.8396 +- 0.0028   z_m 4.05 +- 0.03   rattlers 2.5 %
-#     factor 0.25   phi_bulk 0.8413 +- 0.0029   z_m 4.05 +- 0.02   rattlers 2.9 %
-# phi within 0.0017 between the steps (PHYSICS.md "Dense beds": 0.005), every run packed
+#     factor 1      phi_bulk 0.8406 +- 0.0026   z_m 4.08 +- 0.03   rattlers 3.7 %
+#     factor 0.25   phi_bulk 0.8400 +- 0.0020   z_m 4.06 +- 0.02   rattlers 2.9 %
+# phi within 0.0006 between the steps (PHYSICS.md "Dense beds": 0.005), every run packed
 # (bench/results/convergence_compress_pressure.json):
 #     .venv/bin/python bench/convergence.py presets/compress_pressure.yaml --seeds 1 2 3 4 \
 #         --factors 1 0.25 --out bench/results/convergence_compress_pressure.json
