@@ -1003,6 +1003,9 @@ def contact_network(p: Packing, contacts: Contacts, window, friction: float | No
 def mass_above(p: Packing, heights: np.ndarray, bin_size: float | None = None) -> tuple[np.ndarray, float]:
     """Grain area above each height per unit width of the bed (m^2 / m = m), and that width (m).
 
+    Every grain's own area (the one its mass came from), target-model outlines' overlaps counted
+    with each grain: this is the weight above, not the solid fraction.
+
     The exact clipped area above a fine grid of levels (spacing `bin_size` m,
     default LOAD_BIN d), linearly interpolated to `heights`, divided by the
     distance between the side walls.
@@ -1015,7 +1018,8 @@ def mass_above(p: Packing, heights: np.ndarray, bin_size: float | None = None) -
     n = max(1, int(math.ceil((hi - lo) / b)))
     levels = np.linspace(lo, hi, n + 1)
     rects = np.stack([np.full(n + 1, x_lo), levels, np.full(n + 1, x_hi), np.full(n + 1, hi + d)], axis=1)
-    above = areas_in_rectangles(p.outlines, p.position, p.angle, rects, reach=reach, period=p.period)
+    above = areas_in_rectangles(p.outlines, p.position, p.angle, rects, reach=reach, period=p.period,
+                                once=False)   # each grain's own area: its mass, overlaps and all
     walls = side_walls(p)
     width = walls["right"][1] - walls["left"][1]
     return np.interp(heights, levels, above) / width, width

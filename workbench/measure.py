@@ -215,6 +215,222 @@ def outline_reach(outlines: GrainOutlines) -> np.ndarray:
     return reach[outlines.index] * outlines.scale
 
 
+def merged_outline(poly: np.ndarray) -> bool:
+    """Whether grains of this unit outline polygon count their overlaps once: a convex outline
+    that is not a circle, i.e. a target-model ellipse's (it bulges beyond its inscribed elements,
+    so neighbours' outlines overlap where only their elements touch). A disk's outline is its
+    element, and a union-model ellipse's is its elements' union (not convex): their overlaps are
+    the contacts' overlaps, which stand for the grains' deformation, and each grain counts its
+    whole area."""
+    q = np.asarray(poly, dtype=np.float64)
+    e = np.roll(q, -1, axis=0) - q
+    turn = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    return bool(np.all(turn > 0.0)) and not _circle(q)
+
+
+def _circle(poly: np.ndarray) -> bool:
+    """A disk's outline: a polygon on a circle about the centre."""
+    r = np.hypot(poly[:, 0], poly[:, 1])
+    return float(np.ptp(r)) <= 1e-9 * float(np.max(r))
+
+
+_WINDOW = 8   # boundary edges of the other outline tried against each edge (its angular span)
+
+
+class _Convex(NamedTuple):
+    """Convex unit outlines, padded to K vertices by repeating the last, for `_covered_pieces`."""
+    ends: np.ndarray      # (P, K, 2) vertices, counter-clockwise
+    count: np.ndarray     # (P,) real vertices
+    box: np.ndarray       # (P, 4) x_min, x_max, y_min, y_max
+    first: np.ndarray     # (P,) angle of the first vertex about the centre
+    flat: np.ndarray      # (P K,) vertex angles from the first, in [0, 2 pi) (padding: 2 pi), 4 pi p added
+
+
+def _convex(polys: list) -> _Convex:
+    k_max = max(len(q) for q in polys)
+    ends = np.empty((len(polys), k_max, 2))
+    count = np.array([len(q) for q in polys])
+    for p, q in enumerate(polys):
+        ends[p, :len(q)] = q
+        ends[p, len(q):] = q[-1]
+    box = np.stack([ends[..., 0].min(1), ends[..., 0].max(1), ends[..., 1].min(1), ends[..., 1].max(1)], axis=1)
+    ang = np.arctan2(ends[..., 1], ends[..., 0])
+    first = ang[:, 0]
+    rel = np.mod(ang - first[:, None], 2.0 * math.pi)
+    rel[np.arange(k_max)[None, :] >= count[:, None]] = 2.0 * math.pi
+    rel[:, 0] = 0.0
+    return _Convex(ends, count, box, first, (rel + 4.0 * math.pi * np.arange(len(polys))[:, None]).reshape(-1))
+
+
+def _covered_pieces(cv: _Convex, pidx: np.ndarray, pos: np.ndarray, ang: np.ndarray, scale: np.ndarray,
+                    src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The parts of grain src[k]'s outline edges inside grain dst[k]'s outline (both convex about
+    their centres; pidx: each grain's polygon in cv), as rows (src grain, edge, lo, hi): the
+    parameter interval along the edge.
+
+    Each edge of src is taken into dst's unit frame; edges whose bounding box misses dst's are
+    dropped. An endpoint lies inside dst where it is left of the boundary edge of its angular
+    sector about dst's centre; the crossings with dst's boundary lie on the edges whose sectors the
+    segment sweeps (a short edge sweeps a few; one sweeping more than _WINDOW is clipped against
+    every half-plane of dst instead, Cyrus-Beck). Convex: the inside part is one interval.
+    """
+    K = cv.ends.shape[1]
+    two_pi = 2.0 * math.pi
+    ps, pd = pidx[src], pidx[dst]
+    cs, ss = np.cos(ang[src] - ang[dst]), np.sin(ang[src] - ang[dst])
+    cd, sd = np.cos(ang[dst]), np.sin(ang[dst])
+    rel = pos[src] - pos[dst]
+    ox, oy = (cd * rel[:, 0] + sd * rel[:, 1]) / scale[dst], (-sd * rel[:, 0] + cd * rel[:, 1]) / scale[dst]
+    ratio = scale[src] / scale[dst]
+    u = cv.ends[ps]                                # (D, K, 2) src unit vertices
+    px = ox[:, None] + ratio[:, None] * (cs[:, None] * u[..., 0] - ss[:, None] * u[..., 1])
+    py = oy[:, None] + ratio[:, None] * (ss[:, None] * u[..., 0] + cs[:, None] * u[..., 1])
+    nxt = np.mod(np.arange(K)[None, :] + 1, cv.count[ps][:, None])
+    rows_d = np.arange(len(src))[:, None]
+    qx, qy = px[rows_d, nxt], py[rows_d, nxt]
+    box = cv.box[pd]
+    near = (np.maximum(px, qx) >= box[:, 0, None]) & (np.minimum(px, qx) <= box[:, 1, None]) & \
+           (np.maximum(py, qy) >= box[:, 2, None]) & (np.minimum(py, qy) <= box[:, 3, None]) & \
+           (np.arange(K)[None, :] < cv.count[ps][:, None])
+    k, e = np.nonzero(near)
+    if len(k) == 0:
+        return np.zeros((0, 4))
+    p0 = np.stack([px[k, e], py[k, e]], axis=1)
+    d = np.stack([qx[k, e], qy[k, e]], axis=1) - p0
+    j = pd[k]
+    n_j = cv.count[j]
+    v = cv.ends[j]                                 # (E, K, 2) dst unit vertices
+    rows = np.arange(len(j))
+
+    def sector(pt):
+        th = np.mod(np.arctan2(pt[:, 1], pt[:, 0]) - cv.first[j], two_pi)
+        return np.clip(np.searchsorted(cv.flat, th + 2.0 * two_pi * j, side="right") - 1 - j * K, 0, n_j - 1)
+
+    def left_of(kk, pt):
+        a, b = v[rows, kk], v[rows, (kk + 1) % n_j]
+        return (b[:, 0] - a[:, 0]) * (pt[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (pt[:, 0] - a[:, 0]) > 0.0
+
+    p1 = p0 + d
+    k0, k1 = sector(p0), sector(p1)
+    in0, in1 = left_of(k0, p0), left_of(k1, p1)
+    sweep = np.mod(np.arctan2(p1[:, 1], p1[:, 0]) - np.arctan2(p0[:, 1], p0[:, 0]) + math.pi, two_pi) - math.pi
+    start = np.where(sweep >= 0.0, k0, k1)
+    count = np.mod(np.where(sweep >= 0.0, k1 - k0, k0 - k1), n_j) + 1
+    win = np.mod(start[:, None] + np.arange(_WINDOW)[None, :], n_j[:, None])
+    va, vb = v[rows[:, None], win], v[rows[:, None], (win + 1) % n_j[:, None]]
+    ev = vb - va
+    den = d[:, None, 0] * ev[..., 1] - d[:, None, 1] * ev[..., 0]
+    w = va - p0[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[..., 0] * ev[..., 1] - w[..., 1] * ev[..., 0]) / den
+        s = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
+    ok = (den != 0.0) & (t >= 0.0) & (t <= 1.0) & (s >= 0.0) & (s < 1.0) & \
+         (np.arange(_WINDOW)[None, :] < count[:, None])
+    t_lo = np.min(np.where(ok, t, np.inf), axis=1)
+    t_hi = np.max(np.where(ok, t, -np.inf), axis=1)
+    lo = np.select([in0, in1], [0.0, t_hi], t_lo)
+    hi = np.select([in0 & in1, in0, in1], [1.0, t_lo, 1.0], t_hi)
+    wide = count > _WINDOW
+    if np.any(wide):   # Cyrus-Beck against every half-plane of dst
+        wv = v[wide]
+        nw = np.mod(np.arange(K)[None, :] + 1, n_j[wide][:, None])
+        ew = np.take_along_axis(wv, nw[..., None], axis=1) - wv
+        a_ = ew[..., 0] * (p0[wide, None, 1] - wv[..., 1]) - ew[..., 1] * (p0[wide, None, 0] - wv[..., 0])
+        b_ = ew[..., 0] * d[wide, None, 1] - ew[..., 1] * d[wide, None, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = -a_ / b_
+        lo_w = np.maximum(0.0, np.max(np.where(b_ > 0.0, root, -np.inf), axis=1))
+        hi_w = np.minimum(1.0, np.min(np.where(b_ < 0.0, root, np.inf), axis=1))
+        never = np.any((b_ == 0.0) & (a_ <= 0.0) & (np.hypot(ew[..., 0], ew[..., 1]) > 0.0), axis=1)
+        lo[wide], hi[wide] = lo_w, np.where(never, lo_w, hi_w)
+    keep = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    return np.stack([src[k][keep].astype(np.float64), e[keep].astype(np.float64), lo[keep], hi[keep]], axis=1)
+
+
+def overlap_excess(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray, rects,
+                   reach: np.ndarray | None = None) -> np.ndarray:
+    """What summing the grains' clipped areas counts twice in each rectangle (R, 4) [x0, y0, x1,
+    y1], m^2: the area inside each rectangle of the overlaps of convex outlines of which at least
+    one is a target-model ellipse's (`merged_outline`; disks beside them are convex too), each
+    point once.
+
+    The sum of clipped areas minus this is the area of the union of those outlines (the other
+    grains counted whole). By Green's theorem, as `_quadrant_areas`: sum_i |P_i & Q| - |U & Q| is
+    -int (y - t) dx over the parts of the outlines' edges inside another outline (the union's
+    boundary is the rest), a closed cycle, here integrated over each rectangle's four corner
+    quadrants. Each edge's covered intervals are merged, so a point inside several outlines is
+    removed once. Exact for the polygons, as the clipped areas are; outlines sharing an edge
+    exactly (a degenerate contact) are not resolved.
+    """
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    out = np.zeros(len(rects))
+    polys = outlines.polygons
+    index = np.asarray(outlines.index)
+    merged = np.array([merged_outline(q) for q in polys])
+    if len(rects) == 0 or len(index) == 0 or not np.any(merged[index]):
+        return out
+    convex = merged | np.array([_circle(np.asarray(q, dtype=np.float64)) for q in polys])
+    position = np.asarray(position, dtype=np.float64)
+    angle = np.asarray(angle, dtype=np.float64)
+    scale = np.asarray(outlines.scale, dtype=np.float64)
+    rb = outline_reach(outlines) if reach is None else np.asarray(reach, dtype=np.float64)
+    use = np.nonzero(convex[index])[0]
+    order = use[np.argsort(position[use, 0], kind="stable")]
+    x = position[order, 0]
+    r_max = float(np.max(rb[order]))
+    src, dst = [], []
+    for shift in range(1, len(order)):   # pairs whose bounding circles overlap, by a sweep along x
+        if not np.any(x[shift:] - x[:-shift] <= 2.0 * r_max):
+            break
+        i, j = order[:-shift], order[shift:]
+        dist = np.hypot(*(position[j] - position[i]).T)
+        hit = (dist < rb[i] + rb[j]) & (merged[index[i]] | merged[index[j]])
+        src += [i[hit], j[hit]]
+        dst += [j[hit], i[hit]]
+    if not src:
+        return out
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    cv = _convex([q if convex[p] else polys[int(index[use[0]])] for p, q in enumerate(polys)])
+    K = cv.ends.shape[1]
+    step = max(1, _CHUNK // (4 * K))
+    pieces = np.concatenate([np.zeros((0, 4))] + [
+        _covered_pieces(cv, index, position, angle, scale, src[k:k + step], dst[k:k + step])
+        for k in range(0, len(src), step)])
+    if len(pieces) == 0:
+        return out
+    # merge each edge's intervals (a point covered by several outlines counts once)
+    key = pieces[:, 0] * K + pieces[:, 1]
+    order = np.lexsort((pieces[:, 2], key))
+    edge, lo, hi = key[order], pieces[order, 2], pieces[order, 3]
+    group = np.unique(edge, return_inverse=True)[1].reshape(-1)
+    lo_g, hi_g = lo + 2.0 * group, hi + 2.0 * group
+    covered_to = np.maximum.accumulate(hi_g)
+    first = np.nonzero(np.concatenate([[True], lo_g[1:] > covered_to[:-1]]))[0]
+    lo, hi = lo_g[first] - 2.0 * group[first], np.maximum.reduceat(hi_g, first) - 2.0 * group[first]
+    edge = edge[first].astype(np.int64)
+    g, e = edge // K, edge % K
+    c, s = np.cos(angle[g]), np.sin(angle[g])
+    pg = index[g]
+    a, b = cv.ends[pg, e], cv.ends[pg, (e + 1) % cv.count[pg]]
+    ax, ay = c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]
+    bx, by = c * b[:, 0] - s * b[:, 1], s * b[:, 0] + c * b[:, 1]
+    ox, oy = float(np.mean(position[g, 0])), float(np.mean(position[g, 1]))   # a local origin
+    px = position[g, 0] - ox + scale[g] * (ax + lo * (bx - ax))
+    py = position[g, 1] - oy + scale[g] * (ay + lo * (by - ay))
+    dx, dy = scale[g] * (hi - lo) * (bx - ax), scale[g] * (hi - lo) * (by - ay)
+    # the pieces form closed cycles: a quadrant corner beyond them all gives what one at their extent does
+    xs = np.clip(rects[:, [0, 2]] - ox, min(float(np.min(px)), float(np.min(px + dx))),
+                 max(float(np.max(px)), float(np.max(px + dx))))
+    ys = np.clip(rects[:, [1, 3]] - oy, min(float(np.min(py)), float(np.min(py + dy))),
+                 max(float(np.max(py)), float(np.max(py + dy))))
+    rows = max(1, _CHUNK // max(1, len(px)))
+    for k in range(0, len(rects), rows):
+        sl = slice(k, k + rows)
+        for ix, iy, sign in ((1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0), (0, 0, 1.0)):
+            out[sl] += sign * _edge_parts(px[None], py[None], dx[None], dy[None], xs[sl, ix], ys[sl, iy])
+    return out
+
+
 _FEW_RECTANGLES = 4   # areas_in_rectangles: up to this many, every grain is a candidate
 
 
@@ -237,8 +453,9 @@ def periodic_images(outlines: GrainOutlines, position: np.ndarray, angle: np.nda
 
 
 def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray,
-                        rects, reach: np.ndarray | None = None, period: float = 0.0) -> np.ndarray:
-    """Total grain area inside each rectangle (R, 4) [x0, y0, x1, y1], m^2, exactly.
+                        rects, reach: np.ndarray | None = None, period: float = 0.0,
+                        once: bool = True) -> np.ndarray:
+    """Solid area inside each rectangle (R, 4) [x0, y0, x1, y1], m^2, exactly.
 
     A grain whose bounding circle (`outline_reach`) lies inside a rectangle
     counts its whole area; one crossing an edge counts its outline polygon's
@@ -246,6 +463,11 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
     rest count nothing. `period`: the x period L of a periodic bed (0: none): every grain's
     images at x + k L count too (a grain across the seam counts in full, each part clipped where
     it lies).
+
+    `once` (the solid area): where target-model ellipses' outlines overlap (they bulge beyond the
+    inscribed elements that touch), the overlap counts once (`overlap_excess` subtracted: the area
+    of the union of those outlines); False: every grain's own clipped area, summed (what carries
+    the grains' masses).
     """
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
     if np.any(rects[:, 2] < rects[:, 0]) or np.any(rects[:, 3] < rects[:, 1]):
@@ -285,6 +507,8 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
         ri.append(np.full(len(crossing), k))
         gi.append(crossing)
     ri, gi = np.concatenate(ri), np.concatenate(gi)
+    if once:
+        out -= overlap_excess(outlines, position, angle, rects, rb)
     if len(gi) == 0:
         return out
     shifted = rects[ri] - np.concatenate([position[gi], position[gi]], axis=1)   # the grain's frame
