@@ -275,7 +275,7 @@ class Meter:
             damping_number=ctl.damping_number,
             contact_steps=world.contact_steps,
             guarded_fraction=self.guard.fractions().get(self.protocol.stage, 0.0),
-            steps=eng.steps, wall_s=self.wall(),
+            steps=eng.steps, wall_s=self.wall(), window_source=self.window_source,
             readings=self.protocol.readings(ctl))   # the protocol's own (compress: the piston's)
         self.rows.append(row)
         return row
@@ -317,7 +317,7 @@ class Meter:
         self.window_source = "measured"
         phi, phi_paper = packing_fraction(self.engine.bed, arrays["cluster_position"], orientation, self.window)
         row = dataclasses.replace(self.rows[-1], packing_fraction=phi, packing_fraction_paper=phi_paper,
-                                  void_fraction=1.0 - phi)
+                                  void_fraction=1.0 - phi, window_source=self.window_source)
         self.rows[-1] = row
         return row
 

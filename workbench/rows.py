@@ -51,6 +51,9 @@ class Row:
     guarded_fraction: float        # of this stage's contact-steps, those the damping guard changed, 1
     steps: int                     # steps taken so far
     wall_s: float                  # wall-clock seconds so far, s
+    window_source: str = "expected"    # the window phi was measured in: "expected" (the expected bed's,
+    #   until it settles), "measured" (measured on the settled bed: from the row where the meter
+    #   switched) or "measure.window" (the preset's); the last column, older files' keep their places
     readings: Readings | None = None   # the protocol's own (None: it has none)
 
     def columns(self) -> dict:
@@ -64,8 +67,10 @@ class Row:
     @classmethod
     def from_columns(cls, columns: dict, readings: type[Readings] | None = None) -> Row:
         """The row `columns()` wrote (a checkpoint's), its readings as `readings` where it has
-        their columns; KeyError naming a missing column."""
-        own = {f.name: columns[f.name] for f in dataclasses.fields(cls) if f.name != "readings"}
+        their columns; KeyError naming a missing column (one with a default, added after older
+        checkpoints were written, takes its default)."""
+        own = {f.name: columns[f.name] for f in dataclasses.fields(cls)
+               if f.name != "readings" and (f.name in columns or f.default is dataclasses.MISSING)}
         held = None
         if readings is not None:
             names = [f.name for f in dataclasses.fields(readings)]
