@@ -21,8 +21,9 @@ from matplotlib.ticker import FormatStrFormatter
 from workbench.atomic import write_bytes
 from workbench.distributions import cdf_curves
 
-TEXT_COLUMNS = ("stage",)
+TEXT_COLUMNS = ("stage", "window_source")
 DPI = 120
+WINDOW_MARK_COLOR = "C2"   # the vertical line where the measurement window changes
 
 
 def read_timeseries(path: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -71,6 +72,22 @@ def _mark_stages(ax, series: dict[str, np.ndarray]) -> None:
         ax.axvline(when, color="0.45", linestyle="--", linewidth=0.9)
         ax.text(when, 0.98, f" {name}", transform=ax.get_xaxis_transform(), rotation=90, va="top",
                 ha="left", fontsize=8, color="0.35")
+
+
+def window_changes(t: np.ndarray, source: np.ndarray) -> list[tuple[float, str]]:
+    """(time, new source) wherever the window phi is measured in changes (timeseries.csv's
+    window_source: "expected" until the bed settles, then "measured"); none for a file without it."""
+    return stage_changes(t, source)
+
+
+def _mark_window(ax, series: dict[str, np.ndarray]) -> None:
+    """A dotted vertical line where the measurement window changes, labelled "window measured"
+    (or the new source): a step of phi there is the window's, not the bed's."""
+    t, source = series.get("t", np.empty(0)), series.get("window_source", np.empty(0, dtype=str))
+    for when, name in window_changes(t, source):
+        ax.axvline(when, color=WINDOW_MARK_COLOR, linestyle=":", linewidth=1.2)
+        ax.text(when, 0.02, f" window {name}", transform=ax.get_xaxis_transform(), rotation=90, va="bottom",
+                ha="left", fontsize=8, color=WINDOW_MARK_COLOR)
 
 
 def _time_axis(ax, *times: np.ndarray) -> None:
@@ -138,6 +155,7 @@ def _packing_figure(series: dict[str, np.ndarray]) -> Figure:
     else:
         _no_data(ax, "packing fraction")
     _mark_stages(ax, series)
+    _mark_window(ax, series)
     _time_axis(ax, t)
     ax.set_ylabel("area fraction of the window (1)")
     ax.set_title("Packing fraction φ (solid fraction; the paper calls it the \"void fraction\")", fontsize=10)

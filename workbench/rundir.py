@@ -18,7 +18,8 @@ from .preset import YAML_DUMPER, Preset, to_tree
 if TYPE_CHECKING:   # annotations only: the bed imports the engine (Taichi); the writers need neither
     from .bed import Bed
 
-TIMESERIES_COLUMNS = COLUMNS   # a measurement row's fields, in order (workbench.rows.Row)
+TIMESERIES_COLUMNS = COLUMNS   # a measurement row's fields, in order (workbench.rows.Row); the last,
+#   window_source, names the window each row's phi was measured in (it changes where the meter switches)
 PROTOCOL_COLUMNS = ["piston_pressure", "piston_position"]   # after those where the rows carry them (compress)
 
 
