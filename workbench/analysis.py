@@ -3,7 +3,8 @@
 What a packed bed is made to be studied for, beyond one packing fraction:
 
 1. packing-fraction profiles with exact clipped areas (`measure.areas_in_rectangles`,
-   the packed phi's own clipping): against height, and against distance from each
+   the packed phi's own clipping; overlapping target outlines counted once, the union's
+   area, so no strip reads above 1): against height, and against distance from each
    side wall (the packed-bed wall effect, Benenati & Brosilow's profiles, the ICA
    paper's refs. 1-3); the bulk value with its standard error over height bins;
 2. orientation of ellipses: angle histogram, 2-D nematic order S = |<exp(2i theta)>|

@@ -7,7 +7,10 @@ the *solid* (packing) fraction phi. We report phi (and 1 - phi), computed
 - the paper's way: the whole area of every grain whose centre lies in the window;
 - exactly: every grain's area clipped to the window (polygon outlines scaled to
   the exact area, `workbench.shapes.outline_polygon`; the part of each outline
-  in a rectangle by Green's theorem, `clipped_polygon_areas`).
+  in a rectangle by Green's theorem, `clipped_polygon_areas`), where target-model
+  ellipses' outlines overlap (they bulge beyond the inscribed elements that touch)
+  the overlap counted once: the area of the union of the outlines (`overlap_excess`),
+  so phi never exceeds 1.
 
 `areas_in_rectangles` is the one implementation of clipped grain areas: the
 packing fraction here and every profile of `workbench.analysis` use it.
@@ -242,6 +245,7 @@ class _Convex(NamedTuple):
     ends: np.ndarray      # (P, K, 2) vertices, counter-clockwise
     count: np.ndarray     # (P,) real vertices
     box: np.ndarray       # (P, 4) x_min, x_max, y_min, y_max
+    edge: np.ndarray      # (P,) longest edge
     first: np.ndarray     # (P,) angle of the first vertex about the centre
     flat: np.ndarray      # (P K,) vertex angles from the first, in [0, 2 pi) (padding: 2 pi), 4 pi p added
 
@@ -259,7 +263,8 @@ def _convex(polys: list) -> _Convex:
     rel = np.mod(ang - first[:, None], 2.0 * math.pi)
     rel[np.arange(k_max)[None, :] >= count[:, None]] = 2.0 * math.pi
     rel[:, 0] = 0.0
-    return _Convex(ends, count, box, first, (rel + 4.0 * math.pi * np.arange(len(polys))[:, None]).reshape(-1))
+    edge = np.array([float(np.max(np.hypot(*(np.roll(q, -1, axis=0) - q).T))) for q in polys])
+    return _Convex(ends, count, box, edge, first, (rel + 4.0 * math.pi * np.arange(len(polys))[:, None]).reshape(-1))
 
 
 def _covered_pieces(cv: _Convex, pidx: np.ndarray, pos: np.ndarray, ang: np.ndarray, scale: np.ndarray,
@@ -282,32 +287,41 @@ def _covered_pieces(cv: _Convex, pidx: np.ndarray, pos: np.ndarray, ang: np.ndar
     rel = pos[src] - pos[dst]
     ox, oy = (cd * rel[:, 0] + sd * rel[:, 1]) / scale[dst], (-sd * rel[:, 0] + cd * rel[:, 1]) / scale[dst]
     ratio = scale[src] / scale[dst]
+    # dst's bounding box in src's unit frame (its corners taken back: the inverse of the map above),
+    # widened by src's longest edge: only src's vertices in it can begin or end an edge that enters dst
+    box = cv.box[pd]
+    cx = box[:, [0, 1, 1, 0]] - ox[:, None]
+    cy = box[:, [2, 2, 3, 3]] - oy[:, None]
+    bx = (cs[:, None] * cx + ss[:, None] * cy) / ratio[:, None]
+    by = (-ss[:, None] * cx + cs[:, None] * cy) / ratio[:, None]
+    pad = cv.edge[ps]
+    lo_x, hi_x = bx.min(1) - pad, bx.max(1) + pad
+    lo_y, hi_y = by.min(1) - pad, by.max(1) + pad
+    sb = cv.box[ps]
+    meet = (lo_x <= sb[:, 1]) & (hi_x >= sb[:, 0]) & (lo_y <= sb[:, 3]) & (hi_y >= sb[:, 2])
     u = cv.ends[ps]                                # (D, K, 2) src unit vertices
-    px = ox[:, None] + ratio[:, None] * (cs[:, None] * u[..., 0] - ss[:, None] * u[..., 1])
-    py = oy[:, None] + ratio[:, None] * (ss[:, None] * u[..., 0] + cs[:, None] * u[..., 1])
+    vin = (u[..., 0] >= lo_x[:, None]) & (u[..., 0] <= hi_x[:, None]) & \
+          (u[..., 1] >= lo_y[:, None]) & (u[..., 1] <= hi_y[:, None]) & meet[:, None]
     nxt = np.mod(np.arange(K)[None, :] + 1, cv.count[ps][:, None])
     rows_d = np.arange(len(src))[:, None]
-    qx, qy = px[rows_d, nxt], py[rows_d, nxt]
-    box = cv.box[pd]
-    near = (np.maximum(px, qx) >= box[:, 0, None]) & (np.minimum(px, qx) <= box[:, 1, None]) & \
-           (np.maximum(py, qy) >= box[:, 2, None]) & (np.minimum(py, qy) <= box[:, 3, None]) & \
-           (np.arange(K)[None, :] < cv.count[ps][:, None])
+    near = (vin | vin[rows_d, nxt]) & (np.arange(K)[None, :] < cv.count[ps][:, None])
     k, e = np.nonzero(near)
     if len(k) == 0:
         return np.zeros((0, 4))
-    p0 = np.stack([px[k, e], py[k, e]], axis=1)
-    d = np.stack([qx[k, e], qy[k, e]], axis=1) - p0
+    e1 = nxt[k, e]
+    def frame(vx, vy):   # src unit vertices into dst's unit frame
+        return (ox[k] + ratio[k] * (cs[k] * vx - ss[k] * vy), oy[k] + ratio[k] * (ss[k] * vx + cs[k] * vy))
+    p0 = np.stack(frame(u[k, e, 0], u[k, e, 1]), axis=1)
+    d = np.stack(frame(u[k, e1, 0], u[k, e1, 1]), axis=1) - p0
     j = pd[k]
     n_j = cv.count[j]
-    v = cv.ends[j]                                 # (E, K, 2) dst unit vertices
-    rows = np.arange(len(j))
 
     def sector(pt):
         th = np.mod(np.arctan2(pt[:, 1], pt[:, 0]) - cv.first[j], two_pi)
         return np.clip(np.searchsorted(cv.flat, th + 2.0 * two_pi * j, side="right") - 1 - j * K, 0, n_j - 1)
 
     def left_of(kk, pt):
-        a, b = v[rows, kk], v[rows, (kk + 1) % n_j]
+        a, b = cv.ends[j, kk], cv.ends[j, (kk + 1) % n_j]
         return (b[:, 0] - a[:, 0]) * (pt[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (pt[:, 0] - a[:, 0]) > 0.0
 
     p1 = p0 + d
@@ -317,7 +331,7 @@ def _covered_pieces(cv: _Convex, pidx: np.ndarray, pos: np.ndarray, ang: np.ndar
     start = np.where(sweep >= 0.0, k0, k1)
     count = np.mod(np.where(sweep >= 0.0, k1 - k0, k0 - k1), n_j) + 1
     win = np.mod(start[:, None] + np.arange(_WINDOW)[None, :], n_j[:, None])
-    va, vb = v[rows[:, None], win], v[rows[:, None], (win + 1) % n_j[:, None]]
+    va, vb = cv.ends[j[:, None], win], cv.ends[j[:, None], (win + 1) % n_j[:, None]]
     ev = vb - va
     den = d[:, None, 0] * ev[..., 1] - d[:, None, 1] * ev[..., 0]
     w = va - p0[:, None, :]
@@ -332,7 +346,7 @@ def _covered_pieces(cv: _Convex, pidx: np.ndarray, pos: np.ndarray, ang: np.ndar
     hi = np.select([in0 & in1, in0, in1], [1.0, t_lo, 1.0], t_hi)
     wide = count > _WINDOW
     if np.any(wide):   # Cyrus-Beck against every half-plane of dst
-        wv = v[wide]
+        wv = cv.ends[j[wide]]
         nw = np.mod(np.arange(K)[None, :] + 1, n_j[wide][:, None])
         ew = np.take_along_axis(wv, nw[..., None], axis=1) - wv
         a_ = ew[..., 0] * (p0[wide, None, 1] - wv[..., 1]) - ew[..., 1] * (p0[wide, None, 0] - wv[..., 0])
@@ -374,7 +388,69 @@ def overlap_excess(outlines: GrainOutlines, position: np.ndarray, angle: np.ndar
     angle = np.asarray(angle, dtype=np.float64)
     scale = np.asarray(outlines.scale, dtype=np.float64)
     rb = outline_reach(outlines) if reach is None else np.asarray(reach, dtype=np.float64)
-    use = np.nonzero(convex[index])[0]
+    cv = _convex([q if convex[p] else polys[int(np.argmax(convex))] for p, q in enumerate(polys)])
+    candidate = convex[index]
+    for r, rect in enumerate(rects):   # each on its own: its value does not depend on the others asked with it
+        out[r] = _rect_excess(cv, index, merged, candidate, position, angle, scale, rb, rect)
+    return out
+
+
+def _rect_excess(cv: _Convex, index: np.ndarray, merged: np.ndarray, candidate: np.ndarray,
+                 position: np.ndarray, angle: np.ndarray, scale: np.ndarray, rb: np.ndarray, rect) -> float:
+    """`overlap_excess` in one rectangle [x0, y0, x1, y1], m^2, from the grains whose bounding
+    circles reach it (an overlap inside it lies in both its grains' circles)."""
+    x0, y0, x1, y1 = (float(v) for v in rect)
+    cx, cy = position[:, 0], position[:, 1]
+    use = np.nonzero(candidate & (cx + rb > x0) & (cx - rb < x1) & (cy + rb > y0) & (cy - rb < y1))[0]
+    if len(use) < 2:
+        return 0.0
+    order = use[np.argsort(position[use, 0], kind="stable")]
+    x = position[order, 0]
+    r_max = float(np.max(rb[order]))
+    src, dst = [], []
+    for shift in range(1, len(order)):   # pairs whose bounding circles overlap, by a sweep along x
+        if not np.any(x[shift:] - x[:-shift] <= 2.0 * r_max):
+            break
+        i, j = order[:-shift], order[shift:]
+        dist = np.hypot(*(position[j] - position[i]).T)
+        hit = (dist < rb[i] + rb[j]) & (merged[index[i]] | merged[index[j]])
+        src += [i[hit], j[hit]]
+        dst += [j[hit], i[hit]]
+    if not src:
+        return 0.0
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    K = cv.ends.shape[1]
+    step = max(1, _CHUNK // (4 * K))
+    pieces = np.concatenate([np.zeros((0, 4))] + [
+        _covered_pieces(cv, index, position, angle, scale, src[k:k + step], dst[k:k + step])
+        for k in range(0, len(src), step)])
+    if len(pieces) == 0:
+        return 0.0
+    # merge each edge's intervals (a point covered by several outlines counts once)
+    key = pieces[:, 0] * K + pieces[:, 1]
+    order = np.lexsort((pieces[:, 2], key))
+    edge, lo, hi = key[order], pieces[order, 2], pieces[order, 3]
+    group = np.unique(edge, return_inverse=True)[1].reshape(-1)
+    lo_g, hi_g = lo + 2.0 * group, hi + 2.0 * group
+    covered_to = np.maximum.accumulate(hi_g)
+    first = np.nonzero(np.concatenate([[True], lo_g[1:] > covered_to[:-1]]))[0]
+    lo, hi = lo_g[first] - 2.0 * group[first], np.maximum.reduceat(hi_g, first) - 2.0 * group[first]
+    edge = edge[first].astype(np.int64)
+    g, e = edge // K, edge % K
+    c, s = np.cos(angle[g]), np.sin(angle[g])
+    pg = index[g]
+    a, b = cv.ends[pg, e], cv.ends[pg, (e + 1) % cv.count[pg]]
+    ax, ay = c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]
+    bx, by = c * b[:, 0] - s * b[:, 1], s * b[:, 0] + c * b[:, 1]
+    ox, oy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)   # a local origin
+    px = position[g, 0] - ox + scale[g] * (ax + lo * (bx - ax))
+    py = position[g, 1] - oy + scale[g] * (ay + lo * (by - ay))
+    dx, dy = scale[g] * (hi - lo) * (bx - ax), scale[g] * (hi - lo) * (by - ay)
+    # the pieces form closed cycles: a quadrant corner beyond them all gives what one at their extent does
+    xs = np.clip([x0 - ox, x1 - ox], float(np.min(np.minimum(px, px + dx))), float(np.max(np.maximum(px, px + dx))))
+    ys = np.clip([y0 - oy, y1 - oy], float(np.min(np.minimum(py, py + dy))), float(np.max(np.maximum(py, py + dy))))
+    q = _edge_parts(px[None], py[None], dx[None], dy[None], xs[[1, 0, 1, 0]], ys[[1, 1, 0, 0]])
+    return float(q[0] - q[1] - q[2] + q[3])
     order = use[np.argsort(position[use, 0], kind="stable")]
     x = position[order, 0]
     r_max = float(np.max(rb[order]))
@@ -419,10 +495,8 @@ def overlap_excess(outlines: GrainOutlines, position: np.ndarray, angle: np.ndar
     py = position[g, 1] - oy + scale[g] * (ay + lo * (by - ay))
     dx, dy = scale[g] * (hi - lo) * (bx - ax), scale[g] * (hi - lo) * (by - ay)
     # the pieces form closed cycles: a quadrant corner beyond them all gives what one at their extent does
-    xs = np.clip(rects[:, [0, 2]] - ox, min(float(np.min(px)), float(np.min(px + dx))),
-                 max(float(np.max(px)), float(np.max(px + dx))))
-    ys = np.clip(rects[:, [1, 3]] - oy, min(float(np.min(py)), float(np.min(py + dy))),
-                 max(float(np.max(py)), float(np.max(py + dy))))
+    xs = np.clip(rects[:, [0, 2]] - ox, float(np.min(np.minimum(px, px + dx))), float(np.max(np.maximum(px, px + dx))))
+    ys = np.clip(rects[:, [1, 3]] - oy, float(np.min(np.minimum(py, py + dy))), float(np.max(np.maximum(py, py + dy))))
     rows = max(1, _CHUNK // max(1, len(px)))
     for k in range(0, len(rects), rows):
         sl = slice(k, k + rows)
