@@ -20,8 +20,9 @@ from helpers import explicit_tree, make_run, run_to_files
 from workbench import analysis, cli, preset
 from workbench.measure import packed_energy_ratio
 
-# sha256 of the rows (every column but wall_s) and (time_to_packed_s, steps) of the two runs below,
-# computed with the criterion before stop.packed.rattlers existed (_digest)
+# sha256 of the rows (the columns the criterion had: all but wall_s and the later window_source)
+# and (time_to_packed_s, steps) of the two runs below, computed with the criterion before
+# stop.packed.rattlers existed (_digest)
 TINY_DISKS_DIGEST = "48bf7b48b9ce0045ac38bcac05425b6672ed557df3118481da6b07a90e7b70b8"
 TINY_ICA_DIGEST = "3f08fe05d2eff5491a1dca20817bd48bccce7d6a4b48bc994d8c09934491ec2f"
 
@@ -29,7 +30,7 @@ TINY_ICA_DIGEST = "3f08fe05d2eff5491a1dca20817bd48bccce7d6a4b48bc994d8c09934491e
 def _digest(run) -> str:
     h = hashlib.sha256()
     for row in run.rows:
-        h.update(repr([(k, v) for k, v in row.items() if k != "wall_s"]).encode())
+        h.update(repr([(k, v) for k, v in row.items() if k not in ("wall_s", "window_source")]).encode())
     h.update(repr((run.summary["time_to_packed_s"], run.summary["steps"])).encode())
     return h.hexdigest()
 

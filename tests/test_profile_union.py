@@ -1,5 +1,7 @@
 """Target-model ellipses: neighbouring target outlines overlap where only their inscribed elements
-touch, and the solid area in a strip or window is the union of the outlines, counted once.
+touch. The run's phi and the profiles sum every grain's clipped area (the paper's alpha = sum A / A_s),
+which counts those overlaps twice; the union of the outlines, each overlap counted once, is given
+beside them (phi_union) and never exceeds 1.
 
 Oracle: the exact union area of two convex polygons clipped to a rectangle, by Sutherland-Hodgman
 clipping (each convex polygon against the rectangle and against the other) and the shoelace
@@ -79,7 +81,7 @@ def _touching_pair():
     return s, pos, dx
 
 
-def test_strip_phi_is_union_area_not_the_sum():
+def test_strips_give_the_summed_areas_and_the_union_beside_them():
     s, pos, dx = _touching_pair()
     arrays = ellipse_arrays(pos, np.zeros(2), A_AX, B_AX, ELEMENTS, "target")
     arrays["walls"] = np.asarray(box(0.0, 4 * A_AX, 0.0, 6 * B_AX), dtype=float)
@@ -99,13 +101,17 @@ def test_strip_phi_is_union_area_not_the_sum():
     summed = np.array([_area(_clip_convex(p1, _rect(edges[k], y0, edges[k + 1], y1))) +
                        _area(_clip_convex(p2, _rect(edges[k], y0, edges[k + 1], y1)))
                        for k in range(len(edges) - 1)]) / (np.diff(edges) * (y1 - y0))
-    assert np.max(summed - want) > 1e-3, "some strip holds the overlap: the sum would double count it"
-    np.testing.assert_allclose(left["phi"], want, rtol=0, atol=1e-12)
-    assert np.all(left["phi"] <= 1.0 + 1e-12)
+    assert np.max(summed - want) > 1e-3, "some strip holds the overlap: the sum counts it twice"
+    np.testing.assert_allclose(left["phi_union"], want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(left["phi"], summed, rtol=0, atol=1e-12)
+    assert np.all(left["phi_union"] <= 1.0 + 1e-12)
     # the window: the union's area over the window's, and the height profile's bins tile it
     x0, x1 = pos[0, 0] - 0.5 * A_AX, pos[1, 0] + 0.5 * A_AX
     win = A.window_fraction(p, (x0, y0, x1 - x0, y1 - y0), bin_size=B_AX)
-    assert abs(win["phi"] - _union_in_rect(p1, p2, _rect(x0, y0, x1, y1)) / ((x1 - x0) * (y1 - y0))) < 1e-12
+    area = (x1 - x0) * (y1 - y0)
+    assert abs(win["phi_union"] - _union_in_rect(p1, p2, _rect(x0, y0, x1, y1)) / area) < 1e-12
+    r = _rect(x0, y0, x1, y1)
+    assert abs(win["phi"] - (_area(_clip_convex(p1, r)) + _area(_clip_convex(p2, r))) / area) < 1e-12
 
 
 def test_strip_packed_full_reads_one():
@@ -119,13 +125,13 @@ def test_strip_packed_full_reads_one():
     position = np.array([[0.0, 0.0], [1.0e-3, 0.2e-3]])
     angle = np.array([0.1, -0.2])
     rect = [[0.2e-3, -0.1e-3, 0.8e-3, 0.3e-3]]
-    inside = areas_in_rectangles(outlines, position, angle, rect)[0] / (0.6e-3 * 0.4e-3)
+    inside = areas_in_rectangles(outlines, position, angle, rect, once=True)[0] / (0.6e-3 * 0.4e-3)
     assert abs(inside - 1.0) < 1e-12
     # and one rectangle about both grains reads their union exactly
     p1 = _world(unit * scale, position[0], angle[0])
     p2 = _world(unit * scale, position[1], angle[1])
     big = [-4e-3, -2e-3, 5e-3, 2e-3]
-    got = areas_in_rectangles(outlines, position, angle, [big])[0]
+    got = areas_in_rectangles(outlines, position, angle, [big], once=True)[0]
     assert abs(got - _union_in_rect(p1, p2, _rect(*big))) < 1e-12 * abs(got)
     assert got < 2 * math.pi * a * b * scale ** 2 - 1e-7
 
@@ -138,7 +144,7 @@ def test_disks_and_masses_keep_their_own_areas():
     r = 1e-3
     outlines = GrainOutlines([circle], np.zeros(2, dtype=np.int64), np.full(2, r), np.full(2, math.pi * r * r))
     position = np.array([[0.0, 0.0], [1.9e-3, 0.0]])   # overlapping by 0.1 r
-    got = areas_in_rectangles(outlines, position, np.zeros(2), [[-2e-3, -2e-3, 4e-3, 2e-3]])[0]
+    got = areas_in_rectangles(outlines, position, np.zeros(2), [[-2e-3, -2e-3, 4e-3, 2e-3]], once=True)[0]
     assert abs(got - 2 * math.pi * r * r) < 1e-15
     s, pos, dx = _touching_pair()
     arrays = ellipse_arrays(pos, np.zeros(2), A_AX, B_AX, ELEMENTS, "target")
@@ -160,8 +166,8 @@ def test_many_overlapping_outlines_read_their_union():
     outlines = GrainOutlines([unit], np.zeros(n, dtype=np.int64), scale, math.pi * a * b * scale ** 2)
     pos, ang = rng.uniform(0.0, 12.0, (n, 2)), rng.uniform(0.0, np.pi, n)
     rects = np.array([[2.0, 2.0, 9.0, 9.0], [0.0, 0.0, 12.0, 3.0], [5.0, -3.0, 6.0, 15.0]])
-    got = areas_in_rectangles(outlines, pos, ang, rects)
-    summed = areas_in_rectangles(outlines, pos, ang, rects, once=False)
+    got = areas_in_rectangles(outlines, pos, ang, rects, once=True)
+    summed = areas_in_rectangles(outlines, pos, ang, rects)
     h = 0.02
     for r, g, s_ in zip(rects, got, summed):
         xs, ys = np.arange(r[0] + h / 2, r[2], h), np.arange(r[1] + h / 2, r[3], h)

@@ -3,8 +3,9 @@
 What a packed bed is made to be studied for, beyond one packing fraction:
 
 1. packing-fraction profiles with exact clipped areas (`measure.areas_in_rectangles`,
-   the packed phi's own clipping; overlapping target outlines counted once, the union's
-   area, so no strip reads above 1): against height, and against distance from each
+   the packed phi's own clipping, summed as the paper sums areas; the window and the
+   wall profiles also give phi_union, overlapping target outlines counted once, which
+   no strip exceeds 1 by): against height, and against distance from each
    side wall (the packed-bed wall effect, Benenati & Brosilow's profiles, the ICA
    paper's refs. 1-3); the bulk value with its standard error over height bins;
 2. orientation of ellipses: angle histogram, 2-D nematic order S = |<exp(2i theta)>|
@@ -406,8 +407,10 @@ def window_fraction(p: Packing, window, bin_size: float | None = None) -> dict:
     n = max(1, int(round(h / b)))
     edges = np.linspace(y0, y0 + h, n + 1)
     phi = _strip_fractions(p, (x0, x0 + w), edges)
+    union = float(areas_in_rectangles(p.outlines, p.position, p.angle, [[x0, y0, x0 + w, y0 + h]], period=p.period,
+                                      once=True)[0]) / (w * h)
     return {"phi": float(np.mean(phi)), "phi_se": float(np.std(phi, ddof=1) / math.sqrt(n)) if n > 1 else None,
-            "bins": n, "edges": edges, "phi_bins": phi}
+            "bins": n, "edges": edges, "phi_bins": phi, "phi_union": union}
 
 
 def default_window(p: Packing, margin: float = DEFAULT_MARGIN, bin_size: float | None = None) -> dict:
@@ -455,7 +458,7 @@ def default_window(p: Packing, margin: float = DEFAULT_MARGIN, bin_size: float |
     wf = window_fraction(p, rect, bin_size)
     return {"window": [float(v) for v in rect], "margin_grains": float(used), "margin_m": float(used * d),
             "fallback": bool(fallback), "note": note, "phi": wf["phi"], "phi_se": wf["phi_se"],
-            "bins": wf["bins"], "grain_size_m": d}
+            "bins": wf["bins"], "phi_union": wf["phi_union"], "grain_size_m": d}
 
 
 RUN_WINDOW_WHY = "the run's own window (its preset's measure.window, config.resolved.yaml)"
@@ -469,15 +472,17 @@ def given_window(p: Packing, window, source: str, why: str, margin: float = DEFA
     d = grain_size(p)
     return {"window": [float(v) for v in window], "margin_grains": float(margin), "margin_m": float(margin * d),
             "fallback": False, "note": why, "phi": wf["phi"], "phi_se": wf["phi_se"], "bins": wf["bins"],
+            "phi_union": wf["phi_union"],
             "grain_size_m": d, "source": source, "why": why}
 
 
 # ------------------------------------------------------------------ packing-fraction profiles (item 1)
-def _strip_fractions(p: Packing, x_range, edges: np.ndarray) -> np.ndarray:
-    """phi in the horizontal strips [x0, x1] x [edges[k], edges[k+1]], exact clipped areas."""
+def _strip_fractions(p: Packing, x_range, edges: np.ndarray, once: bool = False) -> np.ndarray:
+    """phi in the horizontal strips [x0, x1] x [edges[k], edges[k+1]], exact clipped areas (`once`:
+    overlapping target outlines counted once, measure.areas_in_rectangles)."""
     x0, x1 = x_range
     rects = np.stack([np.full(len(edges) - 1, x0), edges[:-1], np.full(len(edges) - 1, x1), edges[1:]], axis=1)
-    area = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period)
+    area = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period, once=once)
     return area / ((x1 - x0) * np.diff(edges))
 
 
@@ -526,9 +531,11 @@ def wall_profiles(p: Packing, y_range, bin_size: float | None = None, reach: flo
             continue
         xs = x + dist if side == "left" else x - dist[::-1]
         rects = np.stack([xs[:-1], np.full(n, y0), xs[1:], np.full(n, y1)], axis=1)
-        phi = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period) / (np.diff(xs) * (y1 - y0))
+        area = np.diff(xs) * (y1 - y0)
+        phi = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period) / area
+        union = areas_in_rectangles(p.outlines, p.position, p.angle, rects, period=p.period, once=True) / area
         out[side] = {"wall": int(w), "x_m": float(x), "distance_edges_m": dist,
-                     "phi": phi if side == "left" else phi[::-1]}
+                     "phi": phi if side == "left" else phi[::-1], "phi_union": union if side == "left" else union[::-1]}
     return out
 
 
@@ -1019,8 +1026,7 @@ def mass_above(p: Packing, heights: np.ndarray, bin_size: float | None = None) -
     n = max(1, int(math.ceil((hi - lo) / b)))
     levels = np.linspace(lo, hi, n + 1)
     rects = np.stack([np.full(n + 1, x_lo), levels, np.full(n + 1, x_hi), np.full(n + 1, hi + d)], axis=1)
-    above = areas_in_rectangles(p.outlines, p.position, p.angle, rects, reach=reach, period=p.period,
-                                once=False)   # each grain's own area: its mass, overlaps and all
+    above = areas_in_rectangles(p.outlines, p.position, p.angle, rects, reach=reach, period=p.period)
     walls = side_walls(p)
     width = walls["right"][1] - walls["left"][1]
     return np.interp(heights, levels, above) / width, width

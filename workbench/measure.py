@@ -7,10 +7,11 @@ the *solid* (packing) fraction phi. We report phi (and 1 - phi), computed
 - the paper's way: the whole area of every grain whose centre lies in the window;
 - exactly: every grain's area clipped to the window (polygon outlines scaled to
   the exact area, `workbench.shapes.outline_polygon`; the part of each outline
-  in a rectangle by Green's theorem, `clipped_polygon_areas`), where target-model
-  ellipses' outlines overlap (they bulge beyond the inscribed elements that touch)
-  the overlap counted once: the area of the union of the outlines (`overlap_excess`),
-  so phi never exceeds 1.
+  in a rectangle by Green's theorem, `clipped_polygon_areas`), summed as the paper
+  sums them. Target-model ellipses' outlines overlap where their inscribed elements
+  touch, and the sum counts those overlaps twice; the area of the union of the
+  outlines (`overlap_excess`, `areas_in_rectangles(once=True)`), which never exceeds
+  the rectangle, is reported beside it by `workbench analyze` (phi_union).
 
 `areas_in_rectangles` is the one implementation of clipped grain areas: the
 packing fraction here and every profile of `workbench.analysis` use it.
@@ -528,7 +529,7 @@ def periodic_images(outlines: GrainOutlines, position: np.ndarray, angle: np.nda
 
 def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np.ndarray,
                         rects, reach: np.ndarray | None = None, period: float = 0.0,
-                        once: bool = True) -> np.ndarray:
+                        once: bool = False) -> np.ndarray:
     """Solid area inside each rectangle (R, 4) [x0, y0, x1, y1], m^2, exactly.
 
     A grain whose bounding circle (`outline_reach`) lies inside a rectangle
@@ -538,10 +539,12 @@ def areas_in_rectangles(outlines: GrainOutlines, position: np.ndarray, angle: np
     images at x + k L count too (a grain across the seam counts in full, each part clipped where
     it lies).
 
-    `once` (the solid area): where target-model ellipses' outlines overlap (they bulge beyond the
-    inscribed elements that touch), the overlap counts once (`overlap_excess` subtracted: the area
-    of the union of those outlines); False: every grain's own clipped area, summed (what carries
-    the grains' masses).
+    Every grain's own clipped area, summed: the paper's alpha = sum A / A_s (Wang, Huang & Xuan
+    2023), the area that carries the grains' masses, and the run's phi. Target-model ellipses'
+    outlines bulge beyond the inscribed elements that touch, so neighbours' outlines overlap and
+    the sum counts each overlap twice (a strip next to a wall can read above 1). `once`: the
+    area of the union of the outlines instead, each overlap counted once (`overlap_excess`
+    subtracted; exact for the polygons): what `workbench analyze` reports beside it as phi_union.
     """
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
     if np.any(rects[:, 2] < rects[:, 0]) or np.any(rects[:, 3] < rects[:, 1]):
