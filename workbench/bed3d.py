@@ -33,6 +33,7 @@ from fields.options import Topology
 
 from .distributions import DistributionError, size_distribution
 from .errors import PresetError
+from .physics import rotation_matrices
 from .shapes3d import GrainShape3D, make_clump, make_ellipsoid, make_sphere, read_clump
 
 SHAPES3D = ("sphere", "prolate", "oblate", "ellipsoid", "clump")   # Bed3D.cluster_shape indexes this
@@ -267,17 +268,6 @@ def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
     a, b = np.sqrt(1.0 - u[:, 0]), np.sqrt(u[:, 0])
     t2, t3 = 2.0 * math.pi * u[:, 1], 2.0 * math.pi * u[:, 2]
     return np.stack([a * np.sin(t2), a * np.cos(t2), b * np.sin(t3), b * np.cos(t3)], axis=1)
-
-
-def rotation_matrices(q) -> np.ndarray:
-    """(n, 3, 3) rotation matrices (body -> world) of unit quaternions q (n, 4) (w, x, y, z), the
-    matrix of fields/rotation3d.quat_to_matrix."""
-    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)
 
 
 def element_positions(topology: Topology, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from .contact_laws import normal_law
-from .physics import length, lengths
+from .physics import length, lengths, rotation_matrices
 
 if TYPE_CHECKING:   # annotations only: importing the bed would start Taichi (fields.world)
     from .bed import Bed
@@ -752,9 +752,8 @@ def grain_kinetic_energies3d(mass: np.ndarray, inertia: np.ndarray, velocity: np
                              orientation: np.ndarray) -> np.ndarray:
     """Each 3-D grain's kinetic energy m |v|^2 / 2 + sum_k I_k wb_k^2 / 2, J, wb = R^T omega the body-frame
     spin of the world-frame omega, I_k the principal moments about the body axes and R the unit
-    quaternion's rotation (exports.rigid3d.rotation_matrices): the terms the measurement's E_k sums
+    quaternion's rotation (physics.rotation_matrices): the terms the measurement's E_k sums
     (fields.rotation3d.rotational_energy, sum_k Lb_k^2 / (2 I_k) with Lb = I wb)."""
-    from .exports.rigid3d import rotation_matrices
     v = np.asarray(velocity, dtype=np.float64).reshape(-1, 3)
     w = np.asarray(omega, dtype=np.float64).reshape(-1, 3)
     wb = np.einsum("nji,nj->ni", rotation_matrices(np.asarray(orientation, dtype=np.float64).reshape(-1, 4)), w)

@@ -365,3 +365,14 @@ def coat_thickness_3d(radii: np.ndarray, coat_factor: float, density: float, dep
     """
     ratio = column_overlap_3d(1.0, density, depth, g, young, poisson, coordination, nz2)   # delta / r
     return coat_factor * ratio * np.asarray(radii, dtype=np.float64)
+
+
+def rotation_matrices(q) -> np.ndarray:
+    """(n, 3, 3) rotation matrices (body -> world) of unit quaternions q (n, 4) (w, x, y, z), the
+    matrix of fields/rotation3d.quat_to_matrix."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)

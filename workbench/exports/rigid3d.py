@@ -15,16 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..physics import rotation_matrices
+
 AXIS_TOLERANCE = 1e-12     # |1 - |u_i||: a wall direction this close to a box axis is taken along it
-
-
-def rotation_matrices(q: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotation matrices (body -> world) of the unit quaternions q (n, 4), (w, x, y, z)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64).T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)], axis=1)
 
 
 def world_inertia(final: dict) -> np.ndarray:
