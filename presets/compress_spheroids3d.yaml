@@ -12,12 +12,12 @@
 # The lid's speed is capped at the inertial number 0.05 against the height it has
 # (protocol.compress): it slows as it closes on the bed and meets it at I = 0.05.
 # Measured, seeds 1-4 (mean +- the seeds' sd; bench/results/convergence_compress_spheroids3d.json):
-#     factor 1      phi_bulk 0.7476 +- 0.0023   z_m 9.19 +- 0.13   no rattlers
-#     factor 0.25   phi_bulk 0.7450 +- 0.0043   z_m 8.94 +- 0.12   no rattlers
-# phi 0.0026 lower at a quarter of the step (PHYSICS.md "Dense beds": 0.005), within the seeds'
-# scatter (the difference's standard error 0.0024); the lid ends 9.67-9.72 mm high at the default
-# step and 9.64-9.75 mm at a quarter; z_m 0.25 lower at a quarter. No contact-step was guarded.
-# Each run packed by the criterion (t = 0.95-1.59 s, 0.4-2.9 M steps, 1.5-9 min on 2 shared cores):
+#     factor 1      phi_bulk 0.7471 +- 0.0051   z_m 9.09 +- 0.14   no rattlers
+#     factor 0.25   phi_bulk 0.7449 +- 0.0025   z_m 9.05 +- 0.11   no rattlers
+# phi 0.0022 lower at a quarter of the step, paired by seed 0.0022 +- 0.0023 (standard error;
+# PHYSICS.md "Dense beds": 0.005), within the seeds' scatter; the lid ends 9.67-9.70 mm high at the
+# default step and 9.66-9.75 mm at a quarter; z_m within the scatter. No contact-step was guarded.
+# Each run packed by the criterion (t = 1.07-1.44 s, 0.5-2.6 M steps, 3-14 min on 2 loaded cores):
 #     .venv/bin/python bench/convergence.py presets/compress_spheroids3d.yaml --seeds 1 2 3 4 \
 #         --factors 1 0.25 --out bench/results/convergence_compress_spheroids3d.json
 # phi counts each grain as its spheroid: the glued spheres' bumps nest into each other's grooves,
