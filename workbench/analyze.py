@@ -373,7 +373,9 @@ def format_table(result: dict) -> str:
              f"  window     [{x0:.4g}, {y0:.4g}, {ww:.4g}, {hh:.4g}] m, "
              + (f"{w['source']}: {w['why']}" if w.get("source") in ("asked", "run")
                 else f"{w['margin_grains']:g} grain sizes clear" + (" (fallback)" if w["fallback"] else "")),
-             f"  phi bulk   {_pm(s['phi_bulk'], s['phi_bulk_se'])} over {s['phi_bulk_bins']} height bins",
+             f"  phi bulk   {_pm(s['phi_bulk'], s['phi_bulk_se'])} over {s['phi_bulk_bins']} height bins"
+             + (f"; the outlines' union {_f(w['phi_union'], 4)}" if w.get("phi_union") is not None
+                and w["phi_union"] != s["phi_bulk"] else ""),
              f"  S          {_f(s['nematic_order'], 3)} (director {_f(s['nematic_director_deg'], 1)} deg)",
              f"  z          {_f(s['coordination'], 3)}  z_m {_f(s['z_mechanical'], 3)} (window); "
              f"2 N_c / N {_f(c['z_maxwell_bed'], 3)} (bed's non-rattlers, wall contacts counted)",
