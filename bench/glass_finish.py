@@ -38,6 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from workbench import preset as presets  # noqa: E402
 from workbench.measure import SteadyCriterion, packed_window  # noqa: E402
+from workbench.plots import TEXT_COLUMNS  # noqa: E402  (timeseries.csv's columns that are not numbers)
 
 PRESETS = {"ica": "presets/glass_ica.yaml", "pour": "presets/glass_pour.yaml"}
 FULL_COUNT, FULL_WIDTH = 3000, 0.3
@@ -45,7 +46,7 @@ FULL_COUNT, FULL_WIDTH = 3000, 0.3
 
 def rows_of(out: Path) -> list[dict]:
     with open(out / "timeseries.csv") as f:
-        return [{k: (v if k == "stage" else float(v)) for k, v in r.items()} for r in csv.DictReader(f)]
+        return [{k: (v if k in TEXT_COLUMNS else float(v)) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
 def stages(rows: list[dict]) -> dict:

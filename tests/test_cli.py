@@ -14,6 +14,7 @@ import yaml
 
 from helpers import circle_rect_area, read_vtp
 from workbench import cli
+from workbench.plots import TEXT_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 WORKBENCH = [sys.executable, "-m", "workbench"]
@@ -41,7 +42,7 @@ def test_run_writes_what_the_spec_names(tmp_path):
         assert k in rows[0], k
     assert float(rows[0]["t"]) == 0.0 and float(rows[0]["e_star"]) == 1.0
     assert len(rows) == 16, "one row every measure.every = 0.01 s from t = 0 to 0.15 s"
-    col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k != "stage"}
+    col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k not in TEXT_COLUMNS}
     assert np.all(np.abs(col["t"] - 0.01 * np.arange(16)) <= col["dt"] * (1 + 1e-9)), \
         "row k is measured at the first step at or after k x measure.every"
     f = np.load(out / "final.npz")

@@ -17,6 +17,7 @@ from helpers import run_to_files
 from workbench import physics, preset
 from workbench.errors import PresetError
 from workbench.measure import bed_period, packed_window
+from workbench.plots import TEXT_COLUMNS
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 G = 9.81
@@ -104,7 +105,7 @@ def test_a_window_in_periods_equal_to_the_seconds_one_runs_the_same_bed(tmp_path
     for name in plain.rows[0]:
         if name == "wall_s":
             continue
-        if name == "stage":
+        if name in TEXT_COLUMNS:
             assert plain.col(name).tolist() == periods.col(name).tolist()
         else:
             assert np.array_equal(plain.col(name), periods.col(name), equal_nan=True), name
