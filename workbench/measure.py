@@ -452,58 +452,6 @@ def _rect_excess(cv: _Convex, index: np.ndarray, merged: np.ndarray, candidate: 
     ys = np.clip([y0 - oy, y1 - oy], float(np.min(np.minimum(py, py + dy))), float(np.max(np.maximum(py, py + dy))))
     q = _edge_parts(px[None], py[None], dx[None], dy[None], xs[[1, 0, 1, 0]], ys[[1, 1, 0, 0]])
     return float(q[0] - q[1] - q[2] + q[3])
-    order = use[np.argsort(position[use, 0], kind="stable")]
-    x = position[order, 0]
-    r_max = float(np.max(rb[order]))
-    src, dst = [], []
-    for shift in range(1, len(order)):   # pairs whose bounding circles overlap, by a sweep along x
-        if not np.any(x[shift:] - x[:-shift] <= 2.0 * r_max):
-            break
-        i, j = order[:-shift], order[shift:]
-        dist = np.hypot(*(position[j] - position[i]).T)
-        hit = (dist < rb[i] + rb[j]) & (merged[index[i]] | merged[index[j]])
-        src += [i[hit], j[hit]]
-        dst += [j[hit], i[hit]]
-    if not src:
-        return out
-    src, dst = np.concatenate(src), np.concatenate(dst)
-    cv = _convex([q if convex[p] else polys[int(index[use[0]])] for p, q in enumerate(polys)])
-    K = cv.ends.shape[1]
-    step = max(1, _CHUNK // (4 * K))
-    pieces = np.concatenate([np.zeros((0, 4))] + [
-        _covered_pieces(cv, index, position, angle, scale, src[k:k + step], dst[k:k + step])
-        for k in range(0, len(src), step)])
-    if len(pieces) == 0:
-        return out
-    # merge each edge's intervals (a point covered by several outlines counts once)
-    key = pieces[:, 0] * K + pieces[:, 1]
-    order = np.lexsort((pieces[:, 2], key))
-    edge, lo, hi = key[order], pieces[order, 2], pieces[order, 3]
-    group = np.unique(edge, return_inverse=True)[1].reshape(-1)
-    lo_g, hi_g = lo + 2.0 * group, hi + 2.0 * group
-    covered_to = np.maximum.accumulate(hi_g)
-    first = np.nonzero(np.concatenate([[True], lo_g[1:] > covered_to[:-1]]))[0]
-    lo, hi = lo_g[first] - 2.0 * group[first], np.maximum.reduceat(hi_g, first) - 2.0 * group[first]
-    edge = edge[first].astype(np.int64)
-    g, e = edge // K, edge % K
-    c, s = np.cos(angle[g]), np.sin(angle[g])
-    pg = index[g]
-    a, b = cv.ends[pg, e], cv.ends[pg, (e + 1) % cv.count[pg]]
-    ax, ay = c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]
-    bx, by = c * b[:, 0] - s * b[:, 1], s * b[:, 0] + c * b[:, 1]
-    ox, oy = float(np.mean(position[g, 0])), float(np.mean(position[g, 1]))   # a local origin
-    px = position[g, 0] - ox + scale[g] * (ax + lo * (bx - ax))
-    py = position[g, 1] - oy + scale[g] * (ay + lo * (by - ay))
-    dx, dy = scale[g] * (hi - lo) * (bx - ax), scale[g] * (hi - lo) * (by - ay)
-    # the pieces form closed cycles: a quadrant corner beyond them all gives what one at their extent does
-    xs = np.clip(rects[:, [0, 2]] - ox, float(np.min(np.minimum(px, px + dx))), float(np.max(np.maximum(px, px + dx))))
-    ys = np.clip(rects[:, [1, 3]] - oy, float(np.min(np.minimum(py, py + dy))), float(np.max(np.maximum(py, py + dy))))
-    rows = max(1, _CHUNK // max(1, len(px)))
-    for k in range(0, len(rects), rows):
-        sl = slice(k, k + rows)
-        for ix, iy, sign in ((1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0), (0, 0, 1.0)):
-            out[sl] += sign * _edge_parts(px[None], py[None], dx[None], dy[None], xs[sl, ix], ys[sl, iy])
-    return out
 
 
 _FEW_RECTANGLES = 4   # areas_in_rectangles: up to this many, every grain is a candidate
