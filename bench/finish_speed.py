@@ -34,13 +34,18 @@ def overlaps(final: Path) -> tuple[float, float]:
     return float(np.mean(ratio)), float(np.max(ratio))
 
 
-def run_one(preset: str, sets: list[str], out: Path) -> dict:
+def run_workbench(preset: str, sets: list[str], out: Path) -> tuple[dict, float, float]:
+    """`workbench run PRESET --no-render --out OUT --set ...`: its summary.json and the packed bed's
+    mean and largest grain-grain overlap per radius (`overlaps`)."""
     cmd = [str(ROOT / ".venv" / "bin" / "workbench"), "run", preset, "--no-render", "--out", str(out)]
     for s in sets:
         cmd += ["--set", s]
     subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
-    s = json.loads((out / "summary.json").read_text())
-    mean_ov, max_ov = overlaps(out / "final.npz")
+    return (json.loads((out / "summary.json").read_text()), *overlaps(out / "final.npz"))
+
+
+def run_one(preset: str, sets: list[str], out: Path) -> dict:
+    s, mean_ov, max_ov = run_workbench(preset, sets, out)
     return {"sets": sets, "run_dir": out.name, "packed": s["packed"], "time_to_packed_s": s["time_to_packed_s"],
             "wall_to_packed_s": s["wall_to_packed_s"], "wall_time_s": s["wall_time_s"],
             "cpu_time_s": s["cpu_time_s"], "steps": s["steps"], "phi": s["packing_fraction"],

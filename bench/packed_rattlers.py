@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -24,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from finish_speed import overlaps  # noqa: E402  (one home for the overlap measure)
+from finish_speed import run_workbench  # noqa: E402  (one home for a run and its overlaps)
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -33,12 +32,7 @@ PRESETS = {"ica": "presets/glass_ica.yaml", "pour": "presets/glass_pour.yaml"}
 
 
 def run_one(preset: str, sets: list[str], out: Path) -> dict:
-    cmd = [str(ROOT / ".venv" / "bin" / "workbench"), "run", preset, "--no-render", "--out", str(out)]
-    for s in sets:
-        cmd += ["--set", s]
-    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
-    s = json.loads((out / "summary.json").read_text())
-    mean_ov, max_ov = overlaps(out / "final.npz")
+    s, mean_ov, max_ov = run_workbench(preset, sets, out)
     st = s["structure"]
     rows = (out / "timeseries.csv").read_text().splitlines()
     return {"sets": sets, "packed": s["packed"], "time_to_packed_s": s["time_to_packed_s"], "steps": s["steps"],
